@@ -1,0 +1,263 @@
+//! Images on the host: owned buffers, PNG reading and writing with checks that name the file.
+
+use crate::{Error, Result};
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::Path;
+
+/// An owned, row-major image with `C` interleaved channels of `T`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image<T, const C: usize> {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height * C` samples, row by row.
+    pub data: Vec<T>,
+}
+
+/// 8-bit RGB.
+pub type RgbImage = Image<u8, 3>;
+/// 8-bit grayscale.
+pub type GrayImage = Image<u8, 1>;
+/// 16-bit depth as stored in TUM-layout PNGs (value / depth scale = metres, 0 = no measurement).
+pub type DepthImage = Image<u16, 1>;
+
+impl<T: Copy + Default, const C: usize> Image<T, C> {
+    /// A zero-filled image.
+    pub fn new(width: usize, height: usize) -> Self {
+        Image {
+            width,
+            height,
+            data: vec![T::default(); width * height * C],
+        }
+    }
+
+    /// The `C` samples of pixel `(x, y)`.
+    pub fn pixel(&self, x: usize, y: usize) -> &[T] {
+        let i = (y * self.width + x) * C;
+        &self.data[i..i + C]
+    }
+}
+
+impl RgbImage {
+    /// Luma in [0, 255] with the ITU-R BT.601 weights, rounded.
+    pub fn to_gray(&self) -> GrayImage {
+        let data = self
+            .data
+            .chunks_exact(3)
+            .map(|p| {
+                let y = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+                (y + 0.5).min(255.0) as u8
+            })
+            .collect();
+        GrayImage {
+            width: self.width,
+            height: self.height,
+            data,
+        }
+    }
+}
+
+/// What a PNG file held.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Decoded {
+    /// 8-bit RGB (RGBA and palette images are converted, alpha dropped).
+    Rgb(RgbImage),
+    /// 8-bit gray.
+    Gray(GrayImage),
+    /// 16-bit gray.
+    Gray16(DepthImage),
+}
+
+/// Reads any 8-bit gray/RGB(A)/palette or 16-bit gray PNG.
+///
+/// # Errors
+/// I/O errors and undecodable or unsupported files, naming the file.
+pub fn read_png(path: &Path) -> Result<Decoded> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut dec = png::Decoder::new(BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| Error::format(path, None, format!("not a readable PNG: {e}")))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| Error::format(path, None, "PNG too large"))?;
+    let mut buf = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| Error::format(path, None, format!("corrupt PNG data: {e}")))?;
+    buf.truncate(info.buffer_size());
+    let (w, h) = (info.width as usize, info.height as usize);
+    use png::{BitDepth, ColorType};
+    match (info.color_type, info.bit_depth) {
+        (ColorType::Grayscale, BitDepth::Eight) => Ok(Decoded::Gray(GrayImage {
+            width: w,
+            height: h,
+            data: buf,
+        })),
+        (ColorType::Grayscale, BitDepth::Sixteen) => Ok(Decoded::Gray16(DepthImage {
+            width: w,
+            height: h,
+            data: buf
+                .chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]))
+                .collect(),
+        })),
+        (ColorType::Rgb, BitDepth::Eight) => Ok(Decoded::Rgb(RgbImage {
+            width: w,
+            height: h,
+            data: buf,
+        })),
+        (ColorType::Rgba, BitDepth::Eight) => Ok(Decoded::Rgb(RgbImage {
+            width: w,
+            height: h,
+            data: buf
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect(),
+        })),
+        (ColorType::GrayscaleAlpha, BitDepth::Eight) => Ok(Decoded::Gray(GrayImage {
+            width: w,
+            height: h,
+            data: buf.chunks_exact(2).map(|p| p[0]).collect(),
+        })),
+        (c, d) => Err(Error::format(
+            path,
+            None,
+            format!("unsupported PNG type {c:?} at {d:?} bits"),
+        )),
+    }
+}
+
+/// Reads an 8-bit colour or gray PNG as RGB (gray is replicated).
+///
+/// # Errors
+/// As [`read_png`], and a 16-bit file is rejected as the wrong bit depth.
+pub fn read_rgb(path: &Path) -> Result<RgbImage> {
+    match read_png(path)? {
+        Decoded::Rgb(img) => Ok(img),
+        Decoded::Gray(g) => Ok(RgbImage {
+            width: g.width,
+            height: g.height,
+            data: g.data.iter().flat_map(|&v| [v, v, v]).collect(),
+        }),
+        Decoded::Gray16(_) => Err(Error::format(
+            path,
+            None,
+            "expected an 8-bit colour image, found 16-bit gray",
+        )),
+    }
+}
+
+/// Reads a 16-bit depth PNG.
+///
+/// # Errors
+/// As [`read_png`], and an 8-bit file is rejected as the wrong bit depth.
+pub fn read_depth(path: &Path) -> Result<DepthImage> {
+    match read_png(path)? {
+        Decoded::Gray16(d) => Ok(d),
+        _ => Err(Error::format(
+            path,
+            None,
+            "expected a 16-bit gray depth image, found 8-bit",
+        )),
+    }
+}
+
+fn write_png(
+    path: &Path,
+    w: usize,
+    h: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    bytes: &[u8],
+) -> Result<()> {
+    let file = File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut enc = png::Encoder::new(BufWriter::new(file), w as u32, h as u32);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    enc.set_compression(png::Compression::Fast);
+    let to_err =
+        |e: png::EncodingError| Error::format(path, None, format!("PNG encoding failed: {e}"));
+    let mut writer = enc.write_header().map_err(to_err)?;
+    writer.write_image_data(bytes).map_err(to_err)?;
+    writer.finish().map_err(to_err)
+}
+
+/// Writes an 8-bit RGB PNG.
+///
+/// # Errors
+/// I/O and encoding errors naming the file.
+pub fn write_rgb(path: &Path, img: &RgbImage) -> Result<()> {
+    write_png(
+        path,
+        img.width,
+        img.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &img.data,
+    )
+}
+
+/// Writes an 8-bit gray PNG.
+///
+/// # Errors
+/// I/O and encoding errors naming the file.
+pub fn write_gray(path: &Path, img: &GrayImage) -> Result<()> {
+    write_png(
+        path,
+        img.width,
+        img.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Eight,
+        &img.data,
+    )
+}
+
+/// Writes a 16-bit gray PNG (big-endian samples, as PNG requires).
+///
+/// # Errors
+/// I/O and encoding errors naming the file.
+pub fn write_depth(path: &Path, img: &DepthImage) -> Result<()> {
+    let bytes: Vec<u8> = img.data.iter().flat_map(|v| v.to_be_bytes()).collect();
+    write_png(
+        path,
+        img.width,
+        img.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn png_round_trip_and_bit_depth_checks() {
+        let dir = std::env::temp_dir().join(format!("host-sim-img-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut rgb = RgbImage::new(5, 3);
+        for (i, v) in rgb.data.iter_mut().enumerate() {
+            *v = (i * 7) as u8;
+        }
+        let mut depth = DepthImage::new(5, 3);
+        for (i, v) in depth.data.iter_mut().enumerate() {
+            *v = (i * 4001) as u16;
+        }
+        let (pr, pd) = (dir.join("c.png"), dir.join("d.png"));
+        write_rgb(&pr, &rgb).unwrap();
+        write_depth(&pd, &depth).unwrap();
+        assert_eq!(read_rgb(&pr).unwrap(), rgb);
+        assert_eq!(read_depth(&pd).unwrap(), depth);
+        assert!(read_depth(&pr).unwrap_err().to_string().contains("16-bit"));
+        assert!(read_rgb(&pd).unwrap_err().to_string().contains("8-bit"));
+        std::fs::write(&pr, b"\x89PNG\r\n\x1a\nbroken").unwrap();
+        let e = read_rgb(&pr).unwrap_err().to_string();
+        assert!(e.contains("c.png"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

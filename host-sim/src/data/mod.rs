@@ -1,0 +1,6 @@
+//! Dataset input and output: calibration, images, trajectories and the TUM RGB-D layout.
+
+pub mod camera;
+pub mod image;
+pub mod trajectory;
+pub mod tum;

@@ -1,0 +1,1 @@
+//! Reading sequences in the TUM RGB-D layout.

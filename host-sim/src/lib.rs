@@ -1,0 +1,18 @@
+//! The host side of the CAT localization system: dataset readers and the synthetic
+//! renderer, the runner that feeds dataset frames to `tracker-core`, the paper's
+//! metrics, and the reports. Every command of the `host-sim` binary is a thin
+//! function over this library, so tests call the same code the CLI runs.
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod data;
+pub mod error;
+pub mod metrics;
+pub mod progress;
+pub mod synth;
+pub mod vo;
+
+pub use error::{Error, Result};
+
+/// A rigid transform in double precision on the host; trajectories are camera-to-world.
+pub type Pose = nalgebra::Isometry3<f64>;
