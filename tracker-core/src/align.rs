@@ -1,0 +1,338 @@
+//! Photometric alignment of a frame against a keyframe: the paper's Section III.
+//!
+//! Inverse compositional Gauss-Newton (with Levenberg-Marquardt damping) over SE(3),
+//! coarse to fine. For a keyframe point `p` with reference intensity `I_r` and the current
+//! estimate `T` (reference to tracking), the residual is
+//! `e = I_t(pi(T p)) - (g I_r + b)` where `(g, b)` is the optional affine brightness model
+//! (fixed at `(1, 0)` unless enabled). The pose Jacobian is the keyframe's precomputed
+//! `dI_r/dxi` (the inverse compositional approximation of the paper's equation 10), and
+//! an update `delta` is applied as `T <- T exp(delta)^-1`.
+//!
+//! Each residual is whitened by its own standard deviation,
+//! `sigma^2 = sigma_I^2 + G_D^2 sigma_D^2` with `G_D` the derivative of the residual with
+//! respect to the keyframe depth at the current pose, and weighted by Huber IRLS on the
+//! whitened residual. The default `huber_k = 0.5` (with `sigma_I = 0.1`: residuals beyond
+//! 0.05 intensity, about 13 gray levels, are down-weighted) really down-weights outliers;
+//! the reference's `k = 10` never does: in the occluder test a 40 x 40 px bright patch
+//! moves the estimate by 49 mm with `k = 10`, 20 mm with `k = 1.345` and 7 mm with 0.5.
+
+use crate::camera::PinholeCamera;
+use crate::image::ImageView;
+use crate::keyframe::KeyPoint;
+use crate::lie::Se3;
+use crate::math::{solve_spd_leading, Vec3};
+use crate::pyramid::MAX_LEVELS;
+
+/// Settings of the solver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AlignConfig {
+    /// Image noise standard deviation (intensity in `[0, 1]`).
+    pub sigma_intensity: f32,
+    /// Huber threshold on the whitened residual.
+    pub huber_k: f32,
+    /// Maximum residual evaluations per level.
+    pub max_iterations: usize,
+    /// Stop a level when the pose update norm falls below this.
+    pub step_epsilon: f32,
+    /// Stop a level after this many consecutive rejected (cost-increasing) steps.
+    pub max_rejections: usize,
+    /// Solve only for rotation at the coarsest level.
+    pub rotation_only_coarsest: bool,
+    /// Estimate an affine brightness change (gain, bias) jointly with the pose.
+    pub affine: bool,
+    /// Fewest visible points for a level to be used.
+    pub min_points: usize,
+}
+
+impl Default for AlignConfig {
+    fn default() -> Self {
+        AlignConfig {
+            sigma_intensity: 0.1,
+            huber_k: 0.5,
+            max_iterations: 30,
+            step_epsilon: 1e-6,
+            max_rejections: 5,
+            rotation_only_coarsest: true,
+            affine: false,
+            min_points: 12,
+        }
+    }
+}
+
+/// Affine brightness model: the tracking image is `gain * reference + bias`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine {
+    /// Multiplicative gain.
+    pub gain: f32,
+    /// Additive bias (intensity in `[0, 1]`).
+    pub bias: f32,
+}
+
+impl Affine {
+    /// No brightness change.
+    pub const IDENTITY: Affine = Affine {
+        gain: 1.0,
+        bias: 0.0,
+    };
+}
+
+/// Statistics of one pyramid level.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LevelStats {
+    /// Residual evaluations made.
+    pub iterations: u16,
+    /// Keyframe points of this level.
+    pub points: u32,
+    /// Points that projected inside the image at the final estimate.
+    pub visible: u32,
+    /// Visible points with whitened residual within the Huber threshold.
+    pub inliers: u32,
+    /// Final mean robust cost per visible point.
+    pub cost: f32,
+    /// True when the update norm fell below the threshold.
+    pub converged: bool,
+    /// False when the level had too few visible points and was skipped.
+    pub used: bool,
+}
+
+/// The result of [`align`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Alignment {
+    /// Reference (keyframe) camera to tracking camera.
+    pub ref_to_track: Se3,
+    /// Estimated brightness model.
+    pub affine: Affine,
+    /// Per-level statistics, coarsest level last (index = level).
+    pub levels: [LevelStats; MAX_LEVELS],
+    /// Gauss-Newton Hessian of the pose at the finest level's final estimate.
+    pub hessian: [[f32; 6]; 6],
+    /// Root mean square whitened residual at the finest level.
+    pub residual_rms: f32,
+}
+
+/// One level of the tracking image.
+#[derive(Clone, Copy, Debug)]
+pub struct LevelImage<'a> {
+    /// Intensities in `[0, 1]`.
+    pub image: ImageView<'a, f32>,
+    /// Intrinsics of the level.
+    pub camera: PinholeCamera,
+}
+
+const P: usize = 8;
+
+struct Accum {
+    h: [[f32; P]; P],
+    b: [f32; P],
+    cost: f32,
+    sq: f32,
+    visible: u32,
+    inliers: u32,
+}
+
+/// Evaluates all points of a level at `t`, `aff`, accumulating the normal equations of
+/// the first `n` parameters (6 = pose, 8 = pose and brightness).
+fn evaluate(
+    level: &LevelImage<'_>,
+    pts: &[KeyPoint],
+    t: &Se3,
+    aff: Affine,
+    cfg: &AlignConfig,
+    n: usize,
+) -> Accum {
+    let mut acc = Accum {
+        h: [[0.0; P]; P],
+        b: [0.0; P],
+        cost: 0.0,
+        sq: 0.0,
+        visible: 0,
+        inliers: 0,
+    };
+    let cam = &level.camera;
+    let r = &t.rotation.matrix;
+    let var_i = cfg.sigma_intensity * cfg.sigma_intensity;
+    let k = cfg.huber_k;
+    for kp in pts {
+        let p = Vec3::from_array(kp.p);
+        let q = *r * p + t.translation;
+        if q.z <= 1e-3 {
+            continue;
+        }
+        let iz = 1.0 / q.z;
+        let u = cam.fx * q.x * iz + cam.cx;
+        let v = cam.fy * q.y * iz + cam.cy;
+        let Some(it) = level.image.sample(u, v) else {
+            continue;
+        };
+        let e = it - (aff.gain * kp.intensity + aff.bias);
+        // Derivative of the residual with respect to the keyframe depth at this pose.
+        let dq = *r * (p * (1.0 / p.z));
+        let du = cam.fx * (dq.x - q.x * iz * dq.z) * iz;
+        let dv = cam.fy * (dq.y - q.y * iz * dq.z) * iz;
+        let gd = aff.gain * (kp.grad[0] * du + kp.grad[1] * dv) * kp.depth_sigma;
+        let inv_var = 1.0 / (var_i + gd * gd);
+        let ew2 = e * e * inv_var;
+        let ew = libm::sqrtf(ew2);
+        let (hw, rho) = if ew <= k {
+            acc.inliers += 1;
+            (1.0, 0.5 * ew2)
+        } else {
+            (k / ew, k * (ew - 0.5 * k))
+        };
+        acc.visible += 1;
+        acc.cost += rho;
+        acc.sq += ew2;
+        let w = inv_var * hw;
+        let mut a = [0.0f32; P];
+        for i in 0..6 {
+            a[i] = -aff.gain * kp.jacobian[i];
+        }
+        a[6] = -kp.intensity;
+        a[7] = -1.0;
+        for i in 0..n {
+            let wa = w * a[i];
+            acc.b[i] += wa * e;
+            for j in i..n {
+                acc.h[i][j] += wa * a[j];
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..i {
+            acc.h[i][j] = acc.h[j][i];
+        }
+    }
+    acc
+}
+
+/// Solves the damped normal equations for the active parameters and scatters the step
+/// back to the full 8-vector (pose 0..6, gain 6, bias 7).
+fn solve_step(acc: &Accum, active: &[usize], lambda: f32) -> Option<[f32; P]> {
+    let m = active.len();
+    let mut a = [[0.0f32; P]; P];
+    let mut b = [0.0f32; P];
+    for (i, &pi) in active.iter().enumerate() {
+        for (j, &pj) in active.iter().enumerate() {
+            a[i][j] = acc.h[pi][pj];
+        }
+        a[i][i] *= 1.0 + lambda;
+        b[i] = -acc.b[pi];
+    }
+    let x = solve_spd_leading(&a, &b, m)?;
+    let mut full = [0.0f32; P];
+    for (i, &pi) in active.iter().enumerate() {
+        full[pi] = x[i];
+    }
+    Some(full)
+}
+
+fn apply(t: &Se3, aff: Affine, step: &[f32; P]) -> (Se3, Affine) {
+    let mut xi = [0.0f32; 6];
+    xi.copy_from_slice(&step[..6]);
+    let t_new = *t * Se3::exp(&xi).inverse();
+    let aff_new = Affine {
+        gain: (aff.gain + step[6]).max(0.05),
+        bias: aff.bias + step[7],
+    };
+    (t_new, aff_new)
+}
+
+/// Aligns a tracking image pyramid with a keyframe, coarse to fine.
+///
+/// `levels[l]` and `keyframe[l]` are level `l` of the image and the keyframe points
+/// (level 0 is the finest); only the first `n_levels` are used. Starting from `init`
+/// (reference to tracking), each level refines the previous level's result. Never fails:
+/// levels with too few visible points are skipped and reported in [`LevelStats::used`].
+pub fn align(
+    levels: &[LevelImage<'_>],
+    keyframe: &[&[KeyPoint]; MAX_LEVELS],
+    n_levels: usize,
+    init: Se3,
+    init_affine: Affine,
+    cfg: &AlignConfig,
+) -> Alignment {
+    let n_levels = n_levels.min(levels.len()).min(MAX_LEVELS);
+    let n = if cfg.affine { 8 } else { 6 };
+    let mut t = init;
+    let mut aff = init_affine;
+    let mut stats = [LevelStats::default(); MAX_LEVELS];
+    let mut out = Alignment {
+        ref_to_track: init,
+        affine: init_affine,
+        levels: stats,
+        hessian: [[0.0; 6]; 6],
+        residual_rms: f32::INFINITY,
+    };
+    const FULL: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
+    const ROT: [usize; 5] = [3, 4, 5, 6, 7];
+    for l in (0..n_levels).rev() {
+        let level = &levels[l];
+        let pts = keyframe[l];
+        let active: &[usize] = if cfg.rotation_only_coarsest && l == n_levels - 1 && n_levels > 1 {
+            &ROT[..n - 3]
+        } else {
+            &FULL[..n]
+        };
+        let st = &mut stats[l];
+        st.points = pts.len() as u32;
+        let mut acc = evaluate(level, pts, &t, aff, cfg, n);
+        st.iterations = 1;
+        if (acc.visible as usize) < cfg.min_points {
+            st.visible = acc.visible;
+            continue;
+        }
+        st.used = true;
+        let mut lambda = 1e-4f32;
+        let mut rejections = 0;
+        while (st.iterations as usize) < cfg.max_iterations {
+            let Some(step) = solve_step(&acc, active, lambda) else {
+                lambda *= 10.0;
+                rejections += 1;
+                if rejections >= cfg.max_rejections {
+                    break;
+                }
+                continue;
+            };
+            let (t_try, aff_try) = apply(&t, aff, &step);
+            if !t_try.is_finite() {
+                break;
+            }
+            let acc_try = evaluate(level, pts, &t_try, aff_try, cfg, n);
+            st.iterations += 1;
+            let enough =
+                acc_try.visible as usize >= cfg.min_points && 2 * acc_try.visible >= acc.visible;
+            let mean = |a: &Accum| a.cost / a.visible.max(1) as f32;
+            if enough && mean(&acc_try) <= mean(&acc) {
+                t = t_try.normalized();
+                aff = aff_try;
+                acc = acc_try;
+                rejections = 0;
+                lambda = (lambda * 0.25).max(1e-7);
+                let norm2: f32 = step[..6].iter().map(|v| v * v).sum();
+                if norm2 < cfg.step_epsilon * cfg.step_epsilon {
+                    st.converged = true;
+                    break;
+                }
+            } else {
+                rejections += 1;
+                lambda *= 8.0;
+                if rejections >= cfg.max_rejections {
+                    break;
+                }
+            }
+        }
+        st.visible = acc.visible;
+        st.inliers = acc.inliers;
+        st.cost = acc.cost / acc.visible.max(1) as f32;
+        if l == 0 {
+            for i in 0..6 {
+                out.hessian[i][..6].copy_from_slice(&acc.h[i][..6]);
+            }
+            out.residual_rms = libm::sqrtf(acc.sq / acc.visible.max(1) as f32);
+        }
+    }
+    out.ref_to_track = t;
+    out.affine = aff;
+    out.levels = stats;
+    out
+}

@@ -1,0 +1,294 @@
+//! Tracking tests on analytically rendered frames of the test room.
+
+use crate::lie::{Se3, So3};
+use crate::math::Vec3;
+use crate::pyramid::Gray;
+use crate::test_util::{render_room, to_u8, Rng};
+use crate::vo::{Buffers, Config, Frame, LostReason, Status, TrackError, Tracker};
+use crate::{AlignConfig, KeyPoint, PinholeCamera};
+use std::vec;
+use std::vec::Vec;
+
+const W: usize = 160;
+const H: usize = 120;
+
+/// Intrinsics for a `w x h` image with a 63 degree horizontal field of view.
+fn camera_for(w: usize, h: usize) -> PinholeCamera {
+    let f = 0.8125 * w as f32;
+    PinholeCamera::new(f, f, (w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0)
+}
+
+fn camera() -> PinholeCamera {
+    camera_for(W, H)
+}
+
+fn tracker_sized(cfg: Config, w: usize, h: usize) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(w, h, cfg.levels)],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    Tracker::new(cfg, camera_for(w, h), w, h, buf).unwrap()
+}
+
+fn tracker(cfg: Config) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
+    tracker_sized(cfg, W, H)
+}
+
+fn render_sized(pose: &Se3, w: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut g = vec![0.0f32; w * h];
+    let mut d = vec![0.0f32; w * h];
+    render_room(&camera_for(w, h), pose, w, h, &mut g, &mut d);
+    (g, d)
+}
+
+/// An 8-bit frame, as a camera delivers it.
+fn render(pose: &Se3) -> (Vec<u8>, Vec<f32>) {
+    let (g, d) = render_sized(pose, W, H);
+    (to_u8(&g).collect(), d)
+}
+
+fn start_pose() -> Se3 {
+    Se3::new(
+        So3::exp(Vec3::new(0.05, 0.3, 0.02)),
+        Vec3::new(0.2, 0.1, -1.0),
+    )
+}
+
+fn pose_error(est: &Se3, truth: &Se3) -> (f32, f32) {
+    let e = truth.inverse() * *est;
+    (e.translation_norm(), e.rotation_angle().to_degrees())
+}
+
+#[test]
+fn recovers_known_motion_on_noise_free_pair() {
+    let a = start_pose();
+    let motions = [
+        [0.02, -0.01, 0.015, 0.01, -0.015, 0.005],
+        [-0.03, 0.0, 0.02, 0.0, 0.02, -0.01],
+        [0.0, 0.02, -0.03, -0.015, 0.0, 0.01],
+    ];
+    for xi in motions {
+        let b = a * Se3::exp(&xi);
+        let (w, h) = (320, 240);
+        let mut cfg = Config::ethl();
+        cfg.select.max_points = [20000, 8000, 2000, 600, 0, 0];
+        let mut t = tracker_sized(cfg, w, h);
+        t.reset(a);
+        let (ga, da) = render_sized(&a, w, h);
+        let (gb, db) = render_sized(&b, w, h);
+        let r0 = t
+            .track(&Frame {
+                gray: Gray::F32(&ga),
+                depth: &da,
+            })
+            .unwrap();
+        assert_eq!(r0.status, Status::Tracked);
+        let r = t
+            .track(&Frame {
+                gray: Gray::F32(&gb),
+                depth: &db,
+            })
+            .unwrap();
+        assert_eq!(r.status, Status::Tracked, "{:?}", r.stats);
+        let (et, er) = pose_error(&r.camera_to_world, &b);
+        // Measured: about 1.1e-4 m and 1.6e-3 deg at worst; the floor is the bilinear
+        // interpolation error of the box-filtered renders, not the solver.
+        assert!(
+            et < 2e-4 && er < 2e-3,
+            "motion {xi:?}: error {et} m, {er} deg {:?}",
+            r.stats.levels
+        );
+    }
+}
+
+#[test]
+fn tracks_a_smooth_sequence_with_low_drift() {
+    let mut t = tracker(Config::ethl());
+    let pose = |i: usize| {
+        let s = i as f32 / 30.0;
+        Se3::new(
+            So3::exp(Vec3::new(
+                0.1 * libm::sinf(s),
+                0.3 + 0.4 * libm::sinf(0.7 * s),
+                0.05 * libm::cosf(s),
+            )),
+            Vec3::new(
+                0.5 * libm::sinf(0.8 * s),
+                0.2 * libm::sinf(1.3 * s),
+                -1.0 + 0.3 * s,
+            ),
+        )
+    };
+    t.reset(pose(0));
+    let mut keyframes = 0;
+    for i in 0..90 {
+        let (g, d) = render(&pose(i));
+        let r = t
+            .track(&Frame {
+                gray: Gray::U8(&g),
+                depth: &d,
+            })
+            .unwrap();
+        assert_eq!(r.status, Status::Tracked, "frame {i}: {:?}", r.stats);
+        keyframes += r.new_keyframe as usize;
+        let (et, er) = pose_error(&r.camera_to_world, &pose(i));
+        assert!(et < 0.01 && er < 0.3, "frame {i}: {et} m {er} deg");
+    }
+    assert!(
+        keyframes >= 3,
+        "only {keyframes} keyframes for ~1 m of motion"
+    );
+}
+
+#[test]
+fn huber_threshold_really_downweights_outliers() {
+    // A bright occluder over a twelfth of the second frame: with the reference's k = 10
+    // nothing is down-weighted and the estimate is pulled far away; the default k is
+    // pulled much less.
+    let a = start_pose();
+    let b = a * Se3::exp(&[0.02, 0.01, 0.02, 0.01, -0.01, 0.0]);
+    let (ga, da) = render(&a);
+    let (mut gb, db) = render(&b);
+    let mut rng = Rng::new(7);
+    for y in 20..60 {
+        for x in 30..70 {
+            gb[y * W + x] = (200.0 + 55.0 * rng.uniform()) as u8;
+        }
+    }
+    let err = |k: f32| {
+        let mut cfg = Config::ethl();
+        cfg.align.huber_k = k;
+        let mut t = tracker(cfg);
+        t.reset(a);
+        t.track(&Frame {
+            gray: Gray::U8(&ga),
+            depth: &da,
+        })
+        .unwrap();
+        let r = t
+            .track(&Frame {
+                gray: Gray::U8(&gb),
+                depth: &db,
+            })
+            .unwrap();
+        pose_error(&r.camera_to_world, &b)
+    };
+    let (robust_t, robust_r) = err(AlignConfig::default().huber_k);
+    let (plain_t, plain_r) = err(10.0);
+    // Measured: k=0.5 7.3 mm 0.09 deg, k=1.345 19.8 mm 0.25 deg, k=10 48.9 mm 0.61 deg.
+    std::println!("occluder: default k {robust_t:.5} m {robust_r:.4} deg; k=10 {plain_t:.5} m {plain_r:.4} deg");
+    assert!(
+        robust_t < 0.01 && robust_r < 0.15,
+        "robust: {robust_t} m {robust_r} deg"
+    );
+    assert!(
+        plain_t > 4.0 * robust_t,
+        "k=10: {plain_t} m vs default: {robust_t} m"
+    );
+}
+
+#[test]
+fn bad_frames_are_lost_never_nan() {
+    let mut t = tracker(Config::ethl());
+    t.reset(start_pose());
+    let (g, d) = render(&start_pose());
+    for depth_value in [0.0f32, f32::NAN, -1.0, f32::INFINITY] {
+        let bad_depth = vec![depth_value; W * H];
+        t.reset(start_pose());
+        let r = t
+            .track(&Frame {
+                gray: Gray::U8(&g),
+                depth: &bad_depth,
+            })
+            .unwrap();
+        assert_eq!(r.status, Status::Lost(LostReason::EmptyKeyframe));
+        let r = t
+            .track(&Frame {
+                gray: Gray::U8(&g),
+                depth: &bad_depth,
+            })
+            .unwrap();
+        assert!(matches!(r.status, Status::Lost(_)));
+        assert!(r.camera_to_world.is_finite());
+    }
+    // All black: no gradients, so no points.
+    t.reset(start_pose());
+    let black = vec![0u8; W * H];
+    let r = t
+        .track(&Frame {
+            gray: Gray::U8(&black),
+            depth: &d,
+        })
+        .unwrap();
+    assert_eq!(r.status, Status::Lost(LostReason::EmptyKeyframe));
+    // A good keyframe, then a black frame: lost, finite prediction.
+    t.reset(start_pose());
+    t.track(&Frame {
+        gray: Gray::U8(&g),
+        depth: &d,
+    })
+    .unwrap();
+    let r = t
+        .track(&Frame {
+            gray: Gray::U8(&black),
+            depth: &d,
+        })
+        .unwrap();
+    assert!(matches!(r.status, Status::Lost(_)), "{:?}", r.status);
+    assert!(r.camera_to_world.is_finite());
+    // Wrong sizes are the caller's error.
+    assert_eq!(
+        t.track(&Frame {
+            gray: Gray::U8(&g[1..]),
+            depth: &d
+        })
+        .unwrap_err(),
+        TrackError::FrameSize {
+            what: "gray",
+            expected: W * H,
+            found: W * H - 1
+        }
+    );
+    assert!(matches!(
+        t.track(&Frame {
+            gray: Gray::U8(&g),
+            depth: &d[..10]
+        }),
+        Err(TrackError::FrameSize { what: "depth", .. })
+    ));
+}
+
+#[test]
+fn construction_checks_sizes_and_buffers() {
+    let cfg = Config::ethl();
+    let ok = || Buffers {
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, 4)],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    // Too small for 4 levels (coarsest would be 5 x 3).
+    assert!(matches!(
+        Tracker::new(cfg, camera(), 40, 24, ok()),
+        Err(TrackError::UnsupportedSize { .. })
+    ));
+    let short = Buffers {
+        floats: vec![0.0f32; 10],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    assert!(matches!(
+        Tracker::new(cfg, camera(), W, H, short),
+        Err(TrackError::BufferTooSmall { what: "f32", .. })
+    ));
+    let few = Buffers {
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, 4)],
+        points: vec![KeyPoint::default(); 3],
+    };
+    assert!(matches!(
+        Tracker::new(cfg, camera(), W, H, few),
+        Err(TrackError::BufferTooSmall { .. })
+    ));
+    let nan_cam = PinholeCamera::new(f32::NAN, 1.0, 0.0, 0.0);
+    assert!(matches!(
+        Tracker::new(cfg, nan_cam, W, H, ok()),
+        Err(TrackError::InvalidCamera)
+    ));
+}
