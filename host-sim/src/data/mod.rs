@@ -2,5 +2,6 @@
 
 pub mod camera;
 pub mod image;
+pub mod preprocess;
 pub mod trajectory;
 pub mod tum;
