@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod convert;
 pub mod data;
 pub mod error;
 pub mod metrics;

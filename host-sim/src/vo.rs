@@ -1,23 +1,414 @@
-//! Runs `tracker-core` visual odometry over a dataset sequence (`host-sim vo`).
+//! Runs `tracker-core` visual odometry over a dataset sequence (`host-sim vo`), and the
+//! pieces the other tracking commands share: loading a sequence at the working size,
+//! recording per-frame results, and writing trajectory, metrics and per-frame CSV.
 
-use crate::Result;
-use std::path::PathBuf;
+use crate::convert::{parse_size, pinhole, to_pose, to_se3};
+use crate::data::camera::Camera;
+use crate::data::preprocess::Preprocess;
+use crate::data::trajectory::{write_tum, Stamped};
+use crate::data::tum::{Frame, Sequence, SequenceOptions};
+use crate::metrics::{evaluate, EvalOptions, Report, ETHL_SEGMENTS_M};
+use crate::progress::Progress;
+use crate::{Error, Pose, Result};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tracker_core::vo::TrackStats;
+use tracker_core::{Buffers, Config, Gray, KeyPoint, PinholeCamera, Status, Tracker};
+
+/// Options of every command that reads one sequence.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SequenceArgs {
+    /// Sequence folder in the TUM RGB-D layout (as `host-sim synth` writes, or TUM/ETHL).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Intrinsics: a preset (tum-fr1, tum-fr2, tum-fr3, ethl-syn, ethl-real) or
+    /// fx,fy,cx,cy[,k1,k2,p1,p2,k3]; default: the sequence's camera.txt.
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Working size WxH: frames are undistorted, resized and centre-cropped to it (the paper: 256x192).
+    #[arg(long, default_value = "256x192", value_parser = parse_size)]
+    pub size: (usize, usize),
+    /// Use only the first N frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
 
 /// Options of `host-sim vo`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct VoArgs {
-    /// Sequence folder in the TUM layout.
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Output folder for `trajectory.txt` and `metrics.json`.
+    /// The sequence.
+    #[command(flatten)]
+    pub seq: SequenceArgs,
+    /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Estimate an affine brightness change per frame (the classical baseline to the CAT).
+    #[arg(long)]
+    pub affine: bool,
+    /// Segment lengths (m) of the translational and rotational errors, comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = ETHL_SEGMENTS_M)]
+    pub segments: Vec<f64>,
+}
+
+/// A sequence loaded at the working size, ready to track.
+#[derive(Debug)]
+pub struct LoadedSequence {
+    /// The folder it came from.
+    pub root: PathBuf,
+    /// Working-size intrinsics.
+    pub camera: PinholeCamera,
+    /// Working width.
+    pub width: usize,
+    /// Working height.
+    pub height: usize,
+    /// The frames, in time order.
+    pub frames: Vec<Frame>,
+}
+
+impl LoadedSequence {
+    /// Opens and loads a sequence (frames decoded in parallel).
+    ///
+    /// # Errors
+    /// Everything [`Sequence::open`] and [`Sequence::load_with`] report, naming the file.
+    pub fn load(args: &SequenceArgs) -> Result<LoadedSequence> {
+        let camera = args
+            .camera
+            .as_deref()
+            .map(Camera::parse_option)
+            .transpose()?;
+        let opts = SequenceOptions {
+            camera,
+            ..SequenceOptions::default()
+        };
+        let seq = Sequence::open(&args.dataset, &opts)?;
+        let prep = Preprocess {
+            size: Some(args.size),
+        };
+        let plan = seq.plan(&prep)?;
+        let n = args.max_frames.unwrap_or(usize::MAX).min(seq.len());
+        let bar = Progress::new(
+            format!("loading {}", args.dataset.display()),
+            n as u64,
+            args.quiet,
+        );
+        let frames: Result<Vec<Frame>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let f = seq.load_with(i, &plan);
+                bar.inc(1);
+                f
+            })
+            .collect();
+        bar.finish();
+        let (width, height) = plan.output_size();
+        Ok(LoadedSequence {
+            root: args.dataset.clone(),
+            camera: pinhole(plan.camera())?,
+            width,
+            height,
+            frames: frames?,
+        })
+    }
+
+    /// Ground truth at the frame times (frames without ground truth are left out).
+    pub fn groundtruth(&self) -> Vec<Stamped> {
+        self.frames
+            .iter()
+            .filter_map(|f| f.gt.map(|pose| Stamped { t: f.t, pose }))
+            .collect()
+    }
+
+    /// The pose the tracker starts from: ground truth of frame 0 (identity if unknown).
+    pub fn initial_pose(&self) -> Pose {
+        self.frames
+            .first()
+            .and_then(|f| f.gt)
+            .unwrap_or_else(Pose::identity)
+    }
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug)]
+pub struct FrameRecord {
+    /// Timestamp (s).
+    pub t: f64,
+    /// Camera to world (estimate, or prediction when lost).
+    pub pose: Pose,
+    /// Tracked or lost.
+    pub status: Status,
+    /// The frame became a keyframe.
+    pub new_keyframe: bool,
+    /// The core's measurements.
+    pub stats: TrackStats,
+    /// Time spent in the core's `track` call (ms).
+    pub track_ms: f64,
+}
+
+/// A tracker over heap buffers allocated once.
+pub type HostTracker = Tracker<Vec<f32>, Vec<KeyPoint>>;
+
+/// Allocates the buffers and builds a tracker for a loaded sequence.
+///
+/// # Errors
+/// [`Error::Invalid`] when the core rejects the size or camera.
+pub fn new_tracker(cfg: Config, seq: &LoadedSequence) -> Result<HostTracker> {
+    let buf = Buffers {
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(seq.width, seq.height, cfg.levels)],
+        points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
+    };
+    Tracker::new(cfg, seq.camera, seq.width, seq.height, buf)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", seq.root.display())))
+}
+
+/// Tracks every frame of `seq` with `gray(i)` as the intensities of frame `i`
+/// (the frame's own gray image, or a CAT output).
+///
+/// # Errors
+/// [`Error::Invalid`] when a frame does not fit the tracker.
+pub fn run_vo<'a>(
+    seq: &'a LoadedSequence,
+    cfg: Config,
+    gray: impl Fn(usize) -> Gray<'a>,
+    quiet: bool,
+) -> Result<Vec<FrameRecord>> {
+    let mut tracker = new_tracker(cfg, seq)?;
+    tracker.reset(to_se3(&seq.initial_pose()));
+    let bar = Progress::new("tracking", seq.frames.len() as u64, quiet);
+    let mut out = Vec::with_capacity(seq.frames.len());
+    for (i, f) in seq.frames.iter().enumerate() {
+        let frame = tracker_core::Frame {
+            gray: gray(i),
+            depth: &f.depth,
+        };
+        let start = Instant::now();
+        let r = tracker.track(&frame).map_err(|e| {
+            Error::Invalid(format!(
+                "{}: frame {i} (t = {:.6}): {e}",
+                seq.root.display(),
+                f.t
+            ))
+        })?;
+        let track_ms = start.elapsed().as_secs_f64() * 1e3;
+        out.push(FrameRecord {
+            t: f.t,
+            pose: to_pose(&r.camera_to_world),
+            status: r.status,
+            new_keyframe: r.new_keyframe,
+            stats: r.stats,
+            track_ms,
+        });
+        bar.inc(1);
+    }
+    bar.finish();
+    Ok(out)
+}
+
+/// Median, mean and 90th percentile of per-frame times.
+#[derive(Clone, Debug, Serialize)]
+pub struct Timing {
+    /// Median (ms).
+    pub median_ms: f64,
+    /// Mean (ms).
+    pub mean_ms: f64,
+    /// 90th percentile (ms).
+    pub p90_ms: f64,
+}
+
+impl Timing {
+    /// Statistics of the `track_ms` of `records`.
+    pub fn of(records: &[FrameRecord]) -> Timing {
+        let mut v: Vec<f64> = records.iter().map(|r| r.track_ms).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        Timing {
+            median_ms: at(0.5),
+            mean_ms: v.iter().sum::<f64>() / v.len().max(1) as f64,
+            p90_ms: at(0.9),
+        }
+    }
+}
+
+/// Everything `metrics.json` holds for one run.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    /// What ran (for example `vo` or `reloc`, and the variant).
+    pub label: String,
+    /// The sequence folder.
+    pub dataset: String,
+    /// Working size.
+    pub size: (usize, usize),
+    /// The paper's metrics, ATE and RPE.
+    pub metrics: Report,
+    /// Per-frame tracking time.
+    pub timing: Timing,
+    /// Keyframes created (VO) or keyframe switches (relocalization).
+    pub keyframes: usize,
+    /// Mean keyframe points used at the finest level (visible points).
+    pub mean_visible_points: f64,
+    /// Mean solver iterations per level (level 0 first) over tracked frames.
+    pub mean_iterations: Vec<f64>,
+    /// Lost frames by reason.
+    pub lost_reasons: Vec<(String, usize)>,
+}
+
+impl RunSummary {
+    /// One row of the paper's tables: frames tracked, trans. error, rot. error.
+    pub fn table_row(&self) -> String {
+        let m = &self.metrics;
+        let f = |v: Option<f64>, scale: f64| {
+            v.map_or("n/a".to_string(), |v| format!("{:.2}", v * scale))
+        };
+        format!(
+            "| {} | {:.2} | {} | {} |",
+            self.label,
+            m.tracked_percent,
+            f(m.trans_err_percent, 1.0),
+            f(m.rot_err_deg_per_m, 100.0)
+        )
+    }
+}
+
+/// Header of [`RunSummary::table_row`].
+pub const TABLE_HEADER: &str =
+    "| run | frames tracked (%) | trans. err. (% dist.) | rot. err. (1e-2 deg/m) |\n|---|---|---|---|";
+
+/// Writes `trajectory.txt` (tracked frames only, TUM format), `groundtruth.txt`
+/// (ground truth at the frame times), `frames.csv` and `metrics.json` into `out`, and
+/// returns the summary.
+///
+/// # Errors
+/// I/O errors naming the file; [`Error::Invalid`] when there is no ground truth to evaluate against.
+pub fn write_run(
+    out: &Path,
+    label: &str,
+    seq: &LoadedSequence,
+    records: &[FrameRecord],
+    segments: &[f64],
+) -> Result<RunSummary> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let est: Vec<Stamped> = records
+        .iter()
+        .filter(|r| r.status == Status::Tracked)
+        .map(|r| Stamped {
+            t: r.t,
+            pose: r.pose,
+        })
+        .collect();
+    let gt = seq.groundtruth();
+    write_tum(&out.join("trajectory.txt"), &est)?;
+    write_tum(&out.join("groundtruth.txt"), &gt)?;
+    let mut csv = String::from("t,status,new_keyframe,visible,inliers,inlier_ratio,residual_rms,condition,it0,it1,it2,it3,gain,bias,track_ms\n");
+    for r in records {
+        let s = &r.stats;
+        let status = match r.status {
+            Status::Tracked => "tracked".to_string(),
+            Status::Lost(why) => format!("lost:{why:?}"),
+        };
+        csv += &format!(
+            "{:.6},{},{},{},{},{:.4},{:.4},{:.3e},{},{},{},{},{:.4},{:.4},{:.3}\n",
+            r.t,
+            status,
+            r.new_keyframe as u8,
+            s.levels[0].visible,
+            s.levels[0].inliers,
+            s.inlier_ratio,
+            s.residual_rms,
+            s.condition,
+            s.levels[0].iterations,
+            s.levels[1].iterations,
+            s.levels[2].iterations,
+            s.levels[3].iterations,
+            s.affine.gain,
+            s.affine.bias,
+            r.track_ms
+        );
+    }
+    let csv_path = out.join("frames.csv");
+    std::fs::write(&csv_path, csv).map_err(|e| Error::io(&csv_path, e))?;
+    if gt.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{}: no ground truth to evaluate against",
+            seq.root.display()
+        )));
+    }
+    let opts = EvalOptions::with_segments(segments);
+    opts.validate()?;
+    let metrics = evaluate(&gt, &est, &opts)?;
+    let tracked: Vec<&FrameRecord> = records
+        .iter()
+        .filter(|r| r.status == Status::Tracked)
+        .collect();
+    let mean = |f: &dyn Fn(&FrameRecord) -> f64| {
+        tracked.iter().map(|r| f(r)).sum::<f64>() / tracked.len().max(1) as f64
+    };
+    let mut reasons: Vec<(String, usize)> = Vec::new();
+    for r in records {
+        if let Status::Lost(why) = r.status {
+            let key = format!("{why:?}");
+            match reasons.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, n)) => *n += 1,
+                None => reasons.push((key, 1)),
+            }
+        }
+    }
+    let summary = RunSummary {
+        label: label.to_string(),
+        dataset: seq.root.display().to_string(),
+        size: (seq.width, seq.height),
+        metrics,
+        timing: Timing::of(records),
+        keyframes: records.iter().filter(|r| r.new_keyframe).count(),
+        mean_visible_points: mean(&|r| r.stats.levels[0].visible as f64),
+        mean_iterations: (0..4)
+            .map(|l| mean(&|r| r.stats.levels[l].iterations as f64))
+            .collect(),
+        lost_reasons: reasons,
+    };
+    let json = out.join("metrics.json");
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", json.display())))?;
+    std::fs::write(&json, text + "\n").map_err(|e| Error::io(&json, e))?;
+    Ok(summary)
 }
 
 /// Runs `host-sim vo`.
 ///
 /// # Errors
-/// Not yet implemented.
-pub fn run(_args: &VoArgs) -> Result<()> {
-    Err(crate::Error::Invalid("vo: not implemented yet".into()))
+/// Bad input (naming the file), an unsupported size, unwritable output.
+pub fn run(args: &VoArgs) -> Result<()> {
+    let seq = LoadedSequence::load(&args.seq)?;
+    let mut cfg = Config::ethl();
+    cfg.align.affine = args.affine;
+    let records = run_vo(
+        &seq,
+        cfg,
+        |i| Gray::U8(&seq.frames[i].gray.data),
+        args.seq.quiet,
+    )?;
+    let label = if args.affine { "vo+affine" } else { "vo" };
+    let s = write_run(&args.out, label, &seq, &records, &args.segments)?;
+    println!("{TABLE_HEADER}\n{}", s.table_row());
+    println!(
+        "per-frame tracking at {}x{}: median {:.2} ms, mean {:.2} ms, p90 {:.2} ms; {:.0} visible points, iterations per level {:?}, {} keyframes",
+        seq.width,
+        seq.height,
+        s.timing.median_ms,
+        s.timing.mean_ms,
+        s.timing.p90_ms,
+        s.mean_visible_points,
+        s.mean_iterations.iter().map(|v| (v * 10.0).round() / 10.0).collect::<Vec<_>>(),
+        s.keyframes
+    );
+    println!("{}", s.metrics);
+    println!("wrote {}", args.out.display());
+    Ok(())
 }

@@ -177,9 +177,9 @@ pub struct Report {
     /// The segment errors of each length, in the order of `segment_lengths_m`.
     pub per_length: Vec<LengthError>,
     /// Absolute trajectory error without alignment, RMSE (m).
-    pub ate_rmse_m: f64,
+    pub ate_rmse_m: Option<f64>,
     /// Absolute trajectory error after the rigid alignment of [`align_se3`], RMSE (m).
-    pub ate_aligned_rmse_m: f64,
+    pub ate_aligned_rmse_m: Option<f64>,
     /// RPE step in entries of the list of tracked frames.
     pub rpe_delta: usize,
     /// Number of RPE pairs.
@@ -217,6 +217,32 @@ pub struct PathError {
 /// ([`Error::Invalid`]).
 pub fn evaluate(gt: &[Stamped], est: &[Stamped], opts: &EvalOptions) -> Result<Report> {
     opts.validate()?;
+    if est.is_empty() && !gt.is_empty() {
+        // Nothing was tracked: a defined result (0 %), with no errors to report.
+        let dist = path_distances(gt);
+        return Ok(Report {
+            frames_total: gt.len(),
+            frames_tracked: 0,
+            tracked_percent: 0.0,
+            est_poses: 0,
+            est_unmatched: 0,
+            path_length_m: dist.last().copied().unwrap_or(0.0),
+            segment_lengths_m: opts.segments.clone(),
+            segments_used: 0,
+            trans_err_percent: None,
+            rot_err_deg_per_m: None,
+            per_length: Vec::new(),
+            ate_rmse_m: None,
+            ate_aligned_rmse_m: None,
+            rpe_delta: opts.rpe_delta,
+            rpe_pairs: 0,
+            rpe_trans_rmse_m: None,
+            rpe_trans_mean_m: None,
+            rpe_rot_rmse_deg: None,
+            rpe_rot_mean_deg: None,
+            max_dt_s: opts.max_dt,
+        });
+    }
     let assoc = association::associate(gt, est, opts.max_dt)?;
     let dist = path_distances(gt);
     let seg = segments::segment_errors(gt, &assoc.est_at, &dist, &opts.segments);
@@ -237,8 +263,8 @@ pub fn evaluate(gt: &[Stamped], est: &[Stamped], opts: &EvalOptions) -> Result<R
         trans_err_percent: seg.trans_err_percent,
         rot_err_deg_per_m: seg.rot_err_deg_per_m,
         per_length: seg.per_length,
-        ate_rmse_m,
-        ate_aligned_rmse_m,
+        ate_rmse_m: Some(ate_rmse_m),
+        ate_aligned_rmse_m: Some(ate_aligned_rmse_m),
         rpe_delta: opts.rpe_delta,
         rpe_pairs: rpe.pairs,
         rpe_trans_rmse_m: rpe.trans_rmse_m,
@@ -352,13 +378,13 @@ impl fmt::Display for Report {
         }
         writeln!(
             f,
-            "ATE                 {:.4} m (RMSE, no alignment)",
-            self.ate_rmse_m
+            "ATE                 {} m (RMSE, no alignment)",
+            opt(self.ate_rmse_m, 4)
         )?;
         writeln!(
             f,
-            "ATE aligned         {:.4} m (RMSE after SE(3) alignment)",
-            self.ate_aligned_rmse_m
+            "ATE aligned         {} m (RMSE after SE(3) alignment)",
+            opt(self.ate_aligned_rmse_m, 4)
         )?;
         writeln!(
             f,

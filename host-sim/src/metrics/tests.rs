@@ -79,8 +79,12 @@ fn identical_trajectories_have_zero_errors() {
     );
     assert!(r.trans_err_percent.unwrap() < 1e-9);
     assert!(r.rot_err_deg_per_m.unwrap() < 1e-9);
-    assert_eq!(r.ate_rmse_m, 0.0);
-    assert!(r.ate_aligned_rmse_m < 1e-9, "{}", r.ate_aligned_rmse_m);
+    assert_eq!(r.ate_rmse_m.unwrap(), 0.0);
+    assert!(
+        r.ate_aligned_rmse_m.unwrap() < 1e-9,
+        "{}",
+        r.ate_aligned_rmse_m.unwrap()
+    );
     assert_eq!(r.rpe_pairs, 399);
     assert!(r.rpe_trans_rmse_m.unwrap() < 1e-12);
     assert!(r.rpe_rot_rmse_deg.unwrap() < 1e-9);
@@ -119,9 +123,9 @@ fn scale_drift_of_one_percent_gives_one_percent() {
     // Frame k is 1 % of k STEP off.
     let mean_sq = (0..400).map(|k| (k * k) as f64).sum::<f64>() / 400.0;
     assert!(
-        close(r.ate_rmse_m, 0.01 * STEP * mean_sq.sqrt(), 1e-12),
+        close(r.ate_rmse_m.unwrap(), 0.01 * STEP * mean_sq.sqrt(), 1e-12),
         "{}",
-        r.ate_rmse_m
+        r.ate_rmse_m.unwrap()
     );
 }
 
@@ -195,8 +199,11 @@ fn lost_tracking_counts_and_errors_cover_the_tracked_frames() {
     assert_eq!(lost.rot_err_deg_per_m, first_k.rot_err_deg_per_m);
     assert_eq!(lost.segments_used, first_k.segments_used);
     assert_eq!(lost.per_length, first_k.per_length);
-    assert_eq!(lost.ate_rmse_m, first_k.ate_rmse_m);
-    assert_eq!(lost.ate_aligned_rmse_m, first_k.ate_aligned_rmse_m);
+    assert_eq!(lost.ate_rmse_m.unwrap(), first_k.ate_rmse_m.unwrap());
+    assert_eq!(
+        lost.ate_aligned_rmse_m.unwrap(),
+        first_k.ate_aligned_rmse_m.unwrap()
+    );
     assert_eq!(lost.rpe_trans_rmse_m, first_k.rpe_trans_rmse_m);
     assert_eq!(lost.rpe_rot_rmse_deg, first_k.rpe_rot_rmse_deg);
     assert!(lost.path_length_m > first_k.path_length_m);
@@ -208,8 +215,12 @@ fn rigidly_moved_estimate_aligns_to_zero() {
     let motion = Pose::new(Vector3::new(0.5, -1.0, 0.2), Vector3::new(0.3, -0.2, 0.6));
     let est: Vec<Pose> = gt.iter().map(|p| motion * p).collect();
     let r = evaluate(&stamp(&gt), &stamp(&est), &EvalOptions::ethl()).unwrap();
-    assert!(r.ate_rmse_m > 0.5, "{}", r.ate_rmse_m);
-    assert!(r.ate_aligned_rmse_m < 1e-9, "{}", r.ate_aligned_rmse_m);
+    assert!(r.ate_rmse_m.unwrap() > 0.5, "{}", r.ate_rmse_m.unwrap());
+    assert!(
+        r.ate_aligned_rmse_m.unwrap() < 1e-9,
+        "{}",
+        r.ate_aligned_rmse_m.unwrap()
+    );
     // Relative motions do not see a fixed transform of the world.
     assert!(r.trans_err_percent.unwrap() < 1e-9 && r.rot_err_deg_per_m.unwrap() < 1e-9);
     assert!(r.rpe_trans_rmse_m.unwrap() < 1e-9);
@@ -238,7 +249,7 @@ fn short_path_has_no_segment_errors() {
         .per_length
         .iter()
         .all(|l| l.segments == 0 && l.trans_err_percent.is_none()));
-    assert!(r.ate_rmse_m > 0.0 && r.rpe_trans_rmse_m.is_some());
+    assert!(r.ate_rmse_m.unwrap() > 0.0 && r.rpe_trans_rmse_m.is_some());
     let text = r.to_string();
     assert!(text.contains("trans. error        n/a"), "{text}");
     assert!(text.contains("rot. error          n/a"), "{text}");
@@ -309,7 +320,7 @@ fn association_tolerates_jitter_and_counts_unmatched() {
     );
     assert_eq!(r.tracked_percent, 80.0);
     // Had the identity poses been used, these would not be 0.
-    assert_eq!(r.ate_rmse_m, 0.0);
+    assert_eq!(r.ate_rmse_m.unwrap(), 0.0);
     assert!(r.trans_err_percent.unwrap() < 1e-9);
     // A tighter tolerance drops the jittered poses.
     let opts = EvalOptions {
@@ -375,10 +386,7 @@ fn bad_options_and_inputs_are_errors() {
         .unwrap_err()
         .to_string()
         .contains("ground truth has no"));
-    assert!(evaluate(&gt, &[], &opts)
-        .unwrap_err()
-        .to_string()
-        .contains("estimate has no"));
+    // An empty estimate is not an error but 0 % tracked (see `nothing_tracked_...`).
     let mut bad = gt.clone();
     bad[3].pose.translation.vector.x = f64::NAN;
     assert!(evaluate(&gt, &bad, &opts)
@@ -393,4 +401,20 @@ fn bad_options_and_inputs_are_errors() {
         .contains("decreases"));
     assert_eq!(EvalOptions::vkitti().segments, VKITTI_SEGMENTS_M);
     assert_eq!(EvalOptions::kitti().segments[4], 800.0);
+}
+
+#[test]
+fn nothing_tracked_is_zero_percent_without_errors() {
+    let gt: Vec<Stamped> = (0..10)
+        .map(|i| Stamped {
+            t: i as f64 * 0.1,
+            pose: Pose::translation(0.1 * i as f64, 0.0, 0.0),
+        })
+        .collect();
+    let r = evaluate(&gt, &[], &EvalOptions::ethl()).unwrap();
+    assert_eq!(
+        (r.frames_total, r.frames_tracked, r.tracked_percent),
+        (10, 0, 0.0)
+    );
+    assert!(r.ate_rmse_m.is_none() && r.trans_err_percent.is_none());
 }
