@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Runs every test of the project on a fresh machine: installs what is missing, then
+# formatting, lints, all workspace tests, the no_std builds for Cortex-M, the firmware
+# in QEMU, and the bit-identity check of the tracker under qemu-aarch64.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "installing what is missing"
+for t in thumbv7em-none-eabihf aarch64-unknown-linux-gnu; do
+  rustup target list --installed | grep -qx "$t" || rustup target add "$t"
+done
+rustup component list --installed 2>/dev/null | grep -q '^rustfmt' || rustup component add rustfmt
+rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy
+need=()
+command -v qemu-system-arm >/dev/null || need+=(qemu-system-arm)
+command -v qemu-aarch64 >/dev/null || need+=(qemu-user)
+command -v aarch64-linux-gnu-gcc >/dev/null || need+=(gcc-aarch64-linux-gnu libc6-dev-arm64-cross)
+if [ ${#need[@]} -gt 0 ]; then
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}"
+fi
+
+step "cargo fmt --check"
+cargo fmt --all -- --check
+
+step "cargo clippy --all-targets -- -D warnings"
+cargo clippy --all-targets -- -D warnings
+
+step "cargo test --workspace"
+cargo test --workspace
+
+step "no_std builds for thumbv7em-none-eabihf"
+cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf
+
+step "firmware in QEMU (mps2-an500, Cortex-M7)"
+(cd firmware && cargo build --release && timeout 120 cargo run --release)
+
+step "tracker bit identity: x86_64 vs aarch64 (qemu-aarch64)"
+cargo build -q --release -p tracker-core --example track_room --features test-util
+cargo build -q --release -p tracker-core --example track_room --features test-util --target aarch64-unknown-linux-gnu
+native=$(target/release/examples/track_room)
+cross=$(qemu-aarch64 -L /usr/aarch64-linux-gnu target/aarch64-unknown-linux-gnu/release/examples/track_room)
+if [ "$native" != "$cross" ]; then
+  echo "FAILED: poses differ between x86_64 and aarch64"
+  diff <(echo "$native") <(echo "$cross") | head -20
+  exit 1
+fi
+echo "$(echo "$native" | wc -l) poses bit-identical on x86_64 and aarch64"
+echo "1 passed, 0 failed: cross-target bit identity"
+
+step "all tests passed"
