@@ -4,7 +4,9 @@
 //! `cargo run --example track_room --features test-util`.
 
 use tracker_core::test_util::render_room;
-use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Tracker, Vec3};
+use tracker_core::{
+    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Tracker, Vec3,
+};
 
 fn main() {
     let (w, h) = (160, 120);
@@ -24,8 +26,16 @@ fn main() {
     let pose = |i: usize| {
         let s = i as f32 / 30.0;
         Se3::new(
-            So3::exp(Vec3::new(0.1 * libm::sinf(s), 0.3 + 0.4 * libm::sinf(0.7 * s), 0.05 * libm::cosf(s))),
-            Vec3::new(0.5 * libm::sinf(0.8 * s), 0.2 * libm::sinf(1.3 * s), -1.0 + 0.3 * s),
+            So3::exp(Vec3::new(
+                0.1 * libm::sinf(s),
+                0.3 + 0.4 * libm::sinf(0.7 * s),
+                0.05 * libm::cosf(s),
+            )),
+            Vec3::new(
+                0.5 * libm::sinf(0.8 * s),
+                0.2 * libm::sinf(1.3 * s),
+                -1.0 + 0.3 * s,
+            ),
         )
     };
     tracker.reset(pose(0));
@@ -34,7 +44,10 @@ fn main() {
     for i in 0..40 {
         render_room(&cam, &pose(i), w, h, &mut gray, &mut depth);
         let g8: Vec<u8> = tracker_core::test_util::to_u8(&gray).collect();
-        let r = match tracker.track(&Frame { gray: Gray::U8(&g8), depth: &depth }) {
+        let r = match tracker.track(&Frame {
+            gray: Gray::U8(&g8),
+            depth: &depth,
+        }) {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("track_room: frame {i}: {e}");
