@@ -12,7 +12,9 @@
 //! - [`image`], [`pyramid`]: checked image views, blur-and-halve pyramids;
 //! - [`keyframe`]: point selection and the per-keyframe precomputation;
 //! - [`align`]: inverse compositional Gauss-Newton with per-pixel covariance and Huber IRLS;
-//! - [`vo`]: the tracker (keyframe policy, prediction, tracked/lost decision).
+//! - [`vo`]: the tracker (keyframe policy, prediction, tracked/lost decision);
+//! - [`map`], [`crc32`]: keyframe maps collected during odometry and their checked file;
+//! - [`reloc`]: relocalization against the nearest map keyframes (teach and repeat).
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
@@ -26,16 +28,21 @@ extern crate std;
 
 pub mod align;
 pub mod camera;
+pub mod crc32;
 pub mod image;
 pub mod keyframe;
 pub mod lie;
+pub mod map;
 pub mod math;
 pub mod pyramid;
+pub mod reloc;
 pub mod vo;
 
 #[cfg(any(test, feature = "test-util"))]
 pub mod test_util;
 
+#[cfg(test)]
+mod reloc_tests;
 #[cfg(test)]
 mod tests;
 
@@ -43,8 +50,10 @@ pub use align::{Affine, AlignConfig};
 pub use camera::{DepthSource, PinholeCamera};
 pub use keyframe::{KeyPoint, KeyframeView};
 pub use lie::{Se3, So3};
+pub use map::{KeyframeMap, MapBuilder, MapError, MapMeta, MapView};
 pub use math::{Mat3, Vec3};
 pub use pyramid::Gray;
+pub use reloc::{RelocError, RelocResult, RelocStats, Relocalizer};
 pub use vo::{Buffers, Config, Frame, LostReason, Status, TrackError, TrackResult, Tracker};
 
 /// Version of this crate, for reports and firmware banners.
