@@ -1047,8 +1047,7 @@ mod tests {
 
     #[test]
     fn empty_map_round_trips() {
-        let mut storage = [KeyPoint::default(); 0];
-        let map = MapBuilder::<1>::new(meta(), &mut storage).unwrap();
+        let map = MapBuilder::<1>::new(meta(), &mut []).unwrap();
         let mut bytes = [0u8; 72];
         assert_eq!(map.serialize(&mut bytes), Ok(72));
         let view = parse(&bytes).unwrap();
@@ -1130,7 +1129,8 @@ mod tests {
             MapError::BadMagic
         );
         assert_eq!(parse(b"CATMAQ").unwrap_err(), MapError::BadMagic);
-        let cases: [(fn(&mut MapMeta), &str); 5] = [
+        type Change = fn(&mut MapMeta);
+        let cases: [(Change, &str); 5] = [
             (|m| m.camera.fx += 0.5, "intrinsics"),
             (|m| m.camera.cy = 60.0, "intrinsics"),
             (|m| m.width = 320, "image sizes"),

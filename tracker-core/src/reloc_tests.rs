@@ -1,1 +1,507 @@
+//! Teach and repeat on analytically rendered frames of the test room: a map is built by
+//! visual odometry along a path, serialized, parsed back and relocalized against.
 
+use crate::lie::{Se3, So3};
+use crate::map::{KeyframeMap, MapBuilder, MapMeta, MapView};
+use crate::math::Vec3;
+use crate::pyramid::Gray;
+use crate::reloc::{RelocError, RelocResult, Relocalizer};
+use crate::test_util::{render_room, to_u8};
+use crate::vo::{Buffers, Config, Frame, LostReason, Status, TrackError, Tracker};
+use crate::{KeyPoint, KeyframeView, PinholeCamera};
+use std::sync::OnceLock;
+use std::vec;
+use std::vec::Vec;
+
+const W: usize = 160;
+const H: usize = 120;
+const FRAMES: usize = 90;
+
+fn camera() -> PinholeCamera {
+    let f = 0.8125 * W as f32;
+    PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0)
+}
+
+fn meta(cfg: &Config) -> MapMeta {
+    MapMeta {
+        camera: camera(),
+        width: W,
+        height: H,
+        levels: cfg.levels,
+        depth: cfg.depth,
+    }
+}
+
+/// The path of `tracks_a_smooth_sequence_with_low_drift`: about 1 m forward, swaying.
+fn path(i: usize) -> Se3 {
+    let s = i as f32 / 30.0;
+    Se3::new(
+        So3::exp(Vec3::new(
+            0.1 * libm::sinf(s),
+            0.3 + 0.4 * libm::sinf(0.7 * s),
+            0.05 * libm::cosf(s),
+        )),
+        Vec3::new(
+            0.5 * libm::sinf(0.8 * s),
+            0.2 * libm::sinf(1.3 * s),
+            -1.0 + 0.3 * s,
+        ),
+    )
+}
+
+/// An 8-bit gray frame and its depth, seen from `pose`.
+fn render(pose: &Se3) -> (Vec<u8>, Vec<f32>) {
+    let mut g = vec![0.0f32; W * H];
+    let mut d = vec![0.0f32; W * H];
+    render_room(&camera(), pose, W, H, &mut g, &mut d);
+    (to_u8(&g).collect(), d)
+}
+
+fn pose_error(est: &Se3, truth: &Se3) -> (f32, f32) {
+    let e = truth.inverse() * *est;
+    (e.translation_norm(), e.rotation_angle().to_degrees())
+}
+
+/// The teach pass, run once for all tests: the gray frames of the path and the map file
+/// visual odometry built from them.
+struct Teach {
+    gray: Vec<Vec<u8>>,
+    map: Vec<u8>,
+    keyframes: usize,
+}
+
+const MAX_KEYFRAMES: usize = 32;
+
+fn teach() -> &'static Teach {
+    static TEACH: OnceLock<Teach> = OnceLock::new();
+    TEACH.get_or_init(|| {
+        let cfg = Config::ethl();
+        let buf = Buffers {
+            floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+            points: vec![KeyPoint::default(); cfg.points_capacity()],
+        };
+        let mut vo = Tracker::new(cfg, camera(), W, H, buf).unwrap();
+        vo.reset(path(0));
+        let mut storage = vec![KeyPoint::default(); 16 * cfg.points_capacity()];
+        let mut map = MapBuilder::<MAX_KEYFRAMES>::new(meta(&cfg), &mut storage).unwrap();
+        let mut gray = Vec::new();
+        for i in 0..FRAMES {
+            let (g, d) = render(&path(i));
+            let r = vo
+                .track(&Frame {
+                    gray: Gray::U8(&g),
+                    depth: &d,
+                })
+                .unwrap();
+            assert_eq!(r.status, Status::Tracked, "teach frame {i}");
+            if r.new_keyframe {
+                map.push(&vo.keyframe().unwrap()).unwrap();
+            }
+            gray.push(g);
+        }
+        let mut bytes = vec![0u8; map.serialized_len()];
+        map.serialize(&mut bytes).unwrap();
+        Teach {
+            gray,
+            map: bytes,
+            keyframes: map.len(),
+        }
+    })
+}
+
+type Reloc<'m, M> = Relocalizer<'m, M, Vec<f32>, Vec<KeyPoint>>;
+
+fn relocalizer<M: KeyframeMap>(map: &M, cfg: Config, initial: Se3) -> Reloc<'_, M> {
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+        points: vec![KeyPoint::default(); map.max_keyframe_points()],
+    };
+    Relocalizer::new(map, cfg, buf, initial).unwrap()
+}
+
+fn parsed(t: &Teach) -> MapView<'_> {
+    MapView::parse(&t.map, &meta(&Config::ethl())).unwrap()
+}
+
+/// Largest translation (m) and rotation (deg) error over the frames that `truth` covers.
+fn max_errors(results: &[RelocResult], truth: impl Fn(usize) -> Se3) -> (f32, f32) {
+    results
+        .iter()
+        .enumerate()
+        .fold((0.0f32, 0.0f32), |(mt, mr), (i, r)| {
+            let (et, er) = pose_error(&r.track.camera_to_world, &truth(i));
+            (mt.max(et), mr.max(er))
+        })
+}
+
+#[test]
+fn relocalizes_the_mapping_frames() {
+    let t = teach();
+    let view = parsed(t);
+    assert_eq!(view.len(), t.keyframes);
+    assert!(t.keyframes >= 3, "{} keyframes", t.keyframes);
+    let mut reloc = relocalizer(&view, Config::ethl(), path(0));
+    let mut results = Vec::new();
+    let mut used = [false; MAX_KEYFRAMES];
+    for (i, g) in t.gray.iter().enumerate() {
+        let r = reloc.track(Gray::U8(g)).unwrap();
+        assert_eq!(
+            r.track.status,
+            Status::Tracked,
+            "frame {i}: {:?}",
+            r.track.stats
+        );
+        assert!(!r.track.new_keyframe);
+        used[r.keyframe.unwrap()] = true;
+        results.push(r);
+    }
+    let (et, er) = max_errors(&results, path);
+    std::println!(
+        "same frames: {} keyframes, max error {:.2} mm {:.3} deg, {:?}",
+        t.keyframes,
+        et * 1e3,
+        er,
+        reloc.stats()
+    );
+    // Measured: about 2 mm and 0.1 deg (the map's own odometry drift).
+    assert!(et < 0.01 && er < 0.3, "{et} m {er} deg");
+    let s = reloc.stats();
+    assert_eq!(
+        (s.frames, s.tracked, s.lost, s.recoveries),
+        (FRAMES, FRAMES, 0, 0)
+    );
+    // The nearest-keyframe search walks along the map.
+    assert!(
+        used.iter().filter(|&&u| u).count() >= t.keyframes - 1,
+        "{used:?}"
+    );
+    assert!(s.keyframe_switches >= t.keyframes - 2, "{s:?}");
+}
+
+#[test]
+fn relocalizes_an_offset_repeat_of_the_path() {
+    let t = teach();
+    let view = parsed(t);
+    // The repeat pass follows the taught path displaced by 3 cm and turned by 1 degree
+    // (about the room's centre, so the cameras also move by up to 2 cm more).
+    let axis = Vec3::new(0.3, -0.8, 0.5);
+    let offset = Se3::new(
+        So3::exp(axis * (1f32.to_radians() / axis.norm())),
+        Vec3::new(0.02, -0.015, 0.0166),
+    );
+    assert!((offset.translation_norm() - 0.03).abs() < 1e-3);
+    assert!((offset.rotation_angle().to_degrees() - 1.0).abs() < 0.01);
+    // Every other frame (twice the speed) keeps the test fast and still covers the map.
+    let truth = |i: usize| offset * path(2 * i);
+    let mut reloc = relocalizer(&view, Config::ethl(), truth(0));
+    let mut results = Vec::new();
+    for i in 0..FRAMES / 2 {
+        let (g, _) = render(&truth(i));
+        let r = reloc.track(Gray::U8(&g)).unwrap();
+        assert_eq!(
+            r.track.status,
+            Status::Tracked,
+            "frame {i}: {:?}",
+            r.track.stats
+        );
+        results.push(r);
+    }
+    let (et, er) = max_errors(&results, truth);
+    std::println!(
+        "offset repeat: max error {:.2} mm {:.3} deg, {:?}",
+        et * 1e3,
+        er,
+        reloc.stats()
+    );
+    assert!(et < 0.01 && er < 0.3, "{et} m {er} deg");
+    // Without relocalization the offset would stay: the estimate moved away from the map.
+    let first = results[0].track.camera_to_world;
+    let kf = view.keyframe(results[0].keyframe.unwrap()).unwrap();
+    assert!(pose_error(&first, &kf.camera_to_world).0 > 0.02);
+}
+
+#[test]
+fn lost_frames_are_reported_and_recovered() {
+    let t = teach();
+    let view = parsed(t);
+    let mut reloc = relocalizer(&view, Config::ethl(), path(0));
+    let black = vec![0u8; W * H];
+    let mut noise = vec![0u8; W * H];
+    let mut rng = crate::test_util::Rng::new(5);
+    noise.iter_mut().for_each(|v| *v = rng.next_u64() as u8);
+    let blind = 40..46;
+    let mut results = Vec::new();
+    for (i, g) in t.gray.iter().enumerate() {
+        let frame = match i {
+            40..43 => &black,
+            43..46 => &noise,
+            _ => g,
+        };
+        let r = reloc.track(Gray::U8(frame)).unwrap();
+        if blind.contains(&i) {
+            assert!(matches!(r.track.status, Status::Lost(_)), "frame {i}");
+            assert_eq!(r.attempts, 3, "frame {i}: three nearest keyframes tried");
+            assert!(r.track.camera_to_world.is_finite());
+        } else {
+            assert_eq!(
+                r.track.status,
+                Status::Tracked,
+                "frame {i}: {:?}",
+                r.track.stats
+            );
+        }
+        results.push(r);
+    }
+    let s = *reloc.stats();
+    std::println!("blind frames: {s:?}");
+    assert_eq!((s.tracked, s.lost, s.recoveries), (FRAMES - 6, 6, 1));
+    // While blind, the constant velocity prediction carries on along the path.
+    let (et, _) = max_errors(&results[40..46], |i| path(40 + i));
+    assert!(et < 0.02, "prediction drifted {et} m");
+    let (et, er) = max_errors(&results[46..], |i| path(46 + i));
+    assert!(et < 0.01 && er < 0.3, "after recovery: {et} m {er} deg");
+}
+
+#[test]
+fn builder_and_parsed_view_relocalize_identically() {
+    let t = teach();
+    let view = parsed(t);
+    let cfg = Config::ethl();
+    let mut storage = vec![KeyPoint::default(); view.point_count()];
+    let mut builder = MapBuilder::<MAX_KEYFRAMES>::new(*view.meta(), &mut storage).unwrap();
+    let mut scratch = vec![KeyPoint::default(); view.max_keyframe_points()];
+    for i in 0..view.len() {
+        builder
+            .push(&view.load_keyframe(i, &mut scratch).unwrap())
+            .unwrap();
+    }
+    let mut a = relocalizer(&view, cfg, path(0));
+    let mut b = relocalizer(&builder, cfg, path(0));
+    for g in t.gray.iter().take(30) {
+        let ra = a.track(Gray::U8(g)).unwrap();
+        let rb = b.track(Gray::U8(g)).unwrap();
+        assert_eq!(ra, rb);
+    }
+    assert_eq!(a.stats(), b.stats());
+}
+
+#[test]
+fn affine_model_relocalizes_a_darker_repeat() {
+    let t = teach();
+    let view = parsed(t);
+    let lost = |affine: bool| {
+        let mut cfg = Config::ethl();
+        cfg.align.affine = affine;
+        let mut reloc = relocalizer(&view, cfg, path(0));
+        let mut dark = vec![0u8; W * H];
+        let mut worst = 0.0f32;
+        for (i, g) in t.gray.iter().enumerate() {
+            for (d, &v) in dark.iter_mut().zip(g) {
+                *d = ((v as f32) * 0.5 + 0.5) as u8;
+            }
+            let r = reloc.track(Gray::U8(&dark)).unwrap();
+            if r.track.status == Status::Tracked {
+                worst = worst.max(pose_error(&r.track.camera_to_world, &path(i)).0);
+            }
+        }
+        (*reloc.stats(), worst)
+    };
+    let (plain, plain_err) = lost(false);
+    let (affine, affine_err) = lost(true);
+    std::println!(
+        "gain 0.5: without affine {} of {FRAMES} lost ({} recoveries, worst tracked {:.1} mm); \
+         with affine {} lost (worst {:.1} mm)",
+        plain.lost,
+        plain.recoveries,
+        plain_err * 1e3,
+        affine.lost,
+        affine_err * 1e3
+    );
+    assert!(affine.lost < plain.lost, "{affine:?} vs {plain:?}");
+    assert_eq!(affine.lost, 0, "{affine:?}");
+    assert!(affine_err < 0.01, "{affine_err} m");
+}
+
+/// A map of point-less keyframes at the given positions and orientation angles (about z).
+fn empty_keyframes<'a>(storage: &'a mut [KeyPoint], at: &[([f32; 3], f32)]) -> MapBuilder<'a, 8> {
+    let mut map = MapBuilder::<8>::new(meta(&Config::ethl()), storage).unwrap();
+    for &(p, angle) in at {
+        map.push(&KeyframeView {
+            camera_to_world: Se3::new(So3::exp(Vec3::new(0.0, 0.0, angle)), Vec3::from_array(p)),
+            levels: [&[]; 6],
+        })
+        .unwrap();
+    }
+    map
+}
+
+#[test]
+fn nearest_keyframes_are_tried_in_order_of_distance() {
+    let map = empty_keyframes(
+        &mut [],
+        &[
+            ([1.0, 0.0, 0.0], 0.0),
+            ([0.3, 0.0, 0.0], 0.2),
+            ([0.0, 0.3, 0.0], 0.1),
+            ([0.0, 0.0, 0.25], 0.0),
+            ([0.0, 0.3, 0.0], 0.3),
+        ],
+    );
+    let gray = vec![0u8; W * H];
+    for (n, first) in [(1, 3), (3, 3), (8, 3)] {
+        let mut reloc = relocalizer(&map, Config::ethl(), Se3::IDENTITY).with_candidates(n);
+        let r = reloc.track(Gray::U8(&gray)).unwrap();
+        // Keyframes without points are lost; the nearest one tried is reported.
+        assert_eq!(r.track.status, Status::Lost(LostReason::EmptyKeyframe));
+        assert_eq!((r.keyframe, r.attempts), (Some(first), n.min(5)));
+        assert_eq!(r.track.camera_to_world, Se3::IDENTITY);
+    }
+    // Equal distance: the smaller orientation difference first (keyframe 2 at 0.1 rad
+    // before keyframe 4 at 0.3 rad, keyframe 1 at 0.2 rad). From 0.35 rad, 4 comes first.
+    let close = |angle: f32| {
+        let initial = Se3::new(
+            So3::exp(Vec3::new(0.0, 0.0, angle)),
+            Vec3::new(0.0, 0.3, 0.0),
+        );
+        let mut reloc = relocalizer(&map, Config::ethl(), initial).with_candidates(1);
+        reloc.track(Gray::U8(&gray)).unwrap().keyframe
+    };
+    assert_eq!(close(0.0), Some(2));
+    assert_eq!(close(0.35), Some(4));
+}
+
+#[test]
+fn an_empty_map_is_lost_every_frame_and_keeps_predicting() {
+    let cfg = Config::ethl();
+    let map = MapBuilder::<1>::new(meta(&cfg), &mut []).unwrap();
+    let start = path(0);
+    let mut reloc = relocalizer(&map, cfg, start);
+    let gray = vec![128u8; W * H];
+    for _ in 0..3 {
+        let r = reloc.track(Gray::U8(&gray)).unwrap();
+        assert_eq!(r.track.status, Status::Lost(LostReason::EmptyKeyframe));
+        assert_eq!((r.keyframe, r.attempts), (None, 0));
+        assert_eq!(r.track.camera_to_world, start);
+    }
+    assert_eq!(reloc.stats().lost, 3);
+}
+
+#[test]
+fn construction_and_frame_errors() {
+    let cfg = Config::ethl();
+    let mut storage = [KeyPoint::default(); 4];
+    let mut map = MapBuilder::<2>::new(meta(&cfg), &mut storage).unwrap();
+    let pts = [KeyPoint {
+        p: [0.0, 0.0, 1.0],
+        ..KeyPoint::default()
+    }; 4];
+    let mut levels: [&[KeyPoint]; 6] = [&[]; 6];
+    levels[0] = &pts;
+    map.push(&KeyframeView {
+        camera_to_world: Se3::IDENTITY,
+        levels,
+    })
+    .unwrap();
+    let floats = || vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, 4)];
+    let mut three = cfg;
+    three.levels = 3;
+    let e = Relocalizer::new(
+        &map,
+        three,
+        Buffers {
+            floats: floats(),
+            points: vec![KeyPoint::default(); 4],
+        },
+        Se3::IDENTITY,
+    )
+    .err();
+    assert_eq!(e, Some(RelocError::LevelsMismatch { map: 4, config: 3 }));
+    let e = Relocalizer::new(
+        &map,
+        cfg,
+        Buffers {
+            floats: floats(),
+            points: vec![KeyPoint::default(); 3],
+        },
+        Se3::IDENTITY,
+    )
+    .err();
+    assert!(matches!(
+        e,
+        Some(RelocError::Track(TrackError::BufferTooSmall {
+            what: "keyframe point",
+            needed: 4,
+            given: 3
+        }))
+    ));
+    let e = Relocalizer::new(
+        &map,
+        cfg,
+        Buffers {
+            floats: vec![0.0f32; 100],
+            points: vec![KeyPoint::default(); 4],
+        },
+        Se3::IDENTITY,
+    )
+    .err();
+    assert!(matches!(
+        e,
+        Some(RelocError::Track(TrackError::BufferTooSmall {
+            what: "f32",
+            ..
+        }))
+    ));
+    let mut reloc = relocalizer(&map, cfg, Se3::IDENTITY);
+    assert_eq!(
+        reloc.track(Gray::U8(&[0u8; 10])).unwrap_err(),
+        TrackError::FrameSize {
+            what: "gray",
+            expected: W * H,
+            found: 10
+        }
+    );
+    assert_eq!(reloc.stats().frames, 0);
+}
+
+/// Per-frame time of odometry and of relocalization on the same frames. Run with
+/// `cargo test --release -p tracker-core reloc_frame_time -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing; run in --release"]
+fn reloc_frame_time() {
+    use std::time::Instant;
+    let t = teach();
+    let cfg = Config::ethl();
+    let depths: Vec<Vec<f32>> = (0..FRAMES).map(|i| render(&path(i)).1).collect();
+    let view = parsed(t);
+    let reps = 5;
+    let mut vo_s = f64::INFINITY;
+    let mut reloc_s = f64::INFINITY;
+    for _ in 0..reps {
+        let buf = Buffers {
+            floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+            points: vec![KeyPoint::default(); cfg.points_capacity()],
+        };
+        let mut vo = Tracker::new(cfg, camera(), W, H, buf).unwrap();
+        vo.reset(path(0));
+        let start = Instant::now();
+        for (g, d) in t.gray.iter().zip(&depths) {
+            vo.track(&Frame {
+                gray: Gray::U8(g),
+                depth: d,
+            })
+            .unwrap();
+        }
+        vo_s = vo_s.min(start.elapsed().as_secs_f64());
+        let mut reloc = relocalizer(&view, cfg, path(0));
+        let start = Instant::now();
+        for g in &t.gray {
+            reloc.track(Gray::U8(g)).unwrap();
+        }
+        reloc_s = reloc_s.min(start.elapsed().as_secs_f64());
+    }
+    std::println!(
+        "{W}x{H}, {FRAMES} frames, best of {reps}: VO {:.3} ms/frame, relocalization {:.3} ms/frame",
+        vo_s * 1e3 / FRAMES as f64,
+        reloc_s * 1e3 / FRAMES as f64
+    );
+}
