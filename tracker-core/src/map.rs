@@ -811,6 +811,12 @@ impl<'a> MapView<'a> {
         self.bytes
     }
 
+    /// The most points any one keyframe has: the scratch length
+    /// [`MapView::load_keyframe`] needs for every keyframe.
+    pub fn max_keyframe_points(&self) -> usize {
+        self.max_points
+    }
+
     /// Pose and point counts of keyframe `i`, `None` when out of range.
     pub fn keyframe(&self, i: usize) -> Option<KeyframeEntry> {
         (i < self.keyframes).then(|| {

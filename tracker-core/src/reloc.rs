@@ -30,6 +30,40 @@
 //! scratch) and whose `points` hold [`KeyframeMap::max_keyframe_points`] points: the active
 //! keyframe, decoded from the map ([`crate::map::MapView::load_keyframe`]) only when the
 //! keyframe changes. [`Relocalizer::track`] allocates nothing and works in those buffers.
+//!
+//! # Example
+//! The repeat pass of a host: parse the map file written by the teach pass
+//! ([`crate::map::MapBuilder::serialize`]) and relocalize every frame from the first
+//! frame's pose.
+//! ```
+//! use tracker_core::map::{MapMeta, MapView};
+//! use tracker_core::{Buffers, Config, Gray, KeyPoint, Relocalizer, Se3, Status};
+//!
+//! fn repeat(
+//!     file: &[u8],
+//!     sensor: &MapMeta,
+//!     frames: &[Vec<u8>],
+//!     start: Se3,
+//! ) -> Result<Vec<(Se3, bool)>, Box<dyn std::error::Error>> {
+//!     let map = MapView::parse(file, sensor)?;
+//!     let cfg = Config::ethl();
+//!     let buf = Buffers {
+//!         floats: vec![0.0; Buffers::<(), ()>::f32_len(sensor.width, sensor.height, cfg.levels)],
+//!         points: vec![KeyPoint::default(); map.max_keyframe_points()],
+//!     };
+//!     let mut reloc = Relocalizer::new(&map, cfg, buf, start)?;
+//!     let mut poses = Vec::new();
+//!     for gray in frames {
+//!         let r = reloc.track(Gray::U8(gray))?;
+//!         poses.push((r.track.camera_to_world, r.track.status == Status::Tracked));
+//!     }
+//!     Ok(poses)
+//! }
+//! # assert!(repeat(b"not a map", &tracker_core::map::MapMeta {
+//! #     camera: tracker_core::PinholeCamera::new(100.0, 100.0, 79.5, 59.5),
+//! #     width: 160, height: 120, levels: 4, depth: tracker_core::DepthSource::RGBD,
+//! # }, &[], Se3::IDENTITY).is_err());
+//! ```
 
 use crate::align::{align, Affine, LevelImage, LevelStats};
 use crate::camera::PinholeCamera;
@@ -142,8 +176,8 @@ pub struct Relocalizer<'m, M, F, K> {
     cameras: [PinholeCamera; MAX_LEVELS],
     buf: Buffers<F, K>,
     candidates: usize,
-    /// The keyframe decoded into `buf.points`, and its per-level counts.
-    loaded: Option<(usize, [usize; MAX_LEVELS])>,
+    /// The keyframe decoded into `buf.points`.
+    loaded: Option<usize>,
     /// Camera to world of the previous frame (the initial guess before the first frame).
     pose: Se3,
     /// Motion of the previous frame in the frame before it: `T_prevprev^-1 * T_prev`.
@@ -346,7 +380,7 @@ where
             let Some(entry) = self.map.keyframe_entry(c) else {
                 continue;
             };
-            if self.loaded.map(|(i, _)| i) != Some(c) {
+            if self.loaded != Some(c) {
                 // The buffer was sized by max_keyframe_points, so this cannot fail.
                 if self
                     .map
@@ -356,7 +390,7 @@ where
                     self.loaded = None;
                     continue;
                 }
-                self.loaded = Some((c, entry.counts));
+                self.loaded = Some(c);
                 self.stats.keyframe_loads += 1;
             }
             let kf = split_levels(self.buf.points.as_ref(), &entry.counts);
