@@ -10,6 +10,7 @@ pub mod data;
 pub mod error;
 pub mod metrics;
 pub mod progress;
+pub mod reloc;
 pub mod synth;
 pub mod vo;
 

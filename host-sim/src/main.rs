@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{metrics, synth, vo};
+use host_sim::{metrics, reloc, synth, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -23,6 +23,10 @@ enum Command {
     Eval(metrics::EvalArgs),
     /// Run direct RGB-D visual odometry on a dataset sequence.
     Vo(vo::VoArgs),
+    /// Build a keyframe map from a sequence (teach).
+    Map(reloc::MapArgs),
+    /// Relocalize a sequence against a keyframe map (repeat).
+    Reloc(reloc::RelocArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +35,8 @@ fn main() -> ExitCode {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => metrics::run(a),
         Command::Vo(a) => vo::run(a),
+        Command::Map(a) => reloc::run_map(a),
+        Command::Reloc(a) => reloc::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -15,7 +15,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tracker_core::vo::TrackStats;
-use tracker_core::{Buffers, Config, Gray, KeyPoint, PinholeCamera, Status, Tracker};
+use tracker_core::{Buffers, Config, Gray, KeyPoint, KeyframeView, PinholeCamera, Status, Tracker};
 
 /// Options of every command that reads one sequence.
 #[derive(clap::Args, Debug, Clone)]
@@ -166,15 +166,17 @@ pub fn new_tracker(cfg: Config, seq: &LoadedSequence) -> Result<HostTracker> {
 }
 
 /// Tracks every frame of `seq` with `gray(i)` as the intensities of frame `i`
-/// (the frame's own gray image, or a CAT output).
+/// (the frame's own gray image, or a CAT output), calling `on_keyframe` with every new
+/// keyframe (mapping mode).
 ///
 /// # Errors
-/// [`Error::Invalid`] when a frame does not fit the tracker.
+/// [`Error::Invalid`] when a frame does not fit the tracker; errors of `on_keyframe`.
 pub fn run_vo<'a>(
     seq: &'a LoadedSequence,
     cfg: Config,
     gray: impl Fn(usize) -> Gray<'a>,
     quiet: bool,
+    mut on_keyframe: impl FnMut(&KeyframeView<'_>) -> Result<()>,
 ) -> Result<Vec<FrameRecord>> {
     let mut tracker = new_tracker(cfg, seq)?;
     tracker.reset(to_se3(&seq.initial_pose()));
@@ -194,6 +196,11 @@ pub fn run_vo<'a>(
             ))
         })?;
         let track_ms = start.elapsed().as_secs_f64() * 1e3;
+        if r.new_keyframe {
+            if let Some(kf) = tracker.keyframe() {
+                on_keyframe(&kf)?;
+            }
+        }
         out.push(FrameRecord {
             t: f.t,
             pose: to_pose(&r.camera_to_world),
@@ -393,6 +400,7 @@ pub fn run(args: &VoArgs) -> Result<()> {
         cfg,
         |i| Gray::U8(&seq.frames[i].gray.data),
         args.seq.quiet,
+        |_| Ok(()),
     )?;
     let label = if args.affine { "vo+affine" } else { "vo" };
     let s = write_run(&args.out, label, &seq, &records, &args.segments)?;
