@@ -30,7 +30,7 @@ step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
 
 step "cargo test --workspace"
-cargo test --workspace
+CAT_REQUIRE_QEMU=1 cargo test --workspace
 
 step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf

@@ -11,6 +11,7 @@ pub mod error;
 pub mod metrics;
 pub mod progress;
 pub mod reloc;
+pub mod stream;
 pub mod synth;
 pub mod vo;
 

@@ -30,6 +30,15 @@ pub struct KeyPoint {
 }
 
 impl KeyPoint {
+    /// A point with every field zero (for static storage).
+    pub const ZERO: KeyPoint = KeyPoint {
+        p: [0.0; 3],
+        intensity: 0.0,
+        grad: [0.0; 2],
+        depth_sigma: 0.0,
+        jacobian: [0.0; 6],
+    };
+
     /// Number of `f32` values in a serialized point (in field order).
     pub const FLOATS: usize = 13;
 

@@ -116,6 +116,14 @@ impl Config {
         }
     }
 
+    /// ETHL settings with point caps sized for a Cortex-M7 board (1200, 600, 300, 150
+    /// points on levels 0-3: 117 KB of keyframe points instead of 299 KB).
+    pub fn embedded() -> Config {
+        let mut c = Config::ethl();
+        c.select.max_points = [1200, 600, 300, 150, 0, 0];
+        c
+    }
+
     /// Virtual KITTI: sigma_I 0.2, keyframes every 2 m / 15 deg, depths to 200 m.
     pub fn vkitti() -> Config {
         let mut c = Config::ethl();
