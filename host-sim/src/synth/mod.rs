@@ -1,7 +1,110 @@
 //! The synthetic illumination-change RGB-D renderer (`host-sim synth`).
+//!
+//! Renders ETHL-like sequences (Park et al. 2017) in the TUM RGB-D layout: the same camera
+//! path through a procedurally generated, furnished room, rendered under several lighting
+//! conditions, frame for frame at identical poses.
+//!
+//! ```text
+//! host-sim synth --out data/synth --scenes 6 --frames 600 --size 320x240 --seed 1
+//! ```
+//!
+//! # Output layout
+//! `OUT/scene_KK/CONDITION/` for each scene `KK` and condition, each holding `rgb/*.png`
+//! (8-bit RGB), `depth/*.png` (16-bit, value / 5000 = metres along the optical axis, 0 = no
+//! measurement, also used beyond the 13.1 m the format can hold), `rgb.txt` and `depth.txt`
+//! (`#` header lines, then `timestamp rgb/<timestamp>.png`), `groundtruth.txt`
+//! (camera-to-world `timestamp tx ty tz qx qy qz qw`) and `camera.txt` (see
+//! [`crate::data::camera`]). Frame `i` is at `t = i / 30` s and its files are named by `t`
+//! with six decimals (`0.033333.png`). The depth images of a scene are written once and
+//! hard-linked (copied where links fail) into the other condition folders.
+//!
+//! Scene `k` uses seed [`scene_seed`]`(seed, k)`; `--first-scene K` renders scenes
+//! `K..K+N`, so held-out scenes can be produced separately with the same content.
+//!
+//! # Camera
+//! Positive pinhole with the ICL-NUIM field of view: `fx = fy = 0.751875 W` (481.2 at
+//! 640), `cx = (W - 1) / 2`, `cy = (H - 1) / 2`; optical frame x right, y down, z forward.
+//!
+//! # Scene model
+//! World frame `z` up, metres. A room of 6-9 x 5-7.5 x 2.6-3.2 m (walls, floor, ceiling)
+//! holds 8-14 pieces of furniture built from boxes rotated about the vertical: cabinets,
+//! open shelves with boards and books, tables with legs and objects on them, stacks of
+//! crates, wall boards. Every surface has a material: two colours mixed by a pattern
+//! (noise blotches, stripes, checks, bricks or tiles with mortar, wooden planks with grain,
+//! veined marble), times a 10-octave fractal value noise (coarsest octave 0.4-1.2 m, down to
+//! about a millimetre; albedo times `exp(a n)`, `a` 0.55-0.9, `n` of standard deviation ~0.5), so there is texture with gradients at every
+//! scale wherever the camera looks. Walls carry 1-3 posters: framed rectangles of discs,
+//! rectangles, rings and "text" blocks. Textures are band-limited by the pixel footprint
+//! (`z / fx`, stretched on slanted surfaces): noise octaves finer than ~2 pixels fade out and
+//! pattern edges are smoothed over one footprint, so a surface point looks the same from
+//! nearby poses.
+//!
+//! # Camera path
+//! A smooth, periodic sum of sinusoids in position and yaw / pitch / roll (see the `path`
+//! submodule): a loop of 6-12 m walked at 0.27-0.33 m/s (ETHL/syn1: 9 m in 880 frames), so
+//! 600 frames cover about 6 m; the camera looks roughly along `+x` (yaw within about +-45
+//! degrees), 9-17 degrees down, with millimetre / sub-degree hand shake at 1-2.5 Hz.
+//! Furniture is only kept where, sampled over the whole loop on a 9 x 9 ray grid covering
+//! the field of view, nothing comes closer than 0.7 m in depth and nothing within 0.5 m of
+//! the camera centre.
+//!
+//! # Lighting
+//! Lambertian surfaces; point lights fall off as `1 / (r^2 + 0.3^2)` and cast shadows
+//! (a shadow ray through the furniture per light and pixel), so a condition change is not
+//! one affine map of the image. Radiance is displayed with gamma 2 (`255 sqrt(L)`, clamped).
+//! - `static` (canonical): ambient `0.2 (0.85 + 0.15 n_z)` plus 2-3 fixed lights below the
+//!   ceiling, unchanging.
+//! - `local`: ambient at 50 %, each fixed light's intensity varying smoothly (factor
+//!   0.05-1.05, periods 3-8 s), plus two strong point lights moving through the room on
+//!   Lissajous curves (1.3 m up to just below the ceiling, kept 0.15 m from furniture over
+//!   the first 200 s) with flickering intensity (factor 0.2-1.4).
+//! - `global`: static lighting times a scene-wide factor `g(t)` that swings smoothly but fast
+//!   (periods 1.5-7 s) over 0.3-1.6 in displayed intensity (`g^2` on radiance).
+//! - `local_global`: `local` times `g(t)`.
+//! - `flashlight`: a spot light at the camera centre along the optical axis (full inside 12
+//!   degrees, smooth falloff to 12 % spill at 38 degrees, inverse-square distance) plus dim
+//!   ambient (0.035). Being at the centre of projection, it casts no visible shadows.
+//! - Affine maps (the paper's): `light` `I' = 1.5 I + 0.1`, `dark` `I' = 0.8 I - 0.2` on
+//!   8-bit intensity in [0, 1], `round(255 clamp(a v / 255 + b, 0, 1))`; alone they apply
+//!   to `static`, and `<lighting>-light` / `<lighting>-dark` apply to any lighting.
+//!
+//! # Depth noise (`--depth-noise`, off by default)
+//! Axial Kinect noise after Nguyen, Izadi & Lovell (2012): `z' = z + sigma_z(z) N(0, 1)`
+//! with `sigma_z(z) = 0.0012 + 0.0019 (z - 0.4)^2` m, then the usual quantisation to
+//! 1/5000 m. Samples come from a generator seeded by (scene seed, frame index) and drawn in
+//! pixel order, so they are reproducible. The noise is the same for all conditions of a
+//! frame (one depth file per frame). Lateral noise and missing data are not modelled.
+//!
+//! # Determinism and speed
+//! Every random choice comes from the scene seed; elementary functions come from `libm`
+//! (the same bits on every platform); each frame is rendered by one thread with nothing
+//! shared, so the output bytes do not depend on thread count or scheduling. Frames run in
+//! parallel with rayon. Per pixel one camera ray gives depth, normal and albedo, then all
+//! requested lightings are shaded from that shared geometry.
 
-use crate::Result;
-use std::path::PathBuf;
+pub mod geometry;
+pub mod lighting;
+pub mod path;
+pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod texture;
+
+pub use lighting::{Affine, Condition, Lighting};
+pub use render::{render_conditions, render_frame, RenderedFrame};
+pub use scene::{Scene, FPS};
+
+use crate::data::camera::CALIBRATION_FILE;
+use crate::data::image::{write_depth, write_rgb};
+use crate::data::trajectory::write_tum;
+use crate::progress::Progress;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Default `--conditions`.
+pub const DEFAULT_CONDITIONS: &str = "static,local,global,local_global,flashlight,light,dark";
 
 /// Options of `host-sim synth`.
 #[derive(clap::Args, Debug, Clone)]
@@ -9,12 +112,282 @@ pub struct SynthArgs {
     /// Output root: one folder per scene and condition is written below it.
     #[arg(long)]
     pub out: PathBuf,
+    /// Number of scenes.
+    #[arg(long, default_value_t = 6)]
+    pub scenes: usize,
+    /// Index of the first scene (renders scenes K..K+N; scene k always has the same content).
+    #[arg(long, default_value_t = 0)]
+    pub first_scene: usize,
+    /// Frames per scene (30 per second).
+    #[arg(long, default_value_t = 600)]
+    pub frames: usize,
+    /// Image size, WxH.
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// Base seed; scene k uses a seed mixed from it and k.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Comma-separated conditions: static, local, global, local_global, flashlight, light,
+    /// dark, or <lighting>-light / <lighting>-dark.
+    #[arg(long, default_value = DEFAULT_CONDITIONS)]
+    pub conditions: String,
+    /// Add Kinect-like depth noise (see the module documentation).
+    #[arg(long)]
+    pub depth_noise: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What [`synthesize`] renders.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthConfig {
+    /// Output root.
+    pub out: PathBuf,
+    /// Number of scenes.
+    pub scenes: usize,
+    /// Index of the first scene.
+    pub first_scene: usize,
+    /// Frames per scene.
+    pub frames: usize,
+    /// Image width.
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// Base seed.
+    pub seed: u64,
+    /// Conditions, one folder each.
+    pub conditions: Vec<Condition>,
+    /// Kinect-like depth noise.
+    pub depth_noise: bool,
+    /// No progress bar.
+    pub quiet: bool,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig {
+            out: PathBuf::from("data/synth"),
+            scenes: 6,
+            first_scene: 0,
+            frames: 600,
+            width: 320,
+            height: 240,
+            seed: 1,
+            conditions: Condition::defaults(),
+            depth_noise: false,
+            quiet: false,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// The configuration the command-line options describe.
+    ///
+    /// # Errors
+    /// [`Error::Usage`] for a bad `--size` or `--conditions`.
+    pub fn from_args(a: &SynthArgs) -> Result<SynthConfig> {
+        let (width, height) = parse_size(&a.size)?;
+        Ok(SynthConfig {
+            out: a.out.clone(),
+            scenes: a.scenes,
+            first_scene: a.first_scene,
+            frames: a.frames,
+            width,
+            height,
+            seed: a.seed,
+            conditions: Condition::parse_list(&a.conditions)?,
+            depth_noise: a.depth_noise,
+            quiet: a.quiet,
+        })
+    }
+}
+
+/// What [`synthesize`] wrote and how fast.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthSummary {
+    /// The sequence folders, scene by scene, in condition order.
+    pub folders: Vec<PathBuf>,
+    /// Frames rendered (all scenes; each frame in every condition).
+    pub frames: usize,
+    /// Images rendered: frames times conditions.
+    pub condition_frames: usize,
+    /// Wall time in seconds.
+    pub seconds: f64,
+    /// Frames per second.
+    pub frames_per_second: f64,
+    /// Condition-frames per second.
+    pub condition_frames_per_second: f64,
+}
+
+/// Parses `WxH` (for example `320x240`).
+///
+/// # Errors
+/// [`Error::Usage`] naming the value when it is not two positive integers up to 8192.
+pub fn parse_size(text: &str) -> Result<(usize, usize)> {
+    let bad = |why: &str| {
+        Error::Usage(format!(
+            "--size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
+        ))
+    };
+    let (w, h) = text
+        .trim()
+        .split_once(['x', 'X'])
+        .ok_or_else(|| bad("no 'x' between width and height"))?;
+    let num = |s: &str| s.trim().parse::<usize>().map_err(|_| bad("not a number"));
+    let (w, h) = (num(w)?, num(h)?);
+    if w == 0 || h == 0 {
+        return Err(bad("sides must be positive"));
+    }
+    if w > scene::MAX_SIDE || h > scene::MAX_SIDE {
+        return Err(bad("sides must be at most 8192"));
+    }
+    Ok((w, h))
+}
+
+/// The seed of scene `k`: splitmix64 mixing of the base seed and `k`.
+pub fn scene_seed(seed: u64, k: usize) -> u64 {
+    rng::mix(seed, k as u64)
+}
+
+/// File name of frame `i` (`<timestamp with 6 decimals>.png`).
+pub fn frame_file_name(i: usize) -> String {
+    format!("{:.6}.png", Scene::timestamp(i))
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))
+}
+
+/// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible.
+fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
+    match std::fs::remove_file(dst) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(Error::io(dst, e)),
+    }
+    if std::fs::hard_link(src, dst).is_err() {
+        std::fs::copy(src, dst).map_err(|e| Error::io(dst, e))?;
+    }
+    Ok(())
+}
+
+/// Writes the text files of one sequence folder and creates `rgb/` and `depth/`.
+fn write_sequence_files(dir: &Path, scene: &Scene, frames: usize, label: &str) -> Result<()> {
+    create_dir(&dir.join("rgb"))?;
+    create_dir(&dir.join("depth"))?;
+    scene.camera().write(&dir.join(CALIBRATION_FILE))?;
+    write_tum(&dir.join("groundtruth.txt"), &scene.ground_truth(frames))?;
+    for (file, kind, what) in [
+        ("rgb.txt", "rgb", "color images"),
+        ("depth.txt", "depth", "depth maps"),
+    ] {
+        let mut s = format!(
+            "# {what}\n# file: '{label}' (host-sim synth, scene seed {})\n# timestamp filename\n",
+            scene.seed()
+        );
+        for i in 0..frames {
+            s += &format!("{:.6} {kind}/{}\n", Scene::timestamp(i), frame_file_name(i));
+        }
+        write_text(&dir.join(file), &s)?;
+    }
+    Ok(())
+}
+
+/// Renders and writes every scene and condition of `cfg`.
+///
+/// # Errors
+/// [`Error::Usage`] for an empty condition list, zero scenes or frames or a bad image size;
+/// I/O errors naming the file.
+pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
+    if cfg.scenes == 0 || cfg.frames == 0 {
+        return Err(Error::Usage(
+            "--scenes and --frames must be at least 1".into(),
+        ));
+    }
+    if cfg.conditions.is_empty() {
+        return Err(Error::Usage("--conditions: no condition given".into()));
+    }
+    for (i, c) in cfg.conditions.iter().enumerate() {
+        if cfg.conditions[..i].contains(c) {
+            return Err(Error::Usage(format!(
+                "--conditions: {} is listed twice",
+                c.name()
+            )));
+        }
+    }
+    let start = Instant::now();
+    let total = (cfg.scenes * cfg.frames) as u64;
+    let progress = Progress::new("synth", total, cfg.quiet);
+    let mut folders = Vec::new();
+    for k in cfg.first_scene..cfg.first_scene + cfg.scenes {
+        let scene = Scene::generate(scene_seed(cfg.seed, k), cfg.width, cfg.height)?
+            .with_depth_noise(cfg.depth_noise);
+        let scene_dir = cfg.out.join(format!("scene_{k:02}"));
+        let dirs: Vec<PathBuf> = cfg
+            .conditions
+            .iter()
+            .map(|c| scene_dir.join(c.name()))
+            .collect();
+        for (dir, c) in dirs.iter().zip(&cfg.conditions) {
+            let label = format!("scene_{k:02}/{}", c.name());
+            write_sequence_files(dir, &scene, cfg.frames, &label)?;
+        }
+        (0..cfg.frames)
+            .into_par_iter()
+            .try_for_each(|i| -> Result<()> {
+                let frame = render_conditions(&scene, i, &cfg.conditions);
+                let name = frame_file_name(i);
+                for (dir, img) in dirs.iter().zip(&frame.rgb) {
+                    write_rgb(&dir.join("rgb").join(&name), img)?;
+                }
+                let first = dirs[0].join("depth").join(&name);
+                write_depth(&first, &frame.depth)?;
+                for dir in &dirs[1..] {
+                    link_or_copy(&first, &dir.join("depth").join(&name))?;
+                }
+                progress.inc(1);
+                Ok(())
+            })?;
+        folders.extend(dirs);
+    }
+    progress.finish();
+    let seconds = start.elapsed().as_secs_f64();
+    let frames = cfg.scenes * cfg.frames;
+    let condition_frames = frames * cfg.conditions.len();
+    Ok(SynthSummary {
+        folders,
+        frames,
+        condition_frames,
+        seconds,
+        frames_per_second: frames as f64 / seconds.max(1e-9),
+        condition_frames_per_second: condition_frames as f64 / seconds.max(1e-9),
+    })
 }
 
 /// Runs `host-sim synth`.
 ///
 /// # Errors
-/// Not yet implemented.
-pub fn run(_args: &SynthArgs) -> Result<()> {
-    Err(crate::Error::Invalid("synth: not implemented yet".into()))
+/// As [`SynthConfig::from_args`] and [`synthesize`].
+pub fn run(args: &SynthArgs) -> Result<()> {
+    let cfg = SynthConfig::from_args(args)?;
+    let s = synthesize(&cfg)?;
+    println!(
+        "synth: {} folders ({} scenes x {} conditions, {}x{}) under {}",
+        s.folders.len(),
+        cfg.scenes,
+        cfg.conditions.len(),
+        cfg.width,
+        cfg.height,
+        cfg.out.display()
+    );
+    println!(
+        "synth: {} frames, {} condition-frames in {:.2} s: {:.1} frames/s, {:.1} condition-frames/s",
+        s.frames, s.condition_frames, s.seconds, s.frames_per_second, s.condition_frames_per_second
+    );
+    Ok(())
 }
