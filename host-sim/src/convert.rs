@@ -50,7 +50,10 @@ pub fn pinhole(c: &Camera) -> Result<PinholeCamera> {
     ))
 }
 
-/// Parses `WxH` (for example `320x240`) into positive `(width, height)`.
+/// Largest image side any command accepts.
+pub const MAX_SIDE: usize = 8192;
+
+/// Parses `WxH` (for example `320x240`) into positive `(width, height)`, each at most [`MAX_SIDE`].
 ///
 /// # Errors
 /// [`Error::Usage`] naming the text and what is wrong.
@@ -60,7 +63,7 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
             "size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
         ))
     };
-    let (w, h) = text.split_once(['x', 'X']).ok_or_else(|| bad("no 'x'"))?;
+    let (w, h) = text.trim().split_once(['x', 'X']).ok_or_else(|| bad("no 'x'"))?;
     let w: usize = w
         .trim()
         .parse()
@@ -70,7 +73,10 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
         .parse()
         .map_err(|_| bad("height is not an integer"))?;
     if w == 0 || h == 0 {
-        return Err(bad("zero size"));
+        return Err(bad("sides must be positive"));
+    }
+    if w > MAX_SIDE || h > MAX_SIDE {
+        return Err(bad("sides must be at most 8192"));
     }
     Ok((w, h))
 }

@@ -187,7 +187,7 @@ impl SynthConfig {
     /// # Errors
     /// [`Error::Usage`] for a bad `--size` or `--conditions`.
     pub fn from_args(a: &SynthArgs) -> Result<SynthConfig> {
-        let (width, height) = parse_size(&a.size)?;
+        let (width, height) = crate::convert::parse_size(&a.size)?;
         Ok(SynthConfig {
             out: a.out.clone(),
             scenes: a.scenes,
@@ -220,30 +220,6 @@ pub struct SynthSummary {
     pub condition_frames_per_second: f64,
 }
 
-/// Parses `WxH` (for example `320x240`).
-///
-/// # Errors
-/// [`Error::Usage`] naming the value when it is not two positive integers up to 8192.
-pub fn parse_size(text: &str) -> Result<(usize, usize)> {
-    let bad = |why: &str| {
-        Error::Usage(format!(
-            "--size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
-        ))
-    };
-    let (w, h) = text
-        .trim()
-        .split_once(['x', 'X'])
-        .ok_or_else(|| bad("no 'x' between width and height"))?;
-    let num = |s: &str| s.trim().parse::<usize>().map_err(|_| bad("not a number"));
-    let (w, h) = (num(w)?, num(h)?);
-    if w == 0 || h == 0 {
-        return Err(bad("sides must be positive"));
-    }
-    if w > scene::MAX_SIDE || h > scene::MAX_SIDE {
-        return Err(bad("sides must be at most 8192"));
-    }
-    Ok((w, h))
-}
 
 /// The seed of scene `k`: splitmix64 mixing of the base seed and `k`.
 pub fn scene_seed(seed: u64, k: usize) -> u64 {
