@@ -1,8 +1,70 @@
-//! int8 inference of the canonical appearance transformation (CAT) U-Net.
+//! int8 inference of the canonical appearance transformation (CAT) U-Net,
+//! bit-identical on every platform, `no_std` and allocation-free.
 //!
-//! `no_std`, no `alloc`. The model blob format, kernels and quantizer are
-//! tracked by the project's int8 issue; this crate currently only reserves
-//! its place in the workspace and builds for `thumbv7em-none-eabihf`.
+//! The CAT (Clement & Kelly 2018) maps an image taken under any illumination
+//! to the scene's canonical appearance; this crate runs it on a Cortex-M7 in
+//! int8, and gives the host the float reference and the quantizer that make
+//! the int8 model.
+//!
+//! # Modules
+//!
+//! * [`config`]: [`UNetConfig`] and the shapes, MACs and parameter counts it
+//!   implies (all `const fn`).
+//! * [`plan`]: where every activation lives in the caller's arena;
+//!   [`plan::arena_bytes`] and [`plan::weight_bytes`].
+//! * [`format`]: the int8 blob (`.cat8`) and its checked zero-copy view
+//!   [`Model`]; [`crc32`] is the checksum shared by the project's file formats.
+//! * [`fixed`]: requantization, the integer reciprocal square root and
+//!   LeakyReLU, explained bit by bit.
+//! * [`kernels`]: the contract every backend meets exactly, and
+//!   [`kernels::generic`], the scalar reference.
+//! * [`run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
+//! * With the `std` feature: [`float`] (the float model file `.catf`, seeded
+//!   initialisation, the f32 reference forward pass) and [`quant`] (post-training
+//!   quantization from calibration frames).
+//!
+//! The byte layouts of both model files are in `docs/model-format.md`.
+//!
+//! # Example
+//!
+//! ```
+//! # #[cfg(feature = "std")] {
+//! use cat_int8::{float::FloatModel, quant, run, Model, UNetConfig};
+//! let mut config = UNetConfig::micro();
+//! config.height = 24; // a small image keeps the example quick
+//! config.width = 32;
+//! config.levels = 4;
+//! let float = FloatModel::random(config, 7).unwrap();
+//! let frame = vec![0.5f32; config.input_len()];
+//! let q = quant::quantize(&float, &[frame], &quant::QuantOptions::default()).unwrap();
+//! let model = Model::parse(&q.blob).unwrap();
+//! let mut arena = vec![0u8; model.arena_bytes()];
+//! let mut output = vec![0u8; config.output_len()];
+//! run(&model, &vec![128u8; config.input_len()], &mut output, &mut arena).unwrap();
+//! # }
+//! ```
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod config;
+pub mod crc32;
+pub mod fixed;
+pub mod format;
+pub mod kernels;
+pub mod plan;
+pub mod rng;
+pub mod run;
+
+#[cfg(feature = "std")]
+pub mod float;
+#[cfg(feature = "std")]
+pub mod quant;
+
+pub use config::{ConfigError, UNetConfig};
+pub use format::{FormatError, Model};
+pub use plan::{arena_bytes, weight_bytes};
+pub use run::{run, run_with, RunError, Stats};

@@ -1,0 +1,259 @@
+//! Fixed-point arithmetic shared by every kernel: requantization, the integer
+//! reciprocal square root of instance normalisation, and LeakyReLU.
+//!
+//! Everything here is exact integer arithmetic on `i32`/`i64`/`u64`, with one
+//! rounding rule, so that every backend on every platform produces the same
+//! bits. The functions are total: no input makes them panic or overflow.
+//!
+//! # Requantization
+//!
+//! A real multiplier `M > 0` is stored as a pair `(multiplier, shift)` with
+//! `M = multiplier * 2^-shift`. The quantizer normalises `multiplier` to
+//! `[2^30, 2^31)`, i.e. a Q0.31 fraction in `[0.5, 1)`, so that it keeps 31
+//! significant bits; `shift` then is `31 - e` for `M = fraction * 2^e`.
+//!
+//! [`requantize`] computes `round(acc * multiplier / 2^shift)`:
+//!
+//! 1. `p = acc * multiplier` as an `i64`. Both factors are at most `2^31` in
+//!    magnitude, so `|p| <= 2^62`: the product is exact, there is no
+//!    intermediate rounding (unlike gemmlowp's doubling high multiply, which
+//!    rounds once after the multiply and again after the shift).
+//! 2. [`rounding_shift_right`]`(p, shift)`: the magnitude `|p|` (a `u64`) gets
+//!    `2^(shift - 1)` added, i.e. one half in units of the result, and is shifted
+//!    right by `shift`; the sign is put back. This is *round half away from
+//!    zero*: `2.5 -> 3`, `-2.5 -> -3`, `-2.4 -> -2`. Working on the magnitude
+//!    makes the rule symmetric, so negative accumulators are not biased
+//!    towards minus infinity as a plain arithmetic shift would be.
+//! 3. The result is saturated to the `i32` range; the caller adds the output
+//!    zero point and saturates to `[-128, 127]`.
+//!
+//! A negative `shift` (a multiplier above `2^31`, which only the run-time
+//! normalisation multipliers can need) shifts left with saturation.
+
+/// Fraction bits of the intermediate value of instance normalisation: the
+/// normalised, scaled value `gamma' * y` (in output quantization steps) is
+/// held with 16 fraction bits while the shift `beta'` is added and the
+/// activation is applied, then rounded once to an integer step.
+pub const NORM_FRACTION_BITS: u32 = 16;
+
+/// LeakyReLU's slope 0.2 as a Q0.31 multiplier: `round(0.2 * 2^31)`
+/// = 429 496 730, i.e. `0.2 + 9.3e-11`.
+pub const LEAKY_SLOPE_Q31: i32 = 429_496_730;
+
+/// `round(x / 2^n)`, ties away from zero, for any `x` and any `n`.
+///
+/// Works on the magnitude as a `u64` (which holds `|i64::MIN|` = 2^63), adds
+/// half of the last kept unit, shifts, and restores the sign. For `n >= 64`
+/// the quotient `|x| / 2^n` is at most one half, which rounds to `±1` only
+/// for `|x| = 2^63, n = 64`.
+pub const fn rounding_shift_right(x: i64, n: u32) -> i64 {
+    if n == 0 {
+        return x;
+    }
+    let magnitude = x.unsigned_abs();
+    let rounded = if n >= 64 {
+        if n == 64 && magnitude == 1 << 63 {
+            1
+        } else {
+            0
+        }
+    } else {
+        // magnitude <= 2^63 and half <= 2^62: the sum fits in a u64, and the
+        // shifted result is below 2^63.
+        let half = 1u64 << (n - 1);
+        (magnitude + half) >> n
+    };
+    if x < 0 {
+        -(rounded as i64)
+    } else {
+        rounded as i64
+    }
+}
+
+/// `x * 2^n` saturated to the `i64` range.
+const fn saturating_shift_left(x: i64, n: u32) -> i64 {
+    if x == 0 {
+        return 0;
+    }
+    let limit = if n >= 63 { 0 } else { i64::MAX >> n };
+    if x > limit {
+        i64::MAX
+    } else if x < -limit {
+        i64::MIN
+    } else {
+        x << n
+    }
+}
+
+/// Saturates an `i64` to the `i32` range.
+pub const fn saturate_i32(x: i64) -> i32 {
+    if x > i32::MAX as i64 {
+        i32::MAX
+    } else if x < i32::MIN as i64 {
+        i32::MIN
+    } else {
+        x as i32
+    }
+}
+
+/// Saturates an `i64` to the int8 range `[-128, 127]`.
+pub const fn saturate_i8(x: i64) -> i8 {
+    if x > 127 {
+        127
+    } else if x < -128 {
+        -128
+    } else {
+        x as i8
+    }
+}
+
+/// `round(acc * multiplier / 2^shift)` (ties away from zero), saturated to
+/// `i32`. See the module documentation for the derivation.
+///
+/// ```
+/// use cat_int8::fixed::requantize;
+/// let half = 1 << 30; // 0.5 in Q0.31
+/// assert_eq!(requantize(5, half, 31), 3); // 2.5 rounds away from zero
+/// assert_eq!(requantize(-5, half, 31), -3);
+/// assert_eq!(requantize(i32::MAX, i32::MAX, -8), i32::MAX); // saturates
+/// ```
+pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
+    let product = acc as i64 * multiplier as i64;
+    let scaled = if shift >= 0 {
+        rounding_shift_right(product, shift as u32)
+    } else {
+        saturating_shift_left(product, shift.unsigned_abs())
+    };
+    saturate_i32(scaled)
+}
+
+/// LeakyReLU(0.2) of a fixed-point value: `v` for `v >= 0`, otherwise
+/// `round(v * LEAKY_SLOPE_Q31 / 2^31)`, ties away from zero.
+pub const fn leaky_relu(v: i32) -> i32 {
+    if v >= 0 {
+        v
+    } else {
+        requantize(v, LEAKY_SLOPE_Q31, 31)
+    }
+}
+
+/// Integer square root `floor(sqrt(n))` by the bitwise (digit-by-digit) method.
+///
+/// The root is built one bit at a time from the top: `bit` walks the even
+/// powers of two, `root` holds the partial root shifted so that
+/// `root + bit` is the square of the candidate's new contribution, and
+/// `rest` is what remains of `n`. 32 iterations at most, no division.
+pub const fn isqrt(n: u64) -> u64 {
+    let mut rest = n;
+    let mut root = 0u64;
+    let mut bit = 1u64 << 62;
+    while bit > rest {
+        bit >>= 2;
+    }
+    while bit != 0 {
+        if rest >= root + bit {
+            rest -= root + bit;
+            root = (root >> 1) + bit;
+        } else {
+            root >>= 1;
+        }
+        bit >>= 2;
+    }
+    root
+}
+
+/// Run-time multiplier of instance normalisation for one channel.
+///
+/// With `N` pixels, raw int8 values `q`, `S = sum q` and
+/// `V = N * sum q^2 - S^2`, the normalised value of a pixel is
+/// `y = (N q - S) / sqrt(V + E)`, where `E = N^2 eps / scale^2` folds the
+/// epsilon into integer units (the zero point cancels out). The channel's
+/// scale `gamma' = gamma / output_scale = gamma_multiplier * 2^(gamma_exponent - 31)`
+/// is folded in as well, so that
+/// `requantize(N q - S, multiplier, shift)` is `gamma' * y` with
+/// [`NORM_FRACTION_BITS`] fraction bits.
+///
+/// `denominator` is `V + E` (at least 1; 0 is treated as 1).
+///
+/// Steps (integer reciprocal square root, then normalisation):
+/// 1. `D` is scaled by `4^k` so that it has 61 or 62 bits: `Dn = D * 4^k`, in
+///    `[2^60, 2^62)`, and `sqrt(D) = sqrt(Dn) / 2^k`.
+/// 2. `r = isqrt(Dn)`, in `[2^30, 2^31)` (relative error below `2^-30`).
+/// 3. `m = floor(|gamma_multiplier| * 2^32 / r)`, at most `2^33`; then
+///    `gamma' * 2^F / sqrt(D) = m * 2^(gamma_exponent - 63 + F + k)`.
+/// 4. `m` is rounded to 31 bits, `m = m31 * 2^x`, giving `multiplier = ±m31`
+///    and `shift = 63 - gamma_exponent - F - k - x`.
+pub const fn norm_multiplier(
+    denominator: u64,
+    gamma_multiplier: i32,
+    gamma_exponent: i32,
+) -> (i32, i32) {
+    if gamma_multiplier == 0 {
+        return (0, 0);
+    }
+    let d = if denominator == 0 { 1 } else { denominator };
+    let d = if d >= 1 << 62 { (1 << 62) - 1 } else { d };
+    let bits = 64 - d.leading_zeros();
+    let k = (62 - bits) / 2;
+    let dn = d << (2 * k);
+    let r = isqrt(dn);
+    let g = gamma_multiplier.unsigned_abs() as u64;
+    let mut m = (g << 32) / r;
+    let mbits = 64 - m.leading_zeros();
+    let mut x = 0u32;
+    if mbits > 31 {
+        x = mbits - 31;
+        m = rounding_shift_right(m as i64, x) as u64;
+        if m == 1 << 31 {
+            m >>= 1;
+            x += 1;
+        }
+    }
+    let shift = 63 - gamma_exponent - NORM_FRACTION_BITS as i32 - k as i32 - x as i32;
+    let multiplier = if gamma_multiplier < 0 {
+        -(m as i32)
+    } else {
+        m as i32
+    };
+    (multiplier, shift)
+}
+
+/// Splits a positive real multiplier into `(multiplier, shift)` with
+/// `real ~= multiplier * 2^-shift`, `multiplier` in `[2^30, 2^31)` and `shift`
+/// in `[0, 63]`, as stored for convolution outputs (host side, used by the
+/// quantizer).
+///
+/// Multipliers too small to move any int32 accumulator by half a step
+/// (below `2^-32`) become `(0, 0)`; multipliers of `2^31` or more (which would
+/// saturate every non-zero accumulator) become `(i32::MAX, 0)`. Zero,
+/// negative or non-finite input gives `(0, 0)`.
+pub fn quantize_multiplier(real: f64) -> (i32, i32) {
+    if !(real.is_finite() && real > 0.0) {
+        return (0, 0);
+    }
+    let (multiplier, exponent) = split_q31(real);
+    let shift = 31 - exponent;
+    if shift > 63 {
+        (0, 0)
+    } else if shift < 0 {
+        (i32::MAX, 0)
+    } else {
+        (multiplier, shift)
+    }
+}
+
+/// Splits a real number into a signed Q0.31 mantissa and an exponent:
+/// `real ~= mantissa * 2^(exponent - 31)`, `|mantissa|` in `[2^30, 2^31)`
+/// (0 for a zero or non-finite input).
+pub fn split_q31(real: f64) -> (i32, i32) {
+    if !real.is_finite() || real == 0.0 {
+        return (0, 0);
+    }
+    let (fraction, mut exponent) = libm::frexp(real); // |fraction| in [0.5, 1)
+    let mut mantissa = libm::round(fraction * (1u64 << 31) as f64) as i64;
+    if mantissa.unsigned_abs() == 1 << 31 {
+        mantissa /= 2;
+        exponent += 1;
+    }
+    (mantissa as i32, exponent)
+}

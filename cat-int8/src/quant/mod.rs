@@ -1,0 +1,603 @@
+//! Post-training quantization: a [`FloatModel`] and calibration frames in, an
+//! int8 blob and a report out (host only).
+//!
+//! # What is quantized how
+//!
+//! * The image: fixed, `q = p - 128` with scale `1 / 127.5` (see
+//!   [`crate::run`]). The half-step offset `(q + 0.5) / 127.5` is folded into
+//!   the first stage's bias as `0.5 * sum(w)`; it is exact inside the image
+//!   and off by half a step of the missing taps at its border.
+//! * Every other activation tensor (each convolution output, each
+//!   normalisation output) gets one scale and zero point, from its values over
+//!   the calibration frames run through the float reference, by the chosen
+//!   [`RangeMethod`]. The range always contains 0. The pre-`tanh` output's
+//!   range is clipped to `[-3.2, 3.2]`: beyond `|z| = 3.12` the u8 output no
+//!   longer changes.
+//! * Weights: symmetric, per output channel (or per tensor), with `2^(b-1) - 1`
+//!   levels each side for `b` = 8, 6 or 4 bits (always stored as int8).
+//! * Biases: `round(b / (input_scale * weight_scale))`, after optional bias
+//!   correction (the mean over the calibration frames of the output error each
+//!   stage's weight rounding causes, measured on float inputs, is subtracted).
+//! * Requantization: `input_scale * weight_scale / output_scale` as a Q0.31
+//!   multiplier and shift ([`crate::fixed::quantize_multiplier`]).
+//! * Normalisation: `gamma / output_scale` as mantissa and exponent,
+//!   `beta / output_scale` with 16 fraction bits, and per input part
+//!   `E = N^2 eps / input_scale^2`.
+//! * The `tanh` table maps each pre-`tanh` int8 value to its u8 output pixel.
+
+mod range;
+
+pub use range::{affine, Histogram, MinMax, BINS};
+
+use crate::config::{StageKind, StageShape};
+use crate::fixed::{quantize_multiplier, split_q31, NORM_FRACTION_BITS};
+use crate::float::{conv2d, conv_transpose2d, FloatModel, EPS};
+use crate::format::{
+    FormatError, Model, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS, MAX_EPS,
+    MAX_GAMMA_EXPONENT, TANH_LEN,
+};
+use crate::plan::MemoryReport;
+use std::string::String;
+use std::vec::Vec;
+
+/// Scale of the int8 image: `real = (q + 0.5) * INPUT_SCALE` for `q = p - 128`.
+pub const INPUT_SCALE: f64 = 1.0 / 127.5;
+/// The pre-`tanh` range is clipped to `[-TANH_CLIP, TANH_CLIP]`.
+pub const TANH_CLIP: f64 = 3.2;
+
+/// How an activation tensor's range is chosen from its calibration values.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RangeMethod {
+    /// The smallest and largest values seen.
+    MinMax,
+    /// The given percentile (e.g. `99.99`) of each tail.
+    Percentile(f64),
+    /// The range minimising the expected squared quantization error of the
+    /// calibration histogram (clipping plus rounding), searched over
+    /// `alpha * [min, max]`.
+    Mse,
+}
+
+/// Granularity of the weight scales.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightGranularity {
+    /// One scale per output channel.
+    PerChannel,
+    /// One scale per stage.
+    PerTensor,
+}
+
+/// Quantizer settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct QuantOptions {
+    /// Activation range method.
+    pub activation_range: RangeMethod,
+    /// Weight scale granularity.
+    pub weight_granularity: WeightGranularity,
+    /// Weight bits: 8, 6 or 4.
+    pub weight_bits: u8,
+    /// Subtract the mean output error of weight rounding from the biases.
+    pub bias_correction: bool,
+}
+
+impl Default for QuantOptions {
+    /// MSE-optimal ranges, per-channel 8-bit weights, no bias correction.
+    fn default() -> Self {
+        Self {
+            activation_range: RangeMethod::Mse,
+            weight_granularity: WeightGranularity::PerChannel,
+            weight_bits: 8,
+            bias_correction: false,
+        }
+    }
+}
+
+/// Why quantization failed.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum QuantError {
+    /// No calibration frames were given.
+    NoCalibration,
+    /// A calibration frame has the wrong number of values.
+    FrameLength {
+        /// Frame index.
+        index: usize,
+        /// Values expected (`in_channels * height * width`).
+        expected: usize,
+        /// Values found.
+        found: usize,
+    },
+    /// A calibration frame holds a NaN or infinity.
+    NonFiniteFrame {
+        /// Frame index.
+        index: usize,
+    },
+    /// A model parameter is NaN or infinite.
+    NonFiniteModel {
+        /// Stage.
+        stage: usize,
+    },
+    /// `weight_bits` is not 8, 6 or 4.
+    WeightBits(u8),
+    /// The percentile is not in `(50, 100]`.
+    Percentile(f64),
+    /// The produced blob did not pass [`Model::parse`] (a quantizer bug).
+    Format(FormatError),
+}
+
+impl core::fmt::Display for QuantError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            QuantError::NoCalibration => write!(f, "no calibration frames"),
+            QuantError::FrameLength {
+                index,
+                expected,
+                found,
+            } => write!(
+                f,
+                "calibration frame {index} has {found} values, the model takes {expected}"
+            ),
+            QuantError::NonFiniteFrame { index } => {
+                write!(f, "calibration frame {index} holds a non-finite value")
+            }
+            QuantError::NonFiniteModel { stage } => {
+                write!(f, "stage {stage} of the float model holds a non-finite value")
+            }
+            QuantError::WeightBits(b) => write!(f, "weight bits must be 8, 6 or 4, not {b}"),
+            QuantError::Percentile(p) => write!(f, "percentile must be in (50, 100], not {p}"),
+            QuantError::Format(e) => write!(f, "quantized blob rejected: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for QuantError {}
+
+/// Quantization of one activation tensor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TensorReport {
+    /// Smallest and largest calibration values.
+    pub observed: (f32, f32),
+    /// The chosen range.
+    pub range: (f32, f32),
+    /// Scale (`real = scale * (q - zero_point)`).
+    pub scale: f32,
+    /// Zero point.
+    pub zero_point: i8,
+}
+
+/// Quantization of one stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageReport {
+    /// Down or up.
+    pub kind: StageKind,
+    /// U-Net level.
+    pub level: u8,
+    /// The normalisation output (the convolution's input), if any.
+    pub norm_output: Option<TensorReport>,
+    /// The convolution output.
+    pub conv_output: TensorReport,
+    /// Smallest and largest weight scale.
+    pub weight_scale: (f32, f32),
+    /// Largest bias change by bias correction, in float units.
+    pub bias_correction: f32,
+}
+
+/// What the quantizer did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuantReport {
+    /// Options used.
+    pub options: QuantOptions,
+    /// Calibration frames used.
+    pub frames: usize,
+    /// Per stage, execution order.
+    pub stages: Vec<StageReport>,
+    /// Flash and RAM of the configuration.
+    pub memory: MemoryReport,
+}
+
+impl core::fmt::Display for QuantReport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        writeln!(
+            f,
+            "quantized with {:?}, {:?} {}-bit weights, bias correction {}, {} calibration frames",
+            self.options.activation_range,
+            self.options.weight_granularity,
+            self.options.weight_bits,
+            if self.options.bias_correction { "on" } else { "off" },
+            self.frames
+        )?;
+        writeln!(f, "{}", self.memory)?;
+        writeln!(
+            f,
+            "stage       norm range (scale, zp)             conv range (scale, zp)             weight scales        bias corr"
+        )?;
+        for (s, st) in self.stages.iter().enumerate() {
+            let name = match st.kind {
+                StageKind::Down => "down",
+                StageKind::Up => "up",
+            };
+            let norm = st.norm_output.map_or_else(|| String::from("-"), |t| tensor(&t));
+            writeln!(
+                f,
+                "{s:>2} {name:<4} {:>2} {norm:<34} {:<34} {:.2e}..{:.2e} {:.2e}",
+                st.level,
+                tensor(&st.conv_output),
+                st.weight_scale.0,
+                st.weight_scale.1,
+                st.bias_correction
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn tensor(t: &TensorReport) -> String {
+    std::format!(
+        "[{:.3}, {:.3}] ({:.2e}, {})",
+        t.range.0,
+        t.range.1,
+        t.scale,
+        t.zero_point
+    )
+}
+
+/// The quantizer's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quantized {
+    /// The `.cat8` blob.
+    pub blob: Vec<u8>,
+    /// The same model, owned.
+    pub model: QuantizedModel,
+    /// Ranges and scales chosen.
+    pub report: QuantReport,
+}
+
+/// Weights of one stage quantized, in the float model's layout and in the
+/// blob's `[out][in][rows][cols]` layout.
+struct StageWeights {
+    /// int8 values, `[out][in][rows][cols]`.
+    q: Vec<i8>,
+    /// Scale of each output channel.
+    scale: Vec<f64>,
+    /// Dequantized minus float weights, float layout (for bias correction).
+    error: Vec<f32>,
+}
+
+/// Index of weight `(o, i, k)` in the float layout (`k` = row * cols + col).
+fn float_index(shape: &StageShape, o: usize, i: usize, k: usize) -> usize {
+    let taps = shape.kernel.0 * shape.kernel.1;
+    match shape.kind {
+        StageKind::Down => (o * shape.in_channels + i) * taps + k,
+        StageKind::Up => (i * shape.out_channels + o) * taps + k,
+    }
+}
+
+fn quantize_weights(shape: &StageShape, w: &[f32], opts: &QuantOptions) -> StageWeights {
+    let taps = shape.kernel.0 * shape.kernel.1;
+    let per_out = shape.in_channels * taps;
+    let qmax = ((1i32 << (opts.weight_bits - 1)) - 1) as f64;
+    let abs_max = |o: usize| {
+        (0..per_out)
+            .map(|j| w[float_index(shape, o, j / taps, j % taps)].abs() as f64)
+            .fold(0.0, f64::max)
+    };
+    let tensor_max = (0..shape.out_channels).map(abs_max).fold(0.0, f64::max);
+    let mut q = std::vec![0i8; shape.weight_len()];
+    let mut scale = std::vec![1.0; shape.out_channels];
+    let mut error = std::vec![0f32; shape.weight_len()];
+    for o in 0..shape.out_channels {
+        let m = match opts.weight_granularity {
+            WeightGranularity::PerChannel => abs_max(o),
+            WeightGranularity::PerTensor => tensor_max,
+        };
+        let s = if m > 0.0 { m / qmax } else { 1.0 };
+        scale[o] = s;
+        for j in 0..per_out {
+            let fi = float_index(shape, o, j / taps, j % taps);
+            let v = libm::round(w[fi] as f64 / s).clamp(-qmax, qmax);
+            q[o * per_out + j] = v as i8;
+            error[fi] = (v * s) as f32 - w[fi];
+        }
+    }
+    StageWeights { q, scale, error }
+}
+
+/// Per-tensor statistics of one pass.
+#[derive(Clone, Default)]
+struct Stats {
+    /// Stage `s`'s convolution input (`s >= 1`) and output.
+    input: Vec<MinMax>,
+    output: Vec<MinMax>,
+    /// Sum over frames of the per-channel mean output error of weight rounding.
+    bias_error: Vec<Vec<f64>>,
+}
+
+/// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`).
+///
+/// # Errors
+/// [`QuantError`] for bad options, frames or model values.
+pub fn quantize(
+    float: &FloatModel,
+    calib: &[Vec<f32>],
+    opts: &QuantOptions,
+) -> Result<Quantized, QuantError> {
+    let config = float.config();
+    if ![8, 6, 4].contains(&opts.weight_bits) {
+        return Err(QuantError::WeightBits(opts.weight_bits));
+    }
+    if let RangeMethod::Percentile(p) = opts.activation_range {
+        if !(p > 50.0 && p <= 100.0) {
+            return Err(QuantError::Percentile(p));
+        }
+    }
+    if calib.is_empty() {
+        return Err(QuantError::NoCalibration);
+    }
+    for (index, frame) in calib.iter().enumerate() {
+        if frame.len() != config.input_len() {
+            return Err(QuantError::FrameLength {
+                index,
+                expected: config.input_len(),
+                found: frame.len(),
+            });
+        }
+        if frame.iter().any(|v| !v.is_finite()) {
+            return Err(QuantError::NonFiniteFrame { index });
+        }
+    }
+    for (stage, st) in float.stages().iter().enumerate() {
+        let norm = st.norm().map_or(&[][..], |n| n.gamma()).iter();
+        let beta = st.norm().map_or(&[][..], |n| n.beta()).iter();
+        if norm
+            .chain(beta)
+            .chain(st.weight())
+            .chain(st.bias())
+            .any(|v| !v.is_finite())
+        {
+            return Err(QuantError::NonFiniteModel { stage });
+        }
+    }
+    let shapes = *float.shapes();
+    let count = shapes.len();
+    let weights: Vec<StageWeights> = shapes
+        .stages()
+        .iter()
+        .zip(float.stages())
+        .map(|(sh, st)| quantize_weights(sh, st.weight(), opts))
+        .collect();
+
+    // Pass 1: ranges (and the bias correction error).
+    let mut stats = Stats {
+        input: std::vec![MinMax::default(); count],
+        output: std::vec![MinMax::default(); count],
+        bias_error: shapes
+            .stages()
+            .iter()
+            .map(|s| std::vec![0.0; s.out_channels])
+            .collect(),
+    };
+    for frame in calib {
+        let run = float.forward_observed(frame, &mut |s, input, output| {
+            stats.input[s].add(input);
+            stats.output[s].add(output);
+            if opts.bias_correction {
+                let sh = &shapes.stages()[s];
+                let zero = std::vec![0f32; sh.out_channels];
+                let e = match sh.kind {
+                    StageKind::Down => conv2d(sh, input, &weights[s].error, &zero),
+                    StageKind::Up => conv_transpose2d(sh, input, &weights[s].error, &zero),
+                };
+                let plane = sh.out_height * sh.out_width;
+                for (o, chunk) in e.chunks(plane).enumerate() {
+                    stats.bias_error[s][o] +=
+                        chunk.iter().map(|&v| v as f64).sum::<f64>() / plane as f64;
+                }
+            }
+        });
+        // The frame length was checked above.
+        run.map_err(|_| QuantError::NoCalibration)?;
+    }
+
+    // Pass 2 (histogram methods only).
+    let ranges_of = |mm: &[MinMax], hists: Option<&[Histogram]>| -> Vec<(f64, f64)> {
+        mm.iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let (lo, hi) = m.with_zero();
+                match (opts.activation_range, hists) {
+                    (RangeMethod::Percentile(p), Some(h)) => {
+                        let q = p / 100.0;
+                        (h[i].quantile(1.0 - q).min(0.0), h[i].quantile(q).max(0.0))
+                    }
+                    (RangeMethod::Mse, Some(h)) => h[i].mse_range(),
+                    _ => (lo, hi),
+                }
+            })
+            .collect()
+    };
+    let (in_ranges, out_ranges) = if opts.activation_range == RangeMethod::MinMax {
+        (ranges_of(&stats.input, None), ranges_of(&stats.output, None))
+    } else {
+        let new = |mm: &Vec<MinMax>| -> Vec<Histogram> {
+            mm.iter()
+                .map(|m| {
+                    let (lo, hi) = m.with_zero();
+                    Histogram::new(lo, hi)
+                })
+                .collect()
+        };
+        let mut hin = new(&stats.input);
+        let mut hout = new(&stats.output);
+        for frame in calib {
+            let run = float.forward_observed(frame, &mut |s, input, output| {
+                hin[s].add(input);
+                hout[s].add(output);
+            });
+            run.map_err(|_| QuantError::NoCalibration)?;
+        }
+        (
+            ranges_of(&stats.input, Some(&hin)),
+            ranges_of(&stats.output, Some(&hout)),
+        )
+    };
+
+    let levels = config.levels as usize;
+    let mut out_quant: Vec<(f64, i32)> = Vec::with_capacity(count);
+    let mut stages = Vec::with_capacity(count);
+    let mut reports = Vec::with_capacity(count);
+    let frames = calib.len() as f64;
+    for (s, (sh, st)) in shapes.stages().iter().zip(float.stages()).enumerate() {
+        // Output range; the last stage's is clipped where tanh saturates.
+        let (mut lo, mut hi) = out_ranges[s];
+        if s + 1 == count {
+            lo = lo.max(-TANH_CLIP);
+            hi = hi.min(TANH_CLIP);
+        }
+        let (out_scale, out_zp) = affine(lo, hi);
+        let conv_report = TensorReport {
+            observed: (stats.output[s].min as f32, stats.output[s].max as f32),
+            range: (lo as f32, hi as f32),
+            scale: out_scale as f32,
+            zero_point: out_zp as i8,
+        };
+        // Input of the convolution: the image or the normalisation output.
+        let (in_scale, norm, norm_report) = match (sh.norm, st.norm()) {
+            (Some(ns), Some(fnorm)) => {
+                let (lo, hi) = in_ranges[s];
+                let (scale, zp) = affine(lo, hi);
+                // Input parts of the normalisation: (channels' producer stage).
+                let part_scales = match sh.kind {
+                    StageKind::Down => [out_quant[s - 1].0, 0.0],
+                    StageKind::Up if s == levels => [out_quant[s - 1].0, 0.0],
+                    StageKind::Up => [out_quant[2 * levels - 1 - s].0, out_quant[s - 1].0],
+                };
+                let n = ns.pixels as f64;
+                let mut eps = [0u64; 2];
+                for (part, e) in eps.iter_mut().enumerate().take(ns.parts()) {
+                    let v = n * n * EPS / (part_scales[part] * part_scales[part]);
+                    *e = libm::round(v).clamp(1.0, MAX_EPS as f64) as u64;
+                }
+                let mut gamma_multiplier = Vec::with_capacity(ns.channels);
+                let mut gamma_exponent = Vec::with_capacity(ns.channels);
+                for &g in fnorm.gamma() {
+                    let (m, e) = split_q31(g as f64 / scale);
+                    let (m, e) = if e < -MAX_GAMMA_EXPONENT {
+                        (0, 0)
+                    } else if e > MAX_GAMMA_EXPONENT {
+                        (m.signum() * i32::MAX, MAX_GAMMA_EXPONENT)
+                    } else {
+                        (m, e)
+                    };
+                    gamma_multiplier.push(m);
+                    gamma_exponent.push(e as i8);
+                }
+                let beta = fnorm
+                    .beta()
+                    .iter()
+                    .map(|&b| {
+                        let v = b as f64 / scale * (1u64 << NORM_FRACTION_BITS) as f64;
+                        libm::round(v).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32
+                    })
+                    .collect();
+                let report = TensorReport {
+                    observed: (stats.input[s].min as f32, stats.input[s].max as f32),
+                    range: (lo as f32, hi as f32),
+                    scale: scale as f32,
+                    zero_point: zp as i8,
+                };
+                (
+                    scale,
+                    Some(QuantNorm {
+                        output_scale: scale as f32,
+                        output_zero_point: zp as i8,
+                        eps,
+                        gamma_multiplier,
+                        gamma_exponent,
+                        beta,
+                    }),
+                    Some(report),
+                )
+            }
+            _ => (INPUT_SCALE, None, None),
+        };
+        let w = &weights[s];
+        let per_out = sh.in_channels * sh.kernel.0 * sh.kernel.1;
+        let mut bias = Vec::with_capacity(sh.out_channels);
+        let mut multiplier = Vec::with_capacity(sh.out_channels);
+        let mut shift = Vec::with_capacity(sh.out_channels);
+        let mut max_correction = 0f64;
+        for o in 0..sh.out_channels {
+            let correction = if opts.bias_correction {
+                stats.bias_error[s][o] / frames
+            } else {
+                0.0
+            };
+            max_correction = max_correction.max(correction.abs());
+            let acc_scale = in_scale * w.scale[o];
+            let mut b = (st.bias()[o] as f64 - correction) / acc_scale;
+            if s == 0 {
+                // The image is (q + 0.5) * INPUT_SCALE: add the half step.
+                let sum: i64 = w.q[o * per_out..(o + 1) * per_out]
+                    .iter()
+                    .map(|&v| v as i64)
+                    .sum();
+                b += 0.5 * sum as f64;
+            }
+            bias.push(libm::round(b).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32);
+            let (m, sh_) = quantize_multiplier(acc_scale / out_scale);
+            multiplier.push(m);
+            shift.push(sh_ as u8);
+        }
+        let (wmin, wmax) = w
+            .scale
+            .iter()
+            .fold((f64::INFINITY, 0f64), |(a, b), &s| (a.min(s), b.max(s)));
+        reports.push(StageReport {
+            kind: sh.kind,
+            level: sh.level,
+            norm_output: norm_report,
+            conv_output: conv_report,
+            weight_scale: (wmin as f32, wmax as f32),
+            bias_correction: max_correction as f32,
+        });
+        stages.push(QuantStage {
+            norm,
+            conv: QuantConv {
+                output_scale: out_scale as f32,
+                output_zero_point: out_zp as i8,
+                bias,
+                multiplier,
+                shift,
+                weights: w.q.clone(),
+            },
+        });
+        out_quant.push((out_scale, out_zp));
+    }
+
+    let (t_scale, t_zp) = out_quant[count - 1];
+    let mut tanh_table = [0u8; TANH_LEN];
+    for (b, entry) in tanh_table.iter_mut().enumerate() {
+        let x = t_scale * ((b as u8 as i8) as f64 - t_zp as f64);
+        let y = (libm::tanh(x) * 0.5 + 0.5).clamp(0.0, 1.0);
+        *entry = libm::round(255.0 * y) as u8;
+    }
+    let model = QuantizedModel {
+        config,
+        stages,
+        tanh_table,
+    };
+    let blob = model.to_bytes().map_err(QuantError::Format)?;
+    Model::parse(&blob).map_err(QuantError::Format)?;
+    let memory = MemoryReport::new(&config).map_err(|e| QuantError::Format(e.into()))?;
+    Ok(Quantized {
+        blob,
+        model,
+        report: QuantReport {
+            options: *opts,
+            frames: calib.len(),
+            stages: reports,
+            memory,
+        },
+    })
+}
