@@ -120,8 +120,9 @@ impl UNetConfig {
     ///
     /// It is the paper's network at half resolution with one level less and an
     /// eighth of the features, so it keeps the paper's 3 x 4 -> 2 x 2 innermost
-    /// shape. Its numbers (checked by the tests): 18.2 M MACs per frame,
-    /// 424 320 int8 weights (a 434 KB blob), a 72 KiB activation arena.
+    /// shape. Its numbers (checked by the tests): 16.06 M MACs per frame,
+    /// 425 985 float parameters, 424 320 int8 weights (a 435 172-byte blob)
+    /// and a 73 728-byte (72 KiB) activation arena.
     pub const fn micro() -> Self {
         Self {
             levels: 6,
@@ -198,8 +199,7 @@ impl UNetConfig {
                 output: self.out_channels,
             });
         }
-        if self.height == 0 || self.width == 0 || self.height > MAX_SIDE || self.width > MAX_SIDE
-        {
+        if self.height == 0 || self.width == 0 || self.height > MAX_SIDE || self.width > MAX_SIDE {
             return Err(ConfigError::Size {
                 height: self.height,
                 width: self.width,

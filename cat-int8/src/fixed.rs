@@ -36,9 +36,11 @@
 /// activation is applied, then rounded once to an integer step.
 pub const NORM_FRACTION_BITS: u32 = 16;
 
-/// LeakyReLU's slope 0.2 as a Q0.31 multiplier: `round(0.2 * 2^31)`
-/// = 429 496 730, i.e. `0.2 + 9.3e-11`.
-pub const LEAKY_SLOPE_Q31: i32 = 429_496_730;
+/// LeakyReLU's slope 0.2 with 34 fraction bits: `round(0.2 * 2^34)`
+/// = 3 435 973 837, i.e. `0.2 + 1.2e-11`. With 34 bits the product error
+/// stays below 0.025 for every `i32` input, less than the 0.1 that separates
+/// `v / 5` from a rounding tie, so [`leaky_relu`] equals `round(v / 5)` exactly.
+pub const LEAKY_SLOPE_Q34: i64 = 3_435_973_837;
 
 /// `round(x / 2^n)`, ties away from zero, for any `x` and any `n`.
 ///
@@ -128,12 +130,14 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
 }
 
 /// LeakyReLU(0.2) of a fixed-point value: `v` for `v >= 0`, otherwise
-/// `round(v * LEAKY_SLOPE_Q31 / 2^31)`, ties away from zero.
+/// `round(v * LEAKY_SLOPE_Q34 / 2^34)`, ties away from zero, which is exactly
+/// `round(v / 5)`.
 pub const fn leaky_relu(v: i32) -> i32 {
     if v >= 0 {
         v
     } else {
-        requantize(v, LEAKY_SLOPE_Q31, 31)
+        // |v| <= 2^31 and the slope < 2^32: the product fits in an i64.
+        rounding_shift_right(v as i64 * LEAKY_SLOPE_Q34, 34) as i32
     }
 }
 
@@ -162,6 +166,78 @@ pub const fn isqrt(n: u64) -> u64 {
     root
 }
 
+/// The epsilon term of instance normalisation in integer units,
+/// `E = N^2 eps / scale^2 = mantissa * 2^exponent`: a small floating-point
+/// number, because `E` ranges from below 1 (small bottleneck, coarse scale) to
+/// above 2^40 (large image, fine scale) and its precision matters for nearly
+/// constant channels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct Epsilon {
+    /// Significand, at least 1 (normalised to `[2^31, 2^32)` by the quantizer).
+    pub mantissa: u32,
+    /// Power of two, `MIN_EPS_EXPONENT` to `MAX_EPS_EXPONENT`.
+    pub exponent: i32,
+}
+
+/// Smallest [`Epsilon::exponent`] (values below `2^-32` are negligible).
+pub const MIN_EPS_EXPONENT: i32 = -64;
+/// Largest [`Epsilon::exponent`], keeping `E < 2^60`.
+pub const MAX_EPS_EXPONENT: i32 = 28;
+
+impl Epsilon {
+    /// The nearest `Epsilon` to a positive real (host side; non-positive or
+    /// non-finite input gives the smallest one, huge input the largest).
+    pub fn from_f64(real: f64) -> Self {
+        let smallest = Epsilon {
+            mantissa: 1,
+            exponent: MIN_EPS_EXPONENT,
+        };
+        if !(real.is_finite() && real > 0.0) {
+            return smallest;
+        }
+        let (fraction, e) = libm::frexp(real); // fraction in [0.5, 1)
+        let mut mantissa = libm::round(fraction * (1u64 << 32) as f64) as u64;
+        let mut exponent = e - 32;
+        if mantissa == 1 << 32 {
+            mantissa >>= 1;
+            exponent += 1;
+        }
+        if exponent < MIN_EPS_EXPONENT {
+            smallest
+        } else if exponent > MAX_EPS_EXPONENT {
+            Epsilon {
+                mantissa: u32::MAX,
+                exponent: MAX_EPS_EXPONENT,
+            }
+        } else {
+            Epsilon {
+                mantissa: mantissa as u32,
+                exponent,
+            }
+        }
+    }
+
+    /// Whether the value is one a blob may hold.
+    pub const fn is_valid(&self) -> bool {
+        self.mantissa >= 1 && self.exponent >= MIN_EPS_EXPONENT && self.exponent <= MAX_EPS_EXPONENT
+    }
+}
+
+/// `(V + E) * 2^64` exactly, for `V = N sum q^2 - S^2` (below 2^58) and a
+/// valid `E`: both terms are below 2^124, their sum fits in a `u128`.
+/// Out-of-range exponents are clamped so that the function stays total.
+pub const fn norm_denominator(spread: u64, eps: Epsilon) -> u128 {
+    let spread = if spread >= 1 << 60 { 1 << 60 } else { spread };
+    let e = if eps.exponent < MIN_EPS_EXPONENT {
+        MIN_EPS_EXPONENT
+    } else if eps.exponent > MAX_EPS_EXPONENT {
+        MAX_EPS_EXPONENT
+    } else {
+        eps.exponent
+    };
+    ((spread as u128) << 64) + ((eps.mantissa as u128) << (64 + e) as u32)
+}
+
 /// Run-time multiplier of instance normalisation for one channel.
 ///
 /// With `N` pixels, raw int8 values `q`, `S = sum q` and
@@ -173,18 +249,20 @@ pub const fn isqrt(n: u64) -> u64 {
 /// `requantize(N q - S, multiplier, shift)` is `gamma' * y` with
 /// [`NORM_FRACTION_BITS`] fraction bits.
 ///
-/// `denominator` is `V + E` (at least 1; 0 is treated as 1).
+/// `denominator` is `(V + E) * 2^64` ([`norm_denominator`]); 0 is treated
+/// as its smallest positive value.
 ///
 /// Steps (integer reciprocal square root, then normalisation):
-/// 1. `D` is scaled by `4^k` so that it has 61 or 62 bits: `Dn = D * 4^k`, in
-///    `[2^60, 2^62)`, and `sqrt(D) = sqrt(Dn) / 2^k`.
+/// 1. `D = denominator` is scaled by `4^k` (`k` of either sign; a right
+///    shift drops bits below a relative `2^-60`) so that it has 61 or 62 bits:
+///    `Dn = D * 4^k` in `[2^60, 2^62)`, and `sqrt(V + E) = sqrt(Dn) / 2^(k + 32)`.
 /// 2. `r = isqrt(Dn)`, in `[2^30, 2^31)` (relative error below `2^-30`).
 /// 3. `m = floor(|gamma_multiplier| * 2^32 / r)`, at most `2^33`; then
-///    `gamma' * 2^F / sqrt(D) = m * 2^(gamma_exponent - 63 + F + k)`.
+///    `gamma' * 2^F / sqrt(V + E) = m * 2^(gamma_exponent - 31 + F + k)`.
 /// 4. `m` is rounded to 31 bits, `m = m31 * 2^x`, giving `multiplier = ±m31`
-///    and `shift = 63 - gamma_exponent - F - k - x`.
+///    and `shift = 31 - gamma_exponent - F - k - x`.
 pub const fn norm_multiplier(
-    denominator: u64,
+    denominator: u128,
     gamma_multiplier: i32,
     gamma_exponent: i32,
 ) -> (i32, i32) {
@@ -192,10 +270,13 @@ pub const fn norm_multiplier(
         return (0, 0);
     }
     let d = if denominator == 0 { 1 } else { denominator };
-    let d = if d >= 1 << 62 { (1 << 62) - 1 } else { d };
-    let bits = 64 - d.leading_zeros();
-    let k = (62 - bits) / 2;
-    let dn = d << (2 * k);
+    let bits = (128 - d.leading_zeros()) as i32;
+    let k = (62 - bits).div_euclid(2);
+    let dn = if k >= 0 {
+        (d << (2 * k) as u32) as u64
+    } else {
+        (d >> (-2 * k) as u32) as u64
+    };
     let r = isqrt(dn);
     let g = gamma_multiplier.unsigned_abs() as u64;
     let mut m = (g << 32) / r;
@@ -209,7 +290,7 @@ pub const fn norm_multiplier(
             x += 1;
         }
     }
-    let shift = 63 - gamma_exponent - NORM_FRACTION_BITS as i32 - k as i32 - x as i32;
+    let shift = 31 - gamma_exponent - NORM_FRACTION_BITS as i32 - k - x as i32;
     let multiplier = if gamma_multiplier < 0 {
         -(m as i32)
     } else {

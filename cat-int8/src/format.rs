@@ -24,6 +24,7 @@ use crate::config::{
     tri, Activation, ConfigError, StageKind, StageShape, UNetConfig, LIMIT, MAX_STAGES,
 };
 use crate::crc32::crc32;
+use crate::fixed::Epsilon;
 use crate::kernels::{ConvLayer, NormLayer};
 use crate::plan::{Plan, Region};
 
@@ -47,8 +48,6 @@ pub const NORM_HEADER_LEN: usize = 24;
 pub const PARAMS_HEADER_LEN: usize = 8;
 /// Largest `|bias|` and `|beta|` accepted (keeps every accumulator in `i32`).
 pub const MAX_BIAS: i32 = 1 << 30;
-/// Largest `E` (`N^2 eps / scale^2`) accepted.
-pub const MAX_EPS: u64 = 1 << 60;
 /// Largest `|gamma exponent|` accepted.
 pub const MAX_GAMMA_EXPONENT: i32 = 64;
 /// Largest convolution right shift accepted.
@@ -308,12 +307,6 @@ pub(crate) fn u32_at(b: &[u8], i: usize) -> u32 {
     u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
 }
 
-pub(crate) fn u64_at(b: &[u8], i: usize) -> u64 {
-    let mut x = [0u8; 8];
-    x.copy_from_slice(&b[i..i + 8]);
-    u64::from_le_bytes(x)
-}
-
 /// Checks the envelope shared by both formats: magic (bytes 0..4), version
 /// (4..6), declared total length (8..12, CRC included) and the CRC-32 in the
 /// last four bytes. Returns the blob.
@@ -352,7 +345,9 @@ pub fn check_envelope(
     }
     let declared = u32_at(blob, 8) as usize;
     if declared < header_len + 4 {
-        return Err(FormatError::Inconsistent("declared length is below the header's"));
+        return Err(FormatError::Inconsistent(
+            "declared length is below the header's",
+        ));
     }
     if found < declared {
         return Err(FormatError::Truncated {
@@ -516,11 +511,11 @@ impl<'a> Model<'a> {
                 None => 1,
             };
             for part in 0..2 {
-                let e = u64_at(b, 8 + 8 * part);
+                let e = eps_at(b, part);
                 let ok = if part < parts {
-                    (1..=MAX_EPS).contains(&e)
+                    e.is_valid()
                 } else {
-                    e == 0
+                    e == Epsilon::default()
                 };
                 if !ok {
                     return bad("normalisation epsilon out of range");
@@ -622,7 +617,7 @@ impl<'a> Model<'a> {
             channels,
             pixels,
             split,
-            eps: [u64_at(b, 8), u64_at(b, 16)],
+            eps: [eps_at(b, 0), eps_at(b, 1)],
             activation,
             output_zero_point: b[4] as i8 as i32,
             gamma_multiplier: &b[h..h + 4 * channels],
@@ -667,6 +662,14 @@ impl<'a> Model<'a> {
     }
 }
 
+/// The epsilon of part `part` in a normalisation section.
+fn eps_at(b: &[u8], part: usize) -> Epsilon {
+    Epsilon {
+        mantissa: u32_at(b, 8 + 8 * part),
+        exponent: u32_at(b, 12 + 8 * part) as i32,
+    }
+}
+
 fn f32_at(b: &[u8], i: usize) -> f32 {
     f32::from_bits(u32_at(b, i))
 }
@@ -692,8 +695,8 @@ mod encode {
         pub output_scale: f32,
         /// Output zero point.
         pub output_zero_point: i8,
-        /// `E` per part (the second is 0 for a single part).
-        pub eps: [u64; 2],
+        /// `E` per part (the second is zero for a single part).
+        pub eps: [Epsilon; 2],
         /// Q0.31 mantissas of `gamma / output_scale`, one per channel.
         pub gamma_multiplier: Vec<i32>,
         /// Exponents of `gamma / output_scale`, one per channel.
@@ -777,8 +780,11 @@ mod encode {
                         let b = &mut out[r.range()];
                         b[0..4].copy_from_slice(&n.output_scale.to_bits().to_le_bytes());
                         b[4] = n.output_zero_point as u8;
-                        b[8..16].copy_from_slice(&n.eps[0].to_le_bytes());
-                        b[16..24].copy_from_slice(&n.eps[1].to_le_bytes());
+                        for (part, e) in n.eps.iter().enumerate() {
+                            let at = 8 + 8 * part;
+                            b[at..at + 4].copy_from_slice(&e.mantissa.to_le_bytes());
+                            b[at + 4..at + 8].copy_from_slice(&e.exponent.to_le_bytes());
+                        }
                         let h = NORM_HEADER_LEN;
                         for i in 0..c {
                             b[h + 4 * i..h + 4 * i + 4]
@@ -789,7 +795,11 @@ mod encode {
                         }
                     }
                     (None, None, None) => {}
-                    _ => return Err(bad("normalisation present where the shape has none, or missing")),
+                    _ => {
+                        return Err(bad(
+                            "normalisation present where the shape has none, or missing",
+                        ))
+                    }
                 }
                 let q = &stage.conv;
                 let o = shape.out_channels;

@@ -56,7 +56,10 @@ impl core::fmt::Display for RunError {
                 write!(f, "input has {found} values, the model takes {expected}")
             }
             RunError::OutputLength { expected, found } => {
-                write!(f, "output has room for {found} values, the model makes {expected}")
+                write!(
+                    f,
+                    "output has room for {found} values, the model makes {expected}"
+                )
             }
             RunError::ArenaTooSmall { needed, found } => {
                 write!(f, "arena has {found} bytes, the model needs {needed}")
@@ -119,12 +122,7 @@ pub fn run_with<K: Kernels + ?Sized>(
         *q = p ^ 0x80;
     }
     let mut stats = Stats::default();
-    for (s, (step, shape)) in plan
-        .stages()
-        .iter()
-        .zip(plan.shapes().stages())
-        .enumerate()
-    {
+    for (s, (step, shape)) in plan.stages().iter().zip(plan.shapes().stages()).enumerate() {
         if let (Some(from), Some(to)) = (step.copy_from, step.norm) {
             arena.copy_within(from.range(), to.offset);
         }

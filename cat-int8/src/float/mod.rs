@@ -26,7 +26,9 @@ pub use forward::{conv2d, conv_transpose2d, instance_norm_act};
 
 use crate::config::{ConfigError, Shapes, StageKind, UNetConfig};
 use crate::crc32::crc32;
-use crate::format::{check_envelope, decode_config, encode_config, u32_at, FormatError, CONFIG_LEN};
+use crate::format::{
+    check_envelope, decode_config, encode_config, u32_at, FormatError, CONFIG_LEN,
+};
 use crate::rng::SplitMix64;
 use crate::run::RunError;
 use std::path::{Path, PathBuf};
@@ -373,7 +375,13 @@ impl FloatModel {
                 }
             };
             if let (Some(n), Some(norm)) = (shape.norm, &stage.norm) {
-                instance_norm_act(&mut conv_in, n.pixels, &norm.gamma, &norm.beta, n.activation);
+                instance_norm_act(
+                    &mut conv_in,
+                    n.pixels,
+                    &norm.gamma,
+                    &norm.beta,
+                    n.activation,
+                );
             }
             let out = match shape.kind {
                 StageKind::Down => conv2d(shape, &conv_in, &stage.weight, &stage.bias),

@@ -7,8 +7,8 @@
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::Activation;
 use crate::fixed::{
-    leaky_relu, norm_multiplier, requantize, rounding_shift_right, saturate_i32, saturate_i8,
-    NORM_FRACTION_BITS,
+    leaky_relu, norm_denominator, norm_multiplier, requantize, rounding_shift_right, saturate_i32,
+    saturate_i8, NORM_FRACTION_BITS,
 };
 
 /// The reference backend.
@@ -86,8 +86,13 @@ pub fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
                         }
                     }
                 }
-                output[(o * sh.out_height + y) * sh.out_width + x] =
-                    store(acc, multiplier, shift, layer.output_zero_point, &mut saturated);
+                output[(o * sh.out_height + y) * sh.out_width + x] = store(
+                    acc,
+                    multiplier,
+                    shift,
+                    layer.output_zero_point,
+                    &mut saturated,
+                );
             }
         }
     }
@@ -144,8 +149,13 @@ pub fn conv_transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -
                         }
                     }
                 }
-                output[(o * sh.out_height + y) * sh.out_width + x] =
-                    store(acc, multiplier, shift, layer.output_zero_point, &mut saturated);
+                output[(o * sh.out_height + y) * sh.out_width + x] = store(
+                    acc,
+                    multiplier,
+                    shift,
+                    layer.output_zero_point,
+                    &mut saturated,
+                );
             }
         }
     }
@@ -171,7 +181,7 @@ pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         }
         // N^2 times the variance, exact and non-negative (Cauchy-Schwarz).
         let spread = n as i64 * squares - sum * sum;
-        let denominator = (spread as u64).saturating_add(layer.eps_of(c));
+        let denominator = norm_denominator(spread as u64, layer.eps_of(c));
         let (gamma_multiplier, gamma_exponent, beta) = layer.channel(c);
         let (multiplier, shift) = norm_multiplier(denominator, gamma_multiplier, gamma_exponent);
         // |N q - S| <= 255 (N - 1) < 2^30 for N <= 2^22.
@@ -184,8 +194,8 @@ pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
                 Activation::Relu => v.max(0),
                 Activation::LeakyRelu => leaky_relu(v),
             };
-            let q = rounding_shift_right(v as i64, NORM_FRACTION_BITS)
-                + layer.output_zero_point as i64;
+            let q =
+                rounding_shift_right(v as i64, NORM_FRACTION_BITS) + layer.output_zero_point as i64;
             if !(-128..=127).contains(&q) {
                 saturated += 1;
             }

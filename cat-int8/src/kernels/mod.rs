@@ -43,7 +43,8 @@
 //! For each channel `c` with `N = pixels` raw values `q` (its zero point and
 //! scale cancel out): `S = sum q`, `V = N * sum q^2 - S^2` (exact `i64`),
 //! `E = eps[part]` (channels `< split` are part 0, the others part 1), and
-//! `(m, s) = fixed::norm_multiplier(V + E, gamma_multiplier[c], gamma_exponent[c])`.
+//! `(m, s) = norm_multiplier(norm_denominator(V, E), gamma_multiplier[c], gamma_exponent[c])`
+//! (see [`crate::fixed`]).
 //! Each value becomes:
 //!
 //! 1. `v = requantize(N q - S, m, s)`: `gamma' * y` with 16 fraction bits;
@@ -53,7 +54,10 @@
 //!
 //! This fuses the skip concatenation: both parts of `[d_i, u_(i+1)]` keep their
 //! own input scales (folded into their `E`) and leave at the one output scale
-//! of the normalised tensor.
+//! of the normalised tensor. Instance normalisation works per channel and does
+//! not depend on a channel's scale or zero point (only `E` does), so
+//! requantizing the halves to a shared scale *before* normalising would only
+//! lose precision; the shared scale is the normalisation's output scale.
 //!
 //! # Saturation counts
 //!
@@ -64,6 +68,7 @@
 pub mod generic;
 
 use crate::config::{Activation, StageShape};
+use crate::fixed::Epsilon;
 
 /// A (transposed) convolution layer: shape and quantization parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -116,8 +121,8 @@ pub struct NormLayer<'a> {
     pub pixels: usize,
     /// Channels `< split` use `eps[0]`, the others `eps[1]`.
     pub split: usize,
-    /// `N^2 eps / scale^2` of each part, in integer units (at least 1).
-    pub eps: [u64; 2],
+    /// `E = N^2 eps / scale^2` of each part, in integer units.
+    pub eps: [Epsilon; 2],
     /// Activation after the affine normalisation.
     pub activation: Activation,
     /// Zero point of the output tensor.
@@ -143,7 +148,7 @@ impl NormLayer<'_> {
 
     /// `E` of channel `c`'s part.
     #[inline]
-    pub fn eps_of(&self, c: usize) -> u64 {
+    pub fn eps_of(&self, c: usize) -> Epsilon {
         if c < self.split {
             self.eps[0]
         } else {

@@ -30,10 +30,10 @@ mod range;
 pub use range::{affine, Histogram, MinMax, BINS};
 
 use crate::config::{StageKind, StageShape};
-use crate::fixed::{quantize_multiplier, split_q31, NORM_FRACTION_BITS};
+use crate::fixed::{quantize_multiplier, split_q31, Epsilon, NORM_FRACTION_BITS};
 use crate::float::{conv2d, conv_transpose2d, FloatModel, EPS};
 use crate::format::{
-    FormatError, Model, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS, MAX_EPS,
+    FormatError, Model, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS,
     MAX_GAMMA_EXPONENT, TANH_LEN,
 };
 use crate::plan::MemoryReport;
@@ -142,7 +142,10 @@ impl core::fmt::Display for QuantError {
                 write!(f, "calibration frame {index} holds a non-finite value")
             }
             QuantError::NonFiniteModel { stage } => {
-                write!(f, "stage {stage} of the float model holds a non-finite value")
+                write!(
+                    f,
+                    "stage {stage} of the float model holds a non-finite value"
+                )
             }
             QuantError::WeightBits(b) => write!(f, "weight bits must be 8, 6 or 4, not {b}"),
             QuantError::Percentile(p) => write!(f, "percentile must be in (50, 100], not {p}"),
@@ -204,7 +207,11 @@ impl core::fmt::Display for QuantReport {
             self.options.activation_range,
             self.options.weight_granularity,
             self.options.weight_bits,
-            if self.options.bias_correction { "on" } else { "off" },
+            if self.options.bias_correction {
+                "on"
+            } else {
+                "off"
+            },
             self.frames
         )?;
         writeln!(f, "{}", self.memory)?;
@@ -217,7 +224,9 @@ impl core::fmt::Display for QuantReport {
                 StageKind::Down => "down",
                 StageKind::Up => "up",
             };
-            let norm = st.norm_output.map_or_else(|| String::from("-"), |t| tensor(&t));
+            let norm = st
+                .norm_output
+                .map_or_else(|| String::from("-"), |t| tensor(&t));
             writeln!(
                 f,
                 "{s:>2} {name:<4} {:>2} {norm:<34} {:<34} {:.2e}..{:.2e} {:.2e}",
@@ -417,7 +426,10 @@ pub fn quantize(
             .collect()
     };
     let (in_ranges, out_ranges) = if opts.activation_range == RangeMethod::MinMax {
-        (ranges_of(&stats.input, None), ranges_of(&stats.output, None))
+        (
+            ranges_of(&stats.input, None),
+            ranges_of(&stats.output, None),
+        )
     } else {
         let new = |mm: &Vec<MinMax>| -> Vec<Histogram> {
             mm.iter()
@@ -473,10 +485,9 @@ pub fn quantize(
                     StageKind::Up => [out_quant[2 * levels - 1 - s].0, out_quant[s - 1].0],
                 };
                 let n = ns.pixels as f64;
-                let mut eps = [0u64; 2];
+                let mut eps = [Epsilon::default(); 2];
                 for (part, e) in eps.iter_mut().enumerate().take(ns.parts()) {
-                    let v = n * n * EPS / (part_scales[part] * part_scales[part]);
-                    *e = libm::round(v).clamp(1.0, MAX_EPS as f64) as u64;
+                    *e = Epsilon::from_f64(n * n * EPS / (part_scales[part] * part_scales[part]));
                 }
                 let mut gamma_multiplier = Vec::with_capacity(ns.channels);
                 let mut gamma_exponent = Vec::with_capacity(ns.channels);
