@@ -172,7 +172,7 @@ impl BlobLayout {
 }
 
 const fn align(x: u64) -> u64 {
-    (x + ALIGN as u64 - 1) / ALIGN as u64 * ALIGN as u64
+    x.div_ceil(ALIGN as u64) * ALIGN as u64
 }
 
 /// Length of a normalisation section with `channels` channels.

@@ -210,11 +210,7 @@ fn leaky_relu_is_a_fifth_rounded_away_from_zero() {
     assert!((LEAKY_SLOPE_Q34 as f64 / (1u64 << 34) as f64 - 0.2).abs() < 2e-11);
     let mut rng = SplitMix64::new(5);
     for i in 0..100_000 {
-        let v = if i < 2000 {
-            -(i as i32)
-        } else {
-            rng.next_u64() as i32
-        };
+        let v = if i < 2000 { -i } else { rng.next_u64() as i32 };
         let expected = if v >= 0 {
             v
         } else {

@@ -45,6 +45,10 @@ pub const EPS: f64 = 1e-5;
 /// Standard deviation of the reference initialisation.
 pub const INIT_STD: f64 = 0.02;
 
+/// Called after each stage of [`FloatModel::forward_observed`] with the stage
+/// index, the convolution's input and its output.
+pub type StageObserver<'a> = dyn FnMut(usize, &[f32], &[f32]) + 'a;
+
 /// Affine parameters of an instance normalisation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FloatNorm {
@@ -350,7 +354,7 @@ impl FloatModel {
     pub fn forward_observed(
         &self,
         input: &[f32],
-        observer: &mut dyn FnMut(usize, &[f32], &[f32]),
+        observer: &mut StageObserver<'_>,
     ) -> Result<Vec<f32>, RunError> {
         let config = self.config;
         if input.len() != config.input_len() {

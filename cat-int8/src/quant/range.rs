@@ -159,7 +159,7 @@ impl Histogram {
 pub fn affine(lo: f64, hi: f64) -> (f64, i32) {
     let lo = lo.min(0.0);
     let mut hi = hi.max(0.0);
-    if !(hi - lo > 1e-9) {
+    if !(hi - lo).is_finite() || hi - lo <= 1e-9 {
         // A tensor that is always zero: any scale is exact.
         hi = lo + 1.0;
     }
