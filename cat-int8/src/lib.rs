@@ -18,9 +18,9 @@
 //!   LeakyReLU, explained bit by bit.
 //! * [`kernels`]: the contract every backend meets exactly, and
 //!   [`kernels::generic`], the scalar reference.
-//! * [`run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
-//! * With the `std` feature: [`float`] (the float model file `.catf`, seeded
-//!   initialisation, the f32 reference forward pass) and [`quant`] (post-training
+//! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
+//! * With the `std` feature: `float` (the float model file `.catf`, seeded
+//!   initialisation, the f32 reference forward pass) and `quant` (post-training
 //!   quantization from calibration frames).
 //!
 //! The byte layouts of both model files are in `docs/model-format.md`.

@@ -34,10 +34,12 @@
 //! * Up level 0 writes the pre-`tanh` output after `[d_0, u_1]`; the `tanh`
 //!   table maps it into the caller's output buffer.
 //!
-//! No tensor is ever written while a tensor it overlaps is still needed: the
-//! peak is reached by up level 1, which needs `p_1 + 2 |d_1| + |d_0|` bytes,
-//! and no step of this kind can use less, since a transposed convolution's
-//! output cannot overlap its input.
+//! No tensor is ever written while a tensor it overlaps is still needed (the
+//! tests replay the schedule on byte ownership tags). For the paper's and the
+//! micro configuration the peak is reached by up level 1, which needs
+//! `p_1 + 2 |d_1| + |d_0|` bytes: the skip `d_0`, the normalised
+//! `[d_1, u_2]` and the output `u_1`, all live at once, so no schedule that
+//! keeps whole int8 tensors can do with less.
 
 use crate::config::{tri, ConfigError, Shapes, UNetConfig, LIMIT, MAX_STAGES};
 

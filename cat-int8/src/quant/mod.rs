@@ -4,7 +4,7 @@
 //! # What is quantized how
 //!
 //! * The image: fixed, `q = p - 128` with scale `1 / 127.5` (see
-//!   [`crate::run`]). The half-step offset `(q + 0.5) / 127.5` is folded into
+//!   [`mod@crate::run`]). The half-step offset `(q + 0.5) / 127.5` is folded into
 //!   the first stage's bias as `0.5 * sum(w)`; it is exact inside the image
 //!   and off by half a step of the missing taps at its border.
 //! * Every other activation tensor (each convolution output, each
@@ -37,6 +37,7 @@ use crate::format::{
     MAX_GAMMA_EXPONENT, TANH_LEN,
 };
 use crate::plan::MemoryReport;
+use crate::run::RunError;
 use std::string::String;
 use std::vec::Vec;
 
@@ -322,6 +323,24 @@ struct Stats {
     bias_error: Vec<Vec<f64>>,
 }
 
+/// The quantizer's error for a frame the float model refused.
+fn frame_error(index: usize, e: RunError) -> QuantError {
+    match e {
+        RunError::InputLength { expected, found } | RunError::OutputLength { expected, found } => {
+            QuantError::FrameLength {
+                index,
+                expected,
+                found,
+            }
+        }
+        RunError::ArenaTooSmall { needed, found } => QuantError::FrameLength {
+            index,
+            expected: needed,
+            found,
+        },
+    }
+}
+
 /// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`).
 ///
 /// # Errors
@@ -386,7 +405,7 @@ pub fn quantize(
             .map(|s| std::vec![0.0; s.out_channels])
             .collect(),
     };
-    for frame in calib {
+    for (index, frame) in calib.iter().enumerate() {
         let run = float.forward_observed(frame, &mut |s, input, output| {
             stats.input[s].add(input);
             stats.output[s].add(output);
@@ -404,8 +423,7 @@ pub fn quantize(
                 }
             }
         });
-        // The frame length was checked above.
-        run.map_err(|_| QuantError::NoCalibration)?;
+        run.map_err(|e| frame_error(index, e))?;
     }
 
     // Pass 2 (histogram methods only).
@@ -441,12 +459,12 @@ pub fn quantize(
         };
         let mut hin = new(&stats.input);
         let mut hout = new(&stats.output);
-        for frame in calib {
+        for (index, frame) in calib.iter().enumerate() {
             let run = float.forward_observed(frame, &mut |s, input, output| {
                 hin[s].add(input);
                 hout[s].add(output);
             });
-            run.map_err(|_| QuantError::NoCalibration)?;
+            run.map_err(|e| frame_error(index, e))?;
         }
         (
             ranges_of(&stats.input, Some(&hin)),
