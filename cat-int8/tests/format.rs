@@ -47,6 +47,28 @@ fn blob_round_trips() {
 }
 
 #[test]
+fn blob_needs_no_alignment() {
+    // `include_bytes!` data has alignment 1: parse and run at an odd address.
+    let config = small_config(3);
+    let blob = small_blob(10);
+    let mut shifted = vec![0u8; blob.len() + 1];
+    let odd = usize::from(shifted.as_ptr() as usize % 2 == 0);
+    shifted[odd..odd + blob.len()].copy_from_slice(&blob);
+    let copy = &shifted[odd..odd + blob.len()];
+    assert_eq!(copy.as_ptr() as usize % 2, 1);
+    let (a, b) = (Model::parse(&blob).unwrap(), Model::parse(copy).unwrap());
+    let input: Vec<u8> = (0..config.input_len()).map(|i| (i * 5) as u8).collect();
+    let mut arena = vec![0u8; a.arena_bytes() + 1];
+    let (mut out_a, mut out_b) = (
+        vec![0u8; config.output_len()],
+        vec![0u8; config.output_len()],
+    );
+    run(&a, &input, &mut out_a, &mut arena[..a.arena_bytes()]).unwrap();
+    run(&b, &input, &mut out_b, &mut arena[1..]).unwrap();
+    assert_eq!(out_a, out_b);
+}
+
+#[test]
 fn flipped_bytes_are_rejected() {
     let blob = small_blob(2);
     let mut positions: Vec<usize> = (0..64).collect();

@@ -366,12 +366,14 @@ impl RandomNorm {
 }
 
 #[test]
-fn norm_act_matches_float_instance_norm() {
+fn norm_act_and_skip_concat_match_float_instance_norm() {
     let mut rng = SplitMix64::new(13);
     let mut values = 0usize;
     let mut mismatches = 0usize;
+    let mut concatenations = 0;
     for case in 0..300 {
         let r = RandomNorm::new(&mut rng);
+        concatenations += usize::from(r.split < r.channels);
         let (gm, ge, beta, eps) = r.params();
         let layer = NormLayer {
             channels: r.channels,
@@ -403,6 +405,8 @@ fn norm_act_matches_float_instance_norm() {
         }
     }
     println!("norm: {mismatches} of {values} values off by one");
+    // Both single tensors and two-part skip concatenations were checked.
+    assert!(concatenations > 50 && concatenations < 250);
     // Off-by-one only where the float value is within rounding noise (about
     // 2^-16 of a step) of a half step: essentially never.
     assert!(mismatches * 10_000 < values, "{mismatches} of {values}");
