@@ -1,6 +1,7 @@
 //! A minimal progress bar on standard error (no dependency; safe to update from many threads).
+//! On a terminal it redraws one line; into a file or pipe it writes a line every 10 %.
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -13,6 +14,7 @@ pub struct Progress {
     start: Instant,
     last_draw: Mutex<Instant>,
     quiet: bool,
+    terminal: bool,
 }
 
 impl Progress {
@@ -26,6 +28,7 @@ impl Progress {
             start: now,
             last_draw: Mutex::new(now),
             quiet,
+            terminal: std::io::stderr().is_terminal(),
         }
     }
 
@@ -36,6 +39,15 @@ impl Progress {
             return;
         }
         let mut last = self.last_draw.lock().unwrap_or_else(|e| e.into_inner());
+        if !self.terminal {
+            // One line per 10 % step crossed.
+            let step = |d: u64| d * 10 / self.total.max(1);
+            if step(done) != step(done - n) && done < self.total {
+                self.draw(done);
+                eprintln!();
+            }
+            return;
+        }
         if done < self.total && last.elapsed().as_millis() < 100 {
             return;
         }
@@ -57,7 +69,8 @@ impl Progress {
         let mut err = std::io::stderr().lock();
         let _ = write!(
             err,
-            "\r{} [{}{}] {}/{} {:.0}s elapsed, {:.0}s left ",
+            "{}{} [{}{}] {}/{} {:.0}s elapsed, {:.0}s left ",
+            if self.terminal { "\r" } else { "" },
             self.label,
             "#".repeat(filled),
             "-".repeat(width - filled),
