@@ -470,7 +470,8 @@ impl DirBins {
 pub enum Surface {
     /// A room face: 0 `x = 0`, 1 `x = Lx`, 2 `y = 0`, 3 `y = Ly`, 4 floor, 5 ceiling.
     Room(usize),
-    /// A furniture box: group, part, and the local axis of the face.
+    /// A furniture box: group, part, and the face `2 axis + (1 if the normal points along
+    /// +axis)` in the box frame.
     Part(usize, usize, usize),
 }
 
@@ -539,7 +540,7 @@ impl World {
                 if let Some((t, axis, sign)) = part.intersect(o, d) {
                     if t < best_t {
                         best_t = t;
-                        surface = Surface::Part(gi, pi, axis);
+                        surface = Surface::Part(gi, pi, 2 * axis + usize::from(sign > 0.0));
                         let mut ln = v3(0.0, 0.0, 0.0);
                         match axis {
                             0 => ln.x = sign,

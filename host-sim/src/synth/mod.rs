@@ -35,9 +35,11 @@
 //! about a millimetre; albedo times `exp(a n)`, `a` 0.55-0.9, `n` of standard deviation ~0.5), so there is texture with gradients at every
 //! scale wherever the camera looks. Walls carry 1-3 posters: framed rectangles of discs,
 //! rectangles, rings and "text" blocks. Textures are band-limited by the pixel footprint
-//! (`z / fx`, stretched on slanted surfaces): noise octaves finer than ~2 pixels fade out and
-//! pattern edges are smoothed over one footprint, so a surface point looks the same from
-//! nearby poses.
+//! (`z / fx`, stretched on slanted surfaces): noise octaves with a lattice spacing under
+//! ~2 pixels fade out (gone at 1 pixel) and pattern edges are smoothed over one footprint,
+//! so a surface point looks the same from nearby poses. Silhouettes and the moving lights'
+//! shadow edges are anti-aliased too: pixels whose ray sees another surface (or another
+//! set of moving lights) than a neighbour's are the mean of four sub-samples.
 //!
 //! # Camera path
 //! A smooth, periodic sum of sinusoids in position and yaw / pitch / roll (see the `path`
@@ -49,11 +51,15 @@
 //! the camera centre.
 //!
 //! # Lighting
-//! Lambertian surfaces; point lights fall off as `1 / (r^2 + 0.3^2)` and cast shadows
-//! (a shadow ray through the furniture per light and pixel), so a condition change is not
-//! one affine map of the image. Radiance is displayed with gamma 2 (`255 sqrt(L)`, clamped).
-//! - `static` (canonical): ambient `0.2 (0.85 + 0.15 n_z)` plus 2-3 fixed lights below the
-//!   ceiling, unchanging.
+//! Lambertian surfaces; point lights fall off as `1 / (r^2 + 0.3^2)` and cast shadows, so a
+//! condition change is not one affine map of the image. The moving lights trace a shadow
+//! ray through the furniture per light and sample; the fixed lights, like the geometry,
+//! never move, so their shadow rays are traced once per scene on a grid over every surface
+//! (spacing: one pixel's footprint at 2 m) and read back bilinearly (the `lightmap`
+//! submodule), which also softens their shadow edges. Radiance is displayed with gamma 2
+//! (`255 sqrt(L)`, clamped).
+//! - `static` (canonical): ambient `0.2 (0.85 + 0.15 n_z)` plus 2-3 fixed soft lights
+//!   0.3-0.6 m below the ceiling, unchanging.
 //! - `local`: ambient at 50 %, each fixed light's intensity varying smoothly (factor
 //!   0.05-1.05, periods 3-8 s), plus two strong point lights moving through the room on
 //!   Lissajous curves (1.3 m up to just below the ceiling, kept 0.15 m from furniture over
@@ -84,6 +90,7 @@
 
 pub mod geometry;
 pub mod lighting;
+pub mod lightmap;
 pub mod path;
 pub mod render;
 pub mod rng;

@@ -6,6 +6,7 @@ use super::lighting::{
     Condition, Lighting, LightsAt, PointLight, AMBIENT, FALLOFF_D0, FLASH_AMBIENT, FLASH_INNER_DEG,
     FLASH_OUTER_DEG, FLASH_POWER, FLASH_SPILL, LOCAL_AMBIENT,
 };
+use super::lightmap::LightMaps;
 use super::rng::{mix, Rng};
 use super::scene::Scene;
 use crate::data::image::{DepthImage, RgbImage};
@@ -75,13 +76,9 @@ fn point_irradiance(scene: &Scene, p: V3, n: V3, light: &PointLight, bins: &DirB
     light.power * cos / (r2 + FALLOFF_D0 * FALLOFF_D0)
 }
 
-/// Sub-pixel offsets of the edge supersampling (rotated grid).
-const SUBSAMPLES: [(f64, f64); 4] = [
-    (-0.125, -0.375),
-    (0.375, -0.125),
-    (0.125, 0.375),
-    (-0.375, 0.125),
-];
+/// Sub-pixel offsets added to the pixel centre in the edge supersampling: a triangle of
+/// radius 0.35 px (angles 15, 135, 255 degrees), so with the centre four samples.
+const SUBSAMPLES: [(f64, f64); 3] = [(0.338, 0.091), (-0.247, 0.247), (-0.091, -0.338)];
 
 /// Everything shared by the samples of one frame.
 struct FrameCtx<'a> {
@@ -96,7 +93,7 @@ struct FrameCtx<'a> {
     cam_bins: DirBins,
     moving_bins: Vec<DirBins>,
     lightings: Vec<Lighting>,
-    need_fixed: bool,
+    fixed_maps: Option<&'a LightMaps>,
     need_local: bool,
     need_flash: bool,
     cos_outer: f64,
@@ -136,8 +133,27 @@ impl FrameCtx<'_> {
         let sky = 0.85 + 0.15 * n.z;
         let mut key = match hit.surface {
             Surface::Room(f) => f as u64,
-            Surface::Part(g, i, a) => 8 + ((g as u64 * 4096 + i as u64) * 4 + a as u64),
+            Surface::Part(g, i, f) => 8 + ((g as u64 * 4096 + i as u64) * 8 + f as u64),
         };
+        let (mut e_static, mut e_local) = (0.0, 0.0);
+        if let Some(maps) = self.fixed_maps {
+            let texel = maps.locate(&scene.world, hit.surface, p);
+            let fixed = self.lights.fixed.iter().zip(&self.lights.fixed_factor);
+            for (j, (l, f)) in fixed.enumerate() {
+                let to = l.pos - p;
+                let cos = n.dot(to);
+                if cos > 0.0 {
+                    let r2 = to.dot(to);
+                    let e = maps.visibility(j, &texel) * l.power * cos
+                        / r2.sqrt()
+                        / (r2 + FALLOFF_D0 * FALLOFF_D0);
+                    e_static += e;
+                    e_local += e * f;
+                }
+            }
+        }
+        // Moving lights' visibility goes into the key: their hard shadow edges are
+        // supersampled like silhouettes.
         let mut bit = 32;
         let mut lit = |e: f64| {
             if e > 0.0 {
@@ -146,15 +162,6 @@ impl FrameCtx<'_> {
             bit += 1;
             e
         };
-        let (mut e_static, mut e_local) = (0.0, 0.0);
-        if self.need_fixed {
-            let fixed = self.lights.fixed.iter().zip(&scene.fixed_bins);
-            for ((l, bins), f) in fixed.zip(&self.lights.fixed_factor) {
-                let e = lit(point_irradiance(scene, p, n, l, bins));
-                e_static += e;
-                e_local += e * f;
-            }
-        }
         e_static += AMBIENT * sky;
         if self.need_local {
             for (l, bins) in self.lights.moving.iter().zip(&self.moving_bins) {
@@ -192,8 +199,8 @@ impl FrameCtx<'_> {
 ///
 /// One ray per pixel centre gives depth and shading; pixels whose ray sees a different
 /// surface or different light visibility than a neighbour's (silhouettes, shadow edges) are
-/// re-shaded as the mean of four rotated-grid sub-samples, so edges do not crawl as the
-/// camera moves. Depth always comes from the pixel centre.
+/// re-shaded as the mean of the centre and three more sub-samples, so edges do not crawl
+/// as the camera moves. Depth always comes from the pixel centre.
 pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> RenderedFrame {
     let (w, h) = scene.size();
     let cam = scene.camera();
@@ -225,7 +232,8 @@ pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> R
             Vec::new()
         },
         lights,
-        need_fixed: need_local || has(Lighting::Static) || has(Lighting::Global),
+        fixed_maps: (need_local || has(Lighting::Static) || has(Lighting::Global))
+            .then(|| scene.fixed_maps()),
         need_local,
         need_flash: has(Lighting::Flashlight),
         cos_outer: libm::cos(FLASH_OUTER_DEG.to_radians()),
@@ -244,11 +252,16 @@ pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> R
             }
         }
     };
+    // Centre radiance, kept for the edge pass.
+    let mut centre = vec![[0.0f32; 3]; w * h * nl];
     for y in 0..h {
         for x in 0..w {
             let k = y * w + x;
             let s = ctx.sample(x as f64, y as f64);
             put(&mut buffers, k, &s.radiance, 1.0);
+            for (j, r) in s.radiance.iter().take(nl).enumerate() {
+                centre[k * nl + j] = [r[0] as f32, r[1] as f32, r[2] as f32];
+            }
             keys[k] = s.key;
             let z = if scene.depth_noise {
                 s.z + depth_sigma(s.z) * noise.normal()
@@ -276,6 +289,9 @@ pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> R
     for (k, _) in edge.iter().enumerate().filter(|(_, &e)| e) {
         let (x, y) = ((k % w) as f64, (k / w) as f64);
         let mut sum = [[0.0; 3]; 5];
+        for (acc, r) in sum.iter_mut().zip(&centre[k * nl..(k + 1) * nl]) {
+            *acc = [r[0] as f64, r[1] as f64, r[2] as f64];
+        }
         for (dx, dy) in SUBSAMPLES {
             let s = ctx.sample(x + dx, y + dy);
             for (acc, r) in sum.iter_mut().zip(&s.radiance).take(nl) {
@@ -284,7 +300,7 @@ pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> R
                 }
             }
         }
-        put(&mut buffers, k, &sum, 1.0 / SUBSAMPLES.len() as f64);
+        put(&mut buffers, k, &sum, 1.0 / (1 + SUBSAMPLES.len()) as f64);
     }
     let rgb = conditions
         .iter()

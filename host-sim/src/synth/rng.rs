@@ -75,7 +75,8 @@ pub fn lattice_finish(h: u64) -> f64 {
     let mut h = h ^ (h >> 31);
     h = h.wrapping_mul(0xd6e8_feb8_6659_fd93);
     h ^= h >> 32;
-    (h >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
+    // Through i64: the value fits, and the signed conversion is one instruction.
+    ((h >> 11) as i64) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
 }
 
 /// A hash of a 2-D integer lattice point and a seed, mapped to [-1, 1].

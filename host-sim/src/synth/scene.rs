@@ -1,8 +1,9 @@
 //! Scene generation: the room, its materials and posters, the furniture, the camera path
 //! and the lights, all drawn from one seed.
 
-use super::geometry::{v3, DirBins, Group, Hit, Obb, Surface, World, V3};
+use super::geometry::{v3, Group, Hit, Obb, Surface, World, V3};
 use super::lighting::LightRig;
+use super::lightmap::LightMaps;
 use super::path::CameraPath;
 use super::rng::Rng;
 use super::texture::{random_colour, Material, Pattern, Poster};
@@ -11,6 +12,7 @@ use crate::data::trajectory::Stamped;
 use crate::{Error, Pose, Result};
 use core::f64::consts::{FRAC_PI_2, PI, TAU};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+use std::sync::OnceLock;
 
 /// Frame rate of every sequence (frame `i` is at `t = i / FPS` seconds).
 pub const FPS: f64 = 30.0;
@@ -22,6 +24,11 @@ pub const FOCAL_PER_WIDTH: f64 = 0.751875;
 pub const MIN_VIEW_DEPTH: f64 = 0.7;
 /// The closest furniture may come to the camera centre (metres).
 pub const MIN_CLEARANCE: f64 = 0.5;
+/// Light-map grid spacing: the footprint of one pixel at this depth (metres), within
+/// [`LIGHTMAP_SPACING_RANGE`].
+pub const LIGHTMAP_DEPTH: f64 = 2.0;
+/// Bounds of the light-map grid spacing (metres).
+pub const LIGHTMAP_SPACING_RANGE: (f64, f64) = (0.002, 0.05);
 /// Largest supported image side.
 pub const MAX_SIDE: usize = 8192;
 
@@ -34,8 +41,8 @@ pub struct Scene {
     pub(crate) materials: Vec<Material>,
     pub(crate) path: CameraPath,
     pub(crate) lights: LightRig,
-    /// Direction bins of the fixed lights (for their shadow rays).
-    pub(crate) fixed_bins: Vec<DirBins>,
+    /// Visibility maps of the fixed lights, built on first use.
+    fixed_maps: OnceLock<LightMaps>,
     camera: Camera,
     width: usize,
     height: usize,
@@ -65,11 +72,6 @@ impl Scene {
         let groups = furnish(&mut rng, room, &path, &mut materials);
         let world = World { size: room, groups };
         let lights = LightRig::generate(&mut rng, room, |p| world.clearance(p));
-        let fixed_bins = lights
-            .fixed()
-            .iter()
-            .map(|l| DirBins::new(l.pos, &world.groups))
-            .collect();
         let f = FOCAL_PER_WIDTH * width as f64;
         let mut camera = Camera::pinhole(
             f,
@@ -84,7 +86,7 @@ impl Scene {
             materials,
             path,
             lights,
-            fixed_bins,
+            fixed_maps: OnceLock::new(),
             camera,
             width,
             height,
@@ -162,6 +164,15 @@ impl Scene {
             .collect()
     }
 
+    /// The fixed lights' visibility maps (built on the first call, in parallel).
+    pub(crate) fn fixed_maps(&self) -> &LightMaps {
+        self.fixed_maps.get_or_init(|| {
+            let (lo, hi) = LIGHTMAP_SPACING_RANGE;
+            let spacing = (LIGHTMAP_DEPTH / self.camera.fx).clamp(lo, hi);
+            LightMaps::build(&self.world, self.lights.fixed(), spacing)
+        })
+    }
+
     /// Material and surface coordinates (metres) of a hit.
     #[inline]
     pub(crate) fn surface(&self, hit: &Hit) -> (&Material, f64, f64) {
@@ -175,10 +186,10 @@ impl Scene {
                 };
                 (&self.materials[face], u, v)
             }
-            Surface::Part(g, i, axis) => {
+            Surface::Part(g, i, face) => {
                 let b = &self.world.groups[g].parts[i];
                 let l = b.to_local(hit.p) + b.h + b.tex_offset;
-                let (u, v) = match axis {
+                let (u, v) = match face / 2 {
                     0 => (l.y, l.z),
                     1 => (l.x, l.z),
                     _ => (l.x, l.y),

@@ -31,11 +31,12 @@ fn mix(a: Rgb, b: Rgb, t: f64) -> Rgb {
     ]
 }
 
-/// How much of a feature of size `size` survives at footprint `fp`: 1 above three pixels,
-/// 0 below 1.25 pixels.
+/// How much of a feature of size `size` survives at footprint `fp`: 1 above 2.2 pixels,
+/// 0 below one pixel. (A value-noise octave of lattice spacing `s` carries its energy at
+/// wavelengths of about `2 s` and more, so at `s` = 1 pixel it would reach Nyquist.)
 #[inline]
 fn keep(size: f64, fp: f64) -> f64 {
-    smoothstep(1.25, 3.0, size / fp)
+    smoothstep(1.0, 2.2, size / fp)
 }
 
 /// Coverage of the region `sd > 0` (signed distance in metres) by a pixel of width `fp`.
@@ -406,7 +407,7 @@ impl Material {
         let seed2 = self.seed ^ 0x5bd1_e995;
         let t = match self.pattern {
             Pattern::Blotches { scale } => {
-                (0.5 + 0.9 * fbm(u, v, fp, scale, 6, 0.5, seed2)).clamp(0.0, 1.0)
+                (0.5 + 0.9 * fbm(u, v, fp, scale, 4, 0.5, seed2)).clamp(0.0, 1.0)
             }
             Pattern::Stripes { period, duty, dir } => {
                 let x = u * dir.0 + v * dir.1;
@@ -446,7 +447,7 @@ impl Material {
             Pattern::Marble { period, dir, warp } => {
                 let x = u * dir.0 + v * dir.1;
                 let ph = core::f64::consts::TAU * x / period
-                    + warp * fbm(u, v, fp, period * 2.0, 5, 0.55, seed2);
+                    + warp * fbm(u, v, fp, period * 2.0, 4, 0.55, seed2);
                 let s = 0.5 + 0.5 * libm::sin(ph);
                 lerp(0.5, s * s, keep(0.4 * period, fp))
             }
