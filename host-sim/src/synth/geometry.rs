@@ -290,7 +290,7 @@ impl Obb {
 const CLUSTER: usize = 4;
 
 /// Boxes that belong together (one piece of furniture and what stands on it), with their
-/// bound, and bounds of runs of [`CLUSTER`] consecutive parts (parts are generated in
+/// bound, and bounds of runs of `CLUSTER` (4) consecutive parts (parts are generated in
 /// spatial order, so a ray skips most of a shelf full of books).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Group {

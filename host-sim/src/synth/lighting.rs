@@ -163,7 +163,10 @@ impl Condition {
                     "--conditions {text:?}: empty entry in the comma-separated list"
                 )));
             }
-            let c = Condition::parse(part)?;
+            let c = Condition::parse(part).map_err(|e| match e {
+                Error::Usage(m) => Error::Usage(format!("--conditions {text:?}: {m}")),
+                other => other,
+            })?;
             if out.contains(&c) {
                 return Err(Error::Usage(format!(
                     "--conditions {text:?}: {} is listed twice",

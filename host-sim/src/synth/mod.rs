@@ -31,21 +31,24 @@
 //! open shelves with boards and books, tables with legs and objects on them, stacks of
 //! crates, wall boards. Every surface has a material: two colours mixed by a pattern
 //! (noise blotches, stripes, checks, bricks or tiles with mortar, wooden planks with grain,
-//! veined marble), times a 10-octave fractal value noise (coarsest octave 0.4-1.2 m, down to
-//! about a millimetre; albedo times `exp(a n)`, `a` 0.55-0.9, `n` of standard deviation ~0.5), so there is texture with gradients at every
-//! scale wherever the camera looks. Walls carry 1-3 posters: framed rectangles of discs,
+//! veined marble), times `exp(a n)` with `n` a 10-octave fractal value noise (coarsest
+//! octave 0.4-1.2 m, down to about a millimetre, standard deviation ~0.5) and `a` 0.55-0.9,
+//! so there is texture with gradients at every scale wherever the camera looks. Walls carry 1-3 posters: framed rectangles of discs,
 //! rectangles, rings and "text" blocks. Textures are band-limited by the pixel footprint
 //! (`z / fx`, stretched on slanted surfaces): noise octaves with a lattice spacing under
 //! ~2 pixels fade out (gone at 1 pixel) and pattern edges are smoothed over one footprint,
 //! so a surface point looks the same from nearby poses. Silhouettes and the moving lights'
 //! shadow edges are anti-aliased too: pixels whose ray sees another surface (or another
-//! set of moving lights) than a neighbour's are the mean of four sub-samples.
+//! set of moving lights) than a neighbour's are the mean of four samples (the centre and
+//! three more within 0.35 px).
 //!
 //! # Camera path
 //! A smooth, periodic sum of sinusoids in position and yaw / pitch / roll (see the `path`
-//! submodule): a loop of 6-12 m walked at 0.27-0.33 m/s (ETHL/syn1: 9 m in 880 frames), so
-//! 600 frames cover about 6 m; the camera looks roughly along `+x` (yaw within about +-45
-//! degrees), 9-17 degrees down, with millimetre / sub-degree hand shake at 1-2.5 Hz.
+//! submodule): a closed loop of about 7-13 m (25-45 s) walked at 0.27-0.33 m/s
+//! (ETHL/syn1: 9 m in 880 frames), so 600 frames cover 5-7 m; the camera looks roughly
+//! along `+x` (yaw within about +-45 degrees, 25-40 degrees of rotation over 600 frames,
+//! under half a degree per frame), 5-25 degrees down, with millimetre / sub-degree hand
+//! shake at 1-2.5 Hz. Frame `i` is the pose at `t = i / 30` s.
 //! Furniture is only kept where, sampled over the whole loop on a 9 x 9 ray grid covering
 //! the field of view, nothing comes closer than 0.7 m in depth and nothing within 0.5 m of
 //! the camera centre.
@@ -55,8 +58,8 @@
 //! condition change is not one affine map of the image. The moving lights trace a shadow
 //! ray through the furniture per light and sample; the fixed lights, like the geometry,
 //! never move, so their shadow rays are traced once per scene on a grid over every surface
-//! (spacing: one pixel's footprint at 2 m) and read back bilinearly (the `lightmap`
-//! submodule), which also softens their shadow edges. Radiance is displayed with gamma 2
+//! (spacing: one pixel's footprint at 2 m, so it depends on the image width) and read back
+//! bilinearly (the `lightmap` submodule), which also softens their shadow edges. Radiance is displayed with gamma 2
 //! (`255 sqrt(L)`, clamped).
 //! - `static` (canonical): ambient `0.2 (0.85 + 0.15 n_z)` plus 2-3 fixed soft lights
 //!   0.3-0.6 m below the ceiling, unchanging.
@@ -83,8 +86,9 @@
 //!
 //! # Determinism and speed
 //! Every random choice comes from the scene seed; elementary functions come from `libm`
-//! (the same bits on every platform); each frame is rendered by one thread with nothing
-//! shared, so the output bytes do not depend on thread count or scheduling. Frames run in
+//! (the same bits on every platform); each frame is rendered by one thread from read-only
+//! scene data (the light maps are built once, deterministically, before first use), so the
+//! output bytes do not depend on thread count or scheduling. Frames run in
 //! parallel with rayon. Per pixel one camera ray gives depth, normal and albedo, then all
 //! requested lightings are shaded from that shared geometry.
 
@@ -135,7 +139,7 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Comma-separated conditions: static, local, global, local_global, flashlight, light,
-    /// dark, or <lighting>-light / <lighting>-dark.
+    /// dark, or LIGHTING-light / LIGHTING-dark (e.g. global-dark).
     #[arg(long, default_value = DEFAULT_CONDITIONS)]
     pub conditions: String,
     /// Add Kinect-like depth noise (see the module documentation).
@@ -270,13 +274,19 @@ fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))
 }
 
+/// Removes `path` if it exists (so a file hard-linked by an earlier run is not rewritten
+/// through its other names).
+fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(Error::io(path, e)),
+    }
+}
+
 /// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible.
 fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
-    match std::fs::remove_file(dst) {
-        Ok(()) => {}
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => return Err(Error::io(dst, e)),
-    }
+    remove_if_present(dst)?;
     if std::fs::hard_link(src, dst).is_err() {
         std::fs::copy(src, dst).map_err(|e| Error::io(dst, e))?;
     }
@@ -327,11 +337,16 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
             )));
         }
     }
+    let end = cfg
+        .first_scene
+        .checked_add(cfg.scenes)
+        .filter(|_| cfg.scenes.checked_mul(cfg.frames).is_some())
+        .ok_or_else(|| Error::Usage("--first-scene, --scenes or --frames too large".into()))?;
     let start = Instant::now();
     let total = (cfg.scenes * cfg.frames) as u64;
     let progress = Progress::new("synth", total, cfg.quiet);
     let mut folders = Vec::new();
-    for k in cfg.first_scene..cfg.first_scene + cfg.scenes {
+    for k in cfg.first_scene..end {
         let scene = Scene::generate(scene_seed(cfg.seed, k), cfg.width, cfg.height)?
             .with_depth_noise(cfg.depth_noise);
         let scene_dir = cfg.out.join(format!("scene_{k:02}"));
@@ -353,6 +368,7 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
                     write_rgb(&dir.join("rgb").join(&name), img)?;
                 }
                 let first = dirs[0].join("depth").join(&name);
+                remove_if_present(&first)?;
                 write_depth(&first, &frame.depth)?;
                 for dir in &dirs[1..] {
                     link_or_copy(&first, &dir.join("depth").join(&name))?;
