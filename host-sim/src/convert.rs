@@ -63,7 +63,10 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
             "size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
         ))
     };
-    let (w, h) = text.trim().split_once(['x', 'X']).ok_or_else(|| bad("no 'x'"))?;
+    let (w, h) = text
+        .trim()
+        .split_once(['x', 'X'])
+        .ok_or_else(|| bad("no 'x'"))?;
     let w: usize = w
         .trim()
         .parse()

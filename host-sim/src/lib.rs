@@ -5,12 +5,15 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod cat;
 pub mod convert;
 pub mod data;
+pub mod demo;
 pub mod error;
 pub mod metrics;
 pub mod progress;
 pub mod reloc;
+pub mod report;
 pub mod stream;
 pub mod synth;
 pub mod vo;

@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{metrics, reloc, synth, vo};
+use host_sim::{demo, metrics, reloc, synth, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: the paper's Tables I and II on a held-out synthetic scene, with plots and a report.
+    Demo(demo::DemoArgs),
     /// Render synthetic illumination-change RGB-D sequences in the TUM layout.
     Synth(synth::SynthArgs),
     /// Compare an estimated trajectory with ground truth (the paper's metrics).
@@ -32,6 +34,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => metrics::run(a),
         Command::Vo(a) => vo::run(a),

@@ -231,7 +231,6 @@ pub struct SynthSummary {
     pub condition_frames_per_second: f64,
 }
 
-
 /// The seed of scene `k`: splitmix64 mixing of the base seed and `k`.
 pub fn scene_seed(seed: u64, k: usize) -> u64 {
     rng::mix(seed, k as u64)

@@ -1,0 +1,3 @@
+//! Reports: the paper's tables as Markdown and CSV, and PNG plots.
+
+pub mod plot;
