@@ -60,7 +60,7 @@ pub const MAX_SIDE: usize = 8192;
 pub fn parse_size(text: &str) -> Result<(usize, usize)> {
     let bad = |why: &str| {
         Error::Usage(format!(
-            "size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
+            "--size {text:?}: {why}; expected WxH with positive integers, e.g. 320x240"
         ))
     };
     let (w, h) = text
@@ -70,11 +70,11 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
     let w: usize = w
         .trim()
         .parse()
-        .map_err(|_| bad("width is not an integer"))?;
+        .map_err(|_| bad("width is not a number"))?;
     let h: usize = h
         .trim()
         .parse()
-        .map_err(|_| bad("height is not an integer"))?;
+        .map_err(|_| bad("height is not a number"))?;
     if w == 0 || h == 0 {
         return Err(bad("sides must be positive"));
     }
