@@ -2,15 +2,15 @@
 //! pieces the other tracking commands share: loading a sequence at the working size,
 //! recording per-frame results, and writing trajectory, metrics and per-frame CSV.
 
-use crate::convert::{parse_size, pinhole, to_pose, to_se3};
+use crate::convert::{parse_size, to_pose, to_se3};
 use crate::data::camera::Camera;
-use crate::data::preprocess::Preprocess;
+use crate::data::spec::{load_dataset, DatasetKind, DatasetSpec, DepthKind, LoadOptions};
+use crate::data::stereo::StereoParams;
 use crate::data::trajectory::{write_tum, Stamped};
-use crate::data::tum::{Frame, Sequence, SequenceOptions};
-use crate::metrics::{evaluate, EvalOptions, Report, ETHL_SEGMENTS_M};
+use crate::data::tum::Frame;
+use crate::metrics::{evaluate, EvalOptions, Report};
 use crate::progress::Progress;
 use crate::{Error, Pose, Result};
-use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,11 +20,14 @@ use tracker_core::{Buffers, Config, Gray, KeyPoint, KeyframeView, PinholeCamera,
 /// Options of every command that reads one sequence.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SequenceArgs {
-    /// Sequence folder in the TUM RGB-D layout (as `host-sim synth` writes, or TUM/ETHL).
+    /// The sequence: `tum:DIR` or a bare DIR (TUM RGB-D layout, as `host-sim synth`
+    /// writes), `ethl:ROOT/SEQ/COND`, `vkitti:ROOT/SEQ/COND`, `kitti:ROOT/SEQ[@light|@dark]`
+    /// (see `data::spec`).
     #[arg(long)]
-    pub dataset: PathBuf,
+    pub dataset: String,
     /// Intrinsics: a preset (tum-fr1, tum-fr2, tum-fr3, ethl-syn, ethl-real) or
-    /// fx,fy,cx,cy[,k1,k2,p1,p2,k3]; default: the sequence's camera.txt.
+    /// fx,fy,cx,cy[,k1,k2,p1,p2,k3]; default: the dataset's own (camera.txt, the ETHL or
+    /// Virtual KITTI camera); not for KITTI.
     #[arg(long)]
     pub camera: Option<String>,
     /// Working size WxH: frames are undistorted, resized and centre-cropped to it (the paper: 256x192).
@@ -50,12 +53,15 @@ pub struct VoArgs {
     /// Estimate an affine brightness change per frame (the classical baseline to the CAT).
     #[arg(long)]
     pub affine: bool,
-    /// Segment lengths (m) of the translational and rotational errors, comma separated.
-    #[arg(long, value_delimiter = ',', default_values_t = ETHL_SEGMENTS_M)]
-    pub segments: Vec<f64>,
+    /// Segment lengths (m) of the translational and rotational errors, comma separated;
+    /// default: the paper's for the dataset (ETHL and TUM 0.25,0.5,1,2,3; Virtual KITTI
+    /// 25,50,100,200,300; KITTI 100,200,400,600,800).
+    #[arg(long, value_delimiter = ',')]
+    pub segments: Option<Vec<f64>>,
 }
 
-/// A sequence loaded at the working size, ready to track.
+/// A sequence loaded at the working size, ready to track (whatever the dataset: see
+/// [`crate::data::spec`]).
 #[derive(Debug)]
 pub struct LoadedSequence {
     /// The folder it came from.
@@ -66,53 +72,42 @@ pub struct LoadedSequence {
     pub width: usize,
     /// Working height.
     pub height: usize,
-    /// The frames, in time order.
+    /// The frames, in time order. Their `depth` is in metres, or for
+    /// [`DepthKind::Disparity`] the stereo disparity in working-size pixels.
     pub frames: Vec<Frame>,
+    /// The dataset family (tracker preset, segment lengths).
+    pub kind: DatasetKind,
+    /// What the frames' `depth` values are.
+    pub depth_kind: DepthKind,
 }
 
 impl LoadedSequence {
-    /// Opens and loads a sequence (frames decoded in parallel).
+    /// Parses `--dataset`, then opens and loads the sequence (frames decoded in parallel).
     ///
     /// # Errors
-    /// Everything [`Sequence::open`] and [`Sequence::load_with`] report, naming the file.
+    /// A bad `--dataset` or `--camera` ([`Error::Usage`]); everything the readers report,
+    /// naming the file (see [`load_dataset`]).
     pub fn load(args: &SequenceArgs) -> Result<LoadedSequence> {
         let camera = args
             .camera
             .as_deref()
             .map(Camera::parse_option)
             .transpose()?;
-        let opts = SequenceOptions {
+        let spec = DatasetSpec::parse(&args.dataset)?;
+        let opts = LoadOptions {
+            size: args.size,
+            max_frames: args.max_frames,
             camera,
-            ..SequenceOptions::default()
+            quiet: args.quiet,
+            stereo: StereoParams::default(),
         };
-        let seq = Sequence::open(&args.dataset, &opts)?;
-        let prep = Preprocess {
-            size: Some(args.size),
-        };
-        let plan = seq.plan(&prep)?;
-        let n = args.max_frames.unwrap_or(usize::MAX).min(seq.len());
-        let bar = Progress::new(
-            format!("loading {}", args.dataset.display()),
-            n as u64,
-            args.quiet,
-        );
-        let frames: Result<Vec<Frame>> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let f = seq.load_with(i, &plan);
-                bar.inc(1);
-                f
-            })
-            .collect();
-        bar.finish();
-        let (width, height) = plan.output_size();
-        Ok(LoadedSequence {
-            root: args.dataset.clone(),
-            camera: pinhole(plan.camera())?,
-            width,
-            height,
-            frames: frames?,
-        })
+        load_dataset(&spec, &opts)
+    }
+
+    /// The tracker preset for this sequence: ETHL settings for TUM and ETHL, Virtual KITTI's,
+    /// or KITTI's stereo settings with this sequence's working-size `fx * baseline`.
+    pub fn config(&self) -> Config {
+        self.kind.config(self.depth_kind)
     }
 
     /// Ground truth at the frame times (frames without ground truth are left out).
@@ -393,8 +388,12 @@ pub fn write_run(
 /// Bad input (naming the file), an unsupported size, unwritable output.
 pub fn run(args: &VoArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
-    let mut cfg = Config::ethl();
+    let mut cfg = seq.config();
     cfg.align.affine = args.affine;
+    let segments = args
+        .segments
+        .clone()
+        .unwrap_or_else(|| seq.kind.segments().to_vec());
     let records = run_vo(
         &seq,
         cfg,
@@ -403,7 +402,7 @@ pub fn run(args: &VoArgs) -> Result<()> {
         |_| Ok(()),
     )?;
     let label = if args.affine { "vo+affine" } else { "vo" };
-    let s = write_run(&args.out, label, &seq, &records, &args.segments)?;
+    let s = write_run(&args.out, label, &seq, &records, &segments)?;
     println!("{TABLE_HEADER}\n{}", s.table_row());
     println!(
         "per-frame tracking at {}x{}: median {:.2} ms, mean {:.2} ms, p90 {:.2} ms; {:.0} visible points, iterations per level {:?}, {} keyframes",
