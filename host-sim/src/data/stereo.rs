@@ -332,7 +332,11 @@ mod tests {
             }
         }
         errors.sort_by(f32::total_cmp);
-        assert!(errors[errors.len() / 2] < 0.05, "median {}", errors[errors.len() / 2]);
+        assert!(
+            errors[errors.len() / 2] < 0.05,
+            "median {}",
+            errors[errors.len() / 2]
+        );
         // The left-right check keeps a consistent match.
         let lr = StereoParams {
             left_right_max_diff: Some(1.0),
