@@ -22,9 +22,9 @@
 //! and then mapped to the working size with the same resize-and-crop as the image
 //! (nearest valid sample, never averaged) and scaled by the resize factor, so it is in
 //! working-size pixels: `z = (fx_working * b) / d_working`. It is computed for every frame
-//! (the tracker decides what becomes a keyframe only while tracking): about 0.1 s per
-//! 1241 x 376 pair in a release build, so a 2761-frame sequence (05) adds some minutes of
-//! loading, spread over the cores.
+//! (the tracker decides what becomes a keyframe only while tracking): about 0.08 s per
+//! 1241 x 376 pair on one core in a release build, so a 2761-frame sequence (05) adds about
+//! 4 minutes of single-core loading, spread over the cores by the parallel frame loader.
 //!
 //! # Affine conditions
 //! The paper's synthetic lighting changes apply `I' = clamp(a I + b, 0, 1)` (intensities in

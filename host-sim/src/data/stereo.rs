@@ -31,8 +31,10 @@
 //! processed in order, so the output is the same on every platform.
 //!
 //! # Cost
-//! About `4 * num_disparities` additions per pixel: a 1241 x 376 KITTI pair with 64
-//! disparities is ~1.2e8 operations (of the order of 0.1 s on one core in a release build).
+//! About `4 * num_disparities` additions per pixel, laid out so that the disparities of a
+//! column are contiguous (the compiler vectorises over them): a 1241 x 376 KITTI pair with
+//! 64 disparities took 82 ms on one core in a release build (measured on the shared 2-core
+//! development machine).
 
 use crate::data::image::GrayImage;
 use crate::{Error, Result};
@@ -153,30 +155,31 @@ pub fn disparity(left: &GrayImage, right: &GrayImage, params: &StereoParams) -> 
     let pl = prefilter(left, cap);
     let pr = prefilter(right, cap);
 
-    // Column sums over the current window of rows: per disparity d, |P_l(x) - P_r(x - d)|
-    // for x >= d; and the texture |P_l(x) - cap|.
-    let mut col = vec![0u32; n * w];
-    let mut tex_col = vec![0u32; w];
-    let add_row = |col: &mut [u32], tex_col: &mut [u32], y: usize, sign_add: bool| {
+    // Column sums over the current window of rows, for the columns the windows use
+    // (`c0..w`, where every disparity is defined), disparity-major within a column:
+    // `col[(x - c0) * n + d]` sums |P_l(x) - P_r(x - d)|; `tex_col` sums |P_l(x) - cap|.
+    let c0 = x0 - r;
+    let cols = w - c0;
+    let mut col = vec![0u32; cols * n];
+    let mut tex_col = vec![0u32; cols];
+    let add_row = |col: &mut [u32], tex_col: &mut [u32], y: usize, add: bool| {
         let l = &pl[y * w..(y + 1) * w];
         let rr = &pr[y * w..(y + 1) * w];
-        for d in 0..n {
-            let c = &mut col[d * w..(d + 1) * w];
-            for x in d..w {
-                let v = u32::from(l[x].abs_diff(rr[x - d]));
-                if sign_add {
-                    c[x] += v;
-                } else {
-                    c[x] -= v;
+        for x in c0..w {
+            let lx = l[x];
+            // rr[x - d] for d = 0..n is this window read backwards.
+            let window = &rr[x + 1 - n..=x];
+            let c = &mut col[(x - c0) * n..(x - c0 + 1) * n];
+            if add {
+                for (slot, &rv) in c.iter_mut().zip(window.iter().rev()) {
+                    *slot += u32::from(lx.abs_diff(rv));
                 }
-            }
-        }
-        for x in 0..w {
-            let v = u32::from(l[x].abs_diff(cap));
-            if sign_add {
-                tex_col[x] += v;
+                tex_col[x - c0] += u32::from(lx.abs_diff(cap));
             } else {
-                tex_col[x] -= v;
+                for (slot, &rv) in c.iter_mut().zip(window.iter().rev()) {
+                    *slot -= u32::from(lx.abs_diff(rv));
+                }
+                tex_col[x - c0] -= u32::from(lx.abs_diff(cap));
             }
         }
     };
@@ -189,28 +192,32 @@ pub fn disparity(left: &GrayImage, right: &GrayImage, params: &StereoParams) -> 
     let mut tex = vec![0u32; stride];
     let mut best = vec![0usize; stride];
     let block = params.block_size;
+    let mut sums = vec![0u32; n];
     for y in r..h - r {
         if y > r {
             add_row(&mut col, &mut tex_col, y + r, true);
             add_row(&mut col, &mut tex_col, y - r - 1, false);
         }
-        // Row sums: the window of columns x - r ..= x for x in x0..x1.
-        for d in 0..n {
-            let c = &col[d * w..(d + 1) * w];
-            let mut s: u32 = c[x0 - r..x0 - r + block].iter().sum();
-            for x in x0..x1 {
-                if x > x0 {
-                    s = s + c[x + r] - c[x - r - 1];
-                }
-                cost[(x - x0) * n + d] = s;
+        // Row sums over the columns x - r ..= x + r, sliding along x, all disparities at once.
+        sums.iter_mut().for_each(|v| *v = 0);
+        let mut t = 0u32;
+        for k in 0..block {
+            for (s, &c) in sums.iter_mut().zip(&col[k * n..(k + 1) * n]) {
+                *s += c;
             }
+            t += tex_col[k];
         }
-        let mut s: u32 = tex_col[x0 - r..x0 - r + block].iter().sum();
-        for x in x0..x1 {
-            if x > x0 {
-                s = s + tex_col[x + r] - tex_col[x - r - 1];
+        for i in 0..stride {
+            if i > 0 {
+                let (add, sub) = (i + block - 1, i - 1);
+                let (ca, cs) = (&col[add * n..(add + 1) * n], &col[sub * n..(sub + 1) * n]);
+                for ((s, &a), &b) in sums.iter_mut().zip(ca).zip(cs) {
+                    *s = *s + a - b;
+                }
+                t = t + tex_col[add] - tex_col[sub];
             }
-            tex[x - x0] = s;
+            cost[i * n..(i + 1) * n].copy_from_slice(&sums);
+            tex[i] = t;
         }
         for i in 0..stride {
             let c = &cost[i * n..(i + 1) * n];
