@@ -67,10 +67,7 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
         .trim()
         .split_once(['x', 'X'])
         .ok_or_else(|| bad("no 'x'"))?;
-    let w: usize = w
-        .trim()
-        .parse()
-        .map_err(|_| bad("width is not a number"))?;
+    let w: usize = w.trim().parse().map_err(|_| bad("width is not a number"))?;
     let h: usize = h
         .trim()
         .parse()

@@ -186,7 +186,7 @@ pub fn run_demo(args: &DemoArgs) -> Result<DemoResult> {
     variants.extend(cats.iter().map(|(v, _)| *v));
     let load = |cond: &str| {
         LoadedSequence::load(&SequenceArgs {
-            dataset: scene_dir.join(cond),
+            dataset: scene_dir.join(cond).display().to_string(),
             camera: None,
             size,
             max_frames: None,

@@ -42,9 +42,10 @@ pub struct RelocArgs {
     /// Estimate an affine brightness change per frame.
     #[arg(long)]
     pub affine: bool,
-    /// Segment lengths (m) of the translational and rotational errors, comma separated.
-    #[arg(long, value_delimiter = ',', default_values_t = crate::metrics::ETHL_SEGMENTS_M)]
-    pub segments: Vec<f64>,
+    /// Segment lengths (m) of the translational and rotational errors, comma separated;
+    /// default: the paper's for the dataset.
+    #[arg(long, value_delimiter = ',')]
+    pub segments: Option<Vec<f64>>,
 }
 
 /// The map metadata of a loaded sequence under `cfg`.
@@ -198,7 +199,7 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
     let (bytes, records) = build_map(
         &seq,
-        Config::ethl(),
+        seq.config(),
         |i| Gray::U8(&seq.frames[i].gray.data),
         args.seq.quiet,
     )?;
@@ -226,8 +227,12 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
 pub fn run(args: &RelocArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
     let bytes = read_map(&args.map)?;
-    let mut cfg = Config::ethl();
+    let mut cfg = seq.config();
     cfg.align.affine = args.affine;
+    let segments = args
+        .segments
+        .clone()
+        .unwrap_or_else(|| seq.kind.segments().to_vec());
     let (records, stats) = run_reloc(
         &seq,
         &args.map,
@@ -237,7 +242,7 @@ pub fn run(args: &RelocArgs) -> Result<()> {
         args.seq.quiet,
     )?;
     let label = if args.affine { "reloc+affine" } else { "reloc" };
-    let s = write_run(&args.out, label, &seq, &records, &args.segments)?;
+    let s = write_run(&args.out, label, &seq, &records, &segments)?;
     println!("{TABLE_HEADER}\n{}", s.table_row());
     println!(
         "per-frame relocalization at {}x{}: median {:.2} ms; {} recoveries, {} keyframe switches, {} alignments",
