@@ -10,6 +10,8 @@ pub mod error;
 pub mod metrics;
 pub mod progress;
 pub mod synth;
+#[cfg(feature = "train")]
+pub mod train;
 pub mod vo;
 
 pub use error::{Error, Result};

@@ -23,6 +23,12 @@ enum Command {
     Eval(metrics::EvalArgs),
     /// Run direct RGB-D visual odometry on a dataset sequence.
     Vo(vo::VoArgs),
+    /// Train the CAT U-Net on synthetic scenes (leave one scene out).
+    #[cfg(feature = "train")]
+    Train(host_sim::train::TrainArgs),
+    /// Run a trained CAT on images: their canonical appearance.
+    #[cfg(feature = "train")]
+    Cat(host_sim::train::cat::CatArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +37,10 @@ fn main() -> ExitCode {
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => metrics::run(a),
         Command::Vo(a) => vo::run(a),
+        #[cfg(feature = "train")]
+        Command::Train(a) => host_sim::train::run(a),
+        #[cfg(feature = "train")]
+        Command::Cat(a) => host_sim::train::cat::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,510 @@
+//! Leave-one-scene-out training of the CAT.
+//!
+//! Every epoch: the training pairs of all scenes but the held-out one are shuffled
+//! (seeded per epoch, so a resumed run draws what an uninterrupted one would), cut by
+//! shared random crops, and fed in batches to Adam (betas 0.9/0.999, epsilon 1e-8) on
+//! the mean squared error in `[-1, 1]`. Then the held-out scene's pairs (every
+//! condition, identity included, at the network size) give the validation loss; the
+//! weights with the lowest validation loss so far are `model.bpk` (the reference code
+//! meant to do this but always kept epoch 1). The last epoch's weights and Adam state
+//! are kept for `--resume`. At the end, [`psnr_table`] measures the best model on the
+//! held-out scene.
+
+use super::data::{batch, denormalise, load_scene, pairs, scene_dirs, Pair, Scene};
+use super::model::{NetConfig, UNet};
+use super::rng::Rng;
+use super::store::{load_model, save_model, ModelDir, NetFile, MODEL_FILE};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Adam's epsilon (burn's default is 1e-5; PyTorch's, used by the reference, 1e-8).
+pub const ADAM_EPSILON: f32 = 1e-8;
+
+/// Everything a training run needs.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Folder of scenes.
+    pub data: PathBuf,
+    /// Model folder to write.
+    pub out: PathBuf,
+    /// The network.
+    pub net: NetConfig,
+    /// Canonical condition.
+    pub canonical: String,
+    /// Held-out scene; `None`: the last one.
+    pub val_scene: Option<String>,
+    /// Total epochs.
+    pub epochs: usize,
+    /// Pairs per batch.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Load size of training frames over the network size (>= 1).
+    pub aug_scale: f64,
+    /// Keep every n-th training frame.
+    pub frame_stride: usize,
+    /// Keep every n-th validation frame.
+    pub val_stride: usize,
+    /// Continue from `out`'s last checkpoint.
+    pub resume: bool,
+    /// No progress bar.
+    pub quiet: bool,
+    /// Compute device (without autodiff; training adds it).
+    pub device: Device,
+}
+
+/// One epoch of the loss curve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's pairs.
+    pub train_loss: f64,
+    /// Mean validation loss on the held-out scene.
+    pub val_loss: f64,
+    /// Seconds of this epoch (training and validation).
+    pub seconds: f64,
+    /// Milliseconds per training step.
+    pub ms_per_step: f64,
+}
+
+/// The resumable state of a run (`state.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// Every epoch done so far.
+    pub log: Vec<EpochLog>,
+    /// Epoch of `model.bpk` (0: none yet).
+    pub best_epoch: usize,
+    /// Its validation loss.
+    pub best_val: f64,
+    /// Held-out scene.
+    pub val_scene: String,
+    /// Training scenes.
+    pub train_scenes: Vec<String>,
+}
+
+/// PSNR of one condition of the held-out scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConditionPsnr {
+    /// Condition name.
+    pub condition: String,
+    /// Frames measured.
+    pub frames: usize,
+    /// PSNR (dB) of the input against the canonical frame.
+    pub input: f64,
+    /// PSNR (dB) of the network output against the canonical frame.
+    pub output: f64,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    /// The run's state (loss log, best epoch).
+    pub state: RunState,
+    /// PSNR table of the best model on the held-out scene.
+    pub psnr: Vec<ConditionPsnr>,
+}
+
+impl TrainReport {
+    /// A human-readable summary: best epoch and the PSNR table.
+    pub fn summary(&self) -> String {
+        let s = &self.state;
+        let mut out = format!(
+            "held-out scene {}; best epoch {} (validation loss {:.6})\n",
+            s.val_scene, s.best_epoch, s.best_val
+        );
+        out += &psnr_text(&self.psnr);
+        out
+    }
+}
+
+/// The PSNR table as text (one condition a line).
+pub fn psnr_text(rows: &[ConditionPsnr]) -> String {
+    let mut out = String::from("condition      frames  PSNR in (dB)  PSNR out (dB)\n");
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{:<14} {:>6}  {:>12.2}  {:>13.2}",
+            r.condition, r.frames, r.input, r.output
+        );
+    }
+    out
+}
+
+/// `(width, height)` of `net`.
+fn net_size(net: &NetConfig) -> (usize, usize) {
+    (net.width, net.height)
+}
+
+/// A flat `N x C x H x W` array as a tensor.
+fn tensor(v: Vec<f32>, n: usize, c: usize, (w, h): (usize, usize), device: &Device) -> Tensor<4> {
+    Tensor::from_data(TensorData::new(v, [n, c, h, w]), device)
+}
+
+/// Runs `model` (inference) on normalised `N x C x H x W` data, returning the output
+/// the same way.
+pub fn infer(model: &UNet, x: Vec<f32>, n: usize, net: &NetConfig, device: &Device) -> Vec<f32> {
+    let t = tensor(x, n, net.in_channels, net_size(net), device);
+    to_vec(model.forward(t))
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .as_slice::<f32>()
+        .map(<[f32]>::to_vec)
+        .unwrap_or_default()
+}
+
+/// Mean squared error of `model` on `pairs` (inference, in batches of `batch`).
+pub fn validation_loss(
+    model: &UNet,
+    scenes: &[Scene],
+    pairs: &[Pair],
+    net: &NetConfig,
+    batch_size: usize,
+    device: &Device,
+) -> f64 {
+    let mut sum = 0.0f64;
+    let mut count = 0usize;
+    for chunk in pairs.chunks(batch_size.max(1)) {
+        let (x, y) = batch(scenes, chunk, net_size(net), None);
+        let out = infer(model, x, chunk.len(), net, device);
+        sum += out
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum::<f64>();
+        count += y.len();
+    }
+    sum / count.max(1) as f64
+}
+
+/// One Adam step on a batch; returns the batch loss before the step.
+///
+/// `model` must live on an autodiff device.
+pub fn train_step(
+    model: UNet,
+    optim: &mut ModuleOptimizer,
+    lr: f64,
+    (x, y): (Vec<f32>, Vec<f32>),
+    n: usize,
+    net: &NetConfig,
+    rng: &mut Rng,
+    device: &Device,
+) -> (UNet, f64) {
+    let x = tensor(x, n, net.in_channels, net_size(net), device);
+    let y = tensor(y, n, net.out_channels, net_size(net), device);
+    let out = model.forward_train(x, rng);
+    let loss = (out - y).square().mean();
+    let value = f64::from(loss.clone().into_scalar::<f32>());
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    (optim.step(lr, model, grads), value)
+}
+
+/// A fresh Adam for the CAT (epsilon [`ADAM_EPSILON`], default betas).
+pub fn adam() -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(ADAM_EPSILON).init()
+}
+
+/// PSNR (dB) of a mean squared error of values in `[0, 1]`.
+pub fn psnr(mse: f64) -> f64 {
+    if mse <= 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (1.0 / mse).log10()
+    }
+}
+
+/// Per-condition PSNR of the inputs and of `model`'s outputs against the canonical
+/// frames of scene `dir`, at the network size. The input is compared with the output's
+/// channels (gray: its luma); MSE is over all pixels of all frames of a condition, the
+/// output is the network's float output mapped to `[0, 1]`.
+///
+/// # Errors
+/// As [`load_scene`].
+pub fn psnr_table(
+    model: &UNet,
+    dir: &Path,
+    net: &NetConfig,
+    canonical: &str,
+    stride: usize,
+    device: &Device,
+) -> Result<Vec<ConditionPsnr>> {
+    let size = net_size(net);
+    let sc = load_scene(dir, canonical, size, net.in_channels, net.out_channels, stride)?;
+    let as_out = if net.in_channels == net.out_channels {
+        None
+    } else {
+        Some(load_scene(
+            dir,
+            canonical,
+            size,
+            net.out_channels,
+            net.out_channels,
+            stride,
+        )?)
+    };
+    let scenes = std::slice::from_ref(&sc);
+    let mut rows = Vec::new();
+    for (c, name) in sc.conditions.iter().enumerate() {
+        let (mut se_in, mut se_out, mut n) = (0.0f64, 0.0f64, 0usize);
+        let frames: Vec<Pair> = (0..sc.targets.len())
+            .map(|frame| Pair {
+                scene: 0,
+                condition: c,
+                frame,
+            })
+            .collect();
+        for chunk in frames.chunks(16) {
+            let (x, y) = batch(scenes, chunk, size, None);
+            let out = infer(model, x, chunk.len(), net, device);
+            for (o, t) in out.iter().zip(&y) {
+                se_out += f64::from(denormalise(*o) - denormalise(*t)).powi(2);
+            }
+            n += y.len();
+        }
+        for p in &frames {
+            let inp = match &as_out {
+                Some(s) => &s.inputs[c][p.frame],
+                None => &sc.inputs[c][p.frame],
+            };
+            for (a, b) in inp.data.iter().zip(&sc.targets[p.frame].data) {
+                se_in += ((f64::from(*a) - f64::from(*b)) / 255.0).powi(2);
+            }
+        }
+        rows.push(ConditionPsnr {
+            condition: name.clone(),
+            frames: frames.len(),
+            input: psnr(se_in / n.max(1) as f64),
+            output: psnr(se_out / n.max(1) as f64),
+        });
+    }
+    Ok(rows)
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+fn loss_csv(log: &[EpochLog]) -> String {
+    let mut s = String::from("epoch,train_loss,val_loss,seconds,ms_per_step\n");
+    for e in log {
+        let _ = writeln!(
+            s,
+            "{},{:.6},{:.6},{:.1},{:.1}",
+            e.epoch, e.train_loss, e.val_loss, e.seconds, e.ms_per_step
+        );
+    }
+    s
+}
+
+fn psnr_csv(rows: &[ConditionPsnr]) -> String {
+    let mut s = String::from("condition,frames,psnr_input_db,psnr_output_db\n");
+    for r in rows {
+        let _ = writeln!(s, "{},{},{:.3},{:.3}", r.condition, r.frames, r.input, r.output);
+    }
+    s
+}
+
+/// Trains a CAT as `opts` says, writing the model folder `opts.out`.
+///
+/// # Errors
+/// Bad options (zero batch or epochs, `aug_scale < 1`, unknown validation scene, fewer
+/// than two scenes), unreadable data, a failed write, or a checkpoint that does not
+/// match on `--resume`.
+pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
+    let net = opts.net;
+    net.validate()?;
+    if opts.batch == 0 || opts.epochs == 0 {
+        return Err(Error::Usage("batch and epochs must be positive".into()));
+    }
+    if !(opts.aug_scale >= 1.0 && opts.aug_scale <= 4.0) {
+        return Err(Error::Usage(format!(
+            "augmentation scale must be in [1, 4], got {}",
+            opts.aug_scale
+        )));
+    }
+    let dirs = scene_dirs(&opts.data)?;
+    let names: Vec<String> = dirs
+        .iter()
+        .map(|d| d.file_name().unwrap_or_default().to_string_lossy().into_owned())
+        .collect();
+    if dirs.len() < 2 {
+        return Err(Error::Usage(format!(
+            "{}: leave-one-scene-out needs at least 2 scenes, found {}",
+            opts.data.display(),
+            dirs.len()
+        )));
+    }
+    let val_idx = match &opts.val_scene {
+        Some(v) => names.iter().position(|n| n == v).ok_or_else(|| {
+            Error::Usage(format!(
+                "validation scene {v:?} is not in {} (scenes: {})",
+                opts.data.display(),
+                names.join(", ")
+            ))
+        })?,
+        None => dirs.len() - 1,
+    };
+    let size = net_size(&net);
+    let aug = (
+        ((net.width as f64 * opts.aug_scale).round() as usize).max(net.width),
+        ((net.height as f64 * opts.aug_scale).round() as usize).max(net.height),
+    );
+    let mut train_scenes = Vec::new();
+    for (i, d) in dirs.iter().enumerate() {
+        if i != val_idx {
+            train_scenes.push(load_scene(
+                d,
+                &opts.canonical,
+                aug,
+                net.in_channels,
+                net.out_channels,
+                opts.frame_stride,
+            )?);
+        }
+    }
+    let val = [load_scene(
+        &dirs[val_idx],
+        &opts.canonical,
+        size,
+        net.in_channels,
+        net.out_channels,
+        opts.val_stride,
+    )?];
+    let train_pairs = pairs(&train_scenes);
+    let val_pairs = pairs(&val);
+
+    let md = ModelDir::new(&opts.out);
+    let (last, last_optim, state_path) = (
+        md.file("last.bpk"),
+        md.file("last-optim.bpk"),
+        md.file("state.json"),
+    );
+    let ad = opts.device.clone().autodiff();
+    let plain = opts.device.clone();
+    let (mut model, mut optim, mut state) = if opts.resume {
+        let f = md.read_net()?;
+        if f.net != net {
+            return Err(Error::Usage(format!(
+                "{}: the checkpoint is for another network configuration",
+                md.file("net.json").display()
+            )));
+        }
+        let text = std::fs::read_to_string(&state_path).map_err(|e| Error::io(&state_path, e))?;
+        let state: RunState = serde_json::from_str(&text)
+            .map_err(|e| Error::format(&state_path, Some(e.line()), e.to_string()))?;
+        let model = load_model(&net, &last, &ad)?;
+        let optim = adam().load(&last_optim).map_err(|e| {
+            Error::format(&last_optim, None, format!("cannot load the optimizer: {e}"))
+        })?;
+        (model, optim, state)
+    } else {
+        md.write_net(&NetFile {
+            net,
+            canonical: opts.canonical.clone(),
+        })?;
+        let state = RunState {
+            best_val: f64::INFINITY,
+            val_scene: names[val_idx].clone(),
+            train_scenes: train_scenes.iter().map(|s| s.name.clone()).collect(),
+            ..RunState::default()
+        };
+        (UNet::new(&net, opts.seed, &ad)?, adam(), state)
+    };
+
+    let steps = train_pairs.len().div_ceil(opts.batch);
+    let start_epoch = state.log.len();
+    let run_start = Instant::now();
+    for epoch in start_epoch..opts.epochs {
+        let t0 = Instant::now();
+        let mut rng = Rng::stream(opts.seed, epoch as u64 + 1);
+        let mut order = train_pairs.clone();
+        rng.shuffle(&mut order);
+        let label = match state.log.last() {
+            Some(l) => format!(
+                "epoch {}/{} (last: train {:.4} val {:.4})",
+                epoch + 1,
+                opts.epochs,
+                l.train_loss,
+                l.val_loss
+            ),
+            None => format!("epoch {}/{}", epoch + 1, opts.epochs),
+        };
+        let bar = Progress::new(label, steps as u64, opts.quiet);
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for chunk in order.chunks(opts.batch) {
+            let b = batch(&train_scenes, chunk, size, Some(&mut rng));
+            let loss;
+            (model, loss) = train_step(model, &mut optim, opts.lr, b, chunk.len(), &net, &mut rng, &ad);
+            if !loss.is_finite() {
+                return Err(Error::Invalid(format!(
+                    "training diverged at epoch {}: loss {loss}",
+                    epoch + 1
+                )));
+            }
+            sum += loss * chunk.len() as f64;
+            count += chunk.len();
+            bar.inc(1);
+        }
+        bar.finish();
+        let train_s = t0.elapsed().as_secs_f64();
+        let valid = model.valid();
+        let val_loss = validation_loss(&valid, &val, &val_pairs, &net, opts.batch, &plain);
+        let e = EpochLog {
+            epoch: epoch + 1,
+            train_loss: sum / count.max(1) as f64,
+            val_loss,
+            seconds: t0.elapsed().as_secs_f64(),
+            ms_per_step: train_s * 1000.0 / steps.max(1) as f64,
+        };
+        if val_loss < state.best_val {
+            state.best_val = val_loss;
+            state.best_epoch = epoch + 1;
+            save_model(&valid, &md.file(MODEL_FILE))?;
+        }
+        save_model(&model, &last)?;
+        optim
+            .save(&last_optim)
+            .map_err(|err| Error::format(&last_optim, None, format!("cannot save: {err}")))?;
+        let done = epoch + 1 - start_epoch;
+        let left = run_start.elapsed().as_secs_f64() / done as f64 * (opts.epochs - epoch - 1) as f64;
+        if !opts.quiet {
+            eprintln!(
+                "epoch {}: train loss {:.6}, validation loss {:.6}{} ({:.0} s, {:.0} ms/step, about {:.0} s left)",
+                e.epoch,
+                e.train_loss,
+                e.val_loss,
+                if state.best_epoch == e.epoch { " (best)" } else { "" },
+                e.seconds,
+                e.ms_per_step,
+                left
+            );
+        }
+        state.log.push(e);
+        let json = serde_json::to_string_pretty(&state).map_err(|e| Error::Invalid(e.to_string()))?;
+        write_text(&state_path, &(json + "\n"))?;
+        write_text(&md.file("loss.csv"), &loss_csv(&state.log))?;
+    }
+    let best = load_model(&net, &md.file(MODEL_FILE), &plain)?;
+    let psnr = psnr_table(
+        &best,
+        &dirs[val_idx],
+        &net,
+        &opts.canonical,
+        opts.val_stride,
+        &plain,
+    )?;
+    write_text(&md.file("psnr.csv"), &psnr_csv(&psnr))?;
+    Ok(TrainReport { state, psnr })
+}

@@ -1,0 +1,364 @@
+//! Tests of the CAT training code (`cargo test -p host-sim --features train`).
+#![cfg(feature = "train")]
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use host_sim::data::image::{read_png, write_depth, write_rgb, Decoded, DepthImage, RgbImage};
+use host_sim::train::cat::{self, CatArgs};
+use host_sim::train::data::{batch, load_scene, pairs};
+use host_sim::train::rng::Rng;
+use host_sim::train::trainer::{adam, train_step, validation_loss};
+use host_sim::train::{load_model, save_model, train, NetConfig, TrainOptions, UNet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A tiny network for fast tests: 3 levels, 4 features capped at 8, gray, 16 x 24,
+/// dropout on the innermost level.
+fn tiny() -> NetConfig {
+    NetConfig {
+        levels: 3,
+        base_features: 4,
+        feature_cap: 8,
+        in_channels: 1,
+        out_channels: 1,
+        height: 16,
+        width: 24,
+        innermost_kernel: (4, 4),
+        dropout_levels: 1,
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("host-sim-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The canonical appearance of pixel (x, y) of frame `f` of scene `s`.
+fn canonical(s: usize, f: usize, x: usize, y: usize) -> f32 {
+    let v = 128.0
+        + 60.0 * ((x as f32 * 0.4 + f as f32 * 0.3 + s as f32).sin())
+        + 40.0 * ((y as f32 * 0.5 - s as f32 * 0.7).cos());
+    v.clamp(0.0, 255.0)
+}
+
+/// Writes a scene in the synth layout: conditions `static`, `dark` (half as bright) and
+/// `global` (0.6 v + 70), `frames` frames of `w x h`.
+fn write_scene(root: &Path, s: usize, frames: usize, (w, h): (usize, usize)) {
+    let conds: [(&str, f32, f32); 3] = [("static", 1.0, 0.0), ("dark", 0.5, 0.0), ("global", 0.6, 70.0)];
+    for (name, a, b) in conds {
+        let dir = root.join(format!("scene_{s:02}")).join(name);
+        std::fs::create_dir_all(dir.join("rgb")).unwrap();
+        std::fs::create_dir_all(dir.join("depth")).unwrap();
+        let (mut rgb_txt, mut depth_txt) = (String::new(), String::new());
+        for f in 0..frames {
+            let mut img = RgbImage::new(w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    let v = (a * canonical(s, f, x, y) + b).clamp(0.0, 255.0) as u8;
+                    let i = (y * w + x) * 3;
+                    img.data[i..i + 3].copy_from_slice(&[v, v / 2 + 20, 255 - v]);
+                }
+            }
+            let t = format!("{}.{:06}", 1000 + f, 0);
+            write_rgb(&dir.join(format!("rgb/{t}.png")), &img).unwrap();
+            let mut d = DepthImage::new(w, h);
+            d.data.iter_mut().for_each(|v| *v = 5000);
+            write_depth(&dir.join(format!("depth/{t}.png")), &d).unwrap();
+            rgb_txt += &format!("{t} rgb/{t}.png\n");
+            depth_txt += &format!("{t} depth/{t}.png\n");
+        }
+        std::fs::write(dir.join("rgb.txt"), rgb_txt).unwrap();
+        std::fs::write(dir.join("depth.txt"), depth_txt).unwrap();
+    }
+}
+
+fn params(m: &UNet) -> Vec<Vec<f32>> {
+    let mut v = Vec::new();
+    for d in &m.down {
+        if let Some(n) = &d.norm {
+            v.push(vals(n.gamma.as_ref().unwrap().val()));
+            v.push(vals(n.beta.as_ref().unwrap().val()));
+        }
+        v.push(vals(d.conv.weight.val()));
+        v.push(vals(d.conv.bias.as_ref().unwrap().val()));
+    }
+    for u in &m.up {
+        v.push(vals(u.norm.gamma.as_ref().unwrap().val()));
+        v.push(vals(u.norm.beta.as_ref().unwrap().val()));
+        v.push(vals(u.conv.weight.val()));
+        v.push(vals(u.conv.bias.as_ref().unwrap().val()));
+    }
+    v
+}
+
+fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().as_slice::<f32>().unwrap().to_vec()
+}
+
+fn input(cfg: &NetConfig, n: usize, seed: u64, device: &Device) -> Tensor<4> {
+    let mut r = Rng::new(seed);
+    let len = n * cfg.in_channels * cfg.height * cfg.width;
+    let v: Vec<f32> = (0..len).map(|_| (r.uniform() * 2.0 - 1.0) as f32).collect();
+    Tensor::from_data(
+        TensorData::new(v, [n, cfg.in_channels, cfg.height, cfg.width]),
+        device,
+    )
+}
+
+#[test]
+fn paper_parameter_count() {
+    let cfg = NetConfig::paper();
+    // Counted by hand from REFERENCE.md section 1 (affine norms and biases included).
+    assert_eq!(cfg.param_count(), 39_741_443);
+    let m = UNet::new(&cfg, 1, &Device::flex()).unwrap();
+    assert_eq!(m.num_params(), cfg.param_count());
+    assert_eq!(cfg.level_size(cfg.levels - 1), (2, 2));
+    assert_eq!(cfg.level_size(3), (12, 16));
+}
+
+#[test]
+fn micro_parameter_count_and_shapes() {
+    let cfg = NetConfig::micro();
+    let m = UNet::new(&cfg, 1, &Device::flex()).unwrap();
+    assert_eq!(m.num_params(), cfg.param_count());
+    assert_eq!(cfg.level_size(cfg.levels - 1), (2, 2));
+    let out = m.forward(input(&cfg, 2, 3, &Device::flex()));
+    assert_eq!(out.dims(), [2, 1, 96, 128]);
+}
+
+/// One forward pass of the paper's network at batch 1 (192 x 256 RGB). Measured in the
+/// dev profile on the 2-core machine: see the model card.
+#[test]
+fn paper_forward_pass() {
+    let cfg = NetConfig::paper();
+    let device = Device::flex();
+    let m = UNet::new(&cfg, 1, &device).unwrap();
+    let t0 = Instant::now();
+    let out = m.forward(input(&cfg, 1, 5, &device));
+    let v = vals(out.clone());
+    eprintln!("paper forward pass: {:.2} s", t0.elapsed().as_secs_f64());
+    assert_eq!(out.dims(), [1, 3, 192, 256]);
+    assert!(v.iter().all(|x| x.is_finite() && x.abs() <= 1.0));
+    // Not constant: the network responds to its input.
+    let (lo, hi) = v.iter().fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(hi - lo > 1e-4, "output range {lo}..{hi}");
+}
+
+#[test]
+fn invalid_configurations_are_rejected() {
+    let mut c = tiny();
+    c.height = 18; // 18 -> 9 -> 4: the transposed convolution gives back 8, not 9
+    assert!(c.validate().is_err());
+    let mut c = tiny();
+    c.levels = 1;
+    assert!(c.validate().is_err());
+    assert!(NetConfig::by_name("huge").is_err());
+    assert_eq!(NetConfig::by_name("micro").unwrap(), NetConfig::micro());
+}
+
+#[test]
+fn seeded_initialisation_is_deterministic() {
+    let d = Device::flex();
+    let a = params(&UNet::new(&tiny(), 7, &d).unwrap());
+    let b = params(&UNet::new(&tiny(), 7, &d).unwrap());
+    let c = params(&UNet::new(&tiny(), 8, &d).unwrap());
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn one_training_step_lowers_the_loss() {
+    let cfg = tiny();
+    let plain = Device::flex();
+    let ad = plain.clone().autodiff();
+    let mut model = UNet::new(&cfg, 3, &ad).unwrap();
+    let n = 4;
+    let x = vals(input(&cfg, n, 11, &plain));
+    // Target: a fixed function of the input (a darker, inverted image).
+    let y: Vec<f32> = x.iter().map(|v| -0.5 * v + 0.1).collect();
+    let loss = |m: &UNet| {
+        let out = vals(m.valid().forward(Tensor::from_data(
+            TensorData::new(x.clone(), [n, 1, cfg.height, cfg.width]),
+            &plain,
+        )));
+        out.iter().zip(&y).map(|(a, b)| f64::from(a - b).powi(2)).sum::<f64>() / y.len() as f64
+    };
+    let before = loss(&model);
+    let mut optim = adam();
+    let mut rng = Rng::new(1);
+    // Dropout off for this check: the loss is measured without it.
+    model.dropout_from = cfg.levels;
+    let step_loss;
+    (model, step_loss) = train_step(model, &mut optim, 1e-4, (x.clone(), y.clone()), n, &cfg, &mut rng, &ad);
+    let after = loss(&model);
+    assert!((step_loss - before).abs() < 1e-6 * before.max(1.0), "{step_loss} vs {before}");
+    assert!(after < before, "loss {before} -> {after}");
+}
+
+#[test]
+fn save_and_load_are_exact() {
+    let dir = tmp("save");
+    let cfg = tiny();
+    let d = Device::flex();
+    let m = UNet::new(&cfg, 5, &d).unwrap();
+    let p = dir.join("m.bpk");
+    save_model(&m, &p).unwrap();
+    save_model(&m, &p).unwrap(); // overwrites
+    let back = load_model(&cfg, &p, &d).unwrap();
+    assert_eq!(params(&m), params(&back));
+    let x = input(&cfg, 2, 9, &d);
+    assert_eq!(vals(m.forward(x.clone())), vals(back.forward(x)));
+    // Another configuration does not load, and the error names the file.
+    let mut other = cfg;
+    other.base_features = 2;
+    other.feature_cap = 4;
+    let e = load_model(&other, &p, &d).unwrap_err().to_string();
+    assert!(e.contains("m.bpk"), "{e}");
+    let e = load_model(&cfg, &dir.join("none.bpk"), &d).unwrap_err().to_string();
+    assert!(e.contains("none.bpk"), "{e}");
+}
+
+#[test]
+fn scenes_load_and_pair_every_condition_with_the_canonical_frame() {
+    let root = tmp("scene");
+    write_scene(&root, 0, 3, (30, 20));
+    let sc = load_scene(&root.join("scene_00"), "static", (24, 16), 1, 1, 1).unwrap();
+    assert_eq!(sc.conditions, ["dark", "global", "static"]);
+    assert_eq!(sc.canonical, 2);
+    assert_eq!(sc.targets.len(), 3);
+    assert_eq!(sc.targets, sc.inputs[2]);
+    let p = pairs(std::slice::from_ref(&sc));
+    assert_eq!(p.len(), 9);
+    let (x, y) = batch(std::slice::from_ref(&sc), &p[..2], (24, 16), None);
+    assert_eq!((x.len(), y.len()), (2 * 24 * 16, 2 * 24 * 16));
+    assert!(x.iter().chain(&y).all(|v| (-1.0..=1.0).contains(v)));
+    // A missing canonical condition is an error naming the scene folder.
+    let e = load_scene(&root.join("scene_00"), "overcast", (24, 16), 1, 1, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("scene_00") && e.contains("overcast"), "{e}");
+    // A condition missing a canonical frame names its rgb.txt.
+    let dark = root.join("scene_00/dark/rgb.txt");
+    let text = std::fs::read_to_string(&dark).unwrap();
+    std::fs::write(&dark, text.lines().take(2).collect::<Vec<_>>().join("\n")).unwrap();
+    let e = load_scene(&root.join("scene_00"), "static", (24, 16), 1, 1, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("dark/rgb.txt"), "{e}");
+}
+
+fn options(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainOptions {
+    TrainOptions {
+        data: data.to_path_buf(),
+        out: out.to_path_buf(),
+        net: tiny(),
+        canonical: "static".into(),
+        val_scene: None,
+        epochs,
+        batch: 4,
+        lr: 1e-3,
+        seed: 3,
+        aug_scale: 1.25,
+        frame_stride: 1,
+        val_stride: 1,
+        resume,
+        quiet: true,
+        device: Device::flex(),
+    }
+}
+
+#[test]
+fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
+    let root = tmp("run");
+    let data = root.join("data");
+    for s in 0..3 {
+        write_scene(&data, s, 4, (30, 20));
+    }
+    // Three epochs in one go, and two then one resumed: the same run.
+    let a = root.join("a");
+    let ra = train(&options(&data, &a, 3, false)).unwrap();
+    let b = root.join("b");
+    train(&options(&data, &b, 2, false)).unwrap();
+    let rb = train(&options(&data, &b, 3, true)).unwrap();
+    assert_eq!(ra.state.log.len(), 3);
+    assert_eq!(ra.state.val_scene, "scene_02");
+    assert_eq!(ra.state.train_scenes, ["scene_00", "scene_01"]);
+    let strip = |r: &host_sim::train::TrainReport| {
+        r.state.log.iter().map(|e| (e.train_loss, e.val_loss)).collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&ra), strip(&rb));
+    let d = Device::flex();
+    let wa = params(&load_model(&tiny(), &a.join("last.bpk"), &d).unwrap());
+    let wb = params(&load_model(&tiny(), &b.join("last.bpk"), &d).unwrap());
+    assert_eq!(wa, wb);
+    // The kept model is the epoch of least validation loss, and it is what model.bpk holds.
+    let best = ra
+        .state
+        .log
+        .iter()
+        .min_by(|x, y| x.val_loss.total_cmp(&y.val_loss))
+        .unwrap();
+    assert_eq!(ra.state.best_epoch, best.epoch);
+    let m = load_model(&tiny(), &a.join("model.bpk"), &d).unwrap();
+    let sc = load_scene(&data.join("scene_02"), "static", (24, 16), 1, 1, 1).unwrap();
+    let scenes = [sc];
+    let v = validation_loss(&m, &scenes, &pairs(&scenes), &tiny(), 4, &d);
+    assert!((v - best.val_loss).abs() < 1e-9, "{v} vs {}", best.val_loss);
+    // Loss curve and PSNR table.
+    let csv = std::fs::read_to_string(a.join("loss.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(csv.starts_with("epoch,train_loss,val_loss"));
+    let psnr = std::fs::read_to_string(a.join("psnr.csv")).unwrap();
+    assert_eq!(psnr.lines().count(), 4, "{psnr}");
+    let rows: Vec<&str> = ra.psnr.iter().map(|r| r.condition.as_str()).collect();
+    assert_eq!(rows, ["dark", "global", "static"]);
+    // The canonical condition's input PSNR is infinite (input = target).
+    assert!(ra.psnr[2].input.is_infinite());
+
+    // `cat` on a folder writes one image of the network size per input.
+    let out = root.join("cat");
+    cat::run(&CatArgs {
+        model: a.clone(),
+        input: data.join("scene_02/dark/rgb"),
+        out: out.clone(),
+        device: "cpu".into(),
+        quiet: true,
+    })
+    .unwrap();
+    let written: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
+    assert_eq!(written.len(), 4);
+    match read_png(&out.join("1000.000000.png")).unwrap() {
+        Decoded::Gray(g) => assert_eq!((g.width, g.height), (24, 16)),
+        other => panic!("expected a gray image, got {other:?}"),
+    }
+    // A model folder without net.json is an error naming the file.
+    let e = cat::run(&CatArgs {
+        model: root.join("nothing"),
+        input: data.join("scene_02/dark/rgb"),
+        out: out.clone(),
+        device: "cpu".into(),
+        quiet: true,
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("net.json"), "{e}");
+}
+
+#[test]
+fn training_rejects_bad_options() {
+    let root = tmp("bad");
+    let data = root.join("data");
+    write_scene(&data, 0, 2, (30, 20));
+    // One scene: nothing to hold out.
+    let e = train(&options(&data, &root.join("o"), 1, false)).unwrap_err().to_string();
+    assert!(e.contains("at least 2 scenes"), "{e}");
+    write_scene(&data, 1, 2, (30, 20));
+    let mut o = options(&data, &root.join("o"), 1, false);
+    o.val_scene = Some("scene_09".into());
+    let e = train(&o).unwrap_err().to_string();
+    assert!(e.contains("scene_09"), "{e}");
+    let e = train(&options(&data, &root.join("fresh"), 1, true)).unwrap_err().to_string();
+    assert!(e.contains("net.json"), "{e}");
+}
