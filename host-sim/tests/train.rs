@@ -3,9 +3,11 @@
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use cat_int8::float::FloatModel;
 use host_sim::data::image::{read_png, write_depth, write_rgb, Decoded, DepthImage, RgbImage};
 use host_sim::train::cat::{self, CatArgs};
-use host_sim::train::data::{batch, load_scene, pairs};
+use host_sim::train::data::{batch, denormalise, load_scene, pairs};
+use host_sim::train::export::export;
 use host_sim::train::rng::Rng;
 use host_sim::train::trainer::{adam, train_step, validation_loss};
 use host_sim::train::{load_model, save_model, train, NetConfig, TrainOptions, UNet};
@@ -46,7 +48,11 @@ fn canonical(s: usize, f: usize, x: usize, y: usize) -> f32 {
 /// Writes a scene in the synth layout: conditions `static`, `dark` (half as bright) and
 /// `global` (0.6 v + 70), `frames` frames of `w x h`.
 fn write_scene(root: &Path, s: usize, frames: usize, (w, h): (usize, usize)) {
-    let conds: [(&str, f32, f32); 3] = [("static", 1.0, 0.0), ("dark", 0.5, 0.0), ("global", 0.6, 70.0)];
+    let conds: [(&str, f32, f32); 3] = [
+        ("static", 1.0, 0.0),
+        ("dark", 0.5, 0.0),
+        ("global", 0.6, 70.0),
+    ];
     for (name, a, b) in conds {
         let dir = root.join(format!("scene_{s:02}")).join(name);
         std::fs::create_dir_all(dir.join("rgb")).unwrap();
@@ -142,7 +148,9 @@ fn paper_forward_pass() {
     assert_eq!(out.dims(), [1, 3, 192, 256]);
     assert!(v.iter().all(|x| x.is_finite() && x.abs() <= 1.0));
     // Not constant: the network responds to its input.
-    let (lo, hi) = v.iter().fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = v
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     assert!(hi - lo > 1e-4, "output range {lo}..{hi}");
 }
 
@@ -183,7 +191,11 @@ fn one_training_step_lowers_the_loss() {
             TensorData::new(x.clone(), [n, 1, cfg.height, cfg.width]),
             &plain,
         )));
-        out.iter().zip(&y).map(|(a, b)| f64::from(a - b).powi(2)).sum::<f64>() / y.len() as f64
+        out.iter()
+            .zip(&y)
+            .map(|(a, b)| f64::from(a - b).powi(2))
+            .sum::<f64>()
+            / y.len() as f64
     };
     let before = loss(&model);
     let mut optim = adam();
@@ -191,9 +203,21 @@ fn one_training_step_lowers_the_loss() {
     // Dropout off for this check: the loss is measured without it.
     model.dropout_from = cfg.levels;
     let step_loss;
-    (model, step_loss) = train_step(model, &mut optim, 1e-4, (x.clone(), y.clone()), n, &cfg, &mut rng, &ad);
+    (model, step_loss) = train_step(
+        model,
+        &mut optim,
+        1e-4,
+        (x.clone(), y.clone()),
+        n,
+        &cfg,
+        &mut rng,
+        &ad,
+    );
     let after = loss(&model);
-    assert!((step_loss - before).abs() < 1e-6 * before.max(1.0), "{step_loss} vs {before}");
+    assert!(
+        (step_loss - before).abs() < 1e-6 * before.max(1.0),
+        "{step_loss} vs {before}"
+    );
     assert!(after < before, "loss {before} -> {after}");
 }
 
@@ -216,7 +240,9 @@ fn save_and_load_are_exact() {
     other.feature_cap = 4;
     let e = load_model(&other, &p, &d).unwrap_err().to_string();
     assert!(e.contains("m.bpk"), "{e}");
-    let e = load_model(&cfg, &dir.join("none.bpk"), &d).unwrap_err().to_string();
+    let e = load_model(&cfg, &dir.join("none.bpk"), &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("none.bpk"), "{e}");
 }
 
@@ -286,9 +312,18 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
     assert_eq!(ra.state.val_scene, "scene_02");
     assert_eq!(ra.state.train_scenes, ["scene_00", "scene_01"]);
     let strip = |r: &host_sim::train::TrainReport| {
-        r.state.log.iter().map(|e| (e.train_loss, e.val_loss)).collect::<Vec<_>>()
+        r.state
+            .log
+            .iter()
+            .map(|e| (e.train_loss, e.val_loss))
+            .collect::<Vec<_>>()
     };
-    assert_eq!(strip(&ra), strip(&rb));
+    // The resumed epochs' losses come back from state.json, whose parse may be an ulp
+    // off; the weights below must be bit for bit the same.
+    for (x, y) in strip(&ra).iter().zip(strip(&rb)) {
+        assert!((x.0 - y.0).abs() <= 1e-12 * x.0 && (x.1 - y.1).abs() <= 1e-12 * x.1);
+    }
+    assert_eq!(rb.state.log.len(), 3);
     let d = Device::flex();
     let wa = params(&load_model(&tiny(), &a.join("last.bpk"), &d).unwrap());
     let wb = params(&load_model(&tiny(), &b.join("last.bpk"), &d).unwrap());
@@ -352,13 +387,69 @@ fn training_rejects_bad_options() {
     let data = root.join("data");
     write_scene(&data, 0, 2, (30, 20));
     // One scene: nothing to hold out.
-    let e = train(&options(&data, &root.join("o"), 1, false)).unwrap_err().to_string();
+    let e = train(&options(&data, &root.join("o"), 1, false))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("at least 2 scenes"), "{e}");
     write_scene(&data, 1, 2, (30, 20));
     let mut o = options(&data, &root.join("o"), 1, false);
     o.val_scene = Some("scene_09".into());
     let e = train(&o).unwrap_err().to_string();
     assert!(e.contains("scene_09"), "{e}");
-    let e = train(&options(&data, &root.join("fresh"), 1, true)).unwrap_err().to_string();
+    let e = train(&options(&data, &root.join("fresh"), 1, true))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("net.json"), "{e}");
+}
+
+#[test]
+fn configurations_match_cat_int8() {
+    assert_eq!(
+        NetConfig::micro().to_int8().unwrap(),
+        cat_int8::UNetConfig::micro()
+    );
+    assert_eq!(
+        NetConfig::paper().to_int8().unwrap(),
+        cat_int8::UNetConfig::paper()
+    );
+    for c in [NetConfig::micro(), NetConfig::paper(), tiny()] {
+        let n = c.to_int8().unwrap().parameter_count().unwrap();
+        assert_eq!(n as usize, c.param_count());
+    }
+}
+
+/// The exported `.catf`, run through cat-int8's float reference, gives the burn output.
+fn check_export(cfg: &NetConfig, seed: u64, inputs: usize) {
+    let d = Device::flex();
+    let m = UNet::new(cfg, seed, &d).unwrap();
+    let dir = tmp(&format!("export-{seed}"));
+    let p = dir.join("m.catf");
+    export(&m, cfg, &p).unwrap();
+    let f = FloatModel::read(&p).unwrap();
+    let mut worst = 0f32;
+    for k in 0..inputs {
+        let x = input(cfg, 1, 100 + k as u64, &d);
+        let burn_out: Vec<f32> = vals(m.forward(x.clone()))
+            .into_iter()
+            .map(denormalise)
+            .collect();
+        let unit: Vec<f32> = vals(x).iter().map(|v| v * 0.5 + 0.5).collect();
+        let reference = f.forward(&unit).unwrap();
+        assert_eq!(reference.len(), burn_out.len());
+        for (a, b) in reference.iter().zip(&burn_out) {
+            worst = worst.max((a - b).abs());
+        }
+    }
+    eprintln!("export max abs diff: {worst:e}");
+    assert!(worst < 1e-4, "max abs diff {worst}");
+}
+
+#[test]
+fn export_matches_the_float_reference_tiny() {
+    check_export(&tiny(), 21, 3);
+}
+
+#[test]
+fn export_matches_the_float_reference_micro() {
+    check_export(&NetConfig::micro(), 22, 3);
 }

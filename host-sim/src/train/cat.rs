@@ -93,7 +93,14 @@ pub fn run(a: &CatArgs) -> Result<()> {
                         data.push(to8(img[ch.min(c - 1) * plane + k]));
                     }
                 }
-                write_rgb(&dst, &RgbImage { width: w, height: h, data })?;
+                write_rgb(
+                    &dst,
+                    &RgbImage {
+                        width: w,
+                        height: h,
+                        data,
+                    },
+                )?;
             }
             bar.inc(1);
         }

@@ -198,8 +198,11 @@ pub fn load_scene(
                 ),
             ));
         }
-        let mut by_name: Vec<(String, &PathBuf)> =
-            s.frames.iter().map(|f| (file_name(&f.rgb), &f.rgb)).collect();
+        let mut by_name: Vec<(String, &PathBuf)> = s
+            .frames
+            .iter()
+            .map(|f| (file_name(&f.rgb), &f.rgb))
+            .collect();
         by_name.sort();
         let mut v = Vec::with_capacity(names.len());
         for n in &names {
@@ -286,7 +289,12 @@ pub fn push_chw(out: &mut Vec<f32>, f: &Frame, x0: usize, y0: usize, w: usize, h
     for c in 0..f.channels {
         for y in y0..y0 + h {
             let row = &f.data[(y * f.width + x0) * f.channels..(y * f.width + x0 + w) * f.channels];
-            out.extend(row.iter().skip(c).step_by(f.channels).map(|&v| normalise(v)));
+            out.extend(
+                row.iter()
+                    .skip(c)
+                    .step_by(f.channels)
+                    .map(|&v| normalise(v)),
+            );
         }
     }
 }

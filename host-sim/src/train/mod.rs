@@ -6,12 +6,14 @@
 //!   checkpoint by validation loss, resume, loss curve, PSNR table.
 //! * [`store`]: the model folder (`net.json` and burnpack weights), save and load.
 //! * [`cat`]: `host-sim cat`, running a trained model on images.
+//! * [`export`]: the `.catf` float model that `cat-int8` quantizes.
 //!
 //! Built only with the `train` feature (`cargo test -p host-sim --features train`), so
 //! the default build stays free of burn.
 
 pub mod cat;
 pub mod data;
+pub mod export;
 pub mod model;
 pub mod rng;
 pub mod store;

@@ -173,7 +173,9 @@ impl NetConfig {
         for i in 0..self.levels {
             let (kh, kw) = self.kernel(i);
             if h + 2 < kh || w + 2 < kw {
-                return bad(format!("level {i} input {h}x{w} is smaller than its kernel"));
+                return bad(format!(
+                    "level {i} input {h}x{w} is smaller than its kernel"
+                ));
             }
             let (ho, wo) = ((h + 2 - kh) / 2 + 1, (w + 2 - kw) / 2 + 1);
             // A transposed convolution gives back (n - 1) * 2 - 2 + k.

@@ -3,6 +3,7 @@
 //! ```text
 //! MODEL/net.json      # {"net": NetConfig, "canonical": "static"}
 //! MODEL/model.bpk     # the best weights (by validation loss)
+//! MODEL/model.catf    # the same, as cat-int8's float model
 //! MODEL/last.bpk      # the last epoch's weights      } for --resume
 //! MODEL/last-optim.bpk# the last epoch's Adam state   }
 //! MODEL/state.json    # epochs done, best so far, the loss log
@@ -56,8 +57,8 @@ impl ModelDir {
     pub fn read_net(&self) -> Result<NetFile> {
         let p = self.file(NET_FILE);
         let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        let f: NetFile =
-            serde_json::from_str(&text).map_err(|e| Error::format(&p, Some(e.line()), e.to_string()))?;
+        let f: NetFile = serde_json::from_str(&text)
+            .map_err(|e| Error::format(&p, Some(e.line()), e.to_string()))?;
         f.net
             .validate()
             .map_err(|e| Error::format(&p, None, e.to_string()))?;

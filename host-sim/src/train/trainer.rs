@@ -11,6 +11,7 @@
 //! held-out scene.
 
 use super::data::{batch, denormalise, load_scene, pairs, scene_dirs, Pair, Scene};
+use super::export::{export, FLOAT_FILE};
 use super::model::{NetConfig, UNet};
 use super::rng::Rng;
 use super::store::{load_model, save_model, ModelDir, NetFile, MODEL_FILE};
@@ -241,7 +242,14 @@ pub fn psnr_table(
     device: &Device,
 ) -> Result<Vec<ConditionPsnr>> {
     let size = net_size(net);
-    let sc = load_scene(dir, canonical, size, net.in_channels, net.out_channels, stride)?;
+    let sc = load_scene(
+        dir,
+        canonical,
+        size,
+        net.in_channels,
+        net.out_channels,
+        stride,
+    )?;
     let as_out = if net.in_channels == net.out_channels {
         None
     } else {
@@ -311,7 +319,11 @@ fn loss_csv(log: &[EpochLog]) -> String {
 fn psnr_csv(rows: &[ConditionPsnr]) -> String {
     let mut s = String::from("condition,frames,psnr_input_db,psnr_output_db\n");
     for r in rows {
-        let _ = writeln!(s, "{},{},{:.3},{:.3}", r.condition, r.frames, r.input, r.output);
+        let _ = writeln!(
+            s,
+            "{},{},{:.3},{:.3}",
+            r.condition, r.frames, r.input, r.output
+        );
     }
     s
 }
@@ -337,7 +349,12 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
     let dirs = scene_dirs(&opts.data)?;
     let names: Vec<String> = dirs
         .iter()
-        .map(|d| d.file_name().unwrap_or_default().to_string_lossy().into_owned())
+        .map(|d| {
+            d.file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned()
+        })
         .collect();
     if dirs.len() < 2 {
         return Err(Error::Usage(format!(
@@ -446,7 +463,16 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
         for chunk in order.chunks(opts.batch) {
             let b = batch(&train_scenes, chunk, size, Some(&mut rng));
             let loss;
-            (model, loss) = train_step(model, &mut optim, opts.lr, b, chunk.len(), &net, &mut rng, &ad);
+            (model, loss) = train_step(
+                model,
+                &mut optim,
+                opts.lr,
+                b,
+                chunk.len(),
+                &net,
+                &mut rng,
+                &ad,
+            );
             if !loss.is_finite() {
                 return Err(Error::Invalid(format!(
                     "training diverged at epoch {}: loss {loss}",
@@ -478,7 +504,8 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
             .save(&last_optim)
             .map_err(|err| Error::format(&last_optim, None, format!("cannot save: {err}")))?;
         let done = epoch + 1 - start_epoch;
-        let left = run_start.elapsed().as_secs_f64() / done as f64 * (opts.epochs - epoch - 1) as f64;
+        let left =
+            run_start.elapsed().as_secs_f64() / done as f64 * (opts.epochs - epoch - 1) as f64;
         if !opts.quiet {
             eprintln!(
                 "epoch {}: train loss {:.6}, validation loss {:.6}{} ({:.0} s, {:.0} ms/step, about {:.0} s left)",
@@ -492,7 +519,8 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
             );
         }
         state.log.push(e);
-        let json = serde_json::to_string_pretty(&state).map_err(|e| Error::Invalid(e.to_string()))?;
+        let json =
+            serde_json::to_string_pretty(&state).map_err(|e| Error::Invalid(e.to_string()))?;
         write_text(&state_path, &(json + "\n"))?;
         write_text(&md.file("loss.csv"), &loss_csv(&state.log))?;
     }
@@ -506,5 +534,6 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
         &plain,
     )?;
     write_text(&md.file("psnr.csv"), &psnr_csv(&psnr))?;
+    export(&best, &net, &md.file(FLOAT_FILE))?;
     Ok(TrainReport { state, psnr })
 }
