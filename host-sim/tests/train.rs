@@ -6,7 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use cat_int8::float::FloatModel;
 use host_sim::data::image::{read_png, write_depth, write_rgb, Decoded, DepthImage, RgbImage};
 use host_sim::train::cat::{self, CatArgs};
-use host_sim::train::data::{batch, denormalise, load_scene, pairs};
+use host_sim::train::data::{batch, denormalise, load_scene, pairs, Batch};
 use host_sim::train::export::export;
 use host_sim::train::rng::Rng;
 use host_sim::train::trainer::{adam, train_step, validation_loss};
@@ -207,8 +207,11 @@ fn one_training_step_lowers_the_loss() {
         model,
         &mut optim,
         1e-4,
-        (x.clone(), y.clone()),
-        n,
+        Batch {
+            x: x.clone(),
+            y: y.clone(),
+            n,
+        },
         &cfg,
         &mut rng,
         &ad,
@@ -257,7 +260,8 @@ fn scenes_load_and_pair_every_condition_with_the_canonical_frame() {
     assert_eq!(sc.targets, sc.inputs[2]);
     let p = pairs(std::slice::from_ref(&sc));
     assert_eq!(p.len(), 9);
-    let (x, y) = batch(std::slice::from_ref(&sc), &p[..2], (24, 16), None);
+    let Batch { x, y, n } = batch(std::slice::from_ref(&sc), &p[..2], (24, 16), None);
+    assert_eq!(n, 2);
     assert_eq!((x.len(), y.len()), (2 * 24 * 16, 2 * 24 * 16));
     assert!(x.iter().chain(&y).all(|v| (-1.0..=1.0).contains(v)));
     // A missing canonical condition is an error naming the scene folder.
@@ -452,4 +456,27 @@ fn export_matches_the_float_reference_tiny() {
 #[test]
 fn export_matches_the_float_reference_micro() {
     check_export(&NetConfig::micro(), 22, 3);
+}
+
+/// The shipped model (`models/micro`): the micro configuration, and its `.catf` export
+/// runs in cat-int8's float reference as the burn weights do.
+#[test]
+fn shipped_micro_model_matches_its_export() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
+    let d = Device::flex();
+    let (f, m) = host_sim::train::ModelDir::new(&dir).load(&d).unwrap();
+    assert_eq!(f.net, NetConfig::micro());
+    assert_eq!(f.canonical, "static");
+    let float = FloatModel::read(dir.join("model.catf")).unwrap();
+    assert_eq!(float.config(), cat_int8::UNetConfig::micro());
+    let mut worst = 0f32;
+    for k in 0..3 {
+        let x = input(&f.net, 1, 200 + k, &d);
+        let ours: Vec<f32> = vals(m.forward(x.clone())).into_iter().map(denormalise).collect();
+        let unit: Vec<f32> = vals(x).iter().map(|v| v * 0.5 + 0.5).collect();
+        for (a, b) in float.forward(&unit).unwrap().iter().zip(&ours) {
+            worst = worst.max((a - b).abs());
+        }
+    }
+    assert!(worst < 1e-4, "max abs diff {worst}");
 }

@@ -299,15 +299,25 @@ pub fn push_chw(out: &mut Vec<f32>, f: &Frame, x0: usize, y0: usize, w: usize, h
     }
 }
 
-/// A batch of pairs as flat `N x C x H x W` input and target arrays at `(w, h)`. With
-/// `rng`, each pair is cut by a random `(w, h)` crop shared by input and target;
-/// without, frames must already be `(w, h)`.
+/// A batch: flat normalised `N x C x H x W` inputs and targets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Batch {
+    /// Inputs.
+    pub x: Vec<f32>,
+    /// Targets.
+    pub y: Vec<f32>,
+    /// Pairs in the batch (`N`).
+    pub n: usize,
+}
+
+/// A batch of pairs at `(w, h)`. With `rng`, each pair is cut by a random `(w, h)` crop
+/// shared by input and target; without, frames must already be `(w, h)`.
 pub fn batch(
     scenes: &[Scene],
     pairs: &[Pair],
     (w, h): (usize, usize),
     mut rng: Option<&mut Rng>,
-) -> (Vec<f32>, Vec<f32>) {
+) -> Batch {
     let (mut x, mut y) = (Vec::new(), Vec::new());
     for p in pairs {
         let sc = &scenes[p.scene];
@@ -320,5 +330,9 @@ pub fn batch(
         push_chw(&mut x, inp, x0, y0, w, h);
         push_chw(&mut y, tgt, x0, y0, w, h);
     }
-    (x, y)
+    Batch {
+        x,
+        y,
+        n: pairs.len(),
+    }
 }

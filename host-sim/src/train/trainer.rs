@@ -10,7 +10,7 @@
 //! are kept for `--resume`. At the end, [`psnr_table`] measures the best model on the
 //! held-out scene.
 
-use super::data::{batch, denormalise, load_scene, pairs, scene_dirs, Pair, Scene};
+use super::data::{batch, denormalise, load_scene, pairs, scene_dirs, Batch, Pair, Scene};
 use super::export::{export, FLOAT_FILE};
 use super::model::{NetConfig, UNet};
 use super::rng::Rng;
@@ -178,8 +178,8 @@ pub fn validation_loss(
     let mut sum = 0.0f64;
     let mut count = 0usize;
     for chunk in pairs.chunks(batch_size.max(1)) {
-        let (x, y) = batch(scenes, chunk, net_size(net), None);
-        let out = infer(model, x, chunk.len(), net, device);
+        let Batch { x, y, n } = batch(scenes, chunk, net_size(net), None);
+        let out = infer(model, x, n, net, device);
         sum += out
             .iter()
             .zip(&y)
@@ -197,8 +197,7 @@ pub fn train_step(
     model: UNet,
     optim: &mut ModuleOptimizer,
     lr: f64,
-    (x, y): (Vec<f32>, Vec<f32>),
-    n: usize,
+    Batch { x, y, n }: Batch,
     net: &NetConfig,
     rng: &mut Rng,
     device: &Device,
@@ -274,8 +273,8 @@ pub fn psnr_table(
             })
             .collect();
         for chunk in frames.chunks(16) {
-            let (x, y) = batch(scenes, chunk, size, None);
-            let out = infer(model, x, chunk.len(), net, device);
+            let Batch { x, y, n: len } = batch(scenes, chunk, size, None);
+            let out = infer(model, x, len, net, device);
             for (o, t) in out.iter().zip(&y) {
                 se_out += f64::from(denormalise(*o) - denormalise(*t)).powi(2);
             }
@@ -463,16 +462,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
         for chunk in order.chunks(opts.batch) {
             let b = batch(&train_scenes, chunk, size, Some(&mut rng));
             let loss;
-            (model, loss) = train_step(
-                model,
-                &mut optim,
-                opts.lr,
-                b,
-                chunk.len(),
-                &net,
-                &mut rng,
-                &ad,
-            );
+            (model, loss) = train_step(model, &mut optim, opts.lr, b, &net, &mut rng, &ad);
             if !loss.is_finite() {
                 return Err(Error::Invalid(format!(
                     "training diverged at epoch {}: loss {loss}",
