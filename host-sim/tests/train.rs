@@ -9,7 +9,7 @@ use host_sim::train::cat::{self, CatArgs};
 use host_sim::train::data::{batch, denormalise, load_scene, pairs, Batch};
 use host_sim::train::export::export;
 use host_sim::train::rng::Rng;
-use host_sim::train::trainer::{adam, train_step, validation_loss};
+use host_sim::train::trainer::{adam, psnr_table, train_step, validation_loss};
 use host_sim::train::{load_model, save_model, train, NetConfig, TrainOptions, UNet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -472,11 +472,57 @@ fn shipped_micro_model_matches_its_export() {
     let mut worst = 0f32;
     for k in 0..3 {
         let x = input(&f.net, 1, 200 + k, &d);
-        let ours: Vec<f32> = vals(m.forward(x.clone())).into_iter().map(denormalise).collect();
+        let ours: Vec<f32> = vals(m.forward(x.clone()))
+            .into_iter()
+            .map(denormalise)
+            .collect();
         let unit: Vec<f32> = vals(x).iter().map(|v| v * 0.5 + 0.5).collect();
         for (a, b) in float.forward(&unit).unwrap().iter().zip(&ours) {
             worst = worst.max((a - b).abs());
         }
     }
     assert!(worst < 1e-4, "max abs diff {worst}");
+}
+
+/// The shipped model helps on its held-out scene: all 200 frames of `scene_03`,
+/// rendered again by `host-sim synth` exactly as for training (model card), come out
+/// closer to the canonical image than they went in, in every non-canonical condition,
+/// and the canonical frames stay close to themselves. (On a few frames alone it need not:
+/// where a condition barely differs from the canonical lighting, the input can be above
+/// the model's ~26 dB reproduction accuracy.)
+#[test]
+#[ignore = "renders the whole held-out scene (1 400 frames, about 10 s); run by hand: cargo test -p host-sim --features train --test train -- --ignored"]
+fn shipped_micro_model_helps_on_the_held_out_scene() {
+    let root = tmp("held-out");
+    host_sim::synth::run(&host_sim::synth::SynthArgs {
+        out: root.clone(),
+        scenes: 1,
+        first_scene: 3,
+        frames: 200,
+        size: "160x120".into(),
+        seed: 1,
+        conditions: "static,local,global,local_global,flashlight,light,dark".into(),
+        depth_noise: false,
+        quiet: true,
+    })
+    .unwrap();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
+    let d = Device::flex();
+    let (f, m) = host_sim::train::ModelDir::new(&dir).load(&d).unwrap();
+    let rows = psnr_table(&m, &root.join("scene_03"), &f.net, "static", 1, &d).unwrap();
+    assert_eq!(rows.len(), 7);
+    for r in &rows {
+        eprintln!("{} {:.2} -> {:.2}", r.condition, r.input, r.output);
+        if r.condition == "static" {
+            assert!(r.output > 24.0, "canonical: {:.2} dB", r.output);
+        } else {
+            assert!(
+                r.output > r.input + 3.0,
+                "{}: {:.2} -> {:.2} dB",
+                r.condition,
+                r.input,
+                r.output
+            );
+        }
+    }
 }
