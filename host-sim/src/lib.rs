@@ -16,6 +16,8 @@ pub mod reloc;
 pub mod report;
 pub mod stream;
 pub mod synth;
+#[cfg(feature = "train")]
+pub mod train;
 pub mod vo;
 
 pub use error::{Error, Result};

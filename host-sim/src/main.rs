@@ -29,6 +29,12 @@ enum Command {
     Map(reloc::MapArgs),
     /// Relocalize a sequence against a keyframe map (repeat).
     Reloc(reloc::RelocArgs),
+    /// Train the CAT U-Net on synthetic scenes (leave one scene out).
+    #[cfg(feature = "train")]
+    Train(host_sim::train::TrainArgs),
+    /// Run a trained CAT on images: their canonical appearance.
+    #[cfg(feature = "train")]
+    Cat(host_sim::train::cat::CatArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +46,10 @@ fn main() -> ExitCode {
         Command::Vo(a) => vo::run(a),
         Command::Map(a) => reloc::run_map(a),
         Command::Reloc(a) => reloc::run(a),
+        #[cfg(feature = "train")]
+        Command::Train(a) => host_sim::train::run(a),
+        #[cfg(feature = "train")]
+        Command::Cat(a) => host_sim::train::cat::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
