@@ -16,8 +16,9 @@
 //!   [`Model`]; [`crc32`] is the checksum shared by the project's file formats.
 //! * [`fixed`]: requantization, the integer reciprocal square root and
 //!   LeakyReLU, explained bit by bit.
-//! * [`kernels`]: the contract every backend meets exactly, and
-//!   [`kernels::generic`], the scalar reference.
+//! * [`kernels`]: the contract every backend meets exactly, and the
+//!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
+//!   (optimised portable).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass) and `quant` (post-training

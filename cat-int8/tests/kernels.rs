@@ -3,11 +3,11 @@
 
 use cat_int8::config::{Activation, StageKind, StageShape};
 use cat_int8::fixed::{split_q31, Epsilon, NORM_FRACTION_BITS};
-use cat_int8::kernels::{generic::Reference, ConvLayer, Kernels, NormLayer};
+use cat_int8::kernels::{fast::Fast, generic::Reference, ConvLayer, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
 
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
-    vec![("reference", Box::new(Reference))]
+    vec![("reference", Box::new(Reference)), ("fast", Box::new(Fast))]
 }
 
 /// round(x / 2^n) ties away from zero, saturated to i32, in i128.

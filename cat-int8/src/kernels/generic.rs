@@ -36,7 +36,13 @@ const MAX_TRANSPOSED_TAPS: usize = 4;
 /// Requantizes an accumulator, adds the output zero point and saturates to
 /// int8, counting the clipped values.
 #[inline]
-fn store(acc: i32, multiplier: i32, shift: i32, zero_point: i32, saturated: &mut u64) -> u8 {
+pub(crate) fn store(
+    acc: i32,
+    multiplier: i32,
+    shift: i32,
+    zero_point: i32,
+    saturated: &mut u64,
+) -> u8 {
     let v = requantize(acc, multiplier, shift) as i64 + zero_point as i64;
     if !(-128..=127).contains(&v) {
         *saturated += 1;
@@ -47,7 +53,7 @@ fn store(acc: i32, multiplier: i32, shift: i32, zero_point: i32, saturated: &mut
 /// Taps `t` of a stride-2 pad-1 convolution for output `o` that land inside an
 /// input of `n` pixels: `0 <= 2 o - 1 + t < n`, as the range `lo..hi`.
 #[inline]
-fn conv_tap_range(o: usize, n: usize, k: usize) -> (usize, usize) {
+pub(crate) fn conv_tap_range(o: usize, n: usize, k: usize) -> (usize, usize) {
     let lo = if o == 0 { 1 } else { 0 };
     let hi = (n + 1).saturating_sub(2 * o).min(k);
     (lo, hi.max(lo))
@@ -102,7 +108,11 @@ pub fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
 /// `(tap, input index)` pairs of a stride-2 pad-1 transposed convolution that
 /// reach output `o` along one axis: `2 i - 1 + t = o`, `0 <= i < n`.
 #[inline]
-fn transposed_taps(o: usize, n: usize, k: usize) -> ([(usize, usize); MAX_TRANSPOSED_TAPS], usize) {
+pub(crate) fn transposed_taps(
+    o: usize,
+    n: usize,
+    k: usize,
+) -> ([(usize, usize); MAX_TRANSPOSED_TAPS], usize) {
     let mut taps = [(0, 0); MAX_TRANSPOSED_TAPS];
     let mut count = 0;
     // t must have the parity of o + 1; then i = (o + 1 - t) / 2.
@@ -162,6 +172,69 @@ pub fn conv_transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -
     saturated
 }
 
+/// `S = sum q` and `sum q^2` of one channel's raw values.
+#[inline]
+pub(crate) fn moments(values: &[u8]) -> (i64, i64) {
+    let mut sum = 0i64;
+    let mut squares = 0i64;
+    for &b in values {
+        let q = b as i8 as i64;
+        sum += q;
+        squares += q * q;
+    }
+    (sum, squares)
+}
+
+/// Everything the normalisation of one channel needs per value, derived from
+/// the channel's moments once.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct NormChannel {
+    n: i32,
+    sum: i32,
+    multiplier: i32,
+    shift: i32,
+    beta: i32,
+    activation: Activation,
+    zero_point: i64,
+}
+
+impl NormChannel {
+    /// Channel `c` of `layer` with moments `(sum, squares)` over its pixels.
+    pub(crate) fn new(layer: &NormLayer<'_>, c: usize, sum: i64, squares: i64) -> Self {
+        let n = layer.pixels;
+        // N^2 times the variance, exact and non-negative (Cauchy-Schwarz).
+        let spread = n as i64 * squares - sum * sum;
+        let denominator = norm_denominator(spread as u64, layer.eps_of(c));
+        let (gamma_multiplier, gamma_exponent, beta) = layer.channel(c);
+        let (multiplier, shift) = norm_multiplier(denominator, gamma_multiplier, gamma_exponent);
+        // |N q - S| <= 255 (N - 1) < 2^30 for N <= 2^22.
+        NormChannel {
+            n: n as i32,
+            sum: sum as i32,
+            multiplier,
+            shift,
+            beta,
+            activation: layer.activation,
+            zero_point: layer.output_zero_point as i64,
+        }
+    }
+
+    /// The output byte for the raw input byte `b`, and whether it was clipped.
+    #[inline]
+    pub(crate) fn apply(&self, b: u8) -> (u8, bool) {
+        let centred = self.n * (b as i8 as i32) - self.sum;
+        let v = saturate_i32(
+            requantize(centred, self.multiplier, self.shift) as i64 + self.beta as i64,
+        );
+        let v = match self.activation {
+            Activation::Relu => v.max(0),
+            Activation::LeakyRelu => leaky_relu(v),
+        };
+        let q = rounding_shift_right(v as i64, NORM_FRACTION_BITS) + self.zero_point;
+        (saturate_i8(q) as u8, !(-128..=127).contains(&q))
+    }
+}
+
 /// Reference instance normalisation + activation, in place (see
 /// [`crate::kernels`]).
 ///
@@ -172,34 +245,12 @@ pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
     let mut saturated = 0;
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
-        let mut sum = 0i64;
-        let mut squares = 0i64;
-        for &b in values.iter() {
-            let q = b as i8 as i64;
-            sum += q;
-            squares += q * q;
-        }
-        // N^2 times the variance, exact and non-negative (Cauchy-Schwarz).
-        let spread = n as i64 * squares - sum * sum;
-        let denominator = norm_denominator(spread as u64, layer.eps_of(c));
-        let (gamma_multiplier, gamma_exponent, beta) = layer.channel(c);
-        let (multiplier, shift) = norm_multiplier(denominator, gamma_multiplier, gamma_exponent);
-        // |N q - S| <= 255 (N - 1) < 2^30 for N <= 2^22.
-        let n32 = n as i32;
-        let sum32 = sum as i32;
+        let (sum, squares) = moments(values);
+        let channel = NormChannel::new(layer, c, sum, squares);
         for b in values.iter_mut() {
-            let centred = n32 * (*b as i8 as i32) - sum32;
-            let v = saturate_i32(requantize(centred, multiplier, shift) as i64 + beta as i64);
-            let v = match layer.activation {
-                Activation::Relu => v.max(0),
-                Activation::LeakyRelu => leaky_relu(v),
-            };
-            let q =
-                rounding_shift_right(v as i64, NORM_FRACTION_BITS) + layer.output_zero_point as i64;
-            if !(-128..=127).contains(&q) {
-                saturated += 1;
-            }
-            *b = saturate_i8(q) as u8;
+            let (out, clipped) = channel.apply(*b);
+            saturated += u64::from(clipped);
+            *b = out;
         }
     }
     saturated

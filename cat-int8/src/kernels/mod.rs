@@ -1,11 +1,12 @@
 //! Kernels: what each one must compute, bit for bit, and the [`Kernels`] trait
 //! every backend implements.
 //!
-//! [`generic`] holds the portable scalar reference. Faster backends (an
-//! optimised portable one, the Cortex-M DSP one with dual 16-bit MACs, a
-//! `tract-linalg` one on std hosts) implement the same trait and must produce
-//! identical bytes for every input: the conformance tests run each backend
-//! against [`generic::Reference`].
+//! Backends, all implementing the same trait and producing identical bytes
+//! for every input (the conformance tests run each one against
+//! [`generic::Reference`], on random layers and on whole models):
+//!
+//! * [`generic::Reference`]: the portable scalar reference, written for clarity;
+//! * [`fast::Fast`]: the optimised portable backend (tiled, vectorisable);
 //!
 //! # Data
 //!
@@ -65,7 +66,9 @@
 //! the final `[-128, 127]` saturation was outside that range; the runner sums
 //! them into [`crate::run::Stats`]. Backends must count identically.
 
+pub mod fast;
 pub mod generic;
+mod tile;
 
 use crate::config::{Activation, StageShape};
 use crate::fixed::Epsilon;

@@ -1,0 +1,98 @@
+//! The optimised portable backend: plain Rust, no `unsafe`, no allocation,
+//! shaped so that the compiler vectorises it.
+//!
+//! * Convolutions go through the tiled driver (`kernels/tile.rs`): 8 output
+//!   channels and 64 output pixels at a time, accumulators on the stack, the
+//!   centred inputs of each group of four taps gathered once into contiguous
+//!   `i16` arrays and shared by the 8 channels.
+//! * The inner loop runs over contiguous memory with no bounds tests: each
+//!   product is an exact `i16` multiply (`|w (x - zp)| <= 32640`) widened into
+//!   the `i32` accumulator, which SSE2, AVX2 and NEON all do 8 or 16 lanes at
+//!   a time.
+//! * Instance normalisation maps each channel through a 256-entry table:
+//!   after the channel's moments are known its output is a function of the
+//!   input byte alone, so each distinct byte is normalised once (by the same
+//!   integer steps as the reference) and the pixels are looked up.
+//!
+//! Bit-identical to [`super::generic::Reference`] by construction: the same
+//! exact integer sums, the same requantization.
+
+use super::generic::{moments, NormChannel};
+use super::tile::{self, Acc, BlockWeights, Inner, Taps};
+use super::{ConvLayer, Kernels, NormLayer};
+
+/// The optimised portable backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Fast;
+
+impl Kernels for Fast {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        tile::conv(&Products, layer, input, output)
+    }
+
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        tile::conv_transposed(&Products, layer, input, output)
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        norm_act(layer, data)
+    }
+}
+
+/// The inner step: per output channel, one pass over the tile adding the
+/// four exact `i16` products of each pixel, widened to `i32`.
+struct Products;
+
+impl Inner for Products {
+    #[inline]
+    fn group(&self, acc: &mut Acc, taps: &Taps, w: &BlockWeights, count: usize, n: usize) {
+        let [t0, t1, t2, t3] = taps;
+        let (t0, t1, t2, t3) = (&t0[..n], &t1[..n], &t2[..n], &t3[..n]);
+        for (a, wj) in acc.iter_mut().zip(w).take(count) {
+            let [w0, w1, w2, w3] = *wj;
+            for ((((a, &x0), &x1), &x2), &x3) in a[..n].iter_mut().zip(t0).zip(t1).zip(t2).zip(t3) {
+                *a += w0.wrapping_mul(x0) as i32
+                    + w1.wrapping_mul(x1) as i32
+                    + w2.wrapping_mul(x2) as i32
+                    + w3.wrapping_mul(x3) as i32;
+            }
+        }
+    }
+}
+
+/// Instance normalisation + activation through a per-channel table (see the
+/// module documentation); same contract as the reference.
+///
+/// # Panics
+/// If the slices do not match the layer (`channels * pixels` bytes of data).
+pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    let n = layer.pixels;
+    let mut saturated = 0;
+    let mut table = [0u8; 256];
+    let mut clipped = [0u8; 256];
+    for c in 0..layer.channels {
+        let values = &mut data[c * n..(c + 1) * n];
+        let (sum, squares) = moments(values);
+        let channel = NormChannel::new(layer, c, sum, squares);
+        if n <= 256 {
+            for b in values.iter_mut() {
+                let (out, clip) = channel.apply(*b);
+                saturated += u64::from(clip);
+                *b = out;
+            }
+            continue;
+        }
+        for (byte, (t, k)) in table.iter_mut().zip(clipped.iter_mut()).enumerate() {
+            let (out, clip) = channel.apply(byte as u8);
+            *t = out;
+            *k = u8::from(clip);
+        }
+        let mut count = 0u64;
+        for b in values.iter_mut() {
+            count += u64::from(clipped[*b as usize]);
+            *b = table[*b as usize];
+        }
+        saturated += count;
+    }
+    saturated
+}
