@@ -18,7 +18,7 @@
 //!   LeakyReLU, explained bit by bit.
 //! * [`kernels`]: the contract every backend meets exactly, and the
 //!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
-//!   (optimised portable).
+//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass) and `quant` (post-training

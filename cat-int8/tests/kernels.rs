@@ -3,11 +3,15 @@
 
 use cat_int8::config::{Activation, StageKind, StageShape};
 use cat_int8::fixed::{split_q31, Epsilon, NORM_FRACTION_BITS};
-use cat_int8::kernels::{fast::Fast, generic::Reference, ConvLayer, Kernels, NormLayer};
+use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, ConvLayer, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
 
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
-    vec![("reference", Box::new(Reference)), ("fast", Box::new(Fast))]
+    vec![
+        ("reference", Box::new(Reference)),
+        ("fast", Box::new(Fast)),
+        ("dsp", Box::new(Dsp)),
+    ]
 }
 
 /// round(x / 2^n) ties away from zero, saturated to i32, in i128.
@@ -444,4 +448,46 @@ fn norm_act_counts_saturation_and_handles_constant_channels() {
         assert!(d[1..].iter().all(|&b| b as i8 == -128));
         assert_eq!(clipped, pixels as u64);
     }
+}
+
+#[test]
+fn smlad_matches_the_instruction_definition() {
+    use cat_int8::kernels::dsp::{pack, smlad};
+    // The Arm definition: both signed 16-bit products and the accumulator
+    // summed exactly, the low 32 bits written back.
+    let definition = |a: u32, b: u32, acc: i32| -> i32 {
+        let half =
+            |w: u32, top: bool| (if top { w >> 16 } else { w & 0xFFFF }) as u16 as i16 as i64;
+        let sum = acc as i64 + half(a, false) * half(b, false) + half(a, true) * half(b, true);
+        (sum & 0xFFFF_FFFF) as u32 as i32
+    };
+    let mut rng = SplitMix64::new(21);
+    let extremes = [0u32, 0x8000_8000, 0x7FFF_7FFF, 0xFFFF_FFFF, 0x8000_7FFF];
+    for &a in &extremes {
+        for &b in &extremes {
+            for acc in [0, i32::MAX, i32::MIN, -1] {
+                assert_eq!(
+                    smlad(a, b, acc),
+                    definition(a, b, acc),
+                    "{a:#x} {b:#x} {acc}"
+                );
+            }
+        }
+    }
+    for _ in 0..100_000 {
+        let (a, b) = (rng.next_u64() as u32, rng.next_u64() as u32);
+        let acc = rng.next_u64() as i32;
+        assert_eq!(
+            smlad(a, b, acc),
+            definition(a, b, acc),
+            "{a:#x} {b:#x} {acc}"
+        );
+    }
+    // pack puts the first value in the low half, sign bits included.
+    assert_eq!(pack(-1, 2), 0x0002_FFFF);
+    assert_eq!(pack(-32768, 32767), 0x7FFF_8000);
+    assert_eq!(
+        smlad(pack(-128, 127), pack(255, -255), 7),
+        7 - 128 * 255 - 127 * 255
+    );
 }

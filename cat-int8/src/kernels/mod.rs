@@ -7,6 +7,8 @@
 //!
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
 //! * [`fast::Fast`]: the optimised portable backend (tiled, vectorisable);
+//! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
+//!   ([`dsp::smlad`]), portable Rust tested on the host.
 //!
 //! # Data
 //!
@@ -66,6 +68,7 @@
 //! the final `[-128, 127]` saturation was outside that range; the runner sums
 //! them into [`crate::run::Stats`]. Backends must count identically.
 
+pub mod dsp;
 pub mod fast;
 pub mod generic;
 mod tile;
