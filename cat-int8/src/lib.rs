@@ -45,7 +45,9 @@
 //! # }
 //! ```
 #![no_std]
-#![forbid(unsafe_code)]
+// The `tract-linalg` API is `unsafe`; only its backend module may use it.
+#![cfg_attr(not(feature = "tract"), forbid(unsafe_code))]
+#![cfg_attr(feature = "tract", deny(unsafe_code))]
 #![deny(missing_docs)]
 
 #[cfg(feature = "std")]

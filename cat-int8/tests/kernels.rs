@@ -1,16 +1,24 @@
-//! Kernel conformance: every backend against independent exact references on
+//! Kernel correctness: every backend against independent exact references on
 //! random layers. A new backend is added to `backends()`.
 
-use cat_int8::config::{Activation, StageKind, StageShape};
+use cat_int8::config::{Activation, StageKind};
 use cat_int8::fixed::{split_q31, Epsilon, NORM_FRACTION_BITS};
-use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, ConvLayer, Kernels, NormLayer};
+use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
+use common::layers::{le_i32, Limits, RandomConv, RandomNorm};
+
+mod common;
 
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     vec![
         ("reference", Box::new(Reference)),
         ("fast", Box::new(Fast)),
         ("dsp", Box::new(Dsp)),
+        #[cfg(feature = "tract")]
+        (
+            "tract",
+            Box::new(cat_int8::kernels::tract::Tract::new().expect("an int8 kernel")),
+        ),
     ]
 }
 
@@ -23,104 +31,7 @@ fn exact_requantize(acc: i64, m: i32, shift: i32) -> i64 {
     v.clamp(i32::MIN as i128, i32::MAX as i128) as i64
 }
 
-fn le_i32(values: &[i32]) -> Vec<u8> {
-    values.iter().flat_map(|v| v.to_le_bytes()).collect()
-}
-
-struct RandomConv {
-    shape: StageShape,
-    weights: Vec<u8>,
-    bias: Vec<i32>,
-    multiplier: Vec<i32>,
-    shift: Vec<u8>,
-    zp_in: i32,
-    zp_out: i32,
-    input: Vec<u8>,
-}
-
 impl RandomConv {
-    fn new(rng: &mut SplitMix64, kind: StageKind) -> Self {
-        loop {
-            let kernel = (rng.range_i64(1, 4) as usize, rng.range_i64(1, 4) as usize);
-            let in_channels = rng.range_i64(1, 6) as usize;
-            let out_channels = rng.range_i64(1, 6) as usize;
-            let (ih, iw) = (rng.range_i64(1, 9) as usize, rng.range_i64(1, 9) as usize);
-            let out = |n: usize, k: usize| -> Option<usize> {
-                match kind {
-                    StageKind::Down => (n + 2 >= k).then(|| (n + 2 - k) / 2 + 1),
-                    StageKind::Up => (2 * n + k).checked_sub(4).filter(|&o| o >= 1),
-                }
-            };
-            let (Some(oh), Some(ow)) = (out(ih, kernel.0), out(iw, kernel.1)) else {
-                continue;
-            };
-            let shape = StageShape {
-                kind,
-                level: 0,
-                norm: None,
-                in_channels,
-                in_height: ih,
-                in_width: iw,
-                out_channels,
-                out_height: oh,
-                out_width: ow,
-                kernel,
-            };
-            let weights = (0..shape.weight_len())
-                .map(|_| rng.next_u64() as u8)
-                .collect();
-            let bias = (0..out_channels)
-                .map(|_| rng.range_i64(-(1 << 20), 1 << 20) as i32)
-                .collect();
-            let multiplier = (0..out_channels)
-                .map(|_| rng.range_i64(1 << 30, (1 << 31) - 1) as i32)
-                .collect();
-            let shift = (0..out_channels)
-                .map(|_| rng.range_i64(34, 46) as u8)
-                .collect();
-            let input = (0..shape.input_len())
-                .map(|_| rng.next_u64() as u8)
-                .collect();
-            return Self {
-                shape,
-                weights,
-                bias,
-                multiplier,
-                shift,
-                zp_in: rng.range_i64(-128, 127) as i32,
-                zp_out: rng.range_i64(-128, 127) as i32,
-                input,
-            };
-        }
-    }
-
-    /// Byte images of the per-channel arrays, kept alive by the caller.
-    fn bytes(&self) -> (Vec<u8>, Vec<u8>) {
-        (le_i32(&self.bias), le_i32(&self.multiplier))
-    }
-
-    fn layer<'a>(&'a self, bias: &'a [u8], multiplier: &'a [u8]) -> ConvLayer<'a> {
-        ConvLayer {
-            shape: self.shape,
-            input_zero_point: self.zp_in,
-            output_zero_point: self.zp_out,
-            weights: &self.weights,
-            bias,
-            multiplier,
-            shift: &self.shift,
-        }
-    }
-
-    fn weight(&self, o: usize, c: usize, ky: usize, kx: usize) -> f64 {
-        let (kh, kw) = self.shape.kernel;
-        self.weights[((o * self.shape.in_channels + c) * kh + ky) * kw + kx] as i8 as f64
-    }
-
-    fn centred_input(&self, c: usize, y: usize, x: usize) -> f64 {
-        let s = &self.shape;
-        (self.input[(c * s.in_height + y) * s.in_width + x] as i8 as i32 - self.zp_in) as f64
-    }
-
     /// Accumulators in f64 (exact: every value is an integer below 2^53).
     /// Down: the input is explicitly zero-padded and every tap summed. Up:
     /// every input element is scattered into a padded output, then cropped.
@@ -214,7 +125,7 @@ fn check_conv(kind: StageKind, seed: u64) {
     let mut rng = SplitMix64::new(seed);
     let mut total_saturated = 0;
     for case in 0..400 {
-        let c = RandomConv::new(&mut rng, kind);
+        let c = RandomConv::new(&mut rng, kind, Limits::SMALL);
         let (bias, multiplier) = c.bytes();
         let layer = c.layer(&bias, &multiplier);
         assert!(layer.is_consistent());
@@ -244,81 +155,7 @@ fn transposed_conv_matches_exact_reference() {
     check_conv(StageKind::Up, 12);
 }
 
-/// A random two-part normalisation layer and its float expectation.
-struct RandomNorm {
-    channels: usize,
-    split: usize,
-    pixels: usize,
-    data: Vec<u8>,
-    part_scale: [f64; 2],
-    part_zp: [i32; 2],
-    gamma: Vec<f64>,
-    beta: Vec<f64>,
-    activation: Activation,
-    out_scale: f64,
-    out_zp: i32,
-}
-
 impl RandomNorm {
-    fn new(rng: &mut SplitMix64) -> Self {
-        let split = rng.range_i64(1, 5) as usize;
-        let parts = rng.range_i64(1, 2) as usize;
-        let channels = if parts == 2 {
-            split + rng.range_i64(1, 5) as usize
-        } else {
-            split
-        };
-        let pixels = rng.range_i64(2, 300) as usize;
-        let mut data = Vec::with_capacity(channels * pixels);
-        for _ in 0..channels {
-            let mean = rng.range_i64(-100, 100) as f64;
-            let std = 1.0 + rng.uniform() * 40.0;
-            for _ in 0..pixels {
-                let q = (mean + std * rng.normal(0.0, 1.0))
-                    .round()
-                    .clamp(-128.0, 127.0);
-                data.push(q as i8 as u8);
-            }
-        }
-        // Parts with very different scales, as d_i and u_(i+1) can have.
-        let part_scale = [
-            libm::exp2(rng.uniform() * 8.0 - 10.0),
-            libm::exp2(rng.uniform() * 8.0 - 10.0),
-        ];
-        let part_zp = [rng.range_i64(-20, 20) as i32, rng.range_i64(-20, 20) as i32];
-        let gamma = (0..channels)
-            .map(|_| rng.normal(1.0, 0.5) * if rng.uniform() < 0.1 { -1.0 } else { 1.0 })
-            .collect();
-        let beta = (0..channels).map(|_| rng.normal(0.0, 0.5)).collect();
-        let activation = if rng.uniform() < 0.5 {
-            Activation::Relu
-        } else {
-            Activation::LeakyRelu
-        };
-        let out_scale = 4.0 / 255.0 * (0.5 + rng.uniform());
-        let out_zp = match activation {
-            Activation::Relu => -128,
-            Activation::LeakyRelu => rng.range_i64(-110, -60) as i32,
-        };
-        Self {
-            channels,
-            split,
-            pixels,
-            data,
-            part_scale,
-            part_zp,
-            gamma,
-            beta,
-            activation,
-            out_scale,
-            out_zp,
-        }
-    }
-
-    fn part(&self, c: usize) -> usize {
-        usize::from(c >= self.split)
-    }
-
     /// Float instance norm of the dequantized input, affine, activation,
     /// quantized to the output scale.
     fn expected(&self) -> Vec<i32> {
@@ -349,24 +186,6 @@ impl RandomNorm {
         }
         out
     }
-
-    fn params(&self) -> (Vec<u8>, Vec<u8>, Vec<u8>, [Epsilon; 2]) {
-        let mut gm = Vec::new();
-        let mut ge = Vec::new();
-        for &g in &self.gamma {
-            let (m, e) = split_q31(g / self.out_scale);
-            gm.push(m);
-            ge.push(e as i8 as u8);
-        }
-        let beta: Vec<i32> = self
-            .beta
-            .iter()
-            .map(|&b| (b / self.out_scale * (1u64 << NORM_FRACTION_BITS) as f64).round() as i32)
-            .collect();
-        let n = self.pixels as f64;
-        let eps = [0, 1].map(|p| Epsilon::from_f64(n * n * 1e-5 / self.part_scale[p].powi(2)));
-        (le_i32(&gm), ge, le_i32(&beta), eps)
-    }
 }
 
 #[test]
@@ -376,7 +195,7 @@ fn norm_act_and_skip_concat_match_float_instance_norm() {
     let mut mismatches = 0usize;
     let mut concatenations = 0;
     for case in 0..300 {
-        let r = RandomNorm::new(&mut rng);
+        let r = RandomNorm::new(&mut rng, 300);
         concatenations += usize::from(r.split < r.channels);
         let (gm, ge, beta, eps) = r.params();
         let layer = NormLayer {

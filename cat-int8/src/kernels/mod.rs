@@ -8,7 +8,9 @@
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
 //! * [`fast::Fast`]: the optimised portable backend (tiled, vectorisable);
 //! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
-//!   ([`dsp::smlad`]), portable Rust tested on the host.
+//!   ([`dsp::smlad`]), portable Rust tested on the host;
+//! * `tract::Tract` (feature `tract`, std hosts): the int8 matrix products
+//!   through `tract-linalg`'s AVX2 / AVX-512 / NEON kernels.
 //!
 //! # Data
 //!
@@ -72,6 +74,9 @@ pub mod dsp;
 pub mod fast;
 pub mod generic;
 mod tile;
+#[cfg(feature = "tract")]
+#[allow(unsafe_code)]
+pub mod tract;
 
 use crate::config::{Activation, StageShape};
 use crate::fixed::Epsilon;

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod layers;
+
 use cat_int8::rng::SplitMix64;
 
 /// A smooth random image, planar CHW in [0, 1]: two octaves of bilinearly
