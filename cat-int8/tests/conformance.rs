@@ -1,0 +1,269 @@
+//! Conformance: every backend against the reference, bit for bit, on random
+//! layers (convolutions, transposed convolutions, every innermost kernel
+//! shape, normalisation stages) and on whole models (random ones and any
+//! `models/*.cat8` shipped with the repository). Saturation counts and run
+//! statistics must match too. A new backend is added to `backends()`.
+
+mod common;
+
+use cat_int8::config::{StageKind, StageShape};
+use cat_int8::format::QuantizedModel;
+use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels};
+use cat_int8::quant::{quantize, QuantOptions};
+use cat_int8::rng::SplitMix64;
+use cat_int8::{run_with, Model, UNetConfig};
+use common::layers::{Limits, RandomConv, RandomNorm};
+use common::{frames, random_model, small_config, to_u8};
+use std::path::Path;
+
+/// Every backend but the reference.
+fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
+    vec![
+        ("fast", Box::new(Fast)),
+        ("dsp", Box::new(Dsp)),
+        #[cfg(feature = "tract")]
+        (
+            "tract",
+            Box::new(cat_int8::kernels::tract::Tract::new().expect("an int8 kernel")),
+        ),
+    ]
+}
+
+/// Runs `layer` through the reference and every backend; returns the
+/// reference's saturation count.
+fn check_conv(c: &RandomConv, what: &str) -> u64 {
+    let (bias, multiplier) = c.bytes();
+    let layer = c.layer(&bias, &multiplier);
+    assert!(layer.is_consistent());
+    let apply = |k: &dyn Kernels, out: &mut [u8]| match c.shape.kind {
+        StageKind::Down => k.conv(&layer, &c.input, out),
+        StageKind::Up => k.conv_transposed(&layer, &c.input, out),
+    };
+    let mut expected = vec![0u8; c.shape.output_len()];
+    let saturated = apply(&Reference, &mut expected);
+    for (name, k) in backends() {
+        // Stale bytes must not survive: every output is written.
+        let mut out = vec![0x5Au8; c.shape.output_len()];
+        let got = apply(k.as_ref(), &mut out);
+        assert_eq!(out, expected, "{name}, {what}: {:?}", c.shape);
+        assert_eq!(got, saturated, "{name}, {what}: saturation count");
+    }
+    saturated
+}
+
+fn check_random_convs(kind: StageKind, seed: u64) {
+    let mut rng = SplitMix64::new(seed);
+    let (mut saturated, mut blocks, mut wide) = (0, 0, 0);
+    for (limits, cases) in [
+        (Limits::SMALL, 300),
+        (Limits::LARGE, 60),
+        (Limits::WIDE, 20),
+    ] {
+        for case in 0..cases {
+            let c = RandomConv::new(&mut rng, kind, limits);
+            saturated += check_conv(&c, &format!("case {case}"));
+            // Several channel blocks of 16 and several 64-pixel tiles, tiles
+            // starting mid-row.
+            let (w, pixels) = (
+                c.shape.out_width,
+                c.shape.output_len() / c.shape.out_channels,
+            );
+            blocks += usize::from(c.shape.out_channels > 16 && pixels > 64 && 64 % w != 0);
+            wide += usize::from(w > 64);
+        }
+    }
+    assert!(
+        blocks > 0 && wide > 0 && saturated > 0,
+        "{blocks} {wide} {saturated}"
+    );
+}
+
+#[test]
+fn conv_layers_match_reference() {
+    check_random_convs(StageKind::Down, 31);
+}
+
+#[test]
+fn transposed_conv_layers_match_reference() {
+    check_random_convs(StageKind::Up, 32);
+}
+
+#[test]
+fn every_innermost_kernel_shape_matches_reference() {
+    // The innermost stages: every kernel 1..=4 x 1..=4 on the bottleneck
+    // sizes a U-Net meets (the paper's 3 x 4, square, odd, single pixel), down
+    // and back up, with channel counts that are not multiples of a block.
+    let mut rng = SplitMix64::new(33);
+    for kh in 1..=4usize {
+        for kw in 1..=4usize {
+            for (ih, iw) in [(3usize, 4usize), (2, 2), (5, 7), (1, 1)] {
+                let (Some(oh), Some(ow)) = (
+                    (ih + 2).checked_sub(kh).map(|v| v / 2 + 1),
+                    (iw + 2).checked_sub(kw).map(|v| v / 2 + 1),
+                ) else {
+                    continue;
+                };
+                let down = StageShape {
+                    kind: StageKind::Down,
+                    level: 5,
+                    norm: None,
+                    in_channels: rng.range_i64(14, 21) as usize,
+                    in_height: ih,
+                    in_width: iw,
+                    out_channels: rng.range_i64(14, 21) as usize,
+                    out_height: oh,
+                    out_width: ow,
+                    kernel: (kh, kw),
+                };
+                check_conv(&RandomConv::with_shape(&mut rng, down), "innermost down");
+                // The transposed convolution of the same kernel from the
+                // bottleneck back (its output size is 2 (m - 1) - 2 + k).
+                if let (Some(uh), Some(uw)) =
+                    ((2 * oh + kh).checked_sub(4), (2 * ow + kw).checked_sub(4))
+                {
+                    if uh > 0 && uw > 0 {
+                        let up = StageShape {
+                            kind: StageKind::Up,
+                            in_channels: down.out_channels,
+                            in_height: oh,
+                            in_width: ow,
+                            out_channels: down.in_channels,
+                            out_height: uh,
+                            out_width: uw,
+                            ..down
+                        };
+                        check_conv(&RandomConv::with_shape(&mut rng, up), "innermost up");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn norm_layers_match_reference() {
+    let mut rng = SplitMix64::new(34);
+    let (mut tables, mut direct, mut clipped) = (0, 0, 0);
+    for case in 0..200 {
+        let mut r = RandomNorm::new(&mut rng, 1500);
+        if case % 10 == 0 {
+            // Constant channels and huge gains: the edge cases of the table.
+            let q = rng.next_u64() as u8;
+            r.data[..r.pixels].fill(q);
+            r.gamma[0] *= 1e4;
+        }
+        let params = r.params();
+        let layer = r.layer(&params);
+        assert!(layer.is_consistent());
+        let mut expected = r.data.clone();
+        let saturated = Reference.norm_act(&layer, &mut expected);
+        clipped += saturated;
+        if r.pixels > 256 {
+            tables += 1;
+        } else {
+            direct += 1;
+        }
+        for (name, k) in backends() {
+            let mut data = r.data.clone();
+            let got = k.norm_act(&layer, &mut data);
+            assert_eq!(data, expected, "{name}, case {case}: {} pixels", r.pixels);
+            assert_eq!(got, saturated, "{name}, case {case}: saturation count");
+        }
+    }
+    assert!(tables > 50 && direct > 10 && clipped > 0);
+}
+
+/// Runs a blob on `inputs` with every backend; outputs and statistics must
+/// equal the reference's. Returns the number of inputs checked.
+fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
+    let model = Model::parse(blob).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let config = model.config();
+    let mut arena = vec![0u8; model.arena_bytes()];
+    for (i, input) in inputs.iter().enumerate() {
+        let mut expected = vec![0u8; config.output_len()];
+        let stats = run_with(&Reference, &model, input, &mut expected, &mut arena).unwrap();
+        for (name, k) in backends() {
+            let mut out = vec![0u8; config.output_len()];
+            arena.fill(0xA5);
+            let got = run_with(k.as_ref(), &model, input, &mut out, &mut arena).unwrap();
+            assert_eq!(out, expected, "{name}, {what}, input {i}");
+            assert_eq!(got, stats, "{name}, {what}, input {i}: statistics");
+        }
+    }
+    inputs.len()
+}
+
+/// Inputs for `config`: a smooth frame and uniform noise.
+fn inputs(config: &UNetConfig, seed: u64) -> Vec<Vec<u8>> {
+    let mut rng = SplitMix64::new(seed);
+    let noise = (0..config.input_len())
+        .map(|_| rng.next_u64() as u8)
+        .collect();
+    vec![to_u8(&frames(config, seed, 1)[0]), noise]
+}
+
+/// Overwrites every weight with a uniform int8 value and every zero point
+/// with a random one: full-range products and heavy saturation.
+fn scramble(model: &mut QuantizedModel, seed: u64) {
+    let mut rng = SplitMix64::new(seed);
+    for stage in &mut model.stages {
+        for w in &mut stage.conv.weights {
+            *w = rng.next_u64() as i8;
+        }
+        stage.conv.output_zero_point = rng.next_u64() as i8;
+        if let Some(n) = &mut stage.norm {
+            n.output_zero_point = rng.next_u64() as i8;
+        }
+    }
+}
+
+#[test]
+fn whole_models_match_reference() {
+    let mut odd = small_config(3);
+    odd.innermost_kernel = (1, 2);
+    for (name, config) in [
+        ("micro", UNetConfig::micro()),
+        ("small rgb", small_config(3)),
+        ("small rgb, 1 x 2 innermost", odd),
+    ] {
+        let float = random_model(config, 5);
+        let q = quantize(&float, &frames(&config, 0, 2), &QuantOptions::default()).unwrap();
+        let input = inputs(&config, 40);
+        check_model(&q.blob, &input, name);
+        let mut scrambled = q.model.clone();
+        scramble(&mut scrambled, 41);
+        check_model(
+            &scrambled.to_bytes().unwrap(),
+            &input,
+            &format!("{name}, scrambled"),
+        );
+    }
+}
+
+#[test]
+fn shipped_models_match_reference() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        println!("skipped: no {} folder", dir.display());
+        return;
+    };
+    let mut paths: Vec<_> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "cat8"))
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        println!("skipped: no .cat8 model in {}", dir.display());
+    }
+    for path in paths {
+        let blob = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let config = Model::parse(&blob)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+            .config();
+        let n = check_model(&blob, &inputs(&config, 50), &path.display().to_string());
+        println!(
+            "{}: {n} inputs bit-identical on every backend",
+            path.display()
+        );
+    }
+}
