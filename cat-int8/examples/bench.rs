@@ -1,0 +1,189 @@
+//! Benchmark on one core: every int8 backend and the float reference on the
+//! micro network, median time per inference, MACs and MAC/s, and the machine's
+//! peak for comparison.
+//!
+//! `cargo run --release -p cat-int8 --example bench [-- RUNS]`
+//! (add `--features tract` for the `tract-linalg` backend).
+//!
+//! The model is a seeded random micro model quantized on smooth random
+//! frames; the timing does not depend on the weights' values. Each backend's
+//! output is checked byte for byte against the reference.
+
+use cat_int8::float::FloatModel;
+use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels};
+use cat_int8::quant::{quantize, QuantOptions};
+use cat_int8::rng::SplitMix64;
+use cat_int8::{run_with, Model, UNetConfig};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// A smooth random frame in [0, 1] on the u8 grid (bilinear 16-pixel grid).
+fn frame(config: &UNetConfig, seed: u64) -> Vec<f32> {
+    let (h, w) = (config.height as usize, config.width as usize);
+    let (gh, gw) = (h / 16 + 2, w / 16 + 2);
+    let mut rng = SplitMix64::new(seed);
+    let mut out = Vec::with_capacity(config.input_len());
+    for _ in 0..config.in_channels {
+        let grid: Vec<f64> = (0..gh * gw).map(|_| rng.uniform()).collect();
+        for y in 0..h {
+            for x in 0..w {
+                let (fy, fx) = (y as f64 / 16.0, x as f64 / 16.0);
+                let (y0, x0) = (fy as usize, fx as usize);
+                let (ty, tx) = (fy - y0 as f64, fx - x0 as f64);
+                let v = grid[y0 * gw + x0] * (1.0 - ty) * (1.0 - tx)
+                    + grid[y0 * gw + x0 + 1] * (1.0 - ty) * tx
+                    + grid[(y0 + 1) * gw + x0] * ty * (1.0 - tx)
+                    + grid[(y0 + 1) * gw + x0 + 1] * ty * tx;
+                out.push(((v * 255.0).round() / 255.0) as f32);
+            }
+        }
+    }
+    out
+}
+
+/// Median of `runs` timings of `f` (after one warm-up call).
+fn median(runs: usize, mut f: impl FnMut()) -> Duration {
+    f();
+    let mut times: Vec<Duration> = (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed()
+        })
+        .collect();
+    times.sort();
+    times[runs / 2]
+}
+
+/// Core clock estimate: a chain of dependent `x = x * x | 1` on `u64`, which
+/// no compiler can shorten, costs 4 cycles per step (3-cycle 64-bit multiply
+/// plus 1-cycle OR) on every x86-64 core of the last decade and on Arm
+/// Neoverse and Cortex-A7x. Returns Hz.
+fn clock_estimate() -> f64 {
+    let steps = black_box(200_000_000u64);
+    let t = Instant::now();
+    let mut x = black_box(3u64);
+    for _ in 0..steps {
+        x = x.wrapping_mul(x) | 1;
+    }
+    black_box(x);
+    steps as f64 * 4.0 / t.elapsed().as_secs_f64()
+}
+
+fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
+    #[allow(unused_mut)]
+    let mut list: Vec<(&'static str, Box<dyn Kernels>)> = vec![
+        ("reference", Box::new(Reference)),
+        ("fast", Box::new(Fast)),
+        ("dsp (emulated)", Box::new(Dsp)),
+    ];
+    #[cfg(feature = "tract")]
+    list.push((
+        "tract",
+        Box::new(cat_int8::kernels::tract::Tract::new().expect("an int8 kernel")),
+    ));
+    list
+}
+
+fn main() {
+    let runs: usize = std::env::args()
+        .nth(1)
+        .map(|a| a.parse().expect("RUNS must be a number"))
+        .unwrap_or(21)
+        .max(1);
+    let config = UNetConfig::micro();
+    let float = FloatModel::random(config, 1).expect("valid configuration");
+    let calib: Vec<Vec<f32>> = (0..4).map(|s| frame(&config, s)).collect();
+    let q = quantize(&float, &calib, &QuantOptions::default()).expect("quantization");
+    let model = Model::parse(&q.blob).expect("valid blob");
+    let test = frame(&config, 1000);
+    let input: Vec<u8> = test.iter().map(|&v| (v * 255.0).round() as u8).collect();
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let macs = config.macs().expect("valid configuration");
+    println!(
+        "micro network {}x{}, {} levels: {:.2} M MACs per frame; median of {runs} runs, one core",
+        config.width,
+        config.height,
+        config.levels,
+        macs as f64 / 1e6
+    );
+
+    let float_time = median(runs, || {
+        black_box(float.forward(black_box(&test)).expect("input length"));
+    });
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let rate = |d: Duration| macs as f64 / d.as_secs_f64();
+    println!(
+        "{:<16} {:>9.3} ms  {:>7.2} G MAC/s",
+        "float reference",
+        ms(float_time),
+        rate(float_time) / 1e9
+    );
+
+    let mut expected = vec![0u8; config.output_len()];
+    run_with(&Reference, &model, &input, &mut expected, &mut arena).expect("buffers");
+    #[cfg(feature = "tract")]
+    println!(
+        "tract-linalg kernel for a 32 x 1024 x 48 int8 product: {}",
+        cat_int8::kernels::tract::Tract::kernel_name(32, 1024, 48).unwrap_or_default()
+    );
+    let mut fast_time = None;
+    let mut best = (0.0, "");
+    for (name, k) in backends() {
+        let mut out = vec![0u8; config.output_len()];
+        let t = median(runs, || {
+            run_with(k.as_ref(), &model, &input, &mut out, &mut arena).expect("buffers");
+        });
+        let same = if out == expected {
+            "bit-identical"
+        } else {
+            "DIFFERS from the reference"
+        };
+        println!(
+            "{name:<16} {:>9.3} ms  {:>7.2} G MAC/s  {:>5.1}x float  {same}",
+            ms(t),
+            rate(t) / 1e9,
+            float_time.as_secs_f64() / t.as_secs_f64()
+        );
+        if name == "fast" {
+            fast_time = Some(t);
+        }
+        if rate(t) > best.0 {
+            best = (rate(t), name);
+        }
+    }
+    if let Some(t) = fast_time {
+        println!(
+            "int8 fast vs float reference: {:.2}x faster",
+            float_time.as_secs_f64() / t.as_secs_f64()
+        );
+    }
+
+    let hz = clock_estimate();
+    println!(
+        "clock estimate {:.2} GHz (dependent 64-bit multiply chain, assumed 4 cycles per step)",
+        hz / 1e9
+    );
+    // 16-bit multiply-accumulates per cycle and core at full throughput: two
+    // vector multiply-add units, each doing `lanes` i16 products summed in
+    // pairs (pmaddwd / vpmaddwd / NEON smlal).
+    let mut peaks = vec![("128-bit SIMD (SSE2 / NEON), 2 x 8 i16 MAC", 16.0)];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            peaks.push(("AVX2, 2 x 16 i16 MAC (vpmaddwd)", 32.0));
+        }
+        if std::arch::is_x86_feature_detected!("avx512vnni") {
+            peaks.push(("AVX-512 VNNI, 1 x 64 int8 MAC (vpdpbusd)", 64.0));
+        }
+    }
+    for (what, per_cycle) in peaks {
+        let peak = per_cycle * hz;
+        println!(
+            "peak {what}/cycle: {:.1} G MAC/s; {} reaches {:.1}%",
+            peak / 1e9,
+            best.1,
+            100.0 * best.0 / peak
+        );
+    }
+}
