@@ -10,6 +10,7 @@ pub mod data;
 pub mod error;
 pub mod metrics;
 pub mod progress;
+pub mod quantize;
 pub mod reloc;
 pub mod stream;
 pub mod synth;

@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{metrics, reloc, synth, vo};
+use host_sim::{metrics, quantize, reloc, synth, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -27,6 +27,8 @@ enum Command {
     Map(reloc::MapArgs),
     /// Relocalize a sequence against a keyframe map (repeat).
     Reloc(reloc::RelocArgs),
+    /// Quantize a float CAT model (.catf) to the int8 blob (.cat8) from calibration frames.
+    Quantize(quantize::QuantizeArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Vo(a) => vo::run(a),
         Command::Map(a) => reloc::run_map(a),
         Command::Reloc(a) => reloc::run(a),
+        Command::Quantize(a) => quantize::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
