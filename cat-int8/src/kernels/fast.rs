@@ -1,10 +1,10 @@
 //! The optimised portable backend: plain Rust, no `unsafe`, no allocation,
 //! shaped so that the compiler vectorises it.
 //!
-//! * Convolutions go through the tiled driver (`kernels/tile.rs`): 8 output
+//! * Convolutions go through the tiled driver (`kernels/tile.rs`): 16 output
 //!   channels and 64 output pixels at a time, accumulators on the stack, the
 //!   centred inputs of each group of four taps gathered once into contiguous
-//!   `i16` arrays and shared by the 8 channels.
+//!   `i16` arrays and shared by the 16 channels (a 4 KiB stack tile).
 //! * The inner loop runs over contiguous memory with no bounds tests: each
 //!   product is an exact `i16` multiply (`|w (x - zp)| <= 32640`) widened into
 //!   the `i32` accumulator, which SSE2, AVX2 and NEON all do 8 or 16 lanes at
