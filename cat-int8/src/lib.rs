@@ -16,8 +16,9 @@
 //!   [`Model`]; [`crc32`] is the checksum shared by the project's file formats.
 //! * [`fixed`]: requantization, the integer reciprocal square root and
 //!   LeakyReLU, explained bit by bit.
-//! * [`kernels`]: the contract every backend meets exactly, and
-//!   [`kernels::generic`], the scalar reference.
+//! * [`kernels`]: the contract every backend meets exactly, and the
+//!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
+//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass) and `quant` (post-training
@@ -44,7 +45,9 @@
 //! # }
 //! ```
 #![no_std]
-#![forbid(unsafe_code)]
+// The `tract-linalg` API is `unsafe`; only its backend module may use it.
+#![cfg_attr(not(feature = "tract"), forbid(unsafe_code))]
+#![cfg_attr(feature = "tract", deny(unsafe_code))]
 #![deny(missing_docs)]
 
 #[cfg(feature = "std")]

@@ -116,8 +116,14 @@ impl Cat {
                     .map_err(|e| Error::Invalid(format!("CAT: {e}")))?;
                 let mut arena = vec![0u8; arena_len];
                 let mut out = vec![0u8; config.output_len()];
-                cat_int8::run(&model, &input, &mut out, &mut arena)
-                    .map_err(|e| Error::Invalid(format!("CAT: {e}")))?;
+                cat_int8::run_with(
+                    &cat_int8::kernels::fast::Fast,
+                    &model,
+                    &input,
+                    &mut out,
+                    &mut arena,
+                )
+                .map_err(|e| Error::Invalid(format!("CAT: {e}")))?;
                 out
             }
         };

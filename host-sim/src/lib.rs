@@ -12,6 +12,7 @@ pub mod demo;
 pub mod error;
 pub mod metrics;
 pub mod progress;
+pub mod quantize;
 pub mod reloc;
 pub mod report;
 pub mod stream;

@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{demo, metrics, reloc, synth, vo};
+use host_sim::{demo, metrics, quantize, reloc, synth, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -35,6 +35,8 @@ enum Command {
     /// Run a trained CAT on images: their canonical appearance.
     #[cfg(feature = "train")]
     Cat(host_sim::train::cat::CatArgs),
+    /// Quantize a float CAT model (.catf) to the int8 blob (.cat8) from calibration frames.
+    Quantize(quantize::QuantizeArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         Command::Train(a) => host_sim::train::run(a),
         #[cfg(feature = "train")]
         Command::Cat(a) => host_sim::train::cat::run(a),
+        Command::Quantize(a) => quantize::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
