@@ -26,11 +26,15 @@ fi
 step "cargo fmt --check"
 cargo fmt --all -- --check
 
-step "cargo clippy --all-targets -- -D warnings"
-cargo clippy --all-targets -- -D warnings
+step "cargo clippy --all-targets -- -D warnings (with the training code)"
+cargo clippy --workspace --all-targets --features host-sim/train -- -D warnings
+cargo clippy -p cat-int8 --all-targets --features tract -- -D warnings
 
-step "cargo test --workspace"
-CAT_REQUIRE_QEMU=1 cargo test --workspace
+step "cargo test --workspace (with the training code)"
+CAT_REQUIRE_QEMU=1 cargo test --workspace --features host-sim/train
+
+step "cat-int8 tract-linalg backend: kernels and conformance"
+cargo test -p cat-int8 --features tract --test conformance --test kernels
 
 step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf

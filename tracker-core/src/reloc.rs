@@ -11,7 +11,9 @@
 //!    then the lower index);
 //! 3. aligns the frame ([`crate::align::align`]) against the nearest keyframe from the
 //!    predicted relative pose, and applies the tracked/lost decision of
-//!    [`crate::vo::assess`] (the jump test compares with that prediction);
+//!    [`crate::vo::assess`] (the jump test compares with that prediction, its thresholds
+//!    multiplied by 1 + the number of frames lost since the last tracked one, at most
+//!    [`MAX_JUMP_WIDENING`], as the prediction grows less certain);
 //! 4. when that keyframe does not track, tries the next nearest, up to
 //!    [`Relocalizer::candidates`] keyframes in all (default [`DEFAULT_CANDIDATES`]),
 //!    keeping the first one that tracks.
@@ -92,6 +94,9 @@ pub struct RelocResult {
     /// Alignments run for this frame (0 for an empty map).
     pub attempts: usize,
 }
+
+/// The most the jump test's thresholds widen while frames are lost.
+pub const MAX_JUMP_WIDENING: u32 = 5;
 
 /// Counts over all frames since construction.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -187,6 +192,8 @@ pub struct Relocalizer<'m, M, F, K> {
     prev_tracked: bool,
     /// The previous frame was lost (the next tracked one is a recovery).
     was_lost: bool,
+    /// Frames lost since the last tracked one.
+    lost_streak: u32,
     last_tracked_keyframe: Option<usize>,
     stats: RelocStats,
 }
@@ -264,6 +271,7 @@ where
             affine: Affine::IDENTITY,
             prev_tracked: false,
             was_lost: false,
+            lost_streak: 0,
             last_tracked_keyframe: None,
             stats: RelocStats::default(),
         })
@@ -302,6 +310,7 @@ where
         self.affine = Affine::IDENTITY;
         self.prev_tracked = false;
         self.was_lost = false;
+        self.lost_streak = 0;
         self.last_tracked_keyframe = None;
     }
 
@@ -374,6 +383,13 @@ where
                 camera: self.cameras[l],
             }
         });
+        // The prediction grows less certain with every lost frame, so the jump test widens
+        // with the number of frames since the last tracked one (1x, 2x, 3x, ... at most
+        // MAX_JUMP_WIDENING x).
+        let mut quality = self.cfg.quality;
+        let widen = (1 + self.lost_streak.min(MAX_JUMP_WIDENING - 1)) as f32;
+        quality.max_jump_translation *= widen;
+        quality.max_jump_rotation *= widen;
         let mut outcome: Option<(usize, Status, TrackStats, Se3, Affine)> = None;
         let mut attempts = 0;
         for &c in &order[..n] {
@@ -397,7 +413,7 @@ where
             let init = predicted.inverse() * entry.camera_to_world;
             let a = align(&images, &kf, levels, init, self.affine, &self.cfg.align);
             attempts += 1;
-            let (status, stats) = assess(&self.cfg.quality, &a, init, entry.counts[0]);
+            let (status, stats) = assess(&quality, &a, init, entry.counts[0]);
             let pose = (entry.camera_to_world * a.ref_to_track.inverse()).normalized();
             if status == Status::Tracked {
                 outcome = Some((c, status, stats, pose, a.affine));
@@ -420,6 +436,7 @@ where
                 }
                 self.last_tracked_keyframe = Some(c);
                 self.was_lost = false;
+                self.lost_streak = 0;
                 self.affine = affine;
                 if self.prev_tracked {
                     self.motion = self.pose.inverse() * pose;
@@ -430,6 +447,7 @@ where
             lost => {
                 self.stats.lost += 1;
                 self.was_lost = true;
+                self.lost_streak = self.lost_streak.saturating_add(1);
                 self.prev_tracked = false;
                 let (c, status, stats) = match lost {
                     Some((c, status, stats, ..)) => (Some(c), status, stats),
