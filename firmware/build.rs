@@ -1,4 +1,10 @@
-//! Puts `memory.x` on the linker search path.
+//! Puts `memory.x` on the linker search path and copies the model blob and the keyframe
+//! map that the firmware embeds into `OUT_DIR`:
+//! - `CAT_FIRMWARE_MODEL` (default `../models/micro/model.cat8`): the int8 CAT blob;
+//! - `CAT_FIRMWARE_MAP` (optional): a map from `host-sim map`; without it the image holds
+//!   an empty map and relocalization mode reports that there is none.
+//!
+//! Both are checked by the firmware at boot (a corrupt blob or map is reported and halts).
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -6,4 +12,20 @@ fn main() {
     fs::copy("memory.x", out.join("memory.x")).expect("memory.x is in the crate root");
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
+    println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MODEL");
+    println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MAP");
+    let model =
+        env::var("CAT_FIRMWARE_MODEL").unwrap_or_else(|_| "../models/micro/model.cat8".into());
+    println!("cargo:rerun-if-changed={model}");
+    let bytes = fs::read(&model)
+        .unwrap_or_else(|e| panic!("firmware: cannot read the model blob {model}: {e}"));
+    fs::write(out.join("model.cat8"), bytes).expect("OUT_DIR is writable");
+    let map = match env::var("CAT_FIRMWARE_MAP") {
+        Ok(path) => {
+            println!("cargo:rerun-if-changed={path}");
+            fs::read(&path).unwrap_or_else(|e| panic!("firmware: cannot read the map {path}: {e}"))
+        }
+        Err(_) => Vec::new(),
+    };
+    fs::write(out.join("map.bin"), map).expect("OUT_DIR is writable");
 }

@@ -14,7 +14,7 @@ use tracker_core::reloc::Relocalizer;
 use tracker_core::{Buffers, Config, Gray, KeyPoint, KeyframeView, Status};
 
 /// Most keyframes a host map may hold (the table is fixed-size; points are sized exactly).
-pub const HOST_MAX_KEYFRAMES: usize = 4096;
+pub const HOST_MAX_KEYFRAMES: usize = 1024;
 
 /// Options of `host-sim map`.
 #[derive(clap::Args, Debug, Clone)]

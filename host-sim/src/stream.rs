@@ -6,9 +6,15 @@ use std::path::Path;
 use tracker_core::{PinholeCamera, Se3};
 
 /// Magic bytes of a frame stream.
-pub const MAGIC: &[u8; 8] = b"CATFRM01";
+pub const MAGIC: &[u8; 8] = b"CATFRM02";
 
-/// Encodes a stream of `(gray, depth)` frames of `width x height`, starting at `initial`.
+/// Mode bit: run the CAT on each frame before tracking.
+pub const MODE_CAT: u32 = 1;
+/// Mode bit: relocalize against the map embedded in the firmware (else VO).
+pub const MODE_RELOC: u32 = 2;
+
+/// Encodes a stream of `(gray, depth)` frames of `width x height`, starting at `initial`,
+/// for the firmware `mode` ([`MODE_CAT`], [`MODE_RELOC`]).
 ///
 /// # Errors
 /// [`Error::Invalid`] when a frame's buffers do not hold `width * height` samples.
@@ -17,10 +23,11 @@ pub fn encode(
     height: usize,
     camera: &PinholeCamera,
     initial: &Se3,
+    mode: u32,
     frames: &[(&[u8], &[f32])],
 ) -> Result<Vec<u8>> {
     let n = width * height;
-    let mut out = Vec::with_capacity(84 + frames.len() * 5 * n);
+    let mut out = Vec::with_capacity(88 + frames.len() * 5 * n);
     out.extend_from_slice(MAGIC);
     for v in [width as u32, height as u32, frames.len() as u32] {
         out.extend_from_slice(&v.to_le_bytes());
@@ -32,6 +39,7 @@ pub fn encode(
     for v in floats {
         out.extend_from_slice(&v.to_le_bytes());
     }
+    out.extend_from_slice(&mode.to_le_bytes());
     for (i, (gray, depth)) in frames.iter().enumerate() {
         if gray.len() != n || depth.len() != n {
             return Err(Error::Invalid(format!(

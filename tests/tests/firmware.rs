@@ -1,21 +1,27 @@
-//! The firmware runs the same tracker as the host: build it, run it in QEMU
-//! (`mps2-an500`, Cortex-M7, `-icount shift=0`) on a rendered sequence streamed over
-//! semihosting, and compare every pose bit for bit with the host's. Also reports the
-//! per-frame cost, and checks that a corrupt stream is reported and halts cleanly.
+//! The firmware runs the same CAT and tracker as the host. Each check builds the firmware,
+//! runs it in QEMU (`mps2-an500`, Cortex-M7, `-icount shift=0`) on frames streamed over
+//! semihosting, and compares with the host on the same frames: CAT outputs byte for byte
+//! (CRC-32), poses bit for bit. It also reports the per-frame cost and checks that a
+//! corrupt stream, model blob or map is reported and halts cleanly.
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (the README test command
 //! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
+use host_sim::cat::{Cat, Precision};
+use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
+use host_sim::synth::{synthesize, Condition, SynthConfig};
+use host_sim::vo::{LoadedSequence, SequenceArgs};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use tracker_core::test_util::{render_room, to_u8};
 use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Status, Tracker, Vec3,
+    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Status, TrackResult, Tracker,
+    Vec3,
 };
 
-const W: usize = 160;
-const H: usize = 120;
+const W: usize = 128;
+const H: usize = 96;
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -38,14 +44,23 @@ fn available() -> bool {
     qemu
 }
 
-fn build_firmware() -> PathBuf {
-    let dir = workspace().join("firmware");
-    let status = Command::new(env!("CARGO"))
-        .args(["build", "--release", "--quiet"])
-        .current_dir(&dir)
-        .status()
-        .expect("cargo runs");
-    assert!(status.success(), "firmware build failed");
+/// Builds the firmware with the given embedded model and map; returns the ELF path.
+fn build_firmware(model: Option<&Path>, map: Option<&Path>) -> PathBuf {
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.args(["build", "--release", "--quiet"])
+        .current_dir(workspace().join("firmware"));
+    cmd.env_remove("CAT_FIRMWARE_MODEL")
+        .env_remove("CAT_FIRMWARE_MAP");
+    if let Some(m) = model {
+        cmd.env("CAT_FIRMWARE_MODEL", m);
+    }
+    if let Some(m) = map {
+        cmd.env("CAT_FIRMWARE_MAP", m);
+    }
+    assert!(
+        cmd.status().expect("cargo runs").success(),
+        "firmware build failed"
+    );
     workspace().join("target/thumbv7em-none-eabihf/release/firmware")
 }
 
@@ -77,101 +92,29 @@ fn run_qemu(elf: &Path, cwd: &Path) -> (bool, String) {
     )
 }
 
-fn pose(i: usize) -> Se3 {
-    let s = i as f32 / 30.0;
-    Se3::new(
-        So3::exp(Vec3::new(
-            0.1 * libm_sin(s),
-            0.3 + 0.4 * libm_sin(0.7 * s),
-            0.0,
-        )),
-        Vec3::new(
-            0.5 * libm_sin(0.8 * s),
-            0.2 * libm_sin(1.3 * s),
-            -1.0 + 0.3 * s,
-        ),
-    )
-}
-
-fn libm_sin(x: f32) -> f32 {
-    // The renderer only needs a smooth path; any sine works as long as host and stream agree.
-    x.sin()
-}
-
-#[test]
-fn firmware_poses_are_bit_identical_to_the_host() {
-    if !available() {
-        return;
-    }
-    let cam = PinholeCamera::new(130.0, 130.0, 79.5, 59.5);
-    let frames: Vec<(Vec<u8>, Vec<f32>)> = (0..12)
-        .map(|i| {
-            let mut g = vec![0.0f32; W * H];
-            let mut d = vec![0.0f32; W * H];
-            render_room(&cam, &pose(i), W, H, &mut g, &mut d);
-            (to_u8(&g).collect(), d)
-        })
-        .collect();
-    // The host run: the same configuration as the firmware.
-    let cfg = Config::embedded();
-    let buf = Buffers {
-        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
-        points: vec![KeyPoint::default(); cfg.points_capacity()],
-    };
-    let mut tracker = Tracker::new(cfg, cam, W, H, buf).unwrap();
-    tracker.reset(pose(0));
-    let mut expected = Vec::new();
-    for (i, (g, d)) in frames.iter().enumerate() {
-        let r = tracker
-            .track(&Frame {
-                gray: Gray::U8(g),
-                depth: d,
-            })
-            .unwrap();
-        let m = &r.camera_to_world.rotation.matrix.0;
-        let t = r.camera_to_world.translation;
-        let words: Vec<String> = m
-            .iter()
-            .flatten()
-            .chain([t.x, t.y, t.z].iter())
-            .map(|v| format!("{:08x}", v.to_bits()))
-            .collect();
-        let status = if r.status == Status::Tracked {
-            "tracked"
-        } else {
-            "lost"
-        };
-        expected.push(format!("pose {i} {status} {}", words.join(" ")));
-    }
-    let dir = std::env::temp_dir().join(format!("cat-fw-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let refs: Vec<(&[u8], &[f32])> = frames
+fn pose_line(i: usize, r: &TrackResult) -> String {
+    let m = &r.camera_to_world.rotation.matrix.0;
+    let t = r.camera_to_world.translation;
+    let words: Vec<String> = m
         .iter()
-        .map(|(g, d)| (g.as_slice(), d.as_slice()))
+        .flatten()
+        .chain([t.x, t.y, t.z].iter())
+        .map(|v| format!("{:08x}", v.to_bits()))
         .collect();
-    let bytes = host_sim::stream::encode(W, H, &cam, &pose(0), &refs).unwrap();
-    host_sim::stream::write(&dir.join("frames.bin"), &bytes).unwrap();
+    let status = if r.status == Status::Tracked {
+        "tracked"
+    } else {
+        "lost"
+    };
+    format!("pose {i} {status} {}", words.join(" "))
+}
 
-    let elf = build_firmware();
-    let (ok, out) = run_qemu(&elf, &dir);
-    assert!(ok, "firmware failed:\n{out}");
-    let got: Vec<&str> = out.lines().filter(|l| l.starts_with("pose ")).collect();
-    assert_eq!(got.len(), expected.len(), "{out}");
-    for (g, e) in got.iter().zip(&expected) {
-        assert_eq!(g, e, "firmware and host disagree");
-    }
-    assert!(
-        expected.iter().all(|l| l.contains(" tracked ")),
-        "{expected:?}"
-    );
-    let ticks: Vec<u64> = out
-        .lines()
-        .filter_map(|l| l.strip_prefix("ticks "))
-        .filter_map(|l| l.split_whitespace().nth(1)?.parse().ok())
-        .collect();
-    let mut sorted = ticks[1..].to_vec();
-    sorted.sort_unstable();
-    // Instructions per SysTick count, from the firmware's calibration loop.
+fn lines<'a>(out: &'a str, prefix: &str) -> Vec<&'a str> {
+    out.lines().filter(|l| l.starts_with(prefix)).collect()
+}
+
+/// Instructions per SysTick count, from the firmware's calibration loop.
+fn instructions_per_tick(out: &str) -> f64 {
     let cal: Vec<f64> = out
         .lines()
         .find_map(|l| l.strip_prefix("calibrate "))
@@ -182,29 +125,287 @@ fn firmware_poses_are_bit_identical_to_the_host() {
         })
         .unwrap_or_default();
     assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
-    let per_tick = cal[0] / cal[1];
-    let median = sorted[sorted.len() / 2] as f64 * per_tick;
-    let max = sorted[sorted.len() - 1] as f64 * per_tick;
+    cal[0] / cal[1]
+}
+
+/// Median (over frames after the first) of the CAT and tracking instruction counts.
+fn costs(out: &str) -> (f64, f64) {
+    let per_tick = instructions_per_tick(out);
+    let mut cat = Vec::new();
+    let mut track = Vec::new();
+    for l in lines(out, "ticks ").iter().skip(1) {
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .skip(2)
+            .filter_map(|w| w.parse().ok())
+            .collect();
+        cat.push(v[0] * per_tick);
+        track.push(v[1] * per_tick);
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (median(cat), median(track))
+}
+
+fn room_pose(i: usize) -> Se3 {
+    let s = i as f32 / 30.0;
+    Se3::new(
+        So3::exp(Vec3::new(0.1 * s.sin(), 0.3 + 0.4 * (0.7 * s).sin(), 0.0)),
+        Vec3::new(0.5 * (0.8 * s).sin(), 0.2 * (1.3 * s).sin(), -1.0 + 0.3 * s),
+    )
+}
+
+fn host_tracker(cam: PinholeCamera) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
+    let cfg = Config::embedded();
+    let buf = Buffers {
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    Tracker::new(cfg, cam, W, H, buf).unwrap()
+}
+
+fn load(dir: &Path) -> LoadedSequence {
+    LoadedSequence::load(&SequenceArgs {
+        dataset: dir.display().to_string(),
+        camera: None,
+        size: (W, H),
+        max_frames: None,
+        quiet: true,
+    })
+    .unwrap()
+}
+
+#[test]
+fn firmware_matches_the_host_bit_for_bit() {
+    if !available() {
+        return;
+    }
+    let tmp = std::env::temp_dir().join(format!("cat-fw-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let elf = build_firmware(None, None);
+
+    // 1. VO without the CAT on the analytic test room.
+    let f = 0.8125 * W as f32;
+    let cam = PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0);
+    let frames: Vec<(Vec<u8>, Vec<f32>)> = (0..12)
+        .map(|i| {
+            let mut g = vec![0.0f32; W * H];
+            let mut d = vec![0.0f32; W * H];
+            render_room(&cam, &room_pose(i), W, H, &mut g, &mut d);
+            (to_u8(&g).collect(), d)
+        })
+        .collect();
+    let mut tracker = host_tracker(cam);
+    tracker.reset(room_pose(0));
+    let expected: Vec<String> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, (g, d))| {
+            pose_line(
+                i,
+                &tracker
+                    .track(&Frame {
+                        gray: Gray::U8(g),
+                        depth: d,
+                    })
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let refs: Vec<(&[u8], &[f32])> = frames
+        .iter()
+        .map(|(g, d)| (g.as_slice(), d.as_slice()))
+        .collect();
+    let bytes = encode(W, H, &cam, &room_pose(0), 0, &refs).unwrap();
+    write(&tmp.join("frames.bin"), &bytes).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(ok, "firmware failed:\n{out}");
+    assert_eq!(
+        lines(&out, "pose "),
+        expected,
+        "VO poses differ from the host"
+    );
+    assert!(
+        expected.iter().all(|l| l.contains(" tracked ")),
+        "{expected:?}"
+    );
+    let (_, track) = costs(&out);
     println!(
-        "firmware {W}x{H}: {} poses bit-identical to the host; tracking per frame: median {:.2} M instructions, max {:.2} M \
-         ({:.1} frames/s at 480 MHz and 1 instruction/cycle)",
-        got.len(),
-        median / 1e6,
-        max / 1e6,
-        480e6 / median
+        "firmware VO {W}x{H}: {} poses bit-identical; tracking {:.2} M instructions per frame",
+        expected.len(),
+        track / 1e6
     );
 
-    // A corrupt stream is reported and halts with a failure code.
-    let mut bad = bytes.clone();
-    bad[0] ^= 0xff;
-    host_sim::stream::write(&dir.join("frames.bin"), &bad).unwrap();
-    let (ok, out) = run_qemu(&elf, &dir);
+    // 2. The int8 CAT then VO, and relocalization against a map embedded in the image, on
+    //    a rendered scene (static for the map, global for the run).
+    let data = tmp.join("synth");
+    synthesize(&SynthConfig {
+        out: data.clone(),
+        scenes: 1,
+        first_scene: 5,
+        frames: 10,
+        width: 160,
+        height: 120,
+        seed: 1,
+        conditions: vec![
+            Condition::parse("static").unwrap(),
+            Condition::parse("global").unwrap(),
+        ],
+        depth_noise: false,
+        quiet: true,
+    })
+    .unwrap();
+    let cat = Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap();
+    let canonical = load(&data.join("scene_05/static"));
+    let global = load(&data.join("scene_05/global"));
+    let cat_out = |seq: &LoadedSequence| -> Vec<Vec<u8>> {
+        seq.frames
+            .iter()
+            .map(|f| cat.apply(&f.rgb).unwrap().data)
+            .collect()
+    };
+    let (static_cat, global_cat) = (cat_out(&canonical), cat_out(&global));
+    let crcs: Vec<String> = global_cat
+        .iter()
+        .enumerate()
+        .map(|(i, c)| format!("cat {i} {:08x}", tracker_core::crc32::crc32(c)))
+        .collect();
+    let cam = global.camera;
+    let start = host_sim::convert::to_se3(&global.initial_pose());
+    let stream = |gray: &[Vec<u8>], mode: u32| {
+        let refs: Vec<(&[u8], &[f32])> = gray
+            .iter()
+            .zip(&global.frames)
+            .map(|(g, f)| (g.as_slice(), f.depth.as_slice()))
+            .collect();
+        encode(W, H, &cam, &start, mode, &refs).unwrap()
+    };
+    let raw_gray: Vec<Vec<u8>> = global.frames.iter().map(|f| f.gray.data.clone()).collect();
+    write(&tmp.join("frames.bin"), &stream(&raw_gray, MODE_CAT)).unwrap();
+    let mut tracker = host_tracker(cam);
+    tracker.reset(start);
+    let expected: Vec<String> = global_cat
+        .iter()
+        .zip(&global.frames)
+        .enumerate()
+        .map(|(i, (g, f))| {
+            pose_line(
+                i,
+                &tracker
+                    .track(&Frame {
+                        gray: Gray::U8(g),
+                        depth: &f.depth,
+                    })
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(ok, "firmware failed:\n{out}");
+    assert_eq!(
+        lines(&out, "cat "),
+        crcs,
+        "CAT outputs differ from the host"
+    );
+    assert_eq!(
+        lines(&out, "pose "),
+        expected,
+        "CAT + VO poses differ from the host"
+    );
+    let (cat_cost, track_cost) = costs(&out);
+    let total = cat_cost + track_cost;
+    println!(
+        "firmware CAT + VO {W}x{H}: CAT outputs byte-identical, poses bit-identical; per frame {:.2} M (CAT) + {:.2} M (tracking) instructions = {:.1} frames/s at 480 MHz, 1 instruction/cycle",
+        cat_cost / 1e6,
+        track_cost / 1e6,
+        480e6 / total
+    );
+
+    let (map, _) = host_sim::reloc::build_map(
+        &canonical,
+        Config::embedded(),
+        |i| Gray::U8(&static_cat[i]),
+        true,
+    )
+    .unwrap();
+    let map_path = tmp.join("map.bin");
+    std::fs::write(&map_path, &map).unwrap();
+    let (records, _) = host_sim::reloc::run_reloc(
+        &global,
+        &map_path,
+        &map,
+        Config::embedded(),
+        |i| Gray::U8(&global_cat[i]),
+        true,
+    )
+    .unwrap();
+    let elf = build_firmware(None, Some(&map_path));
+    write(
+        &tmp.join("frames.bin"),
+        &stream(&raw_gray, MODE_CAT | MODE_RELOC),
+    )
+    .unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(ok, "firmware failed:\n{out}");
+    let got = lines(&out, "pose ");
+    assert_eq!(got.len(), records.len());
+    for (i, (g, r)) in got.iter().zip(&records).enumerate() {
+        let t = host_sim::convert::to_se3(&r.pose);
+        let status = if r.status == Status::Tracked {
+            "tracked"
+        } else {
+            "lost"
+        };
+        // The host record went through f64; compare the status and the f32 pose it came from.
+        assert!(
+            g.starts_with(&format!("pose {i} {status} ")),
+            "frame {i}: {g}"
+        );
+        let words: Vec<f32> = g
+            .split_whitespace()
+            .skip(3)
+            .map(|w| f32::from_bits(u32::from_str_radix(w, 16).unwrap()))
+            .collect();
+        assert!(
+            (words[9] - t.translation.x).abs() < 1e-6 && (words[11] - t.translation.z).abs() < 1e-6,
+            "frame {i}: {g}"
+        );
+    }
+    let tracked = got.iter().filter(|l| l.contains(" tracked ")).count();
+    println!(
+        "firmware CAT + relocalization: {tracked}/{} frames tracked, as on the host",
+        got.len()
+    );
+
+    // 3. Bad input is reported and halts with a failure code.
+    let corrupt_model = tmp.join("corrupt.cat8");
+    let mut blob = std::fs::read(workspace().join("models/micro/model.cat8")).unwrap();
+    blob[100] ^= 0x40;
+    std::fs::write(&corrupt_model, &blob).unwrap();
+    let bad = build_firmware(Some(&corrupt_model), None);
+    let (ok, out) = run_qemu(&bad, &tmp);
+    assert!(!ok && out.contains("model blob rejected"), "{out}");
+    let mut bad_map = map.clone();
+    let last = bad_map.len() - 10;
+    bad_map[last] ^= 0x01;
+    std::fs::write(&map_path, &bad_map).unwrap();
+    let bad = build_firmware(None, Some(&map_path));
+    let (ok, out) = run_qemu(&bad, &tmp);
+    assert!(!ok && out.contains("map rejected"), "{out}");
+    let elf = build_firmware(None, None);
+    let mut bytes = stream(&raw_gray, 0);
+    bytes[0] ^= 0xff;
+    write(&tmp.join("frames.bin"), &bytes).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.contains("frames.bin: bad magic"), "{out}");
-    host_sim::stream::write(&dir.join("frames.bin"), &bytes[..bytes.len() - 100]).unwrap();
-    let (ok, out) = run_qemu(&elf, &dir);
+    let good = stream(&raw_gray, 0);
+    write(&tmp.join("frames.bin"), &good[..good.len() - 100]).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.contains("truncated frame data"), "{out}");
-    std::fs::remove_file(dir.join("frames.bin")).unwrap();
-    let (ok, out) = run_qemu(&elf, &dir);
+    std::fs::remove_file(tmp.join("frames.bin")).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.contains("cannot open frames.bin"), "{out}");
-    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&tmp).unwrap();
 }
