@@ -27,11 +27,12 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
-cargo clippy --workspace --all-targets --features host-sim/train -- -D warnings
+cargo clippy --workspace --exclude firmware --all-targets --features host-sim/train -- -D warnings
+(cd firmware && cargo clippy --release -- -D warnings)
 cargo clippy -p cat-int8 --all-targets --features tract -- -D warnings
 
 step "cargo test --workspace (with the training code)"
-CAT_REQUIRE_QEMU=1 cargo test --workspace --features host-sim/train
+CAT_REQUIRE_QEMU=1 cargo test --workspace --exclude firmware --features host-sim/train
 
 step "cat-int8 tract-linalg backend: kernels and conformance"
 cargo test -p cat-int8 --features tract --test conformance --test kernels
@@ -39,8 +40,9 @@ cargo test -p cat-int8 --features tract --test conformance --test kernels
 step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf
 
-step "firmware in QEMU (mps2-an500, Cortex-M7)"
-(cd firmware && cargo build --release && timeout 120 cargo run --release)
+step "firmware: release build and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
+(cd firmware && cargo build --release)
+python3 scripts/elf-sections.py target/thumbv7em-none-eabihf/release/firmware
 
 step "tracker bit identity: x86_64 vs aarch64 (qemu-aarch64)"
 cargo build -q --release -p tracker-core --example track_room --features test-util

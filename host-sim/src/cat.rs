@@ -59,6 +59,17 @@ impl Cat {
         }
     }
 
+    /// An int8 model from blob bytes (checked).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] when the blob is rejected.
+    pub fn from_blob(blob: Vec<u8>) -> Result<Cat> {
+        let config = Model::parse(&blob)
+            .map_err(|e| Error::Invalid(format!("CAT blob: {e}")))?
+            .config();
+        Ok(Cat::Int8 { blob, config })
+    }
+
     /// The network configuration.
     pub fn config(&self) -> UNetConfig {
         match self {
@@ -132,6 +143,23 @@ impl Cat {
             height: h,
             data,
         })
+    }
+}
+
+/// The network input (8-bit, planar) for a colour image of the network's size: gray for
+/// a 1-channel model, planar RGB for a 3-channel one.
+///
+/// # Errors
+/// [`Error::Invalid`] for other channel counts.
+pub fn model_input(rgb: &RgbImage, c: &UNetConfig) -> Result<Vec<u8>> {
+    match c.in_channels {
+        1 => Ok(rgb.to_gray().data),
+        3 => Ok((0..3)
+            .flat_map(|ch| rgb.data.iter().skip(ch).step_by(3).copied())
+            .collect()),
+        n => Err(Error::Invalid(format!(
+            "unsupported CAT input channels: {n}"
+        ))),
     }
 }
 

@@ -109,12 +109,24 @@ pub struct DemoResult {
     pub seconds: f64,
 }
 
-fn render_if_needed(args: &DemoArgs) -> Result<PathBuf> {
-    let scene_dir = args.data.join(format!("scene_{:02}", args.scene));
+/// Renders scene `scene` of `seed` (every demo condition) under `data` unless a complete
+/// render with the same parameters is already there; returns the scene folder.
+///
+/// # Errors
+/// Rendering and I/O errors.
+pub fn ensure_rendered(
+    data: &Path,
+    scene: usize,
+    seed: u64,
+    frames: usize,
+    size: (usize, usize),
+    quiet: bool,
+) -> Result<PathBuf> {
+    let scene_dir = data.join(format!("scene_{scene:02}"));
     let marker = scene_dir.join(".demo-complete");
     let key = format!(
-        "seed {} scene {} frames {} size {}x{}\n",
-        args.seed, args.scene, args.frames, args.render_size.0, args.render_size.1
+        "seed {seed} scene {scene} frames {frames} size {}x{}\n",
+        size.0, size.1
     );
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(key.as_str()) {
         return Ok(scene_dir);
@@ -124,21 +136,19 @@ fn render_if_needed(args: &DemoArgs) -> Result<PathBuf> {
         .map(|c| Condition::parse(c))
         .collect::<Result<Vec<_>>>()?;
     let summary = synthesize(&SynthConfig {
-        out: args.data.clone(),
+        out: data.to_path_buf(),
         scenes: 1,
-        first_scene: args.scene,
-        frames: args.frames,
-        width: args.render_size.0,
-        height: args.render_size.1,
-        seed: args.seed,
+        first_scene: scene,
+        frames,
+        width: size.0,
+        height: size.1,
+        seed,
         conditions,
         depth_noise: false,
-        quiet: args.quiet,
+        quiet,
     })?;
     println!(
-        "rendered scene {} ({} frames x {} conditions) in {:.1} s",
-        args.scene,
-        args.frames,
+        "rendered scene {scene} ({frames} frames x {} conditions) in {:.1} s",
         CONDITIONS.len(),
         summary.seconds
     );
@@ -147,7 +157,7 @@ fn render_if_needed(args: &DemoArgs) -> Result<PathBuf> {
 }
 
 /// The gray images a variant tracks, for every frame of `seq`.
-fn variant_grays(
+pub(crate) fn variant_grays(
     seq: &LoadedSequence,
     variant: Variant,
     cats: &[(Variant, Cat)],
@@ -181,7 +191,14 @@ pub fn run_demo(args: &DemoArgs) -> Result<DemoResult> {
         }
     }
     let size = cats.first().map_or(args.size, |(_, c)| c.size());
-    let scene_dir = render_if_needed(args)?;
+    let scene_dir = ensure_rendered(
+        &args.data,
+        args.scene,
+        args.seed,
+        args.frames,
+        args.render_size,
+        args.quiet,
+    )?;
     let mut variants = vec![Variant::Plain, Variant::Affine];
     variants.extend(cats.iter().map(|(v, _)| *v));
     let load = |cond: &str| {

@@ -16,6 +16,7 @@ pub mod quantize;
 pub mod reloc;
 pub mod report;
 pub mod stream;
+pub mod study;
 pub mod synth;
 #[cfg(feature = "train")]
 pub mod train;

@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{demo, metrics, quantize, reloc, synth, vo};
+use host_sim::{demo, metrics, quantize, reloc, study, synth, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -35,6 +35,8 @@ enum Command {
     /// Run a trained CAT on images: their canonical appearance.
     #[cfg(feature = "train")]
     Cat(host_sim::train::cat::CatArgs),
+    /// Studies: `study quant` measures accuracy against quantization variant.
+    Study(study::StudyArgs),
     /// Quantize a float CAT model (.catf) to the int8 blob (.cat8) from calibration frames.
     Quantize(quantize::QuantizeArgs),
 }
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Study(a) => study::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => metrics::run(a),
         Command::Vo(a) => vo::run(a),
