@@ -14,7 +14,7 @@ use host_sim::synth::{synthesize, Condition, SynthConfig};
 use host_sim::vo::{LoadedSequence, SequenceArgs};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use tracker_core::test_util::{render_room, to_u8};
+use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
 use tracker_core::{
     Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Status, TrackResult, Tracker,
     Vec3,
@@ -147,14 +147,6 @@ fn costs(out: &str) -> (f64, f64) {
         v[v.len() / 2]
     };
     (median(cat), median(track))
-}
-
-fn room_pose(i: usize) -> Se3 {
-    let s = i as f32 / 30.0;
-    Se3::new(
-        So3::exp(Vec3::new(0.1 * s.sin(), 0.3 + 0.4 * (0.7 * s).sin(), 0.0)),
-        Vec3::new(0.5 * (0.8 * s).sin(), 0.2 * (1.3 * s).sin(), -1.0 + 0.3 * s),
-    )
 }
 
 fn host_tracker(cam: PinholeCamera) -> Tracker<Vec<f32>, Vec<KeyPoint>> {

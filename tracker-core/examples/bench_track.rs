@@ -4,25 +4,9 @@
 
 use std::time::Instant;
 use tracker_core::test_util::{render_room, to_u8};
-use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Status, Tracker, Vec3,
-};
+use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, Tracker};
 
-fn pose(i: usize) -> Se3 {
-    let s = i as f32 / 30.0;
-    Se3::new(
-        So3::exp(Vec3::new(
-            0.1 * libm::sinf(s),
-            0.3 + 0.4 * libm::sinf(0.7 * s),
-            0.05 * libm::cosf(s),
-        )),
-        Vec3::new(
-            0.5 * libm::sinf(0.8 * s),
-            0.2 * libm::sinf(1.3 * s),
-            -1.0 + 0.3 * s,
-        ),
-    )
-}
+use tracker_core::test_util::room_path as pose;
 
 fn bench(w: usize, h: usize, frames: usize) {
     let f = 0.8125 * w as f32;

@@ -4,9 +4,7 @@
 //! `cargo run --example track_room --features test-util`.
 
 use tracker_core::test_util::render_room;
-use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Tracker, Vec3,
-};
+use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Tracker};
 
 fn main() {
     let (w, h) = (160, 120);
@@ -23,21 +21,7 @@ fn main() {
             std::process::exit(1);
         }
     };
-    let pose = |i: usize| {
-        let s = i as f32 / 30.0;
-        Se3::new(
-            So3::exp(Vec3::new(
-                0.1 * libm::sinf(s),
-                0.3 + 0.4 * libm::sinf(0.7 * s),
-                0.05 * libm::cosf(s),
-            )),
-            Vec3::new(
-                0.5 * libm::sinf(0.8 * s),
-                0.2 * libm::sinf(1.3 * s),
-                -1.0 + 0.3 * s,
-            ),
-        )
-    };
+    let pose = tracker_core::test_util::room_path;
     tracker.reset(pose(0));
     let mut gray = vec![0.0f32; w * h];
     let mut depth = vec![0.0f32; w * h];

@@ -32,21 +32,9 @@ fn meta(cfg: &Config) -> MapMeta {
     }
 }
 
-/// The path of `tracks_a_smooth_sequence_with_low_drift`: about 1 m forward, swaying.
+/// The path of `tracks_a_smooth_sequence_with_low_drift`.
 fn path(i: usize) -> Se3 {
-    let s = i as f32 / 30.0;
-    Se3::new(
-        So3::exp(Vec3::new(
-            0.1 * libm::sinf(s),
-            0.3 + 0.4 * libm::sinf(0.7 * s),
-            0.05 * libm::cosf(s),
-        )),
-        Vec3::new(
-            0.5 * libm::sinf(0.8 * s),
-            0.2 * libm::sinf(1.3 * s),
-            -1.0 + 0.3 * s,
-        ),
-    )
+    crate::test_util::room_path(i)
 }
 
 /// An 8-bit gray frame and its depth, seen from `pose`.

@@ -38,6 +38,24 @@ impl Rng {
     }
 }
 
+/// A smooth path through the test room: frame `i` at 30 Hz, about 1 m forward in 90
+/// frames while swaying and turning (camera to world).
+pub fn room_path(i: usize) -> Se3 {
+    let s = i as f32 / 30.0;
+    Se3::new(
+        crate::lie::So3::exp(Vec3::new(
+            0.1 * libm::sinf(s),
+            0.3 + 0.4 * libm::sinf(0.7 * s),
+            0.05 * libm::cosf(s),
+        )),
+        Vec3::new(
+            0.5 * libm::sinf(0.8 * s),
+            0.2 * libm::sinf(1.3 * s),
+            -1.0 + 0.3 * s,
+        ),
+    )
+}
+
 /// Half-extents of the test room (metres), centred at the origin.
 pub const ROOM: [f32; 3] = [2.0, 1.5, 3.0];
 

@@ -3,7 +3,7 @@
 use crate::lie::{Se3, So3};
 use crate::math::Vec3;
 use crate::pyramid::Gray;
-use crate::test_util::{render_room, to_u8, Rng};
+use crate::test_util::{render_room, room_path, to_u8, Rng};
 use crate::vo::{Buffers, Config, Frame, LostReason, Status, TrackError, Tracker};
 use crate::{AlignConfig, KeyPoint, PinholeCamera};
 use std::vec;
@@ -104,21 +104,7 @@ fn recovers_known_motion_on_noise_free_pair() {
 #[test]
 fn tracks_a_smooth_sequence_with_low_drift() {
     let mut t = tracker(Config::ethl());
-    let pose = |i: usize| {
-        let s = i as f32 / 30.0;
-        Se3::new(
-            So3::exp(Vec3::new(
-                0.1 * libm::sinf(s),
-                0.3 + 0.4 * libm::sinf(0.7 * s),
-                0.05 * libm::cosf(s),
-            )),
-            Vec3::new(
-                0.5 * libm::sinf(0.8 * s),
-                0.2 * libm::sinf(1.3 * s),
-                -1.0 + 0.3 * s,
-            ),
-        )
-    };
+    let pose = room_path;
     t.reset(pose(0));
     let mut keyframes = 0;
     for i in 0..90 {
