@@ -16,8 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
 use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Se3, So3, Status, TrackResult, Tracker,
-    Vec3,
+    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, TrackResult, Tracker,
 };
 
 const W: usize = 128;
