@@ -153,7 +153,8 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
         .map_err(|e| Error::format(&float_path, None, e.to_string()))?;
     let config = float.config();
     let size = (config.width as usize, config.height as usize);
-    let render = (size.0 * 5 / 4, size.1 * 5 / 4);
+    // The demo's render size, so both share the cached scenes.
+    let render = (320, 240);
     let calib_dir = ensure_rendered(
         &args.data,
         args.calib_scene,
