@@ -69,9 +69,9 @@ fn recovers_known_motion_on_noise_free_pair() {
     ];
     for xi in motions {
         let b = a * Se3::exp(&xi);
-        let (w, h) = (320, 240);
+        let (w, h) = (640, 480);
         let mut cfg = Config::ethl();
-        cfg.select.max_points = [20000, 8000, 2000, 600, 0, 0];
+        cfg.select.max_points = [60000, 20000, 6000, 1500, 0, 0];
         let mut t = tracker_sized(cfg, w, h);
         t.reset(a);
         let (ga, da) = render_sized(&a, w, h);
@@ -91,10 +91,11 @@ fn recovers_known_motion_on_noise_free_pair() {
             .unwrap();
         assert_eq!(r.status, Status::Tracked, "{:?}", r.stats);
         let (et, er) = pose_error(&r.camera_to_world, &b);
-        // Measured: about 1.1e-4 m and 1.6e-3 deg at worst; the floor is the bilinear
-        // interpolation error of the box-filtered renders, not the solver.
+        // At 640x480 the bilinear interpolation error of the box-filtered renders stays
+        // below the targets (at 320x240 it alone is 1.1e-4 m, 1.6e-3 deg).
+        std::println!("known motion {xi:?}: {et:.2e} m, {er:.2e} deg");
         assert!(
-            et < 2e-4 && er < 2e-3,
+            et < 1e-4 && er < 1e-3,
             "motion {xi:?}: error {et} m, {er} deg {:?}",
             r.stats.levels
         );
