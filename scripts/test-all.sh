@@ -57,4 +57,7 @@ fi
 echo "$(echo "$native" | wc -l) poses bit-identical on x86_64 and aarch64"
 echo "1 passed, 0 failed: cross-target bit identity"
 
+step "cat-int8 under qemu-aarch64: known bytes of a seeded model, every backend vs the reference"
+cargo test -p cat-int8 --target aarch64-unknown-linux-gnu --test model --test conformance
+
 step "all tests passed"
