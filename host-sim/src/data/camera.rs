@@ -116,6 +116,25 @@ impl Camera {
         Ok(c)
     }
 
+    /// Checks that an image of `size` (read from `image`) fits the image size these
+    /// intrinsics belong to, when it is known; `source` names where they came from.
+    ///
+    /// # Errors
+    /// A format error naming `image`.
+    pub fn check_image_size(&self, size: (usize, usize), image: &Path, source: &str) -> Result<()> {
+        match self.size {
+            Some((w, h)) if (w as usize, h as usize) != size => Err(Error::format(
+                image,
+                None,
+                format!(
+                    "image is {}x{}, but {source} are for {w}x{h} images",
+                    size.0, size.1
+                ),
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// True when there is a non-zero distortion model.
     pub fn is_distorted(&self) -> bool {
         self.distortion.is_some_and(|d| d.iter().any(|&v| v != 0.0))

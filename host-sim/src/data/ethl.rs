@@ -357,18 +357,7 @@ fn open_associations(dir: &Path, camera: Option<Camera>) -> Result<Sequence> {
     };
     let img = read_rgb(&first.rgb)?;
     let size = (img.width, img.height);
-    if let Some((w, h)) = camera.size {
-        if (w as usize, h as usize) != size {
-            return Err(Error::format(
-                &first.rgb,
-                None,
-                format!(
-                    "image is {}x{}, but the camera intrinsics are for {w}x{h} images",
-                    size.0, size.1
-                ),
-            ));
-        }
-    }
+    camera.check_image_size(size, &first.rgb, "the camera intrinsics")?;
     camera.size = Some((size.0 as u32, size.1 as u32));
     let depth = read_depth(&first.depth)?;
     if (depth.width, depth.height) != size {

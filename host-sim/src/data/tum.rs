@@ -308,18 +308,7 @@ impl Sequence {
         let first = &frames[0];
         let img = read_rgb(&first.rgb)?;
         let size = (img.width, img.height);
-        if let Some((w, h)) = camera.size {
-            if (w as usize, h as usize) != size {
-                return Err(Error::format(
-                    &first.rgb,
-                    None,
-                    format!(
-                        "image is {}x{}, but {camera_source} are for {w}x{h} images",
-                        size.0, size.1
-                    ),
-                ));
-            }
-        }
+        camera.check_image_size(size, &first.rgb, &camera_source)?;
         camera.size = Some((size.0 as u32, size.1 as u32));
         check_size(&first.depth, &read_depth(&first.depth)?, size, &first.rgb)?;
 

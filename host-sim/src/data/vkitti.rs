@@ -514,18 +514,11 @@ impl VkittiSequence {
         let first = &frames[0];
         let img = read_colour(&first.rgb)?;
         let size = (img.width, img.height);
-        if let Some((w, h)) = camera.size {
-            if (w as usize, h as usize) != size {
-                return Err(Error::format(
-                    &first.rgb,
-                    None,
-                    format!(
-                        "image is {}x{}, but the intrinsics are for {w}x{h} images (pass --camera)",
-                        size.0, size.1
-                    ),
-                ));
-            }
-        }
+        camera.check_image_size(
+            size,
+            &first.rgb,
+            "the intrinsics (pass --camera to override)",
+        )?;
         camera.size = Some((size.0 as u32, size.1 as u32));
         Ok(VkittiSequence {
             version,
