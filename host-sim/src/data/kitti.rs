@@ -318,24 +318,7 @@ impl KittiSequence {
         let seqs = root.join("sequences");
         let dir = seqs.join(seq);
         if !dir.is_dir() {
-            let mut found: Vec<String> = std::fs::read_dir(&seqs)
-                .map(|it| {
-                    it.filter_map(|e| e.ok())
-                        .map(|e| e.file_name().to_string_lossy().into_owned())
-                        .collect()
-                })
-                .unwrap_or_default();
-            found.sort();
-            return Err(Error::Usage(format!(
-                "{}: no such KITTI sequence folder; {} has: {}",
-                dir.display(),
-                seqs.display(),
-                if found.is_empty() {
-                    "nothing".to_string()
-                } else {
-                    found.join(", ")
-                }
-            )));
+            return Err(super::vkitti::missing_folder("KITTI sequence", &dir, &seqs));
         }
         let calib = KittiCalib::read(&dir.join("calib.txt"))?;
         let times_path = dir.join("times.txt");

@@ -121,7 +121,8 @@ fn subdirs(dir: &Path) -> Vec<String> {
     v
 }
 
-fn missing_folder(what: &str, dir: &Path, listing: &Path) -> Error {
+/// A usage error for a missing `dir`, listing the folders that `listing` does hold.
+pub(crate) fn missing_folder(what: &str, dir: &Path, listing: &Path) -> Error {
     let found = subdirs(listing);
     Error::Usage(format!(
         "{}: no such {what} folder; {} has: {}",
