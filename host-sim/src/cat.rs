@@ -41,18 +41,28 @@ impl Cat {
     /// # Errors
     /// A missing, truncated or corrupt file, naming it.
     pub fn load(dir: &Path, precision: Precision) -> Result<Cat> {
+        let file = match precision {
+            Precision::Float => FLOAT_FILE,
+            Precision::Int8 => INT8_FILE,
+        };
+        Cat::load_file(&dir.join(file), precision)
+    }
+
+    /// Loads a float (`.catf`) or int8 (`.cat8`) model file.
+    ///
+    /// # Errors
+    /// A missing, truncated or corrupt file, naming it.
+    pub fn load_file(path: &Path, precision: Precision) -> Result<Cat> {
         match precision {
             Precision::Float => {
-                let path = dir.join(FLOAT_FILE);
-                let m = FloatModel::read(&path)
-                    .map_err(|e| Error::format(&path, None, e.to_string()))?;
+                let m =
+                    FloatModel::read(path).map_err(|e| Error::format(path, None, e.to_string()))?;
                 Ok(Cat::Float(Box::new(m)))
             }
             Precision::Int8 => {
-                let path = dir.join(INT8_FILE);
-                let blob = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+                let blob = std::fs::read(path).map_err(|e| Error::io(path, e))?;
                 let config = Model::parse(&blob)
-                    .map_err(|e| Error::format(&path, None, e.to_string()))?
+                    .map_err(|e| Error::format(path, None, e.to_string()))?
                     .config();
                 Ok(Cat::Int8 { blob, config })
             }

@@ -3,21 +3,25 @@
 //! relocalization (against a map made in the canonical condition) without the CAT, with
 //! affine brightness compensation, with the float CAT and with the int8 CAT, and writes
 //! the paper's Tables I and II, plots and a `report.md`.
+//!
+//! With `--dataset-root ROOT --kind ethl|vkitti|kitti` the same runs, tables, plots and
+//! report cover every sequence and condition of a dataset root instead (found and checked
+//! as `host-sim tables` does, see [`crate::tables`]); the tables then have a sequence
+//! column and the plots are named `SEQ_...`.
 
-use crate::cat::{Cat, Precision};
 use crate::convert::parse_size;
-use crate::data::image::GrayImage;
+use crate::data::spec::{DatasetKind, DatasetSpec};
 use crate::metrics::errors_along_path;
-use crate::reloc::{build_map, run_reloc};
 use crate::report::plot::{image_panel, line_plot, Series, PALETTE};
 use crate::synth::{synthesize, Condition, SynthConfig};
-use crate::vo::{run_vo, write_run, LoadedSequence, RunSummary, SequenceArgs};
+use crate::tables::{
+    discover, evaluate_plans, format_tables, load_cats, parse_kind, write_tables, Evaluation,
+    RootOptions, RunOptions, SequencePlan, Variant,
+};
 use crate::{Error, Result};
-use rayon::prelude::*;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tracker_core::{Config, Gray};
 
 /// Options of `host-sim demo`.
 #[derive(clap::Args, Debug, Clone)]
@@ -28,7 +32,8 @@ pub struct DemoArgs {
     /// Report folder.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Model folder with `model.catf` and `model.cat8` (the shipped micro CAT by default).
+    /// CAT model: a folder with `model.catf` and `model.cat8` (the shipped micro CAT by
+    /// default), or one `.catf` or `.cat8` file.
     #[arg(long, default_value = "models/micro")]
     pub model: PathBuf,
     /// Scene index to render (the shipped model was trained on scenes 0-3 of seed 1).
@@ -46,6 +51,15 @@ pub struct DemoArgs {
     /// Working size when no model is given (otherwise the model's input size).
     #[arg(long, default_value = "128x96", value_parser = parse_size)]
     pub size: (usize, usize),
+    /// Evaluate the sequences of this dataset root instead of the rendered scene.
+    #[arg(long, requires = "kind")]
+    pub dataset_root: Option<PathBuf>,
+    /// Layout of --dataset-root: ethl, vkitti or kitti.
+    #[arg(long, value_parser = parse_kind, requires = "dataset_root")]
+    pub kind: Option<DatasetKind>,
+    /// With --dataset-root: which sequences and conditions, and how.
+    #[command(flatten)]
+    pub root: RootOptions,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -53,61 +67,6 @@ pub struct DemoArgs {
 
 /// The conditions the demo evaluates (the canonical one first).
 pub const CONDITIONS: [&str; 5] = ["static", "local", "global", "local_global", "flashlight"];
-
-/// One way of feeding frames to the tracker.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Variant {
-    /// The frames as they are.
-    Plain,
-    /// The frames with per-frame affine brightness estimation.
-    Affine,
-    /// The float CAT's output.
-    FloatCat,
-    /// The int8 CAT's output.
-    Int8Cat,
-}
-
-impl Variant {
-    /// Column name in the tables.
-    pub fn name(self) -> &'static str {
-        match self {
-            Variant::Plain => "without CAT",
-            Variant::Affine => "affine",
-            Variant::FloatCat => "float CAT",
-            Variant::Int8Cat => "int8 CAT",
-        }
-    }
-
-    fn slug(self) -> &'static str {
-        match self {
-            Variant::Plain => "plain",
-            Variant::Affine => "affine",
-            Variant::FloatCat => "cat-float",
-            Variant::Int8Cat => "cat-int8",
-        }
-    }
-}
-
-/// Results of one variant on one condition.
-#[derive(Clone, Debug)]
-pub struct Cell {
-    /// Visual odometry.
-    pub vo: RunSummary,
-    /// Relocalization against the canonical map.
-    pub reloc: RunSummary,
-}
-
-/// The full result grid: `cells[condition][variant]`.
-pub struct DemoResult {
-    /// Variants evaluated.
-    pub variants: Vec<Variant>,
-    /// Conditions evaluated.
-    pub conditions: Vec<String>,
-    /// Results.
-    pub cells: Vec<Vec<Cell>>,
-    /// Seconds of the whole run.
-    pub seconds: f64,
-}
 
 /// Renders scene `scene` of `seed` (every demo condition) under `data` unless a complete
 /// render with the same parameters is already there; returns the scene folder.
@@ -156,373 +115,301 @@ pub fn ensure_rendered(
     Ok(scene_dir)
 }
 
-/// The gray images a variant tracks, for every frame of `seq`.
-pub(crate) fn variant_grays(
-    seq: &LoadedSequence,
-    variant: Variant,
-    cats: &[(Variant, Cat)],
-) -> Result<Vec<GrayImage>> {
-    match cats.iter().find(|(v, _)| *v == variant) {
-        None => Ok(seq.frames.iter().map(|f| f.gray.clone()).collect()),
-        Some((_, cat)) => seq.frames.par_iter().map(|f| cat.apply(&f.rgb)).collect(),
-    }
-}
-
-fn config_for(variant: Variant) -> Config {
-    let mut cfg = Config::ethl();
-    cfg.align.affine = variant == Variant::Affine;
-    cfg
-}
-
 /// Runs the whole demo.
 ///
 /// # Errors
-/// Rendering, loading, model or output errors, naming the file.
-pub fn run_demo(args: &DemoArgs) -> Result<DemoResult> {
+/// Rendering, loading, model or output errors, naming the file; `--dataset-root` without
+/// `--kind` or the other way round.
+pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
     let start = Instant::now();
-    let mut cats = Vec::new();
-    for (variant, precision) in [
-        (Variant::FloatCat, Precision::Float),
-        (Variant::Int8Cat, Precision::Int8),
-    ] {
-        match Cat::load(&args.model, precision) {
-            Ok(c) => cats.push((variant, c)),
-            Err(e) => println!("note: {} skipped: {e}", variant.name()),
-        }
+    let (cats, notes) = load_cats(&args.model)?;
+    for n in &notes {
+        println!("note: {n}");
     }
     let size = cats.first().map_or(args.size, |(_, c)| c.size());
-    let scene_dir = ensure_rendered(
-        &args.data,
-        args.scene,
-        args.seed,
-        args.frames,
-        args.render_size,
-        args.quiet,
-    )?;
-    let mut variants = vec![Variant::Plain, Variant::Affine];
-    variants.extend(cats.iter().map(|(v, _)| *v));
-    let load = |cond: &str| {
-        LoadedSequence::load(&SequenceArgs {
-            dataset: scene_dir.join(cond).display().to_string(),
-            camera: None,
-            size,
-            max_frames: None,
-            quiet: true,
-        })
-    };
-    let canonical = load(CONDITIONS[0])?;
-    let segments = crate::metrics::ETHL_SEGMENTS_M;
-    // One map per variant, made in the canonical condition from that variant's images.
-    let mut maps = Vec::new();
-    for &v in &variants {
-        let grays = variant_grays(&canonical, v, &cats)?;
-        let (bytes, _) = build_map(
-            &canonical,
-            config_for(v),
-            |i| Gray::U8(&grays[i].data),
-            true,
-        )?;
-        maps.push(bytes);
-    }
-    let mut cells = Vec::new();
-    let mut panel_rows = Vec::new();
-    for cond in CONDITIONS {
-        let seq = load(cond)?;
-        let mut row = Vec::new();
-        let mut panel = vec![seq.frames[seq.frames.len() / 2].gray.clone()];
-        for (k, &v) in variants.iter().enumerate() {
-            let grays = variant_grays(&seq, v, &cats)?;
-            if matches!(v, Variant::FloatCat | Variant::Int8Cat) {
-                panel.push(grays[grays.len() / 2].clone());
-            }
-            let dir = args.out.join("runs").join(v.slug()).join(cond);
-            let cfg = config_for(v);
-            let vo = run_vo(&seq, cfg, |i| Gray::U8(&grays[i].data), true, |_| Ok(()))?;
-            let vo = write_run(
-                &dir.join("vo"),
-                &format!("vo {} {cond}", v.name()),
-                &seq,
-                &vo,
-                &segments,
+    let (plans, labelled) = match (&args.dataset_root, args.kind) {
+        (None, None) => {
+            let scene_dir = ensure_rendered(
+                &args.data,
+                args.scene,
+                args.seed,
+                args.frames,
+                args.render_size,
+                args.quiet,
             )?;
-            let map_path = dir.join("map");
-            let (rl, _) = run_reloc(
-                &seq,
-                &map_path,
-                &maps[k],
-                cfg,
-                |i| Gray::U8(&grays[i].data),
-                true,
-            )?;
-            let reloc = write_run(
-                &dir.join("reloc"),
-                &format!("reloc {} {cond}", v.name()),
-                &seq,
-                &rl,
-                &segments,
-            )?;
-            if !args.quiet {
-                println!(
-                    "{cond:>12} {:>11}: VO {:6.2} % tracked, {:>6} % dist | reloc {:6.2} % tracked",
-                    v.name(),
-                    vo.metrics.tracked_percent,
-                    vo.metrics
-                        .trans_err_percent
-                        .map_or("n/a".into(), |t| format!("{t:.2}")),
-                    reloc.metrics.tracked_percent
-                );
-            }
-            row.push(Cell { vo, reloc });
-        }
-        panel.push(canonical.frames[canonical.frames.len() / 2].gray.clone());
-        panel_rows.push((cond.to_string(), panel));
-        cells.push(row);
-    }
-    let result = DemoResult {
-        variants,
-        conditions: CONDITIONS.iter().map(|c| c.to_string()).collect(),
-        cells,
-        seconds: start.elapsed().as_secs_f64(),
-    };
-    write_report(args, &result, &panel_rows)?;
-    Ok(result)
-}
-
-fn fmt_opt(v: Option<f64>, scale: f64) -> String {
-    v.map_or("n/a".into(), |v| format!("{:.2}", v * scale))
-}
-
-/// A table column: CSV name, value, display scale, and whether higher is better.
-type Metric = (&'static str, fn(&RunSummary) -> Option<f64>, f64, bool);
-
-/// The three metric columns of a table: frames tracked (higher is better) and the two
-/// errors (lower is better), for one task.
-fn table(
-    result: &DemoResult,
-    pick: impl Fn(&Cell) -> &RunSummary,
-    title: &str,
-) -> (String, String) {
-    let vs = &result.variants;
-    let mut md = format!("### {title}\n\n| condition |");
-    let mut csv = String::from("condition,metric");
-    for group in [
-        "frames tracked (%)",
-        "trans. err. (% dist.)",
-        "rot. err. (1e-2 deg/m)",
-    ] {
-        for v in vs {
-            let _ = write!(md, " {group}: {} |", v.name());
-        }
-    }
-    for v in vs {
-        let _ = write!(csv, ",{}", v.name());
-    }
-    csv.push('\n');
-    md += "\n|---|";
-    md += &"---|".repeat(3 * vs.len());
-    md.push('\n');
-    for (cond, row) in result.conditions.iter().zip(&result.cells) {
-        let _ = write!(md, "| {cond} |");
-        let metrics: [Metric; 3] = [
-            (
-                "tracked_percent",
-                |s| Some(s.metrics.tracked_percent),
-                1.0,
-                true,
-            ),
-            (
-                "trans_err_percent",
-                |s| s.metrics.trans_err_percent,
-                1.0,
-                false,
-            ),
-            (
-                "rot_err_1e-2_deg_per_m",
-                |s| s.metrics.rot_err_deg_per_m,
-                100.0,
-                false,
-            ),
-        ];
-        for (name, get, scale, higher) in &metrics {
-            let vals: Vec<Option<f64>> = row.iter().map(|c| get(pick(c))).collect();
-            let best = vals
+            let conditions = CONDITIONS
                 .iter()
-                .flatten()
-                .copied()
-                .fold(None, |b: Option<f64>, v| {
-                    Some(b.map_or(v, |b| if *higher { b.max(v) } else { b.min(v) }))
-                });
-            let _ = write!(csv, "{cond},{name}");
-            for v in &vals {
-                let s = fmt_opt(*v, *scale);
-                let is_best = v.is_some() && *v == best;
-                let _ = write!(
-                    md,
-                    " {} |",
-                    if is_best {
-                        format!("**{s}**")
-                    } else {
-                        s.clone()
-                    }
-                );
-                let _ = write!(
-                    csv,
-                    ",{}",
-                    v.map_or(String::new(), |v| format!("{}", v * scale))
-                );
-            }
-            csv.push('\n');
+                .map(|c| (c.to_string(), DatasetSpec::Tum(scene_dir.join(c))))
+                .collect();
+            let name = format!("scene_{:02}", args.scene);
+            (
+                vec![SequencePlan::new(&name, conditions, CONDITIONS[0], None)],
+                false,
+            )
         }
-        md.push('\n');
-    }
-    (md, csv)
+        (Some(root), Some(kind)) => {
+            let plans = discover(root, kind, &args.root)?;
+            for n in plans.iter().flat_map(|p| &p.notes) {
+                println!("note: {n}");
+            }
+            (plans, true)
+        }
+        _ => return Err(Error::Usage("--dataset-root and --kind go together".into())),
+    };
+    let variants = Variant::columns(true, &cats);
+    let opts = RunOptions {
+        variants: &variants,
+        cats: &cats,
+        size,
+        segments: args.root.segments.as_deref(),
+        runs: args.out.join("runs"),
+        bars: false,
+    };
+    let quiet = args.quiet;
+    let result = evaluate_plans(
+        &plans,
+        &opts,
+        labelled,
+        notes,
+        start,
+        |seq, cond, v, cell| {
+            if quiet {
+                return;
+            }
+            let prefix = if labelled {
+                format!("{seq} ")
+            } else {
+                String::new()
+            };
+            let vo = &cell.vo.metrics;
+            println!(
+                "{prefix}{cond:>12} {:>11}: VO {:6.2} % tracked, {:>6} % dist | reloc {}",
+                v.name(),
+                vo.tracked_percent,
+                vo.trans_err_percent
+                    .map_or("n/a".into(), |t| format!("{t:.2}")),
+                cell.reloc.as_ref().map_or("n/a".into(), |r| format!(
+                    "{:6.2} % tracked",
+                    r.metrics.tracked_percent
+                ))
+            );
+        },
+    )?;
+    write_report(args, &result, size)?;
+    Ok(result)
 }
 
 fn write_file(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).map_err(|e| Error::io(path, e))
 }
 
-fn write_report(
-    args: &DemoArgs,
-    result: &DemoResult,
-    panel_rows: &[(String, Vec<GrayImage>)],
+/// Trajectories from above and errors along the path of every variant for one condition and
+/// task (`dir(variant)`: the run folders), as three PNGs `OUT/{name}_top.png`, `_trans.png`, `_rot.png`.
+fn write_figures(
+    out: &Path,
+    dir: impl Fn(Variant) -> PathBuf,
+    name: &str,
+    title: &str,
+    variants: &[Variant],
+    tracked: &[usize],
 ) -> Result<()> {
-    let out = &args.out;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let (vo_md, vo_csv) = table(result, |c| &c.vo, "Table I: visual odometry");
-    let (rl_md, rl_csv) = table(
-        result,
-        |c| &c.reloc,
-        "Table II: relocalization against a map made in `static`",
-    );
-    write_file(&out.join("table1_vo.md"), &vo_md)?;
-    write_file(&out.join("table1_vo.csv"), &vo_csv)?;
-    write_file(&out.join("table2_reloc.md"), &rl_md)?;
-    write_file(&out.join("table2_reloc.csv"), &rl_csv)?;
-
-    // Figures: trajectories from above and errors along the path, for every condition.
-    let mut figures = Vec::new();
-    for (ci, cond) in result.conditions.iter().enumerate() {
-        for task in ["vo", "reloc"] {
-            let dir = |v: Variant| out.join("runs").join(v.slug()).join(cond).join(task);
-            let gt = crate::data::trajectory::read_tum(
-                &dir(result.variants[0]).join("groundtruth.txt"),
-            )?;
-            let mut top = vec![Series {
-                label: "ground truth".into(),
-                color: PALETTE[0],
-                points: gt
-                    .iter()
-                    .map(|s| (s.pose.translation.x, s.pose.translation.y))
-                    .collect(),
-            }];
-            let mut terr = Vec::new();
-            let mut rerr = Vec::new();
-            for (k, &v) in result.variants.iter().enumerate() {
-                let est_path = dir(v).join("trajectory.txt");
-                let cell = &result.cells[ci][k];
-                let tracked = if task == "vo" { &cell.vo } else { &cell.reloc }
-                    .metrics
-                    .frames_tracked;
-                // A run that tracked nothing has a trajectory file with no poses.
-                let est = if tracked > 0 {
-                    crate::data::trajectory::read_tum(&est_path)?
-                } else {
-                    Vec::new()
-                };
-                let color = PALETTE[(k + 1) % PALETTE.len()];
-                top.push(Series {
-                    label: v.name().into(),
-                    color,
-                    points: est
-                        .iter()
-                        .map(|s| (s.pose.translation.x, s.pose.translation.y))
-                        .collect(),
-                });
-                let along = if est.is_empty() {
-                    Vec::new()
-                } else {
-                    errors_along_path(&gt, &est, 0.02)?
-                };
-                terr.push(Series {
-                    label: v.name().into(),
-                    color,
-                    points: along
-                        .iter()
-                        .map(|e| (e.distance_m, e.trans_err_m))
-                        .collect(),
-                });
-                rerr.push(Series {
-                    label: v.name().into(),
-                    color,
-                    points: along
-                        .iter()
-                        .map(|e| (e.distance_m, e.rot_err_deg))
-                        .collect(),
-                });
-            }
-            let name = format!("{task}_{cond}");
-            line_plot(
-                &format!("{task} {cond}: trajectory from above"),
-                "x (m)",
-                "y (m)",
-                &top,
-                true,
-                520,
-                420,
-            )
-            .save(&out.join(format!("{name}_top.png")))?;
-            line_plot(
-                &format!("{task} {cond}: translation error"),
-                "distance travelled (m)",
-                "error (m)",
-                &terr,
-                false,
-                520,
-                300,
-            )
-            .save(&out.join(format!("{name}_trans.png")))?;
-            line_plot(
-                &format!("{task} {cond}: rotation error"),
-                "distance travelled (m)",
-                "error (deg)",
-                &rerr,
-                false,
-                520,
-                300,
-            )
-            .save(&out.join(format!("{name}_rot.png")))?;
-            figures.push(name);
-        }
-    }
-    let mut columns = vec!["input"];
-    columns.extend(
-        result
-            .variants
+    let gt = crate::data::trajectory::read_tum(&dir(variants[0]).join("groundtruth.txt"))?;
+    let mut top = vec![Series {
+        label: "ground truth".into(),
+        color: PALETTE[0],
+        points: gt
             .iter()
-            .filter(|v| matches!(v, Variant::FloatCat | Variant::Int8Cat))
-            .map(|v| v.name()),
-    );
-    columns.push("canonical target");
-    image_panel(&columns, panel_rows).save(&out.join("cat_panel.png"))?;
+            .map(|s| (s.pose.translation.x, s.pose.translation.y))
+            .collect(),
+    }];
+    let mut terr = Vec::new();
+    let mut rerr = Vec::new();
+    for (k, &v) in variants.iter().enumerate() {
+        // A run that tracked nothing has a trajectory file with no poses.
+        let est = if tracked[k] > 0 {
+            crate::data::trajectory::read_tum(&dir(v).join("trajectory.txt"))?
+        } else {
+            Vec::new()
+        };
+        let color = PALETTE[(k + 1) % PALETTE.len()];
+        top.push(Series {
+            label: v.name().into(),
+            color,
+            points: est
+                .iter()
+                .map(|s| (s.pose.translation.x, s.pose.translation.y))
+                .collect(),
+        });
+        let along = if est.is_empty() {
+            Vec::new()
+        } else {
+            errors_along_path(&gt, &est, 0.02)?
+        };
+        terr.push(Series {
+            label: v.name().into(),
+            color,
+            points: along
+                .iter()
+                .map(|e| (e.distance_m, e.trans_err_m))
+                .collect(),
+        });
+        rerr.push(Series {
+            label: v.name().into(),
+            color,
+            points: along
+                .iter()
+                .map(|e| (e.distance_m, e.rot_err_deg))
+                .collect(),
+        });
+    }
+    line_plot(
+        &format!("{title}: trajectory from above"),
+        "x (m)",
+        "y (m)",
+        &top,
+        true,
+        520,
+        420,
+    )
+    .save(&out.join(format!("{name}_top.png")))?;
+    line_plot(
+        &format!("{title}: translation error"),
+        "distance travelled (m)",
+        "error (m)",
+        &terr,
+        false,
+        520,
+        300,
+    )
+    .save(&out.join(format!("{name}_trans.png")))?;
+    line_plot(
+        &format!("{title}: rotation error"),
+        "distance travelled (m)",
+        "error (deg)",
+        &rerr,
+        false,
+        520,
+        300,
+    )
+    .save(&out.join(format!("{name}_rot.png")))
+}
+
+fn write_report(args: &DemoArgs, result: &Evaluation, size: (usize, usize)) -> Result<()> {
+    let out = &args.out;
+    let t = format_tables(result);
+    write_tables(out, &t)?;
+    // Figures for every sequence, condition and task; images per sequence.
+    let mut figures = Vec::new();
+    let mut panels = Vec::new();
+    for s in &result.sequences {
+        let (prefix, title, runs) = if result.labelled {
+            (
+                format!("{}_", s.name),
+                format!("{} ", s.name),
+                out.join("runs").join(&s.name),
+            )
+        } else {
+            (String::new(), String::new(), out.join("runs"))
+        };
+        for (cond, row) in s.conditions.iter().zip(&s.cells) {
+            for task in ["vo", "reloc"] {
+                let tracked: Option<Vec<usize>> = row
+                    .iter()
+                    .map(|c| {
+                        if task == "vo" {
+                            Some(&c.vo)
+                        } else {
+                            c.reloc.as_ref()
+                        }
+                        .map(|r| r.metrics.frames_tracked)
+                    })
+                    .collect();
+                let Some(tracked) = tracked else { continue };
+                let name = format!("{prefix}{task}_{cond}");
+                write_figures(
+                    out,
+                    |v| runs.join(v.slug()).join(cond).join(task),
+                    &name,
+                    &format!("{title}{task} {cond}"),
+                    &result.variants,
+                    &tracked,
+                )?;
+                figures.push(name);
+            }
+        }
+        let mut columns = vec!["input"];
+        columns.extend(
+            result
+                .variants
+                .iter()
+                .filter(|v| v.is_cat())
+                .map(|v| v.name()),
+        );
+        if s.canonical.is_some() {
+            columns.push("canonical target");
+        }
+        let file = format!("{prefix}cat_panel.png");
+        image_panel(&columns, &s.panel).save(&out.join(&file))?;
+        panels.push((s.name.clone(), file));
+    }
 
     let mut md = String::from("# CAT demo report\n\n");
+    let segments: Vec<f64> = match (&args.root.segments, args.kind) {
+        (Some(s), _) => s.clone(),
+        (None, Some(kind)) => kind.segments().to_vec(),
+        (None, None) => crate::metrics::ETHL_SEGMENTS_M.to_vec(),
+    };
+    match (&args.dataset_root, args.kind) {
+        (Some(root), Some(kind)) => {
+            let _ = writeln!(
+                md,
+                "Every sequence and condition found under `{}` ({}), with the model in `{}`; \
+                 tracking at {}x{}. Total time {:.0} s.\n",
+                root.display(),
+                kind.name(),
+                args.model.display(),
+                size.0,
+                size.1,
+                result.seconds
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                md,
+                "Scene {} of seed {} ({} frames), rendered by `host-sim synth` and never seen by the model in `{}`; \
+                 tracking at the model's working size. Total time {:.0} s.\n",
+                args.scene,
+                args.seed,
+                args.frames,
+                args.model.display(),
+                result.seconds
+            );
+        }
+    }
     let _ = writeln!(
         md,
-        "Scene {} of seed {} ({} frames), rendered by `host-sim synth` and never seen by the model in `{}`; \
-         tracking at the model's working size. Total time {:.0} s.\n",
-        args.scene,
-        args.seed,
-        args.frames,
-        args.model.display(),
-        result.seconds
+        "Frames tracked: frames that passed the tracker's quality test. Errors: KITTI-style segment errors over {} m (n/a when no segment has both ends tracked). Best in bold.\n",
+        segments
+            .iter()
+            .map(f64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
     );
-    md += "Frames tracked: frames that passed the tracker's quality test. Errors: KITTI-style segment errors over 0.25, 0.5, 1, 2, 3 m (n/a when no segment has both ends tracked). Best in bold.\n\n";
-    md += &vo_md;
+    md += &t.vo_md;
     md += "\n";
-    md += &rl_md;
+    md += &t.reloc_md;
     md += "\nCSV: [table1_vo.csv](table1_vo.csv), [table2_reloc.csv](table2_reloc.csv). Per-run trajectories, `frames.csv` and `metrics.json` are under `runs/`.\n\n";
-    md += "## Images\n\n![input, CAT outputs and canonical target per condition](cat_panel.png)\n\n## Figures\n\n";
+    md += "## Images\n\n";
+    for (seq, file) in &panels {
+        if result.labelled {
+            let _ = write!(md, "### {seq}\n\n");
+        }
+        let _ = write!(
+            md,
+            "![input, CAT outputs and canonical target per condition]({file})\n\n"
+        );
+    }
+    md += "## Figures\n\n";
     for f in &figures {
         let _ = writeln!(
             md,
@@ -538,13 +425,8 @@ fn write_report(
 /// As [`run_demo`].
 pub fn run(args: &DemoArgs) -> Result<()> {
     let r = run_demo(args)?;
-    let (vo, _) = table(&r, |c| &c.vo, "Table I: visual odometry");
-    let (rl, _) = table(
-        &r,
-        |c| &c.reloc,
-        "Table II: relocalization against a map made in `static`",
-    );
-    println!("\n{vo}\n{rl}");
+    let t = format_tables(&r);
+    println!("\n{}\n{}", t.vo_md, t.reloc_md);
     println!(
         "report: {} ({:.0} s in all)",
         args.out.join("report.md").display(),

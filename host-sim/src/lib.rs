@@ -18,6 +18,7 @@ pub mod report;
 pub mod stream;
 pub mod study;
 pub mod synth;
+pub mod tables;
 #[cfg(feature = "train")]
 pub mod train;
 pub mod vo;

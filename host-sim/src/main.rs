@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{demo, metrics, quantize, reloc, study, synth, vo};
+use host_sim::{demo, metrics, quantize, reloc, study, synth, tables, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// The main job: the paper's Tables I and II on a held-out synthetic scene, with plots and a report.
     Demo(demo::DemoArgs),
+    /// The paper's Tables I and II for every sequence and condition under a dataset root.
+    Tables(tables::TablesArgs),
     /// Render synthetic illumination-change RGB-D sequences in the TUM layout.
     Synth(synth::SynthArgs),
     /// Compare an estimated trajectory with ground truth (the paper's metrics).
@@ -45,6 +47,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Tables(a) => tables::run(a),
         Command::Study(a) => study::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => metrics::run(a),

@@ -6,9 +6,10 @@
 
 use crate::cat::{model_input, Cat, Precision};
 use crate::data::image::GrayImage;
-use crate::demo::{ensure_rendered, variant_grays, Variant, CONDITIONS};
+use crate::demo::{ensure_rendered, CONDITIONS};
 use crate::reloc::{build_map, run_reloc};
 use crate::report::plot::{line_plot, Series, PALETTE};
+use crate::tables::{variant_grays, Variant};
 use crate::vo::{run_vo, write_run, LoadedSequence, SequenceArgs};
 use crate::{Error, Result};
 use cat_int8::float::{input_from_u8, FloatModel};

@@ -14,6 +14,7 @@ use host_sim::data::spec::{
 use host_sim::data::stereo::{disparity, StereoParams};
 use host_sim::data::trajectory::Stamped;
 use host_sim::metrics::{evaluate, EvalOptions};
+use host_sim::synth::layout::c_exp;
 use host_sim::vo::{run_vo, LoadedSequence, SequenceArgs, VoArgs};
 use host_sim::Pose;
 use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
@@ -34,14 +35,6 @@ fn temp(name: &str) -> PathBuf {
 fn mkdir(p: &Path) -> &Path {
     std::fs::create_dir_all(p).unwrap();
     p
-}
-
-/// C's `%.{prec}e`: `7.188560000000e+02`.
-fn c_exp(v: f64, prec: usize) -> String {
-    let s = format!("{v:.prec$e}");
-    let (m, e) = s.split_once('e').unwrap();
-    let e: i32 = e.parse().unwrap();
-    format!("{m}e{}{:02}", if e < 0 { '-' } else { '+' }, e.abs())
 }
 
 /// Row-major 3 x 4 of a pose.

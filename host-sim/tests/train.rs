@@ -503,6 +503,7 @@ fn shipped_micro_model_helps_on_the_held_out_scene() {
         seed: 1,
         conditions: "static,local,global,local_global,flashlight,light,dark".into(),
         depth_noise: false,
+        layout: host_sim::synth::Layout::Tum,
         quiet: true,
     })
     .unwrap();

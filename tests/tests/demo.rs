@@ -2,14 +2,7 @@
 //! the tables parse, every run has a row, and the canonical condition tracks.
 
 use host_sim::demo::{run_demo, DemoArgs, CONDITIONS};
-use std::path::{Path, PathBuf};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace")
-        .to_path_buf()
-}
+use tests::workspace;
 
 #[test]
 fn short_demo_writes_a_parseable_report() {
@@ -23,6 +16,9 @@ fn short_demo_writes_a_parseable_report() {
         frames: 24,
         render_size: (160, 120),
         size: (128, 96),
+        dataset_root: None,
+        kind: None,
+        root: Default::default(),
         quiet: true,
     };
     let result = run_demo(&args).unwrap();

@@ -172,6 +172,62 @@ fn conditions_found(root: &Path, seq: &str) -> Vec<String> {
     found
 }
 
+/// A sequence name and its `(condition, folder)` pairs.
+pub type SequenceFolders = (String, Vec<(&'static str, PathBuf)>);
+
+/// Every ETHL sequence and condition folder under `root`, in both layouts (see the module
+/// docs): per sequence, sorted by name, its conditions in [`CONDITIONS`] order with their
+/// folders. A condition found in both layouts keeps the nested folder, as [`resolve`] does.
+/// Folders whose names tell no condition (and that hold none) are left out.
+///
+/// # Errors
+/// [`Error::Usage`] when `root` is not a folder; I/O errors naming the folder.
+pub fn sequences(root: &Path) -> Result<Vec<SequenceFolders>> {
+    if !root.is_dir() {
+        return Err(Error::Usage(format!(
+            "{}: no such ETHL dataset root folder",
+            root.display()
+        )));
+    }
+    // (sequence, condition, folder, nested)
+    let mut found: Vec<(String, &'static str, PathBuf, bool)> = Vec::new();
+    for name in super::subfolders(root)? {
+        let path = root.join(&name);
+        if is_sequence_folder(&path) {
+            if let (seq, Some(c)) = split_flat(&name) {
+                found.push((seq, c, path, false));
+            }
+            continue;
+        }
+        for sub in super::subfolders(&path)? {
+            let dir = path.join(&sub);
+            if let Some(c) = canonical_condition(&sub).filter(|_| is_sequence_folder(&dir)) {
+                found.push((name.clone(), c, dir, true));
+            }
+        }
+    }
+    let mut names: Vec<String> = found.iter().map(|f| f.0.clone()).collect();
+    names.sort();
+    names.dedup();
+    Ok(names
+        .into_iter()
+        .map(|seq| {
+            let conds = CONDITIONS
+                .iter()
+                .filter_map(|&c| {
+                    let pick = |nested: bool| {
+                        found
+                            .iter()
+                            .find(|f| f.0 == seq && f.1 == c && f.3 == nested)
+                    };
+                    pick(true).or_else(|| pick(false)).map(|f| (c, f.2.clone()))
+                })
+                .collect();
+            (seq, conds)
+        })
+        .collect())
+}
+
 /// Finds the condition folder `path` names (see the module docs).
 ///
 /// # Errors

@@ -39,6 +39,26 @@ use crate::{Error, Pose, Result};
 use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
+/// The paper's KITTI conditions: `clone` (the images as they are, where the map is made),
+/// `light` and `dark` (see [`affine_condition`]).
+pub const CONDITIONS: [&str; 3] = ["clone", "light", "dark"];
+
+/// The sequence names under `root/sequences`, sorted.
+///
+/// # Errors
+/// A missing `root/sequences` folder (listing what `root` holds); I/O errors naming it.
+pub fn sequences(root: &Path) -> Result<Vec<String>> {
+    let seqs = root.join("sequences");
+    if !seqs.is_dir() {
+        return Err(super::vkitti::missing_folder(
+            "KITTI sequences",
+            &seqs,
+            root,
+        ));
+    }
+    super::subfolders(&seqs)
+}
+
 /// The paper's affine conditions: `clone` (1, 0), `light` (1.5, 0.1), `dark` (0.8, -0.2).
 pub fn affine_condition(name: &str) -> Option<(f32, f32)> {
     match name {

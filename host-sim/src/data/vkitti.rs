@@ -108,17 +108,9 @@ pub fn depth_metres(cm: u16) -> f32 {
     }
 }
 
+/// The sub-folders of `dir`, sorted; none when it cannot be read (for error messages).
 fn subdirs(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .map(|it| {
-            it.filter_map(|e| e.ok())
-                .filter(|e| e.path().is_dir())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
+    super::subfolders(dir).unwrap_or_default()
 }
 
 /// A usage error for a missing `dir`, listing the folders that `listing` does hold.
@@ -134,6 +126,39 @@ pub(crate) fn missing_folder(what: &str, dir: &Path, listing: &Path) -> Error {
             found.join(", ")
         }
     ))
+}
+
+/// The sequences under a Virtual KITTI root with their condition folders, each sorted by
+/// name: 1.3.1 when `root/vkitti_1.3.1_rgb` exists (`vkitti_1.3.1_rgb/SEQ/COND`), else 2.0
+/// (`SCENE/COND/frames`). Sequences without a condition are left out.
+///
+/// # Errors
+/// [`Error::Usage`] when `root` is not a folder; I/O errors naming the folder.
+pub fn sequences(root: &Path) -> Result<Vec<(String, Vec<String>)>> {
+    if !root.is_dir() {
+        return Err(Error::Usage(format!(
+            "{}: no such Virtual KITTI root folder",
+            root.display()
+        )));
+    }
+    let v1 = root.join("vkitti_1.3.1_rgb");
+    let (base, is_condition): (PathBuf, fn(&Path) -> bool) = if v1.is_dir() {
+        (v1, |_| true)
+    } else {
+        (root.to_path_buf(), |dir| dir.join("frames").is_dir())
+    };
+    let mut out = Vec::new();
+    for seq in super::subfolders(&base)? {
+        let dir = base.join(&seq);
+        let conds: Vec<String> = super::subfolders(&dir)?
+            .into_iter()
+            .filter(|c| is_condition(&dir.join(c)))
+            .collect();
+        if !conds.is_empty() {
+            out.push((seq, conds));
+        }
+    }
+    Ok(out)
 }
 
 /// Frame numbers of the files `{prefix}{digits}.{ext}` in `dir`, increasing.

@@ -18,6 +18,9 @@
 //! with six decimals (`0.033333.png`). The depth images of a scene are written once and
 //! hard-linked (copied where links fail) into the other condition folders.
 //!
+//! With `--layout vkitti` or `--layout kitti` the same renders are written in the Virtual
+//! KITTI 2.0 or KITTI odometry (stereo) layout instead, see [`layout`].
+//!
 //! Scene `k` uses seed [`scene_seed`]`(seed, k)`; `--first-scene K` renders scenes
 //! `K..K+N`, so held-out scenes can be produced separately with the same content.
 //!
@@ -93,6 +96,7 @@
 //! requested lightings are shaded from that shared geometry.
 
 pub mod geometry;
+pub mod layout;
 pub mod lighting;
 pub mod lightmap;
 pub mod path;
@@ -101,12 +105,12 @@ pub mod rng;
 pub mod scene;
 pub mod texture;
 
+pub use layout::Layout;
 pub use lighting::{Affine, Condition, Lighting};
-pub use render::{render_conditions, render_frame, RenderedFrame};
+pub use render::{render_conditions, render_conditions_shifted, render_frame, RenderedFrame};
 pub use scene::{Scene, FPS};
 
 use crate::data::camera::CALIBRATION_FILE;
-use crate::data::image::{write_depth, write_rgb};
 use crate::data::trajectory::write_tum;
 use crate::progress::Progress;
 use crate::{Error, Result};
@@ -145,6 +149,10 @@ pub struct SynthArgs {
     /// Add Kinect-like depth noise (see the module documentation).
     #[arg(long)]
     pub depth_noise: bool,
+    /// Folder layout: tum (also an ETHL root), vkitti (Virtual KITTI 2.0) or kitti (KITTI
+    /// odometry stereo, first condition only); see `synth::layout`.
+    #[arg(long, value_enum, default_value_t = Layout::Tum)]
+    pub layout: Layout,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -290,12 +298,20 @@ fn write_sequence_files(dir: &Path, scene: &Scene, frames: usize, label: &str) -
     Ok(())
 }
 
-/// Renders and writes every scene and condition of `cfg`.
+/// Renders and writes every scene and condition of `cfg` in the TUM layout.
 ///
 /// # Errors
 /// [`Error::Usage`] for an empty condition list, zero scenes or frames or a bad image size;
 /// I/O errors naming the file.
 pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
+    synthesize_layout(cfg, Layout::Tum)
+}
+
+/// Renders and writes every scene and condition of `cfg` in `layout` (see [`layout`]).
+///
+/// # Errors
+/// As [`synthesize`].
+pub fn synthesize_layout(cfg: &SynthConfig, layout: Layout) -> Result<SynthSummary> {
     if cfg.scenes == 0 || cfg.frames == 0 {
         return Err(Error::Usage(
             "--scenes and --frames must be at least 1".into(),
@@ -317,6 +333,7 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
         .checked_add(cfg.scenes)
         .filter(|_| cfg.scenes.checked_mul(cfg.frames).is_some())
         .ok_or_else(|| Error::Usage("--first-scene, --scenes or --frames too large".into()))?;
+    let conditions = layout::rendered(layout, &cfg.conditions);
     let start = Instant::now();
     let total = (cfg.scenes * cfg.frames) as u64;
     let progress = Progress::new("synth", total, cfg.quiet);
@@ -324,30 +341,11 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
     for k in cfg.first_scene..end {
         let scene = Scene::generate(scene_seed(cfg.seed, k), cfg.width, cfg.height)?
             .with_depth_noise(cfg.depth_noise);
-        let scene_dir = cfg.out.join(format!("scene_{k:02}"));
-        let dirs: Vec<PathBuf> = cfg
-            .conditions
-            .iter()
-            .map(|c| scene_dir.join(c.name()))
-            .collect();
-        for (dir, c) in dirs.iter().zip(&cfg.conditions) {
-            let label = format!("scene_{k:02}/{}", c.name());
-            write_sequence_files(dir, &scene, cfg.frames, &label)?;
-        }
+        let dirs = layout::start_scene(layout, &cfg.out, k, &scene, cfg.frames, conditions)?;
         (0..cfg.frames)
             .into_par_iter()
             .try_for_each(|i| -> Result<()> {
-                let frame = render_conditions(&scene, i, &cfg.conditions);
-                let name = frame_file_name(i);
-                for (dir, img) in dirs.iter().zip(&frame.rgb) {
-                    write_rgb(&dir.join("rgb").join(&name), img)?;
-                }
-                let first = dirs[0].join("depth").join(&name);
-                remove_if_present(&first)?;
-                write_depth(&first, &frame.depth)?;
-                for dir in &dirs[1..] {
-                    link_or_copy(&first, &dir.join("depth").join(&name))?;
-                }
+                layout::write_frame(layout, &dirs, &scene, i, conditions)?;
                 progress.inc(1);
                 Ok(())
             })?;
@@ -356,7 +354,7 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
     progress.finish();
     let seconds = start.elapsed().as_secs_f64();
     let frames = cfg.scenes * cfg.frames;
-    let condition_frames = frames * cfg.conditions.len();
+    let condition_frames = frames * conditions.len();
     Ok(SynthSummary {
         folders,
         frames,
@@ -373,12 +371,12 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
 /// As [`SynthConfig::from_args`] and [`synthesize`].
 pub fn run(args: &SynthArgs) -> Result<()> {
     let cfg = SynthConfig::from_args(args)?;
-    let s = synthesize(&cfg)?;
+    let s = synthesize_layout(&cfg, args.layout)?;
     println!(
         "synth: {} folders ({} scenes x {} conditions, {}x{}) under {}",
         s.folders.len(),
         cfg.scenes,
-        cfg.conditions.len(),
+        layout::rendered(args.layout, &cfg.conditions).len(),
         cfg.width,
         cfg.height,
         cfg.out.display()

@@ -202,9 +202,27 @@ impl FrameCtx<'_> {
 /// re-shaded as the mean of the centre and three more sub-samples, so edges do not crawl
 /// as the camera moves. Depth always comes from the pixel centre.
 pub fn render_conditions(scene: &Scene, i: usize, conditions: &[Condition]) -> RenderedFrame {
+    render_conditions_shifted(scene, i, conditions, 0.0)
+}
+
+/// As [`render_conditions`], with the camera moved `shift` metres along its own `x` axis
+/// (to the right): the right camera of a rectified stereo pair with baseline `shift`. The
+/// lights, shading and depth noise are frame `i`'s; depth is the shifted camera's.
+pub fn render_conditions_shifted(
+    scene: &Scene,
+    i: usize,
+    conditions: &[Condition],
+    shift: f64,
+) -> RenderedFrame {
     let (w, h) = scene.size();
     let cam = scene.camera();
     let (o, rot) = scene.camera_frame(i);
+    // Exactly the unshifted centre for 0 (no signed-zero change).
+    let o = if shift == 0.0 {
+        o
+    } else {
+        o + rot.apply(v3(shift, 0.0, 0.0))
+    };
     let lights = scene.lights.at(Scene::timestamp(i));
     // Distinct lightings, in a fixed order, and what they need.
     let mut lightings: Vec<Lighting> = conditions.iter().map(|c| c.lighting).collect();
