@@ -403,6 +403,9 @@ pub fn discover(root: &Path, kind: DatasetKind, opts: &RootOptions) -> Result<Ve
             _ => c.to_string(),
         }
     };
+    if opts.max_frames == Some(0) {
+        return Err(Error::Usage("--max-frames must be at least 1".into()));
+    }
     let canonical = norm(opts.canonical.as_deref().unwrap_or(default_canonical(kind)));
     let listed: Vec<(String, Vec<(String, DatasetSpec)>)> = match kind {
         DatasetKind::Ethl => ethl::sequences(root)?
@@ -1078,5 +1081,101 @@ mod tests {
         assert_eq!(csv_field("a,b"), "\"a,b\"");
         assert_eq!(csv_field("plain"), "plain");
         assert_eq!(id_list(&[1, 2, 3, 4, 5, 6]), "1, 2, 3, 4, 5, ...");
+    }
+
+    fn touch(p: &Path) {
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, "").unwrap();
+    }
+
+    /// The readers' listings: every layout, sorted, ETHL's nested folder before a flat one.
+    #[test]
+    fn discovery_lists_every_layout() {
+        let tmp = std::env::temp_dir().join(format!("host-sim-discover-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        // ETHL: nested `syn1/{static,loc_glo}`, flat `syn1_global`, `syn1_static` (shadowed
+        // by the nested one), `real_flash`, and folders that are no condition.
+        let e = tmp.join("ethl");
+        for f in [
+            "syn1/static/rgb.txt",
+            "syn1/loc_glo/rgb.txt",
+            "syn1/notes/rgb.txt",
+            "syn1_global/associations.txt",
+            "syn1_static/rgb.txt",
+            "real_flash/rgb.txt",
+            "my_seq/rgb.txt",
+        ] {
+            touch(&e.join(f));
+        }
+        std::fs::create_dir_all(e.join("empty")).unwrap();
+        let found = ethl::sequences(&e).unwrap();
+        assert_eq!(
+            found,
+            vec![
+                (
+                    "real".to_string(),
+                    vec![("flashlight", e.join("real_flash"))]
+                ),
+                (
+                    "syn1".to_string(),
+                    vec![
+                        ("static", e.join("syn1/static")),
+                        ("global", e.join("syn1_global")),
+                        ("local+global", e.join("syn1/loc_glo")),
+                    ]
+                ),
+            ]
+        );
+        // Virtual KITTI 1.3.1 and 2.0.
+        let v1 = tmp.join("v1");
+        for d in ["0002/clone", "0001/sunset", "0001/clone"] {
+            std::fs::create_dir_all(v1.join("vkitti_1.3.1_rgb").join(d)).unwrap();
+        }
+        let want = |v: &[(&str, &[&str])]| -> Vec<(String, Vec<String>)> {
+            v.iter()
+                .map(|(s, c)| (s.to_string(), c.iter().map(|c| c.to_string()).collect()))
+                .collect()
+        };
+        assert_eq!(
+            vkitti::sequences(&v1).unwrap(),
+            want(&[("0001", &["clone", "sunset"]), ("0002", &["clone"])])
+        );
+        let v2 = tmp.join("v2");
+        for d in [
+            "Scene01/overcast/frames",
+            "Scene01/fog/frames",
+            "Scene01/notes",
+        ] {
+            std::fs::create_dir_all(v2.join(d)).unwrap();
+        }
+        std::fs::create_dir_all(v2.join("textgt")).unwrap();
+        assert_eq!(
+            vkitti::sequences(&v2).unwrap(),
+            want(&[("Scene01", &["fog", "overcast"])])
+        );
+        // KITTI, and the errors for roots that are not there.
+        let k = tmp.join("kitti");
+        for d in ["sequences/05", "sequences/00"] {
+            std::fs::create_dir_all(k.join(d)).unwrap();
+        }
+        assert_eq!(kitti::sequences(&k).unwrap(), vec!["00", "05"]);
+        let e = kitti::sequences(&v2).unwrap_err().to_string();
+        assert!(e.contains("v2/sequences") && e.contains("Scene01"), "{e}");
+        assert!(ethl::sequences(&tmp.join("none")).is_err());
+        assert!(vkitti::sequences(&tmp.join("none")).is_err());
+        let opts = RootOptions {
+            max_frames: Some(0),
+            ..RootOptions::default()
+        };
+        assert!(discover(&k, DatasetKind::Kitti, &opts).is_err());
+        let opts = RootOptions {
+            conditions: Some(vec!["noon".into()]),
+            ..RootOptions::default()
+        };
+        let e = discover(&v1, DatasetKind::Vkitti, &opts)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"noon\"") && e.contains("clone, sunset"), "{e}");
+        std::fs::remove_dir_all(&tmp).unwrap();
     }
 }
