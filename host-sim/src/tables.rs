@@ -284,8 +284,6 @@ pub struct SequencePlan {
     pub conditions: Vec<ConditionPlan>,
     /// Index into `conditions` of the canonical one (the map), when there is one.
     pub canonical: Option<usize>,
-    /// The canonical condition's name (found or not).
-    pub canonical_name: String,
     /// What was skipped and why.
     pub notes: Vec<String>,
 }
@@ -336,7 +334,6 @@ impl SequencePlan {
                 name: name.to_string(),
                 conditions,
                 canonical: None,
-                canonical_name: canonical.to_string(),
                 notes,
             };
         }
@@ -383,7 +380,6 @@ impl SequencePlan {
             name: name.to_string(),
             canonical: (!conditions.is_empty()).then_some(0),
             conditions,
-            canonical_name: canonical.to_string(),
             notes,
         }
     }
@@ -561,6 +557,16 @@ pub struct RunOptions<'a> {
 
 /// Loads one planned condition: its kept frames, with ground truth.
 fn load_condition(c: &ConditionPlan, size: (usize, usize), bars: bool) -> Result<LoadedSequence> {
+    // KITTI has ground truth for all frames or none: do not match stereo for nothing.
+    if let DatasetSpec::Kitti { root, seq, .. } = &c.spec {
+        let poses = kitti::poses_file(root, seq);
+        if !poses.is_file() {
+            return Err(Error::Invalid(format!(
+                "{}: no ground truth to evaluate against",
+                poses.display()
+            )));
+        }
+    }
     let mut opts = LoadOptions::new(size);
     opts.quiet = !bars;
     opts.max_frames = c

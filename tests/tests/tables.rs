@@ -288,7 +288,8 @@ fn vkitti_tables_skip_and_report_bad_conditions() {
 }
 
 /// KITTI odometry: stereo sequences with the affine Light and Dark conditions; a sequence
-/// with a broken `calib.txt` is skipped (noted); with nothing left it is an error naming it.
+/// with a broken `calib.txt` and one without poses are skipped (noted); with nothing left
+/// it is an error naming the calibration.
 #[test]
 fn kitti_tables_light_dark_and_a_broken_calibration() {
     let tmp = temp("kitti");
@@ -298,6 +299,8 @@ fn kitti_tables_light_dark_and_a_broken_calibration() {
     std::fs::copy(root.join("poses/05.txt"), root.join("poses/06.txt")).unwrap();
     let calib = root.join("sequences/06/calib.txt");
     std::fs::write(&calib, "P0: 1 0 0\n").unwrap();
+    // A sequence without ground truth (as 11-21 are).
+    copy_dir(&root.join("sequences/05"), &root.join("sequences/07"));
     let out = tmp.join("out");
     let mut a = args(&root, DatasetKind::Kitti, &out);
     a.size = Some((160, 64));
@@ -309,6 +312,10 @@ fn kitti_tables_light_dark_and_a_broken_calibration() {
     let notes = all_notes(&e);
     assert!(
         notes.contains("06/clone skipped") && notes.contains("sequences/06/calib.txt:1"),
+        "{notes}"
+    );
+    assert!(
+        notes.contains("07/clone skipped") && notes.contains("poses/07.txt: no ground truth"),
         "{notes}"
     );
     assert!(read(&out.join("table2_reloc.md")).contains("map made in `clone`"));

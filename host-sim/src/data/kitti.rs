@@ -59,6 +59,11 @@ pub fn sequences(root: &Path) -> Result<Vec<String>> {
     super::subfolders(&seqs)
 }
 
+/// The ground-truth file of sequence `seq` (`ROOT/poses/XX.txt`; only 00-10 have one).
+pub fn poses_file(root: &Path, seq: &str) -> PathBuf {
+    root.join("poses").join(format!("{seq}.txt"))
+}
+
 /// The paper's affine conditions: `clone` (1, 0), `light` (1.5, 0.1), `dark` (0.8, -0.2).
 pub fn affine_condition(name: &str) -> Option<(f32, f32)> {
     match name {
@@ -380,7 +385,7 @@ impl KittiSequence {
                 ),
             ));
         }
-        let poses_path = root.join("poses").join(format!("{seq}.txt"));
+        let poses_path = poses_file(root, seq);
         if poses_path.exists() {
             let poses = read_poses(&poses_path)?;
             if poses.len() != frames.len() {

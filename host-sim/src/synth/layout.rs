@@ -77,8 +77,8 @@ const NEAREST_M: f64 = 0.7;
 /// Disparity of the nearest point in the KITTI layout (px): within the matcher's 64.
 const NEAREST_DISPARITY_PX: f64 = 48.0;
 
-/// The stereo baseline of the KITTI layout (m): [`NEAREST_DISPARITY_PX`] of disparity at
-/// [`NEAREST_M`] for the stored images' `fx`.
+/// The stereo baseline of the KITTI layout (m): a disparity of 48 px at 0.7 m (the nearest
+/// the camera path gets to furniture) for the stored images' `fx`: `b = 48 * 0.7 / fx`.
 pub fn kitti_baseline(camera: &Camera) -> f64 {
     NEAREST_DISPARITY_PX * NEAREST_M / camera.fx
 }
