@@ -1,17 +1,32 @@
-//! Puts `memory.x` on the linker search path and copies the model blob and the keyframe
-//! map that the firmware embeds into `OUT_DIR`:
+//! Puts the board's `memory.x` (`boards/<board>/memory.x`, by cargo feature) on the linker
+//! search path and copies the model blob and the keyframe map that the firmware embeds
+//! into `OUT_DIR`:
 //! - `CAT_FIRMWARE_MODEL` (default `../models/micro/model.cat8`): the int8 CAT blob;
 //! - `CAT_FIRMWARE_MAP` (optional): a map from `host-sim map`; without it the image holds
 //!   an empty map and relocalization mode reports that there is none.
 //!
 //! Both are checked by the firmware at boot (a corrupt blob or map is reported and halts).
+//!
+//! `CAT_FIRMWARE_PANIC_SELFTEST=1` builds an image that panics right after the board is
+//! set up (cfg `panic_selftest`), for the test of the panic handler.
 use std::{env, fs, path::PathBuf};
 
 fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
-    fs::copy("memory.x", out.join("memory.x")).expect("memory.x is in the crate root");
+    let board = if env::var_os("CARGO_FEATURE_STM32H743").is_some() {
+        "stm32h743"
+    } else {
+        "qemu-mps2-an500"
+    };
+    let memory = format!("boards/{board}/memory.x");
+    fs::copy(&memory, out.join("memory.x")).expect("each board has its memory.x");
     println!("cargo:rustc-link-search={}", out.display());
-    println!("cargo:rerun-if-changed=memory.x");
+    println!("cargo:rerun-if-changed={memory}");
+    println!("cargo:rustc-check-cfg=cfg(panic_selftest)");
+    println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_PANIC_SELFTEST");
+    if env::var("CAT_FIRMWARE_PANIC_SELFTEST").as_deref() == Ok("1") {
+        println!("cargo:rustc-cfg=panic_selftest");
+    }
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MODEL");
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MAP");
     let model =

@@ -1,37 +1,103 @@
 #!/usr/bin/env python3
-"""Prints the flash and RAM use of a 32-bit ARM ELF by section, and checks it against the
-STM32H743 budget (2 MiB flash; 1 MiB SRAM, the largest contiguous block 512 KiB)."""
+"""Prints the flash and RAM use of a 32-bit ARM firmware ELF by section and checks it
+against the STM32H743 (2 MiB flash at 0x08000000; 1 MiB SRAM in blocks, the largest the
+512 KiB AXI SRAM).
+
+usage: elf-sections.py [--board qemu-mps2-an500|stm32h743] ELF
+
+- qemu-mps2-an500 (default): the image is linked for QEMU (code at 0, data at
+  0x20000000); its flash total must fit 2 MiB and its RAM total the largest block, so
+  that what runs in QEMU also fits the chip.
+- stm32h743: every allocated section must lie in one region of
+  firmware/boards/stm32h743/memory.x, and each region's use must fit its size. The stack
+  has DTCM to itself.
+"""
 import struct
 import sys
 
-FLASH_BUDGET = 2 * 1024 * 1024
-RAM_BLOCK_BUDGET = 512 * 1024
+KIB = 1024
+FLASH_BUDGET = 2048 * KIB
+RAM_BLOCK_BUDGET = 512 * KIB
+# name, start, size: the STM32H743 memories (RM0433, memory map).
+H743_REGIONS = [
+    ("FLASH", 0x0800_0000, 2048 * KIB),
+    ("AXI SRAM", 0x2400_0000, 512 * KIB),
+    ("DTCM", 0x2000_0000, 128 * KIB),
+    ("SRAM1", 0x3000_0000, 128 * KIB),
+    ("SRAM2", 0x3002_0000, 128 * KIB),
+    ("SRAM3", 0x3004_0000, 32 * KIB),
+    ("SRAM4", 0x3800_0000, 64 * KIB),
+    ("ITCM", 0x0000_0000, 64 * KIB),
+]
+SHT_NOBITS = 8
+SHF_ALLOC = 2
 
-path = sys.argv[1]
-data = open(path, "rb").read()
-if data[:4] != b"\x7fELF" or data[4] != 1:
-    sys.exit(f"{path}: not a 32-bit ELF file")
-shoff, = struct.unpack_from("<I", data, 0x20)
-shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x2E)
-sections = [struct.unpack_from("<IIIIIIIIII", data, shoff + i * shentsize) for i in range(shnum)]
-strtab = sections[shstrndx]
-def name(off):
-    start = strtab[4] + off
-    return data[start:data.index(b"\0", start)].decode()
-flash = ram = 0
-print(f"{'section':<16}{'address':>12}{'bytes':>10}  where")
-for s in sections:
-    n, typ, flags, addr, _, size = name(s[0]), s[1], s[2], s[3], s[4], s[5]
-    if not flags & 0x2 or size == 0:  # SHF_ALLOC
-        continue
-    in_flash = typ != 8 and addr < 0x2000_0000  # SHT_NOBITS (.bss) is RAM only
-    in_ram = addr >= 0x2000_0000
-    where = "flash" if in_flash else "RAM"
-    if in_flash:
-        flash += size
-    if in_ram:
-        ram += size
-    print(f"{n:<16}{addr:>#12x}{size:>10}  {where}")
-print(f"flash {flash} B ({flash / 1024:.0f} KiB of 2048), RAM {ram} B ({ram / 1024:.0f} KiB; STM32H743 largest block 512)")
-if flash > FLASH_BUDGET or ram > RAM_BLOCK_BUDGET:
-    sys.exit("FAILED: the firmware does not fit the STM32H743 budget")
+
+def sections(path):
+    data = open(path, "rb").read()
+    if data[:4] != b"\x7fELF" or data[4] != 1:
+        sys.exit(f"{path}: not a 32-bit ELF file")
+    (shoff,) = struct.unpack_from("<I", data, 0x20)
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x2E)
+    headers = [struct.unpack_from("<IIIIII", data, shoff + i * shentsize) for i in range(shnum)]
+    strtab = headers[shstrndx][4]
+    for name, typ, flags, addr, _, size in headers:
+        if flags & SHF_ALLOC and size:
+            start = strtab + name
+            yield data[start:data.index(b"\0", start)].decode(), typ, addr, size
+
+
+def region_of(addr, size):
+    for name, start, length in H743_REGIONS:
+        if start <= addr and addr + size <= start + length:
+            return name
+    return None
+
+
+def main(argv):
+    board = "qemu-mps2-an500"
+    if len(argv) == 3 and argv[0] == "--board":
+        board, argv = argv[1], argv[2:]
+    if len(argv) != 1 or board not in ("qemu-mps2-an500", "stm32h743"):
+        sys.exit(__doc__)
+    path = argv[0]
+    used = {}
+    failures = []
+    flash_key = "FLASH" if board == "stm32h743" else "flash"
+    print(f"{path} ({board})")
+    print(f"{'section':<16}{'address':>12}{'bytes':>10}  where")
+    for name, typ, addr, size in sections(path):
+        if board == "stm32h743":
+            where = region_of(addr, size)
+            if where is None:
+                failures.append(f"section {name} at {addr:#x} ({size} B) is in no STM32H743 region")
+                where = "?"
+        else:
+            where = "flash" if addr < 0x2000_0000 else "RAM"
+        used[where] = used.get(where, 0) + size
+        # An initialised RAM section (.data) also has its load image in flash.
+        if typ != SHT_NOBITS and where not in (flash_key, "ITCM"):
+            used[flash_key] = used.get(flash_key, 0) + size
+            where += " (+ load image in flash)"
+        print(f"{name:<16}{addr:>#12x}{size:>10}  {where}")
+    if board == "stm32h743":
+        for name, _, length in H743_REGIONS:
+            n = used.get(name, 0)
+            note = " (stack)" if name == "DTCM" else ""
+            if n or note:
+                print(f"{name:<9} {n:>8} B of {length // KIB:>4} KiB{note}, {(length - n) / KIB:.0f} KiB free")
+            if n > length:
+                failures.append(f"{name}: {n} B over its {length // KIB} KiB")
+    else:
+        flash, ram = used.get("flash", 0), used.get("RAM", 0)
+        print(
+            f"flash {flash} B ({flash / KIB:.0f} KiB of 2048), RAM {ram} B "
+            f"({ram / KIB:.0f} KiB; STM32H743 largest block 512)"
+        )
+        if flash > FLASH_BUDGET or ram > RAM_BLOCK_BUDGET:
+            failures.append("the firmware does not fit the STM32H743 budget")
+    if failures:
+        sys.exit("FAILED: " + "; ".join(failures))
+
+
+main(sys.argv[1:])

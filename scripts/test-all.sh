@@ -29,6 +29,7 @@ cargo fmt --all -- --check
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
 cargo clippy --workspace --exclude firmware --all-targets --features host-sim/train -- -D warnings
 (cd firmware && cargo clippy --release -- -D warnings)
+(cd firmware && cargo clippy --release --no-default-features --features stm32h743 -- -D warnings)
 cargo clippy -p cat-int8 --all-targets --features tract -- -D warnings
 
 step "cargo test --workspace (with the training code)"
@@ -40,9 +41,17 @@ cargo test -p cat-int8 --features tract --test conformance --test kernels
 step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf
 
-step "firmware: release build and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
+step "firmware: release builds of both boards and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
 (cd firmware && cargo build --release)
-python3 scripts/elf-sections.py target/thumbv7em-none-eabihf/release/firmware
+python3 scripts/elf-sections.py --board qemu-mps2-an500 target/thumbv7em-none-eabihf/release/firmware
+# The STM32H743 image as flashed holds a keyframe map: here one from a 150-frame synthetic
+# teach run (host-sim as built by the tests above).
+teach=$(mktemp -d)
+target/debug/host-sim synth --out "$teach" --scenes 1 --frames 150 --size 160x120 --conditions static --quiet
+target/debug/host-sim map --dataset "$teach/scene_00/static" --size 128x96 --out "$teach/map.bin" --quiet
+(cd firmware && CAT_FIRMWARE_MAP="$teach/map.bin" cargo build --release --no-default-features --features stm32h743)
+python3 scripts/elf-sections.py --board stm32h743 target/thumbv7em-none-eabihf/release/firmware
+rm -rf "$teach"
 
 step "tracker bit identity: x86_64 vs aarch64 (qemu-aarch64)"
 cargo build -q --release -p tracker-core --example track_room --features test-util

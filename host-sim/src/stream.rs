@@ -1,5 +1,5 @@
 //! The frame stream the firmware reads over semihosting (`frames.bin`; the byte layout is
-//! documented in `firmware/src/main.rs` and `docs/firmware.md`).
+//! documented in `firmware/src/board/qemu.rs`).
 
 use crate::{Error, Result};
 use std::path::Path;

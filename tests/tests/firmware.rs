@@ -1,8 +1,10 @@
-//! The firmware runs the same CAT and tracker as the host. Each check builds the firmware,
-//! runs it in QEMU (`mps2-an500`, Cortex-M7, `-icount shift=0`) on frames streamed over
-//! semihosting, and compares with the host on the same frames: CAT outputs byte for byte
-//! (CRC-32), poses bit for bit. It also reports the per-frame cost and checks that a
-//! corrupt stream, model blob or map is reported and halts cleanly.
+//! The firmware runs the same CAT and tracker as the host. Each check builds the firmware
+//! (board `qemu-mps2-an500`), runs it in QEMU (`mps2-an500`, Cortex-M7, `-icount shift=0`)
+//! on frames streamed over semihosting, decodes its defmt log (`defmt-decoder`, with the
+//! ELF's symbol table) and compares with the host on the same frames: CAT outputs byte for
+//! byte (CRC-32), poses bit for bit. It also reports the per-frame cost and checks that a
+//! corrupt stream, model blob or map, and a panic, are reported as errors and halt with a
+//! failure status.
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (the README test command
 //! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
@@ -43,13 +45,19 @@ fn available() -> bool {
     qemu
 }
 
-/// Builds the firmware with the given embedded model and map; returns the ELF path.
-fn build_firmware(model: Option<&Path>, map: Option<&Path>) -> PathBuf {
+/// Builds the firmware with the given embedded model and map (and, with `panic_selftest`,
+/// an image that panics after boot); returns the ELF path.
+fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
     let mut cmd = Command::new(env!("CARGO"));
     cmd.args(["build", "--release", "--quiet"])
         .current_dir(workspace().join("firmware"));
     cmd.env_remove("CAT_FIRMWARE_MODEL")
-        .env_remove("CAT_FIRMWARE_MAP");
+        .env_remove("CAT_FIRMWARE_MAP")
+        .env("DEFMT_LOG", "info")
+        .env(
+            "CAT_FIRMWARE_PANIC_SELFTEST",
+            if panic_selftest { "1" } else { "0" },
+        );
     if let Some(m) = model {
         cmd.env("CAT_FIRMWARE_MODEL", m);
     }
@@ -63,7 +71,61 @@ fn build_firmware(model: Option<&Path>, map: Option<&Path>) -> PathBuf {
     workspace().join("target/thumbv7em-none-eabihf/release/firmware")
 }
 
-fn run_qemu(elf: &Path, cwd: &Path) -> (bool, String) {
+/// The firmware's decoded defmt log: `(level, message)` per frame.
+struct Log(Vec<(&'static str, String)>);
+
+impl Log {
+    /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
+    fn decode(elf: &Path, bytes: &[u8]) -> Log {
+        let image = std::fs::read(elf).expect("the firmware ELF is readable");
+        let table = defmt_decoder::Table::parse(&image)
+            .expect("the firmware's defmt table parses")
+            .expect("the firmware has a defmt table");
+        let mut decoder = table.new_stream_decoder();
+        decoder.received(bytes);
+        let mut frames = Vec::new();
+        loop {
+            match decoder.decode() {
+                Ok(f) => frames.push((
+                    f.level().map_or("print", |l| l.as_str()),
+                    f.display_message().to_string(),
+                )),
+                Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
+                Err(defmt_decoder::DecodeError::Malformed) => {
+                    panic!("malformed defmt frame after {frames:?}")
+                }
+            }
+        }
+        Log(frames)
+    }
+
+    /// The `info` messages that start with `prefix`.
+    fn info(&self, prefix: &str) -> Vec<&str> {
+        self.0
+            .iter()
+            .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
+            .map(|(_, m)| m.as_str())
+            .collect()
+    }
+
+    /// Whether an `error` message contains `what`.
+    fn error(&self, what: &str) -> bool {
+        self.0
+            .iter()
+            .any(|(l, m)| *l == "error" && m.contains(what))
+    }
+}
+
+impl std::fmt::Display for Log {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (l, m) in &self.0 {
+            writeln!(f, "{l:<5} {m}")?;
+        }
+        Ok(())
+    }
+}
+
+fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
     let out = Command::new("timeout")
         .args([
             "300",
@@ -85,10 +147,7 @@ fn run_qemu(elf: &Path, cwd: &Path) -> (bool, String) {
         .current_dir(cwd)
         .output()
         .expect("qemu runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-    )
+    (out.status.success(), Log::decode(elf, &out.stdout))
 }
 
 fn pose_line(i: usize, r: &TrackResult) -> String {
@@ -108,15 +167,11 @@ fn pose_line(i: usize, r: &TrackResult) -> String {
     format!("pose {i} {status} {}", words.join(" "))
 }
 
-fn lines<'a>(out: &'a str, prefix: &str) -> Vec<&'a str> {
-    out.lines().filter(|l| l.starts_with(prefix)).collect()
-}
-
 /// Instructions per SysTick count, from the firmware's calibration loop.
-fn instructions_per_tick(out: &str) -> f64 {
+fn instructions_per_tick(out: &Log) -> f64 {
     let cal: Vec<f64> = out
-        .lines()
-        .find_map(|l| l.strip_prefix("calibrate "))
+        .info("calibrate ")
+        .first()
         .map(|l| {
             l.split_whitespace()
                 .filter_map(|w| w.parse().ok())
@@ -128,11 +183,11 @@ fn instructions_per_tick(out: &str) -> f64 {
 }
 
 /// Median (over frames after the first) of the CAT and tracking instruction counts.
-fn costs(out: &str) -> (f64, f64) {
+fn costs(out: &Log) -> (f64, f64) {
     let per_tick = instructions_per_tick(out);
     let mut cat = Vec::new();
     let mut track = Vec::new();
-    for l in lines(out, "ticks ").iter().skip(1) {
+    for l in out.info("ticks ").iter().skip(1) {
         let v: Vec<f64> = l
             .split_whitespace()
             .skip(2)
@@ -175,7 +230,7 @@ fn firmware_matches_the_host_bit_for_bit() {
     }
     let tmp = std::env::temp_dir().join(format!("cat-fw-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
-    let elf = build_firmware(None, None);
+    let elf = build_firmware(None, None, false);
 
     // 1. VO without the CAT on the analytic test room.
     let f = 0.8125 * W as f32;
@@ -213,15 +268,23 @@ fn firmware_matches_the_host_bit_for_bit() {
     write(&tmp.join("frames.bin"), &bytes).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
-    assert_eq!(
-        lines(&out, "pose "),
-        expected,
-        "VO poses differ from the host"
-    );
+    assert_eq!(out.info("pose "), expected, "VO poses differ from the host");
     assert!(
         expected.iter().all(|l| l.contains(" tracked ")),
         "{expected:?}"
     );
+    let model_len = std::fs::metadata(workspace().join("models/micro/model.cat8"))
+        .unwrap()
+        .len();
+    let banner = format!(
+        "firmware qemu-mps2-an500: tracker-core {}, {W}x{H}, model {model_len} B, map 0 B, arena ",
+        tracker_core::VERSION
+    );
+    assert!(
+        matches!(out.info("firmware ")[..], [l] if l.starts_with(&banner)),
+        "{out}"
+    );
+    assert_eq!(out.info("done "), [format!("done {}", expected.len())]);
     let (_, track) = costs(&out);
     println!(
         "firmware VO {W}x{H}: {} poses bit-identical; tracking {:.2} M instructions per frame",
@@ -295,13 +358,9 @@ fn firmware_matches_the_host_bit_for_bit() {
         .collect();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
+    assert_eq!(out.info("cat "), crcs, "CAT outputs differ from the host");
     assert_eq!(
-        lines(&out, "cat "),
-        crcs,
-        "CAT outputs differ from the host"
-    );
-    assert_eq!(
-        lines(&out, "pose "),
+        out.info("pose "),
         expected,
         "CAT + VO poses differ from the host"
     );
@@ -332,7 +391,7 @@ fn firmware_matches_the_host_bit_for_bit() {
         true,
     )
     .unwrap();
-    let elf = build_firmware(None, Some(&map_path));
+    let elf = build_firmware(None, Some(&map_path), false);
     write(
         &tmp.join("frames.bin"),
         &stream(&raw_gray, MODE_CAT | MODE_RELOC),
@@ -340,7 +399,7 @@ fn firmware_matches_the_host_bit_for_bit() {
     .unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
-    let got = lines(&out, "pose ");
+    let got = out.info("pose ");
     assert_eq!(got.len(), records.len());
     for (i, (g, r)) in got.iter().zip(&records).enumerate() {
         let t = host_sim::convert::to_se3(&r.pose);
@@ -375,28 +434,45 @@ fn firmware_matches_the_host_bit_for_bit() {
     let mut blob = std::fs::read(workspace().join("models/micro/model.cat8")).unwrap();
     blob[100] ^= 0x40;
     std::fs::write(&corrupt_model, &blob).unwrap();
-    let bad = build_firmware(Some(&corrupt_model), None);
+    let bad = build_firmware(Some(&corrupt_model), None, false);
     let (ok, out) = run_qemu(&bad, &tmp);
-    assert!(!ok && out.contains("model blob rejected"), "{out}");
+    assert!(!ok && out.error("model blob rejected"), "{out}");
+    let missing_model = tmp.join("empty.cat8");
+    std::fs::write(&missing_model, []).unwrap();
+    let bad = build_firmware(Some(&missing_model), None, false);
+    let (ok, out) = run_qemu(&bad, &tmp);
+    assert!(!ok && out.error("model blob rejected"), "{out}");
     let mut bad_map = map.clone();
     let last = bad_map.len() - 10;
     bad_map[last] ^= 0x01;
     std::fs::write(&map_path, &bad_map).unwrap();
-    let bad = build_firmware(None, Some(&map_path));
+    let bad = build_firmware(None, Some(&map_path), false);
     let (ok, out) = run_qemu(&bad, &tmp);
-    assert!(!ok && out.contains("map rejected"), "{out}");
-    let elf = build_firmware(None, None);
+    assert!(!ok && out.error("map rejected"), "{out}");
+    let elf = build_firmware(None, None, false);
+    write(&tmp.join("frames.bin"), &stream(&raw_gray, MODE_RELOC)).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(!ok && out.error("no map is embedded"), "{out}");
     let mut bytes = stream(&raw_gray, 0);
     bytes[0] ^= 0xff;
     write(&tmp.join("frames.bin"), &bytes).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
-    assert!(!ok && out.contains("frames.bin: bad magic"), "{out}");
+    assert!(!ok && out.error("frames.bin: bad magic"), "{out}");
     let good = stream(&raw_gray, 0);
     write(&tmp.join("frames.bin"), &good[..good.len() - 100]).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
-    assert!(!ok && out.contains("truncated frame data"), "{out}");
+    assert!(!ok && out.error("truncated frame data"), "{out}");
     std::fs::remove_file(tmp.join("frames.bin")).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
-    assert!(!ok && out.contains("cannot open frames.bin"), "{out}");
+    assert!(!ok && out.error("cannot open frames.bin"), "{out}");
+
+    // 4. A panic is reported over the log and halts with a failure code.
+    let panicking = build_firmware(None, None, true);
+    let (ok, out) = run_qemu(&panicking, &tmp);
+    assert!(
+        !ok && out.error("firmware panic") && out.error("self-test"),
+        "{out}"
+    );
+    build_firmware(None, None, false);
     std::fs::remove_dir_all(&tmp).unwrap();
 }

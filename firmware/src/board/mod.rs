@@ -1,0 +1,126 @@
+//! The board layer: what the application needs from a board, and the two boards.
+//!
+//! The application ([`crate::app`]) is generic over three parts:
+//! - a [`FrameSource`] (the camera): announces a [`Session`], then hands out one
+//!   `WIDTH x HEIGHT` gray frame (and depth, where the board has it) at a time;
+//! - a [`Clock`]: a monotonic counter for per-stage costs (SysTick under QEMU `-icount`,
+//!   the DWT cycle counter on the STM32H743);
+//! - a status output: an `embedded-hal` 1.0 [`OutputPin`](embedded_hal::digital::OutputPin),
+//!   driven high while tracking and low while lost (an LED).
+//!
+//! `embedded-hal` 1.0 has no camera or clock trait, so those two are defined here; the
+//! status output is the standard digital output. Each board module (chosen by cargo
+//! feature) provides `Board` (its three parts), `init()` (configures the chip and returns
+//! them, once) and `halt(ok)` (ends the run: a semihosting exit under QEMU, a parked core
+//! with the LED showing the outcome on the STM32H743).
+
+use core::cell::UnsafeCell;
+use core::sync::atomic::{AtomicBool, Ordering};
+use tracker_core::{PinholeCamera, Se3};
+
+#[cfg(feature = "qemu-mps2-an500")]
+mod qemu;
+#[cfg(feature = "qemu-mps2-an500")]
+pub use qemu::{halt, init, Board, NAME};
+
+#[cfg(feature = "stm32h743")]
+mod stm32h743;
+#[cfg(feature = "stm32h743")]
+pub use stm32h743::{halt, init, Board, NAME};
+
+#[cfg(all(feature = "qemu-mps2-an500", feature = "stm32h743"))]
+compile_error!("choose one board: build the stm32h743 board with `--no-default-features`");
+#[cfg(not(any(feature = "qemu-mps2-an500", feature = "stm32h743")))]
+compile_error!("choose a board: feature `qemu-mps2-an500` (default) or `stm32h743`");
+
+/// Frame width (the micro CAT's input width).
+pub const WIDTH: usize = 128;
+/// Frame height (the micro CAT's input height).
+pub const HEIGHT: usize = 96;
+/// Pixels of one frame.
+pub const PIXELS: usize = WIDTH * HEIGHT;
+
+/// What the application runs on the frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, defmt::Format)]
+pub struct Mode {
+    /// Re-illuminate each frame with the int8 CAT before tracking.
+    pub cat: bool,
+    /// Relocalize against the map embedded in the image (else visual odometry, which needs
+    /// depth).
+    pub reloc: bool,
+}
+
+/// What a frame source announces before its first frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Session {
+    /// Pinhole intrinsics of the `WIDTH x HEIGHT` frames (a map must have been built with
+    /// the same camera).
+    pub camera: PinholeCamera,
+    /// Camera-to-world pose of the first frame; `None` starts at the map's first keyframe
+    /// (relocalization) or at the identity (VO).
+    pub initial: Option<Se3>,
+    /// What to run.
+    pub mode: Mode,
+    /// Number of frames, or `None` for a camera that runs until power-off.
+    pub frames: Option<u32>,
+}
+
+/// One frame, borrowed from the source until the next call.
+pub struct FrameRef<'a> {
+    /// `WIDTH * HEIGHT` gray bytes, row-major.
+    pub gray: &'a [u8; PIXELS],
+    /// Metric depth per pixel (metres) where the board has a depth sensor.
+    pub depth: Option<&'a [f32; PIXELS]>,
+}
+
+/// A camera: a session, then frames.
+pub trait FrameSource {
+    /// Why a frame could not be had (reported over the log).
+    type Error: defmt::Format;
+
+    /// The session's camera, start pose, mode and length; called once, first.
+    fn session(&mut self) -> Result<Session, Self::Error>;
+
+    /// Waits for the next frame and lends it until the next call.
+    fn next_frame(&mut self) -> Result<FrameRef<'_>, Self::Error>;
+}
+
+/// A monotonic counter for per-stage costs.
+pub trait Clock {
+    /// Counts since an arbitrary start; never wraps within a run.
+    fn now(&mut self) -> u64;
+}
+
+/// A statically allocated value handed out at most once, as `&'static mut`: the way
+/// buffers too large for the stack are given to the application and the boards.
+pub struct Once<T> {
+    taken: AtomicBool,
+    value: UnsafeCell<T>,
+}
+
+// SAFETY: the value is only reachable through the one `&'static mut` that `take` hands
+// out (guarded by the atomic flag), so sharing the `Once` across contexts is sound.
+unsafe impl<T: Send> Sync for Once<T> {}
+
+impl<T> Once<T> {
+    /// A value to be taken later.
+    pub const fn new(value: T) -> Once<T> {
+        Once {
+            taken: AtomicBool::new(false),
+            value: UnsafeCell::new(value),
+        }
+    }
+
+    /// The value, the first time; `None` after.
+    // A `&mut` out of a `&` is the point: the flag makes it the only one ever handed out.
+    #[allow(clippy::mut_from_ref)]
+    pub fn take(&'static self) -> Option<&'static mut T> {
+        if self.taken.swap(true, Ordering::AcqRel) {
+            None
+        } else {
+            // SAFETY: the flag was clear, so no other reference to the value exists, and
+            // it is set now, so none will be made again.
+            Some(unsafe { &mut *self.value.get() })
+        }
+    }
+}
