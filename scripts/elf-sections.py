@@ -10,7 +10,7 @@ usage: elf-sections.py [--board qemu-mps2-an500|stm32h743] ELF
   that what runs in QEMU also fits the chip.
 - stm32h743: every allocated section must lie in one region of
   firmware/boards/stm32h743/memory.x, and each region's use must fit its size. The stack
-  has DTCM to itself.
+  takes what the sections leave of DTCM.
 """
 import struct
 import sys
@@ -83,7 +83,7 @@ def main(argv):
     if board == "stm32h743":
         for name, _, length in H743_REGIONS:
             n = used.get(name, 0)
-            note = " (stack)" if name == "DTCM" else ""
+            note = " (the stack takes the rest)" if name == "DTCM" else ""
             if n or note:
                 print(f"{name:<9} {n:>8} B of {length // KIB:>4} KiB{note}, {(length - n) / KIB:.0f} KiB free")
             if n > length:

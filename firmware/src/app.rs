@@ -13,9 +13,11 @@
 //! - `done <frames>` at the end of a finite session; any failure is one `error` line
 //!   (see [`Failure`]) and the board halts.
 
-use crate::board::{Clock, FrameSource, Once, Session, HEIGHT, PIXELS, WIDTH};
+use crate::board::{Clock, FrameSource, Session, HEIGHT, PIXELS, WIDTH};
 use cat_int8::kernels::dsp::Dsp;
 use cat_int8::{FormatError, Model, RunError, UNetConfig};
+use core::mem::MaybeUninit;
+use core::sync::atomic::{AtomicBool, Ordering};
 use defmt::Display2Format;
 use embedded_hal::digital::{OutputPin, PinState};
 use tracker_core::map::{MapError, MapMeta, MapView};
@@ -39,7 +41,9 @@ static MODEL: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.cat8"));
 /// The keyframe map for relocalization, in flash (empty when none was embedded).
 static MAP: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/map.bin"));
 
-/// The application's RAM: tracker buffers, the CAT arena and the CAT output frame.
+/// The application's RAM: tracker buffers, the CAT arena and the CAT output frame. Every
+/// field is made of `f32` and `u8` only (`KeyPoint` is 13 `f32`), so all-zero bytes are a
+/// valid value.
 struct AppRam {
     floats: [f32; FLOATS],
     points: [KeyPoint; POINTS],
@@ -47,12 +51,26 @@ struct AppRam {
     cat_out: [u8; PIXELS],
 }
 
-static RAM: Once<AppRam> = Once::new(AppRam {
-    floats: [0.0; FLOATS],
-    points: [KeyPoint::ZERO; POINTS],
-    arena: [0; ARENA],
-    cat_out: [0; PIXELS],
-});
+/// The storage of [`AppRam`], in section `.app_ram`, which each board's `memory.x` places
+/// in its largest RAM block (NOLOAD: the start-up code leaves it alone; [`take_ram`]
+/// zeroes it).
+#[link_section = ".app_ram"]
+static mut RAM: MaybeUninit<AppRam> = MaybeUninit::uninit();
+static RAM_TAKEN: AtomicBool = AtomicBool::new(false);
+
+/// The application's RAM, zeroed, the first time; `None` after.
+fn take_ram() -> Option<&'static mut AppRam> {
+    if RAM_TAKEN.swap(true, Ordering::AcqRel) {
+        return None;
+    }
+    let ram = core::ptr::addr_of_mut!(RAM).cast::<AppRam>();
+    // SAFETY: the flag was clear, so no reference to the storage exists and none will be
+    // made again; all-zero bytes are a valid `AppRam` (see its docs).
+    unsafe {
+        ram.write_bytes(0, 1);
+        Some(&mut *ram)
+    }
+}
 
 /// Why the application stopped; logged as one `error` line before the board halts.
 #[derive(Debug)]
@@ -194,7 +212,7 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
         points,
         arena,
         cat_out,
-    } = RAM.take().ok_or(Failure::RamTaken)?;
+    } = take_ram().ok_or(Failure::RamTaken)?;
 
     let Session {
         camera,

@@ -4,3 +4,14 @@ MEMORY
   FLASH : ORIGIN = 0x00000000, LENGTH = 4M
   RAM   : ORIGIN = 0x20000000, LENGTH = 4M
 }
+
+/* The application's buffers (zeroed by the application when it takes them). */
+SECTIONS
+{
+  .app_ram (NOLOAD) : ALIGN(8)
+  {
+    *(.app_ram .app_ram.*);
+    . = ALIGN(8);
+  } > RAM
+}
+INSERT AFTER .bss;

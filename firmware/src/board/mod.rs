@@ -91,8 +91,8 @@ pub trait Clock {
     fn now(&mut self) -> u64;
 }
 
-/// A statically allocated value handed out at most once, as `&'static mut`: the way
-/// buffers too large for the stack are given to the application and the boards.
+/// A statically allocated value handed out at most once, as `&'static mut`: the way a
+/// board hands out buffers too large for the stack.
 pub struct Once<T> {
     taken: AtomicBool,
     value: UnsafeCell<T>,

@@ -33,7 +33,8 @@
 //! | D2 | PC8 | | XCLK | PA8 (MCO1, AF0) |
 //!
 //! LD1 (green, PB0) is high while tracking; LD3 (red, PB14) lights when the run halts on an
-//! error. The core runs at 480 MHz (VOS0) with the instruction and data caches on.
+//! error. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
+//! buffer lives in DTCM, which is never cached (see `boards/stm32h743/memory.x`).
 
 use super::{Clock, FrameRef, FrameSource, Mode, Session, HEIGHT, PIXELS, WIDTH};
 use core::convert::Infallible;
@@ -169,7 +170,6 @@ pub fn init() -> Result<Board, &'static str> {
             .capcnt()
             .bits(WIDTH as u16 - 1)
     });
-    dcmi.cr.modify(|_, w| w.enable().set_bit());
 
     let dma = dp.DMA1;
     dma.st[0].cr.write(|w| w.en().disabled());
@@ -180,6 +180,8 @@ pub fn init() -> Result<Board, &'static str> {
         .par
         .write(|w| unsafe { w.pa().bits(dcmi.dr.as_ptr() as u32) });
     dma.st[0].fcr.write(|w| w.dmdis().disabled().fth().full());
+    // RM0433: the DMA and the DCMI registers are set up before DCMI_CR.ENABLE.
+    dcmi.cr.modify(|_, w| w.enable().set_bit());
 
     Ok(Board {
         camera: Dcmi {
@@ -273,15 +275,15 @@ impl FrameSource for Dcmi {
         let st = &self.dma.st[0];
         self.dma.lifcr.write(|w| {
             w.ctcif0()
-                .set_bit()
+                .clear()
                 .chtif0()
-                .set_bit()
+                .clear()
                 .cteif0()
-                .set_bit()
+                .clear()
                 .cdmeif0()
-                .set_bit()
+                .clear()
                 .cfeif0()
-                .set_bit()
+                .clear()
         });
         // SAFETY: the address of the frame buffer, in SRAM1 (reachable by DMA1).
         st.m0ar.write(|w| unsafe { w.m0a().bits(frame as u32) });
