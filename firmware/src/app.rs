@@ -110,7 +110,7 @@ impl<E: defmt::Format> defmt::Format for Failure<E> {
                 f,
                 "model blob is not the micro configuration this firmware is built for"
             ),
-            Failure::Source(e) => defmt::write!(f, "{}", e),
+            Failure::Source(e) => defmt::write!(f, "frame source: {}", e),
             Failure::NoMap => defmt::write!(
                 f,
                 "relocalization asked for, but no map is embedded in the image"

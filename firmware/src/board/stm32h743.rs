@@ -42,7 +42,7 @@ use core::mem::MaybeUninit;
 use cortex_m::peripheral::{DCB, DWT, SCB};
 use defmt_rtt as _;
 use embedded_hal::digital::{ErrorType, OutputPin};
-use stm32h7xx_hal::gpio::{Output, Pin, PushPull};
+use stm32h7xx_hal::gpio::{Output, Pin, PushPull, Speed};
 use stm32h7xx_hal::pac;
 use stm32h7xx_hal::prelude::*;
 use stm32h7xx_hal::rcc::ResetEnable;
@@ -122,7 +122,7 @@ pub fn init() -> Result<Board, &'static str> {
     let gpiod = dp.GPIOD.split(ccdr.peripheral.GPIOD);
     let gpioe = dp.GPIOE.split(ccdr.peripheral.GPIOE);
     // The pins keep their mode once configured; the typed handles are not needed after.
-    let _ = gpioa.pa8.into_alternate::<0>(); // XCLK
+    let _ = gpioa.pa8.into_alternate::<0>().speed(Speed::High); // XCLK, 16 MHz
     let _ = gpioa.pa6.into_alternate::<13>(); // PIXCLK
     let _ = gpioa.pa4.into_alternate::<13>(); // HSYNC
     let _ = gpiob.pb7.into_alternate::<13>(); // VSYNC
