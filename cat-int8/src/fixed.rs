@@ -129,6 +129,68 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
     saturate_i32(scaled)
 }
 
+/// [`requantize`] with the per-channel work done once: the same function of
+/// `acc`, bit for bit, in a few 32-bit instructions for the common shifts.
+///
+/// For `32 <= shift <= 62` (every multiplier below `2^-1`, which is what a
+/// convolution's requantization almost always is), with `p = acc * multiplier`
+/// (exact, `|p| <= 2^62`), `D = 2^shift` and `h = D / 2`:
+///
+/// * `p >= 0`: rounding half away from zero is `floor((p + h) / D)`;
+/// * `p < 0`: it is `-floor((-p + h) / D) = floor((p + h - 1) / D)`, because
+///   `-floor((q + h) / D) = ceil((-q - h) / D) = floor((-q - h + D - 1) / D)`
+///   and `D - h = h`.
+///
+/// So the result is `floor((p + h + (p >> 63)) / D)` (`p >> 63` is `-1` for a
+/// negative `p`, else 0): one arithmetic shift. The sum stays below
+/// `2^62 + 2^61` in magnitude (no `i64` overflow; `shift = 63` would allow
+/// `2^62 + 2^62`), and as `D >= 2^32` the floor division is the high word of
+/// the sum shifted right by `shift - 32`, a result that always fits in an
+/// `i32` (no saturation needed). Other shifts take [`requantize`] itself.
+///
+/// ```
+/// use cat_int8::fixed::{requantize, Requantizer};
+/// let r = Requantizer::new(1_518_500_250, 37);
+/// for acc in [-1_000_000, -45_264, -1, 0, 1, 45_264, 1_000_000] {
+///     assert_eq!(r.apply(acc), requantize(acc, 1_518_500_250, 37));
+/// }
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Requantizer {
+    multiplier: i32,
+    shift: i32,
+    /// `2^(shift - 1)` when `32 <= shift <= 62`, else 0 (the general path).
+    half: i64,
+}
+
+impl Requantizer {
+    /// The requantization `(multiplier, shift)` of [`requantize`].
+    pub const fn new(multiplier: i32, shift: i32) -> Self {
+        let half = if shift >= 32 && shift <= 62 {
+            1i64 << (shift - 1)
+        } else {
+            0
+        };
+        Requantizer {
+            multiplier,
+            shift,
+            half,
+        }
+    }
+
+    /// `requantize(acc, multiplier, shift)`.
+    #[inline(always)]
+    pub const fn apply(&self, acc: i32) -> i32 {
+        if self.half != 0 {
+            let p = acc as i64 * self.multiplier as i64;
+            let t = p + self.half + (p >> 63);
+            ((t >> 32) as i32) >> (self.shift - 32)
+        } else {
+            requantize(acc, self.multiplier, self.shift)
+        }
+    }
+}
+
 /// LeakyReLU(0.2) of a fixed-point value: `v` for `v >= 0`, otherwise
 /// `round(v * LEAKY_SLOPE_Q34 / 2^34)`, ties away from zero, which is exactly
 /// `round(v / 5)`.

@@ -45,9 +45,10 @@
 //! # }
 //! ```
 #![no_std]
-// The `tract-linalg` API is `unsafe`; only its backend module may use it.
-#![cfg_attr(not(feature = "tract"), forbid(unsafe_code))]
-#![cfg_attr(feature = "tract", deny(unsafe_code))]
+// Only two modules may use `unsafe`: the `tract-linalg` backend (its API is
+// `unsafe`) and the DSP backend's inline assembly on Armv7E-M.
+#![cfg_attr(not(any(feature = "tract", cat_int8_dsp_asm)), forbid(unsafe_code))]
+#![cfg_attr(any(feature = "tract", cat_int8_dsp_asm), deny(unsafe_code))]
 #![deny(missing_docs)]
 
 #[cfg(feature = "std")]

@@ -3,7 +3,7 @@
 use cat_int8::crc32::{crc32, Crc32};
 use cat_int8::fixed::{
     isqrt, leaky_relu, norm_denominator, norm_multiplier, quantize_multiplier, requantize,
-    rounding_shift_right, split_q31, Epsilon, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS,
+    rounding_shift_right, split_q31, Epsilon, Requantizer, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS,
 };
 use cat_int8::rng::SplitMix64;
 
@@ -126,6 +126,59 @@ fn requantize_matches_exact_arithmetic() {
             exact_shift(x as i128, n)
         );
     }
+}
+
+#[test]
+fn requantizer_equals_requantize() {
+    // Every shift (the fast path is 32..=62), the extreme accumulators and
+    // multipliers, rounding ties, and random values.
+    let mut rng = SplitMix64::new(12);
+    let multipliers = [
+        i32::MIN,
+        -(1 << 30),
+        -1,
+        0,
+        1,
+        1 << 30,
+        1_518_500_250,
+        i32::MAX,
+    ];
+    let mut accs = vec![
+        i32::MIN,
+        i32::MIN + 1,
+        -(1 << 30),
+        -3,
+        -2,
+        -1,
+        0,
+        1,
+        2,
+        3,
+        i32::MAX,
+    ];
+    let mut checked = 0;
+    for shift in -8..=70 {
+        for &m in &multipliers {
+            let r = Requantizer::new(m, shift);
+            // Exact ties: acc * m = (2j + 1) 2^(shift - 1) for m = 2^30.
+            if m == 1 << 30 && (31..=61).contains(&shift) {
+                let tie = 1i64 << (shift - 31);
+                accs.extend([tie, 3 * tie, -tie, -3 * tie].map(|v| v as i32));
+            }
+            for &acc in &accs {
+                assert_eq!(r.apply(acc), requantize(acc, m, shift), "{acc} {m} {shift}");
+                assert_eq!(r.apply(acc), exact_requantize(acc, m, shift));
+                checked += 1;
+            }
+        }
+        for _ in 0..2000 {
+            let acc = (rng.next_u64() as i32) >> rng.range_i64(0, 31);
+            let m = rng.next_u64() as i32;
+            let r = Requantizer::new(m, shift);
+            assert_eq!(r.apply(acc), requantize(acc, m, shift), "{acc} {m} {shift}");
+        }
+    }
+    assert!(checked > 5000);
 }
 
 #[test]

@@ -1,56 +1,88 @@
 //! The Cortex-M DSP backend: dual 16-bit multiply-accumulates (`SMLAD`).
 //!
-//! The Armv7E-M DSP extension (Cortex-M4, M7, M33 with DSP) multiplies the
-//! two signed 16-bit halves of one register by those of another and adds both
-//! products to an accumulator in one instruction. This backend packs pairs of
-//! centred inputs and pairs of weights (int8 sign-extended to `i16`) into
-//! `u32` words and does all its multiply-accumulates with [`smlad`]:
-//! each group of four taps (see `kernels/tile.rs`) becomes, per pixel, the
-//! words `(x0, x1)` and `(x2, x3)` of its centred inputs and, per output
-//! channel, the words `(w0, w1)` and `(w2, w3)`: two `SMLAD`s for four
-//! multiply-accumulates.
+//! The Armv7E-M DSP extension (Cortex-M4, M7) multiplies the two signed
+//! 16-bit halves of one register by those of another and adds both products
+//! to an accumulator in one instruction (`SMLAD`); `SXTB16` sign-extends
+//! bytes 0 and 2 (or, rotated, 1 and 3) of a word into its two halves and
+//! `SSUB16` subtracts halfword by halfword. Both convolutions are lowered to
+//! products of such packed pairs (see `dsp/conv.rs`):
 //!
-//! The tiling, buffers and requantization are the shared driver's
-//! (`kernels/tile.rs`); instance normalisation is [`super::fast::norm_act`].
+//! * the *gather* writes, for a chunk of output pixels, every pixel's centred
+//!   inputs `x - zp` as pairs, one word per pair of taps (0 where a tap falls
+//!   in the padding: a centred 0 adds nothing, exactly as the reference's
+//!   skipped taps);
+//! * the weights of two output channels are unpacked into the same pair
+//!   layout, once per chunk;
+//! * a 2 x 2 register block (two pixels, two output channels) runs over the
+//!   whole reduction with its four accumulators in registers: per pair of
+//!   taps, two pixel words and two weight words are loaded and four `SMLAD`s
+//!   do eight multiply-accumulates, each loaded word used twice;
+//! * the accumulators are requantized with [`crate::fixed::Requantizer`].
 //!
-//! # `SMLAD` in portable Rust
+//! Down (stride-2 convolution): a kernel row `ky` of input channel `c` reads
+//! four input bytes `b0..b3` at columns `2x - 1 .. 2x + 2` (one unaligned
+//! word); `SXTB16` makes the pairs `(b0, b2)` and, rotated, `(b1, b3)`, and
+//! the weights `w[o][c][ky][0..4]` (four consecutive bytes of the blob) the
+//! matching `(w0, w2)` and `(w1, w3)`. Kernels narrower than 4 get zero
+//! weights for the missing columns.
 //!
-//! [`smlad`] is the instruction's exact definition, used on every target, so
-//! the host tests check the very arithmetic the microcontroller runs. For
-//! `thumbv7em-none-eabihf` LLVM compiles the kernel's `smlad` calls to the
-//! DSP extension's halfword multiply-accumulates (`SMLABB`, `SMLABT`,
-//! `SMLATB`: single-cycle on the Cortex-M7, two per `SMLAD`; checked with
-//! `RUSTFLAGS=--emit=asm cargo build --release --target thumbv7em-none-eabihf`).
-//! No inline assembly is used, so the crate stays `#![forbid(unsafe_code)]`:
-//! a hand-written `SMLAD` would halve the multiply instructions, but it
-//! needs `unsafe` and `cfg(target_feature = "dsp")`, which stable Rust does
-//! not set for that target, so it could never be selected.
+//! Up (stride-2 transposed convolution), one output parity class `(py, px)`
+//! at a time (see `kernels/tile.rs`): output `(2Y + py, 2M + px)` takes, per
+//! input channel and kernel row `ky = 1 - py + 2r` (input row `Y + py - r`),
+//! the two input columns `M + px - 1` and `M + px` with the weights of
+//! kernel columns `3 - px` and `1 - px`: one pair per row.
+//!
+//! Every product `w * (x - zp)` is exact in 32 bits and the sums are exact
+//! in `i32` ([`crate::kernels`]); `SMLAD` adds modulo `2^32` without
+//! saturating, so whatever the order of accumulation the result is the exact
+//! sum, bit for bit the reference's.
+//!
+//! Instance normalisation is [`super::fast::norm_act`].
+//!
+//! # Memory
+//!
+//! No heap and no caller scratch: the pixel and weight pairs live in two
+//! stack arrays of [`WORDS`] words (16 KiB in all). A layer whose reduction
+//! does not fit one pixel pair in them (more than `WORDS / 4` pair words per
+//! pixel: over 256 input channels with a 4-row kernel, over 512 for a
+//! transposed convolution) runs the portable tiled path of
+//! [`super::fast`] instead, with `SMLAD` products.
+//!
+//! # The instructions
+//!
+//! [`portable`] defines each instruction exactly, in plain Rust; those
+//! definitions run on every target but Armv7E-M, so the host tests (and the
+//! conformance suite against the reference) check the very arithmetic of the
+//! backend. On Armv7E-M (`thumbv7em-*`) the same functions are one
+//! instruction each, by inline assembly in one small `unsafe` module
+//! (`dsp/asm.rs`); the `cat-int8/m7` program runs the conformance checks and
+//! the instructions against their definitions on a Cortex-M7 in QEMU.
+
+mod conv;
+pub mod portable;
+
+#[cfg(cat_int8_dsp_asm)]
+#[allow(unsafe_code)]
+mod asm;
+
+#[cfg(cat_int8_dsp_asm)]
+pub use asm::{band_block, block, smlad, ssub16, sxtb16};
+#[cfg(not(cat_int8_dsp_asm))]
+pub use portable::{band_block, block, smlad, ssub16, sxtb16};
+
+pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
 
 use super::fast;
 use super::tile::{self, Acc, BlockWeights, Inner, Taps, TILE};
 use super::{ConvLayer, Kernels, NormLayer};
 
-/// `SMLAD acc, a, b`: `acc + a[15:0] * b[15:0] + a[31:16] * b[31:16]` with
-/// the halves as signed 16-bit numbers, the sum taken modulo `2^32` as the
-/// hardware writes it (the instruction also sets the sticky `Q` flag on
-/// signed overflow, which nothing here reads; the kernels' sums never
-/// overflow).
+/// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
+/// little-endian memory order of `[low, high]`).
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, smlad};
 /// assert_eq!(smlad(pack(3, -4), pack(5, 6), 100), 100 + 15 - 24);
-/// // -32768 * -32768 twice is 2^31: wraps to i32::MIN, as the hardware does.
-/// assert_eq!(smlad(pack(-32768, -32768), pack(-32768, -32768), 0), i32::MIN);
 /// ```
-#[inline(always)]
-pub const fn smlad(a: u32, b: u32, acc: i32) -> i32 {
-    let low = (a as u16 as i16 as i32) * (b as u16 as i16 as i32);
-    let high = ((a >> 16) as u16 as i16 as i32) * ((b >> 16) as u16 as i16 as i32);
-    acc.wrapping_add(low).wrapping_add(high)
-}
-
-/// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
-/// little-endian memory order of `[low, high]`).
 #[inline(always)]
 pub const fn pack(low: i16, high: i16) -> u32 {
     (low as u16 as u32) | ((high as u16 as u32) << 16)
@@ -62,11 +94,12 @@ pub struct Dsp;
 
 impl Kernels for Dsp {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv(&Pairs, layer, input, output)
+        conv::conv(layer, input, output).unwrap_or_else(|| tile::conv(&Pairs, layer, input, output))
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv_transposed(&Pairs, layer, input, output)
+        conv::conv_transposed(layer, input, output)
+            .unwrap_or_else(|| tile::conv_transposed(&Pairs, layer, input, output))
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -74,7 +107,8 @@ impl Kernels for Dsp {
     }
 }
 
-/// The inner step over packed pairs.
+/// The tiled path's inner step over packed pairs, for layers too deep for
+/// the pair buffers.
 struct Pairs;
 
 impl Inner for Pairs {

@@ -1,0 +1,340 @@
+//! Random layers through a backend and the reference, on the target, without
+//! a heap: every buffer is a static sized for the largest layer drawn.
+//!
+//! The draws follow the host conformance suite (`cat-int8/tests/conformance.rs`):
+//! (transposed) convolutions of every kernel 1..=4 x 1..=4 with small layers
+//! (every padding case), layers larger than the kernels' channel blocks and
+//! pixel tiles, rows wider than a tile, the innermost shapes of a U-Net, and
+//! normalisation layers of one or two parts (constant channels and huge gains
+//! included), all with random weights, zero points and requantization
+//! parameters chosen so that some outputs saturate and others do not.
+
+use cat_int8::config::{Activation, StageKind, StageShape};
+use cat_int8::fixed::Epsilon;
+use cat_int8::kernels::{generic::Reference, ConvLayer, Kernels, NormLayer};
+use cat_int8::rng::SplitMix64;
+use core::fmt;
+
+/// Most channels of a drawn layer.
+const MAX_CHANNELS: usize = 21;
+/// Most input bytes of a drawn layer (`3 x 150 x 150`, the wide rows).
+const MAX_INPUT: usize = 3 * 150 * 150;
+/// Most output bytes (a transposed convolution doubles each side).
+const MAX_OUTPUT: usize = 4 * MAX_INPUT + 4 * 21 * 42;
+/// Most weight bytes.
+const MAX_WEIGHTS: usize = MAX_CHANNELS * MAX_CHANNELS * 16;
+/// Most normalisation bytes.
+const MAX_NORM: usize = 10 * 1500;
+
+struct Buffers {
+    input: [u8; MAX_INPUT],
+    expected: [u8; MAX_OUTPUT],
+    output: [u8; MAX_OUTPUT],
+    weights: [u8; MAX_WEIGHTS],
+    bias: [u8; 4 * MAX_CHANNELS],
+    multiplier: [u8; 4 * MAX_CHANNELS],
+    shift: [u8; MAX_CHANNELS],
+    norm: [u8; MAX_NORM],
+    norm_expected: [u8; MAX_NORM],
+}
+
+static mut BUFFERS: Buffers = Buffers {
+    input: [0; MAX_INPUT],
+    expected: [0; MAX_OUTPUT],
+    output: [0; MAX_OUTPUT],
+    weights: [0; MAX_WEIGHTS],
+    bias: [0; 4 * MAX_CHANNELS],
+    multiplier: [0; 4 * MAX_CHANNELS],
+    shift: [0; MAX_CHANNELS],
+    norm: [0; MAX_NORM],
+    norm_expected: [0; MAX_NORM],
+};
+
+/// The first layer on which a backend and the reference disagree.
+pub struct Mismatch {
+    what: &'static str,
+    case: usize,
+    /// The convolution, or `None` for a normalisation layer.
+    shape: Option<StageShape>,
+}
+
+impl fmt::Display for Mismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let Some(s) = &self.shape else {
+            return write!(f, "{} case {}", self.what, self.case);
+        };
+        write!(
+            f,
+            "{} case {}: {:?} {}x{}x{} -> {}x{}x{} kernel {}x{}",
+            self.what,
+            self.case,
+            s.kind,
+            s.in_channels,
+            s.in_height,
+            s.in_width,
+            s.out_channels,
+            s.out_height,
+            s.out_width,
+            s.kernel.0,
+            s.kernel.1
+        )
+    }
+}
+
+/// Size limits of a random convolution: most channels, most rows and columns.
+const SMALL: (i64, i64) = (6, 9);
+const LARGE: (i64, i64) = (21, 40);
+const WIDE: (i64, i64) = (3, 150);
+
+fn fill(rng: &mut SplitMix64, bytes: &mut [u8]) {
+    for b in bytes {
+        *b = rng.next_u64() as u8;
+    }
+}
+
+fn put_i32(bytes: &mut [u8], i: usize, v: i32) {
+    bytes[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
+}
+
+/// Output size of `kind` along an axis of `n` with kernel side `k`.
+fn out_side(kind: StageKind, n: usize, k: usize) -> Option<usize> {
+    match kind {
+        StageKind::Down => (n + 2 >= k).then(|| (n + 2 - k) / 2 + 1),
+        StageKind::Up => (2 * n + k).checked_sub(4).filter(|&o| o >= 1),
+    }
+}
+
+fn random_shape(rng: &mut SplitMix64, kind: StageKind, (channels, side): (i64, i64)) -> StageShape {
+    loop {
+        let kernel = (rng.range_i64(1, 4) as usize, rng.range_i64(1, 4) as usize);
+        let in_channels = rng.range_i64(1, channels) as usize;
+        let out_channels = rng.range_i64(1, channels) as usize;
+        let (ih, iw) = (
+            rng.range_i64(1, side) as usize,
+            rng.range_i64(1, side) as usize,
+        );
+        if let (Some(oh), Some(ow)) = (out_side(kind, ih, kernel.0), out_side(kind, iw, kernel.1)) {
+            return StageShape {
+                kind,
+                level: 0,
+                norm: None,
+                in_channels,
+                in_height: ih,
+                in_width: iw,
+                out_channels,
+                out_height: oh,
+                out_width: ow,
+                kernel,
+            };
+        }
+    }
+}
+
+/// Draws the parameters and input of `shape`, runs it through the reference
+/// and `k`; `true` when bytes and saturation counts agree.
+fn check_conv(rng: &mut SplitMix64, k: &dyn Kernels, shape: StageShape) -> bool {
+    // SAFETY: only `check` calls this, from the single-threaded `main`; no
+    // other reference to the buffers exists while this one lives.
+    let b = unsafe { &mut *core::ptr::addr_of_mut!(BUFFERS) };
+    let weights = &mut b.weights[..shape.weight_len()];
+    fill(rng, weights);
+    let taps = shape.in_channels * shape.kernel.0 * shape.kernel.1;
+    // One more shift per doubling of the taps past 96: some outputs saturate.
+    let base = 34 + (usize::BITS - (taps.max(1) - 1).div_ceil(96).leading_zeros()) as i64;
+    for o in 0..shape.out_channels {
+        put_i32(&mut b.bias, o, rng.range_i64(-(1 << 20), 1 << 20) as i32);
+        put_i32(
+            &mut b.multiplier,
+            o,
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+        );
+        b.shift[o] = rng.range_i64(base, base + 12) as u8;
+    }
+    let input = &mut b.input[..shape.input_len()];
+    fill(rng, input);
+    let n = shape.out_channels;
+    let layer = ConvLayer {
+        shape,
+        input_zero_point: rng.range_i64(-128, 127) as i32,
+        output_zero_point: rng.range_i64(-128, 127) as i32,
+        weights,
+        bias: &b.bias[..4 * n],
+        multiplier: &b.multiplier[..4 * n],
+        shift: &b.shift[..n],
+    };
+    let len = shape.output_len();
+    let (expected, output) = (&mut b.expected[..len], &mut b.output[..len]);
+    // Stale bytes must not survive: every output is written.
+    output.fill(0x5A);
+    let (want, got) = match shape.kind {
+        StageKind::Down => (
+            Reference.conv(&layer, input, expected),
+            k.conv(&layer, input, output),
+        ),
+        StageKind::Up => (
+            Reference.conv_transposed(&layer, input, expected),
+            k.conv_transposed(&layer, input, output),
+        ),
+    };
+    want == got && expected == output
+}
+
+/// Draws a normalisation layer and checks `k` on it.
+fn check_norm(rng: &mut SplitMix64, k: &dyn Kernels, case: usize) -> bool {
+    // SAFETY: as in `check_conv`.
+    let b = unsafe { &mut *core::ptr::addr_of_mut!(BUFFERS) };
+    let split = rng.range_i64(1, 5) as usize;
+    let channels = if rng.range_i64(1, 2) == 2 {
+        split + rng.range_i64(1, 5) as usize
+    } else {
+        split
+    };
+    let pixels = rng.range_i64(2, 1500) as usize;
+    let data = &mut b.norm[..channels * pixels];
+    for plane in data.chunks_exact_mut(pixels) {
+        let mean = rng.range_i64(-100, 100);
+        let spread = rng.range_i64(1, 80);
+        for q in plane.iter_mut() {
+            // A triangular spread around the mean.
+            let v = mean + rng.range_i64(-spread, spread) / 2 + rng.range_i64(-spread, spread) / 2;
+            *q = v.clamp(-128, 127) as i8 as u8;
+        }
+    }
+    let mut gain = [0u8; 4 * 10];
+    let mut exponent = [0u8; 10];
+    let mut beta = [0u8; 4 * 10];
+    for (c, e) in exponent.iter_mut().enumerate().take(channels) {
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1);
+        let m = if rng.range_i64(0, 9) == 0 { -m } else { m };
+        put_i32(&mut gain, c, m as i32);
+        *e = rng.range_i64(4, 9) as i8 as u8;
+        put_i32(&mut beta, c, rng.range_i64(-(1 << 22), 1 << 22) as i32);
+    }
+    if case % 10 == 0 {
+        // Constant channels and huge gains: the edge cases of the table.
+        let q = rng.next_u64() as u8;
+        data[..pixels].fill(q);
+        exponent[0] = 20;
+    }
+    let eps = [0, 1].map(|_| Epsilon {
+        mantissa: rng.range_i64(1 << 31, (1 << 32) - 1) as u32,
+        exponent: rng.range_i64(-40, 0) as i32,
+    });
+    let activation = if rng.range_i64(0, 1) == 0 {
+        Activation::Relu
+    } else {
+        Activation::LeakyRelu
+    };
+    let layer = NormLayer {
+        channels,
+        pixels,
+        split,
+        eps,
+        activation,
+        output_zero_point: rng.range_i64(-128, -60) as i32,
+        gamma_multiplier: &gain[..4 * channels],
+        gamma_exponent: &exponent[..channels],
+        beta: &beta[..4 * channels],
+    };
+    let expected = &mut b.norm_expected[..channels * pixels];
+    expected.copy_from_slice(data);
+    let want = Reference.norm_act(&layer, expected);
+    let got = k.norm_act(&layer, data);
+    want == got && expected == data
+}
+
+/// Checks `k` against the reference on the random layers; the number of
+/// layers checked, or the first mismatch.
+pub fn check(k: &dyn Kernels) -> Result<usize, Mismatch> {
+    let mut rng = SplitMix64::new(71);
+    let mut count = 0;
+    for kind in [StageKind::Down, StageKind::Up] {
+        for (limits, cases, what) in [
+            (SMALL, 200, "small"),
+            (LARGE, 16, "large"),
+            (WIDE, 6, "wide"),
+        ] {
+            for case in 0..cases {
+                let shape = random_shape(&mut rng, kind, limits);
+                if !check_conv(&mut rng, k, shape) {
+                    return Err(Mismatch {
+                        what,
+                        case,
+                        shape: Some(shape),
+                    });
+                }
+                count += 1;
+            }
+        }
+    }
+    // The innermost stages: every kernel on the bottleneck sizes a U-Net
+    // meets, down and back up, channels not a multiple of a block.
+    for (case, (kh, kw)) in (1..=4)
+        .flat_map(|h| (1..=4).map(move |w| (h, w)))
+        .enumerate()
+    {
+        for (ih, iw) in [(3usize, 4usize), (2, 2), (5, 7), (1, 1)] {
+            let (Some(oh), Some(ow)) = (
+                out_side(StageKind::Down, ih, kh),
+                out_side(StageKind::Down, iw, kw),
+            ) else {
+                continue;
+            };
+            let down = StageShape {
+                kind: StageKind::Down,
+                level: 5,
+                norm: None,
+                in_channels: rng.range_i64(14, 21) as usize,
+                in_height: ih,
+                in_width: iw,
+                out_channels: rng.range_i64(14, 21) as usize,
+                out_height: oh,
+                out_width: ow,
+                kernel: (kh, kw),
+            };
+            if !check_conv(&mut rng, k, down) {
+                return Err(Mismatch {
+                    what: "innermost down",
+                    case,
+                    shape: Some(down),
+                });
+            }
+            count += 1;
+            if let (Some(uh), Some(uw)) =
+                ((2 * oh + kh).checked_sub(4), (2 * ow + kw).checked_sub(4))
+            {
+                if uh > 0 && uw > 0 {
+                    let up = StageShape {
+                        kind: StageKind::Up,
+                        in_channels: down.out_channels,
+                        in_height: oh,
+                        in_width: ow,
+                        out_channels: down.in_channels,
+                        out_height: uh,
+                        out_width: uw,
+                        ..down
+                    };
+                    if !check_conv(&mut rng, k, up) {
+                        return Err(Mismatch {
+                            what: "innermost up",
+                            case,
+                            shape: Some(up),
+                        });
+                    }
+                    count += 1;
+                }
+            }
+        }
+    }
+    for case in 0..100 {
+        if !check_norm(&mut rng, k, case) {
+            return Err(Mismatch {
+                what: "norm",
+                case,
+                shape: None,
+            });
+        }
+        count += 1;
+    }
+    Ok(count)
+}

@@ -1,0 +1,185 @@
+//! The DSP-extension instructions the backend uses, and its 2 x 2 block
+//! loop, as inline assembly.
+//!
+//! Compiled only for Armv7E-M targets (`thumbv7em-*`: Cortex-M4 and M7,
+//! which always have the DSP extension; `build.rs` sets `cat_int8_dsp_asm`
+//! for them), and the only `unsafe` code of the backend. Each function is
+//! one instruction on registers: no memory access, no stack, so
+//! `options(pure, nomem, nostack)` hold and the compiler may schedule, merge
+//! or drop the calls like arithmetic. `SXTB16` leaves the flags alone
+//! (`preserves_flags`); `SMLAD` may set the sticky `Q` flag and `SSUB16` sets
+//! the `GE` flags, so those two do not claim to preserve them.
+//!
+//! [`block`] is the backend's inner loop: with the compiler's register
+//! allocation its four accumulators, four operands and three pointers do not
+//! fit the registers it leaves free and it spills (24 instructions per
+//! 16 multiply-accumulates); written out it is 14.
+//!
+//! Each function computes exactly what its portable twin in
+//! [`super::portable`] defines (the host tests check those definitions; the
+//! `cat-int8/m7` program checks these against them on the Cortex-M7 in QEMU).
+
+use core::arch::asm;
+
+/// `SMLAD`: [`super::portable::smlad`].
+#[inline(always)]
+pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+    let out: i32;
+    // SAFETY: one register-only instruction of the Armv7E-M DSP extension,
+    // which every target this module is compiled for has.
+    unsafe {
+        asm!("smlad {0}, {1}, {2}, {3}", lateout(reg) out, in(reg) a, in(reg) b, in(reg) acc,
+             options(pure, nomem, nostack));
+    }
+    out
+}
+
+/// `SXTB16` of the operand rotated right by `ROR` bits (0, 8, 16 or 24):
+/// [`super::portable::sxtb16`].
+#[inline(always)]
+pub fn sxtb16<const ROR: u32>(x: u32) -> u32 {
+    let out: u32;
+    // SAFETY: as in `smlad`.
+    unsafe {
+        asm!("sxtb16 {0}, {1}, ror #{r}", lateout(reg) out, in(reg) x, r = const ROR,
+             options(pure, nomem, nostack, preserves_flags));
+    }
+    out
+}
+
+/// `SSUB16`: [`super::portable::ssub16`].
+#[inline(always)]
+pub fn ssub16(a: u32, b: u32) -> u32 {
+    let out: u32;
+    // SAFETY: as in `smlad`.
+    unsafe {
+        asm!("ssub16 {0}, {1}, {2}", lateout(reg) out, in(reg) a, in(reg) b,
+             options(pure, nomem, nostack));
+    }
+    out
+}
+
+/// The 2 x 2 block loop: [`super::portable::block`].
+///
+/// # Panics
+/// Unless `x` and `w` have the same length, a non-zero multiple of 4.
+#[inline(always)]
+pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    assert!(x.len() == w.len() && x.len() % 4 == 0 && !x.is_empty());
+    let [mut a, mut b, mut c, mut d] = acc;
+    // SAFETY: the loop runs `x.len() / 4` times and each pass reads four
+    // words from each slice at increasing addresses, so it reads exactly the
+    // two slices (word-aligned, as `LDRD` needs); it writes no memory, and
+    // the registers it changes are all declared.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            xp = inout(reg) x.as_ptr() => _,
+            wp = inout(reg) w.as_ptr() => _,
+            n = inout(reg) x.len() / 4 => _,
+            a = inout(reg) a,
+            b = inout(reg) b,
+            c = inout(reg) c,
+            d = inout(reg) d,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a, b, c, d]
+}
+
+/// The 2 x 2 block over a band of centred rows: [`super::portable::band_block`].
+///
+/// Reads words at halfword (2-byte aligned) addresses: Armv7-M performs
+/// unaligned `LDR`s unless `CCR.UNALIGN_TRP` is set, which nothing here does
+/// (the compiler emits such loads for `u32::from_le_bytes` on this target too).
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `band`.
+#[inline(always)]
+pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    let rows = w.len() / 2;
+    assert!(w.len() % 2 == 0);
+    if rows == 0 {
+        return acc;
+    }
+    // The last row's reads end at halfword start + (rows - 1) stride + 2.
+    assert!((rows - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(start + 3))
+        .is_some_and(|end| end <= band.len()));
+    let [mut a, mut b, mut c, mut d] = acc;
+    // SAFETY: the loop runs `rows` times; pass `k` reads the words at bytes
+    // 0 and 2 of halfword `start + k stride` of `band` (inside it, checked
+    // above) and words `2k` and `2k + 1` of `w` (word-aligned, as `LDRD`
+    // needs). It writes no memory and declares every register it changes.
+    unsafe {
+        asm!(
+            // An odd row first, then two per pass.
+            "lsrs {n}, {n}, #1",
+            "bcc 3f",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "3:",
+            "cmp {n}, #0",
+            "beq 4f",
+            "2:",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "4:",
+            xp = inout(reg) band[start..].as_ptr() => _,
+            st = in(reg) 2 * stride,
+            wp = inout(reg) w.as_ptr() => _,
+            n = inout(reg) rows => _,
+            a = inout(reg) a,
+            b = inout(reg) b,
+            c = inout(reg) c,
+            d = inout(reg) d,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a, b, c, d]
+}

@@ -1,0 +1,113 @@
+//! The DSP-extension instructions the backend uses, defined exactly in
+//! portable Rust (the Arm Architecture Reference Manual's pseudocode, with
+//! the flags left out: nothing reads them), and the backend's 2 x 2 block
+//! loop over them. Every target but Armv7E-M runs these; on Armv7E-M the
+//! backend runs the instructions themselves.
+
+/// `SMLAD acc, a, b`: `acc + a[15:0] * b[15:0] + a[31:16] * b[31:16]` with
+/// the halves as signed 16-bit numbers, the sum taken modulo `2^32` as the
+/// hardware writes it (the instruction also sets the sticky `Q` flag on
+/// signed overflow, which nothing here reads; the kernels' sums never
+/// overflow).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::smlad};
+/// assert_eq!(smlad(pack(3, -4), pack(5, 6), 100), 100 + 15 - 24);
+/// // -32768 * -32768 twice is 2^31: wraps to i32::MIN, as the hardware does.
+/// assert_eq!(smlad(pack(-32768, -32768), pack(-32768, -32768), 0), i32::MIN);
+/// ```
+#[inline(always)]
+pub const fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+    let low = (a as u16 as i16 as i32) * (b as u16 as i16 as i32);
+    let high = ((a >> 16) as u16 as i16 as i32) * ((b >> 16) as u16 as i16 as i32);
+    acc.wrapping_add(low).wrapping_add(high)
+}
+
+/// `SXTB16 x, ROR #ROR`: bytes 0 and 2 of `x` rotated right by `ROR` bits
+/// (0, 8, 16 or 24), sign-extended to the low and high halves: bytes 0 and 2
+/// of `x` for `ROR = 0`, bytes 1 and 3 for 8, 2 and 0 for 16, 3 and 1 for 24.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::sxtb16};
+/// let x = u32::from_le_bytes([0x80, 0xFF, 0x7F, 5]);
+/// assert_eq!(sxtb16::<0>(x), pack(-128, 127));
+/// assert_eq!(sxtb16::<8>(x), pack(-1, 5));
+/// assert_eq!(sxtb16::<16>(x), pack(127, -128));
+/// assert_eq!(sxtb16::<24>(x), pack(5, -1));
+/// ```
+#[inline(always)]
+pub const fn sxtb16<const ROR: u32>(x: u32) -> u32 {
+    let x = x.rotate_right(ROR);
+    (x as u8 as i8 as i16 as u16 as u32) | (((x >> 16) as u8 as i8 as i16 as u16 as u32) << 16)
+}
+
+/// `SSUB16 a, b`: `a - b` halfword by halfword, each modulo `2^16` (the
+/// instruction also sets the `GE` flags, which nothing here reads).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::ssub16};
+/// assert_eq!(ssub16(pack(-128, 127), pack(127, -128)), pack(-255, 255));
+/// ```
+#[inline(always)]
+pub const fn ssub16(a: u32, b: u32) -> u32 {
+    let low = (a as u16).wrapping_sub(b as u16) as u32;
+    let high = ((a >> 16) as u16).wrapping_sub((b >> 16) as u16) as u32;
+    low | (high << 16)
+}
+
+/// The 2 x 2 block: `acc[2 j + i] += sum over k of SMLAD(x[2 k + i], w[2 k + j])`
+/// for pixel words `x` and weight words `w` interleaved by two (pixels
+/// `i = 0, 1`, channels `j = 0, 1`), in the order the assembly does it.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::block};
+/// let x = [pack(1, 2), pack(3, 4), pack(0, 0), pack(0, 0)];
+/// let w = [pack(10, 20), pack(-1, 1), pack(0, 0), pack(0, 0)];
+/// assert_eq!(block(&x, &w, [0, 0, 100, 0]), [50, 110, 101, 1]);
+/// ```
+///
+/// # Panics
+/// Unless `x` and `w` have the same length, a non-zero multiple of 4.
+#[inline(always)]
+pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    assert!(x.len() == w.len() && x.len() % 4 == 0 && !x.is_empty());
+    let [mut a, mut b, mut c, mut d] = acc;
+    for (x, w) in x.chunks_exact(2).zip(w.chunks_exact(2)) {
+        a = smlad(x[0], w[0], a);
+        b = smlad(x[1], w[0], b);
+        c = smlad(x[0], w[1], c);
+        d = smlad(x[1], w[1], d);
+    }
+    [a, b, c, d]
+}
+
+/// The 2 x 2 block over a band of centred `i16` rows: for `k < w.len() / 2`,
+/// row `k` starts at halfword `start + k * stride` of `band`, pixel `i`
+/// (0 or 1) reads the pair of halfwords at `i` and `i + 1` of it (a word,
+/// low half first), and
+/// `acc[2 j + i] += sum over k of SMLAD(pair_i(k), w[2 k + j])`.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::band_block};
+/// let band = [1, 2, 3, 0, 0, 0u16];
+/// let w = [pack(10, 100), pack(1, 0)];
+/// assert_eq!(band_block(&band, 0, 3, &w, [0; 4]), [210, 320, 1, 2]);
+/// ```
+///
+/// # Panics
+/// If `w.len()` is odd or a read falls outside `band`.
+#[inline(always)]
+pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    assert!(w.len() % 2 == 0);
+    let [mut a, mut b, mut c, mut d] = acc;
+    for (k, w) in w.chunks_exact(2).enumerate() {
+        let row = &band[start + k * stride..][..3];
+        let x0 = row[0] as u32 | (row[1] as u32) << 16;
+        let x1 = row[1] as u32 | (row[2] as u32) << 16;
+        a = smlad(x0, w[0], a);
+        b = smlad(x1, w[0], b);
+        c = smlad(x0, w[1], c);
+        d = smlad(x1, w[1], d);
+    }
+    [a, b, c, d]
+}
