@@ -130,9 +130,9 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
 }
 
 /// [`requantize`] with the per-channel work done once: the same function of
-/// `acc`, bit for bit, in a few 32-bit instructions for the common shifts.
+/// `acc`, bit for bit, in five 32-bit instructions for the common shifts.
 ///
-/// For `32 <= shift <= 62` (every multiplier below `2^-1`, which is what a
+/// For `33 <= shift <= 62` (every multiplier below `2^-2`, which is what a
 /// convolution's requantization almost always is), with `p = acc * multiplier`
 /// (exact, `|p| <= 2^62`), `D = 2^shift` and `h = D / 2`:
 ///
@@ -141,12 +141,17 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
 ///   `-floor((q + h) / D) = ceil((-q - h) / D) = floor((-q - h + D - 1) / D)`
 ///   and `D - h = h`.
 ///
-/// So the result is `floor((p + h + (p >> 63)) / D)` (`p >> 63` is `-1` for a
-/// negative `p`, else 0): one arithmetic shift. The sum stays below
-/// `2^62 + 2^61` in magnitude (no `i64` overflow; `shift = 63` would allow
-/// `2^62 + 2^62`), and as `D >= 2^32` the floor division is the high word of
-/// the sum shifted right by `shift - 32`, a result that always fits in an
-/// `i32` (no saturation needed). Other shifts take [`requantize`] itself.
+/// So the result is `floor((P + h) / D)` with `P = p + (p >> 63)` (`p >> 63`
+/// is `-1` for a negative `p`, else 0). As `h = 2^32 * 2^(shift - 33)` is a
+/// whole number of `2^32`, `floor((P + h) / D) = floor((floor(P / 2^32) +
+/// 2^(shift - 33)) / 2^(shift - 32))`: the high word of `P` (below `2^30` in
+/// magnitude), plus a constant below `2^30`, shifted right arithmetically.
+/// No step overflows and the result always fits in an `i32` (no saturation
+/// needed). For `1 <= shift <= 31` the same `t = P + h` (below `2^63` in
+/// magnitude) is shifted right in two 32-bit halves, and saturated to `i32`
+/// as [`requantize`] does when the high half of `t >> shift` is more than the
+/// sign of its low half; other shifts (0, 32, negative, 63 and more) take
+/// [`requantize`] itself.
 ///
 /// ```
 /// use cat_int8::fixed::{requantize, Requantizer};
@@ -159,32 +164,45 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
 pub struct Requantizer {
     multiplier: i32,
     shift: i32,
-    /// `2^(shift - 1)` when `32 <= shift <= 62`, else 0 (the general path).
-    half: i64,
+    /// `2^(shift - 33)` when `33 <= shift <= 62`, else 0 (the general path).
+    round: i32,
 }
 
 impl Requantizer {
     /// The requantization `(multiplier, shift)` of [`requantize`].
     pub const fn new(multiplier: i32, shift: i32) -> Self {
-        let half = if shift >= 32 && shift <= 62 {
-            1i64 << (shift - 1)
+        let round = if shift >= 33 && shift <= 62 {
+            1 << (shift - 33)
         } else {
             0
         };
         Requantizer {
             multiplier,
             shift,
-            half,
+            round,
         }
     }
 
     /// `requantize(acc, multiplier, shift)`.
     #[inline(always)]
     pub const fn apply(&self, acc: i32) -> i32 {
-        if self.half != 0 {
+        if self.round != 0 {
             let p = acc as i64 * self.multiplier as i64;
-            let t = p + self.half + (p >> 63);
-            ((t >> 32) as i32) >> (self.shift - 32)
+            let high = ((p + (p >> 63)) >> 32) as i32;
+            (high + self.round) >> (self.shift - 32)
+        } else if self.shift >= 1 && self.shift <= 31 {
+            let p = acc as i64 * self.multiplier as i64;
+            let t = p + (p >> 63) + (1 << (self.shift - 1));
+            let (low, high) = (t as u32, (t >> 32) as i32);
+            let low = (low >> self.shift) | ((high as u32) << (32 - self.shift));
+            let high = high >> self.shift;
+            if high == (low as i32) >> 31 {
+                low as i32
+            } else if high < 0 {
+                i32::MIN
+            } else {
+                i32::MAX
+            }
         } else {
             requantize(acc, self.multiplier, self.shift)
         }

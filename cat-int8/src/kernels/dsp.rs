@@ -103,8 +103,35 @@ impl Kernels for Dsp {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        fast::norm_act(layer, data)
+        fast::norm_act_with(layer, data, moments)
     }
+}
+
+/// `(sum q, sum q^2)` of raw int8 values `q`, four at a time: `SXTB16`
+/// makes two pairs of a word, `SMLAD` of a pair with itself adds two
+/// squares and with `(1, 1)` two values. The `i32` sums are exact for up to
+/// `2^17` values (`q^2 <= 2^14`); longer data is summed in parts.
+fn moments(values: &[u8]) -> (i64, i64) {
+    const ONES: u32 = pack(1, 1);
+    let (mut sum, mut squares) = (0i64, 0i64);
+    for part in values.chunks(1 << 16) {
+        let (mut s, mut q) = (0i32, 0i32);
+        let mut words = part.chunks_exact(4);
+        for w in words.by_ref() {
+            let v = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+            let (even, odd) = (sxtb16::<0>(v), sxtb16::<8>(v));
+            q = smlad(even, even, smlad(odd, odd, q));
+            s = smlad(even, ONES, smlad(odd, ONES, s));
+        }
+        for &b in words.remainder() {
+            let v = b as i8 as i32;
+            s += v;
+            q += v * v;
+        }
+        sum += s as i64;
+        squares += q as i64;
+    }
+    (sum, squares)
 }
 
 /// The tiled path's inner step over packed pairs, for layers too deep for

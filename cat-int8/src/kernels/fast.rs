@@ -12,7 +12,8 @@
 //! * Instance normalisation maps each channel through a 256-entry table:
 //!   after the channel's moments are known its output is a function of the
 //!   input byte alone, so each distinct byte is normalised once (by the same
-//!   integer steps as the reference) and the pixels are looked up.
+//!   integer steps as the reference, the requantization by
+//!   [`crate::fixed::Requantizer`]) and the pixels are looked up.
 //!
 //! Bit-identical to [`super::generic::Reference`] by construction: the same
 //! exact integer sums, the same requantization.
@@ -20,6 +21,8 @@
 use super::generic::{moments, NormChannel};
 use super::tile::{self, Acc, BlockWeights, Inner, Taps};
 use super::{ConvLayer, Kernels, NormLayer};
+use crate::config::Activation;
+use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
 
 /// The optimised portable backend.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -66,33 +69,87 @@ impl Inner for Products {
 /// # Panics
 /// If the slices do not match the layer (`channels * pixels` bytes of data).
 pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    norm_act_with(layer, data, moments)
+}
+
+/// [`norm_act`] with the channel moments `(sum q, sum q^2)` of the raw int8
+/// values computed by `moments`.
+pub(crate) fn norm_act_with(
+    layer: &NormLayer<'_>,
+    data: &mut [u8],
+    moments: impl Fn(&[u8]) -> (i64, i64),
+) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0;
-    let mut table = [0u8; 256];
-    let mut clipped = [0u8; 256];
+    // Output byte in bits 0 to 7, 1 in bit 8 when clipped.
+    let mut table = [0u16; 256];
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
         let (sum, squares) = moments(values);
-        let channel = NormChannel::new(layer, c, sum, squares);
+        let channel = Channel::new(&NormChannel::new(layer, c, sum, squares));
         if n <= 256 {
+            let mut count = 0u32;
             for b in values.iter_mut() {
                 let (out, clip) = channel.apply(*b);
-                saturated += u64::from(clip);
+                count += u32::from(clip);
                 *b = out;
             }
+            saturated += u64::from(count);
             continue;
         }
-        for (byte, (t, k)) in table.iter_mut().zip(clipped.iter_mut()).enumerate() {
+        for (byte, t) in table.iter_mut().enumerate() {
             let (out, clip) = channel.apply(byte as u8);
-            *t = out;
-            *k = u8::from(clip);
+            *t = u16::from(out) | u16::from(clip) << 8;
         }
-        let mut count = 0u64;
+        let mut count = 0u32;
         for b in values.iter_mut() {
-            count += u64::from(clipped[*b as usize]);
-            *b = table[*b as usize];
+            let t = table[*b as usize];
+            count += u32::from(t >> 8);
+            *b = t as u8;
         }
-        saturated += count;
+        saturated += u64::from(count);
     }
     saturated
+}
+
+/// [`NormChannel::apply`] with the requantization by [`Requantizer`] (the
+/// same function, fewer instructions).
+struct Channel {
+    n: i32,
+    sum: i32,
+    requant: Requantizer,
+    beta: i32,
+    activation: Activation,
+    zero_point: i32,
+}
+
+impl Channel {
+    fn new(c: &NormChannel) -> Self {
+        Channel {
+            n: c.n,
+            sum: c.sum,
+            requant: Requantizer::new(c.multiplier, c.shift),
+            beta: c.beta,
+            activation: c.activation,
+            zero_point: c.zero_point as i32,
+        }
+    }
+
+    /// The output byte for the raw input byte `b`, and whether it was clipped.
+    #[inline(always)]
+    fn apply(&self, b: u8) -> (u8, bool) {
+        let centred = self.n * (b as i8 as i32) - self.sum;
+        // saturate_i32(requantize(..) + beta), as the reference adds in i64.
+        let v = self.requant.apply(centred).saturating_add(self.beta);
+        let v = match self.activation {
+            Activation::Relu => v.max(0),
+            Activation::LeakyRelu => leaky_relu(v),
+        };
+        // rounding_shift_right(v, 16) in 32 bits (|v| + 2^15 < 2^32), then
+        // the zero point: |q| <= 2^15 + 128.
+        let r = ((v.unsigned_abs() + (1 << (NORM_FRACTION_BITS - 1))) >> NORM_FRACTION_BITS) as i32;
+        let q = if v < 0 { -r } else { r } + self.zero_point;
+        let clipped = q.clamp(-128, 127);
+        (clipped as i8 as u8, clipped != q)
+    }
 }

@@ -189,13 +189,13 @@ pub(crate) fn moments(values: &[u8]) -> (i64, i64) {
 /// the channel's moments once.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct NormChannel {
-    n: i32,
-    sum: i32,
-    multiplier: i32,
-    shift: i32,
-    beta: i32,
-    activation: Activation,
-    zero_point: i64,
+    pub(crate) n: i32,
+    pub(crate) sum: i32,
+    pub(crate) multiplier: i32,
+    pub(crate) shift: i32,
+    pub(crate) beta: i32,
+    pub(crate) activation: Activation,
+    pub(crate) zero_point: i64,
 }
 
 impl NormChannel {

@@ -22,15 +22,19 @@ use crate::kernels::ConvLayer;
 
 /// Words of a convolution's scratch (pixel pairs and weight pairs): 16 KiB.
 pub const SCRATCH: usize = 4096;
-/// Halfwords of a transposed convolution's band of centred input rows
-/// (12 KiB).
-pub const BAND: usize = 6144;
-/// Words of a transposed convolution's weight pairs (4 KiB).
-pub const UP_WEIGHTS: usize = 1024;
 /// Most pair words per output pixel of a convolution (its weight pairs for
 /// two channels take a quarter of the scratch): 256 input channels with a
 /// 4-row kernel.
 pub const MAX_DEPTH: usize = SCRATCH / 8;
+/// Halfwords of a transposed convolution's band of centred input rows
+/// (16 KiB).
+pub const BAND: usize = 8192;
+/// Words of a transposed convolution's weight pairs, two channels of all
+/// four parity classes (8 KiB): up to 128 input channels.
+pub const UP_WEIGHTS: usize = 2048;
+/// Most output pixels whose accumulators one pass keeps (2 KiB for two
+/// channels) before requantizing them.
+const ROW: usize = 256;
 
 /// A pair of output channels: biases and requantizations (the second a copy
 /// of the first, unused, when `o` is the last channel).
@@ -60,50 +64,48 @@ impl Channels {
         let [b0, b1] = self.bias;
         [b0, b0, b1, b1]
     }
+}
 
-    /// Stores the block `[p0 c0, p1 c0, p0 c1, p1 c1]` at output indices
-    /// `at[i]` of channel 0 (`None`: no second pixel) and `at + plane` of
-    /// channel 1; returns the clipped count.
+/// Accumulators of two channels for up to [`ROW`] pixels (and two spare:
+/// a pair's second pixel past the end lands there).
+struct Sums([[i32; ROW + 2]; 2]);
+
+impl Sums {
+    /// Keeps block `[p0 c0, p1 c0, p0 c1, p1 c1]` as pixels `i` and
+    /// `i + step`.
     #[inline(always)]
-    fn store(
-        &self,
-        acc: [i32; 4],
-        at: (usize, Option<usize>),
-        plane: usize,
-        zp: i32,
-        output: &mut [u8],
-    ) -> u32 {
+    fn put(&mut self, i: usize, step: usize, acc: [i32; 4]) {
+        let [a, b, c, d] = acc;
+        let [s0, s1] = &mut self.0;
+        s0[i] = a;
+        s0[i + step] = b;
+        s1[i] = c;
+        s1[i + step] = d;
+    }
+
+    /// Requantizes the sums of channel `j` into `out` (as many as it has
+    /// bytes); returns the clipped count. (Not inlined: in a loop of its own
+    /// it keeps its operands in registers.)
+    #[inline(never)]
+    fn store(&self, j: usize, ch: &Channels, zp: i32, out: &mut [u8]) -> u32 {
+        let r = ch.requant[j];
         let mut clipped = 0;
-        let [r0, r1] = &self.requant;
-        output[at.0] = store(acc[0], r0, zp, &mut clipped);
-        if let Some(next) = at.1 {
-            output[next] = store(acc[1], r0, zp, &mut clipped);
-        }
-        if self.two {
-            output[at.0 + plane] = store(acc[2], r1, zp, &mut clipped);
-            if let Some(next) = at.1 {
-                output[next + plane] = store(acc[3], r1, zp, &mut clipped);
-            }
+        for (o, &acc) in out.iter_mut().zip(&self.0[j]) {
+            // Saturating the sum changes no comparison with [-128, 127].
+            let v = r.apply(acc).saturating_add(zp);
+            let q = v.clamp(-128, 127);
+            clipped += u32::from(q != v);
+            *o = q as i8 as u8;
         }
         clipped
     }
 }
 
-/// Requantizes `acc`, adds the zero point and saturates, counting clips.
-#[inline(always)]
-fn store(acc: i32, r: &Requantizer, zp: i32, clipped: &mut u32) -> u8 {
-    // Saturating the sum changes no comparison with [-128, 127].
-    let v = r.apply(acc).saturating_add(zp);
-    let q = v.clamp(-128, 127);
-    *clipped += u32::from(q != v);
-    q as i8 as u8
-}
-
 /// The four bytes at `at` as a little-endian word (one unaligned load).
 #[inline(always)]
 fn word(bytes: &[u8], at: usize) -> u32 {
-    let b = &bytes[at..at + 4];
-    u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+    let b: [u8; 4] = bytes[at..at + 4].try_into().expect("four bytes");
+    u32::from_le_bytes(b)
 }
 
 /// Up to four bytes as a little-endian word, zeros past them.
@@ -114,6 +116,17 @@ fn short_word(bytes: &[u8]) -> u32 {
         .take(4)
         .enumerate()
         .fold(0, |v, (i, &b)| v | (b as u32) << (8 * i))
+}
+
+/// Kernel row `ky` of a channel's filter `f` (`kh x kw` bytes) as a word,
+/// zeros past the kernel's columns.
+#[inline(always)]
+fn kernel_row(f: &[u8], ky: usize, kw: usize) -> u32 {
+    if kw == 4 {
+        word(f, 4 * ky)
+    } else {
+        short_word(&f[ky * kw..][..kw])
+    }
 }
 
 /// Stride-2 pad-1 convolution; `None` (nothing written) when a pixel's
@@ -138,33 +151,80 @@ pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Op
     let pixels = s.out_height * s.out_width;
     let mut scratch = [0u32; SCRATCH];
     let (w, x) = scratch.split_at_mut(2 * depth);
-    let pairs_per_chunk = x.len() / (2 * depth);
+    let pairs_per_chunk = (x.len() / (2 * depth)).min(ROW / 2);
     let zp = layer.output_zero_point;
+    let mut sums = Sums([[0; ROW + 2]; 2]);
     let mut clipped = 0u32;
     for p0 in (0..pixels).step_by(2 * pairs_per_chunk) {
         let n = (pixels - p0).min(2 * pairs_per_chunk);
-        let pairs = n.div_ceil(2);
-        for (q, dst) in x.chunks_exact_mut(2 * depth).take(pairs).enumerate() {
+        for (q, dst) in x
+            .chunks_exact_mut(2 * depth)
+            .take(n.div_ceil(2))
+            .enumerate()
+        {
             down.gather(p0 + 2 * q, dst);
         }
         for o in (0..s.out_channels).step_by(2) {
             let ch = Channels::new(layer, o);
-            down.weights(o, w);
-            if ch.two {
-                down.weights(o + 1, &mut w[1..]);
-            } else {
-                w.iter_mut().skip(1).step_by(2).for_each(|v| *v = 0);
+            down.weights(o, ch.two, w);
+            for (q, xs) in x.chunks_exact(2 * depth).take(n.div_ceil(2)).enumerate() {
+                sums.put(2 * q, 1, block(xs, w, ch.start()));
             }
-            let at = o * pixels;
-            for (q, xs) in x.chunks_exact(2 * depth).take(pairs).enumerate() {
-                let p = at + p0 + 2 * q;
-                let second = (p0 + 2 * q + 1 < pixels).then_some(p + 1);
-                let acc = block(xs, w, ch.start());
-                clipped += ch.store(acc, (p, second), pixels, zp, output);
+            for j in 0..1 + usize::from(ch.two) {
+                let out = &mut output[(o + j) * pixels + p0..][..n];
+                clipped += sums.store(j, &ch, zp, out);
             }
         }
     }
     Some(u64::from(clipped))
+}
+
+/// Where a pixel's four input columns `col .. col + 4` fall in a row.
+#[derive(Clone, Copy)]
+enum Columns {
+    /// All inside: one word load.
+    Inside(usize),
+    /// `col = -1`: the padding, then the row's first three bytes.
+    Left,
+    /// `col = width - 3`: the row's last three bytes, then the padding.
+    Right,
+    /// Anything else (rows narrower than 4): byte by byte.
+    Bytes(isize),
+}
+
+impl Columns {
+    fn new(col: isize, width: usize) -> Self {
+        if col >= 0 && col as usize + 4 <= width {
+            Columns::Inside(col as usize)
+        } else if width >= 4 && col == -1 {
+            Columns::Left
+        } else if width >= 4 && col == width as isize - 3 {
+            Columns::Right
+        } else {
+            Columns::Bytes(col)
+        }
+    }
+
+    /// The four bytes of `row`, the zero point `zp` in the padding.
+    #[inline(always)]
+    fn fetch(self, row: &[u8], zp: u8) -> u32 {
+        match self {
+            Columns::Inside(at) => word(row, at),
+            Columns::Left => (word(row, 0) << 8) | zp as u32,
+            Columns::Right => (word(row, row.len() - 4) >> 8) | (zp as u32) << 24,
+            Columns::Bytes(col) => {
+                let byte = |i: isize| {
+                    let at = col + i;
+                    if at >= 0 && (at as usize) < row.len() {
+                        row[at as usize]
+                    } else {
+                        zp
+                    }
+                };
+                u32::from_le_bytes([byte(0), byte(1), byte(2), byte(3)])
+            }
+        }
+    }
 }
 
 /// The gather and weights of a convolution.
@@ -182,18 +242,21 @@ impl Down<'_> {
     fn gather(&self, p: usize, dst: &mut [u32]) {
         let s = &self.layer.shape;
         let (ih, iw, kh, ow) = (s.in_height, s.in_width, s.kernel.0, s.out_width);
+        let plane = ih * iw;
+        let zp8 = self.zp as u8;
         let (y, x) = (p / ow, p % ow);
-        // Both pixels in one row, the six columns 2x - 1 .. 2x + 4 inside.
-        if x == 0 || x + 1 >= ow || 2 * x + 5 > iw {
-            self.gather_one(p, dst);
+        if x + 1 >= ow {
+            // The second pixel is on the next row, or past the last one.
+            self.gather_one(p, 0, dst);
             if p + 1 < s.out_height * ow {
-                self.gather_one(p + 1, &mut dst[1..]);
+                self.gather_one(p + 1, 1, dst);
             } else {
                 dst.iter_mut().skip(1).step_by(2).for_each(|v| *v = 0);
             }
             return;
         }
-        let plane = ih * iw;
+        let col = 2 * x as isize - 1;
+        let (first, second) = (Columns::new(col, iw), Columns::new(col + 2, iw));
         for ky in 0..kh {
             let iy = (2 * y + ky) as isize - 1;
             let pairs = dst.chunks_exact_mut(4).skip(ky).step_by(kh);
@@ -201,10 +264,9 @@ impl Down<'_> {
                 pairs.for_each(|d| d.fill(0));
                 continue;
             }
-            let start = iy as usize * iw + 2 * x - 1;
             for (c, d) in pairs.enumerate() {
-                let at = c * plane + start;
-                let (a, b) = (word(self.input, at), word(self.input, at + 2));
+                let row = &self.input[c * plane + iy as usize * iw..][..iw];
+                let (a, b) = (first.fetch(row, zp8), second.fetch(row, zp8));
                 d[0] = ssub16(sxtb16::<0>(a), self.zp);
                 d[1] = ssub16(sxtb16::<0>(b), self.zp);
                 d[2] = ssub16(sxtb16::<8>(a), self.zp);
@@ -213,59 +275,56 @@ impl Down<'_> {
         }
     }
 
-    /// Pixel `p` alone into `dst[2 k]`, any position (padding as zeros).
-    fn gather_one(&self, p: usize, dst: &mut [u32]) {
+    /// Pixel `p` alone into `dst[2 k + slot]`.
+    fn gather_one(&self, p: usize, slot: usize, dst: &mut [u32]) {
         let s = &self.layer.shape;
         let (ih, iw, kh) = (s.in_height, s.in_width, s.kernel.0);
         let plane = ih * iw;
         let (y, x) = (p / s.out_width, p % s.out_width);
-        let col = 2 * x as isize - 1;
-        let zp = self.zp as u8;
+        let cols = Columns::new(2 * x as isize - 1, iw);
         for ky in 0..kh {
             let iy = (2 * y + ky) as isize - 1;
             let inside = iy >= 0 && (iy as usize) < ih;
-            for (c, d) in dst.chunks_mut(4).skip(ky).step_by(kh).enumerate() {
+            for (c, d) in dst.chunks_exact_mut(4).skip(ky).step_by(kh).enumerate() {
                 if !inside {
-                    d[0] = 0;
-                    d[2] = 0;
+                    d[slot] = 0;
+                    d[slot + 2] = 0;
                     continue;
                 }
                 let row = &self.input[c * plane + iy as usize * iw..][..iw];
-                let byte = |i: isize| {
-                    let at = col + i;
-                    if at >= 0 && (at as usize) < iw {
-                        row[at as usize]
-                    } else {
-                        zp
-                    }
-                };
-                let v = u32::from_le_bytes([byte(0), byte(1), byte(2), byte(3)]);
-                d[0] = ssub16(sxtb16::<0>(v), self.zp);
-                d[2] = ssub16(sxtb16::<8>(v), self.zp);
+                let v = cols.fetch(row, self.zp as u8);
+                d[slot] = ssub16(sxtb16::<0>(v), self.zp);
+                d[slot + 2] = ssub16(sxtb16::<8>(v), self.zp);
             }
         }
     }
 
-    /// Writes the weight pairs of output channel `o` to `dst[2 k]`.
+    /// Writes the weight pairs of output channels `o` and `o + 1` (zeros
+    /// unless `two`) to `dst[2 k + j]`.
     #[inline]
-    fn weights(&self, o: usize, dst: &mut [u32]) {
+    fn weights(&self, o: usize, two: bool, dst: &mut [u32]) {
         let s = &self.layer.shape;
         let (kh, kw) = s.kernel;
         let len = s.in_channels * kh * kw;
-        let w = &self.layer.weights[o * len..(o + 1) * len];
-        let pairs = dst.chunks_mut(4);
-        if kw == 4 {
-            for (row, d) in w.chunks_exact(4).zip(pairs) {
-                let v = u32::from_le_bytes([row[0], row[1], row[2], row[3]]);
-                d[0] = sxtb16::<0>(v);
-                d[2] = sxtb16::<8>(v);
-            }
+        let f0 = &self.layer.weights[o * len..][..len];
+        let (f1, mask) = if two {
+            (&self.layer.weights[(o + 1) * len..][..len], u32::MAX)
         } else {
-            for (row, d) in w.chunks_exact(kw).zip(pairs) {
-                let v = short_word(row);
-                d[0] = sxtb16::<0>(v);
-                d[2] = sxtb16::<8>(v);
-            }
+            (f0, 0)
+        };
+        let rows = f0.chunks_exact(kw).zip(f1.chunks_exact(kw));
+        for ((r0, r1), d) in rows.zip(dst.chunks_exact_mut(4)) {
+            let (a, b) = if kw == 4 {
+                (word(r0, 0), word(r1, 0) & mask)
+            } else {
+                (short_word(r0), short_word(r1) & mask)
+            };
+            d.copy_from_slice(&[
+                sxtb16::<0>(a),
+                sxtb16::<0>(b),
+                sxtb16::<8>(a),
+                sxtb16::<8>(b),
+            ]);
         }
     }
 }
@@ -284,7 +343,8 @@ impl Down<'_> {
 /// column, one `i16` pair each. (A kernel row past a short kernel is left
 /// out.) The band holds a window of input rows; consecutive windows share a
 /// row, and each class row is computed in the window that holds both of its
-/// input rows.
+/// input rows. Per window and pair of output channels, the weight pairs of
+/// all four classes are unpacked in one pass over the filters.
 ///
 /// A second pixel past the end of a class row reads the halfword after the
 /// row (the next row's first): its sums are dropped, and the band keeps one
@@ -301,16 +361,27 @@ pub(super) fn conv_transposed(
     let pw = iw + 2;
     let per_row = channels * pw;
     let fit = (BAND - 1) / per_row;
-    if fit < 2 || 4 * channels > UP_WEIGHTS {
+    // Each class's weight pairs: two channels, at most two taps.
+    let class_words = 4 * channels;
+    if fit < 2 || 4 * class_words > UP_WEIGHTS {
         return None;
     }
-    let zp = layer.input_zero_point as i16;
+    let zp = pack(layer.input_zero_point as i16, layer.input_zero_point as i16);
     let out_zp = layer.output_zero_point;
     let per_channel = kh * kw;
-    let plane = oh * ow;
     let mut band = [0u16; BAND];
     let mut w = [0u32; UP_WEIGHTS];
+    let mut sums = Sums([[0; ROW + 2]; 2]);
     let mut clipped = 0u32;
+    // Per class row parity py: its kernel rows (upper, lower) if inside the
+    // kernel, and the pair words per pixel.
+    let taps = |py: usize| {
+        [
+            (3 - py < kh).then_some(3 - py),
+            (1 - py < kh).then_some(1 - py),
+        ]
+    };
+    let depth = |py: usize| 2 * channels * taps(py).iter().flatten().count();
     // The window holds input rows a .. a + rows, from the padding row -1 to
     // the padding row ih.
     let mut a = -1isize;
@@ -325,61 +396,79 @@ pub(super) fn conv_transposed(
             for (c, dst) in block.chunks_exact_mut(pw).enumerate() {
                 let src = &input[(c * ih + iy as usize) * iw..][..iw];
                 dst[0] = 0;
-                for (d, &b) in dst[1..].iter_mut().zip(src) {
-                    *d = (b as i8 as i16 - zp) as u16;
-                }
                 dst[iw + 1] = 0;
+                let (body, tail) = dst[1..=iw].split_at_mut(iw / 4 * 4);
+                for (d, b) in body.chunks_exact_mut(4).zip(src.chunks_exact(4)) {
+                    let v = word(b, 0);
+                    let (even, odd) = (ssub16(sxtb16::<0>(v), zp), ssub16(sxtb16::<8>(v), zp));
+                    d.copy_from_slice(&[
+                        even as u16,
+                        odd as u16,
+                        (even >> 16) as u16,
+                        (odd >> 16) as u16,
+                    ]);
+                }
+                for (d, &b) in tail.iter_mut().zip(&src[iw / 4 * 4..]) {
+                    *d = (b as i8 as i16).wrapping_sub(zp as i16) as u16;
+                }
             }
         }
-        for (py, px) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-            let (ny, nx) = ((oh + 1 - py) / 2, (ow + 1 - px) / 2);
-            // Class rows whose input rows Y + py - 1 and Y + py are here.
-            let first = (a + 1 - py as isize).max(0) as usize;
-            let end = (a + rows as isize - py as isize).min(ny as isize);
-            if end <= first as isize {
-                continue;
-            }
-            let taps = [(3 - py < kh, 3 - py), (1 - py < kh, 1 - py)];
-            let skip = usize::from(!taps[0].0);
-            let depth = channels * taps.iter().filter(|t| t.0).count();
-            let w = &mut w[..2 * depth];
-            for o in (0..s.out_channels).step_by(2) {
-                let ch = Channels::new(layer, o);
-                for j in 0..2 {
-                    let mut pairs = w.chunks_exact_mut(2);
-                    if j == 1 && !ch.two {
-                        pairs.for_each(|d| d[1] = 0);
-                        continue;
-                    }
-                    let filters = &layer.weights[(o + j) * channels * per_channel..]
-                        [..channels * per_channel];
-                    for &(_, ky) in taps.iter().filter(|t| t.0) {
-                        // Kernel columns (3 - px, 1 - px): bytes (3, 1) of
-                        // the row's word, or (2, 0); zero past the kernel.
-                        // (`filters` first: `zip` then stops without taking a pair.)
-                        for (f, d) in filters.chunks_exact(per_channel).zip(pairs.by_ref()) {
-                            let v = if kw == 4 {
-                                word(f, 4 * ky)
-                            } else {
-                                short_word(&f[ky * kw..][..kw])
-                            };
-                            d[j] = if px == 0 {
-                                sxtb16::<24>(v)
-                            } else {
-                                sxtb16::<16>(v)
-                            };
-                        }
+        for o in (0..s.out_channels).step_by(2) {
+            let ch = Channels::new(layer, o);
+            // Weight pairs of class (py, px) at (2 py + px) class_words: both
+            // column parities and both channels from one load of each
+            // channel's kernel row. Kernel columns (3 - px, 1 - px) are
+            // bytes (3, 1) of the row's word, or (2, 0).
+            let filters =
+                |o: usize| &layer.weights[o * channels * per_channel..][..channels * per_channel];
+            let (f0, f1, mask) = if ch.two {
+                (filters(o), filters(o + 1), u32::MAX)
+            } else {
+                (filters(o), filters(o), 0)
+            };
+            for py in 0..2 {
+                let (w0, w1) = w[2 * py * class_words..].split_at_mut(class_words);
+                let (w0, w1) = (&mut w0[..depth(py)], &mut w1[..depth(py)]);
+                let mut pairs = w0.chunks_exact_mut(2).zip(w1.chunks_exact_mut(2));
+                for ky in taps(py).into_iter().flatten() {
+                    // (The filters first: `zip` then stops without taking a
+                    // pair.)
+                    let rows = f0
+                        .chunks_exact(per_channel)
+                        .zip(f1.chunks_exact(per_channel));
+                    for ((a, b), (d0, d1)) in rows.zip(pairs.by_ref()) {
+                        let (a, b) = (kernel_row(a, ky, kw), kernel_row(b, ky, kw) & mask);
+                        d0.copy_from_slice(&[sxtb16::<24>(a), sxtb16::<24>(b)]);
+                        d1.copy_from_slice(&[sxtb16::<16>(a), sxtb16::<16>(b)]);
                     }
                 }
-                for y in first..end as usize {
+            }
+            for py in 0..2 {
+                let ny = (oh + 1 - py) / 2;
+                // Class rows whose input rows Y + py - 1 and Y + py are here.
+                let first = (a + 1 - py as isize).max(0) as usize;
+                let end = (a + rows as isize - py as isize).clamp(0, ny as isize) as usize;
+                let skip = usize::from(taps(py)[0].is_none());
+                for y in first..end {
                     let top = ((y + py) as isize - 1 - a) as usize + skip;
-                    let out_row = (o * oh + 2 * y + py) * ow + px;
-                    for m in (0..nx).step_by(2) {
-                        let start = top * per_row + m + px;
-                        let acc = band_block(&band, start, pw, w, ch.start());
-                        let at = out_row + 2 * m;
-                        let second = (m + 1 < nx).then_some(at + 2);
-                        clipped += ch.store(acc, (at, second), plane, out_zp, output);
+                    // Output row 2y + py, both column parities, ROW columns
+                    // (an even number) at a time.
+                    for x0 in (0..ow).step_by(ROW) {
+                        let n = (ow - x0).min(ROW);
+                        for px in 0..2 {
+                            let w = &w[(2 * py + px) * class_words..][..depth(py)];
+                            // Columns 2M + px of the segment, two at a time.
+                            for x in (px..n).step_by(4) {
+                                let m = (x0 + x) / 2;
+                                let start = top * per_row + m + px;
+                                sums.put(x, 2, band_block(&band, start, pw, w, ch.start()));
+                            }
+                        }
+                        for j in 0..1 + usize::from(ch.two) {
+                            let row = (o + j) * oh + 2 * y + py;
+                            let out = &mut output[row * ow + x0..][..n];
+                            clipped += sums.store(j, &ch, out_zp, out);
+                        }
                     }
                 }
             }
