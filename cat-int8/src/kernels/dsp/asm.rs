@@ -13,7 +13,9 @@
 //! [`block`] is the backend's inner loop: with the compiler's register
 //! allocation its four accumulators, four operands and three pointers do not
 //! fit the registers it leaves free and it spills (24 instructions per
-//! 16 multiply-accumulates); written out it is 14.
+//! 16 multiply-accumulates); written out it is 13 (six per step of eight,
+//! four steps a pass). [`band_block`] is the transposed convolution's: eight
+//! per step of eight.
 //!
 //! Each function computes exactly what its portable twin in
 //! [`super::portable`] defines (the host tests check those definitions; the
@@ -67,13 +69,42 @@ pub fn ssub16(a: u32, b: u32) -> u32 {
 pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
     assert!(x.len() == w.len() && x.len() % 4 == 0 && !x.is_empty());
     let [mut a, mut b, mut c, mut d] = acc;
-    // SAFETY: the loop runs `x.len() / 4` times and each pass reads four
-    // words from each slice at increasing addresses, so it reads exactly the
-    // two slices (word-aligned, as `LDRD` needs); it writes no memory, and
-    // the registers it changes are all declared.
+    // SAFETY: the passes together read each word of both slices exactly
+    // once, in order (word-aligned, as `LDRD` needs): `x.len() / 4` double
+    // steps, an odd one first, then four steps a pass. The block writes no
+    // memory and declares every register it changes.
     unsafe {
         asm!(
+            "lsrs {n}, {n}, #1",
+            "bcc 3f",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "3:",
+            "cmp {n}, #0",
+            "beq 4f",
             "2:",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
             "ldrd {x0}, {x1}, [{xp}], #8",
             "ldrd {w0}, {w1}, [{wp}], #8",
             "smlad {a}, {x0}, {w0}, {a}",
@@ -88,6 +119,7 @@ pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
             "smlad {d}, {x1}, {w1}, {d}",
             "subs {n}, {n}, #1",
             "bne 2b",
+            "4:",
             xp = inout(reg) x.as_ptr() => _,
             wp = inout(reg) w.as_ptr() => _,
             n = inout(reg) x.len() / 4 => _,
@@ -126,13 +158,15 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
         .and_then(|v| v.checked_add(start + 3))
         .is_some_and(|end| end <= band.len()));
     let [mut a, mut b, mut c, mut d] = acc;
-    // SAFETY: the loop runs `rows` times; pass `k` reads the words at bytes
-    // 0 and 2 of halfword `start + k stride` of `band` (inside it, checked
-    // above) and words `2k` and `2k + 1` of `w` (word-aligned, as `LDRD`
-    // needs). It writes no memory and declares every register it changes.
+    // SAFETY: the steps run `rows` times in all; step `k` reads the words at
+    // bytes 0 and 2 of halfword `start + k stride` of `band` (inside it,
+    // checked above) and words `2k` and `2k + 1` of `w` (word-aligned, as
+    // `LDRD` needs). It writes no memory and declares every register it
+    // changes.
     unsafe {
         asm!(
-            // An odd row first, then two per pass.
+            // One row if the count is odd, two if it has bit 1 set, then
+            // four a pass.
             "lsrs {n}, {n}, #1",
             "bcc 3f",
             "ldr {x0}, [{xp}]",
@@ -144,9 +178,44 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
             "smlad {c}, {x0}, {w1}, {c}",
             "smlad {d}, {x1}, {w1}, {d}",
             "3:",
+            "lsrs {n}, {n}, #1",
+            "bcc 5f",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "5:",
             "cmp {n}, #0",
             "beq 4f",
             "2:",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
+            "ldr {x0}, [{xp}]",
+            "ldr {x1}, [{xp}, #2]",
+            "add {xp}, {xp}, {st}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a}, {x0}, {w0}, {a}",
+            "smlad {b}, {x1}, {w0}, {b}",
+            "smlad {c}, {x0}, {w1}, {c}",
+            "smlad {d}, {x1}, {w1}, {d}",
             "ldr {x0}, [{xp}]",
             "ldr {x1}, [{xp}, #2]",
             "add {xp}, {xp}, {st}",

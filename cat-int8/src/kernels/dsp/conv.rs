@@ -264,13 +264,25 @@ impl Down<'_> {
                 pairs.for_each(|d| d.fill(0));
                 continue;
             }
-            for (c, d) in pairs.enumerate() {
-                let row = &self.input[c * plane + iy as usize * iw..][..iw];
-                let (a, b) = (first.fetch(row, zp8), second.fetch(row, zp8));
-                d[0] = ssub16(sxtb16::<0>(a), self.zp);
-                d[1] = ssub16(sxtb16::<0>(b), self.zp);
-                d[2] = ssub16(sxtb16::<8>(a), self.zp);
-                d[3] = ssub16(sxtb16::<8>(b), self.zp);
+            let put = |d: &mut [u32], a: u32, b: u32| {
+                d.copy_from_slice(&[
+                    ssub16(sxtb16::<0>(a), self.zp),
+                    ssub16(sxtb16::<0>(b), self.zp),
+                    ssub16(sxtb16::<8>(a), self.zp),
+                    ssub16(sxtb16::<8>(b), self.zp),
+                ]);
+            };
+            let rows = self.input[iy as usize * iw..].chunks(plane);
+            if let (Columns::Inside(i), Columns::Inside(j)) = (first, second) {
+                // Both inside (the common case): two word loads.
+                for (row, d) in rows.zip(pairs) {
+                    put(d, word(row, i), word(row, j));
+                }
+            } else {
+                for (row, d) in rows.zip(pairs) {
+                    let row = &row[..iw];
+                    put(d, first.fetch(row, zp8), second.fetch(row, zp8));
+                }
             }
         }
     }
