@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every test of the project on a fresh machine: installs what is missing, then
 # formatting, lints, all workspace tests, the no_std builds for Cortex-M, the firmware
-# in QEMU, and the bit-identity check of the tracker under qemu-aarch64.
+# and cat-int8's kernels (cat-int8/m7) in QEMU, and the bit-identity check of the tracker
+# under qemu-aarch64.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -27,18 +28,21 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
-cargo clippy --workspace --exclude firmware --all-targets --features host-sim/train -- -D warnings
+cargo clippy --workspace --exclude firmware --exclude cat-int8-m7 --all-targets --features host-sim/train -- -D warnings
 (cd firmware && cargo clippy --release -- -D warnings)
+(cd cat-int8/m7 && cargo clippy --release -- -D warnings)
 cargo clippy -p cat-int8 --all-targets --features tract -- -D warnings
 
 step "cargo test --workspace (with the training code)"
-CAT_REQUIRE_QEMU=1 cargo test --workspace --exclude firmware --features host-sim/train
+CAT_REQUIRE_QEMU=1 cargo test --workspace --exclude firmware --exclude cat-int8-m7 --features host-sim/train
 
 step "cat-int8 tract-linalg backend: kernels and conformance"
 cargo test -p cat-int8 --features tract --test conformance --test kernels
 
 step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf
+# cat-int8's inline assembly is only compiled for this target: lint it here.
+cargo clippy -p cat-int8 --no-default-features --target thumbv7em-none-eabihf -- -D warnings
 
 step "firmware: release build and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
 (cd firmware && cargo build --release)

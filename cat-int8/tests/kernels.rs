@@ -310,3 +310,70 @@ fn smlad_matches_the_instruction_definition() {
         7 - 128 * 255 - 127 * 255
     );
 }
+
+#[test]
+fn dsp_instructions_match_their_definitions() {
+    use cat_int8::kernels::dsp::portable::{band_block, block, ssub16, sxtb16};
+    use cat_int8::kernels::dsp::{pack, smlad};
+    // Bytes and halves taken apart by hand, the arithmetic in i64.
+    let byte = |w: u32, i: u32| (w >> (8 * i)) as u8 as i8 as i16;
+    let half = |w: u32, i: u32| (w >> (16 * i)) as u16 as i16 as i64;
+    let mut rng = SplitMix64::new(22);
+    let extremes = [0u32, 0xFFFF_FFFF, 0x8000_8000, 0x7FFF_7FFF, 0x0080_807F];
+    let words: Vec<u32> = (0..20_000)
+        .map(|i| match i % 8 {
+            0 => extremes[i / 8 % extremes.len()],
+            _ => rng.next_u64() as u32,
+        })
+        .collect();
+    for pair in words.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        assert_eq!(sxtb16::<0>(a), pack(byte(a, 0), byte(a, 2)), "{a:#x}");
+        assert_eq!(sxtb16::<8>(a), pack(byte(a, 1), byte(a, 3)), "{a:#x}");
+        assert_eq!(sxtb16::<16>(a), pack(byte(a, 2), byte(a, 0)), "{a:#x}");
+        assert_eq!(sxtb16::<24>(a), pack(byte(a, 3), byte(a, 1)), "{a:#x}");
+        let difference = |i| (half(a, i) - half(b, i)) as u16 as u32;
+        assert_eq!(
+            ssub16(a, b),
+            difference(0) | difference(1) << 16,
+            "{a:#x} {b:#x}"
+        );
+    }
+    // The blocks: every sum in i64, kept modulo 2^32 as SMLAD does.
+    let dot = |acc: i32, terms: &mut dyn Iterator<Item = (u32, u32)>| -> i32 {
+        let sum = terms.fold(acc as i64, |s, (x, w)| {
+            s + half(x, 0) * half(w, 0) + half(x, 1) * half(w, 1)
+        });
+        sum as u32 as i32
+    };
+    for len in (4..=64).step_by(4) {
+        let x: Vec<u32> = (0..len).map(|_| rng.next_u64() as u32).collect();
+        let w: Vec<u32> = (0..len).map(|_| rng.next_u64() as u32).collect();
+        let acc = [1, -2, i32::MAX, i32::MIN];
+        let got = block(&x, &w, acc);
+        for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let terms = &mut (0..len / 2).map(|k| (x[2 * k + i], w[2 * k + j]));
+            assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{len} {j} {i}");
+        }
+    }
+    let band: Vec<u16> = (0..400).map(|_| rng.next_u64() as u16).collect();
+    for rows in 0..20 {
+        let (start, stride) = (rows % 5, 3 + rows % 7);
+        let w: Vec<u32> = (0..2 * rows).map(|_| rng.next_u64() as u32).collect();
+        let acc = [7, -7, 0, 1 << 30];
+        let got = band_block(&band, start, stride, &w, acc);
+        let pixel = |k: usize, i: usize| {
+            let at = start + k * stride + i;
+            band[at] as u32 | (band[at + 1] as u32) << 16
+        };
+        for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let terms = &mut (0..rows).map(|k| (pixel(k, i), w[2 * k + j]));
+            assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
+        }
+    }
+    // smlad is the block of one pair step.
+    assert_eq!(
+        block(&[pack(2, 3), 0, 0, 0], &[pack(5, 7), 0, 0, 0], [1, 0, 0, 0])[0],
+        smlad(pack(2, 3), pack(5, 7), 1)
+    );
+}

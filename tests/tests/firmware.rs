@@ -14,6 +14,7 @@ use host_sim::synth::{synthesize, Condition, SynthConfig};
 use host_sim::vo::{LoadedSequence, SequenceArgs};
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use tests::qemu::{available, run as run_qemu, workspace};
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
 use tracker_core::{
     Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, TrackResult, Tracker,
@@ -21,27 +22,6 @@ use tracker_core::{
 
 const W: usize = 128;
 const H: usize = 96;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ sits in the workspace")
-        .to_path_buf()
-}
-
-fn available() -> bool {
-    let qemu = Command::new("qemu-system-arm")
-        .arg("--version")
-        .output()
-        .is_ok();
-    if !qemu {
-        if std::env::var("CAT_REQUIRE_QEMU").as_deref() == Ok("1") {
-            panic!("qemu-system-arm is required (CAT_REQUIRE_QEMU=1) but not installed");
-        }
-        println!("skipped: qemu-system-arm not installed (scripts/test-all.sh installs it)");
-    }
-    qemu
-}
 
 /// Builds the firmware with the given embedded model and map; returns the ELF path.
 fn build_firmware(model: Option<&Path>, map: Option<&Path>) -> PathBuf {
@@ -61,34 +41,6 @@ fn build_firmware(model: Option<&Path>, map: Option<&Path>) -> PathBuf {
         "firmware build failed"
     );
     workspace().join("target/thumbv7em-none-eabihf/release/firmware")
-}
-
-fn run_qemu(elf: &Path, cwd: &Path) -> (bool, String) {
-    let out = Command::new("timeout")
-        .args([
-            "300",
-            "qemu-system-arm",
-            "-machine",
-            "mps2-an500",
-            "-cpu",
-            "cortex-m7",
-            "-icount",
-            "shift=0",
-        ])
-        .args([
-            "-nographic",
-            "-semihosting-config",
-            "enable=on,target=native",
-            "-kernel",
-        ])
-        .arg(elf)
-        .current_dir(cwd)
-        .output()
-        .expect("qemu runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-    )
 }
 
 fn pose_line(i: usize, r: &TrackResult) -> String {

@@ -1,13 +1,16 @@
 //! cat-int8's kernels on a Cortex-M7 (QEMU `mps2-an500`, `-icount shift=0`).
 //!
 //! The DSP backend's inline assembly only runs on the microcontroller, so this
-//! program checks it there: random layers and the shipped micro model through
+//! program checks it there: each instruction and block loop against its
+//! portable definition, random layers and the shipped micro model through
 //! every backend, compared byte for byte (and saturation count for saturation
 //! count) with the reference, then the per-layer instruction counts of one
-//! inference of the micro model per backend.
+//! inference of the micro model per backend. `tests/tests/cortex_m7.rs` runs
+//! it in QEMU and reads the lines below.
 //!
 //! Output lines (semihosting stdout):
 //! * `calibrate <instructions> instructions <ticks> ticks`;
+//! * `instructions <comparisons> ok` (or `mismatch ...` and a failure exit);
 //! * `conformance <backend> <layers> layers ok` (or `mismatch ...` and a failure exit);
 //! * `model <backend> <crc32 hex> ok` (the micro model on a test frame);
 //! * `stage <backend> <s> <kind> ... macs <n> norm <instructions> conv <instructions>`;
@@ -15,6 +18,7 @@
 #![no_std]
 #![no_main]
 
+mod instructions;
 mod layers;
 
 use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, ConvLayer, Kernels, NormLayer};
@@ -158,6 +162,10 @@ fn main() -> ! {
     hprintln!("calibrate {} instructions {} ticks", CALIBRATION, cal);
     let instructions = |t: u64| t * CALIBRATION / cal;
 
+    match instructions::check() {
+        Ok(n) => hprintln!("instructions {} ok", n),
+        Err(e) => fail(&format_args!("mismatch: {} differs from its definition", e)),
+    }
     for (name, k) in backends() {
         match layers::check(k) {
             Ok(n) => hprintln!("conformance {} {} layers ok", name, n),

@@ -1,0 +1,87 @@
+//! The DSP backend's instructions on the target (inline assembly on this
+//! Cortex-M7) against their portable definitions (`dsp::portable`, the ones
+//! the host tests check): random and extreme operands, and the two block
+//! loops on every length class (odd and even pair counts, every remainder of
+//! four) with random words.
+
+use cat_int8::kernels::dsp::{self, portable};
+use cat_int8::rng::SplitMix64;
+
+/// Words whose halves or bytes sit at the edges of their ranges.
+const EXTREMES: [u32; 8] = [
+    0,
+    0xFFFF_FFFF,
+    0x8000_8000,
+    0x7FFF_7FFF,
+    0x8000_7FFF,
+    0x0080_807F,
+    0x7F80_0180,
+    0x0001_FFFF,
+];
+
+/// An operand: an extreme one in a quarter of the draws, else random.
+fn operand(rng: &mut SplitMix64) -> u32 {
+    let v = rng.next_u64();
+    if v % 4 == 0 {
+        EXTREMES[(v >> 8) as usize % EXTREMES.len()]
+    } else {
+        (v >> 32) as u32
+    }
+}
+
+/// Checks every instruction and block; the number of comparisons, or the
+/// name of the first that differs.
+pub fn check() -> Result<usize, &'static str> {
+    let mut rng = SplitMix64::new(72);
+    let mut count = 0;
+    for _ in 0..20_000 {
+        let (a, b) = (operand(&mut rng), operand(&mut rng));
+        let acc = operand(&mut rng) as i32;
+        let same = [
+            dsp::smlad(a, b, acc) == portable::smlad(a, b, acc),
+            dsp::sxtb16::<0>(a) == portable::sxtb16::<0>(a),
+            dsp::sxtb16::<8>(a) == portable::sxtb16::<8>(a),
+            dsp::sxtb16::<16>(a) == portable::sxtb16::<16>(a),
+            dsp::sxtb16::<24>(a) == portable::sxtb16::<24>(a),
+            dsp::ssub16(a, b) == portable::ssub16(a, b),
+        ];
+        let names = [
+            "smlad",
+            "sxtb16",
+            "sxtb16 ror 8",
+            "sxtb16 ror 16",
+            "sxtb16 ror 24",
+            "ssub16",
+        ];
+        if let Some(i) = same.iter().position(|&ok| !ok) {
+            return Err(names[i]);
+        }
+        count += same.len();
+    }
+    let mut x = [0u32; 64];
+    let mut w = [0u32; 64];
+    let mut band = [0u16; 512];
+    for round in 0..400 {
+        x.iter_mut()
+            .chain(w.iter_mut())
+            .for_each(|v| *v = operand(&mut rng));
+        band.iter_mut().for_each(|v| *v = operand(&mut rng) as u16);
+        let acc = [0; 4].map(|_: i32| operand(&mut rng) as i32);
+        // block: 1 to 16 pair steps of 4 words.
+        let len = 4 * (1 + round % 16);
+        if dsp::block(&x[..len], &w[..len], acc) != portable::block(&x[..len], &w[..len], acc) {
+            return Err("block");
+        }
+        // band_block: 0 to 24 rows, strides 3 to 20, any start.
+        let rows = round % 25;
+        let stride = 3 + (rng.next_u64() % 18) as usize;
+        let start = (rng.next_u64() % 8) as usize;
+        let (w, band) = (&w[..2 * rows], &band[..]);
+        let want = portable::band_block(band, start, stride, w, acc);
+        if dsp::band_block(band, start, stride, w, acc) != want {
+            return Err("band_block");
+        }
+        count += 2;
+    }
+    Ok(count)
+}
