@@ -18,7 +18,8 @@
 //!   LeakyReLU, explained bit by bit.
 //! * [`kernels`]: the contract every backend meets exactly, and the
 //!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
-//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs).
+//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs,
+//!   inline assembly on Armv7E-M).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass) and `quant` (post-training

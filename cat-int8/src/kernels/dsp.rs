@@ -3,60 +3,77 @@
 //! The Armv7E-M DSP extension (Cortex-M4, M7) multiplies the two signed
 //! 16-bit halves of one register by those of another and adds both products
 //! to an accumulator in one instruction (`SMLAD`); `SXTB16` sign-extends
-//! bytes 0 and 2 (or, rotated, 1 and 3) of a word into its two halves and
-//! `SSUB16` subtracts halfword by halfword. Both convolutions are lowered to
-//! products of such packed pairs (see `dsp/conv.rs`):
+//! bytes 0 and 2 of a word (rotated: 1 and 3, 2 and 0, 3 and 1) into its two
+//! halves and `SSUB16` subtracts halfword by halfword. Both convolutions are
+//! lowered to products of such packed pairs (`dsp/conv.rs`):
 //!
-//! * the *gather* writes, for a chunk of output pixels, every pixel's centred
-//!   inputs `x - zp` as pairs, one word per pair of taps (0 where a tap falls
-//!   in the padding: a centred 0 adds nothing, exactly as the reference's
-//!   skipped taps);
-//! * the weights of two output channels are unpacked into the same pair
-//!   layout, once per chunk;
+//! * the input side is centred (`x - zp`, 0 where a tap falls in the
+//!   padding: a centred 0 adds nothing, exactly as the reference's skipped
+//!   taps) and packed as `i16` pairs, one word per pair of taps;
+//! * the weights of two output channels are unpacked into the matching pair
+//!   layout, once per chunk of pixels, straight from the blob's int8 words;
 //! * a 2 x 2 register block (two pixels, two output channels) runs over the
 //!   whole reduction with its four accumulators in registers: per pair of
-//!   taps, two pixel words and two weight words are loaded and four `SMLAD`s
-//!   do eight multiply-accumulates, each loaded word used twice;
-//! * the accumulators are requantized with [`crate::fixed::Requantizer`].
+//!   taps it loads two pixel words and two weight words and does four
+//!   `SMLAD`s (eight multiply-accumulates), each loaded word used twice;
+//! * each output row of accumulators is requantized with
+//!   [`crate::fixed::Requantizer`].
 //!
-//! Down (stride-2 convolution): a kernel row `ky` of input channel `c` reads
+//! Down (stride-2 convolution): kernel row `ky` of input channel `c` reads
 //! four input bytes `b0..b3` at columns `2x - 1 .. 2x + 2` (one unaligned
-//! word); `SXTB16` makes the pairs `(b0, b2)` and, rotated, `(b1, b3)`, and
-//! the weights `w[o][c][ky][0..4]` (four consecutive bytes of the blob) the
-//! matching `(w0, w2)` and `(w1, w3)`. Kernels narrower than 4 get zero
-//! weights for the missing columns.
+//! word); `SXTB16` makes the pairs `(b0, b2)` and `(b1, b3)`, and of the
+//! weights `w[o][c][ky][0..4]` (four consecutive bytes of the blob) the
+//! matching `(w0, w2)` and `(w1, w3)`. The pairs of a chunk of output pixels
+//! are gathered once and used by every pair of channels. Kernels narrower
+//! than 4 get zero weights for the missing columns.
 //!
-//! Up (stride-2 transposed convolution), one output parity class `(py, px)`
-//! at a time (see `kernels/tile.rs`): output `(2Y + py, 2M + px)` takes, per
-//! input channel and kernel row `ky = 1 - py + 2r` (input row `Y + py - r`),
-//! the two input columns `M + px - 1` and `M + px` with the weights of
-//! kernel columns `3 - px` and `1 - px`: one pair per row.
+//! Up (stride-2 transposed convolution): output `(2Y + py, 2M + px)` takes,
+//! per input channel, columns `M + px - 1` and `M + px` of input rows
+//! `Y + py - 1` and `Y + py` with kernel rows `3 - py` and `1 - py` and
+//! kernel columns `3 - px` and `1 - px` (the parity classes of
+//! `kernels/tile.rs`): with the input centred into a band of `i16` rows in
+//! (row, channel) order, that is one word at one column of `2 C` consecutive
+//! band rows, read in place.
 //!
 //! Every product `w * (x - zp)` is exact in 32 bits and the sums are exact
 //! in `i32` ([`crate::kernels`]); `SMLAD` adds modulo `2^32` without
-//! saturating, so whatever the order of accumulation the result is the exact
-//! sum, bit for bit the reference's.
+//! saturating (it only sets the sticky `Q` flag, which nothing reads), so
+//! whatever the order of accumulation the result is the exact sum, bit for
+//! bit the reference's.
 //!
-//! Instance normalisation is [`super::fast::norm_act`].
+//! Instance normalisation is [`super::fast`]'s table-driven one, with the
+//! channel moments summed by `SMLAD` four values at a time.
+//!
+//! # Cost
+//!
+//! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
+//! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
+//! gathering, unpacking and requantization included, against about 7 for
+//! the portable tiled loops and 25 for the scalar reference;
+//! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
+//! by layer type.
 //!
 //! # Memory
 //!
-//! No heap and no caller scratch: the pixel and weight pairs live in two
-//! stack arrays of [`WORDS`] words (16 KiB in all). A layer whose reduction
-//! does not fit one pixel pair in them (more than `WORDS / 4` pair words per
-//! pixel: over 256 input channels with a 4-row kernel, over 512 for a
-//! transposed convolution) runs the portable tiled path of
-//! [`super::fast`] instead, with `SMLAD` products.
+//! No heap and no caller scratch: a convolution keeps its pixel and weight
+//! pairs in a [`SCRATCH`]-word stack array (16 KiB), a transposed
+//! convolution its band in [`BAND`] halfwords (16 KiB) and its weight pairs
+//! in [`UP_WEIGHTS`] words (8 KiB); both keep 2 KiB of accumulators. A layer
+//! too deep for them (over [`MAX_DEPTH`] pair words per pixel: more than 256
+//! input channels with a 4-row kernel; a transposed convolution with more
+//! than 128 input channels or a band that cannot hold two input rows) runs
+//! the tiled path of `kernels/tile.rs` instead, with `SMLAD` products.
 //!
 //! # The instructions
 //!
-//! [`portable`] defines each instruction exactly, in plain Rust; those
-//! definitions run on every target but Armv7E-M, so the host tests (and the
-//! conformance suite against the reference) check the very arithmetic of the
-//! backend. On Armv7E-M (`thumbv7em-*`) the same functions are one
-//! instruction each, by inline assembly in one small `unsafe` module
-//! (`dsp/asm.rs`); the `cat-int8/m7` program runs the conformance checks and
-//! the instructions against their definitions on a Cortex-M7 in QEMU.
+//! [`portable`] defines each instruction, and the two block loops, exactly
+//! in plain Rust; those definitions run on every target but Armv7E-M, so the
+//! host tests and the conformance suite against the reference check the very
+//! arithmetic of the backend. On Armv7E-M (`thumbv7em-*`, where `build.rs`
+//! sets `cfg(cat_int8_dsp_asm)`) the same functions are inline assembly, in
+//! the one small `unsafe` module `dsp/asm.rs`; the `cat-int8/m7` program
+//! checks them against their definitions, and the backends against the
+//! reference, on a Cortex-M7 in QEMU (`tests/tests/cortex_m7.rs`).
 
 mod conv;
 pub mod portable;

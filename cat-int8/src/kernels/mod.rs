@@ -8,7 +8,9 @@
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
 //! * [`fast::Fast`]: the optimised portable backend (tiled, vectorisable);
 //! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
-//!   ([`dsp::smlad`]), portable Rust tested on the host;
+//!   ([`dsp::smlad`]) in register blocks: inline assembly on Armv7E-M, the
+//!   instructions' portable definitions elsewhere (so the host tests check
+//!   its arithmetic);
 //! * `tract::Tract` (feature `tract`, std hosts): the int8 matrix products
 //!   through `tract-linalg`'s AVX2 / AVX-512 / NEON kernels.
 //!
