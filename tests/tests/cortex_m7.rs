@@ -2,8 +2,9 @@
 //! (`mps2-an500`, `-icount shift=0`). On the target it checks the DSP backend's inline
 //! assembly against the instructions' portable definitions, every optimised backend against
 //! the reference on random layers and on the shipped micro model (bytes and saturation
-//! counts), and counts the instructions of each layer of one micro inference per backend;
-//! this test requires every check to pass and prints the instruction counts by layer type.
+//! counts), and counts the instructions of each layer of one micro inference per backend
+//! and the stack it used; this test requires every check to pass and prints the instruction
+//! counts by layer type.
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target, like `firmware.rs`.
 
@@ -132,12 +133,22 @@ fn dsp_kernels_on_cortex_m7_match_the_reference() {
         norms[2] / 1e6
     );
     let total = |b: &str| totals[b] / 1e6;
+    let stack: BTreeMap<&str, &str> = out
+        .lines()
+        .filter_map(|l| l.strip_prefix("stack "))
+        .filter_map(|l| l.split_once(' '))
+        .collect();
+    assert_eq!(stack.len(), 3, "{out}");
     println!(
         "{:<28}{:>18.2}{:>18.2}{:>18.2}",
         "whole inference",
         total("reference"),
         total("fast"),
         total("dsp")
+    );
+    println!(
+        "{:<28}{:>18}{:>18}{:>18}",
+        "stack used (bytes)", stack["reference"], stack["fast"], stack["dsp"]
     );
     println!(
         "dsp: {:.2} M instructions per frame, {:.1}x fewer than reference, {:.1} CAT frames/s at 480 MHz and 1 instruction/cycle",

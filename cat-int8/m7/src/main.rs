@@ -14,7 +14,9 @@
 //! * `conformance <backend> <layers> layers ok` (or `mismatch ...` and a failure exit);
 //! * `model <backend> <crc32 hex> ok` (the micro model on a test frame);
 //! * `stage <backend> <s> <kind> ... macs <n> norm <instructions> conv <instructions>`;
-//! * `total <backend> <instructions> instructions <macs> macs`, then `done`.
+//! * `total <backend> <instructions> instructions <macs> macs`;
+//! * `stack <backend> <bytes>`: the most stack the inference used (to within 256 bytes);
+//! * `done`.
 #![no_std]
 #![no_main]
 
@@ -82,6 +84,32 @@ fn fail(msg: &dyn core::fmt::Display) -> ! {
     loop {
         cortex_m::asm::wfi();
     }
+}
+
+/// Bytes of stack below `main`'s frame painted to find how much an inference uses.
+const PAINTED: usize = 64 * 1024;
+const PAINT: u32 = 0x5A5A_A5A5;
+
+/// Fills the `PAINTED` bytes below `top` (under the caller's stack pointer) with `PAINT`.
+#[inline(never)]
+fn paint_stack(top: usize) {
+    for at in (top - PAINTED..top).step_by(4) {
+        // SAFETY: the words below the stack pointer are free stack (no heap, one thread;
+        // an interrupt pushes below the stack pointer while this code waits) and the
+        // painted range lies inside RAM (4 MiB above a few hundred KiB of statics).
+        unsafe { core::ptr::write_volatile(at as *mut u32, PAINT) };
+    }
+}
+
+/// Bytes below `top` down to the deepest word that is no longer `PAINT`.
+#[inline(never)]
+fn stack_used(top: usize) -> usize {
+    let deepest = (top - PAINTED..top)
+        .step_by(4)
+        // SAFETY: reads of the free stack words painted by `paint_stack`.
+        .find(|&at| unsafe { core::ptr::read_volatile(at as *const u32) } != PAINT)
+        .unwrap_or(top);
+    top - deepest
 }
 
 /// Most kernel calls per inference recorded.
@@ -190,10 +218,14 @@ fn main() -> ! {
     let mut reference_stats = None;
     for (name, k) in all {
         let timed = Timed::new(k);
+        // The painted range starts below this frame and the helpers' own frames.
+        let top = cortex_m::register::msp::read() as usize - 256;
+        paint_stack(top);
         let t0 = ticks();
         let stats = run_with(&timed, &model, image, output, arena)
             .unwrap_or_else(|e| fail(&format_args!("run: {}", e)));
         let total = ticks() - t0;
+        let stack = stack_used(top);
         match reference_stats {
             None => {
                 expected.copy_from_slice(output);
@@ -243,6 +275,7 @@ fn main() -> ! {
             instructions(total),
             stats.macs
         );
+        hprintln!("stack {} {}", name, stack);
     }
     hprintln!("done");
     debug::exit(debug::EXIT_SUCCESS);

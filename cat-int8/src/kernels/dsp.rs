@@ -58,7 +58,8 @@
 //! No heap and no caller scratch: a convolution keeps its pixel and weight
 //! pairs in a [`SCRATCH`]-word stack array (16 KiB), a transposed
 //! convolution its band in [`BAND`] halfwords (16 KiB) and its weight pairs
-//! in [`UP_WEIGHTS`] words (8 KiB); both keep 2 KiB of accumulators. A layer
+//! in [`UP_WEIGHTS`] words (8 KiB); both keep 2 KiB of accumulators (the
+//! micro CAT's inference peaks at about 27 KiB of stack). A layer
 //! too deep for them (over [`MAX_DEPTH`] pair words per pixel: more than 256
 //! input channels with a 4-row kernel; a transposed convolution with more
 //! than 128 input channels or a band that cannot hold two input rows) runs
