@@ -141,6 +141,37 @@ fn every_innermost_kernel_shape_matches_reference() {
 }
 
 #[test]
+fn layers_past_the_dsp_buffers_match_reference() {
+    use cat_int8::kernels::dsp::{BAND, MAX_DEPTH, UP_WEIGHTS};
+    // Layers the DSP backend hands to its tiled path: a convolution deeper than
+    // its pair buffers, a transposed convolution with more input channels than
+    // its weight buffer takes, and one whose input rows are too wide for two of
+    // them to fit its band.
+    let mut rng = SplitMix64::new(35);
+    let shape = |kind, c: usize, side: (usize, usize), o: usize, out: (usize, usize)| StageShape {
+        kind,
+        level: 0,
+        norm: None,
+        in_channels: c,
+        in_height: side.0,
+        in_width: side.1,
+        out_channels: o,
+        out_height: out.0,
+        out_width: out.1,
+        kernel: (4, 4),
+    };
+    let deep = shape(StageKind::Down, 70, (6, 6), 5, (3, 3));
+    assert!(2 * deep.in_channels * deep.kernel.0 > MAX_DEPTH);
+    let wide_channels = shape(StageKind::Up, 130, (3, 3), 3, (6, 6));
+    assert!(16 * wide_channels.in_channels > UP_WEIGHTS);
+    let wide_rows = shape(StageKind::Up, 40, (4, 120), 3, (8, 240));
+    assert!(2 * wide_rows.in_channels * (wide_rows.in_width + 2) > BAND - 1);
+    for s in [deep, wide_channels, wide_rows] {
+        check_conv(&RandomConv::with_shape(&mut rng, s), "past the DSP buffers");
+    }
+}
+
+#[test]
 fn norm_layers_match_reference() {
     let mut rng = SplitMix64::new(34);
     let (mut tables, mut direct, mut clipped) = (0, 0, 0);

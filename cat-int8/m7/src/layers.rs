@@ -4,7 +4,8 @@
 //! The draws follow the host conformance suite (`cat-int8/tests/conformance.rs`):
 //! (transposed) convolutions of every kernel 1..=4 x 1..=4 with small layers
 //! (every padding case), layers larger than the kernels' channel blocks and
-//! pixel tiles, rows wider than a tile, the innermost shapes of a U-Net, and
+//! pixel tiles, rows wider than a tile, the innermost shapes of a U-Net,
+//! layers too deep or too wide for the DSP backend's buffers, and
 //! normalisation layers of one or two parts (constant channels and huge gains
 //! included), all with random weights, zero points and requantization
 //! parameters chosen so that some outputs saturate and others do not.
@@ -15,7 +16,7 @@ use cat_int8::kernels::{generic::Reference, ConvLayer, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
 use core::fmt;
 
-/// Most channels of a drawn layer.
+/// Most channels of a random layer, and most output channels of any.
 const MAX_CHANNELS: usize = 21;
 /// Most input bytes of a drawn layer (`3 x 150 x 150`, the wide rows).
 const MAX_INPUT: usize = 3 * 150 * 150;
@@ -325,6 +326,38 @@ pub fn check(k: &dyn Kernels) -> Result<usize, Mismatch> {
                 }
             }
         }
+    }
+    // Layers past the DSP backend's buffers (its tiled path): deeper than its
+    // pair buffers, more input channels than its transposed weight buffer,
+    // input rows too wide for two in its band.
+    let fixed = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
+        kind,
+        level: 0,
+        norm: None,
+        in_channels: c,
+        in_height: side.0,
+        in_width: side.1,
+        out_channels: o,
+        out_height: out.0,
+        out_width: out.1,
+        kernel: (4, 4),
+    };
+    for (case, shape) in [
+        fixed(StageKind::Down, 70, (6, 6), 5, (3, 3)),
+        fixed(StageKind::Up, 130, (3, 3), 3, (6, 6)),
+        fixed(StageKind::Up, 40, (4, 120), 3, (8, 240)),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if !check_conv(&mut rng, k, shape) {
+            return Err(Mismatch {
+                what: "past the DSP buffers",
+                case,
+                shape: Some(shape),
+            });
+        }
+        count += 1;
     }
     for case in 0..100 {
         if !check_norm(&mut rng, k, case) {
