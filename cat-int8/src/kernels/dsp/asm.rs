@@ -1,21 +1,25 @@
-//! The DSP-extension instructions the backend uses, and its 2 x 2 block
-//! loop, as inline assembly.
+//! The DSP-extension instructions the backend uses, and its two block loops,
+//! as inline assembly.
 //!
 //! Compiled only for Armv7E-M targets (`thumbv7em-*`: Cortex-M4 and M7,
 //! which always have the DSP extension; `build.rs` sets `cat_int8_dsp_asm`
-//! for them), and the only `unsafe` code of the backend. Each function is
-//! one instruction on registers: no memory access, no stack, so
-//! `options(pure, nomem, nostack)` hold and the compiler may schedule, merge
-//! or drop the calls like arithmetic. `SXTB16` leaves the flags alone
-//! (`preserves_flags`); `SMLAD` may set the sticky `Q` flag and `SSUB16` sets
-//! the `GE` flags, so those two do not claim to preserve them.
+//! for them), and the only `unsafe` code of the backend.
 //!
-//! [`block`] is the backend's inner loop: with the compiler's register
-//! allocation its four accumulators, four operands and three pointers do not
-//! fit the registers it leaves free and it spills (24 instructions per
-//! 16 multiply-accumulates); written out it is 13 (six per step of eight,
-//! four steps a pass). [`band_block`] is the transposed convolution's: eight
-//! per step of eight.
+//! * [`smlad`], [`sxtb16`] and [`ssub16`] are one instruction each on
+//!   registers: no memory access, no stack, so `options(pure, nomem,
+//!   nostack)` hold and the compiler may schedule, merge or drop the calls
+//!   like arithmetic. `SXTB16` leaves the flags alone (`preserves_flags`);
+//!   `SMLAD` may set the sticky `Q` flag and `SSUB16` sets the `GE` flags, so
+//!   those two do not claim to preserve them.
+//! * [`block`] and [`band_block`] are the backend's inner loops. Left to the
+//!   compiler, four accumulators, four operands and the pointers and count do
+//!   not fit the registers it leaves free and it spills (24 instructions per
+//!   16 multiply-accumulates); written out they use eleven and twelve
+//!   registers and no stack: [`block`] takes 6 instructions per step of
+//!   eight multiply-accumulates (two `LDRD`s, four `SMLAD`s), [`band_block`]
+//!   8 (its pixel words are two unaligned `LDR`s from a strided band), plus
+//!   2 a pass of four steps. They only read memory (`readonly, nostack`),
+//!   within the slices they are given (checked before the loop).
 //!
 //! Each function computes exactly what its portable twin in
 //! [`super::portable`] defines (the host tests check those definitions; the
@@ -40,6 +44,7 @@ pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
 /// [`super::portable::sxtb16`].
 #[inline(always)]
 pub fn sxtb16<const ROR: u32>(x: u32) -> u32 {
+    const { assert!(ROR % 8 == 0 && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
     let out: u32;
     // SAFETY: as in `smlad`.
     unsafe {
