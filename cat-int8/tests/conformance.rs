@@ -1,8 +1,9 @@
 //! Conformance: every backend against the reference, bit for bit, on random
 //! layers (convolutions, transposed convolutions, every innermost kernel
 //! shape, normalisation stages) and on whole models (random ones and any
-//! `models/*.cat8` shipped with the repository). Saturation counts and run
-//! statistics must match too. A new backend is added to `backends()`.
+//! `models/*.cat8` or `models/*/*.cat8` shipped with the repository).
+//! Saturation counts and run statistics must match too. A new backend is
+//! added to `backends()`.
 
 mod common;
 
@@ -278,8 +279,17 @@ fn shipped_models_match_reference() {
         println!("skipped: no {} folder", dir.display());
         return;
     };
+    // models/*.cat8 and models/*/*.cat8 (a model folder such as models/micro).
+    let entries: Vec<_> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let nested = entries
+        .iter()
+        .filter(|p| p.is_dir())
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flat_map(|d| d.filter_map(|e| e.ok().map(|e| e.path())))
+        .collect::<Vec<_>>();
     let mut paths: Vec<_> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
+        .into_iter()
+        .chain(nested)
         .filter(|p| p.extension().is_some_and(|e| e == "cat8"))
         .collect();
     paths.sort();
