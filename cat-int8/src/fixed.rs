@@ -129,6 +129,86 @@ pub const fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
     saturate_i32(scaled)
 }
 
+/// [`requantize`] with the per-channel work done once: the same function of
+/// `acc`, bit for bit, in five 32-bit instructions for the common shifts.
+///
+/// For `33 <= shift <= 62` (every multiplier below `2^-2`, which is what a
+/// convolution's requantization almost always is), with `p = acc * multiplier`
+/// (exact, `|p| <= 2^62`), `D = 2^shift` and `h = D / 2`:
+///
+/// * `p >= 0`: rounding half away from zero is `floor((p + h) / D)`;
+/// * `p < 0`: it is `-floor((-p + h) / D) = floor((p + h - 1) / D)`, because
+///   `-floor((q + h) / D) = ceil((-q - h) / D) = floor((-q - h + D - 1) / D)`
+///   and `D - h = h`.
+///
+/// So the result is `floor((P + h) / D)` with `P = p + (p >> 63)` (`p >> 63`
+/// is `-1` for a negative `p`, else 0). As `h = 2^32 * 2^(shift - 33)` is a
+/// whole number of `2^32`, `floor((P + h) / D) = floor((floor(P / 2^32) +
+/// 2^(shift - 33)) / 2^(shift - 32))`: the high word of `P` (below `2^30` in
+/// magnitude), plus a constant below `2^30`, shifted right arithmetically.
+/// No step overflows and the result always fits in an `i32` (no saturation
+/// needed). For `1 <= shift <= 31` the same `t = P + h` (below `2^63` in
+/// magnitude) is shifted right in two 32-bit halves, and saturated to `i32`
+/// as [`requantize`] does when the high half of `t >> shift` is more than the
+/// sign of its low half; other shifts (0, 32, negative, 63 and more) take
+/// [`requantize`] itself.
+///
+/// ```
+/// use cat_int8::fixed::{requantize, Requantizer};
+/// let r = Requantizer::new(1_518_500_250, 37);
+/// for acc in [-1_000_000, -45_264, -1, 0, 1, 45_264, 1_000_000] {
+///     assert_eq!(r.apply(acc), requantize(acc, 1_518_500_250, 37));
+/// }
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Requantizer {
+    multiplier: i32,
+    shift: i32,
+    /// `2^(shift - 33)` when `33 <= shift <= 62`, else 0 (the general path).
+    round: i32,
+}
+
+impl Requantizer {
+    /// The requantization `(multiplier, shift)` of [`requantize`].
+    pub const fn new(multiplier: i32, shift: i32) -> Self {
+        let round = if shift >= 33 && shift <= 62 {
+            1 << (shift - 33)
+        } else {
+            0
+        };
+        Requantizer {
+            multiplier,
+            shift,
+            round,
+        }
+    }
+
+    /// `requantize(acc, multiplier, shift)`.
+    #[inline(always)]
+    pub const fn apply(&self, acc: i32) -> i32 {
+        if self.round != 0 {
+            let p = acc as i64 * self.multiplier as i64;
+            let high = ((p + (p >> 63)) >> 32) as i32;
+            (high + self.round) >> (self.shift - 32)
+        } else if self.shift >= 1 && self.shift <= 31 {
+            let p = acc as i64 * self.multiplier as i64;
+            let t = p + (p >> 63) + (1 << (self.shift - 1));
+            let (low, high) = (t as u32, (t >> 32) as i32);
+            let low = (low >> self.shift) | ((high as u32) << (32 - self.shift));
+            let high = high >> self.shift;
+            if high == (low as i32) >> 31 {
+                low as i32
+            } else if high < 0 {
+                i32::MIN
+            } else {
+                i32::MAX
+            }
+        } else {
+            requantize(acc, self.multiplier, self.shift)
+        }
+    }
+}
+
 /// LeakyReLU(0.2) of a fixed-point value: `v` for `v >= 0`, otherwise
 /// `round(v * LEAKY_SLOPE_Q34 / 2^34)`, ties away from zero, which is exactly
 /// `round(v / 5)`.

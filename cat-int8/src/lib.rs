@@ -18,7 +18,8 @@
 //!   LeakyReLU, explained bit by bit.
 //! * [`kernels`]: the contract every backend meets exactly, and the
 //!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
-//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs).
+//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs,
+//!   inline assembly on Armv7E-M).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass) and `quant` (post-training
@@ -45,9 +46,10 @@
 //! # }
 //! ```
 #![no_std]
-// The `tract-linalg` API is `unsafe`; only its backend module may use it.
-#![cfg_attr(not(feature = "tract"), forbid(unsafe_code))]
-#![cfg_attr(feature = "tract", deny(unsafe_code))]
+// Only two modules may use `unsafe`: the `tract-linalg` backend (its API is
+// `unsafe`) and the DSP backend's inline assembly on Armv7E-M.
+#![cfg_attr(not(any(feature = "tract", cat_int8_dsp_asm)), forbid(unsafe_code))]
+#![cfg_attr(any(feature = "tract", cat_int8_dsp_asm), deny(unsafe_code))]
 #![deny(missing_docs)]
 
 #[cfg(feature = "std")]

@@ -1,56 +1,106 @@
 //! The Cortex-M DSP backend: dual 16-bit multiply-accumulates (`SMLAD`).
 //!
-//! The Armv7E-M DSP extension (Cortex-M4, M7, M33 with DSP) multiplies the
-//! two signed 16-bit halves of one register by those of another and adds both
-//! products to an accumulator in one instruction. This backend packs pairs of
-//! centred inputs and pairs of weights (int8 sign-extended to `i16`) into
-//! `u32` words and does all its multiply-accumulates with [`smlad`]:
-//! each group of four taps (see `kernels/tile.rs`) becomes, per pixel, the
-//! words `(x0, x1)` and `(x2, x3)` of its centred inputs and, per output
-//! channel, the words `(w0, w1)` and `(w2, w3)`: two `SMLAD`s for four
-//! multiply-accumulates.
+//! The Armv7E-M DSP extension (Cortex-M4, M7) multiplies the two signed
+//! 16-bit halves of one register by those of another and adds both products
+//! to an accumulator in one instruction (`SMLAD`); `SXTB16` sign-extends
+//! bytes 0 and 2 of a word (rotated: 1 and 3, 2 and 0, 3 and 1) into its two
+//! halves and `SSUB16` subtracts halfword by halfword. Both convolutions are
+//! lowered to products of such packed pairs (`dsp/conv.rs`):
 //!
-//! The tiling, buffers and requantization are the shared driver's
-//! (`kernels/tile.rs`); instance normalisation is [`super::fast::norm_act`].
+//! * the input side is centred (`x - zp`, 0 where a tap falls in the
+//!   padding: a centred 0 adds nothing, exactly as the reference's skipped
+//!   taps) and packed as `i16` pairs, one word per pair of taps;
+//! * the weights of two output channels are unpacked into the matching pair
+//!   layout, once per chunk of pixels, straight from the blob's int8 words;
+//! * a 2 x 2 register block (two pixels, two output channels) runs over the
+//!   whole reduction with its four accumulators in registers: per pair of
+//!   taps it loads two pixel words and two weight words and does four
+//!   `SMLAD`s (eight multiply-accumulates), each loaded word used twice;
+//! * each output row of accumulators is requantized with
+//!   [`crate::fixed::Requantizer`].
 //!
-//! # `SMLAD` in portable Rust
+//! Down (stride-2 convolution): kernel row `ky` of input channel `c` reads
+//! four input bytes `b0..b3` at columns `2x - 1 .. 2x + 2` (one unaligned
+//! word); `SXTB16` makes the pairs `(b0, b2)` and `(b1, b3)`, and of the
+//! weights `w[o][c][ky][0..4]` (four consecutive bytes of the blob) the
+//! matching `(w0, w2)` and `(w1, w3)`. The pairs of a chunk of output pixels
+//! are gathered once and used by every pair of channels. Kernels narrower
+//! than 4 get zero weights for the missing columns.
 //!
-//! [`smlad`] is the instruction's exact definition, used on every target, so
-//! the host tests check the very arithmetic the microcontroller runs. For
-//! `thumbv7em-none-eabihf` LLVM compiles the kernel's `smlad` calls to the
-//! DSP extension's halfword multiply-accumulates (`SMLABB`, `SMLABT`,
-//! `SMLATB`: single-cycle on the Cortex-M7, two per `SMLAD`; checked with
-//! `RUSTFLAGS=--emit=asm cargo build --release --target thumbv7em-none-eabihf`).
-//! No inline assembly is used, so the crate stays `#![forbid(unsafe_code)]`:
-//! a hand-written `SMLAD` would halve the multiply instructions, but it
-//! needs `unsafe` and `cfg(target_feature = "dsp")`, which stable Rust does
-//! not set for that target, so it could never be selected.
+//! Up (stride-2 transposed convolution): output `(2Y + py, 2M + px)` takes,
+//! per input channel, columns `M + px - 1` and `M + px` of input rows
+//! `Y + py - 1` and `Y + py` with kernel rows `3 - py` and `1 - py` and
+//! kernel columns `3 - px` and `1 - px` (the parity classes of
+//! `kernels/tile.rs`): with the input centred into a band of `i16` rows in
+//! (row, channel) order, that is one word at one column of `2 C` consecutive
+//! band rows, read in place.
+//!
+//! Every product `w * (x - zp)` is exact in 32 bits and the sums are exact
+//! in `i32` ([`crate::kernels`]); `SMLAD` adds modulo `2^32` without
+//! saturating (it only sets the sticky `Q` flag, which nothing reads), so
+//! whatever the order of accumulation the result is the exact sum, bit for
+//! bit the reference's.
+//!
+//! Instance normalisation is [`super::fast`]'s table-driven one, with the
+//! channel moments summed by `SMLAD` four values at a time.
+//!
+//! # Cost
+//!
+//! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
+//! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
+//! gathering, unpacking and requantization included, against about 7 for
+//! the portable tiled loops and 25 for the scalar reference;
+//! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
+//! by layer type.
+//!
+//! # Memory
+//!
+//! No heap and no caller scratch: a convolution keeps its pixel and weight
+//! pairs in a [`SCRATCH`]-word stack array (16 KiB), a transposed
+//! convolution its band in [`BAND`] halfwords (16 KiB) and its weight pairs
+//! in [`UP_WEIGHTS`] words (8 KiB); both keep 2 KiB of accumulators (the
+//! micro CAT's inference peaks at about 27 KiB of stack). A layer
+//! too deep for them (over [`MAX_DEPTH`] pair words per pixel: more than 256
+//! input channels with a 4-row kernel; a transposed convolution with more
+//! than 128 input channels or a band that cannot hold two input rows) runs
+//! the tiled path of `kernels/tile.rs` instead, with `SMLAD` products.
+//!
+//! # The instructions
+//!
+//! [`portable`] defines each instruction, and the two block loops, exactly
+//! in plain Rust; those definitions run on every target but Armv7E-M, so the
+//! host tests and the conformance suite against the reference check the very
+//! arithmetic of the backend. On Armv7E-M (`thumbv7em-*`, where `build.rs`
+//! sets `cfg(cat_int8_dsp_asm)`) the same functions are inline assembly, in
+//! the one small `unsafe` module `dsp/asm.rs`; the `cat-int8/m7` program
+//! checks them against their definitions, and the backends against the
+//! reference, on a Cortex-M7 in QEMU (`tests/tests/cortex_m7.rs`).
+
+mod conv;
+pub mod portable;
+
+#[cfg(cat_int8_dsp_asm)]
+#[allow(unsafe_code)]
+mod asm;
+
+#[cfg(cat_int8_dsp_asm)]
+pub use asm::{band_block, block, smlad, ssub16, sxtb16};
+#[cfg(not(cat_int8_dsp_asm))]
+pub use portable::{band_block, block, smlad, ssub16, sxtb16};
+
+pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
 
 use super::fast;
 use super::tile::{self, Acc, BlockWeights, Inner, Taps, TILE};
 use super::{ConvLayer, Kernels, NormLayer};
 
-/// `SMLAD acc, a, b`: `acc + a[15:0] * b[15:0] + a[31:16] * b[31:16]` with
-/// the halves as signed 16-bit numbers, the sum taken modulo `2^32` as the
-/// hardware writes it (the instruction also sets the sticky `Q` flag on
-/// signed overflow, which nothing here reads; the kernels' sums never
-/// overflow).
+/// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
+/// little-endian memory order of `[low, high]`).
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, smlad};
 /// assert_eq!(smlad(pack(3, -4), pack(5, 6), 100), 100 + 15 - 24);
-/// // -32768 * -32768 twice is 2^31: wraps to i32::MIN, as the hardware does.
-/// assert_eq!(smlad(pack(-32768, -32768), pack(-32768, -32768), 0), i32::MIN);
 /// ```
-#[inline(always)]
-pub const fn smlad(a: u32, b: u32, acc: i32) -> i32 {
-    let low = (a as u16 as i16 as i32) * (b as u16 as i16 as i32);
-    let high = ((a >> 16) as u16 as i16 as i32) * ((b >> 16) as u16 as i16 as i32);
-    acc.wrapping_add(low).wrapping_add(high)
-}
-
-/// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
-/// little-endian memory order of `[low, high]`).
 #[inline(always)]
 pub const fn pack(low: i16, high: i16) -> u32 {
     (low as u16 as u32) | ((high as u16 as u32) << 16)
@@ -62,19 +112,48 @@ pub struct Dsp;
 
 impl Kernels for Dsp {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv(&Pairs, layer, input, output)
+        conv::conv(layer, input, output).unwrap_or_else(|| tile::conv(&Pairs, layer, input, output))
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv_transposed(&Pairs, layer, input, output)
+        conv::conv_transposed(layer, input, output)
+            .unwrap_or_else(|| tile::conv_transposed(&Pairs, layer, input, output))
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        fast::norm_act(layer, data)
+        fast::norm_act_with(layer, data, moments)
     }
 }
 
-/// The inner step over packed pairs.
+/// `(sum q, sum q^2)` of raw int8 values `q`, four at a time: `SXTB16`
+/// makes two pairs of a word, `SMLAD` of a pair with itself adds two
+/// squares and with `(1, 1)` two values. The `i32` sums are exact for up to
+/// `2^17` values (`q^2 <= 2^14`); longer data is summed in parts.
+fn moments(values: &[u8]) -> (i64, i64) {
+    const ONES: u32 = pack(1, 1);
+    let (mut sum, mut squares) = (0i64, 0i64);
+    for part in values.chunks(1 << 16) {
+        let (mut s, mut q) = (0i32, 0i32);
+        let mut words = part.chunks_exact(4);
+        for w in words.by_ref() {
+            let v = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+            let (even, odd) = (sxtb16::<0>(v), sxtb16::<8>(v));
+            q = smlad(even, even, smlad(odd, odd, q));
+            s = smlad(even, ONES, smlad(odd, ONES, s));
+        }
+        for &b in words.remainder() {
+            let v = b as i8 as i32;
+            s += v;
+            q += v * v;
+        }
+        sum += s as i64;
+        squares += q as i64;
+    }
+    (sum, squares)
+}
+
+/// The tiled path's inner step over packed pairs, for layers too deep for
+/// the pair buffers.
 struct Pairs;
 
 impl Inner for Pairs {
