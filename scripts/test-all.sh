@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every test of the project on a fresh machine: installs what is missing, then
 # formatting, lints, all workspace tests, the no_std builds for Cortex-M, the firmware
-# in QEMU, and the bit-identity check of the tracker under qemu-aarch64.
+# in QEMU, the bit-identity check of the tracker under qemu-aarch64, and a bounded
+# fuzzing run of the map and model parsers (scripts/fuzz.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -59,5 +60,8 @@ echo "1 passed, 0 failed: cross-target bit identity"
 
 step "cat-int8 under qemu-aarch64: known bytes of a seeded model, every backend vs the reference"
 cargo test -p cat-int8 --target aarch64-unknown-linux-gnu --test model --test conformance
+
+step "fuzz the map and model parsers (bounded)"
+./scripts/fuzz.sh 60
 
 step "all tests passed"

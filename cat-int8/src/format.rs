@@ -12,8 +12,8 @@
 //!
 //! [`Model::parse`] checks the whole blob once: magic, version, length, CRC,
 //! the configuration, every table entry against the shapes the configuration
-//! implies, and the range of every parameter the kernels rely on (shifts,
-//! bias magnitudes, epsilons, exponents). Nothing is copied: the [`Model`]
+//! implies, zero padding between the sections, and the range of every
+//! parameter the kernels rely on (shifts, bias magnitudes, epsilons, exponents). Nothing is copied: the [`Model`]
 //! borrows the bytes, so firmware can parse an `include_bytes!` blob in place.
 //! Once a blob is accepted, running it cannot fail or panic on the blob's
 //! account; only the caller's buffers are checked by [`crate::run::run`].
@@ -498,6 +498,24 @@ impl<'a> Model<'a> {
     fn check_stage(&self, s: usize) -> Result<(), FormatError> {
         let bad = |what| Err(FormatError::BadStage { stage: s, what });
         let sections = self.layout.stages[s];
+        // The padding before each section (and, for the last stage, before the tanh
+        // table) is zero, so an accepted blob is the one canonical encoding of its model.
+        let mut at = match s {
+            0 => HEADER_LEN + ENTRY_LEN * self.layout.count,
+            _ => self.layout.stages[s - 1].weights.end(),
+        };
+        let last = (s + 1 == self.layout.count).then_some(self.layout.tanh);
+        for r in sections
+            .norm
+            .into_iter()
+            .chain([sections.params, sections.weights])
+            .chain(last)
+        {
+            if self.blob[at..r.offset].iter().any(|&b| b != 0) {
+                return bad("padding bytes are not zero");
+            }
+            at = r.end();
+        }
         if let Some(r) = sections.norm {
             let b = &self.blob[r.range()];
             if !valid_scale(f32_at(b, 0)) {

@@ -207,6 +207,41 @@ fn inconsistent_contents_behind_a_valid_crc_are_rejected() {
 }
 
 #[test]
+fn padding_between_sections_must_be_zero() {
+    // Found by the `model_blob` fuzz target: a blob with a non-zero padding byte was
+    // accepted, so two different blobs parsed to one model and `to_bytes` of the
+    // parsed model did not give the blob back.
+    let blob = small_blob(8);
+    let model = Model::parse(&blob).unwrap();
+    let layout = *model.layout();
+    // Every gap (stage it belongs to, start, end): after the table, between sections,
+    // before the tanh table.
+    let mut gaps = Vec::new();
+    let mut at = HEADER_LEN + ENTRY_LEN * model.stage_count();
+    for (s, sec) in layout.stages().iter().enumerate() {
+        for r in sec.norm.into_iter().chain([sec.params, sec.weights]) {
+            if r.offset > at {
+                gaps.push((s, at, r.offset));
+            }
+            at = r.end();
+        }
+    }
+    if layout.tanh().offset > at {
+        gaps.push((model.stage_count() - 1, at, layout.tanh().offset));
+    }
+    assert!(gaps.len() > 10, "{gaps:?}");
+    for &(s, start, end) in &gaps {
+        for pos in [start, end - 1] {
+            let e = edited(&blob, |b| b[pos] = 0x40);
+            assert!(
+                matches!(e, FormatError::BadStage { stage, what } if stage == s && what.contains("padding")),
+                "byte {pos}: {e}"
+            );
+        }
+    }
+}
+
+#[test]
 fn random_mutations_never_panic() {
     // A deterministic stand-in for a fuzzer: random edits, half of them with
     // the CRC repaired so that the structural checks and the runner are

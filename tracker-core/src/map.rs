@@ -650,6 +650,98 @@ fn read_f32(b: &[u8], at: usize) -> f32 {
     f32::from_bits(read_u32(b, at))
 }
 
+/// Checks the header of a map file (checks 1 to 5 of the module docs, up to the
+/// truncation of the header itself) and returns the sensor it declares, without looking
+/// at the sections. [`MapView::parse`] starts with it; it also tells a host which camera
+/// a map file is for.
+///
+/// # Errors
+/// [`MapError::BadMagic`], [`MapError::Truncated`] (shorter than the header),
+/// [`MapError::UnsupportedVersion`], [`MapError::CrcMismatch`] of the header, or
+/// [`MapError::Inconsistent`] for header values no camera can have.
+pub fn read_meta(bytes: &[u8]) -> Result<MapMeta, MapError> {
+    let len = bytes.len();
+    if bytes[..len.min(MAGIC.len())] != MAGIC[..len.min(MAGIC.len())] {
+        return Err(MapError::BadMagic);
+    }
+    let truncated = MapError::Truncated {
+        needed: HEADER_LEN,
+        found: len,
+    };
+    if len < 12 {
+        return Err(truncated);
+    }
+    let version = read_u32(bytes, 8);
+    if version != FORMAT_VERSION {
+        return Err(MapError::UnsupportedVersion { found: version });
+    }
+    if len < HEADER_LEN {
+        return Err(truncated);
+    }
+    if crc32(&bytes[..HEADER_LEN - CRC_LEN]) != read_u32(bytes, HEADER_LEN - CRC_LEN) {
+        return Err(MapError::CrcMismatch {
+            section: MapSection::Header,
+        });
+    }
+    let depth = match read_u32(bytes, 40) {
+        0 => DepthSource::Metric {
+            sigma0: read_f32(bytes, 44),
+            k: read_f32(bytes, 48),
+        },
+        1 => DepthSource::Disparity {
+            fx_baseline: read_f32(bytes, 44),
+            sigma_px: read_f32(bytes, 48),
+        },
+        _ => {
+            return Err(MapError::Inconsistent {
+                what: "unknown depth source tag",
+            })
+        }
+    };
+    let meta = MapMeta {
+        camera: PinholeCamera::new(
+            read_f32(bytes, 24),
+            read_f32(bytes, 28),
+            read_f32(bytes, 32),
+            read_f32(bytes, 36),
+        ),
+        width: read_u32(bytes, 12) as usize,
+        height: read_u32(bytes, 16) as usize,
+        levels: read_u32(bytes, 20) as usize,
+        depth,
+    };
+    meta.check()?;
+    Ok(meta)
+}
+
+/// Recomputes the three CRC-32s of a map file from the counts in its header, so that
+/// tests and fuzzing can edit a file and still reach the checks after the CRCs.
+/// Returns `false`, changing nothing, when `bytes` is shorter than the header or than
+/// the sections its counts declare (bytes after them are left alone).
+#[cfg(any(test, feature = "test-util"))]
+pub fn reseal(bytes: &mut [u8]) -> bool {
+    if bytes.len() < HEADER_LEN {
+        return false;
+    }
+    let keyframes = read_u32(bytes, 52) as u64;
+    let points = read_u32(bytes, 56) as u64;
+    let table_end = HEADER_LEN as u64 + keyframes * RECORD_LEN as u64;
+    let points_end = table_end + CRC_LEN as u64 + points * POINT_LEN as u64;
+    if points_end + CRC_LEN as u64 > bytes.len() as u64 {
+        return false;
+    }
+    let (table_end, points_end) = (table_end as usize, points_end as usize);
+    for (start, end) in [
+        (0, HEADER_LEN - CRC_LEN),
+        (HEADER_LEN, table_end),
+        (table_end + CRC_LEN, points_end),
+    ] {
+        let c = crc32(&bytes[start..end]);
+        bytes[end..end + CRC_LEN].copy_from_slice(&c.to_le_bytes());
+    }
+    true
+}
+
 /// A checked, zero-copy view of a map file (see the module docs for the format and checks).
 #[derive(Clone, Copy, Debug)]
 pub struct MapView<'a> {
@@ -667,50 +759,9 @@ impl<'a> MapView<'a> {
     /// The first failed check, as the matching [`MapError`] variant.
     pub fn parse(bytes: &'a [u8], expected: &MapMeta) -> Result<MapView<'a>, MapError> {
         let len = bytes.len();
-        if bytes[..len.min(MAGIC.len())] != MAGIC[..len.min(MAGIC.len())] {
-            return Err(MapError::BadMagic);
-        }
+        let meta = read_meta(bytes)?;
         let truncated = |needed| MapError::Truncated { needed, found: len };
-        if len < 12 {
-            return Err(truncated(HEADER_LEN));
-        }
-        let version = read_u32(bytes, 8);
-        if version != FORMAT_VERSION {
-            return Err(MapError::UnsupportedVersion { found: version });
-        }
-        if len < HEADER_LEN {
-            return Err(truncated(HEADER_LEN));
-        }
-        if crc32(&bytes[..HEADER_LEN - CRC_LEN]) != read_u32(bytes, HEADER_LEN - CRC_LEN) {
-            return Err(MapError::CrcMismatch {
-                section: MapSection::Header,
-            });
-        }
         let inconsistent = |what| MapError::Inconsistent { what };
-        let depth = match read_u32(bytes, 40) {
-            0 => DepthSource::Metric {
-                sigma0: read_f32(bytes, 44),
-                k: read_f32(bytes, 48),
-            },
-            1 => DepthSource::Disparity {
-                fx_baseline: read_f32(bytes, 44),
-                sigma_px: read_f32(bytes, 48),
-            },
-            _ => return Err(inconsistent("unknown depth source tag")),
-        };
-        let meta = MapMeta {
-            camera: PinholeCamera::new(
-                read_f32(bytes, 24),
-                read_f32(bytes, 28),
-                read_f32(bytes, 32),
-                read_f32(bytes, 36),
-            ),
-            width: read_u32(bytes, 12) as usize,
-            height: read_u32(bytes, 16) as usize,
-            levels: read_u32(bytes, 20) as usize,
-            depth,
-        };
-        meta.check()?;
         if let Some(what) = meta.mismatch(expected) {
             return Err(MapError::CameraMismatch { what });
         }
@@ -966,20 +1017,6 @@ mod tests {
         bytes
     }
 
-    /// Recomputes the three CRCs from the header's counts (which must fit the length).
-    fn fix_crcs(b: &mut [u8]) {
-        let c = crc32(&b[..60]);
-        b[60..64].copy_from_slice(&c.to_le_bytes());
-        let k = read_u32(b, 52) as usize;
-        let n = read_u32(b, 56) as usize;
-        let t_end = HEADER_LEN + k * RECORD_LEN;
-        let c = crc32(&b[HEADER_LEN..t_end]);
-        b[t_end..t_end + 4].copy_from_slice(&c.to_le_bytes());
-        let p = t_end + 4;
-        let c = crc32(&b[p..p + n * POINT_LEN]);
-        b[p + n * POINT_LEN..p + n * POINT_LEN + 4].copy_from_slice(&c.to_le_bytes());
-    }
-
     fn parse(b: &[u8]) -> Result<MapView<'_>, MapError> {
         MapView::parse(b, &meta())
     }
@@ -1121,11 +1158,47 @@ mod tests {
     }
 
     #[test]
+    fn read_meta_checks_the_header_only() {
+        let bytes = small_map_bytes(10);
+        assert_eq!(read_meta(&bytes), Ok(meta()));
+        assert_eq!(read_meta(&bytes[..HEADER_LEN]), Ok(meta()));
+        assert_eq!(
+            read_meta(&bytes[..HEADER_LEN - 1]),
+            Err(MapError::Truncated {
+                needed: HEADER_LEN,
+                found: HEADER_LEN - 1
+            })
+        );
+        // A corrupt points section is parse's to find.
+        let mut b = bytes.clone();
+        let last = b.len() - 5;
+        b[last] ^= 1;
+        assert_eq!(read_meta(&b), Ok(meta()));
+        assert_eq!(
+            parse(&b).unwrap_err(),
+            MapError::CrcMismatch {
+                section: MapSection::Points
+            }
+        );
+        // Header values no camera can have, with a valid header CRC.
+        let mut b = bytes.clone();
+        b[20..24].copy_from_slice(&7u32.to_le_bytes());
+        assert!(reseal(&mut b));
+        assert!(matches!(read_meta(&b), Err(MapError::Inconsistent { .. })));
+        // reseal leaves bytes alone that cannot hold the sections the header declares.
+        let mut short = bytes[..bytes.len() - 1].to_vec();
+        let before = short.clone();
+        assert!(!reseal(&mut short));
+        assert_eq!(short, before);
+        assert!(!reseal(&mut [0u8; HEADER_LEN - 1]));
+    }
+
+    #[test]
     fn wrong_version_magic_and_camera_are_rejected() {
         let bytes = small_map_bytes(7);
         let mut b = bytes.clone();
         b[8..12].copy_from_slice(&2u32.to_le_bytes());
-        fix_crcs(&mut b);
+        assert!(reseal(&mut b));
         assert_eq!(
             parse(&b).unwrap_err(),
             MapError::UnsupportedVersion { found: 2 }
@@ -1224,7 +1297,7 @@ mod tests {
         for (name, word, edit) in cases {
             let mut b = bytes.clone();
             edit(&mut b, rec, pts);
-            fix_crcs(&mut b);
+            assert!(reseal(&mut b));
             let err = parse(&b).err();
             assert!(
                 matches!(err, Some(MapError::Inconsistent { what }) if what.contains(word)),
@@ -1244,7 +1317,7 @@ mod tests {
         assert!(matches!(parse(&b), Err(MapError::Truncated { .. })));
         // The untouched bytes still parse.
         let mut b = bytes.clone();
-        fix_crcs(&mut b);
+        assert!(reseal(&mut b));
         assert_eq!(b, bytes);
     }
 
@@ -1280,7 +1353,7 @@ mod tests {
                         b[p] = rng.next_u64() as u8;
                     }
                     if read_u32(&b, 52) == 3 && read_u32(&b, 56) == read_u32(&bytes, 56) {
-                        fix_crcs(&mut b);
+                        assert!(reseal(&mut b));
                     }
                 }
             }

@@ -25,7 +25,7 @@ pub struct CatArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Compute device (`cpu`).
+    /// Compute device: `cpu`, or `cuda` / `cuda:N` (build with `--features cuda`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
     /// No progress bar.

@@ -1,0 +1,124 @@
+//! Fuzzes the keyframe map parser, `tracker_core::map::MapView::parse`.
+//!
+//! The input is one flag byte, then the map file. Flag bit 0: recompute the file's three
+//! CRC-32s first (`map::reseal`, from the counts in its header), so that mutations reach
+//! the checks behind the checksums. The contract checked:
+//!
+//! * `map::read_meta` and `MapView::parse` agree: when the header is rejected, parse
+//!   rejects the file with the same error, whatever sensor it expects;
+//! * a map built for another sensor is `CameraMismatch` (or an earlier error);
+//! * "parse once, then accessors cannot fail": for an accepted map, every keyframe entry,
+//!   every keyframe's points (into scratch of `max_keyframe_points`), the meta and the
+//!   counts are there and are what the checks promise, out-of-range indices and short
+//!   scratch give `None`, and copying the map through a `MapBuilder` writes the same
+//!   bytes back. Any panic is a bug.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use tracker_core::map::{read_meta, reseal, KeyframeMap, MapBuilder, MapError, MapView};
+use tracker_core::pyramid::MAX_LEVELS;
+use tracker_core::KeyPoint;
+
+/// Keyframe table capacity of the copy: more than a map within libFuzzer's input sizes has.
+const COPY_KEYFRAMES: usize = 512;
+
+fuzz_target!(|data: &[u8]| {
+    let Some((&flags, file)) = data.split_first() else {
+        return;
+    };
+    let mut bytes = file.to_vec();
+    if flags & 1 != 0 {
+        reseal(&mut bytes);
+    }
+    let meta = match read_meta(&bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            // Any sensor will do: the header fails before it is compared.
+            let mut any = tracker_core::map::MapMeta {
+                camera: tracker_core::PinholeCamera::new(100.0, 100.0, 40.0, 30.0),
+                width: 80,
+                height: 60,
+                levels: 2,
+                depth: tracker_core::DepthSource::RGBD,
+            };
+            assert_eq!(MapView::parse(&bytes, &any).unwrap_err(), e);
+            any.levels = 1;
+            assert_eq!(MapView::parse(&bytes, &any).unwrap_err(), e);
+            return;
+        }
+    };
+    let mut other = meta;
+    other.width += 8;
+    assert!(matches!(
+        MapView::parse(&bytes, &other),
+        Err(MapError::CameraMismatch { .. })
+    ));
+    let Ok(view) = MapView::parse(&bytes, &meta) else {
+        return;
+    };
+    walk(&view);
+    copy_back(&view);
+});
+
+/// Every accessor of an accepted map, checked against what parse promises.
+fn walk(view: &MapView<'_>) {
+    let meta = *view.meta();
+    assert_eq!(KeyframeMap::meta(view), &meta);
+    assert_eq!(view.keyframe_count(), view.len());
+    assert_eq!(view.is_empty(), view.keyframe(0).is_none());
+    let max = view.max_keyframe_points();
+    assert_eq!(KeyframeMap::max_keyframe_points(view), max);
+    let mut scratch = vec![KeyPoint::default(); max];
+    let (mut total, mut largest) = (0, None);
+    for i in 0..view.len() {
+        let e = view.keyframe(i).expect("keyframe in range");
+        assert_eq!(view.keyframe_entry(i), Some(e));
+        assert!(e.camera_to_world.is_finite());
+        assert!(e.counts[meta.levels..].iter().all(|&c| c == 0));
+        let n = e.point_count();
+        assert!(n <= max);
+        if n == max {
+            largest = Some(i);
+        }
+        total += n;
+        let kf = view
+            .load_keyframe(i, &mut scratch)
+            .expect("scratch of max_keyframe_points holds every keyframe");
+        assert_eq!(kf.camera_to_world, e.camera_to_world);
+        for l in 0..MAX_LEVELS {
+            assert_eq!(kf.levels[l].len(), e.counts[l]);
+        }
+        for p in kf.levels.iter().flat_map(|l| l.iter()) {
+            assert!(p.to_floats().iter().all(|v| v.is_finite()));
+            assert!(p.p[2] > 0.0 && p.depth_sigma >= 0.0);
+        }
+        let again = KeyframeMap::load_keyframe(view, i, &mut scratch).expect("same keyframe");
+        assert_eq!(again.point_count(), n);
+    }
+    assert_eq!(total, view.point_count());
+    assert!(view.keyframe(view.len()).is_none());
+    assert!(view.keyframe(usize::MAX).is_none());
+    assert!(view.load_keyframe(view.len(), &mut scratch).is_none());
+    if let (Some(i), true) = (largest, max > 0) {
+        assert!(view.load_keyframe(i, &mut scratch[..max - 1]).is_none());
+    }
+}
+
+/// Copies the map keyframe by keyframe into a builder: the builder takes every keyframe
+/// (it applies the same checks) and writes the very same bytes.
+fn copy_back(view: &MapView<'_>) {
+    if view.len() > COPY_KEYFRAMES {
+        return;
+    }
+    let mut scratch = vec![KeyPoint::default(); view.max_keyframe_points()];
+    let mut storage = vec![KeyPoint::default(); view.point_count()];
+    let mut map =
+        MapBuilder::<COPY_KEYFRAMES>::new(*view.meta(), &mut storage).expect("parsed meta");
+    for i in 0..view.len() {
+        let kf = view.load_keyframe(i, &mut scratch).expect("in range");
+        map.push(&kf).expect("a parsed keyframe fits the builder");
+    }
+    let mut out = vec![0u8; map.serialized_len()];
+    assert_eq!(map.serialize(&mut out), Ok(out.len()));
+    assert_eq!(out, view.bytes(), "round trip through MapBuilder");
+}

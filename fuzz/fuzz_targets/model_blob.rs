@@ -1,0 +1,95 @@
+//! Fuzzes the int8 model blob parser, `cat_int8::Model::parse`, and runs what it accepts.
+//!
+//! The input is one flag byte, then the blob. Flag bit 1: write the blob's length into
+//! its declared-length field (bytes 8..12) first; flag bit 0: then recompute the CRC-32
+//! at the declared end (`docs/model-format.md`), so that mutations reach the checks
+//! behind the checksum. The contract checked, "once accepted, running cannot fail on the
+//! blob's account":
+//!
+//! * every accessor of an accepted model answers (each stage's layers and quantization,
+//!   the `tanh` table), and the arena it asks for is the planner's for its configuration;
+//! * the owned copy (`QuantizedModel::from_model`) encodes to the very same bytes;
+//! * the model runs on a deterministic input with an arena of `arena_bytes` (filled with
+//!   garbage) on the reference, fast and DSP backends, which give the same bytes and
+//!   statistics. Any panic is a bug.
+//!
+//! An accepted blob whose configuration would take long to run (the image size is free
+//! of the blob's size) is parsed and checked but not run: see [`MAX_RUN_MACS`].
+#![no_main]
+
+use cat_int8::format::{QuantizedModel, TANH_LEN};
+use cat_int8::kernels::{dsp::Dsp, fast::Fast, Kernels};
+use cat_int8::{arena_bytes, run, run_with, Model};
+use libfuzzer_sys::fuzz_target;
+
+/// Largest model (multiply-accumulates per frame) the target runs, to keep an iteration
+/// in milliseconds; the seed models take a few thousand.
+const MAX_RUN_MACS: u64 = 2_000_000;
+
+fuzz_target!(|data: &[u8]| {
+    let Some((&flags, rest)) = data.split_first() else {
+        return;
+    };
+    let mut blob = rest.to_vec();
+    if flags & 2 != 0 && blob.len() >= 12 {
+        let len = blob.len() as u32;
+        blob[8..12].copy_from_slice(&len.to_le_bytes());
+    }
+    if flags & 1 != 0 {
+        reseal(&mut blob);
+    }
+    let Ok(model) = Model::parse(&blob) else {
+        return;
+    };
+    let config = model.config();
+    assert_eq!(Ok(model.arena_bytes()), arena_bytes(&config));
+    assert_eq!(model.blob().len(), blob.len());
+    assert_eq!(model.stage_count(), 2 * config.levels as usize);
+    for s in 0..model.stage_count() {
+        assert!(model.conv_layer(s).is_some_and(|l| l.is_consistent()));
+        assert!(model.conv_output_quant(s).is_some());
+        assert_eq!(model.norm_layer(s).is_some(), s > 0);
+        assert_eq!(model.norm_output_quant(s).is_some(), s > 0);
+        if let Some(n) = model.norm_layer(s) {
+            assert!(n.is_consistent());
+        }
+    }
+    let end = model.stage_count();
+    assert!(model.conv_layer(end).is_none() && model.norm_layer(end).is_none());
+    assert_eq!(model.tanh_table().len(), TANH_LEN);
+    let owned = QuantizedModel::from_model(&model);
+    assert_eq!(owned.to_bytes().as_deref(), Ok(&blob[..]), "round trip");
+
+    let macs = config.macs().expect("an accepted configuration is valid");
+    if macs > MAX_RUN_MACS {
+        return;
+    }
+    let input: Vec<u8> = (0..config.input_len())
+        .map(|i| (i as u8).wrapping_mul(37) ^ flags)
+        .collect();
+    let mut arena = vec![0xA5u8; model.arena_bytes()];
+    let mut expected = vec![0u8; config.output_len()];
+    let stats = run(&model, &input, &mut expected, &mut arena).expect("buffers are sized");
+    assert_eq!(stats.macs, macs);
+    let backends: [&dyn Kernels; 2] = [&Fast, &Dsp];
+    for kernels in backends {
+        arena.fill(0x5A);
+        let mut out = vec![0u8; config.output_len()];
+        let s = run_with(kernels, &model, &input, &mut out, &mut arena).expect("buffers are sized");
+        assert_eq!(out, expected, "backend differs from the reference");
+        assert_eq!(s, stats);
+    }
+});
+
+/// Recomputes the CRC-32 in the four bytes before the declared end, when the declared
+/// length fits the blob (else leaves it alone for the envelope checks to reject).
+fn reseal(blob: &mut [u8]) {
+    if blob.len() < 12 {
+        return;
+    }
+    let declared = u32::from_le_bytes([blob[8], blob[9], blob[10], blob[11]]) as usize;
+    if (12..=blob.len()).contains(&declared) {
+        let crc = cat_int8::crc32::crc32(&blob[..declared - 4]);
+        blob[declared - 4..declared].copy_from_slice(&crc.to_le_bytes());
+    }
+}

@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Fuzzes the keyframe map parser and the int8 model blob parser with cargo-fuzz
+# (libFuzzer, AddressSanitizer, debug assertions) for a bounded time each:
+#   ./scripts/fuzz.sh [SECONDS]     (default 60 s per target)
+# Installs the nightly toolchain and cargo-fuzz when missing, writes the seed corpus
+# (fuzz/examples/seeds.rs) into fuzz/corpus/, builds both targets and runs each one.
+# Fails on any crash; the crashing input is kept in fuzz/artifacts/TARGET/ and can be
+# replayed with `cargo +nightly fuzz run TARGET fuzz/artifacts/TARGET/crash-...`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+secs=${1:-60}
+targets=(map_view model_blob)
+step() { printf '\n==> %s\n' "$*"; }
+t0=$SECONDS
+
+step "fuzz: installing what is missing"
+rustup toolchain list | grep -q '^nightly' || rustup toolchain install nightly --profile minimal
+command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
+echo "tools ready ($((SECONDS - t0)) s)"
+
+step "fuzz: seed corpus"
+t=$SECONDS
+cargo run -q --manifest-path fuzz/Cargo.toml --no-default-features --example seeds -- fuzz/corpus
+echo "($((SECONDS - t)) s)"
+
+step "fuzz: building ${targets[*]}"
+t=$SECONDS
+for target in "${targets[@]}"; do
+  cargo +nightly fuzz build "$target"
+done
+echo "built ($((SECONDS - t)) s)"
+
+mkdir -p fuzz/artifacts
+passed=0
+for target in "${targets[@]}"; do
+  step "fuzz: $target for $secs s"
+  log="fuzz/artifacts/$target.log"
+  if cargo +nightly fuzz run "$target" -- -max_total_time="$secs" -timeout=10 \
+    -rss_limit_mb=2048 -print_final_stats=1 >"$log" 2>&1; then
+    grep -E '^#[0-9]+[[:space:]]+DONE|^stat::(number_of_executed_units|new_units_added|peak_rss_mb)' "$log" || true
+    passed=$((passed + 1))
+  else
+    tail -n 60 "$log"
+    echo "FAILED: fuzz target $target crashed (log: $log, input: fuzz/artifacts/$target/)"
+    exit 1
+  fi
+done
+echo "fuzzing took $((SECONDS - t0)) s"
+echo "$passed passed, 0 failed: fuzz targets (${secs} s each)"
