@@ -160,7 +160,10 @@ mod tests {
     use super::device;
 
     fn error(name: &str) -> String {
-        device(name).err().map(|e| e.to_string()).unwrap_or_default()
+        device(name)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
     }
 
     #[test]
@@ -168,7 +171,10 @@ mod tests {
         assert!(device("cpu").is_ok() && device("flex").is_ok());
         for name in ["tpu", "CPU", "", "gpu"] {
             let e = error(name);
-            assert!(e.contains("unknown device") && e.contains("`cuda`"), "{name}: {e}");
+            assert!(
+                e.contains("unknown device") && e.contains("`cuda`"),
+                "{name}: {e}"
+            );
         }
         let e = error("cuda:x");
         assert!(e.contains("cuda:N"), "{e}");
@@ -176,7 +182,10 @@ mod tests {
             let e = error(name);
             if cfg!(feature = "cuda") {
                 // A machine without the driver or with fewer GPUs: an error, not a panic.
-                assert!(device(name).is_ok() || e.contains("CUDA device"), "{name}: {e}");
+                assert!(
+                    device(name).is_ok() || e.contains("CUDA device"),
+                    "{name}: {e}"
+                );
             } else {
                 assert!(
                     e.contains("without the `cuda` feature") && e.contains("--features cuda"),
