@@ -2,8 +2,10 @@
 # Fuzzes the keyframe map parser and the int8 model blob parser with cargo-fuzz
 # (libFuzzer, AddressSanitizer, debug assertions) for a bounded time each:
 #   ./scripts/fuzz.sh [SECONDS]     (default 60 s per target)
-# Installs the nightly toolchain and cargo-fuzz when missing, writes the seed corpus
-# (fuzz/examples/seeds.rs) into fuzz/corpus/, builds both targets and runs each one.
+# Installs the nightly toolchain (falling back to the default toolchain with
+# RUSTC_BOOTSTRAP=1 where nightly cannot be installed) and cargo-fuzz when missing,
+# writes the seed corpus (fuzz/examples/seeds.rs) into fuzz/corpus/, builds both
+# targets and runs each one.
 # Fails on any crash; the crashing input is kept in fuzz/artifacts/TARGET/ and can be
 # replayed with `cargo +nightly fuzz run TARGET fuzz/artifacts/TARGET/crash-...`.
 set -euo pipefail
@@ -15,7 +17,14 @@ step() { printf '\n==> %s\n' "$*"; }
 t0=$SECONDS
 
 step "fuzz: installing what is missing"
-rustup toolchain list | grep -q '^nightly' || rustup toolchain install nightly --profile minimal
+fuzz=(cargo +nightly fuzz)
+if ! rustup toolchain list | grep -q '^nightly' \
+  && ! rustup toolchain install nightly --profile minimal; then
+  # cargo-fuzz needs rustc's -Z flags (sanitizers, coverage instrumentation).
+  echo "no nightly toolchain: using the default one with RUSTC_BOOTSTRAP=1"
+  fuzz=(cargo fuzz)
+  export RUSTC_BOOTSTRAP=1
+fi
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
 echo "tools ready ($((SECONDS - t0)) s)"
 
@@ -27,7 +36,7 @@ echo "($((SECONDS - t)) s)"
 step "fuzz: building ${targets[*]}"
 t=$SECONDS
 for target in "${targets[@]}"; do
-  cargo +nightly fuzz build "$target"
+  "${fuzz[@]}" build "$target"
 done
 echo "built ($((SECONDS - t)) s)"
 
@@ -36,12 +45,13 @@ passed=0
 for target in "${targets[@]}"; do
   step "fuzz: $target for $secs s"
   log="fuzz/artifacts/$target.log"
-  if cargo +nightly fuzz run "$target" -- -max_total_time="$secs" -timeout=10 \
+  if "${fuzz[@]}" run "$target" -- -max_total_time="$secs" -timeout=10 \
     -rss_limit_mb=2048 -print_final_stats=1 >"$log" 2>&1; then
     grep -E '^#[0-9]+[[:space:]]+DONE|^stat::(number_of_executed_units|new_units_added|peak_rss_mb)' "$log" || true
     passed=$((passed + 1))
   else
-    tail -n 60 "$log"
+    tail -n 40 "$log" | cut -c1-300
+    grep -m1 -A3 'panicked at' "$log" | cut -c1-300 || true
     echo "FAILED: fuzz target $target crashed (log: $log, input: fuzz/artifacts/$target/)"
     exit 1
   fi

@@ -26,6 +26,7 @@ fi
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
+cargo fmt --manifest-path fuzz/Cargo.toml -- --check
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
 cargo clippy --workspace --exclude firmware --all-targets --features host-sim/train -- -D warnings

@@ -12,6 +12,7 @@
 //!   one keyframe are decoded into a caller-provided scratch slice
 //!   ([`MapView::load_keyframe`]), so a map can stay in flash and only the active keyframe
 //!   needs RAM. Once parsed, no accessor can fail or panic (out-of-range indices give `None`).
+//! - [`read_meta`] checks only the header and returns the sensor a file was built for.
 //! - [`KeyframeMap`] is what the relocalizer reads; both types implement it.
 //!
 //! # File format, version 1
