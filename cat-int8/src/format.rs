@@ -23,7 +23,7 @@
 use crate::config::{
     tri, Activation, ConfigError, StageKind, StageShape, UNetConfig, LIMIT, MAX_STAGES,
 };
-use crate::crc32::crc32;
+use crate::crc32;
 use crate::fixed::Epsilon;
 use crate::kernels::{ConvLayer, NormLayer};
 use crate::plan::{Plan, Region};

@@ -56,7 +56,9 @@
 extern crate std;
 
 pub mod config;
-pub mod crc32;
+/// CRC-32 (IEEE 802.3: reflected polynomial `0xEDB88320`, initial value and final XOR
+/// `0xFFFFFFFF`; check value `0xCBF43926`), the checksum of the model files.
+pub use crc32fast::hash as crc32;
 pub mod fixed;
 pub mod format;
 pub mod kernels;

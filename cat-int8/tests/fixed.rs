@@ -1,6 +1,6 @@
 //! Fixed-point primitives against exact (i128 / rational) references.
 
-use cat_int8::crc32::{crc32, Crc32};
+use cat_int8::crc32;
 use cat_int8::fixed::{
     isqrt, leaky_relu, norm_denominator, norm_multiplier, quantize_multiplier, requantize,
     rounding_shift_right, split_q31, Epsilon, Requantizer, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS,
@@ -284,11 +284,6 @@ fn crc32_check_values() {
         0x414F_A339
     );
     let data: Vec<u8> = (0..1000u32).map(|i| (i * 7 + 3) as u8).collect();
-    let mut c = Crc32::new();
-    for chunk in data.chunks(37) {
-        c.update(chunk);
-    }
-    assert_eq!(c.finish(), crc32(&data));
     // Any single bit flip changes the CRC.
     let base = crc32(&data);
     for bit in (0..data.len() * 8).step_by(13) {

@@ -299,7 +299,7 @@ fn seeded_model_gives_known_bytes() {
     let stored = |b: &[u8]| u32::from_le_bytes(b[b.len() - 4..].try_into().unwrap());
     let float_crc = stored(&float.to_bytes());
     let blob_crc = stored(&q.blob);
-    let out_crc = cat_int8::crc32::crc32(&out);
+    let out_crc = cat_int8::crc32(&out);
     println!("float {float_crc:08x} blob {blob_crc:08x} output {out_crc:08x}");
     assert_eq!(
         (float_crc, blob_crc, out_crc),

@@ -270,11 +270,7 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
             .set_state(PinState::from(r.status == Status::Tracked))
             .map_err(|_| Failure::Status)?;
         if mode.cat {
-            defmt::info!(
-                "cat {=u32} {=u32:08x}",
-                i,
-                tracker_core::crc32::crc32(cat_out)
-            );
+            defmt::info!("cat {=u32} {=u32:08x}", i, tracker_core::crc32(cat_out));
         }
         report(i, &r);
         defmt::info!("ticks {=u32} {=u64} {=u64}", i, t1 - t0, t2 - t1);

@@ -89,7 +89,7 @@ fn reseal(blob: &mut [u8]) {
     }
     let declared = u32::from_le_bytes([blob[8], blob[9], blob[10], blob[11]]) as usize;
     if (12..=blob.len()).contains(&declared) {
-        let crc = cat_int8::crc32::crc32(&blob[..declared - 4]);
+        let crc = cat_int8::crc32(&blob[..declared - 4]);
         blob[declared - 4..declared].copy_from_slice(&crc.to_le_bytes());
     }
 }

@@ -285,7 +285,7 @@ fn firmware_matches_the_host_bit_for_bit() {
     let crcs: Vec<String> = global_cat
         .iter()
         .enumerate()
-        .map(|(i, c)| format!("cat {i} {:08x}", tracker_core::crc32::crc32(c)))
+        .map(|(i, c)| format!("cat {i} {:08x}", tracker_core::crc32(c)))
         .collect();
     let cam = global.camera;
     let start = host_sim::convert::to_se3(&global.initial_pose());

@@ -28,7 +28,9 @@ extern crate std;
 
 pub mod align;
 pub mod camera;
-pub mod crc32;
+/// CRC-32 (IEEE 802.3: reflected polynomial `0xEDB88320`, initial value and final XOR
+/// `0xFFFFFFFF`; check value `0xCBF43926`) of the map file's sections.
+pub use crc32fast::hash as crc32;
 pub mod image;
 pub mod keyframe;
 pub mod lie;

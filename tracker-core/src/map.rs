@@ -37,7 +37,7 @@
 //! | 48 | 4 | depth parameter 1 (f32): `k` (1/m) for metric, `sigma_px` (px) for disparity |
 //! | 52 | 4 | `K`, keyframe count |
 //! | 56 | 4 | `N`, point count |
-//! | 60 | 4 | CRC-32 ([`crate::crc32`]) of bytes 0 .. 60 |
+//! | 60 | 4 | CRC-32 ([`crate::crc32()`]) of bytes 0 .. 60 |
 //!
 //! Keyframe table, at offset 64, `76 K` bytes, then the CRC-32 of those `76 K` bytes
 //! (4 bytes). Record `i` (at `64 + 76 i`):
@@ -82,7 +82,7 @@
 //! parses back; the round trip is bit for bit.
 
 use crate::camera::{DepthSource, PinholeCamera};
-use crate::crc32::crc32;
+use crate::crc32;
 use crate::keyframe::{KeyPoint, KeyframeView};
 use crate::lie::{Se3, So3};
 use crate::math::{Mat3, Vec3};

@@ -240,7 +240,7 @@ fn main() -> ! {
                 }
             }
         }
-        hprintln!("model {} {:08x} ok", name, cat_int8::crc32::crc32(output));
+        hprintln!("model {} {:08x} ok", name, cat_int8::crc32(output));
         let mut call = 0;
         for (s, shape) in model.plan().shapes().stages().iter().enumerate() {
             let norm = if shape.norm.is_some() {

@@ -25,7 +25,7 @@ mod forward;
 pub use forward::{conv2d, conv_transpose2d, instance_norm_act};
 
 use crate::config::{ConfigError, Shapes, StageKind, UNetConfig};
-use crate::crc32::crc32;
+use crate::crc32;
 use crate::format::{
     check_envelope, decode_config, encode_config, u32_at, FormatError, CONFIG_LEN,
 };

@@ -111,6 +111,6 @@ pub fn frames(config: &cat_int8::UNetConfig, first: u64, count: u64) -> Vec<Vec<
 /// Rewrites the CRC-32 at the end of a blob after an edit.
 pub fn fix_crc(blob: &mut [u8]) {
     let n = blob.len() - 4;
-    let crc = cat_int8::crc32::crc32(&blob[..n]);
+    let crc = cat_int8::crc32(&blob[..n]);
     blob[n..].copy_from_slice(&crc.to_le_bytes());
 }
