@@ -60,6 +60,9 @@ pub fn init() -> Result<Board, &'static str> {
     syst.clear_current();
     syst.enable_interrupt();
     syst.enable_counter();
+    // The counter reads 0 until its first reload from RELOAD: wait for it, or the clock's
+    // first reading would be RELOAD counts ahead of the next one.
+    while SYST::get_current() == 0 {}
     Ok(Board {
         camera: HostFrames {
             file: None,
