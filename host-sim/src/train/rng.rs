@@ -1,51 +1,40 @@
-//! A small seeded random number generator (splitmix64), the same on every platform.
+//! Seeded randomness for training: `cat_int8`'s SplitMix64 (the generator of its weight
+//! initialisation), with epoch streams, bounded integers and shuffles on top.
 
-/// splitmix64: 64-bit state, one add and a mix per draw.
+use cat_int8::rng::SplitMix64;
+
+/// A SplitMix64 stream, the same on every platform.
 #[derive(Clone, Debug)]
-pub struct Rng {
-    state: u64,
-}
+pub struct Rng(SplitMix64);
 
 impl Rng {
     /// A generator started from `seed`.
     pub fn new(seed: u64) -> Self {
-        Rng { state: seed }
+        Rng(SplitMix64::new(seed))
     }
 
     /// A generator for stream `stream` of `seed` (for example one per epoch), so that a
     /// resumed run draws what an uninterrupted one would.
     pub fn stream(seed: u64, stream: u64) -> Self {
         let mut r = Rng::new(seed ^ stream.wrapping_mul(0xD6E8_FEB8_6659_FD93));
-        r.next_u64();
+        r.0.next_u64();
         r
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
     }
 
     /// Uniform in `[0, 1)` with 53 random bits.
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.uniform()
     }
 
     /// Uniform integer in `0..n` (`n > 0`).
     pub fn below(&mut self, n: usize) -> usize {
         // Multiply-shift: unbiased enough for shuffles and crops (n is small).
-        ((self.next_u64() as u128 * n as u128) >> 64) as usize
+        ((self.0.next_u64() as u128 * n as u128) >> 64) as usize
     }
 
-    /// A standard normal sample (Box-Muller).
+    /// A standard normal sample (Box-Muller, `libm`).
     pub fn normal(&mut self) -> f32 {
-        let u1 = 1.0 - self.uniform(); // (0, 1]
-        let u2 = self.uniform();
-        // libm, not the platform's maths library, so every platform draws the same numbers.
-        ((-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)) as f32
+        self.0.normal(0.0, 1.0) as f32
     }
 
     /// Shuffles `v` in place (Fisher-Yates).
@@ -54,5 +43,24 @@ impl Rng {
             let j = self.below(i + 1);
             v.swap(i, j);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Rng;
+
+    #[test]
+    fn streams_are_seeded_and_distinct() {
+        let draw = |mut r: Rng| (0..8).map(|_| r.below(1000)).collect::<Vec<_>>();
+        assert_eq!(draw(Rng::stream(1, 2)), draw(Rng::stream(1, 2)));
+        assert_ne!(draw(Rng::stream(1, 2)), draw(Rng::stream(1, 3)));
+        let mut r = Rng::new(5);
+        let mut v: Vec<usize> = (0..50).collect();
+        r.shuffle(&mut v);
+        let mut sorted = v.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+        assert_ne!(v, sorted);
     }
 }
