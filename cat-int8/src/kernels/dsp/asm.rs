@@ -27,6 +27,44 @@
 
 use core::arch::asm;
 
+/// The four `SMLAD`s of a step: the 2 x 2 block's accumulators `a b / c d` gain pixel
+/// pairs `x0`, `x1` times weight pairs `w0`, `w1`.
+macro_rules! mac_2x2 {
+    () => {
+        concat!(
+            "smlad {a}, {x0}, {w0}, {a}\n",
+            "smlad {b}, {x1}, {w0}, {b}\n",
+            "smlad {c}, {x0}, {w1}, {c}\n",
+            "smlad {d}, {x1}, {w1}, {d}\n",
+        )
+    };
+}
+
+/// One step of [`block`]: two pixel words and two weight words, then [`mac_2x2`].
+macro_rules! block_step {
+    () => {
+        concat!(
+            "ldrd {x0}, {x1}, [{xp}], #8\n",
+            "ldrd {w0}, {w1}, [{wp}], #8\n",
+            mac_2x2!(),
+        )
+    };
+}
+
+/// One step of [`band_block`]: the pixel words at halfwords 0 and 1 of the band row, the
+/// next row, two weight words, then [`mac_2x2`].
+macro_rules! band_step {
+    () => {
+        concat!(
+            "ldr {x0}, [{xp}]\n",
+            "ldr {x1}, [{xp}, #2]\n",
+            "add {xp}, {xp}, {st}\n",
+            "ldrd {w0}, {w1}, [{wp}], #8\n",
+            mac_2x2!(),
+        )
+    };
+}
+
 /// `SMLAD`: [`super::portable::smlad`].
 #[inline(always)]
 pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
@@ -82,46 +120,16 @@ pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
         asm!(
             "lsrs {n}, {n}, #1",
             "bcc 3f",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
+            block_step!(),
+            block_step!(),
             "3:",
             "cmp {n}, #0",
             "beq 4f",
             "2:",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldrd {x0}, {x1}, [{xp}], #8",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
+            block_step!(),
+            block_step!(),
+            block_step!(),
+            block_step!(),
             "subs {n}, {n}, #1",
             "bne 2b",
             "4:",
@@ -174,69 +182,20 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
             // four a pass.
             "lsrs {n}, {n}, #1",
             "bcc 3f",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
+            band_step!(),
             "3:",
             "lsrs {n}, {n}, #1",
             "bcc 5f",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
+            band_step!(),
+            band_step!(),
             "5:",
             "cmp {n}, #0",
             "beq 4f",
             "2:",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
-            "ldr {x0}, [{xp}]",
-            "ldr {x1}, [{xp}, #2]",
-            "add {xp}, {xp}, {st}",
-            "ldrd {w0}, {w1}, [{wp}], #8",
-            "smlad {a}, {x0}, {w0}, {a}",
-            "smlad {b}, {x1}, {w0}, {b}",
-            "smlad {c}, {x0}, {w1}, {c}",
-            "smlad {d}, {x1}, {w1}, {d}",
+            band_step!(),
+            band_step!(),
+            band_step!(),
+            band_step!(),
             "subs {n}, {n}, #1",
             "bne 2b",
             "4:",
