@@ -9,66 +9,13 @@
 //! frames; the timing does not depend on the weights' values. Each backend's
 //! output is checked byte for byte against the reference.
 
+use cat_int8::bench::{clock_estimate, int8_peaks, median, smooth_frame as frame};
 use cat_int8::float::FloatModel;
 use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
-use cat_int8::rng::SplitMix64;
 use cat_int8::{run_with, Model, UNetConfig};
 use std::hint::black_box;
-use std::time::{Duration, Instant};
-
-/// A smooth random frame in [0, 1] on the u8 grid (bilinear 16-pixel grid).
-fn frame(config: &UNetConfig, seed: u64) -> Vec<f32> {
-    let (h, w) = (config.height as usize, config.width as usize);
-    let (gh, gw) = (h / 16 + 2, w / 16 + 2);
-    let mut rng = SplitMix64::new(seed);
-    let mut out = Vec::with_capacity(config.input_len());
-    for _ in 0..config.in_channels {
-        let grid: Vec<f64> = (0..gh * gw).map(|_| rng.uniform()).collect();
-        for y in 0..h {
-            for x in 0..w {
-                let (fy, fx) = (y as f64 / 16.0, x as f64 / 16.0);
-                let (y0, x0) = (fy as usize, fx as usize);
-                let (ty, tx) = (fy - y0 as f64, fx - x0 as f64);
-                let v = grid[y0 * gw + x0] * (1.0 - ty) * (1.0 - tx)
-                    + grid[y0 * gw + x0 + 1] * (1.0 - ty) * tx
-                    + grid[(y0 + 1) * gw + x0] * ty * (1.0 - tx)
-                    + grid[(y0 + 1) * gw + x0 + 1] * ty * tx;
-                out.push(((v * 255.0).round() / 255.0) as f32);
-            }
-        }
-    }
-    out
-}
-
-/// Median of `runs` timings of `f` (after one warm-up call).
-fn median(runs: usize, mut f: impl FnMut()) -> Duration {
-    f();
-    let mut times: Vec<Duration> = (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed()
-        })
-        .collect();
-    times.sort();
-    times[runs / 2]
-}
-
-/// Core clock estimate: a chain of dependent `x = x * x | 1` on `u64`, which
-/// no compiler can shorten, costs 4 cycles per step (3-cycle 64-bit multiply
-/// plus 1-cycle OR) on every x86-64 core of the last decade and on Arm
-/// Neoverse and Cortex-A7x. Returns Hz.
-fn clock_estimate() -> f64 {
-    let steps = black_box(200_000_000u64);
-    let t = Instant::now();
-    let mut x = black_box(3u64);
-    for _ in 0..steps {
-        x = x.wrapping_mul(x) | 1;
-    }
-    black_box(x);
-    steps as f64 * 4.0 / t.elapsed().as_secs_f64()
-}
+use std::time::Duration;
 
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     #[allow(unused_mut)]
@@ -164,23 +111,11 @@ fn main() {
         "clock estimate {:.2} GHz (dependent 64-bit multiply chain, assumed 4 cycles per step)",
         hz / 1e9
     );
-    // 16-bit multiply-accumulates per cycle and core at full throughput: two
-    // vector multiply-add units, each doing `lanes` i16 products summed in
-    // pairs (pmaddwd / vpmaddwd / NEON smlal).
-    let mut peaks = vec![("128-bit SIMD (SSE2 / NEON), 2 x 8 i16 MAC", 16.0)];
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            peaks.push(("AVX2, 2 x 16 i16 MAC (vpmaddwd)", 32.0));
-        }
-        if std::arch::is_x86_feature_detected!("avx512vnni") {
-            peaks.push(("AVX-512 VNNI, 1 x 64 int8 MAC (vpdpbusd)", 64.0));
-        }
-    }
-    for (what, per_cycle) in peaks {
-        let peak = per_cycle * hz;
+    for p in int8_peaks() {
+        let peak = p.per_cycle * hz;
         println!(
-            "peak {what}/cycle: {:.1} G MAC/s; {} reaches {:.1}%",
+            "peak {}/cycle: {:.1} G MAC/s; {} reaches {:.1}%",
+            p.what,
             peak / 1e9,
             best.1,
             100.0 * best.0 / peak

@@ -21,8 +21,10 @@
 //!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
-//!   initialisation, the f32 reference forward pass) and `quant` (post-training
-//!   quantization from calibration frames).
+//!   initialisation, the f32 reference forward pass), `quant` (post-training
+//!   quantization from calibration frames, and the per-stage comparison of an
+//!   int8 model with its float model) and `bench` (timing helpers of the
+//!   benchmarks).
 //!
 //! The byte layouts of both model files are in `docs/model-format.md`.
 //!
@@ -63,6 +65,8 @@ pub mod rng;
 pub mod run;
 
 #[cfg(feature = "std")]
+pub mod bench;
+#[cfg(feature = "std")]
 pub mod float;
 #[cfg(feature = "std")]
 pub mod quant;
@@ -70,4 +74,4 @@ pub mod quant;
 pub use config::{ConfigError, UNetConfig};
 pub use format::{FormatError, Model};
 pub use plan::{arena_bytes, weight_bytes};
-pub use run::{run, run_with, RunError, Stats};
+pub use run::{run, run_observed, run_with, RunError, Stats};

@@ -96,6 +96,26 @@ pub fn run_with<K: Kernels + ?Sized>(
     output: &mut [u8],
     arena: &mut [u8],
 ) -> Result<Stats, RunError> {
+    run_observed(kernels, model, input, output, arena, |_, _, _| {})
+}
+
+/// [`run_with`], calling `observer(stage, conv_input, conv_output)` after
+/// each stage's convolution with the int8 bytes of its input (the image as
+/// `p - 128` for stage 0, the normalised, activated tensor for the others)
+/// and of its output, as the float model's `forward_observed` (std) does
+/// for the float network; [`Model::conv_output_quant`] and
+/// [`Model::norm_output_quant`] give their scales. The output is the same.
+///
+/// # Errors
+/// As [`run`].
+pub fn run_observed<K: Kernels + ?Sized, O: FnMut(usize, &[u8], &[u8])>(
+    kernels: &K,
+    model: &Model<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    arena: &mut [u8],
+    mut observer: O,
+) -> Result<Stats, RunError> {
     let config = model.config();
     if input.len() != config.input_len() {
         return Err(RunError::InputLength {
@@ -136,6 +156,7 @@ pub fn run_with<K: Kernels + ?Sized>(
                 StageKind::Up => kernels.conv_transposed(&layer, src, dst),
             };
             stats.macs += shape.macs();
+            observer(s, &arena[step.input.range()], &arena[step.output.range()]);
         }
         if let Some(to) = step.move_to {
             arena.copy_within(step.output.range(), to);

@@ -303,6 +303,131 @@ fn seeded_model_gives_known_bytes() {
     println!("float {float_crc:08x} blob {blob_crc:08x} output {out_crc:08x}");
     assert_eq!(
         (float_crc, blob_crc, out_crc),
-        (0x986d_29e6, 0xd549_c4ce, 0x46ae_89c5)
+        (0x986d_29e6, 0x6ac9_bbe7, 0x5d38_736f)
     );
+}
+
+/// Frames on the u8 grid, as `check` feeds them to both models.
+fn on_grid(frames: Vec<Vec<f32>>, lo: f32, span: f32) -> Vec<Vec<u8>> {
+    frames
+        .into_iter()
+        .map(|f| to_u8(&f.iter().map(|&v| lo + span * v).collect::<Vec<f32>>()))
+        .collect()
+}
+
+/// The per-stage check finds what a calibration does not cover: min-max
+/// ranges without headroom clip nothing of their own calibration frames, frames
+/// of higher contrast than the calibration's are clipped and lose accuracy,
+/// and headroom widens every range by its factor and clips less.
+#[test]
+fn check_finds_frames_the_calibration_does_not_cover() {
+    let config = small_config(1);
+    let float = random_model(config, 11);
+    // Low-contrast calibration frames, full-contrast held-out ones.
+    let calib = on_grid(frames(&config, 0, 4), 0.4, 0.2);
+    let held = on_grid(frames(&config, 50, 4), 0.0, 1.0);
+    let calib_f: Vec<Vec<f32>> = calib
+        .iter()
+        .map(|f| cat_int8::float::input_from_u8(f))
+        .collect();
+    let mut o = QuantOptions::default();
+    o.activation_range = RangeMethod::MinMax;
+    o.headroom = 1.0;
+    let tight = quant::quantize(&float, &calib_f, &o).unwrap();
+    o.headroom = 2.0;
+    let wide = quant::quantize(&float, &calib_f, &o).unwrap();
+    let last = tight.report.stages.len() - 1;
+    for (s, (t, w)) in tight
+        .report
+        .stages
+        .iter()
+        .zip(&wide.report.stages)
+        .enumerate()
+    {
+        let pairs = [(t.conv_output, w.conv_output, s == last)]
+            .into_iter()
+            .chain(t.norm_output.zip(w.norm_output).map(|(a, b)| (a, b, false)));
+        for (a, b, pre_tanh) in pairs {
+            assert_eq!(a.observed, b.observed);
+            // The pre-tanh range is clipped where tanh saturates.
+            let limit = if pre_tanh {
+                quant::TANH_CLIP as f32
+            } else {
+                f32::INFINITY
+            };
+            assert_eq!((2.0 * a.range.0).max(-limit), b.range.0, "stage {s}");
+            assert_eq!((2.0 * a.range.1).min(limit), b.range.1, "stage {s}");
+        }
+    }
+    let tight_model = Model::parse(&tight.blob).unwrap();
+    let own = quant::check(&float, &tight_model, &calib).unwrap();
+    println!("calibration frames:\n{own}");
+    for st in &own.stages {
+        assert_eq!(st.output.clipped, 0, "{own}");
+        assert_eq!(st.input.map_or(0, |t| t.clipped), 0, "{own}");
+    }
+    let tight_held = quant::check(&float, &tight_model, &held).unwrap();
+    let wide_held = quant::check(&float, &Model::parse(&wide.blob).unwrap(), &held).unwrap();
+    println!("held-out frames, no headroom:\n{tight_held}\nheadroom 2:\n{wide_held}");
+    let (stage, clipped) = tight_held.worst_clipping().unwrap();
+    assert!(clipped > 1.0, "stage {stage}: {clipped} %");
+    assert!(tight_held.psnr_db() < own.psnr_db() - 3.0);
+    let total = |r: &quant::CheckReport| -> u64 {
+        r.stages
+            .iter()
+            .map(|s| s.output.clipped + s.input.map_or(0, |t| t.clipped))
+            .sum()
+    };
+    assert!(total(&wide_held) < total(&tight_held) / 2);
+    assert!(wide_held.psnr_db() > tight_held.psnr_db());
+}
+
+#[test]
+fn headroom_below_one_is_rejected() {
+    let config = small_config(1);
+    let float = random_model(config, 12);
+    let mut o = QuantOptions::default();
+    for h in [0.5, f64::NAN, f64::INFINITY] {
+        o.headroom = h;
+        let e = quant::quantize(&float, &frames(&config, 0, 1), &o).unwrap_err();
+        assert!(matches!(e, QuantError::Headroom(_)), "{e}");
+    }
+}
+
+/// `run_observed` runs the same inference as `run` and shows each stage's
+/// convolution input and output once, in order, with the shapes' lengths.
+#[test]
+fn run_observed_shows_every_stage() {
+    let config = small_config(1);
+    let float = random_model(config, 13);
+    let q = quant::quantize(&float, &frames(&config, 0, 2), &QuantOptions::default()).unwrap();
+    let model = Model::parse(&q.blob).unwrap();
+    let input = to_u8(&frames(&config, 60, 1)[0]);
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let mut expected = vec![0u8; config.output_len()];
+    let stats = run(&model, &input, &mut expected, &mut arena).unwrap();
+    let mut seen = Vec::new();
+    let mut out = vec![0u8; config.output_len()];
+    let observed = cat_int8::run_observed(
+        &cat_int8::kernels::generic::Reference,
+        &model,
+        &input,
+        &mut out,
+        &mut arena,
+        |s, conv_in, conv_out| seen.push((s, conv_in.to_vec(), conv_out.len())),
+    )
+    .unwrap();
+    assert_eq!((out, observed), (expected, stats));
+    let shapes = config.shapes().unwrap();
+    assert_eq!(seen.len(), shapes.len());
+    for (k, (s, conv_in, out_len)) in seen.iter().enumerate() {
+        let sh = shapes.stages()[k];
+        assert_eq!(
+            (*s, conv_in.len(), *out_len),
+            (k, sh.input_len(), sh.output_len())
+        );
+    }
+    // Stage 0 reads the image as p - 128.
+    let image: Vec<u8> = input.iter().map(|&p| p ^ 0x80).collect();
+    assert_eq!(seen[0].1, image);
 }

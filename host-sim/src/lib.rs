@@ -15,6 +15,8 @@ pub mod progress;
 pub mod quantize;
 pub mod reloc;
 pub mod report;
+#[cfg(feature = "train")]
+pub mod speed;
 pub mod stream;
 pub mod study;
 pub mod synth;

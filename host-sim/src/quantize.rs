@@ -4,17 +4,41 @@
 //!
 //! # Calibration frames
 //!
-//! `--calib` is either a sequence folder in the TUM RGB-D layout (its
-//! `rgb.txt` lists the colour frames, associated with `depth.txt` as for
-//! tracking; a `camera.txt` there undistorts them as at test time) or a
-//! folder of PNG images (every `*.png`, in name order, any sizes). Each frame
-//! is brought to the model's input exactly as at run time: resized to cover
-//! and centre-cropped to the model's `width x height` with the area filter of
-//! [`crate::data::preprocess`], converted to gray (BT.601 luma,
+//! `--calib` is one of:
+//! * a sequence folder in the TUM RGB-D layout (its `rgb.txt` lists the
+//!   colour frames, associated with `depth.txt` as for tracking; a
+//!   `camera.txt` there undistorts them as at test time);
+//! * a dataset root holding such sequences one or two levels down, e.g. the
+//!   output of `host-sim synth` (`scene_00/static/`, `scene_00/global/`, ...):
+//!   every sequence, in path order;
+//! * a folder of PNG images (every `*.png`, in name order, any sizes).
+//!
+//! Each frame is brought to the model's input exactly as at run time: resized
+//! to cover and centre-cropped to the model's `width x height` with the area
+//! filter of [`crate::data::preprocess`], converted to gray (BT.601 luma,
 //! [`RgbImage::to_gray`]) for a one-channel model or kept RGB for a
 //! three-channel one, then scaled to `[0, 1]` (`p / 255`), planar CHW.
-//! `--frames N` takes N frames evenly spread over the folder (all when the
-//! folder has fewer).
+//! `--frames N` takes N frames evenly spread over all of them (all when
+//! there are fewer); for a dataset root whose sequences have equally many
+//! frames that is the same number from each.
+//!
+//! # A calibration set
+//!
+//! The activation ranges must cover what the network sees at run time, so the
+//! calibration frames should hold every kind of content and lighting of the
+//! training set: render the training scenes (all conditions) and calibrate
+//! on that root, e.g. for the micro CAT trained on scenes 0 to 2:
+//!
+//! ```text
+//! host-sim synth --out data/calib --scenes 3 --frames 600 --seed 1
+//! host-sim quantize --model models/micro/model.catf --calib data/calib --frames 210 --out models/micro/model.cat8
+//! ```
+//!
+//! `--check DIR` (same layouts) runs the blob and the float model on
+//! held-out frames and prints, per stage, the SQNR of the int8 tensors and
+//! the share of float values outside their int8 range
+//! ([`cat_int8::quant::check`]), with the output PSNR and the histogram of
+//! pixel differences.
 //!
 //! # Output
 //!
@@ -29,8 +53,10 @@ use crate::data::image::{read_rgb, RgbImage};
 use crate::data::preprocess::Preprocess;
 use crate::data::tum::{Sequence, SequenceOptions, RGB_LIST};
 use crate::{Error, Result};
-use cat_int8::float::{FileError, FloatModel};
-use cat_int8::quant::{self, QuantOptions, Quantized, RangeMethod, WeightGranularity};
+use cat_int8::float::{output_to_u8, FileError, FloatModel};
+use cat_int8::quant::{
+    self, CheckReport, QuantOptions, Quantized, RangeMethod, WeightGranularity, DEFAULT_HEADROOM,
+};
 use cat_int8::{Model, UNetConfig};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -55,7 +81,8 @@ pub struct QuantizeArgs {
     /// Float model file (.catf).
     #[arg(long)]
     pub model: PathBuf,
-    /// Calibration frames: a TUM-layout sequence folder or a folder of PNG images.
+    /// Calibration frames: a TUM-layout sequence folder, a dataset root of such
+    /// sequences (e.g. `host-sim synth` output), or a folder of PNG images.
     #[arg(long)]
     pub calib: PathBuf,
     /// Output int8 blob (.cat8), written atomically.
@@ -76,9 +103,19 @@ pub struct QuantizeArgs {
     /// Correct each bias for the mean output error of weight rounding.
     #[arg(long)]
     pub bias_correction: bool,
+    /// Widen every activation range by this factor (at least 1).
+    #[arg(long, default_value_t = DEFAULT_HEADROOM)]
+    pub headroom: f64,
     /// Use N calibration frames, evenly spread over the folder.
     #[arg(long, default_value_t = DEFAULT_FRAMES)]
     pub frames: usize,
+    /// Held-out frames (same layouts as `--calib`) to compare the blob with the
+    /// float model on, per stage.
+    #[arg(long)]
+    pub check: Option<PathBuf>,
+    /// Use N of the `--check` frames, evenly spread.
+    #[arg(long, default_value_t = DEFAULT_FRAMES)]
+    pub check_frames: usize,
 }
 
 impl QuantizeArgs {
@@ -94,8 +131,16 @@ impl QuantizeArgs {
                 self.weight_bits
             )));
         }
-        if self.frames == 0 {
-            return Err(Error::Usage("--frames must be at least 1".into()));
+        if self.frames == 0 || self.check_frames == 0 {
+            return Err(Error::Usage(
+                "--frames and --check-frames must be at least 1".into(),
+            ));
+        }
+        if !(self.headroom.is_finite() && self.headroom >= 1.0) {
+            return Err(Error::Usage(format!(
+                "--headroom must be a number of at least 1, not {}",
+                self.headroom
+            )));
         }
         let mut o = QuantOptions::default();
         o.activation_range = match self.method {
@@ -118,6 +163,7 @@ impl QuantizeArgs {
         };
         o.weight_bits = self.weight_bits;
         o.bias_correction = self.bias_correction;
+        o.headroom = self.headroom;
         Ok(o)
     }
 }
@@ -129,6 +175,8 @@ pub struct QuantizeOutcome {
     pub frames: Vec<PathBuf>,
     /// The blob, model and report.
     pub quantized: Quantized,
+    /// The comparison with the float model on the `--check` frames.
+    pub check: Option<CheckReport>,
 }
 
 /// Up to `count` items evenly spread over `items` (all of them if fewer).
@@ -141,24 +189,35 @@ fn spread<T: Clone>(items: &[T], count: usize) -> Vec<T> {
         .collect()
 }
 
-/// The calibration images of `dir` and the camera to preprocess them with:
-/// a TUM sequence's colour frames (with its `camera.txt`, if any), or the
+/// The images of `dir` with the camera to preprocess each with: a TUM
+/// sequence's colour frames (with its `camera.txt`, if any), the sequences of
+/// a dataset root (one or two folder levels down, in path order), or the
 /// folder's PNG files in name order.
 ///
 /// # Errors
 /// An unreadable folder, a broken sequence, or a folder with no images.
-pub fn calibration_images(dir: &Path) -> Result<(Vec<PathBuf>, Camera)> {
-    // Without calibration the frames are only resized: any pinhole camera
-    // without distortion gives the same pixels.
-    let plain = Camera::pinhole(1.0, 1.0, 0.0, 0.0);
+pub fn calibration_images(dir: &Path) -> Result<Vec<(PathBuf, Camera)>> {
     if dir.join(RGB_LIST).is_file() {
-        let opts = SequenceOptions {
-            camera: (!dir.join(CALIBRATION_FILE).is_file()).then_some(plain),
-            ..SequenceOptions::default()
-        };
-        let seq = Sequence::open(dir, &opts)?;
-        let paths = seq.frames.iter().map(|f| f.rgb.clone()).collect();
-        return Ok((paths, seq.camera));
+        return sequence_images(dir);
+    }
+    let mut sequences = Vec::new();
+    for sub in subfolders(dir)? {
+        if sub.join(RGB_LIST).is_file() {
+            sequences.push(sub);
+        } else {
+            sequences.extend(
+                subfolders(&sub)?
+                    .into_iter()
+                    .filter(|s| s.join(RGB_LIST).is_file()),
+            );
+        }
+    }
+    if !sequences.is_empty() {
+        let mut images = Vec::new();
+        for seq in sequences {
+            images.extend(sequence_images(&seq)?);
+        }
+        return Ok(images);
     }
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     let mut paths = Vec::new();
@@ -175,11 +234,71 @@ pub fn calibration_images(dir: &Path) -> Result<(Vec<PathBuf>, Camera)> {
     paths.sort();
     if paths.is_empty() {
         return Err(Error::Usage(format!(
-            "{}: no calibration images: neither a TUM sequence ({RGB_LIST}) nor any .png file",
+            "{}: no calibration images: neither a TUM sequence ({RGB_LIST}), nor a folder of \
+             sequences, nor any .png file",
             dir.display()
         )));
     }
-    Ok((paths, plain))
+    Ok(paths.into_iter().map(|p| (p, plain_camera())).collect())
+}
+
+/// Without calibration frames are only resized: any pinhole camera without
+/// distortion gives the same pixels.
+fn plain_camera() -> Camera {
+    Camera::pinhole(1.0, 1.0, 0.0, 0.0)
+}
+
+/// The colour frames of the TUM sequence `dir` with its camera.
+fn sequence_images(dir: &Path) -> Result<Vec<(PathBuf, Camera)>> {
+    let opts = SequenceOptions {
+        camera: (!dir.join(CALIBRATION_FILE).is_file()).then_some(plain_camera()),
+        ..SequenceOptions::default()
+    };
+    let seq = Sequence::open(dir, &opts)?;
+    Ok(seq
+        .frames
+        .iter()
+        .map(|f| (f.rgb.clone(), seq.camera))
+        .collect())
+}
+
+/// The sub-folders of `dir`, sorted.
+fn subfolders(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let path = entry.map_err(|e| Error::io(dir, e))?.path();
+        if path.is_dir() {
+            out.push(path);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Up to `count` images of `dir` ([`calibration_images`]), evenly spread,
+/// as model inputs ([`model_input`]), and their paths.
+///
+/// # Errors
+/// As [`calibration_images`]; an unreadable image, naming it.
+pub fn load_frames(
+    dir: &Path,
+    count: usize,
+    config: &UNetConfig,
+) -> Result<(Vec<PathBuf>, Vec<Vec<f32>>)> {
+    let chosen = spread(&calibration_images(dir)?, count);
+    let loaded: Vec<Result<Vec<f32>>> = chosen
+        .par_iter()
+        .map(|(path, camera)| {
+            let img = read_rgb(path)?;
+            model_input(&img, camera, config).map_err(|e| match e {
+                Error::Invalid(msg) => Error::format(path, None, msg),
+                other => other,
+            })
+        })
+        .collect();
+    // The first failure in folder order, whatever the threads did.
+    let inputs = loaded.into_iter().collect::<Result<Vec<_>>>()?;
+    Ok((chosen.into_iter().map(|(p, _)| p).collect(), inputs))
 }
 
 /// The model input for an image: resized and cropped to the model's size,
@@ -237,20 +356,7 @@ pub fn quantize(args: &QuantizeArgs) -> Result<QuantizeOutcome> {
             ),
         ));
     }
-    let (all, camera) = calibration_images(&args.calib)?;
-    let frames = spread(&all, args.frames);
-    let loaded: Vec<Result<Vec<f32>>> = frames
-        .par_iter()
-        .map(|path| {
-            let img = read_rgb(path)?;
-            model_input(&img, &camera, &config).map_err(|e| match e {
-                Error::Invalid(msg) => Error::format(path, None, msg),
-                other => other,
-            })
-        })
-        .collect();
-    // The first failure in folder order, whatever the threads did.
-    let inputs = loaded.into_iter().collect::<Result<Vec<_>>>()?;
+    let (frames, inputs) = load_frames(&args.calib, args.frames, &config)?;
     let quantized = quant::quantize(&float, &inputs, &opts).map_err(|e| {
         Error::Invalid(format!(
             "{}: quantization failed: {e}",
@@ -265,7 +371,24 @@ pub fn quantize(args: &QuantizeArgs) -> Result<QuantizeOutcome> {
         ))
     })?;
     crate::reloc::write_atomically(&args.out, &quantized.blob)?;
-    Ok(QuantizeOutcome { frames, quantized })
+    let check = match &args.check {
+        Some(dir) => {
+            let (_, held) = load_frames(dir, args.check_frames, &config)?;
+            let pixels: Vec<Vec<u8>> = held.iter().map(|f| output_to_u8(f)).collect();
+            let model = Model::parse(&quantized.blob)
+                .map_err(|e| Error::Invalid(format!("quantized blob rejected: {e}")))?;
+            Some(
+                quant::check(&float, &model, &pixels)
+                    .map_err(|e| Error::Invalid(format!("{}: {e}", dir.display())))?,
+            )
+        }
+        None => None,
+    };
+    Ok(QuantizeOutcome {
+        frames,
+        quantized,
+        check,
+    })
 }
 
 /// `host-sim quantize`: quantizes and prints the report.
@@ -283,5 +406,9 @@ pub fn run(args: &QuantizeArgs) -> Result<()> {
         args.calib.display()
     );
     print!("{}", outcome.quantized.report);
+    if let (Some(dir), Some(check)) = (&args.check, &outcome.check) {
+        println!("\nheld-out frames in {}:", dir.display());
+        print!("{check}");
+    }
     Ok(())
 }

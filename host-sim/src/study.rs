@@ -12,7 +12,7 @@ use crate::report::plot::{line_plot, Series, PALETTE};
 use crate::vo::{run_vo, write_run, LoadedSequence, SequenceArgs};
 use crate::{Error, Result};
 use cat_int8::float::{input_from_u8, FloatModel};
-use cat_int8::quant::{quantize, QuantOptions, RangeMethod, WeightGranularity};
+use cat_int8::quant::{check, quantize, CheckReport, QuantOptions, RangeMethod, WeightGranularity};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use tracker_core::{Config, Gray};
@@ -30,6 +30,10 @@ pub struct StudyArgs {
 pub enum Study {
     /// Accuracy against quantization variant.
     Quant(QuantStudyArgs),
+    /// Inference speed on one core: int8 against the float reference and burn Flex
+    /// (feature `train`; add feature `tract` for the tract-linalg backend).
+    #[cfg(feature = "train")]
+    Speed(crate::speed::SpeedArgs),
 }
 
 /// Options of `host-sim study quant`.
@@ -44,12 +48,12 @@ pub struct QuantStudyArgs {
     /// Output folder.
     #[arg(long, default_value = "out/study-quant")]
     pub out: PathBuf,
-    /// Held-out scene (the shipped model was trained on scenes 0-3 of seed 1).
+    /// Held-out scene (the shipped model was trained on scenes 0-2 of seed 1).
     #[arg(long, default_value_t = 5)]
     pub scene: usize,
-    /// Training scene whose frames calibrate the activation ranges.
-    #[arg(long, default_value_t = 0)]
-    pub calib_scene: usize,
+    /// Training scenes whose frames calibrate the activation ranges (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    pub calib_scenes: Vec<usize>,
     /// Seed of the synthetic dataset.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -94,17 +98,32 @@ fn psnr(a: &[u8], b: &[u8]) -> f64 {
     }
 }
 
-/// The variants measured: name and options (`None` = the float CAT).
-pub fn variants() -> Vec<(String, Option<QuantOptions>)> {
+/// How the CAT of a variant is made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Make {
+    /// The float model.
+    Float,
+    /// The shipped int8 blob (`model.cat8` of the model folder).
+    Shipped,
+    /// Quantized here from the calibration frames with these options.
+    Quantized(QuantOptions),
+}
+
+/// The variants measured: name and how each is made.
+pub fn variants() -> Vec<(String, Make)> {
     let base = QuantOptions::default();
     let with = |f: &dyn Fn(&mut QuantOptions)| {
         let mut o = base;
         f(&mut o);
-        Some(o)
+        Make::Quantized(o)
     };
     vec![
-        ("float".into(), None),
-        ("int8 per-channel, MSE (shipped)".into(), Some(base)),
+        ("float".into(), Make::Float),
+        ("int8 shipped model.cat8".into(), Make::Shipped),
+        (
+            "int8 per-channel, MSE (default)".into(),
+            Make::Quantized(base),
+        ),
         (
             "int8 per-tensor, MSE".into(),
             with(&|o| o.weight_granularity = WeightGranularity::PerTensor),
@@ -116,6 +135,10 @@ pub fn variants() -> Vec<(String, Option<QuantOptions>)> {
         (
             "int8 per-channel, 99.99 %".into(),
             with(&|o| o.activation_range = RangeMethod::Percentile(99.99)),
+        ),
+        (
+            "int8 per-channel, MSE, no headroom".into(),
+            with(&|o| o.headroom = 1.0),
         ),
         (
             "int8 per-channel, MSE, bias corr.".into(),
@@ -142,8 +165,10 @@ fn load(dir: &Path, size: (usize, usize)) -> Result<LoadedSequence> {
     })
 }
 
-/// Runs the quantization study and writes `quant.csv`, `quant.md`, `quant.png` and
-/// `quant_histogram.csv` into the output folder.
+/// Runs the quantization study and writes `quant.csv`, `quant.md`, `quant.png`,
+/// `quant_histogram.csv` and `quant_stages.txt` (the default variant's per-stage
+/// comparison with the float model on the held-out frames,
+/// [`cat_int8::quant::check`]) into the output folder.
 ///
 /// # Errors
 /// Model, data, quantizer or output errors, naming the file.
@@ -155,14 +180,12 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
     let size = (config.width as usize, config.height as usize);
     // The demo's render size, so both share the cached scenes.
     let render = (320, 240);
-    let calib_dir = ensure_rendered(
-        &args.data,
-        args.calib_scene,
-        args.seed,
-        48,
-        render,
-        args.quiet,
-    )?;
+    let mut calib_dirs = Vec::new();
+    for &scene in &args.calib_scenes {
+        calib_dirs.push(ensure_rendered(
+            &args.data, scene, args.seed, 48, render, args.quiet,
+        )?);
+    }
     let held_dir = ensure_rendered(
         &args.data,
         args.scene,
@@ -171,13 +194,18 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
         render,
         args.quiet,
     )?;
-    // Calibration: every 4th frame of every condition of the training scene.
+    // Calibration: every 4th frame of every condition of the training scenes.
     let mut calib = Vec::new();
-    for cond in CONDITIONS {
-        let seq = load(&calib_dir.join(cond), size)?;
-        for f in seq.frames.iter().step_by(4) {
-            calib.push(input_from_u8(&model_input(&f.rgb, &config)?));
+    for dir in &calib_dirs {
+        for cond in CONDITIONS {
+            let seq = load(&dir.join(cond), size)?;
+            for f in seq.frames.iter().step_by(4) {
+                calib.push(input_from_u8(&model_input(&f.rgb, &config)?));
+            }
         }
+    }
+    if calib.is_empty() {
+        return Err(Error::Usage("--calib-scenes: no calibration scene".into()));
     }
     let seqs: Vec<LoadedSequence> = CONDITIONS
         .iter()
@@ -191,18 +219,31 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
     let segments = crate::metrics::ETHL_SEGMENTS_M;
     let mut results = Vec::new();
-    let mut histogram = [0u64; 9];
-    for (name, opts) in variants() {
-        let cat = match opts {
-            None => Cat::load(&args.model, Precision::Float)?,
-            Some(o) => {
+    let held_inputs: Vec<Vec<u8>> = seqs
+        .iter()
+        .flat_map(|s| &s.frames)
+        .map(|f| model_input(&f.rgb, &config))
+        .collect::<Result<_>>()?;
+    let mut stages = None;
+    for (name, make) in variants() {
+        let cat = match make {
+            Make::Float => Cat::load(&args.model, Precision::Float)?,
+            Make::Shipped => Cat::load(&args.model, Precision::Int8)?,
+            Make::Quantized(o) => {
                 let q = quantize(&float, &calib, &o).map_err(|e| {
                     Error::Invalid(format!("{}: {name}: {e}", float_path.display()))
                 })?;
+                if o == QuantOptions::default() {
+                    let model = cat_int8::Model::parse(&q.blob)
+                        .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
+                    let report = check(&float, &model, &held_inputs)
+                        .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
+                    stages = Some(report);
+                }
                 Cat::from_blob(q.blob)?
             }
         };
-        let variant = if opts.is_none() {
+        let variant = if make == Make::Float {
             Variant::FloatCat
         } else {
             Variant::Int8Cat
@@ -217,11 +258,6 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
             for (k, img) in out.iter().enumerate() {
                 vs_float.push(psnr(&img.data, &float_out[ci][k].data));
                 vs_canon.push(psnr(&img.data, &seqs[0].frames[k].gray.data));
-                if opts == Some(QuantOptions::default()) {
-                    for (&a, &b) in img.data.iter().zip(&float_out[ci][k].data) {
-                        histogram[(a.abs_diff(b) as usize).min(8)] += 1;
-                    }
-                }
             }
         }
         let mean = |v: &[f64]| {
@@ -283,11 +319,13 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
         }
         results.push(r);
     }
-    write_outputs(&args.out, &results, &histogram)?;
+    let stages = stages.ok_or_else(|| Error::Invalid("no default variant".into()))?;
+    write_outputs(&args.out, &results, &stages)?;
     Ok(results)
 }
 
-fn write_outputs(out: &Path, results: &[VariantResult], histogram: &[u64; 9]) -> Result<()> {
+fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) -> Result<()> {
+    let histogram = &stages.histogram;
     let opt = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{v:.2}"));
     let mut csv = String::from("variant,psnr_vs_float_db,psnr_vs_canonical_db,vo_global_tracked_percent,vo_global_trans_err_percent,reloc_global_tracked_percent,reloc_local_global_tracked_percent\n");
     let mut md = String::from(
@@ -318,7 +356,7 @@ fn write_outputs(out: &Path, results: &[VariantResult], histogram: &[u64; 9]) ->
         );
     }
     let total: u64 = histogram.iter().sum();
-    md += "\nPer-pixel |int8 - float| of the shipped variant, in 8-bit levels: ";
+    md += "\nPer-pixel |int8 - float| of the default variant, in 8-bit levels: ";
     let mut hist = String::from("levels,pixels,fraction\n");
     for (d, &n) in histogram.iter().enumerate() {
         let label = if d == 8 {
@@ -341,6 +379,7 @@ fn write_outputs(out: &Path, results: &[VariantResult], histogram: &[u64; 9]) ->
     write("quant.csv", &csv)?;
     write("quant.md", &md)?;
     write("quant_histogram.csv", &hist)?;
+    write("quant_stages.txt", &stages.to_string())?;
     let finite = |v: f64| if v.is_finite() { v } else { f64::NAN };
     let series = vec![
         Series {
@@ -421,10 +460,18 @@ pub fn run(args: &StudyArgs) -> Result<()> {
     match &args.study {
         Study::Quant(a) => {
             run_quant(a)?;
-            let md = std::fs::read_to_string(a.out.join("quant.md"))
-                .map_err(|e| Error::io(a.out.join("quant.md"), e))?;
-            println!("\n{md}\nwrote {}", a.out.display());
+            let read = |name: &str| {
+                std::fs::read_to_string(a.out.join(name))
+                    .map_err(|e| Error::io(a.out.join(name), e))
+            };
+            let (md, stages) = (read("quant.md")?, read("quant_stages.txt")?);
+            println!(
+                "\n{md}\ndefault variant, held-out frames:\n{stages}\nwrote {}",
+                a.out.display()
+            );
             Ok(())
         }
+        #[cfg(feature = "train")]
+        Study::Speed(a) => crate::speed::run(a),
     }
 }

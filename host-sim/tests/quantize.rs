@@ -1,11 +1,14 @@
 //! `host-sim quantize` end to end: a tiny random float model and a folder of
 //! PNGs (or a TUM sequence) in, a blob that `cat-int8` parses and runs out.
 
+use cat_int8::float::output_to_u8;
 use cat_int8::float::FloatModel;
+use cat_int8::quant::check;
 use cat_int8::{run, Model, UNetConfig};
 use host_sim::data::image::{write_rgb, RgbImage};
-use host_sim::quantize::{quantize, Method, QuantizeArgs};
+use host_sim::quantize::{load_frames, quantize, Method, QuantizeArgs};
 use host_sim::reloc::write_atomically as write_atomic;
+use host_sim::synth::{synthesize, Condition, SynthConfig};
 use std::path::{Path, PathBuf};
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -54,7 +57,10 @@ fn args(model: &Path, calib: &Path, out: &Path) -> QuantizeArgs {
         per_tensor: false,
         weight_bits: 8,
         bias_correction: false,
+        headroom: 1.25,
         frames: 64,
+        check: None,
+        check_frames: 64,
     }
 }
 
@@ -142,12 +148,19 @@ fn options_select_the_quantizer_settings() {
     Model::parse(&std::fs::read(&out).unwrap()).unwrap();
 
     // Bad options are usage errors.
-    for (bits, percentile, frames) in [(5, 99.9, 1), (8, 40.0, 1), (8, 99.9, 0)] {
+    for (bits, percentile, frames, headroom) in [
+        (5, 99.9, 1, 1.5),
+        (8, 40.0, 1, 1.5),
+        (8, 99.9, 0, 1.5),
+        (8, 99.9, 1, 0.9),
+        (8, 99.9, 1, f64::NAN),
+    ] {
         let mut b = args(&model_path, &dir, &out);
         b.method = Method::Percentile;
         b.weight_bits = bits;
         b.percentile = percentile;
         b.frames = frames;
+        b.headroom = headroom;
         let e = quantize(&b).unwrap_err().to_string();
         assert!(e.starts_with("usage:"), "{e}");
     }
@@ -178,6 +191,90 @@ fn quantizes_from_a_tum_sequence() {
             .config(),
         config
     );
+}
+
+/// A `host-sim synth` root (scenes of condition sequences) calibrates with
+/// frames from every sequence, and `--check` compares the blob with the float
+/// model on held-out frames.
+#[test]
+fn quantizes_from_a_dataset_root_and_checks_held_out_frames() {
+    let dir = temp_dir("root");
+    let root = dir.join("synth");
+    synthesize(&SynthConfig {
+        out: root.clone(),
+        scenes: 3,
+        frames: 2,
+        width: 48,
+        height: 32,
+        conditions: Condition::parse_list("static,global").unwrap(),
+        quiet: true,
+        ..SynthConfig::default()
+    })
+    .unwrap();
+    let model_path = dir.join("m.catf");
+    let config = tiny_config(1);
+    FloatModel::random(config, 8)
+        .unwrap()
+        .write(&model_path)
+        .unwrap();
+    let mut a = args(&model_path, &root, &dir.join("m.cat8"));
+    a.frames = 6;
+    a.check = Some(root.join("scene_02"));
+    a.check_frames = 3;
+    let outcome = quantize(&a).unwrap();
+    // 12 frames in 6 sequences, 6 taken evenly: one from each sequence.
+    let parents: Vec<_> = outcome
+        .frames
+        .iter()
+        .map(|p| p.parent().unwrap().parent().unwrap().to_path_buf())
+        .collect();
+    let mut expected = Vec::new();
+    for scene in ["scene_00", "scene_01", "scene_02"] {
+        for cond in ["global", "static"] {
+            expected.push(root.join(scene).join(cond));
+        }
+    }
+    assert_eq!(parents, expected);
+    let check = outcome.check.expect("a check report");
+    assert_eq!(check.frames, 3);
+    assert_eq!(check.stages.len(), 6);
+    assert_eq!(
+        check.histogram.iter().sum::<u64>(),
+        3 * config.output_len() as u64
+    );
+    assert!(check.psnr_db() > 20.0, "{check}");
+}
+
+/// The shipped int8 CAT against its float model on frames of scene 3, which the
+/// model never trained on: at least 40 dB output PSNR (the target), and
+/// no tensor clipped. Its stripes and checkers drive the up path's tensors to 3 to
+/// 5 times the ranges a calibration on scenes 0 and 1 gives; the blob calibrated
+/// so gave 32 dB here, with 0.3 to 1 % of those tensors clipped.
+#[test]
+fn shipped_int8_model_covers_a_held_out_scene() {
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let float = FloatModel::read(workspace.join("models/micro/model.catf")).unwrap();
+    let blob = std::fs::read(workspace.join("models/micro/model.cat8")).unwrap();
+    let model = Model::parse(&blob).unwrap();
+    let dir = temp_dir("held-out");
+    synthesize(&SynthConfig {
+        out: dir.clone(),
+        scenes: 1,
+        first_scene: 3,
+        frames: 2,
+        conditions: Condition::parse_list(&host_sim::demo::CONDITIONS.join(",")).unwrap(),
+        quiet: true,
+        ..SynthConfig::default()
+    })
+    .unwrap();
+    let (_, frames) = load_frames(&dir.join("scene_03"), 100, &float.config()).unwrap();
+    assert_eq!(frames.len(), 2 * host_sim::demo::CONDITIONS.len());
+    let pixels: Vec<Vec<u8>> = frames.iter().map(|f| output_to_u8(f)).collect();
+    let report = check(&float, &model, &pixels).unwrap();
+    println!("{report}");
+    assert!(report.psnr_db() >= 40.0, "{report}");
+    let (stage, clipped) = report.worst_clipping().unwrap();
+    assert!(clipped < 0.01, "stage {stage} clips {clipped} %\n{report}");
 }
 
 #[test]

@@ -10,9 +10,10 @@
 //! * Every other activation tensor (each convolution output, each
 //!   normalisation output) gets one scale and zero point, from its values over
 //!   the calibration frames run through the float reference, by the chosen
-//!   [`RangeMethod`]. The range always contains 0. The pre-`tanh` output's
-//!   range is clipped to `[-3.2, 3.2]`: beyond `|z| = 3.12` the u8 output no
-//!   longer changes.
+//!   [`RangeMethod`], then widened by [`QuantOptions::headroom`] (see
+//!   below). The range always contains 0. The pre-`tanh` output's range is
+//!   clipped to `[-3.2, 3.2]`: beyond `|z| = 3.12` the u8 output no longer
+//!   changes.
 //! * Weights: symmetric, per output channel (or per tensor), with `2^(b-1) - 1`
 //!   levels each side for `b` = 8, 6 or 4 bits (always stored as int8).
 //! * Biases: `round(b / (input_scale * weight_scale))`, after optional bias
@@ -24,9 +25,30 @@
 //!   `beta / output_scale` with 16 fraction bits, and per input part
 //!   `E = N^2 eps / input_scale^2`.
 //! * The `tanh` table maps each pre-`tanh` int8 value to its u8 output pixel.
+//!
+//! # Headroom: why ranges are wider than the calibration needs
+//!
+//! Every convolution output but the last is consumed only by an instance
+//! normalisation (the next stage's, and the skip's), and the up path's
+//! normalised tensors are heavy-tailed: a channel's variance, which scales
+//! every one of its pixels, is dominated by a few large values. Frames with
+//! content the calibration set lacks (for the micro CAT calibrated on two
+//! scenes: the high-contrast stripes and checkers of other scenes) drive
+//! those tails past the calibrated range, up to 3 to 5 times it. A clipped
+//! tail is not a local error: it shrinks the channel's variance, so the next
+//! normalisation rescales *all* its pixels, and the error spreads over the
+//! whole image. The remedy is a calibration set that covers the content
+//! (every training scene and condition, see `host-sim quantize`); as a
+//! margin for what it still misses, [`QuantOptions::headroom`] widens every
+//! chosen range by a factor ([`DEFAULT_HEADROOM`], 1.25: it costs
+//! `20 log10 1.25 = 1.9` dB of SQNR per tensor and keeps values up to 1.25
+//! times the calibration's reach). [`check`] measures, per stage, how much
+//! of a frame set a model clips and what SQNR it keeps.
 
+mod check;
 mod range;
 
+pub use check::{check, CheckReport, StageCheck, TensorError};
 pub use range::{affine, Histogram, MinMax, BINS};
 
 use crate::config::{StageKind, StageShape};
@@ -80,16 +102,24 @@ pub struct QuantOptions {
     pub weight_bits: u8,
     /// Subtract the mean output error of weight rounding from the biases.
     pub bias_correction: bool,
+    /// Every activation range chosen by `activation_range` is multiplied by
+    /// this factor, at least 1 (see the module documentation).
+    pub headroom: f64,
 }
 
+/// Default [`QuantOptions::headroom`].
+pub const DEFAULT_HEADROOM: f64 = 1.25;
+
 impl Default for QuantOptions {
-    /// MSE-optimal ranges, per-channel 8-bit weights, no bias correction.
+    /// MSE-optimal ranges with [`DEFAULT_HEADROOM`], per-channel 8-bit
+    /// weights, no bias correction.
     fn default() -> Self {
         Self {
             activation_range: RangeMethod::Mse,
             weight_granularity: WeightGranularity::PerChannel,
             weight_bits: 8,
             bias_correction: false,
+            headroom: DEFAULT_HEADROOM,
         }
     }
 }
@@ -123,6 +153,8 @@ pub enum QuantError {
     WeightBits(u8),
     /// The percentile is not in `(50, 100]`.
     Percentile(f64),
+    /// The headroom is below 1 or not finite.
+    Headroom(f64),
     /// The produced blob did not pass [`Model::parse`] (a quantizer bug).
     Format(FormatError),
 }
@@ -150,6 +182,9 @@ impl core::fmt::Display for QuantError {
             }
             QuantError::WeightBits(b) => write!(f, "weight bits must be 8, 6 or 4, not {b}"),
             QuantError::Percentile(p) => write!(f, "percentile must be in (50, 100], not {p}"),
+            QuantError::Headroom(h) => {
+                write!(f, "headroom must be a number of at least 1, not {h}")
+            }
             QuantError::Format(e) => write!(f, "quantized blob rejected: {e}"),
         }
     }
@@ -204,8 +239,9 @@ impl core::fmt::Display for QuantReport {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         writeln!(
             f,
-            "quantized with {:?}, {:?} {}-bit weights, bias correction {}, {} calibration frames",
+            "quantized with {:?} ranges x {} headroom, {:?} {}-bit weights, bias correction {}, {} calibration frames",
             self.options.activation_range,
+            self.options.headroom,
             self.options.weight_granularity,
             self.options.weight_bits,
             if self.options.bias_correction {
@@ -359,6 +395,9 @@ pub fn quantize(
             return Err(QuantError::Percentile(p));
         }
     }
+    if !(opts.headroom.is_finite() && opts.headroom >= 1.0) {
+        return Err(QuantError::Headroom(opts.headroom));
+    }
     if calib.is_empty() {
         return Err(QuantError::NoCalibration);
     }
@@ -432,14 +471,15 @@ pub fn quantize(
             .enumerate()
             .map(|(i, m)| {
                 let (lo, hi) = m.with_zero();
-                match (opts.activation_range, hists) {
+                let (lo, hi) = match (opts.activation_range, hists) {
                     (RangeMethod::Percentile(p), Some(h)) => {
                         let q = p / 100.0;
                         (h[i].quantile(1.0 - q).min(0.0), h[i].quantile(q).max(0.0))
                     }
                     (RangeMethod::Mse, Some(h)) => h[i].mse_range(),
                     _ => (lo, hi),
-                }
+                };
+                (lo * opts.headroom, hi * opts.headroom)
             })
             .collect()
     };
