@@ -1,6 +1,6 @@
 //! Timing helpers shared by the benchmarks (host only): the median of timed
 //! runs, a core clock estimate, the peak multiply-accumulate rates the clock
-//! implies, the share of one core a piece of work used, and a smooth test
+//! implies, how many cores a piece of work kept busy, and a smooth test
 //! frame.
 //!
 //! Used by `cargo run --release -p cat-int8 --example bench` and by
@@ -91,11 +91,18 @@ pub fn int8_peaks() -> Vec<Peak> {
     peaks
 }
 
-/// The f32 peak of this machine: two fused multiply-add units of 8 lanes
-/// (AVX2 + FMA) where the CPU has them, else of 4 lanes (SSE2 / NEON).
+/// The f32 peak of this machine: two fused multiply-add units of 16 lanes
+/// (AVX-512F) or of 8 lanes (AVX2 + FMA) where the CPU has them, else of 4
+/// lanes (SSE2 / NEON).
 pub fn f32_peak() -> Peak {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return Peak {
+                what: "AVX-512 FMA, 2 x 16 f32 MAC",
+                per_cycle: 32.0,
+            };
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             return Peak {
@@ -110,30 +117,50 @@ pub fn f32_peak() -> Peak {
     }
 }
 
-/// CPU time (user + system) this process has used, from `/proc/self/stat`
-/// (Linux; `None` elsewhere). Its resolution is the kernel's clock tick,
-/// usually 10 ms.
-pub fn process_cpu_time() -> Option<Duration> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the command name (which may hold spaces) in parentheses.
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let fields: Vec<&str> = rest.split(' ').collect();
-    // utime and stime are fields 14 and 15 of the whole line, 12 and 13 here.
-    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
-    // USER_HZ is 100 on every Linux architecture's user ABI.
-    Some(Duration::from_millis(ticks * 10))
+/// The CPU time of each live thread of this process, by thread id (Linux;
+/// `None` elsewhere): the nanoseconds on a CPU of
+/// `/proc/self/task/*/schedstat`.
+pub fn thread_cpu_times() -> Option<Vec<(u64, Duration)>> {
+    let mut times = Vec::new();
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let path = task.ok()?.path();
+        let Some(tid) = path.file_name().and_then(|n| n.to_str()?.parse().ok()) else {
+            continue;
+        };
+        // A thread may end between the listing and the read.
+        let Ok(stat) = std::fs::read_to_string(path.join("schedstat")) else {
+            continue;
+        };
+        let ns: u64 = stat.split_whitespace().next()?.parse().ok()?;
+        times.push((tid, Duration::from_nanos(ns)));
+    }
+    Some(times)
 }
 
-/// Runs `f` and returns its result and the cores it kept busy on average:
-/// process CPU time over wall time (`None` where the CPU time is unknown).
-/// About 1 for single-threaded work; measure over at least a second for a
-/// tick-resolution figure.
+/// Runs `f` and returns its result and the cores this process kept busy
+/// meanwhile on average: the CPU time its threads ran during `f` (a thread
+/// that ended before the end does not count) over the wall time, or `None`
+/// where the CPU times are unknown. About 1 for single-threaded work when
+/// nothing else runs in the process, more when several threads worked at
+/// once.
 pub fn cores_used<T>(f: impl FnOnce() -> T) -> (T, Option<f64>) {
-    let (cpu0, t) = (process_cpu_time(), Instant::now());
+    let (before, t) = (thread_cpu_times(), Instant::now());
     let out = f();
     let wall = t.elapsed().as_secs_f64();
-    let cores = match (cpu0, process_cpu_time()) {
-        (Some(a), Some(b)) if wall > 0.0 => Some((b - a).as_secs_f64() / wall),
+    let cores = match (before, thread_cpu_times()) {
+        (Some(before), Some(after)) if wall > 0.0 => {
+            let busy: Duration = after
+                .iter()
+                .map(|&(tid, end)| {
+                    let start = before
+                        .iter()
+                        .find(|b| b.0 == tid)
+                        .map_or(Duration::ZERO, |b| b.1);
+                    end.saturating_sub(start)
+                })
+                .sum();
+            Some(busy.as_secs_f64() / wall)
+        }
         _ => None,
     };
     (out, cores)

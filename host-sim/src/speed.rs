@@ -12,7 +12,8 @@
 //! rayon pool of one thread (`rayon::ThreadPoolBuilder::num_threads(1)` and
 //! `install`), which is where Flex looks for its threads. That it worked is
 //! measured, not assumed: each row gives the process CPU time over the wall time of
-//! its runs (`/proc/self/stat`, Linux), about 1.0 for one busy core.
+//! its runs (`/proc/self/task/*/schedstat`, Linux), about 1.0 for one busy core; and
+//! burn is timed once more in rayon's default pool for comparison.
 //!
 //! # Figures
 //!
@@ -88,6 +89,9 @@ pub struct SpeedReport {
     pub int8_peak: Peak,
     /// Every int8 peak assumption.
     pub int8_peaks: Vec<Peak>,
+    /// Burn Flex outside the one-thread pool (rayon's default pool): median
+    /// time and cores busy, to show what the restriction changes.
+    pub burn_all_threads: (Duration, Option<f64>, usize),
     /// The f32 peak assumption.
     pub f32_peak: Peak,
     /// Largest difference between burn's and the float reference's output, in [0, 1].
@@ -190,6 +194,13 @@ impl core::fmt::Display for SpeedReport {
             self.int8_psnr,
             self.burn_vs_float
         )?;
+        let (t, cores, threads) = self.burn_all_threads;
+        writeln!(
+            f,
+            "burn Flex in rayon's default pool ({threads} threads), for comparison only: {:.3} ms, {} cores busy",
+            t.as_secs_f64() * 1e3,
+            cores.map_or("n/a".into(), |c| format!("{c:.2}"))
+        )?;
         if let Some((vs_float, vs_burn)) = self.ratios(INT8_FAST) {
             writeln!(
                 f,
@@ -244,7 +255,7 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
         .num_threads(1)
         .build()
         .map_err(|e| Error::Invalid(format!("one-thread pool: {e}")))?;
-    pool.install(|| {
+    let mut report = pool.install(|| {
         let timed = |f: &mut dyn FnMut()| cores_used(|| median(runs, f));
         let mut rows = Vec::new();
         let mut float_out = Vec::new();
@@ -321,12 +332,23 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
             cpuinfo_clock: cpuinfo_clock(),
             int8_peak,
             int8_peaks: peaks,
+            burn_all_threads: (Duration::ZERO, None, 1),
             f32_peak: f32_peak(),
             burn_vs_float,
             int8_psnr: psnr_u8(&expected, &output_to_u8(&float_out)),
             int8_identical,
         })
-    })
+    })?;
+    // Last, so that it cannot warm anything up for the rows above.
+    report.burn_all_threads = {
+        let (time, cores) = cores_used(|| {
+            median(runs, || {
+                black_box(infer(&burn, normalised.clone(), 1, &net, &device));
+            })
+        });
+        (time, cores, rayon::current_num_threads())
+    };
+    Ok(report)
 }
 
 /// Runs `host-sim study speed`: prints the table and writes `speed.md`.

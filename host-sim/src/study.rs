@@ -1,8 +1,13 @@
 //! `host-sim study quant`: how much accuracy int8 quantization costs. For the shipped (or a
-//! given) float CAT and a held-out scene, every quantization variant (per-channel and
-//! per-tensor weights, each calibration method, bias correction, 8/6/4-bit weights) is
-//! measured by its output PSNR against the float output and against the canonical target,
-//! and by the downstream tracking result (VO and relocalization), next to the float CAT.
+//! given) float CAT and a held-out scene, the shipped int8 blob and every quantization
+//! variant made here from frames of the training scenes (per-channel and per-tensor
+//! weights, each calibration method, no headroom, bias correction, 8/6/4-bit weights) are
+//! measured by their output PSNR against the float output and against the canonical
+//! target, and by the downstream tracking result (VO and relocalization), next to the
+//! float CAT; for the default variant also per stage (SQNR and clipped values against the
+//! float model, `cat_int8::quant::check`).
+//!
+//! `host-sim study speed` (feature `train`) is in the `speed` module.
 
 use crate::cat::{model_input, Cat, Precision};
 use crate::data::image::GrayImage;

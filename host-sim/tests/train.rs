@@ -526,3 +526,36 @@ fn shipped_micro_model_helps_on_the_held_out_scene() {
         }
     }
 }
+
+/// `host-sim study speed` measures every backend on the shipped model, one core,
+/// and cross-checks their outputs: int8 backends bit-identical, burn against the
+/// float reference within 1e-4, int8 against float at the model's accuracy.
+#[test]
+fn speed_study_measures_every_backend_on_one_core() {
+    use host_sim::speed::{measure, SpeedArgs, BURN_FLEX, FLOAT_REFERENCE, INT8_FAST};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
+    let report = measure(&SpeedArgs {
+        model: dir,
+        runs: 1,
+        out: PathBuf::new(),
+    })
+    .unwrap();
+    let names: Vec<&str> = report.rows.iter().map(|r| r.name.as_str()).collect();
+    for name in [FLOAT_REFERENCE, BURN_FLEX, INT8_FAST] {
+        assert!(names.contains(&name), "{names:?}");
+    }
+    assert_eq!(report.macs, cat_int8::UNetConfig::micro().macs().unwrap());
+    assert!(report.int8_identical);
+    assert!(report.burn_vs_float < 1e-4, "{}", report.burn_vs_float);
+    assert!(report.int8_psnr > 40.0, "{}", report.int8_psnr);
+    assert_eq!(report.ratios(FLOAT_REFERENCE).unwrap().0, 1.0);
+    assert_eq!(report.ratios(BURN_FLEX).unwrap().1, 1.0);
+    // (The cores busy count the whole process, the other tests included, so
+    // they are only printed here.)
+    assert!(report.rows.iter().all(|r| r.time.as_secs_f64() > 0.0));
+    let text = report.to_string();
+    assert!(
+        text.contains("| burn Flex (f32) |") && text.contains("peak"),
+        "{text}"
+    );
+}
