@@ -212,16 +212,6 @@ impl core::fmt::Display for SpeedReport {
     }
 }
 
-fn psnr_u8(a: &[u8], b: &[u8]) -> f64 {
-    let mse = a
-        .iter()
-        .zip(b)
-        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
-        .sum::<f64>()
-        / a.len().max(1) as f64;
-    10.0 * (255.0f64 * 255.0 / mse).log10()
-}
-
 /// Measures every backend on the model folder's model.
 ///
 /// # Errors
@@ -335,7 +325,7 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
             burn_all_threads: (Duration::ZERO, None, 1),
             f32_peak: f32_peak(),
             burn_vs_float,
-            int8_psnr: psnr_u8(&expected, &output_to_u8(&float_out)),
+            int8_psnr: crate::study::psnr(&expected, &output_to_u8(&float_out)),
             int8_identical,
         })
     })?;

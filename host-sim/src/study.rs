@@ -90,7 +90,8 @@ pub struct VariantResult {
     pub reloc_local_global_tracked: f64,
 }
 
-fn psnr(a: &[u8], b: &[u8]) -> f64 {
+/// PSNR in dB of two 8-bit images (infinite when they are equal).
+pub(crate) fn psnr(a: &[u8], b: &[u8]) -> f64 {
     let mse = a
         .iter()
         .zip(b)
