@@ -48,10 +48,25 @@
 //! # }
 //! ```
 #![no_std]
-// Only two modules may use `unsafe`: the `tract-linalg` backend (its API is
-// `unsafe`) and the DSP backend's inline assembly on Armv7E-M.
-#![cfg_attr(not(any(feature = "tract", cat_int8_dsp_asm)), forbid(unsafe_code))]
-#![cfg_attr(any(feature = "tract", cat_int8_dsp_asm), deny(unsafe_code))]
+// Only three modules may use `unsafe`: the `tract-linalg` backend (its API
+// is `unsafe`), the DSP backend's inline assembly on Armv7E-M and the call
+// of the optimised backend's AVX2 build on x86-64 hosts.
+#![cfg_attr(
+    not(any(
+        feature = "tract",
+        cat_int8_dsp_asm,
+        all(feature = "std", target_arch = "x86_64")
+    )),
+    forbid(unsafe_code)
+)]
+#![cfg_attr(
+    any(
+        feature = "tract",
+        cat_int8_dsp_asm,
+        all(feature = "std", target_arch = "x86_64")
+    ),
+    deny(unsafe_code)
+)]
 #![deny(missing_docs)]
 
 #[cfg(feature = "std")]

@@ -9,7 +9,9 @@ mod common;
 
 use cat_int8::config::{StageKind, StageShape};
 use cat_int8::format::QuantizedModel;
-use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels};
+use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::panel::{LANES, MR};
+use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
 use cat_int8::{run_with, Model, UNetConfig};
@@ -21,6 +23,7 @@ use std::path::Path;
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     vec![
         ("fast", Box::new(Fast)),
+        ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
         #[cfg(feature = "tract")]
         (
@@ -63,13 +66,14 @@ fn check_random_convs(kind: StageKind, seed: u64) {
         for case in 0..cases {
             let c = RandomConv::new(&mut rng, kind, limits);
             saturated += check_conv(&c, &format!("case {case}"));
-            // Several channel blocks of 16 and several 64-pixel tiles, tiles
-            // starting mid-row.
+            // Several channel groups of the panel driver and several strips,
+            // strips starting mid-row.
             let (w, pixels) = (
                 c.shape.out_width,
                 c.shape.output_len() / c.shape.out_channels,
             );
-            blocks += usize::from(c.shape.out_channels > 16 && pixels > 64 && 64 % w != 0);
+            blocks +=
+                usize::from(c.shape.out_channels > 2 * MR && pixels > LANES && LANES % w != 0);
             wide += usize::from(w > 64);
         }
     }
@@ -142,12 +146,13 @@ fn every_innermost_kernel_shape_matches_reference() {
 }
 
 #[test]
-fn layers_past_the_dsp_buffers_match_reference() {
+fn layers_past_the_stack_buffers_match_reference() {
     use cat_int8::kernels::dsp::{BAND, MAX_DEPTH, UP_WEIGHTS};
-    // Layers the DSP backend hands to its tiled path: a convolution deeper than
-    // its pair buffers, a transposed convolution with more input channels than
-    // its weight buffer takes, and one whose input rows are too wide for two of
-    // them to fit its band.
+    // Layers the DSP backend hands to the optimised one: a convolution deeper
+    // than its pair buffers, a transposed convolution with more input channels
+    // than its weight buffer takes, and one whose input rows are too wide for
+    // two of them to fit its band; and a convolution deeper than the panel
+    // driver's weights, which the optimised backend hands to the reference.
     let mut rng = SplitMix64::new(35);
     let shape = |kind, c: usize, side: (usize, usize), o: usize, out: (usize, usize)| StageShape {
         kind,
@@ -167,8 +172,13 @@ fn layers_past_the_dsp_buffers_match_reference() {
     assert!(16 * wide_channels.in_channels > UP_WEIGHTS);
     let wide_rows = shape(StageKind::Up, 40, (4, 120), 3, (8, 240));
     assert!(2 * wide_rows.in_channels * (wide_rows.in_width + 2) > BAND - 1);
-    for s in [deep, wide_channels, wide_rows] {
-        check_conv(&RandomConv::with_shape(&mut rng, s), "past the DSP buffers");
+    let deeper = shape(StageKind::Down, 130, (4, 4), 6, (2, 2));
+    assert!(2 * deeper.in_channels * deeper.kernel.0 > cat_int8::kernels::panel::MAX_DEPTH);
+    for s in [deep, wide_channels, wide_rows, deeper] {
+        check_conv(
+            &RandomConv::with_shape(&mut rng, s),
+            "past the stack buffers",
+        );
     }
 }
 

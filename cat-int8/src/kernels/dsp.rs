@@ -31,7 +31,7 @@
 //! per input channel, columns `M + px - 1` and `M + px` of input rows
 //! `Y + py - 1` and `Y + py` with kernel rows `3 - py` and `1 - py` and
 //! kernel columns `3 - px` and `1 - px` (the parity classes of
-//! `kernels/tile.rs`): with the input centred into a band of `i16` rows in
+//! `kernels/panel.rs`): with the input centred into a band of `i16` rows in
 //! (row, channel) order, that is one word at one column of `2 C` consecutive
 //! band rows, read in place.
 //!
@@ -63,7 +63,7 @@
 //! too deep for them (over [`MAX_DEPTH`] pair words per pixel: more than 256
 //! input channels with a 4-row kernel; a transposed convolution with more
 //! than 128 input channels or a band that cannot hold two input rows) runs
-//! the tiled path of `kernels/tile.rs` instead, with `SMLAD` products.
+//! the optimised backend [`Fast`] instead.
 //!
 //! # The instructions
 //!
@@ -90,8 +90,7 @@ pub use portable::{band_block, block, smlad, ssub16, sxtb16};
 
 pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
 
-use super::fast;
-use super::tile::{self, Acc, BlockWeights, Inner, Taps, TILE};
+use super::fast::{self, Fast, Moments};
 use super::{ConvLayer, Kernels, NormLayer};
 
 /// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
@@ -112,12 +111,12 @@ pub struct Dsp;
 
 impl Kernels for Dsp {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        conv::conv(layer, input, output).unwrap_or_else(|| tile::conv(&Pairs, layer, input, output))
+        conv::conv(layer, input, output).unwrap_or_else(|| Fast.conv(layer, input, output))
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
         conv::conv_transposed(layer, input, output)
-            .unwrap_or_else(|| tile::conv_transposed(&Pairs, layer, input, output))
+            .unwrap_or_else(|| Fast.conv_transposed(layer, input, output))
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -128,8 +127,10 @@ impl Kernels for Dsp {
 /// `(sum q, sum q^2)` of raw int8 values `q`, four at a time: `SXTB16`
 /// makes two pairs of a word, `SMLAD` of a pair with itself adds two
 /// squares and with `(1, 1)` two values. The `i32` sums are exact for up to
-/// `2^17` values (`q^2 <= 2^14`); longer data is summed in parts.
-fn moments(values: &[u8]) -> (i64, i64) {
+/// `2^17` values (`q^2 <= 2^14`); longer data is summed in parts. The
+/// bounds are left at the whole int8 range (finding them would cost more
+/// instructions here than the table entries they save).
+fn moments(values: &[u8]) -> Moments {
     const ONES: u32 = pack(1, 1);
     let (mut sum, mut squares) = (0i64, 0i64);
     for part in values.chunks(1 << 16) {
@@ -149,28 +150,10 @@ fn moments(values: &[u8]) -> (i64, i64) {
         sum += s as i64;
         squares += q as i64;
     }
-    (sum, squares)
-}
-
-/// The tiled path's inner step over packed pairs, for layers too deep for
-/// the pair buffers.
-struct Pairs;
-
-impl Inner for Pairs {
-    #[inline]
-    fn group(&self, acc: &mut Acc, taps: &Taps, w: &BlockWeights, count: usize, n: usize) {
-        let mut low = [0u32; TILE];
-        let mut high = [0u32; TILE];
-        let [t0, t1, t2, t3] = taps;
-        for i in 0..n {
-            low[i] = pack(t0[i], t1[i]);
-            high[i] = pack(t2[i], t3[i]);
-        }
-        for (a, wj) in acc.iter_mut().zip(w).take(count) {
-            let (w01, w23) = (pack(wj[0], wj[1]), pack(wj[2], wj[3]));
-            for ((v, &l), &h) in a[..n].iter_mut().zip(&low[..n]).zip(&high[..n]) {
-                *v = smlad(h, w23, smlad(l, w01, *v));
-            }
-        }
+    Moments {
+        sum,
+        squares,
+        lo: i8::MIN,
+        hi: i8::MAX,
     }
 }

@@ -1,40 +1,78 @@
-//! The optimised portable backend: plain Rust, no `unsafe`, no allocation,
-//! shaped so that the compiler vectorises it.
+//! The optimised backend: plain Rust, no allocation, shaped so that the
+//! compiler vectorises it, and built a second time for AVX2 on x86-64 hosts.
 //!
-//! * Convolutions go through the tiled driver (`kernels/tile.rs`): 16 output
-//!   channels and 64 output pixels at a time, accumulators on the stack, the
-//!   centred inputs of each group of four taps gathered once into contiguous
-//!   `i16` arrays and shared by the 16 channels (a 4 KiB stack tile).
-//! * The inner loop runs over contiguous memory with no bounds tests: each
-//!   product is an exact `i16` multiply (`|w (x - zp)| <= 32640`) widened into
-//!   the `i32` accumulator, which SSE2, AVX2 and NEON all do 8 or 16 lanes at
-//!   a time.
-//! * Instance normalisation maps each channel through a 256-entry table:
-//!   after the channel's moments are known its output is a function of the
-//!   input byte alone, so each distinct byte is normalised once (by the same
-//!   integer steps as the reference, the requantization by
-//!   [`crate::fixed::Requantizer`]) and the pixels are looked up.
+//! * Convolutions go through the panel driver ([`super::panel`]): packed
+//!   `i16` pair words, `MR` output channels times `LANES` output pixels of
+//!   accumulators in registers over the reduction, the pattern SSE2/AVX2's
+//!   `PMADDWD` and NEON's widening multiply-accumulates are made for. A
+//!   layer too deep for its stack buffers (see [`super::panel::MAX_DEPTH`])
+//!   runs the reference kernels instead.
+//! * On x86-64 with the `std` feature, the driver is compiled twice: for the
+//!   target's baseline (SSE2) and with AVX2 enabled; the AVX2 build runs
+//!   when the CPU reports AVX2 (`is_x86_feature_detected!`, checked once and
+//!   cached by `std`). Both are the same source, so they compute the same
+//!   bytes; the conformance tests run whichever the test machine picks
+//!   against the reference, and [`Baseline`] is the baseline build alone
+//!   (so the tests check both on an AVX2 machine).
+//! * Instance normalisation maps each channel through a table: after the
+//!   channel's moments are known its output is a function of the input byte
+//!   alone, so each distinct byte value between the channel's smallest and
+//!   largest is normalised once (by the same integer steps as the
+//!   reference, the requantization by [`crate::fixed::Requantizer`]) and the
+//!   pixels are looked up; a channel with fewer pixels than that range is
+//!   normalised pixel by pixel.
 //!
 //! Bit-identical to [`super::generic::Reference`] by construction: the same
 //! exact integer sums, the same requantization.
 
-use super::generic::{moments, NormChannel};
-use super::tile::{self, Acc, BlockWeights, Inner, Taps};
+use super::generic::{self, NormChannel};
+use super::panel;
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::Activation;
 use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
 
-/// The optimised portable backend.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[allow(unsafe_code)]
+mod avx2;
+
+/// The optimised backend (see the module documentation): the widest build
+/// the CPU runs.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Fast;
 
+/// The optimised backend as built for the target's baseline instruction set,
+/// even where a wider one is detected (for tests and comparisons: the output
+/// is [`Fast`]'s).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Baseline;
+
+impl Fast {
+    /// The instruction set [`Fast`]'s convolutions run with on this CPU:
+    /// `"avx2"` or `"baseline"`.
+    pub fn instruction_set() -> &'static str {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if avx2::detected() {
+            return "avx2";
+        }
+        "baseline"
+    }
+}
+
 impl Kernels for Fast {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv(&Products, layer, input, output)
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        let done = avx2::conv(layer, input, output);
+        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+        let done = panel::conv(layer, input, output, panel::micro);
+        done.unwrap_or_else(|| generic::conv(layer, input, output))
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        tile::conv_transposed(&Products, layer, input, output)
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        let done = avx2::conv_transposed(layer, input, output);
+        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+        let done = panel::conv_transposed(layer, input, output, panel::micro);
+        done.unwrap_or_else(|| generic::conv_transposed(layer, input, output))
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -42,24 +80,19 @@ impl Kernels for Fast {
     }
 }
 
-/// The inner step: per output channel, one pass over the tile adding the
-/// four exact `i16` products of each pixel, widened to `i32`.
-struct Products;
+impl Kernels for Baseline {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        panel::conv(layer, input, output, panel::micro)
+            .unwrap_or_else(|| generic::conv(layer, input, output))
+    }
 
-impl Inner for Products {
-    #[inline]
-    fn group(&self, acc: &mut Acc, taps: &Taps, w: &BlockWeights, count: usize, n: usize) {
-        let [t0, t1, t2, t3] = taps;
-        let (t0, t1, t2, t3) = (&t0[..n], &t1[..n], &t2[..n], &t3[..n]);
-        for (a, wj) in acc.iter_mut().zip(w).take(count) {
-            let [w0, w1, w2, w3] = *wj;
-            for ((((a, &x0), &x1), &x2), &x3) in a[..n].iter_mut().zip(t0).zip(t1).zip(t2).zip(t3) {
-                *a += w0.wrapping_mul(x0) as i32
-                    + w1.wrapping_mul(x1) as i32
-                    + w2.wrapping_mul(x2) as i32
-                    + w3.wrapping_mul(x3) as i32;
-            }
-        }
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        panel::conv_transposed(layer, input, output, panel::micro)
+            .unwrap_or_else(|| generic::conv_transposed(layer, input, output))
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        norm_act(layer, data)
     }
 }
 
@@ -72,40 +105,75 @@ pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
     norm_act_with(layer, data, moments)
 }
 
-/// [`norm_act`] with the channel moments `(sum q, sum q^2)` of the raw int8
-/// values computed by `moments`.
+/// The moments of one channel's raw int8 values `q`: `sum q`, `sum q^2`,
+/// and bounds `lo <= q <= hi` of every value (the table is built for
+/// `lo..=hi`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Moments {
+    pub(crate) sum: i64,
+    pub(crate) squares: i64,
+    pub(crate) lo: i8,
+    pub(crate) hi: i8,
+}
+
+/// The [`Moments`] of `values` with their exact smallest and largest, in
+/// `i32` parts of `2^16` values (exact: `q^2 <= 2^14`).
+fn moments(values: &[u8]) -> Moments {
+    let mut m = Moments {
+        sum: 0,
+        squares: 0,
+        lo: i8::MAX,
+        hi: i8::MIN,
+    };
+    for part in values.chunks(1 << 16) {
+        let (mut sum, mut squares, mut lo, mut hi) = (0i32, 0i32, i8::MAX, i8::MIN);
+        for &b in part {
+            let q = b as i8;
+            sum += q as i32;
+            squares += q as i32 * q as i32;
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        m.sum += sum as i64;
+        m.squares += squares as i64;
+        m.lo = m.lo.min(lo);
+        m.hi = m.hi.max(hi);
+    }
+    m
+}
+
+/// [`norm_act`] with the channel [`Moments`] computed by `moments`.
 pub(crate) fn norm_act_with(
     layer: &NormLayer<'_>,
     data: &mut [u8],
-    moments: impl Fn(&[u8]) -> (i64, i64),
+    moments: impl Fn(&[u8]) -> Moments,
 ) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0;
-    // Output byte in bits 0 to 7, 1 in bit 8 when clipped.
+    // Output byte in bits 0 to 7, 1 in bit 8 when clipped; indexed by the
+    // input byte.
     let mut table = [0u16; 256];
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
-        let (sum, squares) = moments(values);
-        let channel = Channel::new(&NormChannel::new(layer, c, sum, squares));
-        if n <= 256 {
-            let mut count = 0u32;
+        let m = moments(values);
+        let channel = Channel::new(&NormChannel::new(layer, c, m.sum, m.squares));
+        let mut count = 0u32;
+        if n <= (m.hi as i32 - m.lo as i32) as usize {
             for b in values.iter_mut() {
                 let (out, clip) = channel.apply(*b);
                 count += u32::from(clip);
                 *b = out;
             }
-            saturated += u64::from(count);
-            continue;
-        }
-        for (byte, t) in table.iter_mut().enumerate() {
-            let (out, clip) = channel.apply(byte as u8);
-            *t = u16::from(out) | u16::from(clip) << 8;
-        }
-        let mut count = 0u32;
-        for b in values.iter_mut() {
-            let t = table[*b as usize];
-            count += u32::from(t >> 8);
-            *b = t as u8;
+        } else {
+            for q in m.lo..=m.hi {
+                let (out, clip) = channel.apply(q as u8);
+                table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
+            }
+            for b in values.iter_mut() {
+                let t = table[*b as usize];
+                count += u32::from(t >> 8);
+                *b = t as u8;
+            }
         }
         saturated += u64::from(count);
     }

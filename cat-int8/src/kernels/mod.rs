@@ -6,7 +6,9 @@
 //! [`generic::Reference`], on random layers and on whole models):
 //!
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
-//! * [`fast::Fast`]: the optimised portable backend (tiled, vectorisable);
+//! * [`fast::Fast`]: the optimised backend (plain Rust over packed `i16`
+//!   pairs in register blocks, [`panel`]; built for the target's baseline and,
+//!   on x86-64 hosts, again for AVX2, picked at run time);
 //! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
 //!   ([`dsp::smlad`]) in register blocks: inline assembly on Armv7E-M, the
 //!   instructions' portable definitions elsewhere (so the host tests check
@@ -75,7 +77,7 @@
 pub mod dsp;
 pub mod fast;
 pub mod generic;
-mod tile;
+pub mod panel;
 #[cfg(feature = "tract")]
 #[allow(unsafe_code)]
 pub mod tract;

@@ -347,7 +347,7 @@ impl Down<'_> {
 /// The input rows are centred into a band of `i16` rows in (row, channel)
 /// order, each padded with a zero column on either side; the padding rows
 /// above and below the input are zero rows. Output `(2Y + py, 2M + px)`
-/// (parity class `(py, px)`, see `kernels/tile.rs`) takes, per input channel,
+/// (parity class `(py, px)`, see `kernels/panel.rs`) takes, per input channel,
 /// the columns `M + px - 1` and `M + px` of input row `Y + py - 1` with the
 /// weights of kernel row `3 - py`, columns `3 - px` and `1 - px`, and the
 /// same columns of input row `Y + py` with kernel row `1 - py`: the `2 C`

@@ -1,0 +1,442 @@
+//! The panel driver of the optimised backend ([`super::fast`]): both
+//! convolutions as matrix products of packed `i16` pairs, with a register
+//! block of [`MR`] output channels times [`LANES`] output pixels.
+//!
+//! Every tap pair of the reduction is one *pair word*: two centred inputs
+//! `x - zp_in` (0 where a tap falls in the padding: a centred 0 adds nothing,
+//! exactly as the reference's skipped taps) against the two matching
+//! weights, `x0 w0 + x1 w1`, the form of x86's `PMADDWD`, Arm's `SMLAD` and
+//! what a compiler makes of two widening multiplies.
+//!
+//! * The weights of a block of up to [`MAX_BLOCK`] output channels are
+//!   unpacked once per layer (per parity class for a transposed
+//!   convolution) into `[MR-channel group][pair word][channel]`, zeros for
+//!   the taps outside the kernel and for the channels past the last.
+//! * The output pixels are taken [`LANES`] at a time (a *strip*, in
+//!   row-major order across rows, so that small deep layers fill it as well
+//!   as wide shallow ones); the reduction a chunk of up to [`CHUNK`] pair
+//!   words at a time, gathered into `[pair word][lane]`.
+//! * [`micro`] adds one chunk to the accumulators of `MR` channels by
+//!   `LANES` pixels, which it keeps in registers over the chunk.
+//! * The accumulators start at the biases and are requantized with
+//!   [`Requantizer`] once the reduction is done.
+//!
+//! # Pair words
+//!
+//! Down (stride-2 convolution): output `(y, x)` reads input
+//! `(2y - 1 + ky, 2x - 1 + kx)`; word `2 (c kh + ky) + h` of a pixel holds
+//! its taps `kx = 2h` and `2h + 1` of kernel row `ky` of input channel `c`,
+//! two adjacent input columns, so the words of consecutive pixels are
+//! consecutive words of the centred input row.
+//!
+//! Up (stride-2 transposed convolution): tap `(ky, kx)` of input `(iy, ix)`
+//! lands on output `(2 iy - 1 + ky, 2 ix - 1 + kx)`. The outputs split into
+//! four parity classes `(py, px)`; output `(2Y + py, 2M + px)` takes exactly
+//! the kernel rows `1 - py` (input row `Y + py`) and `3 - py` (input row
+//! `Y + py - 1`), and of each the kernel columns `3 - px` (input column
+//! `M + px - 1`) and `1 - px` (input column `M + px`). Each class is a dense
+//! 2 x 2 convolution of the input: word `2c + r` of a pixel holds row `r` of
+//! those two (kernel row `1 - py` for `r = 0`), the two columns in that
+//! order; the words of consecutive pixels overlap by one input.
+//!
+//! Every product `w * (x - zp)` is at most `128 * 255 = 32640` in magnitude
+//! and the sums are exact in `i32` (see [`crate::kernels`]): the order of
+//! accumulation cannot change a bit.
+//!
+//! # Memory
+//!
+//! No heap and no caller scratch: about 29 KiB of stack (the weights
+//! [`WEIGHTS`] words, a chunk of pair words and the accumulators). A layer
+//! with more than [`MAX_DEPTH`] pair words per pixel (over 128 input channels
+//! with a 4-row kernel, over 512 for a transposed convolution) does not fit
+//! the weights of one channel group; [`conv`] and [`conv_transposed`] then
+//! return `None`.
+
+use super::ConvLayer;
+use crate::fixed::Requantizer;
+
+/// Output pixels of a strip: the lanes of [`micro`].
+pub const LANES: usize = 16;
+/// Output channels [`micro`] computes together.
+pub const MR: usize = 4;
+/// Most pair words of the reduction gathered at a time.
+const CHUNK: usize = 128;
+/// Pair words of unpacked weights (16 KiB).
+pub const WEIGHTS: usize = 4096;
+/// Most output channels whose weights are unpacked at once.
+const MAX_BLOCK: usize = 64;
+/// Most pair words per input channel (a 4-row kernel).
+const MAX_WORDS: usize = 8;
+/// Most pair words per output pixel: one channel group's weights fill
+/// [`WEIGHTS`].
+pub const MAX_DEPTH: usize = WEIGHTS / MR;
+
+/// One pair word of every lane of a strip: `[lane][2]` as `i16`.
+pub type Strip = [[i16; 2]; LANES];
+/// One pair word of every channel of a group.
+pub type Group = [[i16; 2]; MR];
+/// The accumulators of [`micro`]: `[channel][lane]`.
+pub type Acc = [[i32; LANES]; MR];
+
+/// The register block: `acc[j][i] += x[k][i][0] w[k][j][0] + x[k][i][1] w[k][j][1]`
+/// summed over the pair words `k` (`x` and `w` of the same length).
+///
+/// ```
+/// use cat_int8::kernels::panel::{micro, Acc, Group, Strip, LANES, MR};
+/// let mut x: Strip = [[0; 2]; LANES];
+/// x[3] = [2, -5];
+/// let mut w: Group = [[0; 2]; MR];
+/// w[1] = [7, 1];
+/// let mut acc: Acc = [[0; LANES]; MR];
+/// acc[1][3] = 100;
+/// micro(&[x], &[w], &mut acc);
+/// assert_eq!(acc[1][3], 100 + 14 - 5);
+/// assert_eq!(acc[0][3], 0);
+/// ```
+#[inline(always)]
+pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc) {
+    let mut a = *acc;
+    for (xs, ws) in x.iter().zip(w) {
+        for (aj, &[w0, w1]) in a.iter_mut().zip(ws) {
+            for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
+                // |x0 w0 + x1 w1| <= 2 * 32640: exact; the sum cannot
+                // overflow for a valid layer, and `wrapping_add` keeps the
+                // zeroed spare lanes of a short strip well defined anyway.
+                *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
+            }
+        }
+    }
+    *acc = a;
+}
+
+/// A register block: what [`micro`] computes, by whatever instructions.
+pub trait Micro: Fn(&[Strip], &[Group], &mut Acc) + Copy {}
+
+impl<F: Fn(&[Strip], &[Group], &mut Acc) + Copy> Micro for F {}
+
+/// Fills `dst` with the centred values of `src[start..start + dst.len()]`
+/// (`start` may be negative), 0 outside `src`.
+#[inline(always)]
+fn fill_centred(dst: &mut [i16], src: &[u8], start: isize, zp: i16) {
+    let len = dst.len();
+    let lo = ((-start).max(0) as usize).min(len);
+    let hi = ((src.len() as isize - start).max(0) as usize).clamp(lo, len);
+    dst[..lo].fill(0);
+    dst[hi..].fill(0);
+    if lo < hi {
+        let from = (start + lo as isize) as usize;
+        for (d, &b) in dst[lo..hi].iter_mut().zip(&src[from..from + hi - lo]) {
+            *d = b as i8 as i16 - zp;
+        }
+    }
+}
+
+/// The runs of a strip over a `width`-wide grid: `(row, first column, first
+/// lane, length)` for pixels `p0..p0 + n` in row-major order.
+#[inline(always)]
+fn segments(
+    p0: usize,
+    n: usize,
+    width: usize,
+) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+    let mut i = 0;
+    core::iter::from_fn(move || {
+        if i >= n {
+            return None;
+        }
+        let p = p0 + i;
+        let (y, x) = (p / width, p % width);
+        let len = (width - x).min(n - i);
+        let seg = (y, x, i, len);
+        i += len;
+        Some(seg)
+    })
+}
+
+/// A block of output channels: their unpacked weights, biases and
+/// requantizations, and the accumulators of one strip.
+struct Block {
+    first: usize,
+    count: usize,
+    depth: usize,
+    weights: [Group; WEIGHTS / MR],
+    bias: [i32; MAX_BLOCK],
+    requant: [Requantizer; MAX_BLOCK],
+    acc: [Acc; MAX_BLOCK / MR],
+}
+
+impl Block {
+    /// Channels per block for `depth` pair words, `None` when not even one
+    /// group's weights fit.
+    fn size(depth: usize, channels: usize) -> Option<usize> {
+        let groups = (WEIGHTS / MR / depth.max(1)).min(MAX_BLOCK / MR);
+        (groups > 0).then(|| (groups * MR).min(channels.next_multiple_of(MR)))
+    }
+
+    fn new(depth: usize) -> Self {
+        Block {
+            first: 0,
+            count: 0,
+            depth,
+            weights: [[[0; 2]; MR]; WEIGHTS / MR],
+            bias: [0; MAX_BLOCK],
+            requant: [Requantizer::new(0, 0); MAX_BLOCK],
+            acc: [[[0; LANES]; MR]; MAX_BLOCK / MR],
+        }
+    }
+
+    /// Channels `first .. first + count` of `layer`, their weights' pair
+    /// words by `taps(t)`: the two `(ky, kx)` taps of word `t` of an input
+    /// channel (of the `depth / in_channels` words it has; a tap past the
+    /// kernel gets weight 0).
+    #[inline(always)]
+    fn load(
+        &mut self,
+        layer: &ConvLayer<'_>,
+        first: usize,
+        count: usize,
+        taps: impl Fn(usize) -> [(usize, usize); 2],
+    ) {
+        let (kh, kw) = layer.shape.kernel;
+        let per_channel = kh * kw;
+        let words = self.depth / layer.shape.in_channels;
+        // Each word's two offsets in a channel's kernel (`per_channel` for a
+        // tap past the kernel: a zero appended to the kernel).
+        let mut offsets = [[0usize; 2]; MAX_WORDS];
+        for (t, o) in offsets.iter_mut().enumerate().take(words) {
+            *o = taps(t).map(|(ky, kx)| {
+                if ky < kh && kx < kw {
+                    ky * kw + kx
+                } else {
+                    per_channel
+                }
+            });
+        }
+        let offsets = &offsets[..words];
+        self.first = first;
+        self.count = count;
+        let mut kernel = [0i16; 17];
+        for j in 0..count.next_multiple_of(MR) {
+            let (group, lane) = (j / MR, j % MR);
+            let dst = &mut self.weights[group * self.depth..][..self.depth];
+            if j >= count {
+                dst.iter_mut().for_each(|g| g[lane] = [0; 2]);
+                continue;
+            }
+            let o = first + j;
+            self.bias[j] = layer.bias(o);
+            let (m, s) = layer.requant(o);
+            self.requant[j] = Requantizer::new(m, s);
+            let filters = &layer.weights[o * layer.shape.in_channels * per_channel..];
+            for (f, dst) in filters
+                .chunks_exact(per_channel)
+                .zip(dst.chunks_exact_mut(words))
+            {
+                for (k, &b) in kernel.iter_mut().zip(f) {
+                    *k = b as i8 as i16;
+                }
+                for (g, &[a, b]) in dst.iter_mut().zip(offsets) {
+                    g[lane] = [kernel[a], kernel[b]];
+                }
+            }
+        }
+    }
+
+    /// Accumulators at the biases.
+    #[inline(always)]
+    fn start(&mut self) {
+        for (g, acc) in self
+            .acc
+            .iter_mut()
+            .enumerate()
+            .take(self.count.div_ceil(MR))
+        {
+            for (j, a) in acc.iter_mut().enumerate() {
+                a.fill(self.bias.get(g * MR + j).copied().unwrap_or(0));
+            }
+        }
+    }
+
+    /// Adds the chunk `x` of pair words `k0 .. k0 + x.len()` by `micro`.
+    #[inline(always)]
+    fn add(&mut self, k0: usize, x: &[Strip], micro: impl Micro) {
+        for (g, acc) in self
+            .acc
+            .iter_mut()
+            .enumerate()
+            .take(self.count.div_ceil(MR))
+        {
+            micro(x, &self.weights[g * self.depth + k0..][..x.len()], acc);
+        }
+    }
+
+    /// Requantizes the accumulators of lanes `lane .. lane + out.len()` of
+    /// channel `j` into `out` (with `step` bytes between outputs); returns
+    /// the clipped count.
+    #[inline(always)]
+    fn store(&self, j: usize, lane: usize, zp: i32, out: &mut [u8], step: usize) -> u32 {
+        let r = self.requant[j];
+        let acc = &self.acc[j / MR][j % MR][lane..];
+        let mut clipped = 0;
+        for (o, &a) in out.iter_mut().step_by(step).zip(acc) {
+            // Saturating the sum changes no comparison with [-128, 127].
+            let v = r.apply(a).saturating_add(zp);
+            let q = v.clamp(-128, 127);
+            clipped += u32::from(q != v);
+            *o = q as i8 as u8;
+        }
+        clipped
+    }
+}
+
+/// Stride-2 pad-1 convolution (contract of [`crate::kernels`]) with the
+/// register block `micro`; `None` (nothing written) when a pixel has more
+/// than [`MAX_DEPTH`] pair words.
+#[inline(always)]
+pub fn conv(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl Micro,
+) -> Option<u64> {
+    let sh = &layer.shape;
+    let (kh, _) = sh.kernel;
+    let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
+    let pixels = oh * ow;
+    let depth = 2 * kh * sh.in_channels;
+    let size = Block::size(depth, sh.out_channels)?;
+    let zp = layer.input_zero_point as i16;
+    let zp_out = layer.output_zero_point;
+    // Whole channels per chunk.
+    let per_chunk = (CHUNK / (2 * kh)).max(1);
+    let mut block = Block::new(depth);
+    let mut x = [[[0i16; 2]; LANES]; CHUNK];
+    let mut row = [0i16; 2 * LANES + 2];
+    let mut clipped = 0u32;
+    for first in (0..sh.out_channels).step_by(size) {
+        let count = size.min(sh.out_channels - first);
+        block.load(layer, first, count, |k| {
+            let (ky, h) = (k / 2, k % 2);
+            [(ky, 2 * h), (ky, 2 * h + 1)]
+        });
+        for p0 in (0..pixels).step_by(LANES) {
+            let n = LANES.min(pixels - p0);
+            block.start();
+            for c0 in (0..sh.in_channels).step_by(per_chunk) {
+                let channels = per_chunk.min(sh.in_channels - c0);
+                let chunk = &mut x[..2 * kh * channels];
+                if n < LANES {
+                    chunk.fill([[0; 2]; LANES]);
+                }
+                for (y, x0, i, len) in segments(p0, n, ow) {
+                    for (c, words) in chunk.chunks_exact_mut(2 * kh).enumerate() {
+                        let plane = &input[(c0 + c) * ih * iw..][..ih * iw];
+                        for (ky, pair) in words.chunks_exact_mut(2).enumerate() {
+                            let iy = (2 * y + ky) as isize - 1;
+                            let [near, far] = pair else { unreachable!() };
+                            if iy < 0 || iy as usize >= ih {
+                                near[i..i + len].fill([0; 2]);
+                                far[i..i + len].fill([0; 2]);
+                                continue;
+                            }
+                            // Input columns 2x - 1 .. 2(x + len) + 1.
+                            let src = &plane[iy as usize * iw..][..iw];
+                            let row = &mut row[..2 * len + 2];
+                            fill_centred(row, src, 2 * x0 as isize - 1, zp);
+                            for (t, (a, b)) in near[i..i + len]
+                                .iter_mut()
+                                .zip(far[i..i + len].iter_mut())
+                                .enumerate()
+                            {
+                                *a = [row[2 * t], row[2 * t + 1]];
+                                *b = [row[2 * t + 2], row[2 * t + 3]];
+                            }
+                        }
+                    }
+                }
+                block.add(2 * kh * c0, chunk, micro);
+            }
+            for j in 0..count {
+                let out = &mut output[(first + j) * pixels + p0..][..n];
+                clipped += block.store(j, 0, zp_out, out, 1);
+            }
+        }
+    }
+    Some(u64::from(clipped))
+}
+
+/// Stride-2 pad-1 transposed convolution (contract of [`crate::kernels`]),
+/// one parity class at a time, with the register block `micro`; `None`
+/// (nothing written) when a pixel has more than [`MAX_DEPTH`] pair words.
+#[inline(always)]
+pub fn conv_transposed(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl Micro,
+) -> Option<u64> {
+    let sh = &layer.shape;
+    let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
+    let depth = 2 * sh.in_channels;
+    let size = Block::size(depth, sh.out_channels)?;
+    let zp = layer.input_zero_point as i16;
+    let zp_out = layer.output_zero_point;
+    let per_chunk = CHUNK / 2;
+    let mut block = Block::new(depth);
+    let mut x = [[[0i16; 2]; LANES]; CHUNK];
+    let mut row = [0i16; LANES + 1];
+    let mut clipped = 0u32;
+    for first in (0..sh.out_channels).step_by(size) {
+        let count = size.min(sh.out_channels - first);
+        for (py, px) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            // Word r: kernel row 1 - py (input row Y + py) or 3 - py (Y + py
+            // - 1); kernel columns 3 - px (input column M + px - 1), 1 - px.
+            let rows = [(1 - py, py as isize), (3 - py, py as isize - 1)];
+            block.load(layer, first, count, |r| {
+                [(rows[r].0, 3 - px), (rows[r].0, 1 - px)]
+            });
+            // Class grid: outputs (2Y + py, 2M + px) inside the output.
+            let (ny, nx) = ((oh + 1 - py) / 2, (ow + 1 - px) / 2);
+            let pixels = ny * nx;
+            for p0 in (0..pixels).step_by(LANES) {
+                let n = LANES.min(pixels - p0);
+                block.start();
+                for c0 in (0..sh.in_channels).step_by(per_chunk) {
+                    let channels = per_chunk.min(sh.in_channels - c0);
+                    let chunk = &mut x[..2 * channels];
+                    if n < LANES {
+                        chunk.fill([[0; 2]; LANES]);
+                    }
+                    for (y, x0, i, len) in segments(p0, n, nx) {
+                        for (c, pair) in chunk.chunks_exact_mut(2).enumerate() {
+                            let plane = &input[(c0 + c) * ih * iw..][..ih * iw];
+                            for (words, &(_, dy)) in pair.iter_mut().zip(&rows) {
+                                let iy = y as isize + dy;
+                                if iy < 0 || iy as usize >= ih {
+                                    words[i..i + len].fill([0; 2]);
+                                    continue;
+                                }
+                                // Input columns M + px - 1 .. M + px + len.
+                                let src = &plane[iy as usize * iw..][..iw];
+                                let row = &mut row[..len + 1];
+                                fill_centred(row, src, (x0 + px) as isize - 1, zp);
+                                for (t, w) in words[i..i + len].iter_mut().enumerate() {
+                                    *w = [row[t], row[t + 1]];
+                                }
+                            }
+                        }
+                    }
+                    block.add(2 * c0, chunk, micro);
+                }
+                for j in 0..count {
+                    let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
+                    for (y, x0, i, len) in segments(p0, n, nx) {
+                        let out = &mut plane[(2 * y + py) * ow + 2 * x0 + px..][..2 * len - 1];
+                        clipped += block.store(j, i, zp_out, out, 2);
+                    }
+                }
+            }
+        }
+    }
+    Some(u64::from(clipped))
+}
