@@ -15,7 +15,8 @@
 //! * The output pixels are taken [`LANES`] at a time (a *strip*, in
 //!   row-major order across rows, so that small deep layers fill it as well
 //!   as wide shallow ones); the reduction a chunk of up to [`CHUNK`] pair
-//!   words at a time, gathered into `[pair word][lane]`.
+//!   words at a time, gathered into `[pair word][lane]`. The spare lanes of
+//!   a short strip keep stale pair words: their sums are never stored.
 //! * [`micro`] adds one chunk to the accumulators of `MR` channels by
 //!   `LANES` pixels, which it keeps in registers over the chunk.
 //! * The accumulators start at the biases and are requantized with
@@ -79,7 +80,10 @@ pub type Group = [[i16; 2]; MR];
 pub type Acc = [[i32; LANES]; MR];
 
 /// The register block: `acc[j][i] += x[k][i][0] w[k][j][0] + x[k][i][1] w[k][j][1]`
-/// summed over the pair words `k` (`x` and `w` of the same length).
+/// summed over the pair words `k` (`x` and `w` of the same length), for the
+/// first `channels` (1 to [`MR`]) channels `j` of the group; the others'
+/// accumulators are left as they are or given the same sums (their weights
+/// are zero), whichever is quicker.
 ///
 /// ```
 /// use cat_int8::kernels::panel::{micro, Acc, Group, Strip, LANES, MR};
@@ -89,15 +93,15 @@ pub type Acc = [[i32; LANES]; MR];
 /// w[1] = [7, 1];
 /// let mut acc: Acc = [[0; LANES]; MR];
 /// acc[1][3] = 100;
-/// micro(&[x], &[w], &mut acc);
+/// micro(&[x], &[w], &mut acc, MR);
 /// assert_eq!(acc[1][3], 100 + 14 - 5);
 /// assert_eq!(acc[0][3], 0);
 /// ```
 #[inline(always)]
-pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc) {
+pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
     let mut a = *acc;
     for (xs, ws) in x.iter().zip(w) {
-        for (aj, &[w0, w1]) in a.iter_mut().zip(ws) {
+        for (aj, &[w0, w1]) in a.iter_mut().zip(ws).take(channels) {
             for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
                 // |x0 w0 + x1 w1| <= 2 * 32640: exact; the sum cannot
                 // overflow for a valid layer, and `wrapping_add` keeps the
@@ -110,23 +114,91 @@ pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc) {
 }
 
 /// A register block: what [`micro`] computes, by whatever instructions.
-pub trait Micro: Fn(&[Strip], &[Group], &mut Acc) + Copy {}
+pub trait Micro: Fn(&[Strip], &[Group], &mut Acc, usize) + Copy {}
 
-impl<F: Fn(&[Strip], &[Group], &mut Acc) + Copy> Micro for F {}
+impl<F: Fn(&[Strip], &[Group], &mut Acc, usize) + Copy> Micro for F {}
 
-/// Fills `dst` with the centred values of `src[start..start + dst.len()]`
-/// (`start` may be negative), 0 outside `src`.
+/// The centred values of `src[start..start + len]` (`start` may be
+/// negative; 0 outside `src`) in `row[..len]`, returned.
 #[inline(always)]
-fn fill_centred(dst: &mut [i16], src: &[u8], start: isize, zp: i16) {
-    let len = dst.len();
-    let lo = ((-start).max(0) as usize).min(len);
-    let hi = ((src.len() as isize - start).max(0) as usize).clamp(lo, len);
-    dst[..lo].fill(0);
-    dst[hi..].fill(0);
-    if lo < hi {
-        let from = (start + lo as isize) as usize;
-        for (d, &b) in dst[lo..hi].iter_mut().zip(&src[from..from + hi - lo]) {
-            *d = b as i8 as i16 - zp;
+fn centred_row<'r, const N: usize>(
+    row: &'r mut [i16; N],
+    len: usize,
+    src: &[u8],
+    start: isize,
+    zp: i16,
+) -> &'r [i16] {
+    if start >= 0 && start as usize + len <= src.len() {
+        // Inside (the common case); a whole strip's row as a fixed-size
+        // array, which the compiler vectorises without a remainder loop.
+        let src = &src[start as usize..][..len];
+        if !centre::<N>(row, src, zp) {
+            centre_slice(&mut row[..len], src, zp);
+        }
+    } else {
+        // Edges (or a row of padding: `src` empty): a fixed-size clear, no
+        // call.
+        *row = [0; N];
+        let lo = ((-start).max(0) as usize).min(len);
+        let hi = ((src.len() as isize - start).max(0) as usize).clamp(lo, len);
+        if lo < hi {
+            let from = (start + lo as isize) as usize;
+            centre_slice(&mut row[lo..hi], &src[from..from + hi - lo], zp);
+        }
+    }
+    &row[..len]
+}
+
+/// `dst[i] = src[i] as i8 - zp` for slices of `N` values; `false` (nothing
+/// written) for other lengths.
+#[inline(always)]
+fn centre<const N: usize>(dst: &mut [i16], src: &[u8], zp: i16) -> bool {
+    match (<&mut [i16; N]>::try_from(dst), <&[u8; N]>::try_from(src)) {
+        (Ok(dst), Ok(src)) => {
+            for (d, &b) in dst.iter_mut().zip(src) {
+                *d = b as i8 as i16 - zp;
+            }
+            true
+        }
+        _ => false,
+    }
+}
+
+/// `dst[i] = src[i] as i8 - zp` (slices of one length).
+#[inline(always)]
+fn centre_slice(dst: &mut [i16], src: &[u8], zp: i16) {
+    for (d, &b) in dst.iter_mut().zip(src) {
+        *d = b as i8 as i16 - zp;
+    }
+}
+
+/// `dst.copy_from_slice(src)`; a whole strip's words as fixed-size arrays
+/// (no call).
+#[inline(always)]
+fn copy(dst: &mut [i16], src: &[i16]) {
+    match (
+        <&mut [i16; 2 * LANES]>::try_from(&mut *dst),
+        <&[i16; 2 * LANES]>::try_from(src),
+    ) {
+        (Ok(d), Ok(s)) => *d = *s,
+        _ => dst.copy_from_slice(src),
+    }
+}
+
+/// `words[t] = [row[t], row[t + 1]]` (`row` one longer than `words`); a
+/// whole strip as fixed-size arrays, which the compiler turns into shuffles.
+#[inline(always)]
+fn overlapping_pairs(words: &mut [[i16; 2]], row: &[i16]) {
+    if let (Ok(words), Ok(row)) = (
+        <&mut [[i16; 2]; LANES]>::try_from(&mut *words),
+        <&[i16; LANES + 1]>::try_from(row),
+    ) {
+        for t in 0..LANES {
+            words[t] = [row[t], row[t + 1]];
+        }
+    } else {
+        for ((w, &a), &b) in words.iter_mut().zip(row).zip(&row[1..]) {
+            *w = [a, b];
         }
     }
 }
@@ -202,20 +274,22 @@ impl Block {
         let words = self.depth / layer.shape.in_channels;
         // Each word's two offsets in a channel's kernel (`per_channel` for a
         // tap past the kernel: a zero appended to the kernel).
-        let mut offsets = [[0usize; 2]; MAX_WORDS];
+        let mut offsets = [[0u8; 2]; MAX_WORDS];
         for (t, o) in offsets.iter_mut().enumerate().take(words) {
             *o = taps(t).map(|(ky, kx)| {
                 if ky < kh && kx < kw {
-                    ky * kw + kx
+                    (ky * kw + kx) as u8
                 } else {
-                    per_channel
+                    per_channel as u8
                 }
             });
         }
         let offsets = &offsets[..words];
         self.first = first;
         self.count = count;
-        let mut kernel = [0i16; 17];
+        // A channel's kernel and the zero after it (indexed by a byte: no
+        // bounds test).
+        let mut kernel = [0i16; 256];
         for j in 0..count.next_multiple_of(MR) {
             let (group, lane) = (j / MR, j % MR);
             let dst = &mut self.weights[group * self.depth..][..self.depth];
@@ -236,7 +310,7 @@ impl Block {
                     *k = b as i8 as i16;
                 }
                 for (g, &[a, b]) in dst.iter_mut().zip(offsets) {
-                    g[lane] = [kernel[a], kernel[b]];
+                    g[lane] = [kernel[a as usize], kernel[b as usize]];
                 }
             }
         }
@@ -266,7 +340,8 @@ impl Block {
             .enumerate()
             .take(self.count.div_ceil(MR))
         {
-            micro(x, &self.weights[g * self.depth + k0..][..x.len()], acc);
+            let channels = (self.count - g * MR).min(MR);
+            micro(x, &self.weights[g * self.depth + k0..][..x.len()], acc, channels);
         }
     }
 
@@ -325,32 +400,26 @@ pub fn conv(
             for c0 in (0..sh.in_channels).step_by(per_chunk) {
                 let channels = per_chunk.min(sh.in_channels - c0);
                 let chunk = &mut x[..2 * kh * channels];
-                if n < LANES {
-                    chunk.fill([[0; 2]; LANES]);
-                }
                 for (y, x0, i, len) in segments(p0, n, ow) {
                     for (c, words) in chunk.chunks_exact_mut(2 * kh).enumerate() {
                         let plane = &input[(c0 + c) * ih * iw..][..ih * iw];
                         for (ky, pair) in words.chunks_exact_mut(2).enumerate() {
                             let iy = (2 * y + ky) as isize - 1;
                             let [near, far] = pair else { unreachable!() };
-                            if iy < 0 || iy as usize >= ih {
-                                near[i..i + len].fill([0; 2]);
-                                far[i..i + len].fill([0; 2]);
-                                continue;
-                            }
-                            // Input columns 2x - 1 .. 2(x + len) + 1.
-                            let src = &plane[iy as usize * iw..][..iw];
-                            let row = &mut row[..2 * len + 2];
-                            fill_centred(row, src, 2 * x0 as isize - 1, zp);
-                            for (t, (a, b)) in near[i..i + len]
-                                .iter_mut()
-                                .zip(far[i..i + len].iter_mut())
-                                .enumerate()
-                            {
-                                *a = [row[2 * t], row[2 * t + 1]];
-                                *b = [row[2 * t + 2], row[2 * t + 3]];
-                            }
+                            let (near, far) = (
+                                near[i..i + len].as_flattened_mut(),
+                                far[i..i + len].as_flattened_mut(),
+                            );
+                            // Input columns 2x - 1 .. 2(x + len) + 1 (none
+                            // in a padding row).
+                            let src = if iy < 0 || iy as usize >= ih {
+                                &[]
+                            } else {
+                                &plane[iy as usize * iw..][..iw]
+                            };
+                            let row = centred_row(&mut row, 2 * len + 2, src, 2 * x0 as isize - 1, zp);
+                            copy(near, &row[..2 * len]);
+                            copy(far, &row[2..]);
                         }
                     }
                 }
@@ -404,25 +473,21 @@ pub fn conv_transposed(
                 for c0 in (0..sh.in_channels).step_by(per_chunk) {
                     let channels = per_chunk.min(sh.in_channels - c0);
                     let chunk = &mut x[..2 * channels];
-                    if n < LANES {
-                        chunk.fill([[0; 2]; LANES]);
-                    }
                     for (y, x0, i, len) in segments(p0, n, nx) {
                         for (c, pair) in chunk.chunks_exact_mut(2).enumerate() {
                             let plane = &input[(c0 + c) * ih * iw..][..ih * iw];
                             for (words, &(_, dy)) in pair.iter_mut().zip(&rows) {
+                                let words = &mut words[i..i + len];
+                                // Input columns M + px - 1 .. M + px + len
+                                // (none in a padding row).
                                 let iy = y as isize + dy;
-                                if iy < 0 || iy as usize >= ih {
-                                    words[i..i + len].fill([0; 2]);
-                                    continue;
-                                }
-                                // Input columns M + px - 1 .. M + px + len.
-                                let src = &plane[iy as usize * iw..][..iw];
-                                let row = &mut row[..len + 1];
-                                fill_centred(row, src, (x0 + px) as isize - 1, zp);
-                                for (t, w) in words[i..i + len].iter_mut().enumerate() {
-                                    *w = [row[t], row[t + 1]];
-                                }
+                                let src = if iy < 0 || iy as usize >= ih {
+                                    &[]
+                                } else {
+                                    &plane[iy as usize * iw..][..iw]
+                                };
+                                let row = centred_row(&mut row, len + 1, src, (x0 + px) as isize - 1, zp);
+                                overlapping_pairs(words, row);
                             }
                         }
                     }

@@ -53,22 +53,34 @@ pub(super) fn conv_transposed(
 
 #[target_feature(enable = "avx2")]
 fn conv_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv(layer, input, output, |x, w, acc| micro(x, w, acc))
+    panel::conv(layer, input, output, |x, w, acc, channels| micro(x, w, acc, channels))
 }
 
 #[target_feature(enable = "avx2")]
 fn conv_transposed_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv_transposed(layer, input, output, |x, w, acc| micro(x, w, acc))
+    panel::conv_transposed(layer, input, output, |x, w, acc, channels| micro(x, w, acc, channels))
 }
 
 /// The 256-bit vectors of a strip: lanes 0 to 7, then 8 to 15.
 const HALVES: usize = LANES / 8;
 
-/// [`panel::micro`] in AVX2 instructions.
+/// [`panel::micro`] in AVX2 instructions: all [`MR`] channels, or the
+/// first alone when it is the only one.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn micro(x: &[Strip], w: &[Group], acc: &mut Acc) {
-    let mut a = [[_mm256_set1_epi32(0); HALVES]; MR];
+fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
+    if channels == 1 {
+        block::<1>(x, w, acc)
+    } else {
+        block::<MR>(x, w, acc)
+    }
+}
+
+/// The first `C` channels of [`micro`].
+#[target_feature(enable = "avx2")]
+#[inline]
+fn block<const C: usize>(x: &[Strip], w: &[Group], acc: &mut Acc) {
+    let mut a = [[_mm256_set1_epi32(0); HALVES]; C];
     for (aj, accj) in a.iter_mut().zip(acc.iter()) {
         for (v, lanes) in aj.iter_mut().zip(accj.chunks_exact(8)) {
             // SAFETY: `lanes` is 8 `i32`s, 32 bytes: one unaligned load.
@@ -81,7 +93,7 @@ fn micro(x: &[Strip], w: &[Group], acc: &mut Acc) {
             // SAFETY: `words` is 8 pairs of `i16`, 32 bytes.
             *v = unsafe { _mm256_loadu_si256(words.as_ptr().cast::<__m256i>()) };
         }
-        for (aj, &[w0, w1]) in a.iter_mut().zip(ws) {
+        for (aj, &[w0, w1]) in a.iter_mut().zip(&ws[..C]) {
             // The pair as one word, `w0` in the low half (the memory order
             // of the strip's pairs).
             let wv = _mm256_set1_epi32((w0 as u16 as u32 | (w1 as u16 as u32) << 16) as i32);
