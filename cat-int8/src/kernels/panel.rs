@@ -129,12 +129,7 @@ fn centred_row<'r, const N: usize>(
     zp: i16,
 ) -> &'r [i16] {
     if start >= 0 && start as usize + len <= src.len() {
-        // Inside (the common case); a whole strip's row as a fixed-size
-        // array, which the compiler vectorises without a remainder loop.
-        let src = &src[start as usize..][..len];
-        if !centre::<N>(row, src, zp) {
-            centre_slice(&mut row[..len], src, zp);
-        }
+        centre_slice(&mut row[..len], &src[start as usize..][..len], zp);
     } else {
         // Edges (or a row of padding: `src` empty): a fixed-size clear, no
         // call.
@@ -149,57 +144,82 @@ fn centred_row<'r, const N: usize>(
     &row[..len]
 }
 
-/// `dst[i] = src[i] as i8 - zp` for slices of `N` values; `false` (nothing
-/// written) for other lengths.
-#[inline(always)]
-fn centre<const N: usize>(dst: &mut [i16], src: &[u8], zp: i16) -> bool {
-    match (<&mut [i16; N]>::try_from(dst), <&[u8; N]>::try_from(src)) {
-        (Ok(dst), Ok(src)) => {
-            for (d, &b) in dst.iter_mut().zip(src) {
-                *d = b as i8 as i16 - zp;
-            }
-            true
-        }
-        _ => false,
-    }
-}
-
 /// `dst[i] = src[i] as i8 - zp` (slices of one length).
 #[inline(always)]
 fn centre_slice(dst: &mut [i16], src: &[u8], zp: i16) {
     for (d, &b) in dst.iter_mut().zip(src) {
-        *d = b as i8 as i16 - zp;
+        *d = centred(b, zp);
     }
 }
 
-/// `dst.copy_from_slice(src)`; a whole strip's words as fixed-size arrays
-/// (no call).
+/// The centred input `x - zp` of byte `b`.
 #[inline(always)]
-fn copy(dst: &mut [i16], src: &[i16]) {
-    match (
-        <&mut [i16; 2 * LANES]>::try_from(&mut *dst),
-        <&[i16; 2 * LANES]>::try_from(src),
-    ) {
-        (Ok(d), Ok(s)) => *d = *s,
-        _ => dst.copy_from_slice(src),
-    }
+fn centred(b: u8, zp: i16) -> i16 {
+    b as i8 as i16 - zp
 }
 
-/// `words[t] = [row[t], row[t + 1]]` (`row` one longer than `words`); a
-/// whole strip as fixed-size arrays, which the compiler turns into shuffles.
+/// The pair words of a down row: `near` (taps 0 and 1) and `far` (taps 2
+/// and 3) of `near.len() / 2` pixels, from the centred
+/// `src[start..start + near.len() + 2]` (0 outside `src`; `row` is scratch
+/// for the edges).
 #[inline(always)]
-fn overlapping_pairs(words: &mut [[i16; 2]], row: &[i16]) {
-    if let (Ok(words), Ok(row)) = (
-        <&mut [[i16; 2]; LANES]>::try_from(&mut *words),
-        <&[i16; LANES + 1]>::try_from(row),
-    ) {
-        for t in 0..LANES {
-            words[t] = [row[t], row[t + 1]];
+fn adjacent_words(
+    near: &mut [i16],
+    far: &mut [i16],
+    src: &[u8],
+    start: isize,
+    zp: i16,
+    row: &mut [i16; 2 * LANES + 2],
+) {
+    let len = near.len();
+    if start >= 0 && start as usize + len + 2 <= src.len() {
+        let src = &src[start as usize..][..len + 2];
+        // A whole strip as fixed-size arrays, which the compiler vectorises
+        // without a remainder loop.
+        if let (Ok(near), Ok(far), Ok(src)) = (
+            <&mut [i16; 2 * LANES]>::try_from(&mut *near),
+            <&mut [i16; 2 * LANES]>::try_from(&mut *far),
+            <&[u8; 2 * LANES + 2]>::try_from(src),
+        ) {
+            for t in 0..2 * LANES {
+                near[t] = centred(src[t], zp);
+                far[t] = centred(src[t + 2], zp);
+            }
+            return;
         }
-    } else {
-        for ((w, &a), &b) in words.iter_mut().zip(row).zip(&row[1..]) {
-            *w = [a, b];
+    }
+    let row = centred_row(row, len + 2, src, start, zp);
+    near.copy_from_slice(&row[..len]);
+    far.copy_from_slice(&row[2..]);
+}
+
+/// The pair words of an up row: `words[t]` holds the centred
+/// `src[start + t]` and `src[start + t + 1]` (0 outside `src`; `row` is
+/// scratch for the edges).
+#[inline(always)]
+fn overlapping_words(
+    words: &mut [[i16; 2]],
+    src: &[u8],
+    start: isize,
+    zp: i16,
+    row: &mut [i16; LANES + 1],
+) {
+    let len = words.len();
+    if start >= 0 && start as usize + len + 1 <= src.len() {
+        let src = &src[start as usize..][..len + 1];
+        if let (Ok(words), Ok(src)) = (
+            <&mut [[i16; 2]; LANES]>::try_from(&mut *words),
+            <&[u8; LANES + 1]>::try_from(src),
+        ) {
+            for t in 0..LANES {
+                words[t] = [centred(src[t], zp), centred(src[t + 1], zp)];
+            }
+            return;
         }
+    }
+    let row = centred_row(row, len + 1, src, start, zp);
+    for ((w, &a), &b) in words.iter_mut().zip(row).zip(&row[1..]) {
+        *w = [a, b];
     }
 }
 
@@ -272,24 +292,21 @@ impl Block {
         let (kh, kw) = layer.shape.kernel;
         let per_channel = kh * kw;
         let words = self.depth / layer.shape.in_channels;
-        // Each word's two offsets in a channel's kernel (`per_channel` for a
-        // tap past the kernel: a zero appended to the kernel).
-        let mut offsets = [[0u8; 2]; MAX_WORDS];
+        // Each word's two offsets in a channel's kernel (`per_channel`, past
+        // its end, for a tap past the kernel: weight 0).
+        let mut offsets = [[0usize; 2]; MAX_WORDS];
         for (t, o) in offsets.iter_mut().enumerate().take(words) {
             *o = taps(t).map(|(ky, kx)| {
                 if ky < kh && kx < kw {
-                    (ky * kw + kx) as u8
+                    ky * kw + kx
                 } else {
-                    per_channel as u8
+                    per_channel
                 }
             });
         }
         let offsets = &offsets[..words];
         self.first = first;
         self.count = count;
-        // A channel's kernel and the zero after it (indexed by a byte: no
-        // bounds test).
-        let mut kernel = [0i16; 256];
         for j in 0..count.next_multiple_of(MR) {
             let (group, lane) = (j / MR, j % MR);
             let dst = &mut self.weights[group * self.depth..][..self.depth];
@@ -306,11 +323,9 @@ impl Block {
                 .chunks_exact(per_channel)
                 .zip(dst.chunks_exact_mut(words))
             {
-                for (k, &b) in kernel.iter_mut().zip(f) {
-                    *k = b as i8 as i16;
-                }
+                let weight = |at: usize| f.get(at).map_or(0, |&b| b as i8 as i16);
                 for (g, &[a, b]) in dst.iter_mut().zip(offsets) {
-                    g[lane] = [kernel[a as usize], kernel[b as usize]];
+                    g[lane] = [weight(a), weight(b)];
                 }
             }
         }
@@ -417,9 +432,7 @@ pub fn conv(
                             } else {
                                 &plane[iy as usize * iw..][..iw]
                             };
-                            let row = centred_row(&mut row, 2 * len + 2, src, 2 * x0 as isize - 1, zp);
-                            copy(near, &row[..2 * len]);
-                            copy(far, &row[2..]);
+                            adjacent_words(near, far, src, 2 * x0 as isize - 1, zp, &mut row);
                         }
                     }
                 }
@@ -486,8 +499,8 @@ pub fn conv_transposed(
                                 } else {
                                     &plane[iy as usize * iw..][..iw]
                                 };
-                                let row = centred_row(&mut row, len + 1, src, (x0 + px) as isize - 1, zp);
-                                overlapping_pairs(words, row);
+                                let start = (x0 + px) as isize - 1;
+                                overlapping_words(words, src, start, zp, &mut row);
                             }
                         }
                     }
