@@ -172,7 +172,8 @@ fn layers_past_the_stack_buffers_match_reference() {
     assert!(16 * wide_channels.in_channels > UP_WEIGHTS);
     let wide_rows = shape(StageKind::Up, 40, (4, 120), 3, (8, 240));
     assert!(2 * wide_rows.in_channels * (wide_rows.in_width + 2) > BAND - 1);
-    let deeper = shape(StageKind::Down, 130, (4, 4), 6, (2, 2));
+    let deeper_channels = cat_int8::kernels::panel::MAX_DEPTH / 8 + 2;
+    let deeper = shape(StageKind::Down, deeper_channels, (4, 4), 6, (2, 2));
     assert!(2 * deeper.in_channels * deeper.kernel.0 > cat_int8::kernels::panel::MAX_DEPTH);
     for s in [deep, wide_channels, wide_rows, deeper] {
         check_conv(

@@ -7,13 +7,14 @@
 //!   `PMADDWD` and NEON's widening multiply-accumulates are made for. A
 //!   layer too deep for its stack buffers (see [`super::panel::MAX_DEPTH`])
 //!   runs the reference kernels instead.
-//! * On x86-64 with the `std` feature, the driver is compiled twice: for the
-//!   target's baseline (SSE2) and with AVX2 enabled; the AVX2 build runs
-//!   when the CPU reports AVX2 (`is_x86_feature_detected!`, checked once and
-//!   cached by `std`). Both are the same source, so they compute the same
-//!   bytes; the conformance tests run whichever the test machine picks
-//!   against the reference, and [`Baseline`] is the baseline build alone
-//!   (so the tests check both on an AVX2 machine).
+//! * On x86-64 with the `std` feature there is a second build for AVX2
+//!   (`fast/avx2.rs`): the register block in AVX2 instructions, the driver
+//!   and the normalisation the same source compiled with AVX2 enabled. It
+//!   runs when the CPU reports AVX2 (`is_x86_feature_detected!`, checked
+//!   once and cached by `std`). Both compute the same exact integer sums;
+//!   the conformance tests run whichever the test machine picks against the
+//!   reference, and [`Baseline`] is the baseline build alone (so the tests
+//!   check both on an AVX2 machine).
 //! * Instance normalisation maps each channel through a table: after the
 //!   channel's moments are known its output is a function of the input byte
 //!   alone, so each distinct byte value between the channel's smallest and
@@ -76,6 +77,9 @@ impl Kernels for Fast {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        return avx2::norm_act(layer, data);
+        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
         norm_act(layer, data)
     }
 }
@@ -118,7 +122,8 @@ pub(crate) struct Moments {
 
 /// The [`Moments`] of `values` with their exact smallest and largest, in
 /// `i32` parts of `2^16` values (exact: `q^2 <= 2^14`).
-fn moments(values: &[u8]) -> Moments {
+#[inline(always)]
+pub(crate) fn moments(values: &[u8]) -> Moments {
     let mut m = Moments {
         sum: 0,
         squares: 0,
@@ -126,13 +131,17 @@ fn moments(values: &[u8]) -> Moments {
         hi: i8::MIN,
     };
     for part in values.chunks(1 << 16) {
-        let (mut sum, mut squares, mut lo, mut hi) = (0i32, 0i32, i8::MAX, i8::MIN);
+        // Two passes over cached bytes: each loop vectorises on its own.
+        let (mut sum, mut squares) = (0i32, 0i32);
         for &b in part {
-            let q = b as i8;
-            sum += q as i32;
-            squares += q as i32 * q as i32;
-            lo = lo.min(q);
-            hi = hi.max(q);
+            let q = b as i8 as i32;
+            sum += q;
+            squares += q * q;
+        }
+        let (mut lo, mut hi) = (i8::MAX, i8::MIN);
+        for &b in part {
+            lo = lo.min(b as i8);
+            hi = hi.max(b as i8);
         }
         m.sum += sum as i64;
         m.squares += squares as i64;
@@ -143,6 +152,7 @@ fn moments(values: &[u8]) -> Moments {
 }
 
 /// [`norm_act`] with the channel [`Moments`] computed by `moments`.
+#[inline(always)]
 pub(crate) fn norm_act_with(
     layer: &NormLayer<'_>,
     data: &mut [u8],

@@ -46,12 +46,15 @@
 //!
 //! # Memory
 //!
-//! No heap and no caller scratch: about 29 KiB of stack (the weights
-//! [`WEIGHTS`] words, a chunk of pair words and the accumulators). A layer
-//! with more than [`MAX_DEPTH`] pair words per pixel (over 128 input channels
-//! with a 4-row kernel, over 512 for a transposed convolution) does not fit
-//! the weights of one channel group; [`conv`] and [`conv_transposed`] then
-//! return `None`.
+//! No heap and no caller scratch: the weights ([`WEIGHTS`] pair words), a
+//! chunk of pair words (8 KiB) and the accumulators (4 KiB) live on the
+//! stack, about 77 KiB on 64-bit targets (hosts, where a larger block of
+//! channels saves gathering the same inputs again) and 29 KiB on 32-bit
+//! ones (microcontrollers). A layer with more than [`MAX_DEPTH`] pair words
+//! per pixel does not fit the weights of one channel group (on 32-bit
+//! targets: over 128 input channels with a 4-row kernel, over 512 for a
+//! transposed convolution; four times that on 64-bit ones); [`conv`] and
+//! [`conv_transposed`] then return `None`.
 
 use super::ConvLayer;
 use crate::fixed::Requantizer;
@@ -62,7 +65,12 @@ pub const LANES: usize = 16;
 pub const MR: usize = 4;
 /// Most pair words of the reduction gathered at a time.
 const CHUNK: usize = 128;
-/// Pair words of unpacked weights (16 KiB).
+/// Pair words of unpacked weights: 64 KiB on 64-bit targets (every output
+/// channel of the micro CAT's deepest layers in one block).
+#[cfg(target_pointer_width = "64")]
+pub const WEIGHTS: usize = 16384;
+/// Pair words of unpacked weights: 16 KiB on 32-bit targets.
+#[cfg(not(target_pointer_width = "64"))]
 pub const WEIGHTS: usize = 4096;
 /// Most output channels whose weights are unpacked at once.
 const MAX_BLOCK: usize = 64;
@@ -161,7 +169,8 @@ fn centred(b: u8, zp: i16) -> i16 {
 /// The pair words of a down row: `near` (taps 0 and 1) and `far` (taps 2
 /// and 3) of `near.len() / 2` pixels, from the centred
 /// `src[start..start + near.len() + 2]` (0 outside `src`; `row` is scratch
-/// for the edges).
+/// for the edges). A whole strip's words are fixed-size arrays, which the
+/// compiler vectorises without a remainder loop.
 #[inline(always)]
 fn adjacent_words(
     near: &mut [i16],
@@ -172,21 +181,25 @@ fn adjacent_words(
     row: &mut [i16; 2 * LANES + 2],
 ) {
     let len = near.len();
-    if start >= 0 && start as usize + len + 2 <= src.len() {
-        let src = &src[start as usize..][..len + 2];
-        // A whole strip as fixed-size arrays, which the compiler vectorises
-        // without a remainder loop.
-        if let (Ok(near), Ok(far), Ok(src)) = (
-            <&mut [i16; 2 * LANES]>::try_from(&mut *near),
-            <&mut [i16; 2 * LANES]>::try_from(&mut *far),
-            <&[u8; 2 * LANES + 2]>::try_from(src),
-        ) {
+    let inside = start >= 0 && start as usize + len + 2 <= src.len();
+    if let (Ok(near), Ok(far)) = (
+        <&mut [i16; 2 * LANES]>::try_from(&mut *near),
+        <&mut [i16; 2 * LANES]>::try_from(&mut *far),
+    ) {
+        if inside {
+            let src: &[u8; 2 * LANES + 2] = src[start as usize..][..len + 2]
+                .try_into()
+                .expect("a strip's bytes");
             for t in 0..2 * LANES {
                 near[t] = centred(src[t], zp);
                 far[t] = centred(src[t + 2], zp);
             }
-            return;
+        } else {
+            centred_row(row, len + 2, src, start, zp);
+            near.copy_from_slice(&row[..2 * LANES]);
+            far.copy_from_slice(&row[2..]);
         }
+        return;
     }
     let row = centred_row(row, len + 2, src, start, zp);
     near.copy_from_slice(&row[..len]);
@@ -195,7 +208,7 @@ fn adjacent_words(
 
 /// The pair words of an up row: `words[t]` holds the centred
 /// `src[start + t]` and `src[start + t + 1]` (0 outside `src`; `row` is
-/// scratch for the edges).
+/// scratch for the edges). A whole strip's words are fixed-size arrays.
 #[inline(always)]
 fn overlapping_words(
     words: &mut [[i16; 2]],
@@ -205,17 +218,22 @@ fn overlapping_words(
     row: &mut [i16; LANES + 1],
 ) {
     let len = words.len();
-    if start >= 0 && start as usize + len + 1 <= src.len() {
-        let src = &src[start as usize..][..len + 1];
-        if let (Ok(words), Ok(src)) = (
-            <&mut [[i16; 2]; LANES]>::try_from(&mut *words),
-            <&[u8; LANES + 1]>::try_from(src),
-        ) {
+    let inside = start >= 0 && (start as usize + len) < src.len();
+    if let Ok(words) = <&mut [[i16; 2]; LANES]>::try_from(&mut *words) {
+        if inside {
+            let src: &[u8; LANES + 1] = src[start as usize..][..len + 1]
+                .try_into()
+                .expect("a strip's bytes");
             for t in 0..LANES {
                 words[t] = [centred(src[t], zp), centred(src[t + 1], zp)];
             }
-            return;
+        } else {
+            centred_row(row, len + 1, src, start, zp);
+            for t in 0..LANES {
+                words[t] = [row[t], row[t + 1]];
+            }
         }
+        return;
     }
     let row = centred_row(row, len + 1, src, start, zp);
     for ((w, &a), &b) in words.iter_mut().zip(row).zip(&row[1..]) {
@@ -356,7 +374,12 @@ impl Block {
             .take(self.count.div_ceil(MR))
         {
             let channels = (self.count - g * MR).min(MR);
-            micro(x, &self.weights[g * self.depth + k0..][..x.len()], acc, channels);
+            micro(
+                x,
+                &self.weights[g * self.depth + k0..][..x.len()],
+                acc,
+                channels,
+            );
         }
     }
 

@@ -6,7 +6,9 @@
 //! the channel's weight pair and two `VPMADDWD` (8 lanes each: `x0 w0 + x1
 //! w1`, exact in 32 bits) added to the channel's accumulators, all eight in
 //! registers over the chunk. The driver around it is [`panel`]'s source
-//! compiled with AVX2 enabled.
+//! compiled with AVX2 enabled, and so is the instance normalisation
+//! ([`super::norm_act`]: its moments loop vectorises with AVX2's byte
+//! minimum and maximum).
 //!
 //! Calling a function built for a feature the CPU lacks would be undefined
 //! behaviour, which is why the calls are `unsafe`; each one is made only
@@ -14,7 +16,8 @@
 //! by `std` after the first call).
 
 use super::panel::{self, Acc, Group, Strip, LANES, MR};
-use crate::kernels::ConvLayer;
+use super::{moments, norm_act_with};
+use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::{
     __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32,
     _mm256_storeu_si256,
@@ -51,14 +54,33 @@ pub(super) fn conv_transposed(
     }
 }
 
+/// [`super::norm_act`], built with AVX2 where the CPU has AVX2.
+pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    if detected() {
+        // SAFETY: the CPU runs AVX2, the only feature `norm_act_avx2` enables.
+        unsafe { norm_act_avx2(layer, data) }
+    } else {
+        super::norm_act(layer, data)
+    }
+}
+
+#[target_feature(enable = "avx2")]
+fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    norm_act_with(layer, data, moments)
+}
+
 #[target_feature(enable = "avx2")]
 fn conv_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv(layer, input, output, |x, w, acc, channels| micro(x, w, acc, channels))
+    panel::conv(layer, input, output, |x, w, acc, channels| {
+        micro(x, w, acc, channels)
+    })
 }
 
 #[target_feature(enable = "avx2")]
 fn conv_transposed_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv_transposed(layer, input, output, |x, w, acc, channels| micro(x, w, acc, channels))
+    panel::conv_transposed(layer, input, output, |x, w, acc, channels| {
+        micro(x, w, acc, channels)
+    })
 }
 
 /// The 256-bit vectors of a strip: lanes 0 to 7, then 8 to 15.
