@@ -11,7 +11,8 @@
 
 use cat_int8::bench::{clock_estimate, int8_peaks, median, smooth_frame as frame};
 use cat_int8::float::FloatModel;
-use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, Kernels};
+use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::{run_with, Model, UNetConfig};
 use std::hint::black_box;
@@ -22,6 +23,7 @@ fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     let mut list: Vec<(&'static str, Box<dyn Kernels>)> = vec![
         ("reference", Box::new(Reference)),
         ("fast", Box::new(Fast)),
+        ("fast baseline", Box::new(Baseline)),
         ("dsp (emulated)", Box::new(Dsp)),
     ];
     #[cfg(feature = "tract")]
@@ -101,7 +103,8 @@ fn main() {
     }
     if let Some(t) = fast_time {
         println!(
-            "int8 fast vs float reference: {:.2}x faster",
+            "int8 fast ({} build) vs float reference: {:.2}x faster",
+            Fast::instruction_set(),
             float_time.as_secs_f64() / t.as_secs_f64()
         );
     }

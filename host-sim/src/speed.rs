@@ -38,7 +38,8 @@ use cat_int8::bench::{
     clock_estimate, cores_used, cpuinfo_clock, f32_peak, int8_peaks, median, smooth_frame, Peak,
 };
 use cat_int8::float::{output_to_u8, FloatModel};
-use cat_int8::kernels::{fast::Fast, generic::Reference, Kernels};
+use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::{generic::Reference, Kernels};
 use cat_int8::{run_with, Model};
 use std::fmt::Write as _;
 use std::hint::black_box;
@@ -204,8 +205,9 @@ impl core::fmt::Display for SpeedReport {
         if let Some((vs_float, vs_burn)) = self.ratios(INT8_FAST) {
             writeln!(
                 f,
-                "targets: int8 fast is {vs_float:.2}x the float reference (target at least 3x) and \
-                 {vs_burn:.2}x burn Flex (target above 1x)"
+                "targets: int8 fast ({} build) is {vs_float:.2}x the float reference (target at \
+                 least 3x) and {vs_burn:.2}x burn Flex (target above 1x)",
+                Fast::instruction_set()
             )?;
         }
         Ok(())
@@ -286,6 +288,9 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
             ("int8 reference (scalar)", Box::new(Reference)),
             (INT8_FAST, Box::new(Fast)),
         ];
+        if Fast::instruction_set() != "baseline" {
+            backends.push(("int8 fast, baseline build", Box::new(Baseline)));
+        }
         #[cfg(feature = "tract")]
         backends.push((
             "int8 tract-linalg",
