@@ -48,8 +48,8 @@
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
 //! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
-//! gathering, unpacking and requantization included, against about 7 for
-//! the portable tiled loops and 25 for the scalar reference;
+//! gathering, unpacking and requantization included, against about 6 for
+//! the optimised portable backend and 25 for the scalar reference;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!

@@ -175,7 +175,7 @@ pub(crate) fn norm_act_with(
                 *b = out;
             }
         } else {
-            for q in m.lo..=m.hi {
+            for q in m.lo as i32..m.hi as i32 + 1 {
                 let (out, clip) = channel.apply(q as u8);
                 table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
             }

@@ -50,7 +50,8 @@
 //! chunk of pair words (8 KiB) and the accumulators (4 KiB) live on the
 //! stack, about 77 KiB on 64-bit targets (hosts, where a larger block of
 //! channels saves gathering the same inputs again) and 29 KiB on 32-bit
-//! ones (microcontrollers). A layer with more than [`MAX_DEPTH`] pair words
+//! ones (microcontrollers; the micro CAT's inference peaks at about 31 KiB
+//! of stack on a Cortex-M7). A layer with more than [`MAX_DEPTH`] pair words
 //! per pixel does not fit the weights of one channel group (on 32-bit
 //! targets: over 128 input channels with a 4-row kernel, over 512 for a
 //! transposed convolution; four times that on 64-bit ones); [`conv`] and
