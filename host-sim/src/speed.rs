@@ -17,8 +17,10 @@
 //!
 //! # Figures
 //!
-//! Per backend: the median time per frame of `--runs` runs (batch 1, after a warm-up
-//! run; for burn including the input tensor's creation and the output's read-back, as
+//! Per backend: the median time per frame of its fastest of five rounds of
+//! `--runs / 5` runs, the backends taking turns round by round so that load from
+//! other processes falls on all of them alike (batch 1, after a warm-up run each
+//! round; for burn including the input tensor's creation and the output's read-back, as
 //! `host-sim cat` runs it), speed-up ratios against the float reference and against
 //! burn, the network's multiply-accumulates per frame (from `cat_int8::UNetConfig::macs`:
 //! the taps inside the input, which is what every backend computes at least), the
@@ -52,7 +54,8 @@ pub struct SpeedArgs {
     /// Model folder with `net.json`, `model.bpk`, `model.catf` and `model.cat8`.
     #[arg(long, default_value = "models/micro")]
     pub model: PathBuf,
-    /// Timed runs per backend (the median is reported).
+    /// Timed runs per backend, in five interleaved rounds (the median of the
+    /// fastest round is reported).
     #[arg(long, default_value_t = 21)]
     pub runs: usize,
     /// Output folder (`speed.md`).
@@ -248,41 +251,8 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
         .build()
         .map_err(|e| Error::Invalid(format!("one-thread pool: {e}")))?;
     let mut report = pool.install(|| {
-        let timed = |f: &mut dyn FnMut()| cores_used(|| median(runs, f));
-        let mut rows = Vec::new();
         let mut float_out = Vec::new();
-        let (time, cores) = timed(&mut || {
-            float_out = float.forward(black_box(&frame)).unwrap_or_default();
-        });
-        rows.push(SpeedRow {
-            name: FLOAT_REFERENCE.into(),
-            time,
-            cores,
-            int8: false,
-        });
         let mut burn_out = Vec::new();
-        let (time, cores) = timed(&mut || {
-            burn_out = infer(&burn, black_box(normalised.clone()), 1, &net, &device);
-        });
-        rows.push(SpeedRow {
-            name: BURN_FLEX.into(),
-            time,
-            cores,
-            int8: false,
-        });
-        let burn_vs_float = burn_out
-            .iter()
-            .zip(&float_out)
-            .map(|(&b, &r)| (denormalise(b) - r).abs())
-            .fold(
-                if burn_out.len() == float_out.len() {
-                    0.0
-                } else {
-                    f32::INFINITY
-                },
-                f32::max,
-            );
-
         #[allow(unused_mut)]
         let mut backends: Vec<(&str, Box<dyn Kernels>)> = vec![
             ("int8 reference (scalar)", Box::new(Reference)),
@@ -299,24 +269,55 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
                     .map_err(|e| Error::Invalid(format!("tract backend: {e}")))?,
             ),
         ));
-        let mut arena = vec![0u8; model.arena_bytes()];
         let mut expected = vec![0u8; config.output_len()];
+        let mut arena = vec![0u8; model.arena_bytes()];
         run_with(&Reference, &model, &pixels, &mut expected, &mut arena)
             .map_err(|e| Error::Invalid(format!("{}: {e}", blob_path.display())))?;
-        let mut int8_identical = true;
-        for (name, k) in &backends {
-            let mut out = vec![0u8; config.output_len()];
-            let (time, cores) = timed(&mut || {
-                let _ = run_with(k.as_ref(), &model, black_box(&pixels), &mut out, &mut arena);
-            });
-            int8_identical &= out == expected;
-            rows.push(SpeedRow {
-                name: (*name).into(),
-                time,
-                cores,
-                int8: true,
-            });
-        }
+        let mut outputs: Vec<(Vec<u8>, Vec<u8>)> = backends
+            .iter()
+            .map(|_| (vec![0u8; config.output_len()], arena.clone()))
+            .collect();
+        let rows = {
+            let mut jobs: Vec<Job<'_>> = vec![
+                (
+                    FLOAT_REFERENCE,
+                    false,
+                    Box::new(|| float_out = float.forward(black_box(&frame)).unwrap_or_default()),
+                ),
+                (
+                    BURN_FLEX,
+                    false,
+                    Box::new(|| {
+                        burn_out = infer(&burn, black_box(normalised.clone()), 1, &net, &device)
+                    }),
+                ),
+            ];
+            for ((name, k), (out, arena)) in backends.iter().zip(outputs.iter_mut()) {
+                let model = &model;
+                let pixels = &pixels;
+                jobs.push((
+                    name,
+                    true,
+                    Box::new(move || {
+                        let _ = run_with(k.as_ref(), model, black_box(pixels), out, arena);
+                    }),
+                ));
+            }
+            interleaved(&mut jobs, runs)
+        };
+        let int8_identical = outputs.iter().all(|(out, _)| *out == expected);
+        let burn_vs_float = burn_out
+            .iter()
+            .zip(&float_out)
+            .map(|(&b, &r)| (denormalise(b) - r).abs())
+            .fold(
+                if burn_out.len() == float_out.len() {
+                    0.0
+                } else {
+                    f32::INFINITY
+                },
+                f32::max,
+            );
         let peaks = int8_peaks();
         let int8_peak = peaks.last().copied().unwrap_or(f32_peak());
         Ok(SpeedReport {
@@ -344,6 +345,41 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
         (time, cores, rayon::current_num_threads())
     };
     Ok(report)
+}
+
+/// A timed backend: row name, whether it computes in int8, one inference.
+type Job<'a> = (&'a str, bool, Box<dyn FnMut() + 'a>);
+
+/// Rounds of [`interleaved`]: each backend's runs are split over them.
+const ROUNDS: usize = 5;
+
+/// Times every job in [`ROUNDS`] rounds, each job in turn for its share of
+/// `runs` runs a round, so that a spell of load from other processes on a
+/// shared machine falls on every job alike rather than on whichever ran
+/// then; a job's row is its fastest round (median time and cores busy).
+fn interleaved(jobs: &mut [Job<'_>], runs: usize) -> Vec<SpeedRow> {
+    let per_round = runs.div_ceil(ROUNDS);
+    let mut best: Vec<Option<(Duration, Option<f64>)>> = vec![None; jobs.len()];
+    for _ in 0..ROUNDS {
+        for ((_, _, job), best) in jobs.iter_mut().zip(best.iter_mut()) {
+            let round = cores_used(|| median(per_round, &mut *job));
+            if best.is_none_or(|b| round.0 < b.0) {
+                *best = Some(round);
+            }
+        }
+    }
+    jobs.iter()
+        .zip(best)
+        .map(|((name, int8, _), best)| {
+            let (time, cores) = best.unwrap_or((Duration::ZERO, None));
+            SpeedRow {
+                name: (*name).into(),
+                time,
+                cores,
+                int8: *int8,
+            }
+        })
+        .collect()
 }
 
 /// Runs `host-sim study speed`: prints the table and writes `speed.md`.
