@@ -90,9 +90,9 @@ pub type Acc = [[i32; LANES]; MR];
 
 /// The register block: `acc[j][i] += x[k][i][0] w[k][j][0] + x[k][i][1] w[k][j][1]`
 /// summed over the pair words `k` (`x` and `w` of the same length), for the
-/// first `channels` (1 to [`MR`]) channels `j` of the group; the others'
-/// accumulators are left as they are or given the same sums (their weights
-/// are zero), whichever is quicker.
+/// first `channels` (1 to [`MR`]) channels `j` of the group; the others
+/// (channels past the layer's last, with zero weights) may be skipped or
+/// computed, whichever is quicker.
 ///
 /// ```
 /// use cat_int8::kernels::panel::{micro, Acc, Group, Strip, LANES, MR};
@@ -114,7 +114,7 @@ pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
             for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
                 // |x0 w0 + x1 w1| <= 2 * 32640: exact; the sum cannot
                 // overflow for a valid layer, and `wrapping_add` keeps the
-                // zeroed spare lanes of a short strip well defined anyway.
+                // stale spare lanes of a short strip well defined anyway.
                 *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
             }
         }
@@ -278,10 +278,10 @@ struct Block {
 
 impl Block {
     /// Channels per block for `depth` pair words, `None` when not even one
-    /// group's weights fit.
+    /// group's weights fit (or there is no reduction: no input channel).
     fn size(depth: usize, channels: usize) -> Option<usize> {
         let groups = (WEIGHTS / MR / depth.max(1)).min(MAX_BLOCK / MR);
-        (groups > 0).then(|| (groups * MR).min(channels.next_multiple_of(MR)))
+        (groups > 0 && depth > 0).then(|| (groups * MR).min(channels.next_multiple_of(MR)))
     }
 
     fn new(depth: usize) -> Self {
