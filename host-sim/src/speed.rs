@@ -56,7 +56,7 @@ pub struct SpeedArgs {
     pub model: PathBuf,
     /// Timed runs per backend, in five interleaved rounds (the median of the
     /// fastest round is reported).
-    #[arg(long, default_value_t = 21)]
+    #[arg(long, default_value_t = 50)]
     pub runs: usize,
     /// Output folder (`speed.md`).
     #[arg(long, default_value = "out/study-speed")]
@@ -135,9 +135,10 @@ impl core::fmt::Display for SpeedReport {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         writeln!(
             f,
-            "{:.2} M MACs per frame; median of {} runs per backend; one rayon thread",
+            "{:.2} M MACs per frame; per backend the median of its fastest of {ROUNDS} rounds of \
+             {} runs, the backends taking turns; one rayon thread",
             self.macs as f64 / 1e6,
-            self.runs
+            self.runs.div_ceil(ROUNDS)
         )?;
         writeln!(
             f,

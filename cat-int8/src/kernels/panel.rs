@@ -110,8 +110,12 @@ pub type Acc = [[i32; LANES]; MR];
 pub fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
     let mut a = *acc;
     for (xs, ws) in x.iter().zip(w) {
-        for (aj, &[w0, w1]) in a.iter_mut().zip(ws).take(channels) {
-            for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
+        for (aj, &pair) in a.iter_mut().zip(ws).take(channels) {
+            // The weight pair repeated across the strip, so that both
+            // operands are the same interleaved shape (the form compilers
+            // turn into `PMADDWD`).
+            let wv = [pair; LANES];
+            for ((v, &[x0, x1]), &[w0, w1]) in aj.iter_mut().zip(xs).zip(&wv) {
                 // |x0 w0 + x1 w1| <= 2 * 32640: exact; the sum cannot
                 // overflow for a valid layer, and `wrapping_add` keeps the
                 // stale spare lanes of a short strip well defined anyway.
