@@ -3,9 +3,10 @@
 //!
 //! The draws follow the host conformance suite (`cat-int8/tests/conformance.rs`):
 //! (transposed) convolutions of every kernel 1..=4 x 1..=4 with small layers
-//! (every padding case), layers larger than the kernels' channel blocks and
-//! pixel tiles, rows wider than a tile, the innermost shapes of a U-Net,
-//! layers too deep or too wide for the DSP backend's buffers, and
+//! (every padding case), layers larger than the optimised backend's channel
+//! groups and pixel strips, rows wider than a strip, the innermost shapes of
+//! a U-Net, layers too deep or too wide for the DSP backend's buffers (which
+//! it hands to the optimised backend), and
 //! normalisation layers of one or two parts (constant channels and huge gains
 //! included), all with random weights, zero points and requantization
 //! parameters chosen so that some outputs saturate and others do not.

@@ -20,12 +20,13 @@ impl Limits {
         channels: 6,
         side: 9,
     };
-    /// Layers larger than the optimised backends' tiles and channel blocks.
+    /// Layers larger than the optimised backends' pixel strips and channel
+    /// groups.
     pub const LARGE: Limits = Limits {
         channels: 21,
         side: 40,
     };
-    /// Few channels, rows wider than a tile.
+    /// Few channels, rows wider than a strip.
     pub const WIDE: Limits = Limits {
         channels: 3,
         side: 150,
