@@ -58,6 +58,7 @@
 //! [`conv_transposed`] then return `None`.
 
 use super::ConvLayer;
+use crate::config::StageShape;
 use crate::fixed::Requantizer;
 
 /// Output pixels of a strip: the lanes of [`micro`].
@@ -77,6 +78,8 @@ pub const WEIGHTS: usize = 4096;
 const MAX_BLOCK: usize = 64;
 /// Most pair words per input channel (a 4-row kernel).
 const MAX_WORDS: usize = 8;
+/// Entries of a widened kernel: its taps (at most 16) and zeros after them.
+const KERNEL_TABLE: usize = 32;
 /// Most pair words per output pixel: one channel group's weights fill
 /// [`WEIGHTS`].
 pub const MAX_DEPTH: usize = WEIGHTS / MR;
@@ -281,11 +284,15 @@ struct Block {
 }
 
 impl Block {
-    /// Channels per block for `depth` pair words, `None` when not even one
-    /// group's weights fit (or there is no reduction: no input channel).
-    fn size(depth: usize, channels: usize) -> Option<usize> {
+    /// Channels per block of a layer with `depth` pair words per pixel,
+    /// `None` when not even one group's weights fit, or for a kernel past
+    /// 4 x 4 or a layer without input channels (outside the contract of
+    /// [`crate::kernels`]: left to the reference).
+    fn size(shape: &StageShape, depth: usize) -> Option<usize> {
         let groups = (WEIGHTS / MR / depth.max(1)).min(MAX_BLOCK / MR);
-        (groups > 0 && depth > 0).then(|| (groups * MR).min(channels.next_multiple_of(MR)))
+        let (kh, kw) = shape.kernel;
+        (groups > 0 && depth > 0 && kh <= 4 && kw <= 4)
+            .then(|| (groups * MR).min(shape.out_channels.next_multiple_of(MR)))
     }
 
     fn new(depth: usize) -> Self {
@@ -330,25 +337,37 @@ impl Block {
         let offsets = &offsets[..words];
         self.first = first;
         self.count = count;
-        for j in 0..count.next_multiple_of(MR) {
-            let (group, lane) = (j / MR, j % MR);
-            let dst = &mut self.weights[group * self.depth..][..self.depth];
-            if j >= count {
-                dst.iter_mut().for_each(|g| g[lane] = [0; 2]);
-                continue;
-            }
-            let o = first + j;
-            self.bias[j] = layer.bias(o);
-            let (m, s) = layer.requant(o);
+        for j in 0..count {
+            self.bias[j] = layer.bias(first + j);
+            let (m, s) = layer.requant(first + j);
             self.requant[j] = Requantizer::new(m, s);
-            let filters = &layer.weights[o * layer.shape.in_channels * per_channel..];
-            for (f, dst) in filters
-                .chunks_exact(per_channel)
-                .zip(dst.chunks_exact_mut(words))
-            {
-                let weight = |at: usize| f.get(at).map_or(0, |&b| b as i8 as i16);
-                for (g, &[a, b]) in dst.iter_mut().zip(offsets) {
-                    g[lane] = [weight(a), weight(b)];
+        }
+        let filter = layer.shape.in_channels * per_channel;
+        for (g, dst) in self.weights[..count.div_ceil(MR) * self.depth]
+            .chunks_exact_mut(self.depth)
+            .enumerate()
+        {
+            // The group's filters (`None` past the last channel).
+            let filters: [Option<&[u8]>; MR] = core::array::from_fn(|lane| {
+                let o = first + g * MR + lane;
+                (o < first + count).then(|| &layer.weights[o * filter..][..filter])
+            });
+            for (c, dst) in dst.chunks_exact_mut(words).enumerate() {
+                // The group's kernels of input channel `c`, widened, each
+                // followed by zeros (the taps past the kernel); a fixed-size
+                // table indexed by a masked offset: no bounds test.
+                let mut kernels = [[0i16; KERNEL_TABLE]; MR];
+                for (k, f) in kernels.iter_mut().zip(&filters) {
+                    if let Some(f) = f {
+                        let f = &f[c * per_channel..][..per_channel];
+                        for (v, &b) in k.iter_mut().zip(f) {
+                            *v = b as i8 as i16;
+                        }
+                    }
+                }
+                for (word, &[a, b]) in dst.iter_mut().zip(offsets) {
+                    let (a, b) = (a & (KERNEL_TABLE - 1), b & (KERNEL_TABLE - 1));
+                    *word = core::array::from_fn(|lane| [kernels[lane][a], kernels[lane][b]]);
                 }
             }
         }
@@ -422,7 +441,7 @@ pub fn conv(
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
     let pixels = oh * ow;
     let depth = 2 * kh * sh.in_channels;
-    let size = Block::size(depth, sh.out_channels)?;
+    let size = Block::size(sh, depth)?;
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
     // Whole channels per chunk.
@@ -488,7 +507,7 @@ pub fn conv_transposed(
     let sh = &layer.shape;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
     let depth = 2 * sh.in_channels;
-    let size = Block::size(depth, sh.out_channels)?;
+    let size = Block::size(sh, depth)?;
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
     let per_chunk = CHUNK / 2;
