@@ -20,6 +20,8 @@
 //!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
 //!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs,
 //!   inline assembly on Armv7E-M).
+//! * [`conformance`]: the layer shapes the conformance suites check every
+//!   backend on (for a new [`kernels::Kernels`] implementation too).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
 //! * With the `std` feature: `float` (the float model file `.catf`, seeded
 //!   initialisation, the f32 reference forward pass), `quant` (post-training
@@ -73,6 +75,7 @@
 extern crate std;
 
 pub mod config;
+pub mod conformance;
 /// CRC-32 (IEEE 802.3: reflected polynomial `0xEDB88320`, initial value and final XOR
 /// `0xFFFFFFFF`; check value `0xCBF43926`), the checksum of the model files.
 pub use crc32fast::hash as crc32;

@@ -7,7 +7,7 @@
 
 mod common;
 
-use cat_int8::config::{StageKind, StageShape};
+use cat_int8::config::StageKind;
 use cat_int8::format::QuantizedModel;
 use cat_int8::kernels::fast::{Baseline, Fast};
 use cat_int8::kernels::panel::{LANES, MR};
@@ -95,87 +95,21 @@ fn transposed_conv_layers_match_reference() {
 
 #[test]
 fn every_innermost_kernel_shape_matches_reference() {
-    // The innermost stages: every kernel 1..=4 x 1..=4 on the bottleneck
-    // sizes a U-Net meets (the paper's 3 x 4, square, odd, single pixel), down
-    // and back up, with channel counts that are not multiples of a block.
     let mut rng = SplitMix64::new(33);
-    for kh in 1..=4usize {
-        for kw in 1..=4usize {
-            for (ih, iw) in [(3usize, 4usize), (2, 2), (5, 7), (1, 1)] {
-                let (Some(oh), Some(ow)) = (
-                    (ih + 2).checked_sub(kh).map(|v| v / 2 + 1),
-                    (iw + 2).checked_sub(kw).map(|v| v / 2 + 1),
-                ) else {
-                    continue;
-                };
-                let down = StageShape {
-                    kind: StageKind::Down,
-                    level: 5,
-                    norm: None,
-                    in_channels: rng.range_i64(14, 21) as usize,
-                    in_height: ih,
-                    in_width: iw,
-                    out_channels: rng.range_i64(14, 21) as usize,
-                    out_height: oh,
-                    out_width: ow,
-                    kernel: (kh, kw),
-                };
-                check_conv(&RandomConv::with_shape(&mut rng, down), "innermost down");
-                // The transposed convolution of the same kernel from the
-                // bottleneck back (its output size is 2 (m - 1) - 2 + k).
-                if let (Some(uh), Some(uw)) =
-                    ((2 * oh + kh).checked_sub(4), (2 * ow + kw).checked_sub(4))
-                {
-                    if uh > 0 && uw > 0 {
-                        let up = StageShape {
-                            kind: StageKind::Up,
-                            in_channels: down.out_channels,
-                            in_height: oh,
-                            in_width: ow,
-                            out_channels: down.in_channels,
-                            out_height: uh,
-                            out_width: uw,
-                            ..down
-                        };
-                        check_conv(&RandomConv::with_shape(&mut rng, up), "innermost up");
-                    }
-                }
-            }
-        }
-    }
+    let mut checked = 0;
+    cat_int8::conformance::innermost(&mut rng, |rng, shape| {
+        check_conv(&RandomConv::with_shape(rng, shape), "innermost");
+        checked += 1;
+        Ok::<(), ()>(())
+    })
+    .unwrap();
+    assert!(checked > 40, "{checked}");
 }
 
 #[test]
 fn layers_past_the_stack_buffers_match_reference() {
-    use cat_int8::kernels::dsp::{BAND, MAX_DEPTH, UP_WEIGHTS};
-    // Layers the DSP backend hands to the optimised one: a convolution deeper
-    // than its pair buffers, a transposed convolution with more input channels
-    // than its weight buffer takes, and one whose input rows are too wide for
-    // two of them to fit its band; and a convolution deeper than the panel
-    // driver's weights, which the optimised backend hands to the reference.
     let mut rng = SplitMix64::new(35);
-    let shape = |kind, c: usize, side: (usize, usize), o: usize, out: (usize, usize)| StageShape {
-        kind,
-        level: 0,
-        norm: None,
-        in_channels: c,
-        in_height: side.0,
-        in_width: side.1,
-        out_channels: o,
-        out_height: out.0,
-        out_width: out.1,
-        kernel: (4, 4),
-    };
-    let deep = shape(StageKind::Down, 70, (6, 6), 5, (3, 3));
-    assert!(2 * deep.in_channels * deep.kernel.0 > MAX_DEPTH);
-    let wide_channels = shape(StageKind::Up, 130, (3, 3), 3, (6, 6));
-    assert!(16 * wide_channels.in_channels > UP_WEIGHTS);
-    let wide_rows = shape(StageKind::Up, 40, (4, 120), 3, (8, 240));
-    assert!(2 * wide_rows.in_channels * (wide_rows.in_width + 2) > BAND - 1);
-    let deeper_channels = cat_int8::kernels::panel::MAX_DEPTH / 8 + 2;
-    let deeper = shape(StageKind::Down, deeper_channels, (4, 4), 6, (2, 2));
-    assert!(2 * deeper.in_channels * deeper.kernel.0 > cat_int8::kernels::panel::MAX_DEPTH);
-    for s in [deep, wide_channels, wide_rows, deeper] {
+    for s in cat_int8::conformance::past_the_buffers() {
         check_conv(
             &RandomConv::with_shape(&mut rng, s),
             "past the stack buffers",

@@ -99,30 +99,11 @@ fn naive_norm(x: &[f64], pixels: usize, gamma: &[f32], beta: &[f32], act: Activa
 }
 
 fn random_shape(rng: &mut SplitMix64, kind: StageKind) -> StageShape {
-    loop {
-        let kernel = (rng.range_i64(1, 4) as usize, rng.range_i64(1, 4) as usize);
-        let (ih, iw) = (rng.range_i64(1, 9) as usize, rng.range_i64(1, 9) as usize);
-        let out = |n: usize, k: usize| -> Option<usize> {
-            match kind {
-                StageKind::Down => (n + 2 >= k).then(|| (n + 2 - k) / 2 + 1),
-                StageKind::Up => (2 * n + k).checked_sub(4).filter(|&o| o >= 1),
-            }
-        };
-        if let (Some(oh), Some(ow)) = (out(ih, kernel.0), out(iw, kernel.1)) {
-            return StageShape {
-                kind,
-                level: 0,
-                norm: None,
-                in_channels: rng.range_i64(1, 5) as usize,
-                in_height: ih,
-                in_width: iw,
-                out_channels: rng.range_i64(1, 5) as usize,
-                out_height: oh,
-                out_width: ow,
-                kernel,
-            };
-        }
-    }
+    let limits = cat_int8::conformance::Limits {
+        channels: 5,
+        side: 9,
+    };
+    cat_int8::conformance::random_shape(rng, kind, limits)
 }
 
 #[test]

@@ -1,17 +1,18 @@
 //! Random layers through a backend and the reference, on the target, without
 //! a heap: every buffer is a static sized for the largest layer drawn.
 //!
-//! The draws follow the host conformance suite (`cat-int8/tests/conformance.rs`):
+//! The shapes are the host conformance suite's (`cat_int8::conformance`):
 //! (transposed) convolutions of every kernel 1..=4 x 1..=4 with small layers
 //! (every padding case), layers larger than the optimised backend's channel
 //! groups and pixel strips, rows wider than a strip, the innermost shapes of
 //! a U-Net, layers too deep or too wide for the DSP backend's buffers (which
-//! it hands to the optimised backend), and
-//! normalisation layers of one or two parts (constant channels and huge gains
+//! it hands to the optimised backend) or for the optimised backend's (which
+//! it hands to the reference); and normalisation layers of one or two parts (constant channels and huge gains
 //! included), all with random weights, zero points and requantization
 //! parameters chosen so that some outputs saturate and others do not.
 
 use cat_int8::config::{Activation, StageKind, StageShape};
+use cat_int8::conformance::{innermost, past_the_buffers, random_shape, Limits};
 use cat_int8::fixed::Epsilon;
 use cat_int8::kernels::{generic::Reference, ConvLayer, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
@@ -23,8 +24,10 @@ const MAX_CHANNELS: usize = 21;
 const MAX_INPUT: usize = 3 * 150 * 150;
 /// Most output bytes (a transposed convolution doubles each side).
 const MAX_OUTPUT: usize = 4 * MAX_INPUT + 4 * 21 * 42;
-/// Most weight bytes.
-const MAX_WEIGHTS: usize = MAX_CHANNELS * MAX_CHANNELS * 16;
+/// Most weight bytes: the convolution past the optimised backend's weight
+/// block (`cat_int8::conformance::past_the_buffers`: 130 input channels on a
+/// 32-bit target, 6 output channels, 4 x 4), more than any random layer.
+const MAX_WEIGHTS: usize = 130 * 6 * 16;
 /// Most normalisation bytes.
 const MAX_NORM: usize = 10 * 1500;
 
@@ -83,11 +86,6 @@ impl fmt::Display for Mismatch {
     }
 }
 
-/// Size limits of a random convolution: most channels, most rows and columns.
-const SMALL: (i64, i64) = (6, 9);
-const LARGE: (i64, i64) = (21, 40);
-const WIDE: (i64, i64) = (3, 150);
-
 fn fill(rng: &mut SplitMix64, bytes: &mut [u8]) {
     for b in bytes {
         *b = rng.next_u64() as u8;
@@ -96,40 +94,6 @@ fn fill(rng: &mut SplitMix64, bytes: &mut [u8]) {
 
 fn put_i32(bytes: &mut [u8], i: usize, v: i32) {
     bytes[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
-}
-
-/// Output size of `kind` along an axis of `n` with kernel side `k`.
-fn out_side(kind: StageKind, n: usize, k: usize) -> Option<usize> {
-    match kind {
-        StageKind::Down => (n + 2 >= k).then(|| (n + 2 - k) / 2 + 1),
-        StageKind::Up => (2 * n + k).checked_sub(4).filter(|&o| o >= 1),
-    }
-}
-
-fn random_shape(rng: &mut SplitMix64, kind: StageKind, (channels, side): (i64, i64)) -> StageShape {
-    loop {
-        let kernel = (rng.range_i64(1, 4) as usize, rng.range_i64(1, 4) as usize);
-        let in_channels = rng.range_i64(1, channels) as usize;
-        let out_channels = rng.range_i64(1, channels) as usize;
-        let (ih, iw) = (
-            rng.range_i64(1, side) as usize,
-            rng.range_i64(1, side) as usize,
-        );
-        if let (Some(oh), Some(ow)) = (out_side(kind, ih, kernel.0), out_side(kind, iw, kernel.1)) {
-            return StageShape {
-                kind,
-                level: 0,
-                norm: None,
-                in_channels,
-                in_height: ih,
-                in_width: iw,
-                out_channels,
-                out_height: oh,
-                out_width: ow,
-                kernel,
-            };
-        }
-    }
 }
 
 /// Draws the parameters and input of `shape`, runs it through the reference
@@ -252,9 +216,9 @@ pub fn check(k: &dyn Kernels) -> Result<usize, Mismatch> {
     let mut count = 0;
     for kind in [StageKind::Down, StageKind::Up] {
         for (limits, cases, what) in [
-            (SMALL, 200, "small"),
-            (LARGE, 16, "large"),
-            (WIDE, 6, "wide"),
+            (Limits::SMALL, 200, "small"),
+            (Limits::LARGE, 16, "large"),
+            (Limits::WIDE, 6, "wide"),
         ] {
             for case in 0..cases {
                 let shape = random_shape(&mut rng, kind, limits);
@@ -269,91 +233,24 @@ pub fn check(k: &dyn Kernels) -> Result<usize, Mismatch> {
             }
         }
     }
-    // The innermost stages: every kernel on the bottleneck sizes a U-Net
-    // meets, down and back up, channels not a multiple of a block.
-    for (case, (kh, kw)) in (1..=4)
-        .flat_map(|h| (1..=4).map(move |w| (h, w)))
-        .enumerate()
-    {
-        for (ih, iw) in [(3usize, 4usize), (2, 2), (5, 7), (1, 1)] {
-            let (Some(oh), Some(ow)) = (
-                out_side(StageKind::Down, ih, kh),
-                out_side(StageKind::Down, iw, kw),
-            ) else {
-                continue;
-            };
-            let down = StageShape {
-                kind: StageKind::Down,
-                level: 5,
-                norm: None,
-                in_channels: rng.range_i64(14, 21) as usize,
-                in_height: ih,
-                in_width: iw,
-                out_channels: rng.range_i64(14, 21) as usize,
-                out_height: oh,
-                out_width: ow,
-                kernel: (kh, kw),
-            };
-            if !check_conv(&mut rng, k, down) {
-                return Err(Mismatch {
-                    what: "innermost down",
-                    case,
-                    shape: Some(down),
-                });
-            }
-            count += 1;
-            if let (Some(uh), Some(uw)) =
-                ((2 * oh + kh).checked_sub(4), (2 * ow + kw).checked_sub(4))
-            {
-                if uh > 0 && uw > 0 {
-                    let up = StageShape {
-                        kind: StageKind::Up,
-                        in_channels: down.out_channels,
-                        in_height: oh,
-                        in_width: ow,
-                        out_channels: down.in_channels,
-                        out_height: uh,
-                        out_width: uw,
-                        ..down
-                    };
-                    if !check_conv(&mut rng, k, up) {
-                        return Err(Mismatch {
-                            what: "innermost up",
-                            case,
-                            shape: Some(up),
-                        });
-                    }
-                    count += 1;
-                }
-            }
+    let mut case = 0;
+    innermost(&mut rng, |rng, shape| {
+        case += 1;
+        if check_conv(rng, k, shape) {
+            Ok(())
+        } else {
+            Err(Mismatch {
+                what: "innermost",
+                case,
+                shape: Some(shape),
+            })
         }
-    }
-    // Layers past the DSP backend's buffers (its tiled path): deeper than its
-    // pair buffers, more input channels than its transposed weight buffer,
-    // input rows too wide for two in its band.
-    let fixed = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
-        kind,
-        level: 0,
-        norm: None,
-        in_channels: c,
-        in_height: side.0,
-        in_width: side.1,
-        out_channels: o,
-        out_height: out.0,
-        out_width: out.1,
-        kernel: (4, 4),
-    };
-    for (case, shape) in [
-        fixed(StageKind::Down, 70, (6, 6), 5, (3, 3)),
-        fixed(StageKind::Up, 130, (3, 3), 3, (6, 6)),
-        fixed(StageKind::Up, 40, (4, 120), 3, (8, 240)),
-    ]
-    .into_iter()
-    .enumerate()
-    {
+    })?;
+    count += case;
+    for (case, shape) in past_the_buffers().into_iter().enumerate() {
         if !check_conv(&mut rng, k, shape) {
             return Err(Mismatch {
-                what: "past the DSP buffers",
+                what: "past the stack buffers",
                 case,
                 shape: Some(shape),
             });

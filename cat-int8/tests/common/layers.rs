@@ -5,33 +5,7 @@ use cat_int8::fixed::{split_q31, Epsilon, NORM_FRACTION_BITS};
 use cat_int8::kernels::{ConvLayer, NormLayer};
 use cat_int8::rng::SplitMix64;
 
-/// Size limits of a random convolution layer.
-#[derive(Clone, Copy, Debug)]
-pub struct Limits {
-    /// Most input and output channels.
-    pub channels: i64,
-    /// Most input rows and columns.
-    pub side: i64,
-}
-
-impl Limits {
-    /// Small layers: every padding case, many per second.
-    pub const SMALL: Limits = Limits {
-        channels: 6,
-        side: 9,
-    };
-    /// Layers larger than the optimised backends' pixel strips and channel
-    /// groups.
-    pub const LARGE: Limits = Limits {
-        channels: 21,
-        side: 40,
-    };
-    /// Few channels, rows wider than a strip.
-    pub const WIDE: Limits = Limits {
-        channels: 3,
-        side: 150,
-    };
-}
+pub use cat_int8::conformance::Limits;
 
 /// Little-endian byte image of `i32` values.
 pub fn le_i32(values: &[i32]) -> Vec<u8> {
@@ -53,37 +27,8 @@ pub struct RandomConv {
 impl RandomConv {
     /// A layer of `kind` within `limits`.
     pub fn new(rng: &mut SplitMix64, kind: StageKind, limits: Limits) -> Self {
-        loop {
-            let kernel = (rng.range_i64(1, 4) as usize, rng.range_i64(1, 4) as usize);
-            let in_channels = rng.range_i64(1, limits.channels) as usize;
-            let out_channels = rng.range_i64(1, limits.channels) as usize;
-            let (ih, iw) = (
-                rng.range_i64(1, limits.side) as usize,
-                rng.range_i64(1, limits.side) as usize,
-            );
-            let out = |n: usize, k: usize| -> Option<usize> {
-                match kind {
-                    StageKind::Down => (n + 2 >= k).then(|| (n + 2 - k) / 2 + 1),
-                    StageKind::Up => (2 * n + k).checked_sub(4).filter(|&o| o >= 1),
-                }
-            };
-            let (Some(oh), Some(ow)) = (out(ih, kernel.0), out(iw, kernel.1)) else {
-                continue;
-            };
-            let shape = StageShape {
-                kind,
-                level: 0,
-                norm: None,
-                in_channels,
-                in_height: ih,
-                in_width: iw,
-                out_channels,
-                out_height: oh,
-                out_width: ow,
-                kernel,
-            };
-            return Self::with_shape(rng, shape);
-        }
+        let shape = cat_int8::conformance::random_shape(rng, kind, limits);
+        Self::with_shape(rng, shape)
     }
 
     /// Random weights, parameters and input for `shape`.
