@@ -8,13 +8,13 @@
 //! weights, `x0 w0 + x1 w1`, the form of x86's `PMADDWD`, Arm's `SMLAD` and
 //! what a compiler makes of two widening multiplies.
 //!
-//! * The weights of a block of up to [`MAX_BLOCK`] output channels are
+//! * The weights of a block of up to 64 output channels are
 //!   unpacked once per layer (per parity class for a transposed
 //!   convolution) into `[MR-channel group][pair word][channel]`, zeros for
 //!   the taps outside the kernel and for the channels past the last.
 //! * The output pixels are taken [`LANES`] at a time (a *strip*, in
 //!   row-major order across rows, so that small deep layers fill it as well
-//!   as wide shallow ones); the reduction a chunk of up to [`CHUNK`] pair
+//!   as wide shallow ones); the reduction a chunk of up to 128 pair
 //!   words at a time, gathered into `[pair word][lane]`. The spare lanes of
 //!   a short strip keep stale pair words: their sums are never stored.
 //! * [`micro`] adds one chunk to the accumulators of `MR` channels by
