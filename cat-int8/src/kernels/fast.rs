@@ -5,9 +5,9 @@
 //!   `i16` pair words, `MR` output channels times `LANES` output pixels of
 //!   accumulators in registers over the reduction, the pattern SSE2/AVX2's
 //!   `PMADDWD` and NEON's widening multiply-accumulates are made for (the
-//!   portable build leaves the instructions to the compiler, which on
-//!   x86-64 picks 32-bit multiplies: about a third of the AVX2 build's
-//!   speed). A layer too deep for its stack buffers (see
+//!   portable build leaves the instructions to the compiler; on x86-64's
+//!   SSE2 baseline it runs at about a third of the AVX2 build's speed). A
+//!   layer too deep for its stack buffers (see
 //!   [`super::panel::MAX_DEPTH`]) runs the reference kernels instead.
 //! * On x86-64 with the `std` feature there is a second build for AVX2
 //!   (`fast/avx2.rs`): the register block in AVX2 instructions, the driver
