@@ -29,7 +29,7 @@
 //! exact integer sums, the same requantization.
 
 use super::generic::{self, NormChannel};
-use super::panel;
+use super::panel::{self, Micro};
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::Activation;
 use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
@@ -64,42 +64,60 @@ impl Fast {
 impl Kernels for Fast {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        let done = avx2::conv(layer, input, output);
-        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-        let done = panel::conv(layer, input, output, panel::micro);
-        done.unwrap_or_else(|| generic::conv(layer, input, output))
+        if let Some(clipped) = avx2::conv(layer, input, output) {
+            return clipped;
+        }
+        Baseline.conv(layer, input, output)
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        let done = avx2::conv_transposed(layer, input, output);
-        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-        let done = panel::conv_transposed(layer, input, output, panel::micro);
-        done.unwrap_or_else(|| generic::conv_transposed(layer, input, output))
+        if let Some(clipped) = avx2::conv_transposed(layer, input, output) {
+            return clipped;
+        }
+        Baseline.conv_transposed(layer, input, output)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        return avx2::norm_act(layer, data);
-        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
-        norm_act(layer, data)
+        if let Some(clipped) = avx2::norm_act(layer, data) {
+            return clipped;
+        }
+        Baseline.norm_act(layer, data)
     }
 }
 
 impl Kernels for Baseline {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        panel::conv(layer, input, output, panel::micro)
-            .unwrap_or_else(|| generic::conv(layer, input, output))
+        conv_with(layer, input, output, panel::micro)
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        panel::conv_transposed(layer, input, output, panel::micro)
-            .unwrap_or_else(|| generic::conv_transposed(layer, input, output))
+        conv_transposed_with(layer, input, output, panel::micro)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         norm_act(layer, data)
     }
+}
+
+/// The panel driver's convolution with the register block `micro`, the
+/// reference's for a layer too deep for it.
+#[inline(always)]
+fn conv_with(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], micro: impl Micro) -> u64 {
+    panel::conv(layer, input, output, micro).unwrap_or_else(|| generic::conv(layer, input, output))
+}
+
+/// [`conv_with`] for the transposed convolution.
+#[inline(always)]
+fn conv_transposed_with(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl Micro,
+) -> u64 {
+    panel::conv_transposed(layer, input, output, micro)
+        .unwrap_or_else(|| generic::conv_transposed(layer, input, output))
 }
 
 /// Instance normalisation + activation through a per-channel table (see the

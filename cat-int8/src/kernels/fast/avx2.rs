@@ -1,22 +1,23 @@
 //! The optimised backend's convolutions with an AVX2 register block, and
 //! the run-time check that picks them (x86-64 hosts with `std`).
 //!
-//! [`micro`] is [`panel::micro`] in AVX2 instructions: per pair word, the
-//! two 256-bit loads of a strip's 16 lanes and, per channel, a broadcast of
-//! the channel's weight pair and two `VPMADDWD` (8 lanes each: `x0 w0 + x1
-//! w1`, exact in 32 bits) added to the channel's accumulators, all eight in
-//! registers over the chunk. The driver around it is [`panel`]'s source
-//! compiled with AVX2 enabled, and so is the instance normalisation
-//! ([`super::norm_act`]: its moments loop vectorises with AVX2's byte
-//! minimum and maximum).
+//! [`micro`] is [`panel::micro`](crate::kernels::panel::micro) in AVX2
+//! instructions: per pair word, the two 256-bit loads of a strip's 16 lanes
+//! and, per channel, a broadcast of the channel's weight pair and two
+//! `VPMADDWD` (8 lanes each: `x0 w0 + x1 w1`, exact in 32 bits) added to the
+//! channel's accumulators, all eight in registers over the chunk. The driver
+//! around it is the panel driver's source
+//! ([`panel`](crate::kernels::panel)) compiled with AVX2 enabled, and so is
+//! the instance normalisation ([`super::norm_act`]: its moments loop
+//! vectorises with AVX2's byte minimum and maximum).
 //!
 //! Calling a function built for a feature the CPU lacks would be undefined
 //! behaviour, which is why the calls are `unsafe`; each one is made only
 //! after `is_x86_feature_detected!("avx2")` said yes (the answer is cached
 //! by `std` after the first call).
 
-use super::panel::{self, Acc, Group, Strip, LANES, MR};
-use super::{moments, norm_act_with};
+use super::panel::{Acc, Group, Strip, LANES, MR};
+use super::{conv_transposed_with, conv_with, moments, norm_act_with};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::{
     __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32,
@@ -29,39 +30,30 @@ pub(super) fn detected() -> bool {
     std::is_x86_feature_detected!("avx2")
 }
 
-/// [`panel::conv`], with the AVX2 block where the CPU has AVX2.
+/// The AVX2 build of [`Fast`](super::Fast)'s convolution, `None` (nothing
+/// written) where the CPU lacks AVX2.
 pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    if detected() {
-        // SAFETY: the CPU runs AVX2, the only feature `conv_avx2` enables.
-        unsafe { conv_avx2(layer, input, output) }
-    } else {
-        panel::conv(layer, input, output, panel::micro)
-    }
+    // SAFETY: called only once the CPU said it runs AVX2, the only feature
+    // `conv_avx2` enables.
+    detected().then(|| unsafe { conv_avx2(layer, input, output) })
 }
 
-/// [`panel::conv_transposed`], with the AVX2 block where the CPU has AVX2.
+/// The AVX2 build of the transposed convolution, `None` (nothing written)
+/// where the CPU lacks AVX2.
 pub(super) fn conv_transposed(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
 ) -> Option<u64> {
-    if detected() {
-        // SAFETY: the CPU runs AVX2, the only feature `conv_transposed_avx2`
-        // enables.
-        unsafe { conv_transposed_avx2(layer, input, output) }
-    } else {
-        panel::conv_transposed(layer, input, output, panel::micro)
-    }
+    // SAFETY: as in `conv`, for `conv_transposed_avx2`.
+    detected().then(|| unsafe { conv_transposed_avx2(layer, input, output) })
 }
 
-/// [`super::norm_act`], built with AVX2 where the CPU has AVX2.
-pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    if detected() {
-        // SAFETY: the CPU runs AVX2, the only feature `norm_act_avx2` enables.
-        unsafe { norm_act_avx2(layer, data) }
-    } else {
-        super::norm_act(layer, data)
-    }
+/// The AVX2 build of [`super::norm_act`], `None` (nothing written) where the
+/// CPU lacks AVX2.
+pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> Option<u64> {
+    // SAFETY: as in `conv`, for `norm_act_avx2`.
+    detected().then(|| unsafe { norm_act_avx2(layer, data) })
 }
 
 #[target_feature(enable = "avx2")]
@@ -70,15 +62,15 @@ fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
 }
 
 #[target_feature(enable = "avx2")]
-fn conv_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv(layer, input, output, |x, w, acc, channels| {
+fn conv_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+    conv_with(layer, input, output, |x, w, acc, channels| {
         micro(x, w, acc, channels)
     })
 }
 
 #[target_feature(enable = "avx2")]
-fn conv_transposed_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
-    panel::conv_transposed(layer, input, output, |x, w, acc, channels| {
+fn conv_transposed_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+    conv_transposed_with(layer, input, output, |x, w, acc, channels| {
         micro(x, w, acc, channels)
     })
 }
@@ -86,8 +78,8 @@ fn conv_transposed_avx2(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) 
 /// The 256-bit vectors of a strip: lanes 0 to 7, then 8 to 15.
 const HALVES: usize = LANES / 8;
 
-/// [`panel::micro`] in AVX2 instructions: all [`MR`] channels, or the
-/// first alone when it is the only one.
+/// [`panel::micro`](crate::kernels::panel::micro) in AVX2 instructions: all
+/// [`MR`] channels, or the first alone when it is the only one.
 #[target_feature(enable = "avx2")]
 #[inline]
 fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
