@@ -26,10 +26,10 @@ use tracker_core::{
     Buffers, Config, Frame, Gray, KeyPoint, Se3, Status, TrackError, TrackResult, Tracker,
 };
 
-const LEVELS: usize = 4;
-const FLOATS: usize = Buffers::<(), ()>::f32_len(WIDTH, HEIGHT, LEVELS);
-/// Keyframe points of `Config::embedded()` (1200 + 600 + 300 + 150 over four levels).
-const POINTS: usize = 1200 + 600 + 300 + 150;
+/// The tracker preset the board runs; every buffer size below follows from it.
+const PRESET: Config = Config::embedded();
+const FLOATS: usize = Buffers::<(), ()>::f32_len(WIDTH, HEIGHT, PRESET.levels);
+const POINTS: usize = Buffers::<(), ()>::points_len(&PRESET);
 const CAT_CONFIG: UNetConfig = UNetConfig::micro();
 const ARENA: usize = match cat_int8::plan::arena_bytes(&CAT_CONFIG) {
     Ok(n) => n,
@@ -220,7 +220,7 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
         mode,
         frames,
     } = source.session().map_err(Failure::Source)?;
-    let cfg = Config::embedded();
+    let cfg = PRESET;
     let buffers = Buffers { floats, points };
     let meta = MapMeta {
         camera,

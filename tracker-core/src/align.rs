@@ -44,18 +44,24 @@ pub struct AlignConfig {
     pub min_points: usize,
 }
 
+impl AlignConfig {
+    /// The defaults (the paper's ETHL noise, this project's Huber threshold), usable in
+    /// `const` contexts.
+    pub const DEFAULT: AlignConfig = AlignConfig {
+        sigma_intensity: 0.1,
+        huber_k: 0.5,
+        max_iterations: 30,
+        step_epsilon: 1e-6,
+        max_rejections: 5,
+        rotation_only_coarsest: true,
+        affine: false,
+        min_points: 12,
+    };
+}
+
 impl Default for AlignConfig {
     fn default() -> Self {
-        AlignConfig {
-            sigma_intensity: 0.1,
-            huber_k: 0.5,
-            max_iterations: 30,
-            step_epsilon: 1e-6,
-            max_rejections: 5,
-            rotation_only_coarsest: true,
-            affine: false,
-            min_points: 12,
-        }
+        AlignConfig::DEFAULT
     }
 }
 

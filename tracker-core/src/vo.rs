@@ -54,17 +54,22 @@ pub struct QualityConfig {
     pub max_jump_rotation: f32,
 }
 
+impl QualityConfig {
+    /// The defaults, usable in `const` contexts.
+    pub const DEFAULT: QualityConfig = QualityConfig {
+        min_points: 50,
+        min_visible_ratio: 0.25,
+        min_inlier_ratio: 0.5,
+        max_residual_rms: 3.0,
+        min_condition: 1e-9,
+        max_jump_translation: 0.15,
+        max_jump_rotation: 0.25,
+    };
+}
+
 impl Default for QualityConfig {
     fn default() -> Self {
-        QualityConfig {
-            min_points: 50,
-            min_visible_ratio: 0.25,
-            min_inlier_ratio: 0.5,
-            max_residual_rms: 3.0,
-            min_condition: 1e-9,
-            max_jump_translation: 0.15,
-            max_jump_rotation: 0.25,
-        }
+        QualityConfig::DEFAULT
     }
 }
 
@@ -98,7 +103,7 @@ impl Default for Config {
 
 impl Config {
     /// ETHL / indoor RGB-D: sigma_I 0.1, depth noise 0.01 m, keyframes every 0.2 m / 15 deg.
-    pub fn ethl() -> Config {
+    pub const fn ethl() -> Config {
         Config {
             levels: 4,
             select: SelectConfig {
@@ -107,25 +112,25 @@ impl Config {
                 min_depth: 0.1,
                 max_depth: 20.0,
             },
-            align: AlignConfig::default(),
+            align: AlignConfig::DEFAULT,
             depth: DepthSource::RGBD,
             keyframe_translation: 0.2,
             keyframe_rotation: 15f32.to_radians(),
             constant_velocity: true,
-            quality: QualityConfig::default(),
+            quality: QualityConfig::DEFAULT,
         }
     }
 
     /// ETHL settings with point caps sized for a Cortex-M7 board (1200, 600, 300, 150
     /// points on levels 0-3: 117 KB of keyframe points instead of 299 KB).
-    pub fn embedded() -> Config {
+    pub const fn embedded() -> Config {
         let mut c = Config::ethl();
         c.select.max_points = [1200, 600, 300, 150, 0, 0];
         c
     }
 
     /// Virtual KITTI: sigma_I 0.2, keyframes every 2 m / 15 deg, depths to 200 m.
-    pub fn vkitti() -> Config {
+    pub const fn vkitti() -> Config {
         let mut c = Config::ethl();
         c.align.sigma_intensity = 0.2;
         c.select.max_depth = 200.0;
@@ -135,7 +140,7 @@ impl Config {
     }
 
     /// KITTI stereo: sigma_I 0.3, disparity noise 0.5 px, keyframes every 1 m / 10 deg.
-    pub fn kitti(fx_baseline: f32) -> Config {
+    pub const fn kitti(fx_baseline: f32) -> Config {
         let mut c = Config::vkitti();
         c.align.sigma_intensity = 0.3;
         c.depth = DepthSource::Disparity {
@@ -148,10 +153,19 @@ impl Config {
     }
 
     /// Total keyframe point capacity the configuration asks for.
-    pub fn points_capacity(&self) -> usize {
-        self.select.max_points[..self.levels.min(MAX_LEVELS)]
-            .iter()
-            .sum()
+    pub const fn points_capacity(&self) -> usize {
+        let levels = if self.levels < MAX_LEVELS {
+            self.levels
+        } else {
+            MAX_LEVELS
+        };
+        let mut total = 0;
+        let mut l = 0;
+        while l < levels {
+            total += self.select.max_points[l];
+            l += 1;
+        }
+        total
     }
 }
 
@@ -296,7 +310,7 @@ impl<F, K> Buffers<F, K> {
     }
 
     /// Keyframe points needed for `config`.
-    pub fn points_len(config: &Config) -> usize {
+    pub const fn points_len(config: &Config) -> usize {
         config.points_capacity()
     }
 }
