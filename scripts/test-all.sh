@@ -29,6 +29,19 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 cargo fmt --manifest-path fuzz/Cargo.toml -- --check
 
+step "minimum Rust versions: each crate's rust-version builds it (cargo +VERSION check)"
+# The version a crate declares (its own rust-version, else the workspace's).
+rust_version() { awk -F'"' '/^rust-version = /{print $2; exit}' "$1/Cargo.toml" Cargo.toml; }
+msrv_check() {
+  local v; v=$(rust_version "$1"); shift
+  rustup run "$v" true 2>/dev/null || rustup toolchain install "$v" --profile minimal
+  echo "rust $v: cargo check $*"
+  CARGO_TARGET_DIR=target/msrv cargo +"$v" check -q "$@"
+}
+msrv_check tracker-core -p tracker-core
+msrv_check cat-int8 -p cat-int8
+msrv_check host-sim -p host-sim -p tests
+
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
 cargo clippy --workspace --exclude firmware --exclude cat-int8-m7 --all-targets --features host-sim/train -- -D warnings
 (cd firmware && cargo clippy --release -- -D warnings)
@@ -54,7 +67,7 @@ python3 scripts/elf-sections.py --board qemu-mps2-an500 target/thumbv7em-none-ea
 # teach run (host-sim as built by the tests above).
 teach=$(mktemp -d)
 target/debug/host-sim synth --out "$teach" --scenes 1 --frames 150 --size 160x120 --conditions static --quiet
-target/debug/host-sim map --dataset "$teach/scene_00/static" --size 128x96 --out "$teach/map.bin" --quiet
+target/debug/host-sim map --dataset "$teach/scene_00/static" --cat models/micro --out "$teach/map.bin" --quiet
 (cd firmware && CAT_FIRMWARE_MAP="$teach/map.bin" cargo build --release --no-default-features --features stm32h743)
 python3 scripts/elf-sections.py --board stm32h743 target/thumbv7em-none-eabihf/release/firmware
 rm -rf "$teach"

@@ -8,7 +8,8 @@
 //!
 //! # The network
 //!
-//! The CAT network is a pix2pix-style U-Net (see `REFERENCE.md`, section 1).
+//! The CAT network is the paper's pix2pix-style U-Net (the generator of its reference
+//! implementation, in the pre-activation order described here).
 //! With `L = levels` and `f(i) = min(base_features * 2^i, feature_cap)`:
 //!
 //! * down stage `i` (`0 <= i < L`) produces `d_i` with `f(i)` channels at half the

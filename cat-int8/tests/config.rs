@@ -12,7 +12,7 @@ fn paper_shapes_match_reference() {
     let shapes = UNetConfig::paper().shapes().unwrap();
     let st = shapes.stages();
     assert_eq!(st.len(), 14);
-    // REFERENCE.md: 96x128 (64), 48x64 (128), 24x32 (256), 12x16 (512),
+    // The paper's network: 96x128 (64), 48x64 (128), 24x32 (256), 12x16 (512),
     // 6x8 (512), 3x4 (512), 2x2 (512).
     let expected = [
         (64, 96, 128),

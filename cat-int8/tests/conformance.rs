@@ -72,8 +72,9 @@ fn check_random_convs(kind: StageKind, seed: u64) {
                 c.shape.out_width,
                 c.shape.output_len() / c.shape.out_channels,
             );
-            blocks +=
-                usize::from(c.shape.out_channels > 2 * MR && pixels > LANES && LANES % w != 0);
+            blocks += usize::from(
+                c.shape.out_channels > 2 * MR && pixels > LANES && !LANES.is_multiple_of(w),
+            );
             wide += usize::from(w > 64);
         }
     }

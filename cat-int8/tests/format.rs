@@ -52,7 +52,7 @@ fn blob_needs_no_alignment() {
     let config = small_config(3);
     let blob = small_blob(10);
     let mut shifted = vec![0u8; blob.len() + 1];
-    let odd = usize::from(shifted.as_ptr() as usize % 2 == 0);
+    let odd = usize::from((shifted.as_ptr() as usize).is_multiple_of(2));
     shifted[odd..odd + blob.len()].copy_from_slice(&blob);
     let copy = &shifted[odd..odd + blob.len()];
     assert_eq!(copy.as_ptr() as usize % 2, 1);

@@ -35,6 +35,23 @@ const ARENA: usize = match cat_int8::plan::arena_bytes(&CAT_CONFIG) {
     Ok(n) => n,
     Err(_) => panic!("the micro configuration has an arena plan"),
 };
+// The preset, the CAT and the board's frame must fit together; checked at build time, so a
+// change to one of them that breaks the others fails the build instead of the board.
+const _: () = {
+    assert!(
+        tracker_core::pyramid::supports(WIDTH, HEIGHT, PRESET.levels),
+        "the board's frame is too small for the preset's pyramid levels"
+    );
+    assert!(
+        CAT_CONFIG.width as usize == WIDTH && CAT_CONFIG.height as usize == HEIGHT,
+        "the CAT's input size is not the board's frame size"
+    );
+    assert!(
+        CAT_CONFIG.in_channels == 1 && CAT_CONFIG.out_channels == 1,
+        "the board feeds the CAT gray frames and tracks its gray output"
+    );
+    assert!(POINTS > 0, "the preset selects no keyframe points");
+};
 
 /// The int8 CAT blob, in flash.
 static MODEL: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.cat8"));

@@ -5,21 +5,22 @@
 //! The fixtures are rendered by a small ray caster over textured axis-aligned rectangles,
 //! so ground truth (poses, depth, disparity) is known exactly.
 
+use host_sim::commands::track::{load, run_vo, SegmentArgs, SequenceArgs, VariantArgs, VoArgs};
 use host_sim::data::camera::Camera;
 use host_sim::data::image::{write_depth, write_gray, write_rgb, DepthImage, GrayImage, RgbImage};
-use host_sim::data::spec::{
-    load_dataset, pair_conditions, ConditionFrames, DatasetKind, DatasetSpec, DepthKind,
-    LoadOptions,
-};
 use host_sim::data::stereo::{disparity, StereoParams};
+use host_sim::data::synth::layout::c_exp;
 use host_sim::data::trajectory::Stamped;
-use host_sim::metrics::{evaluate, EvalOptions};
-use host_sim::synth::layout::c_exp;
-use host_sim::vo::{run_vo, LoadedSequence, SequenceArgs, VoArgs};
+use host_sim::data::{
+    load_dataset, pair_conditions, ConditionFrames, DatasetKind, DatasetSpec, DepthKind,
+    LoadOptions, LoadedSequence,
+};
+use host_sim::eval::{evaluate, EvalOptions};
+use host_sim::pipeline::{FrameRecord, Pipeline, Variant};
 use host_sim::Pose;
 use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
-use tracker_core::{Config, Gray, Status};
+use tracker_core::{Config, Status};
 
 // ---------------------------------------------------------------------------------------
 // Fixture helpers
@@ -450,15 +451,9 @@ fn write_ethl_syn(root: &Path, frames: usize) -> PathBuf {
     dir
 }
 
-fn track_all(seq: &LoadedSequence, cfg: Config) -> Vec<host_sim::vo::FrameRecord> {
-    run_vo(
-        seq,
-        cfg,
-        |i| Gray::U8(&seq.frames[i].gray.data),
-        true,
-        |_| Ok(()),
-    )
-    .unwrap()
+fn track_all(seq: &LoadedSequence, cfg: Config) -> Vec<FrameRecord> {
+    let p = Pipeline::with_config(Variant::Plain, &[], cfg).unwrap();
+    p.vo(&p.input(seq).unwrap(), true).unwrap().records
 }
 
 #[test]
@@ -481,7 +476,7 @@ fn ethl_synthetic_keeps_the_negative_fy_and_tracks() {
         et < 1e-8 && er < 1e-6,
         "ground truth off by {et} m {er} deg"
     );
-    let records = track_all(&seq, seq.config());
+    let records = track_all(&seq, seq.preset());
     let mut worst = (0.0f64, 0.0f64);
     for (i, r) in records.iter().enumerate() {
         assert_eq!(r.status, Status::Tracked, "frame {i}");
@@ -498,7 +493,7 @@ fn ethl_synthetic_keeps_the_negative_fy_and_tracks() {
         ..LoadOptions::new((256, 192))
     };
     let wrong = load_dataset(&spec, &flipped).unwrap();
-    let wrong_err = track_all(&wrong, wrong.config())
+    let wrong_err = track_all(&wrong, wrong.preset())
         .iter()
         .enumerate()
         .map(|(i, r)| pose_error(&r.pose, &ethl_path(i)).0)
@@ -679,7 +674,7 @@ fn vkitti_1_3_1_reads_depth_poses_and_intrinsics() {
         (full.kind, full.width, full.height),
         (DatasetKind::Vkitti, 1242, 375)
     );
-    assert_eq!(full.config(), Config::vkitti());
+    assert_eq!(full.preset(), Config::vkitti());
     let c = full.camera;
     assert_eq!((c.fx, c.fy, c.cx, c.cy), (725.0, 725.0, 620.5, 187.0));
     for (i, f) in full.frames.iter().enumerate() {
@@ -1130,7 +1125,7 @@ fn kitti_reads_calibration_times_poses_and_disparity() {
         panic!("KITTI depth is disparity: {:?}", full.depth_kind)
     };
     assert!((f64::from(fx_baseline) - 300.0 * 0.54).abs() < 1e-3);
-    assert_eq!(full.config(), Config::kitti(fx_baseline));
+    assert_eq!(full.preset(), Config::kitti(fx_baseline));
     assert_eq!(full.frames.len(), 3);
     assert!((full.frames[2].t - 0.2072).abs() < 1e-9);
     for (i, f) in full.frames.iter().enumerate() {
@@ -1295,12 +1290,12 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     let args = SequenceArgs {
         dataset: dataset.clone(),
         camera: None,
-        size: (256, 96),
+        size: Some((256, 96)),
         max_frames: None,
         quiet: true,
     };
-    let seq = LoadedSequence::load(&args).unwrap();
-    let records = track_all(&seq, seq.config());
+    let seq = load(&args, &VariantArgs::default()).unwrap().seq;
+    let records = track_all(&seq, seq.preset());
     let est: Vec<Stamped> = records
         .iter()
         .filter(|r| r.status == Status::Tracked)
@@ -1331,14 +1326,14 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     assert!(rot < 0.1, "rotational error {rot} deg/m");
     // The command wires the same preset and the dataset's segment lengths.
     let out = root.join("out");
-    host_sim::vo::run(&VoArgs {
+    run_vo(&VoArgs {
         seq: SequenceArgs {
             max_frames: Some(8),
             ..args
         },
+        variant: VariantArgs::default(),
         out: out.clone(),
-        affine: false,
-        segments: None,
+        segments: SegmentArgs::default(),
     })
     .unwrap();
     let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();

@@ -5,10 +5,10 @@ use cat_int8::float::output_to_u8;
 use cat_int8::float::FloatModel;
 use cat_int8::quant::check;
 use cat_int8::{run, Model, UNetConfig};
+use host_sim::commands::quantize::{load_frames, quantize, Method, QuantizeArgs, WeightBits};
 use host_sim::data::image::{write_rgb, RgbImage};
-use host_sim::quantize::{load_frames, quantize, Method, QuantizeArgs};
-use host_sim::reloc::write_atomically as write_atomic;
-use host_sim::synth::{synthesize, Condition, SynthConfig};
+use host_sim::data::synth::{synthesize, Condition, SynthConfig};
+use host_sim::runs::write_atomically as write_atomic;
 use std::path::{Path, PathBuf};
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -49,13 +49,13 @@ fn write_pngs(dir: &Path) {
 
 fn args(model: &Path, calib: &Path, out: &Path) -> QuantizeArgs {
     QuantizeArgs {
-        model: model.to_path_buf(),
+        cat: model.to_path_buf(),
         calib: calib.to_path_buf(),
         out: out.to_path_buf(),
         method: Method::Mse,
         percentile: 99.99,
         per_tensor: false,
-        weight_bits: 8,
+        weight_bits: WeightBits::Eight,
         bias_correction: false,
         headroom: 1.25,
         frames: 64,
@@ -130,7 +130,7 @@ fn options_select_the_quantizer_settings() {
     a.method = Method::Percentile;
     a.percentile = 99.9;
     a.per_tensor = true;
-    a.weight_bits = 4;
+    a.weight_bits = WeightBits::Four;
     a.bias_correction = true;
     a.frames = 2;
     let outcome = quantize(&a).unwrap();
@@ -148,16 +148,14 @@ fn options_select_the_quantizer_settings() {
     Model::parse(&std::fs::read(&out).unwrap()).unwrap();
 
     // Bad options are usage errors.
-    for (bits, percentile, frames, headroom) in [
-        (5, 99.9, 1, 1.5),
-        (8, 40.0, 1, 1.5),
-        (8, 99.9, 0, 1.5),
-        (8, 99.9, 1, 0.9),
-        (8, 99.9, 1, f64::NAN),
+    for (percentile, frames, headroom) in [
+        (40.0, 1, 1.5),
+        (99.9, 0, 1.5),
+        (99.9, 1, 0.9),
+        (99.9, 1, f64::NAN),
     ] {
         let mut b = args(&model_path, &dir, &out);
         b.method = Method::Percentile;
-        b.weight_bits = bits;
         b.percentile = percentile;
         b.frames = frames;
         b.headroom = headroom;
@@ -262,13 +260,17 @@ fn shipped_int8_model_covers_a_held_out_scene() {
         scenes: 1,
         first_scene: 3,
         frames: 2,
-        conditions: Condition::parse_list(&host_sim::demo::CONDITIONS.join(",")).unwrap(),
+        conditions: Condition::parse_list(&host_sim::data::synth::DEMO_CONDITIONS.join(","))
+            .unwrap(),
         quiet: true,
         ..SynthConfig::default()
     })
     .unwrap();
     let (_, frames) = load_frames(&dir.join("scene_03"), 100, &float.config()).unwrap();
-    assert_eq!(frames.len(), 2 * host_sim::demo::CONDITIONS.len());
+    assert_eq!(
+        frames.len(),
+        2 * host_sim::data::synth::DEMO_CONDITIONS.len()
+    );
     let pixels: Vec<Vec<u8>> = frames.iter().map(|f| output_to_u8(f)).collect();
     let report = check(&float, &model, &pixels).unwrap();
     println!("{report}");

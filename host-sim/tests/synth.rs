@@ -2,13 +2,14 @@
 //! the lighting conditions, the TUM output layout and argument errors.
 
 use clap::Parser;
+use host_sim::commands::synth::SynthArgs;
 use host_sim::data::camera::Camera;
 use host_sim::data::image::{read_depth, read_rgb, GrayImage};
-use host_sim::data::trajectory::read_tum;
-use host_sim::synth::{
-    render_conditions, render_frame, scene_seed, synthesize, Condition, Lighting, Scene, SynthArgs,
+use host_sim::data::synth::{
+    render_conditions, render_frame, scene_seed, synthesize, Condition, Lighting, Scene,
     SynthConfig,
 };
+use host_sim::data::trajectory::read_tum;
 use nalgebra::Point3;
 use std::path::{Path, PathBuf};
 
@@ -394,7 +395,7 @@ fn output_follows_the_tum_layout() {
 }
 
 fn listed_name(i: usize) -> String {
-    host_sim::synth::frame_file_name(i)
+    host_sim::data::synth::frame_file_name(i)
 }
 
 #[derive(Parser)]
@@ -403,10 +404,10 @@ struct Cli {
     args: SynthArgs,
 }
 
-fn config_from(argv: &[&str]) -> host_sim::Result<SynthConfig> {
+fn config_from(argv: &[&str]) -> Result<SynthConfig, clap::Error> {
     let mut full = vec!["synth", "--out", "/tmp/unused"];
     full.extend_from_slice(argv);
-    SynthConfig::from_args(&Cli::parse_from(full).args)
+    Ok(Cli::try_parse_from(full)?.args.config())
 }
 
 #[test]

@@ -4,30 +4,42 @@
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use cat_int8::float::FloatModel;
+use cat_int8::UNetConfig;
+use clap::ValueEnum;
+use host_sim::commands::cat::{self, CatArgs};
 use host_sim::data::image::{read_png, write_depth, write_rgb, Decoded, DepthImage, RgbImage};
-use host_sim::train::cat::{self, CatArgs};
+use host_sim::rng::Rng;
 use host_sim::train::data::{batch, denormalise, load_scene, pairs, Batch};
 use host_sim::train::export::export;
-use host_sim::train::rng::Rng;
+use host_sim::train::model::validate;
+use host_sim::train::store::NetFile;
 use host_sim::train::trainer::{adam, psnr_table, train_step, validation_loss};
-use host_sim::train::{load_model, save_model, train, NetConfig, TrainOptions, UNet};
+use host_sim::train::{load_model, save_model, train, ModelDir, NetPreset, TrainOptions, UNet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// A tiny network for fast tests: 3 levels, 4 features capped at 8, gray, 16 x 24,
-/// dropout on the innermost level.
-fn tiny() -> NetConfig {
-    NetConfig {
-        levels: 3,
-        base_features: 4,
-        feature_cap: 8,
-        in_channels: 1,
-        out_channels: 1,
-        height: 16,
-        width: 24,
-        innermost_kernel: (4, 4),
-        dropout_levels: 1,
-    }
+/// with dropout on the innermost level ([`TINY_DROPOUT`]).
+fn tiny() -> UNetConfig {
+    let mut c = UNetConfig::micro();
+    c.levels = 3;
+    c.base_features = 4;
+    c.feature_cap = 8;
+    c.in_channels = 1;
+    c.out_channels = 1;
+    c.height = 16;
+    c.width = 24;
+    c.innermost_kernel = (4, 4);
+    c
+}
+
+/// Dropout levels of [`tiny`].
+const TINY_DROPOUT: usize = 1;
+
+/// `(rows, cols)` of the output of down level `level`.
+fn level_size(cfg: &UNetConfig, level: usize) -> (usize, usize) {
+    let s = cfg.shapes().unwrap().stages()[level];
+    (s.out_height, s.out_width)
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -103,33 +115,37 @@ fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().as_slice::<f32>().unwrap().to_vec()
 }
 
-fn input(cfg: &NetConfig, n: usize, seed: u64, device: &Device) -> Tensor<4> {
+fn input(cfg: &UNetConfig, n: usize, seed: u64, device: &Device) -> Tensor<4> {
     let mut r = Rng::new(seed);
-    let len = n * cfg.in_channels * cfg.height * cfg.width;
-    let v: Vec<f32> = (0..len).map(|_| (r.uniform() * 2.0 - 1.0) as f32).collect();
-    Tensor::from_data(
-        TensorData::new(v, [n, cfg.in_channels, cfg.height, cfg.width]),
-        device,
-    )
+    let shape = [
+        n,
+        cfg.in_channels as usize,
+        cfg.height as usize,
+        cfg.width as usize,
+    ];
+    let v: Vec<f32> = (0..shape.iter().product())
+        .map(|_| (r.unit() * 2.0 - 1.0) as f32)
+        .collect();
+    Tensor::from_data(TensorData::new(v, shape), device)
 }
 
 #[test]
 fn paper_parameter_count() {
-    let cfg = NetConfig::paper();
-    // Counted by hand from REFERENCE.md section 1 (affine norms and biases included).
-    assert_eq!(cfg.param_count(), 39_741_443);
-    let m = UNet::new(&cfg, 1, &Device::flex()).unwrap();
-    assert_eq!(m.num_params(), cfg.param_count());
-    assert_eq!(cfg.level_size(cfg.levels - 1), (2, 2));
-    assert_eq!(cfg.level_size(3), (12, 16));
+    let cfg = UNetConfig::paper();
+    // Counted by hand from the paper's network (affine norms and biases included).
+    assert_eq!(cfg.parameter_count().unwrap(), 39_741_443);
+    let m = UNet::new(&cfg, 3, 1, &Device::flex()).unwrap();
+    assert_eq!(m.num_params() as u64, cfg.parameter_count().unwrap());
+    assert_eq!(level_size(&cfg, cfg.levels as usize - 1), (2, 2));
+    assert_eq!(level_size(&cfg, 3), (12, 16));
 }
 
 #[test]
 fn micro_parameter_count_and_shapes() {
-    let cfg = NetConfig::micro();
-    let m = UNet::new(&cfg, 1, &Device::flex()).unwrap();
-    assert_eq!(m.num_params(), cfg.param_count());
-    assert_eq!(cfg.level_size(cfg.levels - 1), (2, 2));
+    let cfg = UNetConfig::micro();
+    let m = UNet::new(&cfg, 0, 1, &Device::flex()).unwrap();
+    assert_eq!(m.num_params() as u64, cfg.parameter_count().unwrap());
+    assert_eq!(level_size(&cfg, cfg.levels as usize - 1), (2, 2));
     let out = m.forward(input(&cfg, 2, 3, &Device::flex()));
     assert_eq!(out.dims(), [2, 1, 96, 128]);
 }
@@ -138,9 +154,9 @@ fn micro_parameter_count_and_shapes() {
 /// dev profile on the 2-core machine: see the model card.
 #[test]
 fn paper_forward_pass() {
-    let cfg = NetConfig::paper();
+    let cfg = UNetConfig::paper();
     let device = Device::flex();
-    let m = UNet::new(&cfg, 1, &device).unwrap();
+    let m = UNet::new(&cfg, 3, 1, &device).unwrap();
     let t0 = Instant::now();
     let out = m.forward(input(&cfg, 1, 5, &device));
     let v = vals(out.clone());
@@ -156,22 +172,26 @@ fn paper_forward_pass() {
 
 #[test]
 fn invalid_configurations_are_rejected() {
+    assert!(validate(&tiny(), TINY_DROPOUT).is_ok());
     let mut c = tiny();
     c.height = 18; // 18 -> 9 -> 4: the transposed convolution gives back 8, not 9
-    assert!(c.validate().is_err());
+    assert!(validate(&c, 0).is_err());
     let mut c = tiny();
     c.levels = 1;
-    assert!(c.validate().is_err());
-    assert!(NetConfig::by_name("huge").is_err());
-    assert_eq!(NetConfig::by_name("micro").unwrap(), NetConfig::micro());
+    assert!(validate(&c, 0).is_err());
+    let e = validate(&tiny(), 4).unwrap_err().to_string();
+    assert!(e.contains("4 dropout levels"), "{e}");
+    assert!(UNet::new(&tiny(), 4, 1, &Device::flex()).is_err());
+    assert!(NetPreset::from_str("huge", false).is_err());
+    assert_eq!(NetPreset::from_str("micro", false), Ok(NetPreset::Micro));
 }
 
 #[test]
 fn seeded_initialisation_is_deterministic() {
     let d = Device::flex();
-    let a = params(&UNet::new(&tiny(), 7, &d).unwrap());
-    let b = params(&UNet::new(&tiny(), 7, &d).unwrap());
-    let c = params(&UNet::new(&tiny(), 8, &d).unwrap());
+    let a = params(&UNet::new(&tiny(), TINY_DROPOUT, 7, &d).unwrap());
+    let b = params(&UNet::new(&tiny(), TINY_DROPOUT, 7, &d).unwrap());
+    let c = params(&UNet::new(&tiny(), TINY_DROPOUT, 8, &d).unwrap());
     assert_eq!(a, b);
     assert_ne!(a, c);
 }
@@ -181,14 +201,14 @@ fn one_training_step_lowers_the_loss() {
     let cfg = tiny();
     let plain = Device::flex();
     let ad = plain.clone().autodiff();
-    let mut model = UNet::new(&cfg, 3, &ad).unwrap();
+    let mut model = UNet::new(&cfg, TINY_DROPOUT, 3, &ad).unwrap();
     let n = 4;
     let x = vals(input(&cfg, n, 11, &plain));
     // Target: a fixed function of the input (a darker, inverted image).
     let y: Vec<f32> = x.iter().map(|v| -0.5 * v + 0.1).collect();
     let loss = |m: &UNet| {
         let out = vals(m.valid().forward(Tensor::from_data(
-            TensorData::new(x.clone(), [n, 1, cfg.height, cfg.width]),
+            TensorData::new(x.clone(), [n, 1, cfg.height as usize, cfg.width as usize]),
             &plain,
         )));
         out.iter()
@@ -201,7 +221,7 @@ fn one_training_step_lowers_the_loss() {
     let mut optim = adam();
     let mut rng = Rng::new(1);
     // Dropout off for this check: the loss is measured without it.
-    model.dropout_from = cfg.levels;
+    model.dropout_from = cfg.levels as usize;
     let step_loss;
     (model, step_loss) = train_step(
         model,
@@ -229,11 +249,11 @@ fn save_and_load_are_exact() {
     let dir = tmp("save");
     let cfg = tiny();
     let d = Device::flex();
-    let m = UNet::new(&cfg, 5, &d).unwrap();
+    let m = UNet::new(&cfg, TINY_DROPOUT, 5, &d).unwrap();
     let p = dir.join("m.bpk");
     save_model(&m, &p).unwrap();
     save_model(&m, &p).unwrap(); // overwrites
-    let back = load_model(&cfg, &p, &d).unwrap();
+    let back = load_model(&cfg, TINY_DROPOUT, &p, &d).unwrap();
     assert_eq!(params(&m), params(&back));
     let x = input(&cfg, 2, 9, &d);
     assert_eq!(vals(m.forward(x.clone())), vals(back.forward(x)));
@@ -241,9 +261,11 @@ fn save_and_load_are_exact() {
     let mut other = cfg;
     other.base_features = 2;
     other.feature_cap = 4;
-    let e = load_model(&other, &p, &d).unwrap_err().to_string();
+    let e = load_model(&other, TINY_DROPOUT, &p, &d)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("m.bpk"), "{e}");
-    let e = load_model(&cfg, &dir.join("none.bpk"), &d)
+    let e = load_model(&cfg, TINY_DROPOUT, &dir.join("none.bpk"), &d)
         .unwrap_err()
         .to_string();
     assert!(e.contains("none.bpk"), "{e}");
@@ -284,6 +306,7 @@ fn options(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainOptions
         data: data.to_path_buf(),
         out: out.to_path_buf(),
         net: tiny(),
+        dropout_levels: TINY_DROPOUT,
         canonical: "static".into(),
         val_scene: None,
         epochs,
@@ -329,8 +352,8 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
     }
     assert_eq!(rb.state.log.len(), 3);
     let d = Device::flex();
-    let wa = params(&load_model(&tiny(), &a.join("last.bpk"), &d).unwrap());
-    let wb = params(&load_model(&tiny(), &b.join("last.bpk"), &d).unwrap());
+    let wa = params(&load_model(&tiny(), TINY_DROPOUT, &a.join("last.bpk"), &d).unwrap());
+    let wb = params(&load_model(&tiny(), TINY_DROPOUT, &b.join("last.bpk"), &d).unwrap());
     assert_eq!(wa, wb);
     // The kept model is the epoch of least validation loss, and it is what model.bpk holds.
     let best = ra
@@ -340,7 +363,7 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
         .min_by(|x, y| x.val_loss.total_cmp(&y.val_loss))
         .unwrap();
     assert_eq!(ra.state.best_epoch, best.epoch);
-    let m = load_model(&tiny(), &a.join("model.bpk"), &d).unwrap();
+    let m = load_model(&tiny(), TINY_DROPOUT, &a.join("model.bpk"), &d).unwrap();
     let sc = load_scene(&data.join("scene_02"), "static", (24, 16), 1, 1, 1).unwrap();
     let scenes = [sc];
     let v = validation_loss(&m, &scenes, &pairs(&scenes), &tiny(), 4, &d);
@@ -359,10 +382,9 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
     // `cat` on a folder writes one image of the network size per input.
     let out = root.join("cat");
     cat::run(&CatArgs {
-        model: a.clone(),
+        cat: a.clone(),
         input: data.join("scene_02/dark/rgb"),
         out: out.clone(),
-        device: "cpu".into(),
         quiet: true,
     })
     .unwrap();
@@ -372,17 +394,16 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
         Decoded::Gray(g) => assert_eq!((g.width, g.height), (24, 16)),
         other => panic!("expected a gray image, got {other:?}"),
     }
-    // A model folder without net.json is an error naming the file.
+    // A model folder without a model is an error naming what is missing.
     let e = cat::run(&CatArgs {
-        model: root.join("nothing"),
+        cat: root.join("nothing"),
         input: data.join("scene_02/dark/rgb"),
         out: out.clone(),
-        device: "cpu".into(),
         quiet: true,
     })
     .unwrap_err()
     .to_string();
-    assert!(e.contains("net.json"), "{e}");
+    assert!(e.contains("model.cat8") && e.contains("nothing"), "{e}");
 }
 
 #[test]
@@ -407,25 +428,42 @@ fn training_rejects_bad_options() {
 }
 
 #[test]
-fn configurations_match_cat_int8() {
-    assert_eq!(
-        NetConfig::micro().to_int8().unwrap(),
-        cat_int8::UNetConfig::micro()
+fn presets_and_net_json() {
+    assert_eq!(NetPreset::Micro.config(), UNetConfig::micro());
+    assert_eq!(NetPreset::Micro.dropout_levels(), 0);
+    assert_eq!(NetPreset::Paper.config(), UNetConfig::paper());
+    assert_eq!(NetPreset::Paper.dropout_levels(), 3);
+    let dir = tmp("net-json");
+    let md = ModelDir::new(&dir);
+    let f = NetFile {
+        net: tiny(),
+        dropout_levels: TINY_DROPOUT,
+        canonical: "static".into(),
+    };
+    md.write_net(&f).unwrap();
+    assert_eq!(md.read_net().unwrap(), f);
+    let text = std::fs::read_to_string(dir.join("net.json")).unwrap();
+    assert!(
+        text.contains("\"dropout_levels\": 1") && text.contains("\"innermost_kernel\""),
+        "{text}"
     );
-    assert_eq!(
-        NetConfig::paper().to_int8().unwrap(),
-        cat_int8::UNetConfig::paper()
+    // More dropout levels than levels: an error naming the file.
+    std::fs::write(
+        dir.join("net.json"),
+        text.replace("\"dropout_levels\": 1", "\"dropout_levels\": 9"),
+    )
+    .unwrap();
+    let e = md.read_net().unwrap_err().to_string();
+    assert!(
+        e.contains("net.json") && e.contains("9 dropout levels"),
+        "{e}"
     );
-    for c in [NetConfig::micro(), NetConfig::paper(), tiny()] {
-        let n = c.to_int8().unwrap().parameter_count().unwrap();
-        assert_eq!(n as usize, c.param_count());
-    }
 }
 
 /// The exported `.catf`, run through cat-int8's float reference, gives the burn output.
-fn check_export(cfg: &NetConfig, seed: u64, inputs: usize) {
+fn check_export(cfg: &UNetConfig, seed: u64, inputs: usize) {
     let d = Device::flex();
-    let m = UNet::new(cfg, seed, &d).unwrap();
+    let m = UNet::new(cfg, 0, seed, &d).unwrap();
     let dir = tmp(&format!("export-{seed}"));
     let p = dir.join("m.catf");
     export(&m, cfg, &p).unwrap();
@@ -455,7 +493,7 @@ fn export_matches_the_float_reference_tiny() {
 
 #[test]
 fn export_matches_the_float_reference_micro() {
-    check_export(&NetConfig::micro(), 22, 3);
+    check_export(&UNetConfig::micro(), 22, 3);
 }
 
 /// The shipped model (`models/micro`): the micro configuration, and its `.catf` export
@@ -464,8 +502,9 @@ fn export_matches_the_float_reference_micro() {
 fn shipped_micro_model_matches_its_export() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
     let d = Device::flex();
-    let (f, m) = host_sim::train::ModelDir::new(&dir).load(&d).unwrap();
-    assert_eq!(f.net, NetConfig::micro());
+    let (f, m) = ModelDir::new(&dir).load(&d).unwrap();
+    assert_eq!(f.net, UNetConfig::micro());
+    assert_eq!(f.dropout_levels, 0);
     assert_eq!(f.canonical, "static");
     let float = FloatModel::read(dir.join("model.catf")).unwrap();
     assert_eq!(float.config(), cat_int8::UNetConfig::micro());
@@ -494,22 +533,22 @@ fn shipped_micro_model_matches_its_export() {
 #[ignore = "renders the whole held-out scene (1 400 frames, about 10 s); run by hand: cargo test -p host-sim --features train --test train -- --ignored"]
 fn shipped_micro_model_helps_on_the_held_out_scene() {
     let root = tmp("held-out");
-    host_sim::synth::run(&host_sim::synth::SynthArgs {
+    host_sim::data::synth::synthesize(&host_sim::data::synth::SynthConfig {
         out: root.clone(),
         scenes: 1,
         first_scene: 3,
         frames: 200,
-        size: "160x120".into(),
+        width: 160,
+        height: 120,
         seed: 1,
-        conditions: "static,local,global,local_global,flashlight,light,dark".into(),
+        conditions: host_sim::data::synth::Condition::defaults(),
         depth_noise: false,
-        layout: host_sim::synth::Layout::Tum,
         quiet: true,
     })
     .unwrap();
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
     let d = Device::flex();
-    let (f, m) = host_sim::train::ModelDir::new(&dir).load(&d).unwrap();
+    let (f, m) = ModelDir::new(&dir).load(&d).unwrap();
     let rows = psnr_table(&m, &root.join("scene_03"), &f.net, "static", 1, &d).unwrap();
     assert_eq!(rows.len(), 7);
     for r in &rows {
@@ -533,7 +572,9 @@ fn shipped_micro_model_helps_on_the_held_out_scene() {
 /// float reference within 1e-4, int8 against float at the model's accuracy.
 #[test]
 fn speed_study_measures_every_backend_on_one_core() {
-    use host_sim::speed::{measure, SpeedArgs, BURN_FLEX, FLOAT_REFERENCE, INT8_FAST};
+    use host_sim::commands::study::speed::{
+        measure, SpeedArgs, BURN_FLEX, FLOAT_REFERENCE, INT8_FAST,
+    };
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
     let report = measure(&SpeedArgs {
         model: dir,

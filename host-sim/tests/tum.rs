@@ -7,6 +7,7 @@ use host_sim::data::image::{
 use host_sim::data::preprocess::{Preprocess, PAPER_SIZE};
 use host_sim::data::trajectory::{read_tum, Stamped};
 use host_sim::data::tum::{Sequence, SequenceOptions};
+use host_sim::data::SequenceReader;
 use std::path::{Path, PathBuf};
 
 fn fixture() -> PathBuf {
@@ -50,7 +51,7 @@ fn check_between(gt: &[Stamped], t: f64, pose: &host_sim::Pose) {
 #[test]
 fn fixture_opens_with_tum_fr1_camera() {
     let seq = Sequence::open(&fixture(), &fr1()).unwrap();
-    assert_eq!(seq.len(), 8);
+    assert_eq!(seq.frames.len(), 8);
     assert_eq!(seq.size, (640, 480));
     assert_eq!(seq.camera.fx, 517.3);
     assert!(seq.camera.is_distorted());
@@ -158,7 +159,7 @@ fn full_shared_fixture_if_present() {
         return;
     };
     let seq = Sequence::open(&dir, &fr1()).unwrap();
-    assert_eq!(seq.len(), 40);
+    assert_eq!(seq.frames.len(), 40);
     let gt = read_tum(&dir.join("groundtruth.txt")).unwrap();
     let mut depths: Vec<&Path> = seq.frames.iter().map(|f| f.depth.as_path()).collect();
     depths.sort();
@@ -246,7 +247,7 @@ fn replace_line(path: &Path, line: usize, text: &str) {
 fn synthetic_sequence_opens_and_loads() {
     let dir = make_seq("good");
     let seq = Sequence::open(&dir, &SequenceOptions::default()).unwrap();
-    assert_eq!(seq.len(), 3);
+    assert_eq!(seq.frames.len(), 3);
     assert_eq!((seq.camera.fx, seq.camera.size), (10.0, Some((8, 6))));
     // Frame 0 at 10.0 s is 3/8 of the way between the GT poses, frame 1 at 10.0333 s is
     // 0.0633 / 0.08 of the way; frame 2 is after the last GT pose.

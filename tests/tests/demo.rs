@@ -1,7 +1,8 @@
 //! End to end: a shortened `host-sim demo` (few frames, small render) writes the report,
 //! the tables parse, every run has a row, and the canonical condition tracks.
 
-use host_sim::demo::{run_demo, DemoArgs, CONDITIONS};
+use host_sim::commands::demo::{run_demo, DemoArgs};
+use host_sim::data::synth::DEMO_CONDITIONS as CONDITIONS;
 use tests::workspace;
 
 #[test]
@@ -10,12 +11,11 @@ fn short_demo_writes_a_parseable_report() {
     let args = DemoArgs {
         data: tmp.join("data"),
         out: tmp.join("out"),
-        model: workspace().join("models/micro"),
+        cat: workspace().join("models/micro"),
         scene: 5,
         seed: 1,
         frames: 24,
         render_size: (160, 120),
-        size: (128, 96),
         dataset_root: None,
         kind: None,
         root: Default::default(),

@@ -10,18 +10,21 @@
 //! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
-use host_sim::cat::{Cat, Precision};
-use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
-use host_sim::synth::{synthesize, Condition, SynthConfig};
-use host_sim::vo::{LoadedSequence, SequenceArgs};
+use host_sim::convert::{to_pose, to_se3};
+use host_sim::data::image::{GrayImage, RgbImage};
+use host_sim::data::stream::{encode, write, MODE_CAT, MODE_RELOC};
+use host_sim::data::synth::{synthesize, Condition, SynthConfig};
+use host_sim::data::tum::Frame;
+use host_sim::data::{
+    load_dataset, DatasetKind, DatasetSpec, DepthKind, LoadOptions, LoadedSequence,
+};
+use host_sim::pipeline::{Cat, FrameRecord, MapFile, Pipeline, Precision, Track, Variant};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use tests::qemu::{available, run_bytes};
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
-use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, TrackResult, Tracker,
-};
+use tracker_core::{Config, PinholeCamera, Status};
 
 const W: usize = 128;
 const H: usize = 96;
@@ -111,7 +114,8 @@ fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
     (ok, Log::decode(elf, &out))
 }
 
-fn pose_line(i: usize, r: &TrackResult) -> String {
+/// The firmware's `pose` line of a host record: the raw bits of the tracker's `f32` pose.
+fn pose_line(i: usize, r: &FrameRecord) -> String {
     let m = &r.camera_to_world.rotation.matrix.0;
     let t = r.camera_to_world.translation;
     let words: Vec<String> = m
@@ -126,6 +130,16 @@ fn pose_line(i: usize, r: &TrackResult) -> String {
         "lost"
     };
     format!("pose {i} {status} {}", words.join(" "))
+}
+
+/// The `pose` lines of every frame of a host run.
+fn pose_lines(track: &Track) -> Vec<String> {
+    track
+        .records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| pose_line(i, r))
+        .collect()
 }
 
 /// Instructions per SysTick count, from the firmware's calibration loop.
@@ -164,24 +178,63 @@ fn costs(out: &Log) -> (f64, f64) {
     (median(cat), median(track))
 }
 
-fn host_tracker(cam: PinholeCamera) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
-    let cfg = Config::embedded();
-    let buf = Buffers {
-        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
-        points: vec![KeyPoint::default(); cfg.points_capacity()],
-    };
-    Tracker::new(cfg, cam, W, H, buf).unwrap()
+/// The analytic test room of `tracker-core` seen from its path, as a sequence.
+fn room_sequence(cam: PinholeCamera, n: usize) -> LoadedSequence {
+    let frames = (0..n)
+        .map(|i| {
+            let mut g = vec![0.0f32; W * H];
+            let mut depth = vec![0.0f32; W * H];
+            render_room(&cam, &room_pose(i), W, H, &mut g, &mut depth);
+            let data: Vec<u8> = to_u8(&g).collect();
+            let gray = GrayImage {
+                width: W,
+                height: H,
+                data: data.clone(),
+            };
+            let rgb = RgbImage {
+                width: W,
+                height: H,
+                data: data.iter().flat_map(|&v| [v, v, v]).collect(),
+            };
+            Frame {
+                t: i as f64,
+                rgb,
+                gray,
+                depth,
+                width: W,
+                height: H,
+                gt: Some(to_pose(&room_pose(i))),
+            }
+        })
+        .collect();
+    LoadedSequence {
+        root: PathBuf::from("test room"),
+        camera: cam,
+        width: W,
+        height: H,
+        frames,
+        kind: DatasetKind::Tum,
+        depth_kind: DepthKind::Metric,
+    }
 }
 
 fn load(dir: &Path) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: None,
-        size: (W, H),
-        max_frames: None,
-        quiet: true,
-    })
+    load_dataset(
+        &DatasetSpec::Tum(dir.to_path_buf()),
+        &LoadOptions::new((W, H)),
+    )
     .unwrap()
+}
+
+/// The firmware's stream of `seq` (start pose and depth from it) with `gray` as the
+/// frames' intensities.
+fn stream(seq: &LoadedSequence, gray: &[&[u8]], mode: u32) -> Vec<u8> {
+    let refs: Vec<(&[u8], &[f32])> = gray
+        .iter()
+        .zip(&seq.frames)
+        .map(|(g, f)| (*g, f.depth.as_slice()))
+        .collect();
+    encode(W, H, &seq.camera, &to_se3(&seq.initial_pose()), mode, &refs).unwrap()
 }
 
 #[test]
@@ -193,40 +246,15 @@ fn firmware_matches_the_host_bit_for_bit() {
     std::fs::create_dir_all(&tmp).unwrap();
     let elf = build_firmware(None, None, false);
 
-    // 1. VO without the CAT on the analytic test room.
+    // 1. VO without the CAT on the analytic test room, with the board's preset.
     let f = 0.8125 * W as f32;
     let cam = PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0);
-    let frames: Vec<(Vec<u8>, Vec<f32>)> = (0..12)
-        .map(|i| {
-            let mut g = vec![0.0f32; W * H];
-            let mut d = vec![0.0f32; W * H];
-            render_room(&cam, &room_pose(i), W, H, &mut g, &mut d);
-            (to_u8(&g).collect(), d)
-        })
-        .collect();
-    let mut tracker = host_tracker(cam);
-    tracker.reset(room_pose(0));
-    let expected: Vec<String> = frames
-        .iter()
-        .enumerate()
-        .map(|(i, (g, d))| {
-            pose_line(
-                i,
-                &tracker
-                    .track(&Frame {
-                        gray: Gray::U8(g),
-                        depth: d,
-                    })
-                    .unwrap(),
-            )
-        })
-        .collect();
-    let refs: Vec<(&[u8], &[f32])> = frames
-        .iter()
-        .map(|(g, d)| (g.as_slice(), d.as_slice()))
-        .collect();
-    let bytes = encode(W, H, &cam, &room_pose(0), 0, &refs).unwrap();
-    write(&tmp.join("frames.bin"), &bytes).unwrap();
+    let room = room_sequence(cam, 12);
+    let plain = Pipeline::with_config(Variant::Plain, &[], Config::embedded()).unwrap();
+    let track = plain.vo(&plain.input(&room).unwrap(), true).unwrap();
+    let expected = pose_lines(&track);
+    let grays: Vec<&[u8]> = room.frames.iter().map(|f| f.gray.data.as_slice()).collect();
+    write(&tmp.join("frames.bin"), &stream(&room, &grays, 0)).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
     assert_eq!(out.info("pose "), expected, "VO poses differ from the host");
@@ -272,51 +300,33 @@ fn firmware_matches_the_host_bit_for_bit() {
         quiet: true,
     })
     .unwrap();
-    let cat = Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap();
+    let cats = [Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap()];
     let canonical = load(&data.join("scene_05/static"));
     let global = load(&data.join("scene_05/global"));
-    let cat_out = |seq: &LoadedSequence| -> Vec<Vec<u8>> {
-        seq.frames
-            .iter()
-            .map(|f| cat.apply(&f.rgb).unwrap().data)
-            .collect()
-    };
-    let (static_cat, global_cat) = (cat_out(&canonical), cat_out(&global));
-    let crcs: Vec<String> = global_cat
-        .iter()
-        .enumerate()
-        .map(|(i, c)| format!("cat {i} {:08x}", tracker_core::crc32(c)))
-        .collect();
-    let cam = global.camera;
-    let start = host_sim::convert::to_se3(&global.initial_pose());
-    let stream = |gray: &[Vec<u8>], mode: u32| {
-        let refs: Vec<(&[u8], &[f32])> = gray
-            .iter()
-            .zip(&global.frames)
-            .map(|(g, f)| (g.as_slice(), f.depth.as_slice()))
-            .collect();
-        encode(W, H, &cam, &start, mode, &refs).unwrap()
-    };
-    let raw_gray: Vec<Vec<u8>> = global.frames.iter().map(|f| f.gray.data.clone()).collect();
-    write(&tmp.join("frames.bin"), &stream(&raw_gray, MODE_CAT)).unwrap();
-    let mut tracker = host_tracker(cam);
-    tracker.reset(start);
-    let expected: Vec<String> = global_cat
-        .iter()
-        .zip(&global.frames)
-        .enumerate()
-        .map(|(i, (g, f))| {
-            pose_line(
-                i,
-                &tracker
-                    .track(&Frame {
-                        gray: Gray::U8(g),
-                        depth: &f.depth,
-                    })
-                    .unwrap(),
+    // The host's int8 pipeline on this data is the board's: the firmware's preset.
+    let board = Pipeline::for_sequence(Variant::Int8Cat, &cats, &global).unwrap();
+    assert_eq!(board.config, Config::embedded());
+    let global_in = board.input(&global).unwrap();
+    let crcs: Vec<String> = (0..global.frames.len())
+        .map(|i| {
+            format!(
+                "cat {i} {:08x}",
+                tracker_core::crc32(&global_in.image(i).data)
             )
         })
         .collect();
+    let raw_gray: Vec<&[u8]> = global
+        .frames
+        .iter()
+        .map(|f| f.gray.data.as_slice())
+        .collect();
+    write(
+        &tmp.join("frames.bin"),
+        &stream(&global, &raw_gray, MODE_CAT),
+    )
+    .unwrap();
+    let track = board.vo(&global_in, true).unwrap();
+    let expected = pose_lines(&track);
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
     assert_eq!(out.info("cat "), crcs, "CAT outputs differ from the host");
@@ -334,59 +344,31 @@ fn firmware_matches_the_host_bit_for_bit() {
         480e6 / total
     );
 
-    let (map, _) = host_sim::reloc::build_map(
-        &canonical,
-        Config::embedded(),
-        |i| Gray::U8(&static_cat[i]),
-        true,
-    )
-    .unwrap();
+    let (map, _) = board.map(&board.input(&canonical).unwrap(), true).unwrap();
     let map_path = tmp.join("map.bin");
     std::fs::write(&map_path, &map).unwrap();
-    let (records, _) = host_sim::reloc::run_reloc(
-        &global,
-        &map_path,
-        &map,
-        Config::embedded(),
-        |i| Gray::U8(&global_cat[i]),
-        true,
-    )
-    .unwrap();
+    let map_file = MapFile {
+        path: map_path.clone(),
+        bytes: map.clone(),
+    };
+    let reloc = board.reloc(&global_in, &map_file, true).unwrap();
+    let expected = pose_lines(&reloc);
     let elf = build_firmware(None, Some(&map_path), false);
     write(
         &tmp.join("frames.bin"),
-        &stream(&raw_gray, MODE_CAT | MODE_RELOC),
+        &stream(&global, &raw_gray, MODE_CAT | MODE_RELOC),
     )
     .unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
     let got = out.info("pose ");
-    assert_eq!(got.len(), records.len());
-    for (i, (g, r)) in got.iter().zip(&records).enumerate() {
-        let t = host_sim::convert::to_se3(&r.pose);
-        let status = if r.status == Status::Tracked {
-            "tracked"
-        } else {
-            "lost"
-        };
-        // The host record went through f64; compare the status and the f32 pose it came from.
-        assert!(
-            g.starts_with(&format!("pose {i} {status} ")),
-            "frame {i}: {g}"
-        );
-        let words: Vec<f32> = g
-            .split_whitespace()
-            .skip(3)
-            .map(|w| f32::from_bits(u32::from_str_radix(w, 16).unwrap()))
-            .collect();
-        assert!(
-            (words[9] - t.translation.x).abs() < 1e-6 && (words[11] - t.translation.z).abs() < 1e-6,
-            "frame {i}: {g}"
-        );
-    }
+    assert_eq!(
+        got, expected,
+        "CAT + relocalization poses differ from the host"
+    );
     let tracked = got.iter().filter(|l| l.contains(" tracked ")).count();
     println!(
-        "firmware CAT + relocalization: {tracked}/{} frames tracked, as on the host",
+        "firmware CAT + relocalization: {tracked}/{} frames tracked, poses bit-identical to the host",
         got.len()
     );
 
@@ -411,15 +393,19 @@ fn firmware_matches_the_host_bit_for_bit() {
     let (ok, out) = run_qemu(&bad, &tmp);
     assert!(!ok && out.error("map rejected"), "{out}");
     let elf = build_firmware(None, None, false);
-    write(&tmp.join("frames.bin"), &stream(&raw_gray, MODE_RELOC)).unwrap();
+    write(
+        &tmp.join("frames.bin"),
+        &stream(&global, &raw_gray, MODE_RELOC),
+    )
+    .unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("no map is embedded"), "{out}");
-    let mut bytes = stream(&raw_gray, 0);
+    let mut bytes = stream(&global, &raw_gray, 0);
     bytes[0] ^= 0xff;
     write(&tmp.join("frames.bin"), &bytes).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("frames.bin: bad magic"), "{out}");
-    let good = stream(&raw_gray, 0);
+    let good = stream(&global, &raw_gray, 0);
     write(&tmp.join("frames.bin"), &good[..good.len() - 100]).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("truncated frame data"), "{out}");

@@ -4,10 +4,12 @@
 //! condition, bold marks the best value; bad input is skipped and noted or is an error
 //! naming the file.
 
-use host_sim::data::spec::DatasetKind;
-use host_sim::demo::{run_demo, DemoArgs};
-use host_sim::synth::{synthesize_layout, Condition, Layout, SynthConfig};
-use host_sim::tables::{run_tables, Evaluation, RootOptions, TablesArgs};
+use host_sim::commands::demo::{run_demo, DemoArgs};
+use host_sim::commands::tables::{run_tables, RootOptions, TablesArgs};
+use host_sim::commands::track::SegmentArgs;
+use host_sim::data::synth::{synthesize_layout, Condition, Layout, SynthConfig};
+use host_sim::data::DatasetKind;
+use host_sim::eval::dataset::Evaluation;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use tests::workspace;
@@ -49,7 +51,9 @@ fn args(root: &Path, kind: DatasetKind, out: &Path) -> TablesArgs {
         size: Some((128, 96)),
         root: RootOptions {
             // The fixtures are ~0.2 m long: segments that fit.
-            segments: Some(vec![0.05, 0.1]),
+            segments: SegmentArgs {
+                segments: Some(vec![0.05, 0.1]),
+            },
             ..RootOptions::default()
         },
         quiet: true,
@@ -129,7 +133,7 @@ fn check_markdown(md: &str, csv: &Csv, n: usize) -> Vec<(String, String)> {
 
 /// Reads both tables of `out` and checks them; returns the rows of Table I and Table II.
 fn check_tables(out: &Path, variants: &[&str]) -> [Vec<(String, String)>; 2] {
-    for f in host_sim::tables::TABLE_FILES {
+    for f in host_sim::report::tables::TABLE_FILES {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let rows = |md: &str, csv: &str| {
@@ -351,16 +355,17 @@ fn demo_on_a_dataset_root() {
     let args = DemoArgs {
         data: tmp.join("unused"),
         out: tmp.join("out"),
-        model: workspace().join("models/micro"),
+        cat: workspace().join("models/micro"),
         scene: 5,
         seed: 1,
         frames: 12,
         render_size: (160, 120),
-        size: (128, 96),
         dataset_root: Some(root),
         kind: Some(DatasetKind::Vkitti),
         root: RootOptions {
-            segments: Some(vec![0.05, 0.1]),
+            segments: SegmentArgs {
+                segments: Some(vec![0.05, 0.1]),
+            },
             ..RootOptions::default()
         },
         quiet: true,

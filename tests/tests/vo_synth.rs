@@ -3,9 +3,11 @@
 //! most 1.0 % of distance and rotational error at most 0.3 deg/m, on the first 300 frames of
 //! scene 0 of the README's dataset (seed 1).
 
-use host_sim::synth::{synthesize, Condition, SynthConfig};
-use host_sim::vo::{run_vo, write_run, LoadedSequence, SequenceArgs};
-use tracker_core::{Config, Gray};
+use host_sim::data::synth::{synthesize, Condition, SynthConfig};
+use host_sim::data::{load_dataset, DatasetKind, DatasetSpec, LoadOptions};
+use host_sim::eval::run::report_run;
+use host_sim::pipeline::{Pipeline, Variant};
+use tracker_core::Config;
 
 #[test]
 fn static_sequence_meets_the_accuracy_target() {
@@ -23,28 +25,20 @@ fn static_sequence_meets_the_accuracy_target() {
         quiet: true,
     })
     .unwrap();
-    let seq = LoadedSequence::load(&SequenceArgs {
-        dataset: tmp.join("scene_00/static").display().to_string(),
-        camera: None,
-        size: (256, 192),
-        max_frames: None,
-        quiet: true,
-    })
-    .unwrap();
-    let records = run_vo(
-        &seq,
-        Config::ethl(),
-        |i| Gray::U8(&seq.frames[i].gray.data),
-        true,
-        |_| Ok(()),
+    let seq = load_dataset(
+        &DatasetSpec::Tum(tmp.join("scene_00/static")),
+        &LoadOptions::new((256, 192)),
     )
     .unwrap();
-    let s = write_run(
+    assert_eq!(seq.preset(), Config::ethl());
+    let p = Pipeline::for_sequence(Variant::Plain, &[], &seq).unwrap();
+    let track = p.vo(&p.input(&seq).unwrap(), true).unwrap();
+    let s = report_run(
         &tmp.join("out"),
         "vo",
+        &track,
         &seq,
-        &records,
-        &host_sim::metrics::ETHL_SEGMENTS_M,
+        DatasetKind::Tum.segments(),
     )
     .unwrap();
     let m = &s.metrics;

@@ -96,6 +96,17 @@ pub struct StageCheck {
     pub output: TensorError,
 }
 
+/// The peak signal-to-noise ratio of a mean squared error `mse` for values that span
+/// `0..=peak`: `10 log10(peak^2 / mse)` dB, infinite when `mse` is 0 (identical signals).
+/// The one PSNR of the workspace: 8-bit images use `peak` 255, values in `[0, 1]` use 1.
+pub fn psnr_db(mse: f64, peak: f64) -> f64 {
+    if mse <= 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (peak * peak / mse).log10()
+    }
+}
+
 /// Per-stage errors and the output's, over a set of frames.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CheckReport {
@@ -115,10 +126,7 @@ impl CheckReport {
     /// frames, 8-bit levels (`10 log10(255^2 / MSE)`, dB).
     pub fn psnr_db(&self) -> f64 {
         let n: u64 = self.histogram.iter().sum();
-        if self.output_squared_error == 0.0 {
-            return f64::INFINITY;
-        }
-        10.0 * (255.0 * 255.0 * n as f64 / self.output_squared_error).log10()
+        psnr_db(self.output_squared_error / n.max(1) as f64, 255.0)
     }
 
     /// The worst stage by clipped fraction (of its input or output), with that

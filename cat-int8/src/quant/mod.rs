@@ -48,12 +48,12 @@
 mod check;
 mod range;
 
-pub use check::{check, CheckReport, StageCheck, TensorError};
+pub use check::{check, psnr_db, CheckReport, StageCheck, TensorError};
 pub use range::{affine, Histogram, MinMax, BINS};
 
-use crate::config::{StageKind, StageShape};
+use crate::config::{NormShape, StageKind, StageShape};
 use crate::fixed::{quantize_multiplier, split_q31, Epsilon, NORM_FRACTION_BITS};
-use crate::float::{conv2d, conv_transpose2d, FloatModel, EPS};
+use crate::float::{conv2d, conv_transpose2d, FloatModel, FloatNorm, EPS};
 use crate::format::{
     FormatError, Model, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS,
     MAX_GAMMA_EXPONENT, TANH_LEN,
@@ -377,15 +377,12 @@ fn frame_error(index: usize, e: RunError) -> QuantError {
     }
 }
 
-/// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`).
-///
-/// # Errors
-/// [`QuantError`] for bad options, frames or model values.
-pub fn quantize(
+/// Checks the options, the calibration frames and the float model's values.
+fn check_inputs(
     float: &FloatModel,
     calib: &[Vec<f32>],
     opts: &QuantOptions,
-) -> Result<Quantized, QuantError> {
+) -> Result<(), QuantError> {
     let config = float.config();
     if ![8, 6, 4].contains(&opts.weight_bits) {
         return Err(QuantError::WeightBits(opts.weight_bits));
@@ -425,16 +422,30 @@ pub fn quantize(
             return Err(QuantError::NonFiniteModel { stage });
         }
     }
-    let shapes = *float.shapes();
-    let count = shapes.len();
-    let weights: Vec<StageWeights> = shapes
-        .stages()
-        .iter()
-        .zip(float.stages())
-        .map(|(sh, st)| quantize_weights(sh, st.weight(), opts))
-        .collect();
+    Ok(())
+}
 
-    // Pass 1: ranges (and the bias correction error).
+/// What the calibration frames show of every activation tensor: the values' extent (and
+/// the bias correction error) and the ranges chosen from them.
+struct Observed {
+    stats: Stats,
+    /// Chosen range of each stage's convolution input, widened by the headroom.
+    input: Vec<(f64, f64)>,
+    /// Chosen range of each stage's convolution output, widened by the headroom.
+    output: Vec<(f64, f64)>,
+}
+
+/// Runs the calibration frames through the float model: a first pass for the extent of
+/// every tensor (and, with bias correction, the output error of the rounded `weights`), a
+/// second one for the histograms of the histogram methods; then chooses each range.
+fn observe(
+    float: &FloatModel,
+    calib: &[Vec<f32>],
+    opts: &QuantOptions,
+    weights: &[StageWeights],
+) -> Result<Observed, QuantError> {
+    let shapes = float.shapes();
+    let count = shapes.len();
     let mut stats = Stats {
         input: std::vec![MinMax::default(); count],
         output: std::vec![MinMax::default(); count],
@@ -464,8 +475,6 @@ pub fn quantize(
         });
         run.map_err(|e| frame_error(index, e))?;
     }
-
-    // Pass 2 (histogram methods only).
     let ranges_of = |mm: &[MinMax], hists: Option<&[Histogram]>| -> Vec<(f64, f64)> {
         mm.iter()
             .enumerate()
@@ -483,43 +492,191 @@ pub fn quantize(
             })
             .collect()
     };
-    let (in_ranges, out_ranges) = if opts.activation_range == RangeMethod::MinMax {
-        (
+    if opts.activation_range == RangeMethod::MinMax {
+        let (input, output) = (
             ranges_of(&stats.input, None),
             ranges_of(&stats.output, None),
-        )
-    } else {
-        let new = |mm: &Vec<MinMax>| -> Vec<Histogram> {
-            mm.iter()
-                .map(|m| {
-                    let (lo, hi) = m.with_zero();
-                    Histogram::new(lo, hi)
-                })
-                .collect()
-        };
-        let mut hin = new(&stats.input);
-        let mut hout = new(&stats.output);
-        for (index, frame) in calib.iter().enumerate() {
-            let run = float.forward_observed(frame, &mut |s, input, output| {
-                hin[s].add(input);
-                hout[s].add(output);
-            });
-            run.map_err(|e| frame_error(index, e))?;
-        }
-        (
-            ranges_of(&stats.input, Some(&hin)),
-            ranges_of(&stats.output, Some(&hout)),
-        )
+        );
+        return Ok(Observed {
+            stats,
+            input,
+            output,
+        });
+    }
+    let new = |mm: &Vec<MinMax>| -> Vec<Histogram> {
+        mm.iter()
+            .map(|m| {
+                let (lo, hi) = m.with_zero();
+                Histogram::new(lo, hi)
+            })
+            .collect()
     };
+    let mut hin = new(&stats.input);
+    let mut hout = new(&stats.output);
+    for (index, frame) in calib.iter().enumerate() {
+        let run = float.forward_observed(frame, &mut |s, input, output| {
+            hin[s].add(input);
+            hout[s].add(output);
+        });
+        run.map_err(|e| frame_error(index, e))?;
+    }
+    let (input, output) = (
+        ranges_of(&stats.input, Some(&hin)),
+        ranges_of(&stats.output, Some(&hout)),
+    );
+    Ok(Observed {
+        stats,
+        input,
+        output,
+    })
+}
 
+/// A stage's normalisation quantized to its output range `(lo, hi)` (the convolution's
+/// input), for inputs whose parts have the scales `part_scales`; with the scale it sets.
+fn quantize_norm(
+    shape: &NormShape,
+    fnorm: &FloatNorm,
+    (lo, hi): (f64, f64),
+    observed: &MinMax,
+    part_scales: [f64; 2],
+) -> (f64, QuantNorm, TensorReport) {
+    let (scale, zp) = affine(lo, hi);
+    let n = shape.pixels as f64;
+    let mut eps = [Epsilon::default(); 2];
+    for (part, e) in eps.iter_mut().enumerate().take(shape.parts()) {
+        *e = Epsilon::from_f64(n * n * EPS / (part_scales[part] * part_scales[part]));
+    }
+    let mut gamma_multiplier = Vec::with_capacity(shape.channels);
+    let mut gamma_exponent = Vec::with_capacity(shape.channels);
+    for &g in fnorm.gamma() {
+        let (m, e) = split_q31(g as f64 / scale);
+        let (m, e) = if e < -MAX_GAMMA_EXPONENT {
+            (0, 0)
+        } else if e > MAX_GAMMA_EXPONENT {
+            (m.signum() * i32::MAX, MAX_GAMMA_EXPONENT)
+        } else {
+            (m, e)
+        };
+        gamma_multiplier.push(m);
+        gamma_exponent.push(e as i8);
+    }
+    let beta = fnorm
+        .beta()
+        .iter()
+        .map(|&b| {
+            let v = b as f64 / scale * (1u64 << NORM_FRACTION_BITS) as f64;
+            libm::round(v).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32
+        })
+        .collect();
+    let report = TensorReport {
+        observed: (observed.min as f32, observed.max as f32),
+        range: (lo as f32, hi as f32),
+        scale: scale as f32,
+        zero_point: zp as i8,
+    };
+    let norm = QuantNorm {
+        output_scale: scale as f32,
+        output_zero_point: zp as i8,
+        eps,
+        gamma_multiplier,
+        gamma_exponent,
+        beta,
+    };
+    (scale, norm, report)
+}
+
+/// Stage `s`'s convolution quantized: its biases (bias-corrected by the mean errors
+/// `bias_error` when asked) and requantization from `in_scale` to `(out_scale, out_zp)`;
+/// with the largest bias correction made (float units).
+#[allow(clippy::too_many_arguments)]
+fn quantize_conv(
+    s: usize,
+    sh: &StageShape,
+    bias: &[f32],
+    w: &StageWeights,
+    in_scale: f64,
+    (out_scale, out_zp): (f64, i32),
+    bias_error: Option<&[f64]>,
+) -> (QuantConv, f64) {
+    let per_out = sh.in_channels * sh.kernel.0 * sh.kernel.1;
+    let mut biases = Vec::with_capacity(sh.out_channels);
+    let mut multiplier = Vec::with_capacity(sh.out_channels);
+    let mut shift = Vec::with_capacity(sh.out_channels);
+    let mut max_correction = 0f64;
+    for o in 0..sh.out_channels {
+        let correction = bias_error.map_or(0.0, |e| e[o]);
+        max_correction = max_correction.max(correction.abs());
+        let acc_scale = in_scale * w.scale[o];
+        let mut b = (bias[o] as f64 - correction) / acc_scale;
+        if s == 0 {
+            // The image is (q + 0.5) * INPUT_SCALE: add the half step.
+            let sum: i64 = w.q[o * per_out..(o + 1) * per_out]
+                .iter()
+                .map(|&v| v as i64)
+                .sum();
+            b += 0.5 * sum as f64;
+        }
+        biases.push(libm::round(b).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32);
+        let (m, sh_) = quantize_multiplier(acc_scale / out_scale);
+        multiplier.push(m);
+        shift.push(sh_ as u8);
+    }
+    let conv = QuantConv {
+        output_scale: out_scale as f32,
+        output_zero_point: out_zp as i8,
+        bias: biases,
+        multiplier,
+        shift,
+        weights: w.q.clone(),
+    };
+    (conv, max_correction)
+}
+
+/// The `tanh` table of a pre-`tanh` tensor of scale `t_scale` and zero point `t_zp`: each
+/// int8 value's u8 output pixel.
+fn tanh_table(t_scale: f64, t_zp: i32) -> [u8; TANH_LEN] {
+    let mut table = [0u8; TANH_LEN];
+    for (b, entry) in table.iter_mut().enumerate() {
+        let x = t_scale * ((b as u8 as i8) as f64 - t_zp as f64);
+        let y = (libm::tanh(x) * 0.5 + 0.5).clamp(0.0, 1.0);
+        *entry = libm::round(255.0 * y) as u8;
+    }
+    table
+}
+
+/// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`): checks
+/// the inputs, rounds the weights, observes every activation tensor over the frames
+/// ([`observe`]), then quantizes stage by stage in execution order (each stage's
+/// normalisation needs the output scales of the stages that produced its input) and
+/// builds the `tanh` table from the last stage's output scale.
+///
+/// # Errors
+/// [`QuantError`] for bad options, frames or model values.
+pub fn quantize(
+    float: &FloatModel,
+    calib: &[Vec<f32>],
+    opts: &QuantOptions,
+) -> Result<Quantized, QuantError> {
+    check_inputs(float, calib, opts)?;
+    let config = float.config();
+    let shapes = *float.shapes();
+    let count = shapes.len();
+    let weights: Vec<StageWeights> = shapes
+        .stages()
+        .iter()
+        .zip(float.stages())
+        .map(|(sh, st)| quantize_weights(sh, st.weight(), opts))
+        .collect();
+    let observed = observe(float, calib, opts, &weights)?;
+    let stats = &observed.stats;
     let levels = config.levels as usize;
+    let frames = calib.len() as f64;
     let mut out_quant: Vec<(f64, i32)> = Vec::with_capacity(count);
     let mut stages = Vec::with_capacity(count);
     let mut reports = Vec::with_capacity(count);
-    let frames = calib.len() as f64;
     for (s, (sh, st)) in shapes.stages().iter().zip(float.stages()).enumerate() {
         // Output range; the last stage's is clipped where tanh saturates.
-        let (mut lo, mut hi) = out_ranges[s];
+        let (mut lo, mut hi) = observed.output[s];
         if s + 1 == count {
             lo = lo.max(-TANH_CLIP);
             hi = hi.min(TANH_CLIP);
@@ -531,93 +688,34 @@ pub fn quantize(
             scale: out_scale as f32,
             zero_point: out_zp as i8,
         };
-        // Input of the convolution: the image or the normalisation output.
+        // Input of the convolution: the image or the normalisation output, whose input
+        // parts come from these stages.
         let (in_scale, norm, norm_report) = match (sh.norm, st.norm()) {
             (Some(ns), Some(fnorm)) => {
-                let (lo, hi) = in_ranges[s];
-                let (scale, zp) = affine(lo, hi);
-                // Input parts of the normalisation: (channels' producer stage).
                 let part_scales = match sh.kind {
                     StageKind::Down => [out_quant[s - 1].0, 0.0],
                     StageKind::Up if s == levels => [out_quant[s - 1].0, 0.0],
                     StageKind::Up => [out_quant[2 * levels - 1 - s].0, out_quant[s - 1].0],
                 };
-                let n = ns.pixels as f64;
-                let mut eps = [Epsilon::default(); 2];
-                for (part, e) in eps.iter_mut().enumerate().take(ns.parts()) {
-                    *e = Epsilon::from_f64(n * n * EPS / (part_scales[part] * part_scales[part]));
-                }
-                let mut gamma_multiplier = Vec::with_capacity(ns.channels);
-                let mut gamma_exponent = Vec::with_capacity(ns.channels);
-                for &g in fnorm.gamma() {
-                    let (m, e) = split_q31(g as f64 / scale);
-                    let (m, e) = if e < -MAX_GAMMA_EXPONENT {
-                        (0, 0)
-                    } else if e > MAX_GAMMA_EXPONENT {
-                        (m.signum() * i32::MAX, MAX_GAMMA_EXPONENT)
-                    } else {
-                        (m, e)
-                    };
-                    gamma_multiplier.push(m);
-                    gamma_exponent.push(e as i8);
-                }
-                let beta = fnorm
-                    .beta()
-                    .iter()
-                    .map(|&b| {
-                        let v = b as f64 / scale * (1u64 << NORM_FRACTION_BITS) as f64;
-                        libm::round(v).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32
-                    })
-                    .collect();
-                let report = TensorReport {
-                    observed: (stats.input[s].min as f32, stats.input[s].max as f32),
-                    range: (lo as f32, hi as f32),
-                    scale: scale as f32,
-                    zero_point: zp as i8,
-                };
-                (
-                    scale,
-                    Some(QuantNorm {
-                        output_scale: scale as f32,
-                        output_zero_point: zp as i8,
-                        eps,
-                        gamma_multiplier,
-                        gamma_exponent,
-                        beta,
-                    }),
-                    Some(report),
-                )
+                let (scale, norm, report) =
+                    quantize_norm(&ns, fnorm, observed.input[s], &stats.input[s], part_scales);
+                (scale, Some(norm), Some(report))
             }
             _ => (INPUT_SCALE, None, None),
         };
         let w = &weights[s];
-        let per_out = sh.in_channels * sh.kernel.0 * sh.kernel.1;
-        let mut bias = Vec::with_capacity(sh.out_channels);
-        let mut multiplier = Vec::with_capacity(sh.out_channels);
-        let mut shift = Vec::with_capacity(sh.out_channels);
-        let mut max_correction = 0f64;
-        for o in 0..sh.out_channels {
-            let correction = if opts.bias_correction {
-                stats.bias_error[s][o] / frames
-            } else {
-                0.0
-            };
-            max_correction = max_correction.max(correction.abs());
-            let acc_scale = in_scale * w.scale[o];
-            let mut b = (st.bias()[o] as f64 - correction) / acc_scale;
-            if s == 0 {
-                // The image is (q + 0.5) * INPUT_SCALE: add the half step.
-                let sum: i64 = w.q[o * per_out..(o + 1) * per_out]
-                    .iter()
-                    .map(|&v| v as i64)
-                    .sum();
-                b += 0.5 * sum as f64;
-            }
-            bias.push(libm::round(b).clamp(-MAX_BIAS as f64, MAX_BIAS as f64) as i32);
-            let (m, sh_) = quantize_multiplier(acc_scale / out_scale);
-            multiplier.push(m);
-            shift.push(sh_ as u8);
-        }
+        let bias_error: Option<Vec<f64>> = opts
+            .bias_correction
+            .then(|| stats.bias_error[s].iter().map(|e| e / frames).collect());
+        let (conv, max_correction) = quantize_conv(
+            s,
+            sh,
+            st.bias(),
+            w,
+            in_scale,
+            (out_scale, out_zp),
+            bias_error.as_deref(),
+        );
         let (wmin, wmax) = w
             .scale
             .iter()
@@ -630,31 +728,14 @@ pub fn quantize(
             weight_scale: (wmin as f32, wmax as f32),
             bias_correction: max_correction as f32,
         });
-        stages.push(QuantStage {
-            norm,
-            conv: QuantConv {
-                output_scale: out_scale as f32,
-                output_zero_point: out_zp as i8,
-                bias,
-                multiplier,
-                shift,
-                weights: w.q.clone(),
-            },
-        });
+        stages.push(QuantStage { norm, conv });
         out_quant.push((out_scale, out_zp));
     }
-
     let (t_scale, t_zp) = out_quant[count - 1];
-    let mut tanh_table = [0u8; TANH_LEN];
-    for (b, entry) in tanh_table.iter_mut().enumerate() {
-        let x = t_scale * ((b as u8 as i8) as f64 - t_zp as f64);
-        let y = (libm::tanh(x) * 0.5 + 0.5).clamp(0.0, 1.0);
-        *entry = libm::round(255.0 * y) as u8;
-    }
     let model = QuantizedModel {
         config,
         stages,
-        tanh_table,
+        tanh_table: tanh_table(t_scale, t_zp),
     };
     let blob = model.to_bytes().map_err(QuantError::Format)?;
     Model::parse(&blob).map_err(QuantError::Format)?;

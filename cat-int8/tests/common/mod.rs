@@ -57,7 +57,7 @@ pub fn psnr(a: &[f32], b: &[f32]) -> f64 {
         })
         .sum::<f64>()
         / a.len() as f64;
-    10.0 * (1.0 / mse.max(1e-20)).log10()
+    cat_int8::quant::psnr_db(mse, 1.0)
 }
 
 /// A small configuration that keeps the paper's structure (innermost 3 x 4

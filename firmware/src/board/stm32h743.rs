@@ -72,7 +72,9 @@ const FRAME_WORDS: u16 = (PIXELS / 4) as u16;
 /// can be invalidated without touching a neighbour.
 #[repr(C, align(32))]
 struct DmaFrame([u8; PIXELS]);
-const _: () = assert!(PIXELS % 32 == 0 && PIXELS % 4 == 0 && PIXELS / 4 <= u16::MAX as usize);
+const _: () = assert!(
+    PIXELS.is_multiple_of(32) && PIXELS.is_multiple_of(4) && PIXELS / 4 <= u16::MAX as usize
+);
 
 /// In SRAM1 (NOLOAD: not initialised; the DMA writes all of it before it is read).
 #[link_section = ".sram1"]

@@ -55,6 +55,12 @@ impl Camera {
         }
     }
 
+    /// The camera of images without calibration: without distortion, resizing and cropping
+    /// do not depend on the intrinsics, so any pinhole stands in.
+    pub fn uncalibrated() -> Self {
+        Camera::pinhole(1.0, 1.0, 0.0, 0.0)
+    }
+
     /// A named preset: the published TUM RGB-D calibrations and the ETHL cameras (640 x 480).
     pub fn preset(name: &str) -> Option<Camera> {
         let (fx, fy, cx, cy, d) = match name {

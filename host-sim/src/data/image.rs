@@ -3,7 +3,7 @@
 use crate::{Error, Result};
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// An owned, row-major image with `C` interleaved channels of `T`.
 #[derive(Clone, Debug, PartialEq)]
@@ -68,6 +68,22 @@ pub enum Decoded {
     Gray(GrayImage),
     /// 16-bit gray.
     Gray16(DepthImage),
+}
+
+/// The `*.png` files of folder `dir` (any case), sorted by name.
+///
+/// # Errors
+/// An unreadable folder, naming it.
+pub fn png_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let p = e.map_err(|e| Error::io(dir, e))?.path();
+        if p.is_file() && p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")) {
+            v.push(p);
+        }
+    }
+    v.sort();
+    Ok(v)
 }
 
 /// Reads any 8-bit gray/RGB(A)/palette or 16-bit gray PNG.

@@ -32,7 +32,8 @@
 
 use crate::data::camera::Camera;
 use crate::data::image::{read_png, Decoded, GrayImage, RgbImage};
-use crate::data::preprocess::{Plan, Preprocess};
+use crate::data::preprocess::Plan;
+use crate::data::reader::{frame_entry, size_error, DepthKind, Opened, SequenceReader};
 use crate::data::stereo::{disparity, StereoParams};
 use crate::data::tum::Frame;
 use crate::{Error, Pose, Result};
@@ -317,6 +318,8 @@ pub struct KittiSequence {
     pub frames: Vec<KittiFrame>,
     /// The affine condition applied to both images, if any.
     pub affine: Option<(f32, f32)>,
+    /// Block matching of the stereo pairs (OpenCV's defaults unless set).
+    pub stereo: StereoParams,
 }
 
 /// Reads an 8-bit gray image (colour is converted to luma).
@@ -417,66 +420,61 @@ impl KittiSequence {
             size,
             frames,
             affine,
+            stereo: StereoParams::default(),
         })
     }
+}
 
-    /// The preprocessing plan for this sequence's images.
-    ///
-    /// # Errors
-    /// An empty target size.
-    pub fn plan(&self, prep: &Preprocess) -> Result<Plan> {
-        prep.plan(&self.camera, self.size.0, self.size.1)
+impl SequenceReader for KittiSequence {
+    fn opened(&self) -> Opened<'_> {
+        Opened {
+            dir: &self.dir,
+            camera: &self.camera,
+            size: self.size,
+            frames: self.frames.len(),
+        }
+    }
+
+    /// The frame numbers `0..n`.
+    fn frame_ids(&self) -> Vec<u64> {
+        (0..self.frames.len() as u64).collect()
     }
 
     /// Loads frame `i`: the left image (as gray and replicated RGB) and the disparity in
-    /// working-size pixels (see the module docs), both preprocessed with `plan`.
+    /// working-size pixels (see the module docs) by [`KittiSequence::stereo`], both
+    /// preprocessed with `plan`.
     ///
     /// # Errors
     /// An index out of range; unreadable images, or images of another size, naming the file.
-    pub fn load_with(&self, i: usize, plan: &Plan, stereo: &StereoParams) -> Result<Frame> {
-        let f = self.frames.get(i).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{}: frame {i} requested, the sequence has {}",
-                self.dir.display(),
-                self.frames.len()
-            ))
-        })?;
+    fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
+        let f = frame_entry(&self.frames, i, &self.dir)?;
         let mut left = read_gray(&f.left)?;
         let mut right = read_gray(&f.right)?;
         for (p, img) in [(&f.left, &left), (&f.right, &right)] {
             if (img.width, img.height) != self.size {
-                return Err(Error::format(
-                    p,
-                    None,
-                    format!(
-                        "image is {}x{}, the sequence's frames are {}x{}",
-                        img.width, img.height, self.size.0, self.size.1
-                    ),
-                ));
+                return Err(size_error(p, (img.width, img.height), self.size));
             }
         }
         if let Some((a, b)) = self.affine {
             apply_affine(&mut left, a, b);
             apply_affine(&mut right, a, b);
         }
-        let disp = disparity(&left, &right, stereo)?;
+        let disp = disparity(&left, &right, &self.stereo)?;
         let rgb = RgbImage {
             width: left.width,
             height: left.height,
             data: left.data.iter().flat_map(|&v| [v, v, v]).collect(),
         };
-        let rgb = plan.rgb(&rgb)?;
         let scale = (plan.camera().fx / self.camera.fx) as f32;
         let depth: Vec<f32> = plan.depth(&disp)?.iter().map(|&d| d * scale).collect();
-        Ok(Frame {
-            t: f.t,
-            gray: rgb.to_gray(),
-            width: rgb.width,
-            height: rgb.height,
-            rgb,
-            depth,
-            gt: f.gt,
-        })
+        Ok(Frame::new(f.t, plan.rgb(&rgb)?, depth, f.gt))
+    }
+
+    /// Disparity, with the working-size `fx` times the baseline.
+    fn depth_kind(&self, plan: &Plan) -> DepthKind {
+        DepthKind::Disparity {
+            fx_baseline: (plan.camera().fx * self.baseline) as f32,
+        }
     }
 }
 

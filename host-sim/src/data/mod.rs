@@ -1,20 +1,40 @@
-//! Dataset input and output: calibration, images, trajectories, the dataset readers (TUM
-//! RGB-D layout, ETHL, Virtual KITTI, KITTI odometry), stereo matching and the `--dataset`
-//! option that loads any of them.
+//! The data layer: everything that turns files (or the renderer) into frames, and nothing
+//! above it (it uses only `tracker-core` types and the crate's error and conversion
+//! helpers).
+//!
+//! - Files: calibration ([`camera`]), images ([`image`]), trajectories ([`trajectory`]),
+//!   the paper's preprocessing ([`preprocess`]), stereo matching ([`stereo`]).
+//! - Readers, one per dataset layout, each behind [`SequenceReader`]: the TUM RGB-D layout
+//!   ([`tum`]), ETHL ([`ethl`]), Virtual KITTI ([`vkitti`]), KITTI odometry ([`kitti`]).
+//! - The dataset families and their facts ([`DatasetKind`]: name, canonical condition,
+//!   segment lengths, tracker preset), the `--dataset` option ([`DatasetSpec`]) and one
+//!   loader for all of them ([`load_dataset`], giving a [`LoadedSequence`]).
+//! - Which frames and conditions are evaluated together ([`plan`]).
+//! - The synthetic renderer ([`synth`]) and the firmware's frame stream ([`stream`]).
 
 pub mod camera;
 pub mod ethl;
 pub mod image;
+pub mod kind;
 pub mod kitti;
+pub mod plan;
 pub mod preprocess;
+pub mod reader;
 pub mod spec;
 pub mod stereo;
+pub mod stream;
+pub mod synth;
 pub mod trajectory;
 pub mod tum;
 pub mod vkitti;
 
+pub use kind::DatasetKind;
+pub use plan::{discover, pair_conditions, ConditionFrames, Selection, SequencePlan};
+pub use reader::{load_dataset, DepthKind, LoadOptions, LoadedSequence, Opened, SequenceReader};
+pub use spec::DatasetSpec;
+
 use crate::{Error, Result};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The names of the sub-folders of `dir`, sorted (the readers' layout listings).
 ///
@@ -30,4 +50,23 @@ pub(crate) fn subfolders(dir: &Path) -> Result<Vec<String>> {
     }
     v.sort();
     Ok(v)
+}
+
+/// The sub-folders of `dir` for a message: their names, comma separated, or `nothing`
+/// (also when `dir` cannot be read).
+pub(crate) fn holds(dir: &Path) -> String {
+    let found = subfolders(dir).unwrap_or_default();
+    if found.is_empty() {
+        "nothing".to_string()
+    } else {
+        found.join(", ")
+    }
+}
+
+/// The sub-folders of `dir` as paths, sorted.
+///
+/// # Errors
+/// I/O errors naming the folder.
+pub fn subfolder_paths(dir: &Path) -> Result<Vec<PathBuf>> {
+    Ok(subfolders(dir)?.into_iter().map(|n| dir.join(n)).collect())
 }

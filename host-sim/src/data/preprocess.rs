@@ -39,6 +39,18 @@ pub struct Preprocess {
     pub size: Option<(usize, usize)>,
 }
 
+/// `img` resized to cover `size` (width, height) and centre-cropped to it, with no
+/// undistortion (for images without a calibration: calibration frames, images given to
+/// `host-sim cat`, training crops).
+///
+/// # Errors
+/// An empty image or target size.
+pub fn resize_to(img: &RgbImage, size: (usize, usize)) -> Result<RgbImage> {
+    Preprocess { size: Some(size) }
+        .plan(&Camera::uncalibrated(), img.width, img.height)?
+        .rgb(img)
+}
+
 impl Preprocess {
     /// The paper's test-time preprocessing: undistort, then resize and crop to 256 x 192.
     pub fn paper() -> Self {

@@ -84,7 +84,7 @@ impl StereoParams {
                 self.num_disparities
             )));
         }
-        if self.block_size < 3 || self.block_size % 2 == 0 || self.block_size > 255 {
+        if self.block_size < 3 || self.block_size.is_multiple_of(2) || self.block_size > 255 {
             return Err(Error::Usage(format!(
                 "stereo: block_size must be odd and in 3..=255, got {}",
                 self.block_size

@@ -22,6 +22,7 @@
 use crate::data::camera::{Camera, CALIBRATION_FILE};
 use crate::data::image::{read_depth, read_rgb, GrayImage, RgbImage};
 use crate::data::preprocess::{Plan, Preprocess};
+use crate::data::reader::{frame_entry, Opened, SequenceReader};
 use crate::data::trajectory::{read_tum, Stamped};
 use crate::{Error, Pose, Result};
 use nalgebra::Translation3;
@@ -105,6 +106,22 @@ pub struct Frame {
     pub height: usize,
     /// Ground truth (camera to world) at `t`, when known.
     pub gt: Option<Pose>,
+}
+
+impl Frame {
+    /// A frame from its preprocessed colour image and depth (the gray image is the
+    /// colour image's luma).
+    pub fn new(t: f64, rgb: RgbImage, depth: Vec<f32>, gt: Option<Pose>) -> Frame {
+        Frame {
+            t,
+            gray: rgb.to_gray(),
+            width: rgb.width,
+            height: rgb.height,
+            rgb,
+            depth,
+            gt,
+        }
+    }
 }
 
 /// One `timestamp path` line of an image list.
@@ -327,16 +344,6 @@ impl Sequence {
         })
     }
 
-    /// Number of associated frames.
-    pub fn len(&self) -> usize {
-        self.frames.len()
-    }
-
-    /// True when there are no frames (never the case for an opened sequence).
-    pub fn is_empty(&self) -> bool {
-        self.frames.is_empty()
-    }
-
     /// The per-frame ground-truth poses that exist, at the frames' colour timestamps.
     pub fn groundtruth(&self) -> Vec<Stamped> {
         self.frames
@@ -345,7 +352,7 @@ impl Sequence {
             .collect()
     }
 
-    /// Intrinsics of the frames [`Sequence::load`] returns with `prep`.
+    /// Intrinsics of the frames loaded with `prep`.
     ///
     /// # Errors
     /// An empty target size.
@@ -353,38 +360,42 @@ impl Sequence {
         prep.output_camera(&self.camera, self.size.0, self.size.1)
     }
 
-    /// Builds the preprocessing plan for this sequence, to load many frames with
-    /// [`Sequence::load_with`] without rebuilding the undistortion map each time.
-    ///
-    /// # Errors
-    /// An empty target size.
-    pub fn plan(&self, prep: &Preprocess) -> Result<Plan> {
-        prep.plan(&self.camera, self.size.0, self.size.1)
-    }
-
     /// Loads frame `i` and preprocesses it with `prep`.
     ///
     /// # Errors
-    /// As [`Sequence::load_with`] and [`Sequence::plan`].
+    /// As [`SequenceReader::load_with`] and [`SequenceReader::plan`].
     pub fn load(&self, i: usize, prep: &Preprocess) -> Result<Frame> {
         self.load_with(i, &self.plan(prep)?)
     }
+}
 
-    /// Loads frame `i` with a plan from [`Sequence::plan`]. Depth values are converted to
-    /// metres with the camera's `depth_scale`; 0 stays 0 (invalid).
+impl SequenceReader for Sequence {
+    fn opened(&self) -> Opened<'_> {
+        Opened {
+            dir: &self.root,
+            camera: &self.camera,
+            size: self.size,
+            frames: self.frames.len(),
+        }
+    }
+
+    /// The colour timestamps in microseconds.
+    fn frame_ids(&self) -> Vec<u64> {
+        self.frames
+            .iter()
+            .map(|f| (f.t * 1e6).round().max(0.0) as u64)
+            .collect()
+    }
+
+    /// Loads frame `i`. Depth values are converted to metres with the camera's
+    /// `depth_scale`; 0 stays 0 (invalid).
     ///
     /// # Errors
     /// An index out of range; unreadable images, a colour PNG that is not 8-bit, a depth
     /// PNG that is not 16-bit, or an image whose size differs from the sequence's, naming
     /// the file; a plan made for another size.
-    pub fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
-        let entry = self.frames.get(i).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{}: frame {i} requested, the sequence has {}",
-                self.root.display(),
-                self.frames.len()
-            ))
-        })?;
+    fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
+        let entry = frame_entry(&self.frames, i, &self.root)?;
         let first = &self.frames[0].rgb;
         let rgb = read_rgb(&entry.rgb)?;
         check_size(&entry.rgb, &rgb, self.size, first)?;
@@ -396,17 +407,12 @@ impl Sequence {
             .iter()
             .map(|&v| (f64::from(v) / scale) as f32)
             .collect();
-        let rgb = plan.rgb(&rgb)?;
-        let depth = plan.depth(&metres)?;
-        Ok(Frame {
-            t: entry.t,
-            gray: rgb.to_gray(),
-            width: rgb.width,
-            height: rgb.height,
-            rgb,
-            depth,
-            gt: entry.gt,
-        })
+        Ok(Frame::new(
+            entry.t,
+            plan.rgb(&rgb)?,
+            plan.depth(&metres)?,
+            entry.gt,
+        ))
     }
 }
 

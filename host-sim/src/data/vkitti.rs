@@ -39,7 +39,8 @@
 use crate::data::camera::Camera;
 use crate::data::image::{read_depth, read_rgb, RgbImage};
 use crate::data::kitti::checked_rotation;
-use crate::data::preprocess::{Plan, Preprocess};
+use crate::data::preprocess::Plan;
+use crate::data::reader::{frame_entry, size_error, Opened, SequenceReader};
 use crate::data::tum::Frame;
 use crate::{Error, Pose, Result};
 use nalgebra::{Matrix3, Translation3, Vector3};
@@ -108,23 +109,13 @@ pub fn depth_metres(cm: u16) -> f32 {
     }
 }
 
-/// The sub-folders of `dir`, sorted; none when it cannot be read (for error messages).
-fn subdirs(dir: &Path) -> Vec<String> {
-    super::subfolders(dir).unwrap_or_default()
-}
-
 /// A usage error for a missing `dir`, listing the folders that `listing` does hold.
 pub(crate) fn missing_folder(what: &str, dir: &Path, listing: &Path) -> Error {
-    let found = subdirs(listing);
     Error::Usage(format!(
         "{}: no such {what} folder; {} has: {}",
         dir.display(),
         listing.display(),
-        if found.is_empty() {
-            "nothing".to_string()
-        } else {
-            found.join(", ")
-        }
+        super::holds(listing)
     ))
 }
 
@@ -414,7 +405,7 @@ impl VkittiSequence {
                 v1_rgb.join(seq).join(cond).display(),
                 root.join(seq).join(cond).join("frames").display(),
                 root.display(),
-                subdirs(root).join(", ")
+                super::holds(root)
             )))
         }
     }
@@ -554,27 +545,29 @@ impl VkittiSequence {
             frames,
         })
     }
+}
 
-    /// The preprocessing plan for this sequence's images.
-    ///
-    /// # Errors
-    /// An empty target size.
-    pub fn plan(&self, prep: &Preprocess) -> Result<Plan> {
-        prep.plan(&self.camera, self.size.0, self.size.1)
+impl SequenceReader for VkittiSequence {
+    fn opened(&self) -> Opened<'_> {
+        Opened {
+            dir: &self.dir,
+            camera: &self.camera,
+            size: self.size,
+            frames: self.frames.len(),
+        }
+    }
+
+    /// The frame numbers of the file names.
+    fn frame_ids(&self) -> Vec<u64> {
+        self.frames.iter().map(|f| u64::from(f.id)).collect()
     }
 
     /// Loads frame `i`: colour, depth in metres (invalid beyond 200 m), ground truth.
     ///
     /// # Errors
     /// An index out of range; unreadable images or images of another size, naming the file.
-    pub fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
-        let f = self.frames.get(i).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{}: frame {i} requested, the sequence has {}",
-                self.dir.display(),
-                self.frames.len()
-            ))
-        })?;
+    fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
+        let f = frame_entry(&self.frames, i, &self.dir)?;
         let rgb = read_colour(&f.rgb)?;
         let depth = read_depth(&f.depth)?;
         for (p, size) in [
@@ -582,28 +575,16 @@ impl VkittiSequence {
             (&f.depth, (depth.width, depth.height)),
         ] {
             if size != self.size {
-                return Err(Error::format(
-                    p,
-                    None,
-                    format!(
-                        "image is {}x{}, the sequence's frames are {}x{}",
-                        size.0, size.1, self.size.0, self.size.1
-                    ),
-                ));
+                return Err(size_error(p, size, self.size));
             }
         }
         let metres: Vec<f32> = depth.data.iter().map(|&v| depth_metres(v)).collect();
-        let rgb = plan.rgb(&rgb)?;
-        let depth = plan.depth(&metres)?;
-        Ok(Frame {
-            t: f.t,
-            gray: rgb.to_gray(),
-            width: rgb.width,
-            height: rgb.height,
-            rgb,
-            depth,
-            gt: Some(f.gt),
-        })
+        Ok(Frame::new(
+            f.t,
+            plan.rgb(&rgb)?,
+            plan.depth(&metres)?,
+            Some(f.gt),
+        ))
     }
 }
 

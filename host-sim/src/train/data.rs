@@ -22,11 +22,12 @@
 //! are loaded at the network size. Values are normalised to `[-1, 1]`:
 //! `x = (v / 255 - 0.5) / 0.5`.
 
-use super::rng::Rng;
 use crate::data::camera::Camera;
 use crate::data::image::read_rgb;
-use crate::data::preprocess::Preprocess;
+use crate::data::preprocess::resize_to;
+use crate::data::subfolder_paths;
 use crate::data::tum::{Sequence, SequenceOptions, RGB_LIST};
+use crate::rng::Rng;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -67,10 +68,10 @@ pub struct Scene {
 /// # Errors
 /// An unreadable folder, or none holding a scene.
 pub fn scene_dirs(data: &Path) -> Result<Vec<PathBuf>> {
-    let mut out: Vec<PathBuf> = sorted_subdirs(data)?
+    let mut out: Vec<PathBuf> = subfolder_paths(data)?
         .into_iter()
         .filter(|d| {
-            sorted_subdirs(d)
+            subfolder_paths(d)
                 .map(|c| c.iter().any(|c| c.join(RGB_LIST).is_file()))
                 .unwrap_or(false)
         })
@@ -84,18 +85,6 @@ pub fn scene_dirs(data: &Path) -> Result<Vec<PathBuf>> {
         ));
     }
     Ok(out)
-}
-
-fn sorted_subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v = Vec::new();
-    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
-        let p = e.map_err(|e| Error::io(dir, e))?.path();
-        if p.is_dir() {
-            v.push(p);
-        }
-    }
-    v.sort();
-    Ok(v)
 }
 
 fn file_name(p: &Path) -> String {
@@ -126,14 +115,7 @@ fn to_channels(img: crate::data::image::RgbImage, channels: usize) -> Frame {
 /// # Errors
 /// An unreadable or malformed PNG, naming the file.
 pub fn load_frame(path: &Path, size: (usize, usize), channels: usize) -> Result<Frame> {
-    let img = read_rgb(path)?;
-    let plan = Preprocess { size: Some(size) }.plan(&any_camera(), img.width, img.height)?;
-    Ok(to_channels(plan.rgb(&img)?, channels))
-}
-
-/// Intrinsics do not matter for resizing; a pinhole camera stands in.
-fn any_camera() -> Camera {
-    Camera::pinhole(1.0, 1.0, 0.0, 0.0)
+    Ok(to_channels(resize_to(&read_rgb(path)?, size)?, channels))
 }
 
 /// Loads scene `dir` at `size` (width, height): every condition's frames with
@@ -151,7 +133,7 @@ pub fn load_scene(
     out_channels: usize,
     stride: usize,
 ) -> Result<Scene> {
-    let cond_dirs: Vec<PathBuf> = sorted_subdirs(dir)?
+    let cond_dirs: Vec<PathBuf> = subfolder_paths(dir)?
         .into_iter()
         .filter(|c| c.join(RGB_LIST).is_file())
         .collect();
@@ -170,7 +152,7 @@ pub fn load_scene(
             )
         })?;
     let opts = SequenceOptions {
-        camera: Some(any_camera()),
+        camera: Some(Camera::uncalibrated()),
         ..SequenceOptions::default()
     };
     let seqs: Vec<Sequence> = cond_dirs

@@ -6,42 +6,14 @@
 //! (`Conv2d` `[out][in][rows][cols]`, `ConvTranspose2d` `[in][out][rows][cols]`). Burn
 //! keeps the same layouts, so export is a copy in that order.
 
-use super::model::{NetConfig, UNet};
+use super::model::UNet;
 use crate::{Error, Result};
 use burn::tensor::Tensor;
 use cat_int8::float::FloatModel;
 use cat_int8::UNetConfig;
 use std::path::Path;
 
-/// File of the exported float model in a model folder.
-pub const FLOAT_FILE: &str = "model.catf";
-
-impl NetConfig {
-    /// The same network as a `cat-int8` configuration (dropout is training-only and
-    /// has no counterpart).
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] when a field does not fit `cat-int8`'s limits.
-    pub fn to_int8(&self) -> Result<UNetConfig> {
-        let too_big = |what: &str| Error::Invalid(format!("{what} does not fit cat-int8"));
-        let mut c = UNetConfig::paper();
-        c.levels = u8::try_from(self.levels).map_err(|_| too_big("levels"))?;
-        c.base_features = u16::try_from(self.base_features).map_err(|_| too_big("features"))?;
-        c.feature_cap = u16::try_from(self.feature_cap).map_err(|_| too_big("feature cap"))?;
-        c.in_channels = u8::try_from(self.in_channels).map_err(|_| too_big("channels"))?;
-        c.out_channels = u8::try_from(self.out_channels).map_err(|_| too_big("channels"))?;
-        c.height = u16::try_from(self.height).map_err(|_| too_big("height"))?;
-        c.width = u16::try_from(self.width).map_err(|_| too_big("width"))?;
-        let (kh, kw) = self.innermost_kernel;
-        c.innermost_kernel = (
-            u8::try_from(kh).map_err(|_| too_big("kernel"))?,
-            u8::try_from(kw).map_err(|_| too_big("kernel"))?,
-        );
-        c.validate()
-            .map_err(|e| Error::Invalid(format!("network configuration for cat-int8: {e}")))?;
-        Ok(c)
-    }
-}
+pub use crate::pipeline::cat::FLOAT_FILE;
 
 fn copy<const D: usize>(dst: &mut [f32], t: Tensor<D>) -> Result<()> {
     let data = t.into_data().convert::<f32>();
@@ -62,12 +34,11 @@ fn copy<const D: usize>(dst: &mut [f32], t: Tensor<D>) -> Result<()> {
 /// `model` (a `net` network) as a `cat-int8` float model.
 ///
 /// # Errors
-/// A configuration `cat-int8` does not accept, or a tensor of the wrong size.
-pub fn to_float_model(model: &UNet, net: &NetConfig) -> Result<FloatModel> {
-    let cfg = net.to_int8()?;
-    let mut f = FloatModel::zeros(cfg)
+/// An invalid configuration, or a tensor of the wrong size.
+pub fn to_float_model(model: &UNet, net: &UNetConfig) -> Result<FloatModel> {
+    let mut f = FloatModel::zeros(*net)
         .map_err(|e| Error::Invalid(format!("network configuration for cat-int8: {e}")))?;
-    let l = net.levels;
+    let l = net.levels as usize;
     let stages = f.stages_mut();
     if stages.len() != 2 * l || model.down.len() != l || model.up.len() != l {
         return Err(Error::Invalid("export: stage count does not match".into()));
@@ -106,7 +77,7 @@ pub fn to_float_model(model: &UNet, net: &NetConfig) -> Result<FloatModel> {
 ///
 /// # Errors
 /// As [`to_float_model`], or a failed write naming the file.
-pub fn export(model: &UNet, net: &NetConfig, path: &Path) -> Result<()> {
+pub fn export(model: &UNet, net: &UNetConfig, path: &Path) -> Result<()> {
     to_float_model(model, net)?
         .write(path)
         .map_err(|e| Error::format(path, None, e.to_string()))

@@ -2,12 +2,11 @@
 //! backend by default, its CUDA backend with the `cuda` feature and `--device cuda`
 //! (see [`device`]).
 //!
-//! * [`model`]: the configurable U-Net ([`NetConfig::paper`], [`NetConfig::micro`]).
+//! * [`model`]: the U-Net in burn, configured by `cat-int8`'s `UNetConfig` ([`NetPreset`]).
 //! * [`data`]: pairs (any condition -> canonical) from `host-sim synth` scenes.
 //! * [`trainer`]: leave-one-scene-out training with per-epoch validation, best
 //!   checkpoint by validation loss, resume, loss curve, PSNR table.
 //! * [`store`]: the model folder (`net.json` and burnpack weights), save and load.
-//! * [`cat`]: `host-sim cat`, running a trained model on images.
 //! * [`export`]: the `.catf` float model that `cat-int8` quantizes.
 //!
 //! Built only with the `train` feature (`cargo test -p host-sim --features train`), so
@@ -16,21 +15,19 @@
 //! `cargo run --release -p host-sim --features cuda -- train --data DIR --config paper
 //! --device cuda --out models/paper`.
 
-pub mod cat;
 pub mod data;
 pub mod export;
 pub mod model;
-pub mod rng;
+
 pub mod store;
 pub mod trainer;
 
-pub use model::{NetConfig, UNet};
+pub use model::{NetPreset, UNet};
 pub use store::{load_model, save_model, ModelDir};
 pub use trainer::{train, TrainOptions, TrainReport};
 
 use crate::{Error, Result};
 use burn::tensor::Device;
-use std::path::PathBuf;
 
 /// The compute device named by `--device`: `cpu` (burn's Flex backend, pure Rust, the
 /// default and the tested one) or, in a build with the `cuda` feature, `cuda` or
@@ -75,84 +72,6 @@ fn cuda(_index: usize) -> Result<Device> {
         "--device cuda: host-sim was built without the `cuda` feature; rebuild with --features cuda"
             .into(),
     ))
-}
-
-/// `host-sim train`: learn a CAT from synthetic scenes.
-#[derive(clap::Args, Debug, Clone)]
-pub struct TrainArgs {
-    /// Folder of scenes (`scene_XX/CONDITION/` TUM-layout sequences, as `host-sim synth`).
-    #[arg(long)]
-    pub data: PathBuf,
-    /// Network configuration: `micro` or `paper`.
-    #[arg(long, default_value = "micro")]
-    pub config: String,
-    /// Model folder to write (`net.json`, `model.bpk`, `loss.csv`, ...).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Held-out validation scene (folder name); default: the last scene.
-    #[arg(long)]
-    pub val_scene: Option<String>,
-    /// Canonical condition (the target appearance).
-    #[arg(long, default_value = "static")]
-    pub canonical: String,
-    /// Epochs (in total, counting resumed ones).
-    #[arg(long, default_value_t = 10)]
-    pub epochs: usize,
-    /// Pairs per batch.
-    #[arg(long, default_value_t = 16)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
-    /// Seed of the initialisation, shuffles, crops and dropout.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Training frames are loaded at this multiple of the network size, then randomly
-    /// cropped to it (the paper: 1.25).
-    #[arg(long, default_value_t = 1.25)]
-    pub aug_scale: f64,
-    /// Use every n-th frame of the training scenes.
-    #[arg(long, default_value_t = 1)]
-    pub frame_stride: usize,
-    /// Use every n-th frame of the validation scene.
-    #[arg(long, default_value_t = 2)]
-    pub val_stride: usize,
-    /// Continue from the last checkpoint in `--out`.
-    #[arg(long)]
-    pub resume: bool,
-    /// Compute device: `cpu`, or `cuda` / `cuda:N` (build with `--features cuda`).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-}
-
-/// Runs `host-sim train`.
-///
-/// # Errors
-/// Bad options, unreadable data, or a failed write.
-pub fn run(a: &TrainArgs) -> Result<()> {
-    let opts = TrainOptions {
-        data: a.data.clone(),
-        out: a.out.clone(),
-        net: NetConfig::by_name(&a.config)?,
-        canonical: a.canonical.clone(),
-        val_scene: a.val_scene.clone(),
-        epochs: a.epochs,
-        batch: a.batch,
-        lr: a.lr,
-        seed: a.seed,
-        aug_scale: a.aug_scale,
-        frame_stride: a.frame_stride,
-        val_stride: a.val_stride,
-        resume: a.resume,
-        quiet: a.quiet,
-        device: device(&a.device)?,
-    };
-    let report = train(&opts)?;
-    println!("{}", report.summary());
-    Ok(())
 }
 
 #[cfg(test)]

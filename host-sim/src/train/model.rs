@@ -1,7 +1,8 @@
 //! The CAT U-Net in burn: its configuration, seeded initialisation and forward pass.
 //!
-//! The network is the one of `REFERENCE.md` section 1 and of `cat-int8`'s
-//! `UNetConfig`. With `L = levels` and `f(i) = min(base_features * 2^i, feature_cap)`:
+//! The network is the paper's pix2pix-style U-Net, configured by `cat-int8`'s
+//! [`UNetConfig`] (the same type the int8 engine and the model files use). With
+//! `L = levels` and `f(i) = min(base_features * 2^i, feature_cap)`:
 //!
 //! * down level 0: `conv(in -> f(0))`; down level `i >= 1`: instance norm (affine),
 //!   LeakyReLU(0.2), `conv(f(i-1) -> f(i))`. All convolutions have stride 2 and
@@ -18,17 +19,15 @@
 //! `N x C x H x W` tensors. Initialisation (seeded, independent of burn's RNG):
 //! convolution weights N(0, 0.02), biases 0, norm scales N(1, 0.02), shifts 0.
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use crate::{Error, Result};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{InstanceNorm, InstanceNormConfig, PaddingConfig2d};
 use burn::tensor::activation::{leaky_relu, relu};
 use burn::tensor::{Device, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
+use cat_int8::UNetConfig;
 
-/// Kernel side of every (transposed) convolution but the innermost.
-pub const KERNEL: usize = 4;
 /// Epsilon of the instance normalisation (PyTorch's default).
 pub const NORM_EPS: f64 = 1e-5;
 /// Slope of the LeakyReLU on the down path.
@@ -36,189 +35,52 @@ pub const LEAKY_SLOPE: f64 = 0.2;
 /// Probability of dropping a channel in the dropout levels.
 pub const DROPOUT: f64 = 0.5;
 
-/// Shape and size of a CAT U-Net.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct NetConfig {
-    /// Down-sampling levels `L` (at least 2).
-    pub levels: usize,
-    /// Features of the first level.
-    pub base_features: usize,
-    /// Upper bound on the features of any level.
-    pub feature_cap: usize,
-    /// Channels of the input image (1 gray, 3 RGB).
-    pub in_channels: usize,
-    /// Channels of the output image (1 gray, 3 RGB).
-    pub out_channels: usize,
-    /// Input and output height, pixels.
-    pub height: usize,
-    /// Input and output width, pixels.
-    pub width: usize,
-    /// Kernel `(rows, cols)` of the innermost level.
-    pub innermost_kernel: (usize, usize),
-    /// How many innermost levels have dropout (training only).
-    pub dropout_levels: usize,
+/// The networks `host-sim train --config` names: a `cat-int8` configuration and how many
+/// of its innermost levels have dropout in training.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NetPreset {
+    /// [`UNetConfig::micro`], without dropout: with 8 features a level, dropping half the
+    /// channels costs more than it regularises (training only, so the exported weights do
+    /// not depend on it).
+    Micro,
+    /// [`UNetConfig::paper`], with dropout on its three innermost (512 -> 512) levels.
+    Paper,
 }
 
-impl NetConfig {
-    /// The paper's network: 7 levels, 64 features capped at 512, RGB to RGB, 192 x 256,
-    /// innermost kernel (3, 4), dropout on the three innermost levels.
-    pub fn paper() -> Self {
-        NetConfig {
-            levels: 7,
-            base_features: 64,
-            feature_cap: 512,
-            in_channels: 3,
-            out_channels: 3,
-            height: 192,
-            width: 256,
-            innermost_kernel: (3, 4),
-            dropout_levels: 3,
+impl NetPreset {
+    /// The network.
+    pub const fn config(self) -> UNetConfig {
+        match self {
+            NetPreset::Micro => UNetConfig::micro(),
+            NetPreset::Paper => UNetConfig::paper(),
         }
     }
 
-    /// The microcontroller network, as `cat-int8`'s `UNetConfig::micro()`: 6 levels,
-    /// 8 features capped at 64, gray to gray, 96 x 128, innermost kernel (3, 4). It has
-    /// no dropout: with 8 features a level, dropping half the channels costs more than
-    /// it regularises (training-only, so the exported weights do not depend on it).
-    pub fn micro() -> Self {
-        NetConfig {
-            levels: 6,
-            base_features: 8,
-            feature_cap: 64,
-            in_channels: 1,
-            out_channels: 1,
-            height: 96,
-            width: 128,
-            innermost_kernel: (3, 4),
-            dropout_levels: 0,
+    /// Innermost levels with dropout in training.
+    pub const fn dropout_levels(self) -> usize {
+        match self {
+            NetPreset::Micro => 0,
+            NetPreset::Paper => 3,
         }
     }
+}
 
-    /// The named configuration (`paper` or `micro`).
-    ///
-    /// # Errors
-    /// [`Error::Usage`] for any other name.
-    pub fn by_name(name: &str) -> Result<Self> {
-        match name {
-            "paper" => Ok(Self::paper()),
-            "micro" => Ok(Self::micro()),
-            _ => Err(Error::Usage(format!(
-                "unknown network configuration {name:?} (known: paper, micro)"
-            ))),
-        }
+/// Checks that `cfg` is a valid network (`cat-int8`'s checks: levels, features, channels,
+/// kernels, sizes the transposed convolutions restore exactly) with at most as many
+/// dropout levels as levels.
+///
+/// # Errors
+/// [`Error::Usage`] naming the first problem.
+pub fn validate(cfg: &UNetConfig, dropout_levels: usize) -> Result<()> {
+    cfg.validate()
+        .map_err(|e| Error::Usage(format!("network configuration: {e}")))?;
+    if dropout_levels > cfg.levels as usize {
+        return Err(Error::Usage(format!(
+            "network configuration: {dropout_levels} dropout levels but only {} levels",
+            cfg.levels
+        )));
     }
-
-    /// Features of level `i`: `min(base_features * 2^i, feature_cap)`.
-    pub fn features(&self, i: usize) -> usize {
-        let mut f = self.base_features;
-        for _ in 0..i {
-            if f >= self.feature_cap {
-                break;
-            }
-            f *= 2;
-        }
-        f.min(self.feature_cap)
-    }
-
-    /// Kernel `(rows, cols)` of level `i`.
-    pub fn kernel(&self, i: usize) -> (usize, usize) {
-        if i + 1 == self.levels {
-            self.innermost_kernel
-        } else {
-            (KERNEL, KERNEL)
-        }
-    }
-
-    /// `(rows, cols)` of `d_i`, the output of down level `i`.
-    pub fn level_size(&self, i: usize) -> (usize, usize) {
-        let (mut h, mut w) = (self.height, self.width);
-        for l in 0..=i {
-            let (kh, kw) = self.kernel(l);
-            h = (h + 2 - kh) / 2 + 1;
-            w = (w + 2 - kw) / 2 + 1;
-        }
-        (h, w)
-    }
-
-    /// Checks that every level is well formed: at least 2 levels, non-zero features and
-    /// channels, and sizes that the transposed convolutions restore exactly.
-    ///
-    /// # Errors
-    /// [`Error::Usage`] naming the first problem.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |msg: String| Err(Error::Usage(format!("network configuration: {msg}")));
-        if self.levels < 2 {
-            return bad(format!("needs at least 2 levels, got {}", self.levels));
-        }
-        if self.base_features == 0 || self.feature_cap < self.base_features {
-            return bad(format!(
-                "base features {} must be positive and at most the cap {}",
-                self.base_features, self.feature_cap
-            ));
-        }
-        if self.in_channels == 0 || self.out_channels == 0 {
-            return bad("image channels must be positive".into());
-        }
-        let (kh, kw) = self.innermost_kernel;
-        if !(1..=4).contains(&kh) || !(1..=4).contains(&kw) {
-            return bad(format!("innermost kernel {kh}x{kw} must be 1 to 4 a side"));
-        }
-        if self.dropout_levels > self.levels {
-            return bad(format!(
-                "{} dropout levels but only {} levels",
-                self.dropout_levels, self.levels
-            ));
-        }
-        let (mut h, mut w) = (self.height, self.width);
-        for i in 0..self.levels {
-            let (kh, kw) = self.kernel(i);
-            if h + 2 < kh || w + 2 < kw {
-                return bad(format!(
-                    "level {i} input {h}x{w} is smaller than its kernel"
-                ));
-            }
-            let (ho, wo) = ((h + 2 - kh) / 2 + 1, (w + 2 - kw) / 2 + 1);
-            // A transposed convolution gives back (n - 1) * 2 - 2 + k.
-            if (ho - 1) * 2 + kh - 2 != h || (wo - 1) * 2 + kw - 2 != w {
-                return bad(format!(
-                    "level {i}: {h}x{w} does not halve exactly with a {kh}x{kw} kernel"
-                ));
-            }
-            (h, w) = (ho, wo);
-        }
-        Ok(())
-    }
-
-    /// Number of trainable parameters (weights, biases, norm scales and shifts).
-    pub fn param_count(&self) -> usize {
-        let l = self.levels;
-        let mut n = 0;
-        for i in 0..l {
-            let (kh, kw) = self.kernel(i);
-            let k = kh * kw;
-            // Down: the norm of d_(i-1) (scale and shift) and the convolution.
-            let down_in = if i == 0 {
-                self.in_channels
-            } else {
-                n += 2 * self.features(i - 1);
-                self.features(i - 1)
-            };
-            n += down_in * self.features(i) * k + self.features(i);
-            // Up: the norm of its input and the transposed convolution.
-            let up_in = if i + 1 == l {
-                self.features(i)
-            } else {
-                2 * self.features(i)
-            };
-            let up_out = if i == 0 {
-                self.out_channels
-            } else {
-                self.features(i - 1)
-            };
-            n += 2 * up_in + up_in * up_out * k + up_out;
-        }
-        n
-    }
+    Ok(())
 }
 
 /// One down level: optional norm (every level but the first), then the convolution.
@@ -259,7 +121,7 @@ fn normal<const D: usize>(
     device: &Device,
 ) -> Param<Tensor<D>> {
     let n = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|_| mean + std * rng.normal()).collect();
+    let v: Vec<f32> = (0..n).map(|_| mean + std * rng.normal() as f32).collect();
     Param::from_data(TensorData::new(v, shape), device)
 }
 
@@ -277,20 +139,26 @@ fn norm(rng: &mut Rng, channels: usize, device: &Device) -> InstanceNorm {
 }
 
 impl UNet {
-    /// A freshly initialised network for `cfg`, seeded by `seed`, on `device`.
+    /// A freshly initialised network for `cfg`, seeded by `seed`, on `device`, with dropout
+    /// in training on its `dropout_levels` innermost levels.
     ///
     /// # Errors
-    /// As [`NetConfig::validate`].
-    pub fn new(cfg: &NetConfig, seed: u64, device: &Device) -> Result<Self> {
-        cfg.validate()?;
+    /// As [`validate`].
+    pub fn new(
+        cfg: &UNetConfig,
+        dropout_levels: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self> {
+        validate(cfg, dropout_levels)?;
         let mut rng = Rng::new(seed);
-        let l = cfg.levels;
+        let l = cfg.levels as usize;
         let mut down = Vec::with_capacity(l);
         let mut up = Vec::with_capacity(l);
         for i in 0..l {
             let (kh, kw) = cfg.kernel(i);
             let cin = if i == 0 {
-                cfg.in_channels
+                cfg.in_channels as usize
             } else {
                 cfg.features(i - 1)
             };
@@ -315,7 +183,7 @@ impl UNet {
                 2 * cfg.features(i)
             };
             let cout = if i == 0 {
-                cfg.out_channels
+                cfg.out_channels as usize
             } else {
                 cfg.features(i - 1)
             };
@@ -331,7 +199,7 @@ impl UNet {
         Ok(UNet {
             down,
             up,
-            dropout_from: l - cfg.dropout_levels,
+            dropout_from: l - dropout_levels,
         })
     }
 
@@ -386,7 +254,7 @@ fn dropout2d(x: Tensor<4>, rng: &mut Rng) -> Tensor<4> {
     let [n, c, _, _] = x.dims();
     let keep = 1.0 / (1.0 - DROPOUT as f32);
     let mask: Vec<f32> = (0..n * c)
-        .map(|_| if rng.uniform() < DROPOUT { 0.0 } else { keep })
+        .map(|_| if rng.unit() < DROPOUT { 0.0 } else { keep })
         .collect();
     let mask = Tensor::<4>::from_data(TensorData::new(mask, [n, c, 1, 1]), &x.device());
     x * mask

@@ -1,7 +1,7 @@
 //! The model folder: `net.json` (the configuration) and burnpack weights.
 //!
 //! ```text
-//! MODEL/net.json      # {"net": NetConfig, "canonical": "static"}
+//! MODEL/net.json      # {"net": {...}, "canonical": "static"} (see NetFile)
 //! MODEL/model.bpk     # the best weights (by validation loss)
 //! MODEL/model.catf    # the same, as cat-int8's float model
 //! MODEL/last.bpk      # the last epoch's weights      } for --resume
@@ -11,10 +11,11 @@
 //! MODEL/psnr.csv      # PSNR per condition on the held-out scene
 //! ```
 
-use super::model::{NetConfig, UNet};
+use super::model::{validate, UNet};
 use crate::{Error, Result};
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::Device;
+use cat_int8::UNetConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -23,13 +24,80 @@ pub const NET_FILE: &str = "net.json";
 /// File of the best weights in a model folder.
 pub const MODEL_FILE: &str = "model.bpk";
 
-/// What `net.json` holds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// What `net.json` holds: the network, its dropout in training and its canonical
+/// condition.
+///
+/// In the file: `{"net": {"levels", "base_features", "feature_cap", "in_channels",
+/// "out_channels", "height", "width", "innermost_kernel": [rows, cols], "dropout_levels"},
+/// "canonical"}`.
+#[derive(Clone, Debug, PartialEq)]
 pub struct NetFile {
     /// The network.
-    pub net: NetConfig,
+    pub net: UNetConfig,
+    /// Innermost levels with dropout in training.
+    pub dropout_levels: usize,
     /// The canonical condition it was trained towards.
     pub canonical: String,
+}
+
+/// The JSON form of [`NetFile`] (the fields of [`UNetConfig`] and the dropout levels).
+#[derive(Serialize, Deserialize)]
+struct NetJson {
+    net: NetFields,
+    canonical: String,
+}
+
+#[derive(Serialize, Deserialize)]
+struct NetFields {
+    levels: u8,
+    base_features: u16,
+    feature_cap: u16,
+    in_channels: u8,
+    out_channels: u8,
+    height: u16,
+    width: u16,
+    innermost_kernel: (u8, u8),
+    dropout_levels: usize,
+}
+
+impl From<&NetFile> for NetJson {
+    fn from(f: &NetFile) -> Self {
+        let n = &f.net;
+        NetJson {
+            net: NetFields {
+                levels: n.levels,
+                base_features: n.base_features,
+                feature_cap: n.feature_cap,
+                in_channels: n.in_channels,
+                out_channels: n.out_channels,
+                height: n.height,
+                width: n.width,
+                innermost_kernel: n.innermost_kernel,
+                dropout_levels: f.dropout_levels,
+            },
+            canonical: f.canonical.clone(),
+        }
+    }
+}
+
+impl From<NetJson> for NetFile {
+    fn from(j: NetJson) -> Self {
+        let f = j.net;
+        let mut net = UNetConfig::paper();
+        net.levels = f.levels;
+        net.base_features = f.base_features;
+        net.feature_cap = f.feature_cap;
+        net.in_channels = f.in_channels;
+        net.out_channels = f.out_channels;
+        net.height = f.height;
+        net.width = f.width;
+        net.innermost_kernel = f.innermost_kernel;
+        NetFile {
+            net,
+            dropout_levels: f.dropout_levels,
+            canonical: j.canonical,
+        }
+    }
 }
 
 /// A model folder.
@@ -57,11 +125,10 @@ impl ModelDir {
     pub fn read_net(&self) -> Result<NetFile> {
         let p = self.file(NET_FILE);
         let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        let f: NetFile = serde_json::from_str(&text)
-            .map_err(|e| Error::format(&p, Some(e.line()), e.to_string()))?;
-        f.net
-            .validate()
-            .map_err(|e| Error::format(&p, None, e.to_string()))?;
+        let f: NetFile = serde_json::from_str::<NetJson>(&text)
+            .map_err(|e| Error::format(&p, Some(e.line()), e.to_string()))?
+            .into();
+        validate(&f.net, f.dropout_levels).map_err(|e| Error::format(&p, None, e.to_string()))?;
         Ok(f)
     }
 
@@ -72,7 +139,8 @@ impl ModelDir {
     pub fn write_net(&self, f: &NetFile) -> Result<()> {
         std::fs::create_dir_all(&self.dir).map_err(|e| Error::io(&self.dir, e))?;
         let p = self.file(NET_FILE);
-        let text = serde_json::to_string_pretty(f).map_err(|e| Error::Invalid(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&NetJson::from(f))
+            .map_err(|e| Error::Invalid(e.to_string()))?;
         std::fs::write(&p, text + "\n").map_err(|e| Error::io(&p, e))
     }
 
@@ -82,7 +150,7 @@ impl ModelDir {
     /// As [`ModelDir::read_net`] and [`load_model`].
     pub fn load(&self, device: &Device) -> Result<(NetFile, UNet)> {
         let f = self.read_net()?;
-        let m = load_model(&f.net, &self.file(MODEL_FILE), device)?;
+        let m = load_model(&f.net, f.dropout_levels, &self.file(MODEL_FILE), device)?;
         Ok((f, m))
     }
 }
@@ -100,19 +168,25 @@ pub fn save_model(model: &UNet, path: &Path) -> Result<()> {
         .map_err(|e| Error::format(path, None, format!("cannot save the model: {e}")))
 }
 
-/// Reads weights for a `cfg` network from `path` onto `device`.
+/// Reads weights for a `cfg` network (with dropout on `dropout_levels` levels in
+/// training) from `path` onto `device`.
 ///
 /// # Errors
 /// An unreadable file, or one whose tensors do not match `cfg` (missing, extra or of
 /// the wrong shape), naming the file.
-pub fn load_model(cfg: &NetConfig, path: &Path, device: &Device) -> Result<UNet> {
+pub fn load_model(
+    cfg: &UNetConfig,
+    dropout_levels: usize,
+    path: &Path,
+    device: &Device,
+) -> Result<UNet> {
     if !path.is_file() {
         return Err(Error::io(
             path,
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such model file"),
         ));
     }
-    let mut model = UNet::new(cfg, 0, device)?;
+    let mut model = UNet::new(cfg, dropout_levels, 0, device)?;
     let mut store = BurnpackStore::from_file(path).auto_extension(false);
     let r = model
         .load_from(&mut store)

@@ -12,14 +12,16 @@
 
 use super::data::{batch, denormalise, load_scene, pairs, scene_dirs, Batch, Pair, Scene};
 use super::export::{export, FLOAT_FILE};
-use super::model::{NetConfig, UNet};
-use super::rng::Rng;
+use super::model::{validate, UNet};
 use super::store::{load_model, save_model, ModelDir, NetFile, MODEL_FILE};
 use crate::progress::Progress;
+use crate::rng::Rng;
 use crate::{Error, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
+use cat_int8::quant::psnr_db;
+use cat_int8::UNetConfig;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -36,7 +38,9 @@ pub struct TrainOptions {
     /// Model folder to write.
     pub out: PathBuf,
     /// The network.
-    pub net: NetConfig,
+    pub net: UNetConfig,
+    /// Innermost levels with dropout in training.
+    pub dropout_levels: usize,
     /// Canonical condition.
     pub canonical: String,
     /// Held-out scene; `None`: the last one.
@@ -142,8 +146,8 @@ pub fn psnr_text(rows: &[ConditionPsnr]) -> String {
 }
 
 /// `(width, height)` of `net`.
-fn net_size(net: &NetConfig) -> (usize, usize) {
-    (net.width, net.height)
+fn net_size(net: &UNetConfig) -> (usize, usize) {
+    (net.width as usize, net.height as usize)
 }
 
 /// A flat `N x C x H x W` array as a tensor.
@@ -153,8 +157,8 @@ fn tensor(v: Vec<f32>, n: usize, c: usize, (w, h): (usize, usize), device: &Devi
 
 /// Runs `model` (inference) on normalised `N x C x H x W` data, returning the output
 /// the same way.
-pub fn infer(model: &UNet, x: Vec<f32>, n: usize, net: &NetConfig, device: &Device) -> Vec<f32> {
-    let t = tensor(x, n, net.in_channels, net_size(net), device);
+pub fn infer(model: &UNet, x: Vec<f32>, n: usize, net: &UNetConfig, device: &Device) -> Vec<f32> {
+    let t = tensor(x, n, net.in_channels as usize, net_size(net), device);
     to_vec(model.forward(t))
 }
 
@@ -171,7 +175,7 @@ pub fn validation_loss(
     model: &UNet,
     scenes: &[Scene],
     pairs: &[Pair],
-    net: &NetConfig,
+    net: &UNetConfig,
     batch_size: usize,
     device: &Device,
 ) -> f64 {
@@ -198,12 +202,12 @@ pub fn train_step(
     optim: &mut ModuleOptimizer,
     lr: f64,
     Batch { x, y, n }: Batch,
-    net: &NetConfig,
+    net: &UNetConfig,
     rng: &mut Rng,
     device: &Device,
 ) -> (UNet, f64) {
-    let x = tensor(x, n, net.in_channels, net_size(net), device);
-    let y = tensor(y, n, net.out_channels, net_size(net), device);
+    let x = tensor(x, n, net.in_channels as usize, net_size(net), device);
+    let y = tensor(y, n, net.out_channels as usize, net_size(net), device);
     let out = model.forward_train(x, rng);
     let loss = (out - y).square().mean();
     let value = f64::from(loss.clone().into_scalar::<f32>());
@@ -216,15 +220,6 @@ pub fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(ADAM_EPSILON).init()
 }
 
-/// PSNR (dB) of a mean squared error of values in `[0, 1]`.
-pub fn psnr(mse: f64) -> f64 {
-    if mse <= 0.0 {
-        f64::INFINITY
-    } else {
-        10.0 * (1.0 / mse).log10()
-    }
-}
-
 /// Per-condition PSNR of the inputs and of `model`'s outputs against the canonical
 /// frames of scene `dir`, at the network size. The input is compared with the output's
 /// channels (gray: its luma); MSE is over all pixels of all frames of a condition, the
@@ -235,31 +230,18 @@ pub fn psnr(mse: f64) -> f64 {
 pub fn psnr_table(
     model: &UNet,
     dir: &Path,
-    net: &NetConfig,
+    net: &UNetConfig,
     canonical: &str,
     stride: usize,
     device: &Device,
 ) -> Result<Vec<ConditionPsnr>> {
     let size = net_size(net);
-    let sc = load_scene(
-        dir,
-        canonical,
-        size,
-        net.in_channels,
-        net.out_channels,
-        stride,
-    )?;
-    let as_out = if net.in_channels == net.out_channels {
+    let (cin, cout) = (net.in_channels as usize, net.out_channels as usize);
+    let sc = load_scene(dir, canonical, size, cin, cout, stride)?;
+    let as_out = if cin == cout {
         None
     } else {
-        Some(load_scene(
-            dir,
-            canonical,
-            size,
-            net.out_channels,
-            net.out_channels,
-            stride,
-        )?)
+        Some(load_scene(dir, canonical, size, cout, cout, stride)?)
     };
     let scenes = std::slice::from_ref(&sc);
     let mut rows = Vec::new();
@@ -292,8 +274,8 @@ pub fn psnr_table(
         rows.push(ConditionPsnr {
             condition: name.clone(),
             frames: frames.len(),
-            input: psnr(se_in / n.max(1) as f64),
-            output: psnr(se_out / n.max(1) as f64),
+            input: psnr_db(se_in / n.max(1) as f64, 1.0),
+            output: psnr_db(se_out / n.max(1) as f64, 1.0),
         });
     }
     Ok(rows)
@@ -327,15 +309,206 @@ fn psnr_csv(rows: &[ConditionPsnr]) -> String {
     s
 }
 
-/// Trains a CAT as `opts` says, writing the model folder `opts.out`.
+/// The scenes of a leave-one-scene-out run: folders, names, and the held-out one.
+struct Split {
+    dirs: Vec<PathBuf>,
+    names: Vec<String>,
+    val: usize,
+}
+
+impl Split {
+    /// The scenes of `opts.data`, holding out `opts.val_scene` (default: the last).
+    fn of(opts: &TrainOptions) -> Result<Split> {
+        let dirs = scene_dirs(&opts.data)?;
+        let names: Vec<String> = dirs
+            .iter()
+            .map(|d| {
+                d.file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+        if dirs.len() < 2 {
+            return Err(Error::Usage(format!(
+                "{}: leave-one-scene-out needs at least 2 scenes, found {}",
+                opts.data.display(),
+                dirs.len()
+            )));
+        }
+        let val = match &opts.val_scene {
+            Some(v) => names.iter().position(|n| n == v).ok_or_else(|| {
+                Error::Usage(format!(
+                    "validation scene {v:?} is not in {} (scenes: {})",
+                    opts.data.display(),
+                    names.join(", ")
+                ))
+            })?,
+            None => dirs.len() - 1,
+        };
+        Ok(Split { dirs, names, val })
+    }
+
+    /// The training scenes at the augmentation size, and the held-out scene at the network
+    /// size.
+    fn load(&self, opts: &TrainOptions) -> Result<(Vec<Scene>, [Scene; 1])> {
+        let net = &opts.net;
+        let size = net_size(net);
+        let aug = (
+            ((size.0 as f64 * opts.aug_scale).round() as usize).max(size.0),
+            ((size.1 as f64 * opts.aug_scale).round() as usize).max(size.1),
+        );
+        let (cin, cout) = (net.in_channels as usize, net.out_channels as usize);
+        let mut train = Vec::new();
+        for (i, d) in self.dirs.iter().enumerate() {
+            if i != self.val {
+                train.push(load_scene(
+                    d,
+                    &opts.canonical,
+                    aug,
+                    cin,
+                    cout,
+                    opts.frame_stride,
+                )?);
+            }
+        }
+        let val = load_scene(
+            &self.dirs[self.val],
+            &opts.canonical,
+            size,
+            cin,
+            cout,
+            opts.val_stride,
+        )?;
+        Ok((train, [val]))
+    }
+}
+
+/// The model, optimizer and run state to train from: `out`'s last checkpoint with
+/// `--resume`, else a fresh seeded network (and `net.json` written).
+fn start(
+    opts: &TrainOptions,
+    md: &ModelDir,
+    split: &Split,
+    train_scenes: &[Scene],
+    ad: &Device,
+) -> Result<(UNet, ModuleOptimizer, RunState)> {
+    let (net, dropout) = (opts.net, opts.dropout_levels);
+    if opts.resume {
+        let f = md.read_net()?;
+        if f.net != net || f.dropout_levels != dropout {
+            return Err(Error::Usage(format!(
+                "{}: the checkpoint is for another network configuration",
+                md.file("net.json").display()
+            )));
+        }
+        let state_path = md.file(STATE_FILE);
+        let text = std::fs::read_to_string(&state_path).map_err(|e| Error::io(&state_path, e))?;
+        let state: RunState = serde_json::from_str(&text)
+            .map_err(|e| Error::format(&state_path, Some(e.line()), e.to_string()))?;
+        let model = load_model(&net, dropout, &md.file(LAST_FILE), ad)?;
+        let last_optim = md.file(LAST_OPTIM_FILE);
+        let optim = adam().load(&last_optim).map_err(|e| {
+            Error::format(&last_optim, None, format!("cannot load the optimizer: {e}"))
+        })?;
+        return Ok((model, optim, state));
+    }
+    md.write_net(&NetFile {
+        net,
+        dropout_levels: dropout,
+        canonical: opts.canonical.clone(),
+    })?;
+    let state = RunState {
+        best_val: f64::INFINITY,
+        val_scene: split.names[split.val].clone(),
+        train_scenes: train_scenes.iter().map(|s| s.name.clone()).collect(),
+        ..RunState::default()
+    };
+    Ok((UNet::new(&net, dropout, opts.seed, ad)?, adam(), state))
+}
+
+/// One epoch: the shuffled training pairs in batches, then the validation loss. Returns
+/// the trained model and the epoch's log line.
+#[allow(clippy::too_many_arguments)]
+fn run_epoch(
+    opts: &TrainOptions,
+    epoch: usize,
+    mut model: UNet,
+    optim: &mut ModuleOptimizer,
+    state: &RunState,
+    (train_scenes, train_pairs): (&[Scene], &[Pair]),
+    (val, val_pairs): (&[Scene], &[Pair]),
+    ad: &Device,
+) -> Result<(UNet, EpochLog)> {
+    let t0 = Instant::now();
+    let size = net_size(&opts.net);
+    let steps = train_pairs.len().div_ceil(opts.batch);
+    let mut rng = Rng::stream(opts.seed, epoch as u64 + 1);
+    let mut order = train_pairs.to_vec();
+    rng.shuffle(&mut order);
+    let label = match state.log.last() {
+        Some(l) => format!(
+            "epoch {}/{} (last: train {:.4} val {:.4})",
+            epoch + 1,
+            opts.epochs,
+            l.train_loss,
+            l.val_loss
+        ),
+        None => format!("epoch {}/{}", epoch + 1, opts.epochs),
+    };
+    let bar = Progress::new(label, steps as u64, opts.quiet);
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for chunk in order.chunks(opts.batch) {
+        let b = batch(train_scenes, chunk, size, Some(&mut rng));
+        let loss;
+        (model, loss) = train_step(model, optim, opts.lr, b, &opts.net, &mut rng, ad);
+        if !loss.is_finite() {
+            return Err(Error::Invalid(format!(
+                "training diverged at epoch {}: loss {loss}",
+                epoch + 1
+            )));
+        }
+        sum += loss * chunk.len() as f64;
+        count += chunk.len();
+        bar.inc(1);
+    }
+    bar.finish();
+    let train_s = t0.elapsed().as_secs_f64();
+    let val_loss = validation_loss(
+        &model.valid(),
+        val,
+        val_pairs,
+        &opts.net,
+        opts.batch,
+        &opts.device,
+    );
+    let log = EpochLog {
+        epoch: epoch + 1,
+        train_loss: sum / count.max(1) as f64,
+        val_loss,
+        seconds: t0.elapsed().as_secs_f64(),
+        ms_per_step: train_s * 1000.0 / steps.max(1) as f64,
+    };
+    Ok((model, log))
+}
+
+/// File of the last epoch's weights (for `--resume`).
+const LAST_FILE: &str = "last.bpk";
+/// File of the last epoch's Adam state (for `--resume`).
+const LAST_OPTIM_FILE: &str = "last-optim.bpk";
+/// File of the run state.
+const STATE_FILE: &str = "state.json";
+
+/// Trains a CAT as `opts` says, writing the model folder `opts.out`: per epoch (see the
+/// module docs) the best weights by validation loss, the last weights and Adam state,
+/// `state.json` and `loss.csv`; at the end `psnr.csv` and the exported `model.catf`.
 ///
 /// # Errors
 /// Bad options (zero batch or epochs, `aug_scale < 1`, unknown validation scene, fewer
 /// than two scenes), unreadable data, a failed write, or a checkpoint that does not
 /// match on `--resume`.
 pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
-    let net = opts.net;
-    net.validate()?;
+    validate(&opts.net, opts.dropout_levels)?;
     if opts.batch == 0 || opts.epochs == 0 {
         return Err(Error::Usage("batch and epochs must be positive".into()));
     }
@@ -345,151 +518,33 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
             opts.aug_scale
         )));
     }
-    let dirs = scene_dirs(&opts.data)?;
-    let names: Vec<String> = dirs
-        .iter()
-        .map(|d| {
-            d.file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
-    if dirs.len() < 2 {
-        return Err(Error::Usage(format!(
-            "{}: leave-one-scene-out needs at least 2 scenes, found {}",
-            opts.data.display(),
-            dirs.len()
-        )));
-    }
-    let val_idx = match &opts.val_scene {
-        Some(v) => names.iter().position(|n| n == v).ok_or_else(|| {
-            Error::Usage(format!(
-                "validation scene {v:?} is not in {} (scenes: {})",
-                opts.data.display(),
-                names.join(", ")
-            ))
-        })?,
-        None => dirs.len() - 1,
-    };
-    let size = net_size(&net);
-    let aug = (
-        ((net.width as f64 * opts.aug_scale).round() as usize).max(net.width),
-        ((net.height as f64 * opts.aug_scale).round() as usize).max(net.height),
-    );
-    let mut train_scenes = Vec::new();
-    for (i, d) in dirs.iter().enumerate() {
-        if i != val_idx {
-            train_scenes.push(load_scene(
-                d,
-                &opts.canonical,
-                aug,
-                net.in_channels,
-                net.out_channels,
-                opts.frame_stride,
-            )?);
-        }
-    }
-    let val = [load_scene(
-        &dirs[val_idx],
-        &opts.canonical,
-        size,
-        net.in_channels,
-        net.out_channels,
-        opts.val_stride,
-    )?];
-    let train_pairs = pairs(&train_scenes);
-    let val_pairs = pairs(&val);
-
+    let split = Split::of(opts)?;
+    let (train_scenes, val) = split.load(opts)?;
+    let (train_pairs, val_pairs) = (pairs(&train_scenes), pairs(&val));
     let md = ModelDir::new(&opts.out);
-    let (last, last_optim, state_path) = (
-        md.file("last.bpk"),
-        md.file("last-optim.bpk"),
-        md.file("state.json"),
-    );
     let ad = opts.device.clone().autodiff();
-    let plain = opts.device.clone();
-    let (mut model, mut optim, mut state) = if opts.resume {
-        let f = md.read_net()?;
-        if f.net != net {
-            return Err(Error::Usage(format!(
-                "{}: the checkpoint is for another network configuration",
-                md.file("net.json").display()
-            )));
-        }
-        let text = std::fs::read_to_string(&state_path).map_err(|e| Error::io(&state_path, e))?;
-        let state: RunState = serde_json::from_str(&text)
-            .map_err(|e| Error::format(&state_path, Some(e.line()), e.to_string()))?;
-        let model = load_model(&net, &last, &ad)?;
-        let optim = adam().load(&last_optim).map_err(|e| {
-            Error::format(&last_optim, None, format!("cannot load the optimizer: {e}"))
-        })?;
-        (model, optim, state)
-    } else {
-        md.write_net(&NetFile {
-            net,
-            canonical: opts.canonical.clone(),
-        })?;
-        let state = RunState {
-            best_val: f64::INFINITY,
-            val_scene: names[val_idx].clone(),
-            train_scenes: train_scenes.iter().map(|s| s.name.clone()).collect(),
-            ..RunState::default()
-        };
-        (UNet::new(&net, opts.seed, &ad)?, adam(), state)
-    };
-
-    let steps = train_pairs.len().div_ceil(opts.batch);
+    let (mut model, mut optim, mut state) = start(opts, &md, &split, &train_scenes, &ad)?;
     let start_epoch = state.log.len();
     let run_start = Instant::now();
     for epoch in start_epoch..opts.epochs {
-        let t0 = Instant::now();
-        let mut rng = Rng::stream(opts.seed, epoch as u64 + 1);
-        let mut order = train_pairs.clone();
-        rng.shuffle(&mut order);
-        let label = match state.log.last() {
-            Some(l) => format!(
-                "epoch {}/{} (last: train {:.4} val {:.4})",
-                epoch + 1,
-                opts.epochs,
-                l.train_loss,
-                l.val_loss
-            ),
-            None => format!("epoch {}/{}", epoch + 1, opts.epochs),
-        };
-        let bar = Progress::new(label, steps as u64, opts.quiet);
-        let (mut sum, mut count) = (0.0f64, 0usize);
-        for chunk in order.chunks(opts.batch) {
-            let b = batch(&train_scenes, chunk, size, Some(&mut rng));
-            let loss;
-            (model, loss) = train_step(model, &mut optim, opts.lr, b, &net, &mut rng, &ad);
-            if !loss.is_finite() {
-                return Err(Error::Invalid(format!(
-                    "training diverged at epoch {}: loss {loss}",
-                    epoch + 1
-                )));
-            }
-            sum += loss * chunk.len() as f64;
-            count += chunk.len();
-            bar.inc(1);
-        }
-        bar.finish();
-        let train_s = t0.elapsed().as_secs_f64();
-        let valid = model.valid();
-        let val_loss = validation_loss(&valid, &val, &val_pairs, &net, opts.batch, &plain);
-        let e = EpochLog {
-            epoch: epoch + 1,
-            train_loss: sum / count.max(1) as f64,
-            val_loss,
-            seconds: t0.elapsed().as_secs_f64(),
-            ms_per_step: train_s * 1000.0 / steps.max(1) as f64,
-        };
-        if val_loss < state.best_val {
-            state.best_val = val_loss;
+        let log;
+        (model, log) = run_epoch(
+            opts,
+            epoch,
+            model,
+            &mut optim,
+            &state,
+            (&train_scenes, &train_pairs),
+            (&val, &val_pairs),
+            &ad,
+        )?;
+        if log.val_loss < state.best_val {
+            state.best_val = log.val_loss;
             state.best_epoch = epoch + 1;
-            save_model(&valid, &md.file(MODEL_FILE))?;
+            save_model(&model.valid(), &md.file(MODEL_FILE))?;
         }
-        save_model(&model, &last)?;
+        save_model(&model, &md.file(LAST_FILE))?;
+        let last_optim = md.file(LAST_OPTIM_FILE);
         optim
             .save(&last_optim)
             .map_err(|err| Error::format(&last_optim, None, format!("cannot save: {err}")))?;
@@ -499,31 +554,31 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
         if !opts.quiet {
             eprintln!(
                 "epoch {}: train loss {:.6}, validation loss {:.6}{} ({:.0} s, {:.0} ms/step, about {:.0} s left)",
-                e.epoch,
-                e.train_loss,
-                e.val_loss,
-                if state.best_epoch == e.epoch { " (best)" } else { "" },
-                e.seconds,
-                e.ms_per_step,
+                log.epoch,
+                log.train_loss,
+                log.val_loss,
+                if state.best_epoch == log.epoch { " (best)" } else { "" },
+                log.seconds,
+                log.ms_per_step,
                 left
             );
         }
-        state.log.push(e);
+        state.log.push(log);
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| Error::Invalid(e.to_string()))?;
-        write_text(&state_path, &(json + "\n"))?;
+        write_text(&md.file(STATE_FILE), &(json + "\n"))?;
         write_text(&md.file("loss.csv"), &loss_csv(&state.log))?;
     }
-    let best = load_model(&net, &md.file(MODEL_FILE), &plain)?;
+    let best = load_model(&opts.net, 0, &md.file(MODEL_FILE), &opts.device)?;
     let psnr = psnr_table(
         &best,
-        &dirs[val_idx],
-        &net,
+        &split.dirs[split.val],
+        &opts.net,
         &opts.canonical,
         opts.val_stride,
-        &plain,
+        &opts.device,
     )?;
     write_text(&md.file("psnr.csv"), &psnr_csv(&psnr))?;
-    export(&best, &net, &md.file(FLOAT_FILE))?;
+    export(&best, &opts.net, &md.file(FLOAT_FILE))?;
     Ok(TrainReport { state, psnr })
 }

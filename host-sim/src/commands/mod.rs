@@ -1,0 +1,87 @@
+//! The commands layer: the `host-sim` command line. Each subcommand's options are a clap
+//! struct beside the function that runs it; the functions are thin calls into the layers
+//! below, so tests call the same code the command line runs.
+//!
+//! Options mean one thing everywhere: `--cat MODEL` a CAT model (a folder, a `.catf` or a
+//! `.cat8` file), `--affine` the affine brightness baseline, `--dataset SPEC` one sequence,
+//! `--dataset-root ROOT --kind KIND` every sequence of a dataset, `--size WxH` the working
+//! size, `--segments` the segment lengths of the errors, `--out` where results go. Closed
+//! sets of values are value enums (`--kind`, `--layout`, `--method`, `--weight-bits`,
+//! `--config`), open ones are parsed when the command line is (sizes, cameras, condition
+//! lists).
+
+pub mod cat;
+pub mod demo;
+pub mod eval;
+pub mod quantize;
+pub mod study;
+pub mod synth;
+pub mod tables;
+pub mod track;
+#[cfg(feature = "train")]
+pub mod train;
+
+use crate::Result;
+use clap::{Parser, Subcommand};
+
+/// The `host-sim` command line.
+#[derive(Parser, Debug)]
+#[command(
+    name = "host-sim",
+    version,
+    about = "Direct visual localization under illumination change (How to Train a CAT), on the host"
+)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// The main job: the paper's Tables I and II on a held-out synthetic scene, with plots and a report.
+    Demo(demo::DemoArgs),
+    /// The paper's Tables I and II for every sequence and condition under a dataset root.
+    Tables(tables::TablesArgs),
+    /// Render synthetic illumination-change RGB-D sequences in the TUM layout.
+    Synth(synth::SynthArgs),
+    /// Compare an estimated trajectory with ground truth (the paper's metrics).
+    Eval(eval::EvalArgs),
+    /// Run direct RGB-D visual odometry on a dataset sequence, with or without a CAT.
+    Vo(track::VoArgs),
+    /// Build a keyframe map from a sequence (teach).
+    Map(track::MapArgs),
+    /// Relocalize a sequence against a keyframe map (repeat).
+    Reloc(track::RelocArgs),
+    /// Run a CAT on images: their canonical appearance.
+    Cat(cat::CatArgs),
+    /// Train the CAT U-Net on synthetic scenes (leave one scene out).
+    #[cfg(feature = "train")]
+    Train(train::TrainArgs),
+    /// Studies: `study quant` measures accuracy against quantization variant.
+    Study(study::StudyArgs),
+    /// Quantize a float CAT model (.catf) to the int8 blob (.cat8) from calibration frames.
+    Quantize(quantize::QuantizeArgs),
+}
+
+/// Runs one command.
+///
+/// # Errors
+/// The command's errors, each naming the file or option at fault.
+pub fn run(command: &Command) -> Result<()> {
+    match command {
+        Command::Demo(a) => demo::run(a),
+        Command::Tables(a) => tables::run(a),
+        Command::Study(a) => study::run(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Vo(a) => track::run_vo(a),
+        Command::Map(a) => track::run_map(a),
+        Command::Reloc(a) => track::run_reloc(a),
+        Command::Cat(a) => cat::run(a).map(|_| ()),
+        #[cfg(feature = "train")]
+        Command::Train(a) => train::run(a),
+        Command::Quantize(a) => quantize::run(a),
+    }
+}

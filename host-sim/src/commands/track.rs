@@ -1,0 +1,280 @@
+//! `host-sim vo`, `host-sim map` and `host-sim reloc`: one sequence through the pipeline
+//! ([`crate::pipeline`]) with or without a CAT, written as a run ([`crate::runs`]).
+
+use crate::convert::parse_size;
+use crate::data::camera::Camera;
+use crate::data::stereo::StereoParams;
+use crate::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
+use crate::eval::run::{report_run, RunReport, TABLE_HEADER};
+use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Track, Variant};
+use crate::runs::write_atomically;
+use crate::Result;
+use std::path::{Path, PathBuf};
+
+/// Options of every command that reads one sequence.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SequenceArgs {
+    /// The sequence: `tum:DIR` or a bare DIR (TUM RGB-D layout, as `host-sim synth`
+    /// writes), `ethl:ROOT/SEQ/COND`, `vkitti:ROOT/SEQ/COND`, `kitti:ROOT/SEQ[@light|@dark]`
+    /// (see `data::spec`).
+    #[arg(long)]
+    pub dataset: String,
+    /// Intrinsics: a preset (tum-fr1, tum-fr2, tum-fr3, ethl-syn, ethl-real) or
+    /// `fx,fy,cx,cy[,k1,k2,p1,p2,k3]`; default: the dataset's own (camera.txt, the ETHL or
+    /// Virtual KITTI camera); not for KITTI.
+    #[arg(long, value_parser = Camera::parse_option)]
+    pub camera: Option<Camera>,
+    /// Working size WxH: frames are undistorted, resized and centre-cropped to it (the
+    /// paper: 256x192); with `--cat` the model's input size, which is the default then.
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(usize, usize)>,
+    /// Use only the first N frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What the tracker sees: the frames, the affine baseline, or a CAT's output.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct VariantArgs {
+    /// CAT model to run before tracking: a `.catf` or `.cat8` file, or a model folder
+    /// (its `model.cat8`, what the board runs, else its `model.catf`).
+    #[arg(long, conflicts_with = "affine")]
+    pub cat: Option<PathBuf>,
+    /// Estimate an affine brightness change per frame (the classical baseline to the CAT).
+    #[arg(long)]
+    pub affine: bool,
+}
+
+impl VariantArgs {
+    /// The model of `--cat`, if given.
+    ///
+    /// # Errors
+    /// As [`load_cat`].
+    pub fn load(&self) -> Result<Option<Cat>> {
+        self.cat.as_deref().map(load_cat).transpose()
+    }
+}
+
+/// Segment lengths of the errors.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SegmentArgs {
+    /// Segment lengths (m) of the translational and rotational errors, comma separated;
+    /// default: the paper's for the dataset (ETHL and TUM 0.25,0.5,1,2,3; Virtual KITTI
+    /// 25,50,100,200,300; KITTI 100,200,400,600,800).
+    #[arg(long, value_delimiter = ',')]
+    pub segments: Option<Vec<f64>>,
+}
+
+/// Options of `host-sim vo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct VoArgs {
+    /// The sequence.
+    #[command(flatten)]
+    pub seq: SequenceArgs,
+    /// What the tracker sees.
+    #[command(flatten)]
+    pub variant: VariantArgs,
+    /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Segment lengths.
+    #[command(flatten)]
+    pub segments: SegmentArgs,
+}
+
+/// Options of `host-sim map`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct MapArgs {
+    /// The sequence to map.
+    #[command(flatten)]
+    pub seq: SequenceArgs,
+    /// What the tracker sees (a map is used with the same variant).
+    #[command(flatten)]
+    pub variant: VariantArgs,
+    /// The map file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Options of `host-sim reloc`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RelocArgs {
+    /// The sequence to relocalize (same camera and working size as the map's).
+    #[command(flatten)]
+    pub seq: SequenceArgs,
+    /// What the tracker sees.
+    #[command(flatten)]
+    pub variant: VariantArgs,
+    /// The map file (from `host-sim map`).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Segment lengths.
+    #[command(flatten)]
+    pub segments: SegmentArgs,
+}
+
+/// The paper's working size, when no model sets it.
+pub const PAPER_SIZE: (usize, usize) = crate::data::preprocess::PAPER_SIZE;
+
+/// A sequence with the model that runs on it.
+pub struct Loaded {
+    /// The sequence at the working size.
+    pub seq: LoadedSequence,
+    /// The model of `--cat`.
+    pub cats: Vec<Cat>,
+    /// The variant the options select.
+    pub variant: Variant,
+}
+
+impl Loaded {
+    /// The pipeline of the options on the sequence.
+    ///
+    /// # Errors
+    /// As [`Pipeline::for_sequence`].
+    pub fn pipeline(&self) -> Result<Pipeline<'_>> {
+        Pipeline::for_sequence(self.variant, &self.cats, &self.seq)
+    }
+
+    /// The segment lengths: `--segments` or the dataset's.
+    pub fn segments(&self, args: &SegmentArgs) -> Vec<f64> {
+        args.segments
+            .clone()
+            .unwrap_or_else(|| self.seq.kind.segments().to_vec())
+    }
+
+    /// The label of a run of `task`: the task and the variant.
+    pub fn label(&self, task: &str) -> String {
+        format!("{task} {}", self.variant.slug())
+    }
+
+    /// Writes and reports the run `track` of `task` into `out`, and prints its row of the
+    /// paper's tables and its timing.
+    ///
+    /// # Errors
+    /// As [`report_run`].
+    pub fn finish(
+        &self,
+        task: &str,
+        track: &Track,
+        out: &Path,
+        segments: &SegmentArgs,
+    ) -> Result<RunReport> {
+        let seq = &self.seq;
+        let report = report_run(out, &self.label(task), track, seq, &self.segments(segments))?;
+        println!("{TABLE_HEADER}\n{}", report.table_row());
+        let t = &report.timing;
+        print!(
+            "per-frame {task} at {}x{}: median {:.2} ms, mean {:.2} ms, p90 {:.2} ms; {:.0} visible points; iterations per level",
+            seq.width, seq.height, t.median_ms, t.mean_ms, t.p90_ms, report.mean_visible_points
+        );
+        for l in &report.levels {
+            print!(" {}: {:.1}", l.level, l.iterations);
+        }
+        match &report.relocalization {
+            Some(r) => println!(
+                "; {} recoveries, {} keyframe switches, {} alignments",
+                r.recoveries, r.keyframe_switches, r.alignments
+            ),
+            None => println!("; {} keyframes", track.keyframes()),
+        }
+        println!("{}", report.metrics);
+        println!("wrote {}", out.display());
+        Ok(report)
+    }
+}
+
+/// Loads the model (if any) and the sequence at the working size: `--size`, the model's
+/// input size, or the paper's.
+///
+/// # Errors
+/// A bad `--dataset`; a model that cannot be loaded; a `--size` the model does not take;
+/// everything the readers report, naming the file.
+pub fn load(seq: &SequenceArgs, variant: &VariantArgs) -> Result<Loaded> {
+    let cat = variant.load()?;
+    let size = working_size(seq.size, cat.as_ref())?;
+    let spec = DatasetSpec::parse(&seq.dataset)?;
+    let opts = LoadOptions {
+        size,
+        max_frames: seq.max_frames,
+        camera: seq.camera,
+        quiet: seq.quiet,
+        stereo: StereoParams::default(),
+    };
+    Ok(Loaded {
+        seq: load_dataset(&spec, &opts)?,
+        variant: Variant::of_options(cat.as_ref(), variant.affine),
+        cats: cat.into_iter().collect(),
+    })
+}
+
+/// The working size: the model's input size when there is a model (a different `--size`
+/// is an error), else `size` or the paper's.
+///
+/// # Errors
+/// [`crate::Error::Usage`] for a `--size` the model does not take.
+pub fn working_size(size: Option<(usize, usize)>, cat: Option<&Cat>) -> Result<(usize, usize)> {
+    match (size, cat) {
+        (Some(s), Some(c)) if s != c.size() => Err(crate::Error::Usage(format!(
+            "--size {}x{}: the CAT takes {}x{} (leave --size out to use it)",
+            s.0,
+            s.1,
+            c.size().0,
+            c.size().1
+        ))),
+        (_, Some(c)) => Ok(c.size()),
+        (Some(s), None) => Ok(s),
+        (None, None) => Ok(PAPER_SIZE),
+    }
+}
+
+/// Runs `host-sim vo`.
+///
+/// # Errors
+/// Bad input (naming the file), an unsupported size, unwritable output.
+pub fn run_vo(args: &VoArgs) -> Result<()> {
+    let l = load(&args.seq, &args.variant)?;
+    let p = l.pipeline()?;
+    let track = p.vo(&p.input(&l.seq)?, args.seq.quiet)?;
+    l.finish("vo", &track, &args.out, &args.segments)
+        .map(|_| ())
+}
+
+/// Runs `host-sim map`.
+///
+/// # Errors
+/// Bad input naming the file; an unwritable map.
+pub fn run_map(args: &MapArgs) -> Result<()> {
+    let l = load(&args.seq, &args.variant)?;
+    let p = l.pipeline()?;
+    let (bytes, track) = p.map(&p.input(&l.seq)?, args.seq.quiet)?;
+    write_atomically(&args.out, &bytes)?;
+    println!(
+        "map {} ({}): {} keyframes, {} bytes, from {} frames ({} tracked)",
+        args.out.display(),
+        l.variant.name(),
+        track.keyframes(),
+        bytes.len(),
+        track.records.len(),
+        track.tracked().count()
+    );
+    Ok(())
+}
+
+/// Runs `host-sim reloc`.
+///
+/// # Errors
+/// Bad input or a map that does not fit the sequence, naming the file; unwritable output.
+pub fn run_reloc(args: &RelocArgs) -> Result<()> {
+    let l = load(&args.seq, &args.variant)?;
+    let map = MapFile::read(&args.map)?;
+    let p = l.pipeline()?;
+    let track = p.reloc(&p.input(&l.seq)?, &map, args.seq.quiet)?;
+    l.finish("reloc", &track, &args.out, &args.segments)
+        .map(|_| ())
+}

@@ -1,0 +1,303 @@
+//! Every variant over every planned condition of a dataset: what the paper's Tables I and
+//! II show ([`Evaluation`]), for `host-sim tables` and the demo.
+//!
+//! Per sequence ([`run_sequence`]): a map per variant, made in the canonical condition
+//! from that variant's images; then per condition and variant visual odometry and
+//! relocalization against that variant's map, each run written under
+//! `RUNS/VARIANT/COND/{vo,reloc}/` ([`crate::runs`]) and reported ([`RunReport`]).
+
+use super::run::{report_run, RunReport};
+use crate::data::image::GrayImage;
+use crate::data::plan::{ConditionPlan, SequencePlan};
+use crate::data::reader::load_for_evaluation;
+use crate::pipeline::{Cat, MapFile, Pipeline, Variant};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Which of the paper's two tables.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Task {
+    /// Table I: visual odometry.
+    Vo,
+    /// Table II: relocalization against the canonical map.
+    Reloc,
+}
+
+impl Task {
+    /// Both, in table order.
+    pub const ALL: [Task; 2] = [Task::Vo, Task::Reloc];
+
+    /// Folder and file-name part of its runs (`vo`, `reloc`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Vo => "vo",
+            Task::Reloc => "reloc",
+        }
+    }
+}
+
+/// Results of one variant on one condition.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    /// Visual odometry.
+    pub vo: RunReport,
+    /// Relocalization against the canonical map (`None` when the sequence has no map).
+    pub reloc: Option<RunReport>,
+}
+
+impl Cell {
+    /// The report of `task`, when that run was made.
+    pub fn get(&self, task: Task) -> Option<&RunReport> {
+        match task {
+            Task::Vo => Some(&self.vo),
+            Task::Reloc => self.reloc.as_ref(),
+        }
+    }
+}
+
+/// The results of every variant on the conditions of one sequence.
+#[derive(Clone, Debug)]
+pub struct SequenceResult {
+    /// Sequence name.
+    pub name: String,
+    /// The condition the map was made in, when there was one.
+    pub canonical: Option<String>,
+    /// Conditions evaluated (rows), canonical first.
+    pub conditions: Vec<String>,
+    /// `cells[condition][variant]`.
+    pub cells: Vec<Vec<Cell>>,
+    /// Per condition: the middle frame's input, each CAT's output and (with a map) the
+    /// canonical condition's same frame.
+    pub panel: Vec<(String, Vec<GrayImage>)>,
+    /// What was skipped and why (the plan's notes and the runs').
+    pub notes: Vec<String>,
+}
+
+/// The results of a whole evaluation: what the tables show.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// Variants evaluated (columns).
+    pub variants: Vec<Variant>,
+    /// Sequences evaluated.
+    pub sequences: Vec<SequenceResult>,
+    /// Notes that concern no single sequence (models left out, ...).
+    pub notes: Vec<String>,
+    /// Whether the tables have a sequence column (the demo's rendered scene has none).
+    pub labelled: bool,
+    /// Seconds of the whole run.
+    pub seconds: f64,
+}
+
+impl Evaluation {
+    /// The notes under the tables: per sequence what was evaluated (with a sequence
+    /// column), then every skip.
+    pub fn notes(&self) -> Vec<String> {
+        let mut out = self.notes.clone();
+        for s in &self.sequences {
+            if self.labelled {
+                let frames = s.cells.first().and_then(|r| r.first()).map(|c| {
+                    let m = &c.vo.metrics;
+                    format!("{} frames, {:.2} m", m.frames_total, m.path_length_m)
+                });
+                out.push(format!(
+                    "`{}`: {}; {}",
+                    s.name,
+                    frames.unwrap_or_else(|| "nothing evaluated".into()),
+                    s.canonical
+                        .as_ref()
+                        .map_or("no map".to_string(), |c| format!("map made in `{c}`"))
+                ));
+            }
+            out.extend(s.notes.iter().cloned());
+        }
+        out
+    }
+}
+
+/// How [`run_sequence`] runs.
+pub struct RunOptions<'a> {
+    /// Columns.
+    pub variants: &'a [Variant],
+    /// The models of the CAT variants.
+    pub cats: &'a [Cat],
+    /// Working size.
+    pub size: (usize, usize),
+    /// Segment lengths (m), or the dataset's.
+    pub segments: Option<&'a [f64]>,
+    /// Folder of the runs (`VARIANT/COND/{vo,reloc}` below it).
+    pub runs: PathBuf,
+    /// Progress bars for loading and for the runs.
+    pub bars: bool,
+}
+
+/// Runs every variant of `opts` on every condition of `plan` (see the module docs).
+/// `on_cell(condition, variant, cell)` is called after each. A condition that fails to
+/// load is skipped and noted.
+///
+/// # Errors
+/// Tracking, map and output errors, naming the file.
+pub fn run_sequence(
+    plan: &SequencePlan,
+    opts: &RunOptions<'_>,
+    mut on_cell: impl FnMut(&str, Variant, &Cell),
+) -> Result<SequenceResult> {
+    let mut notes = plan.notes.clone();
+    let skip = |notes: &mut Vec<String>, c: &ConditionPlan, e: Error| {
+        let line = format!("{}/{} skipped: {e}", plan.name, c.name);
+        eprintln!("note: {line}");
+        notes.push(line);
+    };
+    let load =
+        |c: &ConditionPlan| load_for_evaluation(&c.spec, c.keep.as_deref(), opts.size, !opts.bars);
+    let steps = plan.conditions.len() * opts.variants.len();
+    let bar = Progress::new(format!("{}: tracking", plan.name), steps as u64, !opts.bars);
+    let canonical = match plan.canonical {
+        Some(k) => match load(&plan.conditions[k]) {
+            Ok(s) => Some((k, s)),
+            Err(e) => {
+                skip(&mut notes, &plan.conditions[k], e);
+                notes.push(format!("{}: no map: relocalization skipped", plan.name));
+                None
+            }
+        },
+        None => None,
+    };
+    // One map per variant, made in the canonical condition from that variant's images.
+    let mut maps = Vec::new();
+    if let Some((k, c)) = &canonical {
+        for &v in opts.variants {
+            let p = Pipeline::for_sequence(v, opts.cats, c)?;
+            let (bytes, _) = p.map(&p.input(c)?, true)?;
+            maps.push(MapFile {
+                path: opts
+                    .runs
+                    .join(v.slug())
+                    .join(&plan.conditions[*k].name)
+                    .join("map"),
+                bytes,
+            });
+        }
+    }
+    let mut result = SequenceResult {
+        name: plan.name.clone(),
+        canonical: canonical
+            .as_ref()
+            .map(|(k, _)| plan.conditions[*k].name.clone()),
+        conditions: Vec::new(),
+        cells: Vec::new(),
+        panel: Vec::new(),
+        notes: Vec::new(),
+    };
+    for (ci, cond) in plan.conditions.iter().enumerate() {
+        let loaded;
+        let seq = match &canonical {
+            Some((k, s)) if *k == ci => s,
+            _ if plan.canonical == Some(ci) => {
+                // The canonical condition failed to load: noted above.
+                bar.inc(opts.variants.len() as u64);
+                continue;
+            }
+            _ => match load(cond) {
+                Ok(s) => {
+                    loaded = s;
+                    &loaded
+                }
+                Err(e) => {
+                    skip(&mut notes, cond, e);
+                    bar.inc(opts.variants.len() as u64);
+                    continue;
+                }
+            },
+        };
+        let mid = seq.frames.len() / 2;
+        let mut row = Vec::new();
+        let mut panel = vec![seq.frames[mid].gray.clone()];
+        for (k, &v) in opts.variants.iter().enumerate() {
+            let p = Pipeline::for_sequence(v, opts.cats, seq)?;
+            let input = p.input(seq)?;
+            if v.is_cat() {
+                panel.push(input.image(mid).clone());
+            }
+            let dir = opts.runs.join(v.slug()).join(&cond.name);
+            let segments = opts.segments.unwrap_or(seq.kind.segments());
+            let label = |task: &str| format!("{task} {} {}", v.name(), cond.name);
+            let vo = p.vo(&input, true)?;
+            let vo = report_run(&dir.join("vo"), &label("vo"), &vo, seq, segments)?;
+            let reloc = match maps.get(k) {
+                Some(map) => {
+                    let rl = p.reloc(&input, map, true)?;
+                    Some(report_run(
+                        &dir.join("reloc"),
+                        &label("reloc"),
+                        &rl,
+                        seq,
+                        segments,
+                    )?)
+                }
+                None => None,
+            };
+            let cell = Cell { vo, reloc };
+            on_cell(&cond.name, v, &cell);
+            row.push(cell);
+            bar.inc(1);
+        }
+        if let Some((_, c)) = &canonical {
+            panel.push(c.frames[c.frames.len() / 2].gray.clone());
+        }
+        result.panel.push((cond.name.clone(), panel));
+        result.conditions.push(cond.name.clone());
+        result.cells.push(row);
+    }
+    bar.finish();
+    result.notes = notes;
+    Ok(result)
+}
+
+/// Runs every planned sequence into one evaluation. `labelled`: the tables get a sequence
+/// column and each sequence's runs go to `opts.runs/SEQ` (else straight into `opts.runs`,
+/// for a single sequence). `on_cell(sequence, condition, variant, cell)` is called after
+/// each run.
+///
+/// # Errors
+/// As [`run_sequence`]; [`Error::Invalid`] listing the notes when no condition of any
+/// sequence could be evaluated.
+pub fn evaluate_plans(
+    plans: &[SequencePlan],
+    opts: &RunOptions<'_>,
+    labelled: bool,
+    notes: Vec<String>,
+    start: Instant,
+    mut on_cell: impl FnMut(&str, &str, Variant, &Cell),
+) -> Result<Evaluation> {
+    let mut sequences = Vec::new();
+    for plan in plans {
+        let o = RunOptions {
+            runs: if labelled {
+                opts.runs.join(&plan.name)
+            } else {
+                opts.runs.clone()
+            },
+            ..*opts
+        };
+        sequences.push(run_sequence(plan, &o, |c, v, cell| {
+            on_cell(&plan.name, c, v, cell)
+        })?);
+    }
+    let eval = Evaluation {
+        variants: opts.variants.to_vec(),
+        sequences,
+        notes,
+        labelled,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    if eval.sequences.iter().all(|s| s.conditions.is_empty()) {
+        let notes: Vec<String> = eval.notes().iter().map(|n| format!("  {n}")).collect();
+        return Err(Error::Invalid(format!(
+            "nothing could be evaluated:\n{}",
+            notes.join("\n")
+        )));
+    }
+    Ok(eval)
+}

@@ -1,0 +1,434 @@
+//! The pipeline layer: from loaded frames to the tracker's results, written once for every
+//! command (and for the host side of the firmware test).
+//!
+//! A [`Variant`] says what the tracker sees of a frame: its own gray image (without CAT, or
+//! with the tracker's affine brightness estimation) or a CAT's output (float or int8). A
+//! [`Pipeline`] is a variant with its model and tracker configuration; it turns a sequence
+//! into the tracker's input ([`Pipeline::input`]: the CAT runs here, over all frames, with
+//! one engine per worker) and runs visual odometry ([`Pipeline::vo`]), mapping
+//! ([`Pipeline::map`], VO that keeps its keyframes as a map file) or relocalization
+//! against a map ([`Pipeline::reloc`]). Each gives a [`Track`]: per frame a
+//! [`FrameRecord`] with the tracker's pose (its `f32` bits as the core gave them), status
+//! and measurements.
+//!
+//! The tracker configuration of a variant on a sequence ([`Variant::config`]) is the
+//! dataset's preset ([`crate::data::DatasetKind::preset`]), except that the int8 CAT, the
+//! firmware's engine, runs the firmware's preset where the board runs such data
+//! ([`crate::data::DatasetKind::board_preset`], [`tracker_core::Config::embedded`] on
+//! indoor RGB-D data): the int8 column is the board's pipeline.
+
+pub mod cat;
+
+pub use cat::{load_cat, load_cats, Cat, CatEngine, Precision};
+
+use crate::convert::to_pose;
+use crate::data::image::GrayImage;
+use crate::data::LoadedSequence;
+use crate::progress::Progress;
+use crate::{Error, Pose, Result};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tracker_core::map::{MapBuilder, MapError, MapMeta, MapView};
+use tracker_core::reloc::{RelocStats, Relocalizer};
+use tracker_core::vo::TrackStats;
+use tracker_core::{
+    Buffers, Config, Gray, KeyPoint, KeyframeView, Se3, Status, TrackError, TrackResult, Tracker,
+};
+
+/// Most keyframes a host map may hold (the table is fixed-size; points are sized exactly).
+pub const HOST_MAX_KEYFRAMES: usize = 1024;
+
+/// One way of feeding frames to the tracker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variant {
+    /// The frames as they are.
+    Plain,
+    /// The frames with per-frame affine brightness estimation in the tracker.
+    Affine,
+    /// The float CAT's output.
+    FloatCat,
+    /// The int8 CAT's output (the firmware's engine).
+    Int8Cat,
+}
+
+impl Variant {
+    /// Column name in the tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Plain => "without CAT",
+            Variant::Affine => "affine",
+            Variant::FloatCat => "float CAT",
+            Variant::Int8Cat => "int8 CAT",
+        }
+    }
+
+    /// Folder name of its runs, and its label in `metrics.json`.
+    pub fn slug(self) -> &'static str {
+        match self {
+            Variant::Plain => "plain",
+            Variant::Affine => "affine",
+            Variant::FloatCat => "cat-float",
+            Variant::Int8Cat => "cat-int8",
+        }
+    }
+
+    /// The CAT precision the variant runs, if it runs one.
+    pub fn precision(self) -> Option<Precision> {
+        match self {
+            Variant::FloatCat => Some(Precision::Float),
+            Variant::Int8Cat => Some(Precision::Int8),
+            Variant::Plain | Variant::Affine => None,
+        }
+    }
+
+    /// Whether the variant tracks a CAT's output.
+    pub fn is_cat(self) -> bool {
+        self.precision().is_some()
+    }
+
+    /// The variant that runs `cat`.
+    pub fn of(cat: &Cat) -> Variant {
+        match cat.precision() {
+            Precision::Float => Variant::FloatCat,
+            Precision::Int8 => Variant::Int8Cat,
+        }
+    }
+
+    /// The variant of a single-run command's options: the CAT of `--cat`, the affine
+    /// baseline with `--affine`, else the frames as they are.
+    pub fn of_options(cat: Option<&Cat>, affine: bool) -> Variant {
+        match (cat, affine) {
+            (Some(c), _) => Variant::of(c),
+            (None, true) => Variant::Affine,
+            (None, false) => Variant::Plain,
+        }
+    }
+
+    /// The columns of a table: without CAT, the affine baseline when `affine`, then one
+    /// per model of `cats`.
+    pub fn columns(affine: bool, cats: &[Cat]) -> Vec<Variant> {
+        let mut v = vec![Variant::Plain];
+        if affine {
+            v.push(Variant::Affine);
+        }
+        v.extend(cats.iter().map(Variant::of));
+        v
+    }
+
+    /// The tracker configuration of this variant on `seq`: the dataset's preset (the int8
+    /// CAT: the board's, where the board runs such data), with affine brightness
+    /// estimation for [`Variant::Affine`].
+    pub fn config(self, seq: &LoadedSequence) -> Config {
+        let board = match self {
+            Variant::Int8Cat => seq.kind.board_preset(),
+            _ => None,
+        };
+        let mut cfg = board.unwrap_or_else(|| seq.preset());
+        cfg.align.affine = self == Variant::Affine;
+        cfg
+    }
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug)]
+pub struct FrameRecord {
+    /// Timestamp (s).
+    pub t: f64,
+    /// Camera to world as the tracker gave it (estimate, or prediction when lost).
+    pub camera_to_world: Se3,
+    /// The same in double precision.
+    pub pose: Pose,
+    /// Tracked or lost.
+    pub status: Status,
+    /// The frame became a keyframe (VO and mapping).
+    pub new_keyframe: bool,
+    /// The core's measurements.
+    pub stats: TrackStats,
+    /// Time spent in the core's `track` call (ms).
+    pub track_ms: f64,
+}
+
+/// What the tracker did over a sequence.
+#[derive(Clone, Debug)]
+pub struct Track {
+    /// Per frame, in order.
+    pub records: Vec<FrameRecord>,
+    /// Pyramid levels the tracker ran (the levels of each record's statistics that count).
+    pub levels: usize,
+    /// The relocalizer's counters (relocalization only).
+    pub reloc: Option<RelocStats>,
+}
+
+impl Track {
+    /// The tracked frames.
+    pub fn tracked(&self) -> impl Iterator<Item = &FrameRecord> {
+        self.records.iter().filter(|r| r.status == Status::Tracked)
+    }
+
+    /// Keyframes created (VO and mapping; relocalization creates none).
+    pub fn keyframes(&self) -> usize {
+        self.records.iter().filter(|r| r.new_keyframe).count()
+    }
+}
+
+/// A map file's bytes and where they came from (named in messages).
+#[derive(Clone, Debug)]
+pub struct MapFile {
+    /// The file (or the folder of the run that made it).
+    pub path: PathBuf,
+    /// The serialized map.
+    pub bytes: Vec<u8>,
+}
+
+impl MapFile {
+    /// Reads a map file (checked against a sequence when used, [`Pipeline::reloc`]).
+    ///
+    /// # Errors
+    /// I/O errors naming the file.
+    pub fn read(path: &Path) -> Result<MapFile> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Ok(MapFile {
+            path: path.to_path_buf(),
+            bytes,
+        })
+    }
+}
+
+/// The tracker's input for every frame of a sequence under one pipeline: the frames' own
+/// gray images or the CAT's outputs, with the frames' depth.
+pub struct TrackerInput<'s> {
+    seq: &'s LoadedSequence,
+    cat: Option<Vec<GrayImage>>,
+}
+
+impl<'s> TrackerInput<'s> {
+    /// The sequence.
+    pub fn sequence(&self) -> &'s LoadedSequence {
+        self.seq
+    }
+
+    /// The intensities the tracker sees of frame `i`.
+    pub fn image(&self, i: usize) -> &GrayImage {
+        match &self.cat {
+            Some(c) => &c[i],
+            None => &self.seq.frames[i].gray,
+        }
+    }
+
+    /// [`TrackerInput::image`] as the core's view.
+    pub fn gray(&self, i: usize) -> Gray<'_> {
+        Gray::U8(&self.image(i).data)
+    }
+}
+
+/// A variant with its CAT model and tracker configuration.
+#[derive(Clone, Copy, Debug)]
+pub struct Pipeline<'c> {
+    /// What the tracker sees.
+    pub variant: Variant,
+    /// The model of a CAT variant.
+    pub cat: Option<&'c Cat>,
+    /// The tracker configuration.
+    pub config: Config,
+}
+
+impl<'c> Pipeline<'c> {
+    /// The pipeline of `variant` on `seq` with the tracker configuration
+    /// [`Variant::config`]; `cats` must hold the model of a CAT variant.
+    ///
+    /// # Errors
+    /// [`Error::Usage`] when a CAT variant has no model of its precision in `cats`.
+    pub fn for_sequence(variant: Variant, cats: &'c [Cat], seq: &LoadedSequence) -> Result<Self> {
+        Pipeline::with_config(variant, cats, variant.config(seq))
+    }
+
+    /// The pipeline of `variant` with the tracker configuration `config` as it is (no
+    /// preset chosen here; for the board's host check, which runs the board's preset).
+    ///
+    /// # Errors
+    /// As [`Pipeline::for_sequence`].
+    pub fn with_config(variant: Variant, cats: &'c [Cat], config: Config) -> Result<Self> {
+        let cat = match variant.precision() {
+            None => None,
+            Some(p) => Some(cats.iter().find(|c| c.precision() == p).ok_or_else(|| {
+                Error::Usage(format!("{}: no {} model given", variant.name(), p.file()))
+            })?),
+        };
+        Ok(Pipeline {
+            variant,
+            cat,
+            config,
+        })
+    }
+
+    /// The tracker's input for every frame of `seq` (for a CAT variant, the CAT's outputs).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] when the frames do not fit the model.
+    pub fn input<'s>(&self, seq: &'s LoadedSequence) -> Result<TrackerInput<'s>> {
+        let cat = match self.cat {
+            Some(c) => Some(c.apply_all(&seq.frames)?),
+            None => None,
+        };
+        Ok(TrackerInput { seq, cat })
+    }
+
+    /// Visual odometry over every frame of `input`, from the ground truth of frame 0.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] when the core rejects the size or camera, or a frame does not fit.
+    pub fn vo(&self, input: &TrackerInput<'_>, quiet: bool) -> Result<Track> {
+        self.vo_keeping(input, quiet, |_| {})
+    }
+
+    /// Visual odometry that calls `keep` with every new keyframe.
+    fn vo_keeping(
+        &self,
+        input: &TrackerInput<'_>,
+        quiet: bool,
+        mut keep: impl FnMut(&KeyframeView<'_>),
+    ) -> Result<Track> {
+        let seq = input.seq;
+        let cfg = self.config;
+        let buf = Buffers {
+            floats: vec![0.0f32; Buffers::<(), ()>::f32_len(seq.width, seq.height, cfg.levels)],
+            points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
+        };
+        let mut tracker: Tracker<Vec<f32>, Vec<KeyPoint>> =
+            Tracker::new(cfg, seq.camera, seq.width, seq.height, buf)
+                .map_err(|e| Error::Invalid(format!("{}: {e}", seq.root.display())))?;
+        tracker.reset(crate::convert::to_se3(&seq.initial_pose()));
+        let records = track_frames(input, "tracking", quiet, |i, gray| {
+            let r = tracker.track(&tracker_core::Frame {
+                gray,
+                depth: &seq.frames[i].depth,
+            })?;
+            if r.new_keyframe {
+                if let Some(kf) = tracker.keyframe() {
+                    keep(&kf);
+                }
+            }
+            Ok(r)
+        })?;
+        Ok(Track {
+            records,
+            levels: cfg.levels,
+            reloc: None,
+        })
+    }
+
+    /// Mapping (teach): visual odometry over `input`, keeping every keyframe it makes;
+    /// returns the serialized map (format in `tracker_core::map`) and the run.
+    ///
+    /// # Errors
+    /// As [`Pipeline::vo`], and a map that exceeds [`HOST_MAX_KEYFRAMES`].
+    pub fn map(&self, input: &TrackerInput<'_>, quiet: bool) -> Result<(Vec<u8>, Track)> {
+        let seq = input.seq;
+        // Keyframes are copied out as they come, then packed into exactly sized storage.
+        let mut keyframes: Vec<(Se3, Vec<Vec<KeyPoint>>)> = Vec::new();
+        let track = self.vo_keeping(input, quiet, |kf| {
+            keyframes.push((
+                kf.camera_to_world,
+                kf.levels.iter().map(|l| l.to_vec()).collect(),
+            ))
+        })?;
+        let total = keyframes
+            .iter()
+            .map(|(_, l)| l.iter().map(Vec::len).sum::<usize>())
+            .sum();
+        let mut storage = vec![KeyPoint::default(); total];
+        let map_err = |e: MapError| Error::Invalid(format!("{}: map: {e}", seq.root.display()));
+        let mut builder = MapBuilder::<HOST_MAX_KEYFRAMES>::new(self.map_meta(seq), &mut storage)
+            .map_err(map_err)?;
+        for (pose, levels) in &keyframes {
+            let mut view = KeyframeView {
+                camera_to_world: *pose,
+                levels: [&[]; tracker_core::pyramid::MAX_LEVELS],
+            };
+            for (slot, pts) in view.levels.iter_mut().zip(levels) {
+                *slot = pts;
+            }
+            builder.push(&view).map_err(map_err)?;
+        }
+        let mut bytes = vec![0u8; builder.serialized_len()];
+        let n = builder.serialize(&mut bytes).map_err(map_err)?;
+        bytes.truncate(n);
+        Ok((bytes, track))
+    }
+
+    /// Relocalization (repeat): every frame of `input` against `map`, from the ground
+    /// truth of frame 0.
+    ///
+    /// # Errors
+    /// A map that does not belong to this sequence's camera, size or tracker levels (naming
+    /// the map file); frame errors.
+    pub fn reloc(&self, input: &TrackerInput<'_>, map: &MapFile, quiet: bool) -> Result<Track> {
+        let seq = input.seq;
+        let cfg = self.config;
+        let view = MapView::parse(&map.bytes, &self.map_meta(seq))
+            .map_err(|e| Error::format(&map.path, None, e.to_string()))?;
+        let buf = Buffers {
+            floats: vec![0.0f32; Buffers::<(), ()>::f32_len(seq.width, seq.height, cfg.levels)],
+            points: vec![KeyPoint::default(); view.max_keyframe_points()],
+        };
+        let start = crate::convert::to_se3(&seq.initial_pose());
+        let mut reloc = Relocalizer::new(&view, cfg, buf, start)
+            .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
+        let records = track_frames(input, "relocalizing", quiet, |_, gray| {
+            reloc.track(gray).map(|r| r.track)
+        })?;
+        Ok(Track {
+            records,
+            levels: cfg.levels,
+            reloc: Some(*reloc.stats()),
+        })
+    }
+
+    /// The metadata a map made by this pipeline on `seq` has (and a map used with it must
+    /// have).
+    pub fn map_meta(&self, seq: &LoadedSequence) -> MapMeta {
+        MapMeta {
+            camera: seq.camera,
+            width: seq.width,
+            height: seq.height,
+            levels: self.config.levels,
+            depth: self.config.depth,
+        }
+    }
+}
+
+/// Feeds every frame's input to `step` (a tracker's `track`), timing each call, and records
+/// the results.
+fn track_frames(
+    input: &TrackerInput<'_>,
+    what: &str,
+    quiet: bool,
+    mut step: impl FnMut(usize, Gray<'_>) -> std::result::Result<TrackResult, TrackError>,
+) -> Result<Vec<FrameRecord>> {
+    let seq = input.seq;
+    let bar = Progress::new(what, seq.frames.len() as u64, quiet);
+    let mut out = Vec::with_capacity(seq.frames.len());
+    for (i, f) in seq.frames.iter().enumerate() {
+        let start = Instant::now();
+        let r = step(i, input.gray(i)).map_err(|e| {
+            Error::Invalid(format!(
+                "{}: frame {i} (t = {:.6}): {e}",
+                seq.root.display(),
+                f.t
+            ))
+        })?;
+        let track_ms = start.elapsed().as_secs_f64() * 1e3;
+        out.push(FrameRecord {
+            t: f.t,
+            camera_to_world: r.camera_to_world,
+            pose: to_pose(&r.camera_to_world),
+            status: r.status,
+            new_keyframe: r.new_keyframe,
+            stats: r.stats,
+            track_ms,
+        });
+        bar.inc(1);
+    }
+    bar.finish();
+    Ok(out)
+}

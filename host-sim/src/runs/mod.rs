@@ -1,0 +1,175 @@
+//! The runs layer: the one place that writes what a run leaves on disk.
+//!
+//! A run is one pass of a [`crate::pipeline::Pipeline`] over a sequence ([`Track`]). Its
+//! folder ([`RunDir`]) holds:
+//!
+//! | file | what |
+//! |---|---|
+//! | `trajectory.txt` | tracked frames only, camera to world, TUM format (readable by `evo`) |
+//! | `groundtruth.txt` | the ground truth at the frame times, TUM format |
+//! | `frames.csv` | per frame: status (`tracked` or `lost:REASON`), keyframe flag, the finest level's visible points and inliers, inlier ratio, RMS whitened residual, Hessian condition, solver iterations per level (`it0`, `it1`, ... for the levels the tracker ran), affine gain and bias, tracking time |
+//! | `metrics.json` | what the run reports ([`crate::eval::run::RunReport`]) |
+//!
+//! Maps go through [`write_atomically`] (a temporary file, fsync, rename), so a crash never
+//! leaves half a file where a map or model was.
+
+use crate::data::trajectory::{write_tum, Stamped};
+use crate::data::LoadedSequence;
+use crate::pipeline::Track;
+use crate::{Error, Result};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use tracker_core::Status;
+
+/// File of a run's tracked poses.
+pub const TRAJECTORY_FILE: &str = "trajectory.txt";
+/// File of a run's ground truth.
+pub const GROUNDTRUTH_FILE: &str = "groundtruth.txt";
+/// File of a run's per-frame results.
+pub const FRAMES_FILE: &str = "frames.csv";
+/// File of what a run reports.
+pub const METRICS_FILE: &str = "metrics.json";
+
+/// The name of a frame's status in `frames.csv`: `tracked`, or `lost:` and the reason.
+pub fn status_name(status: Status) -> String {
+    match status {
+        Status::Tracked => "tracked".to_string(),
+        Status::Lost(why) => format!("lost:{why:?}"),
+    }
+}
+
+/// The estimate of a run: the poses of its tracked frames.
+pub fn estimate(track: &Track) -> Vec<Stamped> {
+    track
+        .tracked()
+        .map(|r| Stamped {
+            t: r.t,
+            pose: r.pose,
+        })
+        .collect()
+}
+
+/// The output folder of one run.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// The folder `path`, created with its parents.
+    ///
+    /// # Errors
+    /// I/O errors naming the folder.
+    pub fn create(path: &Path) -> Result<RunDir> {
+        std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
+        Ok(RunDir {
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes `trajectory.txt`, `groundtruth.txt` and `frames.csv` of `track` on `seq`.
+    ///
+    /// # Errors
+    /// I/O errors naming the file.
+    pub fn write_track(&self, track: &Track, seq: &LoadedSequence) -> Result<()> {
+        write_tum(&self.path.join(TRAJECTORY_FILE), &estimate(track))?;
+        write_tum(&self.path.join(GROUNDTRUTH_FILE), &seq.groundtruth())?;
+        self.write_text(FRAMES_FILE, &frames_csv(track))
+    }
+
+    /// Writes `value` as pretty-printed JSON to file `name` of the folder.
+    ///
+    /// # Errors
+    /// I/O errors naming the file.
+    pub fn write_json(&self, name: &str, value: &impl Serialize) -> Result<()> {
+        let path = self.path.join(name);
+        let text = serde_json::to_string_pretty(value)
+            .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+        self.write_text(name, &(text + "\n"))
+    }
+
+    /// Writes `text` to file `name` of the folder.
+    ///
+    /// # Errors
+    /// I/O errors naming the file.
+    pub fn write_text(&self, name: &str, text: &str) -> Result<()> {
+        let path = self.path.join(name);
+        std::fs::write(&path, text).map_err(|e| Error::io(&path, e))
+    }
+}
+
+/// `frames.csv` of a run (columns in the module docs).
+pub fn frames_csv(track: &Track) -> String {
+    let mut csv =
+        String::from("t,status,new_keyframe,visible,inliers,inlier_ratio,residual_rms,condition,");
+    for l in 0..track.levels {
+        let _ = write!(csv, "it{l},");
+    }
+    csv += "gain,bias,track_ms\n";
+    for r in &track.records {
+        let s = &r.stats;
+        let _ = write!(
+            csv,
+            "{:.6},{},{},{},{},{:.4},{:.4},{:.3e},",
+            r.t,
+            status_name(r.status),
+            r.new_keyframe as u8,
+            s.levels[0].visible,
+            s.levels[0].inliers,
+            s.inlier_ratio,
+            s.residual_rms,
+            s.condition,
+        );
+        for level in &s.levels[..track.levels] {
+            let _ = write!(csv, "{},", level.iterations);
+        }
+        let _ = writeln!(
+            csv,
+            "{:.4},{:.4},{:.3}",
+            s.affine.gain, s.affine.bias, r.track_ms
+        );
+    }
+    csv
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, fsync, rename, and an
+/// fsync of the folder, so a crash never leaves a half-written file.
+///
+/// # Errors
+/// I/O errors naming the file.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let name = path
+        .file_name()
+        .ok_or_else(|| Error::Usage(format!("{}: not a file path", path.display())))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
+        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
