@@ -19,7 +19,7 @@
 //! 6. [`commands`]: the `host-sim` command line; every command is a thin function over the
 //!    layers above, so tests call the same code the CLI runs.
 //!
-//! Beside the path: [`train`] (feature `train`) trains the CAT with burn, and
+//! Beside the path: `train` (feature `train`) trains the CAT with burn, and
 //! `host-sim quantize` ([`commands::quantize`]) makes the int8 model the firmware runs.
 //! Support: [`error`] (the one error type), [`convert`] (host and core types, option
 //! parsers), [`progress`] (progress bars), [`rng`] (the one seeded generator).

@@ -5,7 +5,9 @@
 //! The fixtures are rendered by a small ray caster over textured axis-aligned rectangles,
 //! so ground truth (poses, depth, disparity) is known exactly.
 
-use host_sim::commands::track::{load, run_vo, SegmentArgs, SequenceArgs, VariantArgs, VoArgs};
+use host_sim::commands::track::{
+    load, run_vo, SegmentArgs, SequenceArgs, TrackArgs, VariantArgs, VoArgs,
+};
 use host_sim::data::camera::Camera;
 use host_sim::data::image::{write_depth, write_gray, write_rgb, DepthImage, GrayImage, RgbImage};
 use host_sim::data::stereo::{disparity, StereoParams};
@@ -1294,7 +1296,11 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
         max_frames: None,
         quiet: true,
     };
-    let seq = load(&args, &VariantArgs::default()).unwrap().seq;
+    let track = TrackArgs {
+        seq: args,
+        variant: VariantArgs::default(),
+    };
+    let seq = load(&track).unwrap().seq;
     let records = track_all(&seq, seq.preset());
     let est: Vec<Stamped> = records
         .iter()
@@ -1327,11 +1333,13 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     // The command wires the same preset and the dataset's segment lengths.
     let out = root.join("out");
     run_vo(&VoArgs {
-        seq: SequenceArgs {
-            max_frames: Some(8),
-            ..args
+        track: TrackArgs {
+            seq: SequenceArgs {
+                max_frames: Some(8),
+                ..track.seq
+            },
+            ..track
         },
-        variant: VariantArgs::default(),
         out: out.clone(),
         segments: SegmentArgs::default(),
     })

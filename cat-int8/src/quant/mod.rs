@@ -646,7 +646,7 @@ fn tanh_table(t_scale: f64, t_zp: i32) -> [u8; TANH_LEN] {
 
 /// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`): checks
 /// the inputs, rounds the weights, observes every activation tensor over the frames
-/// ([`observe`]), then quantizes stage by stage in execution order (each stage's
+/// (`observe`), then quantizes stage by stage in execution order (each stage's
 /// normalisation needs the output scales of the stages that produced its input) and
 /// builds the `tanh` table from the last stage's output scale.
 ///

@@ -3,7 +3,7 @@
 //! semihosting) goes to QEMU's standard output and the run ends with a semihosting exit.
 //!
 //! # Frame stream (`frames.bin` in QEMU's working folder, little-endian)
-//! Written by `host_sim::stream::encode`.
+//! Written by `host_sim::data::stream::encode`.
 //!
 //! | offset | size | field |
 //! |---|---|---|

@@ -68,15 +68,24 @@ pub struct SegmentArgs {
     pub segments: Option<Vec<f64>>,
 }
 
-/// Options of `host-sim vo`.
+/// The sequence and what the tracker sees of it: the options of every command that tracks
+/// one sequence.
 #[derive(clap::Args, Debug, Clone)]
-pub struct VoArgs {
+pub struct TrackArgs {
     /// The sequence.
     #[command(flatten)]
     pub seq: SequenceArgs,
-    /// What the tracker sees.
+    /// What the tracker sees (a map is used with the variant it was made with).
     #[command(flatten)]
     pub variant: VariantArgs,
+}
+
+/// Options of `host-sim vo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct VoArgs {
+    /// The sequence and variant.
+    #[command(flatten)]
+    pub track: TrackArgs,
     /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -88,12 +97,9 @@ pub struct VoArgs {
 /// Options of `host-sim map`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct MapArgs {
-    /// The sequence to map.
+    /// The sequence to map and the variant.
     #[command(flatten)]
-    pub seq: SequenceArgs,
-    /// What the tracker sees (a map is used with the same variant).
-    #[command(flatten)]
-    pub variant: VariantArgs,
+    pub track: TrackArgs,
     /// The map file to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -102,12 +108,10 @@ pub struct MapArgs {
 /// Options of `host-sim reloc`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct RelocArgs {
-    /// The sequence to relocalize (same camera and working size as the map's).
+    /// The sequence to relocalize (same camera and working size as the map's) and the
+    /// variant.
     #[command(flatten)]
-    pub seq: SequenceArgs,
-    /// What the tracker sees.
-    #[command(flatten)]
-    pub variant: VariantArgs,
+    pub track: TrackArgs,
     /// The map file (from `host-sim map`).
     #[arg(long)]
     pub map: PathBuf,
@@ -195,7 +199,8 @@ impl Loaded {
 /// # Errors
 /// A bad `--dataset`; a model that cannot be loaded; a `--size` the model does not take;
 /// everything the readers report, naming the file.
-pub fn load(seq: &SequenceArgs, variant: &VariantArgs) -> Result<Loaded> {
+pub fn load(args: &TrackArgs) -> Result<Loaded> {
+    let (seq, variant) = (&args.seq, &args.variant);
     let cat = variant.load()?;
     let size = working_size(seq.size, cat.as_ref())?;
     let spec = DatasetSpec::parse(&seq.dataset)?;
@@ -238,9 +243,9 @@ pub fn working_size(size: Option<(usize, usize)>, cat: Option<&Cat>) -> Result<(
 /// # Errors
 /// Bad input (naming the file), an unsupported size, unwritable output.
 pub fn run_vo(args: &VoArgs) -> Result<()> {
-    let l = load(&args.seq, &args.variant)?;
+    let l = load(&args.track)?;
     let p = l.pipeline()?;
-    let track = p.vo(&p.input(&l.seq)?, args.seq.quiet)?;
+    let track = p.vo(&p.input(&l.seq)?, args.track.seq.quiet)?;
     l.finish("vo", &track, &args.out, &args.segments)
         .map(|_| ())
 }
@@ -250,9 +255,9 @@ pub fn run_vo(args: &VoArgs) -> Result<()> {
 /// # Errors
 /// Bad input naming the file; an unwritable map.
 pub fn run_map(args: &MapArgs) -> Result<()> {
-    let l = load(&args.seq, &args.variant)?;
+    let l = load(&args.track)?;
     let p = l.pipeline()?;
-    let (bytes, track) = p.map(&p.input(&l.seq)?, args.seq.quiet)?;
+    let (bytes, track) = p.map(&p.input(&l.seq)?, args.track.seq.quiet)?;
     write_atomically(&args.out, &bytes)?;
     println!(
         "map {} ({}): {} keyframes, {} bytes, from {} frames ({} tracked)",
@@ -271,10 +276,10 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
 /// # Errors
 /// Bad input or a map that does not fit the sequence, naming the file; unwritable output.
 pub fn run_reloc(args: &RelocArgs) -> Result<()> {
-    let l = load(&args.seq, &args.variant)?;
+    let l = load(&args.track)?;
     let map = MapFile::read(&args.map)?;
     let p = l.pipeline()?;
-    let track = p.reloc(&p.input(&l.seq)?, &map, args.seq.quiet)?;
+    let track = p.reloc(&p.input(&l.seq)?, &map, args.track.seq.quiet)?;
     l.finish("reloc", &track, &args.out, &args.segments)
         .map(|_| ())
 }

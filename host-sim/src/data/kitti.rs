@@ -427,12 +427,7 @@ impl KittiSequence {
 
 impl SequenceReader for KittiSequence {
     fn opened(&self) -> Opened<'_> {
-        Opened {
-            dir: &self.dir,
-            camera: &self.camera,
-            size: self.size,
-            frames: self.frames.len(),
-        }
+        Opened::new(&self.dir, &self.camera, self.size, self.frames.len())
     }
 
     /// The frame numbers `0..n`.

@@ -52,6 +52,18 @@ pub struct Opened<'a> {
     pub frames: usize,
 }
 
+impl<'a> Opened<'a> {
+    /// The header of a reader with these fields.
+    pub fn new(dir: &'a Path, camera: &'a Camera, size: (usize, usize), frames: usize) -> Self {
+        Opened {
+            dir,
+            camera,
+            size,
+            frames,
+        }
+    }
+}
+
 /// An opened sequence of one dataset in one condition: its frames listed and checked,
 /// nothing decoded beyond the first frame.
 pub trait SequenceReader: Sync {

@@ -371,12 +371,7 @@ impl Sequence {
 
 impl SequenceReader for Sequence {
     fn opened(&self) -> Opened<'_> {
-        Opened {
-            dir: &self.root,
-            camera: &self.camera,
-            size: self.size,
-            frames: self.frames.len(),
-        }
+        Opened::new(&self.root, &self.camera, self.size, self.frames.len())
     }
 
     /// The colour timestamps in microseconds.

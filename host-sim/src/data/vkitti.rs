@@ -549,12 +549,7 @@ impl VkittiSequence {
 
 impl SequenceReader for VkittiSequence {
     fn opened(&self) -> Opened<'_> {
-        Opened {
-            dir: &self.dir,
-            camera: &self.camera,
-            size: self.size,
-            frames: self.frames.len(),
-        }
+        Opened::new(&self.dir, &self.camera, self.size, self.frames.len())
     }
 
     /// The frame numbers of the file names.

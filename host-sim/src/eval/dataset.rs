@@ -10,6 +10,7 @@ use super::run::{report_run, RunReport};
 use crate::data::image::GrayImage;
 use crate::data::plan::{ConditionPlan, SequencePlan};
 use crate::data::reader::load_for_evaluation;
+use crate::data::LoadedSequence;
 use crate::pipeline::{Cat, MapFile, Pipeline, Variant};
 use crate::progress::Progress;
 use crate::{Error, Result};
@@ -132,6 +133,77 @@ pub struct RunOptions<'a> {
     pub bars: bool,
 }
 
+/// One map per variant of `opts`, made in the canonical condition `canonical` (named
+/// `name`) from that variant's images.
+///
+/// # Errors
+/// Tracking and map errors.
+fn canonical_maps(
+    canonical: &LoadedSequence,
+    name: &str,
+    opts: &RunOptions<'_>,
+) -> Result<Vec<MapFile>> {
+    opts.variants
+        .iter()
+        .map(|&v| {
+            let p = Pipeline::for_sequence(v, opts.cats, canonical)?;
+            let (bytes, _) = p.map(&p.input(canonical)?, true)?;
+            Ok(MapFile {
+                path: opts.runs.join(v.slug()).join(name).join("map"),
+                bytes,
+            })
+        })
+        .collect()
+}
+
+/// Every variant of `opts` on condition `cond` (loaded as `seq`): visual odometry, and
+/// relocalization against the variant's map of `maps` when there are maps. Returns the
+/// row of cells and the panel (the middle frame's input and each CAT's output).
+///
+/// # Errors
+/// Tracking, map and output errors, naming the file.
+fn run_condition(
+    cond: &str,
+    seq: &LoadedSequence,
+    maps: &[MapFile],
+    opts: &RunOptions<'_>,
+    mut on_cell: impl FnMut(&str, Variant, &Cell),
+) -> Result<(Vec<Cell>, Vec<GrayImage>)> {
+    let mid = seq.frames.len() / 2;
+    let mut row = Vec::new();
+    let mut panel = vec![seq.frames[mid].gray.clone()];
+    let segments = opts.segments.unwrap_or(seq.kind.segments());
+    for (k, &v) in opts.variants.iter().enumerate() {
+        let p = Pipeline::for_sequence(v, opts.cats, seq)?;
+        let input = p.input(seq)?;
+        if v.is_cat() {
+            panel.push(input.image(mid).clone());
+        }
+        let dir = opts.runs.join(v.slug()).join(cond);
+        let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
+        let track = p.vo(&input, true)?;
+        let vo = report_run(&dir.join("vo"), &label(Task::Vo), &track, seq, segments)?;
+        let reloc = match maps.get(k) {
+            Some(map) => {
+                let track = p.reloc(&input, map, true)?;
+                let dir = dir.join("reloc");
+                Some(report_run(
+                    &dir,
+                    &label(Task::Reloc),
+                    &track,
+                    seq,
+                    segments,
+                )?)
+            }
+            None => None,
+        };
+        let cell = Cell { vo, reloc };
+        on_cell(cond, v, &cell);
+        row.push(cell);
+    }
+    Ok((row, panel))
+}
+
 /// Runs every variant of `opts` on every condition of `plan` (see the module docs).
 /// `on_cell(condition, variant, cell)` is called after each. A condition that fails to
 /// load is skipped and noted.
@@ -164,22 +236,10 @@ pub fn run_sequence(
         },
         None => None,
     };
-    // One map per variant, made in the canonical condition from that variant's images.
-    let mut maps = Vec::new();
-    if let Some((k, c)) = &canonical {
-        for &v in opts.variants {
-            let p = Pipeline::for_sequence(v, opts.cats, c)?;
-            let (bytes, _) = p.map(&p.input(c)?, true)?;
-            maps.push(MapFile {
-                path: opts
-                    .runs
-                    .join(v.slug())
-                    .join(&plan.conditions[*k].name)
-                    .join("map"),
-                bytes,
-            });
-        }
-    }
+    let maps = match &canonical {
+        Some((k, c)) => canonical_maps(c, &plan.conditions[*k].name, opts)?,
+        None => Vec::new(),
+    };
     let mut result = SequenceResult {
         name: plan.name.clone(),
         canonical: canonical
@@ -211,38 +271,10 @@ pub fn run_sequence(
                 }
             },
         };
-        let mid = seq.frames.len() / 2;
-        let mut row = Vec::new();
-        let mut panel = vec![seq.frames[mid].gray.clone()];
-        for (k, &v) in opts.variants.iter().enumerate() {
-            let p = Pipeline::for_sequence(v, opts.cats, seq)?;
-            let input = p.input(seq)?;
-            if v.is_cat() {
-                panel.push(input.image(mid).clone());
-            }
-            let dir = opts.runs.join(v.slug()).join(&cond.name);
-            let segments = opts.segments.unwrap_or(seq.kind.segments());
-            let label = |task: &str| format!("{task} {} {}", v.name(), cond.name);
-            let vo = p.vo(&input, true)?;
-            let vo = report_run(&dir.join("vo"), &label("vo"), &vo, seq, segments)?;
-            let reloc = match maps.get(k) {
-                Some(map) => {
-                    let rl = p.reloc(&input, map, true)?;
-                    Some(report_run(
-                        &dir.join("reloc"),
-                        &label("reloc"),
-                        &rl,
-                        seq,
-                        segments,
-                    )?)
-                }
-                None => None,
-            };
-            let cell = Cell { vo, reloc };
-            on_cell(&cond.name, v, &cell);
-            row.push(cell);
+        let (row, mut panel) = run_condition(&cond.name, seq, &maps, opts, |c, v, cell| {
             bar.inc(1);
-        }
+            on_cell(c, v, cell)
+        })?;
         if let Some((_, c)) = &canonical {
             panel.push(c.frames[c.frames.len() / 2].gray.clone());
         }

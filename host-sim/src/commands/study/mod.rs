@@ -10,7 +10,7 @@
 //! float model, `cat_int8::quant::check`). Every variant tracks with the same preset (the
 //! dataset's), so that only the CAT differs between them.
 //!
-//! `host-sim study speed` (feature `train`) is in [`speed`].
+//! `host-sim study speed` (feature `train`) is in `speed`.
 
 #[cfg(feature = "train")]
 pub mod speed;
@@ -379,8 +379,9 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
     Ok(results)
 }
 
-fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) -> Result<()> {
-    let histogram = &stages.histogram;
+/// `quant.csv` and `quant.md` (one row per variant; the Markdown ends with the default
+/// variant's pixel differences), and `quant_histogram.csv`.
+fn quant_tables(results: &[VariantResult], stages: &CheckReport) -> (String, String, String) {
     let opt = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{v:.2}"));
     let mut csv = String::from("variant,psnr_vs_float_db,psnr_vs_canonical_db,vo_global_tracked_percent,vo_global_trans_err_percent,reloc_global_tracked_percent,reloc_local_global_tracked_percent\n");
     let mut md = String::from(
@@ -410,6 +411,7 @@ fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) ->
             r.reloc_local_global_tracked
         );
     }
+    let histogram = &stages.histogram;
     let total: u64 = histogram.iter().sum();
     md += "\nPer-pixel |int8 - float| of the default variant, in 8-bit levels: ";
     let mut hist = String::from("levels,pixels,fraction\n");
@@ -427,6 +429,30 @@ fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) ->
         let _ = writeln!(hist, "{label},{n},{}", n as f64 / total.max(1) as f64);
     }
     md.push('\n');
+    (csv, md, hist)
+}
+
+/// A plot series of one value of every variant, against the variant's number.
+fn by_variant(
+    label: &str,
+    color: usize,
+    results: &[VariantResult],
+    value: fn(&VariantResult) -> f64,
+) -> Series {
+    Series {
+        label: label.into(),
+        color: PALETTE[color],
+        points: results
+            .iter()
+            .enumerate()
+            .map(|(k, r)| (k as f64, value(r)))
+            .collect(),
+    }
+}
+
+/// The study's tables, per-stage check and plots in `out`.
+fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) -> Result<()> {
+    let (csv, md, hist) = quant_tables(results, stages);
     let write = |name: &str, text: &str| {
         let p = out.join(name);
         std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
@@ -435,71 +461,38 @@ fn write_outputs(out: &Path, results: &[VariantResult], stages: &CheckReport) ->
     write("quant.md", &md)?;
     write("quant_histogram.csv", &hist)?;
     write("quant_stages.txt", &stages.to_string())?;
+    // The float CAT's PSNR against itself is infinite: no point.
     let finite = |v: f64| if v.is_finite() { v } else { f64::NAN };
-    let series = vec![
-        Series {
-            label: "PSNR vs float".into(),
-            color: PALETTE[1],
-            points: results
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k as f64, finite(r.psnr_vs_float)))
-                .collect(),
-        },
-        Series {
-            label: "PSNR vs canonical".into(),
-            color: PALETTE[2],
-            points: results
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k as f64, finite(r.psnr_vs_canonical)))
-                .collect(),
-        },
-    ];
+    let psnr = [
+        by_variant("PSNR vs float", 1, results, |r| r.psnr_vs_float),
+        by_variant("PSNR vs canonical", 2, results, |r| r.psnr_vs_canonical),
+    ]
+    .map(|mut s| {
+        s.points.iter_mut().for_each(|p| p.1 = finite(p.1));
+        s
+    });
     line_plot(
         "CAT output PSNR by quantization variant (# as in quant.md)",
         "variant #",
         "PSNR (dB)",
-        &series,
+        &psnr,
         false,
         560,
         320,
     )
     .save(&out.join("quant.png"))?;
-    let series = vec![
-        Series {
-            label: "reloc global".into(),
-            color: PALETTE[1],
-            points: results
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k as f64, r.reloc_global_tracked))
-                .collect(),
-        },
-        Series {
-            label: "reloc local_global".into(),
-            color: PALETTE[2],
-            points: results
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k as f64, r.reloc_local_global_tracked))
-                .collect(),
-        },
-        Series {
-            label: "VO global".into(),
-            color: PALETTE[3],
-            points: results
-                .iter()
-                .enumerate()
-                .map(|(k, r)| (k as f64, r.vo_tracked))
-                .collect(),
-        },
+    let tracked = [
+        by_variant("reloc global", 1, results, |r| r.reloc_global_tracked),
+        by_variant("reloc local_global", 2, results, |r| {
+            r.reloc_local_global_tracked
+        }),
+        by_variant("VO global", 3, results, |r| r.vo_tracked),
     ];
     line_plot(
         "frames tracked by quantization variant",
         "variant #",
         "frames tracked (%)",
-        &series,
+        &tracked,
         false,
         560,
         320,
