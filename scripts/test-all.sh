@@ -40,7 +40,7 @@ msrv_check() {
 }
 msrv_check tracker-core -p tracker-core
 msrv_check cat-int8 -p cat-int8
-msrv_check host-sim -p host-sim -p tests
+msrv_check host-sim -p host-sim
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
 cargo clippy --workspace --exclude firmware --exclude cat-int8-m7 --all-targets --features host-sim/train -- -D warnings

@@ -432,3 +432,116 @@ fn track_frames(
     bar.finish();
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::image::RgbImage;
+    use crate::data::tum::Frame;
+    use crate::data::{DatasetKind, DepthKind};
+    use std::path::Path;
+
+    fn sequence(kind: DatasetKind, frames: Vec<Frame>) -> LoadedSequence {
+        LoadedSequence {
+            root: PathBuf::from("test"),
+            camera: tracker_core::PinholeCamera::new(100.0, 100.0, 63.5, 47.5),
+            width: 128,
+            height: 96,
+            frames,
+            kind,
+            depth_kind: DepthKind::Metric,
+        }
+    }
+
+    fn shipped(precision: Precision) -> Cat {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro");
+        Cat::load(&dir, precision).unwrap()
+    }
+
+    /// Frames of the network's size with different content (smooth ramps and a checker).
+    fn frames(n: usize) -> Vec<Frame> {
+        (0..n)
+            .map(|k| {
+                let data = (0..96 * 128)
+                    .flat_map(|i| {
+                        let (x, y) = (i % 128, i / 128);
+                        let v = ((x * (k + 1) + y * 2) % 256) as u8
+                            ^ (((x / 8 + y / 8) % 2) * 40) as u8;
+                        [v, v / 2, 255 - v]
+                    })
+                    .collect();
+                let rgb = RgbImage {
+                    width: 128,
+                    height: 96,
+                    data,
+                };
+                Frame::new(k as f64, rgb, vec![1.0; 128 * 96], None)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn variants_pick_their_tracker_preset() {
+        let tum = sequence(DatasetKind::Tum, Vec::new());
+        let vkitti = sequence(DatasetKind::Vkitti, Vec::new());
+        assert_eq!(Variant::Plain.config(&tum), Config::ethl());
+        assert_eq!(Variant::FloatCat.config(&tum), Config::ethl());
+        // The int8 CAT is the board's pipeline where the board runs such data.
+        assert_eq!(Variant::Int8Cat.config(&tum), Config::embedded());
+        assert_eq!(Variant::Int8Cat.config(&vkitti), Config::vkitti());
+        let affine = Variant::Affine.config(&tum);
+        assert!(affine.align.affine && !Variant::Plain.config(&tum).align.affine);
+        assert_eq!(
+            Variant::columns(true, &[shipped(Precision::Float), shipped(Precision::Int8)]),
+            [
+                Variant::Plain,
+                Variant::Affine,
+                Variant::FloatCat,
+                Variant::Int8Cat
+            ]
+        );
+        // A CAT variant needs its model.
+        let int8 = [shipped(Precision::Int8)];
+        let e = Pipeline::for_sequence(Variant::FloatCat, &int8, &tum).unwrap_err();
+        assert!(e.to_string().contains("model.catf"), "{e}");
+        let p = Pipeline::for_sequence(Variant::Int8Cat, &int8, &tum).unwrap();
+        assert_eq!(p.config, Config::embedded());
+    }
+
+    /// One engine per worker, its arena reused frame after frame, gives what a fresh
+    /// engine (blob parsed, arena allocated) gives for each frame alone.
+    #[test]
+    fn a_reused_engine_gives_the_fresh_engines_output() {
+        let frames = frames(5);
+        for precision in [Precision::Int8, Precision::Float] {
+            let cat = shipped(precision);
+            let all = cat.apply_all(&frames).unwrap();
+            let mut engine = cat.engine().unwrap();
+            for (k, f) in frames.iter().enumerate() {
+                let fresh = cat.engine().unwrap().apply(&f.rgb).unwrap();
+                assert_eq!(all[k], fresh, "{precision:?} frame {k}");
+                assert_eq!(
+                    engine.apply(&f.rgb).unwrap(),
+                    fresh,
+                    "{precision:?} frame {k}"
+                );
+            }
+            // Different frames, different outputs: the check compares something.
+            assert_ne!(all[0], all[1]);
+        }
+        let small = RgbImage {
+            width: 64,
+            height: 48,
+            data: vec![0; 64 * 48 * 3],
+        };
+        let e = shipped(Precision::Int8)
+            .engine()
+            .unwrap()
+            .apply(&small)
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("64x48") && e.to_string().contains("128x96"),
+            "{e}"
+        );
+    }
+}
