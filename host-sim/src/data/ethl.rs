@@ -365,12 +365,7 @@ fn open_associations(dir: &Path, camera: Option<Camera>) -> Result<Sequence> {
             format!("{}: image file not found", direct.display()),
         ))
     };
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let lineno = i + 1;
+    for (lineno, line) in super::content_lines(&text) {
         let fields: Vec<&str> = line.split_whitespace().collect();
         let [t_rgb, rgb, t_depth, depth] = fields[..] else {
             return Err(Error::format(

@@ -52,6 +52,16 @@ pub(crate) fn subfolders(dir: &Path) -> Result<Vec<String>> {
     Ok(v)
 }
 
+/// The lines of a text file that hold something: `(1-based line number, trimmed line)`,
+/// without blank lines and `#` comments (the lists, trajectories and calibrations of
+/// every dataset layout).
+pub(crate) fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
+}
+
 /// The sub-folders of `dir` for a message: their names, comma separated, or `nothing`
 /// (also when `dir` cannot be read).
 pub(crate) fn holds(dir: &Path) -> String {

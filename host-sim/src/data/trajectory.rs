@@ -25,12 +25,8 @@ pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-2;
 pub fn read_tum(path: &Path) -> Result<Vec<Stamped>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut out: Vec<Stamped> = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let lineno = Some(i + 1);
+    for (lineno, line) in super::content_lines(&text) {
+        let lineno = Some(lineno);
         let vals: std::result::Result<Vec<f64>, _> =
             line.split_whitespace().map(str::parse::<f64>).collect();
         let v = vals.map_err(|_| {

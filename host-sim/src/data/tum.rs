@@ -135,12 +135,7 @@ struct ListEntry {
 fn read_list(path: &Path) -> Result<Vec<ListEntry>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut out: Vec<ListEntry> = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let lineno = i + 1;
+    for (lineno, line) in super::content_lines(&text) {
         let fields: Vec<&str> = line.split_whitespace().collect();
         let [t, file] = fields[..] else {
             return Err(Error::format(
