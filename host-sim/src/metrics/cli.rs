@@ -1,6 +1,9 @@
 //! `host-sim eval`: reads two TUM trajectories, prints the metrics, optionally writes JSON.
 
-use super::{evaluate, EvalOptions, Report, DEFAULT_MAX_DT, ETHL_SEGMENTS_M};
+use super::{
+    evaluate, EvalOptions, Report, DEFAULT_MAX_DT, DEFAULT_WITHIN_DEG, DEFAULT_WITHIN_M,
+    ETHL_SEGMENTS_M,
+};
 use crate::data::trajectory::read_tum;
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -24,6 +27,16 @@ pub struct EvalArgs {
     /// Largest timestamp difference (s) between an estimated pose and its ground-truth frame.
     #[arg(long, default_value_t = DEFAULT_MAX_DT)]
     pub max_dt: f64,
+    /// The poses the tracker reported for its lost frames (TUM format, as `lost.txt` of a
+    /// run): counts the lost frames that were in fact near ground truth.
+    #[arg(long)]
+    pub lost: Option<PathBuf>,
+    /// A tracked frame is near ground truth within this many metres...
+    #[arg(long, default_value_t = DEFAULT_WITHIN_M)]
+    pub within_m: f64,
+    /// ... and this many degrees.
+    #[arg(long, default_value_t = DEFAULT_WITHIN_DEG)]
+    pub within_deg: f64,
 }
 
 /// Runs `host-sim eval`: prints the report and writes it as JSON when `--json` is given.
@@ -35,18 +48,27 @@ pub struct EvalArgs {
 pub fn run(args: &EvalArgs) -> Result<()> {
     let opts = EvalOptions {
         max_dt: args.max_dt,
+        within_m: args.within_m,
+        within_deg: args.within_deg,
         ..EvalOptions::with_segments(&args.segments)
     };
     opts.validate()?;
     let gt = read_tum(&args.gt)?;
     let est = read_tum(&args.est)?;
-    let report = evaluate(&gt, &est, &opts).map_err(|e| {
+    let against = |file: &Path, e: Error| {
         Error::format(
-            &args.est,
+            file,
             None,
             format!("against ground truth {}: {e}", args.gt.display()),
         )
-    })?;
+    };
+    let mut report = evaluate(&gt, &est, &opts).map_err(|e| against(&args.est, e))?;
+    if let Some(lost) = &args.lost {
+        report
+            .gt_check
+            .add_lost(&gt, &read_tum(lost)?, &opts)
+            .map_err(|e| against(lost, e))?;
+    }
     println!("ground truth        {}", args.gt.display());
     println!("estimate            {}", args.est.display());
     print!("{report}");

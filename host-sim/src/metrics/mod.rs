@@ -48,11 +48,13 @@
 mod absolute;
 mod association;
 mod cli;
+mod paper;
 mod relative;
 mod segments;
 
 pub use absolute::align_se3;
 pub use cli::{run, write_report_json, EvalArgs};
+pub use paper::{GroundTruthCheck, PaperMetrics};
 
 use crate::data::trajectory::Stamped;
 use crate::{Error, Pose, Result};
@@ -67,6 +69,10 @@ pub const VKITTI_SEGMENTS_M: [f64; 5] = [25.0, 50.0, 100.0, 200.0, 300.0];
 pub const KITTI_SEGMENTS_M: [f64; 5] = [100.0, 200.0, 400.0, 600.0, 800.0];
 /// Default largest timestamp difference between an estimated pose and its frame (s).
 pub const DEFAULT_MAX_DT: f64 = 0.02;
+/// Default position tolerance of the ground-truth check of tracked frames (m).
+pub const DEFAULT_WITHIN_M: f64 = 0.05;
+/// Default orientation tolerance of the ground-truth check of tracked frames (deg).
+pub const DEFAULT_WITHIN_DEG: f64 = 3.0;
 
 /// How to evaluate an estimate.
 #[derive(Clone, Debug, PartialEq)]
@@ -77,6 +83,11 @@ pub struct EvalOptions {
     pub max_dt: f64,
     /// RPE step, in entries of the list of tracked frames (at least 1; `evo`'s default is 1).
     pub rpe_delta: usize,
+    /// A tracked frame is near ground truth when its position is within this many metres
+    /// of it ([`GroundTruthCheck`]).
+    pub within_m: f64,
+    /// ... and its orientation within this many degrees.
+    pub within_deg: f64,
 }
 
 impl EvalOptions {
@@ -101,6 +112,8 @@ impl EvalOptions {
             segments: segments.to_vec(),
             max_dt: DEFAULT_MAX_DT,
             rpe_delta: 1,
+            within_m: DEFAULT_WITHIN_M,
+            within_deg: DEFAULT_WITHIN_DEG,
         }
     }
 
@@ -126,6 +139,13 @@ impl EvalOptions {
         }
         if self.rpe_delta == 0 {
             return Err(Error::Usage("the RPE step must be at least 1 frame".into()));
+        }
+        for (what, v) in [("metres", self.within_m), ("degrees", self.within_deg)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::Usage(format!(
+                    "the ground-truth tolerance must be a non-negative number of {what}, got {v}"
+                )));
+            }
         }
         Ok(())
     }
@@ -158,8 +178,13 @@ pub struct Report {
     pub frames_total: usize,
     /// Ground-truth frames with a matched estimated pose.
     pub frames_tracked: usize,
-    /// `frames_tracked / frames_total x 100`.
+    /// `frames_tracked / frames_total x 100`: frames tracked over the whole run, recoveries
+    /// included (this project's figure; the paper's is [`PaperMetrics`]).
     pub tracked_percent: f64,
+    /// The paper's table figures, over the frames before the first loss.
+    pub paper: PaperMetrics,
+    /// Tracked frames checked against ground truth.
+    pub gt_check: GroundTruthCheck,
     /// Poses in the estimate.
     pub est_poses: usize,
     /// Estimated poses not matched to any frame.
@@ -220,10 +245,13 @@ pub fn evaluate(gt: &[Stamped], est: &[Stamped], opts: &EvalOptions) -> Result<R
     if est.is_empty() && !gt.is_empty() {
         // Nothing was tracked: a defined result (0 %), with no errors to report.
         let dist = path_distances(gt);
+        let none = vec![None; gt.len()];
         return Ok(Report {
             frames_total: gt.len(),
             frames_tracked: 0,
             tracked_percent: 0.0,
+            paper: PaperMetrics::of(gt, &none, &dist),
+            gt_check: GroundTruthCheck::of(gt, &none, opts),
             est_poses: 0,
             est_unmatched: 0,
             path_length_m: dist.last().copied().unwrap_or(0.0),
@@ -255,6 +283,8 @@ pub fn evaluate(gt: &[Stamped], est: &[Stamped], opts: &EvalOptions) -> Result<R
         frames_total: gt.len(),
         frames_tracked,
         tracked_percent: frames_tracked as f64 / gt.len() as f64 * 100.0,
+        paper: PaperMetrics::of(gt, &assoc.est_at, &dist),
+        gt_check: GroundTruthCheck::of(gt, &assoc.est_at, opts),
         est_poses: est.len(),
         est_unmatched: assoc.unmatched,
         path_length_m: dist.last().copied().unwrap_or(0.0),
@@ -352,6 +382,32 @@ impl fmt::Display for Report {
             self.est_unmatched,
             self.est_poses
         )?;
+        let p = &self.paper;
+        writeln!(
+            f,
+            "before first loss   {:.2} %  ({} frames, {:.3} m: the paper's frames tracked)",
+            p.tracked_before_loss_percent, p.frames_before_loss, p.path_length_m
+        )?;
+        writeln!(
+            f,
+            "paper's errors      {} % of distance, {} deg/m (mean pose error over those frames / their path length)",
+            opt(p.trans_err_percent, 3),
+            opt(p.rot_err_deg_per_m, 3)
+        )?;
+        let c = &self.gt_check;
+        write!(
+            f,
+            "near ground truth   {:.2} %  ({} of {} tracked frames within {} m / {} deg",
+            c.tracked_within_percent,
+            c.tracked_within,
+            c.tracked_within + c.tracked_beyond,
+            c.within_m,
+            c.within_deg
+        )?;
+        match c.lost_within {
+            Some(n) => writeln!(f, "; {n} lost frames were within)")?,
+            None => writeln!(f, ")")?,
+        }
         writeln!(
             f,
             "path length         {:.3} m (ground truth)",

@@ -418,3 +418,153 @@ fn nothing_tracked_is_zero_percent_without_errors() {
     );
     assert!(r.ate_rmse_m.is_none() && r.trans_err_percent.is_none());
 }
+
+/// Five frames 0.25 m apart along x (exact in floating point), identity orientation.
+fn quarter_steps() -> Vec<Stamped> {
+    stamp(
+        &(0..5)
+            .map(|k| Pose::translation(0.25 * k as f64, 0.0, 0.0))
+            .collect::<Vec<_>>(),
+    )
+}
+
+/// The estimate of the hand-computed example: frame 1 is 3 cm off and turned 1 deg, frame 2
+/// is 4 cm off, frame 3 is lost and frame 4 is 0.5 m off.
+fn hand_example(gt: &[Stamped]) -> Vec<Stamped> {
+    let turned = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1f64.to_radians());
+    let poses = [
+        (0, Pose::translation(0.0, 0.0, 0.0)),
+        (
+            1,
+            Pose::from_parts(Translation3::new(0.25, 0.03, 0.0), turned),
+        ),
+        (2, Pose::translation(0.5, 0.0, 0.04)),
+        (4, Pose::translation(1.0, 0.5, 0.0)),
+    ];
+    poses
+        .iter()
+        .map(|&(k, pose)| Stamped { t: gt[k].t, pose })
+        .collect()
+}
+
+#[test]
+fn paper_metrics_match_a_hand_computed_example() {
+    let gt = quarter_steps();
+    let r = evaluate(&gt, &hand_example(&gt), &EvalOptions::ethl()).unwrap();
+    // Ours: 4 of 5 frames tracked over the run; the paper's: frames 0-2 before the loss.
+    assert_eq!(r.tracked_percent, 80.0);
+    let p = &r.paper;
+    assert_eq!(p.frames_before_loss, 3);
+    assert_eq!(p.tracked_before_loss_percent, 60.0);
+    assert_eq!(p.path_length_m, 0.5);
+    // Mean position error (0 + 0.03 + 0.04) / 3 m over 0.5 m of path, in percent.
+    assert!(close(
+        p.trans_err_percent.unwrap(),
+        0.07 / 3.0 / 0.5 * 100.0,
+        1e-9
+    ));
+    // Mean angle (0 + 1 + 0) / 3 deg over 0.5 m.
+    assert!(close(p.rot_err_deg_per_m.unwrap(), 1.0 / 3.0 / 0.5, 1e-9));
+    // Frames 0, 1 and 2 are within 5 cm / 3 deg; frame 4 is not.
+    let c = &r.gt_check;
+    assert_eq!((c.tracked_within, c.tracked_beyond), (3, 1));
+    assert_eq!(c.tracked_within_percent, 60.0);
+    assert_eq!((c.lost_within, c.lost_beyond), (None, None));
+}
+
+#[test]
+fn lost_frames_near_ground_truth_are_counted() {
+    let gt = quarter_steps();
+    let opts = EvalOptions::ethl();
+    let mut r = evaluate(&gt, &hand_example(&gt), &opts).unwrap();
+    // Frame 3 was called lost, but its reported pose is 1 cm from ground truth.
+    let lost = [Stamped {
+        t: gt[3].t,
+        pose: Pose::translation(0.75, 0.01, 0.0),
+    }];
+    r.gt_check.add_lost(&gt, &lost, &opts).unwrap();
+    assert_eq!(
+        (r.gt_check.lost_within, r.gt_check.lost_beyond),
+        (Some(1), Some(0))
+    );
+    // A tighter tolerance puts it (and frames 1 and 2) beyond.
+    let tight = EvalOptions {
+        within_m: 0.005,
+        ..EvalOptions::ethl()
+    };
+    let mut r = evaluate(&gt, &hand_example(&gt), &tight).unwrap();
+    r.gt_check.add_lost(&gt, &lost, &tight).unwrap();
+    assert_eq!(
+        (r.gt_check.tracked_within, r.gt_check.tracked_beyond),
+        (1, 3)
+    );
+    assert_eq!(
+        (r.gt_check.lost_within, r.gt_check.lost_beyond),
+        (Some(0), Some(1))
+    );
+    // No lost frames: zero, not unknown.
+    r.gt_check.add_lost(&gt, &[], &tight).unwrap();
+    assert_eq!(r.gt_check.lost_within, Some(0));
+}
+
+#[test]
+fn paper_metrics_use_only_the_frames_before_the_first_loss() {
+    let gt = stamp(&curved(300));
+    let good = drifting(
+        &gt.iter().map(|s| s.pose).collect::<Vec<_>>(),
+        0.01,
+        Vector3::new(0.0, 0.0, 1e-4),
+    );
+    // Frames 0-119 follow the drifting estimate; 120 is lost; after it, garbage.
+    let mut est: Vec<Stamped> = stamp(&good)[..120].to_vec();
+    for s in &stamp(&good)[121..] {
+        est.push(Stamped {
+            t: s.t,
+            pose: Pose::translation(5.0, -3.0, 2.0) * s.pose,
+        });
+    }
+    let opts = EvalOptions::ethl();
+    let full = evaluate(&gt, &est, &opts).unwrap();
+    let prefix = evaluate(&gt, &est[..120], &opts).unwrap();
+    assert_eq!(full.paper, prefix.paper);
+    assert_eq!(full.paper.frames_before_loss, 120);
+    assert!(close(full.paper.tracked_before_loss_percent, 40.0, 1e-9));
+    assert!(close(full.tracked_percent, 299.0 / 3.0, 1e-9));
+    assert!(full.paper.trans_err_percent.unwrap() > 0.0);
+    // The garbage after the loss does count in the whole-run figures.
+    assert!(full.ate_rmse_m.unwrap() > 10.0 * prefix.ate_rmse_m.unwrap());
+}
+
+#[test]
+fn a_prefix_without_path_has_no_paper_errors() {
+    let gt = quarter_steps();
+    // Only frame 0 before the first loss: no path length, no figure (not a division by 0).
+    let est = hand_example(&gt)
+        .into_iter()
+        .filter(|s| s.t != gt[1].t)
+        .collect::<Vec<_>>();
+    let r = evaluate(&gt, &est, &EvalOptions::ethl()).unwrap();
+    assert_eq!(r.paper.frames_before_loss, 1);
+    assert_eq!(r.paper.tracked_before_loss_percent, 20.0);
+    assert_eq!(
+        (r.paper.trans_err_percent, r.paper.rot_err_deg_per_m),
+        (None, None)
+    );
+    // Nothing tracked at all.
+    let r = evaluate(&gt, &[], &EvalOptions::ethl()).unwrap();
+    assert_eq!(r.paper.frames_before_loss, 0);
+    assert_eq!(r.paper.trans_err_percent, None);
+    assert_eq!(r.gt_check.tracked_within, 0);
+}
+
+#[test]
+fn ground_truth_tolerances_are_validated() {
+    for (m, deg) in [(-0.01, 3.0), (0.05, f64::NAN), (f64::INFINITY, 3.0)] {
+        let opts = EvalOptions {
+            within_m: m,
+            within_deg: deg,
+            ..EvalOptions::ethl()
+        };
+        assert!(matches!(opts.validate(), Err(Error::Usage(_))), "{m} {deg}");
+    }
+}
