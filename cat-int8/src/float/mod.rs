@@ -285,18 +285,21 @@ impl FloatModel {
         let mut block = [0u8; CONFIG_LEN];
         block.copy_from_slice(&bytes[16..16 + CONFIG_LEN]);
         let config = decode_config(&block)?;
-        let mut model = Self::zeros(config)?;
-        let count = model.value_count();
-        if u32_at(bytes, 12) as usize != count {
+        // Every size is checked against the bytes at hand before anything is allocated, so
+        // a small file declaring a huge network is an error, not a huge allocation.
+        let count = config.parameter_count()?;
+        if u64::from(u32_at(bytes, 12)) != count {
             return Err(FormatError::Inconsistent(
                 "value count does not match the configuration",
             ));
         }
-        if bytes.len() != HEADER_LEN + 4 * count + 4 {
+        if (bytes.len() as u64) != HEADER_LEN as u64 + 4 * count + 4 {
             return Err(FormatError::Inconsistent(
                 "length does not match the configuration",
             ));
         }
+        let mut model = Self::zeros(config)?;
+        debug_assert_eq!(model.value_count() as u64, count);
         let mut at = HEADER_LEN;
         for (s, stage) in model.stages.iter_mut().enumerate() {
             for t in stage.tensors_mut() {
