@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Fuzzes the keyframe map parser and the int8 model blob parser with cargo-fuzz
+# Fuzzes the keyframe map parser, the int8 model blob parser and the float model parser
+# with cargo-fuzz
 # (libFuzzer, AddressSanitizer, debug assertions) for a bounded time each:
 #   ./scripts/fuzz.sh [SECONDS]     (default 60 s per target)
 # Installs the nightly toolchain (falling back to the default toolchain with
 # RUSTC_BOOTSTRAP=1 where nightly cannot be installed) and cargo-fuzz when missing,
-# writes the seed corpus (fuzz/examples/seeds.rs) into fuzz/corpus/, builds both
+# writes the seed corpus (fuzz/examples/seeds.rs) into fuzz/corpus/, builds the
 # targets and runs each one.
 # Fails on any crash; the crashing input is kept in fuzz/artifacts/TARGET/ and can be
 # replayed with `cargo +nightly fuzz run TARGET fuzz/artifacts/TARGET/crash-...`.
@@ -12,7 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 secs=${1:-60}
-targets=(map_view model_blob)
+targets=(map_view model_blob float_model)
 step() { printf '\n==> %s\n' "$*"; }
 t0=$SECONDS
 
@@ -46,7 +47,7 @@ for target in "${targets[@]}"; do
   step "fuzz: $target for $secs s"
   log="fuzz/artifacts/$target.log"
   if "${fuzz[@]}" run "$target" -- -max_total_time="$secs" -timeout=10 \
-    -rss_limit_mb=2048 -print_final_stats=1 >"$log" 2>&1; then
+    -rss_limit_mb=2048 -malloc_limit_mb=512 -print_final_stats=1 >"$log" 2>&1; then
     grep -E '^#[0-9]+[[:space:]]+DONE|^stat::(number_of_executed_units|new_units_added|peak_rss_mb)' "$log" || true
     passed=$((passed + 1))
   else

@@ -9,7 +9,8 @@
 //!   metric depth, one level with stereo disparity, and an empty map;
 //! * models: `.cat8` blobs quantized from seeded random float models of two tiny
 //!   configurations (gray 8 x 8 with 2 levels; RGB to gray 12 x 16 with 3 levels and the
-//!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights), a few hundred MACs each.
+//!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights), a few hundred MACs each;
+//! * float models: the `.catf` files of the float models those blobs come from.
 
 use cat_int8::float::FloatModel;
 use cat_int8::quant::{quantize, QuantOptions, WeightGranularity};
@@ -35,9 +36,15 @@ fn main() {
         write(&dir.join("map_view"), name, MAP_FLAGS, &bytes);
         written += 1;
     }
-    for (name, bytes) in model_seeds() {
+    for (name, float, bytes) in model_seeds() {
         write(&dir.join("model_blob"), name, MODEL_FLAGS, &bytes);
-        written += 1;
+        write(
+            &dir.join("float_model"),
+            name,
+            MODEL_FLAGS,
+            &float.to_bytes(),
+        );
+        written += 2;
     }
     println!("{written} seeds written to {}", dir.display());
 }
@@ -116,7 +123,7 @@ fn map(levels: usize, depth: DepthSource, frames: &[usize]) -> Vec<u8> {
     bytes
 }
 
-fn model_seeds() -> Vec<(&'static str, Vec<u8>)> {
+fn model_seeds() -> Vec<(&'static str, FloatModel, Vec<u8>)> {
     let mut gray = UNetConfig::micro();
     (gray.levels, gray.base_features, gray.feature_cap) = (2, 2, 4);
     (gray.height, gray.width, gray.innermost_kernel) = (8, 8, (4, 4));
@@ -126,16 +133,22 @@ fn model_seeds() -> Vec<(&'static str, Vec<u8>)> {
     let mut coarse = QuantOptions::default();
     coarse.weight_granularity = WeightGranularity::PerTensor;
     coarse.weight_bits = 6;
+    let (gray, rgb) = (model(gray, 1), model(rgb, 2));
+    let (gray_blob, rgb_blob) = (blob(&gray, &QuantOptions::default()), blob(&rgb, &coarse));
     vec![
-        ("model-gray-8x8", blob(gray, 1, &QuantOptions::default())),
-        ("model-rgb-12x16", blob(rgb, 2, &coarse)),
+        ("model-gray-8x8", gray, gray_blob),
+        ("model-rgb-12x16", rgb, rgb_blob),
     ]
 }
 
-/// The blob of a random float model for `config` (seed `seed`), calibrated on two
-/// smooth frames.
-fn blob(config: UNetConfig, seed: u64, opts: &QuantOptions) -> Vec<u8> {
-    let float = FloatModel::random(config, seed).expect("seed configuration");
+/// A random float model for `config` (seed `seed`).
+fn model(config: UNetConfig, seed: u64) -> FloatModel {
+    FloatModel::random(config, seed).expect("seed configuration")
+}
+
+/// The blob of `float`, calibrated on two smooth frames.
+fn blob(float: &FloatModel, opts: &QuantOptions) -> Vec<u8> {
+    let config = float.config();
     let calib: Vec<Vec<f32>> = (0..2)
         .map(|k| {
             (0..config.input_len())
@@ -143,7 +156,7 @@ fn blob(config: UNetConfig, seed: u64, opts: &QuantOptions) -> Vec<u8> {
                 .collect()
         })
         .collect();
-    quantize(&float, &calib, opts).expect("seed model").blob
+    quantize(float, &calib, opts).expect("seed model").blob
 }
 
 /// A triangle wave in `[-1, 1]` (exact in every float implementation, unlike `sin`).

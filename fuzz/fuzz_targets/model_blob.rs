@@ -1,9 +1,8 @@
 //! Fuzzes the int8 model blob parser, `cat_int8::Model::parse`, and runs what it accepts.
 //!
-//! The input is one flag byte, then the blob. Flag bit 1: write the blob's length into
-//! its declared-length field (bytes 8..12) first; flag bit 0: then recompute the CRC-32
-//! at the declared end (`docs/model-format.md`), so that mutations reach the checks
-//! behind the checksum. The contract checked, "once accepted, running cannot fail on the
+//! The input is one flag byte, then the blob; the flags can fix its declared length and
+//! its CRC-32 (`cat_fuzz::sealed_file`, `docs/model-format.md`), so that mutations reach
+//! the checks behind the checksum. The contract checked, "once accepted, running cannot fail on the
 //! blob's account":
 //!
 //! * every accessor of an accepted model answers (each stage's layers and quantization,
@@ -27,17 +26,9 @@ use libfuzzer_sys::fuzz_target;
 const MAX_RUN_MACS: u64 = 2_000_000;
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&flags, rest)) = data.split_first() else {
+    let Some((flags, blob)) = cat_fuzz::sealed_file(data) else {
         return;
     };
-    let mut blob = rest.to_vec();
-    if flags & 2 != 0 && blob.len() >= 12 {
-        let len = blob.len() as u32;
-        blob[8..12].copy_from_slice(&len.to_le_bytes());
-    }
-    if flags & 1 != 0 {
-        reseal(&mut blob);
-    }
     let Ok(model) = Model::parse(&blob) else {
         return;
     };
@@ -80,16 +71,3 @@ fuzz_target!(|data: &[u8]| {
         assert_eq!(s, stats);
     }
 });
-
-/// Recomputes the CRC-32 in the four bytes before the declared end, when the declared
-/// length fits the blob (else leaves it alone for the envelope checks to reject).
-fn reseal(blob: &mut [u8]) {
-    if blob.len() < 12 {
-        return;
-    }
-    let declared = u32::from_le_bytes([blob[8], blob[9], blob[10], blob[11]]) as usize;
-    if (12..=blob.len()).contains(&declared) {
-        let crc = cat_int8::crc32(&blob[..declared - 4]);
-        blob[declared - 4..declared].copy_from_slice(&crc.to_le_bytes());
-    }
-}
