@@ -1,3 +1,4 @@
 //! Reports: the paper's tables as Markdown and CSV, and PNG plots.
 
+pub mod paper;
 pub mod plot;
