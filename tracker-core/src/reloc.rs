@@ -170,6 +170,7 @@ const NO_STATS: TrackStats = TrackStats {
     jump_translation: 0.0,
     jump_rotation: 0.0,
     affine: Affine::IDENTITY,
+    hessian: [[0.0; 6]; 6],
 };
 
 /// The relocalizer: tracks frames against the nearest keyframes of a fixed map.

@@ -215,6 +215,11 @@ pub struct TrackStats {
     pub jump_rotation: f32,
     /// Estimated brightness change against the keyframe.
     pub affine: Affine,
+    /// The finest level's Gauss-Newton Hessian of the pose ([`Alignment::hessian`]): the
+    /// information matrix of the twist `delta` in `ref_to_track = estimate * exp(-delta)`
+    /// (keyframe coordinates, translation first), in units of the whitened residuals.
+    /// All zero when no alignment ran (a first keyframe, an empty map).
+    pub hessian: [[f32; 6]; 6],
 }
 
 /// The result of tracking one frame.
@@ -614,6 +619,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
                 jump_translation: 0.0,
                 jump_rotation: 0.0,
                 affine: Affine::IDENTITY,
+                hessian: [[0.0; 6]; 6],
             },
         }
     }
@@ -654,6 +660,7 @@ pub fn assess(
         jump_translation: jump.translation_norm(),
         jump_rotation: jump.rotation_angle(),
         affine: a.affine,
+        hessian: a.hessian,
     };
     let reason = if keyframe_points == 0 {
         Some(LostReason::EmptyKeyframe)
