@@ -9,6 +9,10 @@
 //!
 //! `CAT_FIRMWARE_PANIC_SELFTEST=1` builds an image that panics right after the board is
 //! set up (cfg `panic_selftest`), for the test of the panic handler.
+//!
+//! `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (QEMU board) builds an image whose autopilot
+//! UART takes no bytes from `START_MS` for `LEN_MS` milliseconds of board time, for the
+//! test of the transmit queue's drops (`OUT_DIR/uart_stall.rs`).
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -27,6 +31,30 @@ fn main() {
     if env::var("CAT_FIRMWARE_PANIC_SELFTEST").as_deref() == Ok("1") {
         println!("cargo:rustc-cfg=panic_selftest");
     }
+    println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_UART_STALL");
+    let stall = match env::var("CAT_FIRMWARE_UART_STALL") {
+        Ok(v) if !v.is_empty() => {
+            let ms: Vec<u64> = v
+                .split(',')
+                .map(|w| w.trim().parse().ok())
+                .collect::<Option<_>>()
+                .filter(|w: &Vec<u64>| w.len() == 2)
+                .unwrap_or_else(|| {
+                    panic!("firmware: CAT_FIRMWARE_UART_STALL={v:?} is not START_MS,LEN_MS")
+                });
+            format!("Some(({}, {}))", ms[0], ms[1])
+        }
+        _ => "None".into(),
+    };
+    fs::write(
+        out.join("uart_stall.rs"),
+        format!(
+            "/// The UART test stall window (start, length) in ms of board time.
+const UART_STALL_MS: Option<(u64, u64)> = {stall};
+"
+        ),
+    )
+    .expect("OUT_DIR is writable");
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MODEL");
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_MAP");
     let model =

@@ -9,11 +9,14 @@
 //!   give cycles per instruction (DWT on hardware);
 //! - per frame `i`: `cat <i> <crc32 hex>` (with the CAT: CRC-32 of its output), `pose <i>
 //!   <tracked|lost> <12 hex words>` (the raw `f32` bits of the camera-to-world rotation,
-//!   row-major, then translation), `ticks <i> <CAT ticks> <tracking ticks>`;
+//!   row-major, then translation), `ticks <i> <CAT ticks> <tracking ticks> <message
+//!   ticks>` (the last: building and queueing the frame's MAVLink messages and starting
+//!   the link), and the autopilot link's lines ([`crate::mav`]);
 //! - `done <frames>` at the end of a finite session; any failure is one `error` line
 //!   (see [`Failure`]) and the board halts.
 
-use crate::board::{Clock, FrameSource, Session, HEIGHT, PIXELS, WIDTH};
+use crate::board::{Clock, FrameSource, Link, Session, TxProducer, HEIGHT, PIXELS, WIDTH};
+use crate::mav::Mav;
 use cat_int8::kernels::dsp::Dsp;
 use cat_int8::{FormatError, Model, RunError, UNetConfig};
 use core::mem::MaybeUninit;
@@ -176,17 +179,20 @@ fn report(i: u32, r: &TrackResult) {
     );
 }
 
-/// Runs the session the frame source announces on `board`'s parts; returns the number of
-/// frames processed (a camera without a frame count runs until power-off).
+/// Runs the session the frame source announces on `board`'s parts, sending each tracked
+/// pose over `link` (queued in `tx`); returns the number of frames processed (a camera
+/// without a frame count runs until power-off).
 ///
 /// # Errors
 /// The first [`Failure`]; nothing is left half-reported (each frame's lines come after it
 /// is processed).
-pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
+pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
     board: &str,
     source: &mut S,
     clock: &mut C,
     status: &mut L,
+    link: K,
+    tx: TxProducer,
 ) -> Result<u32, Failure<S::Error>> {
     defmt::info!(
         "firmware {=str}: tracker-core {=str}, {=usize}x{=usize}, model {=usize} B, map {=usize} B, arena {=usize} B",
@@ -245,6 +251,8 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
         Localizer::Vo(t)
     };
 
+    let mut mav = Mav::new(link, tx, cfg.quality, C::HZ);
+    mav.tick(clock.now());
     let mut i = 0u32;
     while frames.is_none_or(|n| i < n) {
         let frame = source.next_frame().map_err(Failure::Source)?;
@@ -257,15 +265,32 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
             frame.gray
         };
         let t1 = clock.now();
-        let r = match &mut localizer {
-            Localizer::Vo(t) => t.track(&Frame {
-                gray: Gray::U8(image),
-                depth: frame.depth.ok_or(Failure::NoDepth)?,
-            }),
-            Localizer::Reloc(r) => r.track(Gray::U8(image)).map(|r| r.track),
-        }
-        .map_err(|e| Failure::Track(i, e))?;
+        // The result, and the keyframe it was aligned against (pose and map index).
+        let (r, reference, keyframe) = match &mut localizer {
+            Localizer::Vo(t) => {
+                let reference = t.keyframe().map(|k| k.camera_to_world);
+                let frame = Frame {
+                    gray: Gray::U8(image),
+                    depth: frame.depth.ok_or(Failure::NoDepth)?,
+                };
+                (
+                    t.track(&frame).map_err(|e| Failure::Track(i, e))?,
+                    reference,
+                    None,
+                )
+            }
+            Localizer::Reloc(r) => {
+                let res = r.track(Gray::U8(image)).map_err(|e| Failure::Track(i, e))?;
+                let reference = res.keyframe.and_then(|k| r.map().keyframe(k));
+                (
+                    res.track,
+                    reference.map(|k| k.camera_to_world),
+                    res.keyframe,
+                )
+            }
+        };
         let t2 = clock.now();
+        let t3 = mav.frame(clock, i, t0, &r, reference, keyframe);
         status
             .set_state(PinState::from(r.status == Status::Tracked))
             .map_err(|_| Failure::Status)?;
@@ -273,8 +298,16 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
             defmt::info!("cat {=u32} {=u32:08x}", i, tracker_core::crc32(cat_out));
         }
         report(i, &r);
-        defmt::info!("ticks {=u32} {=u64} {=u64}", i, t1 - t0, t2 - t1);
+        defmt::info!(
+            "ticks {=u32} {=u64} {=u64} {=u64}",
+            i,
+            t1 - t0,
+            t2 - t1,
+            t3 - t2
+        );
+        mav.tick(clock.now());
         i = i.wrapping_add(1);
     }
+    mav.finish(clock);
     Ok(i)
 }

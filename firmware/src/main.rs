@@ -6,7 +6,8 @@
 //!   counter, an LED, log over RTT (build with `--no-default-features --features stm32h743`).
 //!
 //! The application ([`app`]) is generic over the board layer ([`board`]): a frame source, a
-//! clock and an `embedded-hal` status output. The model blob and the keyframe map are
+//! clock, an `embedded-hal` status output and a serial link to an autopilot, over which
+//! each tracked pose goes out as MAVLink 2 `ODOMETRY` ([`mav`], `firmware-link`). The model blob and the keyframe map are
 //! embedded in flash at build time (see `build.rs`) and checked once at boot; a corrupt or
 //! missing one is reported over the log (`defmt`) and the board halts. A panic is reported
 //! the same way.
@@ -16,6 +17,7 @@
 
 pub mod app;
 pub mod board;
+pub mod mav;
 
 use core::sync::atomic::{AtomicBool, Ordering};
 
@@ -25,6 +27,8 @@ fn main() -> ! {
         mut camera,
         mut clock,
         mut status,
+        link,
+        tx,
     } = match board::init() {
         Ok(b) => b,
         Err(e) => {
@@ -35,7 +39,7 @@ fn main() -> ! {
     if cfg!(panic_selftest) {
         panic!("self-test (built with CAT_FIRMWARE_PANIC_SELFTEST=1)");
     }
-    match app::run(board::NAME, &mut camera, &mut clock, &mut status) {
+    match app::run(board::NAME, &mut camera, &mut clock, &mut status, link, tx) {
         Ok(n) => {
             defmt::info!("done {=u32}", n);
             board::halt(true)

@@ -33,8 +33,13 @@ pub mod qemu {
         qemu
     }
 
+    /// The file in the run's folder that receives the board's UART0 (the autopilot link).
+    pub const UART0_FILE: &str = "uart0.bin";
+
     /// Runs the image `elf` in QEMU with `cwd` as the semihosting directory (at most 300 s);
-    /// whether it exited with success, and the bytes it wrote to standard output.
+    /// whether it exited with success, and the bytes it wrote to standard output. UART0
+    /// goes to [`UART0_FILE`] in `cwd` (and the monitor nowhere), so that standard output
+    /// carries only the semihosting log.
     pub fn run_bytes(elf: &Path, cwd: &Path) -> (bool, Vec<u8>) {
         let out = Command::new("timeout")
             .args([
@@ -49,6 +54,10 @@ pub mod qemu {
             ])
             .args([
                 "-nographic",
+                "-monitor",
+                "none",
+                "-serial",
+                &format!("file:{UART0_FILE}"),
                 "-semihosting-config",
                 "enable=on,target=native",
                 "-kernel",
@@ -64,5 +73,160 @@ pub mod qemu {
     pub fn run(elf: &Path, cwd: &Path) -> (bool, String) {
         let (ok, out) = run_bytes(elf, cwd);
         (ok, String::from_utf8_lossy(&out).into_owned())
+    }
+}
+
+/// Building the firmware (board `qemu-mps2-an500`), running it in QEMU and reading its
+/// defmt log.
+pub mod firmware {
+    use super::{qemu, workspace};
+    use std::path::{Path, PathBuf};
+    use std::process::Command;
+
+    /// What a firmware image is built with (the defaults: the shipped model, no map).
+    #[derive(Clone, Debug, Default)]
+    pub struct Build<'a> {
+        /// `CAT_FIRMWARE_MODEL`: the int8 model blob to embed.
+        pub model: Option<&'a Path>,
+        /// `CAT_FIRMWARE_MAP`: the keyframe map to embed.
+        pub map: Option<&'a Path>,
+        /// `CAT_FIRMWARE_PANIC_SELFTEST=1`: an image that panics after boot.
+        pub panic_selftest: bool,
+        /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
+        /// UART0 takes no bytes.
+        pub uart_stall: Option<(u64, u64)>,
+        /// Cargo features beside the default board.
+        pub features: &'a [&'a str],
+    }
+
+    impl Build<'_> {
+        /// Builds the image; returns the ELF path.
+        ///
+        /// # Panics
+        /// When the build fails.
+        pub fn run(&self) -> PathBuf {
+            let mut cmd = Command::new(env!("CARGO"));
+            cmd.args(["build", "--release", "--quiet"])
+                .current_dir(workspace().join("firmware"));
+            if !self.features.is_empty() {
+                cmd.args(["--features", &self.features.join(",")]);
+            }
+            cmd.env_remove("CAT_FIRMWARE_MODEL")
+                .env_remove("CAT_FIRMWARE_MAP")
+                .env("DEFMT_LOG", "info")
+                .env(
+                    "CAT_FIRMWARE_PANIC_SELFTEST",
+                    if self.panic_selftest { "1" } else { "0" },
+                )
+                .env(
+                    "CAT_FIRMWARE_UART_STALL",
+                    self.uart_stall
+                        .map_or(String::new(), |(a, b)| format!("{a},{b}")),
+                );
+            if let Some(m) = self.model {
+                cmd.env("CAT_FIRMWARE_MODEL", m);
+            }
+            if let Some(m) = self.map {
+                cmd.env("CAT_FIRMWARE_MAP", m);
+            }
+            assert!(
+                cmd.status().expect("cargo runs").success(),
+                "firmware build failed"
+            );
+            workspace().join("target/thumbv7em-none-eabihf/release/firmware")
+        }
+    }
+
+    /// Builds the firmware with the given embedded model and map (and, with
+    /// `panic_selftest`, an image that panics after boot); returns the ELF path.
+    pub fn build(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
+        Build {
+            model,
+            map,
+            panic_selftest,
+            ..Build::default()
+        }
+        .run()
+    }
+
+    /// The firmware's decoded defmt log: `(level, message)` per frame.
+    pub struct Log(pub Vec<(&'static str, String)>);
+
+    impl Log {
+        /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
+        ///
+        /// # Panics
+        /// When the ELF has no defmt table or the stream is malformed.
+        pub fn decode(elf: &Path, bytes: &[u8]) -> Log {
+            let image = std::fs::read(elf).expect("the firmware ELF is readable");
+            let table = defmt_decoder::Table::parse(&image)
+                .expect("the firmware's defmt table parses")
+                .expect("the firmware has a defmt table");
+            let mut decoder = table.new_stream_decoder();
+            decoder.received(bytes);
+            let mut frames = Vec::new();
+            loop {
+                match decoder.decode() {
+                    Ok(f) => frames.push((
+                        f.level().map_or("print", |l| l.as_str()),
+                        f.display_message().to_string(),
+                    )),
+                    Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
+                    Err(defmt_decoder::DecodeError::Malformed) => {
+                        panic!("malformed defmt frame after {frames:?}")
+                    }
+                }
+            }
+            Log(frames)
+        }
+
+        /// The `info` messages that start with `prefix`.
+        pub fn info(&self, prefix: &str) -> Vec<&str> {
+            self.0
+                .iter()
+                .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
+                .map(|(_, m)| m.as_str())
+                .collect()
+        }
+
+        /// Whether an `error` message contains `what`.
+        pub fn error(&self, what: &str) -> bool {
+            self.0
+                .iter()
+                .any(|(l, m)| *l == "error" && m.contains(what))
+        }
+    }
+
+    impl std::fmt::Display for Log {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            for (l, m) in &self.0 {
+                writeln!(f, "{l:<5} {m}")?;
+            }
+            Ok(())
+        }
+    }
+
+    /// Runs `elf` in QEMU in `cwd` ([`qemu::run_bytes`]) and decodes its log.
+    pub fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
+        let (ok, out) = qemu::run_bytes(elf, cwd);
+        (ok, Log::decode(elf, &out))
+    }
+
+    /// Instructions per clock count, from the firmware's calibration loop.
+    ///
+    /// # Panics
+    /// When the log has no calibration line.
+    pub fn instructions_per_tick(out: &Log) -> f64 {
+        let cal: Vec<f64> = out
+            .info("calibrate ")
+            .first()
+            .map(|l| {
+                l.split_whitespace()
+                    .filter_map(|w| w.parse().ok())
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
+        cal[0] / cal[1]
     }
 }

@@ -14,9 +14,9 @@ use host_sim::cat::{Cat, Precision};
 use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
 use host_sim::synth::{synthesize, Condition, SynthConfig};
 use host_sim::vo::{LoadedSequence, SequenceArgs};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use tests::qemu::{available, run_bytes};
+use std::path::Path;
+use tests::firmware::{build as build_firmware, instructions_per_tick, run_qemu, Log};
+use tests::qemu::available;
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
 use tracker_core::{
@@ -25,91 +25,6 @@ use tracker_core::{
 
 const W: usize = 128;
 const H: usize = 96;
-
-/// Builds the firmware with the given embedded model and map (and, with `panic_selftest`,
-/// an image that panics after boot); returns the ELF path.
-fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--release", "--quiet"])
-        .current_dir(workspace().join("firmware"));
-    cmd.env_remove("CAT_FIRMWARE_MODEL")
-        .env_remove("CAT_FIRMWARE_MAP")
-        .env("DEFMT_LOG", "info")
-        .env(
-            "CAT_FIRMWARE_PANIC_SELFTEST",
-            if panic_selftest { "1" } else { "0" },
-        );
-    if let Some(m) = model {
-        cmd.env("CAT_FIRMWARE_MODEL", m);
-    }
-    if let Some(m) = map {
-        cmd.env("CAT_FIRMWARE_MAP", m);
-    }
-    assert!(
-        cmd.status().expect("cargo runs").success(),
-        "firmware build failed"
-    );
-    workspace().join("target/thumbv7em-none-eabihf/release/firmware")
-}
-
-/// The firmware's decoded defmt log: `(level, message)` per frame.
-struct Log(Vec<(&'static str, String)>);
-
-impl Log {
-    /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
-    fn decode(elf: &Path, bytes: &[u8]) -> Log {
-        let image = std::fs::read(elf).expect("the firmware ELF is readable");
-        let table = defmt_decoder::Table::parse(&image)
-            .expect("the firmware's defmt table parses")
-            .expect("the firmware has a defmt table");
-        let mut decoder = table.new_stream_decoder();
-        decoder.received(bytes);
-        let mut frames = Vec::new();
-        loop {
-            match decoder.decode() {
-                Ok(f) => frames.push((
-                    f.level().map_or("print", |l| l.as_str()),
-                    f.display_message().to_string(),
-                )),
-                Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-                Err(defmt_decoder::DecodeError::Malformed) => {
-                    panic!("malformed defmt frame after {frames:?}")
-                }
-            }
-        }
-        Log(frames)
-    }
-
-    /// The `info` messages that start with `prefix`.
-    fn info(&self, prefix: &str) -> Vec<&str> {
-        self.0
-            .iter()
-            .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
-            .map(|(_, m)| m.as_str())
-            .collect()
-    }
-
-    /// Whether an `error` message contains `what`.
-    fn error(&self, what: &str) -> bool {
-        self.0
-            .iter()
-            .any(|(l, m)| *l == "error" && m.contains(what))
-    }
-}
-
-impl std::fmt::Display for Log {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (l, m) in &self.0 {
-            writeln!(f, "{l:<5} {m}")?;
-        }
-        Ok(())
-    }
-}
-
-fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-    let (ok, out) = run_bytes(elf, cwd);
-    (ok, Log::decode(elf, &out))
-}
 
 fn pose_line(i: usize, r: &TrackResult) -> String {
     let m = &r.camera_to_world.rotation.matrix.0;
@@ -126,21 +41,6 @@ fn pose_line(i: usize, r: &TrackResult) -> String {
         "lost"
     };
     format!("pose {i} {status} {}", words.join(" "))
-}
-
-/// Instructions per SysTick count, from the firmware's calibration loop.
-fn instructions_per_tick(out: &Log) -> f64 {
-    let cal: Vec<f64> = out
-        .info("calibrate ")
-        .first()
-        .map(|l| {
-            l.split_whitespace()
-                .filter_map(|w| w.parse().ok())
-                .collect()
-        })
-        .unwrap_or_default();
-    assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
-    cal[0] / cal[1]
 }
 
 /// Median (over frames after the first) of the CAT and tracking instruction counts.

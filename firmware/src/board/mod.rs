@@ -1,16 +1,19 @@
 //! The board layer: what the application needs from a board, and the two boards.
 //!
-//! The application ([`crate::app`]) is generic over three parts:
+//! The application ([`crate::app`]) is generic over four parts:
 //! - a [`FrameSource`] (the camera): announces a [`Session`], then hands out one
 //!   `WIDTH x HEIGHT` gray frame (and depth, where the board has it) at a time;
-//! - a [`Clock`]: a monotonic counter for per-stage costs (SysTick under QEMU `-icount`,
-//!   the DWT cycle counter on the STM32H743);
+//! - a [`Clock`]: a monotonic counter for per-stage costs and board time (SysTick under
+//!   QEMU `-icount`, the DWT cycle counter on the STM32H743);
 //! - a status output: an `embedded-hal` 1.0 [`OutputPin`](embedded_hal::digital::OutputPin),
-//!   driven high while tracking and low while lost (an LED).
+//!   driven high while tracking and low while lost (an LED);
+//! - a [`Link`] to the autopilot (a UART) with the producer end ([`TxProducer`]) of its
+//!   transmit queue: the application queues whole MAVLink messages, the board's interrupt
+//!   handler or DMA takes them out, so sending never holds up a frame.
 //!
-//! `embedded-hal` 1.0 has no camera or clock trait, so those two are defined here; the
-//! status output is the standard digital output. Each board module (chosen by cargo
-//! feature) provides `Board` (its three parts), `init()` (configures the chip and returns
+//! `embedded-hal` 1.0 has no camera, clock or queued-transmit trait, so those are defined
+//! here; the status output is the standard digital output. Each board module (chosen by
+//! cargo feature) provides `Board` (its parts), `init()` (configures the chip and returns
 //! them, once) and `halt(ok)` (ends the run: a semihosting exit under QEMU, a parked core
 //! with the LED showing the outcome on the STM32H743).
 
@@ -85,10 +88,30 @@ pub trait FrameSource {
     fn next_frame(&mut self) -> Result<FrameRef<'_>, Self::Error>;
 }
 
-/// A monotonic counter for per-stage costs.
+/// A monotonic counter for per-stage costs and board time.
 pub trait Clock {
-    /// Counts since an arbitrary start; never wraps within a run.
+    /// Counts per second of board time.
+    const HZ: u64;
+
+    /// Counts since the board started; never wraps within a run.
     fn now(&mut self) -> u64;
+}
+
+/// Bytes of the transmit queue to the autopilot (a power of two): about five frames of
+/// messages, 50 ms of a 921 600 baud link.
+pub const TX_BYTES: usize = 2048;
+/// The transmit queue.
+pub type TxQueue = firmware_link::TxQueue<TX_BYTES>;
+/// The application's end of the transmit queue.
+pub type TxProducer = firmware_link::Producer<'static, TX_BYTES>;
+/// The driver's end of the transmit queue.
+pub type TxConsumer = firmware_link::Consumer<'static, TX_BYTES>;
+
+/// The serial link to the autopilot, fed from the transmit queue.
+pub trait Link {
+    /// Starts sending the queued bytes if the link is idle, and returns at once: the rest
+    /// goes out from the UART's interrupt or DMA completion, one queued run after another.
+    fn kick(&mut self);
 }
 
 /// A statically allocated value handed out at most once, as `&'static mut`: the way a

@@ -1,6 +1,16 @@
 //! QEMU `mps2-an500` (Cortex-M7): frames from a host file over semihosting, the SysTick
-//! counter as the clock, the FPGA I/O LED 0 as the status output; the log (defmt over
-//! semihosting) goes to QEMU's standard output and the run ends with a semihosting exit.
+//! counter as the clock, the FPGA I/O LED 0 as the status output, UART0 (CMSDK APB UART)
+//! as the autopilot link; the log (defmt over semihosting) goes to QEMU's standard output
+//! and the run ends with a semihosting exit.
+//!
+//! # Autopilot link
+//! UART0 (`0x4000_4000`, QEMU's first `-serial`, e.g. `-serial file:mavlink.bin`; add
+//! `-monitor none` so that `-nographic` leaves standard output to the log) sends the
+//! transmit queue from its TX interrupt (IRQ 1), one byte per interrupt, 8N1 at
+//! [`BAUD`]. QEMU's model sends each byte at once, so a frame's messages are out before
+//! the application goes on. A build with `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (see
+//! `build.rs`) holds the UART for that window of board time, as a link that takes no
+//! bytes, to test the transmit queue's drops.
 //!
 //! # Frame stream (`frames.bin` in QEMU's working folder, little-endian)
 //! Written by `host_sim::stream::encode`.
@@ -16,15 +26,23 @@
 //! | 84 | 4 | mode (u32): bit 0 = run the CAT first, bit 1 = relocalize against the embedded map (else VO); other bits must be 0 |
 //! | 88 | ... | per frame: `width*height` gray bytes, then `width*height` depths (f32, metres) |
 //!
-//! Under `-icount shift=0` QEMU advances SysTick by one count per executed instruction
-//! (the application's calibration loop measures the ratio), so the per-stage counts are
-//! deterministic.
+//! Under `-icount shift=0` every instruction takes 1 ns of QEMU's virtual time and SysTick
+//! counts at the board's 25 MHz, so one count is 40 executed instructions (the
+//! application's calibration loop measures the ratio) and the per-stage counts are
+//! deterministic. Board time is that of a 480 MHz core at one instruction per cycle, the
+//! figure the README's frame rates use: 480 M instructions a second, 12 M counts
+//! ([`Clock::HZ`]).
 
-use super::{Clock, FrameRef, FrameSource, Mode, Once, Session, HEIGHT, PIXELS, WIDTH};
+use super::{
+    Clock, FrameRef, FrameSource, Link, Mode, Once, Session, TxConsumer, TxProducer, TxQueue,
+    HEIGHT, PIXELS, WIDTH,
+};
+use core::cell::RefCell;
 use core::convert::Infallible;
 use core::sync::atomic::{AtomicU32, Ordering};
+use cortex_m::interrupt::{InterruptNumber, Mutex};
 use cortex_m::peripheral::syst::SystClkSource;
-use cortex_m::peripheral::SYST;
+use cortex_m::peripheral::{NVIC, SYST};
 use cortex_m_rt::exception;
 use defmt_semihosting as _;
 use embedded_hal::digital::{ErrorType, OutputPin};
@@ -46,10 +64,15 @@ pub struct Board {
     pub clock: SysTickClock,
     /// FPGA I/O LED 0.
     pub status: FpgaLed,
+    /// UART0, sending the transmit queue.
+    pub link: Uart0,
+    /// The application's end of the transmit queue.
+    pub tx: TxProducer,
 }
 
 static GRAY: Once<[u8; PIXELS]> = Once::new([0; PIXELS]);
 static DEPTH: Once<[f32; PIXELS]> = Once::new([0.0; PIXELS]);
+static TX: Once<TxQueue> = Once::new(TxQueue::new());
 
 /// Configures SysTick and hands out the parts; fails when called twice.
 pub fn init() -> Result<Board, &'static str> {
@@ -63,6 +86,11 @@ pub fn init() -> Result<Board, &'static str> {
     // The counter reads 0 until its first reload from RELOAD: wait for it, or the clock's
     // first reading would be RELOAD counts ahead of the next one.
     while SYST::get_current() == 0 {}
+    let (tx, rx) = TX
+        .take()
+        .ok_or("board: transmit queue taken twice")?
+        .split();
+    uart0_init(rx);
     Ok(Board {
         camera: HostFrames {
             file: None,
@@ -71,6 +99,8 @@ pub fn init() -> Result<Board, &'static str> {
         },
         clock: SysTickClock,
         status: FpgaLed,
+        link: Uart0,
+        tx,
     })
 }
 
@@ -158,6 +188,10 @@ impl FrameSource for HostFrames {
     }
 }
 
+/// Executed instructions per SysTick count under `-icount shift=0`: 1 ns per instruction,
+/// SysTick at the board's 25 MHz.
+const INSTRUCTIONS_PER_COUNT: u64 = 40;
+
 /// SysTick wrap-arounds (the counter is 24 bits).
 static WRAPS: AtomicU32 = AtomicU32::new(0);
 const RELOAD: u32 = 0x00ff_ffff;
@@ -167,19 +201,136 @@ fn SysTick() {
     WRAPS.fetch_add(1, Ordering::Relaxed);
 }
 
+/// SysTick counts since [`init`] (also read by the UART interrupt handler).
+fn ticks() -> u64 {
+    loop {
+        let w = WRAPS.load(Ordering::Relaxed);
+        let v = SYST::get_current();
+        if WRAPS.load(Ordering::Relaxed) == w {
+            return w as u64 * (RELOAD as u64 + 1) + (RELOAD - v) as u64;
+        }
+    }
+}
+
 /// SysTick counts since [`init`], wrap-arounds counted by the exception handler.
 pub struct SysTickClock;
 
 impl Clock for SysTickClock {
+    /// 480 MHz at one instruction per cycle, 40 instructions per count.
+    const HZ: u64 = 480_000_000 / INSTRUCTIONS_PER_COUNT;
+
     fn now(&mut self) -> u64 {
-        loop {
-            let w = WRAPS.load(Ordering::Relaxed);
-            let v = SYST::get_current();
-            if WRAPS.load(Ordering::Relaxed) == w {
-                return w as u64 * (RELOAD as u64 + 1) + (RELOAD - v) as u64;
-            }
+        ticks()
+    }
+}
+
+// The CMSDK APB UART's registers (ARM DDI 0479C) at UART0.
+const UART0: usize = 0x4000_4000;
+const DATA: *mut u32 = UART0 as *mut u32;
+const CTRL: *mut u32 = (UART0 + 0x8) as *mut u32;
+const INTSTATUS: *mut u32 = (UART0 + 0xc) as *mut u32;
+const BAUDDIV: *mut u32 = (UART0 + 0x10) as *mut u32;
+const CTRL_TX_EN: u32 = 1 << 0;
+const CTRL_TX_INTEN: u32 = 1 << 2;
+const INT_TX: u32 = 1 << 0;
+/// The UART's APB clock on mps2-an500.
+const PCLK_HZ: u32 = 25_000_000;
+/// The link's baud rate (8N1).
+pub const BAUD: u32 = 921_600;
+
+/// UART0's TX interrupt, IRQ 1 on mps2-an500 (no device crate names it).
+#[derive(Clone, Copy)]
+struct Uart0TxIrq;
+
+// SAFETY: 1 is UART0's TX interrupt line on mps2-an500, a valid external interrupt.
+unsafe impl InterruptNumber for Uart0TxIrq {
+    fn number(self) -> u16 {
+        1
+    }
+}
+
+include!(concat!(env!("OUT_DIR"), "/uart_stall.rs"));
+
+/// Whether the test window of `CAT_FIRMWARE_UART_STALL` holds the UART at clock `now`.
+fn stalled(now: u64) -> bool {
+    UART_STALL_MS.is_some_and(|(start, len)| {
+        let ms = now / (SysTickClock::HZ / 1000);
+        (start..start + len).contains(&ms)
+    })
+}
+
+/// The UART's share of the transmit queue, reached from the interrupt handler.
+struct Uart0Tx {
+    rx: TxConsumer,
+    /// A byte is in the UART and its TX interrupt will fetch the next.
+    busy: bool,
+}
+
+static UART0_TX: Mutex<RefCell<Option<Uart0Tx>>> = Mutex::new(RefCell::new(None));
+
+impl Uart0Tx {
+    /// Hands the next queued byte to the UART, or goes idle.
+    fn send_next(&mut self) {
+        let now = ticks();
+        let next = if stalled(now) {
+            None
+        } else {
+            self.rx.ready().first().copied()
+        };
+        self.busy = next.is_some();
+        if let Some(byte) = next {
+            // SAFETY: UART0's data register; only this driver writes it.
+            unsafe { DATA.write_volatile(byte as u32) };
+            self.rx.consume(1, now as u32);
         }
     }
+}
+
+fn uart0_init(rx: TxConsumer) {
+    // SAFETY: UART0's registers, set up once before its interrupt is unmasked.
+    unsafe {
+        BAUDDIV.write_volatile(PCLK_HZ / BAUD);
+        CTRL.write_volatile(CTRL_TX_EN | CTRL_TX_INTEN);
+    }
+    cortex_m::interrupt::free(|cs| {
+        UART0_TX
+            .borrow(cs)
+            .replace(Some(Uart0Tx { rx, busy: false }))
+    });
+    // SAFETY: the handler only touches UART0 and the queue's consumer, which is ready.
+    unsafe { NVIC::unmask(Uart0TxIrq) };
+}
+
+/// UART0 as the autopilot link (see the module docs).
+pub struct Uart0;
+
+impl Link for Uart0 {
+    fn kick(&mut self) {
+        cortex_m::interrupt::free(|cs| {
+            if let Some(tx) = UART0_TX.borrow(cs).borrow_mut().as_mut() {
+                if !tx.busy {
+                    tx.send_next();
+                }
+            }
+        });
+    }
+}
+
+/// Every external interrupt comes here (this board has no device crate to name them);
+/// only UART0's TX interrupt is enabled.
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    if irqn != 1 {
+        panic!("unexpected interrupt or exception {}", irqn);
+    }
+    // SAFETY: UART0's interrupt status register (write 1 to clear); only this handler
+    // clears it. Cleared before the next byte, whose completion sets it again.
+    unsafe { INTSTATUS.write_volatile(INT_TX) };
+    cortex_m::interrupt::free(|cs| {
+        if let Some(tx) = UART0_TX.borrow(cs).borrow_mut().as_mut() {
+            tx.send_next();
+        }
+    });
 }
 
 /// LED 0 of the MPS2 FPGA I/O block (register `FPGAIO_LED0` at `0x4002_8000`, bit 0).

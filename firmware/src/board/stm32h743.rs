@@ -35,15 +35,30 @@
 //! LD1 (green, PB0) is high while tracking; LD3 (red, PB14) lights when the run halts on an
 //! error. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
 //! buffer lives in DTCM, which is never cached (see `boards/stm32h743/memory.x`).
+//!
+//! # Autopilot link
+//! USART2, 8N1 at [`BAUD`] baud: TX on PD5, RX on PD6 (AF7; RX is configured but not read
+//! yet); connect TX to the autopilot's telemetry RX, and ground. The transmit queue lives in
+//! SRAM1 and goes out by DMA1 stream 1 (DMAMUX1 request `usart2_tx_dma`): [`Link::kick`]
+//! starts a transfer of the queued bytes up to the ring's end (after cleaning their data
+//! cache lines) and returns; the transfer-complete interrupt (`DMA1_STR1`) releases them and
+//! starts the next run. The core never waits for the UART.
 
-use super::{Clock, FrameRef, FrameSource, Mode, Session, HEIGHT, PIXELS, WIDTH};
+use super::{
+    Clock, FrameRef, FrameSource, Link, Mode, Session, TxConsumer, TxProducer, TxQueue, HEIGHT,
+    PIXELS, WIDTH,
+};
+use core::cell::RefCell;
 use core::convert::Infallible;
 use core::mem::MaybeUninit;
-use cortex_m::peripheral::{DCB, DWT, SCB};
+use core::sync::atomic::{AtomicBool, Ordering};
+use cortex_m::interrupt::Mutex;
+use cortex_m::peripheral::{DCB, DWT, NVIC, SCB};
 use defmt_rtt as _;
 use embedded_hal::digital::{ErrorType, OutputPin};
 use stm32h7xx_hal::gpio::{Output, Pin, PushPull, Speed};
 use stm32h7xx_hal::pac;
+use stm32h7xx_hal::pac::interrupt;
 use stm32h7xx_hal::prelude::*;
 use stm32h7xx_hal::rcc::ResetEnable;
 use tracker_core::PinholeCamera;
@@ -78,6 +93,28 @@ const _: () = assert!(PIXELS % 32 == 0 && PIXELS % 4 == 0 && PIXELS / 4 <= u16::
 #[link_section = ".sram1"]
 static mut DCMI_FRAME: MaybeUninit<DmaFrame> = MaybeUninit::uninit();
 
+/// The link's baud rate (8N1).
+pub const BAUD: u32 = 921_600;
+
+/// The transmit queue, in SRAM1 where DMA1 reaches it (NOLOAD: written by [`take_tx`]).
+#[link_section = ".sram1"]
+static mut TX_RING: MaybeUninit<TxQueue> = MaybeUninit::uninit();
+static TX_TAKEN: AtomicBool = AtomicBool::new(false);
+
+/// The transmit queue, initialised, the first time; `None` after.
+fn take_tx() -> Option<&'static mut TxQueue> {
+    if TX_TAKEN.swap(true, Ordering::AcqRel) {
+        return None;
+    }
+    let ring = core::ptr::addr_of_mut!(TX_RING).cast::<TxQueue>();
+    // SAFETY: the flag was clear, so no reference to the storage exists and none will be
+    // made again; it is initialised before the reference is made.
+    unsafe {
+        ring.write(TxQueue::new());
+        Some(&mut *ring)
+    }
+}
+
 /// The board's parts for the application.
 pub struct Board {
     /// The DCMI camera.
@@ -86,6 +123,10 @@ pub struct Board {
     pub clock: DwtClock,
     /// LD1.
     pub status: Led,
+    /// USART2 with DMA, sending the transmit queue.
+    pub link: Usart2,
+    /// The application's end of the transmit queue.
+    pub tx: TxProducer,
 }
 
 /// Configures clocks, caches, pins, DCMI and DMA and hands out the parts; fails when
@@ -183,6 +224,40 @@ pub fn init() -> Result<Board, &'static str> {
     // RM0433: the DMA and the DCMI registers are set up before DCMI_CR.ENABLE.
     dcmi.cr.modify(|_, w| w.enable().set_bit());
 
+    // The autopilot link: USART2 (the HAL sets clock, baud rate and 8N1, and enables it),
+    // its TX DMA requests, and DMA1 stream 1 from memory to its transmit data register.
+    let mut serial = dp
+        .USART2
+        .serial(
+            (
+                gpiod.pd5.into_alternate::<7>(),
+                gpiod.pd6.into_alternate::<7>(),
+            ),
+            BAUD.bps(),
+            ccdr.peripheral.USART2,
+            &ccdr.clocks,
+        )
+        .map_err(|_| "board: USART2 cannot run at the link's baud rate")?;
+    serial.enable_dma_tx();
+    dma.st[1].cr.write(|w| w.en().disabled());
+    while dma.st[1].cr.read().en().is_enabled() {}
+    dp.DMAMUX1.ccr[1].write(|w| w.dmareq_id().usart2_tx_dma());
+    // SAFETY: the address of USART2's transmit data register.
+    dma.st[1].par.write(|w| unsafe {
+        w.pa()
+            .bits(core::ptr::addr_of!((*pac::USART2::ptr()).tdr) as u32)
+    });
+    let (tx, rx) = take_tx()
+        .ok_or("board: transmit queue taken twice")?
+        .split();
+    cortex_m::interrupt::free(|cs| {
+        USART2_TX
+            .borrow(cs)
+            .replace(Some(Usart2Tx { rx, inflight: 0 }))
+    });
+    // SAFETY: the handler only touches DMA1 stream 1 and the queue's consumer, both ready.
+    unsafe { NVIC::unmask(pac::Interrupt::DMA1_STR1) };
+
     Ok(Board {
         camera: Dcmi {
             dcmi,
@@ -191,6 +266,8 @@ pub fn init() -> Result<Board, &'static str> {
         },
         clock: DwtClock { last: 0, high: 0 },
         status,
+        link: Usart2,
+        tx,
     })
 }
 
@@ -383,6 +460,8 @@ pub struct DwtClock {
 }
 
 impl Clock for DwtClock {
+    const HZ: u64 = 480_000_000;
+
     fn now(&mut self) -> u64 {
         let v = DWT::cycle_count();
         if v < self.last {
@@ -410,5 +489,126 @@ impl OutputPin for Led {
     fn set_high(&mut self) -> Result<(), Infallible> {
         self.0.set_high();
         Ok(())
+    }
+}
+
+/// The UART's share of the transmit queue, reached from the DMA interrupt handler.
+struct Usart2Tx {
+    rx: TxConsumer,
+    /// Bytes of the DMA transfer in flight (0: idle).
+    inflight: usize,
+}
+
+static USART2_TX: Mutex<RefCell<Option<Usart2Tx>>> = Mutex::new(RefCell::new(None));
+
+impl Usart2Tx {
+    /// Starts a DMA transfer of the next queued run, unless one is in flight or nothing is
+    /// queued.
+    fn start(&mut self) {
+        let run = self.rx.ready();
+        if self.inflight > 0 || run.is_empty() {
+            return;
+        }
+        let (addr, len) = (run.as_ptr() as usize, run.len());
+        // SAFETY: cleaning data cache lines only writes dirty lines back to memory (here:
+        // the queued bytes the DMA is about to read; neighbours are unaffected); it touches
+        // no state the owner of the SCB relies on.
+        unsafe {
+            cortex_m::Peripherals::steal()
+                .SCB
+                .clean_dcache_by_address(addr, len)
+        };
+        // SAFETY: DMA1 stream 1 and its flags are used by this driver only (the camera has
+        // stream 0; LIFCR bits written as 0 do nothing). The run stays queued, so valid,
+        // until the completion handler consumes it. `len` fits NDTR (the queue is smaller).
+        let dma = unsafe { &*pac::DMA1::ptr() };
+        dma.lifcr.write(|w| {
+            w.ctcif1()
+                .clear()
+                .chtif1()
+                .clear()
+                .cteif1()
+                .clear()
+                .cdmeif1()
+                .clear()
+                .cfeif1()
+                .clear()
+        });
+        let st = &dma.st[1];
+        st.m0ar.write(|w| unsafe { w.m0a().bits(addr as u32) });
+        st.ndtr.write(|w| w.ndt().bits(len as u16));
+        st.cr.write(|w| {
+            w.dir()
+                .memory_to_peripheral()
+                .psize()
+                .bits8()
+                .msize()
+                .bits8()
+                .pinc()
+                .fixed()
+                .minc()
+                .incremented()
+                .circ()
+                .disabled()
+                .pfctrl()
+                .dma()
+                .pl()
+                .medium()
+                .tcie()
+                .enabled()
+                .teie()
+                .enabled()
+                .en()
+                .enabled()
+        });
+        self.inflight = len;
+    }
+}
+
+const _: () = assert!(super::TX_BYTES <= u16::MAX as usize);
+
+/// USART2 as the autopilot link (see the module docs).
+pub struct Usart2;
+
+impl Link for Usart2 {
+    fn kick(&mut self) {
+        cortex_m::interrupt::free(|cs| {
+            if let Some(tx) = USART2_TX.borrow(cs).borrow_mut().as_mut() {
+                tx.start();
+            }
+        });
+    }
+}
+
+/// DMA1 stream 1 finished (or failed) a transfer: release its bytes, start the next run.
+/// A failed transfer's bytes are released too: resending part of a message would only
+/// corrupt the next one, and the autopilot drops the broken frame by its CRC.
+#[interrupt]
+fn DMA1_STR1() {
+    // SAFETY: DMA1's status register (read only) and stream 1's flags, which only this
+    // driver uses.
+    let dma = unsafe { &*pac::DMA1::ptr() };
+    let isr = dma.lisr.read();
+    let done = isr.tcif1().bit_is_set() || isr.teif1().bit_is_set();
+    dma.lifcr.write(|w| {
+        w.ctcif1()
+            .clear()
+            .chtif1()
+            .clear()
+            .cteif1()
+            .clear()
+            .cdmeif1()
+            .clear()
+            .cfeif1()
+            .clear()
+    });
+    if done {
+        cortex_m::interrupt::free(|cs| {
+            if let Some(tx) = USART2_TX.borrow(cs).borrow_mut().as_mut() {
+                let n = core::mem::take(&mut tx.inflight);
+                tx.rx.consume(n, DWT::cycle_count());
+                tx.start();
+            }
+        });
     }
 }
