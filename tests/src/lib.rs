@@ -230,3 +230,121 @@ pub mod firmware {
         cal[0] / cal[1]
     }
 }
+
+/// The rendered scene and host-side helpers the firmware tests share.
+pub mod scene {
+    use host_sim::cat::{Cat, Precision};
+    use host_sim::synth::{synthesize, Condition, SynthConfig};
+    use host_sim::vo::{LoadedSequence, SequenceArgs};
+    use std::path::Path;
+    use tracker_core::{Status, TrackResult};
+
+    /// The firmware's frame width.
+    pub const W: usize = 128;
+    /// The firmware's frame height.
+    pub const H: usize = 96;
+
+    /// Loads a TUM-layout sequence at the firmware's size.
+    ///
+    /// # Panics
+    /// When the sequence cannot be read.
+    pub fn load(dir: &Path) -> LoadedSequence {
+        LoadedSequence::load(&SequenceArgs {
+            dataset: dir.display().to_string(),
+            camera: None,
+            size: (W, H),
+            max_frames: None,
+            quiet: true,
+        })
+        .unwrap()
+    }
+
+    /// Renders `frames` frames of synthetic scene 5 (160x120, seed 1) under `static` (the
+    /// map's condition) and `global` (the run's) into `dir/synth`, and loads both at the
+    /// firmware's size.
+    ///
+    /// # Panics
+    /// When rendering or loading fails.
+    pub fn static_and_global(dir: &Path, frames: usize) -> (LoadedSequence, LoadedSequence) {
+        let data = dir.join("synth");
+        synthesize(&SynthConfig {
+            out: data.clone(),
+            scenes: 1,
+            first_scene: 5,
+            frames,
+            width: 160,
+            height: 120,
+            seed: 1,
+            conditions: vec![
+                Condition::parse("static").unwrap(),
+                Condition::parse("global").unwrap(),
+            ],
+            depth_noise: false,
+            quiet: true,
+        })
+        .unwrap();
+        (
+            load(&data.join("scene_05/static")),
+            load(&data.join("scene_05/global")),
+        )
+    }
+
+    /// The shipped int8 CAT (`models/micro`).
+    ///
+    /// # Panics
+    /// When the model cannot be read.
+    pub fn micro_cat() -> Cat {
+        Cat::load(&super::workspace().join("models/micro"), Precision::Int8).unwrap()
+    }
+
+    /// The CAT's output for every frame of `seq`.
+    ///
+    /// # Panics
+    /// When the CAT rejects a frame.
+    pub fn cat_outputs(cat: &Cat, seq: &LoadedSequence) -> Vec<Vec<u8>> {
+        seq.frames
+            .iter()
+            .map(|f| cat.apply(&f.rgb).unwrap().data)
+            .collect()
+    }
+
+    /// A keyframe map of `seq` (tracked on its CAT outputs `cat`, the firmware's tracker
+    /// preset), written to `dir/map.bin`: its bytes and that path.
+    ///
+    /// # Panics
+    /// When mapping or writing fails.
+    pub fn build_map(
+        seq: &LoadedSequence,
+        cat: &[Vec<u8>],
+        dir: &Path,
+    ) -> (Vec<u8>, std::path::PathBuf) {
+        let (map, _) = host_sim::reloc::build_map(
+            seq,
+            tracker_core::Config::embedded(),
+            |i| tracker_core::Gray::U8(&cat[i]),
+            true,
+        )
+        .unwrap();
+        let path = dir.join("map.bin");
+        std::fs::write(&path, &map).unwrap();
+        (map, path)
+    }
+
+    /// The firmware's `pose` log line for frame `i` (raw bits of the camera-to-world pose).
+    pub fn pose_line(i: usize, r: &TrackResult) -> String {
+        let m = &r.camera_to_world.rotation.matrix.0;
+        let t = r.camera_to_world.translation;
+        let words: Vec<String> = m
+            .iter()
+            .flatten()
+            .chain([t.x, t.y, t.z].iter())
+            .map(|v| format!("{:08x}", v.to_bits()))
+            .collect();
+        let status = if r.status == Status::Tracked {
+            "tracked"
+        } else {
+            "lost"
+        };
+        format!("pose {i} {status} {}", words.join(" "))
+    }
+}

@@ -10,38 +10,13 @@
 //! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
-use host_sim::cat::{Cat, Precision};
 use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
-use host_sim::synth::{synthesize, Condition, SynthConfig};
-use host_sim::vo::{LoadedSequence, SequenceArgs};
-use std::path::Path;
 use tests::firmware::{build as build_firmware, instructions_per_tick, run_qemu, Log};
 use tests::qemu::available;
+use tests::scene::{build_map, cat_outputs, micro_cat, pose_line, static_and_global, H, W};
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
-use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, TrackResult, Tracker,
-};
-
-const W: usize = 128;
-const H: usize = 96;
-
-fn pose_line(i: usize, r: &TrackResult) -> String {
-    let m = &r.camera_to_world.rotation.matrix.0;
-    let t = r.camera_to_world.translation;
-    let words: Vec<String> = m
-        .iter()
-        .flatten()
-        .chain([t.x, t.y, t.z].iter())
-        .map(|v| format!("{:08x}", v.to_bits()))
-        .collect();
-    let status = if r.status == Status::Tracked {
-        "tracked"
-    } else {
-        "lost"
-    };
-    format!("pose {i} {status} {}", words.join(" "))
-}
+use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, Tracker};
 
 /// Median (over frames after the first) of the CAT and tracking instruction counts.
 fn costs(out: &Log) -> (f64, f64) {
@@ -71,17 +46,6 @@ fn host_tracker(cam: PinholeCamera) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
         points: vec![KeyPoint::default(); cfg.points_capacity()],
     };
     Tracker::new(cfg, cam, W, H, buf).unwrap()
-}
-
-fn load(dir: &Path) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: None,
-        size: (W, H),
-        max_frames: None,
-        quiet: true,
-    })
-    .unwrap()
 }
 
 #[test]
@@ -155,33 +119,9 @@ fn firmware_matches_the_host_bit_for_bit() {
 
     // 2. The int8 CAT then VO, and relocalization against a map embedded in the image, on
     //    a rendered scene (static for the map, global for the run).
-    let data = tmp.join("synth");
-    synthesize(&SynthConfig {
-        out: data.clone(),
-        scenes: 1,
-        first_scene: 5,
-        frames: 10,
-        width: 160,
-        height: 120,
-        seed: 1,
-        conditions: vec![
-            Condition::parse("static").unwrap(),
-            Condition::parse("global").unwrap(),
-        ],
-        depth_noise: false,
-        quiet: true,
-    })
-    .unwrap();
-    let cat = Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap();
-    let canonical = load(&data.join("scene_05/static"));
-    let global = load(&data.join("scene_05/global"));
-    let cat_out = |seq: &LoadedSequence| -> Vec<Vec<u8>> {
-        seq.frames
-            .iter()
-            .map(|f| cat.apply(&f.rgb).unwrap().data)
-            .collect()
-    };
-    let (static_cat, global_cat) = (cat_out(&canonical), cat_out(&global));
+    let (canonical, global) = static_and_global(&tmp, 10);
+    let cat = micro_cat();
+    let (static_cat, global_cat) = (cat_outputs(&cat, &canonical), cat_outputs(&cat, &global));
     let crcs: Vec<String> = global_cat
         .iter()
         .enumerate()
@@ -234,15 +174,7 @@ fn firmware_matches_the_host_bit_for_bit() {
         480e6 / total
     );
 
-    let (map, _) = host_sim::reloc::build_map(
-        &canonical,
-        Config::embedded(),
-        |i| Gray::U8(&static_cat[i]),
-        true,
-    )
-    .unwrap();
-    let map_path = tmp.join("map.bin");
-    std::fs::write(&map_path, &map).unwrap();
+    let (map, map_path) = build_map(&canonical, &static_cat, &tmp);
     let (records, _) = host_sim::reloc::run_reloc(
         &global,
         &map_path,

@@ -25,21 +25,17 @@ use firmware_link::mavlink::dialects::common::{
 use firmware_link::mavlink::{MAVLinkV2MessageRaw, MavlinkVersion, Message, MAV_STX_V2};
 use firmware_link::resets::ResetCounter;
 use firmware_link::{Config as LinkConfig, Mounting, Output, TxQueue};
-use host_sim::cat::{Cat, Precision};
 use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
-use host_sim::synth::{synthesize, Condition, SynthConfig};
-use host_sim::vo::{LoadedSequence, SequenceArgs};
+use host_sim::vo::LoadedSequence;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use std::path::Path;
 use tests::firmware::{instructions_per_tick, run_qemu, Build, Log};
 use tests::qemu::{available, UART0_FILE};
-use tests::workspace;
+use tests::scene::{build_map, cat_outputs, micro_cat, pose_line, static_and_global, H, W};
 use tracker_core::map::{MapMeta, MapView};
 use tracker_core::reloc::{RelocResult, RelocStats, Relocalizer};
 use tracker_core::{Buffers, Config, Gray, KeyPoint, Se3, Status};
 
-const W: usize = 128;
-const H: usize = 96;
 const FRAMES: usize = 40;
 /// Frames replaced by black ones: lost, then a recovery.
 const DARK: std::ops::Range<usize> = 20..23;
@@ -175,17 +171,6 @@ fn odometry_frames(log: &Log, what: &str) -> Vec<usize> {
         .collect()
 }
 
-fn load(dir: &Path) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: None,
-        size: (W, H),
-        max_frames: None,
-        quiet: true,
-    })
-    .unwrap()
-}
-
 /// The host's relocalization of the CAT outputs: per frame the result and the pose of the
 /// keyframe it was aligned against; the tracker's counts.
 fn host_reloc(
@@ -220,25 +205,6 @@ fn host_reloc(
         })
         .collect();
     (out, *reloc.stats())
-}
-
-fn pose_line(i: usize, r: &RelocResult) -> String {
-    let p = &r.track.camera_to_world;
-    let words: Vec<String> = p
-        .rotation
-        .matrix
-        .0
-        .iter()
-        .flatten()
-        .chain(&p.translation.to_array())
-        .map(|v| format!("{:08x}", v.to_bits()))
-        .collect();
-    let status = if r.track.status == Status::Tracked {
-        "tracked"
-    } else {
-        "lost"
-    };
-    format!("pose {i} {status} {}", words.join(" "))
 }
 
 /// What `firmware-link` makes of the host's results, with the firmware's capture times.
@@ -322,46 +288,14 @@ fn mavlink_over_the_uart_matches_the_host() {
     std::fs::create_dir_all(&tmp).unwrap();
 
     // A rendered scene: the map from `static`, the run in `global` with a few black frames.
-    let data = tmp.join("synth");
-    synthesize(&SynthConfig {
-        out: data.clone(),
-        scenes: 1,
-        first_scene: 5,
-        frames: FRAMES,
-        width: 160,
-        height: 120,
-        seed: 1,
-        conditions: vec![
-            Condition::parse("static").unwrap(),
-            Condition::parse("global").unwrap(),
-        ],
-        depth_noise: false,
-        quiet: true,
-    })
-    .unwrap();
-    let cat = Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap();
-    let canonical = load(&data.join("scene_05/static"));
-    let mut global = load(&data.join("scene_05/global"));
+    let (canonical, mut global) = static_and_global(&tmp, FRAMES);
     for f in &mut global.frames[DARK] {
         f.rgb.data.fill(0);
         f.gray.data.fill(0);
     }
-    let cat_out = |seq: &LoadedSequence| -> Vec<Vec<u8>> {
-        seq.frames
-            .iter()
-            .map(|f| cat.apply(&f.rgb).unwrap().data)
-            .collect()
-    };
-    let (static_cat, global_cat) = (cat_out(&canonical), cat_out(&global));
-    let (map, _) = host_sim::reloc::build_map(
-        &canonical,
-        Config::embedded(),
-        |i| Gray::U8(&static_cat[i]),
-        true,
-    )
-    .unwrap();
-    let map_path = tmp.join("map.bin");
-    std::fs::write(&map_path, &map).unwrap();
+    let cat = micro_cat();
+    let (static_cat, global_cat) = (cat_outputs(&cat, &canonical), cat_outputs(&cat, &global));
+    let (map, map_path) = build_map(&canonical, &static_cat, &tmp);
     let start = host_sim::convert::to_se3(&global.initial_pose());
     let refs: Vec<(&[u8], &[f32])> = global
         .frames
@@ -391,7 +325,7 @@ fn mavlink_over_the_uart_matches_the_host() {
     let expected_poses: Vec<String> = host
         .iter()
         .enumerate()
-        .map(|(i, (r, _))| pose_line(i, r))
+        .map(|(i, (r, _))| pose_line(i, &r.track))
         .collect();
     assert_eq!(
         log.info("pose "),

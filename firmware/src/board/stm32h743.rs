@@ -522,18 +522,7 @@ impl Usart2Tx {
         // stream 0; LIFCR bits written as 0 do nothing). The run stays queued, so valid,
         // until the completion handler consumes it. `len` fits NDTR (the queue is smaller).
         let dma = unsafe { &*pac::DMA1::ptr() };
-        dma.lifcr.write(|w| {
-            w.ctcif1()
-                .clear()
-                .chtif1()
-                .clear()
-                .cteif1()
-                .clear()
-                .cdmeif1()
-                .clear()
-                .cfeif1()
-                .clear()
-        });
+        clear_stream1_flags(dma);
         let st = &dma.st[1];
         st.m0ar.write(|w| unsafe { w.m0a().bits(addr as u32) });
         st.ndtr.write(|w| w.ndt().bits(len as u16));
@@ -567,6 +556,23 @@ impl Usart2Tx {
 
 const _: () = assert!(super::TX_BYTES <= u16::MAX as usize);
 
+/// Clears DMA1 stream 1's interrupt flags (the bits written as 0, stream 0's among them,
+/// are left alone).
+fn clear_stream1_flags(dma: &pac::dma1::RegisterBlock) {
+    dma.lifcr.write(|w| {
+        w.ctcif1()
+            .clear()
+            .chtif1()
+            .clear()
+            .cteif1()
+            .clear()
+            .cdmeif1()
+            .clear()
+            .cfeif1()
+            .clear()
+    });
+}
+
 /// USART2 as the autopilot link (see the module docs).
 pub struct Usart2;
 
@@ -590,18 +596,7 @@ fn DMA1_STR1() {
     let dma = unsafe { &*pac::DMA1::ptr() };
     let isr = dma.lisr.read();
     let done = isr.tcif1().bit_is_set() || isr.teif1().bit_is_set();
-    dma.lifcr.write(|w| {
-        w.ctcif1()
-            .clear()
-            .chtif1()
-            .clear()
-            .cteif1()
-            .clear()
-            .cdmeif1()
-            .clear()
-            .cfeif1()
-            .clear()
-    });
+    clear_stream1_flags(dma);
     if done {
         cortex_m::interrupt::free(|cs| {
             if let Some(tx) = USART2_TX.borrow(cs).borrow_mut().as_mut() {
