@@ -36,10 +36,11 @@
 //! whitened residuals. Its covariance is taken as `Σδ = s² H⁻¹` with `s²` the frame's mean
 //! squared whitened residual (`residual_rms²`, the a-posteriori variance factor). The same
 //! error seen on the vehicle is the body twist `ξ = Ad(ref_to_body) δ` (a right
-//! perturbation `body_to_local · exp(ξ)`), and the message's 6x6 pose covariance (rows and
-//! columns `x, y, z, roll, pitch, yaw`) is that of `(R ρ, R φ)`, `R` the body-to-local
-//! rotation: position error along the local axes and a small rotation about the local
-//! axes (for small errors on a near-level vehicle, roll, pitch and yaw). Correlations
+//! perturbation `body_to_local · exp(ξ)`, `ξ = (ρ, φ)`), and the message's 6x6 pose
+//! covariance (rows and columns `x, y, z, roll, pitch, yaw`) is that of `(R ρ, φ)`, `R` the
+//! body-to-local rotation: position error along the local axes, and a small rotation about
+//! the body axes, which on a near-level vehicle is the error of roll, pitch and yaw to
+//! first order (whatever the heading). Correlations
 //! between neighbouring pixels (interpolation, the pyramid's blur) are not modelled, so the
 //! figures are optimistic; autopilots bound them from below with their own noise settings.
 
@@ -124,14 +125,13 @@ impl Mounting {
                 sigma[i][j] = s2 * col[i];
             }
         }
-        // M = blockdiag(R, R) * Ad(ref_to_body), then M Sigma M^T.
-        let ad = (self.body_to_camera.inverse() * *ref_to_track).adjoint();
+        // M = blockdiag(R, I) * Ad(ref_to_body), then M Sigma M^T.
+        let mut m = (self.body_to_camera.inverse() * *ref_to_track).adjoint();
         let r = &body_to_local.rotation.matrix.0;
-        let mut m = [[0.0f32; 6]; 6];
-        for i in 0..6 {
-            let (b, row) = (i / 3 * 3, i % 3);
-            for j in 0..6 {
-                m[i][j] = (0..3).map(|k| r[row][k] * ad[b + k][j]).sum();
+        for j in 0..6 {
+            let col = [m[0][j], m[1][j], m[2][j]];
+            for i in 0..3 {
+                m[i][j] = (0..3).map(|k| r[i][k] * col[k]).sum();
             }
         }
         let mut ms = [[0.0f32; 6]; 6];
@@ -292,6 +292,17 @@ mod tests {
             .iter()
             .enumerate()
             .all(|(k, v)| [0, 6, 11, 15, 18, 20].contains(&k) || *v == 0.0));
+        // Yawed 90 degrees right: the forward uncertainty is now along local y; the
+        // rotation variances stay roll, pitch, yaw of the body.
+        let p = m.body_to_local(&pose([0.0, core::f32::consts::FRAC_PI_2, 0.0], [0.0; 3]));
+        let c = m.covariance(&stats(h, 2.0), &Se3::IDENTITY, &p).unwrap();
+        let diag = [c[0], c[6], c[11], c[15], c[18], c[20]];
+        let expect = [
+            expect[1], expect[0], expect[2], expect[3], expect[4], expect[5],
+        ];
+        for (a, b) in diag.iter().zip(expect) {
+            assert!((a - b).abs() <= 1e-5 * b, "yawed: {diag:?} vs {expect:?}");
+        }
     }
 
     /// The full chain against a double-precision computation from the same definitions.
@@ -329,10 +340,9 @@ mod tests {
             a
         };
         let ref_to_body = m.body_to_camera.inverse() * ref_to_track;
-        let mut g = Matrix6::zeros();
-        let r = m3(&p.rotation);
-        g.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-        g.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+        // Position along the local axes, rotation about the body axes.
+        let mut g = Matrix6::identity();
+        g.fixed_view_mut::<3, 3>(0, 0).copy_from(&m3(&p.rotation));
         let full = g * adj(&ref_to_body) * sigma * adj(&ref_to_body).transpose() * g.transpose();
         let scale = full.abs().max();
         let mut n = 0;
