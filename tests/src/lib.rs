@@ -207,6 +207,9 @@ pub mod firmware {
     }
 
     /// Runs `elf` in QEMU in `cwd` ([`qemu::run_bytes`]) and decodes its log.
+    ///
+    /// # Panics
+    /// When QEMU cannot be started or the log does not decode ([`Log::decode`]).
     pub fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
         let (ok, out) = qemu::run_bytes(elf, cwd);
         (ok, Log::decode(elf, &out))
