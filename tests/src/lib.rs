@@ -33,14 +33,12 @@ pub mod qemu {
         qemu
     }
 
-    /// The file in the run's folder that receives the board's UART0 (the autopilot link).
-    pub const UART0_FILE: &str = "uart0.bin";
-
     /// Runs the image `elf` in QEMU with `cwd` as the semihosting directory (at most 300 s);
     /// whether it exited with success, and the bytes it wrote to standard output. UART0
-    /// goes to [`UART0_FILE`] in `cwd` (and the monitor nowhere), so that standard output
-    /// carries only the semihosting log.
-    pub fn run_bytes(elf: &Path, cwd: &Path) -> (bool, Vec<u8>) {
+    /// (the firmware's autopilot link) goes to the file `uart0`, or nowhere, and the monitor
+    /// nowhere, so that standard output carries only the semihosting log.
+    pub fn run_bytes(elf: &Path, cwd: &Path, uart0: Option<&Path>) -> (bool, Vec<u8>) {
+        let serial = uart0.map_or("null".into(), |p| format!("file:{}", p.display()));
         let out = Command::new("timeout")
             .args([
                 "300",
@@ -57,7 +55,7 @@ pub mod qemu {
                 "-monitor",
                 "none",
                 "-serial",
-                &format!("file:{UART0_FILE}"),
+                &serial,
                 "-semihosting-config",
                 "enable=on,target=native",
                 "-kernel",
@@ -69,9 +67,9 @@ pub mod qemu {
         (out.status.success(), out.stdout)
     }
 
-    /// [`run_bytes`] with the output as text.
+    /// [`run_bytes`] (UART0 discarded) with the output as text.
     pub fn run(elf: &Path, cwd: &Path) -> (bool, String) {
-        let (ok, out) = run_bytes(elf, cwd);
+        let (ok, out) = run_bytes(elf, cwd, None);
         (ok, String::from_utf8_lossy(&out).into_owned())
     }
 }
@@ -206,12 +204,17 @@ pub mod firmware {
         }
     }
 
-    /// Runs `elf` in QEMU in `cwd` ([`qemu::run_bytes`]) and decodes its log.
+    /// The file in the run's folder that [`run_qemu`] writes the board's UART0 to (the
+    /// autopilot link).
+    pub const UART0_FILE: &str = "uart0.bin";
+
+    /// Runs `elf` in QEMU in `cwd` ([`qemu::run_bytes`], UART0 to [`UART0_FILE`] in `cwd`)
+    /// and decodes its log.
     ///
     /// # Panics
     /// When QEMU cannot be started or the log does not decode ([`Log::decode`]).
     pub fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-        let (ok, out) = qemu::run_bytes(elf, cwd);
+        let (ok, out) = qemu::run_bytes(elf, cwd, Some(&cwd.join(UART0_FILE)));
         (ok, Log::decode(elf, &out))
     }
 
