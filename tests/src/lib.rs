@@ -34,8 +34,11 @@ pub mod qemu {
     }
 
     /// Runs the image `elf` in QEMU with `cwd` as the semihosting directory (at most 300 s);
-    /// whether it exited with success, and the bytes it wrote to standard output.
-    pub fn run_bytes(elf: &Path, cwd: &Path) -> (bool, Vec<u8>) {
+    /// whether it exited with success, and the bytes it wrote to standard output. UART0
+    /// (the firmware's autopilot link) goes to the file `uart0`, or nowhere, and the monitor
+    /// nowhere, so that standard output carries only the semihosting log.
+    pub fn run_bytes(elf: &Path, cwd: &Path, uart0: Option<&Path>) -> (bool, Vec<u8>) {
+        let serial = uart0.map_or("null".into(), |p| format!("file:{}", p.display()));
         let out = Command::new("timeout")
             .args([
                 "300",
@@ -49,6 +52,10 @@ pub mod qemu {
             ])
             .args([
                 "-nographic",
+                "-monitor",
+                "none",
+                "-serial",
+                &serial,
                 "-semihosting-config",
                 "enable=on,target=native",
                 "-kernel",
@@ -60,9 +67,290 @@ pub mod qemu {
         (out.status.success(), out.stdout)
     }
 
-    /// [`run_bytes`] with the output as text.
+    /// [`run_bytes`] (UART0 discarded) with the output as text.
     pub fn run(elf: &Path, cwd: &Path) -> (bool, String) {
-        let (ok, out) = run_bytes(elf, cwd);
+        let (ok, out) = run_bytes(elf, cwd, None);
         (ok, String::from_utf8_lossy(&out).into_owned())
+    }
+}
+
+/// Building the firmware (board `qemu-mps2-an500`), running it in QEMU and reading its
+/// defmt log.
+pub mod firmware {
+    use super::{qemu, workspace};
+    use std::path::{Path, PathBuf};
+    use std::process::Command;
+
+    /// What a firmware image is built with (the defaults: the shipped model, no map).
+    #[derive(Clone, Debug, Default)]
+    pub struct Build<'a> {
+        /// `CAT_FIRMWARE_MODEL`: the int8 model blob to embed.
+        pub model: Option<&'a Path>,
+        /// `CAT_FIRMWARE_MAP`: the keyframe map to embed.
+        pub map: Option<&'a Path>,
+        /// `CAT_FIRMWARE_PANIC_SELFTEST=1`: an image that panics after boot.
+        pub panic_selftest: bool,
+        /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
+        /// UART0 takes no bytes.
+        pub uart_stall: Option<(u64, u64)>,
+        /// Cargo features beside the default board.
+        pub features: &'a [&'a str],
+    }
+
+    impl Build<'_> {
+        /// Builds the image; returns the ELF path.
+        ///
+        /// # Panics
+        /// When the build fails.
+        pub fn run(&self) -> PathBuf {
+            let mut cmd = Command::new(env!("CARGO"));
+            cmd.args(["build", "--release", "--quiet"])
+                .current_dir(workspace().join("firmware"));
+            if !self.features.is_empty() {
+                cmd.args(["--features", &self.features.join(",")]);
+            }
+            cmd.env_remove("CAT_FIRMWARE_MODEL")
+                .env_remove("CAT_FIRMWARE_MAP")
+                .env("DEFMT_LOG", "info")
+                .env(
+                    "CAT_FIRMWARE_PANIC_SELFTEST",
+                    if self.panic_selftest { "1" } else { "0" },
+                )
+                .env(
+                    "CAT_FIRMWARE_UART_STALL",
+                    self.uart_stall
+                        .map_or(String::new(), |(a, b)| format!("{a},{b}")),
+                );
+            if let Some(m) = self.model {
+                cmd.env("CAT_FIRMWARE_MODEL", m);
+            }
+            if let Some(m) = self.map {
+                cmd.env("CAT_FIRMWARE_MAP", m);
+            }
+            assert!(
+                cmd.status().expect("cargo runs").success(),
+                "firmware build failed"
+            );
+            workspace().join("target/thumbv7em-none-eabihf/release/firmware")
+        }
+    }
+
+    /// Builds the firmware with the given embedded model and map (and, with
+    /// `panic_selftest`, an image that panics after boot); returns the ELF path.
+    pub fn build(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
+        Build {
+            model,
+            map,
+            panic_selftest,
+            ..Build::default()
+        }
+        .run()
+    }
+
+    /// The firmware's decoded defmt log: `(level, message)` per frame.
+    pub struct Log(pub Vec<(&'static str, String)>);
+
+    impl Log {
+        /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
+        ///
+        /// # Panics
+        /// When the ELF has no defmt table or the stream is malformed.
+        pub fn decode(elf: &Path, bytes: &[u8]) -> Log {
+            let image = std::fs::read(elf).expect("the firmware ELF is readable");
+            let table = defmt_decoder::Table::parse(&image)
+                .expect("the firmware's defmt table parses")
+                .expect("the firmware has a defmt table");
+            let mut decoder = table.new_stream_decoder();
+            decoder.received(bytes);
+            let mut frames = Vec::new();
+            loop {
+                match decoder.decode() {
+                    Ok(f) => frames.push((
+                        f.level().map_or("print", |l| l.as_str()),
+                        f.display_message().to_string(),
+                    )),
+                    Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
+                    Err(defmt_decoder::DecodeError::Malformed) => {
+                        panic!("malformed defmt frame after {frames:?}")
+                    }
+                }
+            }
+            Log(frames)
+        }
+
+        /// The `info` messages that start with `prefix`.
+        pub fn info(&self, prefix: &str) -> Vec<&str> {
+            self.0
+                .iter()
+                .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
+                .map(|(_, m)| m.as_str())
+                .collect()
+        }
+
+        /// Whether an `error` message contains `what`.
+        pub fn error(&self, what: &str) -> bool {
+            self.0
+                .iter()
+                .any(|(l, m)| *l == "error" && m.contains(what))
+        }
+    }
+
+    impl std::fmt::Display for Log {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            for (l, m) in &self.0 {
+                writeln!(f, "{l:<5} {m}")?;
+            }
+            Ok(())
+        }
+    }
+
+    /// The file in the run's folder that [`run_qemu`] writes the board's UART0 to (the
+    /// autopilot link).
+    pub const UART0_FILE: &str = "uart0.bin";
+
+    /// Runs `elf` in QEMU in `cwd` ([`qemu::run_bytes`], UART0 to [`UART0_FILE`] in `cwd`)
+    /// and decodes its log.
+    ///
+    /// # Panics
+    /// When QEMU cannot be started or the log does not decode ([`Log::decode`]).
+    pub fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
+        let (ok, out) = qemu::run_bytes(elf, cwd, Some(&cwd.join(UART0_FILE)));
+        (ok, Log::decode(elf, &out))
+    }
+
+    /// Instructions per clock count, from the firmware's calibration loop.
+    ///
+    /// # Panics
+    /// When the log has no calibration line.
+    pub fn instructions_per_tick(out: &Log) -> f64 {
+        let cal: Vec<f64> = out
+            .info("calibrate ")
+            .first()
+            .map(|l| {
+                l.split_whitespace()
+                    .filter_map(|w| w.parse().ok())
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
+        cal[0] / cal[1]
+    }
+}
+
+/// The rendered scene and host-side helpers the firmware tests share.
+pub mod scene {
+    use host_sim::cat::{Cat, Precision};
+    use host_sim::synth::{synthesize, Condition, SynthConfig};
+    use host_sim::vo::{LoadedSequence, SequenceArgs};
+    use std::path::Path;
+    use tracker_core::{Status, TrackResult};
+
+    /// The firmware's frame width.
+    pub const W: usize = 128;
+    /// The firmware's frame height.
+    pub const H: usize = 96;
+
+    /// Loads a TUM-layout sequence at the firmware's size.
+    ///
+    /// # Panics
+    /// When the sequence cannot be read.
+    pub fn load(dir: &Path) -> LoadedSequence {
+        LoadedSequence::load(&SequenceArgs {
+            dataset: dir.display().to_string(),
+            camera: None,
+            size: (W, H),
+            max_frames: None,
+            quiet: true,
+        })
+        .unwrap()
+    }
+
+    /// Renders `frames` frames of synthetic scene 5 (160x120, seed 1) under `static` (the
+    /// map's condition) and `global` (the run's) into `dir/synth`, and loads both at the
+    /// firmware's size.
+    ///
+    /// # Panics
+    /// When rendering or loading fails.
+    pub fn static_and_global(dir: &Path, frames: usize) -> (LoadedSequence, LoadedSequence) {
+        let data = dir.join("synth");
+        synthesize(&SynthConfig {
+            out: data.clone(),
+            scenes: 1,
+            first_scene: 5,
+            frames,
+            width: 160,
+            height: 120,
+            seed: 1,
+            conditions: vec![
+                Condition::parse("static").unwrap(),
+                Condition::parse("global").unwrap(),
+            ],
+            depth_noise: false,
+            quiet: true,
+        })
+        .unwrap();
+        (
+            load(&data.join("scene_05/static")),
+            load(&data.join("scene_05/global")),
+        )
+    }
+
+    /// The shipped int8 CAT (`models/micro`).
+    ///
+    /// # Panics
+    /// When the model cannot be read.
+    pub fn micro_cat() -> Cat {
+        Cat::load(&super::workspace().join("models/micro"), Precision::Int8).unwrap()
+    }
+
+    /// The CAT's output for every frame of `seq`.
+    ///
+    /// # Panics
+    /// When the CAT rejects a frame.
+    pub fn cat_outputs(cat: &Cat, seq: &LoadedSequence) -> Vec<Vec<u8>> {
+        seq.frames
+            .iter()
+            .map(|f| cat.apply(&f.rgb).unwrap().data)
+            .collect()
+    }
+
+    /// A keyframe map of `seq` (tracked on its CAT outputs `cat`, the firmware's tracker
+    /// preset), written to `dir/map.bin`: its bytes and that path.
+    ///
+    /// # Panics
+    /// When mapping or writing fails.
+    pub fn build_map(
+        seq: &LoadedSequence,
+        cat: &[Vec<u8>],
+        dir: &Path,
+    ) -> (Vec<u8>, std::path::PathBuf) {
+        let (map, _) = host_sim::reloc::build_map(
+            seq,
+            tracker_core::Config::embedded(),
+            |i| tracker_core::Gray::U8(&cat[i]),
+            true,
+        )
+        .unwrap();
+        let path = dir.join("map.bin");
+        std::fs::write(&path, &map).unwrap();
+        (map, path)
+    }
+
+    /// The firmware's `pose` log line for frame `i` (raw bits of the camera-to-world pose).
+    pub fn pose_line(i: usize, r: &TrackResult) -> String {
+        let m = &r.camera_to_world.rotation.matrix.0;
+        let t = r.camera_to_world.translation;
+        let words: Vec<String> = m
+            .iter()
+            .flatten()
+            .chain([t.x, t.y, t.z].iter())
+            .map(|v| format!("{:08x}", v.to_bits()))
+            .collect();
+        let status = if r.status == Status::Tracked {
+            "tracked"
+        } else {
+            "lost"
+        };
+        format!("pose {i} {status} {}", words.join(" "))
     }
 }

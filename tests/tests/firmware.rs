@@ -10,138 +10,13 @@
 //! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
-use host_sim::cat::{Cat, Precision};
 use host_sim::stream::{encode, write, MODE_CAT, MODE_RELOC};
-use host_sim::synth::{synthesize, Condition, SynthConfig};
-use host_sim::vo::{LoadedSequence, SequenceArgs};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use tests::qemu::{available, run_bytes};
+use tests::firmware::{build as build_firmware, instructions_per_tick, run_qemu, Log};
+use tests::qemu::available;
+use tests::scene::{build_map, cat_outputs, micro_cat, pose_line, static_and_global, H, W};
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
-use tracker_core::{
-    Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, TrackResult, Tracker,
-};
-
-const W: usize = 128;
-const H: usize = 96;
-
-/// Builds the firmware with the given embedded model and map (and, with `panic_selftest`,
-/// an image that panics after boot); returns the ELF path.
-fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--release", "--quiet"])
-        .current_dir(workspace().join("firmware"));
-    cmd.env_remove("CAT_FIRMWARE_MODEL")
-        .env_remove("CAT_FIRMWARE_MAP")
-        .env("DEFMT_LOG", "info")
-        .env(
-            "CAT_FIRMWARE_PANIC_SELFTEST",
-            if panic_selftest { "1" } else { "0" },
-        );
-    if let Some(m) = model {
-        cmd.env("CAT_FIRMWARE_MODEL", m);
-    }
-    if let Some(m) = map {
-        cmd.env("CAT_FIRMWARE_MAP", m);
-    }
-    assert!(
-        cmd.status().expect("cargo runs").success(),
-        "firmware build failed"
-    );
-    workspace().join("target/thumbv7em-none-eabihf/release/firmware")
-}
-
-/// The firmware's decoded defmt log: `(level, message)` per frame.
-struct Log(Vec<(&'static str, String)>);
-
-impl Log {
-    /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
-    fn decode(elf: &Path, bytes: &[u8]) -> Log {
-        let image = std::fs::read(elf).expect("the firmware ELF is readable");
-        let table = defmt_decoder::Table::parse(&image)
-            .expect("the firmware's defmt table parses")
-            .expect("the firmware has a defmt table");
-        let mut decoder = table.new_stream_decoder();
-        decoder.received(bytes);
-        let mut frames = Vec::new();
-        loop {
-            match decoder.decode() {
-                Ok(f) => frames.push((
-                    f.level().map_or("print", |l| l.as_str()),
-                    f.display_message().to_string(),
-                )),
-                Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-                Err(defmt_decoder::DecodeError::Malformed) => {
-                    panic!("malformed defmt frame after {frames:?}")
-                }
-            }
-        }
-        Log(frames)
-    }
-
-    /// The `info` messages that start with `prefix`.
-    fn info(&self, prefix: &str) -> Vec<&str> {
-        self.0
-            .iter()
-            .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
-            .map(|(_, m)| m.as_str())
-            .collect()
-    }
-
-    /// Whether an `error` message contains `what`.
-    fn error(&self, what: &str) -> bool {
-        self.0
-            .iter()
-            .any(|(l, m)| *l == "error" && m.contains(what))
-    }
-}
-
-impl std::fmt::Display for Log {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (l, m) in &self.0 {
-            writeln!(f, "{l:<5} {m}")?;
-        }
-        Ok(())
-    }
-}
-
-fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-    let (ok, out) = run_bytes(elf, cwd);
-    (ok, Log::decode(elf, &out))
-}
-
-fn pose_line(i: usize, r: &TrackResult) -> String {
-    let m = &r.camera_to_world.rotation.matrix.0;
-    let t = r.camera_to_world.translation;
-    let words: Vec<String> = m
-        .iter()
-        .flatten()
-        .chain([t.x, t.y, t.z].iter())
-        .map(|v| format!("{:08x}", v.to_bits()))
-        .collect();
-    let status = if r.status == Status::Tracked {
-        "tracked"
-    } else {
-        "lost"
-    };
-    format!("pose {i} {status} {}", words.join(" "))
-}
-
-/// Instructions per SysTick count, from the firmware's calibration loop.
-fn instructions_per_tick(out: &Log) -> f64 {
-    let cal: Vec<f64> = out
-        .info("calibrate ")
-        .first()
-        .map(|l| {
-            l.split_whitespace()
-                .filter_map(|w| w.parse().ok())
-                .collect()
-        })
-        .unwrap_or_default();
-    assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
-    cal[0] / cal[1]
-}
+use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Status, Tracker};
 
 /// Median (over frames after the first) of the CAT and tracking instruction counts.
 fn costs(out: &Log) -> (f64, f64) {
@@ -171,17 +46,6 @@ fn host_tracker(cam: PinholeCamera) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
         points: vec![KeyPoint::default(); cfg.points_capacity()],
     };
     Tracker::new(cfg, cam, W, H, buf).unwrap()
-}
-
-fn load(dir: &Path) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: None,
-        size: (W, H),
-        max_frames: None,
-        quiet: true,
-    })
-    .unwrap()
 }
 
 #[test]
@@ -255,33 +119,9 @@ fn firmware_matches_the_host_bit_for_bit() {
 
     // 2. The int8 CAT then VO, and relocalization against a map embedded in the image, on
     //    a rendered scene (static for the map, global for the run).
-    let data = tmp.join("synth");
-    synthesize(&SynthConfig {
-        out: data.clone(),
-        scenes: 1,
-        first_scene: 5,
-        frames: 10,
-        width: 160,
-        height: 120,
-        seed: 1,
-        conditions: vec![
-            Condition::parse("static").unwrap(),
-            Condition::parse("global").unwrap(),
-        ],
-        depth_noise: false,
-        quiet: true,
-    })
-    .unwrap();
-    let cat = Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap();
-    let canonical = load(&data.join("scene_05/static"));
-    let global = load(&data.join("scene_05/global"));
-    let cat_out = |seq: &LoadedSequence| -> Vec<Vec<u8>> {
-        seq.frames
-            .iter()
-            .map(|f| cat.apply(&f.rgb).unwrap().data)
-            .collect()
-    };
-    let (static_cat, global_cat) = (cat_out(&canonical), cat_out(&global));
+    let (canonical, global) = static_and_global(&tmp, 10);
+    let cat = micro_cat();
+    let (static_cat, global_cat) = (cat_outputs(&cat, &canonical), cat_outputs(&cat, &global));
     let crcs: Vec<String> = global_cat
         .iter()
         .enumerate()
@@ -334,15 +174,7 @@ fn firmware_matches_the_host_bit_for_bit() {
         480e6 / total
     );
 
-    let (map, _) = host_sim::reloc::build_map(
-        &canonical,
-        Config::embedded(),
-        |i| Gray::U8(&static_cat[i]),
-        true,
-    )
-    .unwrap();
-    let map_path = tmp.join("map.bin");
-    std::fs::write(&map_path, &map).unwrap();
+    let (map, map_path) = build_map(&canonical, &static_cat, &tmp);
     let (records, _) = host_sim::reloc::run_reloc(
         &global,
         &map_path,
