@@ -40,6 +40,7 @@ msrv_check() {
 }
 msrv_check tracker-core -p tracker-core
 msrv_check cat-int8 -p cat-int8
+msrv_check firmware/link -p firmware-link
 msrv_check host-sim -p host-sim
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"

@@ -13,149 +13,16 @@
 use host_sim::convert::{to_pose, to_se3};
 use host_sim::data::image::{GrayImage, RgbImage};
 use host_sim::data::stream::{encode, write, MODE_CAT, MODE_RELOC};
-use host_sim::data::synth::{synthesize, Condition, SynthConfig};
 use host_sim::data::tum::Frame;
-use host_sim::data::{
-    load_dataset, DatasetKind, DatasetSpec, DepthKind, LoadOptions, LoadedSequence,
-};
-use host_sim::pipeline::{Cat, FrameRecord, MapFile, Pipeline, Precision, Track, Variant};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use tests::qemu::{available, run_bytes};
+use host_sim::data::{DatasetKind, DepthKind, LoadedSequence};
+use host_sim::pipeline::{Pipeline, Variant};
+use std::path::PathBuf;
+use tests::firmware::{build as build_firmware, instructions_per_tick, run_qemu, Log};
+use tests::qemu::available;
+use tests::scene::{board, build_map, micro_cat, pose_lines, static_and_global, H, W};
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
-use tracker_core::{Config, PinholeCamera, Status};
-
-const W: usize = 128;
-const H: usize = 96;
-
-/// Builds the firmware with the given embedded model and map (and, with `panic_selftest`,
-/// an image that panics after boot); returns the ELF path.
-fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--release", "--quiet"])
-        .current_dir(workspace().join("firmware"));
-    cmd.env_remove("CAT_FIRMWARE_MODEL")
-        .env_remove("CAT_FIRMWARE_MAP")
-        .env("DEFMT_LOG", "info")
-        .env(
-            "CAT_FIRMWARE_PANIC_SELFTEST",
-            if panic_selftest { "1" } else { "0" },
-        );
-    if let Some(m) = model {
-        cmd.env("CAT_FIRMWARE_MODEL", m);
-    }
-    if let Some(m) = map {
-        cmd.env("CAT_FIRMWARE_MAP", m);
-    }
-    assert!(
-        cmd.status().expect("cargo runs").success(),
-        "firmware build failed"
-    );
-    workspace().join("target/thumbv7em-none-eabihf/release/firmware")
-}
-
-/// The firmware's decoded defmt log: `(level, message)` per frame.
-struct Log(Vec<(&'static str, String)>);
-
-impl Log {
-    /// Decodes QEMU's standard output (the defmt stream) with `elf`'s symbol table.
-    fn decode(elf: &Path, bytes: &[u8]) -> Log {
-        let image = std::fs::read(elf).expect("the firmware ELF is readable");
-        let table = defmt_decoder::Table::parse(&image)
-            .expect("the firmware's defmt table parses")
-            .expect("the firmware has a defmt table");
-        let mut decoder = table.new_stream_decoder();
-        decoder.received(bytes);
-        let mut frames = Vec::new();
-        loop {
-            match decoder.decode() {
-                Ok(f) => frames.push((
-                    f.level().map_or("print", |l| l.as_str()),
-                    f.display_message().to_string(),
-                )),
-                Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-                Err(defmt_decoder::DecodeError::Malformed) => {
-                    panic!("malformed defmt frame after {frames:?}")
-                }
-            }
-        }
-        Log(frames)
-    }
-
-    /// The `info` messages that start with `prefix`.
-    fn info(&self, prefix: &str) -> Vec<&str> {
-        self.0
-            .iter()
-            .filter(|(l, m)| *l == "info" && m.starts_with(prefix))
-            .map(|(_, m)| m.as_str())
-            .collect()
-    }
-
-    /// Whether an `error` message contains `what`.
-    fn error(&self, what: &str) -> bool {
-        self.0
-            .iter()
-            .any(|(l, m)| *l == "error" && m.contains(what))
-    }
-}
-
-impl std::fmt::Display for Log {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (l, m) in &self.0 {
-            writeln!(f, "{l:<5} {m}")?;
-        }
-        Ok(())
-    }
-}
-
-fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-    let (ok, out) = run_bytes(elf, cwd);
-    (ok, Log::decode(elf, &out))
-}
-
-/// The firmware's `pose` line of a host record: the raw bits of the tracker's `f32` pose.
-fn pose_line(i: usize, r: &FrameRecord) -> String {
-    let m = &r.camera_to_world.rotation.matrix.0;
-    let t = r.camera_to_world.translation;
-    let words: Vec<String> = m
-        .iter()
-        .flatten()
-        .chain([t.x, t.y, t.z].iter())
-        .map(|v| format!("{:08x}", v.to_bits()))
-        .collect();
-    let status = if r.status == Status::Tracked {
-        "tracked"
-    } else {
-        "lost"
-    };
-    format!("pose {i} {status} {}", words.join(" "))
-}
-
-/// The `pose` lines of every frame of a host run.
-fn pose_lines(track: &Track) -> Vec<String> {
-    track
-        .records
-        .iter()
-        .enumerate()
-        .map(|(i, r)| pose_line(i, r))
-        .collect()
-}
-
-/// Instructions per SysTick count, from the firmware's calibration loop.
-fn instructions_per_tick(out: &Log) -> f64 {
-    let cal: Vec<f64> = out
-        .info("calibrate ")
-        .first()
-        .map(|l| {
-            l.split_whitespace()
-                .filter_map(|w| w.parse().ok())
-                .collect()
-        })
-        .unwrap_or_default();
-    assert_eq!(cal.len(), 2, "no calibration line:\n{out}");
-    cal[0] / cal[1]
-}
+use tracker_core::{Config, PinholeCamera};
 
 /// Median (over frames after the first) of the CAT and tracking instruction counts.
 fn costs(out: &Log) -> (f64, f64) {
@@ -186,15 +53,15 @@ fn room_sequence(cam: PinholeCamera, n: usize) -> LoadedSequence {
             let mut depth = vec![0.0f32; W * H];
             render_room(&cam, &room_pose(i), W, H, &mut g, &mut depth);
             let data: Vec<u8> = to_u8(&g).collect();
-            let gray = GrayImage {
-                width: W,
-                height: H,
-                data: data.clone(),
-            };
             let rgb = RgbImage {
                 width: W,
                 height: H,
                 data: data.iter().flat_map(|&v| [v, v, v]).collect(),
+            };
+            let gray = GrayImage {
+                width: W,
+                height: H,
+                data,
             };
             Frame {
                 t: i as f64,
@@ -218,21 +85,13 @@ fn room_sequence(cam: PinholeCamera, n: usize) -> LoadedSequence {
     }
 }
 
-fn load(dir: &Path) -> LoadedSequence {
-    load_dataset(
-        &DatasetSpec::Tum(dir.to_path_buf()),
-        &LoadOptions::new((W, H)),
-    )
-    .unwrap()
-}
-
-/// The firmware's stream of `seq` (start pose and depth from it) with `gray` as the
-/// frames' intensities.
-fn stream(seq: &LoadedSequence, gray: &[&[u8]], mode: u32) -> Vec<u8> {
-    let refs: Vec<(&[u8], &[f32])> = gray
+/// The firmware's stream of `seq` (its camera, start pose and depth) with its frames' own
+/// gray images.
+fn stream(seq: &LoadedSequence, mode: u32) -> Vec<u8> {
+    let refs: Vec<(&[u8], &[f32])> = seq
+        .frames
         .iter()
-        .zip(&seq.frames)
-        .map(|(g, f)| (*g, f.depth.as_slice()))
+        .map(|f| (f.gray.data.as_slice(), f.depth.as_slice()))
         .collect();
     encode(W, H, &seq.camera, &to_se3(&seq.initial_pose()), mode, &refs).unwrap()
 }
@@ -251,10 +110,8 @@ fn firmware_matches_the_host_bit_for_bit() {
     let cam = PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0);
     let room = room_sequence(cam, 12);
     let plain = Pipeline::with_config(Variant::Plain, &[], Config::embedded()).unwrap();
-    let track = plain.vo(&plain.input(&room).unwrap(), true).unwrap();
-    let expected = pose_lines(&track);
-    let grays: Vec<&[u8]> = room.frames.iter().map(|f| f.gray.data.as_slice()).collect();
-    write(&tmp.join("frames.bin"), &stream(&room, &grays, 0)).unwrap();
+    let expected = pose_lines(&plain.vo(&plain.input(&room).unwrap(), true).unwrap());
+    write(&tmp.join("frames.bin"), &stream(&room, 0)).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
     assert_eq!(out.info("pose "), expected, "VO poses differ from the host");
@@ -283,29 +140,9 @@ fn firmware_matches_the_host_bit_for_bit() {
 
     // 2. The int8 CAT then VO, and relocalization against a map embedded in the image, on
     //    a rendered scene (static for the map, global for the run).
-    let data = tmp.join("synth");
-    synthesize(&SynthConfig {
-        out: data.clone(),
-        scenes: 1,
-        first_scene: 5,
-        frames: 10,
-        width: 160,
-        height: 120,
-        seed: 1,
-        conditions: vec![
-            Condition::parse("static").unwrap(),
-            Condition::parse("global").unwrap(),
-        ],
-        depth_noise: false,
-        quiet: true,
-    })
-    .unwrap();
-    let cats = [Cat::load(&workspace().join("models/micro"), Precision::Int8).unwrap()];
-    let canonical = load(&data.join("scene_05/static"));
-    let global = load(&data.join("scene_05/global"));
-    // The host's int8 pipeline on this data is the board's: the firmware's preset.
-    let board = Pipeline::for_sequence(Variant::Int8Cat, &cats, &global).unwrap();
-    assert_eq!(board.config, Config::embedded());
+    let (canonical, global) = static_and_global(&tmp, 10);
+    let cats = micro_cat();
+    let board = board(&cats, &global);
     let global_in = board.input(&global).unwrap();
     let crcs: Vec<String> = (0..global.frames.len())
         .map(|i| {
@@ -315,18 +152,8 @@ fn firmware_matches_the_host_bit_for_bit() {
             )
         })
         .collect();
-    let raw_gray: Vec<&[u8]> = global
-        .frames
-        .iter()
-        .map(|f| f.gray.data.as_slice())
-        .collect();
-    write(
-        &tmp.join("frames.bin"),
-        &stream(&global, &raw_gray, MODE_CAT),
-    )
-    .unwrap();
-    let track = board.vo(&global_in, true).unwrap();
-    let expected = pose_lines(&track);
+    write(&tmp.join("frames.bin"), &stream(&global, MODE_CAT)).unwrap();
+    let expected = pose_lines(&board.vo(&global_in, true).unwrap());
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(ok, "firmware failed:\n{out}");
     assert_eq!(out.info("cat "), crcs, "CAT outputs differ from the host");
@@ -344,19 +171,12 @@ fn firmware_matches_the_host_bit_for_bit() {
         480e6 / total
     );
 
-    let (map, _) = board.map(&board.input(&canonical).unwrap(), true).unwrap();
-    let map_path = tmp.join("map.bin");
-    std::fs::write(&map_path, &map).unwrap();
-    let map_file = MapFile {
-        path: map_path.clone(),
-        bytes: map.clone(),
-    };
-    let reloc = board.reloc(&global_in, &map_file, true).unwrap();
-    let expected = pose_lines(&reloc);
-    let elf = build_firmware(None, Some(&map_path), false);
+    let map = build_map(&board, &canonical, &tmp);
+    let expected = pose_lines(&board.reloc(&global_in, &map, true).unwrap());
+    let elf = build_firmware(None, Some(&map.path), false);
     write(
         &tmp.join("frames.bin"),
-        &stream(&global, &raw_gray, MODE_CAT | MODE_RELOC),
+        &stream(&global, MODE_CAT | MODE_RELOC),
     )
     .unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
@@ -385,27 +205,23 @@ fn firmware_matches_the_host_bit_for_bit() {
     let bad = build_firmware(Some(&missing_model), None, false);
     let (ok, out) = run_qemu(&bad, &tmp);
     assert!(!ok && out.error("model blob rejected"), "{out}");
-    let mut bad_map = map.clone();
+    let mut bad_map = map.bytes.clone();
     let last = bad_map.len() - 10;
     bad_map[last] ^= 0x01;
-    std::fs::write(&map_path, &bad_map).unwrap();
-    let bad = build_firmware(None, Some(&map_path), false);
+    std::fs::write(&map.path, &bad_map).unwrap();
+    let bad = build_firmware(None, Some(&map.path), false);
     let (ok, out) = run_qemu(&bad, &tmp);
     assert!(!ok && out.error("map rejected"), "{out}");
     let elf = build_firmware(None, None, false);
-    write(
-        &tmp.join("frames.bin"),
-        &stream(&global, &raw_gray, MODE_RELOC),
-    )
-    .unwrap();
+    write(&tmp.join("frames.bin"), &stream(&global, MODE_RELOC)).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("no map is embedded"), "{out}");
-    let mut bytes = stream(&global, &raw_gray, 0);
+    let mut bytes = stream(&global, 0);
     bytes[0] ^= 0xff;
     write(&tmp.join("frames.bin"), &bytes).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("frames.bin: bad magic"), "{out}");
-    let good = stream(&global, &raw_gray, 0);
+    let good = stream(&global, 0);
     write(&tmp.join("frames.bin"), &good[..good.len() - 100]).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("truncated frame data"), "{out}");

@@ -142,10 +142,25 @@ pub struct FrameRecord {
     pub status: Status,
     /// The frame became a keyframe (VO and mapping).
     pub new_keyframe: bool,
+    /// Relocalization: the map keyframe the frame tracked against, or the nearest one
+    /// tried when lost (`None` for visual odometry and for an empty map).
+    pub keyframe: Option<usize>,
     /// The core's measurements.
     pub stats: TrackStats,
     /// Time spent in the core's `track` call (ms).
     pub track_ms: f64,
+}
+
+impl FrameRecord {
+    /// The core's result for the frame, as the tracker returned it.
+    pub fn result(&self) -> TrackResult {
+        TrackResult {
+            camera_to_world: self.camera_to_world,
+            status: self.status,
+            new_keyframe: self.new_keyframe,
+            stats: self.stats,
+        }
+    }
 }
 
 /// What the tracker did over a sequence.
@@ -308,7 +323,7 @@ impl<'c> Pipeline<'c> {
                     keep(&kf);
                 }
             }
-            Ok(r)
+            Ok((r, None))
         })?;
         Ok(Track {
             records,
@@ -375,7 +390,7 @@ impl<'c> Pipeline<'c> {
         let mut reloc = Relocalizer::new(&view, cfg, buf, start)
             .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
         let records = track_frames(input, "relocalizing", quiet, |_, gray| {
-            reloc.track(gray).map(|r| r.track)
+            reloc.track(gray).map(|r| (r.track, r.keyframe))
         })?;
         Ok(Track {
             records,
@@ -403,14 +418,17 @@ fn track_frames(
     input: &TrackerInput<'_>,
     what: &str,
     quiet: bool,
-    mut step: impl FnMut(usize, Gray<'_>) -> std::result::Result<TrackResult, TrackError>,
+    mut step: impl FnMut(
+        usize,
+        Gray<'_>,
+    ) -> std::result::Result<(TrackResult, Option<usize>), TrackError>,
 ) -> Result<Vec<FrameRecord>> {
     let seq = input.seq;
     let bar = Progress::new(what, seq.frames.len() as u64, quiet);
     let mut out = Vec::with_capacity(seq.frames.len());
     for (i, f) in seq.frames.iter().enumerate() {
         let start = Instant::now();
-        let r = step(i, input.gray(i)).map_err(|e| {
+        let (r, keyframe) = step(i, input.gray(i)).map_err(|e| {
             Error::Invalid(format!(
                 "{}: frame {i} (t = {:.6}): {e}",
                 seq.root.display(),
@@ -424,6 +442,7 @@ fn track_frames(
             pose: to_pose(&r.camera_to_world),
             status: r.status,
             new_keyframe: r.new_keyframe,
+            keyframe,
             stats: r.stats,
             track_ms,
         });
