@@ -9,9 +9,10 @@
 //! frames; the timing does not depend on the weights' values. Each backend's
 //! output is checked byte for byte against the reference.
 
-use cat_int8::bench::{clock_estimate, int8_peaks, median, smooth_frame as frame};
+use cat_int8::bench::{clock_estimate, int8_peaks, median, smooth_frame as frame, stage_times};
 use cat_int8::float::FloatModel;
-use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
+use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::{run_with, Model, UNetConfig};
@@ -23,6 +24,7 @@ fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     let mut list: Vec<(&'static str, Box<dyn Kernels>)> = vec![
         ("reference", Box::new(Reference)),
         ("fast", Box::new(Fast)),
+        ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp (emulated)", Box::new(Dsp)),
     ];
@@ -101,6 +103,47 @@ fn main() {
             best = (rate(t), name);
         }
     }
+    let mut storage = vec![0u8; Prepared::bytes(&model)];
+    let prepared = Prepared::new(&model, &mut storage).expect("storage of Prepared::bytes");
+    let mut out = vec![0u8; config.output_len()];
+    let t = median(runs, || {
+        run_with(&prepared, &model, &input, &mut out, &mut arena).expect("buffers");
+    });
+    println!(
+        "{:<16} {:>9.3} ms  {:>7.2} G MAC/s  {:>5.1}x float  {}",
+        "fast prepared",
+        ms(t),
+        rate(t) / 1e9,
+        float_time.as_secs_f64() / t.as_secs_f64(),
+        if out == expected {
+            "bit-identical"
+        } else {
+            "DIFFERS from the reference"
+        }
+    );
+    let times =
+        stage_times(&prepared, &model, &input, &mut out, &mut arena, runs).expect("buffers");
+    println!("fast prepared by stage (fastest of {runs} runs):");
+    for (s, t) in times.iter().enumerate() {
+        let sh = &t.shape;
+        println!(
+            "  {s:>2} {:?} {}x{}x{} -> {}x{}x{} k{}x{}: norm {:>7.1} us, conv {:>7.1} us, {:>6.2} G MAC/s",
+            sh.kind,
+            sh.in_channels,
+            sh.in_height,
+            sh.in_width,
+            sh.out_channels,
+            sh.out_height,
+            sh.out_width,
+            sh.kernel.0,
+            sh.kernel.1,
+            t.norm.as_secs_f64() * 1e6,
+            t.conv.as_secs_f64() * 1e6,
+            sh.macs() as f64 / t.conv.as_secs_f64() / 1e9
+        );
+    }
+    let sum: Duration = times.iter().map(|t| t.norm + t.conv).sum();
+    println!("  sum {:.1} us", sum.as_secs_f64() * 1e6);
     if let Some(t) = fast_time {
         println!(
             "int8 fast ({} build) vs float reference: {:.2}x faster",

@@ -1,14 +1,17 @@
 //! Timing helpers shared by the benchmarks (host only): the median of timed
-//! runs, a core clock estimate, the peak multiply-accumulate rates the clock
-//! implies, how many cores a piece of work kept busy, and a smooth test
-//! frame.
+//! runs, the time of every layer of an inference, a core clock estimate, the
+//! peak multiply-accumulate rates the clock implies, how many cores a piece
+//! of work kept busy, and a smooth test frame.
 //!
 //! Used by `cargo run --release -p cat-int8 --example bench` and by
 //! `host-sim study speed`, so that both report the same quantities the same
 //! way.
 
+use crate::config::StageShape;
+use crate::kernels::{ConvLayer, Kernels, NormLayer};
 use crate::rng::SplitMix64;
-use crate::UNetConfig;
+use crate::{run_with, Model, RunError, UNetConfig};
+use core::cell::RefCell;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 use std::vec::Vec;
@@ -26,6 +29,102 @@ pub fn median(runs: usize, mut f: impl FnMut()) -> Duration {
         .collect();
     times.sort();
     times[runs / 2]
+}
+
+/// The time of one stage of an inference: its normalisation (if any) and
+/// its convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StageTime {
+    /// The stage's shape.
+    pub shape: StageShape,
+    /// The normalisation and activation ([`Duration::ZERO`] when it has none).
+    pub norm: Duration,
+    /// The (transposed) convolution.
+    pub conv: Duration,
+}
+
+/// A backend that records how long each call took.
+struct Timed<'k> {
+    inner: &'k dyn Kernels,
+    log: RefCell<Vec<Duration>>,
+}
+
+impl Timed<'_> {
+    fn time<T>(&self, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        self.log.borrow_mut().push(t.elapsed());
+        out
+    }
+}
+
+impl Kernels for Timed<'_> {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        self.time(|| self.inner.conv(layer, input, output))
+    }
+
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        self.time(|| self.inner.conv_transposed(layer, input, output))
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        self.time(|| self.inner.norm_act(layer, data))
+    }
+}
+
+/// The time of every stage of `model` on `input` with `kernels`: for each
+/// call, the fastest of `runs` inferences (after a warm-up one), so that a
+/// spell of load from other processes drops out; the sum is a little below
+/// a whole inference's time (the runner's copies and the output table are
+/// not in it). `arena` and `output` as [`run_with`] takes them.
+///
+/// # Errors
+/// As [`run_with`].
+pub fn stage_times(
+    kernels: &dyn Kernels,
+    model: &Model<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    arena: &mut [u8],
+    runs: usize,
+) -> Result<Vec<StageTime>, RunError> {
+    let timed = Timed {
+        inner: kernels,
+        log: RefCell::new(Vec::new()),
+    };
+    let mut best: Vec<Duration> = Vec::new();
+    for run in 0..runs.max(1) + 1 {
+        timed.log.borrow_mut().clear();
+        run_with(&timed, model, input, output, arena)?;
+        let log = timed.log.borrow();
+        if run == 0 {
+            best = std::vec![Duration::MAX; log.len()];
+            continue;
+        }
+        for (b, &t) in best.iter_mut().zip(log.iter()) {
+            *b = (*b).min(t);
+        }
+    }
+    let mut calls = best.into_iter();
+    let mut next = || calls.next().unwrap_or(Duration::ZERO);
+    Ok(model
+        .plan()
+        .shapes()
+        .stages()
+        .iter()
+        .map(|&shape| {
+            let norm = if shape.norm.is_some() {
+                next()
+            } else {
+                Duration::ZERO
+            };
+            StageTime {
+                shape,
+                norm,
+                conv: next(),
+            }
+        })
+        .collect())
 }
 
 /// Core clock estimate in Hz: a chain of dependent `x = x * x | 1` on `u64`,

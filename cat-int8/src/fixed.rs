@@ -346,9 +346,13 @@ pub const fn norm_multiplier(
     gamma_multiplier: i32,
     gamma_exponent: i32,
 ) -> (i32, i32) {
-    if gamma_multiplier == 0 {
-        return (0, 0);
-    }
+    let (scaled, k) = norm_scaled(denominator);
+    norm_from_root(isqrt(scaled), k, gamma_multiplier, gamma_exponent)
+}
+
+/// Step 1 of [`norm_multiplier`]: `(Dn, k)` with `Dn = D * 4^k` in
+/// `[2^60, 2^62)` (`D = 0` counts as 1).
+pub const fn norm_scaled(denominator: u128) -> (u64, i32) {
     let d = if denominator == 0 { 1 } else { denominator };
     let bits = (128 - d.leading_zeros()) as i32;
     let k = (62 - bits).div_euclid(2);
@@ -357,7 +361,21 @@ pub const fn norm_multiplier(
     } else {
         (d >> (-2 * k) as u32) as u64
     };
-    let r = isqrt(dn);
+    (dn, k)
+}
+
+/// Steps 3 and 4 of [`norm_multiplier`] from `r = isqrt(Dn)` and the `k` of
+/// [`norm_scaled`] (a backend may find `r` another way, as long as it is
+/// exactly [`isqrt`]'s).
+pub const fn norm_from_root(
+    r: u64,
+    k: i32,
+    gamma_multiplier: i32,
+    gamma_exponent: i32,
+) -> (i32, i32) {
+    if gamma_multiplier == 0 {
+        return (0, 0);
+    }
     let g = gamma_multiplier.unsigned_abs() as u64;
     let mut m = (g << 32) / r;
     let mbits = 64 - m.leading_zeros();

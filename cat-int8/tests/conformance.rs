@@ -7,10 +7,11 @@
 
 mod common;
 
-use cat_int8::config::StageKind;
+use cat_int8::config::{StageKind, StageShape};
 use cat_int8::format::QuantizedModel;
-use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
 use cat_int8::kernels::panel::{LANES, MR};
+use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
@@ -19,10 +20,12 @@ use common::layers::{Limits, RandomConv, RandomNorm};
 use common::{frames, random_model, small_config, to_u8};
 use std::path::Path;
 
-/// Every backend but the reference.
+/// Every backend but the reference (and [`Prepared`], which needs a
+/// model: [`check_model`] adds it).
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     vec![
         ("fast", Box::new(Fast)),
+        ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
         #[cfg(feature = "tract")]
@@ -73,7 +76,7 @@ fn check_random_convs(kind: StageKind, seed: u64) {
                 c.shape.output_len() / c.shape.out_channels,
             );
             blocks +=
-                usize::from(c.shape.out_channels > 2 * MR && pixels > LANES && LANES % w != 0);
+                usize::from(c.shape.out_channels > 2 * MR && pixels > LANES && !LANES.is_multiple_of(w));
             wide += usize::from(w > 64);
         }
     }
@@ -117,13 +120,51 @@ fn layers_past_the_stack_buffers_match_reference() {
     }
 }
 
+/// The optimised backend's wider builds on the layers that take their less
+/// common paths: 33 to 48 channels in the lanes, a reduction longer than
+/// the strips held at once, more channel blocks than one weight buffer holds,
+/// and requantization shifts 0 and 63 (the scalar requantization of the
+/// VNNI build); each also through the other backends.
+#[test]
+fn layers_on_the_uncommon_paths_match_reference() {
+    let shape = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
+        kind,
+        level: 0,
+        norm: None,
+        in_channels: c,
+        in_height: side.0,
+        in_width: side.1,
+        out_channels: o,
+        out_height: out.0,
+        out_width: out.1,
+        kernel: (4, 4),
+    };
+    let mut rng = SplitMix64::new(36);
+    for (i, s) in [
+        shape(StageKind::Down, 40, (6, 8), 40, (3, 4)),
+        shape(StageKind::Up, 24, (3, 4), 44, (6, 8)),
+        shape(StageKind::Down, 140, (4, 4), 32, (2, 2)),
+        shape(StageKind::Down, 70, (40, 40), 60, (20, 20)),
+        shape(StageKind::Up, 70, (10, 10), 60, (20, 20)),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut c = RandomConv::with_shape(&mut rng, s);
+        check_conv(&c, &format!("uncommon {i}"));
+        c.shift[0] = 63;
+        c.shift[s.out_channels - 1] = 0;
+        check_conv(&c, &format!("uncommon {i}, shifts 0 and 63"));
+    }
+}
+
 #[test]
 fn norm_layers_match_reference() {
     let mut rng = SplitMix64::new(34);
     let (mut tables, mut direct, mut clipped) = (0, 0, 0);
-    for case in 0..200 {
+    for case in 0..200u32 {
         let mut r = RandomNorm::new(&mut rng, 1500);
-        if case % 10 == 0 {
+        if case.is_multiple_of(10) {
             // Constant channels and huge gains: the edge cases of the table.
             let q = rng.next_u64() as u8;
             r.data[..r.pixels].fill(q);
@@ -159,7 +200,15 @@ fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
     for (i, input) in inputs.iter().enumerate() {
         let mut expected = vec![0u8; config.output_len()];
         let stats = run_with(&Reference, &model, input, &mut expected, &mut arena).unwrap();
-        for (name, k) in backends() {
+        // The prepared layout in storage filled with garbage first.
+        let mut storage = vec![0x5Au8; Prepared::bytes(&model)];
+        let prepared = Prepared::new(&model, &mut storage).unwrap();
+        if Fast::widest() == InstructionSet::Avx512Vnni {
+            assert_eq!(prepared.laid_out(), model.stage_count(), "{what}");
+        }
+        let mut all = backends();
+        all.push(("fast prepared", Box::new(prepared)));
+        for (name, k) in all {
             let mut out = vec![0u8; config.output_len()];
             arena.fill(0xA5);
             let got = run_with(k.as_ref(), &model, input, &mut out, &mut arena).unwrap();

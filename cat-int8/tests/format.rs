@@ -52,7 +52,7 @@ fn blob_needs_no_alignment() {
     let config = small_config(3);
     let blob = small_blob(10);
     let mut shifted = vec![0u8; blob.len() + 1];
-    let odd = usize::from(shifted.as_ptr() as usize % 2 == 0);
+    let odd = usize::from((shifted.as_ptr() as usize).is_multiple_of(2));
     shifted[odd..odd + blob.len()].copy_from_slice(&blob);
     let copy = &shifted[odd..odd + blob.len()];
     assert_eq!(copy.as_ptr() as usize % 2, 1);
@@ -253,7 +253,7 @@ fn random_mutations_never_panic() {
     let mut out = vec![0u8; config.output_len()];
     let mut arena = vec![0u8; cat_int8::arena_bytes(&config).unwrap()];
     let (mut accepted, mut rejected) = (0, 0);
-    for round in 0..3000 {
+    for round in 0..3000u32 {
         let mut b = blob.clone();
         let edits = rng.range_i64(1, 4);
         for _ in 0..edits {
@@ -281,7 +281,7 @@ fn random_mutations_never_panic() {
                 }
             }
         }
-        if round % 2 == 0 && b.len() >= HEADER_LEN + 4 {
+        if round.is_multiple_of(2) && b.len() >= HEADER_LEN + 4 {
             fix_crc(&mut b);
         }
         match Model::parse(&b) {

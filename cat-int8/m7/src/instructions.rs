@@ -22,7 +22,7 @@ const EXTREMES: [u32; 8] = [
 /// An operand: an extreme one in a quarter of the draws, else random.
 fn operand(rng: &mut SplitMix64) -> u32 {
     let v = rng.next_u64();
-    if v % 4 == 0 {
+    if v.is_multiple_of(4) {
         EXTREMES[(v >> 8) as usize % EXTREMES.len()]
     } else {
         (v >> 32) as u32

@@ -176,7 +176,7 @@ fn check_norm(rng: &mut SplitMix64, k: &dyn Kernels, case: usize) -> bool {
         *e = rng.range_i64(4, 9) as i8 as u8;
         put_i32(&mut beta, c, rng.range_i64(-(1 << 22), 1 << 22) as i32);
     }
-    if case % 10 == 0 {
+    if case.is_multiple_of(10) {
         // Constant channels and huge gains: the edge cases of the table.
         let q = rng.next_u64() as u8;
         data[..pixels].fill(q);

@@ -37,6 +37,9 @@ use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(unsafe_code)]
 mod avx2;
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[allow(unsafe_code)]
+pub(crate) mod vnni;
 
 /// The optimised backend (see the module documentation): the widest build
 /// the CPU runs.
@@ -45,43 +48,129 @@ pub struct Fast;
 
 /// The optimised backend as built for the target's baseline instruction set,
 /// even where a wider one is detected (for tests and comparisons: the output
-/// is [`Fast`]'s).
+/// is [`Fast`]'s). The same as `Limited(InstructionSet::Baseline)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Baseline;
 
-impl Fast {
-    /// The instruction set [`Fast`]'s convolutions run with on this CPU:
-    /// `"avx2"` or `"baseline"`.
-    pub fn instruction_set() -> &'static str {
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if avx2::detected() {
-            return "avx2";
+/// The builds of the optimised backend, narrowest first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum InstructionSet {
+    /// The target's baseline (SSE2 on x86-64; NEON on aarch64).
+    Baseline,
+    /// x86-64 AVX2: the panel driver's register block in `VPMADDWD`.
+    Avx2,
+    /// x86-64 AVX-512 with VNNI and VBMI: int8 matrix products by
+    /// `VPDPBUSD` (`fast/vnni.rs`).
+    Avx512Vnni,
+}
+
+impl InstructionSet {
+    /// Its name as the reports print it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            InstructionSet::Baseline => "baseline",
+            InstructionSet::Avx2 => "avx2",
+            InstructionSet::Avx512Vnni => "avx512-vnni",
         }
-        "baseline"
+    }
+
+    /// Whether this CPU runs the build (the baseline always).
+    pub fn detected(self) -> bool {
+        match self {
+            InstructionSet::Baseline => true,
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            InstructionSet::Avx2 => avx2::detected(),
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            InstructionSet::Avx512Vnni => vnni::detected(),
+            #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+            _ => false,
+        }
+    }
+}
+
+/// The optimised backend limited to builds up to the given one (for tests
+/// and comparisons; the output is [`Fast`]'s): `Limited(InstructionSet::Avx2)`
+/// is the AVX2 build even on a CPU with VNNI.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limited(pub InstructionSet);
+
+impl Fast {
+    /// The widest build [`Fast`]'s convolutions run with on this CPU.
+    pub fn widest() -> InstructionSet {
+        [InstructionSet::Avx512Vnni, InstructionSet::Avx2]
+            .into_iter()
+            .find(|i| i.detected())
+            .unwrap_or(InstructionSet::Baseline)
+    }
+
+    /// The name of [`Fast::widest`]: `"avx512-vnni"`, `"avx2"` or `"baseline"`.
+    pub fn instruction_set() -> &'static str {
+        Fast::widest().name()
     }
 }
 
 impl Kernels for Fast {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        Limited(InstructionSet::Avx512Vnni).conv(layer, input, output)
+    }
+
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        Limited(InstructionSet::Avx512Vnni).conv_transposed(layer, input, output)
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        Limited(InstructionSet::Avx512Vnni).norm_act(layer, data)
+    }
+}
+
+impl Kernels for Limited {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if let Some(clipped) = avx2::conv(layer, input, output) {
-            return clipped;
+        {
+            if self.0 >= InstructionSet::Avx512Vnni {
+                if let Some(clipped) = vnni::conv(layer, input, output, None) {
+                    return clipped;
+                }
+            }
+            if self.0 >= InstructionSet::Avx2 {
+                if let Some(clipped) = avx2::conv(layer, input, output) {
+                    return clipped;
+                }
+            }
         }
         Baseline.conv(layer, input, output)
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if let Some(clipped) = avx2::conv_transposed(layer, input, output) {
-            return clipped;
+        {
+            if self.0 >= InstructionSet::Avx512Vnni {
+                if let Some(clipped) = vnni::conv(layer, input, output, None) {
+                    return clipped;
+                }
+            }
+            if self.0 >= InstructionSet::Avx2 {
+                if let Some(clipped) = avx2::conv_transposed(layer, input, output) {
+                    return clipped;
+                }
+            }
         }
         Baseline.conv_transposed(layer, input, output)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if let Some(clipped) = avx2::norm_act(layer, data) {
-            return clipped;
+        {
+            if self.0 >= InstructionSet::Avx512Vnni {
+                if let Some(clipped) = vnni::norm::norm_act(layer, data) {
+                    return clipped;
+                }
+            }
+            if self.0 >= InstructionSet::Avx2 {
+                if let Some(clipped) = avx2::norm_act(layer, data) {
+                    return clipped;
+                }
+            }
         }
         Baseline.norm_act(layer, data)
     }
@@ -180,34 +269,48 @@ pub(crate) fn norm_act_with(
 ) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0;
-    // Output byte in bits 0 to 7, 1 in bit 8 when clipped; indexed by the
-    // input byte.
     let mut table = [0u16; 256];
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
         let m = moments(values);
-        let channel = Channel::new(&NormChannel::new(layer, c, m.sum, m.squares));
-        let mut count = 0u32;
-        if n <= (m.hi as i32 - m.lo as i32) as usize {
-            for b in values.iter_mut() {
-                let (out, clip) = channel.apply(*b);
-                count += u32::from(clip);
-                *b = out;
-            }
-        } else {
-            for q in m.lo as i32..m.hi as i32 + 1 {
-                let (out, clip) = channel.apply(q as u8);
-                table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
-            }
-            for b in values.iter_mut() {
-                let t = table[*b as usize];
-                count += u32::from(t >> 8);
-                *b = t as u8;
-            }
-        }
-        saturated += u64::from(count);
+        let channel = NormChannel::new(layer, c, m.sum, m.squares);
+        saturated += u64::from(normalise(&channel, m, values, &mut table));
     }
     saturated
+}
+
+/// Normalises one channel's `values` (moments `m`) in place, through
+/// `table` (scratch) when it has more values than the byte range spans;
+/// returns the clipped count.
+#[inline(always)]
+pub(crate) fn normalise(
+    channel: &NormChannel,
+    m: Moments,
+    values: &mut [u8],
+    table: &mut [u16; 256],
+) -> u32 {
+    let channel = Channel::new(channel);
+    let mut count = 0u32;
+    if values.len() <= (m.hi as i32 - m.lo as i32) as usize {
+        for b in values.iter_mut() {
+            let (out, clip) = channel.apply(*b);
+            count += u32::from(clip);
+            *b = out;
+        }
+    } else {
+        // Output byte in bits 0 to 7, 1 in bit 8 when clipped; indexed by
+        // the input byte.
+        for q in m.lo as i32..m.hi as i32 + 1 {
+            let (out, clip) = channel.apply(q as u8);
+            table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
+        }
+        for b in values.iter_mut() {
+            let t = table[*b as usize];
+            count += u32::from(t >> 8);
+            *b = t as u8;
+        }
+    }
+    count
 }
 
 /// [`NormChannel::apply`] with the requantization by [`Requantizer`] (the

@@ -7,8 +7,8 @@
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::Activation;
 use crate::fixed::{
-    leaky_relu, norm_denominator, norm_multiplier, requantize, rounding_shift_right, saturate_i32,
-    saturate_i8, NORM_FRACTION_BITS,
+    isqrt, leaky_relu, norm_denominator, norm_from_root, norm_scaled, requantize,
+    rounding_shift_right, saturate_i32, saturate_i8, NORM_FRACTION_BITS,
 };
 
 /// The reference backend.
@@ -201,12 +201,26 @@ pub(crate) struct NormChannel {
 impl NormChannel {
     /// Channel `c` of `layer` with moments `(sum, squares)` over its pixels.
     pub(crate) fn new(layer: &NormLayer<'_>, c: usize, sum: i64, squares: i64) -> Self {
+        Self::with_root(layer, c, sum, squares, isqrt)
+    }
+
+    /// [`NormChannel::new`] with the integer square root of the scaled
+    /// denominator computed by `root`, which must equal [`isqrt`].
+    #[inline]
+    pub(crate) fn with_root(
+        layer: &NormLayer<'_>,
+        c: usize,
+        sum: i64,
+        squares: i64,
+        root: impl Fn(u64) -> u64,
+    ) -> Self {
         let n = layer.pixels;
         // N^2 times the variance, exact and non-negative (Cauchy-Schwarz).
         let spread = n as i64 * squares - sum * sum;
         let denominator = norm_denominator(spread as u64, layer.eps_of(c));
         let (gamma_multiplier, gamma_exponent, beta) = layer.channel(c);
-        let (multiplier, shift) = norm_multiplier(denominator, gamma_multiplier, gamma_exponent);
+        let (scaled, k) = norm_scaled(denominator);
+        let (multiplier, shift) = norm_from_root(root(scaled), k, gamma_multiplier, gamma_exponent);
         // |N q - S| <= 255 (N - 1) < 2^30 for N <= 2^22.
         NormChannel {
             n: n as i32,

@@ -78,6 +78,7 @@ pub mod dsp;
 pub mod fast;
 pub mod generic;
 pub mod panel;
+pub mod prepared;
 #[cfg(feature = "tract")]
 #[allow(unsafe_code)]
 pub mod tract;

@@ -252,7 +252,7 @@ fn overlapping_words(
 /// The runs of a strip over a `width`-wide grid: `(row, first column, first
 /// lane, length)` for pixels `p0..p0 + n` in row-major order.
 #[inline(always)]
-fn segments(
+pub(crate) fn segments(
     p0: usize,
     n: usize,
     width: usize,

@@ -82,7 +82,7 @@ pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
 /// [`super::portable::sxtb16`].
 #[inline(always)]
 pub fn sxtb16<const ROR: u32>(x: u32) -> u32 {
-    const { assert!(ROR % 8 == 0 && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
+    const { assert!(ROR.is_multiple_of(8) && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
     let out: u32;
     // SAFETY: as in `smlad`.
     unsafe {
@@ -110,7 +110,7 @@ pub fn ssub16(a: u32, b: u32) -> u32 {
 /// Unless `x` and `w` have the same length, a non-zero multiple of 4.
 #[inline(always)]
 pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
-    assert!(x.len() == w.len() && x.len() % 4 == 0 && !x.is_empty());
+    assert!(x.len() == w.len() && x.len().is_multiple_of(4) && !x.is_empty());
     let [mut a, mut b, mut c, mut d] = acc;
     // SAFETY: the passes together read each word of both slices exactly
     // once, in order (word-aligned, as `LDRD` needs): `x.len() / 4` double
@@ -161,7 +161,7 @@ pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
 #[inline(always)]
 pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
     let rows = w.len() / 2;
-    assert!(w.len() % 2 == 0);
+    assert!(w.len().is_multiple_of(2));
     if rows == 0 {
         return acc;
     }

@@ -37,7 +37,7 @@ pub const fn smlad(a: u32, b: u32, acc: i32) -> i32 {
 /// ```
 #[inline(always)]
 pub const fn sxtb16<const ROR: u32>(x: u32) -> u32 {
-    const { assert!(ROR % 8 == 0 && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
+    const { assert!(ROR.is_multiple_of(8) && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
     let x = x.rotate_right(ROR);
     (x as u8 as i8 as i16 as u16 as u32) | (((x >> 16) as u8 as i8 as i16 as u16 as u32) << 16)
 }
@@ -71,7 +71,7 @@ pub const fn ssub16(a: u32, b: u32) -> u32 {
 /// Unless `x` and `w` have the same length, a non-zero multiple of 4.
 #[inline(always)]
 pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
-    assert!(x.len() == w.len() && x.len() % 4 == 0 && !x.is_empty());
+    assert!(x.len() == w.len() && x.len().is_multiple_of(4) && !x.is_empty());
     let [mut a, mut b, mut c, mut d] = acc;
     for (x, w) in x.chunks_exact(2).zip(w.chunks_exact(2)) {
         a = smlad(x[0], w[0], a);
@@ -99,7 +99,7 @@ pub fn block(x: &[u32], w: &[u32], acc: [i32; 4]) -> [i32; 4] {
 /// If `w.len()` is odd or a read falls outside `band`.
 #[inline(always)]
 pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
-    assert!(w.len() % 2 == 0);
+    assert!(w.len().is_multiple_of(2));
     let [mut a, mut b, mut c, mut d] = acc;
     for (k, w) in w.chunks_exact(2).enumerate() {
         let row = &band[start + k * stride..][..3];
