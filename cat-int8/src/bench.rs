@@ -130,16 +130,22 @@ pub fn stage_times(
 /// Core clock estimate in Hz: a chain of dependent `x = x * x | 1` on `u64`,
 /// which no compiler can shorten, costs 4 cycles per step (3-cycle 64-bit
 /// multiply plus 1-cycle OR) on every x86-64 core of the last decade and on
-/// Arm Neoverse and Cortex-A7x. Takes about 0.3 s.
+/// Arm Neoverse and Cortex-A7x. The fastest of 20 chains of 15 ms: a chain
+/// that another process interrupted only reads slower, so on a shared
+/// machine the fastest is the clock the core ran at. Takes about 0.3 s.
 pub fn clock_estimate() -> f64 {
-    let steps = black_box(200_000_000u64);
-    let t = Instant::now();
-    let mut x = black_box(3u64);
-    for _ in 0..steps {
-        x = x.wrapping_mul(x) | 1;
-    }
-    black_box(x);
-    steps as f64 * 4.0 / t.elapsed().as_secs_f64()
+    (0..20)
+        .map(|_| {
+            let steps = black_box(4_000_000u64);
+            let t = Instant::now();
+            let mut x = black_box(3u64);
+            for _ in 0..steps {
+                x = x.wrapping_mul(x) | 1;
+            }
+            black_box(x);
+            steps as f64 * 4.0 / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The clock `/proc/cpuinfo` reports for the first core (`cpu MHz`), in Hz,
@@ -165,7 +171,10 @@ pub struct Peak {
 /// every cycle, each doing `lanes` 16-bit products summed in pairs
 /// (`pmaddwd` / `vpmaddwd` / NEON `smlal`, what the int8 kernels' `i16`
 /// products map to), and where the CPU has it, AVX-512 VNNI's `vpdpbusd`
-/// (64 int8 products per instruction, one instruction a cycle assumed).
+/// (64 int8 products per instruction) on the same two units (ports 0 and 5
+/// of Intel's server cores: 16 independent `vpdpbusd` chains ran 1.5 to 1.6
+/// instructions per cycle of [`clock_estimate`] on this project's
+/// development machine, more than one unit allows).
 pub fn int8_peaks() -> Vec<Peak> {
     #[allow(unused_mut)]
     let mut peaks = std::vec![Peak {
@@ -182,8 +191,8 @@ pub fn int8_peaks() -> Vec<Peak> {
         }
         if std::arch::is_x86_feature_detected!("avx512vnni") {
             peaks.push(Peak {
-                what: "AVX-512 VNNI, 1 x 64 int8 MAC (vpdpbusd)",
-                per_cycle: 64.0,
+                what: "AVX-512 VNNI, 2 x 64 int8 MAC (vpdpbusd)",
+                per_cycle: 128.0,
             });
         }
     }

@@ -75,8 +75,9 @@ fn check_random_convs(kind: StageKind, seed: u64) {
                 c.shape.out_width,
                 c.shape.output_len() / c.shape.out_channels,
             );
-            blocks +=
-                usize::from(c.shape.out_channels > 2 * MR && pixels > LANES && !LANES.is_multiple_of(w));
+            blocks += usize::from(
+                c.shape.out_channels > 2 * MR && pixels > LANES && !LANES.is_multiple_of(w),
+            );
             wide += usize::from(w > 64);
         }
     }
@@ -123,8 +124,8 @@ fn layers_past_the_stack_buffers_match_reference() {
 /// The optimised backend's wider builds on the layers that take their less
 /// common paths: 33 to 48 channels in the lanes, a reduction longer than
 /// the strips held at once, more channel blocks than one weight buffer holds,
-/// and requantization shifts 0 and 63 (the scalar requantization of the
-/// VNNI build); each also through the other backends.
+/// and requantization shifts 0, 32, 33 and 63 (the edges of the VNNI build's
+/// three requantization forms); each also through the other backends.
 #[test]
 fn layers_on_the_uncommon_paths_match_reference() {
     let shape = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
@@ -152,9 +153,14 @@ fn layers_on_the_uncommon_paths_match_reference() {
     {
         let mut c = RandomConv::with_shape(&mut rng, s);
         check_conv(&c, &format!("uncommon {i}"));
+        // The edges of the requantization's forms: 0, 32, 33 and 63.
         c.shift[0] = 63;
         c.shift[s.out_channels - 1] = 0;
         check_conv(&c, &format!("uncommon {i}, shifts 0 and 63"));
+        c.shift.fill(32);
+        check_conv(&c, &format!("uncommon {i}, shift 32"));
+        c.shift.fill(33);
+        check_conv(&c, &format!("uncommon {i}, shift 33"));
     }
 }
 

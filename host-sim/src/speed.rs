@@ -2,7 +2,13 @@
 //! in one run, on the same model: the int8 engine (`cat-int8`'s reference and fast
 //! backends, and with feature `tract` the `tract-linalg` backend) against the f32
 //! reference (`cat_int8::float`) and burn's Flex backend (the training framework,
-//! `model.bpk`).
+//! `model.bpk`), and where the int8 fast backend's time goes, layer by layer.
+//!
+//! The int8 fast row is `cat_int8::kernels::prepared::Prepared`: the fast backend's
+//! widest build on this CPU (AVX-512 VNNI, AVX2 or the baseline, picked at run time)
+//! with the model's weights laid out once, as an application that runs many frames
+//! does; the rows below it are the same backend laying out the weights per call
+//! (`Fast`) and its narrower builds.
 //!
 //! # One core
 //!
@@ -31,16 +37,25 @@
 //! ([`cat_int8::bench::int8_peaks`], [`cat_int8::bench::f32_peak`]). Outputs are
 //! cross-checked: int8 backends byte for byte against the reference backend, burn
 //! against the float reference (largest difference), int8 against float (PSNR).
+//!
+//! # By layer
+//!
+//! The int8 fast backend's normalisation and convolution of every stage, each the
+//! fastest of `--runs` inferences ([`cat_int8::bench::stage_times`]), with the
+//! convolution's MACs and MAC/s: the sum is the kernels' time, the rest of a frame is
+//! the runner's copies and the output table.
 
 use crate::train::data::denormalise;
 use crate::train::store::ModelDir;
 use crate::train::trainer::infer;
 use crate::{Error, Result};
 use cat_int8::bench::{
-    clock_estimate, cores_used, cpuinfo_clock, f32_peak, int8_peaks, median, smooth_frame, Peak,
+    clock_estimate, cores_used, cpuinfo_clock, f32_peak, int8_peaks, median, smooth_frame,
+    stage_times, Peak, StageTime,
 };
 use cat_int8::float::{output_to_u8, FloatModel};
-use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
+use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{generic::Reference, Kernels};
 use cat_int8::{run_with, Model};
 use std::fmt::Write as _;
@@ -104,6 +119,8 @@ pub struct SpeedReport {
     pub int8_psnr: f64,
     /// Whether every int8 backend gave the reference backend's bytes.
     pub int8_identical: bool,
+    /// The int8 fast row's time by stage.
+    pub stages: Vec<StageTime>,
 }
 
 impl SpeedReport {
@@ -128,8 +145,10 @@ impl SpeedReport {
 pub const FLOAT_REFERENCE: &str = "float reference (f32)";
 /// Row name of burn's Flex backend.
 pub const BURN_FLEX: &str = "burn Flex (f32)";
-/// Row name of the int8 fast backend.
+/// Row name of the int8 fast backend (weights laid out once per model).
 pub const INT8_FAST: &str = "int8 fast";
+/// The target speed-ups of [`INT8_FAST`] over burn Flex and its share of the peak.
+const TARGETS: (f64, f64) = (3.0, 20.0);
 
 impl core::fmt::Display for SpeedReport {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -207,14 +226,76 @@ impl core::fmt::Display for SpeedReport {
             cores.map_or("n/a".into(), |c| format!("{c:.2}"))
         )?;
         if let Some((vs_float, vs_burn)) = self.ratios(INT8_FAST) {
+            let share = self.time_of(INT8_FAST).map_or(f64::NAN, |t| {
+                100.0 * self.macs as f64 / t / (self.int8_peak.per_cycle * self.clock)
+            });
             writeln!(
                 f,
-                "targets: int8 fast ({} build) is {vs_float:.2}x the float reference (target at \
-                 least 3x) and {vs_burn:.2}x burn Flex (target above 1x)",
-                Fast::instruction_set()
+                "targets: int8 fast ({} build, weights laid out once) is {vs_float:.2}x the float \
+                 reference, {vs_burn:.2}x burn Flex (target at least {:.0}x) and {share:.1} % of \
+                 the int8 peak (target at least {:.0} %)",
+                Fast::instruction_set(),
+                TARGETS.0,
+                TARGETS.1
             )?;
         }
-        Ok(())
+        self.fmt_stages(f)
+    }
+}
+
+impl SpeedReport {
+    /// The by-layer table of the int8 fast row.
+    fn fmt_stages(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.stages.is_empty() {
+            return Ok(());
+        }
+        writeln!(
+            f,
+            "\nint8 fast by stage (each kernel call the fastest of {} inferences):\n",
+            self.runs
+        )?;
+        writeln!(
+            f,
+            "| stage | layer | MACs | norm us | conv us | conv G MAC/s | % of the kernels' time |"
+        )?;
+        writeln!(f, "|---:|---|---:|---:|---:|---:|---:|")?;
+        let total: f64 = self
+            .stages
+            .iter()
+            .map(|t| (t.norm + t.conv).as_secs_f64())
+            .sum();
+        for (i, t) in self.stages.iter().enumerate() {
+            let s = &t.shape;
+            let macs = s.macs();
+            writeln!(
+                f,
+                "| {i} | {:?} {}x{}x{} -> {}x{}x{}, {}x{} | {macs} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                s.kind,
+                s.in_channels,
+                s.in_height,
+                s.in_width,
+                s.out_channels,
+                s.out_height,
+                s.out_width,
+                s.kernel.0,
+                s.kernel.1,
+                t.norm.as_secs_f64() * 1e6,
+                t.conv.as_secs_f64() * 1e6,
+                macs as f64 / t.conv.as_secs_f64() / 1e9,
+                100.0 * (t.norm + t.conv).as_secs_f64() / total
+            )?;
+        }
+        let (norm, conv): (f64, f64) = self.stages.iter().fold((0.0, 0.0), |(n, c), t| {
+            (n + t.norm.as_secs_f64(), c + t.conv.as_secs_f64())
+        });
+        writeln!(
+            f,
+            "| | all | {} | {:.1} | {:.1} | {:.1} | 100.0 |",
+            self.macs,
+            norm * 1e6,
+            conv * 1e6,
+            self.macs as f64 / conv / 1e9
+        )
     }
 }
 
@@ -254,12 +335,21 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
     let mut report = pool.install(|| {
         let mut float_out = Vec::new();
         let mut burn_out = Vec::new();
-        #[allow(unused_mut)]
-        let mut backends: Vec<(&str, Box<dyn Kernels>)> = vec![
+        let mut storage = vec![0u8; Prepared::bytes(&model)];
+        let prepared = Prepared::new(&model, &mut storage)
+            .map_err(|e| Error::Invalid(format!("{}: {e}", blob_path.display())))?;
+        let mut backends: Vec<(&str, Box<dyn Kernels + '_>)> = vec![
             ("int8 reference (scalar)", Box::new(Reference)),
-            (INT8_FAST, Box::new(Fast)),
+            (INT8_FAST, Box::new(prepared)),
+            ("int8 fast, weights laid out per call", Box::new(Fast)),
         ];
-        if Fast::instruction_set() != "baseline" {
+        if Fast::widest() > InstructionSet::Avx2 {
+            backends.push((
+                "int8 fast, AVX2 build",
+                Box::new(Limited(InstructionSet::Avx2)),
+            ));
+        }
+        if Fast::widest() != InstructionSet::Baseline {
             backends.push(("int8 fast, baseline build", Box::new(Baseline)));
         }
         #[cfg(feature = "tract")]
@@ -307,6 +397,9 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
             interleaved(&mut jobs, runs)
         };
         let int8_identical = outputs.iter().all(|(out, _)| *out == expected);
+        let mut out = vec![0u8; config.output_len()];
+        let stages = stage_times(&prepared, &model, &pixels, &mut out, &mut arena, runs)
+            .map_err(|e| Error::Invalid(format!("{}: {e}", blob_path.display())))?;
         let burn_vs_float = burn_out
             .iter()
             .zip(&float_out)
@@ -333,7 +426,8 @@ pub fn measure(args: &SpeedArgs) -> Result<SpeedReport> {
             f32_peak: f32_peak(),
             burn_vs_float,
             int8_psnr: crate::study::psnr(&expected, &output_to_u8(&float_out)),
-            int8_identical,
+            int8_identical: int8_identical && out == expected,
+            stages,
         })
     })?;
     // Last, so that it cannot warm anything up for the rows above.

@@ -257,16 +257,17 @@ pub(crate) fn segments(
     n: usize,
     width: usize,
 ) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+    // One division: the runs after the first start their rows.
+    let (mut y, mut x) = (p0 / width, p0 % width);
     let mut i = 0;
     core::iter::from_fn(move || {
         if i >= n {
             return None;
         }
-        let p = p0 + i;
-        let (y, x) = (p / width, p % width);
         let len = (width - x).min(n - i);
         let seg = (y, x, i, len);
         i += len;
+        (y, x) = (y + 1, 0);
         Some(seg)
     })
 }

@@ -82,7 +82,12 @@ pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
 /// [`super::portable::sxtb16`].
 #[inline(always)]
 pub fn sxtb16<const ROR: u32>(x: u32) -> u32 {
-    const { assert!(ROR.is_multiple_of(8) && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
+    const {
+        assert!(
+            ROR.is_multiple_of(8) && ROR < 32,
+            "SXTB16 rotates by 0, 8, 16 or 24"
+        )
+    };
     let out: u32;
     // SAFETY: as in `smlad`.
     unsafe {

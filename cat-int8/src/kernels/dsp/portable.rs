@@ -37,7 +37,12 @@ pub const fn smlad(a: u32, b: u32, acc: i32) -> i32 {
 /// ```
 #[inline(always)]
 pub const fn sxtb16<const ROR: u32>(x: u32) -> u32 {
-    const { assert!(ROR.is_multiple_of(8) && ROR < 32, "SXTB16 rotates by 0, 8, 16 or 24") };
+    const {
+        assert!(
+            ROR.is_multiple_of(8) && ROR < 32,
+            "SXTB16 rotates by 0, 8, 16 or 24"
+        )
+    };
     let x = x.rotate_right(ROR);
     (x as u8 as i8 as i16 as u16 as u32) | (((x >> 16) as u8 as i8 as i16 as u16 as u32) << 16)
 }

@@ -207,7 +207,7 @@ impl Run<'_> {
     ) -> u64 {
         let b = (first, count, bias, blocks);
         match self.product.tiling {
-            Tiling::Pixels { mr: 1, .. } => self.pixels::<1, 8>(b, output, strips),
+            Tiling::Pixels { mr: 1, .. } => self.pixels::<1, 4>(b, output, strips),
             Tiling::Pixels { mr: 2, .. } => self.pixels::<2, 8>(b, output, strips),
             Tiling::Pixels { mr: 4, .. } => self.pixels::<4, 4>(b, output, strips),
             Tiling::Pixels { .. } => self.pixels::<8, 2>(b, output, strips),
@@ -218,82 +218,145 @@ impl Run<'_> {
         }
     }
 
+    /// Where the row piece `(y, col, lane, run)` of a strip reads the groups
+    /// of `count` channels from channel `first`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    #[inline]
+    fn source(
+        &self,
+        (y, col, lane, run): (usize, usize, usize, usize),
+        first: usize,
+        count: usize,
+    ) -> Source {
+        let p = self.product;
+        let sh = &self.layer.shape;
+        let (ih, iw, kh) = (sh.in_height, sh.in_width, sh.kernel.0);
+        let plane = ih * iw;
+        // The input bytes this piece reads, from column `c0`, and the
+        // permutation that spreads them over its lanes.
+        let (c0, need) = match self.kind {
+            StageKind::Down => (2 * col as isize - 1, 2 * run + 2),
+            StageKind::Up => ((col + p.px) as isize - 1, run + 1),
+        };
+        let lo = (-c0).max(0) as usize;
+        let hi = ((iw as isize - c0).max(0) as usize).min(need);
+        let load = bits(lo, hi);
+        // Row `iy` of the channels `first .. first + count`, checked once.
+        let row = |iy: isize| -> Row {
+            if iy < 0 || iy as usize >= ih || count == 0 {
+                return Row {
+                    at: self.input.as_ptr().cast(),
+                    stride: 0,
+                    load: 0,
+                };
+            }
+            let start = first * plane + iy as usize * iw;
+            // The kept bytes of every row lie inside the input.
+            assert!(start + (count - 1) * plane + iw <= self.input.len());
+            Row {
+                at: self.input[start..]
+                    .as_ptr()
+                    .wrapping_offset(c0)
+                    .cast::<i8>(),
+                stride: plane,
+                load,
+            }
+        };
+        let shift = _mm512_set1_epi8(lane as i8);
+        let (idx, rows) = match self.kind {
+            StageKind::Down => {
+                let mut rows = [row(-1); 4];
+                for (ky, r) in rows.iter_mut().enumerate().take(kh) {
+                    *r = row((2 * y + ky) as isize - 1);
+                }
+                (
+                    _mm512_sub_epi8(DOWN.vector(), _mm512_add_epi8(shift, shift)),
+                    rows,
+                )
+            }
+            StageKind::Up => {
+                let iy = (y + p.py) as isize;
+                (
+                    _mm512_sub_epi8(UP.vector(), shift),
+                    [row(iy - 1), row(iy), row(-1), row(-1)],
+                )
+            }
+        };
+        Source {
+            whole: lane == 0 && run == LANES,
+            lanes: bits(4 * lane, 4 * (lane + run)),
+            narrow: need <= 32,
+            idx,
+            rows,
+        }
+    }
+
+    /// The input bytes of `row` for its channel `c` (the zero point in the
+    /// padding and outside the row), by a 256-bit load if `narrow`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    #[inline]
+    fn read(&self, row: &Row, c: usize, narrow: bool) -> __m512i {
+        let at = row.at.wrapping_add(c * row.stride);
+        // SAFETY: `source` checked that the bytes the mask keeps (columns
+        // `c0 + lo .. c0 + hi` of the row of channel `c`) lie inside the
+        // input; the others are not read (a padding row keeps none).
+        unsafe {
+            if narrow {
+                _mm512_castsi256_si512(_mm256_mask_loadu_epi8(
+                    _mm512_castsi512_si256(self.zp),
+                    row.load as u32,
+                    at,
+                ))
+            } else {
+                _mm512_mask_loadu_epi8(self.zp, row.load, at)
+            }
+        }
+    }
+
+    /// The group vector (`u = q + 128` bytes) of channel `c` (counted from
+    /// the source's first) and kernel row `ky` of a convolution.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    #[inline]
+    fn group_down(&self, src: &Source, c: usize, ky: usize) -> __m512i {
+        let w = _mm512_permutexvar_epi8(src.idx, self.read(&src.rows[ky], c, src.narrow));
+        _mm512_xor_si512(w, _mm512_set1_epi8(-128))
+    }
+
+    /// The group vector of channel `c` of a transposed convolution.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    #[inline]
+    fn group_up(&self, src: &Source, c: usize) -> __m512i {
+        let (a, b) = (
+            self.read(&src.rows[0], c, src.narrow),
+            self.read(&src.rows[1], c, src.narrow),
+        );
+        let w = _mm512_permutex2var_epi8(a, src.idx, b);
+        _mm512_xor_si512(w, _mm512_set1_epi8(-128))
+    }
+
     /// Builds strip `s`'s vectors of groups `g0 .. g0 + n` into
     /// `x[(g - g0) * stride + v]`.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
     fn build(&self, s: usize, g0: usize, n: usize, x: &mut [__m512i], stride: usize, v: usize) {
         let p = self.product;
-        let sh = &self.layer.shape;
-        let (ih, iw, kh) = (sh.in_height, sh.in_width, sh.kernel.0);
-        let plane = ih * iw;
+        let kh = self.layer.shape.kernel.0;
         let p0 = LANES * s;
-        let len = LANES.min(p.pixels() - p0);
         let x = &mut x[..n * stride];
-        let flip = _mm512_set1_epi8(-128);
-        for (y, col, lane, run) in segments(p0, len, p.nx) {
-            let whole = lane == 0 && run == LANES;
-            let lanes = bits(4 * lane, 4 * (lane + run));
-            // The input bytes this piece reads, from column `c0`, and the
-            // permutation that spreads them over its lanes.
-            let (c0, need) = match self.kind {
-                StageKind::Down => (2 * col as isize - 1, 2 * run + 2),
-                StageKind::Up => ((col + p.px) as isize - 1, run + 1),
+        let put = |xs: &mut __m512i, src: &Source, w: __m512i| {
+            *xs = if src.whole {
+                w
+            } else {
+                _mm512_mask_mov_epi8(*xs, src.lanes, w)
             };
-            let lo = (-c0).max(0) as usize;
-            let hi = ((iw as isize - c0).max(0) as usize).min(need);
-            let load = bits(lo, hi);
-            // Row `iy` of the channels from `g0`'s (the padding outside):
-            // the masked loads of one row of each channel, `plane` bytes
-            // apart, checked once.
-            let rows = |c0_: usize, iy: isize, count: usize| -> Option<*const i8> {
-                if iy < 0 || iy as usize >= ih || count == 0 {
-                    return None;
-                }
-                let first = c0_ * plane + iy as usize * iw;
-                let last = first + (count - 1) * plane;
-                // The masked bytes of every row lie inside the input.
-                assert!(last + iw <= self.input.len());
-                Some(
-                    self.input[first..]
-                        .as_ptr()
-                        .wrapping_offset(c0)
-                        .cast::<i8>(),
-                )
-            };
-            let read = |row: Option<*const i8>, c: usize| -> __m512i {
-                match row {
-                    // SAFETY: `rows` checked that the bytes the mask keeps
-                    // (columns `c0 + lo .. c0 + hi` of the row of channel
-                    // `c`) lie inside the input; the others are not read.
-                    Some(r) => unsafe {
-                        _mm512_mask_loadu_epi8(self.zp, load, r.wrapping_add(c * plane))
-                    },
-                    None => self.zp,
-                }
-            };
-            let put = |xs: &mut __m512i, w: __m512i| {
-                let w = _mm512_xor_si512(w, flip);
-                *xs = if whole {
-                    w
-                } else {
-                    _mm512_mask_mov_epi8(*xs, lanes, w)
-                };
-            };
-            let shift = _mm512_set1_epi8(lane as i8);
+        };
+        for piece in segments(p0, LANES.min(p.pixels() - p0), p.nx) {
             match self.kind {
                 StageKind::Down => {
-                    let idx = _mm512_sub_epi8(DOWN.vector(), _mm512_add_epi8(shift, shift));
-                    let (c_first, c_last) = (g0 / kh, (g0 + n - 1) / kh);
-                    let count = c_last + 1 - c_first;
-                    let row: [Option<*const i8>; 4] = core::array::from_fn(|ky| {
-                        (ky < kh)
-                            .then(|| rows(c_first, (2 * y + ky) as isize - 1, count))
-                            .flatten()
-                    });
+                    let (first, last) = (g0 / kh, (g0 + n - 1) / kh);
+                    let src = self.source(piece, first, last + 1 - first);
                     let (mut c, mut ky) = (0, g0 % kh);
                     for xs in x.chunks_exact_mut(stride) {
-                        let bytes = read(row[ky], c);
-                        put(&mut xs[v], _mm512_permutexvar_epi8(idx, bytes));
+                        put(&mut xs[v], &src, self.group_down(&src, c, ky));
                         ky += 1;
                         if ky == kh {
                             (c, ky) = (c + 1, 0);
@@ -301,12 +364,9 @@ impl Run<'_> {
                     }
                 }
                 StageKind::Up => {
-                    let idx = _mm512_sub_epi8(UP.vector(), shift);
-                    let iy = (y + p.py) as isize;
-                    let (top, bottom) = (rows(g0, iy - 1, n), rows(g0, iy, n));
+                    let src = self.source(piece, g0, n);
                     for (c, xs) in x.chunks_exact_mut(stride).enumerate() {
-                        let (a, b) = (read(top, c), read(bottom, c));
-                        put(&mut xs[v], _mm512_permutex2var_epi8(a, idx, b));
+                        put(&mut xs[v], &src, self.group_up(&src, c));
                     }
                 }
             }
@@ -330,6 +390,14 @@ impl Run<'_> {
         let mut clipped = 0u64;
         for s0 in (0..strips).step_by(NV) {
             let ns = NV.min(strips - s0);
+            // Vectors used by one block of one channel, or of a short
+            // reduction, are made where they are used (a round trip through
+            // the strip buffer costs more there than it saves).
+            let fuse = count == 1 && (MR == 1 || groups <= 8);
+            if fuse && single && ns == NV && (0..NV).all(|v| self.whole(s0 + v)) {
+                clipped += self.fused::<MR, NV>(s0, first, count, bias, blocks, output);
+                continue;
+            }
             if single {
                 for v in 0..ns {
                     self.build(s0 + v, 0, groups, x, NV, v);
@@ -363,6 +431,98 @@ impl Run<'_> {
                     for (v, &acc) in a.iter().enumerate().take(ns) {
                         clipped += self.store_strip(o, s0 + v, acc, &rq, output);
                     }
+                }
+            }
+        }
+        clipped
+    }
+
+    /// Whether strip `s` is 16 pixels of one row.
+    #[inline(always)]
+    fn whole(&self, s: usize) -> bool {
+        let p = self.product;
+        let p0 = LANES * s;
+        p0 + LANES <= p.pixels() && p0 % p.nx + LANES <= p.nx
+    }
+
+    /// [`Run::pixels`] for `NV` strips of 16 pixels of one row each: each
+    /// group vector made and used at once, in registers.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    fn fused<const MR: usize, const NV: usize>(
+        &self,
+        s0: usize,
+        first: usize,
+        count: usize,
+        bias: &[u8],
+        blocks: &[u8],
+        output: &mut [u8],
+    ) -> u64 {
+        let p = self.product;
+        let kh = self.layer.shape.kernel.0;
+        let channels = self.layer.shape.in_channels;
+        let source = |v: usize| {
+            let p0 = LANES * (s0 + v);
+            self.source((p0 / p.nx, p0 % p.nx, 0, LANES), 0, channels)
+        };
+        let mut sources = [source(0); NV];
+        for (v, src) in sources.iter_mut().enumerate().skip(1) {
+            *src = source(v);
+        }
+        let mut clipped = 0u64;
+        for b in 0..count {
+            let w = &blocks[b * p.block_bytes()..][..p.block_bytes()];
+            let mut acc = [[_mm512_setzero_si512(); NV]; MR];
+            for (j, a) in acc.iter_mut().enumerate() {
+                let at = 4 * (b * MR + j);
+                let v = i32::from_le_bytes([bias[at], bias[at + 1], bias[at + 2], bias[at + 3]]);
+                *a = [_mm512_set1_epi32(v); NV];
+            }
+            // Each group vector meets the block's `MR` weight words at once.
+            let flip = _mm512_set1_epi8(-128);
+            let idx = sources[0].idx;
+            let narrow = sources[0].narrow;
+            let mut ws = w.chunks_exact(4 * MR);
+            let mac = |acc: &mut [[__m512i; NV]; MR], v: usize, x: __m512i, ws: &[[u8; 4]]| {
+                for (aj, wj) in acc.iter_mut().zip(ws) {
+                    aj[v] = _mm512_dpbusd_epi32(
+                        aj[v],
+                        _mm512_xor_si512(x, flip),
+                        _mm512_set1_epi32(i32::from_le_bytes(*wj)),
+                    );
+                }
+            };
+            match self.kind {
+                StageKind::Down => {
+                    for c in 0..channels {
+                        for ky in 0..kh {
+                            let (wg, _) = ws.next().unwrap_or_default().as_chunks::<4>();
+                            for (v, src) in sources.iter().enumerate() {
+                                let x = self.read(&src.rows[ky], c, false);
+                                mac(&mut acc, v, _mm512_permutexvar_epi8(idx, x), wg);
+                            }
+                        }
+                    }
+                }
+                StageKind::Up => {
+                    for c in 0..channels {
+                        let (wg, _) = ws.next().unwrap_or_default().as_chunks::<4>();
+                        for (v, src) in sources.iter().enumerate() {
+                            let a = self.read(&src.rows[0], c, narrow);
+                            let b = self.read(&src.rows[1], c, narrow);
+                            mac(&mut acc, v, _mm512_permutex2var_epi8(a, idx, b), wg);
+                        }
+                    }
+                }
+            }
+            for (j, a) in acc.iter().enumerate() {
+                let o = (first + b) * MR + j;
+                if o >= p.channels {
+                    break;
+                }
+                let (m, s) = self.layer.requant(o);
+                let rq = Rq::uniform(m, s, self.layer.output_zero_point);
+                for (v, &acc) in a.iter().enumerate() {
+                    clipped += self.store_strip(o, s0 + v, acc, &rq, output);
                 }
             }
         }
@@ -543,6 +703,31 @@ impl Run<'_> {
     }
 }
 
+/// One input row of a piece: its first channel's bytes, the bytes from one
+/// channel's row to the next's, and the bytes a load keeps (a padding row
+/// keeps none: it reads as the zero point, and never touches memory).
+#[derive(Clone, Copy)]
+struct Row {
+    at: *const i8,
+    stride: usize,
+    load: u64,
+}
+
+/// Where one row piece of a strip reads its groups (see [`Run::source`]).
+#[derive(Clone, Copy)]
+struct Source {
+    /// Whether the piece is the whole strip (no merge).
+    whole: bool,
+    /// The piece's lanes' bytes.
+    lanes: u64,
+    /// Whether the bytes a row reads fit a 256-bit load.
+    narrow: bool,
+    /// The permutation from the loaded bytes to the lanes.
+    idx: __m512i,
+    /// Kernel rows 0 to 3 (down), or the upper and the lower input row (up).
+    rows: [Row; 4],
+}
+
 /// A byte permutation table.
 #[repr(C, align(64))]
 struct Table([u8; 64]);
@@ -622,9 +807,11 @@ fn channel_block<const MV: usize, const NP: usize>(
     assert!(p0 + NP <= LANES);
     let mut a = *acc;
     for (xg, wg) in x.iter().zip(w.chunks_exact(64 * MV)) {
-        // SAFETY: `MV` vectors of 64 bytes of `wg`.
-        let wv: [__m512i; MV] =
-            core::array::from_fn(|m| unsafe { _mm512_loadu_si512(wg[64 * m..].as_ptr().cast()) });
+        let mut wv = [_mm512_setzero_si512(); MV];
+        for (m, v) in wv.iter_mut().enumerate() {
+            // SAFETY: 64 of the `64 MV` bytes of `wg`.
+            *v = unsafe { _mm512_loadu_si512(wg[64 * m..][..64].as_ptr().cast()) };
+        }
         let lanes = (xg as *const __m512i).cast::<i32>();
         for i in 0..NP {
             // SAFETY: lane `p0 + i < 16` of the vector `xg`.
