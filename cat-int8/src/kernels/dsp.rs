@@ -77,6 +77,7 @@
 //! reference, on a Cortex-M7 in QEMU (`tests/tests/cortex_m7.rs`).
 
 mod conv;
+mod norm;
 pub mod portable;
 
 #[cfg(cat_int8_dsp_asm)]
@@ -90,7 +91,7 @@ pub use portable::{band_block, block, smlad, ssub16, sxtb16};
 
 pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
 
-use super::fast::{self, Fast, Moments};
+use super::fast::{Fast, Moments};
 use super::{ConvLayer, Kernels, NormLayer};
 
 /// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
@@ -120,7 +121,7 @@ impl Kernels for Dsp {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        fast::norm_act_with(layer, data, moments)
+        norm::norm_act(layer, data)
     }
 }
 

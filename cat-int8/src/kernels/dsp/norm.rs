@@ -1,0 +1,127 @@
+//! The DSP backend's instance normalisation and activation: the optimised
+//! backend's algorithm (moments, then a table of the byte range or each
+//! value directly, [`crate::kernels::fast`]) with each value's steps written
+//! for a 32-bit core (one `SMULL` and 32-bit operations, no 64-bit shifts
+//! or branches on the shift), which the portable code leaves to the
+//! compiler at about twice the instructions on a Cortex-M7.
+//!
+//! A channel whose requantization shift is outside 1 to 62, or whose scaled
+//! values would not fit 32 bits (see [`Line::new`]), runs the portable
+//! per-channel code.
+
+use super::{moments, Moments};
+use crate::config::Activation;
+use crate::fixed::{leaky_relu, NORM_FRACTION_BITS};
+use crate::kernels::fast::normalise;
+use crate::kernels::generic::NormChannel;
+use crate::kernels::NormLayer;
+
+/// Instance normalisation and activation of `data` in place (the contract of
+/// [`crate::kernels::Kernels::norm_act`]); returns the clipped count.
+pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    let n = layer.pixels;
+    let mut saturated = 0u64;
+    let mut table = [0u16; 256];
+    for c in 0..layer.channels {
+        let values = &mut data[c * n..(c + 1) * n];
+        let m: Moments = moments(values);
+        let channel = NormChannel::new(layer, c, m.sum, m.squares);
+        let Some(line) = Line::new(&channel) else {
+            saturated += u64::from(normalise(&channel, m, values, &mut table));
+            continue;
+        };
+        let mut count = 0u32;
+        if values.len() <= (m.hi as i32 - m.lo as i32) as usize {
+            for b in values.iter_mut() {
+                let e = line.apply(*b as i8 as i32);
+                count += e >> 8;
+                *b = e as u8;
+            }
+        } else {
+            for q in m.lo as i32..m.hi as i32 + 1 {
+                table[q as u8 as usize] = line.apply(q) as u16;
+            }
+            for b in values.iter_mut() {
+                let e = table[*b as usize];
+                count += u32::from(e >> 8);
+                *b = e as u8;
+            }
+        }
+        saturated += u64::from(count);
+    }
+    saturated
+}
+
+/// One channel's normalisation of a raw int8 value, with a shift of 33 to 62.
+struct Line {
+    n: i32,
+    sum: i32,
+    multiplier: i32,
+    /// `2^(shift - 33)`: half a unit of the result in the high word.
+    round: i32,
+    /// `shift - 32`.
+    shift: u32,
+    beta: i32,
+    leaky: bool,
+    /// The output zero point plus 128.
+    offset: i32,
+}
+
+impl Line {
+    /// `None` when the channel's shift is outside 33 to 62 and cannot be
+    /// brought there.
+    ///
+    /// A shift `s` from 1 to 32 becomes 33 with `N q - S` scaled by
+    /// `2^(33 - s)` first (where that fits `i32`: `255 N 2^(33 - s) < 2^31`):
+    /// with `X = p + 2^(s-1)`, the rounding `floor((X - [p < 0]) / 2^s)`
+    /// equals `floor((X 2^e - [p < 0]) / 2^(s+e))` for every integer `X`
+    /// (both are `floor((X - 1) / 2^s)` for a negative `p`), so the result
+    /// is the same.
+    fn new(c: &NormChannel) -> Option<Line> {
+        let scale = match c.shift {
+            33..=62 => 0,
+            1..=32 => 33 - c.shift as u32,
+            _ => return None,
+        };
+        if (255 * c.n as i64) << scale >= 1 << 31 {
+            return None;
+        }
+        let shift = c.shift + scale as i32;
+        Some(Line {
+            n: c.n << scale,
+            sum: c.sum << scale,
+            multiplier: c.multiplier,
+            round: 1 << (shift - 33),
+            shift: (shift - 32) as u32,
+            beta: c.beta,
+            leaky: c.activation == Activation::LeakyRelu,
+            offset: c.zero_point as i32 + 128,
+        })
+    }
+
+    /// The output byte of raw value `q` in bits 0 to 7, 1 in bit 8 when it
+    /// was clipped: [`NormChannel::apply`]'s steps.
+    #[inline(always)]
+    fn apply(&self, q: i32) -> u32 {
+        // requantize(N q - S): `Requantizer`'s high-word form (see
+        // `crate::fixed::Requantizer`), |result| < 2^30.
+        let p = (self.n * q - self.sum) as i64 * self.multiplier as i64;
+        let high = ((p + (p >> 63)) >> 32) as i32;
+        let r = (high + self.round) >> self.shift;
+        let v = r.saturating_add(self.beta);
+        let v = if self.leaky {
+            leaky_relu(v)
+        } else {
+            v & !(v >> 31)
+        };
+        // Past 2^30 in magnitude every value clips the same way, and the
+        // rounding below cannot overflow.
+        let v = v.clamp(-(1 << 30), 1 << 30);
+        let half = 1 << (NORM_FRACTION_BITS - 1);
+        // rounding_shift_right(v, 16) (ties away from zero), plus the zero
+        // point and 128: the output is t - 128 when 0 <= t <= 255.
+        let t = ((v + (v >> 31) + half) >> NORM_FRACTION_BITS) + self.offset;
+        let clipped = u32::from(t as u32 > 255);
+        ((t.clamp(0, 255) as u32) ^ 0x80) | clipped << 8
+    }
+}
