@@ -50,13 +50,15 @@
 //! # }
 //! ```
 #![no_std]
-// Only three modules may use `unsafe`: the `tract-linalg` backend (its API
-// is `unsafe`), the DSP backend's inline assembly on Armv7E-M and the call
-// of the optimised backend's AVX2 build on x86-64 hosts.
+// Only these modules may use `unsafe`: the `tract-linalg` backend (its API
+// is `unsafe`), the DSP backend's inline assembly on Armv7E-M, the Helium
+// backend's on Armv8.1-M with MVE, and the optimised backend's AVX2 and
+// AVX-512 VNNI builds on x86-64 hosts (their calls and vector loads).
 #![cfg_attr(
     not(any(
         feature = "tract",
         cat_int8_dsp_asm,
+        cat_int8_mve_asm,
         all(feature = "std", target_arch = "x86_64")
     )),
     forbid(unsafe_code)
@@ -65,6 +67,7 @@
     any(
         feature = "tract",
         cat_int8_dsp_asm,
+        cat_int8_mve_asm,
         all(feature = "std", target_arch = "x86_64")
     ),
     deny(unsafe_code)

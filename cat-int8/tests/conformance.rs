@@ -12,6 +12,7 @@ use cat_int8::format::QuantizedModel;
 use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
 use cat_int8::kernels::panel::{LANES, MR};
 use cat_int8::kernels::prepared::Prepared;
+use cat_int8::kernels::mve::Mve;
 use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
@@ -28,6 +29,7 @@ fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
         ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
+        ("mve", Box::new(Mve)),
         #[cfg(feature = "tract")]
         (
             "tract",

@@ -4,6 +4,7 @@
 use cat_int8::config::{Activation, StageKind};
 use cat_int8::fixed::{split_q31, Epsilon, NORM_FRACTION_BITS};
 use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
+use cat_int8::kernels::mve::Mve;
 use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels, NormLayer};
 use cat_int8::rng::SplitMix64;
 use common::layers::{le_i32, Limits, RandomConv, RandomNorm};
@@ -17,6 +18,7 @@ fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
         ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
+        ("mve", Box::new(Mve)),
         #[cfg(feature = "tract")]
         (
             "tract",

@@ -13,6 +13,9 @@
 //!   ([`dsp::smlad`]) in register blocks: inline assembly on Armv7E-M, the
 //!   instructions' portable definitions elsewhere (so the host tests check
 //!   its arithmetic);
+//! * [`mve::Mve`]: the Helium backend (Armv8.1-M MVE, Cortex-M55/M85),
+//!   16-byte dot products (`VMLADAVA.S8`) in register blocks: inline
+//!   assembly there, the block's portable definition elsewhere;
 //! * `tract::Tract` (feature `tract`, std hosts): the int8 matrix products
 //!   through `tract-linalg`'s AVX2 / AVX-512 / NEON kernels.
 //!
@@ -77,6 +80,8 @@
 pub mod dsp;
 pub mod fast;
 pub mod generic;
+pub(crate) mod groups;
+pub mod mve;
 pub mod panel;
 pub mod prepared;
 #[cfg(feature = "tract")]

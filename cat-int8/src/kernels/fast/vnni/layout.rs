@@ -42,6 +42,7 @@
 //! folded biases (`i32`, one per channel of its blocks) before them.
 
 use crate::config::StageKind;
+use crate::kernels::groups::{folded_bias, weight_word};
 use crate::kernels::ConvLayer;
 
 /// Lanes of a vector: 16 `i32`.
@@ -151,25 +152,9 @@ impl Problem {
             channels: m,
             tiling: tiling(m, ny * nx, groups),
         };
-        let empty = product(0, 0, 0, 0, 0);
-        let mut products = [empty; 4];
-        let count = match s.kind {
-            StageKind::Down => {
-                products[0] = product(0, 0, s.out_height, s.out_width, s.in_channels * kh);
-                1
-            }
-            StageKind::Up => {
-                let mut n = 0;
-                for (py, px) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-                    let (ny, nx) = ((s.out_height + 1 - py) / 2, (s.out_width + 1 - px) / 2);
-                    if ny * nx > 0 {
-                        products[n] = product(py, px, ny, nx, s.in_channels);
-                        n += 1;
-                    }
-                }
-                n
-            }
-        };
+        let groups = crate::kernels::groups::groups(layer);
+        let (grids, count) = crate::kernels::groups::classes(layer);
+        let products = grids.map(|(py, px, ny, nx)| product(py, px, ny, nx, groups));
         Some(Problem {
             kind: s.kind,
             products,
@@ -215,43 +200,6 @@ fn tiling(m: usize, pixels: usize, groups: usize) -> Tiling {
     }
 }
 
-/// The four weights of group `g` of channel `o` in product `p` (see the
-/// module documentation; 0 for taps past the kernel).
-#[inline]
-fn weight_word(layer: &ConvLayer<'_>, kind: StageKind, p: &Product, g: usize, o: usize) -> [u8; 4] {
-    let s = &layer.shape;
-    let (kh, kw) = s.kernel;
-    let filter = &layer.weights[o * s.in_channels * kh * kw..][..s.in_channels * kh * kw];
-    let tap = |c: usize, ky: usize, kx: usize| {
-        if ky < kh && kx < kw {
-            filter[(c * kh + ky) * kw + kx]
-        } else {
-            0
-        }
-    };
-    match kind {
-        StageKind::Down => {
-            let (c, ky) = (g / kh, g % kh);
-            if kw == 4 {
-                let at = (c * kh + ky) * 4;
-                [filter[at], filter[at + 1], filter[at + 2], filter[at + 3]]
-            } else {
-                [tap(c, ky, 0), tap(c, ky, 1), tap(c, ky, 2), tap(c, ky, 3)]
-            }
-        }
-        StageKind::Up => {
-            let (top, bottom) = (3 - p.py, 1 - p.py);
-            let (left, right) = (3 - p.px, 1 - p.px);
-            [
-                tap(g, top, left),
-                tap(g, top, right),
-                tap(g, bottom, left),
-                tap(g, bottom, right),
-            ]
-        }
-    }
-}
-
 /// Lays out blocks `first .. first + count` of product `p` of `layer` into
 /// `dst` (at least `p.bias_bytes(count) + count * p.block_bytes()` bytes):
 /// the folded biases (little-endian `i32`), then the blocks' weights.
@@ -272,23 +220,21 @@ pub(crate) fn lay_out(
     let weights = &mut weights[..count * p.block_bytes()];
     for (b, block) in weights.chunks_exact_mut(p.block_bytes()).enumerate() {
         let o0 = (first + b) * width;
-        let mut sums = [0i32; 4 * LANES];
         for (g, row) in block.chunks_exact_mut(4 * width).enumerate() {
             for (j, word) in row.chunks_exact_mut(4).enumerate() {
                 let o = o0 + j;
                 let w = if o < p.channels {
-                    weight_word(layer, kind, p, g, o)
+                    weight_word(layer, kind, (p.py, p.px), g, o)
                 } else {
                     [0; 4]
                 };
                 word.copy_from_slice(&w);
-                sums[j] += w.iter().map(|&v| v as i8 as i32).sum::<i32>();
             }
         }
-        for (j, sum) in sums.iter().enumerate().take(width) {
+        for j in 0..width {
             let o = o0 + j;
             let folded = if o < p.channels {
-                layer.bias(o).wrapping_sub(offset.wrapping_mul(*sum))
+                folded_bias(layer, (p.py, p.px), o, offset)
             } else {
                 0
             };

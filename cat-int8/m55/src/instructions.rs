@@ -1,0 +1,46 @@
+//! The Helium backend's register block on the target (inline assembly on
+//! this Cortex-M55) against its portable definition (`mve::portable`, the one
+//! the host tests check): random patches and weights with extreme bytes, on
+//! every reduction length from 4 to 200 taps in steps of 4 (whole chunks of
+//! 16 and every tail) and some long ones.
+
+use cat_int8::kernels::mve::{self, portable, PIXELS};
+use cat_int8::rng::SplitMix64;
+
+/// Most taps checked.
+const MOST: usize = 1040;
+
+/// A byte: an extreme one (-128, -1, 0, 127) in a quarter of the draws.
+fn byte(rng: &mut SplitMix64) -> u8 {
+    let v = rng.next_u64();
+    if v.is_multiple_of(4) {
+        [0x80, 0xFF, 0, 0x7F][(v >> 8) as usize % 4]
+    } else {
+        (v >> 32) as u8
+    }
+}
+
+/// Checks the block; the number of comparisons, or the name of the first
+/// that differs.
+pub fn check() -> Result<usize, &'static str> {
+    let mut rng = SplitMix64::new(73);
+    let mut patch = [0u8; PIXELS * MOST];
+    let (mut w0, mut w1) = ([0u8; MOST], [0u8; MOST]);
+    let mut count = 0;
+    let lengths = (1..=50).map(|n| 4 * n).chain([512, 768, 1024, 1036]);
+    for taps in lengths {
+        for _ in 0..4 {
+            for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+                *b = byte(&mut rng);
+            }
+            let acc: [i32; 8] = core::array::from_fn(|_| rng.next_u64() as i32);
+            let p = &patch[..PIXELS * (taps as usize).next_multiple_of(16)];
+            let (a, b) = (&w0[..taps], &w1[..taps]);
+            if mve::block(p, a, b, acc) != portable::block(p, a, b, acc) {
+                return Err("VMLADAVA block");
+            }
+            count += 1;
+        }
+    }
+    Ok(count)
+}

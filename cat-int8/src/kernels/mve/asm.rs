@@ -1,0 +1,106 @@
+//! The Helium backend's register block as inline assembly (Armv8.1-M with
+//! MVE; `build.rs` sets `cat_int8_mve_asm` for it), the only `unsafe` code of
+//! the backend.
+//!
+//! Per chunk of 16 taps: four `VLDRB.8` of the patch's pixels and two of the
+//! channels' weights (each pointer post-incremented by 16), then eight
+//! `VMLADAVA.S8`, which need their sums in even registers: r0, r2, r4, r8,
+//! r10, r12, lr and r6. Rust does not let r6 be an operand (LLVM may keep a
+//! base pointer there), so the block saves it on the stack, uses it and
+//! restores it before it ends; nothing else touches the stack in between.
+//! Every operand is in an explicit register (the pointers in r1, r3, r5, the
+//! count in r9, the eighth sum in r11), so that none can be given r6.
+//! A reduction whose length is not a multiple of 16 finishes its last chunk
+//! with predicated weight loads (`VCTP.8`, then `VLDRBT.8`: the lanes past
+//! the end are zeroed and not read).
+//!
+//! The block computes exactly [`super::portable::block`] (the `cat-int8/m55`
+//! program checks it against the definition on a Cortex-M55 in QEMU).
+
+use super::PIXELS;
+use core::arch::asm;
+
+/// [`super::portable::block`] in Helium instructions.
+///
+/// # Panics
+/// As [`super::portable::block`].
+#[inline]
+pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
+    let taps = w0.len();
+    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
+    let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = acc;
+    // SAFETY: the loop reads `taps / 16` chunks of 64 patch bytes and of 16
+    // bytes of each weight row, the tail `taps % 16` lanes more of each row
+    // (predicated: the others are not read) and one more 64-byte patch
+    // chunk, all inside the slices (checked above). It writes no memory but
+    // its own stack slot for r6 (pushed and popped), and declares every
+    // other register it changes (q0 to q5 as s0 to s23).
+    unsafe {
+        asm!(
+            "push {{r6}}",
+            "mov r6, r11",
+            // t counts the taps left less 16: the loop runs while 16 more
+            // are left; afterwards t + 16 is the tail.
+            "subs r9, r9, #16",
+            "blo 2f",
+            "1:",
+            "vldrb.8 q0, [r1], #16",
+            "vldrb.8 q1, [r1], #16",
+            "vldrb.8 q2, [r1], #16",
+            "vldrb.8 q3, [r1], #16",
+            "vldrb.8 q4, [r3], #16",
+            "vldrb.8 q5, [r5], #16",
+            "vmladava.s8 r0, q0, q4",
+            "vmladava.s8 r2, q1, q4",
+            "vmladava.s8 r4, q2, q4",
+            "vmladava.s8 r8, q3, q4",
+            "vmladava.s8 r10, q0, q5",
+            "vmladava.s8 r12, q1, q5",
+            "vmladava.s8 lr, q2, q5",
+            "vmladava.s8 r6, q3, q5",
+            "subs r9, r9, #16",
+            "bhs 1b",
+            "2:",
+            "adds r9, r9, #16",
+            "beq 3f",
+            "vctp.8 r9",
+            "vpstt",
+            "vldrbt.8 q4, [r3]",
+            "vldrbt.8 q5, [r5]",
+            "vldrb.8 q0, [r1]",
+            "vldrb.8 q1, [r1, #16]",
+            "vldrb.8 q2, [r1, #32]",
+            "vldrb.8 q3, [r1, #48]",
+            "vmladava.s8 r0, q0, q4",
+            "vmladava.s8 r2, q1, q4",
+            "vmladava.s8 r4, q2, q4",
+            "vmladava.s8 r8, q3, q4",
+            "vmladava.s8 r10, q0, q5",
+            "vmladava.s8 r12, q1, q5",
+            "vmladava.s8 lr, q2, q5",
+            "vmladava.s8 r6, q3, q5",
+            "3:",
+            "mov r11, r6",
+            "pop {{r6}}",
+            inout("r11") a7,
+            inout("r1") p.as_ptr() => _,
+            inout("r3") w0.as_ptr() => _,
+            inout("r5") w1.as_ptr() => _,
+            inout("r9") taps => _,
+            inout("r0") a0,
+            inout("r2") a1,
+            inout("r4") a2,
+            inout("r8") a3,
+            inout("r10") a4,
+            inout("r12") a5,
+            inout("lr") a6,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+        );
+    }
+    [a0, a1, a2, a3, a4, a5, a6, a7]
+}
