@@ -1,8 +1,10 @@
-//! The Helium backend's register block on the target (inline assembly on
-//! this Cortex-M55) against its portable definition (`mve::portable`, the one
-//! the host tests check): random patches and weights with extreme bytes, on
-//! every reduction length from 4 to 200 taps in steps of 4 (whole chunks of
-//! 16 and every tail) and some long ones.
+//! The Helium backend's inline assembly on the target (this Cortex-M55)
+//! against its portable definitions (`mve::portable`, the ones the host
+//! tests check): the register block on random patches and weights with
+//! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
+//! (whole chunks of 16 and every tail) and some long ones; the byte sum on
+//! every length from 0 to 100; both gathers on random offsets, steps and
+//! counts.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -41,6 +43,38 @@ pub fn check() -> Result<usize, &'static str> {
             }
             count += 1;
         }
+    }
+    for len in 0..=100 {
+        let w = &w0[..len];
+        if mve::sum(w) != portable::sum(w) {
+            return Err("VADDVA sum");
+        }
+        count += 1;
+    }
+    let src = &patch[..];
+    for case in 0..200 {
+        let offsets: [u8; 16] = core::array::from_fn(|_| rng.next_u64() as u8);
+        let step = rng.range_i64(0, 64) as usize;
+        let n = rng.range_i64(0, 8) as usize;
+        let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
+        if case % 2 == 0 {
+            mve::gather::<64>(src, step, &offsets, &mut a, n);
+            portable::gather::<64>(src, step, &offsets, &mut b, n);
+        } else {
+            mve::gather::<16>(src, step, &offsets, &mut a, n);
+            portable::gather::<16>(src, step, &offsets, &mut b, n);
+        }
+        if a != b {
+            return Err("VLDRB gather");
+        }
+        let quads = rng.range_i64(0, 2) as usize;
+        let (mut a, mut b) = ([0u8; 2 * 64], [0u8; 2 * 64]);
+        mve::gather_interleave(src, step, &offsets, &mut a, quads);
+        portable::gather_interleave(src, step, &offsets, &mut b, quads);
+        if a != b {
+            return Err("VLDRB gather, VST4 interleave");
+        }
+        count += 2;
     }
     Ok(count)
 }

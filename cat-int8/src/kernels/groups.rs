@@ -81,48 +81,19 @@ pub(crate) fn weight_word(
     }
 }
 
-/// The four raw input bytes of group `g` of output `(y, x)` of class
-/// `(py, px)` (`zp` as a byte in the padding).
-#[inline]
-pub(crate) fn input_word(
-    layer: &ConvLayer<'_>,
-    input: &[u8],
-    (py, px): (usize, usize),
-    g: usize,
-    (y, x): (usize, usize),
-) -> [u8; 4] {
-    let s = &layer.shape;
-    let (ih, iw) = (s.in_height, s.in_width);
-    let zp = layer.input_zero_point as u8;
-    let at = |c: usize, iy: isize, ix: isize| {
-        if iy < 0 || ix < 0 || iy as usize >= ih || ix as usize >= iw {
-            zp
-        } else {
-            input[(c * ih + iy as usize) * iw + ix as usize]
-        }
-    };
-    match s.kind {
-        StageKind::Down => {
-            let (c, ky) = (g / s.kernel.0, g % s.kernel.0);
-            let (iy, ix) = ((2 * y + ky) as isize - 1, 2 * x as isize - 1);
-            [at(c, iy, ix), at(c, iy, ix + 1), at(c, iy, ix + 2), at(c, iy, ix + 3)]
-        }
-        StageKind::Up => {
-            let (iy, ix) = ((y + py) as isize, (x + px) as isize);
-            [
-                at(g, iy - 1, ix - 1),
-                at(g, iy - 1, ix),
-                at(g, iy, ix - 1),
-                at(g, iy, ix),
-            ]
-        }
-    }
-}
-
 /// `bias[o] - offset * sum w` over the groups of channel `o` in class
 /// `(py, px)` (`offset` the zero point of the bytes the products read).
+#[cfg_attr(
+    not(all(feature = "std", target_arch = "x86_64")),
+    allow(dead_code, reason = "the VNNI build's")
+)]
 #[inline]
-pub(crate) fn folded_bias(layer: &ConvLayer<'_>, (py, px): (usize, usize), o: usize, offset: i32) -> i32 {
+pub(crate) fn folded_bias(
+    layer: &ConvLayer<'_>,
+    (py, px): (usize, usize),
+    o: usize,
+    offset: i32,
+) -> i32 {
     let sum: i32 = (0..groups(layer))
         .map(|g| {
             weight_word(layer, layer.shape.kind, (py, px), g, o)

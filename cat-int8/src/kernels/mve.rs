@@ -45,13 +45,13 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_mve_asm)]
-pub use asm::block;
+pub use asm::{block, gather, gather_interleave, sum};
 #[cfg(not(cat_int8_mve_asm))]
-pub use portable::block;
+pub use portable::{block, gather, gather_interleave, sum};
 
 use super::dsp;
 use super::fast::Fast;
-use super::groups::{classes, folded_bias, groups, input_word, weight_word};
+use super::groups::{classes, groups, weight_word};
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
@@ -60,9 +60,11 @@ use crate::fixed::Requantizer;
 pub const MAX_TAPS: usize = 2048;
 /// Bytes of laid-out weights (a transposed convolution's class, or a
 /// convolution with kernels narrower than 4).
-pub const UP_WEIGHTS: usize = 16 * 1024;
+pub const UP_WEIGHTS: usize = 32 * 1024;
 /// Most output channels (their folded biases live on the stack).
 pub const MAX_CHANNELS: usize = 2048;
+/// Bytes of the band of padded input rows (16 KiB).
+pub const BAND: usize = 16 * 1024;
 /// Output pixels of a patch.
 pub const PIXELS: usize = 4;
 
@@ -105,6 +107,22 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
     {
         return None;
     }
+    let rows = match s.kind {
+        StageKind::Down => 4,
+        StageKind::Up => 2,
+    };
+    // One column of padding on the left, three on the right (a kernel
+    // narrower than 4 reads past its last tap, with weight 0).
+    let width = s.in_width + 4;
+    if s.in_channels * rows * width > BAND {
+        return None;
+    }
+    let mut band = Band {
+        bytes: [0; BAND],
+        first: None,
+        rows,
+        width,
+    };
     let mut patch: Patch = [0; PIXELS * MAX_TAPS];
     let mut laid = [0u8; UP_WEIGHTS];
     let mut bias = [0i32; MAX_CHANNELS];
@@ -119,12 +137,23 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
             &laid[..s.out_channels * taps]
         };
         for (o, b) in bias.iter_mut().enumerate().take(s.out_channels) {
-            *b = folded_bias(layer, class, o, layer.input_zero_point);
+            let w = sum(&weights[o * taps..][..taps]);
+            *b = layer
+                .bias(o)
+                .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
         }
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
             let n = PIXELS.min(pixels - p0);
-            build(layer, input, class, (p0, n, nx), taps, &mut patch);
+            build(
+                layer,
+                input,
+                &mut band,
+                class,
+                (p0, n, nx),
+                taps,
+                &mut patch,
+            );
             let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
             for o in (0..s.out_channels).step_by(2) {
                 let second = (o + 1).min(s.out_channels - 1);
@@ -145,42 +174,152 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
 }
 
 /// Lays out every output channel's weights of class `class` in group order
-/// (`taps` bytes each) into `dst`.
-fn lay_out(layer: &ConvLayer<'_>, class: (usize, usize), taps: usize, dst: &mut [u8]) {
-    let kind = layer.shape.kind;
-    for (o, row) in dst
-        .chunks_exact_mut(taps)
-        .take(layer.shape.out_channels)
-        .enumerate()
-    {
-        for (g, word) in row.chunks_exact_mut(4).enumerate() {
-            word.copy_from_slice(&weight_word(layer, kind, class, g, o));
+/// (`taps` bytes each) into `dst`: for 4 x 4 kernels four input channels'
+/// taps by one gather, else word by word.
+fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &mut [u8]) {
+    let s = &layer.shape;
+    let kind = s.kind;
+    let c = s.in_channels;
+    let square = s.kernel == (4, 4);
+    // Taps (3 - py, 3 - px), (3 - py, 1 - px), (1 - py, 3 - px), (1 - py,
+    // 1 - px) of four channels' 16-byte kernels.
+    let at = [
+        (3 - py) * 4 + 3 - px,
+        (3 - py) * 4 + 1 - px,
+        (1 - py) * 4 + 3 - px,
+        (1 - py) * 4 + 1 - px,
+    ];
+    let offsets: [u8; 16] = core::array::from_fn(|l| (16 * (l / 4) + at[l % 4]) as u8);
+    for (o, row) in dst.chunks_exact_mut(taps).take(s.out_channels).enumerate() {
+        let first = if kind == StageKind::Up && square {
+            let filter = &layer.weights[o * 16 * c..][..16 * c];
+            gather::<16>(filter, 64, &offsets, row, c / 4);
+            4 * (c / 4)
+        } else {
+            0
+        };
+        for (g, word) in row.chunks_exact_mut(4).enumerate().skip(first) {
+            word.copy_from_slice(&weight_word(layer, kind, (py, px), g, o));
         }
     }
 }
 
+/// Input rows of every channel with their padding: `[channel][row][col]`,
+/// `col` the input column plus one (`width` columns), the input zero point
+/// around the rows and in the rows outside the input.
+struct Band {
+    bytes: [u8; BAND],
+    /// The first input row held (`None`: none yet).
+    first: Option<isize>,
+    rows: usize,
+    width: usize,
+}
+
+impl Band {
+    /// Holds input rows `first .. first + rows` (no copy if it does).
+    fn hold(&mut self, layer: &ConvLayer<'_>, input: &[u8], first: isize) {
+        if self.first == Some(first) {
+            return;
+        }
+        self.first = Some(first);
+        let s = &layer.shape;
+        let (ih, iw) = (s.in_height, s.in_width);
+        let zp = layer.input_zero_point as u8;
+        let plane = self.rows * self.width;
+        for (c, rows) in self.bytes[..s.in_channels * plane]
+            .chunks_exact_mut(self.width)
+            .enumerate()
+        {
+            let (c, r) = (c / self.rows, c % self.rows);
+            let iy = first + r as isize;
+            if iy < 0 || iy as usize >= ih {
+                rows.fill(zp);
+                continue;
+            }
+            let src = &input[(c * ih + iy as usize) * iw..][..iw];
+            rows[0] = zp;
+            rows[1..=iw].copy_from_slice(src);
+            rows[iw + 1..].fill(zp);
+        }
+    }
+
+    /// Bytes from one channel's rows to the next's.
+    fn plane(&self) -> usize {
+        self.rows * self.width
+    }
+}
+
 /// Copies the input bytes of pixels `p0 .. p0 + n` of the class grid (`nx`
-/// columns) into `patch`, zeros after each pixel's `taps` bytes (to the
-/// chunk's end).
+/// columns) into `patch` through `band`, zeros after each pixel's `taps`
+/// bytes (to the chunk's end). A convolution's pixel with a 4 x 4 kernel
+/// gathers each channel's 16 bytes at once (rows of up to 82 columns), and
+/// so does a transposed convolution with four pixels of one row each quad
+/// of channels (rows of up to 247 columns); the others are copied word by
+/// word.
 fn build(
     layer: &ConvLayer<'_>,
     input: &[u8],
-    class: (usize, usize),
+    band: &mut Band,
+    (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
     taps: usize,
     patch: &mut Patch,
 ) {
-    let chunks = taps.div_ceil(16);
-    for i in 0..n {
-        let p = p0 + i;
-        let at = (p / nx, p % nx);
-        for g in 0..taps / 4 {
-            let k = 4 * g;
-            let dst = (k / 16) * 16 * PIXELS + i * 16 + k % 16;
-            patch[dst..dst + 4].copy_from_slice(&input_word(layer, input, class, g, at));
+    let s = &layer.shape;
+    let c = s.in_channels;
+    let w = band.width;
+    let word = |k: usize, i: usize| (k / 16) * 16 * PIXELS + i * 16 + k % 16;
+    match s.kind {
+        StageKind::Down => {
+            let kh = s.kernel.0;
+            let offsets: [u8; 16] = core::array::from_fn(|l| ((l / 4) * w + l % 4) as u8);
+            for i in 0..n {
+                let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
+                band.hold(layer, input, 2 * y as isize - 1);
+                let plane = band.plane();
+                if s.kernel == (4, 4) && w <= 84 {
+                    gather::<64>(
+                        &band.bytes[2 * x..],
+                        plane,
+                        &offsets,
+                        &mut patch[16 * i..],
+                        c,
+                    );
+                    continue;
+                }
+                for g in 0..c * kh {
+                    let at = (g / kh) * plane + (g % kh) * w + 2 * x;
+                    let k = word(4 * g, i);
+                    patch[k..k + 4].copy_from_slice(&band.bytes[at..at + 4]);
+                }
+            }
         }
-        for k in taps..16 * chunks {
-            patch[(k / 16) * 16 * PIXELS + i * 16 + k % 16] = 0;
+        StageKind::Up => {
+            let (y, x) = (p0 / nx, p0 % nx);
+            band.hold(layer, input, (y + py) as isize - 1);
+            let plane = band.plane();
+            let mut first = 0;
+            if n == PIXELS && x + PIXELS <= nx && w <= 251 {
+                let offsets: [u8; 16] =
+                    core::array::from_fn(|l| ([0, 1, w, w + 1][l % 4] + l / 4) as u8);
+                gather_interleave(&band.bytes[x + px..], plane, &offsets, patch, c / 4);
+                first = 4 * (c / 4);
+            }
+            for i in 0..n {
+                let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
+                band.hold(layer, input, (y + py) as isize - 1);
+                for g in first..c {
+                    let at = g * plane + x + px;
+                    let b = &band.bytes;
+                    let k = word(4 * g, i);
+                    patch[k..k + 4].copy_from_slice(&[b[at], b[at + 1], b[at + w], b[at + w + 1]]);
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        for k in taps..taps.next_multiple_of(16) {
+            patch[word(k, i)] = 0;
         }
     }
 }

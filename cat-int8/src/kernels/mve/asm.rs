@@ -1,6 +1,6 @@
-//! The Helium backend's register block as inline assembly (Armv8.1-M with
-//! MVE; `build.rs` sets `cat_int8_mve_asm` for it), the only `unsafe` code of
-//! the backend.
+//! The Helium backend's register block, byte sum and gathers as inline
+//! assembly (Armv8.1-M with MVE; `build.rs` sets `cat_int8_mve_asm` for it),
+//! the only `unsafe` code of the backend.
 //!
 //! Per chunk of 16 taps: four `VLDRB.8` of the patch's pixels and two of the
 //! channels' weights (each pointer post-incremented by 16), then eight
@@ -14,8 +14,10 @@
 //! with predicated weight loads (`VCTP.8`, then `VLDRBT.8`: the lanes past
 //! the end are zeroed and not read).
 //!
-//! The block computes exactly [`super::portable::block`] (the `cat-int8/m55`
-//! program checks it against the definition on a Cortex-M55 in QEMU).
+//! Each function computes exactly its portable twin in [`super::portable`]
+//! (the `cat-int8/m55` program checks them against their definitions on a
+//! Cortex-M55 in QEMU). The byte sum and the gathers check their bounds
+//! before the loop, as the block does.
 
 use super::PIXELS;
 use core::arch::asm;
@@ -103,4 +105,133 @@ pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
         );
     }
     [a0, a1, a2, a3, a4, a5, a6, a7]
+}
+
+/// [`super::portable::sum`]: `VADDVA.S8` over the chunks, the tail
+/// predicated.
+#[inline]
+pub fn sum(w: &[u8]) -> i32 {
+    let mut acc = 0i32;
+    // SAFETY: reads the `w.len()` bytes of `w` (the tail's lanes past the
+    // end predicated off: not read); writes no memory.
+    unsafe {
+        asm!(
+            "subs {t}, {t}, #16",
+            "blo 2f",
+            "1:",
+            "vldrb.u8 q0, [{w}], #16",
+            "vaddva.s8 r0, q0",
+            "subs {t}, {t}, #16",
+            "bhs 1b",
+            "2:",
+            "adds {t}, {t}, #16",
+            "beq 3f",
+            "vctp.8 {t}",
+            "vpst",
+            "vldrbt.u8 q0, [{w}]",
+            "vaddva.s8 r0, q0",
+            "3:",
+            w = inout(reg) w.as_ptr() => _,
+            t = inout(reg) w.len() => _,
+            inout("r0") acc,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack, readonly),
+        );
+    }
+    acc
+}
+
+/// [`super::portable::gather`]: per step one `VLDRB.U8` gather and one
+/// `VSTRB.8`.
+///
+/// # Panics
+/// If a read or a write would fall outside its slice.
+#[inline]
+pub fn gather<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    if count == 0 {
+        return;
+    }
+    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
+    // SAFETY: step `k` reads `src[k step + offsets[l]]` and writes
+    // `dst[k STEP .. k STEP + 16]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrb.u8 q1, [{o}]",
+            "1:",
+            "vldrb.u8 q0, [{s}, q1]",
+            "vstrb.8 q0, [{d}], #{dstep}",
+            "add {s}, {s}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            step = in(reg) step,
+            n = inout(reg) count => _,
+            dstep = const STEP,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            options(nostack),
+        );
+    }
+}
+
+/// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
+/// gathers and the `VST40.32` to `VST43.32` that interleave them.
+///
+/// # Panics
+/// If a read or a write would fall outside its slice.
+#[inline]
+pub fn gather_interleave(
+    src: &[u8],
+    plane: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    quads: usize,
+) {
+    if quads == 0 {
+        return;
+    }
+    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    assert!((4 * quads - 1) * plane + reach < src.len() && 64 * quads <= dst.len());
+    // SAFETY: quad `q` reads `src[(4 q + j) plane + offsets[l]]` and writes
+    // `dst[64 q .. 64 q + 64]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrb.u8 q4, [{o}]",
+            "1:",
+            "vldrb.u8 q0, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q1, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q2, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q3, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vst40.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst41.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst42.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst43.32 {{q0, q1, q2, q3}}, [{d}]!",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            plane = in(reg) plane,
+            n = inout(reg) quads => _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            options(nostack),
+        );
+    }
 }

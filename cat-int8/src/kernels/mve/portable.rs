@@ -37,3 +37,83 @@ pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
     }
     acc
 }
+
+/// The sum of the int8 bytes of `w` (`VADDVA.S8` over its chunks).
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::sum;
+/// assert_eq!(sum(&[1, 2, 0xFF, 0x80]), 1 + 2 - 1 - 128);
+/// ```
+#[inline]
+pub fn sum(w: &[u8]) -> i32 {
+    w.iter().map(|&b| b as i8 as i32).sum()
+}
+
+/// The gather of a patch or a weight layout (`VLDRB.U8` with byte offsets,
+/// then `VSTRB.8`): for `k < count`, the 16 bytes at `dst[k STEP ..]` are
+/// `src[k step + offsets[l]]`, `l = 0 .. 16`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather;
+/// let src: Vec<u8> = (0..40).collect();
+/// let offsets = [0, 1, 2, 3, 10, 11, 12, 13, 20, 21, 22, 23, 30, 31, 32, 33];
+/// let mut dst = [0u8; 32];
+/// gather::<16>(&src, 2, &offsets, &mut dst, 2);
+/// assert_eq!(dst[..16], offsets);
+/// assert_eq!(dst[16], 2);
+/// ```
+///
+/// # Panics
+/// If a read or a write falls outside its slice.
+#[inline]
+pub fn gather<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    for k in 0..count {
+        let (s, d) = (&src[k * step..], &mut dst[k * STEP..][..16]);
+        for (d, &o) in d.iter_mut().zip(offsets) {
+            *d = s[o as usize];
+        }
+    }
+}
+
+/// The gather of a transposed convolution's patch (four `VLDRB.U8` with
+/// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
+/// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
+/// offsets[l]]`, and the four vectors interleaved by 32-bit words into the
+/// 64 bytes at `dst[64 q ..]`: word `i` of `v_j` at bytes `16 i + 4 j`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather_interleave;
+/// let src: Vec<u8> = (0..64).collect();
+/// let offsets: [u8; 16] = core::array::from_fn(|l| l as u8);
+/// let mut dst = [0u8; 64];
+/// gather_interleave(&src, 16, &offsets, &mut dst, 1);
+/// assert_eq!(dst[..8], [0, 1, 2, 3, 16, 17, 18, 19]);
+/// assert_eq!(dst[16..20], [4, 5, 6, 7]);
+/// ```
+///
+/// # Panics
+/// If a read or a write falls outside its slice.
+#[inline]
+pub fn gather_interleave(
+    src: &[u8],
+    plane: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    quads: usize,
+) {
+    for q in 0..quads {
+        let d = &mut dst[64 * q..][..64];
+        for j in 0..4 {
+            let s = &src[(4 * q + j) * plane..];
+            for (l, &o) in offsets.iter().enumerate() {
+                d[16 * (l / 4) + 4 * j + l % 4] = s[o as usize];
+            }
+        }
+    }
+}
