@@ -4,7 +4,8 @@
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; both gathers on random offsets, steps and
-//! counts.
+//! counts; the copy on every length from 0 to 100; the requantization of four sums on random sums, multipliers,
+//! shifts, offsets and lane counts.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -75,6 +76,32 @@ pub fn check() -> Result<usize, &'static str> {
             return Err("VLDRB gather, VST4 interleave");
         }
         count += 2;
+    }
+    for len in 0..=100 {
+        let (mut a, mut b) = ([0x5Au8; 100], [0x5Au8; 100]);
+        mve::copy(&w0[..len], &mut a[..len]);
+        portable::copy(&w0[..len], &mut b[..len]);
+        if a != b {
+            return Err("tail-predicated copy");
+        }
+        count += 1;
+    }
+    let mut out = [0u8; 64];
+    let mut expected = [0u8; 64];
+    for _ in 0..2000 {
+        let acc: [i32; 4] = core::array::from_fn(|_| rng.next_u64() as i32 >> rng.range_i64(0, 24));
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let s = rng.range_i64(33, 62) as i32;
+        let zp = rng.range_i64(-128, 127) as i32;
+        let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 63) as u32);
+        let n = rng.range_i64(0, 4) as usize;
+        let args = (1 << (s - 33), (s - 32) as u32);
+        let a = mve::requantize4(acc, m, args.0, args.1, zp, &mut out, &offsets, n);
+        let b = portable::requantize4(acc, m, args.0, args.1, zp, &mut expected, &offsets, n);
+        if a != b || out != expected {
+            return Err("requantization");
+        }
+        count += 1;
     }
     Ok(count)
 }

@@ -70,7 +70,7 @@ pub fn fail(msg: &dyn core::fmt::Display) -> ! {
 }
 
 /// Bytes of stack below `main`'s frame painted to find how much an inference uses.
-const PAINTED: usize = 64 * 1024;
+const PAINTED: usize = 192 * 1024;
 const PAINT: u32 = 0x5A5A_A5A5;
 
 /// Fills the `PAINTED` bytes below `top` (under the caller's stack pointer) with `PAINT`.
@@ -164,7 +164,6 @@ pub fn run(
     all: &[(&str, &dyn Kernels)],
     model: &[u8],
 ) -> ! {
-
     let mut core =
         cortex_m::Peripherals::take().unwrap_or_else(|| fail(&"peripherals taken twice"));
     core.SYST.set_clock_source(SystClkSource::Core);
@@ -269,4 +268,3 @@ pub fn run(
         cortex_m::asm::wfi();
     }
 }
-

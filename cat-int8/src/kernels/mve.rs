@@ -45,9 +45,9 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_mve_asm)]
-pub use asm::{block, gather, gather_interleave, sum};
+pub use asm::{block, copy, gather, gather_interleave, requantize4, sum};
 #[cfg(not(cat_int8_mve_asm))]
-pub use portable::{block, gather, gather_interleave, sum};
+pub use portable::{block, copy, gather, gather_interleave, requantize4, sum};
 
 use super::dsp;
 use super::fast::Fast;
@@ -63,8 +63,9 @@ pub const MAX_TAPS: usize = 2048;
 pub const UP_WEIGHTS: usize = 32 * 1024;
 /// Most output channels (their folded biases live on the stack).
 pub const MAX_CHANNELS: usize = 2048;
-/// Bytes of the band of padded input rows (16 KiB).
-pub const BAND: usize = 16 * 1024;
+/// Bytes of the band of padded input rows (64 KiB: the whole input of
+/// every layer of the micro CAT).
+pub const BAND: usize = 64 * 1024;
 /// Output pixels of a patch.
 pub const PIXELS: usize = 4;
 
@@ -107,22 +108,11 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
     {
         return None;
     }
-    let rows = match s.kind {
+    let window = match s.kind {
         StageKind::Down => 4,
         StageKind::Up => 2,
     };
-    // One column of padding on the left, three on the right (a kernel
-    // narrower than 4 reads past its last tap, with weight 0).
-    let width = s.in_width + 4;
-    if s.in_channels * rows * width > BAND {
-        return None;
-    }
-    let mut band = Band {
-        bytes: [0; BAND],
-        first: None,
-        rows,
-        width,
-    };
+    let mut band = Band::new(layer, window)?;
     let mut patch: Patch = [0; PIXELS * MAX_TAPS];
     let mut laid = [0u8; UP_WEIGHTS];
     let mut bias = [0i32; MAX_CHANNELS];
@@ -155,6 +145,15 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 &mut patch,
             );
             let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
+            // Where the pixels' outputs go in a channel's plane.
+            let offsets: [u32; PIXELS] = core::array::from_fn(|i| {
+                let p = (p0 + i).min(pixels - 1);
+                let (y, x) = (p / nx, p % nx);
+                (match s.kind {
+                    StageKind::Down => y * s.out_width + x,
+                    StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+                }) as u32
+            });
             for o in (0..s.out_channels).step_by(2) {
                 let second = (o + 1).min(s.out_channels - 1);
                 let (b0, b1) = (bias[o], bias[second]);
@@ -165,7 +164,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                     [b0, b0, b0, b0, b1, b1, b1, b1],
                 );
                 for (j, sums) in acc.chunks_exact(PIXELS).enumerate().take(1 + second - o) {
-                    clipped += store(layer, class, (p0, nx), o + j, &sums[..n], output);
+                    clipped += store(layer, o + j, sums, &offsets, n, output);
                 }
             }
         }
@@ -206,39 +205,69 @@ fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &m
 
 /// Input rows of every channel with their padding: `[channel][row][col]`,
 /// `col` the input column plus one (`width` columns), the input zero point
-/// around the rows and in the rows outside the input.
+/// around the rows and in the rows outside the input. It holds the whole
+/// input (one padding row above, three below) where that fits [`BAND`]
+/// bytes, else a window of `rows` rows moved as the outputs go down.
 struct Band {
     bytes: [u8; BAND],
     /// The first input row held (`None`: none yet).
     first: Option<isize>,
     rows: usize,
     width: usize,
+    /// Whether it holds the whole input.
+    whole: bool,
 }
 
 impl Band {
-    /// Holds input rows `first .. first + rows` (no copy if it does).
-    fn hold(&mut self, layer: &ConvLayer<'_>, input: &[u8], first: isize) {
-        if self.first == Some(first) {
-            return;
+    /// A band for `layer` holding `window` rows at a time, or the whole
+    /// input; `None` when not even the window fits.
+    fn new(layer: &ConvLayer<'_>, window: usize) -> Option<Band> {
+        let s = &layer.shape;
+        // One column of padding on the left, three on the right (a kernel
+        // narrower than 4 reads past its last tap, with weight 0).
+        let width = s.in_width + 4;
+        let whole = s.in_channels * (s.in_height + 4) * width <= BAND;
+        let rows = if whole { s.in_height + 4 } else { window };
+        (s.in_channels * rows * width <= BAND).then_some(Band {
+            bytes: [0; BAND],
+            first: None,
+            rows,
+            width,
+            whole,
+        })
+    }
+
+    /// Holds input rows `first ..` (as many as the window has) and returns
+    /// where input row `first` starts in a channel's rows.
+    #[must_use]
+    fn hold(&mut self, layer: &ConvLayer<'_>, input: &[u8], first: isize) -> usize {
+        let start = if self.whole { -1 } else { first };
+        if self.first != Some(start) {
+            self.first = Some(start);
+            self.fill(layer, input, start);
         }
-        self.first = Some(first);
+        (first - start) as usize * self.width
+    }
+
+    /// Copies input rows `start .. start + rows` of every channel in.
+    fn fill(&mut self, layer: &ConvLayer<'_>, input: &[u8], start: isize) {
         let s = &layer.shape;
         let (ih, iw) = (s.in_height, s.in_width);
         let zp = layer.input_zero_point as u8;
-        let plane = self.rows * self.width;
+        let plane = self.plane();
         for (c, rows) in self.bytes[..s.in_channels * plane]
             .chunks_exact_mut(self.width)
             .enumerate()
         {
             let (c, r) = (c / self.rows, c % self.rows);
-            let iy = first + r as isize;
+            let iy = start + r as isize;
             if iy < 0 || iy as usize >= ih {
                 rows.fill(zp);
                 continue;
             }
             let src = &input[(c * ih + iy as usize) * iw..][..iw];
             rows[0] = zp;
-            rows[1..=iw].copy_from_slice(src);
+            copy(src, &mut rows[1..=iw]);
             rows[iw + 1..].fill(zp);
         }
     }
@@ -275,11 +304,11 @@ fn build(
             let offsets: [u8; 16] = core::array::from_fn(|l| ((l / 4) * w + l % 4) as u8);
             for i in 0..n {
                 let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
-                band.hold(layer, input, 2 * y as isize - 1);
+                let base = band.hold(layer, input, 2 * y as isize - 1) + 2 * x;
                 let plane = band.plane();
                 if s.kernel == (4, 4) && w <= 84 {
                     gather::<64>(
-                        &band.bytes[2 * x..],
+                        &band.bytes[base..],
                         plane,
                         &offsets,
                         &mut patch[16 * i..],
@@ -288,7 +317,7 @@ fn build(
                     continue;
                 }
                 for g in 0..c * kh {
-                    let at = (g / kh) * plane + (g % kh) * w + 2 * x;
+                    let at = (g / kh) * plane + (g % kh) * w + base;
                     let k = word(4 * g, i);
                     patch[k..k + 4].copy_from_slice(&band.bytes[at..at + 4]);
                 }
@@ -296,20 +325,20 @@ fn build(
         }
         StageKind::Up => {
             let (y, x) = (p0 / nx, p0 % nx);
-            band.hold(layer, input, (y + py) as isize - 1);
+            let base = band.hold(layer, input, (y + py) as isize - 1);
             let plane = band.plane();
             let mut first = 0;
             if n == PIXELS && x + PIXELS <= nx && w <= 251 {
                 let offsets: [u8; 16] =
                     core::array::from_fn(|l| ([0, 1, w, w + 1][l % 4] + l / 4) as u8);
-                gather_interleave(&band.bytes[x + px..], plane, &offsets, patch, c / 4);
+                gather_interleave(&band.bytes[base + x + px..], plane, &offsets, patch, c / 4);
                 first = 4 * (c / 4);
             }
             for i in 0..n {
                 let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
-                band.hold(layer, input, (y + py) as isize - 1);
+                let base = band.hold(layer, input, (y + py) as isize - 1);
                 for g in first..c {
-                    let at = g * plane + x + px;
+                    let at = g * plane + base + x + px;
                     let b = &band.bytes;
                     let k = word(4 * g, i);
                     patch[k..k + 4].copy_from_slice(&[b[at], b[at + 1], b[at + w], b[at + w + 1]]);
@@ -324,34 +353,43 @@ fn build(
     }
 }
 
-/// Requantizes the sums of pixels `p0 ..` (of the class grid, `nx` columns)
-/// of output channel `o`; returns the clipped count.
+/// Requantizes the `n` first of the sums `acc` of output channel `o` into
+/// its plane at `offsets`: by [`requantize4`] for shifts 33 to 62 (what
+/// quantizers write), else by [`Requantizer`]. Returns the clipped count.
 fn store(
     layer: &ConvLayer<'_>,
-    (py, px): (usize, usize),
-    (p0, nx): (usize, usize),
     o: usize,
-    sums: &[i32],
+    acc: &[i32],
+    offsets: &[u32; PIXELS],
+    n: usize,
     output: &mut [u8],
 ) -> u64 {
     let s = &layer.shape;
+    let plane = s.out_height * s.out_width;
+    let plane = &mut output[o * plane..][..plane];
     let (m, shift) = layer.requant(o);
-    let r = Requantizer::new(m, shift);
     let zp = layer.output_zero_point;
-    let plane = &mut output[o * s.out_height * s.out_width..][..s.out_height * s.out_width];
+    if (33..=62).contains(&shift) {
+        let acc = [acc[0], acc[1], acc[2], acc[3]];
+        return u64::from(requantize4(
+            acc,
+            m,
+            1 << (shift - 33),
+            (shift - 32) as u32,
+            zp,
+            plane,
+            offsets,
+            n,
+        ));
+    }
+    let r = Requantizer::new(m, shift);
     let mut clipped = 0;
-    for (i, &acc) in sums.iter().enumerate() {
-        let p = p0 + i;
-        let (y, x) = (p / nx, p % nx);
-        let at = match s.kind {
-            StageKind::Down => y * s.out_width + x,
-            StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-        };
+    for (&a, &at) in acc.iter().zip(offsets).take(n) {
         // Saturating the sum changes no comparison with [-128, 127].
-        let v = r.apply(acc).saturating_add(zp);
+        let v = r.apply(a).saturating_add(zp);
         let q = v.clamp(-128, 127);
         clipped += u64::from(q != v);
-        plane[at] = q as i8 as u8;
+        plane[at as usize] = q as i8 as u8;
     }
     clipped
 }

@@ -235,3 +235,113 @@ pub fn gather_interleave(
         );
     }
 }
+
+/// [`super::portable::requantize4`] in Helium instructions: `VMULH` and
+/// `VMUL` (the product's high and low words; the high word less one where
+/// the product is negative with a zero low word), the rounding add and
+/// arithmetic shift by register, the zero point, the clamp, a `VSTRB.32`
+/// scatter of the first `n` lanes (`VCTP.32`), and the clipped lanes
+/// counted by `VADDV` over a 0/1 select.
+///
+/// # Panics
+/// As [`super::portable::requantize4`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn requantize4(
+    acc: [i32; 4],
+    m: i32,
+    round: i32,
+    shift: u32,
+    zp: i32,
+    out: &mut [u8],
+    offsets: &[u32; 4],
+    n: usize,
+) -> u32 {
+    assert!(n <= 4 && offsets.iter().take(n).all(|&o| (o as usize) < out.len()));
+    let [a0, a1, a2, a3] = acc;
+    let clipped: u32;
+    // SAFETY: the scatter store writes `out[offsets[i]]` for the lanes
+    // `i < n` only (predicated by `VCTP.32 n`), inside `out` (checked
+    // above); the rest is register arithmetic and one load of `offsets`.
+    unsafe {
+        asm!(
+            "vmov q0[2], q0[0], {a0}, {a2}",
+            "vmov q0[3], q0[1], {a1}, {a3}",
+            "vdup.32 q1, {m}",
+            "vmulh.s32 q2, q0, q1",
+            "vmul.i32 q3, q0, q1",
+            // high -= 1 where high < 0 and low == 0.
+            "vshr.s32 q4, q2, #31",
+            "vmov.i32 q5, #0",
+            "vcmp.i32 eq, q3, zr",
+            "vpsel q4, q4, q5",
+            "vadd.i32 q2, q2, q4",
+            "vadd.i32 q2, q2, {round}",
+            "vshl.s32 q2, {neg}",
+            "vadd.i32 q2, q2, {zp}",
+            "vmov.i32 q3, #0x7f",
+            "vmin.s32 q3, q2, q3",
+            "vmvn.i32 q4, #0x7f",
+            "vmax.s32 q3, q3, q4",
+            "vldrw.u32 q6, [{offs}]",
+            "vctp.32 {n}",
+            "vpst",
+            "vstrbt.32 q3, [{out}, q6]",
+            "vctp.32 {n}",
+            "vpst",
+            "vcmpt.i32 ne, q3, q2",
+            "vmov.i32 q4, #1",
+            "vpsel q4, q4, q5",
+            "vaddv.u32 r0, q4",
+            a0 = in(reg) a0,
+            a1 = in(reg) a1,
+            a2 = in(reg) a2,
+            a3 = in(reg) a3,
+            m = in(reg) m,
+            round = in(reg) round,
+            neg = in(reg) -(shift as i32),
+            zp = in(reg) zp,
+            offs = in(reg) offsets.as_ptr(),
+            out = in(reg) out.as_mut_ptr(),
+            n = in(reg) n,
+            lateout("r0") clipped,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
+/// [`super::portable::copy`]: a low-overhead tail-predicated loop
+/// (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
+///
+/// # Panics
+/// If the lengths differ.
+#[inline]
+pub fn copy(src: &[u8], dst: &mut [u8]) {
+    assert_eq!(src.len(), dst.len());
+    // SAFETY: reads `src` and writes `dst`, byte for byte (the last
+    // iteration's lanes past the end predicated off: not accessed).
+    unsafe {
+        asm!(
+            "wlstp.8 lr, {n}, 2f",
+            "1:",
+            "vldrb.u8 q0, [{s}], #16",
+            "vstrb.8 q0, [{d}], #16",
+            "letp lr, 1b",
+            "2:",
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = in(reg) src.len(),
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack),
+        );
+    }
+}

@@ -117,3 +117,63 @@ pub fn gather_interleave(
         }
     }
 }
+
+/// The requantization of four sums of one output channel with a shift `s`
+/// of 33 to 62, in [`crate::fixed::Requantizer`]'s high-word form (`round =
+/// 2^(s - 33)`, `shift = s - 32`): `v = ((floor(P / 2^32) + round) >>
+/// shift) + zp` with `P = acc m - [acc m < 0]`; the int8 `clamp(v)` of lane
+/// `i < n` goes to `out[offsets[i]]`. Returns how many of those lanes were
+/// clipped.
+///
+/// ```
+/// use cat_int8::fixed::requantize;
+/// use cat_int8::kernels::mve::portable::requantize4;
+/// let (m, s) = (1_518_500_250, 40);
+/// let acc = [-1_000_000, 45_264, 0, 9_000_000];
+/// let mut out = [0u8; 8];
+/// let clipped = requantize4(acc, m, 1 << (s - 33), (s - 32) as u32, 3, &mut out, &[0, 2, 4, 6], 4);
+/// let mut expected = 0;
+/// for (i, &a) in acc.iter().enumerate() {
+///     let v = requantize(a, m, s) + 3;
+///     assert_eq!(out[2 * i] as i8 as i32, v.clamp(-128, 127));
+///     expected += u32::from(v != v.clamp(-128, 127));
+/// }
+/// assert_eq!(clipped, expected);
+/// ```
+///
+/// # Panics
+/// If an offset of the first `n` lanes is outside `out`, or `n > 4`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn requantize4(
+    acc: [i32; 4],
+    m: i32,
+    round: i32,
+    shift: u32,
+    zp: i32,
+    out: &mut [u8],
+    offsets: &[u32; 4],
+    n: usize,
+) -> u32 {
+    assert!(n <= 4);
+    let mut clipped = 0;
+    for (&a, &at) in acc.iter().zip(offsets).take(n) {
+        let p = a as i64 * m as i64;
+        let high = ((p + (p >> 63)) >> 32) as i32;
+        let v = ((high + round) >> shift) + zp;
+        let q = v.clamp(-128, 127);
+        clipped += u32::from(q != v);
+        out[at as usize] = q as i8 as u8;
+    }
+    clipped
+}
+
+/// `dst.copy_from_slice(src)` (a tail-predicated loop of `VLDRB.U8` and
+/// `VSTRB.8`).
+///
+/// # Panics
+/// If the lengths differ.
+#[inline]
+pub fn copy(src: &[u8], dst: &mut [u8]) {
+    dst.copy_from_slice(src);
+}
