@@ -5,7 +5,7 @@
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; both gathers on random offsets, steps and
 //! counts; the copy on every length from 0 to 100; the requantization of four sums on random sums, multipliers,
-//! shifts, offsets and lane counts.
+//! shifts, offsets and lane counts; the block with its requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -83,6 +83,28 @@ pub fn check() -> Result<usize, &'static str> {
         portable::copy(&w0[..len], &mut b[..len]);
         if a != b {
             return Err("tail-predicated copy");
+        }
+        count += 1;
+    }
+    for taps in [4usize, 16, 20, 64, 100, 256] {
+        for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+            *b = byte(&mut rng);
+        }
+        let s = [rng.range_i64(33, 62) as i32, rng.range_i64(33, 62) as i32];
+        let bias = [rng.next_u64() as i32 >> 8, rng.next_u64() as i32 >> 8];
+        let m = [
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+        ];
+        let pair = mve::Pair::from_parts(bias, m, s, -5, [0, 32], 32, taps % 8 != 4);
+        let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 31) as u32);
+        let pixels = mve::Pixels::new(offsets, (taps % 5).min(4));
+        let (mut a, mut b) = ([0u8; 64], [0u8; 64]);
+        let p = &patch[..PIXELS * taps.next_multiple_of(16)];
+        let x = mve::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut a);
+        let y = portable::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut b);
+        if x != y || a != b {
+            return Err("block and requantization");
         }
         count += 1;
     }

@@ -45,9 +45,9 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_mve_asm)]
-pub use asm::{block, copy, gather, gather_interleave, requantize4, sum};
+pub use asm::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
 #[cfg(not(cat_int8_mve_asm))]
-pub use portable::{block, copy, gather, gather_interleave, requantize4, sum};
+pub use portable::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
 
 use super::dsp;
 use super::fast::Fast;
@@ -62,7 +62,7 @@ pub const MAX_TAPS: usize = 2048;
 /// convolution with kernels narrower than 4).
 pub const UP_WEIGHTS: usize = 32 * 1024;
 /// Most output channels (their folded biases live on the stack).
-pub const MAX_CHANNELS: usize = 2048;
+pub const MAX_CHANNELS: usize = 512;
 /// Bytes of the band of padded input rows (64 KiB: the whole input of
 /// every layer of the micro CAT).
 pub const BAND: usize = 64 * 1024;
@@ -84,6 +84,112 @@ impl Kernels for Mve {
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         dsp::Dsp.norm_act(layer, data)
+    }
+}
+
+/// A pair of output channels as [`block_store`] takes it: folded biases,
+/// requantizations in the high-word form (shifts 33 to 62), the output
+/// zero point and where the channels' planes start in the output. (The
+/// assembly reads the fields at their `repr(C)` offsets.)
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pair {
+    bias: [i32; 2],
+    multiplier: [i32; 2],
+    round: [i32; 2],
+    neg_shift: [i32; 2],
+    zero_point: i32,
+    plane: [u32; 2],
+    /// 1 when both channels are stored, 0 for one.
+    two: u32,
+    /// The planes' bytes.
+    plane_len: u32,
+}
+
+impl Pair {
+    /// Channels `o` and (if `two`) `o + 1` of `layer` with folded biases
+    /// `bias`; `None` when a shift is outside 33 to 62 or a plane or its
+    /// byte offset does not fit 32 bits.
+    pub fn new(layer: &ConvLayer<'_>, o: usize, two: bool, bias: [i32; 2]) -> Option<Pair> {
+        let s = &layer.shape;
+        let plane_len = u32::try_from(s.out_height * s.out_width).ok()?;
+        let second = o + usize::from(two);
+        let (r0, r1) = (layer.requant(o), layer.requant(second));
+        if ![r0.1, r1.1].iter().all(|s| (33..=62).contains(s)) {
+            return None;
+        }
+        let plane = |o: usize| u32::try_from(o * plane_len as usize).ok();
+        Some(Pair {
+            bias,
+            multiplier: [r0.0, r1.0],
+            round: [1 << (r0.1 - 33), 1 << (r1.1 - 33)],
+            neg_shift: [32 - r0.1, 32 - r1.1],
+            zero_point: layer.output_zero_point,
+            plane: [plane(o)?, plane(second)?],
+            two: u32::from(two),
+            plane_len,
+        })
+    }
+
+    /// Channels `o` and `o + 1` with biases `[b0, b1]`, multipliers
+    /// `[m0, m1]`, shifts `[s0, s1]` (33 to 62), output zero point `zp`, and
+    /// planes of `len` bytes at `[p0, p1]` (for tests of [`block_store`]).
+    ///
+    /// # Panics
+    /// If a shift is outside 33 to 62.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_parts(
+        bias: [i32; 2],
+        multiplier: [i32; 2],
+        shift: [i32; 2],
+        zp: i32,
+        plane: [u32; 2],
+        len: u32,
+        two: bool,
+    ) -> Pair {
+        assert!(shift.iter().all(|s| (33..=62).contains(s)));
+        Pair {
+            bias,
+            multiplier,
+            round: shift.map(|s| 1 << (s - 33)),
+            neg_shift: shift.map(|s| 32 - s),
+            zero_point: zp,
+            plane,
+            two: u32::from(two),
+            plane_len: len,
+        }
+    }
+
+    /// The last byte of output the pair's planes reach, plus one.
+    fn end(&self) -> usize {
+        self.plane[0].max(self.plane[1]) as usize + self.plane_len as usize
+    }
+}
+
+/// The pixels of a patch as [`block_store`] takes them: their byte offsets
+/// in a channel's plane and how many there are.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pixels {
+    offsets: [u32; PIXELS],
+    n: u32,
+    /// The largest offset of the first `n` plus one.
+    reach: u32,
+}
+
+impl Pixels {
+    /// The first `n` (at most 4) of `offsets`.
+    ///
+    /// # Panics
+    /// If `n > 4`.
+    pub fn new(offsets: [u32; PIXELS], n: usize) -> Pixels {
+        assert!(n <= PIXELS);
+        let reach = offsets[..n].iter().map(|&o| o + 1).max().unwrap_or(0);
+        Pixels {
+            offsets,
+            n: n as u32,
+            reach,
+        }
     }
 }
 
@@ -116,6 +222,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
     let mut patch: Patch = [0; PIXELS * MAX_TAPS];
     let mut laid = [0u8; UP_WEIGHTS];
     let mut bias = [0i32; MAX_CHANNELS];
+    let mut pairs = [None; MAX_CHANNELS / 2];
     let mut clipped = 0u64;
     let (grids, count) = classes(layer);
     for &(py, px, ny, nx) in &grids[..count] {
@@ -131,6 +238,14 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
             *b = layer
                 .bias(o)
                 .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
+        }
+        for (k, pair) in pairs
+            .iter_mut()
+            .enumerate()
+            .take(s.out_channels.div_ceil(2))
+        {
+            let (o, two) = (2 * k, 2 * k + 1 < s.out_channels);
+            *pair = Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]);
         }
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
@@ -154,9 +269,21 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                     StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
                 }) as u32
             });
+            let group = Pixels::new(offsets, n);
             for o in (0..s.out_channels).step_by(2) {
                 let second = (o + 1).min(s.out_channels - 1);
                 let (b0, b1) = (bias[o], bias[second]);
+                if let Some(pair) = pairs[o / 2] {
+                    clipped += u64::from(block_store(
+                        patch,
+                        &weights[o * taps..][..taps],
+                        &weights[second * taps..][..taps],
+                        &pair,
+                        &group,
+                        output,
+                    ));
+                    continue;
+                }
                 let acc = block(
                     patch,
                     &weights[o * taps..][..taps],

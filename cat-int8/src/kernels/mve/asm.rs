@@ -345,3 +345,158 @@ pub fn copy(src: &[u8], dst: &mut [u8]) {
         );
     }
 }
+
+/// [`super::portable::block_store`] in one block of Helium instructions:
+/// [`block`]'s loop (the sums start at the pair's biases), then for each
+/// channel [`requantize4`]'s steps with the pair's parameters read from
+/// memory, the scatter store into its plane and the clipped count.
+///
+/// Every operand is in an explicit register (r6 must not be one, see the
+/// module documentation); the pixels' and the output's addresses (r0, r2)
+/// and the pair's (r11) are kept on the stack while the loop needs every
+/// register, with r6.
+///
+/// # Panics
+/// As [`block`], or if the pair's planes do not lie inside `output` (the
+/// pixels' offsets lie inside a plane by construction of `Pair` and
+/// `Pixels`).
+#[inline]
+pub fn block_store(
+    p: &[u8],
+    w0: &[u8],
+    w1: &[u8],
+    pair: &super::Pair,
+    pixels: &super::Pixels,
+    output: &mut [u8],
+) -> u32 {
+    let taps = w0.len();
+    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
+    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
+    let clipped: u32;
+    // SAFETY: the loop reads what `block` reads (checked above); the
+    // stores write `output[plane_j + offsets[i]]` for the channels the pair
+    // stores and the pixels `i < n` only (`VCTP.32`), inside `output`
+    // (checked above: each offset is below `reach <= plane_len`). It saves
+    // r6 and three operands on the stack and restores them; every other
+    // register it changes is declared.
+    unsafe {
+        asm!(
+            "push {{r0, r2, r6, r11}}",
+            "ldrd r0, r10, [r11]",
+            "mov r2, r0",
+            "mov r4, r0",
+            "mov r8, r0",
+            "mov r12, r10",
+            "mov lr, r10",
+            "mov r6, r10",
+            "subs r9, r9, #16",
+            "blo 2f",
+            "1:",
+            "vldrb.8 q0, [r1], #16",
+            "vldrb.8 q1, [r1], #16",
+            "vldrb.8 q2, [r1], #16",
+            "vldrb.8 q3, [r1], #16",
+            "vldrb.8 q4, [r3], #16",
+            "vldrb.8 q5, [r5], #16",
+            "vmladava.s8 r0, q0, q4",
+            "vmladava.s8 r2, q1, q4",
+            "vmladava.s8 r4, q2, q4",
+            "vmladava.s8 r8, q3, q4",
+            "vmladava.s8 r10, q0, q5",
+            "vmladava.s8 r12, q1, q5",
+            "vmladava.s8 lr, q2, q5",
+            "vmladava.s8 r6, q3, q5",
+            "subs r9, r9, #16",
+            "bhs 1b",
+            "2:",
+            "adds r9, r9, #16",
+            "beq 3f",
+            "vctp.8 r9",
+            "vpstt",
+            "vldrbt.8 q4, [r3]",
+            "vldrbt.8 q5, [r5]",
+            "vldrb.8 q0, [r1]",
+            "vldrb.8 q1, [r1, #16]",
+            "vldrb.8 q2, [r1, #32]",
+            "vldrb.8 q3, [r1, #48]",
+            "vmladava.s8 r0, q0, q4",
+            "vmladava.s8 r2, q1, q4",
+            "vmladava.s8 r4, q2, q4",
+            "vmladava.s8 r8, q3, q4",
+            "vmladava.s8 r10, q0, q5",
+            "vmladava.s8 r12, q1, q5",
+            "vmladava.s8 lr, q2, q5",
+            "vmladava.s8 r6, q3, q5",
+            "3:",
+            // The sums as vectors: q0 the first channel's, q1 the second's.
+            "vmov q0[2], q0[0], r0, r4",
+            "vmov q0[3], q0[1], r2, r8",
+            "vmov q1[2], q1[0], r10, lr",
+            "vmov q1[3], q1[1], r12, r6",
+            "pop {{r0, r2, r6, r11}}",
+            "vldrw.u32 q7, [r0]",
+            "ldr r5, [r0, #16]",
+            "movs r4, #0",
+            "vmov.i32 q6, #0",
+            // Channel 0, then channel 1 if the pair stores two.
+            "movs r12, #0",
+            "4:",
+            "add r10, r11, r12, lsl #2",
+            "ldr r0, [r10, #8]",
+            "vdup.32 q2, r0",
+            "vmulh.s32 q3, q0, q2",
+            "vmul.i32 q4, q0, q2",
+            "vshr.s32 q5, q3, #31",
+            "vcmp.i32 eq, q4, zr",
+            "vpsel q5, q5, q6",
+            "vadd.i32 q3, q3, q5",
+            "ldr r0, [r10, #16]",
+            "vadd.i32 q3, q3, r0",
+            "ldr r0, [r10, #24]",
+            "vshl.s32 q3, r0",
+            "ldr r0, [r11, #32]",
+            "vadd.i32 q3, q3, r0",
+            "vmov.i32 q4, #0x7f",
+            "vmin.s32 q4, q3, q4",
+            "vmvn.i32 q5, #0x7f",
+            "vmax.s32 q4, q4, q5",
+            "ldr r0, [r10, #36]",
+            "add r0, r0, r2",
+            "vctp.32 r5",
+            "vpst",
+            "vstrbt.32 q4, [r0, q7]",
+            "vctp.32 r5",
+            "vpst",
+            "vcmpt.i32 ne, q4, q3",
+            "vmov.i32 q5, #1",
+            "vpsel q5, q5, q6",
+            "vaddva.u32 r4, q5",
+            "vmov q0, q1",
+            "ldr r0, [r11, #44]",
+            "adds r12, r12, #1",
+            "cmp r12, r0",
+            "bls 4b",
+            inout("r0") pixels as *const super::Pixels => _,
+            inout("r1") p.as_ptr() => _,
+            inout("r2") output.as_mut_ptr() => _,
+            inout("r3") w0.as_ptr() => _,
+            inout("r5") w1.as_ptr() => _,
+            inout("r9") taps => _,
+            in("r11") pair as *const super::Pair,
+            out("r4") clipped,
+            out("r8") _,
+            out("r10") _,
+            out("r12") _,
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+        );
+    }
+    clipped
+}
