@@ -11,6 +11,8 @@ pub fn workspace() -> PathBuf {
         .to_path_buf()
 }
 
+pub mod cortex_m;
+
 /// Running Cortex-M7 images in QEMU (`mps2-an500`, `-icount shift=0`: SysTick counts are
 /// proportional to executed instructions), with semihosting for their input and output.
 pub mod qemu {
@@ -36,17 +38,16 @@ pub mod qemu {
     /// Runs the image `elf` in QEMU with `cwd` as the semihosting directory (at most 300 s);
     /// whether it exited with success, and the bytes it wrote to standard output.
     pub fn run_bytes(elf: &Path, cwd: &Path) -> (bool, Vec<u8>) {
+        run_on(&["-machine", "mps2-an500", "-cpu", "cortex-m7"], elf, cwd)
+    }
+
+    /// [`run_bytes`] on another machine: `machine` are QEMU's `-machine` (and `-cpu`)
+    /// arguments, for example `["-machine", "mps3-an547"]` (a Cortex-M55).
+    pub fn run_on(machine: &[&str], elf: &Path, cwd: &Path) -> (bool, Vec<u8>) {
         let out = Command::new("timeout")
-            .args([
-                "300",
-                "qemu-system-arm",
-                "-machine",
-                "mps2-an500",
-                "-cpu",
-                "cortex-m7",
-                "-icount",
-                "shift=0",
-            ])
+            .args(["300", "qemu-system-arm"])
+            .args(machine)
+            .args(["-icount", "shift=0"])
             .args([
                 "-nographic",
                 "-semihosting-config",

@@ -58,12 +58,17 @@ pub fn check() -> Result<usize, &'static str> {
         let step = rng.range_i64(0, 64) as usize;
         let n = rng.range_i64(0, 8) as usize;
         let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
-        if case % 2 == 0 {
-            mve::gather::<64>(src, step, &offsets, &mut a, n);
-            portable::gather::<64>(src, step, &offsets, &mut b, n);
+        let lanes = if case % 4 < 2 {
+            0xFFFF
         } else {
-            mve::gather::<16>(src, step, &offsets, &mut a, n);
-            portable::gather::<16>(src, step, &offsets, &mut b, n);
+            rng.next_u64() as u16
+        };
+        if case % 2 == 0 {
+            mve::gather::<64>(src, step, &offsets, lanes, &mut a, n);
+            portable::gather::<64>(src, step, &offsets, lanes, &mut b, n);
+        } else {
+            mve::gather::<16>(src, step, &offsets, lanes, &mut a, n);
+            portable::gather::<16>(src, step, &offsets, lanes, &mut b, n);
         }
         if a != b {
             return Err("VLDRB gather");

@@ -300,31 +300,57 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
 }
 
 /// Lays out every output channel's weights of class `class` in group order
-/// (`taps` bytes each) into `dst`: for 4 x 4 kernels four input channels'
-/// taps by one gather, else word by word.
+/// (`taps` bytes each) into `dst`: four input channels' taps by one gather
+/// (the taps past a kernel smaller than 4 x 4 predicated off: 0), the
+/// channels past the last four word by word.
 fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &mut [u8]) {
     let s = &layer.shape;
     let kind = s.kind;
     let c = s.in_channels;
-    let square = s.kernel == (4, 4);
-    // Taps (3 - py, 3 - px), (3 - py, 1 - px), (1 - py, 3 - px), (1 - py,
-    // 1 - px) of four channels' 16-byte kernels.
-    let at = [
-        (3 - py) * 4 + 3 - px,
-        (3 - py) * 4 + 1 - px,
-        (1 - py) * 4 + 3 - px,
-        (1 - py) * 4 + 1 - px,
-    ];
-    let offsets: [u8; 16] = core::array::from_fn(|l| (16 * (l / 4) + at[l % 4]) as u8);
-    for (o, row) in dst.chunks_exact_mut(taps).take(s.out_channels).enumerate() {
-        let first = if kind == StageKind::Up && square {
-            let filter = &layer.weights[o * 16 * c..][..16 * c];
-            gather::<16>(filter, 64, &offsets, row, c / 4);
-            4 * (c / 4)
-        } else {
-            0
+    let (kh, kw) = s.kernel;
+    let per = kh * kw;
+    // Each group's four taps (ky, kx) in a channel's kernel: down kernel row
+    // g % kh, columns 0 to 3; up (3 - py, 3 - px), (3 - py, 1 - px),
+    // (1 - py, 3 - px), (1 - py, 1 - px).
+    let (at, stride, quads) = match kind {
+        StageKind::Up => (
+            [
+                (3 - py, 3 - px),
+                (3 - py, 1 - px),
+                (1 - py, 3 - px),
+                (1 - py, 1 - px),
+            ],
+            4 * per,
+            c / 4,
+        ),
+        // A channel's kernel rows are consecutive groups: a quad is one
+        // channel's four rows when the kernel has four.
+        StageKind::Down => (
+            [(0, 0), (1, 0), (2, 0), (3, 0)],
+            per,
+            if kh == 4 { c } else { 0 },
+        ),
+    };
+    let mut offsets = [0u8; 16];
+    let mut lanes = 0u16;
+    for l in 0..16 {
+        let (ky, kx) = match kind {
+            StageKind::Up => (at[l % 4].0, at[l % 4].1),
+            StageKind::Down => (l / 4, l % 4),
         };
-        for (g, word) in row.chunks_exact_mut(4).enumerate().skip(first) {
+        let channel = match kind {
+            StageKind::Up => l / 4,
+            StageKind::Down => 0,
+        };
+        if ky < kh && kx < kw {
+            offsets[l] = (channel * per + ky * kw + kx) as u8;
+            lanes |= 1 << l;
+        }
+    }
+    for (o, row) in dst.chunks_exact_mut(taps).take(s.out_channels).enumerate() {
+        let filter = &layer.weights[o * per * c..][..per * c];
+        gather::<16>(filter, stride, &offsets, lanes, row, quads);
+        for (g, word) in row.chunks_exact_mut(4).enumerate().skip(4 * quads) {
             word.copy_from_slice(&weight_word(layer, kind, (py, px), g, o));
         }
     }
@@ -438,6 +464,7 @@ fn build(
                         &band.bytes[base..],
                         plane,
                         &offsets,
+                        0xFFFF,
                         &mut patch[16 * i..],
                         c,
                     );

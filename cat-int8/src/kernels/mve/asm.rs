@@ -141,36 +141,47 @@ pub fn sum(w: &[u8]) -> i32 {
     acc
 }
 
-/// [`super::portable::gather`]: per step one `VLDRB.U8` gather and one
-/// `VSTRB.8`.
+/// [`super::portable::gather`]: per step one `VLDRB.U8` gather predicated
+/// by `lanes` (`VMSR P0`, `VPST`) and one `VSTRB.8`.
 ///
 /// # Panics
-/// If a read or a write would fall outside its slice.
+/// If a read of a set lane or a write would fall outside its slice.
 #[inline]
 pub fn gather<const STEP: usize>(
     src: &[u8],
     step: usize,
     offsets: &[u8; 16],
+    lanes: u16,
     dst: &mut [u8],
     count: usize,
 ) {
     if count == 0 {
         return;
     }
-    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    let reach = offsets
+        .iter()
+        .enumerate()
+        .filter(|&(l, _)| lanes >> l & 1 == 1)
+        .map(|(_, &o)| o as usize)
+        .max()
+        .unwrap_or(0);
     assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
-    // SAFETY: step `k` reads `src[k step + offsets[l]]` and writes
-    // `dst[k STEP .. k STEP + 16]`, inside the slices (checked above).
+    // SAFETY: step `k` reads `src[k step + offsets[l]]` for the set lanes
+    // `l` (the others predicated off: not read) and writes `dst[k STEP ..
+    // k STEP + 16]`, inside the slices (checked above).
     unsafe {
         asm!(
             "vldrb.u8 q1, [{o}]",
+            "vmsr p0, {lanes}",
             "1:",
-            "vldrb.u8 q0, [{s}, q1]",
+            "vpst",
+            "vldrbt.u8 q0, [{s}, q1]",
             "vstrb.8 q0, [{d}], #{dstep}",
             "add {s}, {s}, {step}",
             "subs {n}, {n}, #1",
             "bne 1b",
             o = in(reg) offsets.as_ptr(),
+            lanes = in(reg) lanes as u32,
             s = inout(reg) src.as_ptr() => _,
             d = inout(reg) dst.as_mut_ptr() => _,
             step = in(reg) step,

@@ -50,33 +50,41 @@ pub fn sum(w: &[u8]) -> i32 {
 }
 
 /// The gather of a patch or a weight layout (`VLDRB.U8` with byte offsets,
-/// then `VSTRB.8`): for `k < count`, the 16 bytes at `dst[k STEP ..]` are
-/// `src[k step + offsets[l]]`, `l = 0 .. 16`.
+/// predicated by `lanes`, then `VSTRB.8`): for `k < count`, the 16 bytes at
+/// `dst[k STEP ..]` are `src[k step + offsets[l]]` where bit `l` of `lanes`
+/// is set, 0 where it is not (and nothing is read there), `l = 0 .. 16`.
 ///
 /// ```
 /// use cat_int8::kernels::mve::portable::gather;
 /// let src: Vec<u8> = (0..40).collect();
 /// let offsets = [0, 1, 2, 3, 10, 11, 12, 13, 20, 21, 22, 23, 30, 31, 32, 33];
 /// let mut dst = [0u8; 32];
-/// gather::<16>(&src, 2, &offsets, &mut dst, 2);
+/// gather::<16>(&src, 2, &offsets, 0xFFFF, &mut dst, 2);
 /// assert_eq!(dst[..16], offsets);
 /// assert_eq!(dst[16], 2);
+/// gather::<16>(&src, 2, &offsets, 0x00FF, &mut dst, 1);
+/// assert_eq!(dst[7..9], [13, 0]);
 /// ```
 ///
 /// # Panics
-/// If a read or a write falls outside its slice.
+/// If a read of a set lane or a write falls outside its slice.
 #[inline]
 pub fn gather<const STEP: usize>(
     src: &[u8],
     step: usize,
     offsets: &[u8; 16],
+    lanes: u16,
     dst: &mut [u8],
     count: usize,
 ) {
     for k in 0..count {
         let (s, d) = (&src[k * step..], &mut dst[k * STEP..][..16]);
-        for (d, &o) in d.iter_mut().zip(offsets) {
-            *d = s[o as usize];
+        for (l, (d, &o)) in d.iter_mut().zip(offsets).enumerate() {
+            *d = if lanes >> l & 1 == 1 {
+                s[o as usize]
+            } else {
+                0
+            };
         }
     }
 }
