@@ -15,6 +15,8 @@ fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     let board = if env::var_os("CARGO_FEATURE_STM32H743").is_some() {
         "stm32h743"
+    } else if env::var_os("CARGO_FEATURE_QEMU_MPS3_AN547").is_some() {
+        "qemu-mps3-an547"
     } else {
         "qemu-mps2-an500"
     };

@@ -13,8 +13,7 @@
 //! - `done <frames>` at the end of a finite session; any failure is one `error` line
 //!   (see [`Failure`]) and the board halts.
 
-use crate::board::{Clock, FrameSource, Session, HEIGHT, PIXELS, WIDTH};
-use cat_int8::kernels::dsp::Dsp;
+use crate::board::{CatKernels, Clock, FrameSource, Session, HEIGHT, PIXELS, WIDTH};
 use cat_int8::{FormatError, Model, RunError, UNetConfig};
 use core::mem::MaybeUninit;
 use core::sync::atomic::{AtomicBool, Ordering};
@@ -36,10 +35,18 @@ const ARENA: usize = match cat_int8::plan::arena_bytes(&CAT_CONFIG) {
     Err(_) => panic!("the micro configuration has an arena plan"),
 };
 
-/// The int8 CAT blob, in flash.
-static MODEL: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/model.cat8"));
-/// The keyframe map for relocalization, in flash (empty when none was embedded).
-static MAP: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/map.bin"));
+/// The int8 CAT blob, in flash (on the Cortex-M55 board in the SRAM section `.blobs`:
+/// its 512 KiB ITCM, where the image must start, holds the code).
+#[cfg_attr(feature = "qemu-mps3-an547", link_section = ".blobs")]
+static MODEL_BYTES: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/model.cat8")).len()] =
+    *include_bytes!(concat!(env!("OUT_DIR"), "/model.cat8"));
+static MODEL: &[u8] = &MODEL_BYTES;
+/// The keyframe map for relocalization, in flash (empty when none was embedded; in
+/// `.blobs` as the model on the Cortex-M55 board).
+#[cfg_attr(feature = "qemu-mps3-an547", link_section = ".blobs")]
+static MAP_BYTES: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/map.bin")).len()] =
+    *include_bytes!(concat!(env!("OUT_DIR"), "/map.bin"));
+static MAP: &[u8] = &MAP_BYTES;
 
 /// The application's RAM: tracker buffers, the CAT arena and the CAT output frame. Every
 /// field is made of `f32` and `u8` only (`KeyPoint` is 13 `f32`), so all-zero bytes are a
@@ -250,7 +257,7 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin>(
         let frame = source.next_frame().map_err(Failure::Source)?;
         let t0 = clock.now();
         let image: &[u8] = if mode.cat {
-            cat_int8::run_with(&Dsp, &model, frame.gray, cat_out, arena)
+            cat_int8::run_with(&CatKernels, &model, frame.gray, cat_out, arena)
                 .map_err(|e| Failure::Cat(i, e))?;
             cat_out
         } else {

@@ -6,8 +6,11 @@
 //! corrupt stream, model blob or map, and a panic, are reported as errors and halt with a
 //! failure status.
 //!
-//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (the README test command
-//! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
+//! The CAT + VO run is repeated on the Cortex-M55 board (`qemu-mps3-an547`: QEMU
+//! `mps3-an547`, the CAT on cat-int8's Helium kernels), with the same checks.
+//!
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` and `thumbv8m.main-none-eabihf`
+//! targets (the README test command installs them). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
 use host_sim::cat::{Cat, Precision};
@@ -16,7 +19,7 @@ use host_sim::synth::{synthesize, Condition, SynthConfig};
 use host_sim::vo::{LoadedSequence, SequenceArgs};
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use tests::qemu::{available, run_bytes};
+use tests::qemu::{available, run_on};
 use tests::workspace;
 use tracker_core::test_util::{render_room, room_path as room_pose, to_u8};
 use tracker_core::{
@@ -26,11 +29,43 @@ use tracker_core::{
 const W: usize = 128;
 const H: usize = 96;
 
+/// A QEMU board of the firmware: its cargo feature, its target and QEMU's machine.
+struct Qemu {
+    feature: &'static str,
+    target: &'static str,
+    machine: &'static [&'static str],
+}
+
+/// The default board: `mps2-an500` (Cortex-M7).
+const MPS2: Qemu = Qemu {
+    feature: "qemu-mps2-an500",
+    target: "thumbv7em-none-eabihf",
+    machine: &["-machine", "mps2-an500", "-cpu", "cortex-m7"],
+};
+
+/// The Cortex-M55 board: `mps3-an547` (the CAT on the Helium kernels).
+const MPS3: Qemu = Qemu {
+    feature: "qemu-mps3-an547",
+    target: "thumbv8m.main-none-eabihf",
+    machine: &["-machine", "mps3-an547"],
+};
+
 /// Builds the firmware with the given embedded model and map (and, with `panic_selftest`,
 /// an image that panics after boot); returns the ELF path.
 fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool) -> PathBuf {
+    build_firmware_for(&MPS2, model, map, panic_selftest)
+}
+
+/// [`build_firmware`] for `board`.
+fn build_firmware_for(
+    board: &Qemu,
+    model: Option<&Path>,
+    map: Option<&Path>,
+    panic_selftest: bool,
+) -> PathBuf {
     let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--release", "--quiet"])
+    cmd.args(["build", "--release", "--quiet", "--no-default-features"])
+        .args(["--features", board.feature, "--target", board.target])
         .current_dir(workspace().join("firmware"));
     cmd.env_remove("CAT_FIRMWARE_MODEL")
         .env_remove("CAT_FIRMWARE_MAP")
@@ -49,7 +84,7 @@ fn build_firmware(model: Option<&Path>, map: Option<&Path>, panic_selftest: bool
         cmd.status().expect("cargo runs").success(),
         "firmware build failed"
     );
-    workspace().join("target/thumbv7em-none-eabihf/release/firmware")
+    workspace().join(format!("target/{}/release/firmware", board.target))
 }
 
 /// The firmware's decoded defmt log: `(level, message)` per frame.
@@ -107,7 +142,11 @@ impl std::fmt::Display for Log {
 }
 
 fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-    let (ok, out) = run_bytes(elf, cwd);
+    run_qemu_on(&MPS2, elf, cwd)
+}
+
+fn run_qemu_on(board: &Qemu, elf: &Path, cwd: &Path) -> (bool, Log) {
+    let (ok, out) = run_on(board.machine, elf, cwd);
     (ok, Log::decode(elf, &out))
 }
 
@@ -332,6 +371,26 @@ fn firmware_matches_the_host_bit_for_bit() {
         cat_cost / 1e6,
         track_cost / 1e6,
         480e6 / total
+    );
+    // The same frames on the Cortex-M55 board (the CAT on the Helium kernels).
+    let m55 = build_firmware_for(&MPS3, None, None, false);
+    let (ok, out55) = run_qemu_on(&MPS3, &m55, &tmp);
+    assert!(ok, "Cortex-M55 firmware failed:\n{out55}");
+    assert_eq!(
+        out55.info("cat "),
+        crcs,
+        "Cortex-M55 CAT outputs differ from the host"
+    );
+    assert_eq!(
+        out55.info("pose "),
+        expected,
+        "Cortex-M55 CAT + VO poses differ from the host"
+    );
+    let (cat_cost, track_cost) = costs(&out55);
+    println!(
+        "firmware on the Cortex-M55 (mps3-an547) CAT + VO {W}x{H}: CAT outputs byte-identical, poses bit-identical; per frame {:.2} M (CAT) + {:.2} M (tracking) instructions",
+        cat_cost / 1e6,
+        track_cost / 1e6
     );
 
     let (map, _) = host_sim::reloc::build_map(

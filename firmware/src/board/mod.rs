@@ -18,20 +18,39 @@ use core::cell::UnsafeCell;
 use core::sync::atomic::{AtomicBool, Ordering};
 use tracker_core::{PinholeCamera, Se3};
 
-#[cfg(feature = "qemu-mps2-an500")]
+#[cfg(any(feature = "qemu-mps2-an500", feature = "qemu-mps3-an547"))]
 mod qemu;
-#[cfg(feature = "qemu-mps2-an500")]
+#[cfg(any(feature = "qemu-mps2-an500", feature = "qemu-mps3-an547"))]
 pub use qemu::{halt, init, Board, NAME};
+
+/// The CAT's kernels on this board: the Helium backend on the Cortex-M55, the DSP
+/// backend on the Cortex-M7 boards.
+#[cfg(not(feature = "qemu-mps3-an547"))]
+pub use cat_int8::kernels::dsp::Dsp as CatKernels;
+/// The CAT's kernels on this board: the Helium backend on the Cortex-M55, the DSP
+/// backend on the Cortex-M7 boards.
+#[cfg(feature = "qemu-mps3-an547")]
+pub use cat_int8::kernels::mve::Mve as CatKernels;
 
 #[cfg(feature = "stm32h743")]
 mod stm32h743;
 #[cfg(feature = "stm32h743")]
 pub use stm32h743::{halt, init, Board, NAME};
 
-#[cfg(all(feature = "qemu-mps2-an500", feature = "stm32h743"))]
-compile_error!("choose one board: build the stm32h743 board with `--no-default-features`");
-#[cfg(not(any(feature = "qemu-mps2-an500", feature = "stm32h743")))]
-compile_error!("choose a board: feature `qemu-mps2-an500` (default) or `stm32h743`");
+#[cfg(any(
+    all(feature = "qemu-mps2-an500", feature = "stm32h743"),
+    all(feature = "qemu-mps2-an500", feature = "qemu-mps3-an547"),
+    all(feature = "qemu-mps3-an547", feature = "stm32h743")
+))]
+compile_error!("choose one board: build the others with `--no-default-features`");
+#[cfg(not(any(
+    feature = "qemu-mps2-an500",
+    feature = "qemu-mps3-an547",
+    feature = "stm32h743"
+)))]
+compile_error!(
+    "choose a board: feature `qemu-mps2-an500` (default), `qemu-mps3-an547` or `stm32h743`"
+);
 
 /// Frame width (the micro CAT's input width).
 pub const WIDTH: usize = 128;

@@ -1,6 +1,9 @@
-//! QEMU `mps2-an500` (Cortex-M7): frames from a host file over semihosting, the SysTick
-//! counter as the clock, the FPGA I/O LED 0 as the status output; the log (defmt over
-//! semihosting) goes to QEMU's standard output and the run ends with a semihosting exit.
+//! QEMU `mps2-an500` (Cortex-M7), or `mps3-an547` (Cortex-M55, feature
+//! `qemu-mps3-an547`): frames from a host file over semihosting, the SysTick counter as
+//! the clock, the FPGA I/O LED 0 as the status output; the log (defmt over semihosting)
+//! goes to QEMU's standard output and the run ends with a semihosting exit. The two
+//! machines differ only in the LED register's address (and the memory map, in
+//! `boards/*/memory.x`).
 //!
 //! # Frame stream (`frames.bin` in QEMU's working folder, little-endian)
 //! Written by `host_sim::stream::encode`.
@@ -33,7 +36,11 @@ use semihosting::io::Read;
 use tracker_core::{Mat3, PinholeCamera, Se3, So3, Vec3};
 
 /// The board's name in the log.
+#[cfg(not(feature = "qemu-mps3-an547"))]
 pub const NAME: &str = "qemu-mps2-an500";
+/// The board's name in the log.
+#[cfg(feature = "qemu-mps3-an547")]
+pub const NAME: &str = "qemu-mps3-an547";
 
 const HEADER: usize = 88;
 const MAGIC: &[u8; 8] = b"CATFRM02";
@@ -182,15 +189,20 @@ impl Clock for SysTickClock {
     }
 }
 
-/// LED 0 of the MPS2 FPGA I/O block (register `FPGAIO_LED0` at `0x4002_8000`, bit 0).
+/// LED 0 of the FPGA I/O block (register `FPGAIO_LED0`, bit 0: at `0x4002_8000` on the
+/// MPS2, `0x4930_2000` on the MPS3 AN547).
 pub struct FpgaLed;
 
+#[cfg(not(feature = "qemu-mps3-an547"))]
 const FPGAIO_LED0: *mut u32 = 0x4002_8000 as *mut u32;
+#[cfg(feature = "qemu-mps3-an547")]
+const FPGAIO_LED0: *mut u32 = 0x4930_2000 as *mut u32;
 
 impl FpgaLed {
     fn update(bit_set: bool) {
-        // SAFETY: FPGAIO_LED0 is the MPS2 FPGA I/O LED register, always mapped on
-        // mps2-an500; it is only accessed here, from the one thread of the firmware.
+        // SAFETY: FPGAIO_LED0 is the FPGA I/O LED register, always mapped on the machine
+        // the image is built for; it is only accessed here, from the one thread of the
+        // firmware.
         unsafe {
             let v = FPGAIO_LED0.read_volatile();
             FPGAIO_LED0.write_volatile(if bit_set { v | 1 } else { v & !1 });
