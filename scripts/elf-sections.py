@@ -3,7 +3,7 @@
 against the STM32H743 (2 MiB flash at 0x08000000; 1 MiB SRAM in blocks, the largest the
 512 KiB AXI SRAM).
 
-usage: elf-sections.py [--board qemu-mps2-an500|stm32h743] ELF
+usage: elf-sections.py [--board qemu-mps2-an500|stm32h743|qemu-mps3-an547] ELF
 
 - qemu-mps2-an500 (default): the image is linked for QEMU (code at 0, data at
   0x20000000); its flash total must fit 2 MiB and its RAM total the largest block, so
@@ -11,6 +11,9 @@ usage: elf-sections.py [--board qemu-mps2-an500|stm32h743] ELF
 - stm32h743: every allocated section must lie in one region of
   firmware/boards/stm32h743/memory.x, and each region's use must fit its size. The stack
   takes what the sections leave of DTCM.
+- qemu-mps3-an547 (Cortex-M55 in QEMU): the same for the regions of
+  firmware/boards/qemu-mps3-an547/memory.x (ITCM, the 2 MiB SRAM of the model and map, the
+  4 MiB SRAM of the data and the stack).
 """
 import struct
 import sys
@@ -29,6 +32,13 @@ H743_REGIONS = [
     ("SRAM4", 0x3800_0000, 64 * KIB),
     ("ITCM", 0x0000_0000, 64 * KIB),
 ]
+# The QEMU mps3-an547 memories the firmware uses.
+AN547_REGIONS = [
+    ("ITCM", 0x0000_0000, 512 * KIB),
+    ("SRAM", 0x0100_0000, 2048 * KIB),
+    ("ISRAM", 0x2100_0000, 4096 * KIB),
+]
+REGIONS = {"stm32h743": H743_REGIONS, "qemu-mps3-an547": AN547_REGIONS}
 SHT_NOBITS = 8
 SHF_ALLOC = 2
 
@@ -47,8 +57,8 @@ def sections(path):
             yield data[start:data.index(b"\0", start)].decode(), typ, addr, size
 
 
-def region_of(addr, size):
-    for name, start, length in H743_REGIONS:
+def region_of(regions, addr, size):
+    for name, start, length in regions:
         if start <= addr and addr + size <= start + length:
             return name
     return None
@@ -58,30 +68,31 @@ def main(argv):
     board = "qemu-mps2-an500"
     if len(argv) == 3 and argv[0] == "--board":
         board, argv = argv[1], argv[2:]
-    if len(argv) != 1 or board not in ("qemu-mps2-an500", "stm32h743"):
+    if len(argv) != 1 or board not in ("qemu-mps2-an500", "stm32h743", "qemu-mps3-an547"):
         sys.exit(__doc__)
     path = argv[0]
     used = {}
     failures = []
-    flash_key = "FLASH" if board == "stm32h743" else "flash"
+    regions = REGIONS.get(board)
+    flash_key = {"stm32h743": "FLASH", "qemu-mps3-an547": "ITCM"}.get(board, "flash")
     print(f"{path} ({board})")
     print(f"{'section':<16}{'address':>12}{'bytes':>10}  where")
     for name, typ, addr, size in sections(path):
-        if board == "stm32h743":
-            where = region_of(addr, size)
+        if regions:
+            where = region_of(regions, addr, size)
             if where is None:
-                failures.append(f"section {name} at {addr:#x} ({size} B) is in no STM32H743 region")
+                failures.append(f"section {name} at {addr:#x} ({size} B) is in no {board} region")
                 where = "?"
         else:
             where = "flash" if addr < 0x2000_0000 else "RAM"
         used[where] = used.get(where, 0) + size
         # An initialised RAM section (.data) also has its load image in flash.
-        if typ != SHT_NOBITS and where not in (flash_key, "ITCM"):
+        if typ != SHT_NOBITS and where not in (flash_key, "ITCM", "SRAM"):
             used[flash_key] = used.get(flash_key, 0) + size
             where += " (+ load image in flash)"
         print(f"{name:<16}{addr:>#12x}{size:>10}  {where}")
-    if board == "stm32h743":
-        for name, _, length in H743_REGIONS:
+    if regions:
+        for name, _, length in regions:
             n = used.get(name, 0)
             note = " (the stack takes the rest)" if name == "DTCM" else ""
             if n or note:

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every test of the project on a fresh machine: installs what is missing, then
 # formatting, lints, all workspace tests, the no_std builds for Cortex-M, the firmware
-# and cat-int8's kernels (cat-int8/m7) in QEMU, the bit-identity check of the tracker
+# and cat-int8's kernels (cat-int8/m7 on a Cortex-M7, cat-int8/m55 on a Cortex-M55) in
+# QEMU, the bit-identity check of the tracker
 # under qemu-aarch64, and a bounded fuzzing run of the map and model parsers
 # (scripts/fuzz.sh).
 set -euo pipefail
@@ -10,7 +11,7 @@ cd "$(dirname "$0")/.."
 step() { printf '\n==> %s\n' "$*"; }
 
 step "installing what is missing"
-for t in thumbv7em-none-eabihf aarch64-unknown-linux-gnu; do
+for t in thumbv7em-none-eabihf thumbv8m.main-none-eabihf aarch64-unknown-linux-gnu; do
   rustup target list --installed | grep -qx "$t" || rustup target add "$t"
 done
 rustup component list --installed 2>/dev/null | grep -q '^rustfmt' || rustup component add rustfmt
@@ -30,14 +31,16 @@ cargo fmt --all -- --check
 cargo fmt --manifest-path fuzz/Cargo.toml -- --check
 
 step "cargo clippy --all-targets -- -D warnings (with the training code)"
-cargo clippy --workspace --exclude firmware --exclude cat-int8-m7 --all-targets --features host-sim/train -- -D warnings
+cargo clippy --workspace --exclude firmware --exclude cat-int8-m7 --exclude cat-int8-m55 --all-targets --features host-sim/train -- -D warnings
 (cd firmware && cargo clippy --release -- -D warnings)
 (cd firmware && cargo clippy --release --no-default-features --features stm32h743 -- -D warnings)
+(cd firmware && cargo clippy --release --no-default-features --features qemu-mps3-an547 --target thumbv8m.main-none-eabihf -- -D warnings)
 (cd cat-int8/m7 && cargo clippy --release -- -D warnings)
+(cd cat-int8/m55 && cargo clippy --release -- -D warnings)
 cargo clippy -p cat-int8 --all-targets --features tract -- -D warnings
 
 step "cargo test --workspace (with the training code)"
-CAT_REQUIRE_QEMU=1 cargo test --workspace --exclude firmware --exclude cat-int8-m7 --features host-sim/train
+CAT_REQUIRE_QEMU=1 cargo test --workspace --exclude firmware --exclude cat-int8-m7 --exclude cat-int8-m55 --features host-sim/train
 
 step "cat-int8 tract-linalg backend: kernels and conformance"
 cargo test -p cat-int8 --features tract --test conformance --test kernels
@@ -46,10 +49,14 @@ step "no_std builds for thumbv7em-none-eabihf"
 cargo build -p tracker-core -p cat-int8 --no-default-features --target thumbv7em-none-eabihf
 # cat-int8's inline assembly is only compiled for this target: lint it here.
 cargo clippy -p cat-int8 --no-default-features --target thumbv7em-none-eabihf -- -D warnings
+# ... and the Helium assembly only for Armv8.1-M with MVE (the Cortex-M55).
+RUSTFLAGS="-C target-cpu=cortex-m55" cargo clippy -p cat-int8 --no-default-features --target thumbv8m.main-none-eabihf -- -D warnings
 
-step "firmware: release builds of both boards and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
+step "firmware: release builds of the boards and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
 (cd firmware && cargo build --release)
 python3 scripts/elf-sections.py --board qemu-mps2-an500 target/thumbv7em-none-eabihf/release/firmware
+(cd firmware && cargo build --release --no-default-features --features qemu-mps3-an547 --target thumbv8m.main-none-eabihf)
+python3 scripts/elf-sections.py --board qemu-mps3-an547 target/thumbv8m.main-none-eabihf/release/firmware
 # The STM32H743 image as flashed holds a keyframe map: here one from a 150-frame synthetic
 # teach run (host-sim as built by the tests above).
 teach=$(mktemp -d)

@@ -10,15 +10,18 @@
 //!   the `tanh` table), and the arena it asks for is the planner's for its configuration;
 //! * the owned copy (`QuantizedModel::from_model`) encodes to the very same bytes;
 //! * the model runs on a deterministic input with an arena of `arena_bytes` (filled with
-//!   garbage) on the reference, fast and DSP backends, which give the same bytes and
-//!   statistics. Any panic is a bug.
+//!   garbage) on the reference, fast (its widest build, the AVX2 one and, with the weights
+//!   laid out once in garbage-filled storage, `Prepared`), DSP and Helium backends, which
+//!   give the same bytes and statistics. Any panic is a bug.
 //!
 //! An accepted blob whose configuration would take long to run (the image size is free
 //! of the blob's size) is parsed and checked but not run: see [`MAX_RUN_MACS`].
 #![no_main]
 
 use cat_int8::format::{QuantizedModel, TANH_LEN};
-use cat_int8::kernels::{dsp::Dsp, fast::Fast, Kernels};
+use cat_int8::kernels::fast::{Fast, InstructionSet, Limited};
+use cat_int8::kernels::prepared::Prepared;
+use cat_int8::kernels::{dsp::Dsp, mve::Mve, Kernels};
 use cat_int8::{arena_bytes, run, run_with, Model};
 use libfuzzer_sys::fuzz_target;
 
@@ -71,7 +74,10 @@ fuzz_target!(|data: &[u8]| {
     let mut expected = vec![0u8; config.output_len()];
     let stats = run(&model, &input, &mut expected, &mut arena).expect("buffers are sized");
     assert_eq!(stats.macs, macs);
-    let backends: [&dyn Kernels; 2] = [&Fast, &Dsp];
+    let mut storage = vec![0xC3u8; Prepared::bytes(&model)];
+    let prepared = Prepared::new(&model, &mut storage).expect("storage of Prepared::bytes");
+    let avx2 = Limited(InstructionSet::Avx2);
+    let backends: [&dyn Kernels; 5] = [&Fast, &avx2, &prepared, &Dsp, &Mve];
     for kernels in backends {
         arena.fill(0x5A);
         let mut out = vec![0u8; config.output_len()];

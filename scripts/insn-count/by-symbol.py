@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Adds up the counts of scripts/insn-count/insn_count.c by function.
 
-usage: by-symbol.py COUNTS ELF [--top N] [--match TEXT]
+usage: by-symbol.py COUNTS ELF [--top N] [--match TEXT] [--base HEX]
 
 Reads the plugin's "ADDR INSTRUCTIONS" lines and the image's function symbols
 (`llvm-nm`, or `nm`), attributes each block to the function whose range holds
 its start address, and prints the functions by instructions, most first, with
 their share of the total. `--match` keeps the functions whose (demangled) name
-contains TEXT.
+contains TEXT; `--base` is the address the image was loaded at (a position-independent
+executable under qemu-user: 0x5500000000 on aarch64), subtracted from the counts'.
 """
 import bisect
 import shutil
@@ -37,6 +38,7 @@ def main():
     counts, elf = args[0], args[1]
     top = int(args[args.index("--top") + 1]) if "--top" in args else 30
     match = args[args.index("--match") + 1] if "--match" in args else None
+    base = int(args[args.index("--base") + 1], 16) if "--base" in args else 0
     syms = symbols(elf)
     starts = [s[0] for s in syms]
     by = {}
@@ -47,7 +49,7 @@ def main():
             if a == "total":
                 total = int(b)
                 continue
-            addr, n = int(a, 16), int(b)
+            addr, n = int(a, 16) - base, int(b)
             i = bisect.bisect_right(starts, addr) - 1
             name = syms[i][2] if i >= 0 and addr < syms[i][1] else "?"
             by[name] = by.get(name, 0) + n

@@ -30,14 +30,14 @@ pub fn check() -> Result<usize, &'static str> {
     let mut patch = [0u8; PIXELS * MOST];
     let (mut w0, mut w1) = ([0u8; MOST], [0u8; MOST]);
     let mut count = 0;
-    let lengths = (1..=50).map(|n| 4 * n).chain([512, 768, 1024, 1036]);
+    let lengths = (1..=50usize).map(|n| 4 * n).chain([512, 768, 1024, 1036]);
     for taps in lengths {
         for _ in 0..4 {
             for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
                 *b = byte(&mut rng);
             }
             let acc: [i32; 8] = core::array::from_fn(|_| rng.next_u64() as i32);
-            let p = &patch[..PIXELS * (taps as usize).next_multiple_of(16)];
+            let p = &patch[..PIXELS * taps.next_multiple_of(16)];
             let (a, b) = (&w0[..taps], &w1[..taps]);
             if mve::block(p, a, b, acc) != portable::block(p, a, b, acc) {
                 return Err("VMLADAVA block");
