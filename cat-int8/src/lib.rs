@@ -18,8 +18,11 @@
 //!   LeakyReLU, explained bit by bit.
 //! * [`kernels`]: the contract every backend meets exactly, and the
 //!   backends: [`kernels::generic`] (the scalar reference), [`kernels::fast`]
-//!   (optimised portable) and [`kernels::dsp`] (Cortex-M dual 16-bit MACs,
-//!   inline assembly on Armv7E-M).
+//!   (optimised portable, with AVX2 and AVX-512 VNNI builds on x86-64),
+//!   [`kernels::prepared`] (the optimised backend with a model's weights
+//!   laid out once in the caller's storage), [`kernels::dsp`] (Cortex-M dual
+//!   16-bit MACs, inline assembly on Armv7E-M) and [`kernels::mve`] (Helium
+//!   int8 dot products, inline assembly on Armv8.1-M with MVE).
 //! * [`conformance`]: the layer shapes the conformance suites check every
 //!   backend on (for a new [`kernels::Kernels`] implementation too).
 //! * [`mod@run`]: one inference, `run(&model, &input, &mut output, &mut arena)`.
@@ -27,7 +30,7 @@
 //!   initialisation, the f32 reference forward pass), `quant` (post-training
 //!   quantization from calibration frames, and the per-stage comparison of an
 //!   int8 model with its float model) and `bench` (timing helpers of the
-//!   benchmarks).
+//!   benchmarks, the time of every stage of an inference).
 //!
 //! The byte layouts of both model files are in `docs/model-format.md`.
 //!

@@ -41,15 +41,17 @@
 //! whatever the order of accumulation the result is the exact sum, bit for
 //! bit the reference's.
 //!
-//! Instance normalisation is [`super::fast`]'s table-driven one, with the
-//! channel moments summed by `SMLAD` four values at a time.
+//! Instance normalisation is [`super::fast`]'s table-driven algorithm, with
+//! the channel moments summed by `SMLAD` four values at a time and each
+//! value's steps written for a 32-bit core (`dsp/norm.rs`).
 //!
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
 //! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
 //! gathering, unpacking and requantization included, against about 6 for
-//! the optimised portable backend and 25 for the scalar reference;
+//! the optimised portable backend and 25 for the scalar reference, and the
+//! normalisations 3.1 M instructions a frame;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!

@@ -1,5 +1,6 @@
 //! The optimised backend: plain Rust, no allocation, shaped so that the
-//! compiler vectorises it, and built a second time for AVX2 on x86-64 hosts.
+//! compiler vectorises it, and built again for AVX2 and for AVX-512 VNNI on
+//! x86-64 hosts, the widest the CPU runs picked at run time.
 //!
 //! * Convolutions go through the panel driver ([`super::panel`]): packed
 //!   `i16` pair words, `MR` output channels times `LANES` output pixels of
@@ -11,12 +12,19 @@
 //!   [`super::panel::MAX_DEPTH`]) runs the reference kernels instead.
 //! * On x86-64 with the `std` feature there is a second build for AVX2
 //!   (`fast/avx2.rs`): the register block in AVX2 instructions, the driver
-//!   and the normalisation the same source compiled with AVX2 enabled. It
-//!   runs when the CPU reports AVX2 (`is_x86_feature_detected!`, checked
-//!   once and cached by `std`). Both compute the same exact integer sums;
-//!   the conformance tests run whichever the test machine picks against the
-//!   reference, and [`Baseline`] is the baseline build alone (so the tests
-//!   check both on an AVX2 machine).
+//!   and the normalisation the same source compiled with AVX2 enabled.
+//! * And a third for AVX-512 with VNNI and VBMI (`fast/vnni.rs`): both
+//!   convolutions as int8 dot products by `VPDPBUSD` (64 multiply-
+//!   accumulates an instruction) on raw input bytes, the zero point folded
+//!   into the biases, output pixels or, for the deep layers with small
+//!   outputs, output channels in the vector lanes; the requantization and
+//!   the normalisation in AVX-512 vectors too. Its weights are laid out per
+//!   call, or once per model by [`super::prepared::Prepared`].
+//! * Each build runs when the CPU reports its features
+//!   (`is_x86_feature_detected!`, checked once and cached by `std`), the
+//!   widest first ([`Fast::widest`]); all compute the same exact integer
+//!   sums. [`Limited`] caps the build (the conformance tests run each one
+//!   against the reference) and [`Baseline`] is the baseline build alone.
 //! * Instance normalisation maps each channel through a table: after the
 //!   channel's moments are known its output is a function of the input byte
 //!   alone, so each distinct byte value between the channel's smallest and

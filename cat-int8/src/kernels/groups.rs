@@ -19,7 +19,7 @@
 //! `w (zp - zp)` is then 0, as the reference's skipped tap. So
 //! `sum w (q - zp) = sum w q - zp sum w` over every tap of the groups, and
 //! each output channel's bias becomes `bias - zp sum w` (one number per
-//! channel and class: [`folded_bias`]). A backend that multiplies unsigned
+//! channel and class, which each backend sums as it lays out the weights). A backend that multiplies unsigned
 //! bytes `u = q + 128` (the byte with its top bit flipped) uses
 //! `zp + 128` in place of `zp` (a padding byte is then `zp + 128` as well).
 //! Every product is at most `128 * 255` in magnitude, and sums taken modulo
@@ -79,30 +79,6 @@ pub(crate) fn weight_word(
             ]
         }
     }
-}
-
-/// `bias[o] - offset * sum w` over the groups of channel `o` in class
-/// `(py, px)` (`offset` the zero point of the bytes the products read).
-#[cfg_attr(
-    not(all(feature = "std", target_arch = "x86_64")),
-    allow(dead_code, reason = "the VNNI build's")
-)]
-#[inline]
-pub(crate) fn folded_bias(
-    layer: &ConvLayer<'_>,
-    (py, px): (usize, usize),
-    o: usize,
-    offset: i32,
-) -> i32 {
-    let sum: i32 = (0..groups(layer))
-        .map(|g| {
-            weight_word(layer, layer.shape.kind, (py, px), g, o)
-                .iter()
-                .map(|&w| w as i8 as i32)
-                .sum::<i32>()
-        })
-        .sum();
-    layer.bias(o).wrapping_sub(offset.wrapping_mul(sum))
 }
 
 /// The parity classes of `layer` with their grids `(py, px, rows, columns)`:

@@ -8,7 +8,9 @@
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
 //! * [`fast::Fast`]: the optimised backend (plain Rust over packed `i16`
 //!   pairs in register blocks, [`panel`]; built for the target's baseline and,
-//!   on x86-64 hosts, again for AVX2, picked at run time);
+//!   on x86-64 hosts, again for AVX2 and for AVX-512 VNNI (int8 dot products),
+//!   the widest the CPU runs picked at run time); [`prepared::Prepared`] is
+//!   the same backend with a model's weights laid out once;
 //! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
 //!   ([`dsp::smlad`]) in register blocks: inline assembly on Armv7E-M, the
 //!   instructions' portable definitions elsewhere (so the host tests check

@@ -4,24 +4,44 @@
 //! instruction.
 //!
 //! Both convolutions are dot products of raw int8 input bytes with the
-//! weights, the input zero point folded into the biases and read in the
-//! padding ([`super::groups`]):
+//! weights in groups of four taps, the input zero point folded into the
+//! biases and read in the padding (`kernels/groups.rs`, shared with the
+//! optimised backend's VNNI build):
 //!
-//! * The input bytes of four output pixels are copied into a *patch*,
-//!   `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's reduction
-//!   (its groups of four taps in order), the four pixels one after the
-//!   other, zeros past the reduction's end.
+//! * The layer's input is copied once into a *band* with a border of the
+//!   zero point (or, where the whole padded input passes [`BAND`] bytes, a
+//!   window of its rows at a time), so that every tap reads inside it.
+//! * The input bytes of four output pixels are gathered from the band into a
+//!   *patch*, `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's
+//!   reduction (its groups of four taps in order), the four pixels one after
+//!   the other, zeros past the reduction's end. A convolution with a 4 x 4
+//!   kernel gathers each channel of a pixel by one `VLDRB.U8` with byte
+//!   offsets; a transposed convolution four channels of four pixels by four
+//!   gathers and a `VST4` interleave.
 //! * A convolution with 4-column kernels reads its weights in place (an
 //!   output channel's weights `[in][rows][4]` are its groups in order); any
 //!   other convolution has each class's weights laid out in that order in a
-//!   stack buffer first ([`UP_WEIGHTS`] bytes).
+//!   stack buffer first ([`UP_WEIGHTS`] bytes), by predicated gathers.
 //! * The register block ([`block`]) keeps eight 32-bit sums: two output
 //!   channels times the patch's four pixels. Per chunk of 16 taps it loads
 //!   the patch's four vectors and the two channels' weight vectors and does
-//!   eight `VMLADAVA`s: 128 multiply-accumulates in 14 instructions.
-//! * The sums are requantized by [`Requantizer`], as every backend does.
+//!   eight `VMLADAVA`s: 128 multiply-accumulates in 16 instructions with the
+//!   loop's.
+//! * The sums are requantized four at a time ([`requantize4`]: `VMULH` and
+//!   `VMUL` for the exact product's high word, the rounding and the shift
+//!   of [`Requantizer`]'s high-word form, a scatter store), in the same
+//!   assembly block as the register block ([`block_store`]) for shifts 33 to
+//!   62, by [`Requantizer`] otherwise.
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]).
+//!
+//! # Cost
+//!
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 13.0 M
+//! instructions, 1.23 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 layers about 0.6 instructions per MAC, the
+//! normalisation 2.4 M); `cargo test -p tests --test cortex_m55 --
+//! --nocapture` prints the counts by layer type.
 //!
 //! On Armv8.1-M with MVE (`thumbv8m.main` built with `-C
 //! target-cpu=cortex-m55` or `cortex-m85`; `build.rs` sets
@@ -33,10 +53,14 @@
 //!
 //! # Memory
 //!
-//! No heap and no caller scratch: the patch ([`MAX_TAPS`] bytes for each
-//! of four pixels, 8 KiB), the laid-out weights (16 KiB) and the folded
-//! biases (8 KiB) live on the stack. A layer with more taps per output, or
-//! whose class weights do not fit, runs the optimised backend [`Fast`].
+//! No heap and no caller scratch: the band ([`BAND`] bytes), the patch
+//! ([`MAX_TAPS`] bytes for each of four pixels, 8 KiB), the laid-out weights
+//! ([`UP_WEIGHTS`] bytes), and the channels' folded biases and pairs
+//! (16 KiB) live on the stack: the micro CAT's inference peaks at about
+//! 124 KiB of stack on the Cortex-M55. A layer with more taps per output,
+//! more than [`MAX_CHANNELS`] output channels, a band of one window that
+//! does not fit, or class weights that do not fit, runs the optimised
+//! backend [`Fast`].
 
 pub mod portable;
 

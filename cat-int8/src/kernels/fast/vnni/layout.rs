@@ -4,29 +4,13 @@
 //! A convolution is one matrix product, a transposed convolution four (one
 //! per parity class, as in [`crate::kernels::panel`]). Each product's
 //! reduction is made of *groups* of four taps, the four int8 products
-//! `VPDPBUSD` adds into one 32-bit lane:
-//!
-//! * down: group `g = c kh + ky` of output `(y, x)` is kernel row `ky` of
-//!   input channel `c`, input columns `2x - 1 .. 2x + 2` (kernel columns 0
-//!   to 3, weight 0 past the kernel): four consecutive input bytes;
-//! * up, class `(py, px)`: group `g = c` of class output `(Y, M)` is input
-//!   columns `M + px - 1` and `M + px` (kernel columns `3 - px`, `1 - px`)
-//!   of input rows `Y + py - 1` (kernel row `3 - py`) and `Y + py` (kernel
-//!   row `1 - py`), in that order.
-//!
-//! # The zero point, folded
-//!
-//! `VPDPBUSD` multiplies *unsigned* bytes by signed ones, so the input side
-//! is `u = q + 128` (the int8 byte with its top bit flipped), and a tap in
-//! the padding reads `u = zp + 128` (the input zero point in the same form,
-//! which needs `-128 <= zp <= 127`). Then
-//! `sum w (q - zp) = sum w u - (zp + 128) sum w` over every tap of the
-//! group (the padding's terms cancel), so each output channel's bias
-//! becomes `bias - (zp + 128) sum w`, one number per channel and class,
-//! computed when the weights are laid out. Every product `w u` is at most
-//! `128 * 255`, a group's four fit a lane, and the 32-bit sums wrap exactly
-//! as the reference's exact sums (which fit `i32`) require.
-//!
+//! `VPDPBUSD` adds into one 32-bit lane, with the input zero point folded
+//! into the biases: `kernels/groups.rs` defines both. `VPDPBUSD` multiplies
+//! *unsigned* bytes by signed ones, so the input side is `u = q + 128` (the
+//! int8 byte with its top bit flipped), a tap in the padding reads the zero
+//! point in the same form (`zp + 128`, which needs `-128 <= zp <= 127`),
+//! and each output channel's bias becomes `bias - (zp + 128) sum w`.
+
 //! # Tilings
 //!
 //! * [`Tiling::Pixels`]: 16 output pixels in the lanes of a vector (a
@@ -42,7 +26,7 @@
 //! folded biases (`i32`, one per channel of its blocks) before them.
 
 use crate::config::StageKind;
-use crate::kernels::groups::{folded_bias, weight_word};
+use crate::kernels::groups::weight_word;
 use crate::kernels::ConvLayer;
 
 /// Lanes of a vector: 16 `i32`.
@@ -220,6 +204,8 @@ pub(crate) fn lay_out(
     let weights = &mut weights[..count * p.block_bytes()];
     for (b, block) in weights.chunks_exact_mut(p.block_bytes()).enumerate() {
         let o0 = (first + b) * width;
+        // Each channel's weight sum, for its folded bias.
+        let mut sums = [0i32; 4 * LANES];
         for (g, row) in block.chunks_exact_mut(4 * width).enumerate() {
             for (j, word) in row.chunks_exact_mut(4).enumerate() {
                 let o = o0 + j;
@@ -229,12 +215,13 @@ pub(crate) fn lay_out(
                     [0; 4]
                 };
                 word.copy_from_slice(&w);
+                sums[j] += w.iter().map(|&v| v as i8 as i32).sum::<i32>();
             }
         }
-        for j in 0..width {
+        for (j, sum) in sums.iter().enumerate().take(width) {
             let o = o0 + j;
             let folded = if o < p.channels {
-                folded_bias(layer, (p.py, p.px), o, offset)
+                layer.bias(o).wrapping_sub(offset.wrapping_mul(*sum))
             } else {
                 0
             };
