@@ -127,16 +127,7 @@ fn main() {
     for (s, t) in times.iter().enumerate() {
         let sh = &t.shape;
         println!(
-            "  {s:>2} {:?} {}x{}x{} -> {}x{}x{} k{}x{}: norm {:>7.1} us, conv {:>7.1} us, {:>6.2} G MAC/s",
-            sh.kind,
-            sh.in_channels,
-            sh.in_height,
-            sh.in_width,
-            sh.out_channels,
-            sh.out_height,
-            sh.out_width,
-            sh.kernel.0,
-            sh.kernel.1,
+            "  {s:>2} {sh}: norm {:>7.1} us, conv {:>7.1} us, {:>6.2} G MAC/s",
             t.norm.as_secs_f64() * 1e6,
             t.conv.as_secs_f64() * 1e6,
             sh.macs() as f64 / t.conv.as_secs_f64() / 1e9

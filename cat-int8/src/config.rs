@@ -467,6 +467,26 @@ pub struct StageShape {
     pub kernel: (usize, usize),
 }
 
+/// `Down 1x96x128 -> 8x48x64, 4x4`: kind, input and output (channels x rows x
+/// columns), kernel.
+impl core::fmt::Display for StageShape {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{:?} {}x{}x{} -> {}x{}x{}, {}x{}",
+            self.kind,
+            self.in_channels,
+            self.in_height,
+            self.in_width,
+            self.out_channels,
+            self.out_height,
+            self.out_width,
+            self.kernel.0,
+            self.kernel.1
+        )
+    }
+}
+
 impl StageShape {
     const EMPTY: StageShape = StageShape {
         kind: StageKind::Down,

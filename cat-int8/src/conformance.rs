@@ -144,15 +144,16 @@ pub fn innermost<E>(
     Ok(())
 }
 
-/// Layers past the backends' stack buffers, 4 x 4 kernels: a convolution
-/// deeper than the DSP backend's pair buffers ([`dsp::MAX_DEPTH`]), a
-/// transposed convolution with more input channels than its weight buffer
-/// ([`dsp::UP_WEIGHTS`]) and one whose input rows are too wide for two of them
-/// to fit its band ([`dsp::BAND`]), all of which it hands to the optimised
-/// backend; and a convolution deeper than the optimised backend's weight
-/// block ([`panel::MAX_DEPTH`]), which it hands to the reference.
-pub fn past_the_buffers() -> [StageShape; 4] {
-    let shape = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
+/// A `kind` layer with a 4 x 4 kernel, `c` input channels of `side` (rows,
+/// columns) and `o` output channels of `out`.
+pub const fn square(
+    kind: StageKind,
+    c: usize,
+    side: (usize, usize),
+    o: usize,
+    out: (usize, usize),
+) -> StageShape {
+    StageShape {
         kind,
         level: 0,
         norm: None,
@@ -163,7 +164,18 @@ pub fn past_the_buffers() -> [StageShape; 4] {
         out_height: out.0,
         out_width: out.1,
         kernel: (4, 4),
-    };
+    }
+}
+
+/// Layers past the backends' stack buffers, 4 x 4 kernels: a convolution
+/// deeper than the DSP backend's pair buffers ([`dsp::MAX_DEPTH`]), a
+/// transposed convolution with more input channels than its weight buffer
+/// ([`dsp::UP_WEIGHTS`]) and one whose input rows are too wide for two of them
+/// to fit its band ([`dsp::BAND`]), all of which it hands to the optimised
+/// backend; and a convolution deeper than the optimised backend's weight
+/// block ([`panel::MAX_DEPTH`]), which it hands to the reference.
+pub fn past_the_buffers() -> [StageShape; 4] {
+    let shape = square;
     let shapes = [
         shape(StageKind::Down, 70, (6, 6), 5, (3, 3)),
         shape(StageKind::Up, 130, (3, 3), 3, (6, 6)),

@@ -7,7 +7,7 @@
 
 mod common;
 
-use cat_int8::config::{StageKind, StageShape};
+use cat_int8::config::StageKind;
 use cat_int8::format::QuantizedModel;
 use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
 use cat_int8::kernels::mve::Mve;
@@ -130,18 +130,7 @@ fn layers_past_the_stack_buffers_match_reference() {
 /// three requantization forms); each also through the other backends.
 #[test]
 fn layers_on_the_uncommon_paths_match_reference() {
-    let shape = |kind, c, side: (usize, usize), o, out: (usize, usize)| StageShape {
-        kind,
-        level: 0,
-        norm: None,
-        in_channels: c,
-        in_height: side.0,
-        in_width: side.1,
-        out_channels: o,
-        out_height: out.0,
-        out_width: out.1,
-        kernel: (4, 4),
-    };
+    let shape = cat_int8::conformance::square;
     let mut rng = SplitMix64::new(36);
     for (i, s) in [
         shape(StageKind::Down, 40, (6, 8), 40, (3, 4)),

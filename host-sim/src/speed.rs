@@ -269,16 +269,7 @@ impl SpeedReport {
             let macs = s.macs();
             writeln!(
                 f,
-                "| {i} | {:?} {}x{}x{} -> {}x{}x{}, {}x{} | {macs} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                s.kind,
-                s.in_channels,
-                s.in_height,
-                s.in_width,
-                s.out_channels,
-                s.out_height,
-                s.out_width,
-                s.kernel.0,
-                s.kernel.1,
+                "| {i} | {s} | {macs} | {:.1} | {:.1} | {:.1} | {:.1} |",
                 t.norm.as_secs_f64() * 1e6,
                 t.conv.as_secs_f64() * 1e6,
                 macs as f64 / t.conv.as_secs_f64() / 1e9,

@@ -30,7 +30,6 @@ mod layers;
 
 use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference, mve::Mve};
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
 
 /// The micro CAT's bytes.
 const BLOB: &[u8] = include_bytes!("../../../models/micro/model.cat8");
@@ -53,13 +52,4 @@ fn main() -> ! {
         ],
         &MODEL,
     )
-}
-
-#[panic_handler]
-fn panic(info: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic: {}", info);
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
 }

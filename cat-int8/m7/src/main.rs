@@ -26,7 +26,6 @@ mod layers;
 
 use cat_int8::kernels::{dsp::Dsp, fast::Fast, generic::Reference};
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hprintln};
 
 /// The shipped micro CAT.
 static MODEL: &[u8] = include_bytes!("../../../models/micro/model.cat8");
@@ -39,13 +38,4 @@ fn main() -> ! {
         &[("reference", &Reference), ("fast", &Fast), ("dsp", &Dsp)],
         MODEL,
     )
-}
-
-#[panic_handler]
-fn panic(info: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic: {}", info);
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
 }

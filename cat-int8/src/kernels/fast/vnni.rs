@@ -405,13 +405,7 @@ impl Run<'_> {
             }
             for b in 0..count {
                 let w = &blocks[b * p.block_bytes()..][..p.block_bytes()];
-                let mut acc = [[_mm512_setzero_si512(); NV]; MR];
-                for (j, a) in acc.iter_mut().enumerate() {
-                    let at = 4 * (b * MR + j);
-                    let v =
-                        i32::from_le_bytes([bias[at], bias[at + 1], bias[at + 2], bias[at + 3]]);
-                    *a = [_mm512_set1_epi32(v); NV];
-                }
+                let mut acc = start::<MR, NV>(bias, b);
                 for g0 in (0..groups).step_by(chunk) {
                     let n = chunk.min(groups - g0);
                     if !single {
@@ -471,12 +465,7 @@ impl Run<'_> {
         let mut clipped = 0u64;
         for b in 0..count {
             let w = &blocks[b * p.block_bytes()..][..p.block_bytes()];
-            let mut acc = [[_mm512_setzero_si512(); NV]; MR];
-            for (j, a) in acc.iter_mut().enumerate() {
-                let at = 4 * (b * MR + j);
-                let v = i32::from_le_bytes([bias[at], bias[at + 1], bias[at + 2], bias[at + 3]]);
-                *a = [_mm512_set1_epi32(v); NV];
-            }
+            let mut acc = start::<MR, NV>(bias, b);
             // Each group vector meets the block's `MR` weight words at once.
             let flip = _mm512_set1_epi8(-128);
             let idx = sources[0].idx;
@@ -726,6 +715,20 @@ struct Source {
     idx: __m512i,
     /// Kernel rows 0 to 3 (down), or the upper and the lower input row (up).
     rows: [Row; 4],
+}
+
+/// The pixels-in-lanes accumulators of block `b` at its channels' folded
+/// biases (little-endian `i32`s of `bias`).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn start<const MR: usize, const NV: usize>(bias: &[u8], b: usize) -> [[__m512i; NV]; MR] {
+    let mut acc = [[_mm512_setzero_si512(); NV]; MR];
+    for (j, a) in acc.iter_mut().enumerate() {
+        let at = 4 * (b * MR + j);
+        let v = i32::from_le_bytes([bias[at], bias[at + 1], bias[at + 2], bias[at + 3]]);
+        *a = [_mm512_set1_epi32(v); NV];
+    }
+    acc
 }
 
 /// A byte permutation table.

@@ -22,6 +22,59 @@
 use super::PIXELS;
 use core::arch::asm;
 
+/// The register block's loop, shared by [`block`] and [`block_store`]: r9
+/// counts the taps left less 16 (the loop runs while 16 more are left;
+/// afterwards r9 + 16 is the tail, done with predicated weight loads); the
+/// patch pointer in r1, the weight rows' in r3 and r5, the sums in r0, r2,
+/// r4, r8 (first channel) and r10, r12, lr, r6 (second).
+macro_rules! mac_loop {
+    () => {
+        concat!(
+            "subs r9, r9, #16\n",
+            "blo 2f\n",
+            "1:\n",
+            "vldrb.8 q0, [r1], #16\n",
+            "vldrb.8 q1, [r1], #16\n",
+            "vldrb.8 q2, [r1], #16\n",
+            "vldrb.8 q3, [r1], #16\n",
+            "vldrb.8 q4, [r3], #16\n",
+            "vldrb.8 q5, [r5], #16\n",
+            mac_8!(),
+            "subs r9, r9, #16\n",
+            "bhs 1b\n",
+            "2:\n",
+            "adds r9, r9, #16\n",
+            "beq 3f\n",
+            "vctp.8 r9\n",
+            "vpstt\n",
+            "vldrbt.8 q4, [r3]\n",
+            "vldrbt.8 q5, [r5]\n",
+            "vldrb.8 q0, [r1]\n",
+            "vldrb.8 q1, [r1, #16]\n",
+            "vldrb.8 q2, [r1, #32]\n",
+            "vldrb.8 q3, [r1, #48]\n",
+            mac_8!(),
+            "3:\n",
+        )
+    };
+}
+
+/// The eight `VMLADAVA.S8` of a chunk: pixels q0 to q3 times weights q4 and q5.
+macro_rules! mac_8 {
+    () => {
+        concat!(
+            "vmladava.s8 r0, q0, q4\n",
+            "vmladava.s8 r2, q1, q4\n",
+            "vmladava.s8 r4, q2, q4\n",
+            "vmladava.s8 r8, q3, q4\n",
+            "vmladava.s8 r10, q0, q5\n",
+            "vmladava.s8 r12, q1, q5\n",
+            "vmladava.s8 lr, q2, q5\n",
+            "vmladava.s8 r6, q3, q5\n",
+        )
+    };
+}
+
 /// [`super::portable::block`] in Helium instructions.
 ///
 /// # Panics
@@ -41,47 +94,7 @@ pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
         asm!(
             "push {{r6}}",
             "mov r6, r11",
-            // t counts the taps left less 16: the loop runs while 16 more
-            // are left; afterwards t + 16 is the tail.
-            "subs r9, r9, #16",
-            "blo 2f",
-            "1:",
-            "vldrb.8 q0, [r1], #16",
-            "vldrb.8 q1, [r1], #16",
-            "vldrb.8 q2, [r1], #16",
-            "vldrb.8 q3, [r1], #16",
-            "vldrb.8 q4, [r3], #16",
-            "vldrb.8 q5, [r5], #16",
-            "vmladava.s8 r0, q0, q4",
-            "vmladava.s8 r2, q1, q4",
-            "vmladava.s8 r4, q2, q4",
-            "vmladava.s8 r8, q3, q4",
-            "vmladava.s8 r10, q0, q5",
-            "vmladava.s8 r12, q1, q5",
-            "vmladava.s8 lr, q2, q5",
-            "vmladava.s8 r6, q3, q5",
-            "subs r9, r9, #16",
-            "bhs 1b",
-            "2:",
-            "adds r9, r9, #16",
-            "beq 3f",
-            "vctp.8 r9",
-            "vpstt",
-            "vldrbt.8 q4, [r3]",
-            "vldrbt.8 q5, [r5]",
-            "vldrb.8 q0, [r1]",
-            "vldrb.8 q1, [r1, #16]",
-            "vldrb.8 q2, [r1, #32]",
-            "vldrb.8 q3, [r1, #48]",
-            "vmladava.s8 r0, q0, q4",
-            "vmladava.s8 r2, q1, q4",
-            "vmladava.s8 r4, q2, q4",
-            "vmladava.s8 r8, q3, q4",
-            "vmladava.s8 r10, q0, q5",
-            "vmladava.s8 r12, q1, q5",
-            "vmladava.s8 lr, q2, q5",
-            "vmladava.s8 r6, q3, q5",
-            "3:",
+            mac_loop!(),
             "mov r11, r6",
             "pop {{r6}}",
             inout("r11") a7,
@@ -400,45 +413,7 @@ pub fn block_store(
             "mov r12, r10",
             "mov lr, r10",
             "mov r6, r10",
-            "subs r9, r9, #16",
-            "blo 2f",
-            "1:",
-            "vldrb.8 q0, [r1], #16",
-            "vldrb.8 q1, [r1], #16",
-            "vldrb.8 q2, [r1], #16",
-            "vldrb.8 q3, [r1], #16",
-            "vldrb.8 q4, [r3], #16",
-            "vldrb.8 q5, [r5], #16",
-            "vmladava.s8 r0, q0, q4",
-            "vmladava.s8 r2, q1, q4",
-            "vmladava.s8 r4, q2, q4",
-            "vmladava.s8 r8, q3, q4",
-            "vmladava.s8 r10, q0, q5",
-            "vmladava.s8 r12, q1, q5",
-            "vmladava.s8 lr, q2, q5",
-            "vmladava.s8 r6, q3, q5",
-            "subs r9, r9, #16",
-            "bhs 1b",
-            "2:",
-            "adds r9, r9, #16",
-            "beq 3f",
-            "vctp.8 r9",
-            "vpstt",
-            "vldrbt.8 q4, [r3]",
-            "vldrbt.8 q5, [r5]",
-            "vldrb.8 q0, [r1]",
-            "vldrb.8 q1, [r1, #16]",
-            "vldrb.8 q2, [r1, #32]",
-            "vldrb.8 q3, [r1, #48]",
-            "vmladava.s8 r0, q0, q4",
-            "vmladava.s8 r2, q1, q4",
-            "vmladava.s8 r4, q2, q4",
-            "vmladava.s8 r8, q3, q4",
-            "vmladava.s8 r10, q0, q5",
-            "vmladava.s8 r12, q1, q5",
-            "vmladava.s8 lr, q2, q5",
-            "vmladava.s8 r6, q3, q5",
-            "3:",
+            mac_loop!(),
             // The sums as vectors: q0 the first channel's, q1 the second's.
             "vmov q0[2], q0[0], r0, r4",
             "vmov q0[3], q0[1], r2, r8",
