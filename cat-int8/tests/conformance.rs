@@ -188,6 +188,38 @@ fn norm_layers_match_reference() {
     assert!(tables > 50 && direct > 10 && clipped > 0);
 }
 
+/// The normalisation layers of a quantized model (the gains and epsilons a
+/// quantizer writes, which the random layers above rarely draw) on random
+/// data: every backend against the reference.
+#[test]
+fn norm_layers_of_a_quantized_model_match_reference() {
+    let config = UNetConfig::micro();
+    let float = random_model(config, 6);
+    let q = quantize(&float, &frames(&config, 0, 2), &QuantOptions::default()).unwrap();
+    let model = Model::parse(&q.blob).unwrap();
+    let mut rng = SplitMix64::new(37);
+    let mut checked = 0;
+    for s in 0..model.stage_count() {
+        let Some(layer) = model.norm_layer(s) else {
+            continue;
+        };
+        for spread in [4u64, 60, 256] {
+            let data: Vec<u8> = (0..layer.channels * layer.pixels)
+                .map(|_| (rng.next_u64() % spread) as u8 ^ 0x80)
+                .collect();
+            let mut expected = data.clone();
+            let saturated = Reference.norm_act(&layer, &mut expected);
+            for (name, k) in backends() {
+                let mut got = data.clone();
+                assert_eq!(k.norm_act(&layer, &mut got), saturated, "{name}, stage {s}");
+                assert_eq!(got, expected, "{name}, stage {s}, spread {spread}");
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 30, "{checked}");
+}
+
 /// Runs a blob on `inputs` with every backend; outputs and statistics must
 /// equal the reference's. Returns the number of inputs checked.
 fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
