@@ -9,8 +9,10 @@ mod common;
 
 use cat_int8::config::StageKind;
 use cat_int8::format::QuantizedModel;
-use cat_int8::kernels::fast::{Baseline, Fast};
+use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
+use cat_int8::kernels::mve::Mve;
 use cat_int8::kernels::panel::{LANES, MR};
+use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
@@ -19,12 +21,15 @@ use common::layers::{Limits, RandomConv, RandomNorm};
 use common::{frames, random_model, small_config, to_u8};
 use std::path::Path;
 
-/// Every backend but the reference.
+/// Every backend but the reference (and [`Prepared`], which needs a
+/// model: [`check_model`] adds it).
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     vec![
         ("fast", Box::new(Fast)),
+        ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
+        ("mve", Box::new(Mve)),
         #[cfg(feature = "tract")]
         (
             "tract",
@@ -118,13 +123,45 @@ fn layers_past_the_stack_buffers_match_reference() {
     }
 }
 
+/// The optimised backend's wider builds on the layers that take their less
+/// common paths: 33 to 48 channels in the lanes, a reduction longer than
+/// the strips held at once, more channel blocks than one weight buffer holds,
+/// and requantization shifts 0, 32, 33 and 63 (the edges of the VNNI build's
+/// three requantization forms); each also through the other backends.
+#[test]
+fn layers_on_the_uncommon_paths_match_reference() {
+    let shape = cat_int8::conformance::square;
+    let mut rng = SplitMix64::new(36);
+    for (i, s) in [
+        shape(StageKind::Down, 40, (6, 8), 40, (3, 4)),
+        shape(StageKind::Up, 24, (3, 4), 44, (6, 8)),
+        shape(StageKind::Down, 140, (4, 4), 32, (2, 2)),
+        shape(StageKind::Down, 70, (40, 40), 60, (20, 20)),
+        shape(StageKind::Up, 70, (10, 10), 60, (20, 20)),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut c = RandomConv::with_shape(&mut rng, s);
+        check_conv(&c, &format!("uncommon {i}"));
+        // The edges of the requantization's forms: 0, 32, 33 and 63.
+        c.shift[0] = 63;
+        c.shift[s.out_channels - 1] = 0;
+        check_conv(&c, &format!("uncommon {i}, shifts 0 and 63"));
+        c.shift.fill(32);
+        check_conv(&c, &format!("uncommon {i}, shift 32"));
+        c.shift.fill(33);
+        check_conv(&c, &format!("uncommon {i}, shift 33"));
+    }
+}
+
 #[test]
 fn norm_layers_match_reference() {
     let mut rng = SplitMix64::new(34);
     let (mut tables, mut direct, mut clipped) = (0, 0, 0);
-    for case in 0..200 {
+    for case in 0..200u32 {
         let mut r = RandomNorm::new(&mut rng, 1500);
-        if case % 10 == 0 {
+        if case.is_multiple_of(10) {
             // Constant channels and huge gains: the edge cases of the table.
             let q = rng.next_u64() as u8;
             r.data[..r.pixels].fill(q);
@@ -151,6 +188,38 @@ fn norm_layers_match_reference() {
     assert!(tables > 50 && direct > 10 && clipped > 0);
 }
 
+/// The normalisation layers of a quantized model (the gains and epsilons a
+/// quantizer writes, which the random layers above rarely draw) on random
+/// data: every backend against the reference.
+#[test]
+fn norm_layers_of_a_quantized_model_match_reference() {
+    let config = UNetConfig::micro();
+    let float = random_model(config, 6);
+    let q = quantize(&float, &frames(&config, 0, 2), &QuantOptions::default()).unwrap();
+    let model = Model::parse(&q.blob).unwrap();
+    let mut rng = SplitMix64::new(37);
+    let mut checked = 0;
+    for s in 0..model.stage_count() {
+        let Some(layer) = model.norm_layer(s) else {
+            continue;
+        };
+        for spread in [4u64, 60, 256] {
+            let data: Vec<u8> = (0..layer.channels * layer.pixels)
+                .map(|_| (rng.next_u64() % spread) as u8 ^ 0x80)
+                .collect();
+            let mut expected = data.clone();
+            let saturated = Reference.norm_act(&layer, &mut expected);
+            for (name, k) in backends() {
+                let mut got = data.clone();
+                assert_eq!(k.norm_act(&layer, &mut got), saturated, "{name}, stage {s}");
+                assert_eq!(got, expected, "{name}, stage {s}, spread {spread}");
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 30, "{checked}");
+}
+
 /// Runs a blob on `inputs` with every backend; outputs and statistics must
 /// equal the reference's. Returns the number of inputs checked.
 fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
@@ -160,7 +229,15 @@ fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
     for (i, input) in inputs.iter().enumerate() {
         let mut expected = vec![0u8; config.output_len()];
         let stats = run_with(&Reference, &model, input, &mut expected, &mut arena).unwrap();
-        for (name, k) in backends() {
+        // The prepared layout in storage filled with garbage first.
+        let mut storage = vec![0x5Au8; Prepared::bytes(&model)];
+        let prepared = Prepared::new(&model, &mut storage).unwrap();
+        if Fast::widest() == InstructionSet::Avx512Vnni {
+            assert_eq!(prepared.laid_out(), model.stage_count(), "{what}");
+        }
+        let mut all = backends();
+        all.push(("fast prepared", Box::new(prepared)));
+        for (name, k) in all {
             let mut out = vec![0u8; config.output_len()];
             arena.fill(0xA5);
             let got = run_with(k.as_ref(), &model, input, &mut out, &mut arena).unwrap();

@@ -253,7 +253,7 @@ fn random_mutations_never_panic() {
     let mut out = vec![0u8; config.output_len()];
     let mut arena = vec![0u8; cat_int8::arena_bytes(&config).unwrap()];
     let (mut accepted, mut rejected) = (0, 0);
-    for round in 0..3000 {
+    for round in 0..3000u32 {
         let mut b = blob.clone();
         let edits = rng.range_i64(1, 4);
         for _ in 0..edits {
@@ -281,7 +281,7 @@ fn random_mutations_never_panic() {
                 }
             }
         }
-        if round % 2 == 0 && b.len() >= HEADER_LEN + 4 {
+        if round.is_multiple_of(2) && b.len() >= HEADER_LEN + 4 {
             fix_crc(&mut b);
         }
         match Model::parse(&b) {

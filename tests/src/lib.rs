@@ -11,6 +11,8 @@ pub fn workspace() -> PathBuf {
         .to_path_buf()
 }
 
+pub mod cortex_m;
+
 /// Running Cortex-M7 images in QEMU (`mps2-an500`, `-icount shift=0`: SysTick counts are
 /// proportional to executed instructions), with semihosting for their input and output.
 pub mod qemu {
@@ -38,18 +40,27 @@ pub mod qemu {
     /// (the firmware's autopilot link) goes to the file `uart0`, or nowhere, and the monitor
     /// nowhere, so that standard output carries only the semihosting log.
     pub fn run_bytes(elf: &Path, cwd: &Path, uart0: Option<&Path>) -> (bool, Vec<u8>) {
+        run_on(
+            &["-machine", "mps2-an500", "-cpu", "cortex-m7"],
+            elf,
+            cwd,
+            uart0,
+        )
+    }
+
+    /// [`run_bytes`] on another machine: `machine` are QEMU's `-machine` (and `-cpu`)
+    /// arguments, for example `["-machine", "mps3-an547"]` (a Cortex-M55).
+    pub fn run_on(
+        machine: &[&str],
+        elf: &Path,
+        cwd: &Path,
+        uart0: Option<&Path>,
+    ) -> (bool, Vec<u8>) {
         let serial = uart0.map_or("null".into(), |p| format!("file:{}", p.display()));
         let out = Command::new("timeout")
-            .args([
-                "300",
-                "qemu-system-arm",
-                "-machine",
-                "mps2-an500",
-                "-cpu",
-                "cortex-m7",
-                "-icount",
-                "shift=0",
-            ])
+            .args(["300", "qemu-system-arm"])
+            .args(machine)
+            .args(["-icount", "shift=0"])
             .args([
                 "-nographic",
                 "-monitor",
@@ -74,16 +85,49 @@ pub mod qemu {
     }
 }
 
-/// Building the firmware (board `qemu-mps2-an500`), running it in QEMU and reading its
-/// defmt log.
+/// Building the firmware for a QEMU board, running it in QEMU and reading its defmt log.
 pub mod firmware {
     use super::{qemu, workspace};
     use std::path::{Path, PathBuf};
     use std::process::Command;
 
-    /// What a firmware image is built with (the defaults: the shipped model, no map).
+    /// A QEMU board of the firmware: its cargo feature, its target and QEMU's machine.
+    #[derive(Clone, Copy, Debug)]
+    pub struct Board {
+        /// The board's cargo feature.
+        pub feature: &'static str,
+        /// The Rust target it is built for.
+        pub target: &'static str,
+        /// QEMU's `-machine` (and `-cpu`) arguments.
+        pub machine: &'static [&'static str],
+    }
+
+    /// The default board: `mps2-an500` (Cortex-M7).
+    pub const MPS2: Board = Board {
+        feature: "qemu-mps2-an500",
+        target: "thumbv7em-none-eabihf",
+        machine: &["-machine", "mps2-an500", "-cpu", "cortex-m7"],
+    };
+
+    /// The Cortex-M55 board: `mps3-an547` (the CAT on the Helium kernels).
+    pub const MPS3: Board = Board {
+        feature: "qemu-mps3-an547",
+        target: "thumbv8m.main-none-eabihf",
+        machine: &["-machine", "mps3-an547"],
+    };
+
+    impl Default for Board {
+        fn default() -> Self {
+            MPS2
+        }
+    }
+
+    /// What a firmware image is built with (the defaults: board `mps2-an500`, the shipped
+    /// model, no map).
     #[derive(Clone, Debug, Default)]
     pub struct Build<'a> {
+        /// The board.
+        pub board: Board,
         /// `CAT_FIRMWARE_MODEL`: the int8 model blob to embed.
         pub model: Option<&'a Path>,
         /// `CAT_FIRMWARE_MAP`: the keyframe map to embed.
@@ -93,7 +137,7 @@ pub mod firmware {
         /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
         /// UART0 takes no bytes.
         pub uart_stall: Option<(u64, u64)>,
-        /// Cargo features beside the default board.
+        /// Cargo features beside the board's.
         pub features: &'a [&'a str],
     }
 
@@ -103,12 +147,13 @@ pub mod firmware {
         /// # Panics
         /// When the build fails.
         pub fn run(&self) -> PathBuf {
+            let mut features = vec![self.board.feature];
+            features.extend_from_slice(self.features);
             let mut cmd = Command::new(env!("CARGO"));
-            cmd.args(["build", "--release", "--quiet"])
+            cmd.args(["build", "--release", "--quiet", "--no-default-features"])
+                .args(["--features", &features.join(",")])
+                .args(["--target", self.board.target])
                 .current_dir(workspace().join("firmware"));
-            if !self.features.is_empty() {
-                cmd.args(["--features", &self.features.join(",")]);
-            }
             cmd.env_remove("CAT_FIRMWARE_MODEL")
                 .env_remove("CAT_FIRMWARE_MAP")
                 .env("DEFMT_LOG", "info")
@@ -131,7 +176,7 @@ pub mod firmware {
                 cmd.status().expect("cargo runs").success(),
                 "firmware build failed"
             );
-            workspace().join("target/thumbv7em-none-eabihf/release/firmware")
+            workspace().join(format!("target/{}/release/firmware", self.board.target))
         }
     }
 
@@ -214,7 +259,15 @@ pub mod firmware {
     /// # Panics
     /// When QEMU cannot be started or the log does not decode ([`Log::decode`]).
     pub fn run_qemu(elf: &Path, cwd: &Path) -> (bool, Log) {
-        let (ok, out) = qemu::run_bytes(elf, cwd, Some(&cwd.join(UART0_FILE)));
+        run_qemu_on(&MPS2, elf, cwd)
+    }
+
+    /// [`run_qemu`] on `board`'s machine.
+    ///
+    /// # Panics
+    /// As [`run_qemu`].
+    pub fn run_qemu_on(board: &Board, elf: &Path, cwd: &Path) -> (bool, Log) {
+        let (ok, out) = qemu::run_on(board.machine, elf, cwd, Some(&cwd.join(UART0_FILE)));
         (ok, Log::decode(elf, &out))
     }
 

@@ -6,8 +6,11 @@
 //! corrupt stream, model blob or map, and a panic, are reported as errors and halt with a
 //! failure status.
 //!
-//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (the README test command
-//! installs both). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
+//! The CAT + VO run is repeated on the Cortex-M55 board (`qemu-mps3-an547`: QEMU
+//! `mps3-an547`, the CAT on cat-int8's Helium kernels), with the same checks.
+//!
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` and `thumbv8m.main-none-eabihf`
+//! targets (the README test command installs them). Without them the test says it is skipped, unless `CAT_REQUIRE_QEMU=1`
 //! (set by `scripts/test-all.sh`) makes that a failure.
 
 use host_sim::convert::{to_pose, to_se3};
@@ -17,7 +20,9 @@ use host_sim::data::tum::Frame;
 use host_sim::data::{DatasetKind, DepthKind, LoadedSequence};
 use host_sim::pipeline::{Pipeline, Variant};
 use std::path::PathBuf;
-use tests::firmware::{build as build_firmware, instructions_per_tick, run_qemu, Log};
+use tests::firmware::{
+    build as build_firmware, instructions_per_tick, run_qemu, run_qemu_on, Build, Log, MPS3,
+};
 use tests::qemu::available;
 use tests::scene::{board, build_map, micro_cat, pose_lines, static_and_global, H, W};
 use tests::workspace;
@@ -169,6 +174,30 @@ fn firmware_matches_the_host_bit_for_bit() {
         cat_cost / 1e6,
         track_cost / 1e6,
         480e6 / total
+    );
+    // The same frames on the Cortex-M55 board (the CAT on the Helium kernels).
+    let m55 = Build {
+        board: MPS3,
+        ..Build::default()
+    }
+    .run();
+    let (ok, out55) = run_qemu_on(&MPS3, &m55, &tmp);
+    assert!(ok, "Cortex-M55 firmware failed:\n{out55}");
+    assert_eq!(
+        out55.info("cat "),
+        crcs,
+        "Cortex-M55 CAT outputs differ from the host"
+    );
+    assert_eq!(
+        out55.info("pose "),
+        expected,
+        "Cortex-M55 CAT + VO poses differ from the host"
+    );
+    let (cat_cost, track_cost) = costs(&out55);
+    println!(
+        "firmware on the Cortex-M55 (mps3-an547) CAT + VO {W}x{H}: CAT outputs byte-identical, poses bit-identical; per frame {:.2} M (CAT) + {:.2} M (tracking) instructions",
+        cat_cost / 1e6,
+        track_cost / 1e6
     );
 
     let map = build_map(&board, &canonical, &tmp);

@@ -1,16 +1,19 @@
-//! QEMU `mps2-an500` (Cortex-M7): frames from a host file over semihosting, the SysTick
-//! counter as the clock, the FPGA I/O LED 0 as the status output, UART0 (CMSDK APB UART)
-//! as the autopilot link; the log (defmt over semihosting) goes to QEMU's standard output
-//! and the run ends with a semihosting exit.
+//! QEMU `mps2-an500` (Cortex-M7), or `mps3-an547` (Cortex-M55, feature
+//! `qemu-mps3-an547`): frames from a host file over semihosting, the SysTick counter as
+//! the clock, the FPGA I/O LED 0 as the status output, UART0 (CMSDK APB UART) as the
+//! autopilot link; the log (defmt over semihosting) goes to QEMU's standard output and
+//! the run ends with a semihosting exit. The two machines differ only in the addresses
+//! and interrupt numbers of the LED and the UART (and the memory map, in
+//! `boards/*/memory.x`).
 //!
 //! # Autopilot link
-//! UART0 (`0x4000_4000`, QEMU's first `-serial`, e.g. `-serial file:mavlink.bin`; add
-//! `-monitor none` so that `-nographic` leaves standard output to the log) sends the
-//! transmit queue from its TX interrupt (IRQ 1), one byte per interrupt, 8N1 at
-//! [`BAUD`]. QEMU's model sends each byte at once, so a frame's messages are out before
-//! the application goes on. A build with `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (see
-//! `build.rs`) holds the UART for that window of board time, as a link that takes no
-//! bytes, to test the transmit queue's drops.
+//! UART0 (`0x4000_4000` on `mps2-an500`, `0x4930_3000` on `mps3-an547`; QEMU's first
+//! `-serial`, e.g. `-serial file:mavlink.bin`; add `-monitor none` so that `-nographic`
+//! leaves standard output to the log) sends the transmit queue from its TX interrupt
+//! ([`UART0_TX_IRQ`]), one byte per interrupt, 8N1 at [`BAUD`]. QEMU's model sends each
+//! byte at once, so a frame's messages are out before the application goes on. A build
+//! with `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (see `build.rs`) holds the UART for that
+//! window of board time, as a link that takes no bytes, to test the transmit queue's drops.
 //!
 //! # Frame stream (`frames.bin` in QEMU's working folder, little-endian)
 //! Written by `host_sim::data::stream::encode`.
@@ -51,7 +54,11 @@ use semihosting::io::Read;
 use tracker_core::{Mat3, PinholeCamera, Se3, So3, Vec3};
 
 /// The board's name in the log.
+#[cfg(not(feature = "qemu-mps3-an547"))]
 pub const NAME: &str = "qemu-mps2-an500";
+/// The board's name in the log.
+#[cfg(feature = "qemu-mps3-an547")]
+pub const NAME: &str = "qemu-mps3-an547";
 
 const HEADER: usize = 88;
 const MAGIC: &[u8; 8] = b"CATFRM02";
@@ -225,7 +232,10 @@ impl Clock for SysTickClock {
 }
 
 // The CMSDK APB UART's registers (ARM DDI 0479C) at UART0.
+#[cfg(not(feature = "qemu-mps3-an547"))]
 const UART0: usize = 0x4000_4000;
+#[cfg(feature = "qemu-mps3-an547")]
+const UART0: usize = 0x4930_3000;
 const DATA: *mut u32 = UART0 as *mut u32;
 const CTRL: *mut u32 = (UART0 + 0x8) as *mut u32;
 const INTSTATUS: *mut u32 = (UART0 + 0xc) as *mut u32;
@@ -238,14 +248,22 @@ const PCLK_HZ: u32 = 25_000_000;
 /// The link's baud rate (8N1).
 pub const BAUD: u32 = 921_600;
 
-/// UART0's TX interrupt, IRQ 1 on mps2-an500 (no device crate names it).
+/// UART0's TX interrupt line (no device crate names it).
+#[cfg(not(feature = "qemu-mps3-an547"))]
+pub const UART0_TX_IRQ: u16 = 1;
+/// UART0's TX interrupt line (no device crate names it).
+#[cfg(feature = "qemu-mps3-an547")]
+pub const UART0_TX_IRQ: u16 = 34;
+
+/// UART0's TX interrupt.
 #[derive(Clone, Copy)]
 struct Uart0TxIrq;
 
-// SAFETY: 1 is UART0's TX interrupt line on mps2-an500, a valid external interrupt.
+// SAFETY: UART0_TX_IRQ is UART0's TX interrupt line on the machine the image is built
+// for, a valid external interrupt.
 unsafe impl InterruptNumber for Uart0TxIrq {
     fn number(self) -> u16 {
-        1
+        UART0_TX_IRQ
     }
 }
 
@@ -320,7 +338,7 @@ impl Link for Uart0 {
 /// only UART0's TX interrupt is enabled.
 #[exception]
 unsafe fn DefaultHandler(irqn: i16) {
-    if irqn != 1 {
+    if irqn != UART0_TX_IRQ as i16 {
         panic!("unexpected interrupt or exception {}", irqn);
     }
     // SAFETY: UART0's interrupt status register (write 1 to clear); only this handler
@@ -333,15 +351,20 @@ unsafe fn DefaultHandler(irqn: i16) {
     });
 }
 
-/// LED 0 of the MPS2 FPGA I/O block (register `FPGAIO_LED0` at `0x4002_8000`, bit 0).
+/// LED 0 of the FPGA I/O block (register `FPGAIO_LED0`, bit 0: at `0x4002_8000` on the
+/// MPS2, `0x4930_2000` on the MPS3 AN547).
 pub struct FpgaLed;
 
+#[cfg(not(feature = "qemu-mps3-an547"))]
 const FPGAIO_LED0: *mut u32 = 0x4002_8000 as *mut u32;
+#[cfg(feature = "qemu-mps3-an547")]
+const FPGAIO_LED0: *mut u32 = 0x4930_2000 as *mut u32;
 
 impl FpgaLed {
     fn update(bit_set: bool) {
-        // SAFETY: FPGAIO_LED0 is the MPS2 FPGA I/O LED register, always mapped on
-        // mps2-an500; it is only accessed here, from the one thread of the firmware.
+        // SAFETY: FPGAIO_LED0 is the FPGA I/O LED register, always mapped on the machine
+        // the image is built for; it is only accessed here, from the one thread of the
+        // firmware.
         unsafe {
             let v = FPGAIO_LED0.read_volatile();
             FPGAIO_LED0.write_volatile(if bit_set { v | 1 } else { v & !1 });

@@ -1,0 +1,488 @@
+//! The Helium backend's register block, byte sum and gathers as inline
+//! assembly (Armv8.1-M with MVE; `build.rs` sets `cat_int8_mve_asm` for it),
+//! the only `unsafe` code of the backend.
+//!
+//! Per chunk of 16 taps: four `VLDRB.8` of the patch's pixels and two of the
+//! channels' weights (each pointer post-incremented by 16), then eight
+//! `VMLADAVA.S8`, which need their sums in even registers: r0, r2, r4, r8,
+//! r10, r12, lr and r6. Rust does not let r6 be an operand (LLVM may keep a
+//! base pointer there), so the block saves it on the stack, uses it and
+//! restores it before it ends; nothing else touches the stack in between.
+//! Every operand is in an explicit register (the pointers in r1, r3, r5, the
+//! count in r9, the eighth sum in r11), so that none can be given r6.
+//! A reduction whose length is not a multiple of 16 finishes its last chunk
+//! with predicated weight loads (`VCTP.8`, then `VLDRBT.8`: the lanes past
+//! the end are zeroed and not read).
+//!
+//! Each function computes exactly its portable twin in [`super::portable`]
+//! (the `cat-int8/m55` program checks them against their definitions on a
+//! Cortex-M55 in QEMU). The byte sum and the gathers check their bounds
+//! before the loop, as the block does.
+
+use super::PIXELS;
+use core::arch::asm;
+
+/// The register block's loop, shared by [`block`] and [`block_store`]: r9
+/// counts the taps left less 16 (the loop runs while 16 more are left;
+/// afterwards r9 + 16 is the tail, done with predicated weight loads); the
+/// patch pointer in r1, the weight rows' in r3 and r5, the sums in r0, r2,
+/// r4, r8 (first channel) and r10, r12, lr, r6 (second).
+macro_rules! mac_loop {
+    () => {
+        concat!(
+            "subs r9, r9, #16\n",
+            "blo 2f\n",
+            "1:\n",
+            "vldrb.8 q0, [r1], #16\n",
+            "vldrb.8 q1, [r1], #16\n",
+            "vldrb.8 q2, [r1], #16\n",
+            "vldrb.8 q3, [r1], #16\n",
+            "vldrb.8 q4, [r3], #16\n",
+            "vldrb.8 q5, [r5], #16\n",
+            mac_8!(),
+            "subs r9, r9, #16\n",
+            "bhs 1b\n",
+            "2:\n",
+            "adds r9, r9, #16\n",
+            "beq 3f\n",
+            "vctp.8 r9\n",
+            "vpstt\n",
+            "vldrbt.8 q4, [r3]\n",
+            "vldrbt.8 q5, [r5]\n",
+            "vldrb.8 q0, [r1]\n",
+            "vldrb.8 q1, [r1, #16]\n",
+            "vldrb.8 q2, [r1, #32]\n",
+            "vldrb.8 q3, [r1, #48]\n",
+            mac_8!(),
+            "3:\n",
+        )
+    };
+}
+
+/// The eight `VMLADAVA.S8` of a chunk: pixels q0 to q3 times weights q4 and q5.
+macro_rules! mac_8 {
+    () => {
+        concat!(
+            "vmladava.s8 r0, q0, q4\n",
+            "vmladava.s8 r2, q1, q4\n",
+            "vmladava.s8 r4, q2, q4\n",
+            "vmladava.s8 r8, q3, q4\n",
+            "vmladava.s8 r10, q0, q5\n",
+            "vmladava.s8 r12, q1, q5\n",
+            "vmladava.s8 lr, q2, q5\n",
+            "vmladava.s8 r6, q3, q5\n",
+        )
+    };
+}
+
+/// [`super::portable::block`] in Helium instructions.
+///
+/// # Panics
+/// As [`super::portable::block`].
+#[inline]
+pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
+    let taps = w0.len();
+    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
+    let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5, mut a6, mut a7] = acc;
+    // SAFETY: the loop reads `taps / 16` chunks of 64 patch bytes and of 16
+    // bytes of each weight row, the tail `taps % 16` lanes more of each row
+    // (predicated: the others are not read) and one more 64-byte patch
+    // chunk, all inside the slices (checked above). It writes no memory but
+    // its own stack slot for r6 (pushed and popped), and declares every
+    // other register it changes (q0 to q5 as s0 to s23).
+    unsafe {
+        asm!(
+            "push {{r6}}",
+            "mov r6, r11",
+            mac_loop!(),
+            "mov r11, r6",
+            "pop {{r6}}",
+            inout("r11") a7,
+            inout("r1") p.as_ptr() => _,
+            inout("r3") w0.as_ptr() => _,
+            inout("r5") w1.as_ptr() => _,
+            inout("r9") taps => _,
+            inout("r0") a0,
+            inout("r2") a1,
+            inout("r4") a2,
+            inout("r8") a3,
+            inout("r10") a4,
+            inout("r12") a5,
+            inout("lr") a6,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+        );
+    }
+    [a0, a1, a2, a3, a4, a5, a6, a7]
+}
+
+/// [`super::portable::sum`]: `VADDVA.S8` over the chunks, the tail
+/// predicated.
+#[inline]
+pub fn sum(w: &[u8]) -> i32 {
+    let mut acc = 0i32;
+    // SAFETY: reads the `w.len()` bytes of `w` (the tail's lanes past the
+    // end predicated off: not read); writes no memory.
+    unsafe {
+        asm!(
+            "subs {t}, {t}, #16",
+            "blo 2f",
+            "1:",
+            "vldrb.u8 q0, [{w}], #16",
+            "vaddva.s8 r0, q0",
+            "subs {t}, {t}, #16",
+            "bhs 1b",
+            "2:",
+            "adds {t}, {t}, #16",
+            "beq 3f",
+            "vctp.8 {t}",
+            "vpst",
+            "vldrbt.u8 q0, [{w}]",
+            "vaddva.s8 r0, q0",
+            "3:",
+            w = inout(reg) w.as_ptr() => _,
+            t = inout(reg) w.len() => _,
+            inout("r0") acc,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack, readonly),
+        );
+    }
+    acc
+}
+
+/// [`super::portable::gather`]: per step one `VLDRB.U8` gather predicated
+/// by `lanes` (`VMSR P0`, `VPST`) and one `VSTRB.8`.
+///
+/// # Panics
+/// If a read of a set lane or a write would fall outside its slice.
+#[inline]
+pub fn gather<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u8; 16],
+    lanes: u16,
+    dst: &mut [u8],
+    count: usize,
+) {
+    if count == 0 {
+        return;
+    }
+    let reach = offsets
+        .iter()
+        .enumerate()
+        .filter(|&(l, _)| lanes >> l & 1 == 1)
+        .map(|(_, &o)| o as usize)
+        .max()
+        .unwrap_or(0);
+    assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
+    // SAFETY: step `k` reads `src[k step + offsets[l]]` for the set lanes
+    // `l` (the others predicated off: not read) and writes `dst[k STEP ..
+    // k STEP + 16]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrb.u8 q1, [{o}]",
+            "vmsr p0, {lanes}",
+            "1:",
+            "vpst",
+            "vldrbt.u8 q0, [{s}, q1]",
+            "vstrb.8 q0, [{d}], #{dstep}",
+            "add {s}, {s}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            lanes = in(reg) lanes as u32,
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            step = in(reg) step,
+            n = inout(reg) count => _,
+            dstep = const STEP,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            options(nostack),
+        );
+    }
+}
+
+/// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
+/// gathers and the `VST40.32` to `VST43.32` that interleave them.
+///
+/// # Panics
+/// If a read or a write would fall outside its slice.
+#[inline]
+pub fn gather_interleave(
+    src: &[u8],
+    plane: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    quads: usize,
+) {
+    if quads == 0 {
+        return;
+    }
+    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    assert!((4 * quads - 1) * plane + reach < src.len() && 64 * quads <= dst.len());
+    // SAFETY: quad `q` reads `src[(4 q + j) plane + offsets[l]]` and writes
+    // `dst[64 q .. 64 q + 64]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrb.u8 q4, [{o}]",
+            "1:",
+            "vldrb.u8 q0, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q1, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q2, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vldrb.u8 q3, [{s}, q4]",
+            "add {s}, {s}, {plane}",
+            "vst40.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst41.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst42.32 {{q0, q1, q2, q3}}, [{d}]",
+            "vst43.32 {{q0, q1, q2, q3}}, [{d}]!",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            plane = in(reg) plane,
+            n = inout(reg) quads => _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            options(nostack),
+        );
+    }
+}
+
+/// [`super::portable::requantize4`] in Helium instructions: `VMULH` and
+/// `VMUL` (the product's high and low words; the high word less one where
+/// the product is negative with a zero low word), the rounding add and
+/// arithmetic shift by register, the zero point, the clamp, a `VSTRB.32`
+/// scatter of the first `n` lanes (`VCTP.32`), and the clipped lanes
+/// counted by `VADDV` over a 0/1 select.
+///
+/// # Panics
+/// As [`super::portable::requantize4`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn requantize4(
+    acc: [i32; 4],
+    m: i32,
+    round: i32,
+    shift: u32,
+    zp: i32,
+    out: &mut [u8],
+    offsets: &[u32; 4],
+    n: usize,
+) -> u32 {
+    assert!(n <= 4 && offsets.iter().take(n).all(|&o| (o as usize) < out.len()));
+    let [a0, a1, a2, a3] = acc;
+    let clipped: u32;
+    // SAFETY: the scatter store writes `out[offsets[i]]` for the lanes
+    // `i < n` only (predicated by `VCTP.32 n`), inside `out` (checked
+    // above); the rest is register arithmetic and one load of `offsets`.
+    unsafe {
+        asm!(
+            "vmov q0[2], q0[0], {a0}, {a2}",
+            "vmov q0[3], q0[1], {a1}, {a3}",
+            "vdup.32 q1, {m}",
+            "vmulh.s32 q2, q0, q1",
+            "vmul.i32 q3, q0, q1",
+            // high -= 1 where high < 0 and low == 0.
+            "vshr.s32 q4, q2, #31",
+            "vmov.i32 q5, #0",
+            "vcmp.i32 eq, q3, zr",
+            "vpsel q4, q4, q5",
+            "vadd.i32 q2, q2, q4",
+            "vadd.i32 q2, q2, {round}",
+            "vshl.s32 q2, {neg}",
+            "vadd.i32 q2, q2, {zp}",
+            "vmov.i32 q3, #0x7f",
+            "vmin.s32 q3, q2, q3",
+            "vmvn.i32 q4, #0x7f",
+            "vmax.s32 q3, q3, q4",
+            "vldrw.u32 q6, [{offs}]",
+            "vctp.32 {n}",
+            "vpst",
+            "vstrbt.32 q3, [{out}, q6]",
+            "vctp.32 {n}",
+            "vpst",
+            "vcmpt.i32 ne, q3, q2",
+            "vmov.i32 q4, #1",
+            "vpsel q4, q4, q5",
+            "vaddv.u32 r0, q4",
+            a0 = in(reg) a0,
+            a1 = in(reg) a1,
+            a2 = in(reg) a2,
+            a3 = in(reg) a3,
+            m = in(reg) m,
+            round = in(reg) round,
+            neg = in(reg) -(shift as i32),
+            zp = in(reg) zp,
+            offs = in(reg) offsets.as_ptr(),
+            out = in(reg) out.as_mut_ptr(),
+            n = in(reg) n,
+            lateout("r0") clipped,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
+/// [`super::portable::copy`]: a low-overhead tail-predicated loop
+/// (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
+///
+/// # Panics
+/// If the lengths differ.
+#[inline]
+pub fn copy(src: &[u8], dst: &mut [u8]) {
+    assert_eq!(src.len(), dst.len());
+    // SAFETY: reads `src` and writes `dst`, byte for byte (the last
+    // iteration's lanes past the end predicated off: not accessed).
+    unsafe {
+        asm!(
+            "wlstp.8 lr, {n}, 2f",
+            "1:",
+            "vldrb.u8 q0, [{s}], #16",
+            "vstrb.8 q0, [{d}], #16",
+            "letp lr, 1b",
+            "2:",
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = in(reg) src.len(),
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack),
+        );
+    }
+}
+
+/// [`super::portable::block_store`] in one block of Helium instructions:
+/// [`block`]'s loop (the sums start at the pair's biases), then for each
+/// channel [`requantize4`]'s steps with the pair's parameters read from
+/// memory, the scatter store into its plane and the clipped count.
+///
+/// Every operand is in an explicit register (r6 must not be one, see the
+/// module documentation); the pixels' and the output's addresses (r0, r2)
+/// and the pair's (r11) are kept on the stack while the loop needs every
+/// register, with r6.
+///
+/// # Panics
+/// As [`block`], or if the pair's planes do not lie inside `output` (the
+/// pixels' offsets lie inside a plane by construction of `Pair` and
+/// `Pixels`).
+#[inline]
+pub fn block_store(
+    p: &[u8],
+    w0: &[u8],
+    w1: &[u8],
+    pair: &super::Pair,
+    pixels: &super::Pixels,
+    output: &mut [u8],
+) -> u32 {
+    let taps = w0.len();
+    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
+    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
+    let clipped: u32;
+    // SAFETY: the loop reads what `block` reads (checked above); the
+    // stores write `output[plane_j + offsets[i]]` for the channels the pair
+    // stores and the pixels `i < n` only (`VCTP.32`), inside `output`
+    // (checked above: each offset is below `reach <= plane_len`). It saves
+    // r6 and three operands on the stack and restores them; every other
+    // register it changes is declared.
+    unsafe {
+        asm!(
+            "push {{r0, r2, r6, r11}}",
+            "ldrd r0, r10, [r11]",
+            "mov r2, r0",
+            "mov r4, r0",
+            "mov r8, r0",
+            "mov r12, r10",
+            "mov lr, r10",
+            "mov r6, r10",
+            mac_loop!(),
+            // The sums as vectors: q0 the first channel's, q1 the second's.
+            "vmov q0[2], q0[0], r0, r4",
+            "vmov q0[3], q0[1], r2, r8",
+            "vmov q1[2], q1[0], r10, lr",
+            "vmov q1[3], q1[1], r12, r6",
+            "pop {{r0, r2, r6, r11}}",
+            "vldrw.u32 q7, [r0]",
+            "ldr r5, [r0, #16]",
+            "movs r4, #0",
+            "vmov.i32 q6, #0",
+            // Channel 0, then channel 1 if the pair stores two.
+            "movs r12, #0",
+            "4:",
+            "add r10, r11, r12, lsl #2",
+            "ldr r0, [r10, #8]",
+            "vdup.32 q2, r0",
+            "vmulh.s32 q3, q0, q2",
+            "vmul.i32 q4, q0, q2",
+            "vshr.s32 q5, q3, #31",
+            "vcmp.i32 eq, q4, zr",
+            "vpsel q5, q5, q6",
+            "vadd.i32 q3, q3, q5",
+            "ldr r0, [r10, #16]",
+            "vadd.i32 q3, q3, r0",
+            "ldr r0, [r10, #24]",
+            "vshl.s32 q3, r0",
+            "ldr r0, [r11, #32]",
+            "vadd.i32 q3, q3, r0",
+            "vmov.i32 q4, #0x7f",
+            "vmin.s32 q4, q3, q4",
+            "vmvn.i32 q5, #0x7f",
+            "vmax.s32 q4, q4, q5",
+            "ldr r0, [r10, #36]",
+            "add r0, r0, r2",
+            "vctp.32 r5",
+            "vpst",
+            "vstrbt.32 q4, [r0, q7]",
+            "vctp.32 r5",
+            "vpst",
+            "vcmpt.i32 ne, q4, q3",
+            "vmov.i32 q5, #1",
+            "vpsel q5, q5, q6",
+            "vaddva.u32 r4, q5",
+            "vmov q0, q1",
+            "ldr r0, [r11, #44]",
+            "adds r12, r12, #1",
+            "cmp r12, r0",
+            "bls 4b",
+            inout("r0") pixels as *const super::Pixels => _,
+            inout("r1") p.as_ptr() => _,
+            inout("r2") output.as_mut_ptr() => _,
+            inout("r3") w0.as_ptr() => _,
+            inout("r5") w1.as_ptr() => _,
+            inout("r9") taps => _,
+            in("r11") pair as *const super::Pair,
+            out("r4") clipped,
+            out("r8") _,
+            out("r10") _,
+            out("r12") _,
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+        );
+    }
+    clipped
+}

@@ -1,0 +1,222 @@
+//! The Helium backend's register block defined in portable Rust: what the
+//! inline assembly (`mve/asm.rs`) computes, run on every other target so
+//! that the host tests check the backend's arithmetic.
+
+use super::PIXELS;
+
+/// The register block: for the two weight rows `w0`, `w1` (`taps` bytes
+/// each, int8) and the patch `p` of four pixels (`[chunk][pixel][16]`,
+/// int8, at least `taps` rounded up to 16 bytes for each pixel),
+/// `acc[4 j + i] += sum over k < taps of p[pixel i, k] * w_j[k]`, each sum
+/// modulo `2^32` as `VMLADAVA` adds.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::block;
+/// let mut p = [0u8; 64];
+/// p[16 + 2] = 3; // pixel 1, tap 2
+/// let (w0, w1) = ([0u8, 0, 5, 0], [0u8, 0, (-2i8) as u8, 0]);
+/// let acc = block(&p, &w0, &w1, [10; 8]);
+/// assert_eq!(acc, [10, 25, 10, 10, 10, 4, 10, 10]);
+/// ```
+///
+/// # Panics
+/// Unless `w0` and `w1` have the same length and `p` holds four pixels of it
+/// rounded up to 16.
+#[inline]
+pub fn block(p: &[u8], w0: &[u8], w1: &[u8], acc: [i32; 8]) -> [i32; 8] {
+    let taps = w0.len();
+    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
+    let mut acc = acc;
+    for (k, (&a, &b)) in w0.iter().zip(w1).enumerate() {
+        let chunk = &p[(k / 16) * 16 * PIXELS + k % 16..];
+        for i in 0..PIXELS {
+            let x = chunk[16 * i] as i8 as i32;
+            acc[i] = acc[i].wrapping_add(x * a as i8 as i32);
+            acc[PIXELS + i] = acc[PIXELS + i].wrapping_add(x * b as i8 as i32);
+        }
+    }
+    acc
+}
+
+/// The sum of the int8 bytes of `w` (`VADDVA.S8` over its chunks).
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::sum;
+/// assert_eq!(sum(&[1, 2, 0xFF, 0x80]), 1 + 2 - 1 - 128);
+/// ```
+#[inline]
+pub fn sum(w: &[u8]) -> i32 {
+    w.iter().map(|&b| b as i8 as i32).sum()
+}
+
+/// The gather of a patch or a weight layout (`VLDRB.U8` with byte offsets,
+/// predicated by `lanes`, then `VSTRB.8`): for `k < count`, the 16 bytes at
+/// `dst[k STEP ..]` are `src[k step + offsets[l]]` where bit `l` of `lanes`
+/// is set, 0 where it is not (and nothing is read there), `l = 0 .. 16`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather;
+/// let src: Vec<u8> = (0..40).collect();
+/// let offsets = [0, 1, 2, 3, 10, 11, 12, 13, 20, 21, 22, 23, 30, 31, 32, 33];
+/// let mut dst = [0u8; 32];
+/// gather::<16>(&src, 2, &offsets, 0xFFFF, &mut dst, 2);
+/// assert_eq!(dst[..16], offsets);
+/// assert_eq!(dst[16], 2);
+/// gather::<16>(&src, 2, &offsets, 0x00FF, &mut dst, 1);
+/// assert_eq!(dst[7..9], [13, 0]);
+/// ```
+///
+/// # Panics
+/// If a read of a set lane or a write falls outside its slice.
+#[inline]
+pub fn gather<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u8; 16],
+    lanes: u16,
+    dst: &mut [u8],
+    count: usize,
+) {
+    for k in 0..count {
+        let (s, d) = (&src[k * step..], &mut dst[k * STEP..][..16]);
+        for (l, (d, &o)) in d.iter_mut().zip(offsets).enumerate() {
+            *d = if lanes >> l & 1 == 1 {
+                s[o as usize]
+            } else {
+                0
+            };
+        }
+    }
+}
+
+/// The gather of a transposed convolution's patch (four `VLDRB.U8` with
+/// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
+/// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
+/// offsets[l]]`, and the four vectors interleaved by 32-bit words into the
+/// 64 bytes at `dst[64 q ..]`: word `i` of `v_j` at bytes `16 i + 4 j`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather_interleave;
+/// let src: Vec<u8> = (0..64).collect();
+/// let offsets: [u8; 16] = core::array::from_fn(|l| l as u8);
+/// let mut dst = [0u8; 64];
+/// gather_interleave(&src, 16, &offsets, &mut dst, 1);
+/// assert_eq!(dst[..8], [0, 1, 2, 3, 16, 17, 18, 19]);
+/// assert_eq!(dst[16..20], [4, 5, 6, 7]);
+/// ```
+///
+/// # Panics
+/// If a read or a write falls outside its slice.
+#[inline]
+pub fn gather_interleave(
+    src: &[u8],
+    plane: usize,
+    offsets: &[u8; 16],
+    dst: &mut [u8],
+    quads: usize,
+) {
+    for q in 0..quads {
+        let d = &mut dst[64 * q..][..64];
+        for j in 0..4 {
+            let s = &src[(4 * q + j) * plane..];
+            for (l, &o) in offsets.iter().enumerate() {
+                d[16 * (l / 4) + 4 * j + l % 4] = s[o as usize];
+            }
+        }
+    }
+}
+
+/// The requantization of four sums of one output channel with a shift `s`
+/// of 33 to 62, in [`crate::fixed::Requantizer`]'s high-word form (`round =
+/// 2^(s - 33)`, `shift = s - 32`): `v = ((floor(P / 2^32) + round) >>
+/// shift) + zp` with `P = acc m - [acc m < 0]`; the int8 `clamp(v)` of lane
+/// `i < n` goes to `out[offsets[i]]`. Returns how many of those lanes were
+/// clipped.
+///
+/// ```
+/// use cat_int8::fixed::requantize;
+/// use cat_int8::kernels::mve::portable::requantize4;
+/// let (m, s) = (1_518_500_250, 40);
+/// let acc = [-1_000_000, 45_264, 0, 9_000_000];
+/// let mut out = [0u8; 8];
+/// let clipped = requantize4(acc, m, 1 << (s - 33), (s - 32) as u32, 3, &mut out, &[0, 2, 4, 6], 4);
+/// let mut expected = 0;
+/// for (i, &a) in acc.iter().enumerate() {
+///     let v = requantize(a, m, s) + 3;
+///     assert_eq!(out[2 * i] as i8 as i32, v.clamp(-128, 127));
+///     expected += u32::from(v != v.clamp(-128, 127));
+/// }
+/// assert_eq!(clipped, expected);
+/// ```
+///
+/// # Panics
+/// If an offset of the first `n` lanes is outside `out`, or `n > 4`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn requantize4(
+    acc: [i32; 4],
+    m: i32,
+    round: i32,
+    shift: u32,
+    zp: i32,
+    out: &mut [u8],
+    offsets: &[u32; 4],
+    n: usize,
+) -> u32 {
+    assert!(n <= 4);
+    let mut clipped = 0;
+    for (&a, &at) in acc.iter().zip(offsets).take(n) {
+        let p = a as i64 * m as i64;
+        let high = ((p + (p >> 63)) >> 32) as i32;
+        let v = ((high + round) >> shift) + zp;
+        let q = v.clamp(-128, 127);
+        clipped += u32::from(q != v);
+        out[at as usize] = q as i8 as u8;
+    }
+    clipped
+}
+
+/// `dst.copy_from_slice(src)` (a tail-predicated loop of `VLDRB.U8` and
+/// `VSTRB.8`).
+///
+/// # Panics
+/// If the lengths differ.
+#[inline]
+pub fn copy(src: &[u8], dst: &mut [u8]) {
+    dst.copy_from_slice(src);
+}
+
+/// [`block`] then [`requantize4`] of both channels' sums: the folded
+/// biases, requantizations and output planes of `pair`, the pixels of
+/// `pixels`, into `output`. Returns the clipped count.
+///
+/// # Panics
+/// As [`block`], or if a pixel's output falls outside `output`.
+#[inline]
+pub fn block_store(
+    p: &[u8],
+    w0: &[u8],
+    w1: &[u8],
+    pair: &super::Pair,
+    pixels: &super::Pixels,
+    output: &mut [u8],
+) -> u32 {
+    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
+    let [b0, b1] = pair.bias;
+    let acc = block(p, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
+    let mut clipped = 0;
+    for j in 0..1 + pair.two as usize {
+        let sums = [acc[4 * j], acc[4 * j + 1], acc[4 * j + 2], acc[4 * j + 3]];
+        clipped += requantize4(
+            sums,
+            pair.multiplier[j],
+            pair.round[j],
+            (-pair.neg_shift[j]) as u32,
+            pair.zero_point,
+            &mut output[pair.plane[j] as usize..],
+            &pixels.offsets,
+            pixels.n as usize,
+        );
+    }
+    clipped
+}
