@@ -26,6 +26,9 @@ pub struct CatArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+    /// Writing into a folder of others' files.
+    #[command(flatten)]
+    pub force: crate::runs::output::ForceArg,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -54,7 +57,10 @@ pub fn run(a: &CatArgs) -> Result<Vec<PathBuf>> {
     let cat = load_cat(&a.cat)?;
     let c = cat.config();
     let files = inputs(&a.input)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    crate::runs::output::Output::new("cat", a.force.force)
+        .reading(&a.input)
+        .reading(&a.cat)
+        .claim_dir(&a.out)?;
     let (w, h) = cat.size();
     let plane = w * h;
     let mut engine = cat.engine()?;

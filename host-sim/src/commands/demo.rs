@@ -17,6 +17,7 @@ use crate::data::{DatasetKind, DatasetSpec, SequencePlan};
 use crate::eval::dataset::{evaluate_plans, Evaluation};
 use crate::pipeline::cat::shipped;
 use crate::report::demo::{write_report, ReportContext};
+use crate::runs::output::ForceArg;
 use crate::{Error, Result};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -55,6 +56,9 @@ pub struct DemoArgs {
     /// With --dataset-root: which sequences and conditions, and how.
     #[command(flatten)]
     pub root: RootOptions,
+    /// Writing into a folder of others' files (the report folder and the render cache).
+    #[command(flatten)]
+    pub force: ForceArg,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -75,6 +79,7 @@ fn plans(args: &DemoArgs) -> Result<(Vec<SequencePlan>, bool)> {
                 args.seed,
                 args.frames,
                 args.render_size,
+                args.force.force,
                 args.quiet,
             )?;
             let conditions = DEMO_CONDITIONS
@@ -128,9 +133,13 @@ fn context(args: &DemoArgs, eval: &Evaluation, size: (usize, usize)) -> ReportCo
 /// `--kind` or the other way round.
 pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
     let start = Instant::now();
+    let data = args.dataset_root.as_deref().unwrap_or(&args.data);
+    let output = Columns::output("demo", args.force, data, Some(&args.cat));
+    output.check_dir(&args.out)?;
     let columns = Columns::new(Some(&args.cat), true)?;
     let size = columns.cats[0].size();
     let (plans, labelled) = plans(args)?;
+    output.claim_dir(&args.out)?;
     let opts = columns.options(size, &args.root.segments, &args.out, false);
     let quiet = args.quiet;
     let eval = evaluate_plans(

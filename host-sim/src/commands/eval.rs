@@ -38,6 +38,9 @@ pub struct EvalArgs {
     /// ... and this many degrees.
     #[arg(long, default_value_t = DEFAULT_WITHIN_DEG)]
     pub within_deg: f64,
+    /// Replacing a `--json` file that is not a report of `host-sim eval`.
+    #[command(flatten)]
+    pub force: crate::runs::output::ForceArg,
 }
 
 /// Runs `host-sim eval`: prints the report and writes it as JSON when `--json` is given.
@@ -74,10 +77,22 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     println!("estimate            {}", args.est.display());
     print!("{report}");
     if let Some(path) = &args.json {
+        let mut output = crate::runs::output::Output::new("eval", args.force.force)
+            .reading(&args.gt)
+            .reading(&args.est);
+        if let Some(lost) = &args.lost {
+            output = output.reading(lost);
+        }
+        output.claim_file(path, is_report_json)?;
         write_report_json(path, &report)?;
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// Whether `head`, the first bytes of a file, begin a report of [`write_report_json`].
+fn is_report_json(head: &[u8]) -> bool {
+    head.starts_with(b"{\n  \"frames_total\":")
 }
 
 /// Writes `report` as pretty-printed JSON (field names as in [`Report`], `None` as `null`).

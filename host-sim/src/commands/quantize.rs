@@ -145,6 +145,9 @@ pub struct QuantizeArgs {
     /// Use N of the `--check` frames, evenly spread.
     #[arg(long, default_value_t = DEFAULT_FRAMES)]
     pub check_frames: usize,
+    /// Replacing a file that is not an int8 blob.
+    #[command(flatten)]
+    pub force: crate::runs::output::ForceArg,
 }
 
 impl QuantizeArgs {
@@ -347,6 +350,13 @@ pub fn quantize(args: &QuantizeArgs) -> Result<QuantizeOutcome> {
             args.cat.display()
         ))
     })?;
+    let mut output = crate::runs::output::Output::new("quantize", args.force.force)
+        .reading(&args.cat)
+        .reading(&args.calib);
+    if let Some(check) = &args.check {
+        output = output.reading(check);
+    }
+    output.claim_file(&args.out, |head| head.starts_with(&cat_int8::format::MAGIC))?;
     write_atomically(&args.out, &quantized.blob)?;
     let check = match &args.check {
         Some(dir) => {

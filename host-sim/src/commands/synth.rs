@@ -5,6 +5,7 @@ use crate::convert::parse_size;
 use crate::data::synth::{
     layout, synthesize_layout, Condition, Layout, SynthConfig, DEFAULT_CONDITIONS,
 };
+use crate::runs::output::{ForceArg, Output};
 use crate::Result;
 use std::path::PathBuf;
 
@@ -48,6 +49,9 @@ pub struct SynthArgs {
     /// odometry stereo, first condition only); see `data::synth::layout`.
     #[arg(long, value_enum, default_value_t = Layout::Tum)]
     pub layout: Layout,
+    /// Writing into a folder of others' files (a real dataset root among them).
+    #[command(flatten)]
+    pub force: ForceArg,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -74,9 +78,11 @@ impl SynthArgs {
 /// Runs `host-sim synth`.
 ///
 /// # Errors
-/// As [`synthesize_layout`].
+/// As [`synthesize_layout`]; an output folder of others' files without `--force`
+/// ([`crate::runs::output`]).
 pub fn run(args: &SynthArgs) -> Result<()> {
     let cfg = args.config();
+    Output::new("synth", args.force.force).claim_dir(&cfg.out)?;
     let s = synthesize_layout(&cfg, args.layout)?;
     println!(
         "synth: {} folders ({} scenes x {} conditions, {}x{}) under {}",

@@ -34,6 +34,7 @@ use crate::convert::parse_size;
 use crate::data::{discover, DatasetKind, Selection, SequencePlan};
 use crate::eval::dataset::{evaluate_plans, Evaluation, RunOptions};
 use crate::pipeline::{load_cats, Cat, Variant};
+use crate::runs::output::{ForceArg, Output};
 use crate::report::tables::{format_tables, write_tables};
 use crate::Result;
 use std::path::{Path, PathBuf};
@@ -65,6 +66,9 @@ pub struct TablesArgs {
     /// Which sequences and conditions, and how they are evaluated.
     #[command(flatten)]
     pub root: RootOptions,
+    /// Writing into a folder of others' files.
+    #[command(flatten)]
+    pub force: ForceArg,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -143,6 +147,15 @@ impl Columns {
         })
     }
 
+    /// The outputs of `command` reading `data` and the model of these columns' `cat`.
+    pub fn output(command: &str, force: ForceArg, data: &Path, cat: Option<&Path>) -> Output {
+        let out = Output::new(command, force.force).reading(data);
+        match cat {
+            Some(c) => out.reading(c),
+            None => out,
+        }
+    }
+
     /// How [`evaluate_plans`] runs these columns at `size` into `out/runs`.
     pub fn options<'a>(
         &'a self,
@@ -169,9 +182,12 @@ impl Columns {
 /// condition that could be evaluated; tracking and output errors. Each names the file.
 pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
     let start = Instant::now();
+    let output = Columns::output("tables", args.force, &args.dataset_root, args.cat.as_deref());
+    output.check_dir(&args.out)?;
     let columns = Columns::new(args.cat.as_deref(), args.affine)?;
     let size = working_size(args.size, columns.cats.first())?;
     let plans = args.root.discover(&args.dataset_root, args.kind)?;
+    output.claim_dir(&args.out)?;
     let opts = columns.options(size, &args.root.segments, &args.out, !args.quiet);
     let eval = evaluate_plans(
         &plans,

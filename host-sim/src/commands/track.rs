@@ -5,8 +5,9 @@ use crate::convert::parse_size;
 use crate::data::camera::Camera;
 use crate::data::stereo::StereoParams;
 use crate::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
-use crate::eval::run::{report_run, RunReport, TABLE_HEADER};
+use crate::eval::run::{write_run, RunReport, TABLE_HEADER};
 use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Track, Variant};
+use crate::runs::output::{ForceArg, Output};
 use crate::runs::write_atomically;
 use crate::Result;
 use std::path::{Path, PathBuf};
@@ -80,6 +81,22 @@ pub struct TrackArgs {
     pub variant: VariantArgs,
 }
 
+impl TrackArgs {
+    /// The outputs of `command` on these options: they may not overlap the dataset or the
+    /// model read.
+    ///
+    /// # Errors
+    /// A bad `--dataset`.
+    pub fn output(&self, command: &str, force: ForceArg) -> Result<Output> {
+        let spec = DatasetSpec::parse(&self.seq.dataset)?;
+        let out = Output::new(command, force.force).reading(spec.path());
+        Ok(match &self.variant.cat {
+            Some(cat) => out.reading(cat),
+            None => out,
+        })
+    }
+}
+
 /// Options of `host-sim vo`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct VoArgs {
@@ -92,6 +109,9 @@ pub struct VoArgs {
     /// Segment lengths.
     #[command(flatten)]
     pub segments: SegmentArgs,
+    /// Writing into a folder of others' files.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Options of `host-sim map`.
@@ -103,6 +123,9 @@ pub struct MapArgs {
     /// The map file to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Replacing a file that is not a map.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// Options of `host-sim reloc`.
@@ -121,6 +144,9 @@ pub struct RelocArgs {
     /// Segment lengths.
     #[command(flatten)]
     pub segments: SegmentArgs,
+    /// Writing into a folder of others' files.
+    #[command(flatten)]
+    pub force: ForceArg,
 }
 
 /// The paper's working size, when no model sets it.
@@ -157,20 +183,23 @@ impl Loaded {
         format!("{task} {}", self.variant.slug())
     }
 
-    /// Writes and reports the run `track` of `task` into `out`, and prints its row of the
-    /// paper's tables and its timing.
+    /// Evaluates the run `track` of `task`, then claims `out` for `output` and writes the
+    /// run there; prints its row of the paper's tables and its timing.
     ///
     /// # Errors
-    /// As [`report_run`].
+    /// As [`RunReport::of`] (nothing is written then), [`Output::claim_dir`] and
+    /// [`write_run`].
     pub fn finish(
         &self,
         task: &str,
         track: &Track,
-        out: &Path,
+        (output, out): (&Output, &Path),
         segments: &SegmentArgs,
     ) -> Result<RunReport> {
         let seq = &self.seq;
-        let report = report_run(out, &self.label(task), track, seq, &self.segments(segments))?;
+        let report = RunReport::of(&self.label(task), track, seq, &self.segments(segments))?;
+        output.claim_dir(out)?;
+        write_run(out, track, seq, &report)?;
         println!("{TABLE_HEADER}\n{}", report.table_row());
         let t = &report.timing;
         print!(
@@ -243,10 +272,12 @@ pub fn working_size(size: Option<(usize, usize)>, cat: Option<&Cat>) -> Result<(
 /// # Errors
 /// Bad input (naming the file), an unsupported size, unwritable output.
 pub fn run_vo(args: &VoArgs) -> Result<()> {
+    let output = args.track.output("vo", args.force)?;
+    output.check_dir(&args.out)?;
     let l = load(&args.track)?;
     let p = l.pipeline()?;
     let track = p.vo(&p.input(&l.seq)?, args.track.seq.quiet)?;
-    l.finish("vo", &track, &args.out, &args.segments)
+    l.finish("vo", &track, (&output, &args.out), &args.segments)
         .map(|_| ())
 }
 
@@ -255,9 +286,13 @@ pub fn run_vo(args: &VoArgs) -> Result<()> {
 /// # Errors
 /// Bad input naming the file; an unwritable map.
 pub fn run_map(args: &MapArgs) -> Result<()> {
+    let output = args.track.output("map", args.force)?;
+    let is_map = |head: &[u8]| head.starts_with(&tracker_core::map::MAGIC);
+    output.claim_file(&args.out, is_map)?;
     let l = load(&args.track)?;
     let p = l.pipeline()?;
     let (bytes, track) = p.map(&p.input(&l.seq)?, args.track.seq.quiet)?;
+    output.claim_file(&args.out, is_map)?;
     write_atomically(&args.out, &bytes)?;
     println!(
         "map {} ({}): {} keyframes, {} bytes, from {} frames ({} tracked)",
@@ -276,10 +311,12 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
 /// # Errors
 /// Bad input or a map that does not fit the sequence, naming the file; unwritable output.
 pub fn run_reloc(args: &RelocArgs) -> Result<()> {
+    let output = args.track.output("reloc", args.force)?.reading(&args.map);
+    output.check_dir(&args.out)?;
     let l = load(&args.track)?;
     let map = MapFile::read(&args.map)?;
     let p = l.pipeline()?;
     let track = p.reloc(&p.input(&l.seq)?, &map, args.track.seq.quiet)?;
-    l.finish("reloc", &track, &args.out, &args.segments)
+    l.finish("reloc", &track, (&output, &args.out), &args.segments)
         .map(|_| ())
 }

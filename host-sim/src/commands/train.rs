@@ -1,6 +1,7 @@
 //! `host-sim train` (feature `train`): trains the CAT U-Net with burn ([`crate::train`]).
 
-use crate::train::{train, NetPreset, TrainOptions};
+use crate::runs::output::{ForceArg, Output};
+use crate::train::{train, NetPreset, TrainOptions, STATE_FILE};
 use crate::Result;
 use std::path::PathBuf;
 
@@ -47,6 +48,10 @@ pub struct TrainArgs {
     /// Continue from the last checkpoint in `--out`.
     #[arg(long)]
     pub resume: bool,
+    /// Without `--resume`: write into a non-empty `--out` (its files of the same names
+    /// are replaced).
+    #[command(flatten)]
+    pub force: ForceArg,
     /// Compute device: `cpu`, or `cuda` / `cuda:N` (build with `--features cuda`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -58,8 +63,14 @@ pub struct TrainArgs {
 /// Runs `host-sim train`.
 ///
 /// # Errors
-/// Bad options, unreadable data, or a failed write.
+/// Bad options, unreadable data, or a failed write; a non-empty `--out` without
+/// `--resume` or `--force`, or an `--out` that overlaps `--data`
+/// ([`crate::runs::output`]).
 pub fn run(a: &TrainArgs) -> Result<()> {
+    let keep = a.resume.then_some(STATE_FILE);
+    Output::new("train", a.force.force)
+        .reading(&a.data)
+        .claim_fresh_dir(&a.out, keep)?;
     let opts = TrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),

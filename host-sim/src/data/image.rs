@@ -86,17 +86,69 @@ pub fn png_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Reads any 8-bit gray/RGB(A)/palette or 16-bit gray PNG.
+/// Largest width or height (px) of an image file this program decodes when the size it
+/// should have is not known (the datasets' largest frames are KITTI's 1241 x 376).
+pub const MAX_IMAGE_SIDE: usize = 8192;
+/// Largest number of pixels of an image file this program decodes when the size it should
+/// have is not known: 16 M (64 MB as 8-bit RGBA).
+pub const MAX_IMAGE_PIXELS: usize = 1 << 24;
+
+/// Checks the size `(w, h)` an image file's header declares, before anything is
+/// allocated for it: `expect`, the size the file must have, when it is known; else within
+/// [`MAX_IMAGE_SIDE`] and [`MAX_IMAGE_PIXELS`].
+///
+/// # Errors
+/// [`Error::Format`] naming the file and both sizes.
+pub fn check_declared_size(
+    path: &Path,
+    (w, h): (usize, usize),
+    expect: Option<(usize, usize)>,
+) -> Result<()> {
+    match expect {
+        Some((ew, eh)) if (w, h) != (ew, eh) => Err(Error::format(
+            path,
+            None,
+            format!("image is {w}x{h}, but the sequence's frames are {ew}x{eh}"),
+        )),
+        Some(_) => Ok(()),
+        None if w == 0 || h == 0 => Err(Error::format(path, None, "image of zero size")),
+        None if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || w * h > MAX_IMAGE_PIXELS => {
+            Err(Error::format(
+                path,
+                None,
+                format!(
+                    "image declares {w}x{h}, beyond the {MAX_IMAGE_SIDE} px per side and \
+                     {MAX_IMAGE_PIXELS} pixels this program decodes"
+                ),
+            ))
+        }
+        None => Ok(()),
+    }
+}
+
+/// Reads any 8-bit gray/RGB(A)/palette or 16-bit gray PNG, of at most the documented
+/// caps ([`check_declared_size`]).
 ///
 /// # Errors
 /// I/O errors and undecodable or unsupported files, naming the file.
 pub fn read_png(path: &Path) -> Result<Decoded> {
+    read_png_sized(path, None)
+}
+
+/// As [`read_png`], with the size the file must have when `expect` gives it: the header
+/// is checked against it before the pixels are allocated.
+///
+/// # Errors
+/// As [`read_png`]; a file of another size.
+pub fn read_png_sized(path: &Path, expect: Option<(usize, usize)>) -> Result<Decoded> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let mut dec = png::Decoder::new(BufReader::new(file));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec
         .read_info()
         .map_err(|e| Error::format(path, None, format!("not a readable PNG: {e}")))?;
+    let declared = (reader.info().width as usize, reader.info().height as usize);
+    check_declared_size(path, declared, expect)?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| Error::format(path, None, "PNG too large"))?;
@@ -152,7 +204,15 @@ pub fn read_png(path: &Path) -> Result<Decoded> {
 /// # Errors
 /// As [`read_png`], and a 16-bit file is rejected as the wrong bit depth.
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    match read_png(path)? {
+    read_rgb_sized(path, None)
+}
+
+/// As [`read_rgb`], of the size `expect` when given ([`read_png_sized`]).
+///
+/// # Errors
+/// As [`read_rgb`]; a file of another size.
+pub fn read_rgb_sized(path: &Path, expect: Option<(usize, usize)>) -> Result<RgbImage> {
+    match read_png_sized(path, expect)? {
         Decoded::Rgb(img) => Ok(img),
         Decoded::Gray(g) => Ok(RgbImage {
             width: g.width,
@@ -172,7 +232,15 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
 /// # Errors
 /// As [`read_png`], and an 8-bit file is rejected as the wrong bit depth.
 pub fn read_depth(path: &Path) -> Result<DepthImage> {
-    match read_png(path)? {
+    read_depth_sized(path, None)
+}
+
+/// As [`read_depth`], of the size `expect` when given ([`read_png_sized`]).
+///
+/// # Errors
+/// As [`read_depth`]; a file of another size.
+pub fn read_depth_sized(path: &Path, expect: Option<(usize, usize)>) -> Result<DepthImage> {
+    match read_png_sized(path, expect)? {
         Decoded::Gray16(d) => Ok(d),
         _ => Err(Error::format(
             path,

@@ -62,6 +62,19 @@ pub(crate) fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
         .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'))
 }
 
+/// Longest piece of a line an error message quotes (in characters).
+pub const QUOTE_CHARS: usize = 60;
+
+/// `text` quoted for an error message: in full when short, else its first
+/// [`QUOTE_CHARS`] characters and how long it was, so that a runaway line (a binary file,
+/// a megabyte without a newline) is not echoed whole.
+pub fn quote(text: &str) -> String {
+    match text.char_indices().nth(QUOTE_CHARS) {
+        None => format!("{text:?}"),
+        Some((end, _)) => format!("{:?}... ({} bytes in all)", &text[..end], text.len()),
+    }
+}
+
 /// The sub-folders of `dir` for a message: their names, comma separated, or `nothing`
 /// (also when `dir` cannot be read).
 pub(crate) fn holds(dir: &Path) -> String {

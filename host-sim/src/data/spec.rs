@@ -148,6 +148,15 @@ impl DatasetSpec {
         }
     }
 
+    /// The folder the sequence is read from (the dataset root for Virtual KITTI and
+    /// KITTI): what no output may overlap ([`crate::runs::output`]).
+    pub fn path(&self) -> &Path {
+        match self {
+            DatasetSpec::Tum(p) | DatasetSpec::Ethl(p) => p,
+            DatasetSpec::Vkitti { root, .. } | DatasetSpec::Kitti { root, .. } => root,
+        }
+    }
+
     /// The dataset family.
     pub fn kind(&self) -> DatasetKind {
         match self {

@@ -20,7 +20,9 @@
 //! quaternions, sequences with no associated frames, missing or broken calibration.
 
 use crate::data::camera::{Camera, CALIBRATION_FILE};
-use crate::data::image::{read_depth, read_rgb, GrayImage, RgbImage};
+use crate::data::image::{
+    read_depth, read_depth_sized, read_rgb, read_rgb_sized, GrayImage, RgbImage,
+};
 use crate::data::preprocess::{Plan, Preprocess};
 use crate::data::reader::{frame_entry, Opened, SequenceReader};
 use crate::data::trajectory::{read_tum, Stamped};
@@ -142,8 +144,9 @@ fn read_list(path: &Path) -> Result<Vec<ListEntry>> {
                 path,
                 Some(lineno),
                 format!(
-                    "expected `timestamp path`, found {} fields: {line:?}",
-                    fields.len()
+                    "expected `timestamp path`, found {} fields: {}",
+                    fields.len(),
+                    super::quote(line)
                 ),
             ));
         };
@@ -151,7 +154,7 @@ fn read_list(path: &Path) -> Result<Vec<ListEntry>> {
             .parse()
             .ok()
             .filter(|t: &f64| t.is_finite())
-            .ok_or_else(|| Error::format(path, Some(lineno), format!("bad timestamp {t:?}")))?;
+            .ok_or_else(|| Error::format(path, Some(lineno), format!("bad timestamp {}", super::quote(t))))?;
         if let Some(prev) = out.last() {
             if t <= prev.t {
                 return Err(Error::format(
@@ -386,11 +389,10 @@ impl SequenceReader for Sequence {
     /// the file; a plan made for another size.
     fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
         let entry = frame_entry(&self.frames, i, &self.root)?;
-        let first = &self.frames[0].rgb;
-        let rgb = read_rgb(&entry.rgb)?;
-        check_size(&entry.rgb, &rgb, self.size, first)?;
-        let depth = read_depth(&entry.depth)?;
-        check_size(&entry.depth, &depth, self.size, first)?;
+        // The headers are checked against the sequence's size (the first frame's)
+        // before the pixels are allocated.
+        let rgb = read_rgb_sized(&entry.rgb, Some(self.size))?;
+        let depth = read_depth_sized(&entry.depth, Some(self.size))?;
         let scale = self.camera.depth_scale;
         let metres: Vec<f32> = depth
             .data

@@ -342,10 +342,11 @@ pub fn read_intrinsics_v2(path: &Path) -> Result<Camera> {
     })
 }
 
-/// Decodes a JPEG file to RGB.
+/// Decodes a JPEG file to RGB, of at most the documented caps
+/// ([`crate::data::image::check_declared_size`], checked on the header before decoding).
 ///
 /// # Errors
-/// I/O errors and undecodable files, naming the file.
+/// I/O errors, undecodable files and oversized ones, naming the file.
 pub fn read_jpeg(path: &Path) -> Result<RgbImage> {
     use zune_jpeg::zune_core::bytestream::ZCursor;
     use zune_jpeg::zune_core::colorspace::ColorSpace;
@@ -353,6 +354,14 @@ pub fn read_jpeg(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let opts = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
     let mut dec = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(&bytes), opts);
+    dec.decode_headers()
+        .map_err(|e| Error::format(path, None, format!("not a readable JPEG: {e:?}")))?;
+    let declared = dec
+        .info()
+        .map(|i| (usize::from(i.width), usize::from(i.height)))
+        .ok_or_else(|| Error::format(path, None, "JPEG without a frame header"))?;
+    // Before the pixels are allocated: the documented caps.
+    crate::data::image::check_declared_size(path, declared, None)?;
     let data = dec
         .decode()
         .map_err(|e| Error::format(path, None, format!("not a readable JPEG: {e:?}")))?;

@@ -210,12 +210,12 @@ impl RunReport {
     }
 }
 
-/// Writes a run's files into `dir` (see [`crate::runs`]), evaluates it and writes its
+/// Evaluates a run and writes its files into `dir` (see [`crate::runs`]) with its
 /// `metrics.json`; returns the report.
 ///
 /// # Errors
-/// I/O errors naming the file; [`Error::Invalid`] when there is no ground truth to
-/// evaluate against (the trajectory files are written first).
+/// [`Error::Invalid`] when there is no ground truth to evaluate against (nothing is
+/// written then); I/O errors naming the file.
 pub fn report_run(
     dir: &Path,
     label: &str,
@@ -223,9 +223,17 @@ pub fn report_run(
     seq: &LoadedSequence,
     segments: &[f64],
 ) -> Result<RunReport> {
+    let report = RunReport::of(label, track, seq, segments)?;
+    write_run(dir, track, seq, &report)?;
+    Ok(report)
+}
+
+/// Writes the files of a run evaluated as `report` into `dir` (see [`crate::runs`]).
+///
+/// # Errors
+/// I/O errors naming the file.
+pub fn write_run(dir: &Path, track: &Track, seq: &LoadedSequence, report: &RunReport) -> Result<()> {
     let out = RunDir::create(dir)?;
     out.write_track(track, seq)?;
-    let report = RunReport::of(label, track, seq, segments)?;
-    out.write_json(METRICS_FILE, &report)?;
-    Ok(report)
+    out.write_json(METRICS_FILE, report)
 }

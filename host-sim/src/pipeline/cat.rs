@@ -106,6 +106,32 @@ enum Net {
     Int8(Vec<u8>),
 }
 
+/// Largest input width or height (px) of a CAT model this program runs (the paper's
+/// network takes 256 x 192).
+pub const MAX_INPUT_SIDE: usize = 1024;
+/// Largest activation arena (bytes) of an int8 CAT model this program allocates.
+pub const MAX_ARENA_BYTES: usize = 256 << 20;
+
+/// Checks a model's declared input size, and the arena its plan needs, against
+/// [`MAX_INPUT_SIDE`] and [`MAX_ARENA_BYTES`] before anything is allocated for it.
+fn check_limits(config: &UNetConfig) -> std::result::Result<(), String> {
+    let (w, h) = (usize::from(config.width), usize::from(config.height));
+    if w > MAX_INPUT_SIDE || h > MAX_INPUT_SIDE {
+        return Err(format!(
+            "the model declares a {w}x{h} input, beyond the {MAX_INPUT_SIDE} px per side this \
+             program runs"
+        ));
+    }
+    let arena = cat_int8::plan::arena_bytes(config).map_err(|e| e.to_string())?;
+    if arena > MAX_ARENA_BYTES {
+        return Err(format!(
+            "the model's activations need {arena} bytes, beyond the {MAX_ARENA_BYTES} this \
+             program allocates"
+        ));
+    }
+    Ok(())
+}
+
 /// A loaded, checked CAT model in one precision.
 pub struct Cat {
     net: Net,
@@ -141,6 +167,7 @@ impl Cat {
             Precision::Float => {
                 let m =
                     FloatModel::read(path).map_err(|e| Error::format(path, None, e.to_string()))?;
+                check_limits(&m.config()).map_err(|e| Error::format(path, None, e))?;
                 Ok(Cat {
                     config: m.config(),
                     net: Net::Float(Box::new(m)),
@@ -164,6 +191,7 @@ impl Cat {
 
     fn int8(blob: Vec<u8>, source: &Path) -> std::result::Result<Cat, String> {
         let config = Model::parse(&blob).map_err(|e| e.to_string())?.config();
+        check_limits(&config)?;
         Ok(Cat {
             net: Net::Int8(blob),
             config,

@@ -11,7 +11,8 @@
 //! | `metrics.json` | what the run reports ([`crate::eval::run::RunReport`]) |
 //!
 //! Maps go through [`write_atomically`] (a temporary file, fsync, rename), so a crash never
-//! leaves half a file where a map or model was.
+//! leaves half a file where a map or model was. Where a command may write at all is
+//! [`output`]'s rule.
 
 use crate::data::trajectory::{write_tum, Stamped};
 use crate::data::LoadedSequence;
@@ -22,6 +23,8 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use tracker_core::Status;
+
+pub mod output;
 
 /// File of a run's tracked poses.
 pub const TRAJECTORY_FILE: &str = "trajectory.txt";
@@ -145,6 +148,23 @@ pub fn frames_csv(track: &Track) -> String {
 /// # Errors
 /// I/O errors naming the file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    replace_atomically(path, |tmp, f| {
+        f.write_all(bytes).map_err(|e| Error::io(tmp, e))
+    })
+}
+
+/// Replaces `path` atomically with what `write` puts into a new temporary file beside it
+/// (given its path and the open file; a writer that takes a path may write the path
+/// instead): then fsync, rename onto `path`, and an fsync of the folder. The temporary
+/// file is opened with `create_new`, so a file or link planted under its name is neither
+/// written through nor removed.
+///
+/// # Errors
+/// I/O errors naming the file; the errors of `write` (the temporary file is removed then).
+pub fn replace_atomically(
+    path: &Path,
+    write: impl FnOnce(&Path, &mut std::fs::File) -> Result<()>,
+) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -158,10 +178,17 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
         name.to_string_lossy(),
         std::process::id()
     ));
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .map_err(|e| Error::io(&tmp, e))?;
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
-        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        write(&tmp, &mut f)?;
+        // Reopened: a writer that wrote the path wrote another handle.
+        std::fs::File::open(&tmp)
+            .and_then(|g| g.sync_all())
+            .map_err(|e| Error::io(&tmp, e))?;
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
         if let Ok(d) = std::fs::File::open(dir) {
             let _ = d.sync_all();

@@ -12,6 +12,7 @@
 //! ```
 
 use super::model::{validate, UNet};
+use crate::runs::write_atomically;
 use crate::{Error, Result};
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::Device;
@@ -141,7 +142,7 @@ impl ModelDir {
         let p = self.file(NET_FILE);
         let text = serde_json::to_string_pretty(&NetJson::from(f))
             .map_err(|e| Error::Invalid(e.to_string()))?;
-        std::fs::write(&p, text + "\n").map_err(|e| Error::io(&p, e))
+        write_atomically(&p, (text + "\n").as_bytes())
     }
 
     /// Loads the configuration and the best weights on `device`.
@@ -155,17 +156,19 @@ impl ModelDir {
     }
 }
 
-/// Writes the weights of `model` to `path` (burnpack), replacing the file.
+/// Writes the weights of `model` to `path` (burnpack), replacing the file atomically
+/// ([`write_atomically`]: a temporary file, fsync, rename, folder fsync).
 ///
 /// # Errors
 /// A failed write, naming the file.
 pub fn save_model(model: &UNet, path: &Path) -> Result<()> {
-    let mut store = BurnpackStore::from_file(path)
-        .auto_extension(false)
-        .overwrite(true);
-    model
-        .save_into(&mut store)
-        .map_err(|e| Error::format(path, None, format!("cannot save the model: {e}")))
+    let cannot = |e: &dyn std::fmt::Display| {
+        Error::format(path, None, format!("cannot save the model: {e}"))
+    };
+    let mut store = BurnpackStore::from_bytes(None);
+    model.save_into(&mut store).map_err(|e| cannot(&e))?;
+    let bytes = store.get_bytes().map_err(|e| cannot(&e))?;
+    write_atomically(path, &bytes)
 }
 
 /// Reads weights for a `cfg` network (with dropout on `dropout_levels` levels in

@@ -16,6 +16,7 @@ use super::model::{validate, UNet};
 use super::store::{load_model, save_model, ModelDir, NetFile, MODEL_FILE};
 use crate::progress::Progress;
 use crate::rng::Rng;
+use crate::runs::write_atomically;
 use crate::{Error, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -95,6 +96,117 @@ pub struct RunState {
     pub val_scene: String,
     /// Training scenes.
     pub train_scenes: Vec<String>,
+    /// The checkpoint files as they were when this state was written (checked on
+    /// `--resume`; absent in a state written before any epoch or by an older version).
+    #[serde(default)]
+    pub checkpoint: Option<Checkpoint>,
+}
+
+/// The stamp of a checkpoint in `state.json`: the epoch and the size and CRC-32 of each
+/// file, written after the files themselves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Epochs done when the files were written.
+    pub epoch: usize,
+    /// The files.
+    pub files: Vec<FileSum>,
+}
+
+/// One file of a [`Checkpoint`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FileSum {
+    /// File name in the model folder.
+    pub name: String,
+    /// Size in bytes.
+    pub bytes: u64,
+    /// CRC-32 ([`cat_int8::crc32`]) of the contents.
+    pub crc32: u32,
+}
+
+impl FileSum {
+    /// The size and checksum of file `name` of `md`.
+    ///
+    /// # Errors
+    /// An unreadable file, naming it.
+    fn of(md: &ModelDir, name: &str) -> Result<FileSum> {
+        let path = md.file(name);
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(FileSum {
+            name: name.to_string(),
+            bytes: bytes.len() as u64,
+            crc32: cat_int8::crc32(&bytes),
+        })
+    }
+}
+
+impl Checkpoint {
+    /// The stamp of `md`'s checkpoint files after `epoch` epochs (`model.bpk` too once
+    /// there is a best epoch).
+    ///
+    /// # Errors
+    /// An unreadable file, naming it.
+    fn of(md: &ModelDir, epoch: usize, best_epoch: usize) -> Result<Checkpoint> {
+        let mut names = vec![LAST_FILE, LAST_OPTIM_FILE];
+        if best_epoch > 0 {
+            names.push(MODEL_FILE);
+        }
+        let files = names
+            .into_iter()
+            .map(|n| FileSum::of(md, n))
+            .collect::<Result<_>>()?;
+        Ok(Checkpoint { epoch, files })
+    }
+
+    /// Checks that `state` (read from `state_path`) is stamped and that `md`'s files are
+    /// the ones it was stamped with.
+    ///
+    /// # Errors
+    /// [`Error::Format`] naming `state.json` for a missing stamp or one of another epoch,
+    /// naming the file for one that is missing, resized or changed.
+    fn verify(md: &ModelDir, state: &RunState, state_path: &Path) -> Result<()> {
+        let Some(c) = &state.checkpoint else {
+            return Err(Error::format(
+                state_path,
+                None,
+                "no checkpoint stamp (epoch and checksums of the weight files): written by \
+                 an older host-sim or by hand, so the weights cannot be trusted to match; \
+                 train again without --resume into a new folder",
+            ));
+        };
+        if c.epoch != state.log.len() {
+            return Err(Error::format(
+                state_path,
+                None,
+                format!(
+                    "the checkpoint stamp is of epoch {} but the log has {} epochs",
+                    c.epoch,
+                    state.log.len()
+                ),
+            ));
+        }
+        for want in &c.files {
+            let path = md.file(&want.name);
+            let got = FileSum::of(md, &want.name)?;
+            if got != *want {
+                return Err(Error::format(
+                    &path,
+                    None,
+                    format!(
+                        "does not match the checkpoint of epoch {} in {}: {} bytes, CRC-32 \
+                         {:08x}; expected {} bytes, CRC-32 {:08x} (a write cut off, or files \
+                         of different epochs); cannot resume",
+                        c.epoch,
+                        state_path.display(),
+                        got.bytes,
+                        got.crc32,
+                        want.bytes,
+                        want.crc32
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// PSNR of one condition of the held-out scene.
@@ -282,7 +394,7 @@ pub fn psnr_table(
 }
 
 fn write_text(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+    write_atomically(path, text.as_bytes())
 }
 
 fn loss_csv(log: &[EpochLog]) -> String {
@@ -406,6 +518,7 @@ fn start(
         let text = std::fs::read_to_string(&state_path).map_err(|e| Error::io(&state_path, e))?;
         let state: RunState = serde_json::from_str(&text)
             .map_err(|e| Error::format(&state_path, Some(e.line()), e.to_string()))?;
+        Checkpoint::verify(md, &state, &state_path)?;
         let model = load_model(&net, dropout, &md.file(LAST_FILE), ad)?;
         let last_optim = md.file(LAST_OPTIM_FILE);
         let optim = adam().load(&last_optim).map_err(|e| {
@@ -496,8 +609,8 @@ fn run_epoch(
 const LAST_FILE: &str = "last.bpk";
 /// File of the last epoch's Adam state (for `--resume`).
 const LAST_OPTIM_FILE: &str = "last-optim.bpk";
-/// File of the run state.
-const STATE_FILE: &str = "state.json";
+/// File of the run state (written last each epoch, stamped with a [`Checkpoint`]).
+pub const STATE_FILE: &str = "state.json";
 
 /// Trains a CAT as `opts` says, writing the model folder `opts.out`: per epoch (see the
 /// module docs) the best weights by validation loss, the last weights and Adam state,
@@ -545,9 +658,10 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
         }
         save_model(&model, &md.file(LAST_FILE))?;
         let last_optim = md.file(LAST_OPTIM_FILE);
-        optim
-            .save(&last_optim)
+        let optim_bytes = optim
+            .into_bytes()
             .map_err(|err| Error::format(&last_optim, None, format!("cannot save: {err}")))?;
+        write_atomically(&last_optim, &optim_bytes)?;
         let done = epoch + 1 - start_epoch;
         let left =
             run_start.elapsed().as_secs_f64() / done as f64 * (opts.epochs - epoch - 1) as f64;
@@ -564,6 +678,8 @@ pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
             );
         }
         state.log.push(log);
+        // state.json last, stamped with what the files above hold.
+        state.checkpoint = Some(Checkpoint::of(&md, state.log.len(), state.best_epoch)?);
         let json =
             serde_json::to_string_pretty(&state).map_err(|e| Error::Invalid(e.to_string()))?;
         write_text(&md.file(STATE_FILE), &(json + "\n"))?;

@@ -23,6 +23,7 @@ use crate::eval::run::report_run;
 use crate::pipeline::cat::{planar_input, shipped, FLOAT_FILE};
 use crate::pipeline::{Cat, MapFile, Pipeline, Precision, TrackerInput, Variant};
 use crate::report::plot::{line_plot, Series, PALETTE};
+use crate::runs::output::{ForceArg, Output};
 use crate::{Error, Result};
 use cat_int8::float::{input_from_u8, FloatModel};
 use cat_int8::quant::{check, quantize, CheckReport, QuantOptions, RangeMethod, WeightGranularity};
@@ -72,6 +73,9 @@ pub struct QuantStudyArgs {
     /// Frames of the held-out sequence.
     #[arg(long, default_value_t = 300)]
     pub frames: usize,
+    /// Writing into a folder of others' files (the output folder and the render cache).
+    #[command(flatten)]
+    pub force: ForceArg,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -183,7 +187,15 @@ fn calibration(args: &QuantStudyArgs, float: &FloatModel) -> Result<Vec<Vec<f32>
     let mut calib = Vec::new();
     let mut input = Vec::new();
     for &scene in &args.calib_scenes {
-        let dir = ensure_rendered(&args.data, scene, args.seed, 48, RENDER, args.quiet)?;
+        let dir = ensure_rendered(
+            &args.data,
+            scene,
+            args.seed,
+            48,
+            RENDER,
+            args.force.force,
+            args.quiet,
+        )?;
         for cond in DEMO_CONDITIONS {
             let seq = load(&dir.join(cond), size)?;
             for f in seq.frames.iter().step_by(4) {
@@ -329,6 +341,10 @@ fn measure(
 /// # Errors
 /// Model, data, quantizer or output errors, naming the file.
 pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
+    let output = Output::new("study", args.force.force)
+        .reading(&args.data)
+        .reading(&args.cat);
+    output.check_dir(&args.out)?;
     let float_path = args.cat.join(FLOAT_FILE);
     let float = FloatModel::read(&float_path)
         .map_err(|e| Error::format(&float_path, None, e.to_string()))?;
@@ -341,6 +357,7 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
         args.seed,
         args.frames,
         RENDER,
+        args.force.force,
         args.quiet,
     )?;
     let held: Vec<LoadedSequence> = DEMO_CONDITIONS
@@ -352,7 +369,7 @@ pub fn run_quant(args: &QuantStudyArgs) -> Result<Vec<VariantResult>> {
         .iter()
         .map(|s| float_cat.apply_all(&s.frames))
         .collect::<Result<_>>()?;
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    output.claim_dir(&args.out)?;
     let mut results = Vec::new();
     let mut stages = None;
     for (name, make) in variants() {

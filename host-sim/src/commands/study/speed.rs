@@ -76,6 +76,9 @@ pub struct SpeedArgs {
     /// Output folder (`speed.md`).
     #[arg(long, default_value = "out/study-speed")]
     pub out: PathBuf,
+    /// Writing into a folder of others' files.
+    #[command(flatten)]
+    pub force: crate::runs::output::ForceArg,
 }
 
 /// One measured backend.
@@ -473,6 +476,8 @@ fn interleaved(jobs: &mut [Job<'_>], runs: usize) -> Vec<SpeedRow> {
 /// # Errors
 /// As [`measure`]; an unwritable output folder.
 pub fn run(args: &SpeedArgs) -> Result<()> {
+    let output = crate::runs::output::Output::new("study", args.force.force).reading(&args.model);
+    output.check_dir(&args.out)?;
     let report = measure(args)?;
     let mut text = String::new();
     let _ = write!(
@@ -481,7 +486,7 @@ pub fn run(args: &SpeedArgs) -> Result<()> {
         args.model.display()
     );
     println!("{text}");
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    output.claim_dir(&args.out)?;
     let path = args.out.join("speed.md");
     std::fs::write(&path, text).map_err(|e| Error::io(&path, e))?;
     println!("wrote {}", path.display());

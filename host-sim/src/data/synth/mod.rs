@@ -309,22 +309,30 @@ pub fn synthesize_layout(cfg: &SynthConfig, layout: Layout) -> Result<SynthSumma
     })
 }
 
+/// File that marks a complete render of [`ensure_rendered`] in its scene folder, holding
+/// the parameters it was rendered with.
+pub const RENDER_MARKER: &str = ".demo-complete";
+
 /// Renders scene `scene` of `seed` in every condition of [`DEMO_CONDITIONS`] under `data`
 /// (as [`synthesize`] does), unless a complete render with the same parameters is already
-/// there; returns the scene folder.
+/// there; returns the scene folder. `data` is claimed as `host-sim synth` output
+/// ([`crate::runs::output`]; `force` as its `--force`). The marker of a complete render is
+/// removed before rendering and written only once the render is complete, so a render
+/// that fails or is cut off is never taken for a complete one.
 ///
 /// # Errors
-/// Rendering and I/O errors.
+/// Rendering and I/O errors; a `data` folder of others' files without `force`.
 pub fn ensure_rendered(
     data: &Path,
     scene: usize,
     seed: u64,
     frames: usize,
     size: (usize, usize),
+    force: bool,
     quiet: bool,
 ) -> Result<PathBuf> {
     let scene_dir = data.join(format!("scene_{scene:02}"));
-    let marker = scene_dir.join(".demo-complete");
+    let marker = scene_dir.join(RENDER_MARKER);
     let key = format!(
         "seed {seed} scene {scene} frames {frames} size {}x{}\n",
         size.0, size.1
@@ -332,6 +340,8 @@ pub fn ensure_rendered(
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(key.as_str()) {
         return Ok(scene_dir);
     }
+    crate::runs::output::Output::new("synth", force).claim_dir(data)?;
+    remove_if_present(&marker)?;
     let conditions = DEMO_CONDITIONS
         .iter()
         .map(|c| Condition::parse(c))
@@ -353,6 +363,6 @@ pub fn ensure_rendered(
         DEMO_CONDITIONS.len(),
         summary.seconds
     );
-    std::fs::write(&marker, key).map_err(|e| Error::io(&marker, e))?;
+    crate::runs::write_atomically(&marker, key.as_bytes())?;
     Ok(scene_dir)
 }
