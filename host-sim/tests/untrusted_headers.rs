@@ -108,13 +108,13 @@ fn model(width: u16, height: u16) -> (FloatModel, Vec<u8>) {
 fn model_input_sizes_are_capped_before_the_arena_is_allocated() {
     let d = tmp("model");
     let side = (MAX_INPUT_SIDE + 64) as u16;
-    let (float, blob) = model(side, 16);
+    let (float, blob) = model(side, 96);
     let (f, b) = (d.join("wide.catf"), d.join("wide.cat8"));
     std::fs::write(&f, float.to_bytes()).unwrap();
     std::fs::write(&b, &blob).unwrap();
     for (path, p) in [(&f, Precision::Float), (&b, Precision::Int8)] {
         let e = Cat::load_file(path, p).unwrap_err().to_string();
-        assert!(e.contains("wide.cat") && e.contains(&format!("{side}x16")), "{e}");
+        assert!(e.contains("wide.cat") && e.contains(&format!("{side}x96")), "{e}");
     }
     // A model within the caps loads.
     let (_, ok) = model(128, 96);
