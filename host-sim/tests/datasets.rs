@@ -1331,7 +1331,7 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     assert!(trans < 2.0, "translational error {trans} %");
     assert!(rot < 0.1, "rotational error {rot} deg/m");
     // The command wires the same preset and the dataset's segment lengths.
-    let out = root.join("out");
+    let out = temp("kitti-vo-out");
     run_vo(&VoArgs {
         track: TrackArgs {
             seq: SequenceArgs {
@@ -1342,6 +1342,7 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
         },
         out: out.clone(),
         segments: SegmentArgs::default(),
+        force: Default::default(),
     })
     .unwrap();
     let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();

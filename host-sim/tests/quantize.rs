@@ -61,6 +61,7 @@ fn args(model: &Path, calib: &Path, out: &Path) -> QuantizeArgs {
         frames: 64,
         check: None,
         check_frames: 64,
+        force: Default::default(),
     }
 }
 

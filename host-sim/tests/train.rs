@@ -385,11 +385,16 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
         cat: a.clone(),
         input: data.join("scene_02/dark/rgb"),
         out: out.clone(),
+        force: Default::default(),
         quiet: true,
     })
     .unwrap();
-    let written: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
+    let written: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png"))
+        .collect();
     assert_eq!(written.len(), 4);
+    assert!(out.join(".host-sim-cat").is_file());
     match read_png(&out.join("1000.000000.png")).unwrap() {
         Decoded::Gray(g) => assert_eq!((g.width, g.height), (24, 16)),
         other => panic!("expected a gray image, got {other:?}"),
@@ -399,6 +404,7 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
         cat: root.join("nothing"),
         input: data.join("scene_02/dark/rgb"),
         out: out.clone(),
+        force: Default::default(),
         quiet: true,
     })
     .unwrap_err()
@@ -580,6 +586,7 @@ fn speed_study_measures_every_backend_on_one_core() {
         model: dir,
         runs: 1,
         out: PathBuf::new(),
+        force: Default::default(),
     })
     .unwrap();
     let names: Vec<&str> = report.rows.iter().map(|r| r.name.as_str()).collect();
@@ -600,4 +607,98 @@ fn speed_study_measures_every_backend_on_one_core() {
         text.contains("| burn Flex (f32) |") && text.contains("peak"),
         "{text}"
     );
+}
+
+#[test]
+fn checkpoints_are_stamped_and_checked_on_resume() {
+    let root = tmp("stamp");
+    let data = root.join("data");
+    for s in 0..3 {
+        write_scene(&data, s, 2, (30, 20));
+    }
+    let out = root.join("m");
+    train(&options(&data, &out, 1, false)).unwrap();
+    let state: host_sim::train::trainer::RunState =
+        serde_json::from_str(&std::fs::read_to_string(out.join("state.json")).unwrap()).unwrap();
+    let stamp = state.checkpoint.clone().expect("state.json stamped");
+    assert_eq!(stamp.epoch, 1);
+    let names: Vec<&str> = stamp.files.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["last.bpk", "last-optim.bpk", "model.bpk"]);
+    // No temporary file is left behind.
+    for e in std::fs::read_dir(&out).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().to_string();
+        assert!(!name.contains(".tmp"), "{name} left behind");
+    }
+    // A weight file of another epoch (here: one byte changed) is refused by name.
+    let last = out.join("last.bpk");
+    let good = std::fs::read(&last).unwrap();
+    let mut bad = good.clone();
+    let mid = bad.len() / 2;
+    bad[mid] ^= 1;
+    std::fs::write(&last, &bad).unwrap();
+    let e = train(&options(&data, &out, 2, true))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("last.bpk") && e.contains("does not match the checkpoint"), "{e}");
+    std::fs::write(&last, &good).unwrap();
+    // A state.json whose stamp is of another epoch than its log.
+    let mut other = state.clone();
+    other.checkpoint.as_mut().unwrap().epoch = 2;
+    let state_path = out.join("state.json");
+    std::fs::write(&state_path, serde_json::to_string(&other).unwrap()).unwrap();
+    let e = train(&options(&data, &out, 2, true))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("state.json") && e.contains("epoch 2"), "{e}");
+    // An unstamped one (an older version's, or written by hand).
+    other.checkpoint = None;
+    std::fs::write(&state_path, serde_json::to_string(&other).unwrap()).unwrap();
+    let e = train(&options(&data, &out, 2, true))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no checkpoint stamp"), "{e}");
+    // Restored: the resume goes on.
+    std::fs::write(&state_path, serde_json::to_string(&state).unwrap()).unwrap();
+    assert_eq!(train(&options(&data, &out, 2, true)).unwrap().state.log.len(), 2);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn train_refuses_a_non_empty_out_without_resume() {
+    use clap::Parser;
+    let root = tmp("refuse");
+    // A copy of the shipped model folder's configuration stands for models/micro.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/micro/net.json");
+    let out = root.join("micro");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::copy(&shipped, out.join("net.json")).unwrap();
+    let before = std::fs::read(out.join("net.json")).unwrap();
+    let data = root.join("data");
+    for s in 0..2 {
+        write_scene(&data, s, 2, (30, 20));
+    }
+    let run = |extra: &[&str]| {
+        let mut argv = vec!["host-sim", "train", "--epochs", "1", "--quiet"];
+        argv.extend_from_slice(&["--data", data.to_str().unwrap()]);
+        argv.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        argv.extend_from_slice(extra);
+        let cli = host_sim::commands::Cli::try_parse_from(argv).unwrap();
+        host_sim::commands::run(&cli.command).map_err(|e| e.to_string())
+    };
+    let e = run(&[]).unwrap_err();
+    assert!(e.contains("not empty") && e.contains("--resume"), "{e}");
+    // --resume into a folder without a checkpoint or marker: refused as well.
+    let e = run(&["--resume"]).unwrap_err();
+    assert!(e.contains("checkpoint"), "{e}");
+    assert_eq!(std::fs::read(out.join("net.json")).unwrap(), before);
+    // Into the data it reads: refused.
+    let inside = data.join("model");
+    let argv = [
+        "host-sim", "train", "--data", data.to_str().unwrap(), "--out",
+        inside.to_str().unwrap(), "--force",
+    ];
+    let cli = host_sim::commands::Cli::try_parse_from(argv).unwrap();
+    let e = host_sim::commands::run(&cli.command).unwrap_err().to_string();
+    assert!(e.contains("which host-sim train reads"), "{e}");
+    std::fs::remove_dir_all(&root).unwrap();
 }

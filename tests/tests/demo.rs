@@ -19,6 +19,7 @@ fn short_demo_writes_a_parseable_report() {
         dataset_root: None,
         kind: None,
         root: Default::default(),
+        force: Default::default(),
         quiet: true,
     };
     let result = run_demo(&args).unwrap();

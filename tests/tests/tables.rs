@@ -56,6 +56,7 @@ fn args(root: &Path, kind: DatasetKind, out: &Path) -> TablesArgs {
             },
             ..RootOptions::default()
         },
+        force: Default::default(),
         quiet: true,
     }
 }
@@ -368,6 +369,7 @@ fn demo_on_a_dataset_root() {
             },
             ..RootOptions::default()
         },
+        force: Default::default(),
         quiet: true,
     };
     let e = run_demo(&args).unwrap();
