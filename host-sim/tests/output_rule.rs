@@ -91,12 +91,22 @@ fn a_folder_of_others_files_needs_force_and_keeps_them() {
         "my own ground truth"
     );
     vo(true).unwrap();
-    assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "keep me");
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "keep me"
+    );
     assert!(out.join("trajectory.txt").is_file() && out.join(".host-sim-vo").is_file());
     // Marked now: the same command writes again without --force; another one does not.
     vo(false).unwrap();
     let e = host_sim(&[
-        "reloc", "--dataset", s(&d), "--map", "m.bin", "--out", s(&out), "--quiet",
+        "reloc",
+        "--dataset",
+        s(&d),
+        "--map",
+        "m.bin",
+        "--out",
+        s(&out),
+        "--quiet",
     ])
     .unwrap_err();
     assert!(e.contains("not written by host-sim reloc"), "{e}");
@@ -111,8 +121,18 @@ fn synth_does_not_overwrite_a_dataset_root() {
     std::fs::write(root.join("poses/00.txt"), "the real poses").unwrap();
     for layout in ["kitti", "vkitti", "tum"] {
         let e = host_sim(&[
-            "synth", "--out", s(&root), "--layout", layout, "--scenes", "1", "--frames", "2",
-            "--size", "32x24", "--quiet",
+            "synth",
+            "--out",
+            s(&root),
+            "--layout",
+            layout,
+            "--scenes",
+            "1",
+            "--frames",
+            "2",
+            "--size",
+            "32x24",
+            "--quiet",
         ])
         .unwrap_err();
         assert!(e.contains("not written by host-sim synth"), "{e}");
@@ -155,7 +175,14 @@ fn files_are_replaced_only_when_of_the_commands_kind() {
     eval(&fresh, false).unwrap();
     // map --out over a file that is not a map.
     let e = host_sim(&[
-        "map", "--dataset", s(&d), "--size", "128x96", "--out", s(&report), "--quiet",
+        "map",
+        "--dataset",
+        s(&d),
+        "--size",
+        "128x96",
+        "--out",
+        s(&report),
+        "--quiet",
     ])
     .unwrap_err();
     assert!(e.contains("not a file host-sim map writes"), "{e}");
@@ -170,12 +197,26 @@ fn tables_and_demo_refuse_outputs_inside_what_they_read() {
     let data = root.join("data");
     let inside = data.join("tables");
     let e = host_sim(&[
-        "tables", "--dataset-root", s(&data), "--kind", "ethl", "--out", s(&inside), "--quiet",
+        "tables",
+        "--dataset-root",
+        s(&data),
+        "--kind",
+        "ethl",
+        "--out",
+        s(&inside),
+        "--quiet",
     ])
     .unwrap_err();
     assert!(e.contains("which host-sim tables reads"), "{e}");
     let e = host_sim(&[
-        "demo", "--dataset-root", s(&data), "--kind", "ethl", "--out", s(&inside), "--quiet",
+        "demo",
+        "--dataset-root",
+        s(&data),
+        "--kind",
+        "ethl",
+        "--out",
+        s(&inside),
+        "--quiet",
     ])
     .unwrap_err();
     assert!(e.contains("which host-sim demo reads"), "{e}");
@@ -190,7 +231,14 @@ fn a_run_without_ground_truth_writes_nothing() {
     std::fs::remove_file(d.join("groundtruth.txt")).unwrap();
     let out = root.join("run");
     let e = host_sim(&[
-        "vo", "--dataset", s(&d), "--size", "128x96", "--out", s(&out), "--quiet",
+        "vo",
+        "--dataset",
+        s(&d),
+        "--size",
+        "128x96",
+        "--out",
+        s(&out),
+        "--quiet",
     ])
     .unwrap_err();
     assert!(e.contains("no ground truth"), "{e}");
@@ -206,10 +254,16 @@ fn the_render_cache_marker_is_written_only_after_a_complete_render() {
     assert!(marker.is_file());
     // A render of other parameters that fails half-way (a folder where a frame file of
     // the `global` condition goes) must not leave the old marker claiming a complete one.
-    let frame = scene.join("global/rgb").join(host_sim::data::synth::frame_file_name(5));
+    let frame = scene
+        .join("global/rgb")
+        .join(host_sim::data::synth::frame_file_name(5));
     std::fs::create_dir_all(&frame).unwrap();
     assert!(ensure_rendered(&root, 3, 1, 8, (32, 24), false, true).is_err());
-    assert!(!marker.exists(), "a crashed render left {}", marker.display());
+    assert!(
+        !marker.exists(),
+        "a crashed render left {}",
+        marker.display()
+    );
     std::fs::remove_dir_all(&frame).unwrap();
     ensure_rendered(&root, 3, 1, 8, (32, 24), false, true).unwrap();
     assert!(marker.is_file());

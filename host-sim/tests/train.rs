@@ -391,7 +391,13 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
     .unwrap();
     let written: Vec<_> = std::fs::read_dir(&out)
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png"))
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "png")
+        })
         .collect();
     assert_eq!(written.len(), 4);
     assert!(out.join(".host-sim-cat").is_file());
@@ -639,7 +645,10 @@ fn checkpoints_are_stamped_and_checked_on_resume() {
     let e = train(&options(&data, &out, 2, true))
         .unwrap_err()
         .to_string();
-    assert!(e.contains("last.bpk") && e.contains("does not match the checkpoint"), "{e}");
+    assert!(
+        e.contains("last.bpk") && e.contains("does not match the checkpoint"),
+        "{e}"
+    );
     std::fs::write(&last, &good).unwrap();
     // A state.json whose stamp is of another epoch than its log.
     let mut other = state.clone();
@@ -659,7 +668,14 @@ fn checkpoints_are_stamped_and_checked_on_resume() {
     assert!(e.contains("no checkpoint stamp"), "{e}");
     // Restored: the resume goes on.
     std::fs::write(&state_path, serde_json::to_string(&state).unwrap()).unwrap();
-    assert_eq!(train(&options(&data, &out, 2, true)).unwrap().state.log.len(), 2);
+    assert_eq!(
+        train(&options(&data, &out, 2, true))
+            .unwrap()
+            .state
+            .log
+            .len(),
+        2
+    );
     std::fs::remove_dir_all(&root).unwrap();
 }
 
@@ -694,11 +710,18 @@ fn train_refuses_a_non_empty_out_without_resume() {
     // Into the data it reads: refused.
     let inside = data.join("model");
     let argv = [
-        "host-sim", "train", "--data", data.to_str().unwrap(), "--out",
-        inside.to_str().unwrap(), "--force",
+        "host-sim",
+        "train",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        inside.to_str().unwrap(),
+        "--force",
     ];
     let cli = host_sim::commands::Cli::try_parse_from(argv).unwrap();
-    let e = host_sim::commands::run(&cli.command).unwrap_err().to_string();
+    let e = host_sim::commands::run(&cli.command)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("which host-sim train reads"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -53,7 +53,10 @@ fn png_dimensions_are_capped_and_checked_before_decoding() {
     let e = read_rgb_sized(&small, Some((640, 480)))
         .unwrap_err()
         .to_string();
-    assert!(e.contains("image is 700x500, but the sequence's frames are 640x480"), "{e}");
+    assert!(
+        e.contains("image is 700x500, but the sequence's frames are 640x480"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -114,11 +117,34 @@ fn model_input_sizes_are_capped_before_the_arena_is_allocated() {
     std::fs::write(&b, &blob).unwrap();
     for (path, p) in [(&f, Precision::Float), (&b, Precision::Int8)] {
         let e = Cat::load_file(path, p).unwrap_err().to_string();
-        assert!(e.contains("wide.cat") && e.contains(&format!("{side}x96")), "{e}");
+        assert!(
+            e.contains("wide.cat") && e.contains(&format!("{side}x96")),
+            "{e}"
+        );
     }
     // A model within the caps loads.
     let (_, ok) = model(128, 96);
     std::fs::write(&b, &ok).unwrap();
     Cat::load_file(&b, Precision::Int8).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn an_overlong_list_line_is_not_echoed_whole() {
+    use host_sim::data::{load_dataset, DatasetSpec, LoadOptions};
+    let d = tmp("longline");
+    let long = "x".repeat(4 << 20);
+    for (list, line) in [
+        ("rgb.txt", format!("0.0 rgb/a.png {long}\n")),
+        ("rgb.txt", format!("{long} rgb/a.png\n")),
+    ] {
+        std::fs::write(d.join(list), line).unwrap();
+        std::fs::write(d.join("depth.txt"), "0.0 depth/a.png\n").unwrap();
+        let e = load_dataset(&DatasetSpec::Tum(d.clone()), &LoadOptions::new((64, 48)))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rgb.txt:1") && e.contains("bytes in all"), "{}", &e[..200]);
+        assert!(e.len() < 400, "an error of {} bytes", e.len());
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }

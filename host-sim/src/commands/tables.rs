@@ -34,8 +34,8 @@ use crate::convert::parse_size;
 use crate::data::{discover, DatasetKind, Selection, SequencePlan};
 use crate::eval::dataset::{evaluate_plans, Evaluation, RunOptions};
 use crate::pipeline::{load_cats, Cat, Variant};
-use crate::runs::output::{ForceArg, Output};
 use crate::report::tables::{format_tables, write_tables};
+use crate::runs::output::{ForceArg, Output};
 use crate::Result;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -182,7 +182,12 @@ impl Columns {
 /// condition that could be evaluated; tracking and output errors. Each names the file.
 pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
     let start = Instant::now();
-    let output = Columns::output("tables", args.force, &args.dataset_root, args.cat.as_deref());
+    let output = Columns::output(
+        "tables",
+        args.force,
+        &args.dataset_root,
+        args.cat.as_deref(),
+    );
     output.check_dir(&args.out)?;
     let columns = Columns::new(args.cat.as_deref(), args.affine)?;
     let size = working_size(args.size, columns.cats.first())?;

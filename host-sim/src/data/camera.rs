@@ -222,7 +222,13 @@ impl Camera {
                     }
                     c.depth_scale = v;
                 }
-                _ => return Err(Error::format(path, lineno, format!("unknown key {}", super::quote(key)))),
+                _ => {
+                    return Err(Error::format(
+                        path,
+                        lineno,
+                        format!("unknown key {}", super::quote(key)),
+                    ))
+                }
             }
         }
         let names = ["fx", "fy", "cx", "cy"];

@@ -381,7 +381,13 @@ fn open_associations(dir: &Path, camera: Option<Camera>) -> Result<Sequence> {
             s.parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| Error::format(&list, Some(lineno), format!("bad timestamp {}", super::quote(s))))
+                .ok_or_else(|| {
+                    Error::format(
+                        &list,
+                        Some(lineno),
+                        format!("bad timestamp {}", super::quote(s)),
+                    )
+                })
         };
         let (t, t_depth) = (stamp(t_rgb)?, stamp(t_depth)?);
         if frames.last().is_some_and(|f| t <= f.t) {

@@ -220,7 +220,13 @@ pub fn read_times(path: &Path) -> Result<Vec<f64>> {
             .parse()
             .ok()
             .filter(|v: &f64| v.is_finite())
-            .ok_or_else(|| Error::format(path, Some(i + 1), format!("bad timestamp {}", super::quote(line))))?;
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    Some(i + 1),
+                    format!("bad timestamp {}", super::quote(line)),
+                )
+            })?;
         if out.last().is_some_and(|&p| t < p) {
             return Err(Error::format(
                 path,

@@ -154,7 +154,13 @@ fn read_list(path: &Path) -> Result<Vec<ListEntry>> {
             .parse()
             .ok()
             .filter(|t: &f64| t.is_finite())
-            .ok_or_else(|| Error::format(path, Some(lineno), format!("bad timestamp {}", super::quote(t))))?;
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    Some(lineno),
+                    format!("bad timestamp {}", super::quote(t)),
+                )
+            })?;
         if let Some(prev) = out.last() {
             if t <= prev.t {
                 return Err(Error::format(

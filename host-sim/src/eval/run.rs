@@ -232,7 +232,12 @@ pub fn report_run(
 ///
 /// # Errors
 /// I/O errors naming the file.
-pub fn write_run(dir: &Path, track: &Track, seq: &LoadedSequence, report: &RunReport) -> Result<()> {
+pub fn write_run(
+    dir: &Path,
+    track: &Track,
+    seq: &LoadedSequence,
+    report: &RunReport,
+) -> Result<()> {
     let out = RunDir::create(dir)?;
     out.write_track(track, seq)?;
     out.write_json(METRICS_FILE, report)

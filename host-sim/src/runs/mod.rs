@@ -200,3 +200,35 @@ pub fn replace_atomically(
     }
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn the_temporary_file_is_never_opened_through_a_planted_link() {
+        let d = std::env::temp_dir().join(format!("host-sim-atomic-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let victim = d.join("victim.txt");
+        std::fs::write(&victim, "precious").unwrap();
+        let target = d.join("map.bin");
+        let tmp = d.join(format!(".map.bin.tmp{}", std::process::id()));
+        std::os::unix::fs::symlink(&victim, &tmp).unwrap();
+        let e = write_atomically(&target, b"CATMAP")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(".map.bin.tmp"), "{e}");
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
+        assert!(
+            tmp.symlink_metadata().is_ok(),
+            "the planted link was removed"
+        );
+        assert!(!target.exists());
+        std::fs::remove_file(&tmp).unwrap();
+        write_atomically(&target, b"CATMAP").unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"CATMAP");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}

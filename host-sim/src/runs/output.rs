@@ -276,7 +276,10 @@ mod tests {
         assert!(e.contains("not empty") && e.contains("--force"), "{e}");
         assert!(!other.join(marker_name("vo")).exists());
         vo.claim_dir(&other).unwrap();
-        assert_eq!(std::fs::read_to_string(other.join("notes.txt")).unwrap(), "mine");
+        assert_eq!(
+            std::fs::read_to_string(other.join("notes.txt")).unwrap(),
+            "mine"
+        );
         // Marked now: a second run needs no --force; another command's marker is not ours.
         strict.claim_dir(&other).unwrap();
         let e = Output::new("reloc", false)
@@ -303,12 +306,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("--resume"), "{e}");
-        train.claim_fresh_dir(&d.join("m"), Some("state.json")).unwrap();
+        train
+            .claim_fresh_dir(&d.join("m"), Some("state.json"))
+            .unwrap();
         let f = d.join("map.bin");
         std::fs::write(&f, b"not a map").unwrap();
         let map = Output::new("map", false);
-        let e = map.claim_file(&f, |h| h.starts_with(b"CATMAP")).unwrap_err();
-        assert!(e.to_string().contains("not a file host-sim map writes"), "{e}");
+        let e = map
+            .claim_file(&f, |h| h.starts_with(b"CATMAP"))
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("not a file host-sim map writes"),
+            "{e}"
+        );
         std::fs::write(&f, b"CATMAP\0\0...").unwrap();
         map.claim_file(&f, |h| h.starts_with(b"CATMAP")).unwrap();
         let e = Output::new("eval", true)
