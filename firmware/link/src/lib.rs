@@ -9,6 +9,8 @@
 //! - [`resets`]: `reset_counter`, incremented on recoveries and keyframe-map jumps;
 //! - [`output`]: the MAVLink 2 messages (`HEARTBEAT` at 1 Hz of board time, `ODOMETRY` and
 //!   optionally `VISION_POSITION_ESTIMATE` per tracked frame, nothing for a lost frame);
+//! - [`stream`]: the header of the QEMU boards' frame stream, parsed and checked (the
+//!   initial pose included);
 //! - [`queue`]: the transmit ring between the application and the UART driver, which takes
 //!   a message whole or drops and counts it.
 //!
@@ -26,6 +28,7 @@ pub mod output;
 pub mod quality;
 pub mod queue;
 pub mod resets;
+pub mod stream;
 
 pub use frames::{LocalFrame, Mounting};
 pub use output::{Config, Counts, FrameMessages, Output};

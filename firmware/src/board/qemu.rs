@@ -29,6 +29,9 @@
 //! | 84 | 4 | mode (u32): bit 0 = run the CAT first, bit 1 = relocalize against the embedded map (else VO); other bits must be 0 |
 //! | 88 | ... | per frame: `width*height` gray bytes, then `width*height` depths (f32, metres) |
 //!
+//! The header is checked by `firmware_link::stream::parse` (finite intrinsics with
+//! positive focal lengths, a finite initial pose whose rotation is one).
+//!
 //! Under `-icount shift=0` every instruction takes 1 ns of QEMU's virtual time and SysTick
 //! counts at the board's 25 MHz, so one count is 40 executed instructions (the
 //! application's calibration loop measures the ratio) and the per-stage counts are
@@ -49,6 +52,7 @@ use cortex_m::peripheral::{NVIC, SYST};
 use cortex_m_rt::exception;
 use defmt_semihosting as _;
 use embedded_hal::digital::{ErrorType, OutputPin};
+use firmware_link::stream::{self, HeaderError, HEADER_LEN};
 use semihosting::fs::File;
 use semihosting::io::Read;
 use tracker_core::{Mat3, PinholeCamera, Se3, So3, Vec3};
@@ -60,8 +64,6 @@ pub const NAME: &str = "qemu-mps2-an500";
 #[cfg(feature = "qemu-mps3-an547")]
 pub const NAME: &str = "qemu-mps3-an547";
 
-const HEADER: usize = 88;
-const MAGIC: &[u8; 8] = b"CATFRM02";
 
 /// The board's parts for the application.
 pub struct Board {
@@ -127,51 +129,27 @@ fn f32_at(b: &[u8], i: usize) -> f32 {
     f32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
 }
 
-fn u32_at(b: &[u8], i: usize) -> u32 {
-    u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
-}
-
 impl FrameSource for HostFrames {
     type Error = &'static str;
 
     fn session(&mut self) -> Result<Session, &'static str> {
         let mut file = File::open(c"frames.bin").map_err(|_| "cannot open frames.bin")?;
-        let mut header = [0u8; HEADER];
+        let mut header = [0u8; HEADER_LEN];
         file.read_exact(&mut header)
             .map_err(|_| "frames.bin: truncated header")?;
-        if &header[..8] != MAGIC {
-            return Err("frames.bin: bad magic");
-        }
-        if u32_at(&header, 8) as usize != WIDTH || u32_at(&header, 12) as usize != HEIGHT {
-            return Err("frames.bin: frame size differs from the firmware's");
-        }
-        let mode = u32_at(&header, 84);
-        if mode & !3 != 0 {
-            return Err("frames.bin: unknown mode bits");
-        }
-        let mut m = Mat3::IDENTITY;
-        for (k, v) in m.0.iter_mut().flatten().enumerate() {
-            *v = f32_at(&header, 36 + 4 * k);
-        }
-        let t = Vec3::new(
-            f32_at(&header, 72),
-            f32_at(&header, 76),
-            f32_at(&header, 80),
-        );
+        // Every field checked (the initial pose too: a NaN is refused here).
+        let h = stream::parse(&header, WIDTH, HEIGHT).map_err(HeaderError::message)?;
         self.file = Some(file);
+        let [fx, fy, cx, cy] = h.camera;
+        let [tx, ty, tz] = h.translation;
         Ok(Session {
-            camera: PinholeCamera::new(
-                f32_at(&header, 20),
-                f32_at(&header, 24),
-                f32_at(&header, 28),
-                f32_at(&header, 32),
-            ),
-            initial: Some(Se3::new(So3 { matrix: m }, t)),
+            camera: PinholeCamera::new(fx, fy, cx, cy),
+            initial: Some(Se3::new(So3 { matrix: Mat3(h.rotation) }, Vec3::new(tx, ty, tz))),
             mode: Mode {
-                cat: mode & 1 != 0,
-                reloc: mode & 2 != 0,
+                cat: h.cat,
+                reloc: h.reloc,
             },
-            frames: Some(u32_at(&header, 16)),
+            frames: Some(h.frames),
         })
     }
 
