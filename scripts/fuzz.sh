@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Fuzzes the keyframe map parser, the int8 model blob parser and the float model parser
-# with cargo-fuzz
+# Fuzzes the keyframe map parser, the int8 model blob parser, the float model parser
+# and the frame stream header parser with cargo-fuzz
 # (libFuzzer, AddressSanitizer, debug assertions) for a bounded time each:
 #   ./scripts/fuzz.sh [SECONDS]     (default 60 s per target)
 # Installs the nightly toolchain (falling back to the default toolchain with
@@ -13,7 +13,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 secs=${1:-60}
-targets=(map_view model_blob float_model)
+# The frame stream header is 88 bytes with a handful of checks: a short run covers it.
+short=$(( secs < 30 ? secs : 30 ))
+targets=(map_view model_blob float_model frame_header)
 step() { printf '\n==> %s\n' "$*"; }
 t0=$SECONDS
 
@@ -44,9 +46,11 @@ echo "built ($((SECONDS - t)) s)"
 mkdir -p fuzz/artifacts
 passed=0
 for target in "${targets[@]}"; do
-  step "fuzz: $target for $secs s"
+  t_secs=$secs
+  [ "$target" = frame_header ] && t_secs=$short
+  step "fuzz: $target for $t_secs s"
   log="fuzz/artifacts/$target.log"
-  if "${fuzz[@]}" run "$target" -- -max_total_time="$secs" -timeout=10 \
+  if "${fuzz[@]}" run "$target" -- -max_total_time="$t_secs" -timeout=10 \
     -rss_limit_mb=2048 -malloc_limit_mb=512 -print_final_stats=1 >"$log" 2>&1; then
     grep -E '^#[0-9]+[[:space:]]+DONE|^stat::(number_of_executed_units|new_units_added|peak_rss_mb)' "$log" || true
     passed=$((passed + 1))

@@ -10,7 +10,8 @@
 //! * models: `.cat8` blobs quantized from seeded random float models of two tiny
 //!   configurations (gray 8 x 8 with 2 levels; RGB to gray 12 x 16 with 3 levels and the
 //!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights), a few hundred MACs each;
-//! * float models: the `.catf` files of the float models those blobs come from.
+//! * float models: the `.catf` files of the float models those blobs come from;
+//! * frame stream headers (`DIR/frame_header/*`, no flag byte): two valid ones.
 
 use cat_int8::float::FloatModel;
 use cat_int8::quant::{quantize, QuantOptions, WeightGranularity};
@@ -46,6 +47,16 @@ fn main() {
         );
         written += 2;
     }
+    for (name, bytes) in header_seeds() {
+        let path = dir.join("frame_header").join(name);
+        if let Err(e) = std::fs::create_dir_all(dir.join("frame_header"))
+            .and_then(|_| std::fs::write(&path, bytes))
+        {
+            eprintln!("seeds: {}: {e}", path.display());
+            std::process::exit(1);
+        }
+        written += 1;
+    }
     println!("{written} seeds written to {}", dir.display());
 }
 
@@ -57,6 +68,30 @@ fn write(dir: &Path, name: &str, flags: u8, bytes: &[u8]) {
         eprintln!("seeds: {}: {e}", path.display());
         std::process::exit(1);
     }
+}
+
+/// Valid frame stream headers (no flag byte: the target reads the header as is): VO from
+/// the identity, and CAT with relocalization from a turned pose.
+fn header_seeds() -> Vec<(&'static str, [u8; firmware_link::stream::HEADER_LEN])> {
+    use firmware_link::stream::{encode, Header};
+    let vo = Header {
+        width: 128,
+        height: 96,
+        frames: 10,
+        camera: [104.0, 104.0, 63.5, 47.5],
+        rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        translation: [0.0; 3],
+        cat: false,
+        reloc: false,
+    };
+    let reloc = Header {
+        rotation: [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]],
+        translation: [1.5, -0.25, 0.75],
+        cat: true,
+        reloc: true,
+        ..vo
+    };
+    vec![("header-vo", encode(&vo)), ("header-cat-reloc", encode(&reloc))]
 }
 
 /// Image size and camera of the map seeds.
