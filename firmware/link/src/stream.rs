@@ -83,7 +83,8 @@ pub fn is_rotation(r: &[[f32; 3]; 3]) -> bool {
         for j in 0..3 {
             let dot: f32 = (0..3).map(|k| r[k][i] * r[k][j]).sum();
             let want = if i == j { 1.0 } else { 0.0 };
-            if !((dot - want).abs() <= ROTATION_TOLERANCE) {
+            // Finite (checked above), so no NaN gets past this comparison.
+            if (dot - want).abs() > ROTATION_TOLERANCE {
                 return false;
             }
         }
@@ -111,7 +112,7 @@ pub fn parse(b: &[u8; HEADER_LEN], width: usize, height: usize) -> Result<Header
         return Err(HeaderError::ModeBits);
     }
     let camera = [f32_at(b, 20), f32_at(b, 24), f32_at(b, 28), f32_at(b, 32)];
-    if !camera.iter().all(|v| v.is_finite()) || !(camera[0] > 0.0 && camera[1] > 0.0) {
+    if !(camera.iter().all(|v| v.is_finite()) && camera[0] > 0.0 && camera[1] > 0.0) {
         return Err(HeaderError::Camera);
     }
     let mut rotation = [[0.0f32; 3]; 3];
