@@ -251,6 +251,13 @@ fn firmware_matches_the_host_bit_for_bit() {
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("frames.bin: bad magic"), "{out}");
     let good = stream(&global, 0);
+    // A NaN in the initial pose (bytes 36.. hold the rotation) is refused by the header
+    // check, not tracked from.
+    let mut nan_pose = good.clone();
+    nan_pose[40..44].copy_from_slice(&f32::NAN.to_le_bytes());
+    write(&tmp.join("frames.bin"), &nan_pose).unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(!ok && out.error("initial pose not finite"), "{out}");
     write(&tmp.join("frames.bin"), &good[..good.len() - 100]).unwrap();
     let (ok, out) = run_qemu(&elf, &tmp);
     assert!(!ok && out.error("truncated frame data"), "{out}");
