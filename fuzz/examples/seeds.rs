@@ -91,7 +91,10 @@ fn header_seeds() -> Vec<(&'static str, [u8; firmware_link::stream::HEADER_LEN])
         reloc: true,
         ..vo
     };
-    vec![("header-vo", encode(&vo)), ("header-cat-reloc", encode(&reloc))]
+    vec![
+        ("header-vo", encode(&vo)),
+        ("header-cat-reloc", encode(&reloc)),
+    ]
 }
 
 /// Image size and camera of the map seeds.

@@ -143,7 +143,11 @@ fn an_overlong_list_line_is_not_echoed_whole() {
         let e = load_dataset(&DatasetSpec::Tum(d.clone()), &LoadOptions::new((64, 48)))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("rgb.txt:1") && e.contains("bytes in all"), "{}", &e[..200]);
+        assert!(
+            e.contains("rgb.txt:1") && e.contains("bytes in all"),
+            "{}",
+            &e[..200]
+        );
         assert!(e.len() < 400, "an error of {} bytes", e.len());
     }
     std::fs::remove_dir_all(&d).unwrap();

@@ -64,7 +64,6 @@ pub const NAME: &str = "qemu-mps2-an500";
 #[cfg(feature = "qemu-mps3-an547")]
 pub const NAME: &str = "qemu-mps3-an547";
 
-
 /// The board's parts for the application.
 pub struct Board {
     /// Frames from `frames.bin` over semihosting.
@@ -144,7 +143,12 @@ impl FrameSource for HostFrames {
         let [tx, ty, tz] = h.translation;
         Ok(Session {
             camera: PinholeCamera::new(fx, fy, cx, cy),
-            initial: Some(Se3::new(So3 { matrix: Mat3(h.rotation) }, Vec3::new(tx, ty, tz))),
+            initial: Some(Se3::new(
+                So3 {
+                    matrix: Mat3(h.rotation),
+                },
+                Vec3::new(tx, ty, tz),
+            )),
             mode: Mode {
                 cat: h.cat,
                 reloc: h.reloc,
