@@ -119,7 +119,11 @@ fn quantizes_a_float_model_from_a_png_folder() {
 #[test]
 fn options_select_the_quantizer_settings() {
     let dir = temp_dir("options");
-    write_pngs(&dir);
+    // The calibration frames in their own folder: quantize writes nothing into what it
+    // reads.
+    let calib = dir.join("calib");
+    std::fs::create_dir_all(&calib).unwrap();
+    write_pngs(&calib);
     let config = tiny_config(1);
     let model_path = dir.join("m.catf");
     FloatModel::random(config, 4)
@@ -127,7 +131,7 @@ fn options_select_the_quantizer_settings() {
         .write(&model_path)
         .unwrap();
     let out = dir.join("m.cat8");
-    let mut a = args(&model_path, &dir, &out);
+    let mut a = args(&model_path, &calib, &out);
     a.method = Method::Percentile;
     a.percentile = 99.9;
     a.per_tensor = true;
@@ -155,7 +159,7 @@ fn options_select_the_quantizer_settings() {
         (99.9, 1, 0.9),
         (99.9, 1, f64::NAN),
     ] {
-        let mut b = args(&model_path, &dir, &out);
+        let mut b = args(&model_path, &calib, &out);
         b.method = Method::Percentile;
         b.percentile = percentile;
         b.frames = frames;
