@@ -9,8 +9,8 @@
 //! clock, an `embedded-hal` status output and a serial link to an autopilot, over which
 //! each tracked pose goes out as MAVLink 2 `ODOMETRY` ([`mav`], `firmware-link`). The model blob and the keyframe map are
 //! embedded in flash at build time (see `build.rs`) and checked once at boot; a corrupt or
-//! missing one is reported over the log (`defmt`) and the board halts. A panic is reported
-//! the same way.
+//! missing one is reported over the log (`defmt`) and the board halts. A panic or a
+//! HardFault is reported the same way.
 #![no_std]
 #![no_main]
 #![deny(missing_docs)]
@@ -39,6 +39,10 @@ fn main() -> ! {
     if cfg!(panic_selftest) {
         panic!("self-test (built with CAT_FIRMWARE_PANIC_SELFTEST=1)");
     }
+    if cfg!(fault_selftest) {
+        // An undefined instruction: a UsageFault, escalated to HardFault (not enabled).
+        cortex_m::asm::udf();
+    }
     match app::run(board::NAME, &mut camera, &mut clock, &mut status, link, tx) {
         Ok(n) => {
             defmt::info!("done {=u32}", n);
@@ -49,6 +53,22 @@ fn main() -> ! {
             board::halt(false)
         }
     }
+}
+
+/// A fault (a bad access, an undefined instruction, a fault escalated from a disabled
+/// handler): logged over defmt with where it happened, then the board halts with a
+/// failure (on the STM32 board `halt(false)` lights the error LED).
+#[cortex_m_rt::exception]
+unsafe fn HardFault(frame: &cortex_m_rt::ExceptionFrame) -> ! {
+    if !PANICKED.swap(true, Ordering::Relaxed) {
+        defmt::error!(
+            "firmware hard fault: pc {=u32:#010x} lr {=u32:#010x} xpsr {=u32:#010x}",
+            frame.pc(),
+            frame.lr(),
+            frame.xpsr()
+        );
+    }
+    board::halt(false)
 }
 
 /// Set by the first panic, so that a panic while logging halts instead of recursing.

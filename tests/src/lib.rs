@@ -134,6 +134,8 @@ pub mod firmware {
         pub map: Option<&'a Path>,
         /// `CAT_FIRMWARE_PANIC_SELFTEST=1`: an image that panics after boot.
         pub panic_selftest: bool,
+        /// `CAT_FIRMWARE_PANIC_SELFTEST=fault`: an image that faults (HardFault) after boot.
+        pub fault_selftest: bool,
         /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
         /// UART0 takes no bytes.
         pub uart_stall: Option<(u64, u64)>,
@@ -159,7 +161,11 @@ pub mod firmware {
                 .env("DEFMT_LOG", "info")
                 .env(
                     "CAT_FIRMWARE_PANIC_SELFTEST",
-                    if self.panic_selftest { "1" } else { "0" },
+                    match (self.panic_selftest, self.fault_selftest) {
+                        (true, _) => "1",
+                        (false, true) => "fault",
+                        _ => "0",
+                    },
                 )
                 .env(
                     "CAT_FIRMWARE_UART_STALL",

@@ -272,6 +272,14 @@ fn firmware_matches_the_host_bit_for_bit() {
         !ok && out.error("firmware panic") && out.error("self-test"),
         "{out}"
     );
+    // 5. So is a HardFault (here an undefined instruction), with where it happened.
+    let faulting = Build {
+        fault_selftest: true,
+        ..Build::default()
+    }
+    .run();
+    let (ok, out) = run_qemu(&faulting, &tmp);
+    assert!(!ok && out.error("firmware hard fault: pc 0x"), "{out}");
     build_firmware(None, None, false);
     std::fs::remove_dir_all(&tmp).unwrap();
 }
