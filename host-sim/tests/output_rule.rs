@@ -196,30 +196,23 @@ fn tables_and_demo_refuse_outputs_inside_what_they_read() {
     sequence(&root.join("data"));
     let data = root.join("data");
     let inside = data.join("tables");
-    let e = host_sim(&[
-        "tables",
-        "--dataset-root",
-        s(&data),
-        "--kind",
-        "ethl",
-        "--out",
-        s(&inside),
-        "--quiet",
-    ])
-    .unwrap_err();
-    assert!(e.contains("which host-sim tables reads"), "{e}");
-    let e = host_sim(&[
-        "demo",
-        "--dataset-root",
-        s(&data),
-        "--kind",
-        "ethl",
-        "--out",
-        s(&inside),
-        "--quiet",
-    ])
-    .unwrap_err();
-    assert!(e.contains("which host-sim demo reads"), "{e}");
+    for command in ["tables", "demo"] {
+        let e = host_sim(&[
+            command,
+            "--dataset-root",
+            s(&data),
+            "--kind",
+            "ethl",
+            "--out",
+            s(&inside),
+            "--quiet",
+        ])
+        .unwrap_err();
+        assert!(
+            e.contains(&format!("which host-sim {command} reads")),
+            "{e}"
+        );
+    }
     assert!(!inside.exists());
     std::fs::remove_dir_all(&root).unwrap();
 }
