@@ -15,6 +15,10 @@
 //! `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (QEMU board) builds an image whose autopilot
 //! UART takes no bytes from `START_MS` for `LEN_MS` milliseconds of board time, for the
 //! test of the transmit queue's drops (`OUT_DIR/uart_stall.rs`).
+//!
+//! `CAT_FIRMWARE_CAMERA_FAULTS=I,J,...` (QEMU board) builds an image whose camera drops
+//! frames `I, J, ...` of the stream with a transient error, for the test of the
+//! application's retries (`OUT_DIR/camera_faults.rs`).
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -58,6 +62,26 @@ fn main() {
         format!(
             "/// The UART test stall window (start, length) in ms of board time.
 const UART_STALL_MS: Option<(u64, u64)> = {stall};
+"
+        ),
+    )
+    .expect("OUT_DIR is writable");
+    println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_CAMERA_FAULTS");
+    let faults: Vec<u32> = match env::var("CAT_FIRMWARE_CAMERA_FAULTS") {
+        Ok(v) if !v.is_empty() => v
+            .split(',')
+            .map(|w| w.trim().parse().ok())
+            .collect::<Option<_>>()
+            .unwrap_or_else(|| {
+                panic!("firmware: CAT_FIRMWARE_CAMERA_FAULTS={v:?} is not a list of frame indices")
+            }),
+        _ => Vec::new(),
+    };
+    fs::write(
+        out.join("camera_faults.rs"),
+        format!(
+            "/// The frames the QEMU camera drops as a transient error (`CAT_FIRMWARE_CAMERA_FAULTS`).
+const CAMERA_FAULTS: &[u32] = &{faults:?};
 "
         ),
     )

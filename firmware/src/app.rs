@@ -101,6 +101,11 @@ fn take_ram() -> Option<&'static mut AppRam> {
     }
 }
 
+/// Transient camera errors in a row (see [`crate::board::FrameSource::is_transient`]) at
+/// which the board halts; fewer are skipped (each logged as a `warn` line, the total as
+/// `skipped N` at the end).
+pub const MAX_CAMERA_ERRORS_IN_A_ROW: u32 = 3;
+
 /// Why the application stopped; logged as one `error` line before the board halts.
 #[derive(Debug)]
 pub enum Failure<E> {
@@ -280,8 +285,19 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
     let mut mav = Mav::new(link, tx, cfg.quality, C::HZ);
     mav.tick(clock.now());
     let mut i = 0u32;
+    let (mut skipped, mut in_a_row) = (0u32, 0u32);
     while frames.is_none_or(|n| i < n) {
-        let frame = source.next_frame().map_err(Failure::Source)?;
+        let frame = match source.next_frame() {
+            Ok(frame) => frame,
+            Err(e) if S::is_transient(&e) && in_a_row + 1 < MAX_CAMERA_ERRORS_IN_A_ROW => {
+                defmt::warn!("frame {=u32} skipped: {}", i, e);
+                (skipped, in_a_row) = (skipped + 1, in_a_row + 1);
+                i = i.wrapping_add(1);
+                continue;
+            }
+            Err(e) => return Err(Failure::Source(e)),
+        };
+        in_a_row = 0;
         let t0 = clock.now();
         let image: &[u8] = if mode.cat {
             cat_int8::run_with(&CatKernels, &model, frame.gray, cat_out, arena)
@@ -335,5 +351,8 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
         i = i.wrapping_add(1);
     }
     mav.finish(clock);
+    if skipped > 0 {
+        defmt::info!("skipped {=u32}", skipped);
+    }
     Ok(i)
 }

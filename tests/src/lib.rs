@@ -136,6 +136,8 @@ pub mod firmware {
         pub panic_selftest: bool,
         /// `CAT_FIRMWARE_PANIC_SELFTEST=fault`: an image that faults (HardFault) after boot.
         pub fault_selftest: bool,
+        /// `CAT_FIRMWARE_CAMERA_FAULTS`: frames the QEMU camera drops (transient errors).
+        pub camera_faults: &'a [u32],
         /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
         /// UART0 takes no bytes.
         pub uart_stall: Option<(u64, u64)>,
@@ -166,6 +168,14 @@ pub mod firmware {
                         (false, true) => "fault",
                         _ => "0",
                     },
+                )
+                .env(
+                    "CAT_FIRMWARE_CAMERA_FAULTS",
+                    self.camera_faults
+                        .iter()
+                        .map(u32::to_string)
+                        .collect::<Vec<_>>()
+                        .join(","),
                 )
                 .env(
                     "CAT_FIRMWARE_UART_STALL",

@@ -272,7 +272,36 @@ fn firmware_matches_the_host_bit_for_bit() {
         !ok && out.error("firmware panic") && out.error("self-test"),
         "{out}"
     );
-    // 5. So is a HardFault (here an undefined instruction), with where it happened.
+    // 5. Transient camera errors: frames skipped and counted; the board halts at
+    // MAX_CAMERA_ERRORS_IN_A_ROW (3) in a row.
+    write(&tmp.join("frames.bin"), &stream(&room, 0)).unwrap();
+    let dropping = |faults: &[u32]| {
+        let elf = Build {
+            camera_faults: faults,
+            ..Build::default()
+        }
+        .run();
+        run_qemu(&elf, &tmp)
+    };
+    let (ok, out) = dropping(&[3, 4, 8]);
+    assert!(ok, "firmware failed:\n{out}");
+    let warned: Vec<&str> = out
+        .0
+        .iter()
+        .filter(|(level, _)| *level == "warn")
+        .map(|(_, m)| m.as_str())
+        .collect();
+    assert_eq!(warned.len(), 3, "{out}");
+    assert!(
+        warned[0].starts_with("frame 3 skipped: frames.bin: frame dropped"),
+        "{out}"
+    );
+    assert_eq!(out.info("skipped "), ["skipped 3"], "{out}");
+    assert_eq!(out.info("pose ").len(), room.frames.len() - 3, "{out}");
+    let (ok, out) = dropping(&[3, 4, 5]);
+    assert!(!ok && out.error("frame dropped"), "{out}");
+
+    // 6. So is a HardFault (here an undefined instruction), with where it happened.
     let faulting = Build {
         fault_selftest: true,
         ..Build::default()

@@ -105,6 +105,13 @@ pub trait FrameSource {
 
     /// Waits for the next frame and lends it until the next call.
     fn next_frame(&mut self) -> Result<FrameRef<'_>, Self::Error>;
+
+    /// Whether `error` is transient (a dropped or damaged frame; the next one may be
+    /// fine): the application skips the frame, counts it, and halts only after
+    /// [`crate::app::MAX_CAMERA_ERRORS_IN_A_ROW`] in a row. Fatal by default.
+    fn is_transient(_error: &Self::Error) -> bool {
+        false
+    }
 }
 
 /// A monotonic counter for per-stage costs and board time.

@@ -102,6 +102,7 @@ pub fn init() -> Result<Board, &'static str> {
     Ok(Board {
         camera: HostFrames {
             file: None,
+            index: 0,
             gray: GRAY.take().ok_or("board: frame buffer taken twice")?,
             depth: DEPTH.take().ok_or("board: depth buffer taken twice")?,
         },
@@ -120,6 +121,8 @@ pub fn halt(ok: bool) -> ! {
 /// The frame stream `frames.bin`, read over semihosting.
 pub struct HostFrames {
     file: Option<File>,
+    /// Index of the next frame of the stream.
+    index: u32,
     gray: &'static mut [u8; PIXELS],
     depth: &'static mut [f32; PIXELS],
 }
@@ -170,12 +173,26 @@ impl FrameSource for HostFrames {
                 *d = f32_at(bytes, 4 * k);
             }
         }
+        let index = self.index;
+        self.index = index.wrapping_add(1);
+        if CAMERA_FAULTS.contains(&index) {
+            return Err(DROPPED);
+        }
         Ok(FrameRef {
             gray: self.gray,
             depth: Some(self.depth),
         })
     }
+
+    fn is_transient(error: &&'static str) -> bool {
+        *error == DROPPED
+    }
 }
+
+/// The transient error of a frame dropped by `CAT_FIRMWARE_CAMERA_FAULTS`.
+const DROPPED: &str = "frames.bin: frame dropped (injected camera fault)";
+
+include!(concat!(env!("OUT_DIR"), "/camera_faults.rs"));
 
 /// Executed instructions per SysTick count under `-icount shift=0`: 1 ns per instruction,
 /// SysTick at the board's 25 MHz.

@@ -452,6 +452,11 @@ impl FrameSource for Dcmi {
         };
         Ok(FrameRef { gray, depth: None })
     }
+
+    fn is_transient(error: &CameraError) -> bool {
+        // A lost or cut frame; a DMA transfer error is a fault of the board.
+        !matches!(error, CameraError::Dma)
+    }
 }
 
 /// The DWT cycle counter, extended to 64 bits in software (call [`Clock::now`] at least
