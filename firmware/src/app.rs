@@ -12,6 +12,8 @@
 //!   row-major, then translation), `ticks <i> <CAT ticks> <tracking ticks> <message
 //!   ticks>` (the last: building and queueing the frame's MAVLink messages and starting
 //!   the link), and the autopilot link's lines ([`crate::mav`]);
+//! - a frame the camera lost with a transient error: `frame <i> skipped: <why>` (`warn`),
+//!   and `skipped <n>` at the end; [`MAX_CAMERA_ERRORS_IN_A_ROW`] in a row halt the board;
 //! - `done <frames>` at the end of a finite session; any failure is one `error` line
 //!   (see [`Failure`]) and the board halts.
 
