@@ -54,7 +54,7 @@ fn png_dimensions_are_capped_and_checked_before_decoding() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("image is 700x500, but the sequence's frames are 640x480"),
+        e.contains("image is 700x500, the sequence's frames are 640x480"),
         "{e}"
     );
     std::fs::remove_dir_all(&d).unwrap();

@@ -105,11 +105,7 @@ pub fn check_declared_size(
     expect: Option<(usize, usize)>,
 ) -> Result<()> {
     match expect {
-        Some((ew, eh)) if (w, h) != (ew, eh) => Err(Error::format(
-            path,
-            None,
-            format!("image is {w}x{h}, but the sequence's frames are {ew}x{eh}"),
-        )),
+        Some(size) if (w, h) != size => Err(crate::data::reader::size_error(path, (w, h), size)),
         Some(_) => Ok(()),
         None if w == 0 || h == 0 => Err(Error::format(path, None, "image of zero size")),
         None if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || w * h > MAX_IMAGE_PIXELS => {

@@ -31,9 +31,9 @@
 //! `[0, 1]`) to both images before matching: [`affine_condition`] names them.
 
 use crate::data::camera::Camera;
-use crate::data::image::{read_png, Decoded, GrayImage, RgbImage};
+use crate::data::image::{read_png_sized, Decoded, GrayImage, RgbImage};
 use crate::data::preprocess::Plan;
-use crate::data::reader::{frame_entry, size_error, DepthKind, Opened, SequenceReader};
+use crate::data::reader::{frame_entry, DepthKind, Opened, SequenceReader};
 use crate::data::stereo::{disparity, StereoParams};
 use crate::data::tum::Frame;
 use crate::{Error, Pose, Result};
@@ -329,8 +329,8 @@ pub struct KittiSequence {
 }
 
 /// Reads an 8-bit gray image (colour is converted to luma).
-fn read_gray(path: &Path) -> Result<GrayImage> {
-    match read_png(path)? {
+fn read_gray(path: &Path, expect: Option<(usize, usize)>) -> Result<GrayImage> {
+    match read_png_sized(path, expect)? {
         Decoded::Gray(g) => Ok(g),
         Decoded::Rgb(c) => Ok(c.to_gray()),
         Decoded::Gray16(_) => Err(Error::format(
@@ -413,7 +413,7 @@ impl KittiSequence {
                 f.gt = Some(p);
             }
         }
-        let first = read_gray(&frames[0].left)?;
+        let first = read_gray(&frames[0].left, None)?;
         let size = (first.width, first.height);
         let mut camera = calib.camera();
         camera.size = Some((size.0 as u32, size.1 as u32));
@@ -449,13 +449,9 @@ impl SequenceReader for KittiSequence {
     /// An index out of range; unreadable images, or images of another size, naming the file.
     fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
         let f = frame_entry(&self.frames, i, &self.dir)?;
-        let mut left = read_gray(&f.left)?;
-        let mut right = read_gray(&f.right)?;
-        for (p, img) in [(&f.left, &left), (&f.right, &right)] {
-            if (img.width, img.height) != self.size {
-                return Err(size_error(p, (img.width, img.height), self.size));
-            }
-        }
+        // Both headers checked against the sequence's size before decoding.
+        let mut left = read_gray(&f.left, Some(self.size))?;
+        let mut right = read_gray(&f.right, Some(self.size))?;
         if let Some((a, b)) = self.affine {
             apply_affine(&mut left, a, b);
             apply_affine(&mut right, a, b);

@@ -37,10 +37,10 @@
 //!   error naming the file (and line), listing the conditions that exist where one is missing.
 
 use crate::data::camera::Camera;
-use crate::data::image::{read_depth, read_rgb, RgbImage};
+use crate::data::image::{read_depth_sized, read_rgb_sized, RgbImage};
 use crate::data::kitti::checked_rotation;
 use crate::data::preprocess::Plan;
-use crate::data::reader::{frame_entry, size_error, Opened, SequenceReader};
+use crate::data::reader::{frame_entry, Opened, SequenceReader};
 use crate::data::tum::Frame;
 use crate::{Error, Pose, Result};
 use nalgebra::{Matrix3, Translation3, Vector3};
@@ -348,6 +348,14 @@ pub fn read_intrinsics_v2(path: &Path) -> Result<Camera> {
 /// # Errors
 /// I/O errors, undecodable files and oversized ones, naming the file.
 pub fn read_jpeg(path: &Path) -> Result<RgbImage> {
+    read_jpeg_sized(path, None)
+}
+
+/// As [`read_jpeg`], of the size `expect` when given (checked on the header).
+///
+/// # Errors
+/// As [`read_jpeg`]; a file of another size.
+pub fn read_jpeg_sized(path: &Path, expect: Option<(usize, usize)>) -> Result<RgbImage> {
     use zune_jpeg::zune_core::bytestream::ZCursor;
     use zune_jpeg::zune_core::colorspace::ColorSpace;
     use zune_jpeg::zune_core::options::DecoderOptions;
@@ -361,7 +369,7 @@ pub fn read_jpeg(path: &Path) -> Result<RgbImage> {
         .map(|i| (usize::from(i.width), usize::from(i.height)))
         .ok_or_else(|| Error::format(path, None, "JPEG without a frame header"))?;
     // Before the pixels are allocated: the documented caps.
-    crate::data::image::check_declared_size(path, declared, None)?;
+    crate::data::image::check_declared_size(path, declared, expect)?;
     let data = dec
         .decode()
         .map_err(|e| Error::format(path, None, format!("not a readable JPEG: {e:?}")))?;
@@ -384,13 +392,13 @@ pub fn read_jpeg(path: &Path) -> Result<RgbImage> {
 }
 
 /// Reads a colour frame: JPEG by extension (`.jpg`, `.jpeg`), else PNG.
-fn read_colour(path: &Path) -> Result<RgbImage> {
+fn read_colour(path: &Path, expect: Option<(usize, usize)>) -> Result<RgbImage> {
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase());
     match ext.as_deref() {
-        Some("jpg" | "jpeg") => read_jpeg(path),
-        _ => read_rgb(path),
+        Some("jpg" | "jpeg") => read_jpeg_sized(path, expect),
+        _ => read_rgb_sized(path, expect),
     }
 }
 
@@ -538,7 +546,7 @@ impl VkittiSequence {
     ) -> Result<Self> {
         camera.depth_scale = 100.0;
         let first = &frames[0];
-        let img = read_colour(&first.rgb)?;
+        let img = read_colour(&first.rgb, None)?;
         let size = (img.width, img.height);
         camera.check_image_size(
             size,
@@ -572,16 +580,9 @@ impl SequenceReader for VkittiSequence {
     /// An index out of range; unreadable images or images of another size, naming the file.
     fn load_with(&self, i: usize, plan: &Plan) -> Result<Frame> {
         let f = frame_entry(&self.frames, i, &self.dir)?;
-        let rgb = read_colour(&f.rgb)?;
-        let depth = read_depth(&f.depth)?;
-        for (p, size) in [
-            (&f.rgb, (rgb.width, rgb.height)),
-            (&f.depth, (depth.width, depth.height)),
-        ] {
-            if size != self.size {
-                return Err(size_error(p, size, self.size));
-            }
-        }
+        // Both headers checked against the sequence's size before decoding.
+        let rgb = read_colour(&f.rgb, Some(self.size))?;
+        let depth = read_depth_sized(&f.depth, Some(self.size))?;
         let metres: Vec<f32> = depth.data.iter().map(|&v| depth_metres(v)).collect();
         Ok(Frame::new(
             f.t,
