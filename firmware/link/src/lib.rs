@@ -21,9 +21,11 @@
 #![deny(missing_docs)]
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(feature = "mavlink")]
 pub use mavlink;
 
 pub mod frames;
+#[cfg(feature = "mavlink")]
 pub mod output;
 pub mod quality;
 pub mod queue;
@@ -31,5 +33,6 @@ pub mod resets;
 pub mod stream;
 
 pub use frames::{LocalFrame, Mounting};
+#[cfg(feature = "mavlink")]
 pub use output::{Config, Counts, FrameMessages, Output};
 pub use queue::{Consumer, Full, Producer, TxQueue};
