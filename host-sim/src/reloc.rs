@@ -4,7 +4,9 @@
 
 use crate::convert::{to_pose, to_se3};
 use crate::progress::Progress;
-use crate::vo::{run_vo, write_run, FrameRecord, LoadedSequence, SequenceArgs, TABLE_HEADER};
+use crate::vo::{
+    command_config, run_vo, write_run, FrameRecord, LoadedSequence, SequenceArgs, TABLE_HEADER,
+};
 use crate::{Error, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,6 +27,9 @@ pub struct MapArgs {
     /// The map file to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Tracker preset instead of the dataset's (as for `host-sim vo`).
+    #[arg(long, value_parser = crate::vo::parse_preset)]
+    pub preset: Option<Config>,
 }
 
 /// Options of `host-sim reloc`.
@@ -39,9 +44,12 @@ pub struct RelocArgs {
     /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Estimate an affine brightness change per frame.
+    /// Estimate an affine brightness change per frame (on in the `handheld` preset anyway).
     #[arg(long)]
     pub affine: bool,
+    /// Tracker preset instead of the dataset's: the map's (its depth model is checked).
+    #[arg(long, value_parser = crate::vo::parse_preset)]
+    pub preset: Option<Config>,
     /// Segment lengths (m) of the translational and rotational errors, comma separated;
     /// default: the paper's for the dataset.
     #[arg(long, value_delimiter = ',')]
@@ -199,7 +207,7 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
     let (bytes, records) = build_map(
         &seq,
-        seq.config(),
+        command_config(&seq, args.preset, false),
         |i| Gray::U8(&seq.frames[i].gray.data),
         args.seq.quiet,
     )?;
@@ -227,8 +235,7 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
 pub fn run(args: &RelocArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
     let bytes = read_map(&args.map)?;
-    let mut cfg = seq.config();
-    cfg.align.affine = args.affine;
+    let cfg = command_config(&seq, args.preset, args.affine);
     let segments = args
         .segments
         .clone()
@@ -241,12 +248,23 @@ pub fn run(args: &RelocArgs) -> Result<()> {
         |i| Gray::U8(&seq.frames[i].gray.data),
         args.seq.quiet,
     )?;
-    let label = if args.affine { "reloc+affine" } else { "reloc" };
+    let label = if cfg.align.affine {
+        "reloc+affine"
+    } else {
+        "reloc"
+    };
     let s = write_run(&args.out, label, &seq, &records, &segments)?;
     println!("{TABLE_HEADER}\n{}", s.table_row());
     println!(
-        "per-frame relocalization at {}x{}: median {:.2} ms; {} recoveries, {} keyframe switches, {} alignments",
-        seq.width, seq.height, s.timing.median_ms, stats.recoveries, stats.keyframe_switches, stats.alignments
+        "per-frame relocalization at {}x{}: median {:.2} ms; {} recoveries (frames to recover: {} in all, at most {}), {} keyframe switches, {} alignments",
+        seq.width,
+        seq.height,
+        s.timing.median_ms,
+        stats.recoveries,
+        stats.recovery.frames_to_recover,
+        stats.recovery.longest_recovery,
+        stats.keyframe_switches,
+        stats.alignments
     );
     println!("{}", s.metrics);
     println!("wrote {}", args.out.display());

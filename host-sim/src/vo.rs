@@ -50,14 +50,43 @@ pub struct VoArgs {
     /// Output folder for `trajectory.txt`, `groundtruth.txt`, `frames.csv` and `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Estimate an affine brightness change per frame (the classical baseline to the CAT).
+    /// Estimate an affine brightness change per frame (the classical baseline to the CAT;
+    /// on in the `handheld` preset anyway).
     #[arg(long)]
     pub affine: bool,
+    /// Tracker preset instead of the dataset's (see [`parse_preset`]).
+    #[arg(long, value_parser = parse_preset)]
+    pub preset: Option<Config>,
     /// Segment lengths (m) of the translational and rotational errors, comma separated;
     /// default: the paper's for the dataset (ETHL and TUM 0.25,0.5,1,2,3; Virtual KITTI
     /// 25,50,100,200,300; KITTI 100,200,400,600,800).
     #[arg(long, value_delimiter = ',')]
     pub segments: Option<Vec<f64>>,
+}
+
+/// `--preset`: `ethl`, `handheld` (a real hand-held RGB-D camera, [`Config::handheld`]),
+/// `embedded` (the firmware's) or `vkitti`.
+///
+/// # Errors
+/// [`Error::Usage`] for any other name.
+pub fn parse_preset(text: &str) -> Result<Config> {
+    match text {
+        "ethl" => Ok(Config::ethl()),
+        "handheld" => Ok(Config::handheld()),
+        "embedded" => Ok(Config::embedded()),
+        "vkitti" => Ok(Config::vkitti()),
+        _ => Err(Error::Usage(format!(
+            "--preset {text:?}: expected ethl, handheld, embedded or vkitti"
+        ))),
+    }
+}
+
+/// The tracker configuration of a command: `preset` or the sequence's, with the affine
+/// model switched on by `affine` (never off: a preset may have it on).
+pub fn command_config(seq: &LoadedSequence, preset: Option<Config>, affine: bool) -> Config {
+    let mut cfg = preset.unwrap_or_else(|| seq.config());
+    cfg.align.affine |= affine;
+    cfg
 }
 
 /// A sequence loaded at the working size, ready to track (whatever the dataset: see
@@ -388,8 +417,7 @@ pub fn write_run(
 /// Bad input (naming the file), an unsupported size, unwritable output.
 pub fn run(args: &VoArgs) -> Result<()> {
     let seq = LoadedSequence::load(&args.seq)?;
-    let mut cfg = seq.config();
-    cfg.align.affine = args.affine;
+    let cfg = command_config(&seq, args.preset, args.affine);
     let segments = args
         .segments
         .clone()
@@ -401,7 +429,7 @@ pub fn run(args: &VoArgs) -> Result<()> {
         args.seq.quiet,
         |_| Ok(()),
     )?;
-    let label = if args.affine { "vo+affine" } else { "vo" };
+    let label = if cfg.align.affine { "vo+affine" } else { "vo" };
     let s = write_run(&args.out, label, &seq, &records, &segments)?;
     println!("{TABLE_HEADER}\n{}", s.table_row());
     println!(
@@ -414,6 +442,22 @@ pub fn run(args: &VoArgs) -> Result<()> {
         s.mean_visible_points,
         s.mean_iterations.iter().map(|v| (v * 10.0).round() / 10.0).collect::<Vec<_>>(),
         s.keyframes
+    );
+    let recovered: Vec<u32> = records
+        .iter()
+        .filter(|r| r.status == Status::Tracked && r.stats.frames_lost > 0)
+        .map(|r| r.stats.frames_lost)
+        .collect();
+    println!(
+        "{} dips tracked, {} recoveries (frames to recover: {} in all, at most {}), {} restarts",
+        records.iter().filter(|r| r.stats.dip).count(),
+        recovered.len(),
+        recovered.iter().sum::<u32>(),
+        recovered.iter().max().unwrap_or(&0),
+        records
+            .iter()
+            .filter(|r| r.new_keyframe && r.status != Status::Tracked)
+            .count()
     );
     println!("{}", s.metrics);
     println!("wrote {}", args.out.display());

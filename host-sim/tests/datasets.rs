@@ -1338,6 +1338,7 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
         },
         out: out.clone(),
         affine: false,
+        preset: None,
         segments: None,
     })
     .unwrap();

@@ -1,5 +1,6 @@
 //! Proves that `Tracker::track` allocates nothing after construction: a counting global
-//! allocator wraps the system one, and a whole rendered sequence is tracked while counting.
+//! allocator wraps the system one, and a whole rendered sequence (with a few black frames:
+//! lost frames and the recovery search) is tracked while counting.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -30,6 +31,9 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Black frames, so that lost frames and the recovery search are counted too.
+const BLACKOUT: core::ops::Range<usize> = 12..15;
+
 #[test]
 fn track_allocates_nothing() {
     let (w, h) = (160, 120);
@@ -52,6 +56,9 @@ fn track_allocates_nothing() {
                 let mut g = vec![0.0f32; w * h];
                 let mut d = vec![0.0f32; w * h];
                 render_room(&cam, &pose, w, h, &mut g, &mut d);
+                if BLACKOUT.contains(&i) {
+                    g.fill(0.0);
+                }
                 (to_u8(&g).collect(), d)
             })
             .collect();
@@ -71,9 +78,13 @@ fn track_allocates_nothing() {
             0,
             "track allocated (affine: {affine})"
         );
-        assert!(
-            statuses.iter().all(|s| *s == Ok(Status::Tracked)),
-            "{statuses:?}"
-        );
+        // Black frames are lost (and run the recovery search), the rest tracked.
+        for (i, s) in statuses.iter().enumerate() {
+            assert_eq!(
+                *s == Ok(Status::Tracked),
+                !BLACKOUT.contains(&i),
+                "frame {i}: {statuses:?}"
+            );
+        }
     }
 }

@@ -15,6 +15,23 @@
 //! 0.05 intensity, about 13 gray levels, are down-weighted) really down-weights outliers;
 //! the reference's `k = 10` never does: in the occluder test a 40 x 40 px bright patch
 //! moves the estimate by 49 mm with `k = 10`, 20 mm with `k = 1.345` and 7 mm with 0.5.
+//!
+//! # Saturated pixels
+//! A tracking image may mark pixels as unusable with NaN: the trackers do so for clipped
+//! pixels (0 or 255; see [`crate::vo::Config::mask_saturated`]), and the pyramid spreads
+//! the mark to every coarser pixel it touches. A point whose bilinear sample touches a
+//! marked pixel is counted in [`LevelStats::clipped`] and left out of the cost, so a
+//! clipped region (an over-exposed window, the black corners of an undistorted image, the
+//! paper's affine `light` that clips everything above 0.6) neither pulls the pose nor
+//! biases the brightness estimate: a clipped pixel says nothing about `g I_r + b`.
+//!
+//! # Brightness
+//! With [`AlignConfig::affine`] on, gain and bias are solved with the pose. The Huber
+//! weights make that estimate robust to the points whose brightness changed otherwise
+//! (shadows, highlights), and the clipped points are out of it. Where no estimate is at
+//! hand (the first frame against a map made in other light, a recovery),
+//! [`estimate_affine`] gives a starting one from the mean and spread of the reference and
+//! live intensities.
 
 use crate::camera::PinholeCamera;
 use crate::image::ImageView;
@@ -89,10 +106,14 @@ pub struct LevelStats {
     pub iterations: u16,
     /// Keyframe points of this level.
     pub points: u32,
-    /// Points that projected inside the image at the final estimate.
+    /// Points that projected inside the image at the final estimate onto a usable
+    /// (unmasked) pixel: the residuals of the cost.
     pub visible: u32,
     /// Visible points with whitened residual within the Huber threshold.
     pub inliers: u32,
+    /// Points that projected inside the image onto a saturated (masked) pixel: not visible,
+    /// not used.
+    pub clipped: u32,
     /// Final mean robust cost per visible point.
     pub cost: f32,
     /// True when the update norm fell below the threshold.
@@ -134,6 +155,7 @@ struct Accum {
     sq: f32,
     visible: u32,
     inliers: u32,
+    clipped: u32,
 }
 
 /// Evaluates all points of a level at `t`, `aff`, accumulating the normal equations of
@@ -153,6 +175,7 @@ fn evaluate(
         sq: 0.0,
         visible: 0,
         inliers: 0,
+        clipped: 0,
     };
     let cam = &level.camera;
     let r = &t.rotation.matrix;
@@ -170,6 +193,10 @@ fn evaluate(
         let Some(it) = level.image.sample(u, v) else {
             continue;
         };
+        if it.is_nan() {
+            acc.clipped += 1;
+            continue;
+        }
         let e = it - (aff.gain * kp.intensity + aff.bias);
         // Derivative of the residual with respect to the keyframe depth at this pose.
         let dq = *r * (p * (1.0 / p.z));
@@ -257,6 +284,21 @@ pub fn align(
     init_affine: Affine,
     cfg: &AlignConfig,
 ) -> Alignment {
+    align_levels(levels, keyframe, 0, n_levels, init, init_affine, cfg)
+}
+
+/// [`align`] over levels `finest .. n_levels` only (coarsest first), so that a search can
+/// try several starting poses on the cheap coarse levels and refine only the best one.
+/// The Hessian and the RMS residual of the result are those of level `finest`.
+pub fn align_levels(
+    levels: &[LevelImage<'_>],
+    keyframe: &[&[KeyPoint]; MAX_LEVELS],
+    finest: usize,
+    n_levels: usize,
+    init: Se3,
+    init_affine: Affine,
+    cfg: &AlignConfig,
+) -> Alignment {
     let n_levels = n_levels.min(levels.len()).min(MAX_LEVELS);
     let n = if cfg.affine { 8 } else { 6 };
     let mut t = init;
@@ -271,7 +313,7 @@ pub fn align(
     };
     const FULL: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
     const ROT: [usize; 5] = [3, 4, 5, 6, 7];
-    for l in (0..n_levels).rev() {
+    for l in (finest.min(n_levels)..n_levels).rev() {
         let level = &levels[l];
         let pts = keyframe[l];
         let active: &[usize] = if cfg.rotation_only_coarsest && l == n_levels - 1 && n_levels > 1 {
@@ -285,6 +327,7 @@ pub fn align(
         st.iterations = 1;
         if (acc.visible as usize) < cfg.min_points {
             st.visible = acc.visible;
+            st.clipped = acc.clipped;
             continue;
         }
         st.used = true;
@@ -329,8 +372,9 @@ pub fn align(
         }
         st.visible = acc.visible;
         st.inliers = acc.inliers;
+        st.clipped = acc.clipped;
         st.cost = acc.cost / acc.visible.max(1) as f32;
-        if l == 0 {
+        if l == finest {
             for i in 0..6 {
                 out.hessian[i][..6].copy_from_slice(&acc.h[i][..6]);
             }
@@ -341,4 +385,61 @@ pub fn align(
     out.affine = aff;
     out.levels = stats;
     out
+}
+
+/// Smallest gain [`estimate_affine`] returns.
+pub const MIN_GAIN: f32 = 0.1;
+/// Largest gain [`estimate_affine`] returns.
+pub const MAX_GAIN: f32 = 10.0;
+
+/// A starting brightness model for `pts` seen at `t` in `level`: the gain that matches the
+/// spread (standard deviation) and the bias that matches the mean of the live intensities
+/// to the reference ones, over the points that project onto usable pixels. Clipped
+/// pixels are masked (see the module docs), so clipping does not bias it. The gain is
+/// clamped to `MIN_GAIN ..= MAX_GAIN`.
+///
+/// Returns `None` when fewer than `min_points` points are usable or the reference
+/// intensities have no spread.
+pub fn estimate_affine(
+    level: &LevelImage<'_>,
+    pts: &[KeyPoint],
+    t: &Se3,
+    min_points: usize,
+) -> Option<Affine> {
+    let cam = &level.camera;
+    let (mut n, mut sr, mut srr, mut sl, mut sll) = (0u32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+    for kp in pts {
+        let q = t.transform(Vec3::from_array(kp.p));
+        if !(q.z > 1e-3) {
+            continue;
+        }
+        let iz = 1.0 / q.z;
+        let Some(it) = level
+            .image
+            .sample(cam.fx * q.x * iz + cam.cx, cam.fy * q.y * iz + cam.cy)
+        else {
+            continue;
+        };
+        if it.is_nan() || !kp.intensity.is_finite() {
+            continue;
+        }
+        n += 1;
+        sr += kp.intensity;
+        srr += kp.intensity * kp.intensity;
+        sl += it;
+        sll += it * it;
+    }
+    if (n as usize) < min_points.max(2) {
+        return None;
+    }
+    let inv = 1.0 / n as f32;
+    let (mr, ml) = (sr * inv, sl * inv);
+    let var_r = srr * inv - mr * mr;
+    let var_l = (sll * inv - ml * ml).max(0.0);
+    if !(var_r > 1e-8) {
+        return None;
+    }
+    let gain = libm::sqrtf(var_l / var_r).clamp(MIN_GAIN, MAX_GAIN);
+    let bias = ml - gain * mr;
+    (gain.is_finite() && bias.is_finite()).then_some(Affine { gain, bias })
 }

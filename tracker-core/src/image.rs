@@ -98,13 +98,12 @@ impl ImageView<'_, f32> {
     /// 2x2 neighbourhood lies inside the image.
     #[inline]
     pub fn sample(&self, u: f32, v: f32) -> Option<f32> {
-        if !(u >= 0.0 && v >= 0.0) {
+        // False for NaN too; checked in floating point first, so that an infinite or huge
+        // coordinate never reaches the integer arithmetic below.
+        if !(u >= 0.0 && v >= 0.0 && u < (self.width - 1) as f32 && v < (self.height - 1) as f32) {
             return None;
         }
         let (x0, y0) = (u as usize, v as usize);
-        if x0 + 1 >= self.width || y0 + 1 >= self.height {
-            return None;
-        }
         let (fx, fy) = (u - x0 as f32, v - y0 as f32);
         let i = y0 * self.width + x0;
         let (a, b) = (self.data[i], self.data[i + 1]);
@@ -150,6 +149,10 @@ mod tests {
         assert!(img.sample(4.0, 1.0).is_none());
         assert!(img.sample(-0.01, 1.0).is_none());
         assert!(img.sample(f32::NAN, 1.0).is_none());
+        for huge in [f32::INFINITY, f32::MAX, 1e30, 4.0] {
+            assert!(img.sample(huge, 1.0).is_none() && img.sample(1.0, huge).is_none());
+        }
+        assert!(img.sample(f32::NEG_INFINITY, 1.0).is_none());
         assert_eq!(img.get(100, 100), buf[19]);
     }
 }

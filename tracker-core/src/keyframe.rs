@@ -6,7 +6,8 @@
 //! intensity units per pixel) is at least [`SelectConfig::min_gradient`]. When there are
 //! more candidates than the level's cap, the image is cut into square cells (as few as
 //! the cap allows) and only the strongest candidate of each cell is kept, so the points
-//! stay spread over the whole image and the cost per frame is bounded.
+//! stay spread over the whole image and the cost per frame is bounded. A pixel whose
+//! intensity or gradient involves a masked (saturated, NaN) pixel is never a candidate.
 
 use crate::camera::{DepthSource, PinholeCamera};
 use crate::lie::Se3;
@@ -146,7 +147,11 @@ fn candidate(
     }
     let (gx, gy) = gradient(input.image, input.width, x, y);
     let g2 = gx * gx + gy * gy;
-    (g2 >= cfg.min_gradient * cfg.min_gradient && g2.is_finite()).then_some((z, gx, gy, g2))
+    // A masked (NaN) intensity at the pixel or a neighbour makes it no candidate.
+    (g2 >= cfg.min_gradient * cfg.min_gradient
+        && g2.is_finite()
+        && input.image[y * input.width + x].is_finite())
+    .then_some((z, gx, gy, g2))
 }
 
 fn make_point(input: &LevelInput<'_>, x: usize, y: usize, z: f32, gx: f32, gy: f32) -> KeyPoint {

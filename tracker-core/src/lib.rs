@@ -44,6 +44,8 @@ pub mod vo;
 pub mod test_util;
 
 #[cfg(test)]
+mod recovery_tests;
+#[cfg(test)]
 mod reloc_tests;
 #[cfg(test)]
 mod tests;

@@ -294,9 +294,46 @@ pub trait KeyframeMap {
     /// The most points any one keyframe has: the scratch length
     /// [`KeyframeMap::load_keyframe`] needs for every keyframe.
     fn max_keyframe_points(&self) -> usize;
+    /// Point `j` of keyframe `i`, counting over its levels, level 0 first (as
+    /// [`KeyframeMap::load_keyframe`] writes them); `None` when either is out of range.
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint>;
+
     /// Writes the points of keyframe `i` to the front of `out` (level 0 first) and returns
     /// the keyframe over them; `None` when `i` is out of range or `out` is too short.
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>>;
+    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
+        self.load_levels(i, 0, out)
+    }
+
+    /// Like [`KeyframeMap::load_keyframe`] for the levels from `first_level` on only (the
+    /// finer levels of the view are empty): the coarse levels a search aligns, at a
+    /// fraction of the decoding work.
+    fn load_levels<'s>(
+        &self,
+        i: usize,
+        first_level: usize,
+        out: &'s mut [KeyPoint],
+    ) -> Option<KeyframeView<'s>> {
+        let entry = self.keyframe_entry(i)?;
+        let (skip, counts) = levels_from(&entry, first_level);
+        let out = out.get_mut(..entry.point_count() - skip)?;
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = self.keyframe_point(i, skip + j)?;
+        }
+        Some(KeyframeView {
+            camera_to_world: entry.camera_to_world,
+            levels: split_levels(out, &counts),
+        })
+    }
+}
+
+/// The points of `entry` before level `first_level`, and its counts with those levels
+/// emptied: what [`KeyframeMap::load_levels`] skips and keeps.
+fn levels_from(entry: &KeyframeEntry, first_level: usize) -> (usize, [usize; MAX_LEVELS]) {
+    let first_level = first_level.min(MAX_LEVELS);
+    let mut counts = entry.counts;
+    let skip = counts[..first_level].iter().sum();
+    counts[..first_level].fill(0);
+    (skip, counts)
 }
 
 /// Splits `points` (the levels of one keyframe, level 0 first) by `counts`.
@@ -600,16 +637,10 @@ impl<const MAX_KEYFRAMES: usize> KeyframeMap for MapBuilder<'_, MAX_KEYFRAMES> {
             .unwrap_or(0)
     }
 
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        let kf = self.get(i)?;
-        let n = kf.point_count();
-        let out = out.get_mut(..n)?;
-        let first = self.table[i].first;
-        out.copy_from_slice(&self.points[first..first + n]);
-        Some(KeyframeView {
-            camera_to_world: kf.camera_to_world,
-            levels: split_levels(out, &self.table[i].counts),
-        })
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        let s = self.table[..self.len].get(i)?;
+        let n: usize = s.counts.iter().sum();
+        (j < n).then(|| self.points[s.first + j])
     }
 }
 
@@ -884,16 +915,7 @@ impl<'a> MapView<'a> {
     /// the keyframe over them; `None` when `i` is out of range or `out` is shorter than the
     /// keyframe's point count (at most [`KeyframeMap::max_keyframe_points`]).
     pub fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        let entry = self.keyframe(i)?;
-        let out = out.get_mut(..entry.point_count())?;
-        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize;
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = self.point_at(first + j);
-        }
-        Some(KeyframeView {
-            camera_to_world: entry.camera_to_world,
-            levels: split_levels(out, &entry.counts),
-        })
+        KeyframeMap::load_keyframe(self, i, out)
     }
 
     /// Decodes the pose of record `i` (`i < keyframes`, the table length checked).
@@ -933,8 +955,35 @@ impl KeyframeMap for MapView<'_> {
         self.max_points
     }
 
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        MapView::load_keyframe(self, i, out)
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        if i >= self.keyframes {
+            return None;
+        }
+        let rec = HEADER_LEN + i * RECORD_LEN;
+        // Checked at parse: the counts sum to at most the point count.
+        let n: usize = (0..MAX_LEVELS)
+            .map(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize)
+            .sum();
+        (j < n).then(|| self.point_at(read_u32(self.bytes, rec + 48) as usize + j))
+    }
+
+    fn load_levels<'s>(
+        &self,
+        i: usize,
+        first_level: usize,
+        out: &'s mut [KeyPoint],
+    ) -> Option<KeyframeView<'s>> {
+        let entry = self.keyframe(i)?;
+        let (skip, counts) = levels_from(&entry, first_level);
+        let out = out.get_mut(..entry.point_count() - skip)?;
+        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize + skip;
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = self.point_at(first + j);
+        }
+        Some(KeyframeView {
+            camera_to_world: entry.camera_to_world,
+            levels: split_levels(out, &counts),
+        })
     }
 }
 

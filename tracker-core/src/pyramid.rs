@@ -54,7 +54,42 @@ fn mirror(i: isize, n: usize) -> usize {
     j.clamp(0, n - 1) as usize
 }
 
+/// The `[1, 3, 3, 1] / 8` tap sum of `a b d e` when some of them are masked (NaN): the
+/// weighted mean of the others when they hold at least half the weight, else NaN.
+#[cold]
+fn masked_taps(a: f32, b: f32, d: f32, e: f32) -> f32 {
+    let (mut sum, mut weight) = (0.0f32, 0.0f32);
+    for (v, w) in [(a, 1.0f32), (b, 3.0), (d, 3.0), (e, 1.0)] {
+        if !v.is_nan() {
+            sum += w * v;
+            weight += w;
+        }
+    }
+    if weight >= 4.0 {
+        sum / weight
+    } else {
+        f32::NAN
+    }
+}
+
+/// One output of the halving filter over `a b d e`.
+#[inline]
+fn taps(a: f32, b: f32, d: f32, e: f32) -> f32 {
+    let o = (a + e + 3.0 * (b + d)) * 0.125;
+    if o.is_nan() {
+        masked_taps(a, b, d, e)
+    } else {
+        o
+    }
+}
+
 /// Blurs and halves `src` (`w x h`) into `dst` (`w/2 x h/2`), using `tmp` (`w/2 * h`).
+///
+/// Masked (NaN) samples are left out of the blur: an output is the weighted mean of the
+/// unmasked taps when those carry at least half of the filter weight in each direction,
+/// and masked otherwise. So a masked region shrinks by about a pixel per side and level
+/// instead of growing by the filter's reach, and the coarse levels keep the points next
+/// to it.
 fn halve(src: &[f32], w: usize, h: usize, tmp: &mut [f32], dst: &mut [f32]) {
     let (w2, h2) = (w / 2, h / 2);
     // Horizontal pass: tmp(x, y) = [1 3 3 1] / 8 over src(2x-1 .. 2x+2, y).
@@ -67,7 +102,7 @@ fn halve(src: &[f32], w: usize, h: usize, tmp: &mut [f32], dst: &mut [f32]) {
             let b = row[c as usize];
             let d = row[c as usize + 1];
             let e = row[mirror(c + 2, w)];
-            *o = (a + e + 3.0 * (b + d)) * 0.125;
+            *o = taps(a, b, d, e);
         }
     }
     // Vertical pass.
@@ -78,8 +113,7 @@ fn halve(src: &[f32], w: usize, h: usize, tmp: &mut [f32], dst: &mut [f32]) {
         let rd = (c as usize + 1) * w2;
         let re = mirror(c + 2, h) * w2;
         for x in 0..w2 {
-            dst[y * w2 + x] =
-                (tmp[ra + x] + tmp[re + x] + 3.0 * (tmp[rb + x] + tmp[rd + x])) * 0.125;
+            dst[y * w2 + x] = taps(tmp[ra + x], tmp[rb + x], tmp[rd + x], tmp[re + x]);
         }
     }
 }
@@ -112,22 +146,41 @@ impl Gray<'_> {
 ///
 /// `out` holds [`pyramid_len`] samples and `tmp` at least [`scratch_len`]; the caller
 /// guarantees (and [`crate::vo`] checks) the sizes and [`supports`].
+///
+/// With `mask_saturated`, a clipped pixel (8-bit 0 or 255; `[0, 1]` intensities at or
+/// beyond 0 or 1) becomes NaN, the mark [`crate::align`] leaves out; halving blurs only
+/// the unmasked pixels (see `halve`), so no coarse intensity mixes clipped values in.
 pub fn build_intensity(
     gray: Gray<'_>,
     width: usize,
     height: usize,
     levels: usize,
+    mask_saturated: bool,
     tmp: &mut [f32],
     out: &mut [f32],
 ) {
     let level0 = &mut out[..width * height];
-    match gray {
-        Gray::U8(g) => {
+    match (gray, mask_saturated) {
+        (Gray::U8(g), false) => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 *o = v as f32 * (1.0 / 255.0);
             }
         }
-        Gray::F32(g) => level0.copy_from_slice(&g[..width * height]),
+        (Gray::U8(g), true) => {
+            for (o, &v) in level0.iter_mut().zip(g) {
+                *o = if v == 0 || v == 255 {
+                    f32::NAN
+                } else {
+                    v as f32 * (1.0 / 255.0)
+                };
+            }
+        }
+        (Gray::F32(g), false) => level0.copy_from_slice(&g[..width * height]),
+        (Gray::F32(g), true) => {
+            for (o, &v) in level0.iter_mut().zip(g) {
+                *o = if v > 0.0 && v < 1.0 { v } else { f32::NAN };
+            }
+        }
     }
     for l in 1..levels {
         let (w, h) = (width >> (l - 1), height >> (l - 1));
@@ -203,7 +256,7 @@ mod tests {
         }
         let mut out = [0.0f32; pyramid_len(16, 8, 2)];
         let mut tmp = [0.0f32; scratch_len(16, 8)];
-        build_intensity(Gray::U8(&gray), w, h, 2, &mut tmp, &mut out);
+        build_intensity(Gray::U8(&gray), w, h, 2, false, &mut tmp, &mut out);
         let l1 = &out[level_offset(w, h, 1)..];
         // Interior of a linear ramp: level-1 pixel x is centred at level-0 coordinate 2x + 0.5.
         for x in 1..7 {

@@ -6,25 +6,65 @@
 //!    own camera frame is applied again, `T_pred = T_prev * (T_prevprev^-1 * T_prev)`
 //!    (camera-to-world poses; with `constant_velocity` off, `T_pred = T_prev`). The model
 //!    works on world poses, so it does not care which keyframe the frames were aligned to;
-//! 2. ranks the map's keyframes by the Euclidean distance between their positions and the
-//!    predicted position (ties: the smaller rotation angle to the predicted orientation,
-//!    then the lower index);
-//! 3. aligns the frame ([`crate::align::align`]) against the nearest keyframe from the
+//! 2. ranks the map's keyframes by the view they share with the live camera at the
+//!    predicted pose (below);
+//! 3. aligns the frame ([`crate::align::align`]) against the best-ranked keyframe from the
 //!    predicted relative pose, and applies the tracked/lost decision of
 //!    [`crate::vo::assess`] (the jump test compares with that prediction, its thresholds
-//!    multiplied by 1 + the number of frames lost since the last tracked one, at most
-//!    [`MAX_JUMP_WIDENING`], as the prediction grows less certain);
-//! 4. when that keyframe does not track, tries the next nearest, up to
+//!    widened while frames are lost: [`crate::vo::QualityConfig::widened`]);
+//! 4. when that keyframe does not track, tries the next, up to
 //!    [`Relocalizer::candidates`] keyframes in all (default [`DEFAULT_CANDIDATES`]),
 //!    keeping the first one that tracks.
 //!
-//! A tracked frame's pose is the alignment's; a lost frame reports the nearest keyframe's
-//! statistics and the prediction as its pose, the velocity is kept, and the next frames try
-//! again from the prediction, so the run never stops. The velocity is only measured
-//! between two consecutive tracked frames: the first frame and a recovery keep the previous
-//! velocity (zero at the start), so the error of the initial guess or of a lost stretch's
-//! predictions is not extrapolated. A tracked frame after a lost one
-//! counts as a recovery ([`RelocStats::recoveries`]).
+//! # Keyframe choice by shared view
+//! Ranking by position alone fails where a hand-held camera turns in place: the
+//! position-nearest keyframe may look the other way. The rank weighs position and
+//! orientation through what the camera would see:
+//! 1. a shortlist of the [`SHORTLIST`] keyframes with the smallest pose distance
+//!    `|t_kf - t_pred| + ANGLE_WEIGHT * angle(R_pred^-1 R_kf)` ([`ANGLE_WEIGHT`] metres per
+//!    radian, the scale of an indoor scene: turning by 1 rad moves the view about as
+//!    much as walking 1 m);
+//! 2. for each of them the *shared view*: the fraction of its points (up to
+//!    [`SHARED_VIEW_SAMPLES`], evenly strided over its coarsest non-empty level) that,
+//!    moved into the predicted camera, lie in front of it (depth above 1 mm) and project
+//!    inside the image;
+//! 3. the candidates are the shortlisted keyframes with a non-zero shared view, best first
+//!    (ties: the smaller pose distance, then the lower index).
+//!
+//! The work is bounded: one pose distance per keyframe and at most
+//! `SHORTLIST * SHARED_VIEW_SAMPLES` point projections per frame, in fixed arrays.
+//!
+//! # Recovery after lost frames
+//! A lost frame reports the prediction as its pose (the last finite pose when the
+//! prediction is not finite), keeps the velocity, and the run never stops. The frame after
+//! a lost one (or a frame whose prediction shares no view with any keyframe, or the first
+//! frame when the initial guess is not finite) runs the *recovery search* instead of step
+//! 3 and 4: it gathers at most [`SEARCH_STARTS`] starts, each a keyframe and a starting pose:
+//! - the two best keyframes by shared view at the prediction, from the prediction;
+//! - the two best by shared view at the last tracked pose, from that pose;
+//! - keyframes in index order around the last tracked one (`k, k+1, k-1, k+2, ...`, on
+//!   from where the previous search frame stopped, so that a long loss sweeps the whole
+//!   map), each from its own pose (the camera back where the keyframe was).
+//!
+//! Each start is aligned on the two coarsest pyramid levels only (about a fifth of the
+//! points; with the affine model on, from the brightness of
+//! [`crate::align::estimate_affine`]); the two with the most coarse inliers are refined
+//! over every level, the better first, and the first that passes the decision (jump
+//! limits measured from its start, no dip rule) is the frame's pose. Per frame that is at
+//! most `SEARCH_STARTS` coarse alignments and two full ones: the work (reported in
+//! [`crate::vo::TrackStats::evaluations`]) stays within 5 times that of a normal frame
+//! (the tests check it).
+//!
+//! The velocity is only measured between two consecutive tracked frames: the first frame
+//! and a recovery keep the previous velocity (zero at the start), so the error of the
+//! initial guess or of a lost stretch's predictions is not extrapolated. A tracked frame
+//! after a lost one counts as a recovery ([`RelocStats::recoveries`], with the frames it
+//! took in [`RelocStats::recovery`]).
+//!
+//! # Brightness and clipping
+//! With the affine model on, the gain and bias of the last tracked frame carry over to
+//! the next; a recovery start begins from its own estimate. Clipped pixels are masked as
+//! in odometry ([`crate::vo::Config::mask_saturated`]).
 //!
 //! # Storage
 //! Like [`crate::vo::Tracker`], the relocalizer owns no memory of its own size: it is handed
@@ -67,14 +107,19 @@
 //! # }, &[], Se3::IDENTITY).is_err());
 //! ```
 
-use crate::align::{align, Affine, LevelImage, LevelStats};
+use crate::align::{align, align_levels, estimate_affine, Affine, Alignment, LevelImage};
 use crate::camera::PinholeCamera;
 use crate::image::ImageView;
 use crate::keyframe::{level_slice, KeyPoint};
 use crate::lie::Se3;
-use crate::map::{split_levels, KeyframeMap};
+use crate::map::{KeyframeEntry, KeyframeMap};
+use crate::math::Vec3;
 use crate::pyramid::{build_intensity, pyramid_len, scratch_len, supports, Gray, MAX_LEVELS};
-use crate::vo::{assess, Buffers, Config, LostReason, Status, TrackError, TrackResult, TrackStats};
+pub use crate::vo::MAX_JUMP_WIDENING;
+use crate::vo::{
+    assess, evaluations, search_level, search_score, Buffers, Config, LostReason, RecoveryStats,
+    Status, TrackError, TrackResult, TrackStats,
+};
 
 /// The most keyframes one frame may be aligned against.
 pub const MAX_CANDIDATES: usize = 8;
@@ -82,21 +127,30 @@ pub const MAX_CANDIDATES: usize = 8;
 /// Keyframes tried per frame unless [`Relocalizer::with_candidates`] says otherwise.
 pub const DEFAULT_CANDIDATES: usize = 3;
 
+/// Keyframes whose shared view is measured per frame (the nearest by pose distance).
+pub const SHORTLIST: usize = 8;
+
+/// Points of a keyframe projected to measure its shared view.
+pub const SHARED_VIEW_SAMPLES: usize = 64;
+
+/// Metres of pose distance per radian of orientation difference in the shortlist.
+pub const ANGLE_WEIGHT: f32 = 1.0;
+
+/// The most starts one recovery search aligns on the coarse levels.
+pub const SEARCH_STARTS: usize = 8;
+
 /// The result of relocalizing one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RelocResult {
     /// Pose, status and statistics, as in visual odometry (`new_keyframe` is always false:
     /// the map is never changed).
     pub track: TrackResult,
-    /// The keyframe the frame tracked against, or the nearest one tried when lost;
-    /// `None` when the map is empty.
+    /// The keyframe the frame tracked against, or the first one tried when lost;
+    /// `None` when no keyframe was tried (an empty map).
     pub keyframe: Option<usize>,
-    /// Alignments run for this frame (0 for an empty map).
+    /// Alignments run for this frame, full and coarse (0 for an empty map).
     pub attempts: usize,
 }
-
-/// The most the jump test's thresholds widen while frames are lost.
-pub const MAX_JUMP_WIDENING: u32 = 5;
 
 /// Counts over all frames since construction.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -113,8 +167,10 @@ pub struct RelocStats {
     pub keyframe_switches: usize,
     /// Keyframes decoded into the point buffer.
     pub keyframe_loads: usize,
-    /// Alignments run.
+    /// Alignments run (full and coarse).
     pub alignments: usize,
+    /// Dips, recovery searches and frames to recover.
+    pub recovery: RecoveryStats,
 }
 
 /// Errors of [`Relocalizer::new`].
@@ -152,27 +208,24 @@ impl From<TrackError> for RelocError {
     }
 }
 
-/// Statistics of a frame that could not be aligned at all.
-const NO_STATS: TrackStats = TrackStats {
-    levels: [LevelStats {
-        iterations: 0,
-        points: 0,
-        visible: 0,
-        inliers: 0,
-        cost: 0.0,
-        converged: false,
-        used: false,
-    }; MAX_LEVELS],
-    inlier_ratio: 0.0,
-    visible_ratio: 0.0,
-    residual_rms: f32::INFINITY,
-    condition: 0.0,
-    jump_translation: 0.0,
-    jump_rotation: 0.0,
-    affine: Affine::IDENTITY,
-};
+/// Which keyframe the point buffer holds, and which of its levels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Loaded {
+    keyframe: usize,
+    first_level: usize,
+}
 
-/// The relocalizer: tracks frames against the nearest keyframes of a fixed map.
+/// One tried alignment: its keyframe, the pose it started from and what came out.
+struct Attempt {
+    keyframe: usize,
+    status: Status,
+    stats: TrackStats,
+    pose: Se3,
+    affine: Affine,
+}
+
+/// The relocalizer: tracks frames against the keyframes of a fixed map that share the
+/// most view with the predicted camera.
 pub struct Relocalizer<'m, M, F, K> {
     map: &'m M,
     cfg: Config,
@@ -181,20 +234,25 @@ pub struct Relocalizer<'m, M, F, K> {
     cameras: [PinholeCamera; MAX_LEVELS],
     buf: Buffers<F, K>,
     candidates: usize,
-    /// The keyframe decoded into `buf.points`.
-    loaded: Option<usize>,
-    /// Camera to world of the previous frame (the initial guess before the first frame).
+    /// What `buf.points` holds.
+    loaded: Option<Loaded>,
+    /// Camera to world of the previous frame (the initial guess before the first frame);
+    /// always finite.
     pose: Se3,
+    /// False while no pose is known (a non-finite initial guess): search the keyframes.
+    pose_known: bool,
+    /// Camera to world of the last tracked frame.
+    last_good: Se3,
     /// Motion of the previous frame in the frame before it: `T_prevprev^-1 * T_prev`.
     motion: Se3,
     affine: Affine,
     /// The previous frame was tracked (so `motion` can be measured from it).
     prev_tracked: bool,
-    /// The previous frame was lost (the next tracked one is a recovery).
-    was_lost: bool,
     /// Frames lost since the last tracked one.
-    lost_streak: u32,
+    frames_lost: u32,
     last_tracked_keyframe: Option<usize>,
+    /// Keyframe-pose starts the current lost stretch has tried (where the sweep goes on).
+    sweep: usize,
     stats: RelocStats,
 }
 
@@ -205,7 +263,9 @@ where
     K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>,
 {
     /// A relocalizer against `map` (whose meta gives the camera and frame size), starting at
-    /// `initial_camera_to_world`.
+    /// `initial_camera_to_world`. A guess that is not finite means *unknown*: the first
+    /// frames search the map from its keyframes' poses (and report the identity until
+    /// one tracks).
     ///
     /// # Errors
     /// [`RelocError::LevelsMismatch`] when `cfg.levels` differs from the map's;
@@ -257,7 +317,7 @@ where
             }
             .into());
         }
-        Ok(Relocalizer {
+        let mut reloc = Relocalizer {
             map,
             cfg,
             width,
@@ -266,18 +326,22 @@ where
             buf,
             candidates: DEFAULT_CANDIDATES,
             loaded: None,
-            pose: initial_camera_to_world,
+            pose: Se3::IDENTITY,
+            pose_known: false,
+            last_good: Se3::IDENTITY,
             motion: Se3::IDENTITY,
             affine: Affine::IDENTITY,
             prev_tracked: false,
-            was_lost: false,
-            lost_streak: 0,
+            frames_lost: 0,
             last_tracked_keyframe: None,
+            sweep: 0,
             stats: RelocStats::default(),
-        })
+        };
+        reloc.reset(initial_camera_to_world);
+        Ok(reloc)
     }
 
-    /// Tries up to `n` nearest keyframes per frame (clamped to `1..=`[`MAX_CANDIDATES`]).
+    /// Tries up to `n` keyframes per frame (clamped to `1..=`[`MAX_CANDIDATES`]).
     pub fn with_candidates(mut self, n: usize) -> Self {
         self.candidates = n.clamp(1, MAX_CANDIDATES);
         self
@@ -303,52 +367,293 @@ where
         &self.stats
     }
 
-    /// Restarts from `camera_to_world` with zero velocity (the counts are kept).
+    /// Restarts from `camera_to_world` with zero velocity (the counts are kept); a pose
+    /// that is not finite means unknown, as in [`Relocalizer::new`].
     pub fn reset(&mut self, camera_to_world: Se3) {
-        self.pose = camera_to_world;
+        self.pose_known = camera_to_world.is_finite();
+        self.pose = if self.pose_known {
+            camera_to_world
+        } else {
+            Se3::IDENTITY
+        };
+        self.last_good = self.pose;
         self.motion = Se3::IDENTITY;
         self.affine = Affine::IDENTITY;
         self.prev_tracked = false;
-        self.was_lost = false;
-        self.lost_streak = 0;
+        self.frames_lost = 0;
         self.last_tracked_keyframe = None;
+        self.sweep = 0;
     }
 
-    /// Up to `self.candidates` keyframe indices nearest to `pose`, nearest first.
-    fn nearest(&self, pose: &Se3) -> ([usize; MAX_CANDIDATES], usize) {
-        let mut idx = [0usize; MAX_CANDIDATES];
-        let mut key = [(0.0f32, 0.0f32); MAX_CANDIDATES];
+    /// The shared view of keyframe `entry` (its points as seen from its own camera)
+    /// for a live camera at `live_from_keyframe` (see the module docs).
+    fn shared_view(&self, i: usize, entry: &KeyframeEntry, live_from_keyframe: &Se3) -> f32 {
+        let Some(level) = (0..self.cfg.levels).rev().find(|&l| entry.counts[l] > 0) else {
+            return 0.0;
+        };
+        let first: usize = entry.counts[..level].iter().sum();
+        let n = entry.counts[level];
+        let stride = n.div_ceil(SHARED_VIEW_SAMPLES);
+        let cam = &self.cameras[0];
+        let (w, h) = ((self.width - 1) as f32, (self.height - 1) as f32);
+        let (mut seen, mut tried) = (0u32, 0u32);
+        for j in (0..n).step_by(stride) {
+            let Some(kp) = self.map.keyframe_point(i, first + j) else {
+                break;
+            };
+            tried += 1;
+            let q = live_from_keyframe.transform(Vec3::from_array(kp.p));
+            if q.z > 1e-3 {
+                let (u, v) = (cam.fx * q.x / q.z + cam.cx, cam.fy * q.y / q.z + cam.cy);
+                seen += (u >= 0.0 && v >= 0.0 && u < w && v < h) as u32;
+            }
+        }
+        if tried == 0 {
+            0.0
+        } else {
+            seen as f32 / tried as f32
+        }
+    }
+
+    /// Up to `limit` keyframes sharing view with a camera at `pose`, best first (see the
+    /// module docs), with their shared views.
+    fn ranked(&self, pose: &Se3, limit: usize) -> ([usize; SHORTLIST], usize) {
+        let limit = limit.min(SHORTLIST);
+        // The shortlist by pose distance: a sorted insertion, equal keys keep the lower
+        // index first. A distance that is not a number (a huge or broken pose) ranks last.
+        let mut near = [(0usize, 0.0f32); SHORTLIST];
         let mut n = 0;
         let inv_rot = pose.rotation.inverse();
-        let less = |a: (f32, f32), b: (f32, f32)| {
-            a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)) == core::cmp::Ordering::Less
-        };
         for i in 0..self.map.keyframe_count() {
             let Some(e) = self.map.keyframe_entry(i) else {
                 continue;
             };
-            let k = (
-                (e.camera_to_world.translation - pose.translation).norm_squared(),
-                (inv_rot * e.camera_to_world.rotation).angle(),
-            );
-            // Insertion into the sorted short list; equal keys keep the lower index first.
+            let d = (e.camera_to_world.translation - pose.translation).norm()
+                + ANGLE_WEIGHT * (inv_rot * e.camera_to_world.rotation).angle();
+            let d = if d >= 0.0 { d } else { f32::INFINITY };
             let mut at = n;
-            while at > 0 && less(k, key[at - 1]) {
+            while at > 0 && d < near[at - 1].1 {
                 at -= 1;
             }
-            if at >= self.candidates {
+            if at >= SHORTLIST {
                 continue;
             }
-            let end = n.min(self.candidates - 1);
+            let end = n.min(SHORTLIST - 1);
             for j in (at..end).rev() {
-                idx[j + 1] = idx[j];
-                key[j + 1] = key[j];
+                near[j + 1] = near[j];
             }
-            idx[at] = i;
-            key[at] = k;
-            n = (n + 1).min(self.candidates);
+            near[at] = (i, d);
+            n = (n + 1).min(SHORTLIST);
         }
-        (idx, n)
+        // Their shared views; the candidates are those with some, best first.
+        let world_to_live = pose.inverse();
+        let mut best = [(0usize, 0.0f32); SHORTLIST];
+        let mut m = 0;
+        for &(i, _) in &near[..n] {
+            let Some(e) = self.map.keyframe_entry(i) else {
+                continue;
+            };
+            let shared = self.shared_view(i, &e, &(world_to_live * e.camera_to_world));
+            if !(shared > 0.0) {
+                continue;
+            }
+            // Stable: equal shared views keep the shortlist (pose distance) order.
+            let mut at = m;
+            while at > 0 && shared > best[at - 1].1 {
+                at -= 1;
+            }
+            for j in (at..m).rev() {
+                best[j + 1] = best[j];
+            }
+            best[at] = (i, shared);
+            m += 1;
+        }
+        let mut out = [0usize; SHORTLIST];
+        for (o, b) in out.iter_mut().zip(&best[..m]) {
+            *o = b.0;
+        }
+        (out, m.min(limit))
+    }
+
+    /// Makes the point buffer hold keyframe `i` from level `first_level` on; returns its
+    /// pose and the counts of the levels held (finer ones zero). `None` only when the map
+    /// cannot give it (out of range).
+    fn load(&mut self, i: usize, first_level: usize) -> Option<(Se3, [usize; MAX_LEVELS])> {
+        let entry = self.map.keyframe_entry(i)?;
+        let have = self
+            .loaded
+            .is_some_and(|l| l.keyframe == i && l.first_level <= first_level);
+        if !have {
+            self.loaded = None;
+            self.map
+                .load_levels(i, first_level, self.buf.points.as_mut())?;
+            self.loaded = Some(Loaded {
+                keyframe: i,
+                first_level,
+            });
+            self.stats.keyframe_loads += 1;
+        }
+        let from = self.loaded.map_or(first_level, |l| l.first_level);
+        let mut counts = entry.counts;
+        counts[..from].fill(0);
+        Some((entry.camera_to_world, counts))
+    }
+
+    /// The loaded keyframe's levels for the counts [`Relocalizer::load`] returned.
+    fn loaded_levels(&self, counts: &[usize; MAX_LEVELS]) -> [&[KeyPoint]; MAX_LEVELS] {
+        crate::map::split_levels(self.buf.points.as_ref(), counts)
+    }
+
+    /// The frame pyramid as solver input.
+    fn images(&self) -> [LevelImage<'_>; MAX_LEVELS] {
+        let (w, h, levels) = (self.width, self.height, self.cfg.levels);
+        let floats = self.buf.floats.as_ref();
+        core::array::from_fn(|l| {
+            let l = l.min(levels - 1);
+            LevelImage {
+                image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
+                camera: self.cameras[l],
+            }
+        })
+    }
+
+    /// A full alignment of the frame against keyframe `c` from `init` (keyframe to live),
+    /// judged with the jump test measured from `from`.
+    fn attempt(
+        &mut self,
+        c: usize,
+        init: Se3,
+        affine: Affine,
+        from: Se3,
+        after_tracked: bool,
+        quality: &crate::vo::QualityConfig,
+    ) -> Option<(Attempt, u32)> {
+        let (kf_pose, counts) = self.load(c, 0)?;
+        let levels = self.loaded_levels(&counts);
+        let points0 = counts[0];
+        let images = self.images();
+        let a = align(
+            &images,
+            &levels,
+            self.cfg.levels,
+            init,
+            affine,
+            &self.cfg.align,
+        );
+        let (status, stats) = assess(quality, &a, from, points0, after_tracked);
+        let pose = (kf_pose * a.ref_to_track.inverse()).normalized();
+        Some((
+            Attempt {
+                keyframe: c,
+                status,
+                stats,
+                pose,
+                affine: a.affine,
+            },
+            evaluations(&a),
+        ))
+    }
+
+    /// The recovery search (see the module docs). Returns the best attempt (tracked if
+    /// one was), the alignments run and the work.
+    fn search(
+        &mut self,
+        predicted: &Se3,
+        quality: &crate::vo::QualityConfig,
+    ) -> (Option<Attempt>, usize, u32) {
+        let count = self.map.keyframe_count();
+        if count == 0 {
+            return (None, 0, 0);
+        }
+        // The starts: (keyframe, camera-to-world start pose).
+        let mut starts = [(0usize, Se3::IDENTITY); SEARCH_STARTS];
+        let mut n = 0;
+        if self.pose_known {
+            for from in [*predicted, self.last_good] {
+                let (order, m) = self.ranked(&from, 2);
+                for &c in &order[..m] {
+                    if n < SEARCH_STARTS && !starts[..n].contains(&(c, from)) {
+                        starts[n] = (c, from);
+                        n += 1;
+                    }
+                }
+            }
+        }
+        let center = self.last_tracked_keyframe.unwrap_or(0);
+        let sweep = (SEARCH_STARTS - n).min(count);
+        for k in 0..sweep {
+            let step = (self.sweep + k) % count;
+            // 0, +1, -1, +2, -2, ... around the last tracked keyframe: distinct for the
+            // first `count` steps.
+            let offset = step.div_ceil(2);
+            let c = if step % 2 == 1 {
+                (center + offset) % count
+            } else {
+                (center + count - offset % count) % count
+            };
+            if let Some(e) = self.map.keyframe_entry(c) {
+                starts[n] = (c, e.camera_to_world);
+                n += 1;
+            }
+        }
+        self.sweep = (self.sweep + sweep) % count;
+        // Coarse alignments: keep the two best.
+        let coarse = search_level(self.cfg.levels);
+        let mut top: [Option<(f32, usize, Se3, Alignment)>; 2] = [None, None];
+        let mut work = 0u32;
+        let mut runs = 0;
+        for &(c, from) in &starts[..n] {
+            let Some((kf_pose, counts)) = self.load(c, coarse) else {
+                continue;
+            };
+            let levels = self.loaded_levels(&counts);
+            let init = from.inverse() * kf_pose;
+            let images = self.images();
+            let affine = if self.cfg.align.affine {
+                let l = self.cfg.levels - 1;
+                estimate_affine(&images[l], levels[l], &init, self.cfg.align.min_points)
+                    .unwrap_or(self.affine)
+            } else {
+                self.affine
+            };
+            let a = align_levels(
+                &images,
+                &levels,
+                coarse,
+                self.cfg.levels,
+                init,
+                affine,
+                &self.cfg.align,
+            );
+            runs += 1;
+            work = work.saturating_add(evaluations(&a));
+            let score = search_score(&a, coarse);
+            if !(score > 0.0) {
+                continue;
+            }
+            if top[0].as_ref().is_none_or(|t| score > t.0) {
+                top[1] = top[0].take();
+                top[0] = Some((score, c, init, a));
+            } else if top[1].as_ref().is_none_or(|t| score > t.0) {
+                top[1] = Some((score, c, init, a));
+            }
+        }
+        // Refine the best, then the second.
+        let mut first: Option<Attempt> = None;
+        for (_, c, init, a) in top.into_iter().flatten() {
+            let Some((attempt, w)) =
+                self.attempt(c, a.ref_to_track, a.affine, init, false, quality)
+            else {
+                continue;
+            };
+            runs += 1;
+            work = work.saturating_add(w);
+            if attempt.status == Status::Tracked {
+                return (Some(attempt), runs, work);
+            }
+            first.get_or_insert(attempt);
+        }
+        (first, runs, work)
     }
 
     /// Relocalizes one frame (gray intensities, `width * height` of the map's size).
@@ -367,95 +672,105 @@ where
         let p = pyramid_len(w, h, levels);
         {
             let (pyr, rest) = self.buf.floats.as_mut().split_at_mut(p);
-            build_intensity(gray, w, h, levels, &mut rest[..scratch_len(w, h)], pyr);
+            let tmp = &mut rest[..scratch_len(w, h)];
+            build_intensity(gray, w, h, levels, self.cfg.mask_saturated, tmp, pyr);
         }
         let predicted = if self.cfg.constant_velocity {
             self.pose * self.motion
         } else {
             self.pose
         };
-        let (order, n) = self.nearest(&predicted);
-        let floats = self.buf.floats.as_ref();
-        let images: [LevelImage<'_>; MAX_LEVELS] = core::array::from_fn(|l| {
-            let l = l.min(levels - 1);
-            LevelImage {
-                image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
-                camera: self.cameras[l],
-            }
-        });
-        // The prediction grows less certain with every lost frame, so the jump test widens
-        // with the number of frames since the last tracked one (1x, 2x, 3x, ... at most
-        // MAX_JUMP_WIDENING x).
-        let mut quality = self.cfg.quality;
-        let widen = (1 + self.lost_streak.min(MAX_JUMP_WIDENING - 1)) as f32;
-        quality.max_jump_translation *= widen;
-        quality.max_jump_rotation *= widen;
-        let mut outcome: Option<(usize, Status, TrackStats, Se3, Affine)> = None;
+        let quality = self.cfg.quality.widened(self.frames_lost);
+        let mut outcome: Option<Attempt> = None;
         let mut attempts = 0;
+        let mut work = 0u32;
+        let mut searched = false;
+        let normal = self.pose_known && self.frames_lost == 0 && predicted.is_finite();
+        let (order, n) = if normal {
+            self.ranked(&predicted, self.candidates)
+        } else {
+            ([0; SHORTLIST], 0)
+        };
         for &c in &order[..n] {
-            let Some(entry) = self.map.keyframe_entry(c) else {
+            let Some(e) = self.map.keyframe_entry(c) else {
                 continue;
             };
-            if self.loaded != Some(c) {
-                // The buffer was sized by max_keyframe_points, so this cannot fail.
-                if self
-                    .map
-                    .load_keyframe(c, self.buf.points.as_mut())
-                    .is_none()
-                {
-                    self.loaded = None;
-                    continue;
-                }
-                self.loaded = Some(c);
-                self.stats.keyframe_loads += 1;
-            }
-            let kf = split_levels(self.buf.points.as_ref(), &entry.counts);
-            let init = predicted.inverse() * entry.camera_to_world;
-            let a = align(&images, &kf, levels, init, self.affine, &self.cfg.align);
+            let init = predicted.inverse() * e.camera_to_world;
+            let Some((a, wk)) =
+                self.attempt(c, init, self.affine, init, self.prev_tracked, &quality)
+            else {
+                continue;
+            };
             attempts += 1;
-            let (status, stats) = assess(&quality, &a, init, entry.counts[0]);
-            let pose = (entry.camera_to_world * a.ref_to_track.inverse()).normalized();
-            if status == Status::Tracked {
-                outcome = Some((c, status, stats, pose, a.affine));
+            work = work.saturating_add(wk);
+            let tracked = a.status == Status::Tracked;
+            if tracked || outcome.is_none() {
+                outcome = Some(a);
+            }
+            if tracked {
                 break;
             }
-            if outcome.is_none() {
-                outcome = Some((c, status, stats, predicted, self.affine));
-            }
+        }
+        if n == 0 {
+            searched = true;
+            let (found, runs, wk) = self.search(&predicted, &quality);
+            outcome = found;
+            attempts += runs;
+            work = work.saturating_add(wk);
         }
         self.stats.frames += 1;
         self.stats.alignments += attempts;
-        let (keyframe, status, stats, camera_to_world) = match outcome {
-            Some((c, Status::Tracked, stats, pose, affine)) => {
+        let fallback = if predicted.is_finite() {
+            predicted
+        } else {
+            self.pose
+        };
+        let (keyframe, status, mut stats, camera_to_world) = match outcome {
+            Some(a) if a.status == Status::Tracked && a.pose.is_finite() => {
                 self.stats.tracked += 1;
-                if self.was_lost {
-                    self.stats.recoveries += 1;
-                }
-                if self.last_tracked_keyframe.is_some_and(|k| k != c) {
+                if self.last_tracked_keyframe.is_some_and(|k| k != a.keyframe) {
                     self.stats.keyframe_switches += 1;
                 }
-                self.last_tracked_keyframe = Some(c);
-                self.was_lost = false;
-                self.lost_streak = 0;
-                self.affine = affine;
+                self.last_tracked_keyframe = Some(a.keyframe);
+                self.affine = a.affine;
                 if self.prev_tracked {
-                    self.motion = self.pose.inverse() * pose;
+                    self.motion = self.pose.inverse() * a.pose;
                 }
-                self.prev_tracked = true;
-                (Some(c), Status::Tracked, stats, pose)
+                (Some(a.keyframe), Status::Tracked, a.stats, a.pose)
             }
             lost => {
                 self.stats.lost += 1;
-                self.was_lost = true;
-                self.lost_streak = self.lost_streak.saturating_add(1);
-                self.prev_tracked = false;
                 let (c, status, stats) = match lost {
-                    Some((c, status, stats, ..)) => (Some(c), status, stats),
-                    None => (None, Status::Lost(LostReason::EmptyKeyframe), NO_STATS),
+                    // A tracked attempt lands here only with a pose past f32's range.
+                    Some(a) if a.status == Status::Tracked => (
+                        Some(a.keyframe),
+                        Status::Lost(LostReason::PoseJump),
+                        a.stats,
+                    ),
+                    Some(a) => (Some(a.keyframe), a.status, a.stats),
+                    None => (
+                        None,
+                        Status::Lost(LostReason::EmptyKeyframe),
+                        TrackStats::NONE,
+                    ),
                 };
-                (c, status, stats, predicted)
+                (c, status, stats, fallback)
             }
         };
+        let tracked = status == Status::Tracked;
+        stats.frames_lost = self.frames_lost;
+        stats.recovery = searched;
+        stats.evaluations = work;
+        self.stats.recoveries += self.stats.recovery.record(tracked, &stats) as usize;
+        if tracked {
+            self.frames_lost = 0;
+            self.sweep = 0;
+            self.pose_known = true;
+            self.last_good = camera_to_world;
+        } else {
+            self.frames_lost = self.frames_lost.saturating_add(1);
+        }
+        self.prev_tracked = tracked;
         self.pose = camera_to_world;
         Ok(RelocResult {
             track: TrackResult {

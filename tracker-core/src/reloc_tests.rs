@@ -5,7 +5,7 @@ use crate::lie::{Se3, So3};
 use crate::map::{KeyframeMap, MapBuilder, MapMeta, MapView};
 use crate::math::Vec3;
 use crate::pyramid::Gray;
-use crate::reloc::{RelocError, RelocResult, Relocalizer};
+use crate::reloc::{RelocError, RelocResult, Relocalizer, SEARCH_STARTS};
 use crate::test_util::{render_room, to_u8};
 use crate::vo::{Buffers, Config, Frame, LostReason, Status, TrackError, Tracker};
 use crate::{KeyPoint, KeyframeView, PinholeCamera};
@@ -228,7 +228,18 @@ fn lost_frames_are_reported_and_recovered() {
         let r = reloc.track(Gray::U8(frame)).unwrap();
         if blind.contains(&i) {
             assert!(matches!(r.track.status, Status::Lost(_)), "frame {i}");
-            assert_eq!(r.attempts, 3, "frame {i}: three nearest keyframes tried");
+            // The first blind frame tries the candidates at the prediction; the next ones
+            // search (the black frames are masked: their coarse alignments find nothing
+            // to refine).
+            let first = i == blind.start;
+            assert_eq!(r.track.stats.recovery, !first, "frame {i}");
+            let most = if first { 3 } else { SEARCH_STARTS + 2 };
+            assert!(
+                (1..=most).contains(&r.attempts),
+                "frame {i}: {}",
+                r.attempts
+            );
+            assert_eq!(r.track.stats.frames_lost as usize, i - blind.start);
             assert!(r.track.camera_to_world.is_finite());
         } else {
             assert_eq!(
@@ -243,6 +254,13 @@ fn lost_frames_are_reported_and_recovered() {
     let s = *reloc.stats();
     std::println!("blind frames: {s:?}");
     assert_eq!((s.tracked, s.lost, s.recoveries), (FRAMES - 6, 6, 1));
+    assert_eq!(
+        (s.recovery.frames_to_recover, s.recovery.longest_recovery),
+        (6, 6)
+    );
+    // The light returned at frame 46 and the search found the map at once.
+    assert_eq!(results[46].track.stats.frames_lost, 6);
+    assert!(results[46].track.stats.recovery);
     // While blind, the constant velocity prediction carries on along the path.
     let (et, _) = max_errors(&results[40..46], |i| path(40 + i));
     assert!(et < 0.02, "prediction drifted {et} m");
@@ -310,52 +328,98 @@ fn affine_model_relocalizes_a_darker_repeat() {
     assert!(affine_err < 0.01, "{affine_err} m");
 }
 
-/// A map of point-less keyframes at the given positions and orientation angles (about z).
-fn empty_keyframes<'a>(storage: &'a mut [KeyPoint], at: &[([f32; 3], f32)]) -> MapBuilder<'a, 8> {
+/// A map of keyframes at the given camera-to-world poses, each with a grid of points 2 m
+/// in front of its camera over its whole image (or none, when `points` is false).
+fn keyframes_at<'a>(storage: &'a mut [KeyPoint], at: &[Se3], points: bool) -> MapBuilder<'a, 8> {
+    let cam = camera();
+    let grid: Vec<KeyPoint> = (0..12)
+        .flat_map(|y| (0..16).map(move |x| (x, y)))
+        .map(|(x, y)| KeyPoint {
+            p: cam
+                .unproject(5.0 + 10.0 * x as f32, 5.0 + 10.0 * y as f32, 2.0)
+                .to_array(),
+            ..KeyPoint::default()
+        })
+        .collect();
+    let coarse: Vec<KeyPoint> = grid.iter().copied().step_by(4).collect();
     let mut map = MapBuilder::<8>::new(meta(&Config::ethl()), storage).unwrap();
-    for &(p, angle) in at {
+    for pose in at {
+        let mut levels: [&[KeyPoint]; 6] = [&[]; 6];
+        if points {
+            levels[0] = &grid[..];
+            levels[3] = &coarse[..];
+        }
         map.push(&KeyframeView {
-            camera_to_world: Se3::new(So3::exp(Vec3::new(0.0, 0.0, angle)), Vec3::from_array(p)),
-            levels: [&[]; 6],
+            camera_to_world: *pose,
+            levels,
         })
         .unwrap();
     }
     map
 }
 
+/// A camera at `p` turned by `yaw` radians about the vertical axis.
+fn yawed(p: [f32; 3], yaw: f32) -> Se3 {
+    Se3::new(So3::exp(Vec3::new(0.0, yaw, 0.0)), Vec3::from_array(p))
+}
+
 #[test]
-fn nearest_keyframes_are_tried_in_order_of_distance() {
-    let map = empty_keyframes(
-        &mut [],
-        &[
-            ([1.0, 0.0, 0.0], 0.0),
-            ([0.3, 0.0, 0.0], 0.2),
-            ([0.0, 0.3, 0.0], 0.1),
-            ([0.0, 0.0, 0.25], 0.0),
-            ([0.0, 0.3, 0.0], 0.3),
-        ],
-    );
-    let gray = vec![0u8; W * H];
-    for (n, first) in [(1, 3), (3, 3), (8, 3)] {
-        let mut reloc = relocalizer(&map, Config::ethl(), Se3::IDENTITY).with_candidates(n);
+fn candidates_are_ranked_by_shared_view() {
+    use core::f32::consts::PI;
+    let half = PI / 2.0;
+    // The live camera looks along -z. 0: 5 cm away, looking the other way (+z); 1: 0.25 m ahead, looking the live camera's way at the
+    // same scene; 2: beside the live camera, turned 90 degrees away (looking along +x);
+    // 3: looking -z from 0.9 m beside it (shares part of the view); 4: like 1, 0.5 m
+    // ahead.
+    let poses = [
+        yawed([0.0, 0.0, 0.0], 0.0),
+        yawed([0.0, 0.0, -0.2], PI),
+        yawed([0.0, 0.0, 0.05], half),
+        yawed([0.9, 0.0, 0.05], PI),
+        yawed([0.0, 0.0, -0.45], PI),
+    ];
+    let mut storage = vec![KeyPoint::default(); 5 * 240];
+    let map = keyframes_at(&mut storage, &poses, true);
+    let live = yawed([0.0, 0.0, 0.05], PI);
+    // A flat gray frame never tracks, so every candidate is tried, best first, and the
+    // first one tried is reported.
+    let gray = vec![128u8; W * H];
+    let mut order = Vec::new();
+    for n in 1..=4 {
+        let mut reloc = relocalizer(&map, Config::ethl(), live).with_candidates(n);
         let r = reloc.track(Gray::U8(&gray)).unwrap();
-        // Keyframes without points are lost; the nearest one tried is reported.
-        assert_eq!(r.track.status, Status::Lost(LostReason::EmptyKeyframe));
-        assert_eq!((r.keyframe, r.attempts), (Some(first), n.min(5)));
-        assert_eq!(r.track.camera_to_world, Se3::IDENTITY);
+        assert!(matches!(r.track.status, Status::Lost(_)));
+        assert!(!r.track.stats.recovery);
+        order.push((r.keyframe, r.attempts));
     }
-    // Equal distance: the smaller orientation difference first (keyframe 2 at 0.1 rad
-    // before keyframe 4 at 0.3 rad, keyframe 1 at 0.2 rad). From 0.35 rad, 4 comes first.
-    let close = |angle: f32| {
-        let initial = Se3::new(
-            So3::exp(Vec3::new(0.0, 0.0, angle)),
-            Vec3::new(0.0, 0.3, 0.0),
-        );
-        let mut reloc = relocalizer(&map, Config::ethl(), initial).with_candidates(1);
-        reloc.track(Gray::U8(&gray)).unwrap().keyframe
-    };
-    assert_eq!(close(0.0), Some(2));
-    assert_eq!(close(0.35), Some(4));
+    // Keyframes 1 and 4 share the whole view (ties go to the nearer, 1), 3 a part of it;
+    // 0 and 2 share none and are never tried, whatever the candidate count.
+    assert_eq!(
+        order,
+        [(Some(1), 1), (Some(1), 2), (Some(1), 3), (Some(1), 3)]
+    );
+    // Ranking by position alone would have picked keyframe 2 (at the live camera's
+    // position, looking 90 degrees away) first, then 0 (5 cm away, looking back).
+    let nearest = (0..poses.len())
+        .min_by(|&a, &b| {
+            let d = |i: usize| (poses[i].translation - live.translation).norm();
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    assert_eq!(nearest, 2);
+    // A prediction that shares no view with any keyframe searches at once (from the
+    // keyframes' own poses), and so do keyframes without points.
+    for (points, from) in [
+        (true, yawed([0.0, 0.0, 0.05], half / 2.0 + PI / 2.0)),
+        (false, live),
+    ] {
+        let mut storage = vec![KeyPoint::default(); 5 * 240];
+        let map = keyframes_at(&mut storage, &poses[..1], points);
+        let mut reloc = relocalizer(&map, Config::ethl(), from);
+        let r = reloc.track(Gray::U8(&gray)).unwrap();
+        assert!(r.track.stats.recovery, "points {points}");
+        assert_eq!(r.track.camera_to_world, from);
+    }
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! The keyframe-based visual odometry front end: pyramids, keyframe policy, constant
-//! velocity prediction and the per-frame tracking-quality decision.
+//! velocity prediction, the per-frame tracking-quality decision and the recovery after
+//! lost frames.
 //!
 //! # Storage
 //! The tracker owns no memory of its own size: the caller hands it two buffers at
@@ -9,20 +10,60 @@
 //!
 //! # Tracking-quality decision
 //! A frame is [`Status::Tracked`] only when all of these hold at the finest level
-//! (thresholds in [`QualityConfig`]):
-//! 1. at least `min_points` keyframe points are visible in the frame, and at least
-//!    `min_visible_ratio` of the keyframe's finest-level points;
+//! (thresholds in [`QualityConfig`]; the function is [`assess`]):
+//! 1. at least `min_points` keyframe points are visible on usable (unclipped) pixels, and
+//!    at least `min_visible_ratio` of the keyframe's finest-level points project inside
+//!    the image (clipped pixels included: that is the view overlap);
 //! 2. the inlier ratio (visible points whose whitened residual is within the Huber
-//!    threshold) is at least `min_inlier_ratio`;
+//!    threshold) is at least `min_inlier_ratio`, or the frame is a *momentary dip* (below);
 //! 3. the RMS whitened residual is at most `max_residual_rms`;
 //! 4. the pose Hessian is well conditioned: smallest over largest eigenvalue at least
 //!    `min_condition` (a degenerate, texture-poor view fails here);
-//! 5. the estimate is finite and does not jump from the constant-velocity prediction by
-//!    more than `max_jump_translation` metres or `max_jump_rotation` radians.
+//! 5. the estimated brightness gain is within `min_gain ..= max_gain` (always true with
+//!    the affine model off: the gain is then 1);
+//! 6. the estimate is finite and does not jump from the prediction by more than
+//!    `max_jump_translation` metres or `max_jump_rotation` radians (while frames are
+//!    lost both widen: see [`QualityConfig::widened`]).
 //!
 //! Otherwise the frame is [`Status::Lost`] with the first failed test as the reason.
+//!
+//! A *momentary dip*: motion blur or a keyframe grown stale lowers the inlier ratio of a
+//! frame whose pose is right (on the real TUM fixture, ratios of 0.14 to 0.24 at poses
+//! as good as their neighbours'). A frame whose inlier ratio is below `min_inlier_ratio`
+//! but at least `min_dip_inlier_ratio` is still tracked when the frame before it was
+//! tracked, every other test passes, and the estimate stays within `dip_jump_scale`
+//! times the jump limits of the constant-velocity prediction. It is reported with
+//! [`TrackStats::dip`]. One dip is taken for a bad frame (blur, noise) and changes
+//! nothing else; in odometry the second dip in a row is taken for a keyframe that no
+//! longer explains the view, and becomes the new keyframe (at its estimated pose).
+//!
+//! # Lost frames and recovery
+//! A lost frame reports the constant-velocity prediction as its pose, and changes
+//! nothing else: the keyframe, its brightness model and the velocity (measured only
+//! between two consecutive tracked frames) are kept, so a lost frame never makes a
+//! keyframe at a guessed pose. When the first alignment fails, the same frame runs the
+//! recovery search against the kept keyframe: it aligns the two coarsest pyramid levels
+//! from the last tracked pose and from the keyframe's own pose (the camera back where the
+//! keyframe was), keeps the start whose coarse alignment has the most inliers, and
+//! refines it over every level; the refined pose must pass the decision above (without
+//! the dip rule, with the jump limits measured from its start). A recovery frame thus
+//! costs at most two full and two coarse alignments (the two coarsest levels hold about a
+//! fifth of a keyframe's points): about 2.5 times a normal frame; the work is reported
+//! in [`TrackStats::evaluations`].
+//!
+//! Only after [`Config::restart_after_lost`] consecutive lost frames does odometry start
+//! over: the frame becomes the keyframe at the predicted pose (reported lost, with
+//! `new_keyframe`, and counted in [`VoStats::restarts`]); a frame that is mostly clipped
+//! (a blackout) never restarts it, so the keyframe from before the blackout is still there
+//! when the light returns. [`Tracker::stats`] counts tracked and lost frames, dips,
+//! recoveries and the frames each took ([`RecoveryStats`]).
+//!
+//! # Saturated pixels
+//! With [`Config::mask_saturated`] (on in every preset) a clipped pixel (0 or 255) is
+//! marked and left out of point selection, alignment and brightness estimation (see
+//! [`crate::align`]).
 
-use crate::align::{align, Affine, AlignConfig, Alignment, LevelImage, LevelStats};
+use crate::align::{align, align_levels, Affine, AlignConfig, Alignment, LevelImage, LevelStats};
 use crate::camera::{DepthSource, PinholeCamera};
 use crate::image::ImageView;
 use crate::keyframe::{
@@ -38,21 +79,34 @@ use crate::pyramid::{
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
 pub struct QualityConfig {
-    /// Fewest visible finest-level points.
+    /// Fewest visible finest-level points (on unclipped pixels).
     pub min_points: usize,
-    /// Fewest visible points as a fraction of the keyframe's finest-level points.
+    /// Fewest points inside the image as a fraction of the keyframe's finest-level points.
     pub min_visible_ratio: f32,
     /// Fewest inliers as a fraction of the visible points.
     pub min_inlier_ratio: f32,
+    /// Fewest inliers as a fraction of the visible points for a momentary dip (a frame
+    /// after a tracked one; see the module docs). At `min_inlier_ratio` or above, the
+    /// dip rule is off.
+    pub min_dip_inlier_ratio: f32,
+    /// A dip is tracked only within this fraction of the jump limits.
+    pub dip_jump_scale: f32,
     /// Largest RMS whitened residual.
     pub max_residual_rms: f32,
     /// Smallest ratio of the pose Hessian's extreme eigenvalues.
     pub min_condition: f32,
+    /// Smallest estimated brightness gain (with the affine model on).
+    pub min_gain: f32,
+    /// Largest estimated brightness gain (with the affine model on).
+    pub max_gain: f32,
     /// Largest distance between estimate and prediction (metres).
     pub max_jump_translation: f32,
     /// Largest angle between estimate and prediction (radians).
     pub max_jump_rotation: f32,
 }
+
+/// The most the jump test's thresholds widen while frames are lost.
+pub const MAX_JUMP_WIDENING: u32 = 5;
 
 impl QualityConfig {
     /// The defaults, usable in `const` contexts.
@@ -60,11 +114,26 @@ impl QualityConfig {
         min_points: 50,
         min_visible_ratio: 0.25,
         min_inlier_ratio: 0.5,
+        min_dip_inlier_ratio: 0.1,
+        dip_jump_scale: 1.0 / 3.0,
         max_residual_rms: 3.0,
         min_condition: 1e-9,
+        min_gain: 0.25,
+        max_gain: 4.0,
         max_jump_translation: 0.15,
         max_jump_rotation: 0.25,
     };
+
+    /// The thresholds after `frames_lost` lost frames: the prediction grows less certain
+    /// with every lost frame, so the jump limits are multiplied by
+    /// `1 + min(frames_lost, MAX_JUMP_WIDENING - 1)` (1x, 2x, ... at most 5x).
+    pub fn widened(&self, frames_lost: u32) -> QualityConfig {
+        let widen = (1 + frames_lost.min(MAX_JUMP_WIDENING - 1)) as f32;
+        let mut q = *self;
+        q.max_jump_translation *= widen;
+        q.max_jump_rotation *= widen;
+        q
+    }
 }
 
 impl Default for QualityConfig {
@@ -89,10 +158,20 @@ pub struct Config {
     pub keyframe_translation: f32,
     /// New keyframe when the rotation to the active keyframe exceeds this (radians).
     pub keyframe_rotation: f32,
+    /// New keyframe when a tracked frame's inlier ratio falls below this: the keyframe no
+    /// longer explains the image well (the light changed, the view moved on), so it is
+    /// refreshed from a frame whose pose is still trusted, before frames are lost.
+    pub keyframe_inlier_ratio: f32,
     /// Predict each frame with the previous frame's motion (else: the previous pose).
     pub constant_velocity: bool,
     /// Tracked/lost thresholds.
     pub quality: QualityConfig,
+    /// Mark clipped pixels (8-bit 0 and 255) and leave them out (see [`crate::align`]).
+    pub mask_saturated: bool,
+    /// Odometry starts over (a new keyframe at the predicted pose) after this many
+    /// consecutive lost frames whose recovery failed; 0: never (the tracker then stays
+    /// lost until the keyframe's view returns or [`Tracker::reset`] is called).
+    pub restart_after_lost: u32,
 }
 
 impl Default for Config {
@@ -116,8 +195,11 @@ impl Config {
             depth: DepthSource::RGBD,
             keyframe_translation: 0.2,
             keyframe_rotation: 15f32.to_radians(),
+            keyframe_inlier_ratio: 0.6,
             constant_velocity: true,
             quality: QualityConfig::DEFAULT,
+            mask_saturated: true,
+            restart_after_lost: 1,
         }
     }
 
@@ -126,6 +208,41 @@ impl Config {
     pub const fn embedded() -> Config {
         let mut c = Config::ethl();
         c.select.max_points = [1200, 600, 300, 150, 0, 0];
+        c
+    }
+
+    /// A hand-held RGB-D camera (a Kinect, Xtion or RealSense class sensor at 30 Hz with
+    /// automatic exposure, as in the TUM RGB-D benchmark). What differs from
+    /// [`Config::ethl`], field by field:
+    /// - `select.min_depth` 0.3 m and `select.max_depth` 6 m: the range in which such
+    ///   sensors measure (nearer is no reading, farther is noise);
+    /// - `depth`: noise `0.005 + 0.0025 z^2` m, the structured-light law (about 7.5 mm at
+    ///   1 m, 15 mm at 2 m, 45 mm at 4 m) instead of a constant 0.01 m;
+    /// - `align.affine` on: the camera changes exposure and gain between frames, and a
+    ///   map is relocalized in other light; clipped pixels are masked (`mask_saturated`,
+    ///   as in every preset), so the estimate holds when the light clips;
+    /// - `keyframe_rotation` 10 degrees: a hand-held camera turns fast and in place, and
+    ///   a keyframe 15 degrees away shares too little of the view;
+    /// - `restart_after_lost` 3: a hand-held camera loses single frames to motion blur and
+    ///   brief occlusions, after which the view returns, and the exposure changes are
+    ///   followed by the affine model; so the keyframe is kept (and searched against)
+    ///   for two lost frames before odometry starts over.
+    ///
+    /// The rest is ETHL's: 4 levels, the point caps, sigma_I 0.1, the Huber threshold,
+    /// keyframes every 0.2 m or when the inlier ratio falls below 0.6, the quality
+    /// thresholds (the dip rule included: motion blur of a hand-held camera lowers the
+    /// inlier ratio of frames whose pose is right, 0.14 to 0.24 on the TUM fixture).
+    pub const fn handheld() -> Config {
+        let mut c = Config::ethl();
+        c.select.min_depth = 0.3;
+        c.select.max_depth = 6.0;
+        c.depth = DepthSource::Metric {
+            sigma0: 0.005,
+            k: 0.0025,
+        };
+        c.align.affine = true;
+        c.keyframe_rotation = 10f32.to_radians();
+        c.restart_after_lost = 3;
         c
     }
 
@@ -185,6 +302,9 @@ pub enum LostReason {
     PoseJump,
     /// The keyframe has no usable points (texture-less or no valid depth).
     EmptyKeyframe,
+    /// The estimated brightness gain is outside `min_gain ..= max_gain`: no exposure
+    /// change a camera makes (a blackout, a glare), so the pose is not trusted.
+    Exposure,
 }
 
 /// The tracking outcome of one frame.
@@ -215,6 +335,117 @@ pub struct TrackStats {
     pub jump_rotation: f32,
     /// Estimated brightness change against the keyframe.
     pub affine: Affine,
+    /// Consecutive frames lost before this one (on the frame that recovers: the frames
+    /// the recovery took).
+    pub frames_lost: u32,
+    /// Tracked by the momentary-dip rule (see the module docs).
+    pub dip: bool,
+    /// The recovery search ran on this frame.
+    pub recovery: bool,
+    /// Point residual evaluations over all alignments of this frame (the work of the
+    /// frame, for the recovery budget).
+    pub evaluations: u32,
+}
+
+impl TrackStats {
+    /// The statistics of a frame that could not be aligned at all.
+    pub const NONE: TrackStats = TrackStats {
+        levels: [LevelStats {
+            iterations: 0,
+            points: 0,
+            visible: 0,
+            inliers: 0,
+            clipped: 0,
+            cost: 0.0,
+            converged: false,
+            used: false,
+        }; MAX_LEVELS],
+        inlier_ratio: 0.0,
+        visible_ratio: 0.0,
+        residual_rms: f32::INFINITY,
+        condition: 0.0,
+        jump_translation: 0.0,
+        jump_rotation: 0.0,
+        affine: Affine::IDENTITY,
+        frames_lost: 0,
+        dip: false,
+        recovery: false,
+        evaluations: 0,
+    };
+}
+
+/// How the frames after a loss went: shared by [`VoStats`] and
+/// [`crate::reloc::RelocStats`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RecoveryStats {
+    /// Frames tracked by the momentary-dip rule.
+    pub dips: usize,
+    /// Frames that ran the recovery search.
+    pub searches: usize,
+    /// Lost frames before each recovery, summed over the recoveries (divide by the
+    /// recoveries for the mean frames to recover).
+    pub frames_to_recover: usize,
+    /// The most lost frames before one recovery.
+    pub longest_recovery: usize,
+}
+
+impl RecoveryStats {
+    /// Counts one frame's outcome; true when the frame is a recovery (tracked after lost
+    /// frames).
+    pub(crate) fn record(&mut self, tracked: bool, stats: &TrackStats) -> bool {
+        self.dips += stats.dip as usize;
+        self.searches += stats.recovery as usize;
+        let recovered = tracked && stats.frames_lost > 0;
+        if recovered {
+            let n = stats.frames_lost as usize;
+            self.frames_to_recover += n;
+            self.longest_recovery = self.longest_recovery.max(n);
+        }
+        recovered
+    }
+}
+
+/// Counts over all frames since construction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct VoStats {
+    /// Frames processed.
+    pub frames: usize,
+    /// Frames tracked.
+    pub tracked: usize,
+    /// Frames lost.
+    pub lost: usize,
+    /// Tracked frames that follow a lost frame, without a restart between.
+    pub recoveries: usize,
+    /// Keyframes made (the first ones and restarts included).
+    pub keyframes: usize,
+    /// Restarts after [`Config::restart_after_lost`] lost frames.
+    pub restarts: usize,
+    /// Dips, recovery searches and frames to recover.
+    pub recovery: RecoveryStats,
+}
+
+/// Residual evaluations of an alignment: points times evaluations, over its levels.
+pub(crate) fn evaluations(a: &Alignment) -> u32 {
+    a.levels
+        .iter()
+        .map(|l| l.points.saturating_mul(l.iterations as u32))
+        .fold(0u32, u32::saturating_add)
+}
+
+/// The first level of the coarse search: the two coarsest levels of `levels` (all of
+/// them for one or two levels).
+pub(crate) const fn search_level(levels: usize) -> usize {
+    levels.saturating_sub(2)
+}
+
+/// Coarse score of a search alignment: inliers at level `finest` over its points.
+pub(crate) fn search_score(a: &Alignment, finest: usize) -> f32 {
+    let l = &a.levels[finest];
+    if l.used && l.points > 0 {
+        l.inliers as f32 / l.points as f32
+    } else {
+        0.0
+    }
 }
 
 /// The result of tracking one frame.
@@ -372,11 +603,20 @@ pub struct Tracker<F, K> {
     has_keyframe: bool,
     keyframe_to_world: Se3,
     initial_pose: Se3,
-    /// Reference (keyframe) to the previous frame.
+    /// Reference (keyframe) to the previous frame (its prediction when it was lost).
     last_ref_to_track: Se3,
+    /// Reference to the last tracked frame.
+    last_good: Se3,
+    /// Camera to world of the previous frame (always finite).
+    last_pose: Se3,
     /// Motion from the previous frame to the one before it (camera frames): `prev_from_prevprev`.
     velocity: Se3,
     affine: Affine,
+    /// Consecutive lost frames before the next one.
+    frames_lost: u32,
+    /// The previous frame was a dip.
+    prev_dip: bool,
+    stats: VoStats,
 }
 
 impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> Tracker<F, K> {
@@ -433,8 +673,13 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             keyframe_to_world: Se3::IDENTITY,
             initial_pose: Se3::IDENTITY,
             last_ref_to_track: Se3::IDENTITY,
+            last_good: Se3::IDENTITY,
+            last_pose: Se3::IDENTITY,
             velocity: Se3::IDENTITY,
             affine: Affine::IDENTITY,
+            frames_lost: 0,
+            prev_dip: false,
+            stats: VoStats::default(),
         })
     }
 
@@ -448,13 +693,28 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         self.cameras[0]
     }
 
-    /// Forgets the keyframe; the next frame becomes the first keyframe at `camera_to_world`.
+    /// Counts since construction.
+    pub fn stats(&self) -> &VoStats {
+        &self.stats
+    }
+
+    /// Forgets the keyframe; the next frame becomes the first keyframe at `camera_to_world`
+    /// (the identity when `camera_to_world` is not finite, so no pose is ever NaN).
     pub fn reset(&mut self, camera_to_world: Se3) {
+        let pose = if camera_to_world.is_finite() {
+            camera_to_world
+        } else {
+            Se3::IDENTITY
+        };
         self.has_keyframe = false;
-        self.initial_pose = camera_to_world;
+        self.initial_pose = pose;
+        self.last_pose = pose;
         self.velocity = Se3::IDENTITY;
         self.last_ref_to_track = Se3::IDENTITY;
+        self.last_good = Se3::IDENTITY;
         self.affine = Affine::IDENTITY;
+        self.frames_lost = 0;
+        self.prev_dip = false;
     }
 
     /// The active keyframe, if any.
@@ -491,7 +751,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         let floats = self.buf.floats.as_mut();
         let (pyr, rest) = floats.split_at_mut(p);
         let tmp = &mut rest[p..p + scratch_len(w, h)];
-        build_intensity(frame.gray, w, h, l, tmp, pyr);
+        build_intensity(frame.gray, w, h, l, self.cfg.mask_saturated, tmp, pyr);
     }
 
     /// Makes the loaded frame the active keyframe at `camera_to_world`.
@@ -514,7 +774,9 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         self.keyframe_to_world = camera_to_world;
         self.has_keyframe = true;
         self.last_ref_to_track = Se3::IDENTITY;
+        self.last_good = Se3::IDENTITY;
         self.affine = Affine::IDENTITY;
+        self.stats.keyframes += 1;
     }
 
     /// The loaded pyramid as solver input (levels past the configured count repeat the
@@ -534,11 +796,51 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         })
     }
 
+    /// True when at least half of the loaded frame's coarsest level is usable (not
+    /// masked): a frame that may restart odometry.
+    fn mostly_usable(&self) -> bool {
+        let l = self.cfg.levels - 1;
+        let level = level_slice(self.buf.floats.as_ref(), self.width, self.height, l);
+        2 * level.iter().filter(|v| !v.is_nan()).count() >= level.len()
+    }
+
+    /// The recovery search against the active keyframe (see the module docs): returns the
+    /// refined alignment, the start it was measured from, and the work done.
+    fn search(&self, quality: &QualityConfig) -> (Status, TrackStats, Alignment, u32) {
+        let kf = level_points(&self.cfg, self.buf.points.as_ref(), &self.counts);
+        let images = self.level_images();
+        let (levels, align_cfg) = (self.cfg.levels, &self.cfg.align);
+        let coarse = search_level(levels);
+        let run =
+            |start: Se3| align_levels(&images, &kf, coarse, levels, start, self.affine, align_cfg);
+        let (from_good, from_keyframe) = (run(self.last_good), run(Se3::IDENTITY));
+        let mut work = evaluations(&from_good).saturating_add(evaluations(&from_keyframe));
+        let (start, coarse_result) =
+            if search_score(&from_keyframe, coarse) > search_score(&from_good, coarse) {
+                (Se3::IDENTITY, from_keyframe)
+            } else {
+                (self.last_good, from_good)
+            };
+        let a = align(
+            &images,
+            &kf,
+            levels,
+            coarse_result.ref_to_track,
+            coarse_result.affine,
+            align_cfg,
+        );
+        work = work.saturating_add(evaluations(&a));
+        let (status, stats) = assess(quality, &a, start, self.counts[0], false);
+        (status, stats, a, work)
+    }
+
     /// Tracks one frame against the active keyframe, updates the keyframe when the motion
-    /// exceeds the thresholds, and returns the pose and status.
+    /// exceeds the thresholds (or on a second dip in a row), and returns the pose and
+    /// status.
     ///
     /// The first frame after construction or [`Tracker::reset`] becomes the first keyframe.
-    /// A lost frame also becomes a keyframe (at the predicted pose), so odometry goes on.
+    /// A lost frame keeps the keyframe and reports the prediction (see the module docs:
+    /// recovery and restarts).
     ///
     /// # Errors
     /// [`TrackError::FrameSize`] when a buffer of `frame` has the wrong length.
@@ -548,16 +850,19 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         if !self.has_keyframe {
             let pose = self.initial_pose;
             self.make_keyframe(frame, pose);
-            return Ok(self.first_result(pose));
+            let r = self.first_result(pose);
+            self.count(&r);
+            return Ok(r);
         }
         let predicted = if self.cfg.constant_velocity {
             self.velocity * self.last_ref_to_track
         } else {
             self.last_ref_to_track
         };
+        let quality = self.cfg.quality.widened(self.frames_lost);
         let kf = level_points(&self.cfg, self.buf.points.as_ref(), &self.counts);
         let images = self.level_images();
-        let result = align(
+        let mut result = align(
             &images,
             &kf,
             self.cfg.levels,
@@ -565,34 +870,91 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             self.affine,
             &self.cfg.align,
         );
-        let stats = assess(&self.cfg.quality, &result, predicted, self.counts[0]);
-        let status = stats.0;
-        let stats = stats.1;
-        let ref_to_track = if status == Status::Tracked {
+        let mut work = evaluations(&result);
+        let (mut status, mut stats) = assess(
+            &quality,
+            &result,
+            predicted,
+            self.counts[0],
+            self.frames_lost == 0,
+        );
+        let searched = status != Status::Tracked && self.counts[0] > 0;
+        if searched {
+            let (s, st, a, w) = self.search(&quality);
+            work = work.saturating_add(w);
+            if s == Status::Tracked {
+                (status, stats, result) = (s, st, a);
+            }
+        }
+        let tracked = status == Status::Tracked;
+        let ref_to_track = if tracked {
             result.ref_to_track
         } else {
             predicted
         };
-        let camera_to_world = (self.keyframe_to_world * ref_to_track.inverse()).normalized();
-        self.velocity = ref_to_track * self.last_ref_to_track.inverse();
-        self.last_ref_to_track = ref_to_track;
-        if status == Status::Tracked {
+        let mut camera_to_world = (self.keyframe_to_world * ref_to_track.inverse()).normalized();
+        if !camera_to_world.is_finite() {
+            // Only a keyframe pose near the limits of f32 gets here.
+            status = Status::Lost(LostReason::PoseJump);
+            camera_to_world = self.last_pose;
+        }
+        let tracked = status == Status::Tracked;
+        stats.frames_lost = self.frames_lost;
+        stats.recovery = searched;
+        stats.evaluations = work;
+        if tracked {
+            // Velocity only between two consecutive tracked frames.
+            if self.frames_lost == 0 {
+                self.velocity = ref_to_track * self.last_ref_to_track.inverse();
+            }
+            self.last_good = ref_to_track;
             self.affine = result.affine;
         }
+        self.last_ref_to_track = ref_to_track;
+        self.last_pose = camera_to_world;
         let far = ref_to_track.log();
         let moved = libm::sqrtf(far[0] * far[0] + far[1] * far[1] + far[2] * far[2]);
-        let new_keyframe = status != Status::Tracked
-            || moved > self.cfg.keyframe_translation
-            || ref_to_track.rotation_angle() > self.cfg.keyframe_rotation;
-        if new_keyframe {
-            self.make_keyframe(frame, camera_to_world);
-        }
-        Ok(TrackResult {
+        let restart = !tracked
+            && (self.counts[0] == 0
+                || (self.cfg.restart_after_lost > 0
+                    && self.frames_lost + 1 >= self.cfg.restart_after_lost
+                    && self.mostly_usable()));
+        let new_keyframe = restart
+            || (tracked
+                && ((stats.dip && self.prev_dip)
+                    || (!stats.dip && stats.inlier_ratio < self.cfg.keyframe_inlier_ratio)
+                    || moved > self.cfg.keyframe_translation
+                    || ref_to_track.rotation_angle() > self.cfg.keyframe_rotation));
+        let r = TrackResult {
             camera_to_world,
             status,
             new_keyframe,
             stats,
-        })
+        };
+        self.count(&r);
+        self.frames_lost = if tracked || restart {
+            0
+        } else {
+            self.frames_lost.saturating_add(1)
+        };
+        self.prev_dip = stats.dip;
+        if restart {
+            self.stats.restarts += 1;
+        }
+        if new_keyframe {
+            self.make_keyframe(frame, camera_to_world);
+        }
+        Ok(r)
+    }
+
+    /// Counts a frame's outcome in [`Tracker::stats`].
+    fn count(&mut self, r: &TrackResult) {
+        let tracked = r.status == Status::Tracked;
+        let s = &mut self.stats;
+        s.frames += 1;
+        s.tracked += tracked as usize;
+        s.lost += !tracked as usize;
+        s.recoveries += s.recovery.record(tracked, &r.stats) as usize;
     }
 
     fn first_result(&self, pose: Se3) -> TrackResult {
@@ -606,25 +968,26 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             status,
             new_keyframe: true,
             stats: TrackStats {
-                levels: [LevelStats::default(); MAX_LEVELS],
                 inlier_ratio: 1.0,
                 visible_ratio: 1.0,
                 residual_rms: 0.0,
                 condition: 1.0,
-                jump_translation: 0.0,
-                jump_rotation: 0.0,
-                affine: Affine::IDENTITY,
+                frames_lost: self.frames_lost,
+                ..TrackStats::NONE
             },
         }
     }
 }
 
-/// Applies the documented tracked/lost tests to an alignment.
+/// Applies the documented tracked/lost tests to an alignment: `predicted` is the pose the
+/// jump test measures from, and `after_tracked` says whether the frame before was
+/// tracked (only then may a momentary dip pass).
 pub fn assess(
     q: &QualityConfig,
     a: &Alignment,
     predicted: Se3,
     keyframe_points: usize,
+    after_tracked: bool,
 ) -> (Status, TrackStats) {
     let fin = &a.levels[0];
     let visible = fin.visible as f32;
@@ -634,7 +997,7 @@ pub fn assess(
         0.0
     };
     let visible_ratio = if keyframe_points > 0 {
-        visible / keyframe_points as f32
+        (fin.visible + fin.clipped) as f32 / keyframe_points as f32
     } else {
         0.0
     };
@@ -645,7 +1008,7 @@ pub fn assess(
         0.0
     };
     let jump = predicted.inverse() * a.ref_to_track;
-    let stats = TrackStats {
+    let mut stats = TrackStats {
         levels: a.levels,
         inlier_ratio,
         visible_ratio,
@@ -654,7 +1017,16 @@ pub fn assess(
         jump_translation: jump.translation_norm(),
         jump_rotation: jump.rotation_angle(),
         affine: a.affine,
+        ..TrackStats::NONE
     };
+    let within = |scale: f32| {
+        stats.jump_translation <= scale * q.max_jump_translation
+            && stats.jump_rotation <= scale * q.max_jump_rotation
+    };
+    let dip = after_tracked
+        && inlier_ratio < q.min_inlier_ratio
+        && inlier_ratio >= q.min_dip_inlier_ratio
+        && within(q.dip_jump_scale);
     let reason = if keyframe_points == 0 {
         Some(LostReason::EmptyKeyframe)
     } else if !fin.used
@@ -662,20 +1034,20 @@ pub fn assess(
         || visible_ratio < q.min_visible_ratio
     {
         Some(LostReason::TooFewPoints)
-    } else if inlier_ratio < q.min_inlier_ratio {
+    } else if !(inlier_ratio >= q.min_inlier_ratio || dip) {
         Some(LostReason::LowInlierRatio)
     } else if !(a.residual_rms <= q.max_residual_rms) {
         Some(LostReason::HighResidual)
     } else if !(condition >= q.min_condition) {
         Some(LostReason::IllConditioned)
-    } else if !a.ref_to_track.is_finite()
-        || !(stats.jump_translation <= q.max_jump_translation)
-        || !(stats.jump_rotation <= q.max_jump_rotation)
-    {
+    } else if !(a.affine.gain >= q.min_gain && a.affine.gain <= q.max_gain) {
+        Some(LostReason::Exposure)
+    } else if !a.ref_to_track.is_finite() || !within(1.0) {
         Some(LostReason::PoseJump)
     } else {
         None
     };
+    stats.dip = dip && reason.is_none();
     let status = match reason {
         Some(r) => Status::Lost(r),
         None => Status::Tracked,
