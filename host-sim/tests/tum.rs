@@ -13,6 +13,10 @@ fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-head")
 }
 
+fn gray_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-gray")
+}
+
 fn fr1() -> SequenceOptions {
     SequenceOptions {
         camera: Some(Camera::parse_option("tum-fr1").unwrap()),
@@ -178,6 +182,46 @@ fn full_shared_fixture_if_present() {
         let f = seq.load_with(i, &plan).unwrap();
         let v = valid_fraction(&f.depth);
         assert!((0.5..0.99).contains(&v), "frame {i}: valid depth {v}");
+    }
+}
+
+#[test]
+fn gray_fixture_is_the_shared_originals_luma_if_present() {
+    // The 40-frame teach-and-repeat fixture of `tests/real_fixture.rs` (see its README).
+    use host_sim::data::image::{read_depth, read_png, read_rgb, Decoded};
+    let Some(dir) = shared_fixture() else {
+        println!(
+            "skipped: original fixture not found at ../shared/data/tum-fr1-rpy-head (from the \
+             workspace root) or /work/shared/data/tum-fr1-rpy-head"
+        );
+        return;
+    };
+    for list in ["rgb.txt", "depth.txt", "groundtruth.txt"] {
+        let read = |d: &Path| std::fs::read(d.join(list)).unwrap();
+        assert!(read(&gray_fixture()) == read(&dir), "{list} differs");
+    }
+    let names = |sub: &str| {
+        let mut v: Vec<_> = std::fs::read_dir(gray_fixture().join(sub))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        v.sort();
+        v
+    };
+    let (rgb, depth) = (names("rgb"), names("depth"));
+    assert_eq!((rgb.len(), depth.len()), (40, 40));
+    for name in &rgb {
+        // The reader's own luma of the original colour frame, stored as an 8-bit gray PNG.
+        let Decoded::Gray(ours) = read_png(&gray_fixture().join("rgb").join(name)).unwrap() else {
+            panic!("{name:?} is not an 8-bit gray PNG");
+        };
+        let theirs = read_rgb(&dir.join("rgb").join(name)).unwrap().to_gray();
+        assert!(ours == theirs, "{name:?}");
+    }
+    for name in &depth {
+        // The original 16-bit depth, recompressed.
+        let path = |d: &Path| d.join("depth").join(name);
+        assert!(read_depth(&path(&gray_fixture())).unwrap() == read_depth(&path(&dir)).unwrap());
     }
 }
 

@@ -57,8 +57,18 @@ pub struct AlignConfig {
     pub rotation_only_coarsest: bool,
     /// Estimate an affine brightness change (gain, bias) jointly with the pose.
     pub affine: bool,
-    /// Fewest visible points for a level to be used.
+    /// Fewest visible points for a level to be used. The default 25 leaves out the
+    /// coarsest level of a 128x96 pyramid (16x12 pixels, at most 32 points after the
+    /// border): a rotation fitted to a dozen points there sent the alignment astray more
+    /// often than it helped (relocalization with the int8 CAT on held-out scenes).
     pub min_points: usize,
+    /// Trust region: the farthest (metres) an estimate may move from the starting pose;
+    /// a step beyond it is rejected like one that raises the cost. The trackers set it
+    /// to the jump limit of their decision, so the solver looks for the best pose the
+    /// decision could accept instead of sliding off to a far one.
+    pub max_translation: f32,
+    /// Trust region: the largest rotation (radians) from the starting pose.
+    pub max_rotation: f32,
 }
 
 impl AlignConfig {
@@ -72,7 +82,9 @@ impl AlignConfig {
         max_rejections: 5,
         rotation_only_coarsest: true,
         affine: false,
-        min_points: 12,
+        min_points: 25,
+        max_translation: f32::INFINITY,
+        max_rotation: f32::INFINITY,
     };
 }
 
@@ -345,6 +357,17 @@ pub fn align_levels(
             let (t_try, aff_try) = apply(&t, aff, &step);
             if !t_try.is_finite() {
                 break;
+            }
+            let moved = init.inverse() * t_try;
+            if !(moved.translation_norm() <= cfg.max_translation
+                && moved.rotation_angle() <= cfg.max_rotation)
+            {
+                rejections += 1;
+                lambda *= 8.0;
+                if rejections >= cfg.max_rejections {
+                    break;
+                }
+                continue;
             }
             let acc_try = evaluate(level, pts, &t_try, aff_try, cfg, n);
             st.iterations += 1;

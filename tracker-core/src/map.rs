@@ -314,26 +314,30 @@ pub trait KeyframeMap {
         out: &'s mut [KeyPoint],
     ) -> Option<KeyframeView<'s>> {
         let entry = self.keyframe_entry(i)?;
-        let (skip, counts) = levels_from(&entry, first_level);
-        let out = out.get_mut(..entry.point_count() - skip)?;
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = self.keyframe_point(i, skip + j)?;
-        }
-        Some(KeyframeView {
-            camera_to_world: entry.camera_to_world,
-            levels: split_levels(out, &counts),
-        })
+        load_with(&entry, first_level, out, |j| self.keyframe_point(i, j))
     }
 }
 
-/// The points of `entry` before level `first_level`, and its counts with those levels
-/// emptied: what [`KeyframeMap::load_levels`] skips and keeps.
-fn levels_from(entry: &KeyframeEntry, first_level: usize) -> (usize, [usize; MAX_LEVELS]) {
+/// [`KeyframeMap::load_levels`] of `entry` with `point(j)` giving its point `j` (level 0
+/// first): the points from level `first_level` on go to the front of `out`.
+fn load_with<'s>(
+    entry: &KeyframeEntry,
+    first_level: usize,
+    out: &'s mut [KeyPoint],
+    point: impl Fn(usize) -> Option<KeyPoint>,
+) -> Option<KeyframeView<'s>> {
     let first_level = first_level.min(MAX_LEVELS);
     let mut counts = entry.counts;
-    let skip = counts[..first_level].iter().sum();
+    let skip: usize = counts[..first_level].iter().sum();
     counts[..first_level].fill(0);
-    (skip, counts)
+    let out = out.get_mut(..entry.point_count() - skip)?;
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = point(skip + j)?;
+    }
+    Some(KeyframeView {
+        camera_to_world: entry.camera_to_world,
+        levels: split_levels(out, &counts),
+    })
 }
 
 /// Splits `points` (the levels of one keyframe, level 0 first) by `counts`.
@@ -974,16 +978,10 @@ impl KeyframeMap for MapView<'_> {
         out: &'s mut [KeyPoint],
     ) -> Option<KeyframeView<'s>> {
         let entry = self.keyframe(i)?;
-        let (skip, counts) = levels_from(&entry, first_level);
-        let out = out.get_mut(..entry.point_count() - skip)?;
-        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize + skip;
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = self.point_at(first + j);
-        }
-        Some(KeyframeView {
-            camera_to_world: entry.camera_to_world,
-            levels: split_levels(out, &counts),
-        })
+        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize;
+        // Decoded straight from the section: `keyframe_point` would read the record again
+        // for every point.
+        load_with(&entry, first_level, out, |j| Some(self.point_at(first + j)))
     }
 }
 
@@ -1120,8 +1118,37 @@ mod tests {
             for l in 0..MAX_LEVELS {
                 assert_eq!(kf.levels[l].len(), counts[l]);
             }
+            // Points one by one, and the coarse levels alone, from the file and the builder.
+            for j in 0..e.point_count() {
+                let p = view.keyframe_point(i, j).map(|p| bits(&p));
+                assert_eq!(p, Some(bits(&points[at + j])));
+                assert_eq!(map.keyframe_point(i, j).map(|p| bits(&p)), p);
+            }
+            assert!(view.keyframe_point(i, e.point_count()).is_none());
+            assert!(map.keyframe_point(i, e.point_count()).is_none());
+            for first in 0..=MAX_LEVELS + 1 {
+                let mut a = vec![KeyPoint::default(); 18];
+                let mut b = vec![KeyPoint::default(); 18];
+                let va = view.load_levels(i, first, &mut a).unwrap();
+                let vb = map.load_levels(i, first, &mut b).unwrap();
+                for l in 0..MAX_LEVELS {
+                    let want: Vec<_> = if l < first {
+                        Vec::new()
+                    } else {
+                        from_builder.levels[l].iter().map(bits).collect()
+                    };
+                    let got: Vec<_> = va.levels[l].iter().map(bits).collect();
+                    assert_eq!(got, want, "keyframe {i}, from level {first}, level {l}");
+                    let got: Vec<_> = vb.levels[l].iter().map(bits).collect();
+                    assert_eq!(got, want, "builder: keyframe {i}, from level {first}");
+                }
+            }
             at += e.point_count();
         }
+        assert!(view.keyframe_point(3, 0).is_none() && map.keyframe_point(3, 0).is_none());
+        let coarse: usize = COUNTS[2][1..].iter().sum();
+        assert!(view.load_levels(2, 1, &mut scratch[..coarse]).is_some());
+        assert!(view.load_levels(2, 1, &mut scratch[..coarse - 1]).is_none());
         assert!(view.keyframe(3).is_none());
         assert!(view.load_keyframe(3, &mut scratch).is_none());
         assert!(view.load_keyframe(2, &mut scratch[..17]).is_none());

@@ -3,45 +3,24 @@
 //! numbers.
 
 use crate::lie::{Se3, So3};
-use crate::map::{KeyframeMap, MapBuilder, MapMeta, MapView};
+use crate::map::{MapBuilder, MapView};
 use crate::math::Vec3;
 use crate::pyramid::Gray;
-use crate::reloc::{RelocResult, Relocalizer};
-use crate::test_util::{render_room, room_path, to_u8};
-use crate::vo::{Buffers, Config, Frame, Status, TrackResult, Tracker};
-use crate::{KeyPoint, KeyframeView, PinholeCamera};
+use crate::reloc::RelocResult;
+use crate::reloc_tests::{camera, meta, pose_error, relocalizer, render, H, W};
+use crate::test_util::room_path;
+use crate::vo::{Buffers, Config, Frame, Status, TrackResult, Tracker, VoStats};
+use crate::{KeyPoint, KeyframeView};
 use core::f32::consts::PI;
 use std::vec;
 use std::vec::Vec;
 
-const W: usize = 160;
-const H: usize = 120;
-
-fn camera() -> PinholeCamera {
-    let f = 0.8125 * W as f32;
-    PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0)
-}
-
-fn meta(cfg: &Config) -> MapMeta {
-    MapMeta {
-        camera: camera(),
-        width: W,
-        height: H,
-        levels: cfg.levels,
-        depth: cfg.depth,
-    }
-}
-
-fn render(pose: &Se3) -> (Vec<u8>, Vec<f32>) {
-    let mut g = vec![0.0f32; W * H];
-    let mut d = vec![0.0f32; W * H];
-    render_room(&camera(), pose, W, H, &mut g, &mut d);
-    (to_u8(&g).collect(), d)
-}
-
-fn pose_error(est: &Se3, truth: &Se3) -> (f32, f32) {
-    let e = truth.inverse() * *est;
-    (e.translation_norm(), e.rotation_angle().to_degrees())
+/// The real-camera preset at the test renders' 160x120, which hold 4 pyramid levels
+/// (the preset's fifth needs sides divisible by 16).
+fn handheld() -> Config {
+    let mut c = Config::handheld();
+    c.levels = 4;
+    c
 }
 
 fn tracker(cfg: Config, start: Se3) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
@@ -54,14 +33,36 @@ fn tracker(cfg: Config, start: Se3) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
     t
 }
 
-type Reloc<'m, M> = Relocalizer<'m, M, Vec<f32>, Vec<KeyPoint>>;
+/// Runs odometry over `frames` (gray, depth) from `start`.
+fn odometry(
+    cfg: Config,
+    start: Se3,
+    frames: &[(Vec<u8>, Vec<f32>)],
+) -> (Vec<TrackResult>, VoStats) {
+    let mut vo = tracker(cfg, start);
+    let results = frames
+        .iter()
+        .map(|(g, d)| {
+            vo.track(&Frame {
+                gray: Gray::U8(g),
+                depth: d,
+            })
+            .unwrap()
+        })
+        .collect();
+    (results, *vo.stats())
+}
 
-fn relocalizer<M: KeyframeMap>(map: &M, cfg: Config, initial: Se3) -> Reloc<'_, M> {
-    let buf = Buffers {
-        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
-        points: vec![KeyPoint::default(); map.max_keyframe_points()],
-    };
-    Relocalizer::new(map, cfg, buf, initial).unwrap()
+/// Asserts that no frame from `from` on did more than 5 times the mean work of the
+/// frames `normal` (the recovery budget).
+fn assert_within_budget(evaluations: &[u32], normal: core::ops::Range<usize>, from: usize) {
+    let mean = evaluations[normal.clone()].iter().sum::<u32>() as f32 / normal.len() as f32;
+    for (i, &e) in evaluations.iter().enumerate().skip(from) {
+        assert!(
+            e as f32 <= 5.0 * mean,
+            "frame {i}: {e} evaluations, normal {mean}"
+        );
+    }
 }
 
 /// Runs odometry over `frames` (gray, depth) and returns every result and the map file
@@ -190,22 +191,10 @@ fn odometry_recovers_from_blackouts_at_the_right_pose() {
     // 6 black frames (the tracker keeps its keyframe), and 20 (longer than any restart
     // limit: a black frame never restarts it), with a dataset preset and the real-camera
     // one.
-    for (dark, cfg) in [
-        (6, Config::ethl()),
-        (20, Config::ethl()),
-        (20, Config::handheld()),
-    ] {
+    for (dark, cfg) in [(6, Config::ethl()), (20, Config::ethl()), (20, handheld())] {
         let black = 40..40 + dark;
-        let frames = room_frames(90, black.clone());
-        let mut vo = tracker(cfg, room_path(0));
-        let mut results = Vec::new();
-        for (i, (g, d)) in frames.iter().enumerate() {
-            let r = vo
-                .track(&Frame {
-                    gray: Gray::U8(g),
-                    depth: d,
-                })
-                .unwrap();
+        let (results, s) = odometry(cfg, room_path(0), &room_frames(90, black.clone()));
+        for (i, r) in results.iter().enumerate() {
             if black.contains(&i) {
                 assert!(matches!(r.status, Status::Lost(_)), "frame {i}");
                 assert!(!r.new_keyframe, "frame {i}: a lost frame made a keyframe");
@@ -213,7 +202,6 @@ fn odometry_recovers_from_blackouts_at_the_right_pose() {
             } else if i < black.start {
                 assert_eq!(r.status, Status::Tracked, "frame {i}");
             }
-            results.push(r);
         }
         let first = recovered_at(|i| results[i].status, black.end, 90);
         assert!(
@@ -224,24 +212,14 @@ fn odometry_recovers_from_blackouts_at_the_right_pose() {
             let (et, er) = pose_error(&r.camera_to_world, &room_path(i));
             assert!(et < 0.01 && er < 0.3, "frame {i}: {et} m {er} deg");
         }
-        let s = *vo.stats();
         std::println!(
             "VO, {dark} black frames: recovered at +{}; {s:?}",
             first - black.end
         );
         assert_eq!((s.recoveries, s.restarts, s.lost), (1, 0, dark));
         assert_eq!(s.recovery.frames_to_recover, dark + first - black.end);
-        // The recovery stayed within its budget: at most 5 times the work of a normal
-        // frame.
-        let normal: Vec<u32> = results[5..40].iter().map(|r| r.stats.evaluations).collect();
-        let mean = normal.iter().sum::<u32>() as f32 / normal.len() as f32;
-        for (i, r) in results.iter().enumerate().skip(40) {
-            assert!(
-                (r.stats.evaluations as f32) <= 5.0 * mean,
-                "frame {i}: {} evaluations, normal {mean}",
-                r.stats.evaluations
-            );
-        }
+        let work: Vec<u32> = results.iter().map(|r| r.stats.evaluations).collect();
+        assert_within_budget(&work, 5..40, 40);
     }
 }
 
@@ -280,18 +258,8 @@ fn relocalization_recovers_from_a_blackout() {
         }
         assert_eq!(s.recoveries, 1);
         assert_eq!(s.recovery.frames_to_recover, first - black.start);
-        let normal: Vec<u32> = results[5..30]
-            .iter()
-            .map(|r| r.track.stats.evaluations)
-            .collect();
-        let mean = normal.iter().sum::<u32>() as f32 / normal.len() as f32;
-        for (i, r) in results.iter().enumerate().skip(30) {
-            assert!(
-                (r.track.stats.evaluations as f32) <= 5.0 * mean,
-                "frame {i}: {} evaluations, normal {mean}",
-                r.track.stats.evaluations
-            );
-        }
+        let work: Vec<u32> = results.iter().map(|r| r.track.stats.evaluations).collect();
+        assert_within_budget(&work, 5..30, 30);
     }
 }
 
@@ -319,14 +287,8 @@ fn broken_poses_never_panic_nor_give_nan() {
     let frames = room_frames(30, 0..0);
     // Odometry started at a broken pose.
     for (k, start) in bad_poses().into_iter().enumerate() {
-        let mut vo = tracker(cfg, start);
-        for (i, (g, d)) in frames.iter().take(8).enumerate() {
-            let r = vo
-                .track(&Frame {
-                    gray: Gray::U8(g),
-                    depth: d,
-                })
-                .unwrap();
+        let (results, _) = odometry(cfg, start, &frames[..8]);
+        for (i, r) in results.iter().enumerate() {
             assert!(r.camera_to_world.is_finite(), "start {k}, frame {i}");
         }
     }
@@ -392,24 +354,9 @@ fn a_momentary_dip_is_tracked_and_changes_nothing() {
     // frame of a real camera, its inlier ratio dips while its pose stays right).
     let frames = room_frames(60, 0..0);
     let run = |cfg: Config| {
-        let mut vo = tracker(cfg, room_path(0));
-        let results: Vec<TrackResult> = frames
-            .iter()
-            .enumerate()
-            .map(|(i, (g, d))| {
-                let g = if i == 45 {
-                    noisy(g, 41.0, 3)
-                } else {
-                    g.clone()
-                };
-                vo.track(&Frame {
-                    gray: Gray::U8(&g),
-                    depth: d,
-                })
-                .unwrap()
-            })
-            .collect();
-        (results, *vo.stats())
+        let mut bad = frames.clone();
+        bad[45].0 = noisy(&frames[45].0, 41.0, 3);
+        odometry(cfg, room_path(0), &bad)
     };
     let (results, stats) = run(Config::ethl());
     let dip = &results[45];
@@ -429,7 +376,7 @@ fn a_momentary_dip_is_tracked_and_changes_nothing() {
     // Without the dip rule the same frame is lost. With the real-camera preset that
     // changes nothing either: the keyframe stays (for up to `restart_after_lost - 1`
     // lost frames), and the next frame is tracked against it.
-    let mut strict = Config::handheld();
+    let mut strict = handheld();
     strict.quality.min_dip_inlier_ratio = strict.quality.min_inlier_ratio;
     let (results, stats) = run(strict);
     assert!(matches!(results[45].status, Status::Lost(_)));
@@ -454,14 +401,8 @@ fn a_view_of_another_place_is_not_tracked() {
     let mut frames = room_frames(60, 0..0);
     let elsewhere = room_path(45) * Se3::exp(&[0.15, -0.1, 0.17, 0.2, -0.25, 0.1]);
     frames[45] = render(&elsewhere);
-    let mut vo = tracker(Config::handheld(), room_path(0));
-    for (i, (g, d)) in frames.iter().enumerate() {
-        let r = vo
-            .track(&Frame {
-                gray: Gray::U8(g),
-                depth: d,
-            })
-            .unwrap();
+    let (results, _) = odometry(handheld(), room_path(0), &frames);
+    for (i, r) in results.iter().enumerate() {
         if i == 45 {
             assert!(matches!(r.status, Status::Lost(_)), "{:?}", r.stats);
             assert!(!r.new_keyframe);

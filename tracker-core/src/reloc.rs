@@ -538,7 +538,7 @@ where
             self.cfg.levels,
             init,
             affine,
-            &self.cfg.align,
+            &quality.trust_region(&self.cfg.align),
         );
         let (status, stats) = assess(quality, &a, from, points0, after_tracked);
         let pose = (kf_pose * a.ref_to_track.inverse()).normalized();
@@ -623,7 +623,7 @@ where
                 self.cfg.levels,
                 init,
                 affine,
-                &self.cfg.align,
+                &quality.trust_region(&self.cfg.align),
             );
             runs += 1;
             work = work.saturating_add(evaluations(&a));

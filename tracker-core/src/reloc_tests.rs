@@ -13,16 +13,16 @@ use std::sync::OnceLock;
 use std::vec;
 use std::vec::Vec;
 
-const W: usize = 160;
-const H: usize = 120;
+pub(crate) const W: usize = 160;
+pub(crate) const H: usize = 120;
 const FRAMES: usize = 90;
 
-fn camera() -> PinholeCamera {
+pub(crate) fn camera() -> PinholeCamera {
     let f = 0.8125 * W as f32;
     PinholeCamera::new(f, f, (W as f32 - 1.0) / 2.0, (H as f32 - 1.0) / 2.0)
 }
 
-fn meta(cfg: &Config) -> MapMeta {
+pub(crate) fn meta(cfg: &Config) -> MapMeta {
     MapMeta {
         camera: camera(),
         width: W,
@@ -38,14 +38,14 @@ fn path(i: usize) -> Se3 {
 }
 
 /// An 8-bit gray frame and its depth, seen from `pose`.
-fn render(pose: &Se3) -> (Vec<u8>, Vec<f32>) {
+pub(crate) fn render(pose: &Se3) -> (Vec<u8>, Vec<f32>) {
     let mut g = vec![0.0f32; W * H];
     let mut d = vec![0.0f32; W * H];
     render_room(&camera(), pose, W, H, &mut g, &mut d);
     (to_u8(&g).collect(), d)
 }
 
-fn pose_error(est: &Se3, truth: &Se3) -> (f32, f32) {
+pub(crate) fn pose_error(est: &Se3, truth: &Se3) -> (f32, f32) {
     let e = truth.inverse() * *est;
     (e.translation_norm(), e.rotation_angle().to_degrees())
 }
@@ -97,9 +97,9 @@ fn teach() -> &'static Teach {
     })
 }
 
-type Reloc<'m, M> = Relocalizer<'m, M, Vec<f32>, Vec<KeyPoint>>;
+pub(crate) type Reloc<'m, M> = Relocalizer<'m, M, Vec<f32>, Vec<KeyPoint>>;
 
-fn relocalizer<M: KeyframeMap>(map: &M, cfg: Config, initial: Se3) -> Reloc<'_, M> {
+pub(crate) fn relocalizer<M: KeyframeMap>(map: &M, cfg: Config, initial: Se3) -> Reloc<'_, M> {
     let buf = Buffers {
         floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
         points: vec![KeyPoint::default(); map.max_keyframe_points()],

@@ -134,6 +134,16 @@ impl QualityConfig {
         q.max_jump_rotation *= widen;
         q
     }
+
+    /// `align` with its trust region set to these jump limits (see
+    /// [`AlignConfig::max_translation`]).
+    pub fn trust_region(&self, align: &AlignConfig) -> AlignConfig {
+        AlignConfig {
+            max_translation: self.max_jump_translation,
+            max_rotation: self.max_jump_rotation,
+            ..*align
+        }
+    }
 }
 
 impl Default for QualityConfig {
@@ -214,6 +224,10 @@ impl Config {
     /// A hand-held RGB-D camera (a Kinect, Xtion or RealSense class sensor at 30 Hz with
     /// automatic exposure, as in the TUM RGB-D benchmark). What differs from
     /// [`Config::ethl`], field by field:
+    /// - `levels` 5 (the fifth with at most 200 points): a hand-held camera turns by
+    ///   several degrees between frames, and the coarsest level sets how far the
+    ///   alignment reaches (at 640x480 it is 40x30). The frame size must then divide by
+    ///   16 with a coarsest level of at least 8x8: 256x192 and up, not 128x96;
     /// - `select.min_depth` 0.3 m and `select.max_depth` 6 m: the range in which such
     ///   sensors measure (nearer is no reading, farther is noise);
     /// - `depth`: noise `0.005 + 0.0025 z^2` m, the structured-light law (about 7.5 mm at
@@ -228,12 +242,13 @@ impl Config {
     ///   followed by the affine model; so the keyframe is kept (and searched against)
     ///   for two lost frames before odometry starts over.
     ///
-    /// The rest is ETHL's: 4 levels, the point caps, sigma_I 0.1, the Huber threshold,
+    /// The rest is ETHL's: the point caps of the first four levels, sigma_I 0.1, the Huber threshold,
     /// keyframes every 0.2 m or when the inlier ratio falls below 0.6, the quality
     /// thresholds (the dip rule included: motion blur of a hand-held camera lowers the
     /// inlier ratio of frames whose pose is right, 0.14 to 0.24 on the TUM fixture).
     pub const fn handheld() -> Config {
         let mut c = Config::ethl();
+        c.levels = 5;
         c.select.min_depth = 0.3;
         c.select.max_depth = 6.0;
         c.depth = DepthSource::Metric {
@@ -809,7 +824,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     fn search(&self, quality: &QualityConfig) -> (Status, TrackStats, Alignment, u32) {
         let kf = level_points(&self.cfg, self.buf.points.as_ref(), &self.counts);
         let images = self.level_images();
-        let (levels, align_cfg) = (self.cfg.levels, &self.cfg.align);
+        let (levels, align_cfg) = (self.cfg.levels, &quality.trust_region(&self.cfg.align));
         let coarse = search_level(levels);
         let run =
             |start: Se3| align_levels(&images, &kf, coarse, levels, start, self.affine, align_cfg);
@@ -868,7 +883,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             self.cfg.levels,
             predicted,
             self.affine,
-            &self.cfg.align,
+            &quality.trust_region(&self.cfg.align),
         );
         let mut work = evaluations(&result);
         let (mut status, mut stats) = assess(

@@ -1,0 +1,148 @@
+//! Localization on real images: the 40 frames of the TUM fr1/rpy fixture
+//! (`tests/data/tum-fr1-rpy-gray`, 640x480, undistorted on load) with the real-camera
+//! preset ([`Config::handheld`]): odometry tracks every frame; a map made from them and
+//! relocalization of the same frames track every frame within 1 cm / 1 deg of the
+//! odometry poses; with the paper's affine `dark` (0.8, -0.2) and `light` (1.5, 0.1,
+//! clipping about a third of the pixels) applied to the repeat frames, at least 95 %.
+//! Run with `--nocapture` for the figures. How the fixture was derived from the original
+//! colour frames is in its README (and `tests/tum.rs` checks it when those are present).
+
+use host_sim::data::kitti::{affine_condition, apply_affine};
+use host_sim::metrics::{evaluate, EvalOptions};
+use host_sim::reloc::{build_map, run_reloc};
+use host_sim::vo::{write_run, FrameRecord, LoadedSequence, SequenceArgs};
+use host_sim::Pose;
+use std::path::{Path, PathBuf};
+use tracker_core::{Config, Gray, Status};
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-gray")
+}
+
+fn load(dir: &Path) -> LoadedSequence {
+    LoadedSequence::load(&SequenceArgs {
+        dataset: dir.display().to_string(),
+        camera: Some("tum-fr1".into()),
+        size: (640, 480),
+        max_frames: None,
+        quiet: true,
+    })
+    .unwrap()
+}
+
+/// Translation (m) and rotation (deg) between two poses.
+fn diff(a: &Pose, b: &Pose) -> (f64, f64) {
+    let e = a.inverse() * b;
+    (e.translation.vector.norm(), e.rotation.angle().to_degrees())
+}
+
+fn tracked(r: &[FrameRecord]) -> usize {
+    r.iter().filter(|r| r.status == Status::Tracked).count()
+}
+
+#[test]
+fn teach_and_repeat_on_the_real_fixture() {
+    let seq = load(&fixture());
+    assert_eq!((seq.frames.len(), seq.width, seq.height), (40, 640, 480));
+    let cfg = Config::handheld();
+    let gray = |i: usize| Gray::U8(&seq.frames[i].gray.data);
+
+    // Teach: odometry over every frame, keyframes into the map.
+    let (map, vo) = build_map(&seq, cfg, gray, true).unwrap();
+    let gt = seq.groundtruth();
+    let est: Vec<_> = vo
+        .iter()
+        .filter(|r| r.status == Status::Tracked)
+        .map(|r| host_sim::data::trajectory::Stamped {
+            t: r.t,
+            pose: r.pose,
+        })
+        .collect();
+    let m = evaluate(&gt, &est, &EvalOptions::ethl()).unwrap();
+    let near_gt = vo
+        .iter()
+        .zip(&seq.frames)
+        .filter(|(r, f)| {
+            let (t, a) = diff(&f.gt.unwrap(), &r.pose);
+            r.status == Status::Tracked && t <= 0.05 && a <= 3.0
+        })
+        .count();
+    println!(
+        "VO (handheld preset): {} of 40 tracked, {near_gt} tracked within 5 cm / 3 deg of ground \
+         truth, {} keyframes, {} dips; RPE {:.2} mm / {:.3} deg per frame",
+        tracked(&vo),
+        vo.iter().filter(|r| r.new_keyframe).count(),
+        vo.iter().filter(|r| r.stats.dip).count(),
+        m.rpe_trans_rmse_m.unwrap() * 1e3,
+        m.rpe_rot_rmse_deg.unwrap()
+    );
+    assert_eq!(tracked(&vo), 40);
+    assert_eq!(near_gt, 40);
+
+    // Repeat: the same frames, as they are and under the paper's affine conditions.
+    for condition in ["same", "dark", "light"] {
+        let grays: Vec<_> = seq
+            .frames
+            .iter()
+            .map(|f| {
+                let mut g = f.gray.clone();
+                if let Some((a, b)) = affine_condition(condition) {
+                    apply_affine(&mut g, a, b);
+                }
+                g
+            })
+            .collect();
+        let clipped = grays
+            .iter()
+            .flat_map(|g| &g.data)
+            .filter(|&&v| v == 0 || v == 255)
+            .count() as f64
+            / (40 * 640 * 480) as f64;
+        let (rel, stats) = run_reloc(
+            &seq,
+            Path::new("map"),
+            &map,
+            cfg,
+            |i| Gray::U8(&grays[i].data),
+            true,
+        )
+        .unwrap();
+        let close = |t_m: f64, deg: f64| {
+            rel.iter()
+                .zip(&vo)
+                .filter(|(r, v)| {
+                    let (t, a) = diff(&v.pose, &r.pose);
+                    r.status == Status::Tracked && t <= t_m && a <= deg
+                })
+                .count()
+        };
+        let (within_1, within_5) = (close(0.01, 1.0), close(0.05, 3.0));
+        println!(
+            "relocalization, {condition} ({:.0} % of pixels clipped): {} of 40 tracked, {within_1} \
+             within 1 cm / 1 deg and {within_5} within 5 cm / 3 deg of the VO poses; \
+             {} recoveries, {} alignments",
+            100.0 * clipped,
+            tracked(&rel),
+            stats.recoveries,
+            stats.alignments
+        );
+        if condition == "same" {
+            assert_eq!(within_1, 40);
+        } else {
+            assert!(
+                tracked(&rel) >= 38,
+                "{condition}: {} tracked",
+                tracked(&rel)
+            );
+            assert!(
+                within_5 >= 38,
+                "{condition}: {within_5} within 5 cm / 3 deg"
+            );
+        }
+    }
+    // The run's files are written as by `host-sim vo`.
+    let out = std::env::temp_dir().join(format!("host-sim-real-{}", std::process::id()));
+    let s = write_run(&out, "vo", &seq, &vo, &[0.25]).unwrap();
+    assert_eq!(s.metrics.frames_tracked, 40);
+    std::fs::remove_dir_all(&out).unwrap();
+}
