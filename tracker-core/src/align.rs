@@ -312,7 +312,6 @@ pub fn align_levels(
     cfg: &AlignConfig,
 ) -> Alignment {
     let n_levels = n_levels.min(levels.len()).min(MAX_LEVELS);
-    let n = if cfg.affine { 8 } else { 6 };
     let mut t = init;
     let mut aff = init_affine;
     let mut stats = [LevelStats::default(); MAX_LEVELS];
@@ -328,6 +327,14 @@ pub fn align_levels(
     for l in (finest.min(n_levels)..n_levels).rev() {
         let level = &levels[l];
         let pts = keyframe[l];
+        // The brightness is solved on the coarser levels and held at level 0 (with more
+        // than one level): the finest level has half the points, and the gain and bias
+        // are the same at every level.
+        let n = if cfg.affine && (l > 0 || n_levels == 1) {
+            8
+        } else {
+            6
+        };
         let active: &[usize] = if cfg.rotation_only_coarsest && l == n_levels - 1 && n_levels > 1 {
             &ROT[..n - 3]
         } else {

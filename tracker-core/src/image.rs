@@ -96,14 +96,18 @@ impl<'a, T: Copy> ImageView<'a, T> {
 impl ImageView<'_, f32> {
     /// Bilinear interpolation at `(u, v)` (pixel-centre coordinates); `None` unless the
     /// 2x2 neighbourhood lies inside the image.
-    #[inline]
+    // Always inlined: it is the inner loop of the solver.
+    #[inline(always)]
     pub fn sample(&self, u: f32, v: f32) -> Option<f32> {
-        // False for NaN too; checked in floating point first, so that an infinite or huge
-        // coordinate never reaches the integer arithmetic below.
-        if !(u >= 0.0 && v >= 0.0 && u < (self.width - 1) as f32 && v < (self.height - 1) as f32) {
+        if !(u >= 0.0 && v >= 0.0) {
             return None;
         }
+        // The casts saturate (an infinite or huge coordinate gives usize::MAX), and the
+        // sides are at least 1, so nothing here can overflow.
         let (x0, y0) = (u as usize, v as usize);
+        if x0 >= self.width - 1 || y0 >= self.height - 1 {
+            return None;
+        }
         let (fx, fy) = (u - x0 as f32, v - y0 as f32);
         let i = y0 * self.width + x0;
         let (a, b) = (self.data[i], self.data[i + 1]);

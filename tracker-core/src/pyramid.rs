@@ -54,12 +54,12 @@ fn mirror(i: isize, n: usize) -> usize {
     j.clamp(0, n - 1) as usize
 }
 
-/// The `[1, 3, 3, 1] / 8` tap sum of `a b d e` when some of them are masked (NaN): the
-/// weighted mean of the others when they hold at least half the weight, else NaN.
+/// The `[1, 3, 3, 1] / 8` filter over taps some of which are masked (NaN): the weighted
+/// mean of the others when they hold at least half the weight, else NaN.
 #[cold]
-fn masked_taps(a: f32, b: f32, d: f32, e: f32) -> f32 {
+fn masked_taps(taps: [f32; 4]) -> f32 {
     let (mut sum, mut weight) = (0.0f32, 0.0f32);
-    for (v, w) in [(a, 1.0f32), (b, 3.0), (d, 3.0), (e, 1.0)] {
+    for (v, w) in taps.into_iter().zip([1.0f32, 3.0, 3.0, 1.0]) {
         if !v.is_nan() {
             sum += w * v;
             weight += w;
@@ -72,48 +72,58 @@ fn masked_taps(a: f32, b: f32, d: f32, e: f32) -> f32 {
     }
 }
 
-/// One output of the halving filter over `a b d e`.
-#[inline]
-fn taps(a: f32, b: f32, d: f32, e: f32) -> f32 {
-    let o = (a + e + 3.0 * (b + d)) * 0.125;
-    if o.is_nan() {
-        masked_taps(a, b, d, e)
-    } else {
-        o
-    }
-}
-
 /// Blurs and halves `src` (`w x h`) into `dst` (`w/2 x h/2`), using `tmp` (`w/2 * h`).
 ///
-/// Masked (NaN) samples are left out of the blur: an output is the weighted mean of the
-/// unmasked taps when those carry at least half of the filter weight in each direction,
-/// and masked otherwise. So a masked region shrinks by about a pixel per side and level
-/// instead of growing by the filter's reach, and the coarse levels keep the points next
-/// to it.
-fn halve(src: &[f32], w: usize, h: usize, tmp: &mut [f32], dst: &mut [f32]) {
+/// With `masked` (some sample of `src` may be NaN), a NaN sample is left out of the blur:
+/// an output is the weighted mean of the unmasked taps when those carry at least half of
+/// the filter weight in each direction, and masked otherwise. So a masked region shrinks
+/// by about a pixel per side and level instead of growing by the filter's reach, and the
+/// coarse levels keep the points next to it. The plain filter runs first (NaN spreads
+/// through it), and only the outputs it left NaN are redone, so an image without masked
+/// pixels costs nothing more.
+fn halve(src: &[f32], w: usize, h: usize, masked: bool, tmp: &mut [f32], dst: &mut [f32]) {
     let (w2, h2) = (w / 2, h / 2);
     // Horizontal pass: tmp(x, y) = [1 3 3 1] / 8 over src(2x-1 .. 2x+2, y).
+    let row_taps = |row: &[f32], x: usize| {
+        let c = 2 * x as isize;
+        [
+            row[mirror(c - 1, w)],
+            row[c as usize],
+            row[c as usize + 1],
+            row[mirror(c + 2, w)],
+        ]
+    };
     for y in 0..h {
         let row = &src[y * w..(y + 1) * w];
         let out = &mut tmp[y * w2..(y + 1) * w2];
         for (x, o) in out.iter_mut().enumerate() {
-            let c = 2 * x as isize;
-            let a = row[mirror(c - 1, w)];
-            let b = row[c as usize];
-            let d = row[c as usize + 1];
-            let e = row[mirror(c + 2, w)];
-            *o = taps(a, b, d, e);
+            let [a, b, d, e] = row_taps(row, x);
+            *o = (a + e + 3.0 * (b + d)) * 0.125;
+        }
+        if masked {
+            for (x, o) in out.iter_mut().enumerate() {
+                if o.is_nan() {
+                    *o = masked_taps(row_taps(row, x));
+                }
+            }
         }
     }
     // Vertical pass.
     for y in 0..h2 {
         let c = 2 * y as isize;
-        let ra = mirror(c - 1, h) * w2;
-        let rb = c as usize * w2;
-        let rd = (c as usize + 1) * w2;
-        let re = mirror(c + 2, h) * w2;
-        for x in 0..w2 {
-            dst[y * w2 + x] = taps(tmp[ra + x], tmp[rb + x], tmp[rd + x], tmp[re + x]);
+        let row = |r: usize| &tmp[r * w2..(r + 1) * w2];
+        let (ra, rb) = (row(mirror(c - 1, h)), row(c as usize));
+        let (rd, re) = (row(c as usize + 1), row(mirror(c + 2, h)));
+        let out = &mut dst[y * w2..(y + 1) * w2];
+        for ((((o, &a), &b), &d), &e) in out.iter_mut().zip(ra).zip(rb).zip(rd).zip(re) {
+            *o = (a + e + 3.0 * (b + d)) * 0.125;
+        }
+        if masked {
+            for (x, o) in out.iter_mut().enumerate() {
+                if o.is_nan() {
+                    *o = masked_taps([ra[x], rb[x], rd[x], re[x]]);
+                }
+            }
         }
     }
 }
@@ -160,33 +170,40 @@ pub fn build_intensity(
     out: &mut [f32],
 ) {
     let level0 = &mut out[..width * height];
-    match (gray, mask_saturated) {
-        (Gray::U8(g), false) => {
+    // `any` counts the clipped samples: a sum, so that the loops stay branch-free.
+    let mut any = 0u32;
+    match gray {
+        Gray::U8(g) if mask_saturated => {
             for (o, &v) in level0.iter_mut().zip(g) {
-                *o = v as f32 * (1.0 / 255.0);
-            }
-        }
-        (Gray::U8(g), true) => {
-            for (o, &v) in level0.iter_mut().zip(g) {
-                *o = if v == 0 || v == 255 {
+                let clipped = v == 0 || v == 255;
+                any += clipped as u32;
+                *o = if clipped {
                     f32::NAN
                 } else {
                     v as f32 * (1.0 / 255.0)
                 };
             }
         }
-        (Gray::F32(g), false) => level0.copy_from_slice(&g[..width * height]),
-        (Gray::F32(g), true) => {
+        Gray::U8(g) => {
             for (o, &v) in level0.iter_mut().zip(g) {
-                *o = if v > 0.0 && v < 1.0 { v } else { f32::NAN };
+                *o = v as f32 * (1.0 / 255.0);
             }
         }
+        Gray::F32(g) if mask_saturated => {
+            for (o, &v) in level0.iter_mut().zip(g) {
+                let clipped = !(v > 0.0 && v < 1.0);
+                any += clipped as u32;
+                *o = if clipped { f32::NAN } else { v };
+            }
+        }
+        Gray::F32(g) => level0.copy_from_slice(&g[..width * height]),
     }
+    let masked = any > 0;
     for l in 1..levels {
         let (w, h) = (width >> (l - 1), height >> (l - 1));
         let (prev, rest) = out.split_at_mut(level_offset(width, height, l));
         let src = &prev[level_offset(width, height, l - 1)..];
-        halve(src, w, h, tmp, &mut rest[..(w / 2) * (h / 2)]);
+        halve(src, w, h, masked, tmp, &mut rest[..(w / 2) * (h / 2)]);
     }
 }
 
