@@ -1,7 +1,9 @@
 //! Relocalization with the int8 CAT on rendered scenes the model never saw (scene 0 of
 //! seeds other than the training seed 1), with and without the affine brightness model on
 //! top of the CAT: the held-out target of the localization issue is that under `global`
-//! and `local_global` the worst scene is within 10 points of the best.
+//! and `local_global` the worst scene is within 10 points of the best. Beside the frames
+//! tracked it prints how many of them are within 5 cm / 3 deg of the teach run's own
+//! poses (the map's frame: every condition of a scene follows the same camera path).
 //!
 //! A measurement of minutes (five scenes rendered at 320x240, 300 frames each, the first
 //! time), so it is not part of the test command:
@@ -56,8 +58,11 @@ fn int8_cat_relocalizes_every_held_out_scene() {
     let size = cat.size();
     // tracked[condition][affine] per seed.
     let mut tracked = vec![[Vec::new(), Vec::new()]; CONDITIONS.len()];
-    println!("| seed | condition | int8 CAT: tracked (%) | int8 CAT + affine: tracked (%) |");
-    println!("|---|---|---|---|");
+    println!(
+        "| seed | condition | int8 CAT: tracked (%) | and within 5 cm / 3 deg (%) | \
+         int8 CAT + affine: tracked (%) | and within 5 cm / 3 deg (%) |"
+    );
+    println!("|---|---|---|---|---|---|");
     for &seed in &seeds {
         let scene = ensure_rendered(
             &data.join(format!("seed{seed}")),
@@ -74,7 +79,7 @@ fn int8_cat_relocalizes_every_held_out_scene() {
             .iter()
             .map(|f| cat.apply(&f.rgb).unwrap())
             .collect();
-        let (map, _) =
+        let (map, taught) =
             build_map(&teach, Config::ethl(), |i| Gray::U8(&grays[i].data), true).unwrap();
         for (k, cond) in CONDITIONS.iter().enumerate() {
             let seq = load(&scene.join(cond), size);
@@ -84,6 +89,7 @@ fn int8_cat_relocalizes_every_held_out_scene() {
                 .map(|f| cat.apply(&f.rgb).unwrap())
                 .collect();
             let mut row = [0.0; 2];
+            let mut near = [0.0; 2];
             for (a, affine) in [false, true].into_iter().enumerate() {
                 let mut cfg = Config::ethl();
                 cfg.align.affine = affine;
@@ -100,10 +106,24 @@ fn int8_cat_relocalizes_every_held_out_scene() {
                     .iter()
                     .filter(|r| r.status == Status::Tracked)
                     .count();
+                let close = records
+                    .iter()
+                    .zip(&taught)
+                    .filter(|(r, t)| {
+                        let e = t.pose.inverse() * r.pose;
+                        r.status == Status::Tracked
+                            && e.translation.vector.norm() <= 0.05
+                            && e.rotation.angle().to_degrees() <= 3.0
+                    })
+                    .count();
                 row[a] = 100.0 * n as f64 / records.len() as f64;
+                near[a] = 100.0 * close as f64 / records.len() as f64;
                 tracked[k][a].push(row[a]);
             }
-            println!("| {seed} | {cond} | {:.2} | {:.2} |", row[0], row[1]);
+            println!(
+                "| {seed} | {cond} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                row[0], near[0], row[1], near[1]
+            );
         }
     }
     for (k, cond) in CONDITIONS.iter().enumerate() {

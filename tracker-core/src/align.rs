@@ -18,15 +18,19 @@
 //!
 //! # Saturated pixels
 //! A tracking image may mark pixels as unusable with NaN: the trackers do so for clipped
-//! pixels (0 or 255; see [`crate::vo::Config::mask_saturated`]), and the pyramid spreads
-//! the mark to every coarser pixel it touches. A point whose bilinear sample touches a
-//! marked pixel is counted in [`LevelStats::clipped`] and left out of the cost, so a
-//! clipped region (an over-exposed window, the black corners of an undistorted image, the
-//! paper's affine `light` that clips everything above 0.6) neither pulls the pose nor
-//! biases the brightness estimate: a clipped pixel says nothing about `g I_r + b`.
+//! pixels (0 or 255; see [`crate::vo::Config::mask_saturated`]), and the pyramid blurs
+//! only the unmarked pixels into its coarser levels, marking a coarse pixel only where
+//! most of its blur footprint is marked (see [`crate::pyramid`]). A point whose bilinear
+//! sample touches a marked pixel is counted in [`LevelStats::clipped`] and left out of the
+//! cost, so a clipped region (an over-exposed window, the black corners of an undistorted
+//! image, the paper's affine `light` that clips everything above 0.6) neither pulls the
+//! pose nor biases the brightness estimate: a clipped pixel says nothing about
+//! `g I_r + b`.
 //!
 //! # Brightness
-//! With [`AlignConfig::affine`] on, gain and bias are solved with the pose. The Huber
+//! With [`AlignConfig::affine`] on, gain and bias are solved with the pose on every level
+//! but the finest, which keeps them (it holds half of the points, and the brightness
+//! change is the same at every level). The Huber
 //! weights make that estimate robust to the points whose brightness changed otherwise
 //! (shadows, highlights), and the clipped points are out of it. Where no estimate is at
 //! hand (the first frame against a map made in other light, a recovery),

@@ -12,9 +12,11 @@
 //! - [`image`], [`pyramid`]: checked image views, blur-and-halve pyramids;
 //! - [`keyframe`]: point selection and the per-keyframe precomputation;
 //! - [`align`]: inverse compositional Gauss-Newton with per-pixel covariance and Huber IRLS;
-//! - [`vo`]: the tracker (keyframe policy, prediction, tracked/lost decision);
+//! - [`vo`]: the tracker (keyframe policy, prediction, tracked/lost decision, recovery,
+//!   the presets);
 //! - [`map`], [`crc32`]: keyframe maps collected during odometry and their checked file;
-//! - [`reloc`]: relocalization against the nearest map keyframes (teach and repeat).
+//! - [`reloc`]: relocalization against the map keyframes that share the most view with
+//!   the predicted camera, with a recovery search after lost frames (teach and repeat).
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]

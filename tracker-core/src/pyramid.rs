@@ -6,7 +6,8 @@
 //! consistent with [`crate::camera::PinholeCamera::at_level`]: output pixel `x` is
 //! centred between input pixels `2x` and `2x + 1`, so the blur is the even binomial
 //! kernel `[1, 3, 3, 1] / 8` centred there (a proper low-pass before subsampling),
-//! with mirrored borders.
+//! with mirrored borders. Masked (NaN) intensities, the clipped pixels of
+//! [`build_intensity`], are left out of the blur (see `halve`).
 
 /// The largest number of pyramid levels supported.
 pub const MAX_LEVELS: usize = 6;

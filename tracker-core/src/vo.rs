@@ -53,10 +53,30 @@
 //!
 //! Only after [`Config::restart_after_lost`] consecutive lost frames does odometry start
 //! over: the frame becomes the keyframe at the predicted pose (reported lost, with
-//! `new_keyframe`, and counted in [`VoStats::restarts`]); a frame that is mostly clipped
-//! (a blackout) never restarts it, so the keyframe from before the blackout is still there
-//! when the light returns. [`Tracker::stats`] counts tracked and lost frames, dips,
-//! recoveries and the frames each took ([`RecoveryStats`]).
+//! `new_keyframe`, and counted in [`VoStats::restarts`]). That is the one place a
+//! keyframe is made at a guessed pose, and it is a choice of the preset: the dataset
+//! presets restart at the first lost frame whose search failed (on rendered sequences
+//! the light changes for good, so the old keyframe never fits again and waiting only
+//! extrapolates further), [`Config::handheld`] after 3 (a hand-held camera loses frames
+//! to blur and brief occlusions, and its view returns). A frame that is mostly clipped
+//! (at least half of its coarsest level: a blackout) never restarts odometry, so the
+//! keyframe from before the blackout is still there when the light returns.
+//! [`Tracker::stats`] counts tracked and lost frames, dips, recoveries and the frames
+//! each took ([`RecoveryStats`]).
+//!
+//! # Keyframes
+//! A tracked frame becomes the new keyframe when its translation or rotation from the
+//! keyframe exceeds [`Config::keyframe_translation`] or [`Config::keyframe_rotation`],
+//! when its inlier ratio falls below [`Config::keyframe_inlier_ratio`] (the keyframe no
+//! longer explains the image, say in changing light: it is refreshed from a frame whose
+//! pose is still trusted, before frames are lost), or on a second dip in a row.
+//!
+//! # Trust region
+//! Every alignment runs with [`AlignConfig::max_translation`] and
+//! [`AlignConfig::max_rotation`] set to the (widened) jump limits of the decision
+//! ([`QualityConfig::trust_region`]): the solver looks for the best pose that the
+//! decision could accept, instead of sliding off (under a badly changed appearance) to a
+//! far one that it would reject anyway.
 //!
 //! # Saturated pixels
 //! With [`Config::mask_saturated`] (on in every preset) a clipped pixel (0 or 255) is
@@ -108,6 +128,10 @@ pub struct QualityConfig {
 /// The most the jump test's thresholds widen while frames are lost.
 pub const MAX_JUMP_WIDENING: u32 = 5;
 
+/// The solver's trust region as a multiple of the jump limits (see
+/// [`QualityConfig::trust_region`]).
+pub const TRUST_REGION: f32 = 1.5;
+
 impl QualityConfig {
     /// The defaults, usable in `const` contexts.
     pub const DEFAULT: QualityConfig = QualityConfig {
@@ -139,8 +163,8 @@ impl QualityConfig {
     /// [`AlignConfig::max_translation`]).
     pub fn trust_region(&self, align: &AlignConfig) -> AlignConfig {
         AlignConfig {
-            max_translation: self.max_jump_translation,
-            max_rotation: self.max_jump_rotation,
+            max_translation: TRUST_REGION * self.max_jump_translation,
+            max_rotation: TRUST_REGION * self.max_jump_rotation,
             ..*align
         }
     }
@@ -191,7 +215,11 @@ impl Default for Config {
 }
 
 impl Config {
-    /// ETHL / indoor RGB-D: sigma_I 0.1, depth noise 0.01 m, keyframes every 0.2 m / 15 deg.
+    /// ETHL / indoor RGB-D: sigma_I 0.1, depth noise 0.01 m, keyframes every 0.2 m / 15 deg
+    /// or below an inlier ratio of 0.6, clipped pixels masked, the affine model off (the
+    /// tables run it as a variant), restarts at the first lost frame whose recovery search
+    /// failed; the solver and decision defaults of [`AlignConfig::DEFAULT`] and
+    /// [`QualityConfig::DEFAULT`]. The other dataset presets derive from it.
     pub const fn ethl() -> Config {
         Config {
             levels: 4,
