@@ -94,11 +94,39 @@ fn walk(view: &MapView<'_>) {
         }
         let again = KeyframeMap::load_keyframe(view, i, &mut scratch).expect("same keyframe");
         assert_eq!(again.point_count(), n);
+        // Point by point and level by level, the same points.
+        let all: Vec<[u32; KeyPoint::FLOATS]> = again
+            .levels
+            .iter()
+            .flat_map(|l| l.iter())
+            .map(|p| p.to_floats().map(f32::to_bits))
+            .collect();
+        for (j, want) in all.iter().enumerate() {
+            let p = view.keyframe_point(i, j).expect("point in range");
+            assert_eq!(&p.to_floats().map(f32::to_bits), want);
+        }
+        assert!(view.keyframe_point(i, n).is_none());
+        let mut coarse = vec![KeyPoint::default(); max];
+        for first in 0..=MAX_LEVELS {
+            let kf = view
+                .load_levels(i, first, &mut coarse)
+                .expect("scratch of max_keyframe_points holds every level range");
+            let skip: usize = e.counts[..first].iter().sum();
+            let got: Vec<_> = kf
+                .levels
+                .iter()
+                .flat_map(|l| l.iter())
+                .map(|p| p.to_floats().map(f32::to_bits))
+                .collect();
+            assert_eq!(got, all[skip..], "levels from {first}");
+        }
     }
     assert_eq!(total, view.point_count());
     assert!(view.keyframe(view.len()).is_none());
     assert!(view.keyframe(usize::MAX).is_none());
     assert!(view.load_keyframe(view.len(), &mut scratch).is_none());
+    assert!(view.keyframe_point(view.len(), 0).is_none());
+    assert!(view.load_levels(view.len(), 0, &mut scratch).is_none());
     if let (Some(i), true) = (largest, max > 0) {
         assert!(view.load_keyframe(i, &mut scratch[..max - 1]).is_none());
     }

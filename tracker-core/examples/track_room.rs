@@ -1,7 +1,8 @@
 //! Tracks a rendered sequence of the core's test room and prints every pose as the raw
 //! bits of its `f32` values, so runs on different targets can be compared bit for bit
 //! (`scripts/test-all.sh` runs it natively and under `qemu-aarch64`):
-//! `cargo run --example track_room --features test-util`.
+//! `cargo run --example track_room --features test-util`. Frames 20 to 22 are black, so
+//! the masked pyramid, the lost frames and the recovery search are compared too.
 
 use tracker_core::test_util::render_room;
 use tracker_core::{Buffers, Config, Frame, Gray, KeyPoint, PinholeCamera, Tracker};
@@ -27,6 +28,9 @@ fn main() {
     let mut depth = vec![0.0f32; w * h];
     for i in 0..40 {
         render_room(&cam, &pose(i), w, h, &mut gray, &mut depth);
+        if (20..23).contains(&i) {
+            gray.fill(0.0);
+        }
         let g8: Vec<u8> = tracker_core::test_util::to_u8(&gray).collect();
         let r = match tracker.track(&Frame {
             gray: Gray::U8(&g8),
