@@ -68,8 +68,9 @@ pub struct AlignConfig {
     pub min_points: usize,
     /// Trust region: the farthest (metres) an estimate may move from the starting pose;
     /// a step beyond it is rejected like one that raises the cost. The trackers set it
-    /// to the jump limit of their decision, so the solver looks for the best pose the
-    /// decision could accept instead of sliding off to a far one.
+    /// to 1.5 times the jump limit of their decision
+    /// ([`crate::vo::QualityConfig::trust_region`]), so the solver stays near its start
+    /// instead of sliding off to a far pose; infinite (off) by default.
     pub max_translation: f32,
     /// Trust region: the largest rotation (radians) from the starting pose.
     pub max_rotation: f32,

@@ -40,8 +40,8 @@
 //! # Lost frames and recovery
 //! A lost frame reports the constant-velocity prediction as its pose, and changes
 //! nothing else: the keyframe, its brightness model and the velocity (measured only
-//! between two consecutive tracked frames) are kept, so a lost frame never makes a
-//! keyframe at a guessed pose. When the first alignment fails, the same frame runs the
+//! between two consecutive tracked frames) are kept: a lost frame makes no keyframe at
+//! a guessed pose (but for the restarts below). When the first alignment fails, the same frame runs the
 //! recovery search against the kept keyframe: it aligns the two coarsest pyramid levels
 //! from the last tracked pose and from the keyframe's own pose (the camera back where the
 //! keyframe was), keeps the start whose coarse alignment has the most inliers, and
@@ -73,10 +73,11 @@
 //!
 //! # Trust region
 //! Every alignment runs with [`AlignConfig::max_translation`] and
-//! [`AlignConfig::max_rotation`] set to the (widened) jump limits of the decision
-//! ([`QualityConfig::trust_region`]): the solver looks for the best pose that the
-//! decision could accept, instead of sliding off (under a badly changed appearance) to a
-//! far one that it would reject anyway.
+//! [`AlignConfig::max_rotation`] set to [`TRUST_REGION`] (1.5) times the (widened) jump
+//! limits of the decision ([`QualityConfig::trust_region`]): the solver looks for a pose
+//! near its start instead of sliding off (under a badly changed appearance) to a far
+//! one, and an estimate that stops at the region's edge is past the jump limits, so the
+//! decision rejects it.
 //!
 //! # Saturated pixels
 //! With [`Config::mask_saturated`] (on in every preset) a clipped pixel (0 or 255) is
