@@ -8,7 +8,8 @@
 //!
 //! # The network
 //!
-//! The CAT network is a pix2pix-style U-Net (see `REFERENCE.md`, section 1).
+//! The CAT network is the paper's pix2pix-style U-Net (the generator of its reference
+//! implementation, in the pre-activation order described here).
 //! With `L = levels` and `f(i) = min(base_features * 2^i, feature_cap)`:
 //!
 //! * down stage `i` (`0 <= i < L`) produces `d_i` with `f(i)` channels at half the
@@ -465,6 +466,26 @@ pub struct StageShape {
     pub out_width: usize,
     /// Kernel `(rows, cols)`.
     pub kernel: (usize, usize),
+}
+
+/// `Down 1x96x128 -> 8x48x64, 4x4`: kind, input and output (channels x rows x
+/// columns), kernel.
+impl core::fmt::Display for StageShape {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{:?} {}x{}x{} -> {}x{}x{}, {}x{}",
+            self.kind,
+            self.in_channels,
+            self.in_height,
+            self.in_width,
+            self.out_channels,
+            self.out_height,
+            self.out_width,
+            self.kernel.0,
+            self.kernel.1
+        )
+    }
 }
 
 impl StageShape {

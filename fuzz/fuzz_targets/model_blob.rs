@@ -1,24 +1,26 @@
 //! Fuzzes the int8 model blob parser, `cat_int8::Model::parse`, and runs what it accepts.
 //!
-//! The input is one flag byte, then the blob. Flag bit 1: write the blob's length into
-//! its declared-length field (bytes 8..12) first; flag bit 0: then recompute the CRC-32
-//! at the declared end (`docs/model-format.md`), so that mutations reach the checks
-//! behind the checksum. The contract checked, "once accepted, running cannot fail on the
+//! The input is one flag byte, then the blob; the flags can fix its declared length and
+//! its CRC-32 (`cat_fuzz::sealed_file`, `docs/model-format.md`), so that mutations reach
+//! the checks behind the checksum. The contract checked, "once accepted, running cannot fail on the
 //! blob's account":
 //!
 //! * every accessor of an accepted model answers (each stage's layers and quantization,
 //!   the `tanh` table), and the arena it asks for is the planner's for its configuration;
 //! * the owned copy (`QuantizedModel::from_model`) encodes to the very same bytes;
 //! * the model runs on a deterministic input with an arena of `arena_bytes` (filled with
-//!   garbage) on the reference, fast and DSP backends, which give the same bytes and
-//!   statistics. Any panic is a bug.
+//!   garbage) on the reference, fast (its widest build, the AVX2 one and, with the weights
+//!   laid out once in garbage-filled storage, `Prepared`), DSP and Helium backends, which
+//!   give the same bytes and statistics. Any panic is a bug.
 //!
 //! An accepted blob whose configuration would take long to run (the image size is free
 //! of the blob's size) is parsed and checked but not run: see [`MAX_RUN_MACS`].
 #![no_main]
 
 use cat_int8::format::{QuantizedModel, TANH_LEN};
-use cat_int8::kernels::{dsp::Dsp, fast::Fast, Kernels};
+use cat_int8::kernels::fast::{Fast, InstructionSet, Limited};
+use cat_int8::kernels::prepared::Prepared;
+use cat_int8::kernels::{dsp::Dsp, mve::Mve, Kernels};
 use cat_int8::{arena_bytes, run, run_with, Model};
 use libfuzzer_sys::fuzz_target;
 
@@ -27,17 +29,9 @@ use libfuzzer_sys::fuzz_target;
 const MAX_RUN_MACS: u64 = 2_000_000;
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&flags, rest)) = data.split_first() else {
+    let Some((flags, blob)) = cat_fuzz::sealed_file(data) else {
         return;
     };
-    let mut blob = rest.to_vec();
-    if flags & 2 != 0 && blob.len() >= 12 {
-        let len = blob.len() as u32;
-        blob[8..12].copy_from_slice(&len.to_le_bytes());
-    }
-    if flags & 1 != 0 {
-        reseal(&mut blob);
-    }
     let Ok(model) = Model::parse(&blob) else {
         return;
     };
@@ -71,7 +65,10 @@ fuzz_target!(|data: &[u8]| {
     let mut expected = vec![0u8; config.output_len()];
     let stats = run(&model, &input, &mut expected, &mut arena).expect("buffers are sized");
     assert_eq!(stats.macs, macs);
-    let backends: [&dyn Kernels; 2] = [&Fast, &Dsp];
+    let mut storage = vec![0xC3u8; Prepared::bytes(&model)];
+    let prepared = Prepared::new(&model, &mut storage).expect("storage of Prepared::bytes");
+    let avx2 = Limited(InstructionSet::Avx2);
+    let backends: [&dyn Kernels; 5] = [&Fast, &avx2, &prepared, &Dsp, &Mve];
     for kernels in backends {
         arena.fill(0x5A);
         let mut out = vec![0u8; config.output_len()];
@@ -80,16 +77,3 @@ fuzz_target!(|data: &[u8]| {
         assert_eq!(s, stats);
     }
 });
-
-/// Recomputes the CRC-32 in the four bytes before the declared end, when the declared
-/// length fits the blob (else leaves it alone for the envelope checks to reject).
-fn reseal(blob: &mut [u8]) {
-    if blob.len() < 12 {
-        return;
-    }
-    let declared = u32::from_le_bytes([blob[8], blob[9], blob[10], blob[11]]) as usize;
-    if (12..=blob.len()).contains(&declared) {
-        let crc = cat_int8::crc32(&blob[..declared - 4]);
-        blob[declared - 4..declared].copy_from_slice(&crc.to_le_bytes());
-    }
-}

@@ -7,27 +7,26 @@
 //! Run with `--nocapture` for the figures. How the fixture was derived from the original
 //! colour frames is in its README (and `tests/tum.rs` checks it when those are present).
 
+use host_sim::data::camera::Camera;
 use host_sim::data::kitti::{affine_condition, apply_affine};
-use host_sim::metrics::{evaluate, EvalOptions};
-use host_sim::reloc::{build_map, run_reloc};
-use host_sim::vo::{write_run, FrameRecord, LoadedSequence, SequenceArgs};
+use host_sim::data::{load_dataset, DatasetKind, DatasetSpec, LoadOptions, LoadedSequence};
+use host_sim::eval::run::report_run;
+use host_sim::eval::{evaluate, EvalOptions};
+use host_sim::pipeline::{FrameRecord, MapFile, Pipeline, Variant};
 use host_sim::Pose;
 use std::path::{Path, PathBuf};
-use tracker_core::{Config, Gray, Status};
+use tracker_core::{Config, Status};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-gray")
 }
 
 fn load(dir: &Path) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: Some("tum-fr1".into()),
-        size: (640, 480),
-        max_frames: None,
-        quiet: true,
-    })
-    .unwrap()
+    let opts = LoadOptions {
+        camera: Camera::preset("tum-fr1"),
+        ..LoadOptions::new((640, 480))
+    };
+    load_dataset(&DatasetSpec::Tum(dir.to_path_buf()), &opts).unwrap()
 }
 
 /// Translation (m) and rotation (deg) between two poses.
@@ -44,11 +43,15 @@ fn tracked(r: &[FrameRecord]) -> usize {
 fn teach_and_repeat_on_the_real_fixture() {
     let seq = load(&fixture());
     assert_eq!((seq.frames.len(), seq.width, seq.height), (40, 640, 480));
-    let cfg = Config::handheld();
-    let gray = |i: usize| Gray::U8(&seq.frames[i].gray.data);
+    let p = Pipeline::with_config(Variant::Plain, &[], Config::handheld()).unwrap();
 
     // Teach: odometry over every frame, keyframes into the map.
-    let (map, vo) = build_map(&seq, cfg, gray, true).unwrap();
+    let (bytes, teach) = p.map(&p.input(&seq).unwrap(), true).unwrap();
+    let map = MapFile {
+        path: PathBuf::from("map"),
+        bytes,
+    };
+    let vo = &teach.records;
     let gt = seq.groundtruth();
     let est: Vec<_> = vo
         .iter()
@@ -58,7 +61,7 @@ fn teach_and_repeat_on_the_real_fixture() {
             pose: r.pose,
         })
         .collect();
-    let m = evaluate(&gt, &est, &EvalOptions::ethl()).unwrap();
+    let m = evaluate(&gt, &est, &EvalOptions::of(DatasetKind::Tum)).unwrap();
     let near_gt = vo
         .iter()
         .zip(&seq.frames)
@@ -70,46 +73,35 @@ fn teach_and_repeat_on_the_real_fixture() {
     println!(
         "VO (handheld preset): {} of 40 tracked, {near_gt} tracked within 5 cm / 3 deg of ground \
          truth, {} keyframes, {} dips; RPE {:.2} mm / {:.3} deg per frame",
-        tracked(&vo),
+        tracked(vo),
         vo.iter().filter(|r| r.new_keyframe).count(),
         vo.iter().filter(|r| r.stats.dip).count(),
         m.rpe_trans_rmse_m.unwrap() * 1e3,
         m.rpe_rot_rmse_deg.unwrap()
     );
-    assert_eq!(tracked(&vo), 40);
+    assert_eq!(tracked(vo), 40);
     assert_eq!(near_gt, 40);
 
     // Repeat: the same frames, as they are and under the paper's affine conditions.
     for condition in ["same", "dark", "light"] {
-        let grays: Vec<_> = seq
+        let mut repeat = load(&fixture());
+        if let Some((a, b)) = affine_condition(condition) {
+            for f in &mut repeat.frames {
+                apply_affine(&mut f.gray, a, b);
+            }
+        }
+        let clipped = repeat
             .frames
             .iter()
-            .map(|f| {
-                let mut g = f.gray.clone();
-                if let Some((a, b)) = affine_condition(condition) {
-                    apply_affine(&mut g, a, b);
-                }
-                g
-            })
-            .collect();
-        let clipped = grays
-            .iter()
-            .flat_map(|g| &g.data)
+            .flat_map(|f| &f.gray.data)
             .filter(|&&v| v == 0 || v == 255)
             .count() as f64
             / (40 * 640 * 480) as f64;
-        let (rel, stats) = run_reloc(
-            &seq,
-            Path::new("map"),
-            &map,
-            cfg,
-            |i| Gray::U8(&grays[i].data),
-            true,
-        )
-        .unwrap();
+        let run = p.reloc(&p.input(&repeat).unwrap(), &map, true).unwrap();
+        let (rel, stats) = (&run.records, run.reloc.unwrap());
         let close = |t_m: f64, deg: f64| {
             rel.iter()
-                .zip(&vo)
+                .zip(vo)
                 .filter(|(r, v)| {
                     let (t, a) = diff(&v.pose, &r.pose);
                     r.status == Status::Tracked && t <= t_m && a <= deg
@@ -122,18 +114,14 @@ fn teach_and_repeat_on_the_real_fixture() {
              within 1 cm / 1 deg and {within_5} within 5 cm / 3 deg of the VO poses; \
              {} recoveries, {} alignments",
             100.0 * clipped,
-            tracked(&rel),
+            tracked(rel),
             stats.recoveries,
             stats.alignments
         );
         if condition == "same" {
             assert_eq!(within_1, 40);
         } else {
-            assert!(
-                tracked(&rel) >= 38,
-                "{condition}: {} tracked",
-                tracked(&rel)
-            );
+            assert!(tracked(rel) >= 38, "{condition}: {} tracked", tracked(rel));
             assert!(
                 within_5 >= 38,
                 "{condition}: {within_5} within 5 cm / 3 deg"
@@ -142,7 +130,7 @@ fn teach_and_repeat_on_the_real_fixture() {
     }
     // The run's files are written as by `host-sim vo`.
     let out = std::env::temp_dir().join(format!("host-sim-real-{}", std::process::id()));
-    let s = write_run(&out, "vo", &seq, &vo, &[0.25]).unwrap();
+    let s = report_run(&out, "vo", &teach, &seq, &[0.25]).unwrap();
     assert_eq!(s.metrics.frames_tracked, 40);
     std::fs::remove_dir_all(&out).unwrap();
 }

@@ -13,24 +13,20 @@
 //! layout `host-sim demo --seed S --scene 0 --data DIR` writes, so its renders can be
 //! reused).
 
-use host_sim::demo::ensure_rendered;
-use host_sim::reloc::{build_map, run_reloc};
-use host_sim::tables::{load_cats, Variant};
-use host_sim::vo::{LoadedSequence, SequenceArgs};
+use host_sim::data::synth::ensure_rendered;
+use host_sim::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
+use host_sim::pipeline::{load_cats, MapFile, Pipeline, Precision, Variant};
 use std::path::{Path, PathBuf};
 use tests::workspace;
-use tracker_core::{Config, Gray, Status};
+use tracker_core::Status;
 
 const CONDITIONS: [&str; 3] = ["global", "local_global", "local"];
 
 fn load(dir: &Path, size: (usize, usize)) -> LoadedSequence {
-    LoadedSequence::load(&SequenceArgs {
-        dataset: dir.display().to_string(),
-        camera: None,
-        size,
-        max_frames: None,
-        quiet: true,
-    })
+    load_dataset(
+        &DatasetSpec::Tum(dir.to_path_buf()),
+        &LoadOptions::new(size),
+    )
     .unwrap()
 }
 
@@ -50,12 +46,9 @@ fn int8_cat_relocalizes_every_held_out_scene() {
     let data = std::env::var("CAT_HELDOUT_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|_| workspace().join("target/heldout"));
-    let (cats, _) = load_cats(&workspace().join("models/micro")).unwrap();
-    let (_, cat) = cats
-        .iter()
-        .find(|(v, _)| *v == Variant::Int8Cat)
-        .expect("the shipped int8 CAT");
-    let size = cat.size();
+    let (mut cats, _) = load_cats(&workspace().join("models/micro")).unwrap();
+    cats.retain(|c| c.precision() == Precision::Int8);
+    let size = cats.first().expect("the shipped int8 CAT").size();
     // tracked[condition][affine] per seed.
     let mut tracked = vec![[Vec::new(), Vec::new()]; CONDITIONS.len()];
     println!(
@@ -74,41 +67,33 @@ fn int8_cat_relocalizes_every_held_out_scene() {
         )
         .unwrap();
         let teach = load(&scene.join("static"), size);
-        let grays: Vec<_> = teach
-            .frames
-            .iter()
-            .map(|f| cat.apply(&f.rgb).unwrap())
-            .collect();
-        let (map, taught) =
-            build_map(&teach, Config::ethl(), |i| Gray::U8(&grays[i].data), true).unwrap();
+        // The board's pipeline: the int8 CAT with the tracker preset the variant runs.
+        let p = Pipeline::for_sequence(Variant::Int8Cat, &cats, &teach).unwrap();
+        let (bytes, taught) = p.map(&p.input(&teach).unwrap(), true).unwrap();
+        let map = MapFile {
+            path: PathBuf::from("map"),
+            bytes,
+        };
         for (k, cond) in CONDITIONS.iter().enumerate() {
             let seq = load(&scene.join(cond), size);
-            let grays: Vec<_> = seq
-                .frames
-                .iter()
-                .map(|f| cat.apply(&f.rgb).unwrap())
-                .collect();
+            let input = p.input(&seq).unwrap();
             let mut row = [0.0; 2];
             let mut near = [0.0; 2];
             for (a, affine) in [false, true].into_iter().enumerate() {
-                let mut cfg = Config::ethl();
+                let mut cfg = p.config;
                 cfg.align.affine = affine;
-                let (records, _) = run_reloc(
-                    &seq,
-                    Path::new("map"),
-                    &map,
-                    cfg,
-                    |i| Gray::U8(&grays[i].data),
-                    true,
-                )
-                .unwrap();
+                let run = Pipeline::with_config(Variant::Int8Cat, &cats, cfg)
+                    .unwrap()
+                    .reloc(&input, &map, true)
+                    .unwrap();
+                let records = &run.records;
                 let n = records
                     .iter()
                     .filter(|r| r.status == Status::Tracked)
                     .count();
                 let close = records
                     .iter()
-                    .zip(&taught)
+                    .zip(&taught.records)
                     .filter(|(r, t)| {
                         let e = t.pose.inverse() * r.pose;
                         r.status == Status::Tracked

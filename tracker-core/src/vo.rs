@@ -379,6 +379,11 @@ pub struct TrackStats {
     pub jump_rotation: f32,
     /// Estimated brightness change against the keyframe.
     pub affine: Affine,
+    /// The finest level's Gauss-Newton Hessian of the pose ([`Alignment::hessian`]): the
+    /// information matrix of the twist `delta` in `ref_to_track = estimate * exp(-delta)`
+    /// (keyframe coordinates, translation first), in units of the whitened residuals.
+    /// All zero when no alignment ran (a first keyframe, an empty map).
+    pub hessian: [[f32; 6]; 6],
     /// Consecutive frames lost before this one (on the frame that recovers: the frames
     /// the recovery took).
     pub frames_lost: u32,
@@ -411,6 +416,7 @@ impl TrackStats {
         jump_translation: 0.0,
         jump_rotation: 0.0,
         affine: Affine::IDENTITY,
+        hessian: [[0.0; 6]; 6],
         frames_lost: 0,
         dip: false,
         recovery: false,
@@ -436,7 +442,7 @@ pub struct RecoveryStats {
 impl RecoveryStats {
     /// Counts one frame's outcome; true when the frame is a recovery (tracked after lost
     /// frames).
-    pub(crate) fn record(&mut self, tracked: bool, stats: &TrackStats) -> bool {
+    pub fn record(&mut self, tracked: bool, stats: &TrackStats) -> bool {
         self.dips += stats.dip as usize;
         self.searches += stats.recovery as usize;
         let recovered = tracked && stats.frames_lost > 0;
@@ -1061,6 +1067,7 @@ pub fn assess(
         jump_translation: jump.translation_norm(),
         jump_rotation: jump.rotation_angle(),
         affine: a.affine,
+        hessian: a.hessian,
         ..TrackStats::NONE
     };
     let within = |scale: f32| {

@@ -41,15 +41,17 @@
 //! whatever the order of accumulation the result is the exact sum, bit for
 //! bit the reference's.
 //!
-//! Instance normalisation is [`super::fast`]'s table-driven one, with the
-//! channel moments summed by `SMLAD` four values at a time.
+//! Instance normalisation is [`super::fast`]'s table-driven algorithm, with
+//! the channel moments summed by `SMLAD` four values at a time and each
+//! value's steps written for a 32-bit core (`dsp/norm.rs`).
 //!
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
 //! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
 //! gathering, unpacking and requantization included, against about 6 for
-//! the optimised portable backend and 25 for the scalar reference;
+//! the optimised portable backend and 25 for the scalar reference, and the
+//! normalisations 3.1 M instructions a frame;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!
@@ -77,6 +79,7 @@
 //! reference, on a Cortex-M7 in QEMU (`tests/tests/cortex_m7.rs`).
 
 mod conv;
+mod norm;
 pub mod portable;
 
 #[cfg(cat_int8_dsp_asm)]
@@ -90,7 +93,7 @@ pub use portable::{band_block, block, smlad, ssub16, sxtb16};
 
 pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
 
-use super::fast::{self, Fast, Moments};
+use super::fast::{Fast, Moments};
 use super::{ConvLayer, Kernels, NormLayer};
 
 /// Packs two signed 16-bit values into a word, `low` in bits 0 to 15 (the
@@ -120,7 +123,7 @@ impl Kernels for Dsp {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        fast::norm_act_with(layer, data, moments)
+        norm::norm_act(layer, data)
     }
 }
 

@@ -8,11 +8,16 @@
 //! * [`generic::Reference`]: the portable scalar reference, written for clarity;
 //! * [`fast::Fast`]: the optimised backend (plain Rust over packed `i16`
 //!   pairs in register blocks, [`panel`]; built for the target's baseline and,
-//!   on x86-64 hosts, again for AVX2, picked at run time);
+//!   on x86-64 hosts, again for AVX2 and for AVX-512 VNNI (int8 dot products),
+//!   the widest the CPU runs picked at run time); [`prepared::Prepared`] is
+//!   the same backend with a model's weights laid out once;
 //! * [`dsp::Dsp`]: the Cortex-M DSP backend, dual 16-bit multiply-accumulates
 //!   ([`dsp::smlad`]) in register blocks: inline assembly on Armv7E-M, the
 //!   instructions' portable definitions elsewhere (so the host tests check
 //!   its arithmetic);
+//! * [`mve::Mve`]: the Helium backend (Armv8.1-M MVE, Cortex-M55/M85),
+//!   16-byte dot products (`VMLADAVA.S8`) in register blocks: inline
+//!   assembly there, the block's portable definition elsewhere;
 //! * `tract::Tract` (feature `tract`, std hosts): the int8 matrix products
 //!   through `tract-linalg`'s AVX2 / AVX-512 / NEON kernels.
 //!
@@ -77,7 +82,10 @@
 pub mod dsp;
 pub mod fast;
 pub mod generic;
+pub(crate) mod groups;
+pub mod mve;
 pub mod panel;
+pub mod prepared;
 #[cfg(feature = "tract")]
 #[allow(unsafe_code)]
 pub mod tract;

@@ -1,0 +1,134 @@
+//! The Helium backend's inline assembly on the target (this Cortex-M55)
+//! against its portable definitions (`mve::portable`, the ones the host
+//! tests check): the register block on random patches and weights with
+//! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
+//! (whole chunks of 16 and every tail) and some long ones; the byte sum on
+//! every length from 0 to 100; both gathers on random offsets, steps and
+//! counts; the copy on every length from 0 to 100; the requantization of four sums on random sums, multipliers,
+//! shifts, offsets and lane counts; the block with its requantization.
+
+use cat_int8::kernels::mve::{self, portable, PIXELS};
+use cat_int8::rng::SplitMix64;
+
+/// Most taps checked.
+const MOST: usize = 1040;
+
+/// A byte: an extreme one (-128, -1, 0, 127) in a quarter of the draws.
+fn byte(rng: &mut SplitMix64) -> u8 {
+    let v = rng.next_u64();
+    if v.is_multiple_of(4) {
+        [0x80, 0xFF, 0, 0x7F][(v >> 8) as usize % 4]
+    } else {
+        (v >> 32) as u8
+    }
+}
+
+/// Checks the block; the number of comparisons, or the name of the first
+/// that differs.
+pub fn check() -> Result<usize, &'static str> {
+    let mut rng = SplitMix64::new(73);
+    let mut patch = [0u8; PIXELS * MOST];
+    let (mut w0, mut w1) = ([0u8; MOST], [0u8; MOST]);
+    let mut count = 0;
+    let lengths = (1..=50usize).map(|n| 4 * n).chain([512, 768, 1024, 1036]);
+    for taps in lengths {
+        for _ in 0..4 {
+            for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+                *b = byte(&mut rng);
+            }
+            let acc: [i32; 8] = core::array::from_fn(|_| rng.next_u64() as i32);
+            let p = &patch[..PIXELS * taps.next_multiple_of(16)];
+            let (a, b) = (&w0[..taps], &w1[..taps]);
+            if mve::block(p, a, b, acc) != portable::block(p, a, b, acc) {
+                return Err("VMLADAVA block");
+            }
+            count += 1;
+        }
+    }
+    for len in 0..=100 {
+        let w = &w0[..len];
+        if mve::sum(w) != portable::sum(w) {
+            return Err("VADDVA sum");
+        }
+        count += 1;
+    }
+    let src = &patch[..];
+    for case in 0..200 {
+        let offsets: [u8; 16] = core::array::from_fn(|_| rng.next_u64() as u8);
+        let step = rng.range_i64(0, 64) as usize;
+        let n = rng.range_i64(0, 8) as usize;
+        let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
+        let lanes = if case % 4 < 2 {
+            0xFFFF
+        } else {
+            rng.next_u64() as u16
+        };
+        if case % 2 == 0 {
+            mve::gather::<64>(src, step, &offsets, lanes, &mut a, n);
+            portable::gather::<64>(src, step, &offsets, lanes, &mut b, n);
+        } else {
+            mve::gather::<16>(src, step, &offsets, lanes, &mut a, n);
+            portable::gather::<16>(src, step, &offsets, lanes, &mut b, n);
+        }
+        if a != b {
+            return Err("VLDRB gather");
+        }
+        let quads = rng.range_i64(0, 2) as usize;
+        let (mut a, mut b) = ([0u8; 2 * 64], [0u8; 2 * 64]);
+        mve::gather_interleave(src, step, &offsets, &mut a, quads);
+        portable::gather_interleave(src, step, &offsets, &mut b, quads);
+        if a != b {
+            return Err("VLDRB gather, VST4 interleave");
+        }
+        count += 2;
+    }
+    for len in 0..=100 {
+        let (mut a, mut b) = ([0x5Au8; 100], [0x5Au8; 100]);
+        mve::copy(&w0[..len], &mut a[..len]);
+        portable::copy(&w0[..len], &mut b[..len]);
+        if a != b {
+            return Err("tail-predicated copy");
+        }
+        count += 1;
+    }
+    for taps in [4usize, 16, 20, 64, 100, 256] {
+        for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+            *b = byte(&mut rng);
+        }
+        let s = [rng.range_i64(33, 62) as i32, rng.range_i64(33, 62) as i32];
+        let bias = [rng.next_u64() as i32 >> 8, rng.next_u64() as i32 >> 8];
+        let m = [
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+        ];
+        let pair = mve::Pair::from_parts(bias, m, s, -5, [0, 32], 32, taps % 8 != 4);
+        let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 31) as u32);
+        let pixels = mve::Pixels::new(offsets, (taps % 5).min(4));
+        let (mut a, mut b) = ([0u8; 64], [0u8; 64]);
+        let p = &patch[..PIXELS * taps.next_multiple_of(16)];
+        let x = mve::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut a);
+        let y = portable::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut b);
+        if x != y || a != b {
+            return Err("block and requantization");
+        }
+        count += 1;
+    }
+    let mut out = [0u8; 64];
+    let mut expected = [0u8; 64];
+    for _ in 0..2000 {
+        let acc: [i32; 4] = core::array::from_fn(|_| rng.next_u64() as i32 >> rng.range_i64(0, 24));
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let s = rng.range_i64(33, 62) as i32;
+        let zp = rng.range_i64(-128, 127) as i32;
+        let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 63) as u32);
+        let n = rng.range_i64(0, 4) as usize;
+        let args = (1 << (s - 33), (s - 32) as u32);
+        let a = mve::requantize4(acc, m, args.0, args.1, zp, &mut out, &offsets, n);
+        let b = portable::requantize4(acc, m, args.0, args.1, zp, &mut expected, &offsets, n);
+        if a != b || out != expected {
+            return Err("requantization");
+        }
+        count += 1;
+    }
+    Ok(count)
+}

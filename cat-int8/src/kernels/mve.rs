@@ -1,0 +1,573 @@
+//! The Helium backend: Armv8.1-M's M-profile Vector Extension (MVE, on the
+//! Cortex-M55 and M85), whose `VMLADAVA.S8` multiplies 16 signed bytes by 16
+//! and adds the sum to a 32-bit register: 16 multiply-accumulates an
+//! instruction.
+//!
+//! Both convolutions are dot products of raw int8 input bytes with the
+//! weights in groups of four taps, the input zero point folded into the
+//! biases and read in the padding (`kernels/groups.rs`, shared with the
+//! optimised backend's VNNI build):
+//!
+//! * The layer's input is copied once into a *band* with a border of the
+//!   zero point (or, where the whole padded input passes [`BAND`] bytes, a
+//!   window of its rows at a time), so that every tap reads inside it.
+//! * The input bytes of four output pixels are gathered from the band into a
+//!   *patch*, `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's
+//!   reduction (its groups of four taps in order), the four pixels one after
+//!   the other, zeros past the reduction's end. A convolution with a 4 x 4
+//!   kernel gathers each channel of a pixel by one `VLDRB.U8` with byte
+//!   offsets; a transposed convolution four channels of four pixels by four
+//!   gathers and a `VST4` interleave.
+//! * A convolution with 4-column kernels reads its weights in place (an
+//!   output channel's weights `[in][rows][4]` are its groups in order); any
+//!   other convolution has each class's weights laid out in that order in a
+//!   stack buffer first ([`UP_WEIGHTS`] bytes), by predicated gathers.
+//! * The register block ([`block`]) keeps eight 32-bit sums: two output
+//!   channels times the patch's four pixels. Per chunk of 16 taps it loads
+//!   the patch's four vectors and the two channels' weight vectors and does
+//!   eight `VMLADAVA`s: 128 multiply-accumulates in 16 instructions with the
+//!   loop's.
+//! * The sums are requantized four at a time ([`requantize4`]: `VMULH` and
+//!   `VMUL` for the exact product's high word, the rounding and the shift
+//!   of [`Requantizer`]'s high-word form, a scatter store), in the same
+//!   assembly block as the register block ([`block_store`]) for shifts 33 to
+//!   62, by [`Requantizer`] otherwise.
+//!
+//! Instance normalisation is the DSP backend's ([`super::dsp`]).
+//!
+//! # Cost
+//!
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 13.0 M
+//! instructions, 1.23 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 layers about 0.6 instructions per MAC, the
+//! normalisation 2.4 M); `cargo test -p tests --test cortex_m55 --
+//! --nocapture` prints the counts by layer type.
+//!
+//! On Armv8.1-M with MVE (`thumbv8m.main` built with `-C
+//! target-cpu=cortex-m55` or `cortex-m85`; `build.rs` sets
+//! `cfg(cat_int8_mve_asm)`) [`block`] is inline assembly (`mve/asm.rs`);
+//! everywhere else it is its portable definition ([`portable::block`]), so
+//! the host tests check the backend's arithmetic and the `cat-int8/m55`
+//! program checks the assembly against the definition on a Cortex-M55 in
+//! QEMU.
+//!
+//! # Memory
+//!
+//! No heap and no caller scratch: the band ([`BAND`] bytes), the patch
+//! ([`MAX_TAPS`] bytes for each of four pixels, 8 KiB), the laid-out weights
+//! ([`UP_WEIGHTS`] bytes), and the channels' folded biases and pairs
+//! (16 KiB) live on the stack: the micro CAT's inference peaks at about
+//! 124 KiB of stack on the Cortex-M55. A layer with more taps per output,
+//! more than [`MAX_CHANNELS`] output channels, a band of one window that
+//! does not fit, or class weights that do not fit, runs the optimised
+//! backend [`Fast`].
+
+pub mod portable;
+
+#[cfg(cat_int8_mve_asm)]
+#[allow(unsafe_code)]
+mod asm;
+
+#[cfg(cat_int8_mve_asm)]
+pub use asm::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
+#[cfg(not(cat_int8_mve_asm))]
+pub use portable::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
+
+use super::dsp;
+use super::fast::Fast;
+use super::groups::{classes, groups, weight_word};
+use super::{ConvLayer, Kernels, NormLayer};
+use crate::config::StageKind;
+use crate::fixed::Requantizer;
+
+/// Most taps (groups of four times four) of one output's reduction.
+pub const MAX_TAPS: usize = 2048;
+/// Bytes of laid-out weights (a transposed convolution's class, or a
+/// convolution with kernels narrower than 4).
+pub const UP_WEIGHTS: usize = 32 * 1024;
+/// Most output channels (their folded biases live on the stack).
+pub const MAX_CHANNELS: usize = 512;
+/// Bytes of the band of padded input rows (64 KiB: the whole input of
+/// every layer of the micro CAT).
+pub const BAND: usize = 64 * 1024;
+/// Output pixels of a patch.
+pub const PIXELS: usize = 4;
+
+/// The Helium backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Mve;
+
+impl Kernels for Mve {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        conv(layer, input, output).unwrap_or_else(|| Fast.conv(layer, input, output))
+    }
+
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        conv(layer, input, output).unwrap_or_else(|| Fast.conv_transposed(layer, input, output))
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        dsp::Dsp.norm_act(layer, data)
+    }
+}
+
+/// A pair of output channels as [`block_store`] takes it: folded biases,
+/// requantizations in the high-word form (shifts 33 to 62), the output
+/// zero point and where the channels' planes start in the output. (The
+/// assembly reads the fields at their `repr(C)` offsets.)
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pair {
+    bias: [i32; 2],
+    multiplier: [i32; 2],
+    round: [i32; 2],
+    neg_shift: [i32; 2],
+    zero_point: i32,
+    plane: [u32; 2],
+    /// 1 when both channels are stored, 0 for one.
+    two: u32,
+    /// The planes' bytes.
+    plane_len: u32,
+}
+
+impl Pair {
+    /// Channels `o` and (if `two`) `o + 1` of `layer` with folded biases
+    /// `bias`; `None` when a shift is outside 33 to 62 or a plane or its
+    /// byte offset does not fit 32 bits.
+    pub fn new(layer: &ConvLayer<'_>, o: usize, two: bool, bias: [i32; 2]) -> Option<Pair> {
+        let s = &layer.shape;
+        let plane_len = u32::try_from(s.out_height * s.out_width).ok()?;
+        let second = o + usize::from(two);
+        let (r0, r1) = (layer.requant(o), layer.requant(second));
+        if ![r0.1, r1.1].iter().all(|s| (33..=62).contains(s)) {
+            return None;
+        }
+        let plane = |o: usize| u32::try_from(o * plane_len as usize).ok();
+        Some(Pair {
+            bias,
+            multiplier: [r0.0, r1.0],
+            round: [1 << (r0.1 - 33), 1 << (r1.1 - 33)],
+            neg_shift: [32 - r0.1, 32 - r1.1],
+            zero_point: layer.output_zero_point,
+            plane: [plane(o)?, plane(second)?],
+            two: u32::from(two),
+            plane_len,
+        })
+    }
+
+    /// Channels `o` and `o + 1` with biases `[b0, b1]`, multipliers
+    /// `[m0, m1]`, shifts `[s0, s1]` (33 to 62), output zero point `zp`, and
+    /// planes of `len` bytes at `[p0, p1]` (for tests of [`block_store`]).
+    ///
+    /// # Panics
+    /// If a shift is outside 33 to 62.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_parts(
+        bias: [i32; 2],
+        multiplier: [i32; 2],
+        shift: [i32; 2],
+        zp: i32,
+        plane: [u32; 2],
+        len: u32,
+        two: bool,
+    ) -> Pair {
+        assert!(shift.iter().all(|s| (33..=62).contains(s)));
+        Pair {
+            bias,
+            multiplier,
+            round: shift.map(|s| 1 << (s - 33)),
+            neg_shift: shift.map(|s| 32 - s),
+            zero_point: zp,
+            plane,
+            two: u32::from(two),
+            plane_len: len,
+        }
+    }
+
+    /// The last byte of output the pair's planes reach, plus one.
+    fn end(&self) -> usize {
+        self.plane[0].max(self.plane[1]) as usize + self.plane_len as usize
+    }
+}
+
+/// The pixels of a patch as [`block_store`] takes them: their byte offsets
+/// in a channel's plane and how many there are.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Pixels {
+    offsets: [u32; PIXELS],
+    n: u32,
+    /// The largest offset of the first `n` plus one.
+    reach: u32,
+}
+
+impl Pixels {
+    /// The first `n` (at most 4) of `offsets`.
+    ///
+    /// # Panics
+    /// If `n > 4`.
+    pub fn new(offsets: [u32; PIXELS], n: usize) -> Pixels {
+        assert!(n <= PIXELS);
+        let reach = offsets[..n].iter().map(|&o| o + 1).max().unwrap_or(0);
+        Pixels {
+            offsets,
+            n: n as u32,
+            reach,
+        }
+    }
+}
+
+/// A patch: `[chunk][pixel][16]` bytes.
+type Patch = [u8; PIXELS * MAX_TAPS];
+
+/// Either convolution (the layer's kind) of `layer`; `None` (nothing
+/// written) when it does not fit the buffers or has a kernel past 4 x 4 or
+/// an input zero point outside int8.
+fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
+    let s = &layer.shape;
+    let (kh, kw) = s.kernel;
+    let taps = 4 * groups(layer);
+    let in_place = s.kind == StageKind::Down && kw == 4;
+    if !(1..=4).contains(&kh)
+        || !(1..=4).contains(&kw)
+        || taps == 0
+        || taps > MAX_TAPS
+        || s.out_channels > MAX_CHANNELS
+        || !(-128..=127).contains(&layer.input_zero_point)
+        || (!in_place && s.out_channels * taps > UP_WEIGHTS)
+    {
+        return None;
+    }
+    let window = match s.kind {
+        StageKind::Down => 4,
+        StageKind::Up => 2,
+    };
+    let mut band = Band::new(layer, window)?;
+    let mut patch: Patch = [0; PIXELS * MAX_TAPS];
+    let mut laid = [0u8; UP_WEIGHTS];
+    let mut bias = [0i32; MAX_CHANNELS];
+    let mut pairs = [None; MAX_CHANNELS / 2];
+    let mut clipped = 0u64;
+    let (grids, count) = classes(layer);
+    for &(py, px, ny, nx) in &grids[..count] {
+        let class = (py, px);
+        let weights: &[u8] = if in_place {
+            layer.weights
+        } else {
+            lay_out(layer, class, taps, &mut laid);
+            &laid[..s.out_channels * taps]
+        };
+        for (o, b) in bias.iter_mut().enumerate().take(s.out_channels) {
+            let w = sum(&weights[o * taps..][..taps]);
+            *b = layer
+                .bias(o)
+                .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
+        }
+        for (k, pair) in pairs
+            .iter_mut()
+            .enumerate()
+            .take(s.out_channels.div_ceil(2))
+        {
+            let (o, two) = (2 * k, 2 * k + 1 < s.out_channels);
+            *pair = Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]);
+        }
+        let pixels = ny * nx;
+        for p0 in (0..pixels).step_by(PIXELS) {
+            let n = PIXELS.min(pixels - p0);
+            build(
+                layer,
+                input,
+                &mut band,
+                class,
+                (p0, n, nx),
+                taps,
+                &mut patch,
+            );
+            let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
+            // Where the pixels' outputs go in a channel's plane.
+            let offsets: [u32; PIXELS] = core::array::from_fn(|i| {
+                let p = (p0 + i).min(pixels - 1);
+                let (y, x) = (p / nx, p % nx);
+                (match s.kind {
+                    StageKind::Down => y * s.out_width + x,
+                    StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+                }) as u32
+            });
+            let group = Pixels::new(offsets, n);
+            for o in (0..s.out_channels).step_by(2) {
+                let second = (o + 1).min(s.out_channels - 1);
+                let (b0, b1) = (bias[o], bias[second]);
+                if let Some(pair) = pairs[o / 2] {
+                    clipped += u64::from(block_store(
+                        patch,
+                        &weights[o * taps..][..taps],
+                        &weights[second * taps..][..taps],
+                        &pair,
+                        &group,
+                        output,
+                    ));
+                    continue;
+                }
+                let acc = block(
+                    patch,
+                    &weights[o * taps..][..taps],
+                    &weights[second * taps..][..taps],
+                    [b0, b0, b0, b0, b1, b1, b1, b1],
+                );
+                for (j, sums) in acc.chunks_exact(PIXELS).enumerate().take(1 + second - o) {
+                    clipped += store(layer, o + j, sums, &offsets, n, output);
+                }
+            }
+        }
+    }
+    Some(clipped)
+}
+
+/// Lays out every output channel's weights of class `class` in group order
+/// (`taps` bytes each) into `dst`: four input channels' taps by one gather
+/// (the taps past a kernel smaller than 4 x 4 predicated off: 0), the
+/// channels past the last four word by word.
+fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &mut [u8]) {
+    let s = &layer.shape;
+    let kind = s.kind;
+    let c = s.in_channels;
+    let (kh, kw) = s.kernel;
+    let per = kh * kw;
+    // Each group's four taps (ky, kx) in a channel's kernel: down kernel row
+    // g % kh, columns 0 to 3; up (3 - py, 3 - px), (3 - py, 1 - px),
+    // (1 - py, 3 - px), (1 - py, 1 - px).
+    let (at, stride, quads) = match kind {
+        StageKind::Up => (
+            [
+                (3 - py, 3 - px),
+                (3 - py, 1 - px),
+                (1 - py, 3 - px),
+                (1 - py, 1 - px),
+            ],
+            4 * per,
+            c / 4,
+        ),
+        // A channel's kernel rows are consecutive groups: a quad is one
+        // channel's four rows when the kernel has four.
+        StageKind::Down => (
+            [(0, 0), (1, 0), (2, 0), (3, 0)],
+            per,
+            if kh == 4 { c } else { 0 },
+        ),
+    };
+    let mut offsets = [0u8; 16];
+    let mut lanes = 0u16;
+    for l in 0..16 {
+        let (ky, kx) = match kind {
+            StageKind::Up => (at[l % 4].0, at[l % 4].1),
+            StageKind::Down => (l / 4, l % 4),
+        };
+        let channel = match kind {
+            StageKind::Up => l / 4,
+            StageKind::Down => 0,
+        };
+        if ky < kh && kx < kw {
+            offsets[l] = (channel * per + ky * kw + kx) as u8;
+            lanes |= 1 << l;
+        }
+    }
+    for (o, row) in dst.chunks_exact_mut(taps).take(s.out_channels).enumerate() {
+        let filter = &layer.weights[o * per * c..][..per * c];
+        gather::<16>(filter, stride, &offsets, lanes, row, quads);
+        for (g, word) in row.chunks_exact_mut(4).enumerate().skip(4 * quads) {
+            word.copy_from_slice(&weight_word(layer, kind, (py, px), g, o));
+        }
+    }
+}
+
+/// Input rows of every channel with their padding: `[channel][row][col]`,
+/// `col` the input column plus one (`width` columns), the input zero point
+/// around the rows and in the rows outside the input. It holds the whole
+/// input (one padding row above, three below) where that fits [`BAND`]
+/// bytes, else a window of `rows` rows moved as the outputs go down.
+struct Band {
+    bytes: [u8; BAND],
+    /// The first input row held (`None`: none yet).
+    first: Option<isize>,
+    rows: usize,
+    width: usize,
+    /// Whether it holds the whole input.
+    whole: bool,
+}
+
+impl Band {
+    /// A band for `layer` holding `window` rows at a time, or the whole
+    /// input; `None` when not even the window fits.
+    fn new(layer: &ConvLayer<'_>, window: usize) -> Option<Band> {
+        let s = &layer.shape;
+        // One column of padding on the left, three on the right (a kernel
+        // narrower than 4 reads past its last tap, with weight 0).
+        let width = s.in_width + 4;
+        let whole = s.in_channels * (s.in_height + 4) * width <= BAND;
+        let rows = if whole { s.in_height + 4 } else { window };
+        (s.in_channels * rows * width <= BAND).then_some(Band {
+            bytes: [0; BAND],
+            first: None,
+            rows,
+            width,
+            whole,
+        })
+    }
+
+    /// Holds input rows `first ..` (as many as the window has) and returns
+    /// where input row `first` starts in a channel's rows.
+    #[must_use]
+    fn hold(&mut self, layer: &ConvLayer<'_>, input: &[u8], first: isize) -> usize {
+        let start = if self.whole { -1 } else { first };
+        if self.first != Some(start) {
+            self.first = Some(start);
+            self.fill(layer, input, start);
+        }
+        (first - start) as usize * self.width
+    }
+
+    /// Copies input rows `start .. start + rows` of every channel in.
+    fn fill(&mut self, layer: &ConvLayer<'_>, input: &[u8], start: isize) {
+        let s = &layer.shape;
+        let (ih, iw) = (s.in_height, s.in_width);
+        let zp = layer.input_zero_point as u8;
+        let plane = self.plane();
+        for (c, rows) in self.bytes[..s.in_channels * plane]
+            .chunks_exact_mut(self.width)
+            .enumerate()
+        {
+            let (c, r) = (c / self.rows, c % self.rows);
+            let iy = start + r as isize;
+            if iy < 0 || iy as usize >= ih {
+                rows.fill(zp);
+                continue;
+            }
+            let src = &input[(c * ih + iy as usize) * iw..][..iw];
+            rows[0] = zp;
+            copy(src, &mut rows[1..=iw]);
+            rows[iw + 1..].fill(zp);
+        }
+    }
+
+    /// Bytes from one channel's rows to the next's.
+    fn plane(&self) -> usize {
+        self.rows * self.width
+    }
+}
+
+/// Copies the input bytes of pixels `p0 .. p0 + n` of the class grid (`nx`
+/// columns) into `patch` through `band`, zeros after each pixel's `taps`
+/// bytes (to the chunk's end). A convolution's pixel with a 4 x 4 kernel
+/// gathers each channel's 16 bytes at once (rows of up to 82 columns), and
+/// so does a transposed convolution with four pixels of one row each quad
+/// of channels (rows of up to 247 columns); the others are copied word by
+/// word.
+fn build(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    band: &mut Band,
+    (py, px): (usize, usize),
+    (p0, n, nx): (usize, usize, usize),
+    taps: usize,
+    patch: &mut Patch,
+) {
+    let s = &layer.shape;
+    let c = s.in_channels;
+    let w = band.width;
+    let word = |k: usize, i: usize| (k / 16) * 16 * PIXELS + i * 16 + k % 16;
+    match s.kind {
+        StageKind::Down => {
+            let kh = s.kernel.0;
+            let offsets: [u8; 16] = core::array::from_fn(|l| ((l / 4) * w + l % 4) as u8);
+            for i in 0..n {
+                let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
+                let base = band.hold(layer, input, 2 * y as isize - 1) + 2 * x;
+                let plane = band.plane();
+                if s.kernel == (4, 4) && w <= 84 {
+                    gather::<64>(
+                        &band.bytes[base..],
+                        plane,
+                        &offsets,
+                        0xFFFF,
+                        &mut patch[16 * i..],
+                        c,
+                    );
+                    continue;
+                }
+                for g in 0..c * kh {
+                    let at = (g / kh) * plane + (g % kh) * w + base;
+                    let k = word(4 * g, i);
+                    patch[k..k + 4].copy_from_slice(&band.bytes[at..at + 4]);
+                }
+            }
+        }
+        StageKind::Up => {
+            let (y, x) = (p0 / nx, p0 % nx);
+            let base = band.hold(layer, input, (y + py) as isize - 1);
+            let plane = band.plane();
+            let mut first = 0;
+            if n == PIXELS && x + PIXELS <= nx && w <= 251 {
+                let offsets: [u8; 16] =
+                    core::array::from_fn(|l| ([0, 1, w, w + 1][l % 4] + l / 4) as u8);
+                gather_interleave(&band.bytes[base + x + px..], plane, &offsets, patch, c / 4);
+                first = 4 * (c / 4);
+            }
+            for i in 0..n {
+                let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
+                let base = band.hold(layer, input, (y + py) as isize - 1);
+                for g in first..c {
+                    let at = g * plane + base + x + px;
+                    let b = &band.bytes;
+                    let k = word(4 * g, i);
+                    patch[k..k + 4].copy_from_slice(&[b[at], b[at + 1], b[at + w], b[at + w + 1]]);
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        for k in taps..taps.next_multiple_of(16) {
+            patch[word(k, i)] = 0;
+        }
+    }
+}
+
+/// Requantizes the `n` first of the sums `acc` of output channel `o` into
+/// its plane at `offsets`: by [`requantize4`] for shifts 33 to 62 (what
+/// quantizers write), else by [`Requantizer`]. Returns the clipped count.
+fn store(
+    layer: &ConvLayer<'_>,
+    o: usize,
+    acc: &[i32],
+    offsets: &[u32; PIXELS],
+    n: usize,
+    output: &mut [u8],
+) -> u64 {
+    let s = &layer.shape;
+    let plane = s.out_height * s.out_width;
+    let plane = &mut output[o * plane..][..plane];
+    let (m, shift) = layer.requant(o);
+    let zp = layer.output_zero_point;
+    if (33..=62).contains(&shift) {
+        let acc = [acc[0], acc[1], acc[2], acc[3]];
+        return u64::from(requantize4(
+            acc,
+            m,
+            1 << (shift - 33),
+            (shift - 32) as u32,
+            zp,
+            plane,
+            offsets,
+            n,
+        ));
+    }
+    let r = Requantizer::new(m, shift);
+    let mut clipped = 0;
+    for (&a, &at) in acc.iter().zip(offsets).take(n) {
+        // Saturating the sum changes no comparison with [-128, 127].
+        let v = r.apply(a).saturating_add(zp);
+        let q = v.clamp(-128, 127);
+        clipped += u64::from(q != v);
+        plane[at as usize] = q as i8 as u8;
+    }
+    clipped
+}
