@@ -188,6 +188,7 @@ mod tests {
             jump_rotation: 0.0,
             affine: Affine::IDENTITY,
             hessian,
+            ..TrackStats::NONE
         }
     }
 

@@ -309,6 +309,7 @@ mod tests {
                 jump_rotation: 0.0,
                 affine: Affine::IDENTITY,
                 hessian: h,
+                ..TrackStats::NONE
             },
         }
     }

@@ -50,6 +50,7 @@ mod tests {
             jump_rotation: 0.0,
             affine: Affine::IDENTITY,
             hessian: [[0.0; 6]; 6],
+            ..TrackStats::NONE
         }
     }
 

@@ -110,6 +110,7 @@ mod tests {
             jump_rotation,
             affine: Affine::IDENTITY,
             hessian: [[0.0; 6]; 6],
+            ..TrackStats::NONE
         }
     }
 
