@@ -165,6 +165,15 @@ pub struct LevelImage<'a> {
 
 const P: usize = 8;
 
+/// The most points of one level the solver uses (the rest are left out): its counts are
+/// `u32`, and twice the count must fit. No keyframe comes near it (a level has thousands).
+pub const MAX_LEVEL_POINTS: usize = (u32::MAX / 2) as usize;
+
+/// The first [`MAX_LEVEL_POINTS`] points of `pts`.
+fn capped(pts: &[KeyPoint]) -> &[KeyPoint] {
+    &pts[..pts.len().min(MAX_LEVEL_POINTS)]
+}
+
 struct Accum {
     h: [[f32; P]; P],
     b: [f32; P],
@@ -293,6 +302,8 @@ fn apply(t: &Se3, aff: Affine, step: &[f32; P]) -> (Se3, Affine) {
 /// (level 0 is the finest); only the first `n_levels` are used. Starting from `init`
 /// (reference to tracking), each level refines the previous level's result. Never fails:
 /// levels with too few visible points are skipped and reported in [`LevelStats::used`].
+/// A level uses at most [`MAX_LEVEL_POINTS`] points and [`u16::MAX`] evaluations (whatever
+/// [`AlignConfig::max_iterations`] says), so its counts never overflow.
 pub fn align(
     levels: &[LevelImage<'_>],
     keyframe: &[&[KeyPoint]; MAX_LEVELS],
@@ -331,7 +342,7 @@ pub fn align_levels(
     const ROT: [usize; 5] = [3, 4, 5, 6, 7];
     for l in (finest.min(n_levels)..n_levels).rev() {
         let level = &levels[l];
-        let pts = keyframe[l];
+        let pts = capped(keyframe[l]);
         // The brightness is solved on the coarser levels and held at level 0 (with more
         // than one level): the finest level has half the points, and the gain and bias
         // are the same at every level.
@@ -357,11 +368,17 @@ pub fn align_levels(
         st.used = true;
         let mut lambda = 1e-4f32;
         let mut rejections = 0;
-        while (st.iterations as usize) < cfg.max_iterations {
+        let max_iterations = cfg.max_iterations.min(u16::MAX as usize);
+        // Each rejection multiplies the damping by 8 or more: after 51 in a row it is
+        // infinite (from its floor of 1e-7), no step solves, and every further pass is a
+        // rejection too. So capping the limit changes no result, and a huge
+        // `max_rejections` cannot loop (almost) forever.
+        let max_rejections = cfg.max_rejections.min(64);
+        while (st.iterations as usize) < max_iterations {
             let Some(step) = solve_step(&acc, active, lambda) else {
                 lambda *= 10.0;
                 rejections += 1;
-                if rejections >= cfg.max_rejections {
+                if rejections >= max_rejections {
                     break;
                 }
                 continue;
@@ -376,7 +393,7 @@ pub fn align_levels(
             {
                 rejections += 1;
                 lambda *= 8.0;
-                if rejections >= cfg.max_rejections {
+                if rejections >= max_rejections {
                     break;
                 }
                 continue;
@@ -400,7 +417,7 @@ pub fn align_levels(
             } else {
                 rejections += 1;
                 lambda *= 8.0;
-                if rejections >= cfg.max_rejections {
+                if rejections >= max_rejections {
                     break;
                 }
             }
@@ -434,7 +451,7 @@ pub const MAX_GAIN: f32 = 10.0;
 /// clamped to `MIN_GAIN ..= MAX_GAIN`.
 ///
 /// Returns `None` when fewer than `min_points` points are usable or the reference
-/// intensities have no spread.
+/// intensities have no spread. At most [`MAX_LEVEL_POINTS`] points are used.
 pub fn estimate_affine(
     level: &LevelImage<'_>,
     pts: &[KeyPoint],
@@ -443,7 +460,7 @@ pub fn estimate_affine(
 ) -> Option<Affine> {
     let cam = &level.camera;
     let (mut n, mut sr, mut srr, mut sl, mut sll) = (0u32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
-    for kp in pts {
+    for kp in capped(pts) {
         let q = t.transform(Vec3::from_array(kp.p));
         if !(q.z > 1e-3) {
             continue;

@@ -40,8 +40,13 @@ impl PinholeCamera {
 
     /// Intrinsics of pyramid level `level`, where each level halves the previous one with
     /// pixel centres kept consistent: `u_l = (u_0 + 0.5) / 2^l - 0.5`.
+    ///
+    /// Any `level` is accepted: the scale `2^-level` is exact (a power of two) and reaches
+    /// zero from level 150 on, where the focal lengths become zero (an invalid camera,
+    /// see [`PinholeCamera::is_valid`]).
     pub fn at_level(&self, level: usize) -> PinholeCamera {
-        let s = 1.0 / (1u32 << level) as f32;
+        // 2^-150 already rounds to zero, so the clamp changes nothing.
+        let s = libm::scalbnf(1.0, -(level.min(150) as i32));
         PinholeCamera {
             fx: self.fx * s,
             fy: self.fy * s,
@@ -137,6 +142,17 @@ mod tests {
         let u0 = cam.project(p).unwrap();
         let u1 = l1.project(p).unwrap();
         assert!(((u0[0] + 0.5) / 2.0 - 0.5 - u1[0]).abs() < 1e-4);
+        // The scale is exactly 2^-level, also past the range of a `u32` shift.
+        for l in 0..6 {
+            assert_eq!(cam.at_level(l).fx, 200.0 / (1u32 << l) as f32);
+        }
+        for l in [32, 40, 63] {
+            assert_eq!(cam.at_level(l).fx, 200.0 / (1u64 << l) as f32);
+        }
+        for huge in [150, 1000, usize::MAX] {
+            let c = cam.at_level(huge);
+            assert!(c.fx == 0.0 && c.cx == -0.5 && !c.is_valid());
+        }
     }
 
     #[test]

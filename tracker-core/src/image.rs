@@ -7,6 +7,13 @@
 pub enum ImageError {
     /// Width or height is zero.
     Empty,
+    /// `width * height` overflows `usize`.
+    TooLarge {
+        /// Width asked for.
+        width: usize,
+        /// Height asked for.
+        height: usize,
+    },
     /// The buffer does not hold `width * height` samples.
     WrongLength {
         /// Samples needed.
@@ -20,6 +27,9 @@ impl core::fmt::Display for ImageError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             ImageError::Empty => write!(f, "image has zero width or height"),
+            ImageError::TooLarge { width, height } => {
+                write!(f, "image size {width}x{height} overflows the address space")
+            }
             ImageError::WrongLength { expected, found } => {
                 write!(f, "image buffer has {found} samples, expected {expected}")
             }
@@ -41,12 +51,15 @@ impl<'a, T: Copy> ImageView<'a, T> {
     /// A view of `data` as `width x height`.
     ///
     /// # Errors
-    /// [`ImageError`] when the size is zero or the buffer length does not match.
+    /// [`ImageError`] when the size is zero, `width * height` overflows, or the buffer
+    /// length does not match.
     pub fn new(data: &'a [T], width: usize, height: usize) -> Result<Self, ImageError> {
         if width == 0 || height == 0 {
             return Err(ImageError::Empty);
         }
-        let expected = width * height;
+        let expected = width
+            .checked_mul(height)
+            .ok_or(ImageError::TooLarge { width, height })?;
         if data.len() != expected {
             return Err(ImageError::WrongLength {
                 expected,
@@ -137,6 +150,19 @@ mod tests {
             ImageView::new(&buf[..0], 0, 3).unwrap_err(),
             ImageError::Empty
         );
+        // A size whose sample count overflows is an error, not a panic or a wrapped length.
+        for (w, h) in [
+            (usize::MAX, 2),
+            (1 << (usize::BITS / 2), 1 << (usize::BITS / 2)),
+        ] {
+            assert_eq!(
+                ImageView::new(&buf, w, h).unwrap_err(),
+                ImageError::TooLarge {
+                    width: w,
+                    height: h
+                }
+            );
+        }
     }
 
     #[test]

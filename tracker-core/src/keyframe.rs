@@ -167,6 +167,10 @@ fn make_point(input: &LevelInput<'_>, x: usize, y: usize, z: f32, gx: f32, gy: f
 
 /// Selects the points of one level into `out`, returning how many were written
 /// (at most `min(out.len(), cap)`).
+///
+/// Selects nothing (returns 0) when `input.image` or `input.depth` holds fewer than
+/// `width * height` samples (or that product overflows): the sizes are checked once here,
+/// not per pixel.
 pub fn select_level(
     input: &LevelInput<'_>,
     cfg: &SelectConfig,
@@ -175,7 +179,10 @@ pub fn select_level(
 ) -> usize {
     let cap = cap.min(out.len());
     let (w, h) = (input.width, input.height);
-    if cap == 0 || w < 5 || h < 5 {
+    let fits = w
+        .checked_mul(h)
+        .is_some_and(|n| input.image.len() >= n && input.depth.len() >= n);
+    if cap == 0 || w < 5 || h < 5 || !fits {
         return 0;
     }
     let mut total = 0usize;
@@ -222,8 +229,9 @@ pub fn select_level(
     n
 }
 
-/// Offsets helper: the slice of level `level` inside a pyramid buffer.
-pub fn level_slice(buf: &[f32], width: usize, height: usize, level: usize) -> &[f32] {
+/// The slice of level `level` inside a pyramid buffer whose size the caller has checked
+/// (`level < MAX_LEVELS`, `buf` at least [`crate::pyramid::pyramid_len`] long).
+pub(crate) fn level_slice(buf: &[f32], width: usize, height: usize, level: usize) -> &[f32] {
     let start = level_offset(width, height, level);
     &buf[start..start + (width >> level) * (height >> level)]
 }

@@ -277,9 +277,10 @@ pub struct KeyframeEntry {
 }
 
 impl KeyframeEntry {
-    /// Total points over all levels.
+    /// Total points over all levels (saturating at `usize::MAX`: the counts are public
+    /// fields and may come from any [`KeyframeMap`]).
     pub fn point_count(&self) -> usize {
-        self.counts.iter().sum()
+        self.counts.iter().fold(0, |a, &c| a.saturating_add(c))
     }
 }
 
@@ -340,8 +341,9 @@ fn load_with<'s>(
     })
 }
 
-/// Splits `points` (the levels of one keyframe, level 0 first) by `counts`.
-/// The caller guarantees `points.len() >= counts.iter().sum()`.
+/// Splits `points` (the levels of one keyframe, level 0 first) by `counts`. A level
+/// past the end of `points` is cut short (only a [`KeyframeMap`] whose loads disagree
+/// with its own counts gets there).
 pub(crate) fn split_levels<'a>(
     points: &'a [KeyPoint],
     counts: &[usize; MAX_LEVELS],
@@ -349,7 +351,7 @@ pub(crate) fn split_levels<'a>(
     let mut out: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
     let mut rest = points;
     for (o, &n) in out.iter_mut().zip(counts) {
-        let (level, tail) = rest.split_at(n);
+        let (level, tail) = rest.split_at(n.min(rest.len()));
         *o = level;
         rest = tail;
     }
@@ -555,7 +557,11 @@ impl<'a, const MAX_KEYFRAMES: usize> MapBuilder<'a, MAX_KEYFRAMES> {
 
     /// Bytes [`MapBuilder::serialize`] writes.
     pub fn serialized_len(&self) -> usize {
-        HEADER_LEN + self.len * RECORD_LEN + CRC_LEN + self.used * POINT_LEN + CRC_LEN
+        // The table and the points are in memory, so their file sizes fit usize, but not
+        // necessarily their sum: saturating (a length no buffer has) instead of wrapping.
+        (HEADER_LEN + 2 * CRC_LEN)
+            .saturating_add(self.len * RECORD_LEN)
+            .saturating_add(self.used * POINT_LEN)
     }
 
     /// Writes the map file (see the module docs) to the front of `out`, returning its length.

@@ -117,11 +117,17 @@ impl Mat3 {
     }
 
     /// Row `i`.
+    ///
+    /// # Panics
+    /// When `i >= 3`, as indexing the rows would: a programming error, never data.
     pub fn row(&self, i: usize) -> Vec3 {
         Vec3::from_array(self.0[i])
     }
 
     /// Column `j`.
+    ///
+    /// # Panics
+    /// When `j >= 3`, as indexing the columns would: a programming error, never data.
     pub fn col(&self, j: usize) -> Vec3 {
         Vec3::new(self.0[0][j], self.0[1][j], self.0[2][j])
     }

@@ -7,17 +7,25 @@
 //! centred between input pixels `2x` and `2x + 1`, so the blur is the even binomial
 //! kernel `[1, 3, 3, 1] / 8` centred there (a proper low-pass before subsampling),
 //! with mirrored borders. Masked (NaN) intensities, the clipped pixels of
-//! [`build_intensity`], are left out of the blur (see `halve`).
+//! `build_intensity`, are left out of the blur (see `halve`).
+//!
+//! The builders are crate-private: the trackers check the frame size, the levels and
+//! the buffer lengths once at construction and per frame, so the per-pixel loops run
+//! without checks.
 
 /// The largest number of pyramid levels supported.
 pub const MAX_LEVELS: usize = 6;
 
 /// Total samples of a `levels`-level pyramid over a `width x height` image.
+///
+/// Saturates at `usize::MAX` (a length no buffer has) when the total overflows `usize`,
+/// so a size check against it fails instead of passing on a wrapped small number.
 pub const fn pyramid_len(width: usize, height: usize, levels: usize) -> usize {
-    let mut n = 0;
+    let mut n: usize = 0;
     let mut l = 0;
-    while l < levels {
-        n += (width >> l) * (height >> l);
+    // Levels from `usize::BITS` on are empty (and shifting by that much is an overflow).
+    while l < levels && l < usize::BITS as usize {
+        n = n.saturating_add((width >> l).saturating_mul(height >> l));
         l += 1;
     }
     n
@@ -28,9 +36,10 @@ pub const fn level_offset(width: usize, height: usize, level: usize) -> usize {
     pyramid_len(width, height, level)
 }
 
-/// Samples of scratch space [`build_intensity`] needs.
+/// Samples of scratch space the intensity pyramid needs while it is built (saturating
+/// at `usize::MAX`, as [`pyramid_len`]).
 pub const fn scratch_len(width: usize, height: usize) -> usize {
-    (width / 2) * height
+    (width / 2).saturating_mul(height)
 }
 
 /// True when a `width x height` image can have `levels` levels (each at least 8 x 8).
@@ -155,13 +164,14 @@ impl Gray<'_> {
 
 /// Builds an intensity pyramid from a frame's intensities.
 ///
-/// `out` holds [`pyramid_len`] samples and `tmp` at least [`scratch_len`]; the caller
-/// guarantees (and [`crate::vo`] checks) the sizes and [`supports`].
+/// `out` holds [`pyramid_len`] samples, `tmp` at least [`scratch_len`] and `gray`
+/// `width * height`; the caller guarantees (and [`crate::vo`] checks) the sizes and
+/// [`supports`].
 ///
 /// With `mask_saturated`, a clipped pixel (8-bit 0 or 255; `[0, 1]` intensities at or
 /// beyond 0 or 1) becomes NaN, the mark [`crate::align`] leaves out; halving blurs only
 /// the unmasked pixels (see `halve`), so no coarse intensity mixes clipped values in.
-pub fn build_intensity(
+pub(crate) fn build_intensity(
     gray: Gray<'_>,
     width: usize,
     height: usize,
@@ -171,13 +181,14 @@ pub fn build_intensity(
     out: &mut [f32],
 ) {
     let level0 = &mut out[..width * height];
-    // `any` counts the clipped samples: a sum, so that the loops stay branch-free.
+    // `any` marks clipped samples: an OR (not a count, which could overflow), so that the
+    // loops stay branch-free.
     let mut any = 0u32;
     match gray {
         Gray::U8(g) if mask_saturated => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 let clipped = v == 0 || v == 255;
-                any += clipped as u32;
+                any |= clipped as u32;
                 *o = if clipped {
                     f32::NAN
                 } else {
@@ -193,7 +204,7 @@ pub fn build_intensity(
         Gray::F32(g) if mask_saturated => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 let clipped = !(v > 0.0 && v < 1.0);
-                any += clipped as u32;
+                any |= clipped as u32;
                 *o = if clipped { f32::NAN } else { v };
             }
         }
@@ -216,7 +227,14 @@ pub const DEPTH_EDGE_RATIO: f32 = 0.05;
 /// A coarser pixel is the mean of the valid depths of its 2x2 block when they agree to
 /// within [`DEPTH_EDGE_RATIO`]; blocks that straddle a depth edge (or hold no valid depth)
 /// are invalid, so no point ever sits between a foreground and a background surface.
-pub fn build_depth(depth: &[f32], width: usize, height: usize, levels: usize, out: &mut [f32]) {
+/// The sizes are the caller's to guarantee, as for `build_intensity`.
+pub(crate) fn build_depth(
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    levels: usize,
+    out: &mut [f32],
+) {
     out[..width * height].copy_from_slice(&depth[..width * height]);
     for l in 1..levels {
         let (w, h) = (width >> (l - 1), height >> (l - 1));
@@ -261,6 +279,20 @@ mod tests {
         assert!(!supports(32, 32, 4)); // coarsest level would be 4 x 4
         assert!(!supports(256, 192, 0));
         assert!(!supports(640, 480, MAX_LEVELS + 1));
+    }
+
+    #[test]
+    fn lengths_saturate_instead_of_wrapping() {
+        let half = 1usize << (usize::BITS / 2);
+        // `half * half` wraps to 0 and the level sum would wrap to a small number.
+        for (w, h, l) in [(half, half, 1), (half, half, 4), (usize::MAX, 3, 2)] {
+            assert_eq!(pyramid_len(w, h, l), usize::MAX, "{w} x {h}, {l} levels");
+        }
+        assert_eq!(scratch_len(usize::MAX, 3), usize::MAX);
+        // Levels past the bits of `usize` are empty: no shift overflow, and the same
+        // total as the last non-empty level gives.
+        assert_eq!(pyramid_len(256, 192, usize::MAX), pyramid_len(256, 192, 8));
+        assert_eq!(level_offset(256, 192, 1000), pyramid_len(256, 192, 8));
     }
 
     #[test]

@@ -139,6 +139,10 @@ pub const ANGLE_WEIGHT: f32 = 1.0;
 /// The most starts one recovery search aligns on the coarse levels.
 pub const SEARCH_STARTS: usize = 8;
 
+/// The most keyframes the recovery sweep goes through (a map with more is swept over its
+/// first ones): far beyond any map, and small enough that its index sums cannot overflow.
+const MAX_SWEPT_KEYFRAMES: usize = usize::MAX / 4;
+
 /// The result of relocalizing one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RelocResult {
@@ -152,7 +156,7 @@ pub struct RelocResult {
     pub attempts: usize,
 }
 
-/// Counts over all frames since construction.
+/// Counts over all frames since construction (saturating at `usize::MAX`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RelocStats {
     /// Frames processed.
@@ -391,14 +395,17 @@ where
         let Some(level) = (0..self.cfg.levels).rev().find(|&l| entry.counts[l] > 0) else {
             return 0.0;
         };
-        let first: usize = entry.counts[..level].iter().sum();
+        // Saturating: the counts come from the map, which may be any implementation.
+        let first = entry.counts[..level]
+            .iter()
+            .fold(0usize, |a, &c| a.saturating_add(c));
         let n = entry.counts[level];
         let stride = n.div_ceil(SHARED_VIEW_SAMPLES);
         let cam = &self.cameras[0];
         let (w, h) = ((self.width - 1) as f32, (self.height - 1) as f32);
         let (mut seen, mut tried) = (0u32, 0u32);
         for j in (0..n).step_by(stride) {
-            let Some(kp) = self.map.keyframe_point(i, first + j) else {
+            let Some(kp) = self.map.keyframe_point(i, first.saturating_add(j)) else {
                 break;
             };
             tried += 1;
@@ -491,7 +498,7 @@ where
                 keyframe: i,
                 first_level,
             });
-            self.stats.keyframe_loads += 1;
+            self.stats.keyframe_loads = self.stats.keyframe_loads.saturating_add(1);
         }
         let from = self.loaded.map_or(first_level, |l| l.first_level);
         let mut counts = entry.counts;
@@ -561,7 +568,9 @@ where
         predicted: &Se3,
         quality: &crate::vo::QualityConfig,
     ) -> (Option<Attempt>, usize, u32) {
-        let count = self.map.keyframe_count();
+        // Capped so that the sweep's index sums below cannot overflow (no real map comes
+        // near: a keyframe takes 76 bytes of a map file).
+        let count = self.map.keyframe_count().min(MAX_SWEPT_KEYFRAMES);
         if count == 0 {
             return (None, 0, 0);
         }
@@ -579,7 +588,7 @@ where
                 }
             }
         }
-        let center = self.last_tracked_keyframe.unwrap_or(0);
+        let center = self.last_tracked_keyframe.unwrap_or(0) % count;
         let sweep = (SEARCH_STARTS - n).min(count);
         for k in 0..sweep {
             let step = (self.sweep + k) % count;
@@ -718,8 +727,8 @@ where
             attempts += runs;
             work = work.saturating_add(wk);
         }
-        self.stats.frames += 1;
-        self.stats.alignments += attempts;
+        self.stats.frames = self.stats.frames.saturating_add(1);
+        self.stats.alignments = self.stats.alignments.saturating_add(attempts);
         let fallback = if predicted.is_finite() {
             predicted
         } else {
@@ -727,9 +736,9 @@ where
         };
         let (keyframe, status, mut stats, camera_to_world) = match outcome {
             Some(a) if a.status == Status::Tracked && a.pose.is_finite() => {
-                self.stats.tracked += 1;
+                self.stats.tracked = self.stats.tracked.saturating_add(1);
                 if self.last_tracked_keyframe.is_some_and(|k| k != a.keyframe) {
-                    self.stats.keyframe_switches += 1;
+                    self.stats.keyframe_switches = self.stats.keyframe_switches.saturating_add(1);
                 }
                 self.last_tracked_keyframe = Some(a.keyframe);
                 self.affine = a.affine;
@@ -739,7 +748,7 @@ where
                 (Some(a.keyframe), Status::Tracked, a.stats, a.pose)
             }
             lost => {
-                self.stats.lost += 1;
+                self.stats.lost = self.stats.lost.saturating_add(1);
                 let (c, status, stats) = match lost {
                     // A tracked attempt lands here only with a pose past f32's range.
                     Some(a) if a.status == Status::Tracked => (
@@ -761,7 +770,8 @@ where
         stats.frames_lost = self.frames_lost;
         stats.recovery = searched;
         stats.evaluations = work;
-        self.stats.recoveries += self.stats.recovery.record(tracked, &stats) as usize;
+        let recovered = self.stats.recovery.record(tracked, &stats) as usize;
+        self.stats.recoveries = self.stats.recoveries.saturating_add(recovered);
         if tracked {
             self.frames_lost = 0;
             self.sweep = 0;

@@ -313,17 +313,19 @@ impl Config {
         c
     }
 
-    /// Total keyframe point capacity the configuration asks for.
+    /// Total keyframe point capacity the configuration asks for; saturates at
+    /// `usize::MAX` (a length no buffer has, so [`Tracker::new`] refuses it) when the caps
+    /// sum past `usize`.
     pub const fn points_capacity(&self) -> usize {
         let levels = if self.levels < MAX_LEVELS {
             self.levels
         } else {
             MAX_LEVELS
         };
-        let mut total = 0;
+        let mut total: usize = 0;
         let mut l = 0;
         while l < levels {
-            total += self.select.max_points[l];
+            total = total.saturating_add(self.select.max_points[l]);
             l += 1;
         }
         total
@@ -441,21 +443,21 @@ pub struct RecoveryStats {
 
 impl RecoveryStats {
     /// Counts one frame's outcome; true when the frame is a recovery (tracked after lost
-    /// frames).
+    /// frames). The counts saturate at `usize::MAX`.
     pub fn record(&mut self, tracked: bool, stats: &TrackStats) -> bool {
-        self.dips += stats.dip as usize;
-        self.searches += stats.recovery as usize;
+        self.dips = self.dips.saturating_add(stats.dip as usize);
+        self.searches = self.searches.saturating_add(stats.recovery as usize);
         let recovered = tracked && stats.frames_lost > 0;
         if recovered {
             let n = stats.frames_lost as usize;
-            self.frames_to_recover += n;
+            self.frames_to_recover = self.frames_to_recover.saturating_add(n);
             self.longest_recovery = self.longest_recovery.max(n);
         }
         recovered
     }
 }
 
-/// Counts over all frames since construction.
+/// Counts over all frames since construction (saturating at `usize::MAX`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct VoStats {
     /// Frames processed.
@@ -586,8 +588,12 @@ pub struct Buffers<F, K> {
 
 impl<F, K> Buffers<F, K> {
     /// `f32` samples needed: the frame pyramid, the depth pyramid and the blur scratch.
+    /// Saturates at `usize::MAX` (a length no buffer has, so [`Tracker::new`] refuses it)
+    /// when the total overflows `usize`, as it can for a huge size on a 32-bit target.
     pub const fn f32_len(width: usize, height: usize, levels: usize) -> usize {
-        2 * pyramid_len(width, height, levels) + scratch_len(width, height)
+        pyramid_len(width, height, levels)
+            .saturating_mul(2)
+            .saturating_add(scratch_len(width, height))
     }
 
     /// Keyframe points needed for `config`.
@@ -674,7 +680,8 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     ///
     /// # Errors
     /// [`TrackError`] when the size does not support the levels, the camera is invalid,
-    /// or a buffer is too small.
+    /// or a buffer is too small (a size or point caps whose storage overflows `usize`
+    /// needs `usize::MAX` elements, so it is always too small).
     pub fn new(
         cfg: Config,
         camera: PinholeCamera,
@@ -826,7 +833,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         self.last_ref_to_track = Se3::IDENTITY;
         self.last_good = Se3::IDENTITY;
         self.affine = Affine::IDENTITY;
-        self.stats.keyframes += 1;
+        self.stats.keyframes = self.stats.keyframes.saturating_add(1);
     }
 
     /// The loaded pyramid as solver input (levels past the configured count repeat the
@@ -967,7 +974,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         let restart = !tracked
             && (self.counts[0] == 0
                 || (self.cfg.restart_after_lost > 0
-                    && self.frames_lost + 1 >= self.cfg.restart_after_lost
+                    && self.frames_lost.saturating_add(1) >= self.cfg.restart_after_lost
                     && self.mostly_usable()));
         let new_keyframe = restart
             || (tracked
@@ -989,7 +996,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         };
         self.prev_dip = stats.dip;
         if restart {
-            self.stats.restarts += 1;
+            self.stats.restarts = self.stats.restarts.saturating_add(1);
         }
         if new_keyframe {
             self.make_keyframe(frame, camera_to_world);
@@ -1001,10 +1008,12 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     fn count(&mut self, r: &TrackResult) {
         let tracked = r.status == Status::Tracked;
         let s = &mut self.stats;
-        s.frames += 1;
-        s.tracked += tracked as usize;
-        s.lost += !tracked as usize;
-        s.recoveries += s.recovery.record(tracked, &r.stats) as usize;
+        s.frames = s.frames.saturating_add(1);
+        s.tracked = s.tracked.saturating_add(tracked as usize);
+        s.lost = s.lost.saturating_add(!tracked as usize);
+        s.recoveries = s
+            .recoveries
+            .saturating_add(s.recovery.record(tracked, &r.stats) as usize);
     }
 
     fn first_result(&self, pose: Se3) -> TrackResult {
@@ -1047,7 +1056,7 @@ pub fn assess(
         0.0
     };
     let visible_ratio = if keyframe_points > 0 {
-        (fin.visible + fin.clipped) as f32 / keyframe_points as f32
+        (u64::from(fin.visible) + u64::from(fin.clipped)) as f32 / keyframe_points as f32
     } else {
         0.0
     };
