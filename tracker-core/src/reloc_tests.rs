@@ -557,3 +557,65 @@ fn reloc_frame_time() {
         reloc_s * 1e3 / FRAMES as f64
     );
 }
+
+/// A map whose answers disagree with each other: huge point counts (their sums overflow
+/// `usize`) or counts larger than what its loads write.
+struct Lying<'a> {
+    inner: MapView<'a>,
+    huge: bool,
+}
+
+impl KeyframeMap for Lying<'_> {
+    fn meta(&self) -> &MapMeta {
+        self.inner.meta()
+    }
+    fn keyframe_count(&self) -> usize {
+        self.inner.len()
+    }
+    fn keyframe_entry(&self, i: usize) -> Option<crate::map::KeyframeEntry> {
+        let mut e = self.inner.keyframe(i)?;
+        for c in &mut e.counts[..4] {
+            *c = if self.huge {
+                usize::MAX / 2
+            } else {
+                2 * *c + 1
+            };
+        }
+        Some(e)
+    }
+    fn max_keyframe_points(&self) -> usize {
+        self.inner.max_keyframe_points()
+    }
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        self.inner.keyframe_point(i, j)
+    }
+    fn load_levels<'s>(
+        &self,
+        i: usize,
+        first_level: usize,
+        out: &'s mut [KeyPoint],
+    ) -> Option<KeyframeView<'s>> {
+        self.inner.load_levels(i, first_level, out)
+    }
+}
+
+#[test]
+fn a_map_whose_counts_lie_never_panics() {
+    let t = teach();
+    let cfg = Config::ethl();
+    for huge in [true, false] {
+        let map = Lying {
+            inner: parsed(t),
+            huge,
+        };
+        if huge {
+            // The sum saturates instead of wrapping.
+            assert_eq!(map.keyframe_entry(0).unwrap().point_count(), usize::MAX);
+        }
+        let mut reloc = relocalizer(&map, cfg, path(0));
+        for g in t.gray.iter().take(6) {
+            let r = reloc.track(Gray::U8(g)).unwrap();
+            assert!(r.track.camera_to_world.is_finite(), "huge {huge}");
+        }
+    }
+}

@@ -279,3 +279,178 @@ fn construction_checks_sizes_and_buffers() {
         Err(TrackError::InvalidCamera)
     ));
 }
+
+#[test]
+fn sizes_and_point_caps_past_usize_are_refused_not_wrapped() {
+    let cfg = Config::ethl();
+    // A `half x half` frame passes `supports`, but its sample count overflows `usize`
+    // (2^32 x 2^32 on a 64-bit host, 2^16 x 2^16 on a 32-bit board).
+    let half = 1usize << (usize::BITS / 2);
+    assert!(crate::pyramid::supports(half, half, cfg.levels));
+    assert_eq!(
+        Buffers::<(), ()>::f32_len(half, half, cfg.levels),
+        usize::MAX
+    );
+    let small = || Buffers {
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    assert!(matches!(
+        Tracker::new(cfg, camera(), half, half, small()),
+        Err(TrackError::BufferTooSmall {
+            what: "f32",
+            needed: usize::MAX,
+            ..
+        })
+    ));
+    // Point caps whose sum overflows: saturated, so no buffer is big enough.
+    let mut huge = Config::ethl();
+    huge.select.max_points = [usize::MAX, 2, 0, 0, 0, 0];
+    assert_eq!(huge.points_capacity(), usize::MAX);
+    assert_eq!(Buffers::<(), ()>::points_len(&huge), usize::MAX);
+    assert!(matches!(
+        Tracker::new(huge, camera(), W, H, small()),
+        Err(TrackError::BufferTooSmall {
+            what: "keyframe point",
+            needed: usize::MAX,
+            ..
+        })
+    ));
+}
+
+#[test]
+fn point_selection_with_inconsistent_slices_selects_nothing() {
+    use crate::camera::DepthSource;
+    use crate::keyframe::{select_level, LevelInput};
+    let (g, d) = render_sized(&start_pose(), W, H);
+    let input = |image, depth, width, height| LevelInput {
+        image,
+        depth,
+        width,
+        height,
+        camera: camera(),
+        source: DepthSource::RGBD,
+    };
+    let cfg = Config::ethl().select;
+    let mut out = vec![KeyPoint::default(); 500];
+    assert!(select_level(&input(&g, &d, W, H), &cfg, 500, &mut out) > 100);
+    for (image, depth, w, h) in [
+        (&g[..10], &d[..], W, H),
+        (&g[..], &d[..W * H - 1], W, H),
+        (&g[..], &d[..], W, H + 1),
+        (&g[..], &d[..], usize::MAX, 5),
+        (
+            &g[..],
+            &d[..],
+            1 << (usize::BITS / 2),
+            1 << (usize::BITS / 2),
+        ),
+    ] {
+        assert_eq!(
+            select_level(&input(image, depth, w, h), &cfg, 500, &mut out),
+            0
+        );
+    }
+}
+
+/// Points and the image of one 64 x 48 level, for the solver tests.
+fn one_level() -> (Vec<f32>, Vec<KeyPoint>, PinholeCamera) {
+    use crate::camera::DepthSource;
+    use crate::keyframe::{select_level, LevelInput};
+    let (w, h) = (64, 48);
+    let cam = camera_for(w, h);
+    let (g, d) = render_sized(&start_pose(), w, h);
+    let input = LevelInput {
+        image: &g,
+        depth: &d,
+        width: w,
+        height: h,
+        camera: cam,
+        source: DepthSource::RGBD,
+    };
+    let mut pts = vec![KeyPoint::default(); 300];
+    let n = select_level(&input, &Config::ethl().select, 300, &mut pts);
+    pts.truncate(n);
+    (g, pts, cam)
+}
+
+#[test]
+fn solver_limits_past_its_counters_end_without_overflow() {
+    use crate::align::{align, Affine, LevelImage};
+    use crate::pyramid::MAX_LEVELS;
+    let (g, pts, cam) = one_level();
+    assert!(pts.len() > 50);
+    let levels = [LevelImage {
+        image: crate::image::ImageView::new(&g, 64, 48).unwrap(),
+        camera: cam,
+    }];
+    let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
+    kf[0] = &pts;
+    // Never converged (a zero step threshold), never out of iterations or rejections:
+    // the u16 evaluation count must stop at its maximum, and the loop must end.
+    let cfg = AlignConfig {
+        max_iterations: usize::MAX,
+        max_rejections: usize::MAX,
+        step_epsilon: 0.0,
+        min_points: 10,
+        ..AlignConfig::DEFAULT
+    };
+    let init = Se3::new(
+        So3::exp(Vec3::new(0.0, 0.01, 0.0)),
+        Vec3::new(0.01, 0.0, 0.0),
+    );
+    let a = align(&levels, &kf, 1, init, Affine::IDENTITY, &cfg);
+    let st = a.levels[0];
+    assert!(
+        st.used && !st.converged && a.ref_to_track.is_finite(),
+        "{st:?}"
+    );
+    std::println!("evaluations: {}", st.iterations);
+}
+
+#[test]
+fn assess_and_recovery_counts_take_any_values() {
+    use crate::align::{Affine, Alignment, LevelStats};
+    use crate::pyramid::MAX_LEVELS;
+    use crate::vo::{assess, QualityConfig, RecoveryStats, TrackStats};
+    let mut a = Alignment {
+        ref_to_track: Se3::IDENTITY,
+        affine: Affine::IDENTITY,
+        levels: [LevelStats::default(); MAX_LEVELS],
+        hessian: [[0.0; 6]; 6],
+        residual_rms: 0.0,
+    };
+    a.levels[0] = LevelStats {
+        visible: u32::MAX,
+        clipped: u32::MAX,
+        inliers: u32::MAX,
+        used: true,
+        ..LevelStats::default()
+    };
+    let (status, stats) = assess(&QualityConfig::DEFAULT, &a, Se3::IDENTITY, 1, true);
+    assert_eq!(stats.visible_ratio, (2 * u32::MAX as u64) as f32);
+    // The zero Hessian: no information.
+    assert_eq!(status, Status::Lost(LostReason::IllConditioned));
+    let mut r = RecoveryStats {
+        dips: usize::MAX,
+        searches: usize::MAX,
+        frames_to_recover: usize::MAX,
+        longest_recovery: 0,
+    };
+    let frame = TrackStats {
+        dip: true,
+        recovery: true,
+        frames_lost: 3,
+        ..TrackStats::NONE
+    };
+    assert!(r.record(true, &frame));
+    assert_eq!(
+        r,
+        RecoveryStats {
+            dips: usize::MAX,
+            searches: usize::MAX,
+            frames_to_recover: usize::MAX,
+            longest_recovery: 3,
+        }
+    );
+}
