@@ -181,14 +181,14 @@ pub(crate) fn build_intensity(
     out: &mut [f32],
 ) {
     let level0 = &mut out[..width * height];
-    // `any` marks clipped samples: an OR (not a count, which could overflow), so that the
-    // loops stay branch-free.
-    let mut any = 0u32;
+    // `any` counts the clipped samples: a sum, so that the loops stay branch-free; a
+    // `usize` sum of at most `len()` ones cannot overflow.
+    let mut any = 0usize;
     match gray {
         Gray::U8(g) if mask_saturated => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 let clipped = v == 0 || v == 255;
-                any |= clipped as u32;
+                any += clipped as usize;
                 *o = if clipped {
                     f32::NAN
                 } else {
@@ -204,7 +204,7 @@ pub(crate) fn build_intensity(
         Gray::F32(g) if mask_saturated => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 let clipped = !(v > 0.0 && v < 1.0);
-                any |= clipped as u32;
+                any += clipped as usize;
                 *o = if clipped { f32::NAN } else { v };
             }
         }
