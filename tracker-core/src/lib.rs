@@ -17,6 +17,16 @@
 //! - [`map`], [`crc32`]: keyframe maps collected during odometry and their checked file;
 //! - [`reloc`]: relocalization against the map keyframes that share the most view with
 //!   the predicted camera, with a recovery search after lost frames (teach and repeat).
+//!
+//! # Panics
+//! No public function panics on any input. Sizes are checked once (at construction,
+//! per frame): the buffer lengths ([`pyramid::pyramid_len`], [`vo::Buffers::f32_len`],
+//! [`vo::Config::points_capacity`]) saturate at `usize::MAX` instead of wrapping, so a
+//! size whose storage would overflow `usize` (on a 32-bit target too) is refused with an
+//! error; helpers that take caller-given slices check them at entry (or are
+//! crate-private), and the inner loops run without checks. The one exception is by
+//! contract: [`math::Mat3::row`] and [`math::Mat3::col`] with an index past 2, as
+//! indexing an array would.
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
