@@ -110,6 +110,10 @@ pub fn to_u8(gray: &[f32]) -> impl Iterator<Item = u8> + '_ {
 
 /// Renders the room seen from `camera_to_world` into `gray` (intensity in `[0, 1]`) and
 /// `depth` (metres along the optical axis, at the pixel centre), each `width * height`.
+///
+/// # Panics
+/// When `gray` or `depth` holds fewer than `width * height` samples (a test helper: the
+/// caller sizes both).
 pub fn render_room(
     cam: &PinholeCamera,
     camera_to_world: &Se3,
