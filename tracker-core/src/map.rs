@@ -280,8 +280,14 @@ impl KeyframeEntry {
     /// Total points over all levels (saturating at `usize::MAX`: the counts are public
     /// fields and may come from any [`KeyframeMap`]).
     pub fn point_count(&self) -> usize {
-        self.counts.iter().fold(0, |a, &c| a.saturating_add(c))
+        saturating_sum(&self.counts)
     }
+}
+
+/// The sum of point counts, saturating at `usize::MAX`: counts from a [`KeyframeMap`]
+/// may be anything.
+pub(crate) fn saturating_sum(counts: &[usize]) -> usize {
+    counts.iter().fold(0, |a, &c| a.saturating_add(c))
 }
 
 /// Read access to a keyframe map, in RAM ([`MapBuilder`]) or in a checked file ([`MapView`]).
@@ -329,9 +335,12 @@ fn load_with<'s>(
 ) -> Option<KeyframeView<'s>> {
     let first_level = first_level.min(MAX_LEVELS);
     let mut counts = entry.counts;
-    let skip: usize = counts[..first_level].iter().sum();
+    // No buffer holds counts whose sum overflows (any map's counts come here).
+    let (skip, rest) = counts.split_at(first_level);
+    let checked_sum = |c: &[usize]| c.iter().try_fold(0usize, |a, &n| a.checked_add(n));
+    let (skip, n) = (checked_sum(skip)?, checked_sum(rest)?);
     counts[..first_level].fill(0);
-    let out = out.get_mut(..entry.point_count() - skip)?;
+    let out = out.get_mut(..n)?;
     for (j, o) in out.iter_mut().enumerate() {
         *o = point(skip + j)?;
     }

@@ -396,9 +396,7 @@ where
             return 0.0;
         };
         // Saturating: the counts come from the map, which may be any implementation.
-        let first = entry.counts[..level]
-            .iter()
-            .fold(0usize, |a, &c| a.saturating_add(c));
+        let first = crate::map::saturating_sum(&entry.counts[..level]);
         let n = entry.counts[level];
         let stride = n.div_ceil(SHARED_VIEW_SAMPLES);
         let cam = &self.cameras[0];

@@ -599,6 +599,28 @@ impl KeyframeMap for Lying<'_> {
     }
 }
 
+/// A [`Lying`] map with the trait's own `load_levels` (the one every map but `MapView`
+/// uses).
+struct DefaultLoad<'a, 'b>(&'a Lying<'b>);
+
+impl KeyframeMap for DefaultLoad<'_, '_> {
+    fn meta(&self) -> &MapMeta {
+        self.0.meta()
+    }
+    fn keyframe_count(&self) -> usize {
+        self.0.keyframe_count()
+    }
+    fn keyframe_entry(&self, i: usize) -> Option<crate::map::KeyframeEntry> {
+        self.0.keyframe_entry(i)
+    }
+    fn max_keyframe_points(&self) -> usize {
+        self.0.max_keyframe_points()
+    }
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        self.0.keyframe_point(i, j)
+    }
+}
+
 #[test]
 fn a_map_whose_counts_lie_never_panics() {
     let t = teach();
@@ -609,8 +631,14 @@ fn a_map_whose_counts_lie_never_panics() {
             huge,
         };
         if huge {
-            // The sum saturates instead of wrapping.
+            // The sum saturates instead of wrapping; the points are out of reach, so no
+            // level can be loaded (the coarser ones start past `usize::MAX`).
             assert_eq!(map.keyframe_entry(0).unwrap().point_count(), usize::MAX);
+            let mut out = vec![KeyPoint::default(); map.max_keyframe_points()];
+            for first in 0..=crate::pyramid::MAX_LEVELS + 1 {
+                let load = DefaultLoad(&map).load_levels(0, first, &mut out);
+                assert!(load.is_none(), "from level {first}");
+            }
         }
         let mut reloc = relocalizer(&map, cfg, path(0));
         for g in t.gray.iter().take(6) {
