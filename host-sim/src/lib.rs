@@ -13,6 +13,7 @@ pub mod error;
 pub mod metrics;
 pub mod progress;
 pub mod quantize;
+pub mod relight;
 pub mod reloc;
 pub mod report;
 #[cfg(feature = "train")]

@@ -1,7 +1,7 @@
 //! `host-sim`: the command-line front end. Each subcommand is a thin call into the library.
 
 use clap::{Parser, Subcommand};
-use host_sim::{demo, metrics, quantize, reloc, study, synth, tables, vo};
+use host_sim::{demo, metrics, quantize, relight, reloc, study, synth, tables, vo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -23,6 +23,8 @@ enum Command {
     Tables(tables::TablesArgs),
     /// Render synthetic illumination-change RGB-D sequences in the TUM layout.
     Synth(synth::SynthArgs),
+    /// Relight a calibrated RGB-D sequence from its own depth: training pairs for `train`.
+    Relight(relight::command::RelightArgs),
     /// Compare an estimated trajectory with ground truth (the paper's metrics).
     Eval(metrics::EvalArgs),
     /// Run direct RGB-D visual odometry on a dataset sequence.
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         Command::Tables(a) => tables::run(a),
         Command::Study(a) => study::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Relight(a) => relight::command::run(a),
         Command::Eval(a) => metrics::run(a),
         Command::Vo(a) => vo::run(a),
         Command::Map(a) => reloc::run_map(a),

@@ -40,6 +40,21 @@ impl Canvas {
         }
     }
 
+    /// Copies an RGB image to `(x, y)`, clipped to the canvas.
+    pub fn blit_rgb(&mut self, img: &RgbImage, x: usize, y: usize) {
+        let w = img.width.min(self.image.width.saturating_sub(x));
+        for yy in 0..img.height.min(self.image.height.saturating_sub(y)) {
+            let src = &img.data[yy * img.width * 3..(yy * img.width + w) * 3];
+            let dst = ((y + yy) * self.image.width + x) * 3;
+            self.image.data[dst..dst + w * 3].copy_from_slice(src);
+        }
+    }
+
+    /// Writes `s` in the small font, its baseline at `y`, starting at `x`.
+    pub fn label(&mut self, s: &str, x: i32, y: i32) {
+        self.text(s, x, y, Alignment::Left, false);
+    }
+
     /// Writes the canvas as a PNG.
     ///
     /// # Errors

@@ -188,17 +188,22 @@ pub struct PointLight {
     pub power: f64,
 }
 
-/// `c + a sin(2 pi t / p + phi)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Wave {
-    c: f64,
-    a: f64,
-    period: f64,
-    phase: f64,
+/// A smooth oscillation `c + a sin(2 pi t / period + phase)` (also used by `relight`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Wave {
+    /// Centre value.
+    pub c: f64,
+    /// Amplitude.
+    pub a: f64,
+    /// Period, seconds.
+    pub period: f64,
+    /// Phase, radians.
+    pub phase: f64,
 }
 
 impl Wave {
-    fn random(rng: &mut Rng, c: f64, a: f64, periods: (f64, f64)) -> Wave {
+    /// Centre `c`, amplitude `a`, period uniform in `periods`, phase uniform in `[0, 2 pi)`.
+    pub fn random(rng: &mut Rng, c: f64, a: f64, periods: (f64, f64)) -> Wave {
         Wave {
             c,
             a,
@@ -206,7 +211,9 @@ impl Wave {
             phase: rng.range(0.0, TAU),
         }
     }
-    fn at(&self, t: f64) -> f64 {
+
+    /// The value at time `t` (seconds).
+    pub fn at(&self, t: f64) -> f64 {
         self.c + self.a * libm::sin(TAU * t / self.period + self.phase)
     }
 }

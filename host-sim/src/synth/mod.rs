@@ -267,8 +267,9 @@ fn remove_if_present(path: &Path) -> Result<()> {
     }
 }
 
-/// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible.
-fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
+/// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible
+/// (also used by `relight`).
+pub(crate) fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
     remove_if_present(dst)?;
     if std::fs::hard_link(src, dst).is_err() {
         std::fs::copy(src, dst).map_err(|e| Error::io(dst, e))?;
