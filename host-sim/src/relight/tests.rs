@@ -238,12 +238,30 @@ fn normals_survive_holes_and_missing_depth_is_an_error() {
         }
     }
     depth[5] = f32::NAN;
+    // A pole one pixel wide, 0.6 m in front of the plane: no neighbour across it is on
+    // its surface, so its normals must not lean towards the plane behind.
+    for v in 45..65 {
+        depth[v * W + 70] -= 0.6;
+    }
     let geo = Geometry::new(&rays, &depth, &params().geometry).unwrap();
+    for v in 46..64 {
+        let i = v * W + 70;
+        let p = geo.point(&rays, i).map(f64::from);
+        let c = -dot3(unit(p), geo.normals[i].map(f64::from));
+        assert!(
+            c > 0.9,
+            "pole pixel ({}, {v}): normal {:?}",
+            70,
+            geo.normals[i]
+        );
+    }
     let want = plane_normal();
     let worst = geo
         .normals
         .iter()
-        .map(|n| dot3(want, n.map(f64::from)))
+        .enumerate()
+        .filter(|(i, _)| (i % W).abs_diff(70) > 2)
+        .map(|(_, n)| dot3(want, n.map(f64::from)))
         .fold(1.0f64, f64::min);
     assert!(worst > (3.0f64).to_radians().cos(), "worst cosine {worst}");
     assert!(!geo.measured[25 * W + 40] && geo.measured[0]);
@@ -314,4 +332,45 @@ fn relighting_is_deterministic_and_seeds_differ() {
             assert_ne!(x, z, "{name} does not change over time");
         }
     }
+}
+
+#[test]
+fn noise_depends_on_the_seed_and_frame_not_on_the_other_conditions() {
+    let rays = Rays::new(&camera(), W, H);
+    let frame = Frame::new(&rays, gray(90), &plane(), &params()).unwrap();
+    let noise = Condition::parse("noise").unwrap();
+    let all = Condition::parse_list("static,local,noise").unwrap();
+    let r = rig(3);
+    let lights = r.at(0.0, &crate::Pose::identity());
+    let alone = frame.relight(
+        &rays,
+        &r,
+        &lights,
+        5,
+        std::slice::from_ref(&noise),
+        &params(),
+    );
+    let among = frame.relight(&rays, &r, &lights, 5, &all, &params());
+    assert_eq!(alone.images[0], among.images[2]);
+    let other_frame = frame.relight(
+        &rays,
+        &r,
+        &lights,
+        6,
+        std::slice::from_ref(&noise),
+        &params(),
+    );
+    assert_ne!(alone.images[0], other_frame.images[0]);
+    // Another seed with the same noise parameters: other samples.
+    let mut r4 = r.clone();
+    r4.seed = 4;
+    let other_seed = frame.relight(
+        &rays,
+        &r4,
+        &lights,
+        5,
+        std::slice::from_ref(&noise),
+        &params(),
+    );
+    assert_ne!(alone.images[0], other_seed.images[0]);
 }

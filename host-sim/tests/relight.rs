@@ -1,0 +1,286 @@
+//! `host-sim relight` on the real fixture (8 TUM frames): the layout `train` reads, the
+//! canonical frames, determinism, and the errors for broken sequences and output folders.
+
+use clap::Parser;
+use host_sim::data::camera::Camera;
+use host_sim::data::image::{read_depth, read_rgb, write_rgb, RgbImage};
+use host_sim::data::preprocess::Preprocess;
+use host_sim::data::tum::{Sequence, SequenceOptions};
+use host_sim::relight::command::{relight, RelightArgs, RelightSummary, MARKER};
+use host_sim::relight::{Condition, DEFAULT_CONDITIONS};
+use std::path::{Path, PathBuf};
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-head")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("host-sim-relight-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    args: RelightArgs,
+}
+
+fn args(dataset: &Path, out: &Path, extra: &[&str]) -> RelightArgs {
+    let (d, o) = (dataset.display().to_string(), out.display().to_string());
+    let mut argv = vec!["relight", "--dataset", &d, "--out", &o, "--quiet"];
+    argv.extend_from_slice(extra);
+    Cli::parse_from(argv).args
+}
+
+fn run(dataset: &Path, out: &Path, extra: &[&str]) -> host_sim::Result<RelightSummary> {
+    relight(&args(dataset, out, extra))
+}
+
+fn error(dataset: &Path, out: &Path, extra: &[&str]) -> String {
+    run(dataset, out, extra)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_else(|| "no error".into())
+}
+
+const SMALL: &[&str] = &["--camera", "tum-fr1", "--size", "160x120"];
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn the_real_fixture_becomes_training_scenes() {
+    let out = temp_dir("fixture");
+    let s = run(&fixture(), &out, SMALL).unwrap();
+    assert_eq!((s.frames, s.skipped, s.scenes.len()), (8, 0, 1));
+    let conditions = Condition::parse_list(DEFAULT_CONDITIONS).unwrap();
+    assert_eq!(s.images, 8 * conditions.len());
+    assert!(out.join(MARKER).is_file());
+    let scene = out.join("tum-fr1-rpy-head-s1");
+    assert_eq!(s.scenes[0], scene);
+    assert!(scene.join("relight.json").is_file());
+    assert_eq!(files(&out.join("panels")).len(), 2);
+
+    // Every condition is a TUM sequence of the same frames, names and poses.
+    let source = Sequence::open(
+        &fixture(),
+        &SequenceOptions {
+            camera: Camera::preset("tum-fr1"),
+            ..SequenceOptions::default()
+        },
+    )
+    .unwrap();
+    let prep = Preprocess {
+        size: Some((160, 120)),
+    };
+    let mut static_imgs = Vec::new();
+    for c in &conditions {
+        let seq = Sequence::open(&scene.join(c.name()), &SequenceOptions::default()).unwrap();
+        assert_eq!(seq.size, (160, 120));
+        assert_eq!(seq.len(), 8);
+        assert!(seq.camera.distortion.is_none(), "frames are undistorted");
+        for (k, f) in seq.frames.iter().enumerate() {
+            assert_eq!(f.t, source.frames[k].t);
+            assert_eq!(f.rgb.file_name(), source.frames[k].rgb.file_name());
+            let gt = f.gt.unwrap();
+            let want = source.frames[k].gt.unwrap();
+            assert!((gt.translation.vector - want.translation.vector).norm() < 1e-4);
+        }
+        let imgs: Vec<RgbImage> = seq
+            .frames
+            .iter()
+            .map(|f| read_rgb(&f.rgb).unwrap())
+            .collect();
+        if c.is_identity() {
+            // The canonical condition is the original frame (preprocessed), depth too.
+            for (k, img) in imgs.iter().enumerate() {
+                let orig = source.load(k, &prep).unwrap();
+                assert_eq!(img, &orig.rgb);
+                let d = read_depth(&seq.frames[k].depth).unwrap();
+                for (a, b) in d.data.iter().zip(&orig.depth) {
+                    assert!((f32::from(*a) / 5000.0 - b).abs() <= 1e-4);
+                }
+            }
+            static_imgs = imgs;
+        } else {
+            assert_ne!(imgs, static_imgs, "{} equals static", c.name());
+        }
+    }
+    // The same seed gives the same bytes, for a part of the sequence relit alone too;
+    // the next seed, in the same root, relights the same frames otherwise.
+    let again = temp_dir("fixture-again");
+    let s2 = run(
+        &fixture(),
+        &again,
+        &[
+            SMALL,
+            &[
+                "--first-frame",
+                "3",
+                "--frames",
+                "2",
+                "--panels",
+                "0",
+                "--seeds",
+                "2",
+            ],
+        ]
+        .concat(),
+    )
+    .unwrap();
+    assert_eq!((s2.frames, s2.scenes.len()), (2, 2));
+    let part = again.join("tum-fr1-rpy-head-s1");
+    let other = again.join("tum-fr1-rpy-head-s2");
+    let fourth = source.frames[3].rgb.file_name().unwrap();
+    for c in ["local", "flashlight", "noise", "gamma"] {
+        let a = read_rgb(&part.join(c).join("rgb").join(fourth)).unwrap();
+        let b = read_rgb(&other.join(c).join("rgb").join(fourth)).unwrap();
+        assert_ne!(a, b, "{c}: seeds 1 and 2 agree");
+    }
+    assert_eq!(
+        read_rgb(&other.join("static/rgb").join(fourth)).unwrap(),
+        static_imgs[3]
+    );
+    for c in &conditions {
+        let listed = files(&part.join(c.name()).join("rgb"));
+        assert_eq!(listed.len(), 2);
+        for f in listed {
+            let name = f.file_name().unwrap();
+            let whole = scene.join(c.name()).join("rgb").join(name);
+            assert_eq!(
+                std::fs::read(&f).unwrap(),
+                std::fs::read(&whole).unwrap(),
+                "{}: {name:?} differs",
+                c.name()
+            );
+        }
+    }
+    #[cfg(feature = "train")]
+    {
+        // `train` reads the output as it is.
+        let sc = host_sim::train::data::load_scene(&scene, "static", (128, 96), 1, 1, 1).unwrap();
+        assert_eq!(sc.conditions.len(), conditions.len());
+        assert_eq!(sc.targets.len(), 8);
+        let dirs = host_sim::train::data::scene_dirs(&out).unwrap();
+        assert_eq!(dirs, s.scenes);
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+    std::fs::remove_dir_all(&again).unwrap();
+}
+
+#[test]
+fn broken_sequences_get_errors_naming_the_file() {
+    let root = temp_dir("broken");
+    let seq = root.join("seq");
+    copy_dir(&fixture(), &seq);
+    let out = root.join("out");
+
+    let e = error(&seq, &out, &["--size", "160x120"]);
+    assert!(
+        e.contains("camera.txt") && e.contains("--camera") && e.contains("seq"),
+        "{e}"
+    );
+
+    // A frame of another size (the fifth).
+    let listed = std::fs::read_to_string(seq.join("rgb.txt")).unwrap();
+    let fifth = listed
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .nth(4)
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .to_string();
+    let saved = std::fs::read(seq.join(&fifth)).unwrap();
+    write_rgb(&seq.join(&fifth), &RgbImage::new(320, 240)).unwrap();
+    let e = error(&seq, &out, SMALL);
+    assert!(
+        e.contains(&fifth) && e.contains("320x240") && e.contains("mixed sizes"),
+        "{e}"
+    );
+    assert!(!out.exists(), "output written before the check");
+    std::fs::write(seq.join(&fifth), saved).unwrap();
+
+    for (file, want) in [
+        ("depth.txt", "depth image for every frame"),
+        ("groundtruth.txt", "camera poses"),
+    ] {
+        std::fs::rename(seq.join(file), root.join(file)).unwrap();
+        let e = error(&seq, &out, SMALL);
+        assert!(e.contains(file) && e.contains(want), "{e}");
+        assert!(!out.exists());
+        std::fs::rename(root.join(file), seq.join(file)).unwrap();
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn the_output_folder_is_never_a_users() {
+    let root = temp_dir("out");
+    let seq = root.join("seq");
+    copy_dir(&fixture(), &seq);
+    let one = &[
+        SMALL,
+        &[
+            "--frames",
+            "1",
+            "--panels",
+            "0",
+            "--conditions",
+            "static,gamma",
+        ],
+    ]
+    .concat();
+
+    for out in [seq.clone(), seq.join("relit"), root.clone()] {
+        let e = error(&seq, &out, &[one.as_slice(), &["--force"]].concat());
+        assert!(e.contains("the dataset folder"), "{}: {e}", out.display());
+    }
+    assert!(!seq.join("relit").exists());
+
+    // A user's folder: refused, then with --force written beside the user's file.
+    let user = root.join("user");
+    std::fs::create_dir_all(&user).unwrap();
+    std::fs::write(user.join("notes.txt"), "mine").unwrap();
+    let e = error(&seq, &user, one);
+    assert!(e.contains("--force") && e.contains("not empty"), "{e}");
+    assert_eq!(files(&user).len(), 1);
+    run(&seq, &user, &[one.as_slice(), &["--force"]].concat()).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(user.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    // Now it is this command's: a second run (another seed) needs no --force.
+    run(&seq, &user, &[one.as_slice(), &["--seed", "5"]].concat()).unwrap();
+    assert!(user.join("seq-s5/gamma/rgb.txt").is_file());
+    assert!(user.join("seq-s1/gamma/rgb.txt").is_file());
+
+    // An empty folder and a new one are fine; a file is not a folder.
+    let empty = root.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    run(&seq, &empty, one).unwrap();
+    let e = error(&seq, &user.join("notes.txt"), one);
+    assert!(e.contains("not a folder"), "{e}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
