@@ -33,7 +33,7 @@ enum Command {
     Map(reloc::MapArgs),
     /// Relocalize a sequence against a keyframe map (repeat).
     Reloc(reloc::RelocArgs),
-    /// Train the CAT U-Net on synthetic scenes (leave one scene out).
+    /// Train the CAT U-Net on rendered or relit scenes (leave one scene out).
     #[cfg(feature = "train")]
     Train(host_sim::train::TrainArgs),
     /// Run a trained CAT on images: their canonical appearance.

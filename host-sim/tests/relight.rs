@@ -240,18 +240,22 @@ fn the_output_folder_is_never_a_users() {
     let root = temp_dir("out");
     let seq = root.join("seq");
     copy_dir(&fixture(), &seq);
-    let one = &[
-        SMALL,
-        &[
+    // One frame, two conditions: `quick(size, frames)` and the same at 160x120, 1 frame.
+    let quick = |size: &'static str, frames: &'static str| -> Vec<&'static str> {
+        vec![
+            "--camera",
+            "tum-fr1",
+            "--size",
+            size,
             "--frames",
-            "1",
+            frames,
             "--panels",
             "0",
             "--conditions",
             "static,gamma",
-        ],
-    ]
-    .concat();
+        ]
+    };
+    let one = &quick("160x120", "1");
 
     for out in [seq.clone(), seq.join("relit"), root.clone()] {
         let e = error(&seq, &out, &[one.as_slice(), &["--force"]].concat());
@@ -275,6 +279,30 @@ fn the_output_folder_is_never_a_users() {
     run(&seq, &user, &[one.as_slice(), &["--seed", "5"]].concat()).unwrap();
     assert!(user.join("seq-s5/gamma/rgb.txt").is_file());
     assert!(user.join("seq-s1/gamma/rgb.txt").is_file());
+
+    // Rerun at another size for one seed: the other seed's scene, whose `static` and
+    // depth files were hard links to this one's, keeps its frames.
+    run(&seq, &user, &[one.as_slice(), &["--seeds", "2"]].concat()).unwrap();
+    let linked = files(&user.join("seq-s2/static/rgb"))[0].clone();
+    run(&seq, &user, &quick("128x96", "1")).unwrap();
+    assert_eq!(read_rgb(&linked).unwrap().width, 160);
+    assert_eq!(
+        read_rgb(&files(&user.join("seq-s1/static/rgb"))[0])
+            .unwrap()
+            .width,
+        128
+    );
+
+    // Selections and names that make no scene.
+    let e = error(&seq, &root.join("new"), &quick("160x120", "0"));
+    assert!(e.contains("no frame selected"), "{e}");
+    let e = error(
+        &seq,
+        &root.join("new"),
+        &[one.as_slice(), &["--scene", "a/b"]].concat(),
+    );
+    assert!(e.contains("plain folder name"), "{e}");
+    assert!(!root.join("new").exists());
 
     // An empty folder and a new one are fine; a file is not a folder.
     let empty = root.join("empty");

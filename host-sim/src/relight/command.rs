@@ -32,7 +32,7 @@ use crate::data::spec::DatasetSpec;
 use crate::data::trajectory::{write_tum, Stamped};
 use crate::data::tum::{Sequence, SequenceOptions, DEPTH_LIST, GROUNDTRUTH_FILE, RGB_LIST};
 use crate::progress::Progress;
-use crate::synth::link_or_copy;
+use crate::synth::{link_or_copy, remove_if_present};
 use crate::{Error, Pose, Result};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -187,6 +187,22 @@ pub fn claim_output(out: &Path, dataset: &Path, force: bool) -> Result<()> {
     std::fs::write(&marker, "written by host-sim relight\n").map_err(|e| Error::io(&marker, e))
 }
 
+/// `--scene`, or the dataset folder's name; one plain folder name.
+fn scene_name(given: Option<&str>, dataset: &Path) -> Result<String> {
+    let name = match given {
+        Some(s) => s.to_string(),
+        None => absolute(dataset)?
+            .file_name()
+            .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned()),
+    };
+    if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
+        return Err(Error::Usage(format!(
+            "--scene {name:?}: expected a plain folder name"
+        )));
+    }
+    Ok(name)
+}
+
 /// `(width, height)` from a PNG's header.
 fn png_size(path: &Path) -> Result<(usize, usize)> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
@@ -300,6 +316,7 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
         }
     };
     let conditions = Condition::parse_list(&args.conditions)?;
+    let scene = scene_name(args.scene.as_deref(), &dir)?;
     let size = args
         .size
         .as_deref()
@@ -332,6 +349,15 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
         args.first_frame.saturating_add(n).min(seq.len())
     });
     let picked: Vec<usize> = (args.first_frame..end).step_by(args.frame_stride).collect();
+    if picked.is_empty() {
+        return Err(Error::Usage(format!(
+            "no frame selected: --first-frame {} with --frames {} of the {} frames of {}",
+            args.first_frame,
+            args.frames.map_or("all".into(), |n| n.to_string()),
+            seq.len(),
+            dir.display()
+        )));
+    }
     let (posed, unposed): (Vec<usize>, Vec<usize>) =
         picked.iter().partition(|&&i| seq.frames[i].gt.is_some());
     let skipped: Vec<f64> = unposed.iter().map(|&i| seq.frames[i].t).collect();
@@ -387,12 +413,6 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
             "no depth measurement in any frame",
         )
     })?;
-    let scene = args.scene.clone().unwrap_or_else(|| {
-        dir.canonicalize()
-            .ok()
-            .and_then(|d| d.file_name().map(|n| n.to_string_lossy().into_owned()))
-            .unwrap_or_else(|| "scene".into())
-    });
     let rigs: Vec<Rig> = (0..args.seeds)
         .map(|k| Rig::generate(args.seed.wrapping_add(k), bounds))
         .collect();
@@ -488,6 +508,8 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
                 .join(&names[canon])
                 .join("depth")
                 .join(&depth_name);
+            // Removed first: an earlier run may have linked them into other scenes.
+            remove_if_present(&depth_file)?;
             write_depth(
                 &depth_file,
                 &depth_png(&depth, w, h, out_camera.depth_scale),
@@ -496,6 +518,7 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
                 .join(&names[canon])
                 .join("rgb")
                 .join(&rgb_name);
+            remove_if_present(&canon_file)?;
             write_rgb(&canon_file, &frame.rgb)?;
             for (sd, rig) in scene_dirs.iter().zip(&rigs) {
                 let lights = rig.at(e.t - t0, &pose(&seq, i));
@@ -507,7 +530,9 @@ pub fn relight(args: &RelightArgs) -> Result<RelightSummary> {
                             link_or_copy(&canon_file, &d.join("rgb").join(&rgb_name))?;
                         }
                     } else {
-                        write_rgb(&d.join("rgb").join(&rgb_name), img)?;
+                        let file = d.join("rgb").join(&rgb_name);
+                        remove_if_present(&file)?;
+                        write_rgb(&file, img)?;
                     }
                     if !(c == canon && sd == &scene_dirs[0]) {
                         link_or_copy(&depth_file, &d.join("depth").join(&depth_name))?;

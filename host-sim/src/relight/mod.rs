@@ -17,23 +17,28 @@
 //! **Geometry** ([`geometry`]). Pixel `(u, v)` sees along the ray `(x, y, 1)`, `(x, y)` its
 //! undistorted normalised coordinates. Depth becomes inverse depth `w = 1 / z`; pixels
 //! without a measurement are filled by push-pull (a pyramid of 2x2 means of the samples;
-//! coarse to fine, each empty pixel takes the bilinear value of the level above), then
-//! `w` is smoothed by an edge-aware separable box filter of half width `r` (about
-//! `W / 128` pixels) that averages the samples `i - j`, `i + j` in pairs, and only pairs
-//! that both lie within 4 % of the centre's `w` (the same surface). A plane's inverse
-//! depth is linear in `(x, y)`, so the filter leaves planes exact, next to depth edges
-//! too. Points are `P = (x, y, 1) / w`. The normal is `n = t_v x t_u`, turned to face the
-//! camera (`n . P < 0`), from tangents `t_u = P(u + s) - P(u - s)` (and the same along
-//! `v`) at the step `s = r`; where the three samples are not on one surface
+//! coarse to fine, each empty pixel takes the bilinear value of the level above, then
+//! 30 Gauss-Seidel sweeps of the 4-neighbour mean over the empty pixels of the level, so
+//! that the fill approaches the harmonic interpolation of the hole's border, which is
+//! the plane itself for a hole in a plane), then `w` is smoothed by an edge-aware
+//! separable box filter of half width `r = W / 64` pixels (10 at 640) that averages the
+//! samples `i - j`, `i + j` in pairs, and only pairs that both lie within 4 % of the
+//! centre's `w` (the same surface). A plane's inverse depth is linear in `(x, y)`, so the
+//! filter leaves planes exact, next to depth edges too, and evens out the depth
+//! sensor's quantisation steps. Points are `P = (x, y, 1) / w`. The normal is
+//! `n = t_v x t_u`, turned to face the camera (`n . P < 0`), from tangents
+//! `t_u = P(u + s) - P(u - s)` (and the same along `v`) at the step `s = W / 128`
+//! (at least 1); where the three samples are not on one surface
 //! (`|w(u - s) + w(u + s) - 2 w(u)| > 0.04 w(u)`: a depth edge) the one-sided difference to
 //! the neighbour on the centre's surface is used; without either, the view direction.
 //!
 //! **Albedo** ([`shade`]). The original light is unknown. The 8-bit image is assumed to
 //! be gamma-encoded, `I_lin = (I / 255)^2.2`, and to be albedo times a colourless shading
 //! that is smooth at the scale `R = max(W, H) / 12`: `I_lin = A S`. The shading is
-//! estimated as `S^ = Ybar^(1 - b) G^b / rho`, with `G = exp(box_R(box_R(log(Y + 1e-3))))`
-//! the local geometric mean of the luminance `Y`, `Ybar` the frame's, `b = 0.5` and the
-//! mean albedo `rho = 0.4`, and `A = clamp(I_lin / S^, 0, 1)`. With `b = 0.5` half of the
+//! estimated as `S^ = (exp((1 - b) m + b g) - e) / rho`, with `g = box_R(box_R(log(Y +
+//! e)))` (two box filters) the local and `m` the frame's mean log luminance (so
+//! `exp(...) - e` is a geometric mean of `Y`), `b = 0.5`, the mean albedo `rho = 0.4`
+//! and `e = 1e-3`, and `A = clamp(I_lin / max(S^, e / rho), 0, 1)`. With `b = 0.5` half of the
 //! slow variation stays in the albedo: a large dark object is not made as bright as a
 //! white wall, and a dark corner of the original light is not fully undone. What this
 //! cannot separate (the original shadows, highlights and shading finer than `R`) stays
@@ -50,15 +55,20 @@
 //! factor (1 for a point light), `V_l` the light's visibility (0 in shadow),
 //! `d0 = 0.15 D` a softening distance and `D` the scene's median depth. The lights'
 //! intensities are scaled by `E0 D^2`, `E0` the mean irradiance of the original light
-//! (`Ybar / rho`), so a light at the distance `D` gives about the original brightness.
+//! (the frames' geometric mean luminance over `rho`), so a light at the distance `D`
+//! gives about the original brightness.
 //!
 //! **Shadows**: the segment from `P` to the light (clipped at 0.1 m in front of the
-//! camera) is projected into the image and sampled evenly there, at most 48 samples at
-//! least a pixel apart, skipping the first 1.5 pixels; inverse depth is linear along
-//! the image segment, so each sample's depth `z_ray` is exact. The light is blocked when
-//! the depth map (bilinear in `w`) has a surface in front of a sample:
-//! `z_ray - z_map` in `(0.02 z_ray, 0.5 m)`, surfaces being assumed 0.5 m thick. A
-//! sample that leaves the image ends the ray unblocked (nothing is known there).
+//! camera) is projected into the image, clipped to it, and sampled evenly there, at
+//! most 64 samples at least a pixel apart, skipping the first 1.5 pixels; inverse depth
+//! is linear along the image segment, so each sample's depth `z_ray` is exact. The light
+//! is blocked when the depth map has a surface in front of a sample:
+//! `z_ray - z_map` in `(0.01 z_ray, 0.5 m)`, surfaces being assumed 0.5 m thick (the
+//! depth map shows only their front). `z_map` is bilinear in `w` among the four pixels
+//! around the sample when they lie on one surface, else the nearest pixel's, so depth
+//! edges are not blurred into surfaces that are not there. The part of the ray outside
+//! the image counts as unblocked (nothing is known there); the 1 % bias keeps noise from
+//! shadowing a surface by itself, and shortens shadows where a ray grazes an edge.
 //!
 //! **Lights** ([`rig`], all drawn from the seed): the scene is measured on up to eight
 //! frames spread over the sequence (mean camera centre `C`, per-axis median surface
@@ -67,14 +77,14 @@
 //! the scene as the camera moves) on Lissajous curves `c_k + a_k sin(2 pi t / T_k +
 //! phi_k)` per axis, centred at `C + lambda (X - C)` (`lambda` in 0.35..0.65, plus up to
 //! `0.25 D` per axis), amplitudes `0.25..0.5 D`, periods 4-9 s (3-7 s along z), intensity
-//! `0.3..0.7 E0 D^2` times a flicker `0.8 + 0.6 sin(...)` (periods 2-6 s). The
+//! `0.6..1.5 E0 D^2` times a flicker `0.8 + 0.6 sin(...)` (periods 2-6 s). The
 //! flashlight sits 3-12 cm above and up to 8 cm beside the optical centre (so it casts
 //! thin shadows), its axis within 0.08 rad of the optical axis, full inside 10-16 degrees,
 //! a smooth falloff to 6-15 % spill at 30-42 degrees, intensity `0.7..1.3 E0 D^2`.
 //!
 //! **Conditions** ([`condition`]), the renderer's names where they fit:
 //! - `static`: the original frame, unchanged (the canonical condition, the target);
-//! - `local`: `alpha(t) = 0.45 + 0.3 sin(...)` (0.15-0.75, periods 3-8 s) of the original
+//! - `local`: `alpha(t) = 0.4 + 0.3 sin(...)` (0.1-0.7, periods 3-8 s) of the original
 //!   light plus the two moving lights;
 //! - `global`: the original image times `g(t)^2.2`, `g(t) = 0.3 (1.6 / 0.3)^s(t)` in
 //!   displayed intensity with `s(t)` a sum of two waves (periods 1.5-7 s), as the

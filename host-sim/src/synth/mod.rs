@@ -258,8 +258,8 @@ fn create_dir(path: &Path) -> Result<()> {
 }
 
 /// Removes `path` if it exists (so a file hard-linked by an earlier run is not rewritten
-/// through its other names).
-fn remove_if_present(path: &Path) -> Result<()> {
+/// through its other names; also used by `relight`).
+pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),

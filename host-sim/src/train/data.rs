@@ -1,4 +1,5 @@
-//! Training pairs from the synthetic scenes of `host-sim synth`.
+//! Training pairs from the scenes of `host-sim synth` (rendered) or `host-sim relight`
+//! (a real teach run relit from its depth).
 //!
 //! # Layout
 //! ```text

@@ -80,7 +80,8 @@ fn cuda(_index: usize) -> Result<Device> {
 /// `host-sim train`: learn a CAT from synthetic scenes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
-    /// Folder of scenes (`scene_XX/CONDITION/` TUM-layout sequences, as `host-sim synth`).
+    /// Folder of scenes (`SCENE/CONDITION/` TUM-layout sequences, as `host-sim synth` and
+    /// `host-sim relight` write).
     #[arg(long)]
     pub data: PathBuf,
     /// Network configuration: `micro` or `paper`.
