@@ -374,3 +374,34 @@ fn noise_depends_on_the_seed_and_frame_not_on_the_other_conditions() {
     );
     assert_ne!(alone.images[0], other_seed.images[0]);
 }
+
+#[test]
+fn lights_stay_put_in_the_scene_as_the_camera_moves() {
+    use nalgebra::{Point3, Vector3};
+    let r = rig(9);
+    let poses = [
+        crate::Pose::identity(),
+        crate::Pose::new(Vector3::new(0.4, -0.2, 1.0), Vector3::new(0.1, 0.7, -0.3)),
+    ];
+    let world: Vec<Vec<Point3<f64>>> = poses
+        .iter()
+        .map(|p| {
+            r.at(1.5, p)
+                .moving
+                .iter()
+                .map(|l| p * Point3::from(Vector3::from(l.pos.map(f64::from))))
+                .collect()
+        })
+        .collect();
+    for (a, b) in world[0].iter().zip(&world[1]) {
+        assert!((a - b).norm() < 1e-5, "{a} {b}");
+    }
+    // ... and move over time.
+    let later = r.at(3.0, &poses[0]).moving[0].pos;
+    assert!(later != r.at(1.5, &poses[0]).moving[0].pos);
+    // The flashlight rides with the camera.
+    assert_eq!(
+        r.at(1.5, &poses[1]).flashlight,
+        r.at(1.5, &poses[0]).flashlight
+    );
+}
