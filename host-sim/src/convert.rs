@@ -81,6 +81,39 @@ pub fn parse_size(text: &str) -> Result<(usize, usize)> {
     Ok((w, h))
 }
 
+/// Parses the comma-separated `--conditions` list `text`, each entry with `parse`; an
+/// empty entry and two entries of the same `name` are errors (the renderer's and
+/// `relight`'s lists).
+///
+/// # Errors
+/// [`Error::Usage`] naming the list and the bad entry, and what `parse` returns.
+pub fn parse_condition_list<T>(
+    text: &str,
+    parse: impl Fn(&str) -> Result<T>,
+    name: impl Fn(&T) -> String,
+) -> Result<Vec<T>> {
+    let mut out: Vec<T> = Vec::new();
+    for part in text.split(',') {
+        if part.trim().is_empty() {
+            return Err(Error::Usage(format!(
+                "--conditions {text:?}: empty entry in the comma-separated list"
+            )));
+        }
+        let c = parse(part).map_err(|e| match e {
+            Error::Usage(m) => Error::Usage(format!("--conditions {text:?}: {m}")),
+            other => other,
+        })?;
+        if out.iter().any(|o| name(o) == name(&c)) {
+            return Err(Error::Usage(format!(
+                "--conditions {text:?}: {} is listed twice",
+                name(&c)
+            )));
+        }
+        out.push(c);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,6 +5,8 @@
 //! The fixtures are rendered by a small ray caster over textured axis-aligned rectangles,
 //! so ground truth (poses, depth, disparity) is known exactly.
 
+mod common;
+use common::copy_dir;
 use host_sim::data::camera::Camera;
 use host_sim::data::image::{write_depth, write_gray, write_rgb, DepthImage, GrayImage, RgbImage};
 use host_sim::data::spec::{
@@ -514,18 +516,6 @@ fn ethl_synthetic_keeps_the_negative_fy_and_tracks() {
 
 fn tum_fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-head")
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    mkdir(to);
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.path().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
 }
 
 /// The real ETHL sequences are TUM recordings: the real TUM fixture, laid out as

@@ -1,7 +1,9 @@
 //! `host-sim relight` on the real fixture (8 TUM frames): the layout `train` reads, the
 //! canonical frames, determinism, and the errors for broken sequences and output folders.
 
+mod common;
 use clap::Parser;
+use common::copy_dir;
 use host_sim::data::camera::Camera;
 use host_sim::data::image::{read_depth, read_rgb, write_rgb, RgbImage};
 use host_sim::data::preprocess::Preprocess;
@@ -46,18 +48,6 @@ fn error(dataset: &Path, out: &Path, extra: &[&str]) -> String {
 }
 
 const SMALL: &[&str] = &["--camera", "tum-fr1", "--size", "160x120"];
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.path().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
-}
 
 fn files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)

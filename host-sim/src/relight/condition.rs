@@ -125,32 +125,13 @@ impl Condition {
         Ok(c)
     }
 
-    /// Parses a comma-separated list; the first entry named `static` or not, the list
-    /// must hold the canonical condition. Empty entries and duplicates (by name) are
-    /// errors.
+    /// Parses a comma-separated list, which must hold the canonical condition `static`.
+    /// Empty entries and duplicates (by name) are errors.
     ///
     /// # Errors
     /// [`Error::Usage`] naming the bad entry.
     pub fn parse_list(text: &str) -> Result<Vec<Condition>> {
-        let mut out: Vec<Condition> = Vec::new();
-        for part in text.split(',') {
-            if part.trim().is_empty() {
-                return Err(Error::Usage(format!(
-                    "--conditions {text:?}: empty entry in the comma-separated list"
-                )));
-            }
-            let c = Condition::parse(part).map_err(|e| match e {
-                Error::Usage(m) => Error::Usage(format!("--conditions: {m}")),
-                other => other,
-            })?;
-            if out.iter().any(|o| o.name() == c.name()) {
-                return Err(Error::Usage(format!(
-                    "--conditions {text:?}: {} is listed twice",
-                    c.name()
-                )));
-            }
-            out.push(c);
-        }
+        let out = crate::convert::parse_condition_list(text, Condition::parse, Condition::name)?;
         if !out.iter().any(Condition::is_identity) {
             return Err(Error::Usage(format!(
                 "--conditions {text:?}: the canonical condition `static` (the original frames, \

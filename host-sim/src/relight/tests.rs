@@ -342,37 +342,27 @@ fn noise_depends_on_the_seed_and_frame_not_on_the_other_conditions() {
     let all = Condition::parse_list("static,local,noise").unwrap();
     let r = rig(3);
     let lights = r.at(0.0, &crate::Pose::identity());
-    let alone = frame.relight(
-        &rays,
-        &r,
-        &lights,
-        5,
-        std::slice::from_ref(&noise),
-        &params(),
-    );
+    let noisy = |r: &Rig, index: u64| {
+        frame
+            .relight(
+                &rays,
+                r,
+                &lights,
+                index,
+                std::slice::from_ref(&noise),
+                &params(),
+            )
+            .images
+            .remove(0)
+    };
+    let alone = noisy(&r, 5);
     let among = frame.relight(&rays, &r, &lights, 5, &all, &params());
-    assert_eq!(alone.images[0], among.images[2]);
-    let other_frame = frame.relight(
-        &rays,
-        &r,
-        &lights,
-        6,
-        std::slice::from_ref(&noise),
-        &params(),
-    );
-    assert_ne!(alone.images[0], other_frame.images[0]);
+    assert_eq!(alone, among.images[2]);
+    assert_ne!(alone, noisy(&r, 6), "frames 5 and 6 have the same noise");
     // Another seed with the same noise parameters: other samples.
     let mut r4 = r.clone();
     r4.seed = 4;
-    let other_seed = frame.relight(
-        &rays,
-        &r4,
-        &lights,
-        5,
-        std::slice::from_ref(&noise),
-        &params(),
-    );
-    assert_ne!(alone.images[0], other_seed.images[0]);
+    assert_ne!(alone, noisy(&r4, 5));
 }
 
 #[test]

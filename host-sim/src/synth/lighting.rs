@@ -156,26 +156,7 @@ impl Condition {
     /// # Errors
     /// [`Error::Usage`] naming the bad entry.
     pub fn parse_list(text: &str) -> Result<Vec<Condition>> {
-        let mut out: Vec<Condition> = Vec::new();
-        for part in text.split(',') {
-            if part.trim().is_empty() {
-                return Err(Error::Usage(format!(
-                    "--conditions {text:?}: empty entry in the comma-separated list"
-                )));
-            }
-            let c = Condition::parse(part).map_err(|e| match e {
-                Error::Usage(m) => Error::Usage(format!("--conditions {text:?}: {m}")),
-                other => other,
-            })?;
-            if out.contains(&c) {
-                return Err(Error::Usage(format!(
-                    "--conditions {text:?}: {} is listed twice",
-                    c.name()
-                )));
-            }
-            out.push(c);
-        }
-        Ok(out)
+        crate::convert::parse_condition_list(text, Condition::parse, Condition::name)
     }
 }
 
