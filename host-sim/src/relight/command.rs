@@ -50,7 +50,7 @@ pub struct RelightArgs {
     #[arg(long)]
     pub dataset: String,
     /// Intrinsics when the sequence has no camera.txt: tum-fr1, tum-fr2, tum-fr3,
-    /// ethl-syn, ethl-real or fx,fy,cx,cy[,k1,k2,p1,p2,k3].
+    /// ethl-syn, ethl-real, fx,fy,cx,cy or fx,fy,cx,cy,k1,k2,p1,p2,k3.
     #[arg(long)]
     pub camera: Option<String>,
     /// Output root (see the module documentation for the rule on existing folders).
@@ -59,9 +59,9 @@ pub struct RelightArgs {
     /// Scene name (folder `SCENE-sSEED`); default: the dataset folder's name.
     #[arg(long)]
     pub scene: Option<String>,
-    /// Comma-separated conditions (must include `static`): LIGHTING[-MODIFIER...][-light|-dark],
-    /// LIGHTING one of static, local, global, local_global, flashlight, MODIFIER one of
-    /// gain, white_balance, noise, response, gamma.
+    /// Comma-separated conditions, `static` among them: a lighting (static, local, global,
+    /// local_global, flashlight), then optionally modifiers (gain, white_balance, noise,
+    /// response, gamma) and light or dark, joined by `-` (e.g. local-noise, gamma).
     #[arg(long, default_value = DEFAULT_CONDITIONS)]
     pub conditions: String,
     /// Seed of the lights, curves and noise.
