@@ -77,15 +77,16 @@
 //! the scene as the camera moves) on Lissajous curves `c_k + a_k sin(2 pi t / T_k +
 //! phi_k)` per axis, centred at `C + lambda (X - C)` (`lambda` in 0.35..0.65, plus up to
 //! `0.25 D` per axis), amplitudes `0.25..0.5 D`, periods 4-9 s (3-7 s along z), intensity
-//! `0.6..1.5 E0 D^2` times a flicker `0.8 + 0.6 sin(...)` (periods 2-6 s). The
+//! `1..2.5 E0 D^2` times a flicker `0.8 + 0.6 sin(...)` (periods 2-6 s). The
 //! flashlight sits 3-12 cm above and up to 8 cm beside the optical centre (so it casts
 //! thin shadows), its axis within 0.08 rad of the optical axis, full inside 10-16 degrees,
 //! a smooth falloff to 6-15 % spill at 30-42 degrees, intensity `0.7..1.3 E0 D^2`.
 //!
 //! **Conditions** ([`condition`]), the renderer's names where they fit:
 //! - `static`: the original frame, unchanged (the canonical condition, the target);
-//! - `local`: `alpha(t) = 0.4 + 0.3 sin(...)` (0.1-0.7, periods 3-8 s) of the original
-//!   light plus the two moving lights;
+//! - `local`: `alpha(t) = 0.25 + 0.2 sin(...)` (0.05-0.45, periods 3-8 s) of the original
+//!   light plus the two moving lights (strong enough that per-frame affine brightness
+//!   compensation loses relocalization on most seeds of the real fixture);
 //! - `global`: the original image times `g(t)^2.2`, `g(t) = 0.3 (1.6 / 0.3)^s(t)` in
 //!   displayed intensity with `s(t)` a sum of two waves (periods 1.5-7 s), as the
 //!   renderer's `global`;

@@ -186,11 +186,11 @@ impl Rig {
             });
             moving.push(MovingLight {
                 path,
-                power: rng.range(0.6, 1.5) * e0 * d * d,
+                power: rng.range(1.0, 2.5) * e0 * d * d,
                 flicker: Wave::random(&mut rng, 0.8, 0.6, (2.0, 6.0)),
             });
         }
-        let room = Wave::random(&mut rng, 0.4, 0.3, (3.0, 8.0));
+        let room = Wave::random(&mut rng, 0.25, 0.2, (3.0, 8.0));
         let global = [
             Wave::random(&mut rng, 0.0, 0.65, (4.0, 7.0)),
             Wave::random(&mut rng, 0.0, 0.35, (1.5, 3.0)),
