@@ -8,7 +8,8 @@ use host_sim::data::camera::Camera;
 use host_sim::data::image::{read_depth, read_rgb, write_rgb, RgbImage};
 use host_sim::data::preprocess::Preprocess;
 use host_sim::data::tum::{Sequence, SequenceOptions};
-use host_sim::relight::command::{relight, RelightArgs, RelightSummary, MARKER};
+use host_sim::relight::command::{relight, RelightArgs, RelightSummary};
+use host_sim::relight::output::MARKER;
 use host_sim::relight::{Condition, DEFAULT_CONDITIONS};
 use std::path::{Path, PathBuf};
 

@@ -21,9 +21,10 @@
 //! # Where it writes
 //! `--out` must not be, contain or lie inside the dataset folder. A folder that exists
 //! and holds anything must hold the marker (an earlier run of this command), else the
-//! run is refused unless `--force`. Nothing is ever deleted but files this command is
-//! about to write again.
+//! run is refused unless `--force` ([`super::output`]). Nothing is ever deleted but
+//! files this command is about to write again.
 
+use super::output::{absolute, claim_output};
 use super::{BoundsBuilder, Condition, Frame, Params, Rays, Rig, DEFAULT_CONDITIONS};
 use crate::data::camera::{Camera, CALIBRATION_FILE};
 use crate::data::image::{read_depth, read_rgb, write_depth, write_rgb, DepthImage, RgbImage};
@@ -38,8 +39,6 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The file that marks an output folder as written by `host-sim relight`.
-pub const MARKER: &str = ".host-sim-relight";
 /// Frames the scene is measured on (spread over the sequence).
 const BOUNDS_FRAMES: usize = 8;
 
@@ -119,72 +118,6 @@ struct Record<'a> {
     skipped_without_pose: &'a [f64],
     params: &'a Params,
     rig: &'a Rig,
-}
-
-fn absolute(p: &Path) -> Result<PathBuf> {
-    // The nearest existing ancestor, canonical, with the rest appended.
-    let mut base = p.to_path_buf();
-    let mut rest = Vec::new();
-    while !base.exists() {
-        match (base.file_name(), base.parent()) {
-            (Some(n), Some(parent)) => {
-                rest.push(n.to_os_string());
-                base = if parent.as_os_str().is_empty() {
-                    PathBuf::from(".")
-                } else {
-                    parent.to_path_buf()
-                };
-            }
-            _ => break,
-        }
-    }
-    let mut out = base.canonicalize().map_err(|e| Error::io(&base, e))?;
-    out.extend(rest.iter().rev());
-    Ok(out)
-}
-
-/// Checks `out` against the rule of the module documentation and creates it with its
-/// marker.
-///
-/// # Errors
-/// [`Error::Usage`] for an output folder that is, holds or lies in the dataset, or that
-/// holds files of others (without `force`); I/O errors naming the path.
-pub fn claim_output(out: &Path, dataset: &Path, force: bool) -> Result<()> {
-    let (o, d) = (absolute(out)?, absolute(dataset)?);
-    if o.starts_with(&d) || d.starts_with(&o) {
-        return Err(Error::Usage(format!(
-            "--out {}: {} the dataset folder {}; write the relit scenes elsewhere",
-            out.display(),
-            if o == d {
-                "is"
-            } else if o.starts_with(&d) {
-                "lies inside"
-            } else {
-                "contains"
-            },
-            dataset.display()
-        )));
-    }
-    if out.exists() && !out.is_dir() {
-        return Err(Error::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    if out.is_dir() && !out.join(MARKER).is_file() && !force {
-        let mut entries = std::fs::read_dir(out).map_err(|e| Error::io(out, e))?;
-        if entries.next().is_some() {
-            return Err(Error::Usage(format!(
-                "--out {}: the folder is not empty and was not written by host-sim relight \
-                 (no {MARKER}); choose an empty or new folder, or pass --force to write \
-                 into it (files of the same names are replaced, nothing else is touched)",
-                out.display()
-            )));
-        }
-    }
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let marker = out.join(MARKER);
-    std::fs::write(&marker, "written by host-sim relight\n").map_err(|e| Error::io(&marker, e))
 }
 
 /// `--scene`, or the dataset folder's name; one plain folder name.

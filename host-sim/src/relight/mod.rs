@@ -118,6 +118,7 @@
 pub mod command;
 pub mod condition;
 pub mod geometry;
+pub mod output;
 pub mod panel;
 pub mod rig;
 pub mod sensor;
