@@ -13,7 +13,7 @@ use host_sim::train::data::{batch, denormalise, load_scene, pairs, Batch};
 use host_sim::train::export::export;
 use host_sim::train::model::validate;
 use host_sim::train::store::NetFile;
-use host_sim::train::trainer::{adam, psnr_table, train_step, validation_loss};
+use host_sim::train::trainer::{adam, loss, psnr_table, train_step, validation_loss};
 use host_sim::train::{load_model, save_model, train, ModelDir, NetPreset, TrainOptions, UNet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -218,7 +218,7 @@ fn one_training_step_lowers_the_loss() {
             / y.len() as f64
     };
     let before = loss(&model);
-    let mut optim = adam();
+    let mut optim = adam(0.9);
     let mut rng = Rng::new(1);
     // Dropout off for this check: the loss is measured without it.
     model.dropout_from = cfg.levels as usize;
@@ -227,6 +227,7 @@ fn one_training_step_lowers_the_loss() {
         model,
         &mut optim,
         1e-4,
+        0.0,
         Batch {
             x: x.clone(),
             y: y.clone(),
@@ -312,6 +313,8 @@ fn options(data: &Path, out: &Path, epochs: usize, resume: bool) -> TrainOptions
         epochs,
         batch: 4,
         lr: 1e-3,
+        beta1: 0.9,
+        grad_weight: 0.0,
         seed: 3,
         aug_scale: 1.25,
         frame_stride: 1,
@@ -366,7 +369,7 @@ fn training_keeps_the_best_epoch_resumes_and_runs_cat() {
     let m = load_model(&tiny(), TINY_DROPOUT, &a.join("model.bpk"), &d).unwrap();
     let sc = load_scene(&data.join("scene_02"), "static", (24, 16), 1, 1, 1).unwrap();
     let scenes = [sc];
-    let v = validation_loss(&m, &scenes, &pairs(&scenes), &tiny(), 4, &d);
+    let v = validation_loss(&m, &scenes, &pairs(&scenes), &tiny(), 4, 0.0, &d);
     assert!((v - best.val_loss).abs() < 1e-9, "{v} vs {}", best.val_loss);
     // Loss curve and PSNR table.
     let csv = std::fs::read_to_string(a.join("loss.csv")).unwrap();
@@ -425,6 +428,50 @@ fn training_rejects_bad_options() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("net.json"), "{e}");
+    for (beta1, grad_weight, what) in [
+        (1.0, 0.0, "beta1"),
+        (-0.1, 0.0, "beta1"),
+        (0.5, -1.0, "gradient loss weight"),
+        (0.5, f64::NAN, "gradient loss weight"),
+    ] {
+        let mut o = options(&data, &root.join("o"), 1, false);
+        (o.beta1, o.grad_weight) = (beta1, grad_weight);
+        let e = train(&o).unwrap_err().to_string();
+        assert!(e.contains(what), "{beta1} {grad_weight}: {e}");
+    }
+}
+
+/// The loss on image gradients: a constant offset has no gradient error, so any weight
+/// gives the L2 loss; a checkerboard error of +-a has pixel differences of +-2a, so the
+/// loss is `a^2 + w (4a^2 + 4a^2) / 2 = a^2 (1 + 4w)`.
+#[test]
+fn gradient_loss_measures_the_error_of_pixel_differences() {
+    let d = Device::flex();
+    let (n, h, w) = (2, 6, 8);
+    let target: Vec<f32> = (0..n * h * w)
+        .map(|i| (i as f32 * 0.37).sin() * 0.5)
+        .collect();
+    let t = |v: Vec<f32>| Tensor::<4>::from_data(TensorData::new(v, [n, 1, h, w]), &d);
+    let scalar = |l: Tensor<1>| f64::from(l.into_scalar::<f32>());
+    let shifted: Vec<f32> = target.iter().map(|v| v + 0.25).collect();
+    for weight in [0.0, 1.0, 3.0] {
+        let l = scalar(loss(t(shifted.clone()), t(target.clone()), weight));
+        assert!((l - 0.0625).abs() < 1e-6, "weight {weight}: {l}");
+    }
+    let a = 0.1f32;
+    let checker: Vec<f32> = target
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let (y, x) = ((i / w) % h, i % w);
+            v + if (x + y) % 2 == 0 { a } else { -a }
+        })
+        .collect();
+    for weight in [0.0, 0.5, 2.0] {
+        let l = scalar(loss(t(checker.clone()), t(target.clone()), weight));
+        let want = f64::from(a * a) * (1.0 + 4.0 * weight);
+        assert!((l - want).abs() < 1e-6, "weight {weight}: {l} vs {want}");
+    }
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! `host-sim train` (feature `train`): trains the CAT U-Net with burn ([`crate::train`]).
 
-use crate::train::{train, NetPreset, TrainOptions};
+use crate::train::{train, NetPreset, Recipe, TrainOptions};
 use crate::Result;
 use std::path::PathBuf;
 
@@ -11,7 +11,9 @@ pub struct TrainArgs {
     /// `host-sim relight` write).
     #[arg(long)]
     pub data: PathBuf,
-    /// Network configuration.
+    /// Network configuration, and the training recipe it brings (the flags below
+    /// override it): `paper` trains as the paper (Adam, learning rate 1e-4, beta1 0.5,
+    /// batch 64, 100 epochs, L2 loss), `micro` with beta1 0.9, batch 16, 10 epochs, L2.
     #[arg(long, value_enum, default_value_t = NetPreset::Micro)]
     pub config: NetPreset,
     /// Model folder to write (`net.json`, `model.bpk`, `loss.csv`, ...).
@@ -23,15 +25,22 @@ pub struct TrainArgs {
     /// Canonical condition (the target appearance).
     #[arg(long, default_value = "static")]
     pub canonical: String,
-    /// Epochs (in total, counting resumed ones).
-    #[arg(long, default_value_t = 10)]
-    pub epochs: usize,
-    /// Pairs per batch.
-    #[arg(long, default_value_t = 16)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
+    /// Epochs (in total, counting resumed ones); default: the configuration's.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Pairs per batch; default: the configuration's.
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Adam learning rate; default: the configuration's.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Adam's beta1; default: the configuration's.
+    #[arg(long)]
+    pub beta1: Option<f64>,
+    /// Weight of the loss term on image gradients (the error of horizontal and vertical
+    /// pixel differences) beside the L2 loss; 0 is the paper's L2 alone, the default.
+    #[arg(long)]
+    pub grad_weight: Option<f64>,
     /// Seed of the initialisation, shuffles, crops and dropout.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -56,11 +65,26 @@ pub struct TrainArgs {
     pub quiet: bool,
 }
 
+impl TrainArgs {
+    /// The recipe of `--config`, with what the flags set instead.
+    pub fn recipe(&self) -> Recipe {
+        let r = self.config.recipe();
+        Recipe {
+            epochs: self.epochs.unwrap_or(r.epochs),
+            batch: self.batch.unwrap_or(r.batch),
+            lr: self.lr.unwrap_or(r.lr),
+            beta1: self.beta1.unwrap_or(r.beta1),
+            grad_weight: self.grad_weight.unwrap_or(r.grad_weight),
+        }
+    }
+}
+
 /// Runs `host-sim train`.
 ///
 /// # Errors
 /// Bad options, unreadable data, or a failed write.
 pub fn run(a: &TrainArgs) -> Result<()> {
+    let r = a.recipe();
     let opts = TrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),
@@ -68,9 +92,11 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         dropout_levels: a.config.dropout_levels(),
         canonical: a.canonical.clone(),
         val_scene: a.val_scene.clone(),
-        epochs: a.epochs,
-        batch: a.batch,
-        lr: a.lr,
+        epochs: r.epochs,
+        batch: r.batch,
+        lr: r.lr,
+        beta1: r.beta1,
+        grad_weight: r.grad_weight,
         seed: a.seed,
         aug_scale: a.aug_scale,
         frame_stride: a.frame_stride,
@@ -82,4 +108,71 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let report = train(&opts)?;
     println!("{}", report.summary());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::commands::{Cli, Command};
+    use crate::train::Recipe;
+    use clap::Parser;
+
+    fn recipe(args: &[&str]) -> Recipe {
+        let base = ["host-sim", "train", "--data", "d", "--out", "o"];
+        let cli = Cli::try_parse_from(base.iter().chain(args)).unwrap();
+        match cli.command {
+            Command::Train(a) => a.recipe(),
+            other => panic!("parsed as {other:?}"),
+        }
+    }
+
+    #[test]
+    fn paper_config_trains_with_the_papers_recipe() {
+        let paper = Recipe {
+            epochs: 100,
+            batch: 64,
+            lr: 1e-4,
+            beta1: 0.5,
+            grad_weight: 0.0,
+        };
+        assert_eq!(recipe(&["--config", "paper"]), paper);
+        let micro = Recipe {
+            epochs: 10,
+            batch: 16,
+            lr: 1e-4,
+            beta1: 0.9,
+            grad_weight: 0.0,
+        };
+        assert_eq!(recipe(&[]), micro);
+        assert_eq!(recipe(&["--config", "micro"]), micro);
+        // Every flag overrides the configuration's value, and only its own.
+        let flags = [
+            "--config",
+            "paper",
+            "--epochs",
+            "3",
+            "--batch",
+            "8",
+            "--lr",
+            "2e-4",
+            "--beta1",
+            "0.9",
+            "--grad-weight",
+            "0.5",
+        ];
+        let all = Recipe {
+            epochs: 3,
+            batch: 8,
+            lr: 2e-4,
+            beta1: 0.9,
+            grad_weight: 0.5,
+        };
+        assert_eq!(recipe(&flags), all);
+        assert_eq!(
+            recipe(&["--config", "paper", "--beta1", "0.9"]),
+            Recipe {
+                beta1: 0.9,
+                ..paper
+            }
+        );
+    }
 }

@@ -24,7 +24,7 @@ pub mod trainer;
 
 pub use model::{NetPreset, UNet};
 pub use store::{load_model, save_model, ModelDir};
-pub use trainer::{train, TrainOptions, TrainReport};
+pub use trainer::{train, Recipe, TrainOptions, TrainReport};
 
 use crate::{Error, Result};
 use burn::tensor::Device;

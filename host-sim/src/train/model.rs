@@ -19,6 +19,7 @@
 //! `N x C x H x W` tensors. Initialisation (seeded, independent of burn's RNG):
 //! convolution weights N(0, 0.02), biases 0, norm scales N(1, 0.02), shifts 0.
 
+use super::trainer::Recipe;
 use crate::rng::Rng;
 use crate::{Error, Result};
 use burn::module::{Module, Param};
@@ -53,6 +54,28 @@ impl NetPreset {
         match self {
             NetPreset::Micro => UNetConfig::micro(),
             NetPreset::Paper => UNetConfig::paper(),
+        }
+    }
+
+    /// The training recipe `--config` sets by default. `paper`: the paper's (Adam with
+    /// learning rate 1e-4 and pix2pix's beta1 0.5, batch 64, 100 epochs, L2 loss).
+    /// `micro`: what fits the 2-core host (beta1 0.9, batch 16, 10 epochs, L2 loss).
+    pub const fn recipe(self) -> Recipe {
+        match self {
+            NetPreset::Micro => Recipe {
+                epochs: 10,
+                batch: 16,
+                lr: 1e-4,
+                beta1: 0.9,
+                grad_weight: 0.0,
+            },
+            NetPreset::Paper => Recipe {
+                epochs: 100,
+                batch: 64,
+                lr: 1e-4,
+                beta1: 0.5,
+                grad_weight: 0.0,
+            },
         }
     }
 

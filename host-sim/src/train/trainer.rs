@@ -2,9 +2,11 @@
 //!
 //! Every epoch: the training pairs of all scenes but the held-out one are shuffled
 //! (seeded per epoch, so a resumed run draws what an uninterrupted one would), cut by
-//! shared random crops, and fed in batches to Adam (betas 0.9/0.999, epsilon 1e-8) on
-//! the mean squared error in `[-1, 1]`. Then the held-out scene's pairs (every
-//! condition, identity included, at the network size) give the validation loss; the
+//! shared random crops, and fed in batches to Adam (beta1 of the [`Recipe`], beta2 0.999,
+//! epsilon 1e-8) on the [`loss`]: the mean squared error in `[-1, 1]` (the paper's L2),
+//! optionally plus a term on the image gradients. Then the held-out scene's pairs (every
+//! condition, identity included, at the network size) give the validation loss (the same
+//! loss); the
 //! weights with the lowest validation loss so far are `model.bpk` (the reference code
 //! meant to do this but always kept epoch 1). The last epoch's weights and Adam state
 //! are kept for `--resume`. At the end, [`psnr_table`] measures the best model on the
@@ -30,6 +32,22 @@ use std::time::Instant;
 /// Adam's epsilon (burn's default is 1e-5; PyTorch's, used by the reference, 1e-8).
 pub const ADAM_EPSILON: f32 = 1e-8;
 
+/// The optimisation recipe: what `host-sim train --config` sets by default and the
+/// flags override ([`NetPreset::recipe`](super::NetPreset::recipe)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Recipe {
+    /// Total epochs.
+    pub epochs: usize,
+    /// Pairs per batch.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Adam's beta1 (the paper, after pix2pix: 0.5).
+    pub beta1: f64,
+    /// Weight of the image-gradient term of the [`loss`]; 0 is the paper's L2.
+    pub grad_weight: f64,
+}
+
 /// Everything a training run needs.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -51,6 +69,10 @@ pub struct TrainOptions {
     pub batch: usize,
     /// Adam learning rate.
     pub lr: f64,
+    /// Adam's beta1.
+    pub beta1: f64,
+    /// Weight of the image-gradient term of the [`loss`] (0: the paper's L2).
+    pub grad_weight: f64,
     /// Seed.
     pub seed: u64,
     /// Load size of training frames over the network size (>= 1).
@@ -170,37 +192,58 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .unwrap_or_default()
 }
 
-/// Mean squared error of `model` on `pairs` (inference, in batches of `batch`).
+/// The training loss of `out` against `target` (`N x C x H x W`, in `[-1, 1]`): the mean
+/// squared error `mean(e^2)` of `e = out - target` (the paper's L2), plus, with
+/// `grad_weight = w > 0`, `w * (mean(dx(e)^2) + mean(dy(e)^2)) / 2`, where `dx` and `dy`
+/// are differences of horizontally and vertically adjacent pixels: the error of the
+/// image gradients, which direct tracking follows. A scalar tensor.
+pub fn loss(out: Tensor<4>, target: Tensor<4>, grad_weight: f64) -> Tensor<1> {
+    let e = out - target;
+    let l2 = e.clone().square().mean();
+    let [_, _, h, w] = e.dims();
+    if grad_weight == 0.0 || h < 2 || w < 2 {
+        return l2;
+    }
+    let dx = e.clone().narrow(3, 1, w - 1) - e.clone().narrow(3, 0, w - 1);
+    let dy = e.clone().narrow(2, 1, h - 1) - e.narrow(2, 0, h - 1);
+    let grad = dx.square().mean() + dy.square().mean();
+    l2 + grad.mul_scalar(grad_weight / 2.0)
+}
+
+/// The [`loss`] of `model` on `pairs` (inference, in batches of `batch`), the mean over
+/// the batches weighted by their sizes.
 pub fn validation_loss(
     model: &UNet,
     scenes: &[Scene],
     pairs: &[Pair],
     net: &UNetConfig,
     batch_size: usize,
+    grad_weight: f64,
     device: &Device,
 ) -> f64 {
     let mut sum = 0.0f64;
     let mut count = 0usize;
     for chunk in pairs.chunks(batch_size.max(1)) {
         let Batch { x, y, n } = batch(scenes, chunk, net_size(net), None);
-        let out = infer(model, x, n, net, device);
-        sum += out
-            .iter()
-            .zip(&y)
-            .map(|(a, b)| f64::from(a - b).powi(2))
-            .sum::<f64>();
-        count += y.len();
+        let x = tensor(x, n, net.in_channels as usize, net_size(net), device);
+        let y = tensor(y, n, net.out_channels as usize, net_size(net), device);
+        let l = loss(model.forward(x), y, grad_weight);
+        sum += f64::from(l.into_scalar::<f32>()) * n as f64;
+        count += n;
     }
     sum / count.max(1) as f64
 }
 
-/// One Adam step on a batch; returns the batch loss before the step.
+/// One Adam step on a batch with the [`loss`] of `grad_weight`; returns the batch loss
+/// before the step.
 ///
 /// `model` must live on an autodiff device.
+#[allow(clippy::too_many_arguments)]
 pub fn train_step(
     model: UNet,
     optim: &mut ModuleOptimizer,
     lr: f64,
+    grad_weight: f64,
     Batch { x, y, n }: Batch,
     net: &UNetConfig,
     rng: &mut Rng,
@@ -209,15 +252,18 @@ pub fn train_step(
     let x = tensor(x, n, net.in_channels as usize, net_size(net), device);
     let y = tensor(y, n, net.out_channels as usize, net_size(net), device);
     let out = model.forward_train(x, rng);
-    let loss = (out - y).square().mean();
+    let loss = loss(out, y, grad_weight);
     let value = f64::from(loss.clone().into_scalar::<f32>());
     let grads = GradientsParams::from_grads(loss.backward(), &model);
     (optim.step(lr, model, grads), value)
 }
 
-/// A fresh Adam for the CAT (epsilon [`ADAM_EPSILON`], default betas).
-pub fn adam() -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(ADAM_EPSILON).init()
+/// A fresh Adam for the CAT: `beta1`, beta2 0.999, epsilon [`ADAM_EPSILON`].
+pub fn adam(beta1: f64) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(beta1 as f32)
+        .with_epsilon(ADAM_EPSILON)
+        .init()
 }
 
 /// Per-condition PSNR of the inputs and of `model`'s outputs against the canonical
@@ -408,7 +454,7 @@ fn start(
             .map_err(|e| Error::format(&state_path, Some(e.line()), e.to_string()))?;
         let model = load_model(&net, dropout, &md.file(LAST_FILE), ad)?;
         let last_optim = md.file(LAST_OPTIM_FILE);
-        let optim = adam().load(&last_optim).map_err(|e| {
+        let optim = adam(opts.beta1).load(&last_optim).map_err(|e| {
             Error::format(&last_optim, None, format!("cannot load the optimizer: {e}"))
         })?;
         return Ok((model, optim, state));
@@ -424,7 +470,11 @@ fn start(
         train_scenes: train_scenes.iter().map(|s| s.name.clone()).collect(),
         ..RunState::default()
     };
-    Ok((UNet::new(&net, dropout, opts.seed, ad)?, adam(), state))
+    Ok((
+        UNet::new(&net, dropout, opts.seed, ad)?,
+        adam(opts.beta1),
+        state,
+    ))
 }
 
 /// One epoch: the shuffled training pairs in batches, then the validation loss. Returns
@@ -461,7 +511,16 @@ fn run_epoch(
     for chunk in order.chunks(opts.batch) {
         let b = batch(train_scenes, chunk, size, Some(&mut rng));
         let loss;
-        (model, loss) = train_step(model, optim, opts.lr, b, &opts.net, &mut rng, ad);
+        (model, loss) = train_step(
+            model,
+            optim,
+            opts.lr,
+            opts.grad_weight,
+            b,
+            &opts.net,
+            &mut rng,
+            ad,
+        );
         if !loss.is_finite() {
             return Err(Error::Invalid(format!(
                 "training diverged at epoch {}: loss {loss}",
@@ -480,6 +539,7 @@ fn run_epoch(
         val_pairs,
         &opts.net,
         opts.batch,
+        opts.grad_weight,
         &opts.device,
     );
     let log = EpochLog {
@@ -504,13 +564,26 @@ const STATE_FILE: &str = "state.json";
 /// `state.json` and `loss.csv`; at the end `psnr.csv` and the exported `model.catf`.
 ///
 /// # Errors
-/// Bad options (zero batch or epochs, `aug_scale < 1`, unknown validation scene, fewer
+/// Bad options (zero batch or epochs, beta1 outside `[0, 1)`, a negative or non-finite
+/// gradient weight, `aug_scale < 1`, unknown validation scene, fewer
 /// than two scenes), unreadable data, a failed write, or a checkpoint that does not
 /// match on `--resume`.
 pub fn train(opts: &TrainOptions) -> Result<TrainReport> {
     validate(&opts.net, opts.dropout_levels)?;
     if opts.batch == 0 || opts.epochs == 0 {
         return Err(Error::Usage("batch and epochs must be positive".into()));
+    }
+    if !(0.0..1.0).contains(&opts.beta1) {
+        return Err(Error::Usage(format!(
+            "Adam's beta1 must be in [0, 1), got {}",
+            opts.beta1
+        )));
+    }
+    if !(opts.grad_weight >= 0.0 && opts.grad_weight.is_finite()) {
+        return Err(Error::Usage(format!(
+            "the gradient loss weight must be finite and at least 0, got {}",
+            opts.grad_weight
+        )));
     }
     if !(opts.aug_scale >= 1.0 && opts.aug_scale <= 4.0) {
         return Err(Error::Usage(format!(
