@@ -40,16 +40,20 @@ impl<T: Copy + Default, const C: usize> Image<T, C> {
     }
 }
 
+/// The luma of one RGB pixel with the ITU-R BT.601 weights, rounded: how every colour image
+/// (a frame, an RGB CAT's output) becomes the tracker's gray.
+pub fn luma(r: u8, g: u8, b: u8) -> u8 {
+    let y = 0.299 * r as f32 + 0.587 * g as f32 + 0.114 * b as f32;
+    (y + 0.5).min(255.0) as u8
+}
+
 impl RgbImage {
-    /// Luma in [0, 255] with the ITU-R BT.601 weights, rounded.
+    /// Luma in [0, 255] with the ITU-R BT.601 weights, rounded ([`luma`]).
     pub fn to_gray(&self) -> GrayImage {
         let data = self
             .data
             .chunks_exact(3)
-            .map(|p| {
-                let y = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
-                (y + 0.5).min(255.0) as u8
-            })
+            .map(|p| luma(p[0], p[1], p[2]))
             .collect();
         GrayImage {
             width: self.width,

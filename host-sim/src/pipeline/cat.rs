@@ -12,7 +12,7 @@
 //! commands that make one run take one ([`load_cat`]: of a folder, the int8 model the board
 //! runs, else the float one).
 
-use crate::data::image::{GrayImage, RgbImage};
+use crate::data::image::{luma, GrayImage, RgbImage};
 use crate::data::tum::Frame;
 use crate::{Error, Result};
 use cat_int8::float::FloatModel;
@@ -278,11 +278,12 @@ impl CatEngine<'_> {
     }
 
     /// Transforms one frame (its colour image, of the network's size) into the canonical
-    /// gray appearance the tracker takes.
+    /// gray appearance the tracker takes: a gray model's output as it is, an RGB model's
+    /// (the paper's, 3 to 3 channels) turned to gray as frames are ([`luma`]).
     ///
     /// # Errors
     /// [`Error::Invalid`] when the image size or channels do not fit the network, or the
-    /// network does not output gray.
+    /// network outputs neither gray nor RGB.
     pub fn apply(&mut self, rgb: &RgbImage) -> Result<GrayImage> {
         let c = self.cat.config;
         let (w, h) = self.cat.size();
@@ -296,16 +297,27 @@ impl CatEngine<'_> {
                 h
             )));
         }
-        if c.out_channels != 1 {
+        if !matches!(c.out_channels, 1 | 3) {
             return Err(Error::Invalid(format!(
-                "{}: the tracker needs a gray CAT (the model has {} output channels)",
+                "{}: the tracker takes a gray or RGB CAT (the model has {} output channels)",
                 self.cat.source.display(),
                 c.out_channels
             )));
         }
         let mut input = std::mem::take(&mut self.input);
         planar_input(rgb, &c, &mut input)?;
-        let data = self.run(&input)?.to_vec();
+        let out = self.run(&input)?;
+        let data = if c.out_channels == 3 {
+            let (r, rest) = out.split_at(w * h);
+            let (g, b) = rest.split_at(w * h);
+            r.iter()
+                .zip(g)
+                .zip(b)
+                .map(|((&r, &g), &b)| luma(r, g, b))
+                .collect()
+        } else {
+            out.to_vec()
+        };
         self.input = input;
         Ok(GrayImage {
             width: w,

@@ -598,4 +598,65 @@ mod tests {
             "{e}"
         );
     }
+
+    /// The paper's RGB CAT (3 to 3 channels), float and int8: the tracker gets the luma of
+    /// its three output planes, as frames become gray.
+    #[test]
+    fn an_rgb_cat_gives_the_luma_of_its_output() {
+        use crate::data::image::luma;
+        use cat_int8::float::FloatModel;
+        use cat_int8::quant::{quantize, QuantOptions};
+        let mut config = cat_int8::UNetConfig::micro();
+        (config.in_channels, config.out_channels) = (3, 3);
+        let float = FloatModel::random(config, 11).unwrap();
+        let dir = std::env::temp_dir().join(format!("host-sim-rgb-cat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("model.catf");
+        float.write(&path).unwrap();
+        let frames = frames(2);
+        let mut input = Vec::new();
+        cat::planar_input(&frames[0].rgb, &config, &mut input).unwrap();
+        let calib = vec![input.iter().map(|&v| f32::from(v) / 255.0).collect()];
+        let int8 = quantize(&float, &calib, &QuantOptions::default()).unwrap();
+        let cats = [
+            Cat::load_file(&path, Precision::Float).unwrap(),
+            Cat::from_blob(int8.blob, "rgb.cat8").unwrap(),
+        ];
+        std::fs::remove_dir_all(&dir).unwrap();
+        for cat in &cats {
+            let mut engine = cat.engine().unwrap();
+            for f in &frames {
+                cat::planar_input(&f.rgb, &config, &mut input).unwrap();
+                let planes = engine.run(&input).unwrap().to_vec();
+                let n = 128 * 96;
+                let want: Vec<u8> = (0..n)
+                    .map(|i| luma(planes[i], planes[n + i], planes[2 * n + i]))
+                    .collect();
+                // The planes differ, so taking one plane (or the wrong order) would fail.
+                assert_ne!(planes[..n], planes[n..2 * n]);
+                assert_eq!(
+                    engine.apply(&f.rgb).unwrap().data,
+                    want,
+                    "{:?}",
+                    cat.precision()
+                );
+            }
+        }
+    }
+
+    /// `--preset` replaces the dataset's preset; the affine variant switches the brightness
+    /// model on, and no variant switches off the one `handheld` has on.
+    #[test]
+    fn a_chosen_preset_replaces_the_datasets() {
+        assert_eq!(Variant::Plain.config_with(Preset::Vkitti), Config::vkitti());
+        assert_eq!(Variant::Int8Cat.config_with(Preset::Ethl), Config::ethl());
+        let mut affine = Config::embedded();
+        affine.align.affine = true;
+        assert_eq!(Variant::Affine.config_with(Preset::Embedded), affine);
+        assert!(Config::handheld().align.affine);
+        assert_eq!(
+            Variant::Plain.config_with(Preset::Handheld),
+            Config::handheld()
+        );
+    }
 }
