@@ -87,10 +87,15 @@ fn parse_csv(text: &str, variants: &[&str]) -> Csv {
     out
 }
 
-const METRICS: [(&str, bool); 3] = [
+/// The tables' metrics and whether higher is better, as the tables' docs give them.
+const METRICS: [(&str, bool); 7] = [
+    ("tracked_before_loss_percent", true),
     ("tracked_percent", true),
-    ("trans_err_percent", false),
-    ("rot_err_1e-2_deg_per_m", false),
+    ("within_gt_percent", true),
+    ("paper_trans_err_percent", false),
+    ("paper_rot_err_1e-2_deg_per_m", false),
+    ("segment_trans_err_percent", false),
+    ("segment_rot_err_1e-2_deg_per_m", false),
 ];
 
 /// Checks a Markdown table against its CSV: same rows, values rounded to two decimals, and
@@ -103,7 +108,7 @@ fn check_markdown(md: &str, csv: &Csv, n: usize) -> Vec<(String, String)> {
             continue;
         }
         let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
-        assert_eq!(cells.len(), 2 + 3 * n, "{line}");
+        assert_eq!(cells.len(), 2 + METRICS.len() * n, "{line}");
         let (seq, cond) = (cells[0].to_string(), cells[1].to_string());
         for (g, (metric, higher)) in METRICS.iter().enumerate() {
             let vals = &csv[&(seq.clone(), cond.clone(), metric.to_string())];
@@ -131,7 +136,8 @@ fn check_markdown(md: &str, csv: &Csv, n: usize) -> Vec<(String, String)> {
     rows
 }
 
-/// Reads both tables of `out` and checks them; returns the rows of Table I and Table II.
+/// Reads both tables of `out` and checks them; returns the rows of Table I and Table II
+/// (without the summary rows).
 fn check_tables(out: &Path, variants: &[&str]) -> [Vec<(String, String)>; 2] {
     for f in host_sim::report::tables::TABLE_FILES {
         assert!(out.join(f).is_file(), "{f} missing");
@@ -139,9 +145,16 @@ fn check_tables(out: &Path, variants: &[&str]) -> [Vec<(String, String)>; 2] {
     let rows = |md: &str, csv: &str| {
         let csv = parse_csv(&read(&out.join(csv)), variants);
         let rows = check_markdown(&read(&out.join(md)), &csv, variants.len());
-        // Every Markdown row has its three CSV rows and nothing else is in the CSV.
-        assert_eq!(csv.len(), 3 * rows.len());
-        rows
+        // Every Markdown row has its CSV rows and nothing else is in the CSV.
+        assert_eq!(csv.len(), METRICS.len() * rows.len());
+        // Summary rows (mean, worst) come only with several sequences.
+        let summary = |r: &&(String, String)| r.0 == "mean" || r.0 == "worst";
+        let sequences: std::collections::BTreeSet<&String> =
+            rows.iter().filter(|r| !summary(r)).map(|r| &r.0).collect();
+        assert_eq!(rows.iter().any(|r| summary(&r)), sequences.len() > 1);
+        rows.into_iter()
+            .filter(|r| r.0 != "mean" && r.0 != "worst")
+            .collect()
     };
     [
         rows("table1_vo.md", "table1_vo.csv"),

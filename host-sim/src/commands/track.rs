@@ -5,7 +5,7 @@ use crate::convert::parse_size;
 use crate::data::camera::Camera;
 use crate::data::stereo::StereoParams;
 use crate::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
-use crate::eval::run::{report_run, RunReport, TABLE_HEADER};
+use crate::eval::run::{report_run, table_header, RunReport};
 use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Track, Variant};
 use crate::runs::write_atomically;
 use crate::Result;
@@ -171,7 +171,7 @@ impl Loaded {
     ) -> Result<RunReport> {
         let seq = &self.seq;
         let report = report_run(out, &self.label(task), track, seq, &self.segments(segments))?;
-        println!("{TABLE_HEADER}\n{}", report.table_row());
+        println!("{}\n{}", table_header(), report.table_row());
         let t = &report.timing;
         print!(
             "per-frame {task} at {}x{}: median {:.2} ms, mean {:.2} ms, p90 {:.2} ms; {:.0} visible points; iterations per level",

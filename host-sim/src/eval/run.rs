@@ -5,10 +5,13 @@
 //! metrics, ATE and RPE ([`Report`]); per-frame tracking time ([`Timing`]); keyframes
 //! created (visual odometry and mapping) or, for relocalization, the relocalizer's
 //! counters ([`RelocCounts`]); the mean visible points at the finest level; per pyramid
-//! level the mean solver iterations over tracked frames ([`LevelMeans`]); and the lost
-//! frames counted by reason ([`LostCounts`]).
+//! level the mean solver iterations over tracked frames ([`LevelMeans`]); the lost frames
+//! counted by reason ([`LostCounts`]) and listed one by one ([`LostFrame`]). Its
+//! ground-truth check ([`crate::eval::GroundTruthCheck`]) covers the lost frames too: the
+//! tracker's prediction for each.
 
 use super::{evaluate, EvalOptions, Report};
+use crate::data::trajectory::Stamped;
 use crate::data::LoadedSequence;
 use crate::pipeline::{FrameRecord, Track};
 use crate::runs::{estimate, RunDir, METRICS_FILE};
@@ -91,6 +94,35 @@ impl Serialize for LostCounts {
     }
 }
 
+/// One lost frame of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LostFrame {
+    /// Frame index in the sequence.
+    pub frame: usize,
+    /// Timestamp (s).
+    pub t: f64,
+    /// Why the tracker called it lost ([`LostReason`], by name).
+    pub reason: String,
+}
+
+impl LostFrame {
+    /// The lost frames of `records`, in frame order.
+    pub fn of(records: &[FrameRecord]) -> Vec<LostFrame> {
+        records
+            .iter()
+            .enumerate()
+            .filter_map(|(frame, r)| match r.status {
+                Status::Lost(why) => Some(LostFrame {
+                    frame,
+                    t: r.t,
+                    reason: format!("{why:?}"),
+                }),
+                Status::Tracked => None,
+            })
+            .collect()
+    }
+}
+
 /// Means of one pyramid level over the tracked frames.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LevelMeans {
@@ -137,6 +169,8 @@ pub struct RunReport {
     pub levels: Vec<LevelMeans>,
     /// Lost frames by reason.
     pub lost_reasons: LostCounts,
+    /// Every lost frame, in frame order.
+    pub lost_frames: Vec<LostFrame>,
 }
 
 /// A table value as shown: `v * scale` with two decimals, `n/a` for none.
@@ -144,9 +178,122 @@ pub fn shown(v: Option<f64>, scale: f64) -> String {
     v.map_or("n/a".into(), |v| format!("{:.2}", v * scale))
 }
 
-/// Header of [`RunReport::table_row`].
-pub const TABLE_HEADER: &str =
-    "| run | frames tracked (%) | trans. err. (% dist.) | rot. err. (1e-2 deg/m) |\n|---|---|---|---|";
+/// A figure of a run as the tables show it: one column group of the paper's tables.
+#[derive(Clone, Copy, Debug)]
+pub struct Metric {
+    /// Name in the CSV's `metric` column.
+    pub csv_name: &'static str,
+    /// Heading in the Markdown.
+    pub heading: &'static str,
+    /// What it is, for the legend under a table.
+    pub about: &'static str,
+    /// The value of a run, before `scale`.
+    pub value: fn(&RunReport) -> Option<f64>,
+    /// Factor from the value to what is shown.
+    pub scale: f64,
+    /// Whether a higher value is better (else lower).
+    pub higher_is_better: bool,
+}
+
+impl Metric {
+    /// The better of two values.
+    pub fn better(&self, a: f64, b: f64) -> f64 {
+        if self.higher_is_better {
+            a.max(b)
+        } else {
+            a.min(b)
+        }
+    }
+
+    /// The worse of two values.
+    pub fn worse(&self, a: f64, b: f64) -> f64 {
+        if self.higher_is_better {
+            a.min(b)
+        } else {
+            a.max(b)
+        }
+    }
+
+    /// The best of `values`, if any is there.
+    pub fn best(&self, values: &[Option<f64>]) -> Option<f64> {
+        values
+            .iter()
+            .flatten()
+            .copied()
+            .reduce(|a, b| self.better(a, b))
+    }
+}
+
+/// The figures of a run in the tables, in column order: the paper's three (frames before
+/// the first loss, mean pose errors over them per metre), then this project's (frames
+/// tracked over the whole run, frames near ground truth, segment errors).
+pub const METRICS: [Metric; 7] = [
+    Metric {
+        csv_name: "tracked_before_loss_percent",
+        heading: "tracked before 1st loss (%) [paper]",
+        about: "the paper's frames tracked: frames before the first lost one, over all frames",
+        value: |r| Some(r.metrics.paper.tracked_before_loss_percent),
+        scale: 1.0,
+        higher_is_better: true,
+    },
+    Metric {
+        csv_name: "tracked_percent",
+        heading: "tracked, whole run (%) [ours]",
+        about: "frames the tracker called tracked over the whole run, recoveries after losses included",
+        value: |r| Some(r.metrics.tracked_percent),
+        scale: 1.0,
+        higher_is_better: true,
+    },
+    Metric {
+        csv_name: "within_gt_percent",
+        heading: "within 5 cm / 3 deg (%)",
+        about: "frames called tracked whose pose is within 5 cm and 3 degrees of ground truth, over all frames",
+        value: |r| Some(r.metrics.gt_check.tracked_within_percent),
+        scale: 1.0,
+        higher_is_better: true,
+    },
+    Metric {
+        csv_name: "paper_trans_err_percent",
+        heading: "trans. err. (% dist.) [paper]",
+        about: "the paper's average translational error: the mean position error (no alignment) over the frames before the first loss, in % of their ground-truth path length",
+        value: |r| r.metrics.paper.trans_err_percent,
+        scale: 1.0,
+        higher_is_better: false,
+    },
+    Metric {
+        csv_name: "paper_rot_err_1e-2_deg_per_m",
+        heading: "rot. err. (1e-2 deg/m) [paper]",
+        about: "the paper's average rotational error: the mean rotation error over the frames before the first loss, per metre of their path",
+        value: |r| r.metrics.paper.rot_err_deg_per_m,
+        scale: 100.0,
+        higher_is_better: false,
+    },
+    Metric {
+        csv_name: "segment_trans_err_percent",
+        heading: "segment trans. err. (% dist.)",
+        about: "KITTI-style segment translational error over every tracked frame (n/a when no segment has both ends tracked)",
+        value: |r| r.metrics.trans_err_percent,
+        scale: 1.0,
+        higher_is_better: false,
+    },
+    Metric {
+        csv_name: "segment_rot_err_1e-2_deg_per_m",
+        heading: "segment rot. err. (1e-2 deg/m)",
+        about: "KITTI-style segment rotational error over every tracked frame",
+        value: |r| r.metrics.rot_err_deg_per_m,
+        scale: 100.0,
+        higher_is_better: false,
+    },
+];
+
+/// Header of [`RunReport::table_row`]: the run, then [`METRICS`].
+pub fn table_header() -> String {
+    let mut s = String::from("| run |");
+    for m in &METRICS {
+        s += &format!(" {} |", m.heading);
+    }
+    s + "\n|---|" + &"---|".repeat(METRICS.len())
+}
 
 impl RunReport {
     /// The report of `track` on `seq`, evaluated over segments of `segments` metres.
@@ -168,7 +315,17 @@ impl RunReport {
         }
         let opts = EvalOptions::with_segments(segments);
         opts.validate()?;
-        let metrics = evaluate(&gt, &estimate(track), &opts)?;
+        let mut metrics = evaluate(&gt, &estimate(track), &opts)?;
+        let predicted: Vec<Stamped> = track
+            .records
+            .iter()
+            .filter(|r| r.status != Status::Tracked)
+            .map(|r| Stamped {
+                t: r.t,
+                pose: r.pose,
+            })
+            .collect();
+        metrics.gt_check.add_lost(&gt, &predicted, &opts)?;
         let tracked: Vec<&FrameRecord> = track.tracked().collect();
         let mean = |f: &dyn Fn(&FrameRecord) -> f64| {
             tracked.iter().map(|r| f(r)).sum::<f64>() / tracked.len().max(1) as f64
@@ -194,19 +351,17 @@ impl RunReport {
                 })
                 .collect(),
             lost_reasons: LostCounts::of(&track.records),
+            lost_frames: LostFrame::of(&track.records),
         })
     }
 
-    /// One row of the paper's tables: frames tracked, trans. error, rot. error.
+    /// The run's row of the tables ([`METRICS`], under [`table_header`]).
     pub fn table_row(&self) -> String {
-        let m = &self.metrics;
-        format!(
-            "| {} | {:.2} | {} | {} |",
-            self.label,
-            m.tracked_percent,
-            shown(m.trans_err_percent, 1.0),
-            shown(m.rot_err_deg_per_m, 100.0)
-        )
+        let mut s = format!("| {} |", self.label);
+        for m in &METRICS {
+            s += &format!(" {} |", shown((m.value)(self), m.scale));
+        }
+        s
     }
 }
 

@@ -1,73 +1,32 @@
 //! The paper's Table I (visual odometry) and Table II (relocalization against a map made
 //! in the canonical condition) of an [`Evaluation`], as Markdown and CSV.
 //!
-//! CSV columns: `sequence` (when the evaluation has a sequence column), `condition`,
-//! `metric` (`tracked_percent`, `trans_err_percent`, `rot_err_1e-2_deg_per_m`), then one
-//! column per variant (empty for n/a). In the Markdown the best value of each row and
-//! metric is bold (most frames tracked, smallest errors; ties are all bold), and the
-//! evaluation's notes follow the table.
+//! Each run has the figures of [`METRICS`]: the paper's (frames tracked before the first
+//! loss, its mean pose errors over those frames per metre), then this project's (frames
+//! tracked over the whole run, frames within 5 cm / 3 deg of ground truth, KITTI-style
+//! segment errors). CSV columns: `sequence` (when the evaluation has a sequence column),
+//! `condition`, `metric` (each [`Metric::csv_name`]), then one column per variant (empty
+//! for n/a). In the Markdown the columns are grouped by metric, the best value of each row
+//! and metric is bold (most frames, smallest errors; ties are all bold), and a legend of
+//! the metrics and the evaluation's notes follow the table.
+//!
+//! With more than one sequence, two summary rows follow per condition, with `mean` and
+//! `worst` in the sequence column ([`MEAN`], [`WORST`]): over the sequences that have the
+//! condition, the mean and the worst value of each metric (the lowest frames, the largest
+//! error). An error that is n/a in any sequence makes the worst n/a (no figure is worse
+//! than any); the mean is over the sequences that have a figure.
 
 use crate::eval::dataset::{Evaluation, Task};
 use crate::eval::run::{shown, RunReport};
+pub use crate::eval::run::{Metric, METRICS};
 use crate::{Error, Result};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// A metric column group of the tables.
-#[derive(Clone, Copy, Debug)]
-pub struct Metric {
-    /// Name in the CSV's `metric` column.
-    pub csv_name: &'static str,
-    /// Heading in the Markdown.
-    pub heading: &'static str,
-    /// The value of a run, before `scale`.
-    pub value: fn(&RunReport) -> Option<f64>,
-    /// Factor from the value to what is shown.
-    pub scale: f64,
-    /// Whether a higher value is better (else lower).
-    pub higher_is_better: bool,
-}
-
-impl Metric {
-    /// The best of `values` (highest or lowest), if any is there.
-    pub fn best(&self, values: &[Option<f64>]) -> Option<f64> {
-        values.iter().flatten().copied().fold(None, |b, v| {
-            Some(b.map_or(v, |b| {
-                if self.higher_is_better {
-                    b.max(v)
-                } else {
-                    b.min(v)
-                }
-            }))
-        })
-    }
-}
-
-/// The three metric columns of a table: frames tracked (higher is better) and the two
-/// segment errors (lower is better).
-pub const METRICS: [Metric; 3] = [
-    Metric {
-        csv_name: "tracked_percent",
-        heading: "frames tracked (%)",
-        value: |s| Some(s.metrics.tracked_percent),
-        scale: 1.0,
-        higher_is_better: true,
-    },
-    Metric {
-        csv_name: "trans_err_percent",
-        heading: "trans. err. (% dist.)",
-        value: |s| s.metrics.trans_err_percent,
-        scale: 1.0,
-        higher_is_better: false,
-    },
-    Metric {
-        csv_name: "rot_err_1e-2_deg_per_m",
-        heading: "rot. err. (1e-2 deg/m)",
-        value: |s| s.metrics.rot_err_deg_per_m,
-        scale: 100.0,
-        higher_is_better: false,
-    },
-];
+/// Sequence name of the summary rows of means.
+pub const MEAN: &str = "mean";
+/// Sequence name of the summary rows of worst values.
+pub const WORST: &str = "worst";
 
 /// A CSV field, quoted when it holds a comma, quote or line break.
 pub fn csv_field(s: &str) -> String {
@@ -75,6 +34,93 @@ pub fn csv_field(s: &str) -> String {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
         s.to_string()
+    }
+}
+
+/// One row of a table: `values[metric][variant]` (before the metric's scale).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TableRow {
+    /// Sequence (or [`MEAN`], [`WORST`]).
+    pub sequence: String,
+    /// Condition.
+    pub condition: String,
+    /// Per metric of [`METRICS`], per variant.
+    pub values: Vec<Vec<Option<f64>>>,
+}
+
+impl TableRow {
+    /// Whether it is a summary row ([`MEAN`] or [`WORST`]).
+    pub fn is_summary(&self) -> bool {
+        self.sequence == MEAN || self.sequence == WORST
+    }
+}
+
+/// The rows of `task`: one per sequence and condition with a run, then (with more than one
+/// sequence) the `mean` and `worst` rows of each condition.
+pub fn rows(eval: &Evaluation, task: Task) -> Vec<TableRow> {
+    let mut out = Vec::new();
+    for s in &eval.sequences {
+        for (cond, row) in s.conditions.iter().zip(&s.cells) {
+            let runs: Vec<Option<&RunReport>> = row.iter().map(|c| c.get(task)).collect();
+            if runs.iter().all(Option::is_none) {
+                continue;
+            }
+            out.push(TableRow {
+                sequence: s.name.clone(),
+                condition: cond.clone(),
+                values: METRICS
+                    .iter()
+                    .map(|m| runs.iter().map(|r| r.and_then(m.value)).collect())
+                    .collect(),
+            });
+        }
+    }
+    if eval.sequences.len() > 1 {
+        let mut conditions: Vec<&str> = Vec::new();
+        for r in &out {
+            if !conditions.contains(&r.condition.as_str()) {
+                conditions.push(&r.condition);
+            }
+        }
+        let summary: Vec<TableRow> = conditions
+            .iter()
+            .flat_map(|c| {
+                let of: Vec<&TableRow> = out.iter().filter(|r| r.condition == *c).collect();
+                [MEAN, WORST].map(|what| summarise(what, c, &of, eval.variants.len()))
+            })
+            .collect();
+        out.extend(summary);
+    }
+    out
+}
+
+/// The `what` ([`MEAN`] or [`WORST`]) row of condition `cond` over the rows `of`.
+fn summarise(what: &str, cond: &str, of: &[&TableRow], variants: usize) -> TableRow {
+    let values = METRICS
+        .iter()
+        .enumerate()
+        .map(|(g, m)| {
+            (0..variants)
+                .map(|k| {
+                    let vals: Vec<Option<f64>> = of.iter().map(|r| r.values[g][k]).collect();
+                    let there: Vec<f64> = vals.iter().flatten().copied().collect();
+                    match what {
+                        MEAN if !there.is_empty() => {
+                            Some(there.iter().sum::<f64>() / there.len() as f64)
+                        }
+                        WORST if there.len() == vals.len() => {
+                            there.into_iter().reduce(|a, b| m.worse(a, b))
+                        }
+                        _ => None,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    TableRow {
+        sequence: what.to_string(),
+        condition: cond.to_string(),
+        values,
     }
 }
 
@@ -108,45 +154,52 @@ fn header(eval: &Evaluation, title: &str) -> (String, String) {
     (md, csv)
 }
 
-/// One of the paper's tables as Markdown (best in bold, notes below) and CSV.
-pub fn table(eval: &Evaluation, task: Task, title: &str) -> (String, String) {
-    let (mut md, mut csv) = header(eval, title);
-    for s in &eval.sequences {
-        for (cond, row) in s.conditions.iter().zip(&s.cells) {
-            let runs: Vec<Option<&RunReport>> = row.iter().map(|c| c.get(task)).collect();
-            if runs.iter().all(Option::is_none) {
-                continue;
-            }
-            let mut lead = String::new();
-            if eval.labelled {
-                let _ = write!(md, "| {} ", s.name);
-                lead = format!("{},", csv_field(&s.name));
-            }
-            let _ = write!(md, "| {cond} |");
-            for m in &METRICS {
-                let vals: Vec<Option<f64>> = runs.iter().map(|r| r.and_then(m.value)).collect();
-                let best = m.best(&vals);
-                let _ = write!(csv, "{lead}{},{}", csv_field(cond), m.csv_name);
-                for v in &vals {
-                    let text = shown(*v, m.scale);
-                    let is_best = v.is_some() && *v == best;
-                    let _ = write!(
-                        md,
-                        " {} |",
-                        if is_best { format!("**{text}**") } else { text }
-                    );
-                    let _ = write!(
-                        csv,
-                        ",{}",
-                        v.map_or(String::new(), |v| format!("{}", v * m.scale))
-                    );
-                }
-                csv.push('\n');
-            }
-            md.push('\n');
-        }
+/// The legend of the metrics under a table.
+pub fn legend() -> String {
+    let mut md = String::from("\nColumns:\n\n");
+    for m in &METRICS {
+        let _ = writeln!(md, "- {}: {}.", m.heading, m.about);
     }
-    let notes = eval.notes();
+    md
+}
+
+/// `rows` as a table: Markdown (best in bold, the legend and `notes` below) and CSV.
+pub fn format_rows(
+    eval: &Evaluation,
+    rows: &[TableRow],
+    title: &str,
+    notes: &[String],
+) -> (String, String) {
+    let (mut md, mut csv) = header(eval, title);
+    for r in rows {
+        let mut lead = String::new();
+        if eval.labelled {
+            let _ = write!(md, "| {} ", r.sequence);
+            lead = format!("{},", csv_field(&r.sequence));
+        }
+        let _ = write!(md, "| {} |", r.condition);
+        for (m, vals) in METRICS.iter().zip(&r.values) {
+            let best = m.best(vals);
+            let _ = write!(csv, "{lead}{},{}", csv_field(&r.condition), m.csv_name);
+            for v in vals {
+                let text = shown(*v, m.scale);
+                let is_best = v.is_some() && *v == best;
+                let _ = write!(
+                    md,
+                    " {} |",
+                    if is_best { format!("**{text}**") } else { text }
+                );
+                let _ = write!(
+                    csv,
+                    ",{}",
+                    v.map_or(String::new(), |v| format!("{}", v * m.scale))
+                );
+            }
+            csv.push('\n');
+        }
+        md.push('\n');
+    }
+    md += &legend();
     if !notes.is_empty() {
         md += "\nNotes:\n\n";
         for n in notes {
@@ -154,6 +207,11 @@ pub fn table(eval: &Evaluation, task: Task, title: &str) -> (String, String) {
         }
     }
     (md, csv)
+}
+
+/// One of the paper's tables as Markdown (best in bold, legend and notes below) and CSV.
+pub fn table(eval: &Evaluation, task: Task, title: &str) -> (String, String) {
+    format_rows(eval, &rows(eval, task), title, &eval.notes())
 }
 
 /// Both tables of an evaluation.
@@ -217,17 +275,4 @@ pub fn write_tables(out: &Path, t: &Tables) -> Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn csv_fields_and_best_values() {
-        assert_eq!(csv_field("a,b"), "\"a,b\"");
-        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
-        assert_eq!(csv_field("plain"), "plain");
-        let vals = [Some(2.0), None, Some(5.0)];
-        assert_eq!(METRICS[0].best(&vals), Some(5.0));
-        assert_eq!(METRICS[1].best(&vals), Some(2.0));
-        assert_eq!(METRICS[1].best(&[None, None]), None);
-    }
-}
+mod tests;
