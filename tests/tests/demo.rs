@@ -1,8 +1,11 @@
-//! End to end: a shortened `host-sim demo` (few frames, small render) writes the report,
-//! the tables parse, every run has a row, and the canonical condition tracks.
+//! End to end: a shortened `host-sim demo` (two held-out scenes, few frames, small render)
+//! writes the report, the tables parse with a row per scene and condition plus the mean and
+//! worst rows, every run has its files (lost frames checked against ground truth), and the
+//! canonical condition tracks.
 
 use host_sim::commands::demo::{run_demo, DemoArgs};
 use host_sim::data::synth::DEMO_CONDITIONS as CONDITIONS;
+use host_sim::report::tables::METRICS;
 use tests::workspace;
 
 #[test]
@@ -12,10 +15,11 @@ fn short_demo_writes_a_parseable_report() {
         data: tmp.join("data"),
         out: tmp.join("out"),
         cat: workspace().join("models/micro"),
-        scene: 5,
+        scenes: vec![5, 11],
         seed: 1,
-        frames: 24,
+        frames: 20,
         render_size: (160, 120),
+        size: None,
         dataset_root: None,
         kind: None,
         root: Default::default(),
@@ -28,46 +32,81 @@ fn short_demo_writes_a_parseable_report() {
         "table1_vo.csv",
         "table2_reloc.md",
         "table2_reloc.csv",
-        "cat_panel.png",
-        "vo_global_top.png",
-        "reloc_static_trans.png",
+        "scene_05_cat_panel.png",
+        "scene_11_vo_global_top.png",
+        "scene_05_reloc_static_trans.png",
     ] {
         assert!(args.out.join(f).is_file(), "{f} missing");
     }
-    // Every CSV row: condition, metric, then one number (or empty for n/a) per variant.
+    // Every CSV row: sequence, condition, metric, then one number (or empty for n/a) per
+    // variant; a row per scene, the mean and the worst.
     for table in ["table1_vo.csv", "table2_reloc.csv"] {
         let text = std::fs::read_to_string(args.out.join(table)).unwrap();
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
         assert_eq!(
             header.len(),
-            2 + result.variants.len(),
+            3 + result.variants.len(),
             "{table}: {header:?}"
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-        assert_eq!(rows.len(), 3 * CONDITIONS.len(), "{table}");
+        assert_eq!(rows.len(), 4 * METRICS.len() * CONDITIONS.len(), "{table}");
         for r in &rows {
             assert_eq!(r.len(), header.len(), "{table}: {r:?}");
-            for v in &r[2..] {
+            for v in &r[3..] {
                 assert!(v.is_empty() || v.parse::<f64>().is_ok(), "{table}: {v:?}");
             }
         }
-        let static_tracked = rows
-            .iter()
-            .find(|r| r[0] == "static" && r[1] == "tracked_percent")
-            .unwrap();
-        let plain: f64 = static_tracked[2].parse().unwrap();
-        assert!(
-            plain > 90.0,
-            "{table}: canonical condition tracked only {plain} %"
-        );
+        for seq in ["scene_05", "scene_11", "worst"] {
+            let static_tracked = rows
+                .iter()
+                .find(|r| r[0] == seq && r[1] == "static" && r[2] == "tracked_before_loss_percent")
+                .unwrap();
+            let plain: f64 = static_tracked[3].parse().unwrap();
+            assert!(
+                plain > 90.0,
+                "{table}: {seq}: canonical condition tracked only {plain} %"
+            );
+        }
     }
     // The Markdown tables have the same shape.
     let md = std::fs::read_to_string(args.out.join("table1_vo.md")).unwrap();
     let rows = md
         .lines()
-        .filter(|l| l.starts_with("| ") && !l.starts_with("| condition"))
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| sequence"))
         .count();
-    assert_eq!(rows, CONDITIONS.len());
+    assert_eq!(rows, 4 * CONDITIONS.len());
+    // Each run: the ground-truth check covers the lost frames, which are listed; the
+    // keyframes are written; the columns ran at their own sizes.
+    let runs = args.out.join("runs/scene_05");
+    for (variant, size) in [("plain", [256, 192]), ("cat-int8", [128, 96])] {
+        let dir = runs.join(variant).join("flashlight/reloc");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap())
+                .unwrap();
+        assert!(
+            json["metrics"]["gt_check"]["lost_within"].is_u64(),
+            "{json}"
+        );
+        let lost = json["lost_frames"].as_array().unwrap().len() as u64;
+        assert_eq!(
+            lost,
+            json["metrics"]["frames_total"].as_u64().unwrap()
+                - json["metrics"]["frames_tracked"].as_u64().unwrap()
+        );
+        assert_eq!(json["size"], serde_json::json!(size), "{variant}");
+        assert!(dir.join("keyframes.txt").is_file());
+    }
+    let report = std::fs::read_to_string(args.out.join("report.md")).unwrap();
+    for want in [
+        "## Verdicts",
+        "worst sequence",
+        "Beside the paper (different data)",
+        "paper: with CAT",
+        "Step durations: render scene_05",
+        "plain at 256x192",
+    ] {
+        assert!(report.contains(want), "{want}: {report}");
+    }
     std::fs::remove_dir_all(&tmp).unwrap();
 }

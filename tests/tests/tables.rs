@@ -369,10 +369,11 @@ fn demo_on_a_dataset_root() {
         data: tmp.join("unused"),
         out: tmp.join("out"),
         cat: workspace().join("models/micro"),
-        scene: 5,
+        scenes: vec![5],
         seed: 1,
         frames: 12,
         render_size: (160, 120),
+        size: None,
         dataset_root: Some(root),
         kind: Some(DatasetKind::Vkitti),
         root: RootOptions {

@@ -16,9 +16,10 @@
 //! Columns: without CAT; with `--affine` the per-frame affine brightness baseline; with
 //! `--cat` the float CAT (`model.catf`) and the int8 CAT (`model.cat8`, the firmware's
 //! engine and, on ETHL, the firmware's tracker preset), whichever the model folder has (or
-//! the one file named). With a CAT the working size is the model's input size, otherwise
-//! `--size` (the paper's 256x192 by default). Segment lengths are the dataset's
-//! (`--segments` overrides them).
+//! the one file named). Each column runs at its own working size: without CAT and affine
+//! at the paper's 256x192, each CAT at its model's input size (the tables' notes say
+//! which); `--size` sets one size for every column (which a CAT must take). Segment
+//! lengths are the dataset's (`--segments` overrides them).
 //!
 //! Conditions are opened and checked against each other first, and what fails is skipped
 //! and noted ([`crate::data::plan`]); only when nothing at all can be evaluated is it an
@@ -59,7 +60,8 @@ pub struct TablesArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Working size WxH (default: the model's input size with --cat, else 256x192).
+    /// Working size WxH of every column (default: each column its own: 256x192 without CAT
+    /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(usize, usize)>,
     /// Which sequences and conditions, and how they are evaluated.
@@ -112,23 +114,28 @@ impl RootOptions {
     }
 }
 
-/// Everything an evaluation over plans needs besides the plans: models and columns.
+/// Everything an evaluation over plans needs besides the plans: models, columns and their
+/// working sizes.
 pub struct Columns {
     /// The CAT models.
     pub cats: Vec<Cat>,
     /// The variants (columns).
     pub variants: Vec<Variant>,
-    /// Models that were left out.
+    /// The working size of each variant.
+    pub sizes: Vec<(usize, usize)>,
+    /// Models that were left out, and the working sizes.
     pub notes: Vec<String>,
 }
 
 impl Columns {
-    /// Without CAT, the affine baseline when `affine`, and the models of `cat`.
+    /// Without CAT, the affine baseline when `affine`, and the models of `cat`; each at its
+    /// working size ([`working_size`]: `size` for all when given, else the paper's 256x192
+    /// without a CAT and the model's input size with one).
     ///
     /// # Errors
-    /// As [`load_cats`].
-    pub fn new(cat: Option<&Path>, affine: bool) -> Result<Columns> {
-        let (cats, notes) = match cat {
+    /// As [`load_cats`]; a `size` a CAT does not take.
+    pub fn new(cat: Option<&Path>, affine: bool, size: Option<(usize, usize)>) -> Result<Columns> {
+        let (cats, mut notes) = match cat {
             Some(m) => load_cats(m)?,
             None => (Vec::new(), Vec::new()),
         };
@@ -136,17 +143,39 @@ impl Columns {
             eprintln!("note: {n}");
         }
         let variants = Variant::columns(affine, &cats);
+        let sizes = variants
+            .iter()
+            .map(|v| {
+                working_size(
+                    size,
+                    cats.iter().find(|c| Some(c.precision()) == v.precision()),
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let each: Vec<String> = variants
+            .iter()
+            .zip(&sizes)
+            .map(|(v, s)| format!("{} at {}x{}", v.name(), s.0, s.1))
+            .collect();
+        notes.push(format!(
+            "working sizes: {}{}",
+            each.join(", "),
+            match size {
+                Some(_) => " (`--size`)",
+                None => " (the paper's 256x192 without a CAT, the model's input size with one)",
+            }
+        ));
         Ok(Columns {
             cats,
             variants,
+            sizes,
             notes,
         })
     }
 
-    /// How [`evaluate_plans`] runs these columns at `size` into `out/runs`.
+    /// How [`evaluate_plans`] runs these columns into `out/runs`.
     pub fn options<'a>(
         &'a self,
-        size: (usize, usize),
         segments: &'a SegmentArgs,
         out: &Path,
         bars: bool,
@@ -154,7 +183,7 @@ impl Columns {
         RunOptions {
             variants: &self.variants,
             cats: &self.cats,
-            size,
+            sizes: &self.sizes,
             segments: segments.segments.as_deref(),
             runs: out.join("runs"),
             bars,
@@ -169,10 +198,9 @@ impl Columns {
 /// condition that could be evaluated; tracking and output errors. Each names the file.
 pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
     let start = Instant::now();
-    let columns = Columns::new(args.cat.as_deref(), args.affine)?;
-    let size = working_size(args.size, columns.cats.first())?;
+    let columns = Columns::new(args.cat.as_deref(), args.affine, args.size)?;
     let plans = args.root.discover(&args.dataset_root, args.kind)?;
-    let opts = columns.options(size, &args.root.segments, &args.out, !args.quiet);
+    let opts = columns.options(&args.root.segments, &args.out, !args.quiet);
     let eval = evaluate_plans(
         &plans,
         &opts,

@@ -10,8 +10,10 @@ pub(crate) fn path_errors(gt: &[Stamped], est_at: &[Option<Pose>], dist: &[f64])
     gt.iter()
         .zip(est_at)
         .zip(dist)
-        .filter_map(|((g, e), &d)| {
+        .enumerate()
+        .filter_map(|(frame, ((g, e), &d))| {
             e.as_ref().map(|e| PathError {
+                frame,
                 t: g.t,
                 distance_m: d,
                 trans_err_m: (e.translation.vector - g.pose.translation.vector).norm(),

@@ -5,6 +5,9 @@
 //! from that variant's images; then per condition and variant visual odometry and
 //! relocalization against that variant's map, each run written under
 //! `RUNS/VARIANT/COND/{vo,reloc}/` ([`crate::runs`]) and reported ([`RunReport`]).
+//!
+//! Each variant runs at its own working size ([`RunOptions::sizes`]): a condition is
+//! loaded once per distinct size, and a variant's map is made at its size.
 
 use super::run::{report_run, RunReport};
 use crate::data::image::GrayImage;
@@ -123,8 +126,8 @@ pub struct RunOptions<'a> {
     pub variants: &'a [Variant],
     /// The models of the CAT variants.
     pub cats: &'a [Cat],
-    /// Working size.
-    pub size: (usize, usize),
+    /// Working size of each variant, in the order of `variants`.
+    pub sizes: &'a [(usize, usize)],
     /// Segment lengths (m), or the dataset's.
     pub segments: Option<&'a [f64]>,
     /// Folder of the runs (`VARIANT/COND/{vo,reloc}` below it).
@@ -133,19 +136,53 @@ pub struct RunOptions<'a> {
     pub bars: bool,
 }
 
+/// A condition loaded at each working size of the variants.
+struct Loaded(Vec<((usize, usize), LoadedSequence)>);
+
+impl Loaded {
+    /// Loads condition `c` at each distinct size of `opts.sizes`.
+    fn load(c: &ConditionPlan, opts: &RunOptions<'_>) -> Result<Loaded> {
+        let mut out: Vec<((usize, usize), LoadedSequence)> = Vec::new();
+        for &size in opts.sizes {
+            if out.iter().all(|(s, _)| *s != size) {
+                let seq = load_for_evaluation(&c.spec, c.keep.as_deref(), size, !opts.bars)?;
+                out.push((size, seq));
+            }
+        }
+        Ok(Loaded(out))
+    }
+
+    /// The condition at `size` (one of the sizes it was loaded at).
+    fn at(&self, size: (usize, usize)) -> &LoadedSequence {
+        &self
+            .0
+            .iter()
+            .find(|(s, _)| *s == size)
+            .expect("loaded at every variant's size")
+            .1
+    }
+}
+
+/// The size of the panel's images: the first CAT variant's (what the CAT sees), else the
+/// first variant's.
+fn panel_size(opts: &RunOptions<'_>) -> (usize, usize) {
+    opts.variants
+        .iter()
+        .position(|v| v.is_cat())
+        .map_or(opts.sizes[0], |k| opts.sizes[k])
+}
+
 /// One map per variant of `opts`, made in the canonical condition `canonical` (named
-/// `name`) from that variant's images.
+/// `name`) from that variant's images at its size.
 ///
 /// # Errors
 /// Tracking and map errors.
-fn canonical_maps(
-    canonical: &LoadedSequence,
-    name: &str,
-    opts: &RunOptions<'_>,
-) -> Result<Vec<MapFile>> {
+fn canonical_maps(canonical: &Loaded, name: &str, opts: &RunOptions<'_>) -> Result<Vec<MapFile>> {
     opts.variants
         .iter()
-        .map(|&v| {
+        .zip(opts.sizes)
+        .map(|(&v, &size)| {
+            let canonical = canonical.at(size);
             let p = Pipeline::for_sequence(v, opts.cats, canonical)?;
             let (bytes, _) = p.map(&p.input(canonical)?, true)?;
             Ok(MapFile {
@@ -164,16 +201,18 @@ fn canonical_maps(
 /// Tracking, map and output errors, naming the file.
 fn run_condition(
     cond: &str,
-    seq: &LoadedSequence,
+    loaded: &Loaded,
     maps: &[MapFile],
     opts: &RunOptions<'_>,
     mut on_cell: impl FnMut(&str, Variant, &Cell),
 ) -> Result<(Vec<Cell>, Vec<GrayImage>)> {
-    let mid = seq.frames.len() / 2;
+    let first = loaded.at(panel_size(opts));
+    let mid = first.frames.len() / 2;
     let mut row = Vec::new();
-    let mut panel = vec![seq.frames[mid].gray.clone()];
-    let segments = opts.segments.unwrap_or(seq.kind.segments());
+    let mut panel = vec![first.frames[mid].gray.clone()];
     for (k, &v) in opts.variants.iter().enumerate() {
+        let seq = loaded.at(opts.sizes[k]);
+        let segments = opts.segments.unwrap_or(seq.kind.segments());
         let p = Pipeline::for_sequence(v, opts.cats, seq)?;
         let input = p.input(seq)?;
         if v.is_cat() {
@@ -221,8 +260,7 @@ pub fn run_sequence(
         eprintln!("note: {line}");
         notes.push(line);
     };
-    let load =
-        |c: &ConditionPlan| load_for_evaluation(&c.spec, c.keep.as_deref(), opts.size, !opts.bars);
+    let load = |c: &ConditionPlan| Loaded::load(c, opts);
     let steps = plan.conditions.len() * opts.variants.len();
     let bar = Progress::new(format!("{}: tracking", plan.name), steps as u64, !opts.bars);
     let canonical = match plan.canonical {
@@ -276,6 +314,7 @@ pub fn run_sequence(
             on_cell(c, v, cell)
         })?;
         if let Some((_, c)) = &canonical {
+            let c = c.at(panel_size(opts));
             panel.push(c.frames[c.frames.len() / 2].gray.clone());
         }
         result.panel.push((cond.name.clone(), panel));

@@ -47,7 +47,7 @@
 //! quaternion `(w, v)`, accurate for small angles too.
 //!
 //! [`errors_along_path`] gives the absolute position and rotation error of every tracked
-//! frame against its distance along the ground truth, for plots.
+//! frame with its index and its distance along the ground truth, for plots.
 
 mod absolute;
 mod association;
@@ -226,6 +226,8 @@ pub struct Report {
 /// Absolute error of one tracked frame (no alignment).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct PathError {
+    /// Index of the ground-truth frame.
+    pub frame: usize,
     /// Timestamp of the ground-truth frame (s).
     pub t: f64,
     /// Ground-truth path length from frame 0 to this frame (m).

@@ -42,6 +42,19 @@ pub mod shipped {
     pub const HELD_OUT_SCENE: usize = 5;
     /// The training scenes its int8 blob was calibrated on (every condition).
     pub const CALIB_SCENES: [usize; 3] = [0, 1, 2];
+    /// The demo's scenes of [`SEED`]: the held-out scene and the first two after the
+    /// rendered training set (scenes 0 to 10), none of which training, model selection or
+    /// calibration saw.
+    pub const DEMO_SCENES: [usize; 3] = [HELD_OUT_SCENE, 11, 12];
+
+    /// Whether scene `scene` of seed `seed` is one the model never saw: another seed, or a
+    /// scene of [`SEED`] outside training, validation and calibration.
+    pub fn held_out(seed: u64, scene: usize) -> bool {
+        seed != SEED
+            || !(TRAIN_SCENES.contains(&scene)
+                || scene == VALIDATION_SCENE
+                || CALIB_SCENES.contains(&scene))
+    }
 
     /// `0-2, 4, 6-10`: a list of scene numbers with runs shortened.
     pub fn scene_list(scenes: &[usize]) -> String {

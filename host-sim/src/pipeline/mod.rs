@@ -172,6 +172,9 @@ pub struct Track {
     pub levels: usize,
     /// The relocalizer's counters (relocalization only).
     pub reloc: Option<RelocStats>,
+    /// The keyframe poses of the map relocalized against, camera to world (relocalization
+    /// only; empty for visual odometry).
+    pub map_keyframes: Vec<Pose>,
 }
 
 impl Track {
@@ -183,6 +186,32 @@ impl Track {
     /// Keyframes created (VO and mapping; relocalization creates none).
     pub fn keyframes(&self) -> usize {
         self.records.iter().filter(|r| r.new_keyframe).count()
+    }
+
+    /// The keyframes the run used, camera to world: those it made (visual odometry and
+    /// mapping, at their frame's time) or the map's (relocalization, at their index in
+    /// the map as the time).
+    pub fn keyframe_poses(&self) -> Vec<crate::data::trajectory::Stamped> {
+        use crate::data::trajectory::Stamped;
+        if self.reloc.is_some() {
+            self.map_keyframes
+                .iter()
+                .enumerate()
+                .map(|(k, p)| Stamped {
+                    t: k as f64,
+                    pose: *p,
+                })
+                .collect()
+        } else {
+            self.records
+                .iter()
+                .filter(|r| r.new_keyframe)
+                .map(|r| Stamped {
+                    t: r.t,
+                    pose: r.pose,
+                })
+                .collect()
+        }
     }
 }
 
@@ -329,6 +358,7 @@ impl<'c> Pipeline<'c> {
             records,
             levels: cfg.levels,
             reloc: None,
+            map_keyframes: Vec::new(),
         })
     }
 
@@ -387,6 +417,10 @@ impl<'c> Pipeline<'c> {
             points: vec![KeyPoint::default(); view.max_keyframe_points()],
         };
         let start = crate::convert::to_se3(&seq.initial_pose());
+        let map_keyframes = (0..view.len())
+            .filter_map(|i| view.keyframe(i))
+            .map(|k| to_pose(&k.camera_to_world))
+            .collect();
         let mut reloc = Relocalizer::new(&view, cfg, buf, start)
             .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
         let records = track_frames(input, "relocalizing", quiet, |_, gray| {
@@ -396,6 +430,7 @@ impl<'c> Pipeline<'c> {
             records,
             levels: cfg.levels,
             reloc: Some(*reloc.stats()),
+            map_keyframes,
         })
     }
 

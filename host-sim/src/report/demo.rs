@@ -1,14 +1,18 @@
-//! The demo's report: the tables, per sequence a panel of CAT outputs, and per condition
-//! and task the trajectories from above and the errors along the path of every variant,
-//! in `OUT/report.md` with its PNGs.
+//! The demo's report: the tables (with several sequences, their mean and worst rows first
+//! and the verdicts on the worst), the paper's published ETHL/syn1 rows beside the demo's,
+//! per sequence a panel of CAT outputs, and per condition and task the trajectories from
+//! above with the keyframes and each variant's per-frame error against ground truth with
+//! its lost frames marked, in `OUT/report.md` with its PNGs.
 
+use super::paper::{rows as paper_rows, TABLE_I, TABLE_II};
 use super::plot::{image_panel, line_plot, Series, PALETTE};
-use super::tables::{format_tables, write_tables};
+use super::tables::{format_rows, format_tables, rows, write_tables, TableRow, METRICS, WORST};
 use crate::data::trajectory::{read_tum, Stamped};
 use crate::eval::dataset::{Evaluation, Task};
 use crate::eval::errors_along_path;
+use crate::eval::run::{shown, RunReport};
 use crate::pipeline::Variant;
-use crate::runs::{GROUNDTRUTH_FILE, TRAJECTORY_FILE};
+use crate::runs::{GROUNDTRUTH_FILE, KEYFRAMES_FILE, TRAJECTORY_FILE};
 use crate::{Error, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -21,6 +25,8 @@ pub struct ReportContext {
     pub source: String,
     /// The segment lengths of the errors (m).
     pub segments: Vec<f64>,
+    /// The duration of each step before the report (`name 1.2 s, ...`).
+    pub steps: String,
 }
 
 /// What a column of the tables is, for the report.
@@ -53,15 +59,6 @@ fn column_text(v: Variant) -> String {
     }
 }
 
-/// A series of points of every pose of `poses`.
-fn series(label: &str, color: [u8; 3], points: Vec<(f64, f64)>) -> Series {
-    Series {
-        label: label.into(),
-        color,
-        points,
-    }
-}
-
 fn from_above(poses: &[Stamped]) -> Vec<(f64, f64)> {
     poses
         .iter()
@@ -69,71 +66,246 @@ fn from_above(poses: &[Stamped]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// Trajectories from above and errors along the path of every variant for one condition
-/// and task (`dir(variant)`: the run folders), as three PNGs `OUT/{name}_top.png`,
-/// `_trans.png`, `_rot.png`. `tracked[k]`: frames variant `k` tracked.
+/// Reads a TUM file that may hold no pose (a run that tracked nothing).
+fn read_poses(path: &Path) -> Result<Vec<Stamped>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    if text
+        .lines()
+        .all(|l| l.trim().is_empty() || l.starts_with('#'))
+    {
+        Ok(Vec::new())
+    } else {
+        read_tum(path)
+    }
+}
+
+/// Trajectories from above (with each variant's keyframes as squares) and each variant's
+/// per-frame error against ground truth (lost frames ticked under the plot) for one
+/// condition and task (`dir(variant)`: the run folders; `reports[k]`: variant `k`'s run),
+/// as three PNGs `OUT/{name}_top.png`, `_trans.png`, `_rot.png`.
 fn write_figures(
     out: &Path,
     dir: impl Fn(Variant) -> PathBuf,
     name: &str,
     title: &str,
     variants: &[Variant],
-    tracked: &[usize],
+    reports: &[&RunReport],
 ) -> Result<()> {
     let gt = read_tum(&dir(variants[0]).join(GROUNDTRUTH_FILE))?;
-    let mut top = vec![series("ground truth", PALETTE[0], from_above(&gt))];
+    let mut top = vec![Series::line("ground truth", PALETTE[0], from_above(&gt))];
+    let mut keyframes = Vec::new();
     let (mut terr, mut rerr) = (Vec::new(), Vec::new());
-    for (k, &v) in variants.iter().enumerate() {
-        // A run that tracked nothing has a trajectory file with no poses.
-        let est = if tracked[k] > 0 {
-            read_tum(&dir(v).join(TRAJECTORY_FILE))?
-        } else {
-            Vec::new()
-        };
+    for (k, (&v, r)) in variants.iter().zip(reports).enumerate() {
+        let est = read_poses(&dir(v).join(TRAJECTORY_FILE))?;
         let color = PALETTE[(k + 1) % PALETTE.len()];
-        top.push(series(v.name(), color, from_above(&est)));
+        top.push(Series::line(v.name(), color, from_above(&est)));
+        let mut kf = Series::line(
+            &format!("{} keyframes", v.name()),
+            color,
+            from_above(&read_poses(&dir(v).join(KEYFRAMES_FILE))?),
+        );
+        kf.markers = true;
+        keyframes.push(kf);
         let along = if est.is_empty() {
             Vec::new()
         } else {
             errors_along_path(&gt, &est, 0.02)?
         };
+        // Per frame, the line broken where frames were lost.
         let points = |f: fn(&crate::eval::PathError) -> f64| {
-            along.iter().map(|e| (e.distance_m, f(e))).collect()
+            let mut p = Vec::new();
+            for (i, e) in along.iter().enumerate() {
+                if i > 0 && e.frame != along[i - 1].frame + 1 {
+                    p.push((f64::NAN, f64::NAN));
+                }
+                p.push((e.frame as f64, f(e)));
+            }
+            p
         };
-        terr.push(series(v.name(), color, points(|e| e.trans_err_m)));
-        rerr.push(series(v.name(), color, points(|e| e.rot_err_deg)));
+        let lost: Vec<f64> = r.lost_frames.iter().map(|l| l.frame as f64).collect();
+        let mut t = Series::line(v.name(), color, points(|e| e.trans_err_m));
+        t.marks = lost.clone();
+        terr.push(t);
+        let mut t = Series::line(v.name(), color, points(|e| e.rot_err_deg));
+        t.marks = lost;
+        rerr.push(t);
     }
+    top.extend(keyframes);
     let plot = |what: &str, x: &str, y: &str, s: &[Series], equal: bool, h: usize, file: &str| {
-        line_plot(&format!("{title}: {what}"), x, y, s, equal, 520, h)
+        line_plot(&format!("{title}: {what}"), x, y, s, equal, 560, h)
             .save(&out.join(format!("{name}_{file}.png")))
     };
     plot(
-        "trajectory from above",
+        "from above, keyframes as squares",
         "x (m)",
         "y (m)",
         &top,
         true,
-        420,
+        460,
         "top",
     )?;
     plot(
-        "translation error",
-        "distance travelled (m)",
-        "error (m)",
+        "position error (ticks: lost frames)",
+        "frame",
+        "error against ground truth (m)",
         &terr,
         false,
-        300,
+        320,
         "trans",
     )?;
     plot(
-        "rotation error",
-        "distance travelled (m)",
-        "error (deg)",
+        "rotation error (ticks: lost frames)",
+        "frame",
+        "error against ground truth (deg)",
         &rerr,
         false,
-        300,
+        320,
         "rot",
     )
+}
+
+/// The index of the metric named `csv_name` in [`METRICS`].
+fn metric(csv_name: &str) -> usize {
+    METRICS
+        .iter()
+        .position(|m| m.csv_name == csv_name)
+        .expect("a metric of the tables")
+}
+
+/// The rows the verdicts judge: the worst rows with several sequences, else the rows.
+fn judged(all: &[TableRow]) -> Vec<&TableRow> {
+    let worst: Vec<&TableRow> = all.iter().filter(|r| r.sequence == WORST).collect();
+    if worst.is_empty() {
+        all.iter().collect()
+    } else {
+        worst
+    }
+}
+
+/// The verdicts on the project's targets, from the worst sequence: relocalization with the
+/// int8 CAT tracks at least 95 % of frames under `local`, `global` and `local_global`;
+/// the int8 CAT's VO error under `global` is at most 1.5 times that in the canonical
+/// condition. Both by the paper's figures (frames before the first loss, its translational
+/// error).
+fn verdicts(eval: &Evaluation) -> Vec<String> {
+    let Some(k) = eval.variants.iter().position(|&v| v == Variant::Int8Cat) else {
+        return vec!["no int8 CAT column: no verdict".into()];
+    };
+    let many = eval.sequences.len() > 1;
+    let of = if many {
+        "worst sequence"
+    } else {
+        "the sequence"
+    };
+    let mut out = Vec::new();
+    let reloc = rows(eval, Task::Reloc);
+    let (before, whole, within) = (
+        metric("tracked_before_loss_percent"),
+        metric("tracked_percent"),
+        metric("within_gt_percent"),
+    );
+    for cond in ["local", "global", "local_global"] {
+        let Some(r) = judged(&reloc).into_iter().find(|r| r.condition == cond) else {
+            continue;
+        };
+        let v = r.values[before][k].unwrap_or(0.0);
+        out.push(format!(
+            "relocalization, int8 CAT, `{cond}`: {v:.2} % of frames before the first loss ({of}; \
+             target 95 %): **{}**; {} % tracked over the whole run, {} % within 5 cm / 3 deg",
+            if v >= 95.0 { "met" } else { "not met" },
+            shown(r.values[whole][k], 1.0),
+            shown(r.values[within][k], 1.0),
+        ));
+    }
+    let vo = rows(eval, Task::Vo);
+    let err = metric("paper_trans_err_percent");
+    let at = |seq: &str, cond: &str| {
+        vo.iter()
+            .find(|r| r.sequence == seq && r.condition == cond)
+            .map(|r| r.values[err][k])
+    };
+    // Per sequence with both rows: global over canonical (`None`: no figure).
+    let ratios: Vec<Option<f64>> = eval
+        .sequences
+        .iter()
+        .filter_map(|s| {
+            let (g, c) = (
+                at(&s.name, "global")?,
+                at(&s.name, s.canonical.as_deref()?)?,
+            );
+            Some(match (g, c) {
+                (Some(g), Some(c)) if c > 0.0 => Some(g / c),
+                _ => None,
+            })
+        })
+        .collect();
+    if !ratios.is_empty() {
+        let worst = ratios
+            .iter()
+            .copied()
+            .collect::<Option<Vec<f64>>>()
+            .map(|r| r.into_iter().fold(0.0, f64::max));
+        out.push(match worst {
+            Some(w) => format!(
+                "VO, int8 CAT: the paper's translational error under `global` is {w:.2}x that in \
+                 the canonical condition ({of}; target at most 1.5x): **{}**",
+                if w <= 1.5 { "met" } else { "not met" }
+            ),
+            None => "VO, int8 CAT, `global` against the canonical condition: no figure in some \
+                     sequence: **not met**"
+                .into(),
+        });
+    }
+    out
+}
+
+/// The paper's ETHL/syn1 rows of `task` beside the demo's (its worst rows with several
+/// sequences), by the paper's figures; labelled as different data.
+fn beside_the_paper(eval: &Evaluation, task: Task) -> String {
+    let (table, title) = match task {
+        Task::Vo => (TABLE_I, "Table I (VO)"),
+        Task::Reloc => (TABLE_II, "Table II (relocalization)"),
+    };
+    let all = rows(eval, task);
+    let ours = judged(&all);
+    let what = if eval.sequences.len() > 1 {
+        "demo, worst scene"
+    } else {
+        "demo"
+    };
+    let mut md = format!(
+        "#### {title}: the paper's ETHL/syn1 (its data and implementation) beside this {what} (this project's rendered data)\n\n| condition | metric | paper: without CAT | paper: with CAT |"
+    );
+    for v in &eval.variants {
+        let _ = write!(md, " {what}: {} |", v.name());
+    }
+    md += "\n|---|---|---|---|";
+    md += &"---|".repeat(eval.variants.len());
+    md.push('\n');
+    let figures = [
+        ("frames tracked (%)", "tracked_before_loss_percent", 0),
+        ("trans. err. (% dist.)", "paper_trans_err_percent", 2),
+        ("rot. err. (1e-2 deg/m)", "paper_rot_err_1e-2_deg_per_m", 4),
+    ];
+    for p in paper_rows(table, "ETHL/syn1") {
+        let row = ours.iter().find(|r| r.condition == p.condition);
+        for (name, csv_name, at) in figures {
+            let g = metric(csv_name);
+            let _ = write!(
+                md,
+                "| {} | {name} | {:.2} | {:.2} |",
+                p.condition,
+                p.values[at],
+                p.values[at + 1]
+            );
+            for k in 0..eval.variants.len() {
+                let v = row.and_then(|r| r.values[g][k]);
+                let _ = write!(md, " {} |", shown(v, METRICS[g].scale));
+            }
+            md.push('\n');
+        }
+    }
+    md
 }
 
 /// Writes the tables, figures, panels and `report.md` of `eval` into `out` (the runs are
@@ -158,11 +330,8 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
         };
         for (cond, row) in s.conditions.iter().zip(&s.cells) {
             for task in Task::ALL {
-                let tracked: Option<Vec<usize>> = row
-                    .iter()
-                    .map(|c| c.get(task).map(|r| r.metrics.frames_tracked))
-                    .collect();
-                let Some(tracked) = tracked else { continue };
+                let reports: Option<Vec<&RunReport>> = row.iter().map(|c| c.get(task)).collect();
+                let Some(reports) = reports else { continue };
                 let name = format!("{prefix}{}_{cond}", task.name());
                 write_figures(
                     out,
@@ -170,7 +339,7 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
                     &name,
                     &format!("{title}{} {cond}", task.name()),
                     &eval.variants,
-                    &tracked,
+                    &reports,
                 )?;
                 figures.push(name);
             }
@@ -191,24 +360,54 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
     }
     let mut md = String::from("# CAT demo report\n\n");
     let _ = writeln!(md, "{}\n", ctx.source);
-    md += "Columns:\n\n";
+    if !ctx.steps.is_empty() {
+        let _ = writeln!(md, "Step durations: {}.\n", ctx.steps);
+    }
+    md += "Variants:\n\n";
     for v in &eval.variants {
         let _ = writeln!(md, "- {}.", column_text(*v));
     }
     let _ = writeln!(
         md,
-        "\nFrames tracked: frames that passed the tracker's quality test. Errors: KITTI-style segment errors over {} m (n/a when no segment has both ends tracked). Best in bold.\n",
+        "\nThe paper's figures (marked [paper]) count the frames before the first lost one and average the pose error over them; this project's tracker recovers after a loss, so the whole run's frames tracked and the frames within 5 cm / 3 deg of ground truth stand beside them. Segment errors over {} m. Best of each row in bold.\n",
         ctx.segments
             .iter()
             .map(f64::to_string)
             .collect::<Vec<_>>()
             .join(", ")
     );
-    md += &t.vo_md;
-    md += "\n";
-    md += &t.reloc_md;
-    md += "\nCSV: [table1_vo.csv](table1_vo.csv), [table2_reloc.csv](table2_reloc.csv). Per-run trajectories, `frames.csv` and `metrics.json` are under `runs/`.\n\n";
-    md += "## Images\n\n";
+    md += "## Verdicts\n\n";
+    for v in verdicts(eval) {
+        let _ = writeln!(md, "- {v}.");
+    }
+    md += "\n## Tables\n\n";
+    if eval.sequences.len() > 1 {
+        md += "Over the sequences: the worst (lowest frames, largest error; n/a when any sequence has no figure) and the mean of each figure. Each sequence's rows are in [table1_vo.md](table1_vo.md) and [table2_reloc.md](table2_reloc.md).\n\n";
+        for task in Task::ALL {
+            let summary: Vec<TableRow> = rows(eval, task)
+                .into_iter()
+                .filter(TableRow::is_summary)
+                .collect();
+            let title = match task {
+                Task::Vo => "Table I: visual odometry, worst and mean",
+                Task::Reloc => "Table II: relocalization, worst and mean",
+            };
+            md += &format_rows(eval, &summary, title, &eval.notes()).0;
+            md += "\n";
+        }
+    } else {
+        md += &t.vo_md;
+        md += "\n";
+        md += &t.reloc_md;
+    }
+    md += "\nCSV (every sequence, mean and worst): [table1_vo.csv](table1_vo.csv), [table2_reloc.csv](table2_reloc.csv). Per-run trajectories, keyframes, `frames.csv` and `metrics.json` (with the ground-truth check and every lost frame) are under `runs/`.\n\n";
+    md += "## Beside the paper (different data)\n\n";
+    md += "The paper's published ETHL/syn1 rows (Clement & Kelly 2018, Tables I and II: the ETHL synthetic sequence, its reference implementation at 256x192) and the demo's figures by the same definitions on this project's rendered scenes. They are different data and different implementations: the rows stand side by side as facts, not as a comparison on equal terms.\n\n";
+    for task in Task::ALL {
+        md += &beside_the_paper(eval, task);
+        md += "\n";
+    }
+    md += "\n## Images\n\n";
     for (seq, file) in &panels {
         if eval.labelled {
             let _ = write!(md, "### {seq}\n\n");

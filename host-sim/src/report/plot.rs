@@ -101,6 +101,24 @@ pub struct Series {
     pub color: [u8; 3],
     /// Points in data units; `NaN` breaks the line.
     pub points: Vec<(f64, f64)>,
+    /// Draw the points as square markers instead of a line.
+    pub markers: bool,
+    /// x positions marked by ticks in the series' colour in its own lane under the plot
+    /// area (for example the frames a run lost).
+    pub marks: Vec<f64>,
+}
+
+impl Series {
+    /// A line through `points`.
+    pub fn line(label: &str, color: [u8; 3], points: Vec<(f64, f64)>) -> Series {
+        Series {
+            label: label.into(),
+            color,
+            points,
+            markers: false,
+            marks: Vec::new(),
+        }
+    }
 }
 
 /// Distinct colours for up to eight series.
@@ -148,23 +166,39 @@ pub fn line_plot(
     height: usize,
 ) -> Canvas {
     let mut c = Canvas::new(width, height);
-    let (left, right, top, bottom) = (60i32, 20i32, 30i32, 45i32);
+    // One 4-pixel lane of ticks per series with marks, under the plot area.
+    let lanes: Vec<usize> = (0..series.len())
+        .filter(|&k| !series[k].marks.is_empty())
+        .collect();
+    let lane_h = 4i32;
+    let (left, right, top) = (60i32, 20i32, 30i32);
+    let bottom = 45 + lane_h * lanes.len() as i32;
     let (pw, ph) = (width as i32 - left - right, height as i32 - top - bottom);
     let finite = series
         .iter()
-        .flat_map(|s| s.points.iter())
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
+        .flat_map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .chain(s.marks.iter().map(|&x| (x, f64::NAN)))
+        })
+        .filter(|(x, _)| x.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
         f64::INFINITY,
         f64::NEG_INFINITY,
     );
-    for &(x, y) in finite {
+    for (x, y) in finite {
         x0 = x0.min(x);
         x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
+        if y.is_finite() {
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !y0.is_finite() {
+        (y0, y1) = (0.0, 1.0);
     }
     if !x0.is_finite() {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
@@ -186,6 +220,8 @@ pub fn line_plot(
     let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw as f64).round() as i32;
     let py = |y: f64| top + ph - ((y - y0) / (y1 - y0) * ph as f64).round() as i32;
     let grid = Rgb888::new(225, 225, 225);
+    // The tick labels go under the lanes.
+    let under = lane_h * lanes.len() as i32;
     let (sx, sy) = (nice_step(x1 - x0), nice_step(y1 - y0));
     let mut v = (x0 / sx).ceil() * sx;
     while v <= x1 {
@@ -193,7 +229,7 @@ pub fn line_plot(
         c.text(
             &label(v, sx),
             px(v),
-            top + ph + 13,
+            top + ph + under + 13,
             Alignment::Center,
             false,
         );
@@ -210,11 +246,31 @@ pub fn line_plot(
         .draw(&mut c);
     for s in series {
         let color = Rgb888::new(s.color[0], s.color[1], s.color[2]);
-        for w in s.points.windows(2) {
-            let ((ax, ay), (bx, by)) = (w[0], w[1]);
-            if [ax, ay, bx, by].iter().all(|v| v.is_finite()) {
-                c.line((px(ax), py(ay)), (px(bx), py(by)), color, 2);
+        if s.markers {
+            for &(x, y) in s
+                .points
+                .iter()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+            {
+                let _ = Rectangle::new(Point::new(px(x) - 3, py(y) - 3), Size::new(7, 7))
+                    .into_styled(PrimitiveStyle::with_stroke(color, 2))
+                    .draw(&mut c);
             }
+        } else {
+            for w in s.points.windows(2) {
+                let ((ax, ay), (bx, by)) = (w[0], w[1]);
+                if [ax, ay, bx, by].iter().all(|v| v.is_finite()) {
+                    c.line((px(ax), py(ay)), (px(bx), py(by)), color, 2);
+                }
+            }
+        }
+    }
+    for (lane, &k) in lanes.iter().enumerate() {
+        let s = &series[k];
+        let color = Rgb888::new(s.color[0], s.color[1], s.color[2]);
+        let y = top + ph + 1 + lane_h * lane as i32;
+        for &x in s.marks.iter().filter(|x| x.is_finite()) {
+            c.line((px(x), y), (px(x), y + lane_h - 2), color, 1);
         }
     }
     c.text(title, width as i32 / 2, 18, Alignment::Center, true);
@@ -271,11 +327,11 @@ mod tests {
 
     #[test]
     fn plot_draws_series_in_their_colours() {
-        let s = Series {
-            label: "a".into(),
-            color: [214, 39, 40],
-            points: vec![(0.0, 0.0), (1.0, 1.0), (f64::NAN, 0.0), (2.0, 0.5)],
-        };
+        let s = Series::line(
+            "a",
+            [214, 39, 40],
+            vec![(0.0, 0.0), (1.0, 1.0), (f64::NAN, 0.0), (2.0, 0.5)],
+        );
         let c = line_plot("t", "x", "y", &[s], true, 300, 200);
         let red = c
             .image
@@ -285,6 +341,35 @@ mod tests {
             .count();
         assert!(red > 100, "only {red} red pixels");
         assert_eq!(c.image.width, 300);
+    }
+
+    /// Marks go in a lane under the plot area; markers draw squares, not a line.
+    #[test]
+    fn marks_and_markers_are_drawn() {
+        let blue = [31, 119, 180];
+        let count = |c: &Canvas, rows: std::ops::Range<usize>| {
+            rows.map(|y| {
+                (0..c.image.width)
+                    .filter(|x| {
+                        let i = (y * c.image.width + x) * 3;
+                        c.image.data[i..i + 3] == blue
+                    })
+                    .count()
+            })
+            .sum::<usize>()
+        };
+        let mut s = Series::line("a", blue, vec![(0.0, 0.0), (10.0, 1.0)]);
+        let plain = line_plot("t", "x", "y", std::slice::from_ref(&s), false, 300, 200);
+        s.marks = vec![2.0, 5.0, 7.0];
+        let marked = line_plot("t", "x", "y", std::slice::from_ref(&s), false, 300, 200);
+        // With one lane the plot area's frame is at row 150 and the lane's ticks in rows
+        // 152 to 154: three ticks of three pixels, and nothing else of the series there.
+        assert_eq!(count(&marked, 151..156), 3 * 3);
+        s.marks.clear();
+        s.markers = true;
+        let boxes = line_plot("t", "x", "y", &[s], false, 300, 200);
+        assert!(count(&boxes, 0..200) < count(&plain, 0..200));
+        assert!(count(&boxes, 0..200) > 20);
     }
 
     #[test]

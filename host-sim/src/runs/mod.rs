@@ -8,7 +8,8 @@
 //! | `trajectory.txt` | tracked frames only, camera to world, TUM format (readable by `evo`) |
 //! | `groundtruth.txt` | the ground truth at the frame times, TUM format |
 //! | `frames.csv` | per frame: status (`tracked` or `lost:REASON`), keyframe flag, the finest level's visible points and inliers, inlier ratio, RMS whitened residual, Hessian condition, solver iterations per level (`it0`, `it1`, ... for the levels the tracker ran), affine gain and bias, tracking time |
-//! | `metrics.json` | what the run reports ([`crate::eval::run::RunReport`]) |
+//! | `keyframes.txt` | the keyframes the run made (visual odometry, at their frame's time) or the map's it relocalized against (at their index as the time), camera to world, TUM format |
+//! | `metrics.json` | what the run reports ([`crate::eval::run::RunReport`]), with every lost frame |
 //!
 //! Maps go through [`write_atomically`] (a temporary file, fsync, rename), so a crash never
 //! leaves half a file where a map or model was.
@@ -29,6 +30,8 @@ pub const TRAJECTORY_FILE: &str = "trajectory.txt";
 pub const GROUNDTRUTH_FILE: &str = "groundtruth.txt";
 /// File of a run's per-frame results.
 pub const FRAMES_FILE: &str = "frames.csv";
+/// File of a run's keyframes (made, or the map's).
+pub const KEYFRAMES_FILE: &str = "keyframes.txt";
 /// File of what a run reports.
 pub const METRICS_FILE: &str = "metrics.json";
 
@@ -74,13 +77,15 @@ impl RunDir {
         &self.path
     }
 
-    /// Writes `trajectory.txt`, `groundtruth.txt` and `frames.csv` of `track` on `seq`.
+    /// Writes `trajectory.txt`, `groundtruth.txt`, `keyframes.txt` and `frames.csv` of
+    /// `track` on `seq`.
     ///
     /// # Errors
     /// I/O errors naming the file.
     pub fn write_track(&self, track: &Track, seq: &LoadedSequence) -> Result<()> {
         write_tum(&self.path.join(TRAJECTORY_FILE), &estimate(track))?;
         write_tum(&self.path.join(GROUNDTRUTH_FILE), &seq.groundtruth())?;
+        write_tum(&self.path.join(KEYFRAMES_FILE), &track.keyframe_poses())?;
         self.write_text(FRAMES_FILE, &frames_csv(track))
     }
 

@@ -439,15 +439,15 @@ fn by_variant(
     results: &[VariantResult],
     value: fn(&VariantResult) -> f64,
 ) -> Series {
-    Series {
-        label: label.into(),
-        color: PALETTE[color],
-        points: results
+    Series::line(
+        label,
+        PALETTE[color],
+        results
             .iter()
             .enumerate()
             .map(|(k, r)| (k as f64, value(r)))
             .collect(),
-    }
+    )
 }
 
 /// The study's tables, per-stage check and plots in `out`.
