@@ -104,7 +104,7 @@ fn short_demo_writes_a_parseable_report() {
         "Beside the paper (different data)",
         "paper: with CAT",
         "Step durations: render scene_05",
-        "plain at 256x192",
+        "without CAT at 256x192",
     ] {
         assert!(report.contains(want), "{want}: {report}");
     }

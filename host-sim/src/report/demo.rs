@@ -191,14 +191,13 @@ fn verdicts(eval: &Evaluation) -> Vec<String> {
     let Some(k) = eval.variants.iter().position(|&v| v == Variant::Int8Cat) else {
         return vec!["no int8 CAT column: no verdict".into()];
     };
-    let many = eval.sequences.len() > 1;
-    let of = if many {
+    let mut out = Vec::new();
+    let reloc = rows(eval, Task::Reloc);
+    let of = if reloc.iter().any(TableRow::is_summary) {
         "worst sequence"
     } else {
         "the sequence"
     };
-    let mut out = Vec::new();
-    let reloc = rows(eval, Task::Reloc);
     let (before, whole, within) = (
         metric("tracked_before_loss_percent"),
         metric("tracked_percent"),
@@ -268,7 +267,7 @@ fn beside_the_paper(eval: &Evaluation, task: Task) -> String {
     };
     let all = rows(eval, task);
     let ours = judged(&all);
-    let what = if eval.sequences.len() > 1 {
+    let what = if all.iter().any(TableRow::is_summary) {
         "demo, worst scene"
     } else {
         "demo"
@@ -381,7 +380,7 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
         let _ = writeln!(md, "- {v}.");
     }
     md += "\n## Tables\n\n";
-    if eval.sequences.len() > 1 {
+    if rows(eval, Task::Vo).iter().any(TableRow::is_summary) {
         md += "Over the sequences: the worst (lowest frames, largest error; n/a when any sequence has no figure) and the mean of each figure. Each sequence's rows are in [table1_vo.md](table1_vo.md) and [table2_reloc.md](table2_reloc.md).\n\n";
         for task in Task::ALL {
             let summary: Vec<TableRow> = rows(eval, task)

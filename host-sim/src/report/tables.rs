@@ -10,7 +10,7 @@
 //! and metric is bold (most frames, smallest errors; ties are all bold), and a legend of
 //! the metrics and the evaluation's notes follow the table.
 //!
-//! With more than one sequence, two summary rows follow per condition, with `mean` and
+//! With rows of more than one sequence, two summary rows follow per condition, with `mean` and
 //! `worst` in the sequence column ([`MEAN`], [`WORST`]): over the sequences that have the
 //! condition, the mean and the worst value of each metric (the lowest frames, the largest
 //! error). An error that is n/a in any sequence makes the worst n/a (no figure is worse
@@ -55,8 +55,8 @@ impl TableRow {
     }
 }
 
-/// The rows of `task`: one per sequence and condition with a run, then (with more than one
-/// sequence) the `mean` and `worst` rows of each condition.
+/// The rows of `task`: one per sequence and condition with a run, then (when they come from
+/// more than one sequence) the `mean` and `worst` rows of each condition.
 pub fn rows(eval: &Evaluation, task: Task) -> Vec<TableRow> {
     let mut out = Vec::new();
     for s in &eval.sequences {
@@ -75,7 +75,8 @@ pub fn rows(eval: &Evaluation, task: Task) -> Vec<TableRow> {
             });
         }
     }
-    if eval.sequences.len() > 1 {
+    let several = out.iter().any(|r| r.sequence != out[0].sequence);
+    if several {
         let mut conditions: Vec<&str> = Vec::new();
         for r in &out {
             if !conditions.contains(&r.condition.as_str()) {
