@@ -239,7 +239,8 @@ pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
             }
             let vo = &cell.vo.metrics;
             println!(
-                "[{done}/{total} {dt:5.1} s] {seq} {cond:>12} {:>11}: VO {:6.2} % before 1st loss, {:6.2} % whole run | reloc {}",
+                "[{done}/{total}, {:4.0} s] {seq} {cond:>12} {:>11}: VO {:6.2} % before 1st loss, {:6.2} % whole run | reloc {}",
+                start.elapsed().as_secs_f64(),
                 v.name(),
                 vo.paper.tracked_before_loss_percent,
                 vo.tracked_percent,

@@ -7,7 +7,10 @@
 //! `RUNS/VARIANT/COND/{vo,reloc}/` ([`crate::runs`]) and reported ([`RunReport`]).
 //!
 //! Each variant runs at its own working size ([`RunOptions::sizes`]): a condition is
-//! loaded once per distinct size, and a variant's map is made at its size.
+//! loaded once per distinct size, and a variant's map is made at its size. The maps of the
+//! variants, and the runs of one condition, run in parallel (results in column order, the
+//! same as one by one), so the per-frame times in their `metrics.json` include the other
+//! runs' load: time single runs with `host-sim vo` or `reloc`.
 
 use super::run::{report_run, RunReport};
 use crate::data::image::GrayImage;
@@ -17,6 +20,7 @@ use crate::data::LoadedSequence;
 use crate::pipeline::{Cat, MapFile, Pipeline, Variant};
 use crate::progress::Progress;
 use crate::{Error, Result};
+use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -179,7 +183,7 @@ fn panel_size(opts: &RunOptions<'_>) -> (usize, usize) {
 /// Tracking and map errors.
 fn canonical_maps(canonical: &Loaded, name: &str, opts: &RunOptions<'_>) -> Result<Vec<MapFile>> {
     opts.variants
-        .iter()
+        .par_iter()
         .zip(opts.sizes)
         .map(|(&v, &size)| {
             let canonical = canonical.at(size);
@@ -210,33 +214,47 @@ fn run_condition(
     let mid = first.frames.len() / 2;
     let mut row = Vec::new();
     let mut panel = vec![first.frames[mid].gray.clone()];
-    for (k, &v) in opts.variants.iter().enumerate() {
-        let seq = loaded.at(opts.sizes[k]);
-        let segments = opts.segments.unwrap_or(seq.kind.segments());
-        let p = Pipeline::for_sequence(v, opts.cats, seq)?;
-        let input = p.input(seq)?;
-        if v.is_cat() {
-            panel.push(input.image(mid).clone());
-        }
-        let dir = opts.runs.join(v.slug()).join(cond);
-        let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
-        let track = p.vo(&input, true)?;
-        let vo = report_run(&dir.join("vo"), &label(Task::Vo), &track, seq, segments)?;
-        let reloc = match maps.get(k) {
-            Some(map) => {
-                let track = p.reloc(&input, map, true)?;
-                let dir = dir.join("reloc");
-                Some(report_run(
-                    &dir,
-                    &label(Task::Reloc),
-                    &track,
-                    seq,
-                    segments,
-                )?)
-            }
-            None => None,
-        };
-        let cell = Cell { vo, reloc };
+    // Every variant's two runs are independent: they run in parallel, and are reported
+    // in column order.
+    let cells: Vec<Result<(Cell, Option<GrayImage>)>> = opts
+        .variants
+        .par_iter()
+        .enumerate()
+        .map(|(k, &v)| {
+            let seq = loaded.at(opts.sizes[k]);
+            let segments = opts.segments.unwrap_or(seq.kind.segments());
+            let p = Pipeline::for_sequence(v, opts.cats, seq)?;
+            let input = p.input(seq)?;
+            let dir = opts.runs.join(v.slug()).join(cond);
+            let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
+            let (vo, reloc) = rayon::join(
+                || {
+                    let track = p.vo(&input, true)?;
+                    report_run(&dir.join("vo"), &label(Task::Vo), &track, seq, segments)
+                },
+                || {
+                    maps.get(k)
+                        .map(|map| {
+                            let track = p.reloc(&input, map, true)?;
+                            let dir = dir.join("reloc");
+                            report_run(&dir, &label(Task::Reloc), &track, seq, segments)
+                        })
+                        .transpose()
+                },
+            );
+            let image = v.is_cat().then(|| input.image(mid).clone());
+            Ok((
+                Cell {
+                    vo: vo?,
+                    reloc: reloc?,
+                },
+                image,
+            ))
+        })
+        .collect();
+    for (cell, &v) in cells.into_iter().zip(opts.variants) {
+        let (cell, image) = cell?;
+        panel.extend(image);
         on_cell(cond, v, &cell);
         row.push(cell);
     }
