@@ -145,18 +145,18 @@ fn write_figures(
         "top",
     )?;
     plot(
-        "position error (ticks: lost frames)",
+        "position error against ground truth (ticks: lost)",
         "frame",
-        "error against ground truth (m)",
+        "error (m)",
         &terr,
         false,
         320,
         "trans",
     )?;
     plot(
-        "rotation error (ticks: lost frames)",
+        "rotation error against ground truth (ticks: lost)",
         "frame",
-        "error against ground truth (deg)",
+        "error (deg)",
         &rerr,
         false,
         320,
@@ -282,7 +282,11 @@ fn beside_the_paper(eval: &Evaluation, task: Task) -> String {
     md += &"---|".repeat(eval.variants.len());
     md.push('\n');
     let figures = [
-        ("frames tracked (%)", "tracked_before_loss_percent", 0),
+        (
+            "frames tracked before 1st loss (%)",
+            "tracked_before_loss_percent",
+            0,
+        ),
         ("trans. err. (% dist.)", "paper_trans_err_percent", 2),
         ("rot. err. (1e-2 deg/m)", "paper_rot_err_1e-2_deg_per_m", 4),
     ];
@@ -381,7 +385,7 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
     }
     md += "\n## Tables\n\n";
     if rows(eval, Task::Vo).iter().any(TableRow::is_summary) {
-        md += "Over the sequences: the worst (lowest frames, largest error; n/a when any sequence has no figure) and the mean of each figure. Each sequence's rows are in [table1_vo.md](table1_vo.md) and [table2_reloc.md](table2_reloc.md).\n\n";
+        md += "Over the sequences: the worst (lowest frames, largest error; n/a when any sequence has no figure) and the mean of each figure, each figure's worst taken on its own (two figures of a worst row may come from different sequences). Each sequence's rows are in [table1_vo.md](table1_vo.md) and [table2_reloc.md](table2_reloc.md).\n\n";
         for task in Task::ALL {
             let summary: Vec<TableRow> = rows(eval, task)
                 .into_iter()
