@@ -158,6 +158,13 @@ fn help_texts_say_what_the_model_card_says() {
         scene(shipped::VALIDATION_SCENE).as_str()
     );
     assert!(!trained.contains(&scene(shipped::HELD_OUT_SCENE)));
+    // The demo's scenes are none the model saw in training, validation or calibration.
+    for &s in &shipped::DEMO_SCENES {
+        assert!(shipped::held_out(shipped::SEED, s), "scene {s}");
+        assert!(!trained.contains(&scene(s)) && state["val_scene"] != scene(s).as_str());
+        assert!(!shipped::CALIB_SCENES.contains(&s));
+    }
+    assert!(shipped::held_out(shipped::SEED + 1, 0) && !shipped::held_out(shipped::SEED, 0));
     // ... and against the card.
     let card = workspace_file("models/micro/README.md");
     for line in [
@@ -176,7 +183,10 @@ fn help_texts_say_what_the_model_card_says() {
         assert!(card.contains(&line), "the model card does not say {line:?}");
     }
     // The help texts are made from the facts.
-    for (path, arg) in [(&["demo"][..], "scene"), (&["study", "quant"][..], "scene")] {
+    for (path, arg) in [
+        (&["demo"][..], "scenes"),
+        (&["study", "quant"][..], "scene"),
+    ] {
         let h = help(path, arg);
         assert!(
             h.contains("0-2, 4, 6-10")
