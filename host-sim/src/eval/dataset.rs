@@ -2,7 +2,8 @@
 //! II show ([`Evaluation`]), for `host-sim tables` and the demo.
 //!
 //! Per sequence ([`run_sequence`]): a map per variant, made in the canonical condition
-//! from that variant's images; then per condition and variant visual odometry and
+//! from that variant's images (the mapping run is also that variant's VO run of the
+//! canonical condition: the same tracker on the same input); then per condition and variant visual odometry and
 //! relocalization against that variant's map, each run written under
 //! `RUNS/VARIANT/COND/{vo,reloc}/` ([`crate::runs`]) and reported ([`RunReport`]).
 //!
@@ -17,7 +18,7 @@ use crate::data::image::GrayImage;
 use crate::data::plan::{ConditionPlan, SequencePlan};
 use crate::data::reader::load_for_evaluation;
 use crate::data::LoadedSequence;
-use crate::pipeline::{Cat, MapFile, Pipeline, Variant};
+use crate::pipeline::{Cat, MapFile, Pipeline, Track, TrackerInput, Variant};
 use crate::progress::Progress;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -176,37 +177,53 @@ fn panel_size(opts: &RunOptions<'_>) -> (usize, usize) {
         .map_or(opts.sizes[0], |k| opts.sizes[k])
 }
 
+/// A variant's run in the canonical condition: its map, and the input and visual
+/// odometry that made it (the canonical condition's VO run, not made again).
+struct Canonical<'s> {
+    map: MapFile,
+    input: TrackerInput<'s>,
+    track: Track,
+}
+
 /// One map per variant of `opts`, made in the canonical condition `canonical` (named
 /// `name`) from that variant's images at its size.
 ///
 /// # Errors
 /// Tracking and map errors.
-fn canonical_maps(canonical: &Loaded, name: &str, opts: &RunOptions<'_>) -> Result<Vec<MapFile>> {
+fn canonical_maps<'s>(
+    canonical: &'s Loaded,
+    name: &str,
+    opts: &RunOptions<'_>,
+) -> Result<Vec<Canonical<'s>>> {
     opts.variants
         .par_iter()
         .zip(opts.sizes)
         .map(|(&v, &size)| {
             let canonical = canonical.at(size);
             let p = Pipeline::for_sequence(v, opts.cats, canonical)?;
-            let (bytes, _) = p.map(&p.input(canonical)?, true)?;
-            Ok(MapFile {
+            let input = p.input(canonical)?;
+            let (bytes, track) = p.map(&input, true)?;
+            let map = MapFile {
                 path: opts.runs.join(v.slug()).join(name).join("map"),
                 bytes,
-            })
+            };
+            Ok(Canonical { map, input, track })
         })
         .collect()
 }
 
-/// Every variant of `opts` on condition `cond` (loaded as `seq`): visual odometry, and
-/// relocalization against the variant's map of `maps` when there are maps. Returns the
-/// row of cells and the panel (the middle frame's input and each CAT's output).
+/// Every variant of `opts` on condition `cond` (loaded as `loaded`): visual odometry, and
+/// relocalization against the variant's map of `maps` when there are maps. In the
+/// canonical condition (`is_canonical`) the input and VO run of `maps` are used. Returns
+/// the row of cells and the panel (the middle frame's input and each CAT's output).
 ///
 /// # Errors
 /// Tracking, map and output errors, naming the file.
 fn run_condition(
     cond: &str,
     loaded: &Loaded,
-    maps: &[MapFile],
+    maps: &[Canonical<'_>],
+    is_canonical: bool,
     opts: &RunOptions<'_>,
     mut on_cell: impl FnMut(&str, Variant, &Cell),
 ) -> Result<(Vec<Cell>, Vec<GrayImage>)> {
@@ -224,18 +241,31 @@ fn run_condition(
             let seq = loaded.at(opts.sizes[k]);
             let segments = opts.segments.unwrap_or(seq.kind.segments());
             let p = Pipeline::for_sequence(v, opts.cats, seq)?;
-            let input = p.input(seq)?;
+            let made = maps.get(k).filter(|_| is_canonical);
+            let own;
+            let input = match made {
+                Some(c) => &c.input,
+                None => {
+                    own = p.input(seq)?;
+                    &own
+                }
+            };
             let dir = opts.runs.join(v.slug()).join(cond);
             let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
             let (vo, reloc) = rayon::join(
                 || {
-                    let track = p.vo(&input, true)?;
-                    report_run(&dir.join("vo"), &label(Task::Vo), &track, seq, segments)
+                    let vo = |track: &Track| {
+                        report_run(&dir.join("vo"), &label(Task::Vo), track, seq, segments)
+                    };
+                    match made {
+                        Some(c) => vo(&c.track),
+                        None => vo(&p.vo(input, true)?),
+                    }
                 },
                 || {
                     maps.get(k)
-                        .map(|map| {
-                            let track = p.reloc(&input, map, true)?;
+                        .map(|c| {
+                            let track = p.reloc(input, &c.map, true)?;
                             let dir = dir.join("reloc");
                             report_run(&dir, &label(Task::Reloc), &track, seq, segments)
                         })
@@ -327,10 +357,12 @@ pub fn run_sequence(
                 }
             },
         };
-        let (row, mut panel) = run_condition(&cond.name, seq, &maps, opts, |c, v, cell| {
-            bar.inc(1);
-            on_cell(c, v, cell)
-        })?;
+        let is_canonical = canonical.as_ref().is_some_and(|(k, _)| *k == ci);
+        let (row, mut panel) =
+            run_condition(&cond.name, seq, &maps, is_canonical, opts, |c, v, cell| {
+                bar.inc(1);
+                on_cell(c, v, cell)
+            })?;
         if let Some((_, c)) = &canonical {
             let c = c.at(panel_size(opts));
             panel.push(c.frames[c.frames.len() / 2].gray.clone());
