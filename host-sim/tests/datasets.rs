@@ -1299,6 +1299,7 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     let track = TrackArgs {
         seq: args,
         variant: VariantArgs::default(),
+        preset: None,
     };
     let seq = load(&track).unwrap().seq;
     let records = track_all(&seq, seq.preset());

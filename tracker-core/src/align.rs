@@ -15,6 +15,27 @@
 //! 0.05 intensity, about 13 gray levels, are down-weighted) really down-weights outliers;
 //! the reference's `k = 10` never does: in the occluder test a 40 x 40 px bright patch
 //! moves the estimate by 49 mm with `k = 10`, 20 mm with `k = 1.345` and 7 mm with 0.5.
+//!
+//! # Saturated pixels
+//! A tracking image may mark pixels as unusable with NaN: the trackers do so for clipped
+//! pixels (0 or 255; see [`crate::vo::Config::mask_saturated`]), and the pyramid blurs
+//! only the unmarked pixels into its coarser levels, marking a coarse pixel only where
+//! most of its blur footprint is marked (see [`crate::pyramid`]). A point whose bilinear
+//! sample touches a marked pixel is counted in [`LevelStats::clipped`] and left out of the
+//! cost, so a clipped region (an over-exposed window, the black corners of an undistorted
+//! image, the paper's affine `light` that clips everything above 0.6) neither pulls the
+//! pose nor biases the brightness estimate: a clipped pixel says nothing about
+//! `g I_r + b`.
+//!
+//! # Brightness
+//! With [`AlignConfig::affine`] on, gain and bias are solved with the pose on every level
+//! but the finest, which keeps them (it holds half of the points, and the brightness
+//! change is the same at every level). The Huber
+//! weights make that estimate robust to the points whose brightness changed otherwise
+//! (shadows, highlights), and the clipped points are out of it. Where no estimate is at
+//! hand (the first frame against a map made in other light, a recovery),
+//! [`estimate_affine`] gives a starting one from the mean and spread of the reference and
+//! live intensities.
 
 use crate::camera::PinholeCamera;
 use crate::image::ImageView;
@@ -40,8 +61,19 @@ pub struct AlignConfig {
     pub rotation_only_coarsest: bool,
     /// Estimate an affine brightness change (gain, bias) jointly with the pose.
     pub affine: bool,
-    /// Fewest visible points for a level to be used.
+    /// Fewest visible points for a level to be used. The default 25 leaves out the
+    /// coarsest level of a 128x96 pyramid (16x12 pixels, at most 32 points after the
+    /// border): a rotation fitted to a dozen points there sent the alignment astray more
+    /// often than it helped (relocalization with the int8 CAT on held-out scenes).
     pub min_points: usize,
+    /// Trust region: the farthest (metres) an estimate may move from the starting pose;
+    /// a step beyond it is rejected like one that raises the cost. The trackers set it
+    /// to 1.5 times the jump limit of their decision
+    /// ([`crate::vo::QualityConfig::trust_region`]), so the solver stays near its start
+    /// instead of sliding off to a far pose; infinite (off) by default.
+    pub max_translation: f32,
+    /// Trust region: the largest rotation (radians) from the starting pose.
+    pub max_rotation: f32,
 }
 
 impl AlignConfig {
@@ -55,7 +87,9 @@ impl AlignConfig {
         max_rejections: 5,
         rotation_only_coarsest: true,
         affine: false,
-        min_points: 12,
+        min_points: 25,
+        max_translation: f32::INFINITY,
+        max_rotation: f32::INFINITY,
     };
 }
 
@@ -89,10 +123,14 @@ pub struct LevelStats {
     pub iterations: u16,
     /// Keyframe points of this level.
     pub points: u32,
-    /// Points that projected inside the image at the final estimate.
+    /// Points that projected inside the image at the final estimate onto a usable
+    /// (unmasked) pixel: the residuals of the cost.
     pub visible: u32,
     /// Visible points with whitened residual within the Huber threshold.
     pub inliers: u32,
+    /// Points that projected inside the image onto a saturated (masked) pixel: not visible,
+    /// not used.
+    pub clipped: u32,
     /// Final mean robust cost per visible point.
     pub cost: f32,
     /// True when the update norm fell below the threshold.
@@ -127,6 +165,15 @@ pub struct LevelImage<'a> {
 
 const P: usize = 8;
 
+/// The most points of one level the solver uses (the rest are left out): its counts are
+/// `u32`, and twice the count must fit. No keyframe comes near it (a level has thousands).
+pub const MAX_LEVEL_POINTS: usize = (u32::MAX / 2) as usize;
+
+/// The first [`MAX_LEVEL_POINTS`] points of `pts`.
+fn capped(pts: &[KeyPoint]) -> &[KeyPoint] {
+    &pts[..pts.len().min(MAX_LEVEL_POINTS)]
+}
+
 struct Accum {
     h: [[f32; P]; P],
     b: [f32; P],
@@ -134,6 +181,7 @@ struct Accum {
     sq: f32,
     visible: u32,
     inliers: u32,
+    clipped: u32,
 }
 
 /// Evaluates all points of a level at `t`, `aff`, accumulating the normal equations of
@@ -153,6 +201,7 @@ fn evaluate(
         sq: 0.0,
         visible: 0,
         inliers: 0,
+        clipped: 0,
     };
     let cam = &level.camera;
     let r = &t.rotation.matrix;
@@ -170,6 +219,10 @@ fn evaluate(
         let Some(it) = level.image.sample(u, v) else {
             continue;
         };
+        if it.is_nan() {
+            acc.clipped += 1;
+            continue;
+        }
         let e = it - (aff.gain * kp.intensity + aff.bias);
         // Derivative of the residual with respect to the keyframe depth at this pose.
         let dq = *r * (p * (1.0 / p.z));
@@ -249,6 +302,8 @@ fn apply(t: &Se3, aff: Affine, step: &[f32; P]) -> (Se3, Affine) {
 /// (level 0 is the finest); only the first `n_levels` are used. Starting from `init`
 /// (reference to tracking), each level refines the previous level's result. Never fails:
 /// levels with too few visible points are skipped and reported in [`LevelStats::used`].
+/// A level uses at most [`MAX_LEVEL_POINTS`] points and [`u16::MAX`] evaluations (whatever
+/// [`AlignConfig::max_iterations`] says), so its counts never overflow.
 pub fn align(
     levels: &[LevelImage<'_>],
     keyframe: &[&[KeyPoint]; MAX_LEVELS],
@@ -257,8 +312,22 @@ pub fn align(
     init_affine: Affine,
     cfg: &AlignConfig,
 ) -> Alignment {
+    align_levels(levels, keyframe, 0, n_levels, init, init_affine, cfg)
+}
+
+/// [`align`] over levels `finest .. n_levels` only (coarsest first), so that a search can
+/// try several starting poses on the cheap coarse levels and refine only the best one.
+/// The Hessian and the RMS residual of the result are those of level `finest`.
+pub fn align_levels(
+    levels: &[LevelImage<'_>],
+    keyframe: &[&[KeyPoint]; MAX_LEVELS],
+    finest: usize,
+    n_levels: usize,
+    init: Se3,
+    init_affine: Affine,
+    cfg: &AlignConfig,
+) -> Alignment {
     let n_levels = n_levels.min(levels.len()).min(MAX_LEVELS);
-    let n = if cfg.affine { 8 } else { 6 };
     let mut t = init;
     let mut aff = init_affine;
     let mut stats = [LevelStats::default(); MAX_LEVELS];
@@ -271,9 +340,17 @@ pub fn align(
     };
     const FULL: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
     const ROT: [usize; 5] = [3, 4, 5, 6, 7];
-    for l in (0..n_levels).rev() {
+    for l in (finest.min(n_levels)..n_levels).rev() {
         let level = &levels[l];
-        let pts = keyframe[l];
+        let pts = capped(keyframe[l]);
+        // The brightness is solved on the coarser levels and held at level 0 (with more
+        // than one level): the finest level has half the points, and the gain and bias
+        // are the same at every level.
+        let n = if cfg.affine && (l > 0 || n_levels == 1) {
+            8
+        } else {
+            6
+        };
         let active: &[usize] = if cfg.rotation_only_coarsest && l == n_levels - 1 && n_levels > 1 {
             &ROT[..n - 3]
         } else {
@@ -285,16 +362,23 @@ pub fn align(
         st.iterations = 1;
         if (acc.visible as usize) < cfg.min_points {
             st.visible = acc.visible;
+            st.clipped = acc.clipped;
             continue;
         }
         st.used = true;
         let mut lambda = 1e-4f32;
         let mut rejections = 0;
-        while (st.iterations as usize) < cfg.max_iterations {
+        let max_iterations = cfg.max_iterations.min(u16::MAX as usize);
+        // Each rejection multiplies the damping by 8 or more: after 51 in a row it is
+        // infinite (from its floor of 1e-7), no step solves, and every further pass is a
+        // rejection too. So capping the limit changes no result, and a huge
+        // `max_rejections` cannot loop (almost) forever.
+        let max_rejections = cfg.max_rejections.min(64);
+        while (st.iterations as usize) < max_iterations {
             let Some(step) = solve_step(&acc, active, lambda) else {
                 lambda *= 10.0;
                 rejections += 1;
-                if rejections >= cfg.max_rejections {
+                if rejections >= max_rejections {
                     break;
                 }
                 continue;
@@ -302,6 +386,17 @@ pub fn align(
             let (t_try, aff_try) = apply(&t, aff, &step);
             if !t_try.is_finite() {
                 break;
+            }
+            let moved = init.inverse() * t_try;
+            if !(moved.translation_norm() <= cfg.max_translation
+                && moved.rotation_angle() <= cfg.max_rotation)
+            {
+                rejections += 1;
+                lambda *= 8.0;
+                if rejections >= max_rejections {
+                    break;
+                }
+                continue;
             }
             let acc_try = evaluate(level, pts, &t_try, aff_try, cfg, n);
             st.iterations += 1;
@@ -322,15 +417,16 @@ pub fn align(
             } else {
                 rejections += 1;
                 lambda *= 8.0;
-                if rejections >= cfg.max_rejections {
+                if rejections >= max_rejections {
                     break;
                 }
             }
         }
         st.visible = acc.visible;
         st.inliers = acc.inliers;
+        st.clipped = acc.clipped;
         st.cost = acc.cost / acc.visible.max(1) as f32;
-        if l == 0 {
+        if l == finest {
             for i in 0..6 {
                 out.hessian[i][..6].copy_from_slice(&acc.h[i][..6]);
             }
@@ -341,4 +437,61 @@ pub fn align(
     out.affine = aff;
     out.levels = stats;
     out
+}
+
+/// Smallest gain [`estimate_affine`] returns.
+pub const MIN_GAIN: f32 = 0.1;
+/// Largest gain [`estimate_affine`] returns.
+pub const MAX_GAIN: f32 = 10.0;
+
+/// A starting brightness model for `pts` seen at `t` in `level`: the gain that matches the
+/// spread (standard deviation) and the bias that matches the mean of the live intensities
+/// to the reference ones, over the points that project onto usable pixels. Clipped
+/// pixels are masked (see the module docs), so clipping does not bias it. The gain is
+/// clamped to `MIN_GAIN ..= MAX_GAIN`.
+///
+/// Returns `None` when fewer than `min_points` points are usable or the reference
+/// intensities have no spread. At most [`MAX_LEVEL_POINTS`] points are used.
+pub fn estimate_affine(
+    level: &LevelImage<'_>,
+    pts: &[KeyPoint],
+    t: &Se3,
+    min_points: usize,
+) -> Option<Affine> {
+    let cam = &level.camera;
+    let (mut n, mut sr, mut srr, mut sl, mut sll) = (0u32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+    for kp in capped(pts) {
+        let q = t.transform(Vec3::from_array(kp.p));
+        if !(q.z > 1e-3) {
+            continue;
+        }
+        let iz = 1.0 / q.z;
+        let Some(it) = level
+            .image
+            .sample(cam.fx * q.x * iz + cam.cx, cam.fy * q.y * iz + cam.cy)
+        else {
+            continue;
+        };
+        if it.is_nan() || !kp.intensity.is_finite() {
+            continue;
+        }
+        n += 1;
+        sr += kp.intensity;
+        srr += kp.intensity * kp.intensity;
+        sl += it;
+        sll += it * it;
+    }
+    if (n as usize) < min_points.max(2) {
+        return None;
+    }
+    let inv = 1.0 / n as f32;
+    let (mr, ml) = (sr * inv, sl * inv);
+    let var_r = srr * inv - mr * mr;
+    let var_l = (sll * inv - ml * ml).max(0.0);
+    if !(var_r > 1e-8) {
+        return None;
+    }
+    let gain = libm::sqrtf(var_l / var_r).clamp(MIN_GAIN, MAX_GAIN);
+    let bias = ml - gain * mr;
+    (gain.is_finite() && bias.is_finite()).then_some(Affine { gain, bias })
 }

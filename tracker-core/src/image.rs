@@ -7,6 +7,13 @@
 pub enum ImageError {
     /// Width or height is zero.
     Empty,
+    /// `width * height` overflows `usize`.
+    TooLarge {
+        /// Width asked for.
+        width: usize,
+        /// Height asked for.
+        height: usize,
+    },
     /// The buffer does not hold `width * height` samples.
     WrongLength {
         /// Samples needed.
@@ -20,6 +27,9 @@ impl core::fmt::Display for ImageError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             ImageError::Empty => write!(f, "image has zero width or height"),
+            ImageError::TooLarge { width, height } => {
+                write!(f, "image size {width}x{height} overflows the address space")
+            }
             ImageError::WrongLength { expected, found } => {
                 write!(f, "image buffer has {found} samples, expected {expected}")
             }
@@ -41,12 +51,15 @@ impl<'a, T: Copy> ImageView<'a, T> {
     /// A view of `data` as `width x height`.
     ///
     /// # Errors
-    /// [`ImageError`] when the size is zero or the buffer length does not match.
+    /// [`ImageError`] when the size is zero, `width * height` overflows, or the buffer
+    /// length does not match.
     pub fn new(data: &'a [T], width: usize, height: usize) -> Result<Self, ImageError> {
         if width == 0 || height == 0 {
             return Err(ImageError::Empty);
         }
-        let expected = width * height;
+        let expected = width
+            .checked_mul(height)
+            .ok_or(ImageError::TooLarge { width, height })?;
         if data.len() != expected {
             return Err(ImageError::WrongLength {
                 expected,
@@ -96,13 +109,16 @@ impl<'a, T: Copy> ImageView<'a, T> {
 impl ImageView<'_, f32> {
     /// Bilinear interpolation at `(u, v)` (pixel-centre coordinates); `None` unless the
     /// 2x2 neighbourhood lies inside the image.
-    #[inline]
+    // Always inlined: it is the inner loop of the solver.
+    #[inline(always)]
     pub fn sample(&self, u: f32, v: f32) -> Option<f32> {
         if !(u >= 0.0 && v >= 0.0) {
             return None;
         }
+        // The casts saturate (an infinite or huge coordinate gives usize::MAX), and the
+        // sides are at least 1, so nothing here can overflow.
         let (x0, y0) = (u as usize, v as usize);
-        if x0 + 1 >= self.width || y0 + 1 >= self.height {
+        if x0 >= self.width - 1 || y0 >= self.height - 1 {
             return None;
         }
         let (fx, fy) = (u - x0 as f32, v - y0 as f32);
@@ -134,6 +150,19 @@ mod tests {
             ImageView::new(&buf[..0], 0, 3).unwrap_err(),
             ImageError::Empty
         );
+        // A size whose sample count overflows is an error, not a panic or a wrapped length.
+        for (w, h) in [
+            (usize::MAX, 2),
+            (1 << (usize::BITS / 2), 1 << (usize::BITS / 2)),
+        ] {
+            assert_eq!(
+                ImageView::new(&buf, w, h).unwrap_err(),
+                ImageError::TooLarge {
+                    width: w,
+                    height: h
+                }
+            );
+        }
     }
 
     #[test]
@@ -150,6 +179,10 @@ mod tests {
         assert!(img.sample(4.0, 1.0).is_none());
         assert!(img.sample(-0.01, 1.0).is_none());
         assert!(img.sample(f32::NAN, 1.0).is_none());
+        for huge in [f32::INFINITY, f32::MAX, 1e30, 4.0] {
+            assert!(img.sample(huge, 1.0).is_none() && img.sample(1.0, huge).is_none());
+        }
+        assert!(img.sample(f32::NEG_INFINITY, 1.0).is_none());
         assert_eq!(img.get(100, 100), buf[19]);
     }
 }

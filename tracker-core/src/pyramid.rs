@@ -6,17 +6,26 @@
 //! consistent with [`crate::camera::PinholeCamera::at_level`]: output pixel `x` is
 //! centred between input pixels `2x` and `2x + 1`, so the blur is the even binomial
 //! kernel `[1, 3, 3, 1] / 8` centred there (a proper low-pass before subsampling),
-//! with mirrored borders.
+//! with mirrored borders. Masked (NaN) intensities, the clipped pixels of
+//! `build_intensity`, are left out of the blur (see `halve`).
+//!
+//! The builders are crate-private: the trackers check the frame size, the levels and
+//! the buffer lengths once at construction and per frame, so the per-pixel loops run
+//! without checks.
 
 /// The largest number of pyramid levels supported.
 pub const MAX_LEVELS: usize = 6;
 
 /// Total samples of a `levels`-level pyramid over a `width x height` image.
+///
+/// Saturates at `usize::MAX` (a length no buffer has) when the total overflows `usize`,
+/// so a size check against it fails instead of passing on a wrapped small number.
 pub const fn pyramid_len(width: usize, height: usize, levels: usize) -> usize {
-    let mut n = 0;
+    let mut n: usize = 0;
     let mut l = 0;
-    while l < levels {
-        n += (width >> l) * (height >> l);
+    // Levels from `usize::BITS` on are empty (and shifting by that much is an overflow).
+    while l < levels && l < usize::BITS as usize {
+        n = n.saturating_add((width >> l).saturating_mul(height >> l));
         l += 1;
     }
     n
@@ -27,9 +36,10 @@ pub const fn level_offset(width: usize, height: usize, level: usize) -> usize {
     pyramid_len(width, height, level)
 }
 
-/// Samples of scratch space [`build_intensity`] needs.
+/// Samples of scratch space the intensity pyramid needs while it is built (saturating
+/// at `usize::MAX`, as [`pyramid_len`]).
 pub const fn scratch_len(width: usize, height: usize) -> usize {
-    (width / 2) * height
+    (width / 2).saturating_mul(height)
 }
 
 /// True when a `width x height` image can have `levels` levels (each at least 8 x 8).
@@ -54,32 +64,76 @@ fn mirror(i: isize, n: usize) -> usize {
     j.clamp(0, n - 1) as usize
 }
 
+/// The `[1, 3, 3, 1] / 8` filter over taps some of which are masked (NaN): the weighted
+/// mean of the others when they hold at least half the weight, else NaN.
+#[cold]
+fn masked_taps(taps: [f32; 4]) -> f32 {
+    let (mut sum, mut weight) = (0.0f32, 0.0f32);
+    for (v, w) in taps.into_iter().zip([1.0f32, 3.0, 3.0, 1.0]) {
+        if !v.is_nan() {
+            sum += w * v;
+            weight += w;
+        }
+    }
+    if weight >= 4.0 {
+        sum / weight
+    } else {
+        f32::NAN
+    }
+}
+
 /// Blurs and halves `src` (`w x h`) into `dst` (`w/2 x h/2`), using `tmp` (`w/2 * h`).
-fn halve(src: &[f32], w: usize, h: usize, tmp: &mut [f32], dst: &mut [f32]) {
+///
+/// With `masked` (some sample of `src` may be NaN), a NaN sample is left out of the blur:
+/// an output is the weighted mean of the unmasked taps when those carry at least half of
+/// the filter weight in each direction, and masked otherwise. So a masked region shrinks
+/// by about a pixel per side and level instead of growing by the filter's reach, and the
+/// coarse levels keep the points next to it. The plain filter runs first (NaN spreads
+/// through it), and only the outputs it left NaN are redone, so an image without masked
+/// pixels costs nothing more.
+fn halve(src: &[f32], w: usize, h: usize, masked: bool, tmp: &mut [f32], dst: &mut [f32]) {
     let (w2, h2) = (w / 2, h / 2);
     // Horizontal pass: tmp(x, y) = [1 3 3 1] / 8 over src(2x-1 .. 2x+2, y).
+    let row_taps = |row: &[f32], x: usize| {
+        let c = 2 * x as isize;
+        [
+            row[mirror(c - 1, w)],
+            row[c as usize],
+            row[c as usize + 1],
+            row[mirror(c + 2, w)],
+        ]
+    };
     for y in 0..h {
         let row = &src[y * w..(y + 1) * w];
         let out = &mut tmp[y * w2..(y + 1) * w2];
         for (x, o) in out.iter_mut().enumerate() {
-            let c = 2 * x as isize;
-            let a = row[mirror(c - 1, w)];
-            let b = row[c as usize];
-            let d = row[c as usize + 1];
-            let e = row[mirror(c + 2, w)];
+            let [a, b, d, e] = row_taps(row, x);
             *o = (a + e + 3.0 * (b + d)) * 0.125;
+        }
+        if masked {
+            for (x, o) in out.iter_mut().enumerate() {
+                if o.is_nan() {
+                    *o = masked_taps(row_taps(row, x));
+                }
+            }
         }
     }
     // Vertical pass.
     for y in 0..h2 {
         let c = 2 * y as isize;
-        let ra = mirror(c - 1, h) * w2;
-        let rb = c as usize * w2;
-        let rd = (c as usize + 1) * w2;
-        let re = mirror(c + 2, h) * w2;
-        for x in 0..w2 {
-            dst[y * w2 + x] =
-                (tmp[ra + x] + tmp[re + x] + 3.0 * (tmp[rb + x] + tmp[rd + x])) * 0.125;
+        let row = |r: usize| &tmp[r * w2..(r + 1) * w2];
+        let (ra, rb) = (row(mirror(c - 1, h)), row(c as usize));
+        let (rd, re) = (row(c as usize + 1), row(mirror(c + 2, h)));
+        let out = &mut dst[y * w2..(y + 1) * w2];
+        for ((((o, &a), &b), &d), &e) in out.iter_mut().zip(ra).zip(rb).zip(rd).zip(re) {
+            *o = (a + e + 3.0 * (b + d)) * 0.125;
+        }
+        if masked {
+            for (x, o) in out.iter_mut().enumerate() {
+                if o.is_nan() {
+                    *o = masked_taps([ra[x], rb[x], rd[x], re[x]]);
+                }
+            }
         }
     }
 }
@@ -110,30 +164,58 @@ impl Gray<'_> {
 
 /// Builds an intensity pyramid from a frame's intensities.
 ///
-/// `out` holds [`pyramid_len`] samples and `tmp` at least [`scratch_len`]; the caller
-/// guarantees (and [`crate::vo`] checks) the sizes and [`supports`].
-pub fn build_intensity(
+/// `out` holds [`pyramid_len`] samples, `tmp` at least [`scratch_len`] and `gray`
+/// `width * height`; the caller guarantees (and [`crate::vo`] checks) the sizes and
+/// [`supports`].
+///
+/// With `mask_saturated`, a clipped pixel (8-bit 0 or 255; `[0, 1]` intensities at or
+/// beyond 0 or 1) becomes NaN, the mark [`crate::align`] leaves out; halving blurs only
+/// the unmasked pixels (see `halve`), so no coarse intensity mixes clipped values in.
+pub(crate) fn build_intensity(
     gray: Gray<'_>,
     width: usize,
     height: usize,
     levels: usize,
+    mask_saturated: bool,
     tmp: &mut [f32],
     out: &mut [f32],
 ) {
     let level0 = &mut out[..width * height];
+    // `any` counts the clipped samples: a sum, so that the loops stay branch-free; a
+    // `usize` sum of at most `len()` ones cannot overflow.
+    let mut any = 0usize;
     match gray {
+        Gray::U8(g) if mask_saturated => {
+            for (o, &v) in level0.iter_mut().zip(g) {
+                let clipped = v == 0 || v == 255;
+                any += clipped as usize;
+                *o = if clipped {
+                    f32::NAN
+                } else {
+                    v as f32 * (1.0 / 255.0)
+                };
+            }
+        }
         Gray::U8(g) => {
             for (o, &v) in level0.iter_mut().zip(g) {
                 *o = v as f32 * (1.0 / 255.0);
             }
         }
+        Gray::F32(g) if mask_saturated => {
+            for (o, &v) in level0.iter_mut().zip(g) {
+                let clipped = !(v > 0.0 && v < 1.0);
+                any += clipped as usize;
+                *o = if clipped { f32::NAN } else { v };
+            }
+        }
         Gray::F32(g) => level0.copy_from_slice(&g[..width * height]),
     }
+    let masked = any > 0;
     for l in 1..levels {
         let (w, h) = (width >> (l - 1), height >> (l - 1));
         let (prev, rest) = out.split_at_mut(level_offset(width, height, l));
         let src = &prev[level_offset(width, height, l - 1)..];
-        halve(src, w, h, tmp, &mut rest[..(w / 2) * (h / 2)]);
+        halve(src, w, h, masked, tmp, &mut rest[..(w / 2) * (h / 2)]);
     }
 }
 
@@ -145,7 +227,14 @@ pub const DEPTH_EDGE_RATIO: f32 = 0.05;
 /// A coarser pixel is the mean of the valid depths of its 2x2 block when they agree to
 /// within [`DEPTH_EDGE_RATIO`]; blocks that straddle a depth edge (or hold no valid depth)
 /// are invalid, so no point ever sits between a foreground and a background surface.
-pub fn build_depth(depth: &[f32], width: usize, height: usize, levels: usize, out: &mut [f32]) {
+/// The sizes are the caller's to guarantee, as for `build_intensity`.
+pub(crate) fn build_depth(
+    depth: &[f32],
+    width: usize,
+    height: usize,
+    levels: usize,
+    out: &mut [f32],
+) {
     out[..width * height].copy_from_slice(&depth[..width * height]);
     for l in 1..levels {
         let (w, h) = (width >> (l - 1), height >> (l - 1));
@@ -193,6 +282,20 @@ mod tests {
     }
 
     #[test]
+    fn lengths_saturate_instead_of_wrapping() {
+        let half = 1usize << (usize::BITS / 2);
+        // `half * half` wraps to 0 and the level sum would wrap to a small number.
+        for (w, h, l) in [(half, half, 1), (half, half, 4), (usize::MAX, 3, 2)] {
+            assert_eq!(pyramid_len(w, h, l), usize::MAX, "{w} x {h}, {l} levels");
+        }
+        assert_eq!(scratch_len(usize::MAX, 3), usize::MAX);
+        // Levels past the bits of `usize` are empty: no shift overflow, and the same
+        // total as the last non-empty level gives.
+        assert_eq!(pyramid_len(256, 192, usize::MAX), pyramid_len(256, 192, 8));
+        assert_eq!(level_offset(256, 192, 1000), pyramid_len(256, 192, 8));
+    }
+
+    #[test]
     fn halving_preserves_constants_and_ramps() {
         let (w, h) = (16, 8);
         let mut gray = [0u8; 128];
@@ -203,7 +306,7 @@ mod tests {
         }
         let mut out = [0.0f32; pyramid_len(16, 8, 2)];
         let mut tmp = [0.0f32; scratch_len(16, 8)];
-        build_intensity(Gray::U8(&gray), w, h, 2, &mut tmp, &mut out);
+        build_intensity(Gray::U8(&gray), w, h, 2, false, &mut tmp, &mut out);
         let l1 = &out[level_offset(w, h, 1)..];
         // Interior of a linear ramp: level-1 pixel x is centred at level-0 coordinate 2x + 0.5.
         for x in 1..7 {

@@ -6,7 +6,7 @@ use crate::data::camera::Camera;
 use crate::data::stereo::StereoParams;
 use crate::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
 use crate::eval::run::{report_run, table_header, RunReport};
-use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Track, Variant};
+use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Preset, Track, Variant};
 use crate::runs::write_atomically;
 use crate::Result;
 use std::path::{Path, PathBuf};
@@ -78,6 +78,10 @@ pub struct TrackArgs {
     /// What the tracker sees (a map is used with the variant it was made with).
     #[command(flatten)]
     pub variant: VariantArgs,
+    /// Tracker preset instead of the variant's on this dataset (a map is used with the
+    /// preset it was made with: its pyramid levels and depth model are checked).
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
 }
 
 /// Options of `host-sim vo`.
@@ -134,15 +138,21 @@ pub struct Loaded {
     pub cats: Vec<Cat>,
     /// The variant the options select.
     pub variant: Variant,
+    /// The preset of `--preset`.
+    pub preset: Option<Preset>,
 }
 
 impl Loaded {
-    /// The pipeline of the options on the sequence.
+    /// The pipeline of the options on the sequence: the variant's tracker configuration on
+    /// it ([`Variant::config`]) or the one of `--preset` ([`Variant::config_with`]).
     ///
     /// # Errors
     /// As [`Pipeline::for_sequence`].
     pub fn pipeline(&self) -> Result<Pipeline<'_>> {
-        Pipeline::for_sequence(self.variant, &self.cats, &self.seq)
+        match self.preset {
+            Some(p) => Pipeline::with_config(self.variant, &self.cats, self.variant.config_with(p)),
+            None => Pipeline::for_sequence(self.variant, &self.cats, &self.seq),
+        }
     }
 
     /// The segment lengths: `--segments` or the dataset's.
@@ -182,11 +192,16 @@ impl Loaded {
         }
         match &report.relocalization {
             Some(r) => println!(
-                "; {} recoveries, {} keyframe switches, {} alignments",
-                r.recoveries, r.keyframe_switches, r.alignments
+                "; {} keyframe switches, {} alignments",
+                r.keyframe_switches, r.alignments
             ),
             None => println!("; {} keyframes", track.keyframes()),
         }
+        let r = &report.recovery;
+        println!(
+            "{} dips tracked, {} recovery searches, {} recoveries (frames to recover: {} in all, at most {}), {} restarts",
+            r.dips, r.searches, r.recoveries, r.frames_to_recover, r.longest_recovery, r.restarts
+        );
         println!("{}", report.metrics);
         println!("wrote {}", out.display());
         Ok(report)
@@ -214,6 +229,7 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
     Ok(Loaded {
         seq: load_dataset(&spec, &opts)?,
         variant: Variant::of_options(cat.as_ref(), variant.affine),
+        preset: args.preset,
         cats: cat.into_iter().collect(),
     })
 }

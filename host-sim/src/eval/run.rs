@@ -6,9 +6,10 @@
 //! created (visual odometry and mapping) or, for relocalization, the relocalizer's
 //! counters ([`RelocCounts`]); the mean visible points at the finest level; per pyramid
 //! level the mean solver iterations over tracked frames ([`LevelMeans`]); the lost frames
-//! counted by reason ([`LostCounts`]) and listed one by one ([`LostFrame`]). Its
-//! ground-truth check ([`crate::eval::GroundTruthCheck`]) covers the lost frames too: the
-//! tracker's prediction for each.
+//! counted by reason ([`LostCounts`]) and listed one by one ([`LostFrame`]); and how the
+//! tracker came back after losses ([`RecoveryCounts`]). Its ground-truth check
+//! ([`crate::eval::GroundTruthCheck`]) covers the lost frames too: the tracker's
+//! prediction for each.
 
 use super::{evaluate, EvalOptions, Report};
 use crate::data::trajectory::Stamped;
@@ -19,6 +20,7 @@ use crate::{Error, Result};
 use serde::ser::SerializeMap;
 use serde::{Serialize, Serializer};
 use std::path::Path;
+use tracker_core::vo::RecoveryStats;
 use tracker_core::{LostReason, Status};
 
 /// Median, mean and 90th percentile of per-frame times.
@@ -145,6 +147,46 @@ pub struct RelocCounts {
     pub alignments: usize,
 }
 
+/// How a run came back after lost frames, counted from its frames as the core counts them
+/// ([`tracker_core::vo::RecoveryStats`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RecoveryCounts {
+    /// Frames tracked by the momentary-dip rule.
+    pub dips: usize,
+    /// Frames that ran the recovery search.
+    pub searches: usize,
+    /// Tracked frames after lost ones (without a restart between).
+    pub recoveries: usize,
+    /// Lost frames before the recoveries, summed over them.
+    pub frames_to_recover: usize,
+    /// The most lost frames before one recovery.
+    pub longest_recovery: usize,
+    /// Odometry restarts: lost frames that made a keyframe at the predicted pose.
+    pub restarts: usize,
+}
+
+impl RecoveryCounts {
+    /// The counts of `records`.
+    pub fn of(records: &[FrameRecord]) -> RecoveryCounts {
+        let mut core = RecoveryStats::default();
+        let mut recoveries = 0;
+        for r in records {
+            recoveries += core.record(r.status == Status::Tracked, &r.stats) as usize;
+        }
+        RecoveryCounts {
+            dips: core.dips,
+            searches: core.searches,
+            recoveries,
+            frames_to_recover: core.frames_to_recover,
+            longest_recovery: core.longest_recovery,
+            restarts: records
+                .iter()
+                .filter(|r| r.new_keyframe && r.status != Status::Tracked)
+                .count(),
+        }
+    }
+}
+
 /// Everything a run reports (`metrics.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct RunReport {
@@ -171,6 +213,8 @@ pub struct RunReport {
     pub lost_reasons: LostCounts,
     /// Every lost frame, in frame order.
     pub lost_frames: Vec<LostFrame>,
+    /// Dips, recovery searches, recoveries and restarts.
+    pub recovery: RecoveryCounts,
 }
 
 /// A table value as shown: `v * scale` with two decimals, `n/a` for none.
@@ -352,6 +396,7 @@ impl RunReport {
                 .collect(),
             lost_reasons: LostCounts::of(&track.records),
             lost_frames: LostFrame::of(&track.records),
+            recovery: RecoveryCounts::of(&track.records),
         })
     }
 

@@ -127,6 +127,41 @@ impl Variant {
         cfg.align.affine = self == Variant::Affine;
         cfg
     }
+
+    /// The tracker configuration of this variant with `preset` chosen by the user in place
+    /// of the dataset's: the preset as it is, with affine brightness estimation switched on
+    /// for [`Variant::Affine`] (never off: [`Preset::Handheld`] has it on).
+    pub fn config_with(self, preset: Preset) -> Config {
+        let mut cfg = preset.config();
+        cfg.align.affine |= self == Variant::Affine;
+        cfg
+    }
+}
+
+/// A tracker preset a user may choose instead of the dataset's (`--preset`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// [`Config::ethl`]: ETHL and the TUM-layout renders (the default on such data).
+    Ethl,
+    /// [`Config::handheld`]: a real hand-held RGB-D camera (TUM RGB-D class); five levels,
+    /// so working sizes from 256x192 up.
+    Handheld,
+    /// [`Config::embedded`]: the firmware's (ETHL with the board's point caps).
+    Embedded,
+    /// [`Config::vkitti`]: Virtual KITTI.
+    Vkitti,
+}
+
+impl Preset {
+    /// The core's configuration.
+    pub const fn config(self) -> Config {
+        match self {
+            Preset::Ethl => Config::ethl(),
+            Preset::Handheld => Config::handheld(),
+            Preset::Embedded => Config::embedded(),
+            Preset::Vkitti => Config::vkitti(),
+        }
+    }
 }
 
 /// What happened to one frame.

@@ -3,7 +3,7 @@
 use super::*;
 use crate::data::trajectory::Stamped;
 use crate::eval::dataset::{Cell, SequenceResult};
-use crate::eval::run::{LostCounts, Timing};
+use crate::eval::run::{LostCounts, RecoveryCounts, Timing};
 use crate::eval::{evaluate, EvalOptions};
 use crate::pipeline::Variant;
 use crate::Pose;
@@ -78,6 +78,7 @@ fn report(est: &[Stamped]) -> RunReport {
         levels: Vec::new(),
         lost_reasons: LostCounts::default(),
         lost_frames: Vec::new(),
+        recovery: RecoveryCounts::default(),
     }
 }
 
