@@ -210,7 +210,8 @@ fn verdicts(eval: &Evaluation) -> Vec<String> {
         let v = r.values[before][k].unwrap_or(0.0);
         out.push(format!(
             "relocalization, int8 CAT, `{cond}`: {v:.2} % of frames before the first loss ({of}; \
-             target 95 %): **{}**; {} % tracked over the whole run, {} % within 5 cm / 3 deg",
+             target 95 %): **{}**; {} % tracked over the whole run, {} % within 5 cm / 3 deg \
+             (each figure's own {of})",
             if v >= 95.0 { "met" } else { "not met" },
             shown(r.values[whole][k], 1.0),
             shown(r.values[within][k], 1.0),
