@@ -40,7 +40,7 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// The main job: the paper's Tables I and II on a held-out synthetic scene, with plots and a report.
+    /// The main job: the paper's Tables I and II on held-out synthetic scenes (each, mean and worst), with plots and a report.
     Demo(demo::DemoArgs),
     /// The paper's Tables I and II for every sequence and condition under a dataset root.
     Tables(tables::TablesArgs),
