@@ -4,8 +4,9 @@
 //! 1. [`data`]: dataset files to frames. Calibration, images, trajectories, the paper's
 //!    preprocessing, one reader per dataset behind [`data::SequenceReader`], the dataset
 //!    families and their facts ([`data::DatasetKind`]), which conditions are evaluated
-//!    together ([`data::plan`]), the synthetic renderer ([`data::synth`]) and the
-//!    firmware's frame stream ([`data::stream`]).
+//!    together ([`data::plan`]), the synthetic renderer ([`data::synth`]), the relighting
+//!    of a real teach run from its own depth ([`data::relight`]) and the firmware's frame
+//!    stream ([`data::stream`]).
 //! 2. [`pipeline`]: frames to the tracker's results. A [`pipeline::Variant`] (without CAT,
 //!    affine, float CAT, int8 CAT) with its model ([`pipeline::cat`]) and tracker preset
 //!    turns frames into the tracker's input and runs visual odometry, mapping or
@@ -15,7 +16,8 @@
 //! 4. [`eval`]: the paper's metrics of a trajectory, what a run reports
 //!    ([`eval::run::RunReport`]), and every variant over a dataset's conditions
 //!    ([`eval::dataset`]).
-//! 5. [`report`]: the paper's tables as Markdown and CSV, plots, the demo's report.
+//! 5. [`report`]: the paper's tables as Markdown and CSV, plots, the demo's report, the
+//!    relighting's example panels.
 //! 6. [`commands`]: the `host-sim` command line; every command is a thin function over the
 //!    layers above, so tests call the same code the CLI runs.
 //!
@@ -26,12 +28,12 @@
 //!
 //! ```text
 //! host_sim
-//! ├── data        dataset readers, DatasetKind, plans, synth renderer, frame stream
+//! ├── data        dataset readers, DatasetKind, plans, synth renderer, relight, frame stream
 //! ├── pipeline    Variant, Cat (float / int8 engine), Pipeline: input, vo, map, reloc
 //! ├── runs        RunDir: trajectory.txt, groundtruth.txt, frames.csv, metrics.json
 //! ├── eval        trajectory metrics, RunReport, dataset evaluation (Tables I and II)
-//! ├── report      tables (Markdown, CSV), plots, demo report
-//! ├── commands    demo, tables, vo, map, reloc, cat, synth, eval, quantize, study, train
+//! ├── report      tables (Markdown, CSV), plots, demo report, relight panels
+//! ├── commands    demo, tables, vo, map, reloc, cat, synth, relight, eval, quantize, study, train
 //! ├── train       (feature `train`) the U-Net in burn, training, export to .catf
 //! └── error, convert, progress, rng
 //! ```

@@ -5,6 +5,8 @@
 //! The fixtures are rendered by a small ray caster over textured axis-aligned rectangles,
 //! so ground truth (poses, depth, disparity) is known exactly.
 
+mod common;
+use common::copy_dir;
 use host_sim::commands::track::{
     load, run_vo, SegmentArgs, SequenceArgs, TrackArgs, VariantArgs, VoArgs,
 };
@@ -511,18 +513,6 @@ fn ethl_synthetic_keeps_the_negative_fy_and_tracks() {
 
 fn tum_fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-head")
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    mkdir(to);
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.path().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
 }
 
 /// The real ETHL sequences are TUM recordings: the real TUM fixture, laid out as
@@ -1299,6 +1289,7 @@ fn stereo_vo_on_a_synthetic_street_meets_the_target() {
     let track = TrackArgs {
         seq: args,
         variant: VariantArgs::default(),
+        preset: None,
     };
     let seq = load(&track).unwrap().seq;
     let records = track_all(&seq, seq.preset());

@@ -277,10 +277,17 @@ pub struct KeyframeEntry {
 }
 
 impl KeyframeEntry {
-    /// Total points over all levels.
+    /// Total points over all levels (saturating at `usize::MAX`: the counts are public
+    /// fields and may come from any [`KeyframeMap`]).
     pub fn point_count(&self) -> usize {
-        self.counts.iter().sum()
+        saturating_sum(&self.counts)
     }
+}
+
+/// The sum of point counts, saturating at `usize::MAX`: counts from a [`KeyframeMap`]
+/// may be anything.
+pub(crate) fn saturating_sum(counts: &[usize]) -> usize {
+    counts.iter().fold(0, |a, &c| a.saturating_add(c))
 }
 
 /// Read access to a keyframe map, in RAM ([`MapBuilder`]) or in a checked file ([`MapView`]).
@@ -294,13 +301,58 @@ pub trait KeyframeMap {
     /// The most points any one keyframe has: the scratch length
     /// [`KeyframeMap::load_keyframe`] needs for every keyframe.
     fn max_keyframe_points(&self) -> usize;
+    /// Point `j` of keyframe `i`, counting over its levels, level 0 first (as
+    /// [`KeyframeMap::load_keyframe`] writes them); `None` when either is out of range.
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint>;
+
     /// Writes the points of keyframe `i` to the front of `out` (level 0 first) and returns
     /// the keyframe over them; `None` when `i` is out of range or `out` is too short.
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>>;
+    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
+        self.load_levels(i, 0, out)
+    }
+
+    /// Like [`KeyframeMap::load_keyframe`] for the levels from `first_level` on only (the
+    /// finer levels of the view are empty): the coarse levels a search aligns, at a
+    /// fraction of the decoding work.
+    fn load_levels<'s>(
+        &self,
+        i: usize,
+        first_level: usize,
+        out: &'s mut [KeyPoint],
+    ) -> Option<KeyframeView<'s>> {
+        let entry = self.keyframe_entry(i)?;
+        load_with(&entry, first_level, out, |j| self.keyframe_point(i, j))
+    }
 }
 
-/// Splits `points` (the levels of one keyframe, level 0 first) by `counts`.
-/// The caller guarantees `points.len() >= counts.iter().sum()`.
+/// [`KeyframeMap::load_levels`] of `entry` with `point(j)` giving its point `j` (level 0
+/// first): the points from level `first_level` on go to the front of `out`.
+fn load_with<'s>(
+    entry: &KeyframeEntry,
+    first_level: usize,
+    out: &'s mut [KeyPoint],
+    point: impl Fn(usize) -> Option<KeyPoint>,
+) -> Option<KeyframeView<'s>> {
+    let first_level = first_level.min(MAX_LEVELS);
+    let mut counts = entry.counts;
+    // No buffer holds counts whose sum overflows (any map's counts come here).
+    let (skip, rest) = counts.split_at(first_level);
+    let checked_sum = |c: &[usize]| c.iter().try_fold(0usize, |a, &n| a.checked_add(n));
+    let (skip, n) = (checked_sum(skip)?, checked_sum(rest)?);
+    counts[..first_level].fill(0);
+    let out = out.get_mut(..n)?;
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = point(skip + j)?;
+    }
+    Some(KeyframeView {
+        camera_to_world: entry.camera_to_world,
+        levels: split_levels(out, &counts),
+    })
+}
+
+/// Splits `points` (the levels of one keyframe, level 0 first) by `counts`. A level
+/// past the end of `points` is cut short (only a [`KeyframeMap`] whose loads disagree
+/// with its own counts gets there).
 pub(crate) fn split_levels<'a>(
     points: &'a [KeyPoint],
     counts: &[usize; MAX_LEVELS],
@@ -308,7 +360,7 @@ pub(crate) fn split_levels<'a>(
     let mut out: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
     let mut rest = points;
     for (o, &n) in out.iter_mut().zip(counts) {
-        let (level, tail) = rest.split_at(n);
+        let (level, tail) = rest.split_at(n.min(rest.len()));
         *o = level;
         rest = tail;
     }
@@ -514,7 +566,11 @@ impl<'a, const MAX_KEYFRAMES: usize> MapBuilder<'a, MAX_KEYFRAMES> {
 
     /// Bytes [`MapBuilder::serialize`] writes.
     pub fn serialized_len(&self) -> usize {
-        HEADER_LEN + self.len * RECORD_LEN + CRC_LEN + self.used * POINT_LEN + CRC_LEN
+        // The table and the points are in memory, so their file sizes fit usize, but not
+        // necessarily their sum: saturating (a length no buffer has) instead of wrapping.
+        (HEADER_LEN + 2 * CRC_LEN)
+            .saturating_add(self.len * RECORD_LEN)
+            .saturating_add(self.used * POINT_LEN)
     }
 
     /// Writes the map file (see the module docs) to the front of `out`, returning its length.
@@ -600,16 +656,10 @@ impl<const MAX_KEYFRAMES: usize> KeyframeMap for MapBuilder<'_, MAX_KEYFRAMES> {
             .unwrap_or(0)
     }
 
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        let kf = self.get(i)?;
-        let n = kf.point_count();
-        let out = out.get_mut(..n)?;
-        let first = self.table[i].first;
-        out.copy_from_slice(&self.points[first..first + n]);
-        Some(KeyframeView {
-            camera_to_world: kf.camera_to_world,
-            levels: split_levels(out, &self.table[i].counts),
-        })
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        let s = self.table[..self.len].get(i)?;
+        let n: usize = s.counts.iter().sum();
+        (j < n).then(|| self.points[s.first + j])
     }
 }
 
@@ -884,16 +934,7 @@ impl<'a> MapView<'a> {
     /// the keyframe over them; `None` when `i` is out of range or `out` is shorter than the
     /// keyframe's point count (at most [`KeyframeMap::max_keyframe_points`]).
     pub fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        let entry = self.keyframe(i)?;
-        let out = out.get_mut(..entry.point_count())?;
-        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize;
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = self.point_at(first + j);
-        }
-        Some(KeyframeView {
-            camera_to_world: entry.camera_to_world,
-            levels: split_levels(out, &entry.counts),
-        })
+        KeyframeMap::load_keyframe(self, i, out)
     }
 
     /// Decodes the pose of record `i` (`i < keyframes`, the table length checked).
@@ -933,8 +974,29 @@ impl KeyframeMap for MapView<'_> {
         self.max_points
     }
 
-    fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
-        MapView::load_keyframe(self, i, out)
+    fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
+        if i >= self.keyframes {
+            return None;
+        }
+        let rec = HEADER_LEN + i * RECORD_LEN;
+        // Checked at parse: the counts sum to at most the point count.
+        let n: usize = (0..MAX_LEVELS)
+            .map(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize)
+            .sum();
+        (j < n).then(|| self.point_at(read_u32(self.bytes, rec + 48) as usize + j))
+    }
+
+    fn load_levels<'s>(
+        &self,
+        i: usize,
+        first_level: usize,
+        out: &'s mut [KeyPoint],
+    ) -> Option<KeyframeView<'s>> {
+        let entry = self.keyframe(i)?;
+        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize;
+        // Decoded straight from the section: `keyframe_point` would read the record again
+        // for every point.
+        load_with(&entry, first_level, out, |j| Some(self.point_at(first + j)))
     }
 }
 
@@ -1071,8 +1133,37 @@ mod tests {
             for l in 0..MAX_LEVELS {
                 assert_eq!(kf.levels[l].len(), counts[l]);
             }
+            // Points one by one, and the coarse levels alone, from the file and the builder.
+            for j in 0..e.point_count() {
+                let p = view.keyframe_point(i, j).map(|p| bits(&p));
+                assert_eq!(p, Some(bits(&points[at + j])));
+                assert_eq!(map.keyframe_point(i, j).map(|p| bits(&p)), p);
+            }
+            assert!(view.keyframe_point(i, e.point_count()).is_none());
+            assert!(map.keyframe_point(i, e.point_count()).is_none());
+            for first in 0..=MAX_LEVELS + 1 {
+                let mut a = vec![KeyPoint::default(); 18];
+                let mut b = vec![KeyPoint::default(); 18];
+                let va = view.load_levels(i, first, &mut a).unwrap();
+                let vb = map.load_levels(i, first, &mut b).unwrap();
+                for l in 0..MAX_LEVELS {
+                    let want: Vec<_> = if l < first {
+                        Vec::new()
+                    } else {
+                        from_builder.levels[l].iter().map(bits).collect()
+                    };
+                    let got: Vec<_> = va.levels[l].iter().map(bits).collect();
+                    assert_eq!(got, want, "keyframe {i}, from level {first}, level {l}");
+                    let got: Vec<_> = vb.levels[l].iter().map(bits).collect();
+                    assert_eq!(got, want, "builder: keyframe {i}, from level {first}");
+                }
+            }
             at += e.point_count();
         }
+        assert!(view.keyframe_point(3, 0).is_none() && map.keyframe_point(3, 0).is_none());
+        let coarse: usize = COUNTS[2][1..].iter().sum();
+        assert!(view.load_levels(2, 1, &mut scratch[..coarse]).is_some());
+        assert!(view.load_levels(2, 1, &mut scratch[..coarse - 1]).is_none());
         assert!(view.keyframe(3).is_none());
         assert!(view.load_keyframe(3, &mut scratch).is_none());
         assert!(view.load_keyframe(2, &mut scratch[..17]).is_none());

@@ -14,6 +14,7 @@ pub mod cat;
 pub mod demo;
 pub mod eval;
 pub mod quantize;
+pub mod relight;
 pub mod study;
 pub mod synth;
 pub mod tables;
@@ -40,12 +41,14 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// The main job: the paper's Tables I and II on a held-out synthetic scene, with plots and a report.
+    /// The main job: the paper's Tables I and II on held-out synthetic scenes (each, mean and worst), with plots and a report.
     Demo(demo::DemoArgs),
     /// The paper's Tables I and II for every sequence and condition under a dataset root.
     Tables(tables::TablesArgs),
     /// Render synthetic illumination-change RGB-D sequences in the TUM layout.
     Synth(synth::SynthArgs),
+    /// Relight a calibrated RGB-D sequence from its own depth: training pairs for `train`.
+    Relight(relight::RelightArgs),
     /// Compare an estimated trajectory with ground truth (the paper's metrics).
     Eval(eval::EvalArgs),
     /// Run direct RGB-D visual odometry on a dataset sequence, with or without a CAT.
@@ -56,7 +59,7 @@ pub enum Command {
     Reloc(track::RelocArgs),
     /// Run a CAT on images: their canonical appearance.
     Cat(cat::CatArgs),
-    /// Train the CAT U-Net on synthetic scenes (leave one scene out).
+    /// Train the CAT U-Net on rendered or relit scenes (leave one scene out).
     #[cfg(feature = "train")]
     Train(train::TrainArgs),
     /// Studies: `study quant` measures accuracy against quantization variant.
@@ -75,6 +78,7 @@ pub fn run(command: &Command) -> Result<()> {
         Command::Tables(a) => tables::run(a),
         Command::Study(a) => study::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Relight(a) => relight::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Vo(a) => track::run_vo(a),
         Command::Map(a) => track::run_map(a),

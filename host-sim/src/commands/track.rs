@@ -5,8 +5,8 @@ use crate::convert::parse_size;
 use crate::data::camera::Camera;
 use crate::data::stereo::StereoParams;
 use crate::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
-use crate::eval::run::{write_run, RunReport, TABLE_HEADER};
-use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Track, Variant};
+use crate::eval::run::{table_header, write_run, RunReport};
+use crate::pipeline::{load_cat, Cat, MapFile, Pipeline, Preset, Track, Variant};
 use crate::runs::output::{ForceArg, Output};
 use crate::runs::write_atomically;
 use crate::Result;
@@ -79,6 +79,10 @@ pub struct TrackArgs {
     /// What the tracker sees (a map is used with the variant it was made with).
     #[command(flatten)]
     pub variant: VariantArgs,
+    /// Tracker preset instead of the variant's on this dataset (a map is used with the
+    /// preset it was made with: its pyramid levels and depth model are checked).
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
 }
 
 impl TrackArgs {
@@ -160,15 +164,21 @@ pub struct Loaded {
     pub cats: Vec<Cat>,
     /// The variant the options select.
     pub variant: Variant,
+    /// The preset of `--preset`.
+    pub preset: Option<Preset>,
 }
 
 impl Loaded {
-    /// The pipeline of the options on the sequence.
+    /// The pipeline of the options on the sequence: the variant's tracker configuration on
+    /// it ([`Variant::config`]) or the one of `--preset` ([`Variant::config_with`]).
     ///
     /// # Errors
     /// As [`Pipeline::for_sequence`].
     pub fn pipeline(&self) -> Result<Pipeline<'_>> {
-        Pipeline::for_sequence(self.variant, &self.cats, &self.seq)
+        match self.preset {
+            Some(p) => Pipeline::with_config(self.variant, &self.cats, self.variant.config_with(p)),
+            None => Pipeline::for_sequence(self.variant, &self.cats, &self.seq),
+        }
     }
 
     /// The segment lengths: `--segments` or the dataset's.
@@ -200,7 +210,7 @@ impl Loaded {
         let report = RunReport::of(&self.label(task), track, seq, &self.segments(segments))?;
         output.claim_dir(out)?;
         write_run(out, track, seq, &report)?;
-        println!("{TABLE_HEADER}\n{}", report.table_row());
+        println!("{}\n{}", table_header(), report.table_row());
         let t = &report.timing;
         print!(
             "per-frame {task} at {}x{}: median {:.2} ms, mean {:.2} ms, p90 {:.2} ms; {:.0} visible points; iterations per level",
@@ -211,11 +221,16 @@ impl Loaded {
         }
         match &report.relocalization {
             Some(r) => println!(
-                "; {} recoveries, {} keyframe switches, {} alignments",
-                r.recoveries, r.keyframe_switches, r.alignments
+                "; {} keyframe switches, {} alignments",
+                r.keyframe_switches, r.alignments
             ),
             None => println!("; {} keyframes", track.keyframes()),
         }
+        let r = &report.recovery;
+        println!(
+            "{} dips tracked, {} recovery searches, {} recoveries (frames to recover: {} in all, at most {}), {} restarts",
+            r.dips, r.searches, r.recoveries, r.frames_to_recover, r.longest_recovery, r.restarts
+        );
         println!("{}", report.metrics);
         println!("wrote {}", out.display());
         Ok(report)
@@ -243,6 +258,7 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
     Ok(Loaded {
         seq: load_dataset(&spec, &opts)?,
         variant: Variant::of_options(cat.as_ref(), variant.affine),
+        preset: args.preset,
         cats: cat.into_iter().collect(),
     })
 }

@@ -10,7 +10,9 @@
 //!   segment lengths, tracker preset), the `--dataset` option ([`DatasetSpec`]) and one
 //!   loader for all of them ([`load_dataset`], giving a [`LoadedSequence`]).
 //! - Which frames and conditions are evaluated together ([`plan`]).
-//! - The synthetic renderer ([`synth`]) and the firmware's frame stream ([`stream`]).
+//! - The synthetic renderer ([`synth`]), the relighting of a real RGB-D teach run from its
+//!   own depth ([`relight`]), both writing training and evaluation datasets, and the
+//!   firmware's frame stream ([`stream`]).
 
 pub mod camera;
 pub mod ethl;
@@ -20,6 +22,7 @@ pub mod kitti;
 pub mod plan;
 pub mod preprocess;
 pub mod reader;
+pub mod relight;
 pub mod spec;
 pub mod stereo;
 pub mod stream;

@@ -2,18 +2,26 @@
 //! II show ([`Evaluation`]), for `host-sim tables` and the demo.
 //!
 //! Per sequence ([`run_sequence`]): a map per variant, made in the canonical condition
-//! from that variant's images; then per condition and variant visual odometry and
+//! from that variant's images (the mapping run is also that variant's VO run of the
+//! canonical condition: the same tracker on the same input); then per condition and variant visual odometry and
 //! relocalization against that variant's map, each run written under
 //! `RUNS/VARIANT/COND/{vo,reloc}/` ([`crate::runs`]) and reported ([`RunReport`]).
+//!
+//! Each variant runs at its own working size ([`RunOptions::sizes`]): a condition is
+//! loaded once per distinct size, and a variant's map is made at its size. The maps of the
+//! variants, and the runs of one condition, run in parallel (results in column order, the
+//! same as one by one), so the per-frame times in their `metrics.json` include the other
+//! runs' load: time single runs with `host-sim vo` or `reloc`.
 
 use super::run::{report_run, RunReport};
 use crate::data::image::GrayImage;
 use crate::data::plan::{ConditionPlan, SequencePlan};
 use crate::data::reader::load_for_evaluation;
 use crate::data::LoadedSequence;
-use crate::pipeline::{Cat, MapFile, Pipeline, Variant};
+use crate::pipeline::{Cat, MapFile, Pipeline, Track, TrackerInput, Variant};
 use crate::progress::Progress;
 use crate::{Error, Result};
+use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -123,8 +131,8 @@ pub struct RunOptions<'a> {
     pub variants: &'a [Variant],
     /// The models of the CAT variants.
     pub cats: &'a [Cat],
-    /// Working size.
-    pub size: (usize, usize),
+    /// Working size of each variant, in the order of `variants`.
+    pub sizes: &'a [(usize, usize)],
     /// Segment lengths (m), or the dataset's.
     pub segments: Option<&'a [f64]>,
     /// Folder of the runs (`VARIANT/COND/{vo,reloc}` below it).
@@ -133,71 +141,150 @@ pub struct RunOptions<'a> {
     pub bars: bool,
 }
 
+/// A condition loaded at each working size of the variants.
+struct Loaded(Vec<((usize, usize), LoadedSequence)>);
+
+impl Loaded {
+    /// Loads condition `c` at each distinct size of `opts.sizes`.
+    fn load(c: &ConditionPlan, opts: &RunOptions<'_>) -> Result<Loaded> {
+        let mut out: Vec<((usize, usize), LoadedSequence)> = Vec::new();
+        for &size in opts.sizes {
+            if out.iter().all(|(s, _)| *s != size) {
+                let seq = load_for_evaluation(&c.spec, c.keep.as_deref(), size, !opts.bars)?;
+                out.push((size, seq));
+            }
+        }
+        Ok(Loaded(out))
+    }
+
+    /// The condition at `size` (one of the sizes it was loaded at).
+    fn at(&self, size: (usize, usize)) -> &LoadedSequence {
+        &self
+            .0
+            .iter()
+            .find(|(s, _)| *s == size)
+            .expect("loaded at every variant's size")
+            .1
+    }
+}
+
+/// The size of the panel's images: the first CAT variant's (what the CAT sees), else the
+/// first variant's.
+fn panel_size(opts: &RunOptions<'_>) -> (usize, usize) {
+    opts.variants
+        .iter()
+        .position(|v| v.is_cat())
+        .map_or(opts.sizes[0], |k| opts.sizes[k])
+}
+
+/// A variant's run in the canonical condition: its map, and the input and visual
+/// odometry that made it (the canonical condition's VO run, not made again).
+struct Canonical<'s> {
+    map: MapFile,
+    input: TrackerInput<'s>,
+    track: Track,
+}
+
 /// One map per variant of `opts`, made in the canonical condition `canonical` (named
-/// `name`) from that variant's images.
+/// `name`) from that variant's images at its size.
 ///
 /// # Errors
 /// Tracking and map errors.
-fn canonical_maps(
-    canonical: &LoadedSequence,
+fn canonical_maps<'s>(
+    canonical: &'s Loaded,
     name: &str,
     opts: &RunOptions<'_>,
-) -> Result<Vec<MapFile>> {
+) -> Result<Vec<Canonical<'s>>> {
     opts.variants
-        .iter()
-        .map(|&v| {
+        .par_iter()
+        .zip(opts.sizes)
+        .map(|(&v, &size)| {
+            let canonical = canonical.at(size);
             let p = Pipeline::for_sequence(v, opts.cats, canonical)?;
-            let (bytes, _) = p.map(&p.input(canonical)?, true)?;
-            Ok(MapFile {
+            let input = p.input(canonical)?;
+            let (bytes, track) = p.map(&input, true)?;
+            let map = MapFile {
                 path: opts.runs.join(v.slug()).join(name).join("map"),
                 bytes,
-            })
+            };
+            Ok(Canonical { map, input, track })
         })
         .collect()
 }
 
-/// Every variant of `opts` on condition `cond` (loaded as `seq`): visual odometry, and
-/// relocalization against the variant's map of `maps` when there are maps. Returns the
-/// row of cells and the panel (the middle frame's input and each CAT's output).
+/// Every variant of `opts` on condition `cond` (loaded as `loaded`): visual odometry, and
+/// relocalization against the variant's map of `maps` when there are maps. In the
+/// canonical condition (`is_canonical`) the input and VO run of `maps` are used. Returns
+/// the row of cells and the panel (the middle frame's input and each CAT's output).
 ///
 /// # Errors
 /// Tracking, map and output errors, naming the file.
 fn run_condition(
     cond: &str,
-    seq: &LoadedSequence,
-    maps: &[MapFile],
+    loaded: &Loaded,
+    maps: &[Canonical<'_>],
+    is_canonical: bool,
     opts: &RunOptions<'_>,
     mut on_cell: impl FnMut(&str, Variant, &Cell),
 ) -> Result<(Vec<Cell>, Vec<GrayImage>)> {
-    let mid = seq.frames.len() / 2;
+    let first = loaded.at(panel_size(opts));
+    let mid = first.frames.len() / 2;
     let mut row = Vec::new();
-    let mut panel = vec![seq.frames[mid].gray.clone()];
-    let segments = opts.segments.unwrap_or(seq.kind.segments());
-    for (k, &v) in opts.variants.iter().enumerate() {
-        let p = Pipeline::for_sequence(v, opts.cats, seq)?;
-        let input = p.input(seq)?;
-        if v.is_cat() {
-            panel.push(input.image(mid).clone());
-        }
-        let dir = opts.runs.join(v.slug()).join(cond);
-        let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
-        let track = p.vo(&input, true)?;
-        let vo = report_run(&dir.join("vo"), &label(Task::Vo), &track, seq, segments)?;
-        let reloc = match maps.get(k) {
-            Some(map) => {
-                let track = p.reloc(&input, map, true)?;
-                let dir = dir.join("reloc");
-                Some(report_run(
-                    &dir,
-                    &label(Task::Reloc),
-                    &track,
-                    seq,
-                    segments,
-                )?)
-            }
-            None => None,
-        };
-        let cell = Cell { vo, reloc };
+    let mut panel = vec![first.frames[mid].gray.clone()];
+    // Every variant's two runs are independent: they run in parallel, and are reported
+    // in column order.
+    let cells: Vec<Result<(Cell, Option<GrayImage>)>> = opts
+        .variants
+        .par_iter()
+        .enumerate()
+        .map(|(k, &v)| {
+            let seq = loaded.at(opts.sizes[k]);
+            let segments = opts.segments.unwrap_or(seq.kind.segments());
+            let p = Pipeline::for_sequence(v, opts.cats, seq)?;
+            let made = maps.get(k).filter(|_| is_canonical);
+            let own;
+            let input = match made {
+                Some(c) => &c.input,
+                None => {
+                    own = p.input(seq)?;
+                    &own
+                }
+            };
+            let dir = opts.runs.join(v.slug()).join(cond);
+            let label = |task: Task| format!("{} {} {cond}", task.name(), v.name());
+            let (vo, reloc) = rayon::join(
+                || {
+                    let vo = |track: &Track| {
+                        report_run(&dir.join("vo"), &label(Task::Vo), track, seq, segments)
+                    };
+                    match made {
+                        Some(c) => vo(&c.track),
+                        None => vo(&p.vo(input, true)?),
+                    }
+                },
+                || {
+                    maps.get(k)
+                        .map(|c| {
+                            let track = p.reloc(input, &c.map, true)?;
+                            let dir = dir.join("reloc");
+                            report_run(&dir, &label(Task::Reloc), &track, seq, segments)
+                        })
+                        .transpose()
+                },
+            );
+            let image = v.is_cat().then(|| input.image(mid).clone());
+            Ok((
+                Cell {
+                    vo: vo?,
+                    reloc: reloc?,
+                },
+                image,
+            ))
+        })
+        .collect();
+    for (cell, &v) in cells.into_iter().zip(opts.variants) {
+        let (cell, image) = cell?;
+        panel.extend(image);
         on_cell(cond, v, &cell);
         row.push(cell);
     }
@@ -221,8 +308,7 @@ pub fn run_sequence(
         eprintln!("note: {line}");
         notes.push(line);
     };
-    let load =
-        |c: &ConditionPlan| load_for_evaluation(&c.spec, c.keep.as_deref(), opts.size, !opts.bars);
+    let load = |c: &ConditionPlan| Loaded::load(c, opts);
     let steps = plan.conditions.len() * opts.variants.len();
     let bar = Progress::new(format!("{}: tracking", plan.name), steps as u64, !opts.bars);
     let canonical = match plan.canonical {
@@ -271,11 +357,14 @@ pub fn run_sequence(
                 }
             },
         };
-        let (row, mut panel) = run_condition(&cond.name, seq, &maps, opts, |c, v, cell| {
-            bar.inc(1);
-            on_cell(c, v, cell)
-        })?;
+        let is_canonical = canonical.as_ref().is_some_and(|(k, _)| *k == ci);
+        let (row, mut panel) =
+            run_condition(&cond.name, seq, &maps, is_canonical, opts, |c, v, cell| {
+                bar.inc(1);
+                on_cell(c, v, cell)
+            })?;
         if let Some((_, c)) = &canonical {
+            let c = c.at(panel_size(opts));
             panel.push(c.frames[c.frames.len() / 2].gray.clone());
         }
         result.panel.push((cond.name.clone(), panel));

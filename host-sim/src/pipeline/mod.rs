@@ -127,6 +127,41 @@ impl Variant {
         cfg.align.affine = self == Variant::Affine;
         cfg
     }
+
+    /// The tracker configuration of this variant with `preset` chosen by the user in place
+    /// of the dataset's: the preset as it is, with affine brightness estimation switched on
+    /// for [`Variant::Affine`] (never off: [`Preset::Handheld`] has it on).
+    pub fn config_with(self, preset: Preset) -> Config {
+        let mut cfg = preset.config();
+        cfg.align.affine |= self == Variant::Affine;
+        cfg
+    }
+}
+
+/// A tracker preset a user may choose instead of the dataset's (`--preset`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// [`Config::ethl`]: ETHL and the TUM-layout renders (the default on such data).
+    Ethl,
+    /// [`Config::handheld`]: a real hand-held RGB-D camera (TUM RGB-D class); five levels,
+    /// so working sizes from 256x192 up.
+    Handheld,
+    /// [`Config::embedded`]: the firmware's (ETHL with the board's point caps).
+    Embedded,
+    /// [`Config::vkitti`]: Virtual KITTI.
+    Vkitti,
+}
+
+impl Preset {
+    /// The core's configuration.
+    pub const fn config(self) -> Config {
+        match self {
+            Preset::Ethl => Config::ethl(),
+            Preset::Handheld => Config::handheld(),
+            Preset::Embedded => Config::embedded(),
+            Preset::Vkitti => Config::vkitti(),
+        }
+    }
 }
 
 /// What happened to one frame.
@@ -172,6 +207,9 @@ pub struct Track {
     pub levels: usize,
     /// The relocalizer's counters (relocalization only).
     pub reloc: Option<RelocStats>,
+    /// The keyframe poses of the map relocalized against, camera to world (relocalization
+    /// only; empty for visual odometry).
+    pub map_keyframes: Vec<Pose>,
 }
 
 impl Track {
@@ -183,6 +221,32 @@ impl Track {
     /// Keyframes created (VO and mapping; relocalization creates none).
     pub fn keyframes(&self) -> usize {
         self.records.iter().filter(|r| r.new_keyframe).count()
+    }
+
+    /// The keyframes the run used, camera to world: those it made (visual odometry and
+    /// mapping, at their frame's time) or the map's (relocalization, at their index in
+    /// the map as the time).
+    pub fn keyframe_poses(&self) -> Vec<crate::data::trajectory::Stamped> {
+        use crate::data::trajectory::Stamped;
+        if self.reloc.is_some() {
+            self.map_keyframes
+                .iter()
+                .enumerate()
+                .map(|(k, p)| Stamped {
+                    t: k as f64,
+                    pose: *p,
+                })
+                .collect()
+        } else {
+            self.records
+                .iter()
+                .filter(|r| r.new_keyframe)
+                .map(|r| Stamped {
+                    t: r.t,
+                    pose: r.pose,
+                })
+                .collect()
+        }
     }
 }
 
@@ -329,6 +393,7 @@ impl<'c> Pipeline<'c> {
             records,
             levels: cfg.levels,
             reloc: None,
+            map_keyframes: Vec::new(),
         })
     }
 
@@ -387,6 +452,10 @@ impl<'c> Pipeline<'c> {
             points: vec![KeyPoint::default(); view.max_keyframe_points()],
         };
         let start = crate::convert::to_se3(&seq.initial_pose());
+        let map_keyframes = (0..view.len())
+            .filter_map(|i| view.keyframe(i))
+            .map(|k| to_pose(&k.camera_to_world))
+            .collect();
         let mut reloc = Relocalizer::new(&view, cfg, buf, start)
             .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
         let records = track_frames(input, "relocalizing", quiet, |_, gray| {
@@ -396,6 +465,7 @@ impl<'c> Pipeline<'c> {
             records,
             levels: cfg.levels,
             reloc: Some(*reloc.stats()),
+            map_keyframes,
         })
     }
 
@@ -561,6 +631,67 @@ mod tests {
         assert!(
             e.to_string().contains("64x48") && e.to_string().contains("128x96"),
             "{e}"
+        );
+    }
+
+    /// The paper's RGB CAT (3 to 3 channels), float and int8: the tracker gets the luma of
+    /// its three output planes, as frames become gray.
+    #[test]
+    fn an_rgb_cat_gives_the_luma_of_its_output() {
+        use crate::data::image::luma;
+        use cat_int8::float::FloatModel;
+        use cat_int8::quant::{quantize, QuantOptions};
+        let mut config = cat_int8::UNetConfig::micro();
+        (config.in_channels, config.out_channels) = (3, 3);
+        let float = FloatModel::random(config, 11).unwrap();
+        let dir = std::env::temp_dir().join(format!("host-sim-rgb-cat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("model.catf");
+        float.write(&path).unwrap();
+        let frames = frames(2);
+        let mut input = Vec::new();
+        cat::planar_input(&frames[0].rgb, &config, &mut input).unwrap();
+        let calib = vec![input.iter().map(|&v| f32::from(v) / 255.0).collect()];
+        let int8 = quantize(&float, &calib, &QuantOptions::default()).unwrap();
+        let cats = [
+            Cat::load_file(&path, Precision::Float).unwrap(),
+            Cat::from_blob(int8.blob, "rgb.cat8").unwrap(),
+        ];
+        std::fs::remove_dir_all(&dir).unwrap();
+        for cat in &cats {
+            let mut engine = cat.engine().unwrap();
+            for f in &frames {
+                cat::planar_input(&f.rgb, &config, &mut input).unwrap();
+                let planes = engine.run(&input).unwrap().to_vec();
+                let n = 128 * 96;
+                let want: Vec<u8> = (0..n)
+                    .map(|i| luma(planes[i], planes[n + i], planes[2 * n + i]))
+                    .collect();
+                // The planes differ, so taking one plane (or the wrong order) would fail.
+                assert_ne!(planes[..n], planes[n..2 * n]);
+                assert_eq!(
+                    engine.apply(&f.rgb).unwrap().data,
+                    want,
+                    "{:?}",
+                    cat.precision()
+                );
+            }
+        }
+    }
+
+    /// `--preset` replaces the dataset's preset; the affine variant switches the brightness
+    /// model on, and no variant switches off the one `handheld` has on.
+    #[test]
+    fn a_chosen_preset_replaces_the_datasets() {
+        assert_eq!(Variant::Plain.config_with(Preset::Vkitti), Config::vkitti());
+        assert_eq!(Variant::Int8Cat.config_with(Preset::Ethl), Config::ethl());
+        let mut affine = Config::embedded();
+        affine.align.affine = true;
+        assert_eq!(Variant::Affine.config_with(Preset::Embedded), affine);
+        assert!(Config::handheld().align.affine);
+        assert_eq!(
+            Variant::Plain.config_with(Preset::Handheld),
+            Config::handheld()
         );
     }
 }

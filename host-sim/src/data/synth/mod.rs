@@ -202,8 +202,8 @@ fn create_dir(path: &Path) -> Result<()> {
 }
 
 /// Removes `path` if it exists (so a file hard-linked by an earlier run is not rewritten
-/// through its other names).
-fn remove_if_present(path: &Path) -> Result<()> {
+/// through its other names; also used by `relight`).
+pub(crate) fn remove_if_present(path: &Path) -> Result<()> {
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
@@ -211,8 +211,9 @@ fn remove_if_present(path: &Path) -> Result<()> {
     }
 }
 
-/// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible.
-fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
+/// Hard-links `src` to `dst` (replacing `dst`), copying when linking is not possible
+/// (also used by `relight`).
+pub(crate) fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
     remove_if_present(dst)?;
     if std::fs::hard_link(src, dst).is_err() {
         std::fs::copy(src, dst).map_err(|e| Error::io(dst, e))?;
