@@ -63,6 +63,7 @@ fn int8_cat_relocalizes_every_held_out_scene() {
             seed,
             300,
             (320, 240),
+            false,
             true,
         )
         .unwrap();
