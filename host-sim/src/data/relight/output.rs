@@ -2,35 +2,13 @@
 //! folder of someone else's files without `--force` (the reliability issue's rule).
 
 use crate::{Error, Result};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The file that marks an output folder as written by `host-sim relight`.
 pub const MARKER: &str = ".host-sim-relight";
 
-/// `p` made absolute: its nearest existing ancestor, canonical, with the rest appended.
-///
-/// # Errors
-/// An ancestor that cannot be canonicalised, naming it.
-pub(crate) fn absolute(p: &Path) -> Result<PathBuf> {
-    let mut base = p.to_path_buf();
-    let mut rest = Vec::new();
-    while !base.exists() {
-        match (base.file_name(), base.parent()) {
-            (Some(n), Some(parent)) => {
-                rest.push(n.to_os_string());
-                base = if parent.as_os_str().is_empty() {
-                    PathBuf::from(".")
-                } else {
-                    parent.to_path_buf()
-                };
-            }
-            _ => break,
-        }
-    }
-    let mut out = base.canonicalize().map_err(|e| Error::io(&base, e))?;
-    out.extend(rest.iter().rev());
-    Ok(out)
-}
+/// `p` made absolute (the output rule's, [`crate::runs::output::absolute`]).
+pub(crate) use crate::runs::output::absolute;
 
 /// Checks `out` against the rule of the module documentation and creates it with its
 /// marker.
