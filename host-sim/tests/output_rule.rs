@@ -262,3 +262,15 @@ fn the_render_cache_marker_is_written_only_after_a_complete_render() {
     assert!(marker.is_file());
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[test]
+fn bad_synth_options_leave_no_folder_behind() {
+    let root = tmp("synth-options");
+    let out = root.join("new");
+    for bad in [["--frames", "0"], ["--scenes", "0"]] {
+        let e = host_sim(&["synth", "--out", s(&out), bad[0], bad[1], "--quiet"]).unwrap_err();
+        assert!(e.contains("at least 1"), "{e}");
+        assert!(!out.exists(), "{bad:?} left {}", out.display());
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}

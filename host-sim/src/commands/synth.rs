@@ -82,6 +82,8 @@ impl SynthArgs {
 /// ([`crate::runs::output`]).
 pub fn run(args: &SynthArgs) -> Result<()> {
     let cfg = args.config();
+    // Bad options are refused before the output folder is claimed (nothing written).
+    cfg.validate()?;
     Output::new("synth", args.force.force).claim_dir(&cfg.out)?;
     let s = synthesize_layout(&cfg, args.layout)?;
     println!(

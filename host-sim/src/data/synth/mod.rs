@@ -243,6 +243,36 @@ fn write_sequence_files(dir: &Path, scene: &Scene, frames: usize, label: &str) -
     Ok(())
 }
 
+impl SynthConfig {
+    /// Checks the options before anything is written; returns the end of the scene range.
+    ///
+    /// # Errors
+    /// [`Error::Usage`] for no scene, frame or condition, a condition listed twice, or
+    /// counts past `usize`.
+    pub fn validate(&self) -> Result<usize> {
+        if self.scenes == 0 || self.frames == 0 {
+            return Err(Error::Usage(
+                "--scenes and --frames must be at least 1".into(),
+            ));
+        }
+        if self.conditions.is_empty() {
+            return Err(Error::Usage("--conditions: no condition given".into()));
+        }
+        for (i, c) in self.conditions.iter().enumerate() {
+            if self.conditions[..i].contains(c) {
+                return Err(Error::Usage(format!(
+                    "--conditions: {} is listed twice",
+                    c.name()
+                )));
+            }
+        }
+        self.first_scene
+            .checked_add(self.scenes)
+            .filter(|_| self.scenes.checked_mul(self.frames).is_some())
+            .ok_or_else(|| Error::Usage("--first-scene, --scenes or --frames too large".into()))
+    }
+}
+
 /// Renders and writes every scene and condition of `cfg` in the TUM layout.
 ///
 /// # Errors
@@ -257,27 +287,7 @@ pub fn synthesize(cfg: &SynthConfig) -> Result<SynthSummary> {
 /// # Errors
 /// As [`synthesize`].
 pub fn synthesize_layout(cfg: &SynthConfig, layout: Layout) -> Result<SynthSummary> {
-    if cfg.scenes == 0 || cfg.frames == 0 {
-        return Err(Error::Usage(
-            "--scenes and --frames must be at least 1".into(),
-        ));
-    }
-    if cfg.conditions.is_empty() {
-        return Err(Error::Usage("--conditions: no condition given".into()));
-    }
-    for (i, c) in cfg.conditions.iter().enumerate() {
-        if cfg.conditions[..i].contains(c) {
-            return Err(Error::Usage(format!(
-                "--conditions: {} is listed twice",
-                c.name()
-            )));
-        }
-    }
-    let end = cfg
-        .first_scene
-        .checked_add(cfg.scenes)
-        .filter(|_| cfg.scenes.checked_mul(cfg.frames).is_some())
-        .ok_or_else(|| Error::Usage("--first-scene, --scenes or --frames too large".into()))?;
+    let end = cfg.validate()?;
     let conditions = layout::rendered(layout, &cfg.conditions);
     let start = Instant::now();
     let total = (cfg.scenes * cfg.frames) as u64;
