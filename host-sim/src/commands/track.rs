@@ -190,7 +190,10 @@ impl Loaded {
 
     /// The label of a run of `task`: the task and the variant.
     pub fn label(&self, task: &str) -> String {
-        format!("{task} {}", self.variant.slug())
+        match self.preset {
+            Some(p) => format!("{task} {} ({} preset)", self.variant.slug(), p.name()),
+            None => format!("{task} {}", self.variant.slug()),
+        }
     }
 
     /// Evaluates the run `track` of `task`, then claims `out` for `output` and writes the

@@ -153,6 +153,16 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// Its name on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Preset::Ethl => "ethl",
+            Preset::Handheld => "handheld",
+            Preset::Embedded => "embedded",
+            Preset::Vkitti => "vkitti",
+        }
+    }
+
     /// The core's configuration.
     pub const fn config(self) -> Config {
         match self {
