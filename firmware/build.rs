@@ -10,7 +10,9 @@
 //! `CAT_FIRMWARE_PANIC_SELFTEST=1` builds an image that panics right after the board is
 //! set up (cfg `panic_selftest`), for the test of the panic handler;
 //! `CAT_FIRMWARE_PANIC_SELFTEST=fault` one that executes an undefined instruction there
-//! (cfg `fault_selftest`: a HardFault), for the test of the fault handler.
+//! (cfg `fault_selftest`: a HardFault), for the test of the fault handler;
+//! `CAT_FIRMWARE_PANIC_SELFTEST=stack` one that recurses until its stack overflows there
+//! (cfg `stack_selftest`), for the test of the stack guard.
 //!
 //! `CAT_FIRMWARE_UART_STALL=START_MS,LEN_MS` (QEMU board) builds an image whose autopilot
 //! UART takes no bytes from `START_MS` for `LEN_MS` milliseconds of board time, for the
@@ -36,10 +38,12 @@ fn main() {
     println!("cargo:rerun-if-changed={memory}");
     println!("cargo:rustc-check-cfg=cfg(panic_selftest)");
     println!("cargo:rustc-check-cfg=cfg(fault_selftest)");
+    println!("cargo:rustc-check-cfg=cfg(stack_selftest)");
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_PANIC_SELFTEST");
     match env::var("CAT_FIRMWARE_PANIC_SELFTEST").as_deref() {
         Ok("1") => println!("cargo:rustc-cfg=panic_selftest"),
         Ok("fault") => println!("cargo:rustc-cfg=fault_selftest"),
+        Ok("stack") => println!("cargo:rustc-cfg=stack_selftest"),
         _ => {}
     }
     println!("cargo:rerun-if-env-changed=CAT_FIRMWARE_UART_STALL");

@@ -7,10 +7,11 @@ usage: elf-sections.py [--board qemu-mps2-an500|stm32h743|qemu-mps3-an547] ELF
 
 - qemu-mps2-an500 (default): the image is linked for QEMU (code at 0, data at
   0x20000000); its flash total must fit 2 MiB and its RAM total the largest block, so
-  that what runs in QEMU also fits the chip.
+  that what runs in QEMU also fits the chip. The stack (section .stack, at the bottom
+  of RAM) is counted apart: on the chip it is in DTCM, and it must fit it.
 - stm32h743: every allocated section must lie in one region of
   firmware/boards/stm32h743/memory.x, and each region's use must fit its size. The stack
-  takes what the sections leave of DTCM.
+  (section .stack) is at the bottom of DTCM, the small statics above it.
 - qemu-mps3-an547 (Cortex-M55 in QEMU): the same for the regions of
   firmware/boards/qemu-mps3-an547/memory.x (ITCM, the 2 MiB SRAM of the model and map, the
   4 MiB SRAM of the data and the stack).
@@ -21,6 +22,7 @@ import sys
 KIB = 1024
 FLASH_BUDGET = 2048 * KIB
 RAM_BLOCK_BUDGET = 512 * KIB
+DTCM_BUDGET = 128 * KIB
 # name, start, size: the STM32H743 memories (RM0433, memory map).
 H743_REGIONS = [
     ("FLASH", 0x0800_0000, 2048 * KIB),
@@ -83,6 +85,8 @@ def main(argv):
             if where is None:
                 failures.append(f"section {name} at {addr:#x} ({size} B) is in no {board} region")
                 where = "?"
+        elif name == ".stack":
+            where = "stack"
         else:
             where = "flash" if addr < 0x2000_0000 else "RAM"
         used[where] = used.get(where, 0) + size
@@ -94,18 +98,18 @@ def main(argv):
     if regions:
         for name, _, length in regions:
             n = used.get(name, 0)
-            note = " (the stack takes the rest)" if name == "DTCM" else ""
-            if n or note:
-                print(f"{name:<9} {n:>8} B of {length // KIB:>4} KiB{note}, {(length - n) / KIB:.0f} KiB free")
+            if n:
+                print(f"{name:<9} {n:>8} B of {length // KIB:>4} KiB, {(length - n) / KIB:.0f} KiB free")
             if n > length:
                 failures.append(f"{name}: {n} B over its {length // KIB} KiB")
     else:
-        flash, ram = used.get("flash", 0), used.get("RAM", 0)
+        flash, ram, stack = used.get("flash", 0), used.get("RAM", 0), used.get("stack", 0)
         print(
             f"flash {flash} B ({flash / KIB:.0f} KiB of 2048), RAM {ram} B "
-            f"({ram / KIB:.0f} KiB; STM32H743 largest block 512)"
+            f"({ram / KIB:.0f} KiB; STM32H743 largest block 512), stack {stack} B "
+            f"({stack / KIB:.0f} KiB; STM32H743 DTCM 128)"
         )
-        if flash > FLASH_BUDGET or ram > RAM_BLOCK_BUDGET:
+        if flash > FLASH_BUDGET or ram > RAM_BLOCK_BUDGET or stack > DTCM_BUDGET:
             failures.append("the firmware does not fit the STM32H743 budget")
     if failures:
         sys.exit("FAILED: " + "; ".join(failures))

@@ -10,13 +10,15 @@
 //! each tracked pose goes out as MAVLink 2 `ODOMETRY` ([`mav`], `firmware-link`). The model blob and the keyframe map are
 //! embedded in flash at build time (see `build.rs`) and checked once at boot; a corrupt or
 //! missing one is reported over the log (`defmt`) and the board halts. A panic or a
-//! HardFault is reported the same way.
+//! HardFault is reported the same way, a stack overflow too: the stack is guarded by the
+//! MPU ([`fault`]).
 #![no_std]
 #![no_main]
 #![deny(missing_docs)]
 
 pub mod app;
 pub mod board;
+pub mod fault;
 pub mod mav;
 
 use core::sync::atomic::{AtomicBool, Ordering};
@@ -43,6 +45,12 @@ fn main() -> ! {
         // An undefined instruction: a UsageFault, escalated to HardFault (not enabled).
         cortex_m::asm::udf();
     }
+    if cfg!(stack_selftest) {
+        defmt::info!("self-test: overflowing the stack");
+        let n = recurse(u32::MAX);
+        defmt::error!("error: the stack did not overflow ({=u32})", n);
+        board::halt(false)
+    }
     match app::run(board::NAME, &mut camera, &mut clock, &mut status, link, tx) {
         Ok(n) => {
             defmt::info!("done {=u32}", n);
@@ -55,23 +63,20 @@ fn main() -> ! {
     }
 }
 
-/// A fault (a bad access, an undefined instruction, a fault escalated from a disabled
-/// handler): logged over defmt with where it happened, then the board halts with a
-/// failure (on the STM32 board `halt(false)` lights the error LED).
-#[cortex_m_rt::exception]
-unsafe fn HardFault(frame: &cortex_m_rt::ExceptionFrame) -> ! {
-    if !PANICKED.swap(true, Ordering::Relaxed) {
-        defmt::error!(
-            "firmware hard fault: pc {=u32:#010x} lr {=u32:#010x} xpsr {=u32:#010x}",
-            frame.pc(),
-            frame.lr(),
-            frame.xpsr()
-        );
+/// Recurses `depth` levels with 256 bytes of stack each (the stack self-test, cfg
+/// `stack_selftest`: far deeper than any board's stack).
+#[inline(never)]
+fn recurse(depth: u32) -> u32 {
+    let mut frame = [0u8; 256];
+    core::hint::black_box(&mut frame);
+    if depth == 0 {
+        return 0;
     }
-    board::halt(false)
+    recurse(depth - 1).wrapping_add(u32::from(frame[depth as usize % 256]))
 }
 
-/// Set by the first panic, so that a panic while logging halts instead of recursing.
+/// Set by the first panic or fault, so that a panic while logging halts instead of
+/// recursing.
 static PANICKED: AtomicBool = AtomicBool::new(false);
 
 #[panic_handler]

@@ -122,6 +122,20 @@ pub mod firmware {
         }
     }
 
+    /// A self-test image (`CAT_FIRMWARE_PANIC_SELFTEST`): what it does right after boot.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+    pub enum SelfTest {
+        /// None: the normal firmware.
+        #[default]
+        None,
+        /// `1`: a panic.
+        Panic,
+        /// `fault`: an undefined instruction (a HardFault).
+        Fault,
+        /// `stack`: a recursion that overflows the stack (caught by its MPU guard).
+        StackOverflow,
+    }
+
     /// What a firmware image is built with (the defaults: board `mps2-an500`, the shipped
     /// model, no map).
     #[derive(Clone, Debug, Default)]
@@ -132,10 +146,8 @@ pub mod firmware {
         pub model: Option<&'a Path>,
         /// `CAT_FIRMWARE_MAP`: the keyframe map to embed.
         pub map: Option<&'a Path>,
-        /// `CAT_FIRMWARE_PANIC_SELFTEST=1`: an image that panics after boot.
-        pub panic_selftest: bool,
-        /// `CAT_FIRMWARE_PANIC_SELFTEST=fault`: an image that faults (HardFault) after boot.
-        pub fault_selftest: bool,
+        /// `CAT_FIRMWARE_PANIC_SELFTEST`: a self-test image.
+        pub self_test: SelfTest,
         /// `CAT_FIRMWARE_CAMERA_FAULTS`: frames the QEMU camera drops (transient errors).
         pub camera_faults: &'a [u32],
         /// `CAT_FIRMWARE_UART_STALL`: a window (start, length; ms of board time) in which
@@ -163,10 +175,11 @@ pub mod firmware {
                 .env("DEFMT_LOG", "info")
                 .env(
                     "CAT_FIRMWARE_PANIC_SELFTEST",
-                    match (self.panic_selftest, self.fault_selftest) {
-                        (true, _) => "1",
-                        (false, true) => "fault",
-                        _ => "0",
+                    match self.self_test {
+                        SelfTest::None => "0",
+                        SelfTest::Panic => "1",
+                        SelfTest::Fault => "fault",
+                        SelfTest::StackOverflow => "stack",
                     },
                 )
                 .env(
@@ -202,7 +215,11 @@ pub mod firmware {
         Build {
             model,
             map,
-            panic_selftest,
+            self_test: if panic_selftest {
+                SelfTest::Panic
+            } else {
+                SelfTest::None
+            },
             ..Build::default()
         }
         .run()

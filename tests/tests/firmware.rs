@@ -21,7 +21,8 @@ use host_sim::data::{DatasetKind, DepthKind, LoadedSequence};
 use host_sim::pipeline::{Pipeline, Variant};
 use std::path::PathBuf;
 use tests::firmware::{
-    build as build_firmware, instructions_per_tick, run_qemu, run_qemu_on, Build, Log, MPS3,
+    build as build_firmware, instructions_per_tick, run_qemu, run_qemu_on, Build, Log, SelfTest,
+    MPS2, MPS3,
 };
 use tests::qemu::available;
 use tests::scene::{board, build_map, micro_cat, pose_lines, static_and_global, H, W};
@@ -303,12 +304,36 @@ fn firmware_matches_the_host_bit_for_bit() {
 
     // 6. So is a HardFault (here an undefined instruction), with where it happened.
     let faulting = Build {
-        fault_selftest: true,
+        self_test: SelfTest::Fault,
         ..Build::default()
     }
     .run();
     let (ok, out) = run_qemu(&faulting, &tmp);
-    assert!(!ok && out.error("firmware hard fault: pc 0x"), "{out}");
+    assert!(
+        !ok && out.error("firmware hard fault: pc 0x") && out.error("(usage fault, cfsr"),
+        "{out}"
+    );
+
+    // 7. A stack overflow (a self-test that recurses without end) runs into the MPU guard
+    //    below the stack, on the Cortex-M7 (PMSAv7) and the Cortex-M55 (PMSAv8): reported,
+    //    with the memory-protection fault, before it can touch a static.
+    for board in [MPS2, MPS3] {
+        let overflowing = Build {
+            board,
+            self_test: SelfTest::StackOverflow,
+            ..Build::default()
+        }
+        .run();
+        let (ok, out) = run_qemu_on(&board, &overflowing, &tmp);
+        assert!(
+            !ok && out.error("firmware stack overflow: sp 0x")
+                && out.error("(memory-protection fault, cfsr"),
+            "{} stack overflow not caught by its guard:\n{out}",
+            board.feature
+        );
+        let caught = out.0.iter().find(|(l, _)| *l == "error").unwrap();
+        println!("firmware {}: {}", board.feature, caught.1);
+    }
     build_firmware(None, None, false);
     std::fs::remove_dir_all(&tmp).unwrap();
 }

@@ -15,3 +15,18 @@ SECTIONS
   } > RAM
 }
 INSERT AFTER .bss;
+
+/* The stack at the bottom of RAM, the statics above it (flip-link's layout): an overflow
+   runs down out of the RAM, into the MPU guard region below ORIGIN(RAM) (firmware/src/fault.rs),
+   instead of into .bss. 120 KiB, as on the STM32H743, so that the QEMU runs check that budget. */
+SECTIONS
+{
+  .stack (NOLOAD) : ALIGN(8)
+  {
+    _stack_end = .;
+    . += 120K;
+    _stack_start = .;
+  } > RAM
+}
+INSERT BEFORE .data;
+ASSERT(_stack_end == ORIGIN(RAM), "the stack must start at the start of RAM (its MPU guard lies below it)");

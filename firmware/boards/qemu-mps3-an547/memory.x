@@ -28,3 +28,18 @@ SECTIONS
   } > RAM
 }
 INSERT AFTER .bss;
+
+/* The stack at the bottom of RAM, the statics above it (flip-link's layout): an overflow
+   runs down out of the RAM, into the MPU guard region below ORIGIN(RAM) (firmware/src/fault.rs),
+   instead of into .bss. 256 KiB: the Helium kernels use about 125 KiB. */
+SECTIONS
+{
+  .stack (NOLOAD) : ALIGN(8)
+  {
+    _stack_end = .;
+    . += 256K;
+    _stack_start = .;
+  } > RAM
+}
+INSERT BEFORE .data;
+ASSERT(_stack_end == ORIGIN(RAM), "the stack must start at the start of RAM (its MPU guard lies below it)");

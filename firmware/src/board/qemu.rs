@@ -82,9 +82,11 @@ static GRAY: Once<[u8; PIXELS]> = Once::new([0; PIXELS]);
 static DEPTH: Once<[f32; PIXELS]> = Once::new([0.0; PIXELS]);
 static TX: Once<TxQueue> = Once::new(TxQueue::new());
 
-/// Configures SysTick and hands out the parts; fails when called twice.
+/// Guards the stack ([`crate::fault::guard_stack`]), configures SysTick and hands out the
+/// parts; fails when called twice.
 pub fn init() -> Result<Board, &'static str> {
-    let core = cortex_m::Peripherals::take().ok_or("board: peripherals taken twice")?;
+    let mut core = cortex_m::Peripherals::take().ok_or("board: peripherals taken twice")?;
+    crate::fault::guard_stack(&mut core.MPU)?;
     let mut syst = core.SYST;
     syst.set_clock_source(SystClkSource::Core);
     syst.set_reload(RELOAD);

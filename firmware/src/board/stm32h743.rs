@@ -33,7 +33,15 @@
 //! | D2 | PC8 | | XCLK | PA8 (MCO1, AF0) |
 //!
 //! LD1 (green, PB0) is high while tracking; LD3 (red, PB14) lights when the run halts on an
-//! error. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
+//! error.
+//!
+//! # Watchdog
+//! IWDG1 runs with a [`WATCHDOG_MS`] (2 s) timeout from the end of [`init`] and is fed at
+//! each [`FrameSource::next_frame`] call, once per frame (a frame lost to a transient
+//! error included). A hang (in the CAT, the tracker, a driver) resets the chip; so does a
+//! halt, after the timeout (the core parks without feeding it): the firmware starts over
+//! and logs `board: restarted by the watchdog` (`warn`) at boot. It stops while a
+//! debugger halts the core. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
 //! buffer lives in DTCM, which is never cached (see `boards/stm32h743/memory.x`).
 //!
 //! # Autopilot link
@@ -57,10 +65,11 @@ use cortex_m::peripheral::{DCB, DWT, NVIC, SCB};
 use defmt_rtt as _;
 use embedded_hal::digital::{ErrorType, OutputPin};
 use stm32h7xx_hal::gpio::{Output, Pin, PushPull, Speed};
+use stm32h7xx_hal::independent_watchdog::IndependentWatchdog;
 use stm32h7xx_hal::pac;
 use stm32h7xx_hal::pac::interrupt;
 use stm32h7xx_hal::prelude::*;
-use stm32h7xx_hal::rcc::ResetEnable;
+use stm32h7xx_hal::rcc::{ResetEnable, ResetReason};
 use tracker_core::PinholeCamera;
 
 /// The board's name in the log.
@@ -80,6 +89,12 @@ const HSYNC_ACTIVE_HIGH: bool = false;
 const PIXCLK_RISING: bool = true;
 /// Cycles to wait for one frame before reporting a timeout (one second at 480 MHz).
 const FRAME_TIMEOUT: u64 = 480_000_000;
+/// The watchdog's timeout (IWDG1, clocked by the 32 kHz LSI): twice the frame timeout.
+/// It is fed at each frame request, so the longest time between feeds is one frame's
+/// processing (about 0.1 s) plus the wait for the next frame (at most
+/// [`FRAME_TIMEOUT`], 1 s); the LSI's spread (RM0433: 29.5 to 34.5 kHz) still leaves
+/// more than 1.8 s.
+const WATCHDOG_MS: u32 = 2000;
 /// 32-bit words of one frame.
 const FRAME_WORDS: u16 = (PIXELS / 4) as u16;
 
@@ -131,11 +146,12 @@ pub struct Board {
     pub tx: TxProducer,
 }
 
-/// Configures clocks, caches, pins, DCMI and DMA and hands out the parts; fails when
-/// called twice.
+/// Guards the stack ([`crate::fault::guard_stack`]), configures clocks, caches, pins,
+/// DCMI and DMA, starts the watchdog and hands out the parts; fails when called twice.
 pub fn init() -> Result<Board, &'static str> {
     let mut cp = cortex_m::Peripherals::take().ok_or("board: core peripherals taken twice")?;
     let dp = pac::Peripherals::take().ok_or("board: device peripherals taken twice")?;
+    crate::fault::guard_stack(&mut cp.MPU)?;
 
     cp.SCB.enable_icache();
     cp.SCB.enable_dcache(&mut cp.CPUID);
@@ -144,9 +160,17 @@ pub fn init() -> Result<Board, &'static str> {
     cp.DWT.enable_cycle_counter();
 
     let pwrcfg = dp.PWR.constrain().vos0(&dp.SYSCFG).freeze();
-    let ccdr = dp
-        .RCC
-        .constrain()
+    let mut rcc = dp.RCC.constrain();
+    if matches!(
+        rcc.get_reset_reason(),
+        ResetReason::IndependentWatchdogReset
+    ) {
+        defmt::warn!(
+            "board: restarted by the watchdog (no frame for {=u32} ms, or a halt)",
+            WATCHDOG_MS
+        );
+    }
+    let ccdr = rcc
         .sys_ck(480.MHz())
         .mco1_from_hsi(16.MHz())
         .freeze(pwrcfg, &dp.SYSCFG);
@@ -260,11 +284,17 @@ pub fn init() -> Result<Board, &'static str> {
     // SAFETY: the handler only touches DMA1 stream 1 and the queue's consumer, both ready.
     unsafe { NVIC::unmask(pac::Interrupt::DMA1_STR1) };
 
+    // IWDG1 stops while a debugger halts the core (probe-rs at a breakpoint).
+    dp.DBGMCU.apb4fz1.modify(|_, w| w.dbg_iwdg1().set_bit());
+    let mut watchdog = IndependentWatchdog::new(dp.IWDG);
+    watchdog.start(WATCHDOG_MS.millis());
+
     Ok(Board {
         camera: Dcmi {
             dcmi,
             dma,
             scb: cp.SCB,
+            watchdog,
         },
         clock: DwtClock { last: 0, high: 0 },
         status,
@@ -315,11 +345,13 @@ pub enum CameraError {
     },
 }
 
-/// The DCMI camera (snapshot mode, DMA1 stream 0 into [`DCMI_FRAME`]).
+/// The DCMI camera (snapshot mode, DMA1 stream 0 into [`DCMI_FRAME`]); it feeds the
+/// watchdog at each frame it is asked for.
 pub struct Dcmi {
     dcmi: pac::DCMI,
     dma: pac::DMA1,
     scb: SCB,
+    watchdog: IndependentWatchdog,
 }
 
 impl Dcmi {
@@ -350,6 +382,7 @@ impl FrameSource for Dcmi {
     }
 
     fn next_frame(&mut self) -> Result<FrameRef<'_>, CameraError> {
+        self.watchdog.feed();
         let frame = Dcmi::frame_ptr();
         let st = &self.dma.st[0];
         self.dma.lifcr.write(|w| {
