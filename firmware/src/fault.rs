@@ -95,7 +95,7 @@ pub fn guard_stack(mpu: &mut MPU) -> Result<(), &'static str> {
 
 /// The HardFault vector: takes the faulting context's stack pointer (the exception frame,
 /// if it could be stacked), drops a pending lazy save of the FP registers (it would write
-/// to that frame), moves to a fresh stack from the stack's top and enters [`hard_fault`].
+/// to that frame), moves to a fresh stack from the stack's top and enters `hard_fault`.
 ///
 /// # Safety
 /// Only the core calls it, as the HardFault vector: it throws the interrupted context's

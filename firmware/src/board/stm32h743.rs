@@ -33,7 +33,8 @@
 //! | D2 | PC8 | | XCLK | PA8 (MCO1, AF0) |
 //!
 //! LD1 (green, PB0) is high while tracking; LD3 (red, PB14) lights when the run halts on an
-//! error.
+//! error. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
+//! buffer lives in DTCM, which is never cached (see `boards/stm32h743/memory.x`).
 //!
 //! # Watchdog
 //! IWDG1 runs with a [`WATCHDOG_MS`] (2 s) timeout from the end of [`init`] and is fed at
@@ -41,8 +42,7 @@
 //! error included). A hang (in the CAT, the tracker, a driver) resets the chip; so does a
 //! halt, after the timeout (the core parks without feeding it): the firmware starts over
 //! and logs `board: restarted by the watchdog` (`warn`) at boot. It stops while a
-//! debugger halts the core. The core runs at 480 MHz (VOS0) with the instruction and data caches on; the RTT
-//! buffer lives in DTCM, which is never cached (see `boards/stm32h743/memory.x`).
+//! debugger halts the core.
 //!
 //! # Autopilot link
 //! USART2, 8N1 at [`BAUD`] baud: TX on PD5, RX on PD6 (AF7; RX is configured but not read
@@ -307,7 +307,8 @@ const _: () =
     assert!(CROP_X < 1 << 14 && CROP_Y < 1 << 13 && WIDTH <= 1 << 14 && HEIGHT <= 1 << 14);
 
 /// Ends the run: LD3 shows a failure; under a debugger a breakpoint (success) or a fault
-/// (failure) ends `probe-rs run`, else the core sleeps.
+/// (failure) ends `probe-rs run`, else the core sleeps until the watchdog, no longer fed,
+/// resets the chip (after [`WATCHDOG_MS`]).
 pub fn halt(ok: bool) -> ! {
     if !ok {
         // SAFETY: a write to GPIOB's set/reset register only sets PB14 (LD3), an output
