@@ -3,7 +3,8 @@
 //! on frames streamed over semihosting, decodes its defmt log (`defmt-decoder`, with the
 //! ELF's symbol table) and compares with the host on the same frames: CAT outputs byte for
 //! byte (CRC-32), poses bit for bit. It also reports the per-frame cost and checks that a
-//! corrupt stream, model blob or map, and a panic, are reported as errors and halt with a
+//! corrupt stream, model blob or map, a panic, a HardFault and a stack overflow (caught by
+//! the MPU guard below the stack, on both boards) are reported as errors and halt with a
 //! failure status.
 //!
 //! The CAT + VO run is repeated on the Cortex-M55 board (`qemu-mps3-an547`: QEMU
