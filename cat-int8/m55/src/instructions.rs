@@ -4,7 +4,8 @@
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; both gathers on random offsets, steps and
-//! counts; the copy on every length from 0 to 100; the requantization of four sums on random sums, multipliers,
+//! counts; the copy on every length from 0 to 100; the moments and the table
+//! lookup on every length from 0 to 100 and a long one; the requantization of four sums on random sums, multipliers,
 //! shifts, offsets and lane counts; the block with its requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
@@ -88,6 +89,33 @@ pub fn check() -> Result<usize, &'static str> {
         portable::copy(&w0[..len], &mut b[..len]);
         if a != b {
             return Err("tail-predicated copy");
+        }
+        count += 1;
+    }
+    let mut table = [0u16; 256];
+    for e in table.iter_mut() {
+        *e = rng.next_u64() as u16;
+    }
+    for len in (0..=100).chain([MOST]) {
+        if mve::moments(&w0[..len]) != portable::moments(&w0[..len]) {
+            return Err("VMINV, VMAXV moments");
+        }
+        let (mut a, mut b) = ([0u8; MOST], [0u8; MOST]);
+        a[..len].copy_from_slice(&w0[..len]);
+        b[..len].copy_from_slice(&w0[..len]);
+        let (ca, cb) = (
+            mve::lookup(&mut a[..len], &table),
+            portable::lookup(&mut b[..len], &table),
+        );
+        if ca != cb || a != b {
+            return Err("VLDRH gather lookup");
+        }
+        count += 2;
+    }
+    for fill in [0x80u8, 0x7F, 0] {
+        let same = [fill; 37];
+        if mve::moments(&same) != portable::moments(&same) {
+            return Err("VMINV, VMAXV moments of one value");
         }
         count += 1;
     }

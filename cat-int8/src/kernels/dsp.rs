@@ -92,6 +92,7 @@ pub use asm::{band_block, block, smlad, ssub16, sxtb16};
 pub use portable::{band_block, block, smlad, ssub16, sxtb16};
 
 pub use conv::{BAND, MAX_DEPTH, SCRATCH, UP_WEIGHTS};
+pub(super) use norm::norm_act_with;
 
 use super::fast::{Fast, Moments};
 use super::{ConvLayer, Kernels, NormLayer};

@@ -33,15 +33,20 @@
 //!   assembly block as the register block ([`block_store`]) for shifts 33 to
 //!   62, by [`Requantizer`] otherwise.
 //!
-//! Instance normalisation is the DSP backend's ([`super::dsp`]).
+//! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
+//! channel's moments and bounds found 16 values an instruction
+//! (`VADDVA`, `VMLADAVA`, `VMINV`, `VMAXV`: [`moments`]), so that its table
+//! is built over the values' range only, and the table applied eight values
+//! at a time by a halfword gather ([`lookup`]).
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 13.0 M
-//! instructions, 1.23 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 layers about 0.6 instructions per MAC, the
-//! normalisation 2.4 M); `cargo test -p tests --test cortex_m55 --
-//! --nocapture` prints the counts by layer type.
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 10.3 M
+//! instructions, 1.57 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 layers about 0.5 instructions per MAC, the
+//! normalisation 1.6 M, most of it each channel's parameters); `cargo test
+//! -p tests --test cortex_m55 -- --nocapture` prints the counts by layer
+//! type.
 //!
 //! On Armv8.1-M with MVE (`thumbv8m.main` built with `-C
 //! target-cpu=cortex-m55` or `cortex-m85`; `build.rs` sets
@@ -69,12 +74,16 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_mve_asm)]
-pub use asm::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
+pub use asm::{
+    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+};
 #[cfg(not(cat_int8_mve_asm))]
-pub use portable::{block, block_store, copy, gather, gather_interleave, requantize4, sum};
+pub use portable::{
+    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+};
 
 use super::dsp;
-use super::fast::Fast;
+use super::fast::{Fast, Moments};
 use super::groups::{classes, groups, weight_word};
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::StageKind;
@@ -107,8 +116,27 @@ impl Kernels for Mve {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        dsp::Dsp.norm_act(layer, data)
+        dsp::norm_act_with(layer, data, channel_moments, lookup)
     }
+}
+
+/// The [`Moments`] of one channel's values, with their exact bounds, by
+/// [`moments`] in parts of `2^16` values.
+fn channel_moments(values: &[u8]) -> Moments {
+    let mut m = Moments {
+        sum: 0,
+        squares: 0,
+        lo: i8::MAX,
+        hi: i8::MIN,
+    };
+    for part in values.chunks(1 << 16) {
+        let [sum, squares, lo, hi] = moments(part);
+        m.sum += i64::from(sum);
+        m.squares += i64::from(squares);
+        m.lo = m.lo.min(lo as i8);
+        m.hi = m.hi.max(hi as i8);
+    }
+    m
 }
 
 /// A pair of output channels as [`block_store`] takes it: folded biases,
@@ -243,6 +271,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         StageKind::Up => 2,
     };
     let mut band = Band::new(layer, window)?;
+    let at = gather_offsets(s.kind, band.width);
     let mut patch: Patch = [0; PIXELS * MAX_TAPS];
     let mut laid = [0u8; UP_WEIGHTS];
     let mut bias = [0i32; MAX_CHANNELS];
@@ -278,6 +307,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 layer,
                 input,
                 &mut band,
+                &at,
                 class,
                 (p0, n, nx),
                 taps,
@@ -294,26 +324,18 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 }) as u32
             });
             let group = Pixels::new(offsets, n);
-            for o in (0..s.out_channels).step_by(2) {
-                let second = (o + 1).min(s.out_channels - 1);
-                let (b0, b1) = (bias[o], bias[second]);
-                if let Some(pair) = pairs[o / 2] {
-                    clipped += u64::from(block_store(
-                        patch,
-                        &weights[o * taps..][..taps],
-                        &weights[second * taps..][..taps],
-                        &pair,
-                        &group,
-                        output,
-                    ));
+            let rows = weights[..s.out_channels * taps].chunks(2 * taps);
+            for (k, (pair, w)) in pairs.iter().zip(rows).enumerate() {
+                // The pair's rows (the last channel twice when it is alone).
+                let (w0, w1) = (&w[..taps], &w[w.len() - taps..]);
+                if let Some(pair) = pair {
+                    clipped += u64::from(block_store(patch, w0, w1, pair, &group, output));
                     continue;
                 }
-                let acc = block(
-                    patch,
-                    &weights[o * taps..][..taps],
-                    &weights[second * taps..][..taps],
-                    [b0, b0, b0, b0, b1, b1, b1, b1],
-                );
+                let o = 2 * k;
+                let second = (o + 1).min(s.out_channels - 1);
+                let (b0, b1) = (bias[o], bias[second]);
+                let acc = block(patch, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
                 for (j, sums) in acc.chunks_exact(PIXELS).enumerate().take(1 + second - o) {
                     clipped += store(layer, o + j, sums, &offsets, n, output);
                 }
@@ -417,6 +439,7 @@ impl Band {
     /// Holds input rows `first ..` (as many as the window has) and returns
     /// where input row `first` starts in a channel's rows.
     #[must_use]
+    #[inline]
     fn hold(&mut self, layer: &ConvLayer<'_>, input: &[u8], first: isize) -> usize {
         let start = if self.whole { -1 } else { first };
         if self.first != Some(start) {
@@ -427,6 +450,7 @@ impl Band {
     }
 
     /// Copies input rows `start .. start + rows` of every channel in.
+    #[inline(never)]
     fn fill(&mut self, layer: &ConvLayer<'_>, input: &[u8], start: isize) {
         let s = &layer.shape;
         let (ih, iw) = (s.in_height, s.in_width);
@@ -455,6 +479,20 @@ impl Band {
     }
 }
 
+/// The byte offsets in a band `width` bytes wide of [`build`]'s gathers
+/// (used where the rows are narrow enough for them to fit bytes), lane `l`:
+/// a convolution's kernel row `l / 4`, column `l % 4`; a transposed
+/// convolution's pixel `l / 4` (one column further each) at row and column
+/// `(0, 0), (0, 1), (1, 0), (1, 1)` for `l % 4`.
+fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
+    core::array::from_fn(|l| {
+        (match kind {
+            StageKind::Down => (l / 4) * width + l % 4,
+            StageKind::Up => [0, 1, width, width + 1][l % 4] + l / 4,
+        }) as u8
+    })
+}
+
 /// Copies the input bytes of pixels `p0 .. p0 + n` of the class grid (`nx`
 /// columns) into `patch` through `band`, zeros after each pixel's `taps`
 /// bytes (to the chunk's end). A convolution's pixel with a 4 x 4 kernel
@@ -462,10 +500,12 @@ impl Band {
 /// so does a transposed convolution with four pixels of one row each quad
 /// of channels (rows of up to 247 columns); the others are copied word by
 /// word.
+#[allow(clippy::too_many_arguments)]
 fn build(
     layer: &ConvLayer<'_>,
     input: &[u8],
     band: &mut Band,
+    at: &[u8; 16],
     (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
     taps: usize,
@@ -478,7 +518,6 @@ fn build(
     match s.kind {
         StageKind::Down => {
             let kh = s.kernel.0;
-            let offsets: [u8; 16] = core::array::from_fn(|l| ((l / 4) * w + l % 4) as u8);
             for i in 0..n {
                 let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
                 let base = band.hold(layer, input, 2 * y as isize - 1) + 2 * x;
@@ -487,7 +526,7 @@ fn build(
                     gather::<64>(
                         &band.bytes[base..],
                         plane,
-                        &offsets,
+                        at,
                         0xFFFF,
                         &mut patch[16 * i..],
                         c,
@@ -507,12 +546,10 @@ fn build(
             let plane = band.plane();
             let mut first = 0;
             if n == PIXELS && x + PIXELS <= nx && w <= 251 {
-                let offsets: [u8; 16] =
-                    core::array::from_fn(|l| ([0, 1, w, w + 1][l % 4] + l / 4) as u8);
-                gather_interleave(&band.bytes[base + x + px..], plane, &offsets, patch, c / 4);
+                gather_interleave(&band.bytes[base + x + px..], plane, at, patch, c / 4);
                 first = 4 * (c / 4);
             }
-            for i in 0..n {
+            for i in (0..n).take_while(|_| first < c) {
                 let (y, x) = ((p0 + i) / nx, (p0 + i) % nx);
                 let base = band.hold(layer, input, (y + py) as isize - 1);
                 for g in first..c {

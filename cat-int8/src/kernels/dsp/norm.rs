@@ -19,6 +19,32 @@ use crate::kernels::NormLayer;
 /// Instance normalisation and activation of `data` in place (the contract of
 /// [`crate::kernels::Kernels::norm_act`]); returns the clipped count.
 pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+    norm_act_with(layer, data, moments, lookup)
+}
+
+/// Each byte of `values` replaced by the low byte of its entry of `table`;
+/// the sum of the entries' bits 8 and up.
+fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
+    let mut count = 0u32;
+    for b in values.iter_mut() {
+        let e = table[*b as usize];
+        count += u32::from(e >> 8);
+        *b = e as u8;
+    }
+    count
+}
+
+/// [`norm_act`] with each channel's [`Moments`] found by `moments` (bounds
+/// that hold every value: the table is built over them) and its table
+/// applied by `lookup` (each byte becomes the low byte of its entry; the sum
+/// of the entries' bits 8 and up is the clipped count), for the Helium
+/// backend.
+pub(in crate::kernels) fn norm_act_with(
+    layer: &NormLayer<'_>,
+    data: &mut [u8],
+    moments: impl Fn(&[u8]) -> Moments,
+    lookup: impl Fn(&mut [u8], &[u16; 256]) -> u32,
+) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0u64;
     let mut table = [0u16; 256];
@@ -41,11 +67,7 @@ pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
             for q in m.lo as i32..m.hi as i32 + 1 {
                 table[q as u8 as usize] = line.apply(q) as u16;
             }
-            for b in values.iter_mut() {
-                let e = table[*b as usize];
-                count += u32::from(e >> 8);
-                *b = e as u8;
-            }
+            count = lookup(values, &table);
         }
         saturated += u64::from(count);
     }

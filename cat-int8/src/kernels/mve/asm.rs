@@ -486,3 +486,77 @@ pub fn block_store(
     }
     clipped
 }
+
+/// [`super::portable::moments`]: a low-overhead tail-predicated loop
+/// (`WLSTP.8`, `LETP`) of `VLDRB.S8`, `VADDVA.S8`, `VMLADAVA.S8`, `VMINV.S8`
+/// and `VMAXV.S8` (the lanes past the end predicated off: not read, not
+/// counted).
+///
+/// # Panics
+/// If there are more than `2^16` values.
+#[inline]
+pub fn moments(values: &[u8]) -> [i32; 4] {
+    assert!(values.len() <= 1 << 16);
+    let (mut sum, mut squares, mut lo, mut hi) = (0i32, 0i32, 127i32, -128i32);
+    // SAFETY: reads the `values.len()` bytes of `values`; writes no memory.
+    unsafe {
+        asm!(
+            "wlstp.8 lr, {n}, 2f",
+            "1:",
+            "vldrb.s8 q0, [{s}], #16",
+            "vaddva.s8 r0, q0",
+            "vmladava.s8 r2, q0, q0",
+            "vminv.s8 {lo}, q0",
+            "vmaxv.s8 {hi}, q0",
+            "letp lr, 1b",
+            "2:",
+            s = inout(reg) values.as_ptr() => _,
+            n = in(reg) values.len(),
+            lo = inout(reg) lo,
+            hi = inout(reg) hi,
+            inout("r0") sum,
+            inout("r2") squares,
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack, readonly),
+        );
+    }
+    // The bounds are the low bytes, as int8.
+    [sum, squares, lo as i8 as i32, hi as i8 as i32]
+}
+
+/// [`super::portable::lookup`]: a low-overhead tail-predicated loop
+/// (`WLSTP.16`, `LETP`) of eight bytes widened (`VLDRB.U16`), their entries
+/// gathered (`VLDRH.U16` with offsets scaled by 2), bits 8 and up added
+/// (`VSHR.U16`, `VADDVA.U16`) and the low bytes stored (`VSTRB.16`).
+#[inline]
+pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
+    let mut count = 0u32;
+    // SAFETY: reads and writes the `values.len()` bytes of `values` (the
+    // last iteration's lanes past the end predicated off: not accessed) and
+    // reads `table` at offsets below 256 (a byte each).
+    unsafe {
+        asm!(
+            "wlstp.16 lr, {n}, 2f",
+            "1:",
+            "vldrb.u16 q0, [{s}], #8",
+            "vldrh.u16 q1, [{t}, q0, uxtw #1]",
+            "vshr.u16 q2, q1, #8",
+            "vaddva.u16 r0, q2",
+            "vstrb.16 q1, [{d}], #8",
+            "letp lr, 1b",
+            "2:",
+            s = inout(reg) values.as_ptr() => _,
+            d = inout(reg) values.as_mut_ptr() => _,
+            n = in(reg) values.len(),
+            t = in(reg) table.as_ptr(),
+            inout("r0") count,
+            out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            options(nostack),
+        );
+    }
+    count
+}

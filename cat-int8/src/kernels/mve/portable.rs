@@ -220,3 +220,51 @@ pub fn block_store(
     }
     clipped
 }
+
+/// The moments of at most `2^16` raw int8 values (`VADDVA.S8`,
+/// `VMLADAVA.S8` of the values with themselves, `VMINV.S8`, `VMAXV.S8`
+/// over a tail-predicated loop): `[sum q, sum q^2, min q, max q]`, the
+/// bounds 127 and -128 for no values.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::moments;
+/// assert_eq!(moments(&[1, 0xFF, 0x80]), [1 - 1 - 128, 1 + 1 + 16384, -128, 1]);
+/// assert_eq!(moments(&[]), [0, 0, 127, -128]);
+/// ```
+///
+/// # Panics
+/// If there are more than `2^16` values.
+#[inline]
+pub fn moments(values: &[u8]) -> [i32; 4] {
+    assert!(values.len() <= 1 << 16);
+    let mut m = [0, 0, 127, -128];
+    for &b in values {
+        let q = b as i8 as i32;
+        m = [m[0] + q, m[1] + q * q, m[2].min(q), m[3].max(q)];
+    }
+    m
+}
+
+/// Looks every byte of `values` up in `table` (`VLDRB.U16`, a `VLDRH.U16`
+/// gather, `VSTRB.16`, over a tail-predicated loop): the byte becomes the
+/// low byte of its entry; returns the sum of the entries' bits 8 and up.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::lookup;
+/// let mut table = [0u16; 256];
+/// table[3] = 0x107;
+/// table[0xFF] = 0x09;
+/// let mut v = [3, 0xFF, 3];
+/// assert_eq!(lookup(&mut v, &table), 2);
+/// assert_eq!(v, [7, 9, 7]);
+/// ```
+#[inline]
+pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
+    let mut count = 0;
+    for b in values.iter_mut() {
+        let e = table[*b as usize];
+        count += u32::from(e >> 8);
+        *b = e as u8;
+    }
+    count
+}
