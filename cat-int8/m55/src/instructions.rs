@@ -119,12 +119,27 @@ pub fn check() -> Result<usize, &'static str> {
         }
         count += 1;
     }
-    for taps in [4usize, 16, 20, 64, 100, 256] {
+    // Wide parameters reach the clipping edges; narrow ones (small biases, shifts that
+    // keep the sums in range) make most outputs depend on every weight, so that a wrong
+    // weight row or pixel shows.
+    for (taps, narrow) in [4usize, 16, 20, 64, 100, 256]
+        .into_iter()
+        .flat_map(|t| [(t, false), (t, true)])
+    {
         for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
             *b = byte(&mut rng);
         }
-        let s = [rng.range_i64(33, 62) as i32, rng.range_i64(33, 62) as i32];
-        let bias = [rng.next_u64() as i32 >> 8, rng.next_u64() as i32 >> 8];
+        let (shifts, bias_shift) = if narrow {
+            ((36, 44), 18)
+        } else {
+            ((33, 62), 8)
+        };
+        let mut shift = || rng.range_i64(shifts.0, shifts.1) as i32;
+        let s = [shift(), shift()];
+        let bias = [
+            rng.next_u64() as i32 >> bias_shift,
+            rng.next_u64() as i32 >> bias_shift,
+        ];
         let m = [
             rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
             rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
