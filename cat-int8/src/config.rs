@@ -24,7 +24,10 @@
 //!   input. Its input is `d_(L-1)` for the innermost level and otherwise the skip
 //!   concatenation `[d_i, u_(i+1)]` (channels of `d_i` first), so it has
 //!   `2 f(i)` channels. Up level 0 outputs `out_channels` channels, followed by
-//!   `tanh`; the others output `f(i - 1)` channels (`u_i`).
+//!   `tanh`; the others output `f(i - 1)` channels (`u_i`). The image is
+//!   `tanh(z) * 0.5 + 0.5`, or with a residual output
+//!   ([`UNetConfig::residual`]) the input plus the correction `tanh(z)`,
+//!   clamped to `[0, 1]`.
 //!
 //! Stage `s` of the execution order is down stage `s` for `s < L` and up level
 //! `2L - 1 - s` otherwise. Every file format in this crate stores stages in this
@@ -90,6 +93,13 @@ pub struct UNetConfig {
     /// [`MAX_INNER_KERNEL`]. The paper's 3 x 4 input at the innermost level
     /// needs `(3, 4)` so that the transposed convolution restores 3 rows.
     pub innermost_kernel: (u8, u8),
+    /// Residual output: the network predicts a correction of its input, and
+    /// the output is `clamp(x + tanh(z), 0, 1)` for the input `x` in `[0, 1]`
+    /// instead of `clamp(tanh(z) * 0.5 + 0.5, 0, 1)`. Where the input needs no
+    /// change (`z = 0`) the image passes through unchanged. Needs
+    /// `in_channels == out_channels`. `false` in [`UNetConfig::paper`] and
+    /// [`UNetConfig::micro`] and in every file without the flag.
+    pub residual: bool,
 }
 
 impl Default for UNetConfig {
@@ -113,6 +123,7 @@ impl UNetConfig {
             height: 192,
             width: 256,
             innermost_kernel: (3, 4),
+            residual: false,
         }
     }
 
@@ -134,6 +145,7 @@ impl UNetConfig {
             height: 96,
             width: 128,
             innermost_kernel: (3, 4),
+            residual: false,
         }
     }
 
@@ -196,6 +208,12 @@ impl UNetConfig {
             || self.out_channels > MAX_IMAGE_CHANNELS
         {
             return Err(ConfigError::Channels {
+                input: self.in_channels,
+                output: self.out_channels,
+            });
+        }
+        if self.residual && self.in_channels != self.out_channels {
+            return Err(ConfigError::Residual {
                 input: self.in_channels,
                 output: self.out_channels,
             });
@@ -633,6 +651,14 @@ pub enum ConfigError {
         /// Configured output channels.
         output: u8,
     },
+    /// A residual output ([`UNetConfig::residual`]) with different input and
+    /// output channel counts.
+    Residual {
+        /// Configured input channels.
+        input: u8,
+        /// Configured output channels.
+        output: u8,
+    },
     /// The image is empty or a side exceeds [`MAX_SIDE`].
     Size {
         /// Configured height.
@@ -671,6 +697,11 @@ impl core::fmt::Display for ConfigError {
             ConfigError::Channels { input, output } => write!(
                 f,
                 "image channels must be 1 to {MAX_IMAGE_CHANNELS} (input {input}, output {output})"
+            ),
+            ConfigError::Residual { input, output } => write!(
+                f,
+                "a residual output adds the input to the correction, so it needs as many \
+                 output channels as input channels (input {input}, output {output})"
             ),
             ConfigError::Size { height, width } => write!(
                 f,

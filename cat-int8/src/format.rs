@@ -4,8 +4,10 @@
 //! In short: a 48-byte header (magic `CAT8`, version, lengths, the
 //! configuration), a 48-byte table entry per stage, then for each stage its
 //! normalisation section, its convolution parameter section and its int8
-//! weights, then the 256-byte `tanh` table and a CRC-32 of everything before
-//! it. All numbers are little-endian; every section starts at a multiple of 16
+//! weights, then the output table and a CRC-32 of everything before it. The
+//! output table is the 256-byte `tanh` table, or for a residual model
+//! ([`UNetConfig::residual`], a flag of the configuration block) 256 `i16`
+//! corrections added to the input pixels ([`OutputTable`]). All numbers are little-endian; every section starts at a multiple of 16
 //! bytes from the start of the blob.
 //!
 //! # Checked view
@@ -40,6 +42,13 @@ pub const ENTRY_LEN: usize = 48;
 pub const ALIGN: usize = 16;
 /// Bytes of the `tanh` table.
 pub const TANH_LEN: usize = 256;
+/// Bytes of the correction table of a residual model (256 `i16`).
+pub const CORRECTION_LEN: usize = 512;
+/// Largest `|correction|` of a residual model's correction table: a correction
+/// moves a pixel at most across the whole u8 range.
+pub const MAX_CORRECTION: i16 = 255;
+/// Bit of configuration byte 5 (the flags) marking a residual output.
+pub const FLAG_RESIDUAL: u8 = 1;
 /// Bytes of the configuration block (shared with the float format).
 pub const CONFIG_LEN: usize = 16;
 /// Bytes before the per-channel arrays of a normalisation section.
@@ -160,7 +169,8 @@ impl BlobLayout {
         self.stages.split_at(self.count).0
     }
 
-    /// The `tanh` table.
+    /// The output table: the `tanh` table ([`TANH_LEN`] bytes) or, for a
+    /// residual model, the correction table ([`CORRECTION_LEN`] bytes).
     pub const fn tanh(&self) -> Region {
         self.tanh
     }
@@ -237,11 +247,12 @@ pub const fn blob_layout(config: &UNetConfig) -> Result<BlobLayout, ConfigError>
         };
         s += 1;
     }
+    let table_len = output_table_len(config);
     let tanh = Region {
         offset: off as usize,
-        len: TANH_LEN,
+        len: table_len,
     };
-    let total = off + TANH_LEN as u64 + 4;
+    let total = off + table_len as u64 + 4;
     if total > LIMIT {
         return Err(ConfigError::TooLarge);
     }
@@ -251,6 +262,16 @@ pub const fn blob_layout(config: &UNetConfig) -> Result<BlobLayout, ConfigError>
         tanh,
         total: total as usize,
     })
+}
+
+/// Bytes of the output table of `config`'s blob: [`CORRECTION_LEN`] for a
+/// residual output, else [`TANH_LEN`].
+pub const fn output_table_len(config: &UNetConfig) -> usize {
+    if config.residual {
+        CORRECTION_LEN
+    } else {
+        TANH_LEN
+    }
 }
 
 /// Total bytes of a configuration's int8 blob (its flash footprint).
@@ -272,6 +293,7 @@ pub fn encode_config(config: &UNetConfig) -> [u8; CONFIG_LEN] {
     b[2] = config.out_channels;
     b[3] = config.innermost_kernel.0;
     b[4] = config.innermost_kernel.1;
+    b[5] = if config.residual { FLAG_RESIDUAL } else { 0 };
     b[8..10].copy_from_slice(&config.base_features.to_le_bytes());
     b[10..12].copy_from_slice(&config.feature_cap.to_le_bytes());
     b[12..14].copy_from_slice(&config.height.to_le_bytes());
@@ -282,9 +304,13 @@ pub fn encode_config(config: &UNetConfig) -> [u8; CONFIG_LEN] {
 /// Decodes a configuration block (not validated yet).
 ///
 /// # Errors
-/// [`FormatError::Inconsistent`] when a reserved byte is not zero.
+/// [`FormatError::Inconsistent`] when a reserved byte or an unknown flag bit
+/// is not zero.
 pub fn decode_config(b: &[u8; CONFIG_LEN]) -> Result<UNetConfig, FormatError> {
-    if b[5..8] != [0, 0, 0] {
+    if b[5] & !FLAG_RESIDUAL != 0 {
+        return Err(FormatError::Inconsistent("unknown configuration flags"));
+    }
+    if b[6..8] != [0, 0] {
         return Err(FormatError::Inconsistent("configuration reserved bytes"));
     }
     let mut c = UNetConfig::paper();
@@ -296,6 +322,7 @@ pub fn decode_config(b: &[u8; CONFIG_LEN]) -> Result<UNetConfig, FormatError> {
     c.feature_cap = u16_at(b, 10);
     c.height = u16_at(b, 12);
     c.width = u16_at(b, 14);
+    c.residual = b[5] & FLAG_RESIDUAL != 0;
     Ok(c)
 }
 
@@ -492,6 +519,13 @@ impl<'a> Model<'a> {
         for s in 0..layout.count {
             model.check_stage(s)?;
         }
+        if let OutputTable::Residual(t) = model.output_table() {
+            if (0..=255u8).any(|q| correction_at(t, q).abs() > MAX_CORRECTION) {
+                return Err(FormatError::Inconsistent(
+                    "a correction of the residual output table is outside [-255, 255]",
+                ));
+            }
+        }
         Ok(model)
     }
 
@@ -673,11 +707,62 @@ impl<'a> Model<'a> {
         Some((f32_at(b, 0), b[4] as i8 as i32))
     }
 
-    /// The 256-entry `tanh` table: the output pixel for each pre-`tanh` int8
-    /// value `q`, indexed by `q as u8`.
+    /// The bytes of the output table: for a model without residual output the
+    /// 256-entry `tanh` table (the output pixel for each pre-`tanh` int8 value
+    /// `q`, indexed by `q as u8`); for a residual model the 512-byte correction
+    /// table ([`OutputTable::Residual`]).
     pub fn tanh_table(&self) -> &'a [u8] {
         &self.blob[self.layout.tanh.range()]
     }
+
+    /// The output table, with what it means.
+    pub fn output_table(&self) -> OutputTable<'a> {
+        let t = self.tanh_table();
+        if self.config.residual {
+            OutputTable::Residual(t)
+        } else {
+            OutputTable::Tanh(t)
+        }
+    }
+}
+
+/// How the last stage's int8 output `q` (pre-`tanh`) becomes output pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputTable<'a> {
+    /// [`TANH_LEN`] bytes: entry `q as u8` is the output pixel,
+    /// `round(255 * clamp(tanh(s (q - z)) * 0.5 + 0.5, 0, 1))`.
+    Tanh(&'a [u8]),
+    /// [`CORRECTION_LEN`] bytes, a residual output: entry `q as u8` is a
+    /// little-endian `i16` correction `round(255 * tanh(s (q - z)))` in
+    /// `[-255, 255]`, and the output pixel is `clamp(p + correction, 0, 255)`
+    /// for the input pixel `p` at the same channel and position.
+    Residual(&'a [u8]),
+}
+
+impl OutputTable<'_> {
+    /// Writes the output pixels for the last stage's int8 output `pre` and
+    /// the network's input pixels `input` (planar CHW; with a residual output
+    /// input and output have the same channels). Stops at the shortest slice.
+    pub fn apply(&self, input: &[u8], pre: &[u8], output: &mut [u8]) {
+        match *self {
+            OutputTable::Tanh(t) => {
+                for (pixel, &q) in output.iter_mut().zip(pre) {
+                    *pixel = t[q as usize];
+                }
+            }
+            OutputTable::Residual(t) => {
+                for ((pixel, &q), &p) in output.iter_mut().zip(pre).zip(input) {
+                    *pixel = (p as i16 + correction_at(t, q)).clamp(0, 255) as u8;
+                }
+            }
+        }
+    }
+}
+
+/// Entry `q` of a correction table.
+fn correction_at(table: &[u8], q: u8) -> i16 {
+    let i = 2 * q as usize;
+    i16::from_le_bytes([table[i], table[i + 1]])
 }
 
 /// The epsilon of part `part` in a normalisation section.
@@ -697,7 +782,7 @@ fn valid_scale(s: f32) -> bool {
 }
 
 #[cfg(feature = "std")]
-pub use encode::{QuantConv, QuantNorm, QuantStage, QuantizedModel};
+pub use encode::{OutputMap, QuantConv, QuantNorm, QuantStage, QuantizedModel};
 
 #[cfg(feature = "std")]
 mod encode {
@@ -749,6 +834,18 @@ mod encode {
         pub conv: QuantConv,
     }
 
+    /// The output table, owned ([`OutputTable`]).
+    #[derive(Clone, Debug, PartialEq, Eq)]
+    // 256 against 512 bytes, held once per model: not worth a box.
+    #[allow(clippy::large_enum_variant)]
+    pub enum OutputMap {
+        /// Output pixel of each pre-`tanh` value, indexed by `q as u8`.
+        Tanh([u8; TANH_LEN]),
+        /// Correction added to the input pixel for each pre-`tanh` value,
+        /// indexed by `q as u8` (a residual model).
+        Residual([i16; 256]),
+    }
+
     /// An owned int8 model: what the quantizer produces and [`Model`] reads.
     #[derive(Clone, Debug, PartialEq)]
     pub struct QuantizedModel {
@@ -756,8 +853,8 @@ mod encode {
         pub config: UNetConfig,
         /// Stages in execution order.
         pub stages: Vec<QuantStage>,
-        /// Output pixel of each pre-`tanh` value, indexed by `q as u8`.
-        pub tanh_table: [u8; TANH_LEN],
+        /// The output table; its kind must match [`UNetConfig::residual`].
+        pub output: OutputMap,
     }
 
     impl QuantizedModel {
@@ -766,7 +863,9 @@ mod encode {
         /// # Errors
         /// [`FormatError::Config`] for an invalid configuration,
         /// [`FormatError::BadStage`] when a stage's arrays do not have the
-        /// lengths its shape implies. The values themselves are checked by
+        /// lengths its shape implies, [`FormatError::Inconsistent`] when the
+        /// output table's kind does not match the configuration's residual
+        /// flag. The values themselves are checked by
         /// [`Model::parse`], not here, so that tests can write bad blobs.
         pub fn to_bytes(&self) -> Result<Vec<u8>, FormatError> {
             let shapes = self.config.shapes()?;
@@ -842,7 +941,20 @@ mod encode {
                     *d = *w as u8;
                 }
             }
-            out[layout.tanh.range()].copy_from_slice(&self.tanh_table);
+            let table = &mut out[layout.tanh.range()];
+            match (&self.output, self.config.residual) {
+                (OutputMap::Tanh(t), false) => table.copy_from_slice(t),
+                (OutputMap::Residual(t), true) => {
+                    for (d, c) in table.chunks_exact_mut(2).zip(t) {
+                        d.copy_from_slice(&c.to_le_bytes());
+                    }
+                }
+                _ => {
+                    return Err(FormatError::Inconsistent(
+                        "output table kind does not match the residual flag",
+                    ))
+                }
+            }
             let end = layout.total - 4;
             let crc = crc32(&out[..end]);
             out[end..].copy_from_slice(&crc.to_le_bytes());
@@ -880,12 +992,20 @@ mod encode {
                     }
                 })
                 .collect();
-            let mut tanh_table = [0u8; TANH_LEN];
-            tanh_table.copy_from_slice(model.tanh_table());
+            let output = match model.output_table() {
+                OutputTable::Tanh(t) => {
+                    let mut table = [0u8; TANH_LEN];
+                    table.copy_from_slice(t);
+                    OutputMap::Tanh(table)
+                }
+                OutputTable::Residual(t) => {
+                    OutputMap::Residual(core::array::from_fn(|q| correction_at(t, q as u8)))
+                }
+            };
             QuantizedModel {
                 config: model.config(),
                 stages,
-                tanh_table,
+                output,
             }
         }
     }

@@ -5,7 +5,9 @@
 //! `(p / 255 - 0.5) / 0.5`; the quantizer folds the half step into the first
 //! bias). The stages run as [`crate::plan`] schedules them; the pre-`tanh`
 //! int8 output goes through the blob's `tanh` table straight to u8 output
-//! pixels. No allocation, no floating point.
+//! pixels, or, for a residual model, through its correction table, added to
+//! the input pixels ([`crate::format::OutputTable`]): the same code after the
+//! last stage for every backend. No allocation, no floating point.
 
 use crate::config::StageKind;
 use crate::format::Model;
@@ -162,10 +164,9 @@ pub fn run_observed<K: Kernels + ?Sized, O: FnMut(usize, &[u8], &[u8])>(
             arena.copy_within(step.output.range(), to);
         }
     }
-    let table = model.tanh_table();
-    for (pixel, &q) in output.iter_mut().zip(&arena[plan.output().range()]) {
-        *pixel = table[q as usize];
-    }
+    model
+        .output_table()
+        .apply(input, &arena[plan.output().range()], output);
     Ok(stats)
 }
 

@@ -276,10 +276,13 @@ fn scramble(model: &mut QuantizedModel, seed: u64) {
 fn whole_models_match_reference() {
     let mut odd = small_config(3);
     odd.innermost_kernel = (1, 2);
+    let mut residual = small_config(3);
+    residual.residual = true;
     for (name, config) in [
         ("micro", UNetConfig::micro()),
         ("small rgb", small_config(3)),
         ("small rgb, 1 x 2 innermost", odd),
+        ("small rgb, residual output", residual),
     ] {
         let float = random_model(config, 5);
         let q = quantize(&float, &frames(&config, 0, 2), &QuantOptions::default()).unwrap();

@@ -9,7 +9,8 @@
 //!   metric depth, one level with stereo disparity, and an empty map;
 //! * models: `.cat8` blobs quantized from seeded random float models of two tiny
 //!   configurations (gray 8 x 8 with 2 levels; RGB to gray 12 x 16 with 3 levels and the
-//!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights), a few hundred MACs each;
+//!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights) and the gray one with a
+//!   residual output, a few hundred MACs each;
 //! * float models: the `.catf` files of the float models those blobs come from;
 //! * frame stream headers (`DIR/frame_header/*`, no flag byte): two valid ones.
 
@@ -171,11 +172,15 @@ fn model_seeds() -> Vec<(&'static str, FloatModel, Vec<u8>)> {
     let mut coarse = QuantOptions::default();
     coarse.weight_granularity = WeightGranularity::PerTensor;
     coarse.weight_bits = 6;
-    let (gray, rgb) = (model(gray, 1), model(rgb, 2));
+    let mut residual = gray;
+    residual.residual = true;
+    let (gray, rgb, residual) = (model(gray, 1), model(rgb, 2), model(residual, 3));
     let (gray_blob, rgb_blob) = (blob(&gray, &QuantOptions::default()), blob(&rgb, &coarse));
+    let residual_blob = blob(&residual, &QuantOptions::default());
     vec![
         ("model-gray-8x8", gray, gray_blob),
         ("model-rgb-12x16", rgb, rgb_blob),
+        ("model-gray-8x8-residual", residual, residual_blob),
     ]
 }
 

@@ -6,7 +6,7 @@
 //! blob's account":
 //!
 //! * every accessor of an accepted model answers (each stage's layers and quantization,
-//!   the `tanh` table), and the arena it asks for is the planner's for its configuration;
+//!   the output table: `tanh` or, for a residual model, corrections), and the arena it asks for is the planner's for its configuration;
 //! * the owned copy (`QuantizedModel::from_model`) encodes to the very same bytes;
 //! * the model runs on a deterministic input with an arena of `arena_bytes` (filled with
 //!   garbage) on the reference, fast (its widest build, the AVX2 one and, with the weights
@@ -17,7 +17,7 @@
 //! of the blob's size) is parsed and checked but not run: see [`MAX_RUN_MACS`].
 #![no_main]
 
-use cat_int8::format::{QuantizedModel, TANH_LEN};
+use cat_int8::format::{output_table_len, QuantizedModel};
 use cat_int8::kernels::fast::{Fast, InstructionSet, Limited};
 use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{dsp::Dsp, mve::Mve, Kernels};
@@ -50,7 +50,7 @@ fuzz_target!(|data: &[u8]| {
     }
     let end = model.stage_count();
     assert!(model.conv_layer(end).is_none() && model.norm_layer(end).is_none());
-    assert_eq!(model.tanh_table().len(), TANH_LEN);
+    assert_eq!(model.tanh_table().len(), output_table_len(&config));
     let owned = QuantizedModel::from_model(&model);
     assert_eq!(owned.to_bytes().as_deref(), Ok(&blob[..]), "round trip");
 

@@ -16,7 +16,9 @@
 //! Input: f32 planar CHW in `[0, 1]`, normalised as `(x - 0.5) / 0.5`.
 //! Instance normalisation uses the biased variance and `eps = 1e-5`
 //! ([`EPS`]), with its statistics in f64; LeakyReLU has slope 0.2; dropout is
-//! off. The output `tanh(z) * 0.5 + 0.5` is clamped to `[0, 1]`. Every
+//! off. The output `tanh(z) * 0.5 + 0.5` is clamped to `[0, 1]`; with a
+//! residual output ([`UNetConfig::residual`]) it is `x + tanh(z)` for the
+//! input `x` (in `[0, 1]`, before normalisation), clamped. Every
 //! operation has a fixed order and uses `libm` for `tanh`, so the result is
 //! the same bits on every platform.
 
@@ -412,7 +414,23 @@ impl FloatModel {
     /// [`RunError::InputLength`] when `input` has the wrong length.
     pub fn forward(&self, input: &[f32]) -> Result<Vec<f32>, RunError> {
         let z = self.forward_observed(input, &mut |_, _, _| {})?;
-        Ok(z.into_iter().map(output_from_pre_tanh).collect())
+        Ok(self.output(input, &z))
+    }
+
+    /// The output image from the network's `input` and its pre-`tanh` output
+    /// `z` (as [`FloatModel::forward_observed`] returns it):
+    /// [`output_from_pre_tanh`] of each value, or with a residual output
+    /// [`residual_output`] of each input value and its correction.
+    pub fn output(&self, input: &[f32], z: &[f32]) -> Vec<f32> {
+        if self.config.residual {
+            input
+                .iter()
+                .zip(z)
+                .map(|(&x, &z)| residual_output(x, z))
+                .collect()
+        } else {
+            z.iter().copied().map(output_from_pre_tanh).collect()
+        }
     }
 
     /// [`FloatModel::forward`] on u8 pixels (`p / 255` in, `round(255 y)` out).
@@ -428,6 +446,12 @@ impl FloatModel {
 /// `clamp(tanh(z) * 0.5 + 0.5, 0, 1)`.
 pub fn output_from_pre_tanh(z: f32) -> f32 {
     (libm::tanhf(z) * 0.5 + 0.5).clamp(0.0, 1.0)
+}
+
+/// The residual network's output value for an input value `x` and a
+/// pre-`tanh` value `z`: `clamp(x + tanh(z), 0, 1)`.
+pub fn residual_output(x: f32, z: f32) -> f32 {
+    (x + libm::tanhf(z)).clamp(0.0, 1.0)
 }
 
 /// u8 pixels to f32 in `[0, 1]` (`p / 255`).

@@ -11,7 +11,7 @@
 //! The errors accumulate along the network, as they do on the board.
 
 use crate::config::StageKind;
-use crate::float::{output_from_pre_tanh, output_to_u8, FloatModel};
+use crate::float::{output_to_u8, FloatModel};
 use crate::format::Model;
 use crate::kernels::fast::Fast;
 use crate::run::{run_observed, RunError};
@@ -241,8 +241,7 @@ pub fn check(
                 }
             },
         )?;
-        let y: Vec<f32> = z.into_iter().map(output_from_pre_tanh).collect();
-        let reference = output_to_u8(&y);
+        let reference = output_to_u8(&float.output(&x, &z));
         for (&a, &b) in out.iter().zip(&reference) {
             let d = a.abs_diff(b);
             report.histogram[(d as usize).min(8)] += 1;

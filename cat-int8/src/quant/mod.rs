@@ -13,7 +13,8 @@
 //!   [`RangeMethod`], then widened by [`QuantOptions::headroom`] (see
 //!   below). The range always contains 0. The pre-`tanh` output's range is
 //!   clipped to `[-3.2, 3.2]`: beyond `|z| = 3.12` the u8 output no longer
-//!   changes.
+//!   changes (for a residual output `[-3.5, 3.5]`: the correction
+//!   `255 tanh(z)` stops changing beyond `|z| = 3.46`).
 //! * Weights: symmetric, per output channel (or per tensor), with `2^(b-1) - 1`
 //!   levels each side for `b` = 8, 6 or 4 bits (always stored as int8).
 //! * Biases: `round(b / (input_scale * weight_scale))`, after optional bias
@@ -24,7 +25,9 @@
 //! * Normalisation: `gamma / output_scale` as mantissa and exponent,
 //!   `beta / output_scale` with 16 fraction bits, and per input part
 //!   `E = N^2 eps / input_scale^2`.
-//! * The `tanh` table maps each pre-`tanh` int8 value to its u8 output pixel.
+//! * The `tanh` table maps each pre-`tanh` int8 value to its u8 output pixel;
+//!   for a residual output the correction table maps it to the correction
+//!   `round(255 tanh(z))` that the runner adds to the input pixel.
 //!
 //! # Headroom: why ranges are wider than the calibration needs
 //!
@@ -55,8 +58,8 @@ use crate::config::{NormShape, StageKind, StageShape};
 use crate::fixed::{quantize_multiplier, split_q31, Epsilon, NORM_FRACTION_BITS};
 use crate::float::{conv2d, conv_transpose2d, FloatModel, FloatNorm, EPS};
 use crate::format::{
-    FormatError, Model, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS,
-    MAX_GAMMA_EXPONENT, TANH_LEN,
+    FormatError, Model, OutputMap, QuantConv, QuantNorm, QuantStage, QuantizedModel, MAX_BIAS,
+    MAX_CORRECTION, MAX_GAMMA_EXPONENT, TANH_LEN,
 };
 use crate::plan::MemoryReport;
 use crate::run::RunError;
@@ -67,6 +70,9 @@ use std::vec::Vec;
 pub const INPUT_SCALE: f64 = 1.0 / 127.5;
 /// The pre-`tanh` range is clipped to `[-TANH_CLIP, TANH_CLIP]`.
 pub const TANH_CLIP: f64 = 3.2;
+/// The pre-`tanh` range of a residual output is clipped to
+/// `[-RESIDUAL_CLIP, RESIDUAL_CLIP]`.
+pub const RESIDUAL_CLIP: f64 = 3.5;
 
 /// How an activation tensor's range is chosen from its calibration values.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -644,11 +650,23 @@ fn tanh_table(t_scale: f64, t_zp: i32) -> [u8; TANH_LEN] {
     table
 }
 
+/// The correction table of a residual output whose pre-`tanh` tensor has scale `t_scale`
+/// and zero point `t_zp`: each int8 value's correction `round(255 tanh(z))` of the input
+/// pixel.
+fn correction_table(t_scale: f64, t_zp: i32) -> [i16; 256] {
+    core::array::from_fn(|b| {
+        let x = t_scale * ((b as u8 as i8) as f64 - t_zp as f64);
+        let c = libm::round(255.0 * libm::tanh(x)) as i16;
+        c.clamp(-MAX_CORRECTION, MAX_CORRECTION)
+    })
+}
+
 /// Quantizes `float` using `calib` (input frames, f32 planar CHW in `[0, 1]`): checks
 /// the inputs, rounds the weights, observes every activation tensor over the frames
 /// (`observe`), then quantizes stage by stage in execution order (each stage's
 /// normalisation needs the output scales of the stages that produced its input) and
-/// builds the `tanh` table from the last stage's output scale.
+/// builds the `tanh` table (or a residual model's correction table) from the last stage's
+/// output scale.
 ///
 /// # Errors
 /// [`QuantError`] for bad options, frames or model values.
@@ -678,8 +696,13 @@ pub fn quantize(
         // Output range; the last stage's is clipped where tanh saturates.
         let (mut lo, mut hi) = observed.output[s];
         if s + 1 == count {
-            lo = lo.max(-TANH_CLIP);
-            hi = hi.min(TANH_CLIP);
+            let clip = if config.residual {
+                RESIDUAL_CLIP
+            } else {
+                TANH_CLIP
+            };
+            lo = lo.max(-clip);
+            hi = hi.min(clip);
         }
         let (out_scale, out_zp) = affine(lo, hi);
         let conv_report = TensorReport {
@@ -732,10 +755,15 @@ pub fn quantize(
         out_quant.push((out_scale, out_zp));
     }
     let (t_scale, t_zp) = out_quant[count - 1];
+    let output = if config.residual {
+        OutputMap::Residual(correction_table(t_scale, t_zp))
+    } else {
+        OutputMap::Tanh(tanh_table(t_scale, t_zp))
+    };
     let model = QuantizedModel {
         config,
         stages,
-        tanh_table: tanh_table(t_scale, t_zp),
+        output,
     };
     let blob = model.to_bytes().map_err(QuantError::Format)?;
     Model::parse(&blob).map_err(QuantError::Format)?;
