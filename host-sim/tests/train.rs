@@ -506,6 +506,16 @@ fn presets_and_net_json() {
         text.contains("\"dropout_levels\": 1") && text.contains("\"innermost_kernel\""),
         "{text}"
     );
+    // The residual flag is written only when set, so earlier models' files read and
+    // write as before.
+    assert!(!text.contains("residual"), "{text}");
+    let mut residual = f.clone();
+    residual.net.residual = true;
+    md.write_net(&residual).unwrap();
+    let flagged = std::fs::read_to_string(dir.join("net.json")).unwrap();
+    assert!(flagged.contains("\"residual\": true"), "{flagged}");
+    assert_eq!(md.read_net().unwrap(), residual);
+    md.write_net(&f).unwrap();
     // More dropout levels than levels: an error naming the file.
     std::fs::write(
         dir.join("net.json"),
@@ -548,6 +558,32 @@ fn check_export(cfg: &UNetConfig, seed: u64, inputs: usize) {
 #[test]
 fn export_matches_the_float_reference_tiny() {
     check_export(&tiny(), 21, 3);
+}
+
+#[test]
+fn export_matches_the_float_reference_residual() {
+    let mut cfg = tiny();
+    cfg.residual = true;
+    check_export(&cfg, 23, 3);
+    let d = Device::flex();
+    let mut m = UNet::new(&cfg, 0, 24, &d).unwrap();
+    let dir = tmp("export-residual");
+    let p = dir.join("m.catf");
+    export(&m, &cfg, &p).unwrap();
+    assert!(FloatModel::read(&p).unwrap().config().residual);
+    // With the last convolution zeroed the correction is 0: the input passes through.
+    let last = &mut m.up[0].conv;
+    last.weight = last.weight.clone().map(|w| w.zeros_like());
+    last.bias = last.bias.clone().map(|b| b.map(|b| b.zeros_like()));
+    let x = input(&cfg, 2, 7, &d);
+    let out = vals(m.forward(x.clone()));
+    let x = vals(x);
+    let worst = out
+        .iter()
+        .zip(&x)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    assert!(worst < 1e-6, "max abs diff {worst}");
 }
 
 #[test]

@@ -42,6 +42,12 @@ pub struct TrainArgs {
     /// pixel differences) beside the L2 loss; 0 is the paper's L2 alone, the default.
     #[arg(long)]
     pub grad_weight: Option<f64>,
+    /// Residual output: the network predicts a correction added to its input image
+    /// (`clamp(x + tanh(z), 0, 1)`), so that where light does not change it can pass
+    /// the image through; exported with the flag in `model.catf` (needs as many output
+    /// channels as input channels).
+    #[arg(long)]
+    pub residual: bool,
     /// Seed of the initialisation, shuffles, crops and dropout.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -71,6 +77,13 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
+    /// The network of `--config`, with `--residual`'s output.
+    pub fn net(&self) -> cat_int8::UNetConfig {
+        let mut net = self.config.config();
+        net.residual = self.residual;
+        net
+    }
+
     /// The recipe of `--config`, with what the flags set instead.
     pub fn recipe(&self) -> Recipe {
         let r = self.config.recipe();
@@ -99,7 +112,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let opts = TrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),
-        net: a.config.config(),
+        net: a.net(),
         dropout_levels: a.config.dropout_levels(),
         canonical: a.canonical.clone(),
         val_scene: a.val_scene.clone(),
@@ -127,13 +140,25 @@ mod tests {
     use crate::train::Recipe;
     use clap::Parser;
 
-    fn recipe(args: &[&str]) -> Recipe {
+    fn args(args: &[&str]) -> crate::commands::train::TrainArgs {
         let base = ["host-sim", "train", "--data", "d", "--out", "o"];
         let cli = Cli::try_parse_from(base.iter().chain(args)).unwrap();
         match cli.command {
-            Command::Train(a) => a.recipe(),
+            Command::Train(a) => a,
             other => panic!("parsed as {other:?}"),
         }
+    }
+
+    fn recipe(a: &[&str]) -> Recipe {
+        args(a).recipe()
+    }
+
+    #[test]
+    fn residual_flag_sets_the_networks_output() {
+        assert!(!args(&[]).net().residual);
+        let mut micro = cat_int8::UNetConfig::micro();
+        micro.residual = true;
+        assert_eq!(args(&["--residual"]).net(), micro);
     }
 
     #[test]

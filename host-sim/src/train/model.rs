@@ -11,7 +11,10 @@
 //! * up level `i` (from `L - 1` down to 0): instance norm (affine), ReLU, transposed
 //!   convolution (same kernel as down level `i`) of `d_(L-1)` for the innermost
 //!   level, else of `[d_i, u_(i+1)]` (the skip first); it outputs `f(i-1)` channels
-//!   (`u_i`), or `out_channels` followed by `tanh` at level 0.
+//!   (`u_i`), or `out_channels` followed by `tanh` at level 0. With a residual output
+//!   ([`UNetConfig::residual`]) `tanh` gives a correction added to the input:
+//!   `clamp(x + 2 tanh(z), -1, 1)` in the normalised space, i.e.
+//!   `clamp(v + tanh(z), 0, 1)` on the image `v`, as `cat-int8` computes it.
 //! * Dropout2d(0.5), training only, after the down and the up convolution of the
 //!   `dropout_levels` innermost levels (the paper: its three 512 -> 512 levels).
 //!
@@ -133,6 +136,9 @@ pub struct UNet {
     pub up: Vec<Up>,
     /// Levels `>= dropout_from` have dropout in training.
     pub dropout_from: usize,
+    /// Residual output ([`UNetConfig::residual`]): the output is the input plus a
+    /// correction.
+    pub residual: bool,
 }
 
 /// A tensor of `N(mean, std)` values from `rng`.
@@ -223,6 +229,7 @@ impl UNet {
             down,
             up,
             dropout_from: l - dropout_levels,
+            residual: cfg.residual,
         })
     }
 
@@ -239,6 +246,7 @@ impl UNet {
     fn run(&self, x: Tensor<4>, mut rng: Option<&mut Rng>) -> Tensor<4> {
         let l = self.down.len();
         let mut skips: Vec<Tensor<4>> = Vec::with_capacity(l);
+        let input = self.residual.then(|| x.clone());
         let mut h = x;
         for (i, d) in self.down.iter().enumerate() {
             if let Some(n) = &d.norm {
@@ -267,7 +275,10 @@ impl UNet {
                 }
             }
         }
-        h.tanh()
+        match input {
+            Some(x) => (x + h.tanh().mul_scalar(2.0)).clamp(-1.0, 1.0),
+            None => h.tanh(),
+        }
     }
 }
 

@@ -29,8 +29,9 @@ pub const MODEL_FILE: &str = "model.bpk";
 /// condition.
 ///
 /// In the file: `{"net": {"levels", "base_features", "feature_cap", "in_channels",
-/// "out_channels", "height", "width", "innermost_kernel": [rows, cols], "dropout_levels"},
-/// "canonical"}`.
+/// "out_channels", "height", "width", "innermost_kernel": [rows, cols], "dropout_levels",
+/// "residual"}, "canonical"}`; `"residual": true` only for a residual output (absent:
+/// false, so the files of earlier models read as before and theirs are written the same).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetFile {
     /// The network.
@@ -59,6 +60,8 @@ struct NetFields {
     width: u16,
     innermost_kernel: (u8, u8),
     dropout_levels: usize,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    residual: bool,
 }
 
 impl From<&NetFile> for NetJson {
@@ -75,6 +78,7 @@ impl From<&NetFile> for NetJson {
                 width: n.width,
                 innermost_kernel: n.innermost_kernel,
                 dropout_levels: f.dropout_levels,
+                residual: n.residual,
             },
             canonical: f.canonical.clone(),
         }
@@ -93,6 +97,7 @@ impl From<NetJson> for NetFile {
         net.height = f.height;
         net.width = f.width;
         net.innermost_kernel = f.innermost_kernel;
+        net.residual = f.residual;
         NetFile {
             net,
             dropout_levels: f.dropout_levels,
