@@ -14,15 +14,11 @@
 //!   of the configuration's size. Any panic is a bug.
 //!
 //! An accepted model whose configuration would take long to run is checked but not run:
-//! see [`MAX_RUN_MACS`].
+//! see [`cat_fuzz::MAX_RUN_MACS`].
 #![no_main]
 
 use cat_int8::float::FloatModel;
 use libfuzzer_sys::fuzz_target;
-
-/// Largest model (multiply-accumulates per frame) the target runs, to keep an iteration
-/// in milliseconds; the seed models take a few thousand.
-const MAX_RUN_MACS: u64 = 2_000_000;
 
 fuzz_target!(|data: &[u8]| {
     let Some((flags, file)) = cat_fuzz::sealed_file(data) else {
@@ -39,12 +35,10 @@ fuzz_target!(|data: &[u8]| {
     assert_eq!(model.to_bytes(), file, "round trip");
 
     let macs = config.macs().expect("an accepted configuration is valid");
-    if macs > MAX_RUN_MACS {
+    if macs > cat_fuzz::MAX_RUN_MACS {
         return;
     }
-    let input: Vec<u8> = (0..config.input_len())
-        .map(|i| (i as u8).wrapping_mul(37) ^ flags)
-        .collect();
+    let input = cat_fuzz::model_input(config.input_len(), flags);
     let out = model
         .forward_u8(&input)
         .expect("the input has the model's size");

@@ -14,7 +14,7 @@
 //!   give the same bytes and statistics. Any panic is a bug.
 //!
 //! An accepted blob whose configuration would take long to run (the image size is free
-//! of the blob's size) is parsed and checked but not run: see [`MAX_RUN_MACS`].
+//! of the blob's size) is parsed and checked but not run: see [`cat_fuzz::MAX_RUN_MACS`].
 #![no_main]
 
 use cat_int8::format::{output_table_len, QuantizedModel};
@@ -23,10 +23,6 @@ use cat_int8::kernels::prepared::Prepared;
 use cat_int8::kernels::{dsp::Dsp, mve::Mve, Kernels};
 use cat_int8::{arena_bytes, run, run_with, Model};
 use libfuzzer_sys::fuzz_target;
-
-/// Largest model (multiply-accumulates per frame) the target runs, to keep an iteration
-/// in milliseconds; the seed models take a few thousand.
-const MAX_RUN_MACS: u64 = 2_000_000;
 
 fuzz_target!(|data: &[u8]| {
     let Some((flags, blob)) = cat_fuzz::sealed_file(data) else {
@@ -55,12 +51,10 @@ fuzz_target!(|data: &[u8]| {
     assert_eq!(owned.to_bytes().as_deref(), Ok(&blob[..]), "round trip");
 
     let macs = config.macs().expect("an accepted configuration is valid");
-    if macs > MAX_RUN_MACS {
+    if macs > cat_fuzz::MAX_RUN_MACS {
         return;
     }
-    let input: Vec<u8> = (0..config.input_len())
-        .map(|i| (i as u8).wrapping_mul(37) ^ flags)
-        .collect();
+    let input = cat_fuzz::model_input(config.input_len(), flags);
     let mut arena = vec![0xA5u8; model.arena_bytes()];
     let mut expected = vec![0u8; config.output_len()];
     let stats = run(&model, &input, &mut expected, &mut arena).expect("buffers are sized");

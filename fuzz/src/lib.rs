@@ -1,7 +1,8 @@
-//! What the fuzz targets share: the flag byte that lets a mutated `cat-int8` file (the
-//! int8 blob `.cat8` and the float model `.catf` have the same envelope: magic, version,
-//! header length, declared length at bytes 8..12, CRC-32 in the last four bytes) get past
-//! its length and checksum checks to the structural ones.
+//! What the fuzz targets share: the model targets' run limit and input, and the flag byte
+//! that lets a mutated `cat-int8` file (the int8 blob `.cat8` and the float model `.catf`
+//! have the same envelope: magic, version, header length, declared length at bytes 8..12,
+//! CRC-32 in the last four bytes) get past its length and checksum checks to the
+//! structural ones.
 
 /// Splits a fuzz input into its flag byte and the file, and applies the flags: bit 1
 /// writes the file's length into its declared-length field (bytes 8..12); bit 0 then
@@ -23,4 +24,17 @@ pub fn sealed_file(data: &[u8]) -> Option<(u8, Vec<u8>)> {
         }
     }
     Some((flags, file))
+}
+
+/// Largest model (multiply-accumulates per frame) the model targets run, to keep an
+/// iteration in milliseconds; the seed models take a few thousand. Larger accepted models
+/// are checked but not run.
+pub const MAX_RUN_MACS: u64 = 2_000_000;
+
+/// The deterministic network input the model targets run on: `len` bytes that depend on
+/// the input's flag byte.
+pub fn model_input(len: usize, flags: u8) -> Vec<u8> {
+    (0..len)
+        .map(|i| (i as u8).wrapping_mul(37) ^ flags)
+        .collect()
 }
