@@ -520,7 +520,7 @@ impl<'a> Model<'a> {
             model.check_stage(s)?;
         }
         if let OutputTable::Residual(t) = model.output_table() {
-            if (0..=255u8).any(|q| correction_at(t, q).abs() > MAX_CORRECTION) {
+            if (0..=255u8).any(|q| correction_at(t, q).unsigned_abs() > MAX_CORRECTION as u16) {
                 return Err(FormatError::Inconsistent(
                     "a correction of the residual output table is outside [-255, 255]",
                 ));

@@ -208,15 +208,18 @@ fn bad_residual_files_are_rejected() {
         edit(&q.blob, &|b| b[FLAGS] = 3),
         Some(FormatError::Inconsistent("unknown configuration flags"))
     );
-    // A correction beyond the u8 range.
+    // A correction beyond the u8 range, either way (i16::MIN has no i16 magnitude).
     let end = q.blob.len() - 4;
-    assert_eq!(
-        edit(&q.blob, &|b| b[end - 2..end]
-            .copy_from_slice(&256i16.to_le_bytes())),
-        Some(FormatError::Inconsistent(
-            "a correction of the residual output table is outside [-255, 255]"
-        ))
-    );
+    for bad in [256i16, -256, i16::MIN, i16::MAX] {
+        assert_eq!(
+            edit(&q.blob, &|b| b[end - 2..end]
+                .copy_from_slice(&bad.to_le_bytes())),
+            Some(FormatError::Inconsistent(
+                "a correction of the residual output table is outside [-255, 255]"
+            )),
+            "correction {bad}"
+        );
+    }
     assert_eq!(
         edit(&q.blob, &|b| b[end - 2..end]
             .copy_from_slice(&(-255i16).to_le_bytes())),
