@@ -80,7 +80,11 @@ fn short_demo_writes_a_parseable_report() {
     // Each run: the ground-truth check covers the lost frames, which are listed; the
     // keyframes are written; the columns ran at their own sizes.
     let runs = args.out.join("runs/scene_05");
-    for (variant, size) in [("plain", [256, 192]), ("cat-int8", [128, 96])] {
+    for (variant, size) in [
+        ("plain", [256, 192]),
+        ("cat-int8", [128, 96]),
+        ("cat-int8-affine", [128, 96]),
+    ] {
         let dir = runs.join(variant).join("flashlight/reloc");
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap())
@@ -98,6 +102,23 @@ fn short_demo_writes_a_parseable_report() {
         assert_eq!(json["size"], serde_json::json!(size), "{variant}");
         assert!(dir.join("keyframes.txt").is_file());
     }
+    // The int8 CAT's column with the affine estimation estimates a gain; the one without
+    // keeps it at 1.
+    let gains = |variant: &str| -> Vec<f64> {
+        let csv = std::fs::read_to_string(runs.join(variant).join("global/vo/frames.csv")).unwrap();
+        let mut lines = csv.lines();
+        let k = lines
+            .next()
+            .unwrap()
+            .split(',')
+            .position(|c| c == "gain")
+            .unwrap();
+        lines
+            .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
+            .collect()
+    };
+    assert!(gains("cat-int8").iter().all(|&g| g == 1.0));
+    assert!(gains("cat-int8-affine").iter().any(|&g| g != 1.0));
     let report = std::fs::read_to_string(args.out.join("report.md")).unwrap();
     for want in [
         "## Verdicts",
@@ -106,6 +127,7 @@ fn short_demo_writes_a_parseable_report() {
         "paper: with CAT",
         "Step durations: render scene_05",
         "without CAT at 256x192",
+        "relocalization, int8 CAT + affine, `global`",
     ] {
         assert!(report.contains(want), "{want}: {report}");
     }

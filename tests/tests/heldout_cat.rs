@@ -80,10 +80,11 @@ fn int8_cat_relocalizes_every_held_out_scene() {
             let input = p.input(&seq).unwrap();
             let mut row = [0.0; 2];
             let mut near = [0.0; 2];
-            for (a, affine) in [false, true].into_iter().enumerate() {
-                let mut cfg = p.config;
-                cfg.align.affine = affine;
-                let run = Pipeline::with_config(Variant::Int8Cat, &cats, cfg)
+            for (a, variant) in [Variant::Int8Cat, Variant::Int8CatAffine]
+                .into_iter()
+                .enumerate()
+            {
+                let run = Pipeline::for_sequence(variant, &cats, &seq)
                     .unwrap()
                     .reloc(&input, &map, true)
                     .unwrap();
@@ -113,7 +114,11 @@ fn int8_cat_relocalizes_every_held_out_scene() {
         }
     }
     for (k, cond) in CONDITIONS.iter().enumerate() {
-        for (a, name) in ["int8 CAT", "int8 CAT + affine"].iter().enumerate() {
+        for (a, name) in [Variant::Int8Cat, Variant::Int8CatAffine]
+            .map(Variant::name)
+            .iter()
+            .enumerate()
+        {
             let v = &tracked[k][a];
             let (lo, hi) = (
                 v.iter().copied().fold(f64::INFINITY, f64::min),

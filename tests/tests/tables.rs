@@ -359,8 +359,9 @@ fn kitti_tables_light_dark_and_a_broken_calibration() {
     std::fs::remove_dir_all(&tmp).unwrap();
 }
 
-/// `host-sim demo --dataset-root`: every variant (without CAT, affine, float and int8 CAT),
-/// tables with a sequence column, plots named by sequence and the report.
+/// `host-sim demo --dataset-root`: every variant (without CAT, affine, float and int8 CAT,
+/// int8 CAT + affine), tables with a sequence column, plots named by sequence and the
+/// report.
 #[test]
 fn demo_on_a_dataset_root() {
     let tmp = temp("demo-root");
@@ -388,7 +389,16 @@ fn demo_on_a_dataset_root() {
     };
     let e = run_demo(&args).unwrap();
     let names: Vec<&str> = e.variants.iter().map(|v| v.name()).collect();
-    assert_eq!(names, ["without CAT", "affine", "float CAT", "int8 CAT"]);
+    assert_eq!(
+        names,
+        [
+            "without CAT",
+            "affine",
+            "float CAT",
+            "int8 CAT",
+            "int8 CAT + affine"
+        ]
+    );
     let [vo, reloc] = check_tables(&args.out, &names);
     let want = [row("Scene05", "overcast"), row("Scene05", "global")];
     assert_eq!(vo, want);

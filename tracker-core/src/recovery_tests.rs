@@ -263,6 +263,52 @@ fn relocalization_recovers_from_a_blackout() {
     }
 }
 
+/// A camera that speeds up along the taught path, is blacked out, and comes back the
+/// other way at the same speed: the velocity before the blackout points the wrong way.
+/// After the recovery the relocalizer must not apply it again (the frame after the
+/// recovery would fail the jump test, and so would every frame after each further
+/// recovery: tracked and lost in turn); every frame from the recovery on tracks.
+#[test]
+fn a_stale_velocity_is_not_applied_after_a_recovery() {
+    let cfg = Config::ethl();
+    let (_, bytes) = teach(cfg, room_path(0), &room_frames(90, 0..0));
+    let map = MapView::parse(&bytes, &meta(&cfg)).unwrap();
+    // Path indices: speeding up to 8 a frame (about 11 cm), 4 dark frames at the far end,
+    // then back at 8 a frame (a stale velocity predicts about 19 cm from the truth, past
+    // the 15 cm jump limit).
+    let mut path = vec![0, 1, 3, 6, 10, 15, 21, 28, 36, 44, 52, 60];
+    let dark = path.len()..path.len() + 4;
+    path.extend([60; 4]);
+    path.extend((0..7).map(|k| 52 - 8 * k));
+    let mut reloc = relocalizer(&map, cfg, room_path(0));
+    let results: Vec<RelocResult> = path
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let (mut g, _) = render(&room_path(p));
+            if dark.contains(&i) {
+                g.fill(0);
+            }
+            reloc.track(Gray::U8(&g)).unwrap()
+        })
+        .collect();
+    let status: Vec<Status> = results.iter().map(|r| r.track.status).collect();
+    let first = recovered_at(|i| status[i], dark.end, path.len());
+    assert!(first < dark.end + 3, "recovered at {first}: {status:?}");
+    for (i, r) in results.iter().enumerate() {
+        assert_eq!(
+            r.track.status == Status::Tracked,
+            !(dark.start..first).contains(&i),
+            "frame {i}: {status:?}"
+        );
+        if r.track.status == Status::Tracked {
+            let (et, er) = pose_error(&r.track.camera_to_world, &room_path(path[i]));
+            assert!(et < 0.01 && er < 0.3, "frame {i}: {et} m {er} deg");
+        }
+    }
+    assert_eq!(reloc.stats().recoveries, 1);
+}
+
 /// Poses no camera has: NaN, infinite, huge, at the limit of `f32`.
 fn bad_poses() -> Vec<Se3> {
     let nan_rotation = So3 {

@@ -36,7 +36,8 @@
 //!
 //! # Recovery after lost frames
 //! A lost frame reports the prediction as its pose (the last finite pose when the
-//! prediction is not finite), keeps the velocity, and the run never stops. The frame after
+//! prediction is not finite), keeps the velocity for the predictions while it lasts, and the
+//! run never stops. The frame after
 //! a lost one (or a frame whose prediction shares no view with any keyframe, or the first
 //! frame when the initial guess is not finite) runs the *recovery search* instead of step
 //! 3 and 4: it gathers at most [`SEARCH_STARTS`] starts, each a keyframe and a starting pose:
@@ -56,8 +57,11 @@
 //! (the tests check it).
 //!
 //! The velocity is only measured between two consecutive tracked frames: the first frame
-//! and a recovery keep the previous velocity (zero at the start), so the error of the
-//! initial guess or of a lost stretch's predictions is not extrapolated. A tracked frame
+//! and a recovery set it to zero, so the error of the initial guess or of a lost
+//! stretch's predictions is not extrapolated, and a velocity that led to the loss (a
+//! wrong pose taken for tracked just before it) is not applied again to the frame after
+//! the recovery, which would fail the jump test on it and every frame after another
+//! recovery, tracked and lost in turn. A tracked frame
 //! after a lost one counts as a recovery ([`RelocStats::recoveries`], with the frames it
 //! took in [`RelocStats::recovery`]).
 //!
@@ -740,9 +744,11 @@ where
                 }
                 self.last_tracked_keyframe = Some(a.keyframe);
                 self.affine = a.affine;
-                if self.prev_tracked {
-                    self.motion = self.pose.inverse() * a.pose;
-                }
+                self.motion = if self.prev_tracked {
+                    self.pose.inverse() * a.pose
+                } else {
+                    Se3::IDENTITY
+                };
                 (Some(a.keyframe), Status::Tracked, a.stats, a.pose)
             }
             lost => {

@@ -2,7 +2,8 @@
 //! shipped CAT never saw ([`shipped::DEMO_SCENES`] by default) under every illumination
 //! condition, runs visual odometry and relocalization (against a map made in the canonical
 //! condition) without the CAT, with affine brightness compensation, with the float CAT and
-//! with the int8 CAT (the board's pipeline: the firmware's engine and tracker preset), each
+//! with the int8 CAT (the board's pipeline: the firmware's engine and tracker preset) and
+//! with the int8 CAT plus the affine estimation on its output, each
 //! at its own working size (256x192 without a CAT, the model's input size with one;
 //! `--size` sets one for all), and writes the paper's Tables I and II for each scene with
 //! their mean and worst, plots and a `report.md` whose verdicts use the worst scene. Each

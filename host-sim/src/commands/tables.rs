@@ -16,7 +16,8 @@
 //! Columns: without CAT; with `--affine` the per-frame affine brightness baseline; with
 //! `--cat` the float CAT (`model.catf`) and the int8 CAT (`model.cat8`, the firmware's
 //! engine and, on ETHL, the firmware's tracker preset), whichever the model folder has (or
-//! the one file named). Each column runs at its own working size: without CAT and affine
+//! the one file named); with both, also the int8 CAT with the affine estimation on its
+//! output. Each column runs at its own working size: without CAT and affine
 //! at the paper's 256x192, each CAT at its model's input size (the tables' notes say
 //! which); `--size` sets one size for every column (which a CAT must take). Segment
 //! lengths are the dataset's (`--segments` overrides them).
@@ -55,7 +56,8 @@ pub struct TablesArgs {
     /// or one `.catf` or `.cat8` file.
     #[arg(long)]
     pub cat: Option<PathBuf>,
-    /// Also the classical baseline: per-frame affine brightness estimation.
+    /// Also the classical baseline, per-frame affine brightness estimation (and, with
+    /// `--cat`, the int8 CAT with it).
     #[arg(long)]
     pub affine: bool,
     /// Output folder.

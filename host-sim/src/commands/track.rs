@@ -37,14 +37,16 @@ pub struct SequenceArgs {
     pub quiet: bool,
 }
 
-/// What the tracker sees: the frames, the affine baseline, or a CAT's output.
+/// What the tracker sees: the frames, the affine baseline, or a CAT's output (with or
+/// without the affine estimation on it).
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct VariantArgs {
     /// CAT model to run before tracking: a `.catf` or `.cat8` file, or a model folder
     /// (its `model.cat8`, what the board runs, else its `model.catf`).
-    #[arg(long, conflicts_with = "affine")]
+    #[arg(long)]
     pub cat: Option<PathBuf>,
-    /// Estimate an affine brightness change per frame (the classical baseline to the CAT).
+    /// Estimate an affine brightness change per frame: alone, the classical baseline to the
+    /// CAT; with `--cat`, on the CAT's output (what the CAT leaves of a light change).
     #[arg(long)]
     pub affine: bool,
 }

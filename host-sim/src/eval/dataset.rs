@@ -173,7 +173,7 @@ impl Loaded {
 fn panel_size(opts: &RunOptions<'_>) -> (usize, usize) {
     opts.variants
         .iter()
-        .position(|v| v.is_cat())
+        .position(|v| v.in_cat_panel())
         .map_or(opts.sizes[0], |k| opts.sizes[k])
 }
 
@@ -272,7 +272,7 @@ fn run_condition(
                         .transpose()
                 },
             );
-            let image = v.is_cat().then(|| input.image(mid).clone());
+            let image = v.in_cat_panel().then(|| input.image(mid).clone());
             Ok((
                 Cell {
                     vo: vo?,

@@ -2,7 +2,8 @@
 //! command (and for the host side of the firmware test).
 //!
 //! A [`Variant`] says what the tracker sees of a frame: its own gray image (without CAT, or
-//! with the tracker's affine brightness estimation) or a CAT's output (float or int8). A
+//! with the tracker's affine brightness estimation) or a CAT's output (float or int8, with
+//! or without the affine estimation on it: what a CAT leaves of a light change). A
 //! [`Pipeline`] is a variant with its model and tracker configuration; it turns a sequence
 //! into the tracker's input ([`Pipeline::input`]: the CAT runs here, over all frames, with
 //! one engine per worker) and runs visual odometry ([`Pipeline::vo`]), mapping
@@ -49,6 +50,11 @@ pub enum Variant {
     FloatCat,
     /// The int8 CAT's output (the firmware's engine).
     Int8Cat,
+    /// The float CAT's output, with per-frame affine brightness estimation in the tracker.
+    FloatCatAffine,
+    /// The int8 CAT's output, with per-frame affine brightness estimation in the tracker
+    /// (the board's pipeline with `align.affine` on).
+    Int8CatAffine,
 }
 
 impl Variant {
@@ -59,6 +65,8 @@ impl Variant {
             Variant::Affine => "affine",
             Variant::FloatCat => "float CAT",
             Variant::Int8Cat => "int8 CAT",
+            Variant::FloatCatAffine => "float CAT + affine",
+            Variant::Int8CatAffine => "int8 CAT + affine",
         }
     }
 
@@ -69,21 +77,41 @@ impl Variant {
             Variant::Affine => "affine",
             Variant::FloatCat => "cat-float",
             Variant::Int8Cat => "cat-int8",
+            Variant::FloatCatAffine => "cat-float-affine",
+            Variant::Int8CatAffine => "cat-int8-affine",
         }
     }
 
     /// The CAT precision the variant runs, if it runs one.
     pub fn precision(self) -> Option<Precision> {
         match self {
-            Variant::FloatCat => Some(Precision::Float),
-            Variant::Int8Cat => Some(Precision::Int8),
+            Variant::FloatCat | Variant::FloatCatAffine => Some(Precision::Float),
+            Variant::Int8Cat | Variant::Int8CatAffine => Some(Precision::Int8),
             Variant::Plain | Variant::Affine => None,
         }
     }
 
-    /// Whether the variant tracks a CAT's output.
-    pub fn is_cat(self) -> bool {
-        self.precision().is_some()
+    /// Whether the CAT panels show this variant's images: a CAT's own column (the one with
+    /// the affine estimation sees the same images).
+    pub fn in_cat_panel(self) -> bool {
+        self.precision().is_some() && !self.affine()
+    }
+
+    /// Whether the tracker estimates an affine brightness change per frame.
+    pub fn affine(self) -> bool {
+        matches!(
+            self,
+            Variant::Affine | Variant::FloatCatAffine | Variant::Int8CatAffine
+        )
+    }
+
+    /// The same input with the affine brightness estimation on.
+    pub fn with_affine(self) -> Variant {
+        match self {
+            Variant::Plain | Variant::Affine => Variant::Affine,
+            Variant::FloatCat | Variant::FloatCatAffine => Variant::FloatCatAffine,
+            Variant::Int8Cat | Variant::Int8CatAffine => Variant::Int8CatAffine,
+        }
     }
 
     /// The variant that runs `cat`.
@@ -94,46 +122,52 @@ impl Variant {
         }
     }
 
-    /// The variant of a single-run command's options: the CAT of `--cat`, the affine
-    /// baseline with `--affine`, else the frames as they are.
+    /// The variant of a single-run command's options: the CAT of `--cat` or the frames,
+    /// with the affine estimation when `affine` (`--affine`).
     pub fn of_options(cat: Option<&Cat>, affine: bool) -> Variant {
-        match (cat, affine) {
-            (Some(c), _) => Variant::of(c),
-            (None, true) => Variant::Affine,
-            (None, false) => Variant::Plain,
+        let v = cat.map_or(Variant::Plain, Variant::of);
+        if affine {
+            v.with_affine()
+        } else {
+            v
         }
     }
 
-    /// The columns of a table: without CAT, the affine baseline when `affine`, then one
-    /// per model of `cats`.
+    /// The columns of a table: without CAT, the affine baseline when `affine`, one per
+    /// model of `cats`, then, when `affine`, the int8 CAT with the affine estimation (the
+    /// board's pipeline with it on; the float CAT is the int8 one's reference and gets no
+    /// such column).
     pub fn columns(affine: bool, cats: &[Cat]) -> Vec<Variant> {
         let mut v = vec![Variant::Plain];
         if affine {
             v.push(Variant::Affine);
         }
         v.extend(cats.iter().map(Variant::of));
+        if affine && v.contains(&Variant::Int8Cat) {
+            v.push(Variant::Int8CatAffine);
+        }
         v
     }
 
     /// The tracker configuration of this variant on `seq`: the dataset's preset (the int8
     /// CAT: the board's, where the board runs such data), with affine brightness
-    /// estimation for [`Variant::Affine`].
+    /// estimation exactly for the variants that have it ([`Variant::affine`]).
     pub fn config(self, seq: &LoadedSequence) -> Config {
-        let board = match self {
-            Variant::Int8Cat => seq.kind.board_preset(),
+        let board = match self.precision() {
+            Some(Precision::Int8) => seq.kind.board_preset(),
             _ => None,
         };
         let mut cfg = board.unwrap_or_else(|| seq.preset());
-        cfg.align.affine = self == Variant::Affine;
+        cfg.align.affine = self.affine();
         cfg
     }
 
     /// The tracker configuration of this variant with `preset` chosen by the user in place
     /// of the dataset's: the preset as it is, with affine brightness estimation switched on
-    /// for [`Variant::Affine`] (never off: [`Preset::Handheld`] has it on).
+    /// for the variants that have it (never off: [`Preset::Handheld`] has it on).
     pub fn config_with(self, preset: Preset) -> Config {
         let mut cfg = preset.config();
-        cfg.align.affine |= self == Variant::Affine;
+        cfg.align.affine |= self.affine();
         cfg
     }
 }
@@ -590,15 +624,34 @@ mod tests {
         assert_eq!(Variant::Int8Cat.config(&vkitti), Config::vkitti());
         let affine = Variant::Affine.config(&tum);
         assert!(affine.align.affine && !Variant::Plain.config(&tum).align.affine);
+        // The CAT with the affine estimation: the same preset, the brightness model on.
+        let mut board_affine = Config::embedded();
+        board_affine.align.affine = true;
+        assert_eq!(Variant::Int8CatAffine.config(&tum), board_affine);
+        let mut ethl_affine = Config::ethl();
+        ethl_affine.align.affine = true;
+        assert_eq!(Variant::FloatCatAffine.config(&tum), ethl_affine);
+        let cats = [shipped(Precision::Float), shipped(Precision::Int8)];
         assert_eq!(
-            Variant::columns(true, &[shipped(Precision::Float), shipped(Precision::Int8)]),
+            Variant::columns(true, &cats),
             [
                 Variant::Plain,
                 Variant::Affine,
                 Variant::FloatCat,
-                Variant::Int8Cat
+                Variant::Int8Cat,
+                Variant::Int8CatAffine
             ]
         );
+        assert_eq!(
+            Variant::columns(false, &cats),
+            [Variant::Plain, Variant::FloatCat, Variant::Int8Cat]
+        );
+        assert_eq!(
+            Variant::of_options(Some(&cats[0]), true),
+            Variant::FloatCatAffine
+        );
+        assert_eq!(Variant::of_options(Some(&cats[1]), false), Variant::Int8Cat);
+        assert_eq!(Variant::of_options(None, true), Variant::Affine);
         // A CAT variant needs its model.
         let int8 = [shipped(Precision::Int8)];
         let e = Pipeline::for_sequence(Variant::FloatCat, &int8, &tum).unwrap_err();

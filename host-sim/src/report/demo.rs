@@ -56,6 +56,16 @@ fn column_text(v: Variant) -> String {
                 levels - 1
             )
         }
+        Variant::FloatCatAffine => {
+            "float CAT + affine: the float model's output, with the tracker estimating a \
+             brightness gain and bias per frame"
+                .into()
+        }
+        Variant::Int8CatAffine => {
+            "int8 CAT + affine: the board's pipeline with the tracker estimating a brightness \
+             gain and bias per frame on the CAT's output (`align.affine` on)"
+                .into()
+        }
     }
 }
 
@@ -182,15 +192,28 @@ fn judged(all: &[TableRow]) -> Vec<&TableRow> {
     }
 }
 
-/// The verdicts on the project's targets, from the worst sequence: relocalization with the
-/// int8 CAT tracks at least 95 % of frames under `local`, `global` and `local_global`;
-/// the int8 CAT's VO error under `global` is at most 1.5 times that in the canonical
-/// condition. Both by the paper's figures (frames before the first loss, its translational
-/// error).
+/// The verdicts on the project's targets, from the worst sequence, for the int8 CAT and,
+/// where it has a column, the int8 CAT with the affine estimation: relocalization tracks
+/// at least 95 % of frames under `local`, `global` and `local_global`; the VO error under
+/// `global` is at most 1.5 times that in the canonical condition. Both by the paper's
+/// figures (frames before the first loss, its translational error).
 fn verdicts(eval: &Evaluation) -> Vec<String> {
-    let Some(k) = eval.variants.iter().position(|&v| v == Variant::Int8Cat) else {
+    let judged: Vec<String> = [Variant::Int8Cat, Variant::Int8CatAffine]
+        .into_iter()
+        .filter_map(|v| {
+            let k = eval.variants.iter().position(|&c| c == v)?;
+            Some(verdicts_of(eval, k, v.name()))
+        })
+        .flatten()
+        .collect();
+    if judged.is_empty() {
         return vec!["no int8 CAT column: no verdict".into()];
-    };
+    }
+    judged
+}
+
+/// [`verdicts`] for the column `k`, named `name` in them.
+fn verdicts_of(eval: &Evaluation, k: usize, name: &str) -> Vec<String> {
     let mut out = Vec::new();
     let reloc = rows(eval, Task::Reloc);
     let of = if reloc.iter().any(TableRow::is_summary) {
@@ -209,7 +232,7 @@ fn verdicts(eval: &Evaluation) -> Vec<String> {
         };
         let v = r.values[before][k].unwrap_or(0.0);
         out.push(format!(
-            "relocalization, int8 CAT, `{cond}`: {v:.2} % of frames before the first loss ({of}; \
+            "relocalization, {name}, `{cond}`: {v:.2} % of frames before the first loss ({of}; \
              target 95 %): **{}**; {} % tracked over the whole run, {} % within 5 cm / 3 deg \
              (each figure's own {of})",
             if v >= 95.0 { "met" } else { "not met" },
@@ -247,13 +270,14 @@ fn verdicts(eval: &Evaluation) -> Vec<String> {
             .map(|r| r.into_iter().fold(0.0, f64::max));
         out.push(match worst {
             Some(w) => format!(
-                "VO, int8 CAT: the paper's translational error under `global` is {w:.2}x that in \
+                "VO, {name}: the paper's translational error under `global` is {w:.2}x that in \
                  the canonical condition ({of}; target at most 1.5x): **{}**",
                 if w <= 1.5 { "met" } else { "not met" }
             ),
-            None => "VO, int8 CAT, `global` against the canonical condition: no figure in some \
-                     sequence: **not met**"
-                .into(),
+            None => format!(
+                "VO, {name}, `global` against the canonical condition: no figure in some \
+                 sequence: **not met**"
+            ),
         });
     }
     out
@@ -352,7 +376,7 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
         columns.extend(
             eval.variants
                 .iter()
-                .filter(|v| v.is_cat())
+                .filter(|v| v.in_cat_panel())
                 .map(|v| v.name()),
         );
         if s.canonical.is_some() {
