@@ -1,5 +1,6 @@
 //! The command line as a whole: one option name per concept (`--cat` for a CAT model on
-//! every command that takes one), value enums for closed sets, and help texts that say
+//! every command that takes one, `--affine` for the affine estimation, with or without
+//! it), value enums for closed sets, and help texts that say
 //! what the shipped model's card and training state say.
 
 use clap::{CommandFactory, Parser};
@@ -34,9 +35,15 @@ fn every_command_that_takes_a_model_calls_it_cat() {
         with_affine.extend(seq);
         with_affine.push("--affine");
         assert!(parse(&with_affine).is_ok(), "{with_affine:?}");
-        // A CAT and the affine baseline are two variants, not one.
+        // Together: the CAT with the affine estimation on its output.
         with_cat.push("--affine");
-        assert!(parse(&with_cat).is_err(), "{with_cat:?}");
+        let variant = match parse(&with_cat) {
+            Ok(Command::Vo(v)) => v.track.variant,
+            Ok(Command::Map(m)) => m.track.variant,
+            Ok(Command::Reloc(r)) => r.track.variant,
+            other => panic!("{with_cat:?}: {other:?}"),
+        };
+        assert!(variant.affine && variant.cat.is_some(), "{with_cat:?}");
         let mut with_model = cmd.clone();
         with_model.extend(seq);
         with_model.extend(["--model", "models/micro"]);
