@@ -259,7 +259,8 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
         mode,
         frames,
     } = source.session().map_err(Failure::Source)?;
-    let cfg = PRESET;
+    let mut cfg = PRESET;
+    cfg.align.affine = mode.affine;
     let buffers = Buffers { floats, points };
     let meta = MapMeta {
         camera,

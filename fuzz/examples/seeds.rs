@@ -72,7 +72,7 @@ fn write(dir: &Path, name: &str, flags: u8, bytes: &[u8]) {
 }
 
 /// Valid frame stream headers (no flag byte: the target reads the header as is): VO from
-/// the identity, and CAT with relocalization from a turned pose.
+/// the identity, and CAT with relocalization and the affine estimation from a turned pose.
 fn header_seeds() -> Vec<(&'static str, [u8; firmware_link::stream::HEADER_LEN])> {
     use firmware_link::stream::{encode, Header};
     let vo = Header {
@@ -84,12 +84,14 @@ fn header_seeds() -> Vec<(&'static str, [u8; firmware_link::stream::HEADER_LEN])
         translation: [0.0; 3],
         cat: false,
         reloc: false,
+        affine: false,
     };
     let reloc = Header {
         rotation: [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]],
         translation: [1.5, -0.25, 0.75],
         cat: true,
         reloc: true,
+        affine: true,
         ..vo
     };
     vec![

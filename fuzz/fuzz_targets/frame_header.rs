@@ -3,7 +3,7 @@
 //!
 //! The input is the header's bytes (shorter inputs are padded with zeros, longer ones cut).
 //! The contract checked: no panic; an accepted header has the firmware's frame size, only
-//! the two known mode bits, finite intrinsics with positive focal lengths, and a finite
+//! the three known mode bits, finite intrinsics with positive focal lengths, and a finite
 //! initial pose whose rotation is one (`is_rotation`); and it encodes to the very same
 //! bytes.
 #![no_main]

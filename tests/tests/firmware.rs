@@ -16,7 +16,7 @@
 
 use host_sim::convert::{to_pose, to_se3};
 use host_sim::data::image::{GrayImage, RgbImage};
-use host_sim::data::stream::{encode, write, MODE_CAT, MODE_RELOC};
+use host_sim::data::stream::{encode, write, MODE_AFFINE, MODE_CAT, MODE_RELOC};
 use host_sim::data::tum::Frame;
 use host_sim::data::{DatasetKind, DepthKind, LoadedSequence};
 use host_sim::pipeline::{Pipeline, Variant};
@@ -221,6 +221,33 @@ fn firmware_matches_the_host_bit_for_bit() {
     println!(
         "firmware CAT + relocalization: {tracked}/{} frames tracked, poses bit-identical to the host",
         got.len()
+    );
+    // The same with the affine estimation on the CAT's output (mode bit 2): the host's
+    // "int8 CAT + affine" variant.
+    let affine = Pipeline::for_sequence(Variant::Int8CatAffine, &cats, &global).unwrap();
+    let expected_affine = pose_lines(&affine.reloc(&global_in, &map, true).unwrap());
+    assert_ne!(
+        expected_affine, expected,
+        "the affine model changes nothing"
+    );
+    write(
+        &tmp.join("frames.bin"),
+        &stream(&global, MODE_CAT | MODE_RELOC | MODE_AFFINE),
+    )
+    .unwrap();
+    let (ok, out) = run_qemu(&elf, &tmp);
+    assert!(ok, "firmware failed:\n{out}");
+    let got = out.info("pose ");
+    assert_eq!(
+        got, expected_affine,
+        "CAT + affine + relocalization poses differ from the host"
+    );
+    let tracked = got.iter().filter(|l| l.contains(" tracked ")).count();
+    let (_, track_cost) = costs(&out);
+    println!(
+        "firmware CAT + affine + relocalization: {tracked}/{} frames tracked, poses bit-identical to the host; tracking {:.2} M instructions per frame",
+        got.len(),
+        track_cost / 1e6
     );
 
     // 3. Bad input is reported and halts with a failure code.

@@ -35,6 +35,9 @@ pub struct Header {
     pub cat: bool,
     /// Mode bit 1: relocalize against the embedded map.
     pub reloc: bool,
+    /// Mode bit 2: estimate an affine brightness change per frame in the tracker (on the
+    /// CAT's output with bit 0).
+    pub affine: bool,
 }
 
 /// What is wrong with a header.
@@ -44,7 +47,7 @@ pub enum HeaderError {
     Magic,
     /// A frame size other than the firmware's.
     Size,
-    /// Mode bits other than 0 and 1.
+    /// Mode bits other than 0, 1 and 2.
     ModeBits,
     /// Intrinsics that are not finite, or a focal length that is not positive.
     Camera,
@@ -108,7 +111,7 @@ pub fn parse(b: &[u8; HEADER_LEN], width: usize, height: usize) -> Result<Header
         return Err(HeaderError::Size);
     }
     let mode = u32_at(b, 84);
-    if mode & !3 != 0 {
+    if mode & !7 != 0 {
         return Err(HeaderError::ModeBits);
     }
     let camera = [f32_at(b, 20), f32_at(b, 24), f32_at(b, 28), f32_at(b, 32)];
@@ -132,6 +135,7 @@ pub fn parse(b: &[u8; HEADER_LEN], width: usize, height: usize) -> Result<Header
         translation,
         cat: mode & 1 != 0,
         reloc: mode & 2 != 0,
+        affine: mode & 4 != 0,
     })
 }
 
@@ -139,7 +143,7 @@ pub fn parse(b: &[u8; HEADER_LEN], width: usize, height: usize) -> Result<Header
 pub fn encode(h: &Header) -> [u8; HEADER_LEN] {
     let mut b = [0u8; HEADER_LEN];
     b[..8].copy_from_slice(MAGIC);
-    let mode = u32::from(h.cat) | (u32::from(h.reloc) << 1);
+    let mode = u32::from(h.cat) | (u32::from(h.reloc) << 1) | (u32::from(h.affine) << 2);
     for (i, v) in [(8, h.width), (12, h.height), (16, h.frames), (84, mode)] {
         b[i..i + 4].copy_from_slice(&v.to_le_bytes());
     }
@@ -168,6 +172,7 @@ mod tests {
             translation: [0.5, -1.0, 2.0],
             cat: true,
             reloc: false,
+            affine: true,
         }
     }
 
@@ -180,9 +185,26 @@ mod tests {
         let mut m = b;
         m[0] = b'X';
         assert_eq!(parse(&m, 128, 96), Err(HeaderError::Magic));
-        let mut m = b;
-        m[84] = 4;
-        assert_eq!(parse(&m, 128, 96), Err(HeaderError::ModeBits));
+        for bit in 3..32 {
+            let mut m = b;
+            m[84..88].copy_from_slice(&(1u32 << bit | 5).to_le_bytes());
+            assert_eq!(parse(&m, 128, 96), Err(HeaderError::ModeBits), "bit {bit}");
+        }
+        // Each known bit reads back as its own flag.
+        for (mode, cat, reloc, affine) in [
+            (1, true, false, false),
+            (2, false, true, false),
+            (4, false, false, true),
+        ] {
+            let mut m = b;
+            m[84..88].copy_from_slice(&(mode as u32).to_le_bytes());
+            let got = parse(&m, 128, 96).unwrap();
+            assert_eq!(
+                (got.cat, got.reloc, got.affine),
+                (cat, reloc, affine),
+                "mode {mode}"
+            );
+        }
         let mut bad = h;
         bad.camera[0] = 0.0;
         assert_eq!(parse(&encode(&bad), 128, 96), Err(HeaderError::Camera));

@@ -70,6 +70,9 @@ pub struct Mode {
     /// Relocalize against the map embedded in the image (else visual odometry, which needs
     /// depth).
     pub reloc: bool,
+    /// Estimate an affine brightness change per frame in the tracker (`align.affine` of
+    /// the board's preset), on the CAT's output when the CAT runs.
+    pub affine: bool,
 }
 
 /// What a frame source announces before its first frame.

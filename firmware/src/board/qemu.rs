@@ -26,7 +26,7 @@
 //! | 16 | 4 | frame count (u32) |
 //! | 20 | 16 | fx, fy, cx, cy (f32) |
 //! | 36 | 48 | initial camera-to-world pose: rotation row-major (9 f32), translation (3 f32) |
-//! | 84 | 4 | mode (u32): bit 0 = run the CAT first, bit 1 = relocalize against the embedded map (else VO); other bits must be 0 |
+//! | 84 | 4 | mode (u32): bit 0 = run the CAT first, bit 1 = relocalize against the embedded map (else VO), bit 2 = affine brightness estimation in the tracker; other bits must be 0 |
 //! | 88 | ... | per frame: `width*height` gray bytes, then `width*height` depths (f32, metres) |
 //!
 //! The header is checked by `firmware_link::stream::parse` (finite intrinsics with
@@ -157,6 +157,7 @@ impl FrameSource for HostFrames {
             mode: Mode {
                 cat: h.cat,
                 reloc: h.reloc,
+                affine: h.affine,
             },
             frames: Some(h.frames),
         })

@@ -377,6 +377,9 @@ impl FrameSource for Dcmi {
             mode: Mode {
                 cat: true,
                 reloc: true,
+                // The board's preset as the paper runs the CAT; `true` adds the affine
+                // estimation on the CAT's output (the README's "int8 CAT + affine").
+                affine: false,
             },
             frames: None,
         })

@@ -12,9 +12,11 @@ pub const MAGIC: &[u8; 8] = b"CATFRM02";
 pub const MODE_CAT: u32 = 1;
 /// Mode bit: relocalize against the map embedded in the firmware (else VO).
 pub const MODE_RELOC: u32 = 2;
+/// Mode bit: estimate an affine brightness change per frame in the tracker.
+pub const MODE_AFFINE: u32 = 4;
 
 /// Encodes a stream of `(gray, depth)` frames of `width x height`, starting at `initial`,
-/// for the firmware `mode` ([`MODE_CAT`], [`MODE_RELOC`]).
+/// for the firmware `mode` ([`MODE_CAT`], [`MODE_RELOC`], [`MODE_AFFINE`]).
 ///
 /// # Errors
 /// [`Error::Invalid`] when a frame's buffers do not hold `width * height` samples.
