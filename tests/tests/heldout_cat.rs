@@ -11,7 +11,7 @@
 //! `CAT_HELDOUT_SEEDS` (default `2,3,4,5,6`) picks the seeds and `CAT_HELDOUT_DATA` the
 //! folder the renders are cached in (default `target/heldout`; seed `S` in `seedS/`, the
 //! layout `host-sim demo --seed S --scene 0 --data DIR` writes, so its renders can be
-//! reused).
+//! reused); `CAT_HELDOUT_MODEL` a model folder other than the shipped `models/micro`.
 
 use host_sim::data::synth::ensure_rendered;
 use host_sim::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
@@ -46,7 +46,10 @@ fn int8_cat_relocalizes_every_held_out_scene() {
     let data = std::env::var("CAT_HELDOUT_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|_| workspace().join("target/heldout"));
-    let (mut cats, _) = load_cats(&workspace().join("models/micro")).unwrap();
+    let model = std::env::var("CAT_HELDOUT_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| workspace().join("models/micro"));
+    let (mut cats, _) = load_cats(&model).unwrap();
     cats.retain(|c| c.precision() == Precision::Int8);
     let size = cats.first().expect("the shipped int8 CAT").size();
     // tracked[condition][affine] per seed.
