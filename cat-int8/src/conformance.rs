@@ -10,7 +10,8 @@
 //! * [`innermost`]: the innermost stages of a U-Net, every kernel on the
 //!   bottleneck sizes it meets, down and back up;
 //! * [`past_the_buffers`]: layers too deep or too wide for the stack buffers
-//!   of the DSP and optimised backends (the ones they hand on).
+//!   of the DSP and optimised backends (the ones they hand on), and those the
+//!   DSP backend runs on its halfword band.
 //!
 //! The parameters and inputs are the caller's to draw (the host suites keep
 //! them in vectors, the Cortex-M7 program in static buffers).
@@ -172,19 +173,29 @@ pub const fn square(
 /// transposed convolution with more input channels than its weight buffer
 /// ([`dsp::UP_WEIGHTS`]) and one whose input rows are too wide for two of them
 /// to fit its band ([`dsp::BAND`]), all of which it hands to the optimised
-/// backend; and a convolution deeper than the optimised backend's weight
-/// block ([`panel::MAX_DEPTH`]), which it hands to the reference.
-pub fn past_the_buffers() -> [StageShape; 4] {
+/// backend; a convolution deeper than the optimised backend's weight
+/// block ([`panel::MAX_DEPTH`]), which it hands to the reference; and two
+/// transposed convolutions that the DSP backend runs on its halfword band
+/// rather than its band of pair words: rows that fit the first but not, at
+/// their padded stride, the second ([`dsp::PAIR_BAND`]), and rows wider than
+/// the widest pair stride.
+pub fn past_the_buffers() -> [StageShape; 6] {
     let shape = square;
     let shapes = [
         shape(StageKind::Down, 70, (6, 6), 5, (3, 3)),
         shape(StageKind::Up, 130, (3, 3), 3, (6, 6)),
         shape(StageKind::Up, 40, (4, 120), 3, (8, 240)),
         shape(StageKind::Down, panel::MAX_DEPTH / 8 + 2, (4, 4), 6, (2, 2)),
+        shape(StageKind::Up, 100, (3, 38), 3, (6, 76)),
+        shape(StageKind::Up, 4, (2, 260), 3, (4, 520)),
     ];
     debug_assert!(2 * shapes[0].in_channels * 4 > dsp::MAX_DEPTH);
     debug_assert!(16 * shapes[1].in_channels > dsp::UP_WEIGHTS);
     debug_assert!(2 * shapes[2].in_channels * (shapes[2].in_width + 2) > dsp::BAND - 1);
     debug_assert!(2 * shapes[3].in_channels * 4 > panel::MAX_DEPTH);
+    // 100 rows of 40 halfwords fit twice; at the pair stride 48, not.
+    debug_assert!(2 * shapes[4].in_channels * 48 > dsp::PAIR_BAND);
+    debug_assert!(2 * shapes[4].in_channels * (shapes[4].in_width + 2) < dsp::BAND);
+    debug_assert!(shapes[5].in_width + 2 > 255);
     shapes
 }

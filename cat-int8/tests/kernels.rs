@@ -318,7 +318,9 @@ fn smlad_matches_the_instruction_definition() {
 
 #[test]
 fn dsp_instructions_match_their_definitions() {
-    use cat_int8::kernels::dsp::portable::{band_block, block, ssub16, sxtb16};
+    use cat_int8::kernels::dsp::portable::{
+        band_block, block, pair_block, pair_block4, ssub16, sxtb16,
+    };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
     let byte = |w: u32, i: u32| (w >> (8 * i)) as u8 as i8 as i16;
@@ -374,6 +376,23 @@ fn dsp_instructions_match_their_definitions() {
         for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
             let terms = &mut (0..rows).map(|k| (pixel(k, i), w[2 * k + j]));
             assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
+        }
+    }
+    // The pair-band blocks: rows 7 words apart.
+    let pairs: Vec<u32> = (0..200).map(|_| rng.next_u64() as u32).collect();
+    for rows in 0..20 {
+        let start = rows % 5;
+        let w: Vec<u32> = (0..2 * rows).map(|_| rng.next_u64() as u32).collect();
+        let acc = [3, -3, i32::MIN, 1 << 30];
+        let got = pair_block::<7>(&pairs, start, &w, acc);
+        for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let terms = &mut (0..rows).map(|k| (pairs[start + 7 * k + i], w[2 * k + j]));
+            assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
+        }
+        let got = pair_block4::<7>(&pairs, start, &w, acc);
+        for i in 0..4 {
+            let terms = &mut (0..rows).map(|k| (pairs[start + 7 * k + i], w[2 * k]));
+            assert_eq!(got[i], dot(acc[i], terms), "{rows} {i}");
         }
     }
     // smlad is the block of one pair step.

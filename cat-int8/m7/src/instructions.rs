@@ -2,7 +2,7 @@
 //! Cortex-M7) against their portable definitions (`dsp::portable`, the ones
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
-//! four) with random words.
+//! four) with random words, the pair-band loops at two strides.
 
 use cat_int8::kernels::dsp::{self, portable};
 use cat_int8::rng::SplitMix64;
@@ -61,6 +61,7 @@ pub fn check() -> Result<usize, &'static str> {
     let mut x = [0u32; 64];
     let mut w = [0u32; 64];
     let mut band = [0u16; 512];
+    let mut pairs = [0u32; 160];
     for round in 0..400 {
         x.iter_mut()
             .chain(w.iter_mut())
@@ -76,12 +77,32 @@ pub fn check() -> Result<usize, &'static str> {
         let rows = round % 25;
         let stride = 3 + (rng.next_u64() % 18) as usize;
         let start = (rng.next_u64() % 8) as usize;
-        let (w, band) = (&w[..2 * rows], &band[..]);
-        let want = portable::band_block(band, start, stride, w, acc);
-        if dsp::band_block(band, start, stride, w, acc) != want {
+        let (wb, band) = (&w[..2 * rows], &band[..]);
+        let want = portable::band_block(band, start, stride, wb, acc);
+        if dsp::band_block(band, start, stride, wb, acc) != want {
             return Err("band_block");
         }
-        count += 2;
+        // pair_block and pair_block4: 0 to 8 rows 6 words apart, 0 to 4 rows 34
+        // words apart, any start inside the band.
+        pairs.iter_mut().for_each(|v| *v = operand(&mut rng));
+        let (rows, start) = (round % 9, (rng.next_u64() % 100) as usize);
+        let w6 = &w[..2 * rows];
+        let (rows, start34) = (round % 5, (rng.next_u64() % 50) as usize);
+        let w34 = &w[..2 * rows];
+        let p = &pairs[..];
+        if dsp::pair_block::<6>(p, start, w6, acc) != portable::pair_block::<6>(p, start, w6, acc)
+            || dsp::pair_block::<34>(p, start34, w34, acc)
+                != portable::pair_block::<34>(p, start34, w34, acc)
+        {
+            return Err("pair_block");
+        }
+        if dsp::pair_block4::<6>(p, start, w6, acc) != portable::pair_block4::<6>(p, start, w6, acc)
+            || dsp::pair_block4::<34>(p, start34, w34, acc)
+                != portable::pair_block4::<34>(p, start34, w34, acc)
+        {
+            return Err("pair_block4");
+        }
+        count += 4;
     }
     Ok(count)
 }

@@ -7,7 +7,8 @@
 //! groups and pixel strips, rows wider than a strip, the innermost shapes of
 //! a U-Net, layers too deep or too wide for the DSP backend's buffers (which
 //! it hands to the optimised backend) or for the optimised backend's (which
-//! it hands to the reference); and normalisation layers of one or two parts (constant channels and huge gains
+//! it hands to the reference), transposed ones it runs on its halfword band;
+//! and normalisation layers of one or two parts (constant channels and huge gains
 //! included), all with random weights, zero points and requantization
 //! parameters chosen so that some outputs saturate and others do not.
 

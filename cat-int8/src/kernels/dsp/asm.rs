@@ -65,6 +65,62 @@ macro_rules! band_step {
     };
 }
 
+/// One step of [`pair_block`]: the pixel words at words 0 and 1 of the band row, the next
+/// row (`{st}` bytes on), two weight words, then [`mac_2x2`].
+macro_rules! pair_step {
+    () => {
+        concat!(
+            "ldrd {x0}, {x1}, [{xp}], #{st}\n",
+            "ldrd {w0}, {w1}, [{wp}], #8\n",
+            mac_2x2!(),
+        )
+    };
+}
+
+/// One step of [`pair_block4`]: one weight word (the next is the second channel's, skipped),
+/// the pixel words at words 2 and 3 of the band row, then those at 0 and 1 and the next row.
+macro_rules! pair4_step {
+    () => {
+        concat!(
+            "ldr {w0}, [{wp}], #8\n",
+            "ldrd {x0}, {x1}, [{xp}, #8]\n",
+            "smlad {c}, {x0}, {w0}, {c}\n",
+            "smlad {d}, {x1}, {w0}, {d}\n",
+            "ldrd {x0}, {x1}, [{xp}], #{st}\n",
+            "smlad {a}, {x0}, {w0}, {a}\n",
+            "smlad {b}, {x1}, {w0}, {b}\n",
+        )
+    };
+}
+
+/// The passes of a band loop over `{n}` rows of `$step`: one row if the count is odd, two if
+/// it has bit 1 set, then four a pass.
+macro_rules! rows_loop {
+    ($step:ident) => {
+        concat!(
+            "lsrs {n}, {n}, #1\n",
+            "bcc 3f\n",
+            $step!(),
+            "3:\n",
+            "lsrs {n}, {n}, #1\n",
+            "bcc 5f\n",
+            $step!(),
+            $step!(),
+            "5:\n",
+            "cmp {n}, #0\n",
+            "beq 4f\n",
+            "2:\n",
+            $step!(),
+            $step!(),
+            $step!(),
+            $step!(),
+            "subs {n}, {n}, #1\n",
+            "bne 2b\n",
+            "4:\n",
+        )
+    };
+}
+
 /// `SMLAD`: [`super::portable::smlad`].
 #[inline(always)]
 pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
@@ -183,27 +239,7 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
     // changes.
     unsafe {
         asm!(
-            // One row if the count is odd, two if it has bit 1 set, then
-            // four a pass.
-            "lsrs {n}, {n}, #1",
-            "bcc 3f",
-            band_step!(),
-            "3:",
-            "lsrs {n}, {n}, #1",
-            "bcc 5f",
-            band_step!(),
-            band_step!(),
-            "5:",
-            "cmp {n}, #0",
-            "beq 4f",
-            "2:",
-            band_step!(),
-            band_step!(),
-            band_step!(),
-            band_step!(),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "4:",
+            rows_loop!(band_step),
             xp = inout(reg) band[start..].as_ptr() => _,
             st = in(reg) 2 * stride,
             wp = inout(reg) w.as_ptr() => _,
@@ -216,6 +252,93 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
             x1 = out(reg) _,
             w0 = out(reg) _,
             w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a, b, c, d]
+}
+
+/// Checks that `rows` rows of a pair band, `stride` words apart from word
+/// `start`, each `width` words wide, lie inside `len` words.
+fn pair_rows_inside(len: usize, start: usize, stride: usize, rows: usize, width: usize) {
+    assert!((rows - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(start + width))
+        .is_some_and(|end| end <= len));
+}
+
+/// The 2 x 2 block over a band of pair words: [`super::portable::pair_block`].
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `x`.
+#[inline(always)]
+pub fn pair_block<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    const { assert!(S >= 2 && S <= 255, "LDRD steps at most 1020 bytes") };
+    let rows = w.len() / 2;
+    assert!(w.len().is_multiple_of(2));
+    if rows == 0 {
+        return acc;
+    }
+    pair_rows_inside(x.len(), start, S, rows, 2);
+    let [mut a, mut b, mut c, mut d] = acc;
+    // SAFETY: the steps run `rows` times in all; step `k` reads words
+    // `start + k S` and the next of `x` (inside it, checked above) and words
+    // `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs. It writes
+    // no memory and declares every register it changes.
+    unsafe {
+        asm!(
+            rows_loop!(pair_step),
+            xp = inout(reg) x[start..].as_ptr() => _,
+            st = const 4 * S,
+            wp = inout(reg) w.as_ptr() => _,
+            n = inout(reg) rows => _,
+            a = inout(reg) a,
+            b = inout(reg) b,
+            c = inout(reg) c,
+            d = inout(reg) d,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a, b, c, d]
+}
+
+/// One channel, four pixels over a band of pair words:
+/// [`super::portable::pair_block4`].
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `x`.
+#[inline(always)]
+pub fn pair_block4<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+    const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
+    let rows = w.len() / 2;
+    assert!(w.len().is_multiple_of(2));
+    if rows == 0 {
+        return acc;
+    }
+    pair_rows_inside(x.len(), start, S, rows, 4);
+    let [mut a, mut b, mut c, mut d] = acc;
+    // SAFETY: the steps run `rows` times in all; step `k` reads words
+    // `start + k S` to `start + k S + 3` of `x` (inside it, checked above)
+    // and word `2k` of `w`, all word-aligned as `LDRD` needs. It writes no
+    // memory and declares every register it changes.
+    unsafe {
+        asm!(
+            rows_loop!(pair4_step),
+            xp = inout(reg) x[start..].as_ptr() => _,
+            st = const 4 * S,
+            wp = inout(reg) w.as_ptr() => _,
+            n = inout(reg) rows => _,
+            a = inout(reg) a,
+            b = inout(reg) b,
+            c = inout(reg) c,
+            d = inout(reg) d,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
             options(nostack, readonly),
         );
     }

@@ -15,7 +15,7 @@
 //!   consecutive band rows at one column, which the block reads in place
 //!   ([`band_block`]).
 
-use super::{band_block, block, pack, ssub16, sxtb16};
+use super::{band_block, block, pack, pair_block, pair_block4, ssub16, sxtb16};
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
 use crate::kernels::ConvLayer;
@@ -29,6 +29,10 @@ pub const MAX_DEPTH: usize = SCRATCH / 8;
 /// Halfwords of a transposed convolution's band of centred input rows
 /// (16 KiB).
 pub const BAND: usize = 8192;
+/// Words of a transposed convolution's band of pair words (32 KiB: about as
+/// many rows as [`BAND`]'s, each word a pair, so that the weight pairs,
+/// unpacked once per window, serve as many output rows).
+pub const PAIR_BAND: usize = 8192;
 /// Words of a transposed convolution's weight pairs, two channels of all
 /// four parity classes (8 KiB): up to 128 input channels.
 pub const UP_WEIGHTS: usize = 2048;
@@ -81,6 +85,15 @@ impl Sums {
         s0[i + step] = b;
         s1[i] = c;
         s1[i + step] = d;
+    }
+
+    /// Keeps a single channel's block of four pixels as pixels `i`, `i + 2`,
+    /// `i + 4` and `i + 6` of channel 0.
+    #[inline(always)]
+    fn put4(&mut self, i: usize, acc: [i32; 4]) {
+        for (k, v) in acc.into_iter().enumerate() {
+            self.0[0][i + 2 * k] = v;
+        }
     }
 
     /// Requantizes the sums of channel `j` into `out` (as many as it has
@@ -344,23 +357,24 @@ impl Down<'_> {
 /// Stride-2 pad-1 transposed convolution; `None` (nothing written) when the
 /// band cannot hold two input rows or the weight pairs do not fit.
 ///
-/// The input rows are centred into a band of `i16` rows in (row, channel)
-/// order, each padded with a zero column on either side; the padding rows
-/// above and below the input are zero rows. Output `(2Y + py, 2M + px)`
-/// (parity class `(py, px)`, see `kernels/panel.rs`) takes, per input channel,
-/// the columns `M + px - 1` and `M + px` of input row `Y + py - 1` with the
+/// The input rows are centred into a band of rows in (row, channel) order,
+/// each padded with a zero column on either side; the padding rows above
+/// and below the input are zero rows. Output `(2Y + py, 2M + px)` (parity
+/// class `(py, px)`, see `kernels/panel.rs`) takes, per input channel, the
+/// columns `M + px - 1` and `M + px` of input row `Y + py - 1` with the
 /// weights of kernel row `3 - py`, columns `3 - px` and `1 - px`, and the
 /// same columns of input row `Y + py` with kernel row `1 - py`: the `2 C`
-/// consecutive band rows from row `(Y + py - 1, 0)`, one stride apart, at one
-/// column, one `i16` pair each. (A kernel row past a short kernel is left
-/// out.) The band holds a window of input rows; consecutive windows share a
-/// row, and each class row is computed in the window that holds both of its
-/// input rows. Per window and pair of output channels, the weight pairs of
-/// all four classes are unpacked in one pass over the filters.
+/// consecutive band rows from row `(Y + py - 1, 0)`, one stride apart, at
+/// one column, one `i16` pair each. (A kernel row past a short kernel is
+/// left out.) The band holds a window of input rows; consecutive windows
+/// share a row, and each class row is computed in the window that holds both
+/// of its input rows. Per window and pair of output channels, the weight
+/// pairs of all four classes are unpacked in one pass over the filters.
 ///
-/// A second pixel past the end of a class row reads the halfword after the
-/// row (the next row's first): its sums are dropped, and the band keeps one
-/// halfword spare after its last row.
+/// The band is one of pair words ([`Pairs`]: each column's pair already
+/// made, rows a fixed stride apart) where a row fits one of
+/// [`PAIR_STRIDES`] and two input rows fit, else one of halfwords
+/// ([`Halves`]).
 pub(super) fn conv_transposed(
     layer: &ConvLayer<'_>,
     input: &[u8],
@@ -368,20 +382,246 @@ pub(super) fn conv_transposed(
 ) -> Option<u64> {
     let s = &layer.shape;
     debug_assert_eq!(s.kind, StageKind::Up);
-    let (ih, iw, oh, ow) = (s.in_height, s.in_width, s.out_height, s.out_width);
-    let (channels, (kh, kw)) = (s.in_channels, s.kernel);
-    let pw = iw + 2;
-    let per_row = channels * pw;
-    let fit = (BAND - 1) / per_row;
+    let (channels, pw) = (s.in_channels, s.in_width + 2);
     // Each class's weight pairs: two channels, at most two taps.
-    let class_words = 4 * channels;
-    if fit < 2 || 4 * class_words > UP_WEIGHTS {
+    if 16 * channels > UP_WEIGHTS {
         return None;
     }
+    match PAIR_STRIDES.iter().find(|&&st| st >= pw) {
+        Some(&stride) if PAIR_BAND / (channels * stride) >= 2 => {
+            Some(with_pairs(layer, input, output, stride))
+        }
+        _ if (BAND - 1) / (channels * pw) >= 2 => Some(with_halves(layer, input, output)),
+        _ => None,
+    }
+}
+
+/// [`transposed`] with a band of pair words, rows `stride` words apart.
+#[inline(never)]
+fn with_pairs(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], stride: usize) -> u64 {
+    let pw = layer.shape.in_width + 2;
+    let mut band = Pairs {
+        data: [0; PAIR_BAND],
+        halves: [0; 256],
+        pw,
+        stride,
+    };
+    transposed(layer, input, output, &mut band)
+}
+
+/// [`transposed`] with a band of halfwords.
+#[inline(never)]
+fn with_halves(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+    let pw = layer.shape.in_width + 2;
+    let mut band = Halves {
+        data: [0; BAND],
+        pw,
+    };
+    transposed(layer, input, output, &mut band)
+}
+
+/// A band of centred input rows, one band row per input row and channel,
+/// each padded with a zero column on either side.
+trait Band {
+    /// Window rows (band rows of every channel) that fit.
+    fn fit(&self, channels: usize) -> usize;
+
+    /// Writes band row `r`: `src` centred (the zero point `zp` in both halves
+    /// of a word) between its zero columns, or zeros.
+    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32);
+
+    /// Runs the blocks of one segment of a class row: output columns `px`,
+    /// `px + 4`, ... below `n` of the segment (pixels `i` and `i + 2` a
+    /// block), the first reading band row `top` at column `col` and each
+    /// block two columns on, their sums into `sums`.
+    #[allow(clippy::too_many_arguments)]
+    fn row(
+        &self,
+        top: usize,
+        col: usize,
+        w: &[u32],
+        ch: &Channels,
+        px: usize,
+        n: usize,
+        sums: &mut Sums,
+    );
+}
+
+/// Input row `src` (or zeros) centred into `dst`, between zero columns.
+fn centre(src: Option<&[u8]>, zp: u32, dst: &mut [u16]) {
+    let Some(src) = src else {
+        dst.fill(0);
+        return;
+    };
+    let iw = src.len();
+    dst[0] = 0;
+    dst[iw + 1] = 0;
+    let (body, tail) = dst[1..=iw].split_at_mut(iw / 4 * 4);
+    for (d, b) in body.chunks_exact_mut(4).zip(src.chunks_exact(4)) {
+        let v = word(b, 0);
+        let (even, odd) = (ssub16(sxtb16::<0>(v), zp), ssub16(sxtb16::<8>(v), zp));
+        d.copy_from_slice(&[
+            even as u16,
+            odd as u16,
+            (even >> 16) as u16,
+            (odd >> 16) as u16,
+        ]);
+    }
+    for (d, &b) in tail.iter_mut().zip(&src[iw / 4 * 4..]) {
+        *d = (b as i8 as i16).wrapping_sub(zp as i16) as u16;
+    }
+}
+
+/// A band of `i16` rows `pw` halfwords apart: a block's pixel pairs are
+/// the words at halfwords 0 and 1 of a row ([`band_block`]), and one
+/// halfword is kept spare after the last row (a second pixel past the end of
+/// a class row reads the halfword after the row; its sums are dropped).
+struct Halves {
+    data: [u16; BAND],
+    pw: usize,
+}
+
+impl Band for Halves {
+    fn fit(&self, channels: usize) -> usize {
+        (BAND - 1) / (channels * self.pw)
+    }
+
+    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32) {
+        centre(src, zp, &mut self.data[r * self.pw..][..self.pw]);
+    }
+
+    fn row(
+        &self,
+        top: usize,
+        col: usize,
+        w: &[u32],
+        ch: &Channels,
+        px: usize,
+        n: usize,
+        sums: &mut Sums,
+    ) {
+        let start = top * self.pw + col;
+        for (j, x) in (px..n).step_by(4).enumerate() {
+            let acc = band_block(&self.data, start + 2 * j, self.pw, w, ch.start());
+            sums.put(x, 2, acc);
+        }
+    }
+}
+
+/// A band of pair words, rows `stride` words apart (one of
+/// [`PAIR_STRIDES`], at least `pw`): word `m` of a row is the pair of
+/// columns `m` and `m + 1` (the last with a zero), so a block's pixels read
+/// two consecutive words ([`pair_block`]), and a single channel's block of
+/// four pixels four ([`pair_block4`]). The stride is a constant of the
+/// loops: the row step is the loads' own.
+struct Pairs {
+    data: [u32; PAIR_BAND],
+    /// A row being centred (its halfwords past `pw` stay 0).
+    halves: [u16; 256],
+    pw: usize,
+    stride: usize,
+}
+
+impl Band for Pairs {
+    fn fit(&self, channels: usize) -> usize {
+        PAIR_BAND / (channels * self.stride)
+    }
+
+    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32) {
+        centre(src, zp, &mut self.halves[..self.pw]);
+        let row = &mut self.data[r * self.stride..][..self.pw];
+        for (d, h) in row.iter_mut().zip(self.halves.windows(2)) {
+            *d = h[0] as u32 | (h[1] as u32) << 16;
+        }
+    }
+
+    fn row(
+        &self,
+        top: usize,
+        col: usize,
+        w: &[u32],
+        ch: &Channels,
+        px: usize,
+        n: usize,
+        sums: &mut Sums,
+    ) {
+        pair_row_with(
+            self.stride,
+            &self.data,
+            top * self.stride + col,
+            w,
+            ch,
+            (px, n),
+            sums,
+        );
+    }
+}
+
+/// Defines [`PAIR_STRIDES`] and the dispatch from a stride to its
+/// [`pair_row`].
+macro_rules! pair_strides {
+    ($($s:literal)*) => {
+        /// The row strides of a pair band, in words (at most 255: `LDRD`
+        /// steps up to 1020 bytes); a band's is the first at least its
+        /// padded row.
+        const PAIR_STRIDES: &[usize] = &[$($s),*];
+
+        /// [`pair_row`] with `stride`, one of [`PAIR_STRIDES`].
+        fn pair_row_with(
+            stride: usize,
+            x: &[u32],
+            start: usize,
+            w: &[u32],
+            ch: &Channels,
+            pixels: (usize, usize),
+            sums: &mut Sums,
+        ) {
+            match stride {
+                $($s => pair_row::<$s>(x, start, w, ch, pixels, sums),)*
+                _ => unreachable!("the strides are those of PAIR_STRIDES"),
+            }
+        }
+    };
+}
+
+pair_strides!(4 6 8 10 12 16 18 24 34 48 66 96 130 192 255);
+
+/// [`Band::row`] on a pair band of stride `S`, its first block at word
+/// `start`, for output columns `pixels = (px, n)`: a single channel's
+/// blocks of four pixels while four fit, then blocks of two.
+#[inline(never)]
+fn pair_row<const S: usize>(
+    x: &[u32],
+    start: usize,
+    w: &[u32],
+    ch: &Channels,
+    (px, n): (usize, usize),
+    sums: &mut Sums,
+) {
+    let (mut i, mut at) = (px, start);
+    if !ch.two {
+        while i + 6 < n {
+            sums.put4(i, pair_block4::<S>(x, at, w, ch.start()));
+            (i, at) = (i + 8, at + 4);
+        }
+    }
+    while i < n {
+        sums.put(i, 2, pair_block::<S>(x, at, w, ch.start()));
+        (i, at) = (i + 4, at + 2);
+    }
+}
+
+/// The transposed convolution over `band` (see [`conv_transposed`]), which
+/// fits two window rows; the clipped count.
+fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut impl Band) -> u64 {
+    let s = &layer.shape;
+    let (ih, iw, oh, ow) = (s.in_height, s.in_width, s.out_height, s.out_width);
+    let (channels, (kh, kw)) = (s.in_channels, s.kernel);
+    let fit = band.fit(channels);
+    let class_words = 4 * channels;
     let zp = pack(layer.input_zero_point as i16, layer.input_zero_point as i16);
     let out_zp = layer.output_zero_point;
     let per_channel = kh * kw;
-    let mut band = [0u16; BAND];
     let mut w = [0u32; UP_WEIGHTS];
     let mut sums = Sums([[0; ROW + 2]; 2]);
     let mut clipped = 0u32;
@@ -399,30 +639,12 @@ pub(super) fn conv_transposed(
     let mut a = -1isize;
     loop {
         let rows = fit.min((ih as isize - a + 1) as usize);
-        for (i, block) in band.chunks_exact_mut(per_row).take(rows).enumerate() {
+        for i in 0..rows {
             let iy = a + i as isize;
-            if iy < 0 || iy as usize >= ih {
-                block.fill(0);
-                continue;
-            }
-            for (c, dst) in block.chunks_exact_mut(pw).enumerate() {
-                let src = &input[(c * ih + iy as usize) * iw..][..iw];
-                dst[0] = 0;
-                dst[iw + 1] = 0;
-                let (body, tail) = dst[1..=iw].split_at_mut(iw / 4 * 4);
-                for (d, b) in body.chunks_exact_mut(4).zip(src.chunks_exact(4)) {
-                    let v = word(b, 0);
-                    let (even, odd) = (ssub16(sxtb16::<0>(v), zp), ssub16(sxtb16::<8>(v), zp));
-                    d.copy_from_slice(&[
-                        even as u16,
-                        odd as u16,
-                        (even >> 16) as u16,
-                        (odd >> 16) as u16,
-                    ]);
-                }
-                for (d, &b) in tail.iter_mut().zip(&src[iw / 4 * 4..]) {
-                    *d = (b as i8 as i16).wrapping_sub(zp as i16) as u16;
-                }
+            let inside = iy >= 0 && (iy as usize) < ih;
+            for c in 0..channels {
+                let src = inside.then(|| &input[(c * ih + iy as usize) * iw..][..iw]);
+                band.put(i * channels + c, src, zp);
             }
         }
         for o in (0..s.out_channels).step_by(2) {
@@ -464,17 +686,13 @@ pub(super) fn conv_transposed(
                 for y in first..end {
                     let top = ((y + py) as isize - 1 - a) as usize + skip;
                     // Output row 2y + py, both column parities, ROW columns
-                    // (an even number) at a time.
+                    // (an even number) at a time: column 2M + px of the
+                    // segment reads band column M + px.
                     for x0 in (0..ow).step_by(ROW) {
                         let n = (ow - x0).min(ROW);
                         for px in 0..2 {
                             let w = &w[(2 * py + px) * class_words..][..depth(py)];
-                            // Columns 2M + px of the segment, two at a time.
-                            for x in (px..n).step_by(4) {
-                                let m = (x0 + x) / 2;
-                                let start = top * per_row + m + px;
-                                sums.put(x, 2, band_block(&band, start, pw, w, ch.start()));
-                            }
+                            band.row(top * channels, x0 / 2 + px, w, &ch, px, n, &mut sums);
                         }
                         for j in 0..1 + usize::from(ch.two) {
                             let row = (o + j) * oh + 2 * y + py;
@@ -486,7 +704,7 @@ pub(super) fn conv_transposed(
             }
         }
         if a + rows as isize > ih as isize {
-            return Some(u64::from(clipped));
+            return u64::from(clipped);
         }
         a += rows as isize - 1;
     }
