@@ -183,6 +183,24 @@ impl Requantizer {
         }
     }
 
+    /// `(multiplier, 2^(shift - 33), shift - 32)` for `33 <= shift <= 62`,
+    /// the high-word form: [`Requantizer::apply`] is then
+    /// `(floor(P / 2^32) + 2^(shift - 33)) >> (shift - 32)` with
+    /// `P = p + (p >> 63)`, `p = acc * multiplier`; `None` for other shifts.
+    ///
+    /// ```
+    /// use cat_int8::fixed::Requantizer;
+    /// assert_eq!(Requantizer::new(7, 40).high_word(), Some((7, 128, 8)));
+    /// assert_eq!(Requantizer::new(7, 31).high_word(), None);
+    /// ```
+    pub const fn high_word(&self) -> Option<(i32, i32, u32)> {
+        if self.round != 0 {
+            Some((self.multiplier, self.round, (self.shift - 32) as u32))
+        } else {
+            None
+        }
+    }
+
     /// `requantize(acc, multiplier, shift)`.
     #[inline(always)]
     pub const fn apply(&self, acc: i32) -> i32 {

@@ -2,7 +2,8 @@
 //! Cortex-M7) against their portable definitions (`dsp::portable`, the ones
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
-//! four) with random words, the pair-band loops at two strides.
+//! four) with random words, the pair-band loops at two strides, and the
+//! requantization of a row of sums.
 
 use cat_int8::kernels::dsp::{self, portable};
 use cat_int8::rng::SplitMix64;
@@ -102,7 +103,22 @@ pub fn check() -> Result<usize, &'static str> {
         {
             return Err("pair_block4");
         }
-        count += 4;
+        // requantize_row: 1 to 24 random sums, any multiplier, shifts 33 to 62
+        // (some rows clip, some do not).
+        let len = 1 + (round % 24) as usize;
+        let mut sums = [0i32; 24];
+        sums.iter_mut().zip(&x).for_each(|(s, &v)| *s = v as i32);
+        let sums = &sums[..len];
+        let shift = 33 + (rng.next_u64() % 30) as i32;
+        let r = cat_int8::fixed::Requantizer::new(operand(&mut rng) as i32, shift);
+        let form = r.high_word().ok_or("requantize_row form")?;
+        let zp = (rng.next_u64() % 256) as i32 - 128;
+        let (mut got, mut want) = ([0u8; 24], [0u8; 24]);
+        let clipped = dsp::requantize_row(sums, &mut got[..len], form, zp);
+        if clipped != portable::requantize_row(sums, &mut want[..len], form, zp) || got != want {
+            return Err("requantize_row");
+        }
+        count += 5;
     }
     Ok(count)
 }

@@ -87,9 +87,11 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_dsp_asm)]
-pub use asm::{band_block, block, pair_block, pair_block4, smlad, ssub16, sxtb16};
+pub use asm::{band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16};
 #[cfg(not(cat_int8_dsp_asm))]
-pub use portable::{band_block, block, pair_block, pair_block4, smlad, ssub16, sxtb16};
+pub use portable::{
+    band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16,
+};
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};
 pub(super) use norm::norm_act_with;

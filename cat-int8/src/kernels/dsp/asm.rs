@@ -344,3 +344,87 @@ pub fn pair_block4<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32
     }
     [a, b, c, d]
 }
+
+/// One value of [`requantize_row`]: sum `{v}` requantized (for a positive multiplier `p < 0`
+/// exactly when the sum is, so `P + 2^32 round` is `SMLAL` from `(sign, sign + round)`),
+/// shifted, the zero point added, saturated and stored.
+macro_rules! requantize_one {
+    ($v:literal) => {
+        concat!(
+            "asr {lo}, {",
+            $v,
+            "}, #31\n",
+            "add {hi}, {lo}, {rnd}\n",
+            "smlal {lo}, {hi}, {",
+            $v,
+            "}, {m}\n",
+            "asr {hi}, {hi}, {sh}\n",
+            "add {hi}, {hi}, {zp}\n",
+            "ssat {hi}, #8, {hi}\n",
+            "strb {hi}, [{op}], #1\n",
+        )
+    };
+}
+
+/// The requantization of a row of sums: [`super::portable::requantize_row`].
+///
+/// For a positive multiplier (a negative one or 0 runs the portable code)
+/// each value is 7 instructions and half a load and of the loop's two:
+/// `SMLAL` from the sign-corrected rounding constant, the shift, the zero
+/// point, `SSAT` and the store. Whether any value was clipped is the sticky
+/// `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
+/// end).
+///
+/// # Panics
+/// If `acc` is shorter than `out`.
+#[inline(always)]
+pub fn requantize_row(
+    acc: &[i32],
+    out: &mut [u8],
+    (multiplier, round, shift): (i32, i32, u32),
+    zp: i32,
+) -> bool {
+    assert!(acc.len() >= out.len());
+    if multiplier <= 0 {
+        return super::portable::requantize_row(acc, out, (multiplier, round, shift), zp);
+    }
+    let apsr: u32;
+    // SAFETY: `out.len()` values, value `i` reads word `i` of `acc` and
+    // writes byte `i` of `out`, both inside their slices (checked above;
+    // `LDRD` of the word-aligned sums). It declares every register it
+    // changes; it sets the flags (and `Q`, which nothing else reads) and uses
+    // no stack.
+    unsafe {
+        asm!(
+            "msr APSR_nzcvq, {a}",
+            "lsrs {n}, {n}, #1",
+            "bcc 3f",
+            "ldr {a}, [{ap}], #4",
+            requantize_one!("a"),
+            "3:",
+            "cmp {n}, #0",
+            "beq 4f",
+            "2:",
+            "ldrd {a}, {b}, [{ap}], #8",
+            requantize_one!("a"),
+            requantize_one!("b"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "4:",
+            "mrs {a}, apsr",
+            ap = inout(reg) acc.as_ptr() => _,
+            op = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) out.len() => _,
+            m = in(reg) multiplier,
+            rnd = in(reg) round,
+            sh = in(reg) shift,
+            zp = in(reg) zp,
+            a = inout(reg) 0u32 => apsr,
+            b = out(reg) _,
+            lo = out(reg) _,
+            hi = out(reg) _,
+            options(nostack),
+        );
+    }
+    apsr & (1 << 27) != 0
+}

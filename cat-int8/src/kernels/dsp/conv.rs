@@ -15,7 +15,7 @@
 //!   consecutive band rows at one column, which the block reads in place
 //!   ([`band_block`]).
 
-use super::{band_block, block, pack, pair_block, pair_block4, ssub16, sxtb16};
+use super::{band_block, block, pack, pair_block, pair_block4, requantize_row, ssub16, sxtb16};
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
 use crate::kernels::ConvLayer;
@@ -102,6 +102,13 @@ impl Sums {
     #[inline(never)]
     fn store(&self, j: usize, ch: &Channels, zp: i32, out: &mut [u8]) -> u32 {
         let r = ch.requant[j];
+        // The common shifts in one pass; the clipped ones counted by the
+        // second (the same bytes again).
+        if let Some(form) = r.high_word() {
+            if !requantize_row(&self.0[j], out, form, zp) {
+                return 0;
+            }
+        }
         let mut clipped = 0;
         for (o, &acc) in out.iter_mut().zip(&self.0[j]) {
             // Saturating the sum changes no comparison with [-128, 127].

@@ -172,3 +172,40 @@ pub fn pair_block4<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32
     }
     acc
 }
+
+/// Requantizes the sums `acc` into `out` (as many as it has bytes) by the
+/// high-word form of [`crate::fixed::Requantizer`] (`(multiplier, round,
+/// shift)` of [`crate::fixed::Requantizer::high_word`]), adds the zero point
+/// `zp` and saturates to int8; whether any value was clipped (its bytes are
+/// the saturated values all the same).
+///
+/// ```
+/// use cat_int8::fixed::Requantizer;
+/// use cat_int8::kernels::dsp::portable::requantize_row;
+/// let r = Requantizer::new(1 << 30, 40);
+/// let (m, round, shift) = r.high_word().unwrap();
+/// let mut out = [0u8; 3];
+/// // acc / 1024, rounded half away from zero, plus 3.
+/// assert!(!requantize_row(&[1024, -1536, 0], &mut out, (m, round, shift), 3));
+/// assert_eq!(out.map(|b| b as i8), [4, 1, 3]);
+/// assert!(requantize_row(&[1 << 20, 0, 0], &mut out, (m, round, shift), 3));
+/// assert_eq!(out[0] as i8, 127);
+/// ```
+#[inline(always)]
+pub fn requantize_row(
+    acc: &[i32],
+    out: &mut [u8],
+    (multiplier, round, shift): (i32, i32, u32),
+    zp: i32,
+) -> bool {
+    let mut clipped = false;
+    for (o, &a) in out.iter_mut().zip(acc) {
+        let p = a as i64 * multiplier as i64;
+        let high = ((p + (p >> 63)) >> 32) as i32;
+        let v = ((high + round) >> shift) + zp;
+        let q = v.clamp(-128, 127);
+        clipped |= q != v;
+        *o = q as i8 as u8;
+    }
+    clipped
+}
