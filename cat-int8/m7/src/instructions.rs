@@ -105,7 +105,7 @@ pub fn check() -> Result<usize, &'static str> {
         }
         // requantize_row: 1 to 24 random sums, any multiplier, shifts 33 to 62
         // (some rows clip, some do not).
-        let len = 1 + (round % 24) as usize;
+        let len = 1 + round % 24;
         let mut sums = [0i32; 24];
         sums.iter_mut().zip(&x).for_each(|(s, &v)| *s = v as i32);
         let sums = &sums[..len];
