@@ -319,7 +319,7 @@ fn smlad_matches_the_instruction_definition() {
 #[test]
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
-        band_block, block, pair_block, pair_block4, ssub16, sxtb16,
+        band_block, block, pair_block, pair_block4, ssub16, sxtb16, unpack_columns, unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -394,6 +394,28 @@ fn dsp_instructions_match_their_definitions() {
             let terms = &mut (0..rows).map(|k| (pairs[start + 7 * k + i], w[2 * k]));
             assert_eq!(got[i], dot(acc[i], terms), "{rows} {i}");
         }
+    }
+    // The weights' unpacking: bytes taken apart by hand.
+    let bytes: Vec<u8> = (0..96).map(|_| rng.next_u64() as u8).collect();
+    let pair = |f: &[u8], i: usize, j: usize| pack(f[i] as i8 as i16, f[j] as i8 as i16);
+    let mut dst = [0u32; 48];
+    unpack_rows(&bytes[..48], &bytes[48..], &mut dst);
+    for r in 0..12 {
+        let (f0, f1) = (&bytes[4 * r..], &bytes[48 + 4 * r..]);
+        let want = [
+            pair(f0, 0, 2),
+            pair(f1, 0, 2),
+            pair(f0, 1, 3),
+            pair(f1, 1, 3),
+        ];
+        assert_eq!(dst[4 * r..][..4], want, "{r}");
+    }
+    let (mut d0, mut d1) = ([0u32; 10], [0u32; 10]);
+    unpack_columns(&bytes[3..], &bytes[50..], 9, &mut d0, &mut d1);
+    for c in 0..5 {
+        let (f0, f1) = (&bytes[3 + 9 * c..], &bytes[50 + 9 * c..]);
+        assert_eq!(d0[2 * c..][..2], [pair(f0, 3, 1), pair(f1, 3, 1)], "{c}");
+        assert_eq!(d1[2 * c..][..2], [pair(f0, 2, 0), pair(f1, 2, 0)], "{c}");
     }
     // smlad is the block of one pair step.
     assert_eq!(

@@ -2,8 +2,8 @@
 //! Cortex-M7) against their portable definitions (`dsp::portable`, the ones
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
-//! four) with random words, the pair-band loops at two strides, and the
-//! requantization of a row of sums.
+//! four) with random words, the pair-band loops at two strides, the
+//! requantization of a row of sums and the weights' unpacking.
 
 use cat_int8::kernels::dsp::{self, portable};
 use cat_int8::rng::SplitMix64;
@@ -118,7 +118,32 @@ pub fn check() -> Result<usize, &'static str> {
         if clipped != portable::requantize_row(sums, &mut want[..len], form, zp) || got != want {
             return Err("requantize_row");
         }
-        count += 5;
+        // unpack_rows and unpack_columns: 0 to 15 rows, 1 to 15 channels 12
+        // or 16 bytes apart, from any byte.
+        let mut bytes = [0u8; 320];
+        bytes.iter_mut().for_each(|b| *b = operand(&mut rng) as u8);
+        let (rows, at) = (round % 16, (rng.next_u64() % 64) as usize);
+        let (f0, f1) = (&bytes[at..][..4 * rows], &bytes[at + 64..][..4 * rows]);
+        let (mut got, mut want) = ([0u32; 64], [0u32; 64]);
+        dsp::unpack_rows(f0, f1, &mut got);
+        portable::unpack_rows(f0, f1, &mut want);
+        if got != want {
+            return Err("unpack_rows");
+        }
+        let (channels, stride) = (1 + round % 15, 12 + 4 * (round % 2));
+        let (f0, f1) = (
+            &bytes[at..][..stride * channels],
+            &bytes[..stride * channels],
+        );
+        let (mut got, mut want) = ([0u32; 64], [0u32; 64]);
+        let (g0, g1) = got.split_at_mut(32);
+        dsp::unpack_columns(f0, f1, stride, &mut g0[..2 * channels], g1);
+        let (w0, w1) = want.split_at_mut(32);
+        portable::unpack_columns(f0, f1, stride, &mut w0[..2 * channels], w1);
+        if got != want {
+            return Err("unpack_columns");
+        }
+        count += 7;
     }
     Ok(count)
 }

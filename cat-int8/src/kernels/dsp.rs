@@ -87,10 +87,14 @@ pub mod portable;
 mod asm;
 
 #[cfg(cat_int8_dsp_asm)]
-pub use asm::{band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16};
+pub use asm::{
+    band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16,
+    unpack_columns, unpack_rows,
+};
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
     band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16,
+    unpack_columns, unpack_rows,
 };
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};

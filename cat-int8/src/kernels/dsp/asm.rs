@@ -428,3 +428,92 @@ pub fn requantize_row(
     }
     apsr & (1 << 27) != 0
 }
+
+/// The weight pairs of kernel rows of four bytes:
+/// [`super::portable::unpack_rows`], 10 instructions a row.
+#[inline(always)]
+pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    let rows = (f0.len() / 4).min(f1.len() / 4).min(dst.len() / 4);
+    if rows == 0 {
+        return;
+    }
+    // SAFETY: `rows` iterations; iteration `r` reads bytes `4 r .. 4 r + 4`
+    // of `f0` and `f1` (unaligned `LDR`s, which Armv7-M performs) and writes
+    // words `4 r .. 4 r + 4` of `dst` (word-aligned for `STRD`), all inside
+    // (`rows` is the least the three hold). It declares every register it
+    // changes and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{p0}], #4",
+            "ldr {b}, [{p1}], #4",
+            "sxtb16 {e0}, {a}",
+            "sxtb16 {e1}, {b}",
+            "sxtb16 {a}, {a}, ror #8",
+            "sxtb16 {b}, {b}, ror #8",
+            "strd {a}, {b}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}], #16",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p0 = inout(reg) f0.as_ptr() => _,
+            p1 = inout(reg) f1.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) rows => _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
+/// The weight pairs of both column parities of a transposed convolution:
+/// [`super::portable::unpack_columns`], 11 instructions a channel.
+///
+/// # Panics
+/// If a word read would fall outside `f0` or `f1`.
+#[inline(always)]
+pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &mut [u32]) {
+    let rows = (d0.len() / 2).min(d1.len() / 2);
+    if rows == 0 {
+        return;
+    }
+    let end = (rows - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(4));
+    assert!(end.is_some_and(|end| end <= f0.len() && end <= f1.len()));
+    // SAFETY: `rows` iterations; iteration `c` reads the four bytes at
+    // `c stride` of `f0` and `f1` (inside, checked above; unaligned `LDR`s)
+    // and writes words `2 c` and `2 c + 1` of `d0` and `d1` (inside: `rows`
+    // is the least they hold; word-aligned for `STRD`). It declares every
+    // register it changes and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{p0}, {k}]",
+            "ldr {b}, [{p1}, {k}]",
+            "add {k}, {k}, {st}",
+            "sxtb16 {e0}, {a}, ror #24",
+            "sxtb16 {e1}, {b}, ror #24",
+            "sxtb16 {a}, {a}, ror #16",
+            "sxtb16 {b}, {b}, ror #16",
+            "strd {e0}, {e1}, [{q0}], #8",
+            "strd {a}, {b}, [{q1}], #8",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p0 = in(reg) f0.as_ptr(),
+            p1 = in(reg) f1.as_ptr(),
+            k = inout(reg) 0usize => _,
+            st = in(reg) stride,
+            q0 = inout(reg) d0.as_mut_ptr() => _,
+            q1 = inout(reg) d1.as_mut_ptr() => _,
+            n = inout(reg) rows => _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}

@@ -15,7 +15,10 @@
 //!   consecutive band rows at one column, which the block reads in place
 //!   ([`band_block`]).
 
-use super::{band_block, block, pack, pair_block, pair_block4, requantize_row, ssub16, sxtb16};
+use super::{
+    band_block, block, pack, pair_block, pair_block4, requantize_row, ssub16, sxtb16,
+    unpack_columns, unpack_rows,
+};
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
 use crate::kernels::ConvLayer;
@@ -344,6 +347,10 @@ impl Down<'_> {
         } else {
             (f0, 0)
         };
+        if kw == 4 && two {
+            unpack_rows(f0, f1, dst);
+            return;
+        }
         let rows = f0.chunks_exact(kw).zip(f1.chunks_exact(kw));
         for ((r0, r1), d) in rows.zip(dst.chunks_exact_mut(4)) {
             let (a, b) = if kw == 4 {
@@ -670,6 +677,17 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
             for py in 0..2 {
                 let (w0, w1) = w[2 * py * class_words..].split_at_mut(class_words);
                 let (w0, w1) = (&mut w0[..depth(py)], &mut w1[..depth(py)]);
+                if kw == 4 && ch.two {
+                    // Each tap's words for all channels, the filters'
+                    // kernel rows `per_channel` bytes apart.
+                    let mut k = 0;
+                    for ky in taps(py).into_iter().flatten() {
+                        let (w0, w1) = (&mut w0[k..][..2 * channels], &mut w1[k..][..2 * channels]);
+                        unpack_columns(&f0[4 * ky..], &f1[4 * ky..], per_channel, w0, w1);
+                        k += 2 * channels;
+                    }
+                    continue;
+                }
                 let mut pairs = w0.chunks_exact_mut(2).zip(w1.chunks_exact_mut(2));
                 for ky in taps(py).into_iter().flatten() {
                     // (The filters first: `zip` then stops without taking a

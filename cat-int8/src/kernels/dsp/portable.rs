@@ -209,3 +209,60 @@ pub fn requantize_row(
     }
     clipped
 }
+
+/// The weight pairs of two output channels' kernel rows of four bytes:
+/// for row `r` (words `r` of `f0` and `f1` as little-endian bytes `a`,
+/// `b`), `dst[4 r..4 r + 4] = [SXTB16(a), SXTB16(b), SXTB16(a, ROR 8),
+/// SXTB16(b, ROR 8)]`, as many rows as all three hold.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::unpack_rows};
+/// let mut dst = [0u32; 4];
+/// unpack_rows(&[1, 2, 3, 0xFF], &[5, 6, 7, 8], &mut dst);
+/// assert_eq!(dst, [pack(1, 3), pack(5, 7), pack(2, -1), pack(6, 8)]);
+/// ```
+#[inline(always)]
+pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    let rows = f0.chunks_exact(4).zip(f1.chunks_exact(4));
+    for ((a, b), d) in rows.zip(dst.chunks_exact_mut(4)) {
+        let a = u32::from_le_bytes([a[0], a[1], a[2], a[3]]);
+        let b = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        d.copy_from_slice(&[
+            sxtb16::<0>(a),
+            sxtb16::<0>(b),
+            sxtb16::<8>(a),
+            sxtb16::<8>(b),
+        ]);
+    }
+}
+
+/// The weight pairs of two output channels for both column parities of a
+/// transposed convolution: for `c < d0.len() / 2` (and `d1.len() / 2`),
+/// with `a` and `b` the words at byte `c stride` of `f0` and `f1`,
+/// `d0[2 c..2 c + 2] = [SXTB16(a, ROR 24), SXTB16(b, ROR 24)]` (bytes 3 and
+/// 1) and `d1[2 c..2 c + 2] = [SXTB16(a, ROR 16), SXTB16(b, ROR 16)]`
+/// (bytes 2 and 0).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::unpack_columns};
+/// let (mut d0, mut d1) = ([0u32; 2], [0u32; 2]);
+/// unpack_columns(&[1, 2, 3, 4], &[5, 6, 7, 0xFF], 4, &mut d0, &mut d1);
+/// assert_eq!(d0, [pack(4, 2), pack(-1, 6)]);
+/// assert_eq!(d1, [pack(3, 1), pack(7, 5)]);
+/// ```
+///
+/// # Panics
+/// If a word read falls outside `f0` or `f1`.
+#[inline(always)]
+pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &mut [u32]) {
+    let word = |f: &[u8], at: usize| u32::from_le_bytes([f[at], f[at + 1], f[at + 2], f[at + 3]]);
+    for (c, (d0, d1)) in d0
+        .chunks_exact_mut(2)
+        .zip(d1.chunks_exact_mut(2))
+        .enumerate()
+    {
+        let (a, b) = (word(f0, c * stride), word(f1, c * stride));
+        d0.copy_from_slice(&[sxtb16::<24>(a), sxtb16::<24>(b)]);
+        d1.copy_from_slice(&[sxtb16::<16>(a), sxtb16::<16>(b)]);
+    }
+}
