@@ -239,9 +239,10 @@ pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
 /// The weight pairs of two output channels for both column parities of a
 /// transposed convolution: for `c < d0.len() / 2` (and `d1.len() / 2`),
 /// with `a` and `b` the words at byte `c stride` of `f0` and `f1`,
-/// `d0[2 c..2 c + 2] = [SXTB16(a, ROR 24), SXTB16(b, ROR 24)]` (bytes 3 and
-/// 1) and `d1[2 c..2 c + 2] = [SXTB16(a, ROR 16), SXTB16(b, ROR 16)]`
-/// (bytes 2 and 0).
+/// `d0[2 c..2 c + 2] = [SXTB16(a, ROR 24), SXTB16(b, ROR 24)]` (of each
+/// word bytes 3 and 1) and
+/// `d1[2 c..2 c + 2] = [SXTB16(a, ROR 16), SXTB16(b, ROR 16)]` (bytes 2
+/// and 0).
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, portable::unpack_columns};
