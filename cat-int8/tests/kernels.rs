@@ -319,7 +319,8 @@ fn smlad_matches_the_instruction_definition() {
 #[test]
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
-        band_block, block, pair_block, pair_block4, ssub16, sxtb16, unpack_columns, unpack_rows,
+        band_block, block, moments_words, pair_block, pair_block4, ssub16, sxtb16, unpack_columns,
+        unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -416,6 +417,30 @@ fn dsp_instructions_match_their_definitions() {
         let (f0, f1) = (&bytes[3 + 9 * c..], &bytes[50 + 9 * c..]);
         assert_eq!(d0[2 * c..][..2], [pair(f0, 3, 1), pair(f1, 3, 1)], "{c}");
         assert_eq!(d1[2 * c..][..2], [pair(f0, 2, 0), pair(f1, 2, 0)], "{c}");
+    }
+    // The moments and bounds of whole words, lane by lane.
+    for len in 0..40 {
+        let values = &bytes[len..][..len];
+        let (hi, lo) = (rng.next_u64() as u32, rng.next_u64() as u32);
+        let (sum, squares, got_hi, got_lo) = moments_words(values, hi, lo);
+        let words = &values[..len / 4 * 4];
+        let q = |b: &u8| *b as i8 as i32;
+        assert_eq!(sum, words.iter().map(q).sum::<i32>(), "{len}");
+        assert_eq!(
+            squares,
+            words.iter().map(|b| q(b) * q(b)).sum::<i32>(),
+            "{len}"
+        );
+        for i in 0..4 {
+            let lane = words.iter().skip(i).step_by(4).map(|&b| b as i8);
+            let byte = |w: u32| (w >> (8 * i)) as u8 as i8;
+            assert_eq!(
+                byte(got_hi),
+                lane.clone().fold(byte(hi), i8::max),
+                "{len} {i}"
+            );
+            assert_eq!(byte(got_lo), lane.fold(byte(lo), i8::min), "{len} {i}");
+        }
     }
     // smlad is the block of one pair step.
     assert_eq!(

@@ -3,7 +3,8 @@
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
 //! four) with random words, the pair-band loops at two strides, the
-//! requantization of a row of sums and the weights' unpacking.
+//! requantization of a row of sums, the weights' unpacking and the moments
+//! and bounds of a channel.
 
 use cat_int8::kernels::dsp::{self, portable};
 use cat_int8::rng::SplitMix64;
@@ -143,7 +144,15 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want {
             return Err("unpack_columns");
         }
-        count += 7;
+        // moments_words: 0 to 79 bytes from any byte, bounds from the
+        // extremes or random.
+        let (len, at) = (round % 80, (rng.next_u64() % 64) as usize);
+        let (hi, lo) = (operand(&mut rng), operand(&mut rng));
+        let values = &bytes[at..][..len];
+        if dsp::moments_words(values, hi, lo) != portable::moments_words(values, hi, lo) {
+            return Err("moments_words");
+        }
+        count += 8;
     }
     Ok(count)
 }

@@ -88,13 +88,13 @@ mod asm;
 
 #[cfg(cat_int8_dsp_asm)]
 pub use asm::{
-    band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16,
-    unpack_columns, unpack_rows,
+    band_block, block, moments_words, pair_block, pair_block4, requantize_row, smlad, ssub16,
+    sxtb16, unpack_columns, unpack_rows,
 };
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
-    band_block, block, pair_block, pair_block4, requantize_row, smlad, ssub16, sxtb16,
-    unpack_columns, unpack_rows,
+    band_block, block, moments_words, pair_block, pair_block4, requantize_row, smlad, ssub16,
+    sxtb16, unpack_columns, unpack_rows,
 };
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};
@@ -134,36 +134,51 @@ impl Kernels for Dsp {
     }
 }
 
-/// `(sum q, sum q^2)` of raw int8 values `q`, four at a time: `SXTB16`
-/// makes two pairs of a word, `SMLAD` of a pair with itself adds two
-/// squares and with `(1, 1)` two values. The `i32` sums are exact for up to
+/// The fewest values of a channel whose bounds [`moments`] finds.
+const BOUNDED: usize = 64;
+
+/// The [`Moments`] of raw int8 values `q`, four at a time
+/// ([`moments_words`]: `SXTB16` makes two pairs of a word, `SMLAD` of a
+/// pair with itself adds two squares and with `(1, 1)` two values, `SSUB8`
+/// and `SEL` keep the bytes' bounds). The `i32` sums are exact for up to
 /// `2^17` values (`q^2 <= 2^14`); longer data is summed in parts. The
-/// bounds are left at the whole int8 range (finding them would cost more
-/// instructions here than the table entries they save).
+/// bounds, the range of the channel's table, make it one of the values
+/// present rather than of all 256 (a channel's are mostly a few dozen
+/// apart), and a table cheaper than normalising each value of a channel of
+/// more values than its range. Channels of fewer than [`BOUNDED`] values
+/// get the whole int8 range (their values are normalised one by one: the
+/// bounds would not pay).
 fn moments(values: &[u8]) -> Moments {
-    const ONES: u32 = pack(1, 1);
     let (mut sum, mut squares) = (0i64, 0i64);
+    let (mut hi, mut lo) = (0x8080_8080u32, 0x7F7F_7F7Fu32);
     for part in values.chunks(1 << 16) {
-        let (mut s, mut q) = (0i32, 0i32);
-        let mut words = part.chunks_exact(4);
-        for w in words.by_ref() {
-            let v = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
-            let (even, odd) = (sxtb16::<0>(v), sxtb16::<8>(v));
-            q = smlad(even, even, smlad(odd, odd, q));
-            s = smlad(even, ONES, smlad(odd, ONES, s));
+        let (s, q, h, l) = moments_words(part, hi, lo);
+        (sum, squares, hi, lo) = (sum + s as i64, squares + q as i64, h, l);
+        for &b in &part[part.len() / 4 * 4..] {
+            let v = b as i8 as i64;
+            sum += v;
+            squares += v * v;
         }
-        for &b in words.remainder() {
-            let v = b as i8 as i32;
-            s += v;
-            q += v * v;
-        }
-        sum += s as i64;
-        squares += q as i64;
     }
+    if values.len() < BOUNDED {
+        // Normalised value by value whatever the bounds.
+        return Moments {
+            sum,
+            squares,
+            lo: i8::MIN,
+            hi: i8::MAX,
+        };
+    }
+    // Every lane has seen a word: the least of all lanes and the tail is
+    // the least value, the greatest the greatest.
+    let (hi, lo) = (hi.to_le_bytes(), lo.to_le_bytes());
+    let tail = &values[values.len() / 4 * 4..];
+    let bytes = || hi.iter().chain(&lo).chain(tail).map(|&b| b as i8);
+    let (lo, hi) = (bytes().min(), bytes().max());
     Moments {
         sum,
         squares,
-        lo: i8::MIN,
-        hi: i8::MAX,
+        lo: lo.unwrap_or(i8::MIN),
+        hi: hi.unwrap_or(i8::MAX),
     }
 }

@@ -517,3 +517,50 @@ pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &
         );
     }
 }
+
+/// The moments and byte bounds of int8 values:
+/// [`super::portable::moments_words`], 13 instructions a word (`SXTB16` and
+/// four `SMLAD`s for the sums, `SSUB8` and `SEL` for each bound).
+#[inline(always)]
+pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
+    let words = values.len() / 4;
+    if words == 0 {
+        return (0, 0, hi, lo);
+    }
+    let (sum, squares): (i32, i32);
+    let (mut hi, mut lo) = (hi, lo);
+    // SAFETY: `words` iterations, iteration `k` reads bytes `4 k .. 4 k + 4`
+    // of `values` (inside it; an unaligned `LDR`). It declares every
+    // register it changes (and sets the flags, `GE` among them) and uses no
+    // stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {v}, [{p}], #4",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {o}, {v}, ror #8",
+            "smlad {q}, {e}, {e}, {q}",
+            "smlad {q}, {o}, {o}, {q}",
+            "smlad {s}, {e}, {one}, {s}",
+            "smlad {s}, {o}, {one}, {s}",
+            "ssub8 {e}, {v}, {hi}",
+            "sel {hi}, {v}, {hi}",
+            "ssub8 {e}, {v}, {lo}",
+            "sel {lo}, {lo}, {v}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p = inout(reg) values.as_ptr() => _,
+            n = inout(reg) words => _,
+            one = in(reg) 0x0001_0001u32,
+            s = inout(reg) 0i32 => sum,
+            q = inout(reg) 0i32 => squares,
+            hi = inout(reg) hi,
+            lo = inout(reg) lo,
+            v = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    (sum, squares, hi, lo)
+}

@@ -267,3 +267,34 @@ pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &
         d1.copy_from_slice(&[sxtb16::<16>(a), sxtb16::<16>(b)]);
     }
 }
+
+/// The moments and byte bounds of int8 values, four a word, as the
+/// backend's loop finds them: over the whole words of `values` (a trailing
+/// part of a word is left out), `(sum q, sum q^2, hi, lo)` with the sums
+/// taken modulo `2^32` (exact for up to `2^17` values) and byte `i` of `hi`
+/// (`lo`) the greatest (least) of byte `i` of every word and of the `hi`
+/// (`lo`) given, as signed bytes (`SSUB8` and `SEL`).
+///
+/// ```
+/// use cat_int8::kernels::dsp::portable::moments_words;
+/// let values = [1, 0xFF, 3, 4, 0x80, 2, 5, 6, 9];
+/// let (sum, squares, hi, lo) = moments_words(&values, 0x8080_8080, 0x7F7F_7F7F);
+/// assert_eq!((sum, squares), (1 - 1 + 3 + 4 - 128 + 2 + 5 + 6, 1 + 1 + 9 + 16 + 16384 + 4 + 25 + 36));
+/// assert_eq!(hi.to_le_bytes().map(|b| b as i8), [1, 2, 5, 6]);
+/// assert_eq!(lo.to_le_bytes().map(|b| b as i8), [-128, -1, 3, 4]);
+/// ```
+#[inline(always)]
+pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
+    let (mut hi, mut lo) = (hi.to_le_bytes(), lo.to_le_bytes());
+    let (mut sum, mut squares) = (0i32, 0i32);
+    for w in values.chunks_exact(4) {
+        for (i, &b) in w.iter().enumerate() {
+            let q = b as i8;
+            sum = sum.wrapping_add(q as i32);
+            squares = squares.wrapping_add(q as i32 * q as i32);
+            hi[i] = (hi[i] as i8).max(q) as u8;
+            lo[i] = (lo[i] as i8).min(q) as u8;
+        }
+    }
+    (sum, squares, u32::from_le_bytes(hi), u32::from_le_bytes(lo))
+}
