@@ -416,7 +416,6 @@ fn with_pairs(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], stride: us
     let pw = layer.shape.in_width + 2;
     let mut band = Pairs {
         data: [0; PAIR_BAND],
-        halves: [0; 256],
         pw,
         stride,
     };
@@ -530,8 +529,6 @@ impl Band for Halves {
 /// loops: the row step is the loads' own.
 struct Pairs {
     data: [u32; PAIR_BAND],
-    /// A row being centred (its halfwords past `pw` stay 0).
-    halves: [u16; 256],
     pw: usize,
     stride: usize,
 }
@@ -541,12 +538,37 @@ impl Band for Pairs {
         PAIR_BAND / (channels * self.stride)
     }
 
+    /// Word `m` of the row is the pair of centred columns `(m - 1, m)` of
+    /// `src` (0 outside it): made from four bytes at a time, their even and
+    /// odd pairs repacked (`PKHBT`, `PKHTB`).
     fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32) {
-        centre(src, zp, &mut self.halves[..self.pw]);
         let row = &mut self.data[r * self.stride..][..self.pw];
-        for (d, h) in row.iter_mut().zip(self.halves.windows(2)) {
-            *d = h[0] as u32 | (h[1] as u32) << 16;
+        let Some(src) = src else {
+            row.fill(0);
+            return;
+        };
+        let iw = src.len();
+        let (body, tail) = row[..iw].split_at_mut(iw / 4 * 4);
+        // The last column so far in the low half.
+        let mut prev = 0u32;
+        for (d, b) in body.chunks_exact_mut(4).zip(src.chunks_exact(4)) {
+            let v = word(b, 0);
+            let (even, odd) = (ssub16(sxtb16::<0>(v), zp), ssub16(sxtb16::<8>(v), zp));
+            d.copy_from_slice(&[
+                (prev & 0xFFFF) | (even << 16),
+                (even & 0xFFFF) | (odd << 16),
+                (odd & 0xFFFF) | (even & 0xFFFF_0000),
+                (even >> 16) | (odd & 0xFFFF_0000),
+            ]);
+            prev = odd >> 16;
         }
+        for (d, &b) in tail.iter_mut().zip(&src[iw / 4 * 4..]) {
+            let x = (b as i8 as i16).wrapping_sub(zp as i16) as u16 as u32;
+            *d = prev | (x << 16);
+            prev = x;
+        }
+        row[iw] = prev;
+        row[iw + 1] = 0;
     }
 
     fn row(
