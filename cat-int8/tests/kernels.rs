@@ -319,8 +319,8 @@ fn smlad_matches_the_instruction_definition() {
 #[test]
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
-        band_block, block, moments_words, pair_block, pair_block4, ssub16, sxtb16, unpack_columns,
-        unpack_rows,
+        band_block, block, gather_columns, moments_words, pair_block, pair_block4, ssub16, sxtb16,
+        unpack_columns, unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -441,6 +441,26 @@ fn dsp_instructions_match_their_definitions() {
             );
             assert_eq!(byte(got_lo), lane.fold(byte(lo), i8::min), "{len} {i}");
         }
+    }
+    // The pixel pairs of two pixels two columns apart, channels 11 bytes
+    // apart, every sixth word pair.
+    let zp = pack(-3, 100);
+    let mut dst = [0u32; 28];
+    gather_columns(&bytes, 5, 11, zp, &mut dst, 6);
+    let centred = |at: usize, i: usize, j: usize| {
+        let c = |k: usize| (bytes[at + k] as i8 as i16).wrapping_sub(zp as u16 as i16);
+        let high = (bytes[at + j] as i8 as i16).wrapping_sub((zp >> 16) as u16 as i16);
+        pack(c(i), high)
+    };
+    for c in 0..5 {
+        let at = 5 + 11 * c;
+        let want = [
+            centred(at, 0, 2),
+            centred(at + 2, 0, 2),
+            centred(at, 1, 3),
+            centred(at + 2, 1, 3),
+        ];
+        assert_eq!(dst[6 * c..][..4], want, "{c}");
     }
     // smlad is the block of one pair step.
     assert_eq!(

@@ -3,8 +3,8 @@
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
 //! four) with random words, the pair-band loops at two strides, the
-//! requantization of a row of sums, the weights' unpacking and the moments
-//! and bounds of a channel.
+//! requantization of a row of sums, the weights' unpacking, the gathering of
+//! pixel pairs and the moments and bounds of a channel.
 
 use cat_int8::kernels::dsp::{self, portable};
 use cat_int8::rng::SplitMix64;
@@ -152,7 +152,18 @@ pub fn check() -> Result<usize, &'static str> {
         if dsp::moments_words(values, hi, lo) != portable::moments_words(values, hi, lo) {
             return Err("moments_words");
         }
-        count += 8;
+        // gather_columns: 1 to 6 channels 37 bytes apart, steps of 4 to 12
+        // words.
+        let (channels, step) = (1 + round % 6, 4 + round % 9);
+        let zp = operand(&mut rng);
+        let (mut got, mut want) = ([0u32; 80], [0u32; 80]);
+        let dst = 4 + (channels - 1) * step;
+        dsp::gather_columns(&bytes, at, 37, zp, &mut got[..dst], step);
+        portable::gather_columns(&bytes, at, 37, zp, &mut want[..dst], step);
+        if got != want {
+            return Err("gather_columns");
+        }
+        count += 9;
     }
     Ok(count)
 }

@@ -564,3 +564,65 @@ pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
     }
     (sum, squares, hi, lo)
 }
+
+/// A convolution's pixel pairs at one kernel row:
+/// [`super::portable::gather_columns`], 16 instructions a channel.
+///
+/// # Panics
+/// If a read would fall outside `input` or `step` is 0.
+#[inline(always)]
+pub fn gather_columns(
+    input: &[u8],
+    at: usize,
+    plane: usize,
+    zp: u32,
+    dst: &mut [u32],
+    step: usize,
+) {
+    assert!(step > 0);
+    if dst.len() < 4 {
+        return;
+    }
+    let channels = (dst.len() - 4) / step + 1;
+    let end = (channels - 1)
+        .checked_mul(plane)
+        .and_then(|v| v.checked_add(at + 6));
+    assert!(end.is_some_and(|end| end <= input.len()));
+    // SAFETY: `channels` iterations; iteration `c` reads the bytes `at + c
+    // plane` to 5 on of `input` (inside, checked above; unaligned `LDR`s)
+    // and writes words `c step` to 3 on of `dst` (inside: `channels` is the
+    // most that fit; word-aligned for `STRD`). It declares every register it
+    // changes (and sets the flags, `GE`) and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{s}, #2]",
+            "ldr {b}, [{s}]",
+            "add {s}, {s}, {pl}",
+            "sxtb16 {e0}, {b}",
+            "sxtb16 {e1}, {a}",
+            "sxtb16 {b}, {b}, ror #8",
+            "sxtb16 {a}, {a}, ror #8",
+            "ssub16 {e0}, {e0}, {zp}",
+            "ssub16 {e1}, {e1}, {zp}",
+            "ssub16 {b}, {b}, {zp}",
+            "ssub16 {a}, {a}, {zp}",
+            "strd {b}, {a}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}]",
+            "add {d}, {d}, {st}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            s = inout(reg) input[at..].as_ptr() => _,
+            pl = in(reg) plane,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            st = in(reg) 4 * step,
+            n = inout(reg) channels => _,
+            zp = in(reg) zp,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}

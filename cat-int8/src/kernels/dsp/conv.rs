@@ -16,8 +16,8 @@
 //!   ([`band_block`]).
 
 use super::{
-    band_block, block, pack, pair_block, pair_block4, requantize_row, ssub16, sxtb16,
-    unpack_columns, unpack_rows,
+    band_block, block, gather_columns, pack, pair_block, pair_block4, requantize_row, ssub16,
+    sxtb16, unpack_columns, unpack_rows,
 };
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
@@ -295,13 +295,14 @@ impl Down<'_> {
                     ssub16(sxtb16::<8>(b), self.zp),
                 ]);
             };
+            if let (Columns::Inside(i), Columns::Inside(_)) = (first, second) {
+                // Both inside (the common case): two word loads a channel.
+                let at = iy as usize * iw + i;
+                gather_columns(self.input, at, plane, self.zp, &mut dst[4 * ky..], 4 * kh);
+                continue;
+            }
             let rows = self.input[iy as usize * iw..].chunks(plane);
-            if let (Columns::Inside(i), Columns::Inside(j)) = (first, second) {
-                // Both inside (the common case): two word loads.
-                for (row, d) in rows.zip(pairs) {
-                    put(d, word(row, i), word(row, j));
-                }
-            } else {
+            {
                 for (row, d) in rows.zip(pairs) {
                     let row = &row[..iw];
                     put(d, first.fetch(row, zp8), second.fetch(row, zp8));

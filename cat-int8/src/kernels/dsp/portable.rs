@@ -298,3 +298,44 @@ pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
     }
     (sum, squares, u32::from_le_bytes(hi), u32::from_le_bytes(lo))
 }
+
+/// A convolution's pixel pairs of two pixels at one kernel row, every input
+/// channel: for `c < (dst.len() - 4) / step + 1`, with `a` and `b` the words
+/// at bytes `at + c plane` and two bytes on of `input` (the columns of the
+/// two pixels), `dst[c step..c step + 4]` is `[SXTB16(a), SXTB16(b),
+/// SXTB16(a, ROR 8), SXTB16(b, ROR 8)]`, each less `zp` halfword by
+/// halfword (`SSUB16`).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::gather_columns};
+/// let input = [1, 2, 3, 4, 5, 6, 10, 20, 30, 40, 50, 60];
+/// let mut dst = [0u32; 8];
+/// gather_columns(&input, 0, 6, pack(1, 1), &mut dst, 4);
+/// assert_eq!(dst[..4], [pack(0, 2), pack(2, 4), pack(1, 3), pack(3, 5)]);
+/// assert_eq!(dst[4..], [pack(9, 29), pack(29, 49), pack(19, 39), pack(39, 59)]);
+/// ```
+///
+/// # Panics
+/// If a read falls outside `input` or `step` is 0.
+#[inline(always)]
+pub fn gather_columns(
+    input: &[u8],
+    at: usize,
+    plane: usize,
+    zp: u32,
+    dst: &mut [u32],
+    step: usize,
+) {
+    let word =
+        |at: usize| u32::from_le_bytes([input[at], input[at + 1], input[at + 2], input[at + 3]]);
+    for (c, d) in dst.chunks_mut(step).enumerate() {
+        let Some(d) = d.get_mut(..4) else { break };
+        let (a, b) = (word(at + c * plane), word(at + c * plane + 2));
+        d.copy_from_slice(&[
+            ssub16(sxtb16::<0>(a), zp),
+            ssub16(sxtb16::<0>(b), zp),
+            ssub16(sxtb16::<8>(a), zp),
+            ssub16(sxtb16::<8>(b), zp),
+        ]);
+    }
+}
