@@ -319,8 +319,8 @@ fn smlad_matches_the_instruction_definition() {
 #[test]
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
-        band_block, block, gather_columns, moments_words, pair_block, pair_block4, ssub16, sxtb16,
-        unpack_columns, unpack_rows,
+        band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
+        ssub16, sxtb16, unpack_columns, unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -461,6 +461,20 @@ fn dsp_instructions_match_their_definitions() {
             centred(at + 2, 1, 3),
         ];
         assert_eq!(dst[6 * c..][..4], want, "{c}");
+    }
+    // ... and at every kernel row: 3 rows 9 bytes apart, 2 channels 30
+    // apart.
+    let mut rows = [0u32; 24];
+    gather_rows(&bytes, 4, 9, 30, 3, zp, &mut rows);
+    for (c, ky) in (0..2).flat_map(|c| (0..3).map(move |ky| (c, ky))) {
+        let at = 4 + 30 * c + 9 * ky;
+        let want = [
+            centred(at, 0, 2),
+            centred(at + 2, 0, 2),
+            centred(at, 1, 3),
+            centred(at + 2, 1, 3),
+        ];
+        assert_eq!(rows[4 * (3 * c + ky)..][..4], want, "{c} {ky}");
     }
     // smlad is the block of one pair step.
     assert_eq!(

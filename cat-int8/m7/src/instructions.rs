@@ -163,7 +163,17 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want {
             return Err("gather_columns");
         }
-        count += 9;
+        // gather_rows: 1 to 4 channels 70 bytes apart, 1 to 4 kernel rows 17
+        // bytes apart.
+        let (channels, kh) = (1 + round % 4, 1 + (round / 4) % 4);
+        let (mut got, mut want) = ([0u32; 80], [0u32; 80]);
+        let dst = 4 * kh * channels;
+        dsp::gather_rows(&bytes, at % 8, 17, 70, kh, zp, &mut got[..dst]);
+        portable::gather_rows(&bytes, at % 8, 17, 70, kh, zp, &mut want[..dst]);
+        if got != want {
+            return Err("gather_rows");
+        }
+        count += 10;
     }
     Ok(count)
 }

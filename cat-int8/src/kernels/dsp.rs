@@ -88,13 +88,13 @@ mod asm;
 
 #[cfg(cat_int8_dsp_asm)]
 pub use asm::{
-    band_block, block, gather_columns, moments_words, pair_block, pair_block4, requantize_row,
-    smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
+    requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
-    band_block, block, gather_columns, moments_words, pair_block, pair_block4, requantize_row,
-    smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
+    requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};

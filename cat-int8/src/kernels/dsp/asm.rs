@@ -626,3 +626,77 @@ pub fn gather_columns(
         );
     }
 }
+
+/// The pixel pairs at every kernel row of an output pixel pair:
+/// [`super::portable::gather_rows`], 15 instructions a channel's kernel
+/// row and 4 a channel.
+///
+/// # Panics
+/// If a read would fall outside `input` or `kh` is 0.
+#[inline(always)]
+pub fn gather_rows(
+    input: &[u8],
+    at: usize,
+    width: usize,
+    plane: usize,
+    kh: usize,
+    zp: u32,
+    dst: &mut [u32],
+) {
+    assert!(kh > 0);
+    let channels = dst.len() / (4 * kh);
+    if channels == 0 {
+        return;
+    }
+    // The last read ends at at + (channels - 1) plane + (kh - 1) width + 6.
+    let end = (channels - 1)
+        .checked_mul(plane)
+        .and_then(|v| v.checked_add((kh - 1).checked_mul(width)?))
+        .and_then(|v| v.checked_add(at + 6));
+    assert!(end.is_some_and(|end| end <= input.len()));
+    assert!(kh.checked_mul(width).is_some_and(|rows| rows <= plane));
+    // SAFETY: `channels` times `kh` steps; step `(c, ky)` reads the bytes
+    // `at + c plane + ky width` to 5 on of `input` (inside, checked above;
+    // unaligned `LDR`s) and writes words `4 (c kh + ky)` to 3 on of `dst`
+    // (inside: `channels` is the most that fit; word-aligned for `STRD`).
+    // It declares every register it changes (and sets the flags, `GE`) and
+    // uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "mov {k}, {kh}",
+            "3:",
+            "ldr {a}, [{s}, #2]",
+            "ldr {b}, [{s}]",
+            "add {s}, {s}, {w}",
+            "sxtb16 {e0}, {b}",
+            "sxtb16 {e1}, {a}",
+            "sxtb16 {b}, {b}, ror #8",
+            "sxtb16 {a}, {a}, ror #8",
+            "ssub16 {e0}, {e0}, {zp}",
+            "ssub16 {e1}, {e1}, {zp}",
+            "ssub16 {b}, {b}, {zp}",
+            "ssub16 {a}, {a}, {zp}",
+            "strd {b}, {a}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}], #16",
+            "subs {k}, {k}, #1",
+            "bne 3b",
+            "add {s}, {s}, {skip}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            s = inout(reg) input[at..].as_ptr() => _,
+            w = in(reg) width,
+            skip = in(reg) plane - kh * width,
+            kh = in(reg) kh,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) channels => _,
+            zp = in(reg) zp,
+            k = out(reg) _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}

@@ -16,8 +16,8 @@
 //!   ([`band_block`]).
 
 use super::{
-    band_block, block, gather_columns, pack, pair_block, pair_block4, requantize_row, ssub16,
-    sxtb16, unpack_columns, unpack_rows,
+    band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, requantize_row,
+    ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
@@ -280,6 +280,15 @@ impl Down<'_> {
         }
         let col = 2 * x as isize - 1;
         let (first, second) = (Columns::new(col, iw), Columns::new(col + 2, iw));
+        let top = 2 * y as isize - 1;
+        if let (Columns::Inside(i), Columns::Inside(_)) = (first, second) {
+            if top >= 0 && top as usize + kh <= ih {
+                // Every row and column inside (the common case).
+                let at = top as usize * iw + i;
+                gather_rows(self.input, at, iw, plane, kh, self.zp, dst);
+                return;
+            }
+        }
         for ky in 0..kh {
             let iy = (2 * y + ky) as isize - 1;
             let pairs = dst.chunks_exact_mut(4).skip(ky).step_by(kh);

@@ -339,3 +339,36 @@ pub fn gather_columns(
         ]);
     }
 }
+
+/// [`gather_columns`] at every kernel row of an output pixel pair whose
+/// rows all lie inside the input: for `c < dst.len() / (4 kh)` and
+/// `ky < kh`, `dst[4 (c kh + ky)..][..4]` is the pixel pairs of the words
+/// at byte `at + c plane + ky width` of `input` and two bytes on.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::gather_rows};
+/// let input = [1, 2, 3, 4, 5, 6, 10, 20, 30, 40, 50, 60];
+/// let mut dst = [0u32; 8];
+/// gather_rows(&input, 0, 6, 12, 2, 0, &mut dst);
+/// assert_eq!(dst[..4], [pack(1, 3), pack(3, 5), pack(2, 4), pack(4, 6)]);
+/// assert_eq!(dst[4..], [pack(10, 30), pack(30, 50), pack(20, 40), pack(40, 60)]);
+/// ```
+///
+/// # Panics
+/// If a read falls outside `input` or `kh` is 0.
+#[inline(always)]
+pub fn gather_rows(
+    input: &[u8],
+    at: usize,
+    width: usize,
+    plane: usize,
+    kh: usize,
+    zp: u32,
+    dst: &mut [u32],
+) {
+    for (c, d) in dst.chunks_exact_mut(4 * kh).enumerate() {
+        for (ky, d) in d.chunks_exact_mut(4).enumerate() {
+            gather_columns(input, at + c * plane + ky * width, 0, zp, d, 4);
+        }
+    }
+}
