@@ -11,29 +11,39 @@
 //!   padding: a centred 0 adds nothing, exactly as the reference's skipped
 //!   taps) and packed as `i16` pairs, one word per pair of taps;
 //! * the weights of two output channels are unpacked into the matching pair
-//!   layout, once per chunk of pixels, straight from the blob's int8 words;
+//!   layout, once per chunk of pixels (a window of input rows), straight
+//!   from the blob's int8 words;
 //! * a 2 x 2 register block (two pixels, two output channels) runs over the
 //!   whole reduction with its four accumulators in registers: per pair of
 //!   taps it loads two pixel words and two weight words and does four
 //!   `SMLAD`s (eight multiply-accumulates), each loaded word used twice;
 //! * each output row of accumulators is requantized with
-//!   [`crate::fixed::Requantizer`].
+//!   [`crate::fixed::Requantizer`] (its common shifts by [`requantize_row`]:
+//!   `SMLAL`, `SSAT`, the clipping seen by the `Q` flag and only then
+//!   counted one by one).
 //!
 //! Down (stride-2 convolution): kernel row `ky` of input channel `c` reads
 //! four input bytes `b0..b3` at columns `2x - 1 .. 2x + 2` (one unaligned
 //! word); `SXTB16` makes the pairs `(b0, b2)` and `(b1, b3)`, and of the
 //! weights `w[o][c][ky][0..4]` (four consecutive bytes of the blob) the
 //! matching `(w0, w2)` and `(w1, w3)`. The pairs of a chunk of output pixels
-//! are gathered once and used by every pair of channels. Kernels narrower
-//! than 4 get zero weights for the missing columns.
+//! are gathered once ([`gather_rows`] where all of a pixel pair's rows are
+//! inside, [`gather_columns`] a row) and used by every pair of channels.
+//! Kernels narrower than 4 get zero weights for the missing columns.
 //!
 //! Up (stride-2 transposed convolution): output `(2Y + py, 2M + px)` takes,
 //! per input channel, columns `M + px - 1` and `M + px` of input rows
 //! `Y + py - 1` and `Y + py` with kernel rows `3 - py` and `1 - py` and
 //! kernel columns `3 - px` and `1 - px` (the parity classes of
-//! `kernels/panel.rs`): with the input centred into a band of `i16` rows in
-//! (row, channel) order, that is one word at one column of `2 C` consecutive
-//! band rows, read in place.
+//! `kernels/panel.rs`): with the input centred into a band of rows in
+//! (row, channel) order, that is one pair at one column of `2 C`
+//! consecutive band rows, read in place. The band holds pair words (word `m`
+//! of a row the pair of columns `m - 1` and `m`), rows one of a few fixed
+//! strides apart, so that a block's two pixels are one `LDRD` that also
+//! steps to the next row ([`pair_block`], and [`pair_block4`] for four
+//! pixels of a single channel); rows wider than the widest stride, or too
+//! wide for two rows of every channel to fit, take a band of `i16` rows
+//! read by two unaligned loads ([`band_block`]).
 //!
 //! Every product `w * (x - zp)` is exact in 32 bits and the sums are exact
 //! in `i32` ([`crate::kernels`]); `SMLAD` adds modulo `2^32` without
@@ -42,16 +52,20 @@
 //! bit the reference's.
 //!
 //! Instance normalisation is [`super::fast`]'s table-driven algorithm, with
-//! the channel moments summed by `SMLAD` four values at a time and each
-//! value's steps written for a 32-bit core (`dsp/norm.rs`).
+//! the channel moments summed by `SMLAD` four values at a time and the
+//! bytes' bounds kept by `SSUB8`/`SEL` in the same loop ([`moments_words`]:
+//! the table covers only the values present, and a channel of more values
+//! than its range takes it), and each value's steps written for a 32-bit
+//! core (`dsp/norm.rs`).
 //!
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
-//! 4 x 4 layers take about 1.6 instructions per multiply-accumulate,
-//! gathering, unpacking and requantization included, against about 6 for
-//! the optimised portable backend and 25 for the scalar reference, and the
-//! normalisations 3.1 M instructions a frame;
+//! 4 x 4 convolutions take about 1.4 instructions per multiply-accumulate
+//! and its 4 x 4 transposed convolutions about 1.2, gathering, unpacking and
+//! requantization included (the block loops themselves 0.75), against about
+//! 6 for the optimised portable backend and 25 for the scalar reference, and
+//! the normalisations 2.6 M instructions a frame;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!
@@ -59,18 +73,19 @@
 //!
 //! No heap and no caller scratch: a convolution keeps its pixel and weight
 //! pairs in a [`SCRATCH`]-word stack array (16 KiB), a transposed
-//! convolution its band in [`BAND`] halfwords (16 KiB) and its weight pairs
-//! in [`UP_WEIGHTS`] words (8 KiB); both keep 2 KiB of accumulators (the
-//! micro CAT's inference peaks at about 27 KiB of stack). A layer
-//! too deep for them (over [`MAX_DEPTH`] pair words per pixel: more than 256
-//! input channels with a 4-row kernel; a transposed convolution with more
-//! than 128 input channels or a band that cannot hold two input rows) runs
-//! the optimised backend [`Fast`] instead.
+//! convolution its band in [`PAIR_BAND`] words (32 KiB) or [`BAND`]
+//! halfwords (16 KiB) and its weight pairs in [`UP_WEIGHTS`] words (8 KiB);
+//! both keep 2 KiB of accumulators (the micro CAT's inference peaks at
+//! about 44 KiB of stack). A layer too deep for them (over [`MAX_DEPTH`]
+//! pair words per pixel: more than 256 input channels with a 4-row kernel;
+//! a transposed convolution with more than 128 input channels or whose band
+//! cannot hold two input rows) runs the optimised backend [`Fast`] instead.
 //!
 //! # The instructions
 //!
-//! [`portable`] defines each instruction, and the two block loops, exactly
-//! in plain Rust; those definitions run on every target but Armv7E-M, so the
+//! [`portable`] defines each instruction, and the loops written in assembly
+//! (the blocks, the gathers, the weights' unpacking, the moments and the
+//! requantization of a row), exactly in plain Rust; those definitions run on every target but Armv7E-M, so the
 //! host tests and the conformance suite against the reference check the very
 //! arithmetic of the backend. On Armv7E-M (`thumbv7em-*`, where `build.rs`
 //! sets `cfg(cat_int8_dsp_asm)`) the same functions are inline assembly, in

@@ -1,5 +1,5 @@
-//! The DSP-extension instructions the backend uses, and its two block loops,
-//! as inline assembly.
+//! The DSP-extension instructions the backend uses, and its loops, as
+//! inline assembly.
 //!
 //! Compiled only for Armv7E-M targets (`thumbv7em-*`: Cortex-M4 and M7,
 //! which always have the DSP extension; `build.rs` sets `cat_int8_dsp_asm`
@@ -11,15 +11,23 @@
 //!   like arithmetic. `SXTB16` leaves the flags alone (`preserves_flags`);
 //!   `SMLAD` may set the sticky `Q` flag and `SSUB16` sets the `GE` flags, so
 //!   those two do not claim to preserve them.
-//! * [`block`] and [`band_block`] are the backend's inner loops. Left to the
-//!   compiler, four accumulators, four operands and the pointers and count do
-//!   not fit the registers it leaves free and it spills (24 instructions per
-//!   16 multiply-accumulates); written out they use eleven and twelve
-//!   registers and no stack: [`block`] takes 6 instructions per step of
-//!   eight multiply-accumulates (two `LDRD`s, four `SMLAD`s), [`band_block`]
-//!   8 (its pixel words are two unaligned `LDR`s from a strided band), plus
-//!   2 a pass of four steps. They only read memory (`readonly, nostack`),
-//!   within the slices they are given (checked before the loop).
+//! * [`block`], [`band_block`], [`pair_block`] and [`pair_block4`] are the
+//!   backend's inner loops. Left to the compiler, four accumulators, four
+//!   operands and the pointers and count do not fit the registers it leaves
+//!   free and it spills (24 instructions per 16 multiply-accumulates);
+//!   written out they use eleven or twelve registers and no stack: [`block`]
+//!   and [`pair_block`] take 6 instructions per step of eight
+//!   multiply-accumulates (two `LDRD`s, four `SMLAD`s; the pair band's row
+//!   stride is a constant of the loop, the `LDRD`'s own post-increment),
+//!   [`pair_block4`] 7 per four pixels of one channel, [`band_block`] 8 (its
+//!   pixel words are two unaligned `LDR`s from a strided band), plus 2 a pass
+//!   of four steps. They only read memory (`readonly, nostack`), within the
+//!   slices they are given (checked before the loop).
+//! * [`gather_columns`], [`gather_rows`], [`unpack_rows`], [`unpack_columns`],
+//!   [`moments_words`] and [`requantize_row`] are the loops around them that
+//!   the compiler spilled or bounds-checked at about twice the instructions:
+//!   the pixel pairs, the weight pairs, a channel's moments and bounds, a row
+//!   of requantized outputs. Each checks the slices' bounds before its loop.
 //!
 //! Each function computes exactly what its portable twin in
 //! [`super::portable`] defines (the host tests check those definitions; the

@@ -1,8 +1,9 @@
 //! The DSP-extension instructions the backend uses, defined exactly in
 //! portable Rust (the Arm Architecture Reference Manual's pseudocode, with
-//! the flags left out: nothing reads them), and the backend's 2 x 2 block
-//! loop over them. Every target but Armv7E-M runs these; on Armv7E-M the
-//! backend runs the instructions themselves.
+//! the flags left out: nothing reads them), and the backend's loops over
+//! them (the blocks, the gathers, the weights' unpacking, the moments, the
+//! requantization of a row). Every target but Armv7E-M runs these; on
+//! Armv7E-M the backend runs the assembly of `dsp/asm.rs`.
 
 /// `SMLAD acc, a, b`: `acc + a[15:0] * b[15:0] + a[31:16] * b[31:16]` with
 /// the halves as signed 16-bit numbers, the sum taken modulo `2^32` as the
