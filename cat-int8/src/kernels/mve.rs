@@ -315,14 +315,17 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
             );
             let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
             // Where the pixels' outputs go in a channel's plane.
-            let offsets: [u32; PIXELS] = core::array::from_fn(|i| {
+            // (A loop, not `array::from_fn`: its closure is not always
+            // inlined, and then costs a call a pixel.)
+            let mut offsets = [0u32; PIXELS];
+            for (i, offset) in offsets.iter_mut().enumerate() {
                 let p = (p0 + i).min(pixels - 1);
                 let (y, x) = (p / nx, p % nx);
-                (match s.kind {
+                *offset = (match s.kind {
                     StageKind::Down => y * s.out_width + x,
                     StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                }) as u32
-            });
+                }) as u32;
+            }
             let group = Pixels::new(offsets, n);
             let rows = weights[..s.out_channels * taps].chunks(2 * taps);
             for (k, (pair, w)) in pairs.iter().zip(rows).enumerate() {
