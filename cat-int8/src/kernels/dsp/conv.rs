@@ -10,10 +10,13 @@
 //!   into the scratch, interleaved by pixel (`x[q][k][i]` at
 //!   `(q depth + k) 2 + i` for pixel pair `q`), then every channel pair runs
 //!   over them ([`block`]).
-//! * Up: a window of input rows is centred into a band of `i16` rows in
-//!   (row, channel) order; an output pixel's reduction is then `2 C`
-//!   consecutive band rows at one column, which the block reads in place
-//!   ([`band_block`]).
+//! * Up: a window of input rows is centred into a band in (row, channel)
+//!   order; an output pixel's reduction is then `2 C` consecutive band rows
+//!   at one column, which the block reads in place: a band of pair words
+//!   ([`Pairs`], [`pair_block`]; a single output channel's blocks take four
+//!   pixels, [`pair_block4`]) where a row fits one of [`PAIR_STRIDES`] and
+//!   two rows of every channel fit, else one of `i16` rows ([`Halves`],
+//!   [`band_block`]).
 
 use super::{
     band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, requantize_row,
