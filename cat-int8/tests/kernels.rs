@@ -379,21 +379,32 @@ fn dsp_instructions_match_their_definitions() {
             assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
         }
     }
-    // The pair-band blocks: rows 7 words apart.
+    // The pair-band blocks: rows 7 words apart, 0 to 3 blocks 3 words apart.
     let pairs: Vec<u32> = (0..200).map(|_| rng.next_u64() as u32).collect();
     for rows in 0..20 {
-        let start = rows % 5;
+        let (start, blocks) = (rows % 5, rows % 4);
         let w: Vec<u32> = (0..2 * rows).map(|_| rng.next_u64() as u32).collect();
         let acc = [3, -3, i32::MIN, 1 << 30];
-        let got = pair_block::<7>(&pairs, start, &w, acc);
-        for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-            let terms = &mut (0..rows).map(|k| (pairs[start + 7 * k + i], w[2 * k + j]));
-            assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
+        let mut got = [[0; 4]; 3];
+        pair_block::<7>(&pairs, start, 3, &w, acc, blocks, |b, sums| got[b] = sums);
+        for (b, got) in got[..blocks].iter().enumerate() {
+            let at = start + 3 * b;
+            for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                let terms = &mut (0..rows).map(|k| (pairs[at + 7 * k + i], w[2 * k + j]));
+                assert_eq!(
+                    got[2 * j + i],
+                    dot(acc[2 * j + i], terms),
+                    "{rows} {b} {j} {i}"
+                );
+            }
         }
-        let got = pair_block4::<7>(&pairs, start, &w, acc);
-        for i in 0..4 {
-            let terms = &mut (0..rows).map(|k| (pairs[start + 7 * k + i], w[2 * k]));
-            assert_eq!(got[i], dot(acc[i], terms), "{rows} {i}");
+        pair_block4::<7>(&pairs, start, 3, &w, acc, blocks, |b, sums| got[b] = sums);
+        for (b, got) in got[..blocks].iter().enumerate() {
+            let at = start + 3 * b;
+            for i in 0..4 {
+                let terms = &mut (0..rows).map(|k| (pairs[at + 7 * k + i], w[2 * k]));
+                assert_eq!(got[i], dot(acc[i], terms), "{rows} {b} {i}");
+            }
         }
     }
     // The weights' unpacking: bytes taken apart by hand.

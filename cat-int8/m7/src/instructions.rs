@@ -85,23 +85,26 @@ pub fn check() -> Result<usize, &'static str> {
             return Err("band_block");
         }
         // pair_block and pair_block4: 0 to 8 rows 6 words apart, 0 to 4 rows 34
-        // words apart, any start inside the band.
+        // words apart, any start inside the band, 0 to 3 blocks 4 words apart.
         pairs.iter_mut().for_each(|v| *v = operand(&mut rng));
-        let (rows, start) = (round % 9, (rng.next_u64() % 100) as usize);
+        let (rows, start) = (round % 9, (rng.next_u64() % 90) as usize);
         let w6 = &w[..2 * rows];
-        let (rows, start34) = (round % 5, (rng.next_u64() % 50) as usize);
+        let (rows, start34) = (round % 5, (rng.next_u64() % 40) as usize);
         let w34 = &w[..2 * rows];
-        let p = &pairs[..];
-        if dsp::pair_block::<6>(p, start, w6, acc) != portable::pair_block::<6>(p, start, w6, acc)
-            || dsp::pair_block::<34>(p, start34, w34, acc)
-                != portable::pair_block::<34>(p, start34, w34, acc)
-        {
+        let (p, n) = (&pairs[..], round / 9 % 4);
+        let ([mut got, mut want], [mut got34, mut want34]) = ([[[0; 4]; 3]; 2], [[[0; 4]; 3]; 2]);
+        dsp::pair_block::<6>(p, start, 4, w6, acc, n, |b, s| got[b] = s);
+        portable::pair_block::<6>(p, start, 4, w6, acc, n, |b, s| want[b] = s);
+        dsp::pair_block::<34>(p, start34, 4, w34, acc, n, |b, s| got34[b] = s);
+        portable::pair_block::<34>(p, start34, 4, w34, acc, n, |b, s| want34[b] = s);
+        if got != want || got34 != want34 {
             return Err("pair_block");
         }
-        if dsp::pair_block4::<6>(p, start, w6, acc) != portable::pair_block4::<6>(p, start, w6, acc)
-            || dsp::pair_block4::<34>(p, start34, w34, acc)
-                != portable::pair_block4::<34>(p, start34, w34, acc)
-        {
+        dsp::pair_block4::<6>(p, start, 4, w6, acc, n, |b, s| got[b] = s);
+        portable::pair_block4::<6>(p, start, 4, w6, acc, n, |b, s| want[b] = s);
+        dsp::pair_block4::<34>(p, start34, 4, w34, acc, n, |b, s| got34[b] = s);
+        portable::pair_block4::<34>(p, start34, 4, w34, acc, n, |b, s| want34[b] = s);
+        if got != want || got34 != want34 {
             return Err("pair_block4");
         }
         // requantize_row: 1 to 24 random sums, any multiplier, shifts 33 to 62

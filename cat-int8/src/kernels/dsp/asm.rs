@@ -266,91 +266,134 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
     [a, b, c, d]
 }
 
-/// Checks that `rows` rows of a pair band, `stride` words apart from word
-/// `start`, each `width` words wide, lie inside `len` words.
-fn pair_rows_inside(len: usize, start: usize, stride: usize, rows: usize, width: usize) {
-    assert!((rows - 1)
-        .checked_mul(stride)
-        .and_then(|v| v.checked_add(start + width))
-        .is_some_and(|end| end <= len));
+/// Checks the reads of `blocks` blocks `step` words apart from word `start`
+/// of a pair band of `len` words, each `rows` rows `stride` words apart of
+/// `width` words: all inside.
+fn pair_rows_inside(
+    len: usize,
+    (start, step, blocks): (usize, usize, usize),
+    stride: usize,
+    rows: usize,
+    width: usize,
+) {
+    let end = (blocks - 1)
+        .checked_mul(step)
+        .and_then(|v| v.checked_add((rows - 1).checked_mul(stride)?))
+        .and_then(|v| v.checked_add(start.checked_add(width)?));
+    assert!(end.is_some_and(|end| end <= len));
 }
 
-/// The 2 x 2 block over a band of pair words: [`super::portable::pair_block`].
+/// The 2 x 2 blocks over a band of pair words:
+/// [`super::portable::pair_block`]. The bounds are checked once for all
+/// the blocks.
 ///
 /// # Panics
 /// If `w.len()` is odd or a read would fall outside `x`.
 #[inline(always)]
-pub fn pair_block<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+pub fn pair_block<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
     const { assert!(S >= 2 && S <= 255, "LDRD steps at most 1020 bytes") };
     let rows = w.len() / 2;
     assert!(w.len().is_multiple_of(2));
+    if blocks == 0 {
+        return;
+    }
     if rows == 0 {
-        return acc;
+        (0..blocks).for_each(|b| put(b, acc));
+        return;
     }
-    pair_rows_inside(x.len(), start, S, rows, 2);
-    let [mut a, mut b, mut c, mut d] = acc;
-    // SAFETY: the steps run `rows` times in all; step `k` reads words
-    // `start + k S` and the next of `x` (inside it, checked above) and words
-    // `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs. It writes
-    // no memory and declares every register it changes.
-    unsafe {
-        asm!(
-            rows_loop!(pair_step),
-            xp = inout(reg) x[start..].as_ptr() => _,
-            st = const 4 * S,
-            wp = inout(reg) w.as_ptr() => _,
-            n = inout(reg) rows => _,
-            a = inout(reg) a,
-            b = inout(reg) b,
-            c = inout(reg) c,
-            d = inout(reg) d,
-            x0 = out(reg) _,
-            x1 = out(reg) _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
-            options(nostack, readonly),
-        );
+    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 2);
+    let base = x[start..].as_ptr();
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
+        // read of its rows: checked above); the steps run `rows` times in
+        // all, step `k` reading words `k S` and the next from there and
+        // words `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs.
+        // It writes no memory and declares every register it changes.
+        unsafe {
+            asm!(
+                rows_loop!(pair_step),
+                xp = inout(reg) base.add(b * step) => _,
+                st = const 4 * S,
+                wp = inout(reg) w.as_ptr() => _,
+                n = inout(reg) rows => _,
+                a = inout(reg) p,
+                b = inout(reg) q,
+                c = inout(reg) r,
+                d = inout(reg) t,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        put(b, [p, q, r, t]);
     }
-    [a, b, c, d]
 }
 
-/// One channel, four pixels over a band of pair words:
-/// [`super::portable::pair_block4`].
+/// One channel's blocks of four pixels over a band of pair words:
+/// [`super::portable::pair_block4`]. The bounds are checked once for all
+/// the blocks.
 ///
 /// # Panics
 /// If `w.len()` is odd or a read would fall outside `x`.
 #[inline(always)]
-pub fn pair_block4<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+pub fn pair_block4<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
     const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
     let rows = w.len() / 2;
     assert!(w.len().is_multiple_of(2));
+    if blocks == 0 {
+        return;
+    }
     if rows == 0 {
-        return acc;
+        (0..blocks).for_each(|b| put(b, acc));
+        return;
     }
-    pair_rows_inside(x.len(), start, S, rows, 4);
-    let [mut a, mut b, mut c, mut d] = acc;
-    // SAFETY: the steps run `rows` times in all; step `k` reads words
-    // `start + k S` to `start + k S + 3` of `x` (inside it, checked above)
-    // and word `2k` of `w`, all word-aligned as `LDRD` needs. It writes no
-    // memory and declares every register it changes.
-    unsafe {
-        asm!(
-            rows_loop!(pair4_step),
-            xp = inout(reg) x[start..].as_ptr() => _,
-            st = const 4 * S,
-            wp = inout(reg) w.as_ptr() => _,
-            n = inout(reg) rows => _,
-            a = inout(reg) a,
-            b = inout(reg) b,
-            c = inout(reg) c,
-            d = inout(reg) d,
-            x0 = out(reg) _,
-            x1 = out(reg) _,
-            w0 = out(reg) _,
-            options(nostack, readonly),
-        );
+    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 4);
+    let base = x[start..].as_ptr();
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
+        // read of its rows: checked above); the steps run `rows` times in
+        // all, step `k` reading words `k S` to `k S + 3` from there and word
+        // `2k` of `w`, all word-aligned as `LDRD` needs. It writes no memory
+        // and declares every register it changes.
+        unsafe {
+            asm!(
+                rows_loop!(pair4_step),
+                xp = inout(reg) base.add(b * step) => _,
+                st = const 4 * S,
+                wp = inout(reg) w.as_ptr() => _,
+                n = inout(reg) rows => _,
+                a = inout(reg) p,
+                b = inout(reg) q,
+                c = inout(reg) r,
+                d = inout(reg) t,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        put(b, [p, q, r, t]);
     }
-    [a, b, c, d]
 }
 
 /// One value of [`requantize_row`]: sum `{v}` requantized (for a positive multiplier `p < 0`

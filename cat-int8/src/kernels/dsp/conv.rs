@@ -637,7 +637,8 @@ pair_strides!(4 6 8 10 12 16 18 24 34 48 66 96 130 192 255);
 
 /// [`Band::row`] on a pair band of stride `S`, its first block at word
 /// `start`, for output columns `pixels = (px, n)`: a single channel's
-/// blocks of four pixels while four fit, then blocks of two.
+/// blocks of four pixels while four fit, then blocks of two, each kind in
+/// one call.
 #[inline(never)]
 fn pair_row<const S: usize>(
     x: &[u32],
@@ -647,17 +648,21 @@ fn pair_row<const S: usize>(
     (px, n): (usize, usize),
     sums: &mut Sums,
 ) {
-    let (mut i, mut at) = (px, start);
-    if !ch.two {
-        while i + 6 < n {
-            sums.put4(i, pair_block4::<S>(x, at, w, ch.start()));
-            (i, at) = (i + 8, at + 4);
-        }
-    }
-    while i < n {
-        sums.put(i, 2, pair_block::<S>(x, at, w, ch.start()));
-        (i, at) = (i + 4, at + 2);
-    }
+    // Four-pixel blocks at columns px + 8 j with px + 8 j + 6 < n.
+    let fours = if ch.two || n <= px + 6 {
+        0
+    } else {
+        (n - px - 7) / 8 + 1
+    };
+    pair_block4::<S>(x, start, 4, w, ch.start(), fours, |j, acc| {
+        sums.put4(px + 8 * j, acc)
+    });
+    // Then two-pixel blocks at columns i, i + 4, ... below n.
+    let i = px + 8 * fours;
+    let twos = n.saturating_sub(i).div_ceil(4);
+    pair_block::<S>(x, start + 4 * fours, 2, w, ch.start(), twos, |j, acc| {
+        sums.put(i + 4 * j, 2, acc)
+    });
 }
 
 /// The transposed convolution over `band` (see [`conv_transposed`]), which

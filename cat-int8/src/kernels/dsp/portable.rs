@@ -119,59 +119,85 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
     [a, b, c, d]
 }
 
-/// The 2 x 2 block over a band of pair words, rows `S` words apart: for
-/// `k < w.len() / 2`, pixel `i` (0 or 1) reads word `start + k S + i` of
-/// `x`, and `acc[2 j + i] += sum over k of SMLAD(x[start + k S + i], w[2 k + j])`.
+/// The 2 x 2 block over a band of pair words, rows `S` words apart, for
+/// `blocks` blocks `step` words apart: for `k < w.len() / 2`, pixel `i`
+/// (0 or 1) of block `b` reads word `start + b step + k S + i` of `x`, and
+/// `put(b, sums)` gets `sums[2 j + i] = acc[2 j + i] + sum over k of
+/// SMLAD(that word, w[2 k + j])`.
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, portable::pair_block};
 /// let x = [pack(1, 2), pack(2, 3), 0, pack(4, 0), pack(0, 5), 0];
 /// let w = [pack(10, 100), pack(1, 0), pack(1, 1), pack(0, 0)];
-/// assert_eq!(pair_block::<3>(&x, 0, &w, [0; 4]), [214, 325, 1, 2]);
+/// let mut out = [[0; 4]; 2];
+/// pair_block::<3>(&x, 0, 1, &w, [0; 4], 2, |b, sums| out[b] = sums);
+/// assert_eq!(out, [[214, 325, 1, 2], [325, 0, 2, 0]]);
 /// ```
 ///
 /// # Panics
 /// If `w.len()` is odd or a read falls outside `x`.
 #[inline(always)]
-pub fn pair_block<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+pub fn pair_block<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
     assert!(w.len().is_multiple_of(2));
-    let [mut a, mut b, mut c, mut d] = acc;
-    for (k, w) in w.chunks_exact(2).enumerate() {
-        let row = &x[start + k * S..][..2];
-        a = smlad(row[0], w[0], a);
-        b = smlad(row[1], w[0], b);
-        c = smlad(row[0], w[1], c);
-        d = smlad(row[1], w[1], d);
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        for (k, w) in w.chunks_exact(2).enumerate() {
+            let row = &x[start + b * step + k * S..][..2];
+            p = smlad(row[0], w[0], p);
+            q = smlad(row[1], w[0], q);
+            r = smlad(row[0], w[1], r);
+            t = smlad(row[1], w[1], t);
+        }
+        put(b, [p, q, r, t]);
     }
-    [a, b, c, d]
 }
 
-/// One channel, four pixels over a band of pair words, rows `S` words
-/// apart: for `k < w.len() / 2` and `i < 4`,
-/// `acc[i] += sum over k of SMLAD(x[start + k S + i], w[2 k])` (the odd
-/// words of `w`, a second channel's in [`pair_block`]'s layout, are not
-/// read).
+/// One channel, four pixels a block over a band of pair words, rows `S`
+/// words apart, for `blocks` blocks `step` words apart: for
+/// `k < w.len() / 2` and `i < 4`, `put(b, sums)` gets `sums[i] = acc[i] +
+/// sum over k of SMLAD(x[start + b step + k S + i], w[2 k])` (the odd words
+/// of `w`, a second channel's in [`pair_block`]'s layout, are not read).
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, portable::pair_block4};
 /// let x = [pack(1, 2), pack(2, 3), pack(3, 4), pack(4, 5), pack(1, 1)];
 /// let w = [pack(10, 100), pack(7, 7)];
-/// assert_eq!(pair_block4::<4>(&x, 0, &w, [0, 0, 0, 1]), [210, 320, 430, 541]);
+/// let mut out = [[0; 4]; 1];
+/// pair_block4::<4>(&x, 0, 4, &w, [0, 0, 0, 1], 1, |b, sums| out[b] = sums);
+/// assert_eq!(out, [[210, 320, 430, 541]]);
 /// ```
 ///
 /// # Panics
 /// If `w.len()` is odd or a read falls outside `x`.
 #[inline(always)]
-pub fn pair_block4<const S: usize>(x: &[u32], start: usize, w: &[u32], acc: [i32; 4]) -> [i32; 4] {
+pub fn pair_block4<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
     assert!(w.len().is_multiple_of(2));
-    let mut acc = acc;
-    for (k, w) in w.chunks_exact(2).enumerate() {
-        let row = &x[start + k * S..][..4];
-        for (a, &p) in acc.iter_mut().zip(row) {
-            *a = smlad(p, w[0], *a);
+    for b in 0..blocks {
+        let mut o = acc;
+        for (k, w) in w.chunks_exact(2).enumerate() {
+            let row = &x[start + b * step + k * S..][..4];
+            for (a, &p) in o.iter_mut().zip(row) {
+                *a = smlad(p, w[0], *a);
+            }
         }
+        put(b, o);
     }
-    acc
 }
 
 /// Requantizes the sums `acc` into `out` (as many as it has bytes) by the
