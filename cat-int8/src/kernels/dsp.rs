@@ -72,7 +72,7 @@
 //! # Memory
 //!
 //! No heap and no caller scratch: a convolution keeps its pixel and weight
-//! pairs in a [`SCRATCH`]-word stack array (16 KiB), a transposed
+//! pairs in a [`SCRATCH`]-word stack array (32 KiB), a transposed
 //! convolution its band in [`PAIR_BAND`] words (32 KiB) or [`BAND`]
 //! halfwords (16 KiB) and its weight pairs in [`UP_WEIGHTS`] words (8 KiB);
 //! both keep 2 KiB of accumulators (the micro CAT's inference peaks at

@@ -26,12 +26,15 @@ use crate::config::StageKind;
 use crate::fixed::Requantizer;
 use crate::kernels::ConvLayer;
 
-/// Words of a convolution's scratch (pixel pairs and weight pairs): 16 KiB.
-pub const SCRATCH: usize = 4096;
+/// Words of a convolution's scratch (pixel pairs and weight pairs): 32 KiB,
+/// no more stack than a transposed convolution's band and weights take,
+/// and the more pixels a chunk, the fewer times the weight pairs are
+/// unpacked.
+pub const SCRATCH: usize = 8192;
 /// Most pair words per output pixel of a convolution (its weight pairs for
-/// two channels take a quarter of the scratch): 256 input channels with a
+/// two channels take an eighth of the scratch): 256 input channels with a
 /// 4-row kernel.
-pub const MAX_DEPTH: usize = SCRATCH / 8;
+pub const MAX_DEPTH: usize = SCRATCH / 16;
 /// Halfwords of a transposed convolution's band of centred input rows
 /// (16 KiB).
 pub const BAND: usize = 8192;
