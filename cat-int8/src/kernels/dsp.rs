@@ -61,7 +61,7 @@
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
-//! 4 x 4 convolutions take about 1.4 instructions per multiply-accumulate
+//! 4 x 4 convolutions take about 1.33 instructions per multiply-accumulate
 //! and its 4 x 4 transposed convolutions about 1.16, gathering, unpacking and
 //! requantization included (the block loops themselves 0.75), against about
 //! 6 for the optimised portable backend and 25 for the scalar reference, and
