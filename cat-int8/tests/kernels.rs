@@ -318,7 +318,10 @@ fn smlad_matches_the_instruction_definition() {
 
 #[test]
 fn dsp_instructions_match_their_definitions() {
-    use cat_int8::kernels::dsp::portable::{band_block, block, ssub16, sxtb16};
+    use cat_int8::kernels::dsp::portable::{
+        band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
+        ssub16, sxtb16, unpack_columns, unpack_rows,
+    };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
     let byte = |w: u32, i: u32| (w >> (8 * i)) as u8 as i8 as i16;
@@ -375,6 +378,114 @@ fn dsp_instructions_match_their_definitions() {
             let terms = &mut (0..rows).map(|k| (pixel(k, i), w[2 * k + j]));
             assert_eq!(got[2 * j + i], dot(acc[2 * j + i], terms), "{rows} {j} {i}");
         }
+    }
+    // The pair-band blocks: rows 7 words apart, 0 to 3 blocks 3 words apart.
+    let pairs: Vec<u32> = (0..200).map(|_| rng.next_u64() as u32).collect();
+    for rows in 0..20 {
+        let (start, blocks) = (rows % 5, rows % 4);
+        let w: Vec<u32> = (0..2 * rows).map(|_| rng.next_u64() as u32).collect();
+        let acc = [3, -3, i32::MIN, 1 << 30];
+        let mut got = [[0; 4]; 3];
+        pair_block::<7>(&pairs, start, 3, &w, acc, blocks, |b, sums| got[b] = sums);
+        for (b, got) in got[..blocks].iter().enumerate() {
+            let at = start + 3 * b;
+            for (j, i) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                let terms = &mut (0..rows).map(|k| (pairs[at + 7 * k + i], w[2 * k + j]));
+                assert_eq!(
+                    got[2 * j + i],
+                    dot(acc[2 * j + i], terms),
+                    "{rows} {b} {j} {i}"
+                );
+            }
+        }
+        pair_block4::<7>(&pairs, start, 3, &w, acc, blocks, |b, sums| got[b] = sums);
+        for (b, got) in got[..blocks].iter().enumerate() {
+            let at = start + 3 * b;
+            for i in 0..4 {
+                let terms = &mut (0..rows).map(|k| (pairs[at + 7 * k + i], w[2 * k]));
+                assert_eq!(got[i], dot(acc[i], terms), "{rows} {b} {i}");
+            }
+        }
+    }
+    // The weights' unpacking: bytes taken apart by hand.
+    let bytes: Vec<u8> = (0..96).map(|_| rng.next_u64() as u8).collect();
+    let pair = |f: &[u8], i: usize, j: usize| pack(f[i] as i8 as i16, f[j] as i8 as i16);
+    let mut dst = [0u32; 48];
+    unpack_rows(&bytes[..48], &bytes[48..], &mut dst);
+    for r in 0..12 {
+        let (f0, f1) = (&bytes[4 * r..], &bytes[48 + 4 * r..]);
+        let want = [
+            pair(f0, 0, 2),
+            pair(f1, 0, 2),
+            pair(f0, 1, 3),
+            pair(f1, 1, 3),
+        ];
+        assert_eq!(dst[4 * r..][..4], want, "{r}");
+    }
+    let (mut d0, mut d1) = ([0u32; 10], [0u32; 10]);
+    unpack_columns(&bytes[3..], &bytes[50..], 9, &mut d0, &mut d1);
+    for c in 0..5 {
+        let (f0, f1) = (&bytes[3 + 9 * c..], &bytes[50 + 9 * c..]);
+        assert_eq!(d0[2 * c..][..2], [pair(f0, 3, 1), pair(f1, 3, 1)], "{c}");
+        assert_eq!(d1[2 * c..][..2], [pair(f0, 2, 0), pair(f1, 2, 0)], "{c}");
+    }
+    // The moments and bounds of whole words, lane by lane.
+    for len in 0..40 {
+        let values = &bytes[len..][..len];
+        let (hi, lo) = (rng.next_u64() as u32, rng.next_u64() as u32);
+        let (sum, squares, got_hi, got_lo) = moments_words(values, hi, lo);
+        let words = &values[..len / 4 * 4];
+        let q = |b: &u8| *b as i8 as i32;
+        assert_eq!(sum, words.iter().map(q).sum::<i32>(), "{len}");
+        assert_eq!(
+            squares,
+            words.iter().map(|b| q(b) * q(b)).sum::<i32>(),
+            "{len}"
+        );
+        for i in 0..4 {
+            let lane = words.iter().skip(i).step_by(4).map(|&b| b as i8);
+            let byte = |w: u32| (w >> (8 * i)) as u8 as i8;
+            assert_eq!(
+                byte(got_hi),
+                lane.clone().fold(byte(hi), i8::max),
+                "{len} {i}"
+            );
+            assert_eq!(byte(got_lo), lane.fold(byte(lo), i8::min), "{len} {i}");
+        }
+    }
+    // The pixel pairs of two pixels two columns apart, channels 11 bytes
+    // apart, every sixth word pair.
+    let zp = pack(-3, 100);
+    let mut dst = [0u32; 28];
+    gather_columns(&bytes, 5, 11, zp, &mut dst, 6);
+    let centred = |at: usize, i: usize, j: usize| {
+        let c = |k: usize| (bytes[at + k] as i8 as i16).wrapping_sub(zp as u16 as i16);
+        let high = (bytes[at + j] as i8 as i16).wrapping_sub((zp >> 16) as u16 as i16);
+        pack(c(i), high)
+    };
+    for c in 0..5 {
+        let at = 5 + 11 * c;
+        let want = [
+            centred(at, 0, 2),
+            centred(at + 2, 0, 2),
+            centred(at, 1, 3),
+            centred(at + 2, 1, 3),
+        ];
+        assert_eq!(dst[6 * c..][..4], want, "{c}");
+    }
+    // ... and at every kernel row: 3 rows 9 bytes apart, 2 channels 30
+    // apart.
+    let mut rows = [0u32; 24];
+    gather_rows(&bytes, 4, 9, 30, 3, zp, &mut rows);
+    for (c, ky) in (0..2).flat_map(|c| (0..3).map(move |ky| (c, ky))) {
+        let at = 4 + 30 * c + 9 * ky;
+        let want = [
+            centred(at, 0, 2),
+            centred(at + 2, 0, 2),
+            centred(at, 1, 3),
+            centred(at + 2, 1, 3),
+        ];
+        assert_eq!(rows[4 * (3 * c + ky)..][..4], want, "{c} {ky}");
     }
     // smlad is the block of one pair step.
     assert_eq!(

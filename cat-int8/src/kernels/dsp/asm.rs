@@ -1,5 +1,5 @@
-//! The DSP-extension instructions the backend uses, and its two block loops,
-//! as inline assembly.
+//! The DSP-extension instructions the backend uses, and its loops, as
+//! inline assembly.
 //!
 //! Compiled only for Armv7E-M targets (`thumbv7em-*`: Cortex-M4 and M7,
 //! which always have the DSP extension; `build.rs` sets `cat_int8_dsp_asm`
@@ -11,15 +11,23 @@
 //!   like arithmetic. `SXTB16` leaves the flags alone (`preserves_flags`);
 //!   `SMLAD` may set the sticky `Q` flag and `SSUB16` sets the `GE` flags, so
 //!   those two do not claim to preserve them.
-//! * [`block`] and [`band_block`] are the backend's inner loops. Left to the
-//!   compiler, four accumulators, four operands and the pointers and count do
-//!   not fit the registers it leaves free and it spills (24 instructions per
-//!   16 multiply-accumulates); written out they use eleven and twelve
-//!   registers and no stack: [`block`] takes 6 instructions per step of
-//!   eight multiply-accumulates (two `LDRD`s, four `SMLAD`s), [`band_block`]
-//!   8 (its pixel words are two unaligned `LDR`s from a strided band), plus
-//!   2 a pass of four steps. They only read memory (`readonly, nostack`),
-//!   within the slices they are given (checked before the loop).
+//! * [`block`], [`band_block`], [`pair_block`] and [`pair_block4`] are the
+//!   backend's inner loops. Left to the compiler, four accumulators, four
+//!   operands and the pointers and count do not fit the registers it leaves
+//!   free and it spills (24 instructions per 16 multiply-accumulates);
+//!   written out they use eleven or twelve registers and no stack: [`block`]
+//!   and [`pair_block`] take 6 instructions per step of eight
+//!   multiply-accumulates (two `LDRD`s, four `SMLAD`s; the pair band's row
+//!   stride is a constant of the loop, the `LDRD`'s own post-increment),
+//!   [`pair_block4`] 7 per four pixels of one channel, [`band_block`] 8 (its
+//!   pixel words are two unaligned `LDR`s from a strided band), plus 2 a pass
+//!   of four steps. They only read memory (`readonly, nostack`), within the
+//!   slices they are given (checked before the loop).
+//! * [`gather_columns`], [`gather_rows`], [`unpack_rows`], [`unpack_columns`],
+//!   [`moments_words`] and [`requantize_row`] are the loops around them that
+//!   the compiler spilled or bounds-checked at about twice the instructions:
+//!   the pixel pairs, the weight pairs, a channel's moments and bounds, a row
+//!   of requantized outputs. Each checks the slices' bounds before its loop.
 //!
 //! Each function computes exactly what its portable twin in
 //! [`super::portable`] defines (the host tests check those definitions; the
@@ -61,6 +69,62 @@ macro_rules! band_step {
             "add {xp}, {xp}, {st}\n",
             "ldrd {w0}, {w1}, [{wp}], #8\n",
             mac_2x2!(),
+        )
+    };
+}
+
+/// One step of [`pair_block`]: the pixel words at words 0 and 1 of the band row, the next
+/// row (`{st}` bytes on), two weight words, then [`mac_2x2`].
+macro_rules! pair_step {
+    () => {
+        concat!(
+            "ldrd {x0}, {x1}, [{xp}], #{st}\n",
+            "ldrd {w0}, {w1}, [{wp}], #8\n",
+            mac_2x2!(),
+        )
+    };
+}
+
+/// One step of [`pair_block4`]: one weight word (the next is the second channel's, skipped),
+/// the pixel words at words 2 and 3 of the band row, then those at 0 and 1 and the next row.
+macro_rules! pair4_step {
+    () => {
+        concat!(
+            "ldr {w0}, [{wp}], #8\n",
+            "ldrd {x0}, {x1}, [{xp}, #8]\n",
+            "smlad {c}, {x0}, {w0}, {c}\n",
+            "smlad {d}, {x1}, {w0}, {d}\n",
+            "ldrd {x0}, {x1}, [{xp}], #{st}\n",
+            "smlad {a}, {x0}, {w0}, {a}\n",
+            "smlad {b}, {x1}, {w0}, {b}\n",
+        )
+    };
+}
+
+/// The passes of a band loop over `{n}` rows of `$step`: one row if the count is odd, two if
+/// it has bit 1 set, then four a pass.
+macro_rules! rows_loop {
+    ($step:ident) => {
+        concat!(
+            "lsrs {n}, {n}, #1\n",
+            "bcc 3f\n",
+            $step!(),
+            "3:\n",
+            "lsrs {n}, {n}, #1\n",
+            "bcc 5f\n",
+            $step!(),
+            $step!(),
+            "5:\n",
+            "cmp {n}, #0\n",
+            "beq 4f\n",
+            "2:\n",
+            $step!(),
+            $step!(),
+            $step!(),
+            $step!(),
+            "subs {n}, {n}, #1\n",
+            "bne 2b\n",
+            "4:\n",
         )
     };
 }
@@ -183,27 +247,7 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
     // changes.
     unsafe {
         asm!(
-            // One row if the count is odd, two if it has bit 1 set, then
-            // four a pass.
-            "lsrs {n}, {n}, #1",
-            "bcc 3f",
-            band_step!(),
-            "3:",
-            "lsrs {n}, {n}, #1",
-            "bcc 5f",
-            band_step!(),
-            band_step!(),
-            "5:",
-            "cmp {n}, #0",
-            "beq 4f",
-            "2:",
-            band_step!(),
-            band_step!(),
-            band_step!(),
-            band_step!(),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "4:",
+            rows_loop!(band_step),
             xp = inout(reg) band[start..].as_ptr() => _,
             st = in(reg) 2 * stride,
             wp = inout(reg) w.as_ptr() => _,
@@ -220,4 +264,490 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
         );
     }
     [a, b, c, d]
+}
+
+/// Checks the reads of `blocks` blocks `step` words apart from word `start`
+/// of a pair band of `len` words, each `rows` rows `stride` words apart of
+/// `width` words: all inside.
+fn pair_rows_inside(
+    len: usize,
+    (start, step, blocks): (usize, usize, usize),
+    stride: usize,
+    rows: usize,
+    width: usize,
+) {
+    let end = (blocks - 1)
+        .checked_mul(step)
+        .and_then(|v| v.checked_add((rows - 1).checked_mul(stride)?))
+        .and_then(|v| v.checked_add(start.checked_add(width)?));
+    assert!(end.is_some_and(|end| end <= len));
+}
+
+/// The 2 x 2 blocks over a band of pair words:
+/// [`super::portable::pair_block`]. The bounds are checked once for all
+/// the blocks.
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `x`.
+#[inline(always)]
+pub fn pair_block<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
+    const { assert!(S >= 2 && S <= 255, "LDRD steps at most 1020 bytes") };
+    let rows = w.len() / 2;
+    assert!(w.len().is_multiple_of(2));
+    if blocks == 0 {
+        return;
+    }
+    if rows == 0 {
+        (0..blocks).for_each(|b| put(b, acc));
+        return;
+    }
+    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 2);
+    let base = x[start..].as_ptr();
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
+        // read of its rows: checked above); the steps run `rows` times in
+        // all, step `k` reading words `k S` and the next from there and
+        // words `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs.
+        // It writes no memory and declares every register it changes.
+        unsafe {
+            asm!(
+                rows_loop!(pair_step),
+                xp = inout(reg) base.add(b * step) => _,
+                st = const 4 * S,
+                wp = inout(reg) w.as_ptr() => _,
+                n = inout(reg) rows => _,
+                a = inout(reg) p,
+                b = inout(reg) q,
+                c = inout(reg) r,
+                d = inout(reg) t,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                w1 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        put(b, [p, q, r, t]);
+    }
+}
+
+/// One channel's blocks of four pixels over a band of pair words:
+/// [`super::portable::pair_block4`]. The bounds are checked once for all
+/// the blocks.
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `x`.
+#[inline(always)]
+pub fn pair_block4<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
+    const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
+    let rows = w.len() / 2;
+    assert!(w.len().is_multiple_of(2));
+    if blocks == 0 {
+        return;
+    }
+    if rows == 0 {
+        (0..blocks).for_each(|b| put(b, acc));
+        return;
+    }
+    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 4);
+    let base = x[start..].as_ptr();
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
+        // read of its rows: checked above); the steps run `rows` times in
+        // all, step `k` reading words `k S` to `k S + 3` from there and word
+        // `2k` of `w`, all word-aligned as `LDRD` needs. It writes no memory
+        // and declares every register it changes.
+        unsafe {
+            asm!(
+                rows_loop!(pair4_step),
+                xp = inout(reg) base.add(b * step) => _,
+                st = const 4 * S,
+                wp = inout(reg) w.as_ptr() => _,
+                n = inout(reg) rows => _,
+                a = inout(reg) p,
+                b = inout(reg) q,
+                c = inout(reg) r,
+                d = inout(reg) t,
+                x0 = out(reg) _,
+                x1 = out(reg) _,
+                w0 = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        put(b, [p, q, r, t]);
+    }
+}
+
+/// One value of [`requantize_row`]: sum `{v}` requantized (for a positive multiplier `p < 0`
+/// exactly when the sum is, so `P + 2^32 round` is `SMLAL` from `(sign, sign + round)`),
+/// shifted, the zero point added, saturated and stored.
+macro_rules! requantize_one {
+    ($v:literal) => {
+        concat!(
+            "asr {lo}, {",
+            $v,
+            "}, #31\n",
+            "add {hi}, {lo}, {rnd}\n",
+            "smlal {lo}, {hi}, {",
+            $v,
+            "}, {m}\n",
+            "asr {hi}, {hi}, {sh}\n",
+            "add {hi}, {hi}, {zp}\n",
+            "ssat {hi}, #8, {hi}\n",
+            "strb {hi}, [{op}], #1\n",
+        )
+    };
+}
+
+/// The requantization of a row of sums: [`super::portable::requantize_row`].
+///
+/// For a positive multiplier (a negative one or 0 runs the portable code)
+/// each value is 7 instructions and half a load and of the loop's two:
+/// `SMLAL` from the sign-corrected rounding constant, the shift, the zero
+/// point, `SSAT` and the store. Whether any value was clipped is the sticky
+/// `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
+/// end).
+///
+/// # Panics
+/// If `acc` is shorter than `out`.
+#[inline(always)]
+pub fn requantize_row(
+    acc: &[i32],
+    out: &mut [u8],
+    (multiplier, round, shift): (i32, i32, u32),
+    zp: i32,
+) -> bool {
+    assert!(acc.len() >= out.len());
+    if multiplier <= 0 {
+        return super::portable::requantize_row(acc, out, (multiplier, round, shift), zp);
+    }
+    let apsr: u32;
+    // SAFETY: `out.len()` values, value `i` reads word `i` of `acc` and
+    // writes byte `i` of `out`, both inside their slices (checked above;
+    // `LDRD` of the word-aligned sums). It declares every register it
+    // changes; it sets the flags (and `Q`, which nothing else reads) and uses
+    // no stack.
+    unsafe {
+        asm!(
+            "msr APSR_nzcvq, {a}",
+            "lsrs {n}, {n}, #1",
+            "bcc 3f",
+            "ldr {a}, [{ap}], #4",
+            requantize_one!("a"),
+            "3:",
+            "cmp {n}, #0",
+            "beq 4f",
+            "2:",
+            "ldrd {a}, {b}, [{ap}], #8",
+            requantize_one!("a"),
+            requantize_one!("b"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "4:",
+            "mrs {a}, apsr",
+            ap = inout(reg) acc.as_ptr() => _,
+            op = inout(reg) out.as_mut_ptr() => _,
+            n = inout(reg) out.len() => _,
+            m = in(reg) multiplier,
+            rnd = in(reg) round,
+            sh = in(reg) shift,
+            zp = in(reg) zp,
+            a = inout(reg) 0u32 => apsr,
+            b = out(reg) _,
+            lo = out(reg) _,
+            hi = out(reg) _,
+            options(nostack),
+        );
+    }
+    apsr & (1 << 27) != 0
+}
+
+/// The weight pairs of kernel rows of four bytes:
+/// [`super::portable::unpack_rows`], 10 instructions a row.
+#[inline(always)]
+pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    let rows = (f0.len() / 4).min(f1.len() / 4).min(dst.len() / 4);
+    if rows == 0 {
+        return;
+    }
+    // SAFETY: `rows` iterations; iteration `r` reads bytes `4 r .. 4 r + 4`
+    // of `f0` and `f1` (unaligned `LDR`s, which Armv7-M performs) and writes
+    // words `4 r .. 4 r + 4` of `dst` (word-aligned for `STRD`), all inside
+    // (`rows` is the least the three hold). It declares every register it
+    // changes and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{p0}], #4",
+            "ldr {b}, [{p1}], #4",
+            "sxtb16 {e0}, {a}",
+            "sxtb16 {e1}, {b}",
+            "sxtb16 {a}, {a}, ror #8",
+            "sxtb16 {b}, {b}, ror #8",
+            "strd {a}, {b}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}], #16",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p0 = inout(reg) f0.as_ptr() => _,
+            p1 = inout(reg) f1.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) rows => _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
+/// The weight pairs of both column parities of a transposed convolution:
+/// [`super::portable::unpack_columns`], 11 instructions a channel.
+///
+/// # Panics
+/// If a word read would fall outside `f0` or `f1`.
+#[inline(always)]
+pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &mut [u32]) {
+    let rows = (d0.len() / 2).min(d1.len() / 2);
+    if rows == 0 {
+        return;
+    }
+    let end = (rows - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(4));
+    assert!(end.is_some_and(|end| end <= f0.len() && end <= f1.len()));
+    // SAFETY: `rows` iterations; iteration `c` reads the four bytes at
+    // `c stride` of `f0` and `f1` (inside, checked above; unaligned `LDR`s)
+    // and writes words `2 c` and `2 c + 1` of `d0` and `d1` (inside: `rows`
+    // is the least they hold; word-aligned for `STRD`). It declares every
+    // register it changes and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{p0}, {k}]",
+            "ldr {b}, [{p1}, {k}]",
+            "add {k}, {k}, {st}",
+            "sxtb16 {e0}, {a}, ror #24",
+            "sxtb16 {e1}, {b}, ror #24",
+            "sxtb16 {a}, {a}, ror #16",
+            "sxtb16 {b}, {b}, ror #16",
+            "strd {e0}, {e1}, [{q0}], #8",
+            "strd {a}, {b}, [{q1}], #8",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p0 = in(reg) f0.as_ptr(),
+            p1 = in(reg) f1.as_ptr(),
+            k = inout(reg) 0usize => _,
+            st = in(reg) stride,
+            q0 = inout(reg) d0.as_mut_ptr() => _,
+            q1 = inout(reg) d1.as_mut_ptr() => _,
+            n = inout(reg) rows => _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
+/// The moments and byte bounds of int8 values:
+/// [`super::portable::moments_words`], 13 instructions a word (`SXTB16` and
+/// four `SMLAD`s for the sums, `SSUB8` and `SEL` for each bound).
+#[inline(always)]
+pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
+    let words = values.len() / 4;
+    if words == 0 {
+        return (0, 0, hi, lo);
+    }
+    let (sum, squares): (i32, i32);
+    let (mut hi, mut lo) = (hi, lo);
+    // SAFETY: `words` iterations, iteration `k` reads bytes `4 k .. 4 k + 4`
+    // of `values` (inside it; an unaligned `LDR`). It declares every
+    // register it changes (and sets the flags, `GE` among them) and uses no
+    // stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {v}, [{p}], #4",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {o}, {v}, ror #8",
+            "smlad {q}, {e}, {e}, {q}",
+            "smlad {q}, {o}, {o}, {q}",
+            "smlad {s}, {e}, {one}, {s}",
+            "smlad {s}, {o}, {one}, {s}",
+            "ssub8 {e}, {v}, {hi}",
+            "sel {hi}, {v}, {hi}",
+            "ssub8 {e}, {v}, {lo}",
+            "sel {lo}, {lo}, {v}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p = inout(reg) values.as_ptr() => _,
+            n = inout(reg) words => _,
+            one = in(reg) 0x0001_0001u32,
+            s = inout(reg) 0i32 => sum,
+            q = inout(reg) 0i32 => squares,
+            hi = inout(reg) hi,
+            lo = inout(reg) lo,
+            v = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    (sum, squares, hi, lo)
+}
+
+/// A convolution's pixel pairs at one kernel row:
+/// [`super::portable::gather_columns`], 16 instructions a channel.
+///
+/// # Panics
+/// If a read would fall outside `input` or `step` is 0.
+#[inline(always)]
+pub fn gather_columns(
+    input: &[u8],
+    at: usize,
+    plane: usize,
+    zp: u32,
+    dst: &mut [u32],
+    step: usize,
+) {
+    assert!(step > 0);
+    if dst.len() < 4 {
+        return;
+    }
+    let channels = (dst.len() - 4) / step + 1;
+    let end = (channels - 1)
+        .checked_mul(plane)
+        .and_then(|v| v.checked_add(at + 6));
+    assert!(end.is_some_and(|end| end <= input.len()));
+    // SAFETY: `channels` iterations; iteration `c` reads the bytes `at + c
+    // plane` to 5 on of `input` (inside, checked above; unaligned `LDR`s)
+    // and writes words `c step` to 3 on of `dst` (inside: `channels` is the
+    // most that fit; word-aligned for `STRD`). It declares every register it
+    // changes (and sets the flags, `GE`) and uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {a}, [{s}, #2]",
+            "ldr {b}, [{s}]",
+            "add {s}, {s}, {pl}",
+            "sxtb16 {e0}, {b}",
+            "sxtb16 {e1}, {a}",
+            "sxtb16 {b}, {b}, ror #8",
+            "sxtb16 {a}, {a}, ror #8",
+            "ssub16 {e0}, {e0}, {zp}",
+            "ssub16 {e1}, {e1}, {zp}",
+            "ssub16 {b}, {b}, {zp}",
+            "ssub16 {a}, {a}, {zp}",
+            "strd {b}, {a}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}]",
+            "add {d}, {d}, {st}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            s = inout(reg) input[at..].as_ptr() => _,
+            pl = in(reg) plane,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            st = in(reg) 4 * step,
+            n = inout(reg) channels => _,
+            zp = in(reg) zp,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
+/// The pixel pairs at every kernel row of an output pixel pair:
+/// [`super::portable::gather_rows`], 15 instructions a channel's kernel
+/// row and 4 a channel.
+///
+/// # Panics
+/// If a read would fall outside `input` or `kh` is 0.
+#[inline(always)]
+pub fn gather_rows(
+    input: &[u8],
+    at: usize,
+    width: usize,
+    plane: usize,
+    kh: usize,
+    zp: u32,
+    dst: &mut [u32],
+) {
+    assert!(kh > 0);
+    let channels = dst.len() / (4 * kh);
+    if channels == 0 {
+        return;
+    }
+    // The last read ends at at + (channels - 1) plane + (kh - 1) width + 6.
+    let end = (channels - 1)
+        .checked_mul(plane)
+        .and_then(|v| v.checked_add((kh - 1).checked_mul(width)?))
+        .and_then(|v| v.checked_add(at + 6));
+    assert!(end.is_some_and(|end| end <= input.len()));
+    assert!(kh.checked_mul(width).is_some_and(|rows| rows <= plane));
+    // SAFETY: `channels` times `kh` steps; step `(c, ky)` reads the bytes
+    // `at + c plane + ky width` to 5 on of `input` (inside, checked above;
+    // unaligned `LDR`s) and writes words `4 (c kh + ky)` to 3 on of `dst`
+    // (inside: `channels` is the most that fit; word-aligned for `STRD`).
+    // It declares every register it changes (and sets the flags, `GE`) and
+    // uses no stack.
+    unsafe {
+        asm!(
+            "2:",
+            "mov {k}, {kh}",
+            "3:",
+            "ldr {a}, [{s}, #2]",
+            "ldr {b}, [{s}]",
+            "add {s}, {s}, {w}",
+            "sxtb16 {e0}, {b}",
+            "sxtb16 {e1}, {a}",
+            "sxtb16 {b}, {b}, ror #8",
+            "sxtb16 {a}, {a}, ror #8",
+            "ssub16 {e0}, {e0}, {zp}",
+            "ssub16 {e1}, {e1}, {zp}",
+            "ssub16 {b}, {b}, {zp}",
+            "ssub16 {a}, {a}, {zp}",
+            "strd {b}, {a}, [{d}, #8]",
+            "strd {e0}, {e1}, [{d}], #16",
+            "subs {k}, {k}, #1",
+            "bne 3b",
+            "add {s}, {s}, {skip}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            s = inout(reg) input[at..].as_ptr() => _,
+            w = in(reg) width,
+            skip = in(reg) plane - kh * width,
+            kh = in(reg) kh,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) channels => _,
+            zp = in(reg) zp,
+            k = out(reg) _,
+            a = out(reg) _,
+            b = out(reg) _,
+            e0 = out(reg) _,
+            e1 = out(reg) _,
+            options(nostack),
+        );
+    }
 }

@@ -1,8 +1,9 @@
 //! The DSP-extension instructions the backend uses, defined exactly in
 //! portable Rust (the Arm Architecture Reference Manual's pseudocode, with
-//! the flags left out: nothing reads them), and the backend's 2 x 2 block
-//! loop over them. Every target but Armv7E-M runs these; on Armv7E-M the
-//! backend runs the instructions themselves.
+//! the flags left out: nothing reads them), and the backend's loops over
+//! them (the blocks, the gathers, the weights' unpacking, the moments, the
+//! requantization of a row). Every target but Armv7E-M runs these; on
+//! Armv7E-M the backend runs the assembly of `dsp/asm.rs`.
 
 /// `SMLAD acc, a, b`: `acc + a[15:0] * b[15:0] + a[31:16] * b[31:16]` with
 /// the halves as signed 16-bit numbers, the sum taken modulo `2^32` as the
@@ -116,4 +117,285 @@ pub fn band_block(band: &[u16], start: usize, stride: usize, w: &[u32], acc: [i3
         d = smlad(x1, w[1], d);
     }
     [a, b, c, d]
+}
+
+/// The 2 x 2 block over a band of pair words, rows `S` words apart, for
+/// `blocks` blocks `step` words apart: for `k < w.len() / 2`, pixel `i`
+/// (0 or 1) of block `b` reads word `start + b step + k S + i` of `x`, and
+/// `put(b, sums)` gets `sums[2 j + i] = acc[2 j + i] + sum over k of
+/// SMLAD(that word, w[2 k + j])`.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::pair_block};
+/// let x = [pack(1, 2), pack(2, 3), 0, pack(4, 0), pack(0, 5), 0];
+/// let w = [pack(10, 100), pack(1, 0), pack(1, 1), pack(0, 0)];
+/// let mut out = [[0; 4]; 2];
+/// pair_block::<3>(&x, 0, 1, &w, [0; 4], 2, |b, sums| out[b] = sums);
+/// assert_eq!(out, [[214, 325, 1, 2], [325, 0, 2, 0]]);
+/// ```
+///
+/// # Panics
+/// If `w.len()` is odd or a read falls outside `x`.
+#[inline(always)]
+pub fn pair_block<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
+    assert!(w.len().is_multiple_of(2));
+    for b in 0..blocks {
+        let [mut p, mut q, mut r, mut t] = acc;
+        for (k, w) in w.chunks_exact(2).enumerate() {
+            let row = &x[start + b * step + k * S..][..2];
+            p = smlad(row[0], w[0], p);
+            q = smlad(row[1], w[0], q);
+            r = smlad(row[0], w[1], r);
+            t = smlad(row[1], w[1], t);
+        }
+        put(b, [p, q, r, t]);
+    }
+}
+
+/// One channel, four pixels a block over a band of pair words, rows `S`
+/// words apart, for `blocks` blocks `step` words apart: for
+/// `k < w.len() / 2` and `i < 4`, `put(b, sums)` gets `sums[i] = acc[i] +
+/// sum over k of SMLAD(x[start + b step + k S + i], w[2 k])` (the odd words
+/// of `w`, a second channel's in [`pair_block`]'s layout, are not read).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::pair_block4};
+/// let x = [pack(1, 2), pack(2, 3), pack(3, 4), pack(4, 5), pack(1, 1)];
+/// let w = [pack(10, 100), pack(7, 7)];
+/// let mut out = [[0; 4]; 1];
+/// pair_block4::<4>(&x, 0, 4, &w, [0, 0, 0, 1], 1, |b, sums| out[b] = sums);
+/// assert_eq!(out, [[210, 320, 430, 541]]);
+/// ```
+///
+/// # Panics
+/// If `w.len()` is odd or a read falls outside `x`.
+#[inline(always)]
+pub fn pair_block4<const S: usize>(
+    x: &[u32],
+    start: usize,
+    step: usize,
+    w: &[u32],
+    acc: [i32; 4],
+    blocks: usize,
+    mut put: impl FnMut(usize, [i32; 4]),
+) {
+    assert!(w.len().is_multiple_of(2));
+    for b in 0..blocks {
+        let mut o = acc;
+        for (k, w) in w.chunks_exact(2).enumerate() {
+            let row = &x[start + b * step + k * S..][..4];
+            for (a, &p) in o.iter_mut().zip(row) {
+                *a = smlad(p, w[0], *a);
+            }
+        }
+        put(b, o);
+    }
+}
+
+/// Requantizes the sums `acc` into `out` (as many as it has bytes) by the
+/// high-word form of [`crate::fixed::Requantizer`] (`(multiplier, round,
+/// shift)` of [`crate::fixed::Requantizer::high_word`]), adds the zero point
+/// `zp` and saturates to int8; whether any value was clipped (its bytes are
+/// the saturated values all the same).
+///
+/// ```
+/// use cat_int8::fixed::Requantizer;
+/// use cat_int8::kernels::dsp::portable::requantize_row;
+/// let r = Requantizer::new(1 << 30, 40);
+/// let (m, round, shift) = r.high_word().unwrap();
+/// let mut out = [0u8; 3];
+/// // acc / 1024, rounded half away from zero, plus 3.
+/// assert!(!requantize_row(&[1024, -1536, 0], &mut out, (m, round, shift), 3));
+/// assert_eq!(out.map(|b| b as i8), [4, 1, 3]);
+/// assert!(requantize_row(&[1 << 20, 0, 0], &mut out, (m, round, shift), 3));
+/// assert_eq!(out[0] as i8, 127);
+/// ```
+#[inline(always)]
+pub fn requantize_row(
+    acc: &[i32],
+    out: &mut [u8],
+    (multiplier, round, shift): (i32, i32, u32),
+    zp: i32,
+) -> bool {
+    let mut clipped = false;
+    for (o, &a) in out.iter_mut().zip(acc) {
+        let p = a as i64 * multiplier as i64;
+        let high = ((p + (p >> 63)) >> 32) as i32;
+        let v = ((high + round) >> shift) + zp;
+        let q = v.clamp(-128, 127);
+        clipped |= q != v;
+        *o = q as i8 as u8;
+    }
+    clipped
+}
+
+/// The weight pairs of two output channels' kernel rows of four bytes:
+/// for row `r` (words `r` of `f0` and `f1` as little-endian bytes `a`,
+/// `b`), `dst[4 r..4 r + 4] = [SXTB16(a), SXTB16(b), SXTB16(a, ROR 8),
+/// SXTB16(b, ROR 8)]`, as many rows as all three hold.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::unpack_rows};
+/// let mut dst = [0u32; 4];
+/// unpack_rows(&[1, 2, 3, 0xFF], &[5, 6, 7, 8], &mut dst);
+/// assert_eq!(dst, [pack(1, 3), pack(5, 7), pack(2, -1), pack(6, 8)]);
+/// ```
+#[inline(always)]
+pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    let rows = f0.chunks_exact(4).zip(f1.chunks_exact(4));
+    for ((a, b), d) in rows.zip(dst.chunks_exact_mut(4)) {
+        let a = u32::from_le_bytes([a[0], a[1], a[2], a[3]]);
+        let b = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        d.copy_from_slice(&[
+            sxtb16::<0>(a),
+            sxtb16::<0>(b),
+            sxtb16::<8>(a),
+            sxtb16::<8>(b),
+        ]);
+    }
+}
+
+/// The weight pairs of two output channels for both column parities of a
+/// transposed convolution: for `c < d0.len() / 2` (and `d1.len() / 2`),
+/// with `a` and `b` the words at byte `c stride` of `f0` and `f1`,
+/// `d0[2 c..2 c + 2] = [SXTB16(a, ROR 24), SXTB16(b, ROR 24)]` (of each
+/// word bytes 3 and 1) and
+/// `d1[2 c..2 c + 2] = [SXTB16(a, ROR 16), SXTB16(b, ROR 16)]` (bytes 2
+/// and 0).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::unpack_columns};
+/// let (mut d0, mut d1) = ([0u32; 2], [0u32; 2]);
+/// unpack_columns(&[1, 2, 3, 4], &[5, 6, 7, 0xFF], 4, &mut d0, &mut d1);
+/// assert_eq!(d0, [pack(4, 2), pack(-1, 6)]);
+/// assert_eq!(d1, [pack(3, 1), pack(7, 5)]);
+/// ```
+///
+/// # Panics
+/// If a word read falls outside `f0` or `f1`.
+#[inline(always)]
+pub fn unpack_columns(f0: &[u8], f1: &[u8], stride: usize, d0: &mut [u32], d1: &mut [u32]) {
+    let word = |f: &[u8], at: usize| u32::from_le_bytes([f[at], f[at + 1], f[at + 2], f[at + 3]]);
+    for (c, (d0, d1)) in d0
+        .chunks_exact_mut(2)
+        .zip(d1.chunks_exact_mut(2))
+        .enumerate()
+    {
+        let (a, b) = (word(f0, c * stride), word(f1, c * stride));
+        d0.copy_from_slice(&[sxtb16::<24>(a), sxtb16::<24>(b)]);
+        d1.copy_from_slice(&[sxtb16::<16>(a), sxtb16::<16>(b)]);
+    }
+}
+
+/// The moments and byte bounds of int8 values, four a word, as the
+/// backend's loop finds them: over the whole words of `values` (a trailing
+/// part of a word is left out), `(sum q, sum q^2, hi, lo)` with the sums
+/// taken modulo `2^32` (exact for up to `2^17` values) and byte `i` of `hi`
+/// (`lo`) the greatest (least) of byte `i` of every word and of the `hi`
+/// (`lo`) given, as signed bytes (`SSUB8` and `SEL`).
+///
+/// ```
+/// use cat_int8::kernels::dsp::portable::moments_words;
+/// let values = [1, 0xFF, 3, 4, 0x80, 2, 5, 6, 9];
+/// let (sum, squares, hi, lo) = moments_words(&values, 0x8080_8080, 0x7F7F_7F7F);
+/// assert_eq!((sum, squares), (1 - 1 + 3 + 4 - 128 + 2 + 5 + 6, 1 + 1 + 9 + 16 + 16384 + 4 + 25 + 36));
+/// assert_eq!(hi.to_le_bytes().map(|b| b as i8), [1, 2, 5, 6]);
+/// assert_eq!(lo.to_le_bytes().map(|b| b as i8), [-128, -1, 3, 4]);
+/// ```
+#[inline(always)]
+pub fn moments_words(values: &[u8], hi: u32, lo: u32) -> (i32, i32, u32, u32) {
+    let (mut hi, mut lo) = (hi.to_le_bytes(), lo.to_le_bytes());
+    let (mut sum, mut squares) = (0i32, 0i32);
+    for w in values.chunks_exact(4) {
+        for (i, &b) in w.iter().enumerate() {
+            let q = b as i8;
+            sum = sum.wrapping_add(q as i32);
+            squares = squares.wrapping_add(q as i32 * q as i32);
+            hi[i] = (hi[i] as i8).max(q) as u8;
+            lo[i] = (lo[i] as i8).min(q) as u8;
+        }
+    }
+    (sum, squares, u32::from_le_bytes(hi), u32::from_le_bytes(lo))
+}
+
+/// A convolution's pixel pairs of two pixels at one kernel row, every input
+/// channel: for `c < (dst.len() - 4) / step + 1`, with `a` and `b` the words
+/// at bytes `at + c plane` and two bytes on of `input` (the columns of the
+/// two pixels), `dst[c step..c step + 4]` is `[SXTB16(a), SXTB16(b),
+/// SXTB16(a, ROR 8), SXTB16(b, ROR 8)]`, each less `zp` halfword by
+/// halfword (`SSUB16`).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::gather_columns};
+/// let input = [1, 2, 3, 4, 5, 6, 10, 20, 30, 40, 50, 60];
+/// let mut dst = [0u32; 8];
+/// gather_columns(&input, 0, 6, pack(1, 1), &mut dst, 4);
+/// assert_eq!(dst[..4], [pack(0, 2), pack(2, 4), pack(1, 3), pack(3, 5)]);
+/// assert_eq!(dst[4..], [pack(9, 29), pack(29, 49), pack(19, 39), pack(39, 59)]);
+/// ```
+///
+/// # Panics
+/// If a read falls outside `input` or `step` is 0.
+#[inline(always)]
+pub fn gather_columns(
+    input: &[u8],
+    at: usize,
+    plane: usize,
+    zp: u32,
+    dst: &mut [u32],
+    step: usize,
+) {
+    let word =
+        |at: usize| u32::from_le_bytes([input[at], input[at + 1], input[at + 2], input[at + 3]]);
+    for (c, d) in dst.chunks_mut(step).enumerate() {
+        let Some(d) = d.get_mut(..4) else { break };
+        let (a, b) = (word(at + c * plane), word(at + c * plane + 2));
+        d.copy_from_slice(&[
+            ssub16(sxtb16::<0>(a), zp),
+            ssub16(sxtb16::<0>(b), zp),
+            ssub16(sxtb16::<8>(a), zp),
+            ssub16(sxtb16::<8>(b), zp),
+        ]);
+    }
+}
+
+/// [`gather_columns`] at every kernel row of an output pixel pair whose
+/// rows all lie inside the input: for `c < dst.len() / (4 kh)` and
+/// `ky < kh`, `dst[4 (c kh + ky)..][..4]` is the pixel pairs of the words
+/// at byte `at + c plane + ky width` of `input` and two bytes on.
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::gather_rows};
+/// let input = [1, 2, 3, 4, 5, 6, 10, 20, 30, 40, 50, 60];
+/// let mut dst = [0u32; 8];
+/// gather_rows(&input, 0, 6, 12, 2, 0, &mut dst);
+/// assert_eq!(dst[..4], [pack(1, 3), pack(3, 5), pack(2, 4), pack(4, 6)]);
+/// assert_eq!(dst[4..], [pack(10, 30), pack(30, 50), pack(20, 40), pack(40, 60)]);
+/// ```
+///
+/// # Panics
+/// If a read falls outside `input` or `kh` is 0.
+#[inline(always)]
+pub fn gather_rows(
+    input: &[u8],
+    at: usize,
+    width: usize,
+    plane: usize,
+    kh: usize,
+    zp: u32,
+    dst: &mut [u32],
+) {
+    for (c, d) in dst.chunks_exact_mut(4 * kh).enumerate() {
+        for (ky, d) in d.chunks_exact_mut(4).enumerate() {
+            gather_columns(input, at + c * plane + ky * width, 0, zp, d, 4);
+        }
+    }
 }
