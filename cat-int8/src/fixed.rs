@@ -264,6 +264,26 @@ pub const fn isqrt(n: u64) -> u64 {
     root
 }
 
+/// [`isqrt`]`(n)` from any `estimate` of it: stepped down while its square
+/// is above `n`, then up while the next square is not, so the result is
+/// exact whatever the estimate (for backends that find a close one from a
+/// floating-point square root); one step per unit of the estimate's error.
+pub const fn isqrt_from(n: u64, estimate: u64) -> u64 {
+    // floor(sqrt(n)) < 2^32, whose square does not overflow.
+    let mut r = if estimate > u32::MAX as u64 {
+        u32::MAX as u64
+    } else {
+        estimate
+    };
+    while r * r > n {
+        r -= 1;
+    }
+    while r < u32::MAX as u64 && (r + 1) * (r + 1) <= n {
+        r += 1;
+    }
+    r
+}
+
 /// The epsilon term of instance normalisation in integer units,
 /// `E = N^2 eps / scale^2 = mantissa * 2^exponent`: a small floating-point
 /// number, because `E` ranges from below 1 (small bottleneck, coarse scale) to

@@ -65,7 +65,7 @@
 //! and its 4 x 4 transposed convolutions about 1.16, gathering, unpacking and
 //! requantization included (the block loops themselves 0.75), against about
 //! 6 for the optimised portable backend and 25 for the scalar reference, and
-//! the normalisations 2.6 M instructions a frame;
+//! the normalisations 2.4 M instructions a frame;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!
@@ -111,6 +111,11 @@ pub use portable::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
     requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
+
+#[cfg(all(cat_int8_dsp_asm, target_abi = "eabihf"))]
+pub use asm::vsqrt;
+#[cfg(not(all(cat_int8_dsp_asm, target_abi = "eabihf")))]
+pub use portable::vsqrt;
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};
 pub(super) use norm::norm_act_with;

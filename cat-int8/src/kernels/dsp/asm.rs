@@ -173,6 +173,30 @@ pub fn ssub16(a: u32, b: u32) -> u32 {
     out
 }
 
+/// `VSQRT.F32` (hard-float targets, which have the FPU):
+/// [`super::portable::vsqrt`].
+#[cfg(target_abi = "eabihf")]
+#[inline(always)]
+pub fn vsqrt(x: f32) -> f32 {
+    let out: u32;
+    // SAFETY: FPU instructions, which every hard-float Armv7E-M target has,
+    // on `s0` saved and restored around them on the stack (Rust's `asm!`
+    // gives no FPU register operands on these targets); they leave the
+    // integer flags alone.
+    unsafe {
+        asm!(
+            "vpush {{s0}}",
+            "vmov s0, {0}",
+            "vsqrt.f32 s0, s0",
+            "vmov {0}, s0",
+            "vpop {{s0}}",
+            inout(reg) x.to_bits() => out,
+            options(pure, nomem, preserves_flags),
+        );
+    }
+    f32::from_bits(out)
+}
+
 /// The 2 x 2 block loop: [`super::portable::block`].
 ///
 /// # Panics

@@ -9,9 +9,9 @@
 //! values would not fit 32 bits (see [`Line::new`]), runs the portable
 //! per-channel code.
 
-use super::{moments, Moments};
+use super::{moments, vsqrt, Moments};
 use crate::config::Activation;
-use crate::fixed::{leaky_relu, NORM_FRACTION_BITS};
+use crate::fixed::{isqrt, isqrt_from, leaky_relu, NORM_FRACTION_BITS};
 use crate::kernels::fast::normalise;
 use crate::kernels::generic::NormChannel;
 use crate::kernels::NormLayer;
@@ -51,7 +51,7 @@ pub(in crate::kernels) fn norm_act_with(
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
         let m: Moments = moments(values);
-        let channel = NormChannel::new(layer, c, m.sum, m.squares);
+        let channel = NormChannel::with_root(layer, c, m.sum, m.squares, root);
         let Some(line) = Line::new(&channel) else {
             saturated += u64::from(normalise(&channel, m, values, &mut table));
             continue;
@@ -72,6 +72,24 @@ pub(in crate::kernels) fn norm_act_with(
         saturated += u64::from(count);
     }
     saturated
+}
+
+/// [`isqrt`]`(n)` for the `n` of [`crate::fixed::norm_scaled`] (in
+/// `[2^60, 2^62)`; any other `n` takes [`isqrt`]) without 64-bit loops: the
+/// single-precision root of the top word (`VSQRT`, within about `2^8` of the
+/// root), one Newton step `e / 2r` for its error `e = n - r^2` (in single
+/// precision from `e`'s top bits: within one), then [`isqrt_from`]'s exact
+/// steps.
+fn root(n: u64) -> u64 {
+    if !(1 << 60..1 << 62).contains(&n) {
+        return isqrt(n);
+    }
+    // (n >> 32) is in [2^28, 2^30): sqrt(n) ~ 2^16 sqrt(n >> 32) < 2^31 + 1.
+    let r0 = (vsqrt((n >> 32) as u32 as f32) * 65536.0) as u32 as u64;
+    // |r0 - sqrt(n)| < 2^9, so |e| < 2^41 and e >> 16 fits an i32.
+    let e = n as i64 - (r0 * r0) as i64;
+    let step = ((e >> 16) as i32 as f32) * (32768.0 / r0 as f32);
+    isqrt_from(n, (r0 as i64 + step as i64) as u64)
 }
 
 /// One channel's normalisation of a raw int8 value, with a shift of 33 to 62.
@@ -145,5 +163,44 @@ impl Line {
         let t = ((v + (v >> 31) + half) >> NORM_FRACTION_BITS) + self.offset;
         let clipped = u32::from(t as u32 > 255);
         ((t.clamp(0, 255) as u32) ^ 0x80) | clipped << 8
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::root;
+    use crate::fixed::isqrt;
+    use crate::rng::SplitMix64;
+
+    /// The root equals `isqrt` over the whole scaled range: its ends, around
+    /// perfect squares (where one off shows) and random values.
+    #[test]
+    fn root_is_isqrt() {
+        let mut rng = SplitMix64::new(20);
+        let check = |n: u64| assert_eq!(root(n), isqrt(n), "n = {n:#x}");
+        for n in [
+            0,
+            1,
+            (1 << 60) - 1,
+            1 << 60,
+            (1 << 62) - 1,
+            1 << 62,
+            u64::MAX,
+        ] {
+            check(n);
+        }
+        for _ in 0..20_000 {
+            let r = (1u64 << 30) + rng.next_u64() % (1 << 30);
+            for n in [
+                r * r - 1,
+                r * r,
+                r * r + 1,
+                r * r + 2 * r,
+                (r + 1) * (r + 1) - 1,
+            ] {
+                check(n);
+            }
+            check((1 << 60) + rng.next_u64() % (3 << 60));
+        }
     }
 }

@@ -62,6 +62,13 @@ pub const fn ssub16(a: u32, b: u32) -> u32 {
     low | (high << 16)
 }
 
+/// `VSQRT.F32`: the correctly rounded square root of `x` (IEEE 754, as
+/// [`libm::sqrtf`]).
+#[inline(always)]
+pub fn vsqrt(x: f32) -> f32 {
+    libm::sqrtf(x)
+}
+
 /// The 2 x 2 block: `acc[2 j + i] += sum over k of SMLAD(x[2 k + i], w[2 k + j])`
 /// for pixel words `x` and weight words `w` interleaved by two (pixels
 /// `i = 0, 1`, channels `j = 0, 1`), in the order the assembly does it.

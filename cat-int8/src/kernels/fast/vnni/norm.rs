@@ -24,7 +24,7 @@
 
 use super::bits;
 use crate::config::Activation;
-use crate::fixed::{LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
+use crate::fixed::{isqrt_from, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
 use crate::kernels::fast::{normalise, Moments};
 use crate::kernels::generic::NormChannel;
 use crate::kernels::NormLayer;
@@ -45,14 +45,7 @@ pub(crate) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> Option<u64> {
 /// `n < 2^62`, and the steps after it make it exact.
 #[inline]
 fn root(n: u64) -> u64 {
-    let mut r = (n as f64).sqrt() as u64;
-    while r * r > n {
-        r -= 1;
-    }
-    while (r + 1) * (r + 1) <= n {
-        r += 1;
-    }
-    r
+    isqrt_from(n, (n as f64).sqrt() as u64)
 }
 
 /// 256 bytes, 64-byte aligned: a table indexed by `q + 128`.
