@@ -1,5 +1,5 @@
 //! The DSP backend's instructions on the target (inline assembly on this
-//! Cortex-M7) against their portable definitions (`dsp::portable`, the ones
+//! Cortex-M7, and its FPU square root) against their portable definitions (`dsp::portable`, the ones
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
 //! four) with random words, the pair-band loops at two strides, the
@@ -46,6 +46,9 @@ pub fn check() -> Result<usize, &'static str> {
             dsp::sxtb16::<16>(a) == portable::sxtb16::<16>(a),
             dsp::sxtb16::<24>(a) == portable::sxtb16::<24>(a),
             dsp::ssub16(a, b) == portable::ssub16(a, b),
+            // Every finite non-negative float, subnormals and zero included.
+            dsp::vsqrt(f32::from_bits(a & 0x7F7F_FFFF)).to_bits()
+                == portable::vsqrt(f32::from_bits(a & 0x7F7F_FFFF)).to_bits(),
         ];
         let names = [
             "smlad",
@@ -54,6 +57,7 @@ pub fn check() -> Result<usize, &'static str> {
             "sxtb16 ror 16",
             "sxtb16 ror 24",
             "ssub16",
+            "vsqrt",
         ];
         if let Some(i) = same.iter().position(|&ok| !ok) {
             return Err(names[i]);
