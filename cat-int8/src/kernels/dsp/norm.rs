@@ -89,7 +89,7 @@ fn root(n: u64) -> u64 {
     // |r0 - sqrt(n)| < 2^9, so |e| < 2^41 and e >> 16 fits an i32.
     let e = n as i64 - (r0 * r0) as i64;
     let step = ((e >> 16) as i32 as f32) * (32768.0 / r0 as f32);
-    isqrt_from(n, (r0 as i64 + step as i64) as u64)
+    isqrt_from(n, (r0 as i64 + step as i32 as i64) as u64)
 }
 
 /// One channel's normalisation of a raw int8 value, with a shift of 33 to 62.
