@@ -402,6 +402,43 @@ pub const fn norm_scaled(denominator: u128) -> (u64, i32) {
     (dn, k)
 }
 
+/// `floor(g 2^32 / r)` for `g <= 2^31` and a non-zero `r`; for the `r` of
+/// [`norm_from_root`] (`[2^30, 2^31)`) by two 16-bit digits of 32-bit
+/// divisions (the schoolbook method with each digit estimated from the
+/// divisor's top half and corrected, at most twice, by its low half), which
+/// a 32-bit core without a 64-bit divide does in a few instructions.
+const fn shifted_quotient(g: u64, r: u64) -> u64 {
+    if g > 1 << 31 || r < 1 << 30 || r >= 1 << 31 {
+        return (g << 32) / r;
+    }
+    let (g, r) = (g as u32, r as u32);
+    let high = g / r;
+    // floor(rem 2^32 / r) = floor(u 2^32 / v), u < v, v's top bit set.
+    let u = (g - high * r) << 1;
+    let v = r << 1;
+    let (top, low) = (v >> 16, v & 0xFFFF);
+    let first = digit(u, top, low);
+    // u 2^16 - first v < v: exact modulo 2^32.
+    let rest = (u << 16).wrapping_sub(first.wrapping_mul(v));
+    let second = digit(rest, top, low);
+    ((high as u64) << 32) | ((first as u64) << 16) | second as u64
+}
+
+/// `floor(x 2^16 / v)` for `x < v`, `v = top 2^16 + low` with `top` in
+/// `[2^15, 2^16)`: `x / top` lowered while it exceeds the exact digit.
+const fn digit(x: u32, top: u32, low: u32) -> u32 {
+    let mut q = x / top;
+    let mut rest = x - q * top;
+    while q >= 1 << 16 || q as u64 * low as u64 > (rest as u64) << 16 {
+        q -= 1;
+        rest += top;
+        if rest >= 1 << 16 {
+            break;
+        }
+    }
+    q
+}
+
 /// Steps 3 and 4 of [`norm_multiplier`] from `r = isqrt(Dn)` and the `k` of
 /// [`norm_scaled`] (a backend may find `r` another way, as long as it is
 /// exactly [`isqrt`]'s).
@@ -415,7 +452,7 @@ pub const fn norm_from_root(
         return (0, 0);
     }
     let g = gamma_multiplier.unsigned_abs() as u64;
-    let mut m = (g << 32) / r;
+    let mut m = shifted_quotient(g, r);
     let mbits = 64 - m.leading_zeros();
     let mut x = 0u32;
     if mbits > 31 {
@@ -473,4 +510,32 @@ pub fn split_q31(real: f64) -> (i32, i32) {
         exponent += 1;
     }
     (mantissa as i32, exponent)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shifted_quotient;
+    use crate::rng::SplitMix64;
+
+    /// The two-digit quotient equals the 64-bit division over the root's
+    /// range (its ends, `g` at 0, 1 and `2^31`, random values) and outside.
+    #[test]
+    fn shifted_quotient_is_the_division() {
+        let mut rng = SplitMix64::new(31);
+        let check = |g: u64, r: u64| assert_eq!(shifted_quotient(g, r), (g << 32) / r, "{g} / {r}");
+        let rs = [1 << 30, (1 << 30) + 1, (1 << 31) - 1, 3 << 29];
+        let gs = [0, 1, (1 << 30) - 1, 1 << 30, (1 << 31) - 1, 1 << 31];
+        for r in rs {
+            for g in gs {
+                check(g, r);
+            }
+        }
+        for _ in 0..200_000 {
+            let r = (1 << 30) + rng.next_u64() % (1 << 30);
+            let g = rng.next_u64() % ((1 << 31) + 1);
+            check(g, r);
+            check(g, (r >> (rng.next_u64() % 31)).max(1));
+            check(r - 1 - g % r, r);
+        }
+    }
 }

@@ -65,7 +65,7 @@
 //! and its 4 x 4 transposed convolutions about 1.16, gathering, unpacking and
 //! requantization included (the block loops themselves 0.75), against about
 //! 6 for the optimised portable backend and 25 for the scalar reference, and
-//! the normalisations 2.4 M instructions a frame;
+//! the normalisations 2.2 M instructions a frame;
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!
