@@ -5,6 +5,10 @@
 //! or branches on the shift), which the portable code leaves to the
 //! compiler at about twice the instructions on a Cortex-M7.
 //!
+//! Each channel's multiplier takes its integer square root from the FPU's
+//! (`VSQRT`, [`root`]) rather than the 64-bit digit loop of
+//! [`crate::fixed::isqrt`], the same number.
+//!
 //! A channel whose requantization shift is outside 1 to 62, or whose scaled
 //! values would not fit 32 bits (see [`Line::new`]), runs the portable
 //! per-channel code.
