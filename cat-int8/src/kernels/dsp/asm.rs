@@ -307,6 +307,40 @@ fn pair_rows_inside(
     assert!(end.is_some_and(|end| end <= len));
 }
 
+/// What [`pair_block`] and [`pair_block4`] share: the checks (an even
+/// `w.len()`, every read of `blocks` blocks of `w.len() / 2` rows, `stride`
+/// words apart, `width` words wide, inside `x`), then `put(b, sums)` for
+/// each block with `sums = run(first word of block b, rows, acc)`.
+///
+/// # Panics
+/// If `w.len()` is odd or a read would fall outside `x`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn band_blocks(
+    x: &[u32],
+    (start, step, blocks): (usize, usize, usize),
+    (stride, width): (usize, usize),
+    w: &[u32],
+    acc: [i32; 4],
+    mut put: impl FnMut(usize, [i32; 4]),
+    run: impl Fn(*const u32, usize, [i32; 4]) -> [i32; 4],
+) {
+    let rows = w.len() / 2;
+    assert!(w.len().is_multiple_of(2));
+    if blocks == 0 {
+        return;
+    }
+    if rows == 0 {
+        (0..blocks).for_each(|b| put(b, acc));
+        return;
+    }
+    pair_rows_inside(x.len(), (start, step, blocks), stride, rows, width);
+    let base = x[start..].as_ptr();
+    for b in 0..blocks {
+        put(b, run(base.wrapping_add(b * step), rows, acc));
+    }
+}
+
 /// The 2 x 2 blocks over a band of pair words:
 /// [`super::portable::pair_block`]. The bounds are checked once for all
 /// the blocks.
@@ -321,47 +355,44 @@ pub fn pair_block<const S: usize>(
     w: &[u32],
     acc: [i32; 4],
     blocks: usize,
-    mut put: impl FnMut(usize, [i32; 4]),
+    put: impl FnMut(usize, [i32; 4]),
 ) {
     const { assert!(S >= 2 && S <= 255, "LDRD steps at most 1020 bytes") };
-    let rows = w.len() / 2;
-    assert!(w.len().is_multiple_of(2));
-    if blocks == 0 {
-        return;
-    }
-    if rows == 0 {
-        (0..blocks).for_each(|b| put(b, acc));
-        return;
-    }
-    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 2);
-    let base = x[start..].as_ptr();
-    for b in 0..blocks {
-        let [mut p, mut q, mut r, mut t] = acc;
-        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
-        // read of its rows: checked above); the steps run `rows` times in
-        // all, step `k` reading words `k S` and the next from there and
-        // words `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs.
-        // It writes no memory and declares every register it changes.
-        unsafe {
-            asm!(
-                rows_loop!(pair_step),
-                xp = inout(reg) base.add(b * step) => _,
-                st = const 4 * S,
-                wp = inout(reg) w.as_ptr() => _,
-                n = inout(reg) rows => _,
-                a = inout(reg) p,
-                b = inout(reg) q,
-                c = inout(reg) r,
-                d = inout(reg) t,
-                x0 = out(reg) _,
-                x1 = out(reg) _,
-                w0 = out(reg) _,
-                w1 = out(reg) _,
-                options(nostack, readonly),
-            );
-        }
-        put(b, [p, q, r, t]);
-    }
+    band_blocks(
+        x,
+        (start, step, blocks),
+        (S, 2),
+        w,
+        acc,
+        put,
+        |xp, rows, acc| {
+            let [mut p, mut q, mut r, mut t] = acc;
+            // SAFETY: `xp` is a block's first word (inside `x`, with every read
+            // of its rows: checked by `band_blocks`); the steps run `rows` times
+            // in all, step `k` reading words `k S` and the next from there and
+            // words `2k` and `2k + 1` of `w`, all word-aligned as `LDRD` needs.
+            // It writes no memory and declares every register it changes.
+            unsafe {
+                asm!(
+                    rows_loop!(pair_step),
+                    xp = inout(reg) xp => _,
+                    st = const 4 * S,
+                    wp = inout(reg) w.as_ptr() => _,
+                    n = inout(reg) rows => _,
+                    a = inout(reg) p,
+                    b = inout(reg) q,
+                    c = inout(reg) r,
+                    d = inout(reg) t,
+                    x0 = out(reg) _,
+                    x1 = out(reg) _,
+                    w0 = out(reg) _,
+                    w1 = out(reg) _,
+                    options(nostack, readonly),
+                );
+            }
+            [p, q, r, t]
+        },
+    );
 }
 
 /// One channel's blocks of four pixels over a band of pair words:
@@ -378,46 +409,43 @@ pub fn pair_block4<const S: usize>(
     w: &[u32],
     acc: [i32; 4],
     blocks: usize,
-    mut put: impl FnMut(usize, [i32; 4]),
+    put: impl FnMut(usize, [i32; 4]),
 ) {
     const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
-    let rows = w.len() / 2;
-    assert!(w.len().is_multiple_of(2));
-    if blocks == 0 {
-        return;
-    }
-    if rows == 0 {
-        (0..blocks).for_each(|b| put(b, acc));
-        return;
-    }
-    pair_rows_inside(x.len(), (start, step, blocks), S, rows, 4);
-    let base = x[start..].as_ptr();
-    for b in 0..blocks {
-        let [mut p, mut q, mut r, mut t] = acc;
-        // SAFETY: block `b` starts `b step` words on (inside `x`, with every
-        // read of its rows: checked above); the steps run `rows` times in
-        // all, step `k` reading words `k S` to `k S + 3` from there and word
-        // `2k` of `w`, all word-aligned as `LDRD` needs. It writes no memory
-        // and declares every register it changes.
-        unsafe {
-            asm!(
-                rows_loop!(pair4_step),
-                xp = inout(reg) base.add(b * step) => _,
-                st = const 4 * S,
-                wp = inout(reg) w.as_ptr() => _,
-                n = inout(reg) rows => _,
-                a = inout(reg) p,
-                b = inout(reg) q,
-                c = inout(reg) r,
-                d = inout(reg) t,
-                x0 = out(reg) _,
-                x1 = out(reg) _,
-                w0 = out(reg) _,
-                options(nostack, readonly),
-            );
-        }
-        put(b, [p, q, r, t]);
-    }
+    band_blocks(
+        x,
+        (start, step, blocks),
+        (S, 4),
+        w,
+        acc,
+        put,
+        |xp, rows, acc| {
+            let [mut p, mut q, mut r, mut t] = acc;
+            // SAFETY: `xp` is a block's first word (inside `x`, with every read
+            // of its rows: checked by `band_blocks`); the steps run `rows` times
+            // in all, step `k` reading words `k S` to `k S + 3` from there and
+            // word `2k` of `w`, all word-aligned as `LDRD` needs. It writes no
+            // memory and declares every register it changes.
+            unsafe {
+                asm!(
+                    rows_loop!(pair4_step),
+                    xp = inout(reg) xp => _,
+                    st = const 4 * S,
+                    wp = inout(reg) w.as_ptr() => _,
+                    n = inout(reg) rows => _,
+                    a = inout(reg) p,
+                    b = inout(reg) q,
+                    c = inout(reg) r,
+                    d = inout(reg) t,
+                    x0 = out(reg) _,
+                    x1 = out(reg) _,
+                    w0 = out(reg) _,
+                    options(nostack, readonly),
+                );
+            }
+            [p, q, r, t]
+        },
+    );
 }
 
 /// One value of [`requantize_row`]: sum `{v}` requantized (for a positive multiplier `p < 0`
