@@ -1,5 +1,6 @@
 //! `host-sim relight` on the real fixture (8 TUM frames): the layout `train` reads, the
-//! canonical frames, determinism, and the errors for broken sequences and output folders.
+//! canonical frames, determinism, and the errors for broken sequences and output folders;
+//! and on the 40 gray frames, relocalization with the CAT taught on their relightings.
 
 mod common;
 use clap::Parser;
@@ -302,4 +303,90 @@ fn the_output_folder_is_never_a_users() {
     let e = error(&seq, &user.join("notes.txt"), one);
     assert!(e.contains("not a folder"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Teach and repeat with a CAT taught on the place itself: `models/fr1-rpy-relit` was
+/// trained only on relit copies of the 40-frame gray fixture (seeds 1-4, its card says
+/// how). Relit again with seed 11 (lights, curves and noise it never saw), the int8 CAT
+/// relocalizes the repeat run against a map of the unchanged frames where the affine
+/// brightness model alone loses track (the camera-mounted flashlight), and under a
+/// moving light with a global change.
+#[test]
+fn a_cat_taught_on_relit_frames_of_a_place_holds_under_new_lights() {
+    use host_sim::data::{load_dataset, DatasetSpec, LoadOptions};
+    use host_sim::pipeline::{load_cats, MapFile, Pipeline, Precision, Variant};
+    use tracker_core::Status;
+
+    let gray = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tum-fr1-rpy-gray");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/fr1-rpy-relit");
+    let (mut cats, _) = load_cats(&model).unwrap();
+    cats.retain(|c| c.precision() == Precision::Int8);
+    let out = temp_dir("taught");
+    let conditions = "static,flashlight,local_global";
+    let s = run(
+        &gray,
+        &out,
+        &[
+            "--camera",
+            "tum-fr1",
+            "--size",
+            "320x240",
+            "--seed",
+            "11",
+            "--conditions",
+            conditions,
+            "--panels",
+            "0",
+        ],
+    )
+    .unwrap();
+    let scene = &s.scenes[0];
+    // (tracked before the first loss, tracked within 5 cm / 3 deg of the teach run) of
+    // relocalizing `condition` with `variant` against a map of `static`.
+    let reloc = |variant: Variant, size: (usize, usize), condition: &str| {
+        let load = |c: &str| {
+            let spec = DatasetSpec::Tum(scene.join(c));
+            load_dataset(&spec, &LoadOptions::new(size)).unwrap()
+        };
+        let teach = load("static");
+        let p = Pipeline::for_sequence(variant, &cats, &teach).unwrap();
+        let (bytes, taught) = p.map(&p.input(&teach).unwrap(), true).unwrap();
+        let map = MapFile {
+            path: PathBuf::from("map"),
+            bytes,
+        };
+        let repeat = load(condition);
+        let run = p.reloc(&p.input(&repeat).unwrap(), &map, true).unwrap();
+        let r = &run.records;
+        let before = r.iter().take_while(|r| r.status == Status::Tracked).count();
+        let close = r
+            .iter()
+            .zip(&taught.records)
+            .filter(|(r, t)| {
+                let e = t.pose.inverse() * r.pose;
+                r.status == Status::Tracked
+                    && e.translation.vector.norm() <= 0.05
+                    && e.rotation.angle().to_degrees() <= 3.0
+            })
+            .count();
+        assert_eq!(r.len(), 40);
+        println!(
+            "{}, {condition}: {before} of 40 tracked before the first loss, {close} tracked \
+             within 5 cm / 3 deg of the teach run",
+            variant.name()
+        );
+        (before, close)
+    };
+    let cat_size = cats[0].size();
+    for condition in ["flashlight", "local_global"] {
+        let (before, close) = reloc(Variant::Int8Cat, cat_size, condition);
+        assert!(
+            before >= 38 && close >= 38,
+            "{condition}: {before}, {close}"
+        );
+    }
+    // Where the affine model alone, at the paper's working size, falls below half.
+    let (before, _) = reloc(Variant::Affine, (256, 192), "flashlight");
+    assert!(before < 20, "affine under flashlight: {before} of 40");
+    std::fs::remove_dir_all(&out).unwrap();
 }
