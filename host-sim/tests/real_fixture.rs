@@ -99,16 +99,10 @@ fn teach_and_repeat_on_the_real_fixture() {
             / (40 * 640 * 480) as f64;
         let run = p.reloc(&p.input(&repeat).unwrap(), &map, true).unwrap();
         let (rel, stats) = (&run.records, run.reloc.unwrap());
-        let close = |t_m: f64, deg: f64| {
-            rel.iter()
-                .zip(vo)
-                .filter(|(r, v)| {
-                    let (t, a) = diff(&v.pose, &r.pose);
-                    r.status == Status::Tracked && t <= t_m && a <= deg
-                })
-                .count()
-        };
-        let (within_1, within_5) = (close(0.01, 1.0), close(0.05, 3.0));
+        let (within_1, within_5) = (
+            run.tracked_near(vo, 0.01, 1.0),
+            run.tracked_near(vo, 0.05, 3.0),
+        );
         println!(
             "relocalization, {condition} ({:.0} % of pixels clipped): {} of 40 tracked, {within_1} \
              within 1 cm / 1 deg and {within_5} within 5 cm / 3 deg of the VO poses; \

@@ -359,16 +359,7 @@ fn a_cat_taught_on_relit_frames_of_a_place_holds_under_new_lights() {
         let run = p.reloc(&p.input(&repeat).unwrap(), &map, true).unwrap();
         let r = &run.records;
         let before = r.iter().take_while(|r| r.status == Status::Tracked).count();
-        let close = r
-            .iter()
-            .zip(&taught.records)
-            .filter(|(r, t)| {
-                let e = t.pose.inverse() * r.pose;
-                r.status == Status::Tracked
-                    && e.translation.vector.norm() <= 0.05
-                    && e.rotation.angle().to_degrees() <= 3.0
-            })
-            .count();
+        let close = run.tracked_near(&taught.records, 0.05, 3.0);
         assert_eq!(r.len(), 40);
         println!(
             "{}, {condition}: {before} of 40 tracked before the first loss, {close} tracked \

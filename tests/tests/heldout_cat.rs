@@ -96,16 +96,7 @@ fn int8_cat_relocalizes_every_held_out_scene() {
                     .iter()
                     .filter(|r| r.status == Status::Tracked)
                     .count();
-                let close = records
-                    .iter()
-                    .zip(&taught.records)
-                    .filter(|(r, t)| {
-                        let e = t.pose.inverse() * r.pose;
-                        r.status == Status::Tracked
-                            && e.translation.vector.norm() <= 0.05
-                            && e.rotation.angle().to_degrees() <= 3.0
-                    })
-                    .count();
+                let close = run.tracked_near(&taught.records, 0.05, 3.0);
                 row[a] = 100.0 * n as f64 / records.len() as f64;
                 near[a] = 100.0 * close as f64 / records.len() as f64;
                 tracked[k][a].push(row[a]);

@@ -262,6 +262,22 @@ impl Track {
         self.records.iter().filter(|r| r.status == Status::Tracked)
     }
 
+    /// Frames tracked within `within_m` metres and `within_deg` degrees of the same frame
+    /// of `reference` (frame by frame, in order): for example a repeat run against the
+    /// teach run's own poses, the map's frame.
+    pub fn tracked_near(&self, reference: &[FrameRecord], within_m: f64, within_deg: f64) -> usize {
+        self.records
+            .iter()
+            .zip(reference)
+            .filter(|(r, t)| {
+                let e = t.pose.inverse() * r.pose;
+                r.status == Status::Tracked
+                    && e.translation.vector.norm() <= within_m
+                    && e.rotation.angle().to_degrees() <= within_deg
+            })
+            .count()
+    }
+
     /// Keyframes created (VO and mapping; relocalization creates none).
     pub fn keyframes(&self) -> usize {
         self.records.iter().filter(|r| r.new_keyframe).count()
