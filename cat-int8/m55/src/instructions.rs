@@ -6,7 +6,8 @@
 //! every length from 0 to 100; both gathers on random offsets, steps and
 //! counts; the copy on every length from 0 to 100; the moments and the table
 //! lookup on every length from 0 to 100 and a long one; the requantization of four sums on random sums, multipliers,
-//! shifts, offsets and lane counts; the block with its requantization.
+//! shifts, offsets and lane counts; the patch through one to three pairs of channels with
+//! their requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -119,14 +120,16 @@ pub fn check() -> Result<usize, &'static str> {
         }
         count += 1;
     }
+    let mut rows = [0u8; 6 * 256];
     // Wide parameters reach the clipping edges; narrow ones (small biases, shifts that
     // keep the sums in range) make most outputs depend on every weight, so that a wrong
-    // weight row or pixel shows.
-    for (taps, narrow) in [4usize, 16, 20, 64, 100, 256]
+    // weight row or pixel shows. One to three pairs, the last one alone or not.
+    for (case, (taps, narrow)) in [4usize, 16, 20, 64, 100, 256]
         .into_iter()
         .flat_map(|t| [(t, false), (t, true)])
+        .enumerate()
     {
-        for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+        for b in patch.iter_mut().chain(&mut rows) {
             *b = byte(&mut rng);
         }
         let (shifts, bias_shift) = if narrow {
@@ -134,25 +137,35 @@ pub fn check() -> Result<usize, &'static str> {
         } else {
             ((33, 62), 8)
         };
-        let mut shift = || rng.range_i64(shifts.0, shifts.1) as i32;
-        let s = [shift(), shift()];
-        let bias = [
-            rng.next_u64() as i32 >> bias_shift,
-            rng.next_u64() as i32 >> bias_shift,
-        ];
-        let m = [
-            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
-            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
-        ];
-        let pair = mve::Pair::from_parts(bias, m, s, -5, [0, 32], 32, taps % 8 != 4);
+        let npairs = 1 + case % 3;
+        let lone = case % 4 < 2;
+        let channels = 2 * npairs - usize::from(lone);
+        let mut list = [mve::Pair::default(); 3];
+        for (k, pair) in list.iter_mut().enumerate().take(npairs) {
+            let mut shift = || rng.range_i64(shifts.0, shifts.1) as i32;
+            let s = [shift(), shift()];
+            let bias = [
+                rng.next_u64() as i32 >> bias_shift,
+                rng.next_u64() as i32 >> bias_shift,
+            ];
+            let m = [
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+            ];
+            let two = !(lone && k + 1 == npairs);
+            let planes = [64 * k as u32, 64 * k as u32 + 32];
+            *pair = mve::Pair::from_parts(bias, m, s, -5, planes, 32, two);
+        }
+        let pairs = mve::Pairs::from_pairs(&list[..npairs]);
         let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 31) as u32);
         let pixels = mve::Pixels::new(offsets, (taps % 5).min(4));
-        let (mut a, mut b) = ([0u8; 64], [0u8; 64]);
+        let (mut a, mut b) = ([0x5Au8; 192], [0x5Au8; 192]);
         let p = &patch[..PIXELS * taps.next_multiple_of(16)];
-        let x = mve::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut a);
-        let y = portable::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut b);
+        let w = &rows[..channels * taps];
+        let x = mve::patch_store(p, w, taps, &pairs, &pixels, &mut a);
+        let y = portable::patch_store(p, w, taps, &pairs, &pixels, &mut b);
         if x != y || a != b {
-            return Err("block and requantization");
+            return Err("patch through the pairs and requantization");
         }
         count += 1;
     }

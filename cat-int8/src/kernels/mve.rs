@@ -14,7 +14,8 @@
 //! * The input bytes of four output pixels are gathered from the band into a
 //!   *patch*, `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's
 //!   reduction (its groups of four taps in order), the four pixels one after
-//!   the other, zeros past the reduction's end. A convolution with a 4 x 4
+//!   the other (the bytes past the reduction's end, which meet zero weights,
+//!   left as they are). A convolution with a 4 x 4
 //!   kernel gathers each channel of a pixel by one `VLDRB.U8` with byte
 //!   offsets; a transposed convolution four channels of four pixels by four
 //!   gathers and a `VST4` interleave.
@@ -29,9 +30,11 @@
 //!   loop's.
 //! * The sums are requantized four at a time ([`requantize4`]: `VMULH` and
 //!   `VMUL` for the exact product's high word, the rounding and the shift
-//!   of [`Requantizer`]'s high-word form, a scatter store), in the same
-//!   assembly block as the register block ([`block_store`]) for shifts 33 to
-//!   62, by [`Requantizer`] otherwise.
+//!   of [`Requantizer`]'s high-word form, a scatter store). For shifts 33 to
+//!   62 (what quantizers write) one assembly block takes the patch through
+//!   every pair of output channels ([`patch_store`]): the register block
+//!   and the requantization of each pair with no call between them; other
+//!   shifts are requantized by [`Requantizer`].
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
 //! channel's moments and bounds found 16 values an instruction
@@ -75,11 +78,11 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum,
 };
 
 use super::dsp;
@@ -139,7 +142,7 @@ fn channel_moments(values: &[u8]) -> Moments {
     m
 }
 
-/// A pair of output channels as [`block_store`] takes it: folded biases,
+/// A pair of output channels as [`patch_store`] takes it: folded biases,
 /// requantizations in the high-word form (shifts 33 to 62), the output
 /// zero point and where the channels' planes start in the output. (The
 /// assembly reads the fields at their `repr(C)` offsets.)
@@ -185,7 +188,7 @@ impl Pair {
 
     /// Channels `o` and `o + 1` with biases `[b0, b1]`, multipliers
     /// `[m0, m1]`, shifts `[s0, s1]` (33 to 62), output zero point `zp`, and
-    /// planes of `len` bytes at `[p0, p1]` (for tests of [`block_store`]).
+    /// planes of `len` bytes at `[p0, p1]` (for tests of [`patch_store`]).
     ///
     /// # Panics
     /// If a shift is outside 33 to 62.
@@ -218,7 +221,89 @@ impl Pair {
     }
 }
 
-/// The pixels of a patch as [`block_store`] takes them: their byte offsets
+/// The pairs of a layer's output channels as [`patch_store`] takes them
+/// (channels `2 k` and `2 k + 1` in pair `k`, the last alone when the count
+/// is odd), with the largest output byte their planes reach and their
+/// planes' bytes.
+#[derive(Clone, Debug)]
+pub struct Pairs {
+    pairs: [Pair; MAX_CHANNELS / 2],
+    count: usize,
+    /// Output channels: weight rows the pairs read.
+    channels: usize,
+    end: usize,
+    plane_len: u32,
+}
+
+impl Pairs {
+    /// No pairs.
+    pub fn empty() -> Pairs {
+        Pairs {
+            pairs: [Pair::default(); MAX_CHANNELS / 2],
+            count: 0,
+            channels: 0,
+            end: 0,
+            plane_len: 0,
+        }
+    }
+
+    /// Sets the pairs to the channels of `layer` with folded biases `bias`
+    /// (one per output channel, at most [`MAX_CHANNELS`]); false (and no
+    /// pairs) where [`Pair::new`] gives none for a pair.
+    ///
+    /// # Panics
+    /// If there are more than [`MAX_CHANNELS`] biases.
+    pub fn set(&mut self, layer: &ConvLayer<'_>, bias: &[i32]) -> bool {
+        let c = bias.len();
+        let count = c.div_ceil(2);
+        for (k, pair) in self.pairs[..count].iter_mut().enumerate() {
+            let (o, two) = (2 * k, 2 * k + 1 < c);
+            match Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]) {
+                Some(p) => *pair = p,
+                None => {
+                    self.set_count(0);
+                    return false;
+                }
+            }
+        }
+        self.set_count(count);
+        true
+    }
+
+    /// The first `pairs.len()` pairs `pairs` (for tests of [`patch_store`]).
+    ///
+    /// # Panics
+    /// If there are more than [`MAX_CHANNELS`] / 2, or one but the last
+    /// stores one channel only.
+    pub fn from_pairs(pairs: &[Pair]) -> Pairs {
+        let mut all = Pairs::empty();
+        all.pairs[..pairs.len()].copy_from_slice(pairs);
+        all.set_count(pairs.len());
+        all
+    }
+
+    /// Uses the first `count` pairs, and finds their reach.
+    fn set_count(&mut self, count: usize) {
+        let used = &self.pairs[..count];
+        assert!(used.iter().rev().skip(1).all(|p| p.two == 1));
+        self.end = used.iter().map(Pair::end).max().unwrap_or(0);
+        self.plane_len = used.iter().map(|p| p.plane_len).min().unwrap_or(0);
+        self.count = count;
+        self.channels = used.last().map_or(0, |p| 2 * count - 1 + p.two as usize);
+    }
+
+    /// The pairs.
+    pub fn pairs(&self) -> &[Pair] {
+        &self.pairs[..self.count]
+    }
+
+    /// Output channels: weight rows the pairs read.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+}
+
+/// The pixels of a patch as [`patch_store`] takes them: their byte offsets
 /// in a channel's plane and how many there are.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -275,7 +360,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
     let mut patch: Patch = [0; PIXELS * MAX_TAPS];
     let mut laid = [0u8; UP_WEIGHTS];
     let mut bias = [0i32; MAX_CHANNELS];
-    let mut pairs = [None; MAX_CHANNELS / 2];
+    let mut pairs = Pairs::empty();
     let mut clipped = 0u64;
     let (grids, count) = classes(layer);
     for &(py, px, ny, nx) in &grids[..count] {
@@ -292,49 +377,39 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 .bias(o)
                 .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
         }
-        for (k, pair) in pairs
-            .iter_mut()
-            .enumerate()
-            .take(s.out_channels.div_ceil(2))
-        {
-            let (o, two) = (2 * k, 2 * k + 1 < s.out_channels);
-            *pair = Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]);
-        }
+        let paired = pairs.set(layer, &bias[..s.out_channels]);
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
             let n = PIXELS.min(pixels - p0);
-            build(
-                layer,
-                input,
-                &mut band,
-                &at,
-                class,
-                (p0, n, nx),
-                taps,
-                &mut patch,
-            );
+            build(layer, input, &mut band, &at, class, (p0, n, nx), &mut patch);
             let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
-            // Where the pixels' outputs go in a channel's plane.
-            // (A loop, not `array::from_fn`: its closure is not always
-            // inlined, and then costs a call a pixel.)
+            // Where the pixels' outputs go in a channel's plane (the last
+            // one's again past `n`). (A loop, not `array::from_fn`: its
+            // closure is not always inlined, and then costs a call a pixel.)
             let mut offsets = [0u32; PIXELS];
+            let (mut y, mut x, mut last) = (p0 / nx, p0 % nx, 0);
             for (i, offset) in offsets.iter_mut().enumerate() {
-                let p = (p0 + i).min(pixels - 1);
-                let (y, x) = (p / nx, p % nx);
-                *offset = (match s.kind {
-                    StageKind::Down => y * s.out_width + x,
-                    StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                }) as u32;
+                if i < n {
+                    last = match s.kind {
+                        StageKind::Down => y * s.out_width + x,
+                        StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+                    };
+                    x += 1;
+                    if x == nx {
+                        (y, x) = (y + 1, 0);
+                    }
+                }
+                *offset = last as u32;
             }
-            let group = Pixels::new(offsets, n);
-            let rows = weights[..s.out_channels * taps].chunks(2 * taps);
-            for (k, (pair, w)) in pairs.iter().zip(rows).enumerate() {
+            let weights = &weights[..s.out_channels * taps];
+            if paired {
+                let group = Pixels::new(offsets, n);
+                clipped += u64::from(patch_store(patch, weights, taps, &pairs, &group, output));
+                continue;
+            }
+            for (k, w) in weights.chunks(2 * taps).enumerate() {
                 // The pair's rows (the last channel twice when it is alone).
                 let (w0, w1) = (&w[..taps], &w[w.len() - taps..]);
-                if let Some(pair) = pair {
-                    clipped += u64::from(block_store(patch, w0, w1, pair, &group, output));
-                    continue;
-                }
                 let o = 2 * k;
                 let second = (o + 1).min(s.out_channels - 1);
                 let (b0, b1) = (bias[o], bias[second]);
@@ -497,8 +572,9 @@ fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
 }
 
 /// Copies the input bytes of pixels `p0 .. p0 + n` of the class grid (`nx`
-/// columns) into `patch` through `band`, zeros after each pixel's `taps`
-/// bytes (to the chunk's end). A convolution's pixel with a 4 x 4 kernel
+/// columns) into `patch` through `band` (not the bytes past a pixel's
+/// `taps` to the chunk's end: the register block multiplies them by zero
+/// weights). A convolution's pixel with a 4 x 4 kernel
 /// gathers each channel's 16 bytes at once (rows of up to 82 columns), and
 /// so does a transposed convolution with four pixels of one row each quad
 /// of channels (rows of up to 247 columns); the others are copied word by
@@ -511,7 +587,6 @@ fn build(
     at: &[u8; 16],
     (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
-    taps: usize,
     patch: &mut Patch,
 ) {
     let s = &layer.shape;
@@ -562,11 +637,6 @@ fn build(
                     patch[k..k + 4].copy_from_slice(&[b[at], b[at + 1], b[at + w], b[at + w + 1]]);
                 }
             }
-        }
-    }
-    for i in 0..n {
-        for k in taps..taps.next_multiple_of(16) {
-            patch[word(k, i)] = 0;
         }
     }
 }

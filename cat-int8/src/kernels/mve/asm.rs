@@ -22,7 +22,7 @@
 use super::PIXELS;
 use core::arch::asm;
 
-/// The register block's loop, shared by [`block`] and [`block_store`]: r9
+/// The register block's loop, shared by [`block`] and [`patch_store`]: r9
 /// counts the taps left less 16 (the loop runs while 16 more are left;
 /// afterwards r9 + 16 is the tail, done with predicated weight loads); the
 /// patch pointer in r1, the weight rows' in r3 and r5, the sums in r0, r2,
@@ -370,43 +370,92 @@ pub fn copy(src: &[u8], dst: &mut [u8]) {
     }
 }
 
-/// [`super::portable::block_store`] in one block of Helium instructions:
-/// [`block`]'s loop (the sums start at the pair's biases), then for each
-/// channel [`requantize4`]'s steps with the pair's parameters read from
-/// memory, the scatter store into its plane and the clipped count.
+/// What [`patch_store`]'s loop over the pairs reads and advances (the
+/// assembly reads the fields at their `repr(C)` offsets).
+#[repr(C)]
+struct Job {
+    /// The patch (offset 0).
+    patch: *const u8,
+    /// The next pair's first weight row (4).
+    weights: *const u8,
+    /// Taps of a row (8).
+    taps: usize,
+    /// The next pair (12).
+    pair: *const super::Pair,
+    /// Pairs left (16).
+    left: usize,
+    /// Pixels stored (20).
+    n: u32,
+    /// The output (24).
+    output: *mut u8,
+}
+
+/// [`super::portable::patch_store`] in one block of Helium instructions:
+/// per pair [`block`]'s loop from the pair's biases, the eight sums moved
+/// into two vectors, then for each of its channels [`requantize4`]'s steps
+/// with fewer instructions (the rounding add and the shift by one `VRSHL`,
+/// the clamp by a saturating `VQSHL` by 24 and an arithmetic shift back,
+/// the clipped lanes counted in a vector) and the scatter store into the
+/// channel's plane.
 ///
 /// Every operand is in an explicit register (r6 must not be one, see the
-/// module documentation); the pixels' and the output's addresses (r0, r2)
-/// and the pair's (r11) are kept on the stack while the loop needs every
-/// register, with r6.
+/// module documentation); r11 holds the [`Job`], which the loop advances
+/// in memory while the register block needs every other register.
 ///
 /// # Panics
-/// As [`block`], or if the pair's planes do not lie inside `output` (the
-/// pixels' offsets lie inside a plane by construction of `Pair` and
-/// `Pixels`).
+/// As [`super::portable::patch_store`].
 #[inline]
-pub fn block_store(
+pub fn patch_store(
     p: &[u8],
-    w0: &[u8],
-    w1: &[u8],
-    pair: &super::Pair,
+    weights: &[u8],
+    taps: usize,
+    pairs: &super::Pairs,
     pixels: &super::Pixels,
     output: &mut [u8],
 ) -> u32 {
-    let taps = w0.len();
-    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
-    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
+    assert!(p.len() >= PIXELS * taps.next_multiple_of(16));
+    assert!(weights.len() >= pairs.channels * taps);
+    assert!(pairs.end <= output.len() && pixels.reach <= pairs.plane_len);
+    let list = pairs.pairs();
+    if list.is_empty() {
+        return 0;
+    }
+    let mut job = Job {
+        patch: p.as_ptr(),
+        weights: weights.as_ptr(),
+        taps,
+        pair: list.as_ptr(),
+        left: list.len(),
+        n: pixels.n,
+        output: output.as_mut_ptr(),
+    };
     let clipped: u32;
-    // SAFETY: the loop reads what `block` reads (checked above); the
-    // stores write `output[plane_j + offsets[i]]` for the channels the pair
-    // stores and the pixels `i < n` only (`VCTP.32`), inside `output`
-    // (checked above: each offset is below `reach <= plane_len`). It saves
-    // r6 and three operands on the stack and restores them; every other
-    // register it changes is declared.
+    // SAFETY: pair `k` reads what `block` reads of the patch (checked
+    // above) and weight rows `2 k` and `2 k + two` (`two` is 0 or 1, 1 for
+    // every pair but the last: `Pairs`), inside `weights` (which holds
+    // `channels` rows of `taps`: checked above). The stores write
+    // `output[plane_j + offsets[i]]` for the pair's channels and the pixels
+    // `i < n` only (`VCTP.32`), inside `output` (checked above: every plane
+    // ends by `end` and every offset is below `reach <= plane_len`). It
+    // writes `job` (its own local) and saves r6 on the stack and restores
+    // it; every other register it changes is declared.
     unsafe {
         asm!(
-            "push {{r0, r2, r6, r11}}",
-            "ldrd r0, r10, [r11]",
+            "push {{r6}}",
+            "mov r11, r0",
+            "vldrw.u32 q7, [r1]",
+            "vmov.i32 q6, #0",
+            "4:",
+            "ldr r10, [r11, #12]",
+            "ldr r9, [r11, #8]",
+            "ldr r1, [r11]",
+            "ldr r3, [r11, #4]",
+            // The second row: `two` rows on; the next pair's: two on.
+            "ldr r0, [r10, #44]",
+            "mla r5, r0, r9, r3",
+            "add r0, r3, r9, lsl #1",
+            "str r0, [r11, #4]",
+            "ldrd r0, r10, [r10]",
             "mov r2, r0",
             "mov r4, r0",
             "mov r8, r0",
@@ -419,59 +468,62 @@ pub fn block_store(
             "vmov q0[3], q0[1], r2, r8",
             "vmov q1[2], q1[0], r10, lr",
             "vmov q1[3], q1[1], r12, r6",
-            "pop {{r0, r2, r6, r11}}",
-            "vldrw.u32 q7, [r0]",
-            "ldr r5, [r0, #16]",
-            "movs r4, #0",
-            "vmov.i32 q6, #0",
-            // Channel 0, then channel 1 if the pair stores two.
-            "movs r12, #0",
-            "4:",
-            "add r10, r11, r12, lsl #2",
+            "ldr r10, [r11, #12]",
+            "ldr r2, [r11, #24]",
+            "ldr r5, [r11, #20]",
+            "ldr r3, [r10, #32]",
+            "ldr r12, [r10, #44]",
+            "movs r1, #1",
+            // Channel 0, then channel 1 if the pair stores two (r10 four
+            // bytes on: its fields).
+            "5:",
             "ldr r0, [r10, #8]",
             "vdup.32 q2, r0",
             "vmulh.s32 q3, q0, q2",
             "vmul.i32 q4, q0, q2",
+            // high -= 1 where high < 0 and low == 0.
             "vshr.s32 q5, q3, #31",
-            "vcmp.i32 eq, q4, zr",
-            "vpsel q5, q5, q6",
-            "vadd.i32 q3, q3, q5",
-            "ldr r0, [r10, #16]",
-            "vadd.i32 q3, q3, r0",
+            "vpt.i32 eq, q4, zr",
+            "vaddt.i32 q3, q3, q5",
+            // (high + 2^(s - 33)) >> (s - 32), the zero point.
             "ldr r0, [r10, #24]",
-            "vshl.s32 q3, r0",
-            "ldr r0, [r11, #32]",
-            "vadd.i32 q3, q3, r0",
-            "vmov.i32 q4, #0x7f",
-            "vmin.s32 q4, q3, q4",
-            "vmvn.i32 q5, #0x7f",
-            "vmax.s32 q4, q4, q5",
+            "vrshl.s32 q3, r0",
+            "vadd.i32 q3, q3, r3",
+            // The clamp to int8.
+            "vqshl.s32 q4, q3, #24",
+            "vshr.s32 q4, q4, #24",
             "ldr r0, [r10, #36]",
             "add r0, r0, r2",
             "vctp.32 r5",
-            "vpst",
+            "vpstt",
             "vstrbt.32 q4, [r0, q7]",
-            "vctp.32 r5",
-            "vpst",
             "vcmpt.i32 ne, q4, q3",
-            "vmov.i32 q5, #1",
-            "vpsel q5, q5, q6",
-            "vaddva.u32 r4, q5",
+            "vpst",
+            "vaddt.i32 q6, q6, r1",
             "vmov q0, q1",
-            "ldr r0, [r11, #44]",
-            "adds r12, r12, #1",
-            "cmp r12, r0",
-            "bls 4b",
-            inout("r0") pixels as *const super::Pixels => _,
-            inout("r1") p.as_ptr() => _,
-            inout("r2") output.as_mut_ptr() => _,
-            inout("r3") w0.as_ptr() => _,
-            inout("r5") w1.as_ptr() => _,
-            inout("r9") taps => _,
-            in("r11") pair as *const super::Pair,
-            out("r4") clipped,
+            "adds r10, r10, #4",
+            "subs r12, r12, #1",
+            "bpl 5b",
+            "ldr r0, [r11, #12]",
+            "adds r0, r0, #{size}",
+            "str r0, [r11, #12]",
+            "ldr r0, [r11, #16]",
+            "subs r0, r0, #1",
+            "str r0, [r11, #16]",
+            "bne 4b",
+            "vaddv.u32 r0, q6",
+            "pop {{r6}}",
+            size = const core::mem::size_of::<super::Pair>(),
+            inout("r0") &mut job as *mut Job => clipped,
+            inout("r1") pixels as *const super::Pixels => _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
             out("r8") _,
+            out("r9") _,
             out("r10") _,
+            out("r11") _,
             out("r12") _,
             out("lr") _,
             out("s0") _, out("s1") _, out("s2") _, out("s3") _,

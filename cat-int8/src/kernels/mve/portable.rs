@@ -186,37 +186,43 @@ pub fn copy(src: &[u8], dst: &mut [u8]) {
     dst.copy_from_slice(src);
 }
 
-/// [`block`] then [`requantize4`] of both channels' sums: the folded
-/// biases, requantizations and output planes of `pair`, the pixels of
-/// `pixels`, into `output`. Returns the clipped count.
+/// The patch `p` through every pair of output channels of `pairs`: for
+/// pair `k`, [`block`] of weight rows `2 k` and `2 k + 1` of `weights`
+/// (`taps` bytes each; the last row alone for a lone channel) from the pair's folded biases, then
+/// [`requantize4`] of each of its channels' sums with its requantization
+/// into its plane at the pixels of `pixels`. Returns the clipped count.
 ///
 /// # Panics
-/// As [`block`], or if a pixel's output falls outside `output`.
+/// If `weights` holds fewer than `taps` bytes for each channel (see
+/// [`block`] for the patch), or a pixel's output falls outside `output`.
 #[inline]
-pub fn block_store(
+pub fn patch_store(
     p: &[u8],
-    w0: &[u8],
-    w1: &[u8],
-    pair: &super::Pair,
+    weights: &[u8],
+    taps: usize,
+    pairs: &super::Pairs,
     pixels: &super::Pixels,
     output: &mut [u8],
 ) -> u32 {
-    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
-    let [b0, b1] = pair.bias;
-    let acc = block(p, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
     let mut clipped = 0;
-    for j in 0..1 + pair.two as usize {
-        let sums = [acc[4 * j], acc[4 * j + 1], acc[4 * j + 2], acc[4 * j + 3]];
-        clipped += requantize4(
-            sums,
-            pair.multiplier[j],
-            pair.round[j],
-            (-pair.neg_shift[j]) as u32,
-            pair.zero_point,
-            &mut output[pair.plane[j] as usize..],
-            &pixels.offsets,
-            pixels.n as usize,
-        );
+    for (k, pair) in pairs.pairs().iter().enumerate() {
+        let w0 = &weights[2 * k * taps..][..taps];
+        let w1 = &weights[(2 * k + pair.two as usize) * taps..][..taps];
+        let [b0, b1] = pair.bias;
+        let acc = block(p, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
+        for j in 0..1 + pair.two as usize {
+            let sums = [acc[4 * j], acc[4 * j + 1], acc[4 * j + 2], acc[4 * j + 3]];
+            clipped += requantize4(
+                sums,
+                pair.multiplier[j],
+                pair.round[j],
+                (-pair.neg_shift[j]) as u32,
+                pair.zero_point,
+                &mut output[pair.plane[j] as usize..],
+                &pixels.offsets,
+                pixels.n as usize,
+            );
+        }
     }
     clipped
 }
