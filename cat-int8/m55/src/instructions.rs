@@ -4,10 +4,11 @@
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; both gathers on random offsets, steps and
-//! counts; the copy on every length from 0 to 100; the moments and the table
-//! lookup on every length from 0 to 100 and a long one; the requantization of four sums on random sums, multipliers,
-//! shifts, offsets and lane counts; the patch through one to three pairs of channels with
-//! their requantization.
+//! counts; the copy and the zeroing of a buffer's start on every length from
+//! 0 to 100; the moments and the table lookup on every length from 0 to 100
+//! and a long one; the requantization of four sums on random sums,
+//! multipliers, shifts, offsets and lane counts; the patch through one to
+//! three pairs of channels with their requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -90,6 +91,15 @@ pub fn check() -> Result<usize, &'static str> {
         portable::copy(&w0[..len], &mut b[..len]);
         if a != b {
             return Err("tail-predicated copy");
+        }
+        count += 1;
+    }
+    let (mut a, mut b) = (mve::Buffer::<128>::new(), portable::Buffer::<128>::new());
+    for len in (0..=100).chain([128]) {
+        a.zeroed(128).copy_from_slice(&w0[..128]);
+        b.zeroed(128).copy_from_slice(&w0[..128]);
+        if a.zeroed(len) != b.zeroed(len) || a.zeroed(128) != b.zeroed(128) {
+            return Err("tail-predicated zeroing");
         }
         count += 1;
     }

@@ -78,11 +78,11 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum,
+    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum,
+    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -330,9 +330,6 @@ impl Pixels {
     }
 }
 
-/// A patch: `[chunk][pixel][16]` bytes.
-type Patch = [u8; PIXELS * MAX_TAPS];
-
 /// Either convolution (the layer's kind) of `layer`; `None` (nothing
 /// written) when it does not fit the buffers or has a kernel past 4 x 4 or
 /// an input zero point outside int8.
@@ -355,10 +352,14 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         StageKind::Down => 4,
         StageKind::Up => 2,
     };
-    let mut band = Band::new(layer, window)?;
+    // The buffers are zeroed only as far as this layer uses them.
+    let mut band_bytes = Buffer::<BAND>::new();
+    let mut band = Band::new(layer, window, &mut band_bytes)?;
     let at = gather_offsets(s.kind, band.width);
-    let mut patch: Patch = [0; PIXELS * MAX_TAPS];
-    let mut laid = [0u8; UP_WEIGHTS];
+    let mut patch_bytes = Buffer::<{ PIXELS * MAX_TAPS }>::new();
+    let patch = patch_bytes.zeroed(PIXELS * taps.next_multiple_of(16));
+    let mut laid_bytes = Buffer::<UP_WEIGHTS>::new();
+    let laid = laid_bytes.zeroed(if in_place { 0 } else { s.out_channels * taps });
     let mut bias = [0i32; MAX_CHANNELS];
     let mut pairs = Pairs::empty();
     let mut clipped = 0u64;
@@ -368,8 +369,8 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let weights: &[u8] = if in_place {
             layer.weights
         } else {
-            lay_out(layer, class, taps, &mut laid);
-            &laid[..s.out_channels * taps]
+            lay_out(layer, class, taps, laid);
+            laid
         };
         for (o, b) in bias.iter_mut().enumerate().take(s.out_channels) {
             let w = sum(&weights[o * taps..][..taps]);
@@ -381,8 +382,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
             let n = PIXELS.min(pixels - p0);
-            build(layer, input, &mut band, &at, class, (p0, n, nx), &mut patch);
-            let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
+            build(layer, input, &mut band, &at, class, (p0, n, nx), patch);
             // Where the pixels' outputs go in a channel's plane (the last
             // one's again past `n`). (A loop, not `array::from_fn`: its
             // closure is not always inlined, and then costs a call a pixel.)
@@ -485,8 +485,8 @@ fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &m
 /// around the rows and in the rows outside the input. It holds the whole
 /// input (one padding row above, three below) where that fits [`BAND`]
 /// bytes, else a window of `rows` rows moved as the outputs go down.
-struct Band {
-    bytes: [u8; BAND],
+struct Band<'b> {
+    bytes: &'b mut [u8],
     /// The first input row held (`None`: none yet).
     first: Option<isize>,
     rows: usize,
@@ -495,18 +495,19 @@ struct Band {
     whole: bool,
 }
 
-impl Band {
+impl<'b> Band<'b> {
     /// A band for `layer` holding `window` rows at a time, or the whole
-    /// input; `None` when not even the window fits.
-    fn new(layer: &ConvLayer<'_>, window: usize) -> Option<Band> {
+    /// input, in `buffer`; `None` when not even the window fits.
+    fn new(layer: &ConvLayer<'_>, window: usize, buffer: &'b mut Buffer<BAND>) -> Option<Band<'b>> {
         let s = &layer.shape;
         // One column of padding on the left, three on the right (a kernel
         // narrower than 4 reads past its last tap, with weight 0).
         let width = s.in_width + 4;
         let whole = s.in_channels * (s.in_height + 4) * width <= BAND;
         let rows = if whole { s.in_height + 4 } else { window };
-        (s.in_channels * rows * width <= BAND).then_some(Band {
-            bytes: [0; BAND],
+        let len = s.in_channels * rows * width;
+        (len <= BAND).then(|| Band {
+            bytes: buffer.zeroed(len),
             first: None,
             rows,
             width,
@@ -583,11 +584,11 @@ fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
 fn build(
     layer: &ConvLayer<'_>,
     input: &[u8],
-    band: &mut Band,
+    band: &mut Band<'_>,
     at: &[u8; 16],
     (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
-    patch: &mut Patch,
+    patch: &mut [u8],
 ) {
     let s = &layer.shape;
     let c = s.in_channels;

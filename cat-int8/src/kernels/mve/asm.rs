@@ -21,6 +21,7 @@
 
 use super::PIXELS;
 use core::arch::asm;
+use core::mem::MaybeUninit;
 
 /// The register block's loop, shared by [`block`] and [`patch_store`]: r9
 /// counts the taps left less 16 (the loop runs while 16 more are left;
@@ -611,4 +612,53 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
         );
     }
     count
+}
+
+/// [`super::portable::Buffer`] left uninitialised until
+/// [`Buffer::zeroed`] zeroes the bytes it hands out, 16 a store.
+pub struct Buffer<const N: usize>([MaybeUninit<u8>; N]);
+
+impl<const N: usize> Buffer<N> {
+    /// A buffer of `N` bytes, none of them written.
+    #[inline]
+    pub fn new() -> Self {
+        Buffer([MaybeUninit::uninit(); N])
+    }
+
+    /// The first `len` bytes, zeroed (a low-overhead tail-predicated loop
+    /// of `VSTRB.8`).
+    ///
+    /// # Panics
+    /// If `len > N`.
+    #[inline]
+    pub fn zeroed(&mut self, len: usize) -> &mut [u8] {
+        assert!(len <= N);
+        let at = self.0.as_mut_ptr().cast::<u8>();
+        // SAFETY: writes the first `len` bytes of the buffer (the last
+        // iteration's lanes past them predicated off: not written), then
+        // hands out exactly those bytes, all initialised, for as long as the
+        // buffer is borrowed.
+        unsafe {
+            asm!(
+                "vmov.i32 q0, #0",
+                "wlstp.8 lr, {n}, 2f",
+                "1:",
+                "vstrb.8 q0, [{d}], #16",
+                "letp lr, 1b",
+                "2:",
+                d = inout(reg) at => _,
+                n = in(reg) len,
+                out("lr") _,
+                out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+                options(nostack),
+            );
+            core::slice::from_raw_parts_mut(at, len)
+        }
+    }
+}
+
+impl<const N: usize> Default for Buffer<N> {
+    fn default() -> Self {
+        Self::new()
+    }
 }

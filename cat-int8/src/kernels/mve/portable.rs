@@ -274,3 +274,40 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
     }
     count
 }
+
+/// A stack buffer of `N` bytes that hands out zeroed prefixes: here zeroed
+/// whole when made; the assembly's twin leaves it unwritten and zeroes only
+/// what [`Buffer::zeroed`] hands out.
+pub struct Buffer<const N: usize>([u8; N]);
+
+impl<const N: usize> Buffer<N> {
+    /// A buffer of `N` bytes.
+    #[inline]
+    pub fn new() -> Self {
+        Buffer([0; N])
+    }
+
+    /// The first `len` bytes, zeroed.
+    ///
+    /// ```
+    /// use cat_int8::kernels::mve::portable::Buffer;
+    /// let mut b = Buffer::<32>::new();
+    /// b.zeroed(8).fill(7);
+    /// assert_eq!(b.zeroed(10), [0; 10]);
+    /// ```
+    ///
+    /// # Panics
+    /// If `len > N`.
+    #[inline]
+    pub fn zeroed(&mut self, len: usize) -> &mut [u8] {
+        let bytes = &mut self.0[..len];
+        bytes.fill(0);
+        bytes
+    }
+}
+
+impl<const N: usize> Default for Buffer<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
