@@ -3,12 +3,13 @@
 //! tests check): the register block on random patches and weights with
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
-//! every length from 0 to 100; both gathers on random offsets, steps and
-//! counts; the copy and the zeroing of a buffer's start on every length from
-//! 0 to 100; the moments and the table lookup on every length from 0 to 100
-//! and a long one; the requantization of four sums on random sums,
-//! multipliers, shifts, offsets and lane counts; the patch through one to
-//! three pairs of channels with their requantization.
+//! every length from 0 to 100; the gathers (byte and halfword offsets, and
+//! the interleaving one) on random offsets, steps and counts; the copy and
+//! the zeroing of a buffer's start on every length from 0 to 100; the
+//! moments and the table lookup on every length from 0 to 100 and a long
+//! one; the requantization of four sums on random sums, multipliers,
+//! shifts, offsets and lane counts; the patch through one to three pairs of
+//! channels with their requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -76,6 +77,13 @@ pub fn check() -> Result<usize, &'static str> {
         if a != b {
             return Err("VLDRB gather");
         }
+        let wide: [u16; 16] = core::array::from_fn(|_| rng.range_i64(0, 700) as u16);
+        let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
+        mve::gather_wide::<64>(src, step, &wide, &mut a, n);
+        portable::gather_wide::<64>(src, step, &wide, &mut b, n);
+        if a != b {
+            return Err("VLDRB.U16 gather");
+        }
         let quads = rng.range_i64(0, 2) as usize;
         let (mut a, mut b) = ([0u8; 2 * 64], [0u8; 2 * 64]);
         mve::gather_interleave(src, step, &offsets, &mut a, quads);
@@ -83,7 +91,7 @@ pub fn check() -> Result<usize, &'static str> {
         if a != b {
             return Err("VLDRB gather, VST4 interleave");
         }
-        count += 2;
+        count += 3;
     }
     for len in 0..=100 {
         let (mut a, mut b) = ([0x5Au8; 100], [0x5Au8; 100]);

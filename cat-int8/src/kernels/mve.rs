@@ -78,11 +78,13 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum, Buffer,
+    block, copy, gather, gather_interleave, gather_wide, lookup, moments, patch_store, requantize4,
+    sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, copy, gather, gather_interleave, lookup, moments, patch_store, requantize4, sum, Buffer,
+    block, copy, gather, gather_interleave, gather_wide, lookup, moments, patch_store, requantize4,
+    sum, Buffer,
 };
 
 use super::dsp;
@@ -356,6 +358,7 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
     let mut band_bytes = Buffer::<BAND>::new();
     let mut band = Band::new(layer, window, &mut band_bytes)?;
     let at = gather_offsets(s.kind, band.width);
+    let wide = wide_offsets(s.kind, band.width);
     let mut patch_bytes = Buffer::<{ PIXELS * MAX_TAPS }>::new();
     let patch = patch_bytes.zeroed(PIXELS * taps.next_multiple_of(16));
     let mut laid_bytes = Buffer::<UP_WEIGHTS>::new();
@@ -382,7 +385,15 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
             let n = PIXELS.min(pixels - p0);
-            build(layer, input, &mut band, &at, class, (p0, n, nx), patch);
+            build(
+                layer,
+                input,
+                &mut band,
+                (&at, &wide),
+                class,
+                (p0, n, nx),
+                patch,
+            );
             // Where the pixels' outputs go in a channel's plane (the last
             // one's again past `n`). (A loop, not `array::from_fn`: its
             // closure is not always inlined, and then costs a call a pixel.)
@@ -564,11 +575,17 @@ impl<'b> Band<'b> {
 /// convolution's pixel `l / 4` (one column further each) at row and column
 /// `(0, 0), (0, 1), (1, 0), (1, 1)` for `l % 4`.
 fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
+    wide_offsets(kind, width).map(|o| o as u8)
+}
+
+/// [`gather_offsets`] as halfwords (for [`gather_wide`], where the rows are
+/// too wide for bytes).
+fn wide_offsets(kind: StageKind, width: usize) -> [u16; 16] {
     core::array::from_fn(|l| {
         (match kind {
             StageKind::Down => (l / 4) * width + l % 4,
             StageKind::Up => [0, 1, width, width + 1][l % 4] + l / 4,
-        }) as u8
+        }) as u16
     })
 }
 
@@ -585,7 +602,7 @@ fn build(
     layer: &ConvLayer<'_>,
     input: &[u8],
     band: &mut Band<'_>,
-    at: &[u8; 16],
+    (at, wide): (&[u8; 16], &[u16; 16]),
     (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
     patch: &mut [u8],
@@ -610,6 +627,10 @@ fn build(
                         &mut patch[16 * i..],
                         c,
                     );
+                    continue;
+                }
+                if s.kernel == (4, 4) && w < 21_845 {
+                    gather_wide::<64>(&band.bytes[base..], plane, wide, &mut patch[16 * i..], c);
                     continue;
                 }
                 for g in 0..c * kh {

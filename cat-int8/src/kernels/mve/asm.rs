@@ -208,6 +208,54 @@ pub fn gather<const STEP: usize>(
     }
 }
 
+/// [`super::portable::gather_wide`]: per step two `VLDRB.U16` gathers of
+/// eight lanes with halfword offsets and the `VSTRB.16`s of their low bytes.
+///
+/// # Panics
+/// If a read or a write would fall outside its slice.
+#[inline]
+pub fn gather_wide<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u16; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    if count == 0 {
+        return;
+    }
+    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
+    // SAFETY: step `k` reads `src[k step + offsets[l]]` and writes `dst[k
+    // STEP .. k STEP + 16]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrh.u16 q2, [{o}]",
+            "vldrh.u16 q3, [{o}, #16]",
+            "1:",
+            "vldrb.u16 q0, [{s}, q2]",
+            "vldrb.u16 q1, [{s}, q3]",
+            "vstrb.16 q0, [{d}]",
+            "vstrb.16 q1, [{d}, #8]",
+            "add {d}, {d}, #{dstep}",
+            "add {s}, {s}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            step = in(reg) step,
+            n = inout(reg) count => _,
+            dstep = const STEP,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            options(nostack),
+        );
+    }
+}
+
 /// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
 /// gathers and the `VST40.32` to `VST43.32` that interleave them.
 ///

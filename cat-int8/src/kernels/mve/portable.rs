@@ -89,6 +89,38 @@ pub fn gather<const STEP: usize>(
     }
 }
 
+/// [`gather`] with halfword offsets and every lane set (two `VLDRB.U16`
+/// gathers of eight lanes, each stored by a `VSTRB.16`): for `k < count`,
+/// the 16 bytes at `dst[k STEP ..]` are `src[k step + offsets[l]]`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather_wide;
+/// let src: Vec<u8> = (0..=255).cycle().take(700).collect();
+/// let offsets: [u16; 16] = core::array::from_fn(|l| 40 * l as u16);
+/// let mut dst = [0u8; 32];
+/// gather_wide::<16>(&src, 1, &offsets, &mut dst, 2);
+/// assert_eq!(dst[..3], [0, 40, 80]);
+/// assert_eq!(dst[16 + 15], (600 + 1) as u8);
+/// ```
+///
+/// # Panics
+/// If a read or a write falls outside its slice.
+#[inline]
+pub fn gather_wide<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u16; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    for k in 0..count {
+        let (s, d) = (&src[k * step..], &mut dst[k * STEP..][..16]);
+        for (d, &o) in d.iter_mut().zip(offsets) {
+            *d = s[o as usize];
+        }
+    }
+}
+
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
 /// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
 /// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
