@@ -160,6 +160,36 @@ fn transposed_conv_matches_exact_reference() {
     check_conv(StageKind::Up, 12);
 }
 
+/// Layers whose padded input passes the Helium backend's band
+/// ([`cat_int8::kernels::mve::BAND`]), so that it holds a window of rows at a
+/// time and moves it down (re-filling the rows past the input with the zero
+/// point), both kinds; the convolution's rows are too wide for byte gather
+/// offsets too.
+#[test]
+fn mve_band_windows_match_exact_reference() {
+    use cat_int8::conformance::square;
+    use cat_int8::kernels::mve::BAND;
+    let mut rng = SplitMix64::new(14);
+    for shape in [
+        square(StageKind::Down, 16, (10, 300), 3, (5, 150)),
+        square(StageKind::Up, 24, (5, 300), 3, (10, 600)),
+    ] {
+        let padded = shape.in_channels * (shape.in_height + 4) * (shape.in_width + 4);
+        assert!(padded > BAND, "{shape:?} fits the band whole");
+        let c = RandomConv::with_shape(&mut rng, shape);
+        let (bias, multiplier) = c.bytes();
+        let layer = c.layer(&bias, &multiplier);
+        let (expected, saturated) = c.expected();
+        let mut out = vec![0u8; shape.output_len()];
+        let got = match shape.kind {
+            StageKind::Down => Mve.conv(&layer, &c.input, &mut out),
+            StageKind::Up => Mve.conv_transposed(&layer, &c.input, &mut out),
+        };
+        assert_eq!(out, expected, "{shape:?}");
+        assert_eq!(got, saturated, "{shape:?} saturation count");
+    }
+}
+
 impl RandomNorm {
     /// Float instance norm of the dequantized input, affine, activation,
     /// quantized to the output scale.

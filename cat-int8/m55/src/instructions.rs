@@ -5,7 +5,7 @@
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; the gathers (byte and halfword offsets, and
 //! the interleaving one) on random offsets, steps and counts; the copy and
-//! the zeroing of a buffer's start on every length from 0 to 100; the
+//! the filling of a buffer's start on every length from 0 to 100; the
 //! moments and the table lookup on every length from 0 to 100 and a long
 //! one; the requantization of four sums on random sums, multipliers,
 //! shifts, offsets and lane counts; the patch through one to three pairs of
@@ -104,10 +104,11 @@ pub fn check() -> Result<usize, &'static str> {
     }
     let (mut a, mut b) = (mve::Buffer::<128>::new(), portable::Buffer::<128>::new());
     for len in (0..=100).chain([128]) {
-        a.zeroed(128).copy_from_slice(&w0[..128]);
-        b.zeroed(128).copy_from_slice(&w0[..128]);
-        if a.zeroed(len) != b.zeroed(len) || a.zeroed(128) != b.zeroed(128) {
-            return Err("tail-predicated zeroing");
+        let fill = w0[len];
+        a.filled(128, 0).copy_from_slice(&w0[..128]);
+        b.filled(128, 0).copy_from_slice(&w0[..128]);
+        if a.filled(len, fill) != b.filled(len, fill) || a.filled(128, 0) != b.filled(128, 0) {
+            return Err("tail-predicated fill");
         }
         count += 1;
     }

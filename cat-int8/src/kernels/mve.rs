@@ -354,15 +354,15 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         StageKind::Down => 4,
         StageKind::Up => 2,
     };
-    // The buffers are zeroed only as far as this layer uses them.
+    // The buffers are written only as far as this layer uses them.
     let mut band_bytes = Buffer::<BAND>::new();
     let mut band = Band::new(layer, window, &mut band_bytes)?;
     let at = gather_offsets(s.kind, band.width);
     let wide = wide_offsets(s.kind, band.width);
     let mut patch_bytes = Buffer::<{ PIXELS * MAX_TAPS }>::new();
-    let patch = patch_bytes.zeroed(PIXELS * taps.next_multiple_of(16));
+    let patch = patch_bytes.filled(PIXELS * taps.next_multiple_of(16), 0);
     let mut laid_bytes = Buffer::<UP_WEIGHTS>::new();
-    let laid = laid_bytes.zeroed(if in_place { 0 } else { s.out_channels * taps });
+    let laid = laid_bytes.filled(if in_place { 0 } else { s.out_channels * taps }, 0);
     let mut bias = [0i32; MAX_CHANNELS];
     let mut pairs = Pairs::empty();
     let mut clipped = 0u64;
@@ -518,7 +518,7 @@ impl<'b> Band<'b> {
         let rows = if whole { s.in_height + 4 } else { window };
         let len = s.in_channels * rows * width;
         (len <= BAND).then(|| Band {
-            bytes: buffer.zeroed(len),
+            bytes: buffer.filled(len, layer.input_zero_point as u8),
             first: None,
             rows,
             width,
@@ -539,27 +539,28 @@ impl<'b> Band<'b> {
         (first - start) as usize * self.width
     }
 
-    /// Copies input rows `start .. start + rows` of every channel in.
+    /// Copies input rows `start .. start + rows` of every channel in (the
+    /// band starts filled with the zero point: only the rows outside the
+    /// input of a moving window need it again).
     #[inline(never)]
     fn fill(&mut self, layer: &ConvLayer<'_>, input: &[u8], start: isize) {
         let s = &layer.shape;
         let (ih, iw) = (s.in_height, s.in_width);
         let zp = layer.input_zero_point as u8;
-        let plane = self.plane();
-        for (c, rows) in self.bytes[..s.in_channels * plane]
-            .chunks_exact_mut(self.width)
+        for (c, plane) in self
+            .bytes
+            .chunks_exact_mut(self.rows * self.width)
             .enumerate()
         {
-            let (c, r) = (c / self.rows, c % self.rows);
-            let iy = start + r as isize;
-            if iy < 0 || iy as usize >= ih {
-                rows.fill(zp);
-                continue;
+            let src = &input[c * ih * iw..][..ih * iw];
+            for (r, row) in plane.chunks_exact_mut(self.width).enumerate() {
+                let iy = start + r as isize;
+                if (0..ih as isize).contains(&iy) {
+                    copy(&src[iy as usize * iw..][..iw], &mut row[1..=iw]);
+                } else if !self.whole {
+                    row.fill(zp);
+                }
             }
-            let src = &input[(c * ih + iy as usize) * iw..][..iw];
-            rows[0] = zp;
-            copy(src, &mut rows[1..=iw]);
-            rows[iw + 1..].fill(zp);
         }
     }
 

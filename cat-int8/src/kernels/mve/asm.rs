@@ -663,7 +663,7 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
 }
 
 /// [`super::portable::Buffer`] left uninitialised until
-/// [`Buffer::zeroed`] zeroes the bytes it hands out, 16 a store.
+/// [`Buffer::filled`] fills the bytes it hands out, 16 a store.
 pub struct Buffer<const N: usize>([MaybeUninit<u8>; N]);
 
 impl<const N: usize> Buffer<N> {
@@ -673,13 +673,13 @@ impl<const N: usize> Buffer<N> {
         Buffer([MaybeUninit::uninit(); N])
     }
 
-    /// The first `len` bytes, zeroed (a low-overhead tail-predicated loop
-    /// of `VSTRB.8`).
+    /// The first `len` bytes, each set to `byte` (a low-overhead
+    /// tail-predicated loop of `VSTRB.8`).
     ///
     /// # Panics
     /// If `len > N`.
     #[inline]
-    pub fn zeroed(&mut self, len: usize) -> &mut [u8] {
+    pub fn filled(&mut self, len: usize, byte: u8) -> &mut [u8] {
         assert!(len <= N);
         let at = self.0.as_mut_ptr().cast::<u8>();
         // SAFETY: writes the first `len` bytes of the buffer (the last
@@ -688,7 +688,7 @@ impl<const N: usize> Buffer<N> {
         // buffer is borrowed.
         unsafe {
             asm!(
-                "vmov.i32 q0, #0",
+                "vdup.8 q0, {b}",
                 "wlstp.8 lr, {n}, 2f",
                 "1:",
                 "vstrb.8 q0, [{d}], #16",
@@ -696,6 +696,7 @@ impl<const N: usize> Buffer<N> {
                 "2:",
                 d = inout(reg) at => _,
                 n = in(reg) len,
+                b = in(reg) u32::from(byte),
                 out("lr") _,
                 out("s0") _, out("s1") _, out("s2") _, out("s3") _,
                 options(nostack),

@@ -307,9 +307,9 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
     count
 }
 
-/// A stack buffer of `N` bytes that hands out zeroed prefixes: here zeroed
-/// whole when made; the assembly's twin leaves it unwritten and zeroes only
-/// what [`Buffer::zeroed`] hands out.
+/// A stack buffer of `N` bytes that hands out filled prefixes: here zeroed
+/// whole when made; the assembly's twin leaves it unwritten and writes only
+/// what [`Buffer::filled`] hands out.
 pub struct Buffer<const N: usize>([u8; N]);
 
 impl<const N: usize> Buffer<N> {
@@ -319,21 +319,21 @@ impl<const N: usize> Buffer<N> {
         Buffer([0; N])
     }
 
-    /// The first `len` bytes, zeroed.
+    /// The first `len` bytes, each set to `byte`.
     ///
     /// ```
     /// use cat_int8::kernels::mve::portable::Buffer;
     /// let mut b = Buffer::<32>::new();
-    /// b.zeroed(8).fill(7);
-    /// assert_eq!(b.zeroed(10), [0; 10]);
+    /// b.filled(8, 7)[0] = 1;
+    /// assert_eq!(b.filled(10, 0), [0; 10]);
     /// ```
     ///
     /// # Panics
     /// If `len > N`.
     #[inline]
-    pub fn zeroed(&mut self, len: usize) -> &mut [u8] {
+    pub fn filled(&mut self, len: usize, byte: u8) -> &mut [u8] {
         let bytes = &mut self.0[..len];
-        bytes.fill(0);
+        bytes.fill(byte);
         bytes
     }
 }
