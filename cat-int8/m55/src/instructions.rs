@@ -4,10 +4,10 @@
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; the gathers (byte and halfword offsets, and
-//! the interleaving one) on random offsets, steps and counts; the copy and
-//! the filling of a buffer's start on every length from 0 to 100; the
-//! moments and the table lookup on every length from 0 to 100 and a long
-//! one; the requantization of four sums on random sums, multipliers,
+//! the interleaving one) on random offsets, steps and counts; the copy of
+//! one to three rows and the filling of a buffer's start on every length
+//! from 0 to 100; the moments and the table lookup on every length from 0
+//! to 100 and a long one; the requantization of four sums on random sums, multipliers,
 //! shifts, offsets and lane counts; the patch through one to three pairs of
 //! channels with their requantization.
 
@@ -94,11 +94,12 @@ pub fn check() -> Result<usize, &'static str> {
         count += 3;
     }
     for len in 0..=100 {
-        let (mut a, mut b) = ([0x5Au8; 100], [0x5Au8; 100]);
-        mve::copy(&w0[..len], &mut a[..len]);
-        portable::copy(&w0[..len], &mut b[..len]);
+        let (mut a, mut b) = ([0x5Au8; 400], [0x5Au8; 400]);
+        let (rows, stride) = (1 + len % 3, len + len % 7);
+        mve::copy_rows(&w0[..rows * len], len, &mut a, stride, rows);
+        portable::copy_rows(&w0[..rows * len], len, &mut b, stride, rows);
         if a != b {
-            return Err("tail-predicated copy");
+            return Err("tail-predicated copy of rows");
         }
         count += 1;
     }

@@ -78,13 +78,13 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, copy, gather, gather_interleave, gather_wide, lookup, moments, patch_store, requantize4,
-    sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, lookup, moments, patch_store,
+    requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, copy, gather, gather_interleave, gather_wide, lookup, moments, patch_store, requantize4,
-    sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, lookup, moments, patch_store,
+    requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -547,18 +547,20 @@ impl<'b> Band<'b> {
         let s = &layer.shape;
         let (ih, iw) = (s.in_height, s.in_width);
         let zp = layer.input_zero_point as u8;
-        for (c, plane) in self
-            .bytes
-            .chunks_exact_mut(self.rows * self.width)
-            .enumerate()
-        {
-            let src = &input[c * ih * iw..][..ih * iw];
-            for (r, row) in plane.chunks_exact_mut(self.width).enumerate() {
-                let iy = start + r as isize;
-                if (0..ih as isize).contains(&iy) {
-                    copy(&src[iy as usize * iw..][..iw], &mut row[1..=iw]);
-                } else if !self.whole {
-                    row.fill(zp);
+        // The rows of the window inside the input.
+        let (top, end) = (start.max(0), (start + self.rows as isize).min(ih as isize));
+        let (rows, width) = (self.rows, self.width);
+        for (c, plane) in self.bytes.chunks_exact_mut(rows * width).enumerate() {
+            if top < end {
+                let src = &input[(c * ih + top as usize) * iw..];
+                let at = (top - start) as usize * width + 1;
+                copy_rows(src, iw, &mut plane[at..], width, (end - top) as usize);
+            }
+            if !self.whole {
+                for (r, row) in plane.chunks_exact_mut(width).enumerate() {
+                    if !(top..end).contains(&(start + r as isize)) {
+                        row.fill(zp);
+                    }
                 }
             }
         }

@@ -391,27 +391,42 @@ pub fn requantize4(
     clipped
 }
 
-/// [`super::portable::copy`]: a low-overhead tail-predicated loop
-/// (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
+/// [`super::portable::copy_rows`]: per row a low-overhead tail-predicated
+/// loop (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
 ///
 /// # Panics
-/// If the lengths differ.
+/// If a row would fall outside its slice.
 #[inline]
-pub fn copy(src: &[u8], dst: &mut [u8]) {
-    assert_eq!(src.len(), dst.len());
-    // SAFETY: reads `src` and writes `dst`, byte for byte (the last
-    // iteration's lanes past the end predicated off: not accessed).
+pub fn copy_rows(src: &[u8], width: usize, dst: &mut [u8], stride: usize, rows: usize) {
+    if rows == 0 {
+        return;
+    }
+    assert!(rows * width <= src.len() && (rows - 1) * stride + width <= dst.len());
+    // SAFETY: row `r` reads `src[r width ..][..width]` and writes `dst[r
+    // stride ..][..width]` (the last iteration's lanes past the row
+    // predicated off: not accessed), inside the slices (checked above).
     unsafe {
         asm!(
-            "wlstp.8 lr, {n}, 2f",
             "1:",
+            "mov {s}, {sr}",
+            "mov {d}, {dr}",
+            "wlstp.8 lr, {w}, 3f",
+            "2:",
             "vldrb.u8 q0, [{s}], #16",
             "vstrb.8 q0, [{d}], #16",
-            "letp lr, 1b",
-            "2:",
-            s = inout(reg) src.as_ptr() => _,
-            d = inout(reg) dst.as_mut_ptr() => _,
-            n = in(reg) src.len(),
+            "letp lr, 2b",
+            "3:",
+            "add {sr}, {sr}, {w}",
+            "add {dr}, {dr}, {stride}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            sr = inout(reg) src.as_ptr() => _,
+            dr = inout(reg) dst.as_mut_ptr() => _,
+            s = out(reg) _,
+            d = out(reg) _,
+            w = in(reg) width,
+            stride = in(reg) stride,
+            n = inout(reg) rows => _,
             out("lr") _,
             out("s0") _, out("s1") _, out("s2") _, out("s3") _,
             options(nostack),

@@ -208,14 +208,24 @@ pub fn requantize4(
     clipped
 }
 
-/// `dst.copy_from_slice(src)` (a tail-predicated loop of `VLDRB.U8` and
-/// `VSTRB.8`).
+/// `rows` rows of `width` bytes of `src` (one after the other) copied into
+/// `dst`, `stride` bytes apart (per row a tail-predicated loop of
+/// `VLDRB.U8` and `VSTRB.8`).
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::copy_rows;
+/// let mut dst = [0u8; 7];
+/// copy_rows(&[1, 2, 3, 4], 2, &mut dst, 5, 2);
+/// assert_eq!(dst, [1, 2, 0, 0, 0, 3, 4]);
+/// ```
 ///
 /// # Panics
-/// If the lengths differ.
+/// If a row falls outside its slice.
 #[inline]
-pub fn copy(src: &[u8], dst: &mut [u8]) {
-    dst.copy_from_slice(src);
+pub fn copy_rows(src: &[u8], width: usize, dst: &mut [u8], stride: usize, rows: usize) {
+    for r in 0..rows {
+        dst[r * stride..][..width].copy_from_slice(&src[r * width..][..width]);
+    }
 }
 
 /// The patch `p` through every pair of output channels of `pairs`: for
