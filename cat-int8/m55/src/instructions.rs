@@ -9,7 +9,8 @@
 //! from 0 to 100; the moments and the table lookup on every length from 0
 //! to 100 and a long one; the requantization of four sums on random sums, multipliers,
 //! shifts, offsets and lane counts; the patch through one to three pairs of
-//! channels with their requantization.
+//! channels with their requantization; a normalisation's table entries for
+//! random lines, both activations, on random runs of raw values.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -110,6 +111,41 @@ pub fn check() -> Result<usize, &'static str> {
         b.filled(128, 0).copy_from_slice(&w0[..128]);
         if a.filled(len, fill) != b.filled(len, fill) || a.filled(128, 0) != b.filled(128, 0) {
             return Err("tail-predicated fill");
+        }
+        count += 1;
+    }
+    // Random lines, and (every other case, over every raw value) the two
+    // families of `dsp::norm`'s host test whose roundings meet ties.
+    for case in 0..400 {
+        let mut shift = rng.range_i64(1, 30) as u32;
+        let mut slope = if case % 2 == 0 { 3_435_973_837 } else { 0 };
+        let mut nsm = [
+            rng.range_i64(1, 1 << 16) as i32,
+            rng.range_i64(-(1 << 24), 1 << 24) as i32,
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+        ];
+        let mut beta = rng.next_u64() as i32 >> rng.range_i64(0, 31);
+        if case % 4 == 1 {
+            (nsm[1], slope) = (0, 3_435_973_837);
+            beta = -(2 * rng.range_i64(0, 100) as i32 + 1) * 163_840;
+        }
+        if case % 4 == 3 {
+            shift = rng.range_i64(1, 7) as u32;
+            (nsm, beta) = ([1 << (shift + 1), 0, 1 << 30], 1 << 15);
+        }
+        let line =
+            mve::LineWords::from_parts(nsm, shift, beta, slope, rng.range_i64(0, 255) as i32);
+        let len = if case % 2 == 1 {
+            256
+        } else {
+            rng.range_i64(0, 256) as usize
+        };
+        let first = rng.range_i64(-128, 128 - len as i64) as i32;
+        let (mut a, mut b) = ([0x5A5Au16; 256], [0x5A5Au16; 256]);
+        mve::line_entries(&line, first, &mut a[..len]);
+        portable::line_entries(&line, first, &mut b[..len]);
+        if a != b {
+            return Err("VMULH, VRSHL, VQSHLU normalisation entries");
         }
         count += 1;
     }

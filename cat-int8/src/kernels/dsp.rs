@@ -118,7 +118,7 @@ pub use asm::vsqrt;
 pub use portable::vsqrt;
 
 pub use conv::{BAND, MAX_DEPTH, PAIR_BAND, SCRATCH, UP_WEIGHTS};
-pub(super) use norm::norm_act_with;
+pub(super) use norm::{norm_act_with, Line};
 
 use super::fast::{Fast, Moments};
 use super::{ConvLayer, Kernels, NormLayer};

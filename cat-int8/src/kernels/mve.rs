@@ -78,13 +78,13 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, copy_rows, gather, gather_interleave, gather_wide, lookup, moments, patch_store,
-    requantize4, sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
+    patch_store, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, copy_rows, gather, gather_interleave, gather_wide, lookup, moments, patch_store,
-    requantize4, sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
+    patch_store, requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -121,7 +121,81 @@ impl Kernels for Mve {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        dsp::norm_act_with(layer, data, channel_moments, lookup)
+        // A table entry costs about a sixth of a value normalised directly.
+        dsp::norm_act_with(layer, data, channel_moments, lookup, (entries, 6))
+    }
+}
+
+/// One channel's normalisation of a raw int8 value as [`line_entries`]
+/// takes it (the DSP backend's line, the shift as its negation, the slope
+/// of negative values: `LEAKY_SLOPE_Q34` for LeakyReLU, 0 for ReLU). (The
+/// assembly reads the fields at their `repr(C)` offsets.)
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LineWords {
+    n: i32,
+    sum: i32,
+    multiplier: i32,
+    neg_shift: i32,
+    beta: i32,
+    slope: u32,
+    offset: i32,
+}
+
+impl LineWords {
+    /// `[n, sum, multiplier]`, the shift `shift` (1 to 30), `beta`, the
+    /// negative values' `slope` (Q34) and the `offset` (output zero point
+    /// plus 128).
+    ///
+    /// # Panics
+    /// If the shift is outside 1 to 30.
+    pub fn from_parts(nsm: [i32; 3], shift: u32, beta: i32, slope: u32, offset: i32) -> LineWords {
+        assert!((1..=30).contains(&shift));
+        let [n, sum, multiplier] = nsm;
+        LineWords {
+            n,
+            sum,
+            multiplier,
+            neg_shift: -(shift as i32),
+            beta,
+            slope,
+            offset,
+        }
+    }
+
+    /// The words of the DSP backend's `line`.
+    pub(in crate::kernels) fn new(line: &dsp::Line) -> LineWords {
+        let slope = if line.leaky {
+            crate::fixed::LEAKY_SLOPE_Q34 as u32
+        } else {
+            0
+        };
+        LineWords::from_parts(
+            [line.n, line.sum, line.multiplier],
+            line.shift,
+            line.beta,
+            slope,
+            line.offset,
+        )
+    }
+}
+
+/// The table entries of raw values `lo ..= hi` of `line` by
+/// [`line_entries`]: the negative values' at the table's end, then the
+/// others' at its start.
+fn entries(line: &dsp::Line, lo: i32, hi: i32, table: &mut [u16; 256]) {
+    let words = LineWords::new(line);
+    if lo < 0 {
+        let end = hi.min(-1);
+        line_entries(
+            &words,
+            lo,
+            &mut table[(lo + 256) as usize..(end + 257) as usize],
+        );
+    }
+    if hi >= 0 {
+        let start = lo.max(0);
+        line_entries(&words, start, &mut table[start as usize..hi as usize + 1]);
     }
 }
 

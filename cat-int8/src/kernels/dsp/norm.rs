@@ -23,7 +23,14 @@ use crate::kernels::NormLayer;
 /// Instance normalisation and activation of `data` in place (the contract of
 /// [`crate::kernels::Kernels::norm_act`]); returns the clipped count.
 pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    norm_act_with(layer, data, moments, lookup)
+    norm_act_with(layer, data, moments, lookup, (entries, 1))
+}
+
+/// The table entries of raw values `lo ..= hi` of `line`, one at a time.
+fn entries(line: &Line, lo: i32, hi: i32, table: &mut [u16; 256]) {
+    for q in lo..hi + 1 {
+        table[q as u8 as usize] = line.apply(q) as u16;
+    }
 }
 
 /// Each byte of `values` replaced by the low byte of its entry of `table`;
@@ -39,16 +46,20 @@ fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
 }
 
 /// [`norm_act`] with each channel's [`Moments`] found by `moments` (bounds
-/// that hold every value: the table is built over them) and its table
-/// applied by `lookup` (each byte becomes the low byte of its entry; the sum
-/// of the entries' bits 8 and up is the clipped count), for the Helium
-/// backend.
+/// that hold every value: the table is built over them), its table entries
+/// of the values `lo ..= hi` written by `table.0` (each [`Line::apply`] at
+/// the value's byte), and the table applied by `lookup` (each byte becomes
+/// the low byte of its entry; the sum of the entries' bits 8 and up is the
+/// clipped count), for the Helium backend. A channel is normalised value by
+/// value instead where `table.1` times its values is at most its range.
 pub(in crate::kernels) fn norm_act_with(
     layer: &NormLayer<'_>,
     data: &mut [u8],
     moments: impl Fn(&[u8]) -> Moments,
     lookup: impl Fn(&mut [u8], &[u16; 256]) -> u32,
+    table: (impl Fn(&Line, i32, i32, &mut [u16; 256]), usize),
 ) -> u64 {
+    let (entries, direct) = table;
     let n = layer.pixels;
     let mut saturated = 0u64;
     let mut table = [0u16; 256];
@@ -61,16 +72,14 @@ pub(in crate::kernels) fn norm_act_with(
             continue;
         };
         let mut count = 0u32;
-        if values.len() <= (m.hi as i32 - m.lo as i32) as usize {
+        if direct * values.len() <= (m.hi as i32 - m.lo as i32) as usize {
             for b in values.iter_mut() {
                 let e = line.apply(*b as i8 as i32);
                 count += e >> 8;
                 *b = e as u8;
             }
         } else {
-            for q in m.lo as i32..m.hi as i32 + 1 {
-                table[q as u8 as usize] = line.apply(q) as u16;
-            }
+            entries(&line, m.lo as i32, m.hi as i32, &mut table);
             count = lookup(values, &table);
         }
         saturated += u64::from(count);
@@ -97,18 +106,18 @@ fn root(n: u64) -> u64 {
 }
 
 /// One channel's normalisation of a raw int8 value, with a shift of 33 to 62.
-struct Line {
-    n: i32,
-    sum: i32,
-    multiplier: i32,
+pub(in crate::kernels) struct Line {
+    pub(in crate::kernels) n: i32,
+    pub(in crate::kernels) sum: i32,
+    pub(in crate::kernels) multiplier: i32,
     /// `2^(shift - 33)`: half a unit of the result in the high word.
     round: i32,
     /// `shift - 32`.
-    shift: u32,
-    beta: i32,
-    leaky: bool,
+    pub(in crate::kernels) shift: u32,
+    pub(in crate::kernels) beta: i32,
+    pub(in crate::kernels) leaky: bool,
     /// The output zero point plus 128.
-    offset: i32,
+    pub(in crate::kernels) offset: i32,
 }
 
 impl Line {
@@ -146,7 +155,7 @@ impl Line {
     /// The output byte of raw value `q` in bits 0 to 7, 1 in bit 8 when it
     /// was clipped: [`NormChannel::apply`]'s steps.
     #[inline(always)]
-    fn apply(&self, q: i32) -> u32 {
+    pub(in crate::kernels) fn apply(&self, q: i32) -> u32 {
         // requantize(N q - S): `Requantizer`'s high-word form (see
         // `crate::fixed::Requantizer`), |result| < 2^30.
         let p = (self.n * q - self.sum) as i64 * self.multiplier as i64;
@@ -172,9 +181,58 @@ impl Line {
 
 #[cfg(test)]
 mod tests {
-    use super::root;
+    use super::{root, Line};
     use crate::fixed::isqrt;
+    use crate::kernels::mve::{portable::line_entries, LineWords};
     use crate::rng::SplitMix64;
+
+    /// The Helium backend's table entries (its portable definition, which
+    /// the `cat-int8/m55` program checks the assembly against) are
+    /// [`Line::apply`]'s over every raw value, for random lines with both
+    /// activations, wide and narrow betas (clipping at both ends, or not),
+    /// and lines whose roundings meet ties.
+    #[test]
+    fn helium_line_entries_are_line_apply() {
+        let mut rng = SplitMix64::new(21);
+        for case in 0..40_000 {
+            let shift = rng.range_i64(33, 62) as i32;
+            let mut line = Line {
+                n: rng.range_i64(1, 1 << 16) as i32,
+                sum: rng.range_i64(-(1 << 24), 1 << 24) as i32,
+                multiplier: rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+                round: 1 << (shift - 33),
+                shift: (shift - 32) as u32,
+                beta: rng.next_u64() as i32 >> rng.range_i64(0, 31),
+                leaky: case % 2 == 0,
+                offset: rng.range_i64(0, 255) as i32,
+            };
+            if case % 4 == 1 {
+                // At q = 0, v = beta < 0 and the slope takes it to an odd
+                // multiple of 2^15 (0.2 of 5 (2 j + 1) 2^15): the last
+                // rounding's tie below zero.
+                line.sum = 0;
+                line.leaky = true;
+                line.beta = -(2 * rng.range_i64(0, 100) as i32 + 1) * 163_840;
+            }
+            if case % 4 == 3 {
+                // At q = -1 the product -2^(31 + s) has a zero low word: its
+                // high word less one takes the shift's rounding down by one,
+                // to 2^15 - 1 after beta, just below the last rounding's tie.
+                let s = rng.range_i64(1, 7) as u32;
+                line.n = 1 << (s + 1);
+                line.sum = 0;
+                line.multiplier = 1 << 30;
+                line.round = 1 << (s - 1);
+                line.shift = s;
+                line.beta = 1 << 15;
+            }
+            let mut e = [0u16; 256];
+            line_entries(&LineWords::new(&line), -128, &mut e);
+            for (q, &e) in (-128..128).zip(&e) {
+                assert_eq!(u32::from(e), line.apply(q), "case {case}, q {q}");
+            }
+        }
+    }
 
     /// The root equals `isqrt` over the whole scaled range: its ends, around
     /// perfect squares (where one off shows) and random values.

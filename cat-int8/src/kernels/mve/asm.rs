@@ -603,6 +603,82 @@ pub fn patch_store(
     clipped
 }
 
+/// [`super::portable::line_entries`]: a low-overhead tail-predicated loop
+/// (`WLSTP.32`, `LETP`) over four raw values at a time (`VIDUP`): the
+/// product's high word (`VMULH`, `VMUL`, the high word one less where the
+/// product is negative with a zero low word), the rounding shift (`VRSHL`),
+/// `beta` added saturating (`VQADD`), the negative values' slope (`VMULH.U32`
+/// of the magnitude, a rounding shift by 2, negated, `VPSEL`), the rounding
+/// shift by 16 ties away from zero (`VQADD` of the sign, `VRSHR`), the
+/// offset, the clip flag (`VCMP.U32 HI`), the clamp to a byte (`VQSHLU`,
+/// `VSHR`), its top bit flipped and the entries stored (`VSTRH.32`).
+#[inline]
+pub fn line_entries(line: &super::LineWords, first: i32, dst: &mut [u16]) {
+    // SAFETY: writes the `dst.len()` halfwords of `dst` (the last
+    // iteration's lanes past them predicated off: not written) and reads the
+    // 28 bytes of `line`; saves nothing on the stack and declares every
+    // register it changes.
+    unsafe {
+        asm!(
+            "ldr r3, [r11, #8]",
+            "vdup.32 q7, r3",
+            "ldr r3, [r11, #20]",
+            "vdup.32 q5, r3",
+            "ldrd r9, r2, [r11]",
+            "ldrd r3, r4, [r11, #12]",
+            "ldr r5, [r11, #24]",
+            "mov.w r8, #255",
+            "vmov.i32 q6, #0x80",
+            "wlstp.32 lr, r10, 2f",
+            "1:",
+            "vidup.u32 q0, r0, #1",
+            "vmul.i32 q1, q0, r9",
+            "vsub.i32 q1, q1, r2",
+            "vmulh.s32 q2, q1, q7",
+            "vmul.i32 q3, q1, q7",
+            "vshr.s32 q4, q2, #31",
+            "vpt.i32 eq, q3, zr",
+            "vaddt.i32 q2, q2, q4",
+            "vrshl.s32 q2, r3",
+            "vqadd.s32 q2, q2, r4",
+            "vabs.s32 q3, q2",
+            "vmulh.u32 q3, q3, q5",
+            "vrshr.u32 q3, q3, #2",
+            "vneg.s32 q3, q3",
+            "vcmp.s32 lt, q2, zr",
+            "vpsel q2, q3, q2",
+            "vshr.s32 q3, q2, #31",
+            "vqadd.s32 q2, q2, q3",
+            "vrshr.s32 q2, q2, #16",
+            "vadd.i32 q2, q2, r5",
+            "vcmp.u32 hi, q2, r8",
+            "vqshlu.s32 q2, q2, #24",
+            "vshr.u32 q2, q2, #24",
+            "veor q2, q2, q6",
+            "vpst",
+            "vorrt.i32 q2, #0x100",
+            "vstrh.32 q2, [r1], #8",
+            "letp lr, 1b",
+            "2:",
+            in("r11") line as *const super::LineWords,
+            inout("r0") first => _,
+            inout("r1") dst.as_mut_ptr() => _,
+            in("r10") dst.len(),
+            out("r9") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+            out("r8") _, out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+}
+
 /// [`super::portable::moments`]: a low-overhead tail-predicated loop
 /// (`WLSTP.8`, `LETP`) of `VLDRB.S8`, `VADDVA.S8`, `VMLADAVA.S8`, `VMINV.S8`
 /// and `VMAXV.S8` (the lanes past the end predicated off: not read, not

@@ -269,6 +269,49 @@ pub fn patch_store(
     clipped
 }
 
+/// The table entries of raw values `first ..` (one per entry of `dst`) of
+/// a channel's normalisation `line` (the DSP backend's `Line::apply` in
+/// the steps of the assembly): `x = n q - sum`, the high word of `x m`
+/// (less one where the product is negative with a zero low word), shifted
+/// right by `-neg_shift` rounding half up, `beta` added saturating; a
+/// negative `v` becomes `-round(|v| slope / 2^34)` (0 for a slope of 0:
+/// ReLU); then `t = round(v / 2^16)` ties away from zero plus `offset`, and
+/// the entry is `clamp(t, 0, 255) ^ 0x80`, with bit 8 set where `t` was
+/// outside `0 ..= 255`.
+///
+/// ```
+/// use cat_int8::kernels::mve::{portable::line_entries, LineWords};
+/// // v = 2^16 q 2^30 / 2^32 / 2 = 2^13 q, ReLU, t = round(q / 8) + 128.
+/// let line = LineWords::from_parts([1 << 16, 0, 1 << 30], 1, 0, 0, 128);
+/// let mut e = [0u16; 1];
+/// line_entries(&line, 8, &mut e);
+/// assert_eq!(e, [129 ^ 0x80]);
+/// line_entries(&line, -8, &mut e);
+/// assert_eq!(e, [128 ^ 0x80]);
+/// line_entries(&line, 127 * 8 + 4, &mut e); // t = 256: clipped to 255
+/// assert_eq!(e, [0x100 | (255 ^ 0x80)]);
+/// ```
+#[inline]
+pub fn line_entries(line: &super::LineWords, first: i32, dst: &mut [u16]) {
+    let shift = (-line.neg_shift) as u32;
+    for (i, e) in dst.iter_mut().enumerate() {
+        let q = first.wrapping_add(i as i32);
+        let x = line.n.wrapping_mul(q).wrapping_sub(line.sum);
+        let p = x as i64 * line.multiplier as i64;
+        let high = (p + (p >> 63)) >> 32;
+        let r = ((high + (1 << shift >> 1)) >> shift) as i32;
+        let mut v = r.saturating_add(line.beta);
+        if v < 0 {
+            let hi = (u64::from(v.unsigned_abs()) * u64::from(line.slope)) >> 32;
+            v = -(((hi + 2) >> 2) as i32);
+        }
+        let v = v.saturating_add(v >> 31) as i64;
+        let t = ((v + (1 << 15)) >> 16) as i32 + line.offset;
+        let clipped = u16::from(t as u32 > 255);
+        *e = (t.clamp(0, 255) as u16 ^ 0x80) | clipped << 8;
+    }
+}
+
 /// The moments of at most `2^16` raw int8 values (`VADDVA.S8`,
 /// `VMLADAVA.S8` of the values with themselves, `VMINV.S8`, `VMAXV.S8`
 /// over a tail-predicated loop): `[sum q, sum q^2, min q, max q]`, the
