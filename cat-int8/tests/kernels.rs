@@ -190,6 +190,31 @@ fn mve_band_windows_match_exact_reference() {
     }
 }
 
+/// Transposed convolutions with one output channel, which the Helium backend
+/// runs with 16 pixels in the lanes: rows that end inside a block of 16, and
+/// one too small for the blocks' reads (run the other way).
+#[test]
+fn mve_one_channel_transposed_matches_exact_reference() {
+    use cat_int8::conformance::square;
+    let mut rng = SplitMix64::new(15);
+    for shape in [
+        square(StageKind::Up, 16, (6, 10), 1, (12, 20)),
+        square(StageKind::Up, 5, (3, 37), 1, (6, 74)),
+        square(StageKind::Up, 2, (1, 1), 1, (2, 2)),
+    ] {
+        for _ in 0..4 {
+            let c = RandomConv::with_shape(&mut rng, shape);
+            let (bias, multiplier) = c.bytes();
+            let layer = c.layer(&bias, &multiplier);
+            let (expected, saturated) = c.expected();
+            let mut out = vec![0u8; shape.output_len()];
+            let got = Mve.conv_transposed(&layer, &c.input, &mut out);
+            assert_eq!(out, expected, "{shape:?}");
+            assert_eq!(got, saturated, "{shape:?} saturation count");
+        }
+    }
+}
+
 impl RandomNorm {
     /// Float instance norm of the dequantized input, affine, activation,
     /// quantized to the output scale.

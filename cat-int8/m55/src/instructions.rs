@@ -10,7 +10,8 @@
 //! to 100 and a long one; the requantization of four sums on random sums, multipliers,
 //! shifts, offsets and lane counts; the patch through one to three pairs of
 //! channels with their requantization; a normalisation's table entries for
-//! random lines, both activations, on random runs of raw values.
+//! random lines, both activations, on random runs of raw values; sixteen
+//! pixels of one channel in the lanes on random planes and depths.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -173,6 +174,19 @@ pub fn check() -> Result<usize, &'static str> {
         let same = [fill; 37];
         if mve::moments(&same) != portable::moments(&same) {
             return Err("VMINV, VMAXV moments of one value");
+        }
+        count += 1;
+    }
+    for case in 0..100 {
+        let (channels, width) = (case % 9, 16 + case % 41);
+        let plane = 2 * width + case % 5;
+        let bias = rng.next_u64() as i32;
+        let (a, b) = (
+            mve::pixel_block(src, plane, width, &w0, channels, bias),
+            portable::pixel_block(src, plane, width, &w0, channels, bias),
+        );
+        if a != b {
+            return Err("VLDRB.S32, VMLA pixel block");
         }
         count += 1;
     }

@@ -79,12 +79,12 @@ mod asm;
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
-    patch_store, requantize4, sum, Buffer,
+    patch_store, pixel_block, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
-    patch_store, requantize4, sum, Buffer,
+    patch_store, pixel_block, requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -456,6 +456,15 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
         }
         let paired = pairs.set(layer, &bias[..s.out_channels]);
+        // The last pixel block's reads (see `pixel_block`) inside the band.
+        let last = (ny - 1 + py) * band.width + (nx - 1) / 16 * 16 + px;
+        let reach = (s.in_channels - 1) * band.plane() + band.width + 17 + last;
+        let fits = band.whole && reach <= band.bytes.len();
+        if paired && s.kind == StageKind::Up && s.out_channels == 1 && fits {
+            let class = (py, px, ny, nx);
+            clipped += one_channel_up(layer, (input, output), &mut band, weights, bias[0], class);
+            continue;
+        }
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
             let n = PIXELS.min(pixels - p0);
@@ -506,6 +515,56 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         }
     }
     Some(clipped)
+}
+
+/// The class `(py, px)` (a grid of `ny` x `nx` pixels) of a transposed
+/// convolution with one output channel, shift 33 to 62 and its whole input
+/// in `band` (with room for every block's reads), 16 pixels of a row at a time in the lanes ([`pixel_block`],
+/// from the folded bias `bias` and the class's laid-out `weights`), each
+/// four requantized by [`requantize4`]. Returns the clipped count.
+fn one_channel_up(
+    layer: &ConvLayer<'_>,
+    (input, output): (&[u8], &mut [u8]),
+    band: &mut Band<'_>,
+    weights: &[u8],
+    bias: i32,
+    (py, px, ny, nx): (usize, usize, usize, usize),
+) -> u64 {
+    let s = &layer.shape;
+    let (m, shift) = layer.requant(0);
+    let (round, shift) = (1 << (shift - 33), (shift - 32) as u32);
+    let zp = layer.output_zero_point;
+    let plane = band.plane();
+    let mut clipped = 0;
+    for y in 0..ny {
+        let base = band.hold(layer, input, (y + py) as isize - 1);
+        let row = (2 * y + py) * s.out_width + px;
+        for x0 in (0..nx).step_by(16) {
+            let at = base + x0 + px;
+            let acc = pixel_block(
+                &band.bytes[at..],
+                plane,
+                band.width,
+                weights,
+                s.in_channels,
+                bias,
+            );
+            for (g, sums) in acc.chunks_exact(PIXELS).enumerate() {
+                let x = x0 + PIXELS * g;
+                if x >= nx {
+                    break;
+                }
+                let n = PIXELS.min(nx - x);
+                let mut offsets = [0u32; PIXELS];
+                for (i, o) in offsets.iter_mut().enumerate() {
+                    *o = (row + 2 * (x + i.min(n - 1))) as u32;
+                }
+                let sums = [sums[0], sums[1], sums[2], sums[3]];
+                clipped += u64::from(requantize4(sums, m, round, shift, zp, output, &offsets, n));
+            }
+        }
+    }
+    clipped
 }
 
 /// Lays out every output channel's weights of class `class` in group order

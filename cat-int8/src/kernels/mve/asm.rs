@@ -256,6 +256,99 @@ pub fn gather_wide<const STEP: usize>(
     }
 }
 
+/// [`super::portable::pixel_block`]: per channel and tap one `LDRSB` of
+/// the weight and four `VLDRB.S32` of four pixels' bytes each, multiplied
+/// by it into the four accumulators (`VMLA.I32` by a scalar).
+///
+/// # Panics
+/// As [`super::portable::pixel_block`].
+#[inline]
+pub fn pixel_block(
+    band: &[u8],
+    plane: usize,
+    width: usize,
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+) -> [i32; 16] {
+    let mut acc = [bias; 16];
+    if channels == 0 {
+        return acc;
+    }
+    assert!(weights.len() >= 4 * channels && (channels - 1) * plane + width + 17 <= band.len());
+    // SAFETY: channel `c` reads `band[c plane + at ..][..16]` for `at` in
+    // `0, 1, width, width + 1` and `weights[4 c .. 4 c + 4]`, inside the
+    // slices (checked above), and writes the 64 bytes of `acc`.
+    unsafe {
+        asm!(
+            "vldrw.u32 q0, [{acc}]",
+            "vldrw.u32 q1, [{acc}, #16]",
+            "vldrw.u32 q2, [{acc}, #32]",
+            "vldrw.u32 q3, [{acc}, #48]",
+            "1:",
+            "add r1, r0, {width}",
+            "ldrsb {x}, [{w}], #1",
+            "vldrb.s32 q4, [r0]",
+            "vmla.i32 q0, q4, {x}",
+            "vldrb.s32 q4, [r0, #4]",
+            "vmla.i32 q1, q4, {x}",
+            "vldrb.s32 q4, [r0, #8]",
+            "vmla.i32 q2, q4, {x}",
+            "vldrb.s32 q4, [r0, #12]",
+            "vmla.i32 q3, q4, {x}",
+            "ldrsb {x}, [{w}], #1",
+            "vldrb.s32 q4, [r0, #1]",
+            "vmla.i32 q0, q4, {x}",
+            "vldrb.s32 q4, [r0, #5]",
+            "vmla.i32 q1, q4, {x}",
+            "vldrb.s32 q4, [r0, #9]",
+            "vmla.i32 q2, q4, {x}",
+            "vldrb.s32 q4, [r0, #13]",
+            "vmla.i32 q3, q4, {x}",
+            "ldrsb {x}, [{w}], #1",
+            "vldrb.s32 q4, [r1]",
+            "vmla.i32 q0, q4, {x}",
+            "vldrb.s32 q4, [r1, #4]",
+            "vmla.i32 q1, q4, {x}",
+            "vldrb.s32 q4, [r1, #8]",
+            "vmla.i32 q2, q4, {x}",
+            "vldrb.s32 q4, [r1, #12]",
+            "vmla.i32 q3, q4, {x}",
+            "ldrsb {x}, [{w}], #1",
+            "vldrb.s32 q4, [r1, #1]",
+            "vmla.i32 q0, q4, {x}",
+            "vldrb.s32 q4, [r1, #5]",
+            "vmla.i32 q1, q4, {x}",
+            "vldrb.s32 q4, [r1, #9]",
+            "vmla.i32 q2, q4, {x}",
+            "vldrb.s32 q4, [r1, #13]",
+            "vmla.i32 q3, q4, {x}",
+            "add r0, r0, {plane}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            "vstrw.32 q0, [{acc}]",
+            "vstrw.32 q1, [{acc}, #16]",
+            "vstrw.32 q2, [{acc}, #32]",
+            "vstrw.32 q3, [{acc}, #48]",
+            acc = in(reg) acc.as_mut_ptr(),
+            inout("r0") band.as_ptr() => _,
+            w = inout(reg) weights.as_ptr() => _,
+            n = inout(reg) channels => _,
+            plane = in(reg) plane,
+            width = in(reg) width,
+            out("r1") _,
+            x = out(reg) _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            options(nostack),
+        );
+    }
+    acc
+}
+
 /// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
 /// gathers and the `VST40.32` to `VST43.32` that interleave them.
 ///

@@ -121,6 +121,43 @@ pub fn gather_wide<const STEP: usize>(
     }
 }
 
+/// Sixteen consecutive output pixels of one output channel of a transposed
+/// convolution's class, in the lanes (`VLDRB.S32` of four pixels' bytes,
+/// `VMLA.I32` by each weight): for pixel `i < 16`, `acc[i] = bias + sum over
+/// channels c < channels, taps t < 4 of w[4 c + t] * band[c plane + at[t] +
+/// i]` (int8 bytes, sums modulo `2^32`), `at = [0, 1, width, width + 1]`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::pixel_block;
+/// let band: Vec<u8> = (0..80).collect();
+/// let acc = pixel_block(&band, 32, 20, &[1, 0, 0, 2, 0, 0, 0, 0], 2, 5);
+/// assert_eq!(acc[3], 5 + 3 + 2 * (21 + 3));
+/// ```
+///
+/// # Panics
+/// If a read falls outside `band` or `weights` holds fewer than `4
+/// channels` bytes.
+#[inline]
+pub fn pixel_block(
+    band: &[u8],
+    plane: usize,
+    width: usize,
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+) -> [i32; 16] {
+    let mut acc = [bias; 16];
+    for (c, w) in weights[..4 * channels].chunks_exact(4).enumerate() {
+        for (&w, at) in w.iter().zip([0, 1, width, width + 1]) {
+            let row = &band[c * plane + at..][..16];
+            for (a, &x) in acc.iter_mut().zip(row) {
+                *a = a.wrapping_add(i32::from(x as i8) * i32::from(w as i8));
+            }
+        }
+    }
+    acc
+}
+
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
 /// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
 /// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
