@@ -10,15 +10,19 @@
 //!
 //! * The layer's input is copied once into a *band* with a border of the
 //!   zero point (or, where the whole padded input passes [`BAND`] bytes, a
-//!   window of its rows at a time), so that every tap reads inside it.
+//!   window of its rows at a time), so that every tap reads inside it: the
+//!   band starts filled with the zero point ([`Buffer::filled`]) and each
+//!   channel's input rows go in by one [`copy_rows`].
 //! * The input bytes of four output pixels are gathered from the band into a
 //!   *patch*, `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's
 //!   reduction (its groups of four taps in order), the four pixels one after
 //!   the other (the bytes past the reduction's end, which meet zero weights,
-//!   left as they are). A convolution with a 4 x 4
-//!   kernel gathers each channel of a pixel by one `VLDRB.U8` with byte
-//!   offsets; a transposed convolution four channels of four pixels by four
-//!   gathers and a `VST4` interleave.
+//!   left as they are). A convolution with a 4 x 4 kernel gathers each
+//!   channel of a pixel by one `VLDRB.U8` with byte offsets ([`gather`]), or
+//!   where the rows are too wide for those (the first layer's) by two
+//!   `VLDRB.U16` with halfword offsets ([`gather_wide`]); a transposed
+//!   convolution four channels of four pixels by four gathers and a `VST4`
+//!   interleave ([`gather_interleave`]).
 //! * A convolution with 4-column kernels reads its weights in place (an
 //!   output channel's weights `[in][rows][4]` are its groups in order); any
 //!   other convolution has each class's weights laid out in that order in a
@@ -33,42 +37,56 @@
 //!   of [`Requantizer`]'s high-word form, a scatter store). For shifts 33 to
 //!   62 (what quantizers write) one assembly block takes the patch through
 //!   every pair of output channels ([`patch_store`]): the register block
-//!   and the requantization of each pair with no call between them; other
-//!   shifts are requantized by [`Requantizer`].
+//!   and the requantization of each pair with no call between them (the
+//!   rounding shift by one `VRSHL`, the clamp by `VQSHL`, the clipped
+//!   lanes counted in a vector); other shifts are requantized by
+//!   [`Requantizer`].
+//! * A transposed convolution with one output channel (the last layer's)
+//!   puts 16 pixels of a row in the lanes instead ([`pixel_block`]: per tap
+//!   four `VLDRB.S32` of four pixels' input bytes, each multiplied by the
+//!   weight into its sums by `VMLA`), so that no half of a pair goes to
+//!   waste.
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
 //! channel's moments and bounds found 16 values an instruction
-//! (`VADDVA`, `VMLADAVA`, `VMINV`, `VMAXV`: [`moments`]), so that its table
-//! is built over the values' range only, and the table applied eight values
-//! at a time by a halfword gather ([`lookup`]).
+//! (`VADDVA`, `VMLADAVA`, `VMINV`, `VMAXV`: [`moments`]), its table built
+//! over the values' range only, four entries at a time ([`line_entries`]:
+//! the DSP backend's per-value steps in 32-bit lanes, the LeakyReLU slope
+//! by `VMULH.U32` of the magnitude), and applied eight values at a time by
+//! a halfword gather ([`lookup`]); a channel with fewer than a sixth as
+//! many values as its range is normalised value by value.
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 10.3 M
-//! instructions, 1.57 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 layers about 0.5 instructions per MAC, the
-//! normalisation 1.6 M, most of it each channel's parameters); `cargo test
-//! -p tests --test cortex_m55 -- --nocapture` prints the counts by layer
-//! type.
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 7.1 M
+//! instructions, 2.26 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.38 instructions per MAC and the 4 x 4
+//! transposed ones 0.35, of which the first and last layers alone about 2.0
+//! and 1.3; the normalisation 0.81 M); `cargo test -p tests --test
+//! cortex_m55 -- --nocapture` prints the counts by layer type.
+//! About a third of it is the register block's loop; most of the rest is
+//! per patch and per pair of channels (the band, gathers, requantization).
 //!
 //! On Armv8.1-M with MVE (`thumbv8m.main` built with `-C
 //! target-cpu=cortex-m55` or `cortex-m85`; `build.rs` sets
-//! `cfg(cat_int8_mve_asm)`) [`block`] is inline assembly (`mve/asm.rs`);
-//! everywhere else it is its portable definition ([`portable::block`]), so
-//! the host tests check the backend's arithmetic and the `cat-int8/m55`
-//! program checks the assembly against the definition on a Cortex-M55 in
-//! QEMU.
+//! `cfg(cat_int8_mve_asm)`) [`block`] and the other kernels above are
+//! inline assembly (`mve/asm.rs`); everywhere else they are their portable
+//! definitions ([`portable`]), so the host tests check the backend's
+//! arithmetic and the `cat-int8/m55` program checks the assembly against
+//! the definitions on a Cortex-M55 in QEMU.
 //!
 //! # Memory
 //!
 //! No heap and no caller scratch: the band ([`BAND`] bytes), the patch
 //! ([`MAX_TAPS`] bytes for each of four pixels, 8 KiB), the laid-out weights
 //! ([`UP_WEIGHTS`] bytes), and the channels' folded biases and pairs
-//! (16 KiB) live on the stack: the micro CAT's inference peaks at about
-//! 124 KiB of stack on the Cortex-M55. A layer with more taps per output,
-//! more than [`MAX_CHANNELS`] output channels, a band of one window that
-//! does not fit, or class weights that do not fit, runs the optimised
-//! backend [`Fast`].
+//! (15 KiB) live on the stack, in buffers written only as far as the layer
+//! uses them (the assembly build's [`Buffer`] is uninitialised until then):
+//! the micro CAT's inference peaks at about 121 KiB of stack on the
+//! Cortex-M55. A layer with more taps per output, more than
+//! [`MAX_CHANNELS`] output channels, a band of one window that does not
+//! fit, or class weights that do not fit, runs the optimised backend
+//! [`Fast`].
 
 pub mod portable;
 

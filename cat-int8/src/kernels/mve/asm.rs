@@ -1,6 +1,9 @@
-//! The Helium backend's register block, byte sum and gathers as inline
-//! assembly (Armv8.1-M with MVE; `build.rs` sets `cat_int8_mve_asm` for it),
-//! the only `unsafe` code of the backend.
+//! The Helium backend's register block, its loop over a patch's pairs of
+//! channels with their requantization, the pixel block, the byte sum, the
+//! gathers, the row copy, the buffer fill, the normalisation's moments,
+//! table entries and lookup as inline assembly (Armv8.1-M with MVE;
+//! `build.rs` sets `cat_int8_mve_asm` for it), the only `unsafe` code of the
+//! backend.
 //!
 //! Per chunk of 16 taps: four `VLDRB.8` of the patch's pixels and two of the
 //! channels' weights (each pointer post-incremented by 16), then eight
@@ -16,8 +19,8 @@
 //!
 //! Each function computes exactly its portable twin in [`super::portable`]
 //! (the `cat-int8/m55` program checks them against their definitions on a
-//! Cortex-M55 in QEMU). The byte sum and the gathers check their bounds
-//! before the loop, as the block does.
+//! Cortex-M55 in QEMU). Those that reach memory at computed offsets check
+//! their bounds before the loop, as the block does.
 
 use super::PIXELS;
 use core::arch::asm;
@@ -556,7 +559,7 @@ struct Job {
 /// channel's plane.
 ///
 /// Every operand is in an explicit register (r6 must not be one, see the
-/// module documentation); r11 holds the [`Job`], which the loop advances
+/// module documentation); r11 holds the `Job`, which the loop advances
 /// in memory while the register block needs every other register.
 ///
 /// # Panics

@@ -1,6 +1,6 @@
-//! The Helium backend's register block defined in portable Rust: what the
-//! inline assembly (`mve/asm.rs`) computes, run on every other target so
-//! that the host tests check the backend's arithmetic.
+//! The Helium backend's kernels defined in portable Rust: what the inline
+//! assembly (`mve/asm.rs`) computes, run on every other target so that the
+//! host tests check the backend's arithmetic.
 
 use super::PIXELS;
 
