@@ -4,14 +4,15 @@
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
 //! every length from 0 to 100; the gathers (byte and halfword offsets, and
-//! the interleaving one) on random offsets, steps and counts; the copy of
-//! one to three rows and the filling of a buffer's start on every length
-//! from 0 to 100; the moments and the table lookup on every length from 0
-//! to 100 and a long one; the requantization of four sums on random sums, multipliers,
-//! shifts, offsets and lane counts; the patch through one to three pairs of
-//! channels with their requantization; a normalisation's table entries for
-//! random lines, both activations, on random runs of raw values; sixteen
-//! pixels of one channel in the lanes on random planes and depths.
+//! the interleaving one) and their reaches on random offsets, steps and
+//! counts; the copy of one to three rows and the filling of a buffer's start
+//! on every length from 0 to 100; the moments and the table lookup on every
+//! length from 0 to 100 and a long one; the requantization of four sums on
+//! random sums, multipliers, shifts, offsets and lane counts; the patch
+//! through one to three pairs of channels with their requantization; a
+//! normalisation's table entries for random lines, both activations, on
+//! random runs of raw values; sixteen pixels of one channel in the lanes on
+//! random planes and depths.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -79,7 +80,13 @@ pub fn check() -> Result<usize, &'static str> {
         if a != b {
             return Err("VLDRB gather");
         }
+        if mve::max_offset(&offsets, lanes) != portable::max_offset(&offsets, lanes) {
+            return Err("VMAXV.U8 predicated reach");
+        }
         let wide: [u16; 16] = core::array::from_fn(|_| rng.range_i64(0, 700) as u16);
+        if mve::max_wide_offset(&wide) != portable::max_wide_offset(&wide) {
+            return Err("VMAXV.U16 reach");
+        }
         let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
         mve::gather_wide::<64>(src, step, &wide, &mut a, n);
         portable::gather_wide::<64>(src, step, &wide, &mut b, n);

@@ -96,13 +96,13 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
-    patch_store, pixel_block, requantize4, sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
+    max_wide_offset, moments, patch_store, pixel_block, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, moments,
-    patch_store, pixel_block, requantize4, sum, Buffer,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
+    max_wide_offset, moments, patch_store, pixel_block, requantize4, sum, Buffer,
 };
 
 use super::dsp;

@@ -158,6 +158,48 @@ pub fn sum(w: &[u8]) -> i32 {
     acc
 }
 
+/// [`super::portable::max_offset`]: one `VMAXV.U8` predicated by `lanes`.
+#[inline]
+pub fn max_offset(offsets: &[u8; 16], lanes: u16) -> u32 {
+    let mut max = 0u32;
+    // SAFETY: reads the 16 bytes of `offsets`; writes no memory.
+    unsafe {
+        asm!(
+            "vldrb.u8 q0, [{o}]",
+            "vmsr p0, {lanes}",
+            "vpst",
+            "vmaxvt.u8 {m}, q0",
+            o = in(reg) offsets.as_ptr(),
+            lanes = in(reg) u32::from(lanes),
+            m = inout(reg) max,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack, readonly),
+        );
+    }
+    max
+}
+
+/// [`super::portable::max_wide_offset`]: two `VMAXV.U16`.
+#[inline]
+pub fn max_wide_offset(offsets: &[u16; 16]) -> u32 {
+    let mut max = 0u32;
+    // SAFETY: reads the 32 bytes of `offsets`; writes no memory.
+    unsafe {
+        asm!(
+            "vldrh.u16 q0, [{o}]",
+            "vldrh.u16 q1, [{o}, #16]",
+            "vmaxv.u16 {m}, q0",
+            "vmaxv.u16 {m}, q1",
+            o = in(reg) offsets.as_ptr(),
+            m = inout(reg) max,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            options(nostack, readonly),
+        );
+    }
+    max
+}
+
 /// [`super::portable::gather`]: per step one `VLDRB.U8` gather predicated
 /// by `lanes` (`VMSR P0`, `VPST`) and one `VSTRB.8`.
 ///
@@ -175,13 +217,7 @@ pub fn gather<const STEP: usize>(
     if count == 0 {
         return;
     }
-    let reach = offsets
-        .iter()
-        .enumerate()
-        .filter(|&(l, _)| lanes >> l & 1 == 1)
-        .map(|(_, &o)| o as usize)
-        .max()
-        .unwrap_or(0);
+    let reach = max_offset(offsets, lanes) as usize;
     assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
     // SAFETY: step `k` reads `src[k step + offsets[l]]` for the set lanes
     // `l` (the others predicated off: not read) and writes `dst[k STEP ..
@@ -227,7 +263,7 @@ pub fn gather_wide<const STEP: usize>(
     if count == 0 {
         return;
     }
-    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    let reach = max_wide_offset(offsets) as usize;
     assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
     // SAFETY: step `k` reads `src[k step + offsets[l]]` and writes `dst[k
     // STEP .. k STEP + 16]`, inside the slices (checked above).
@@ -368,7 +404,7 @@ pub fn gather_interleave(
     if quads == 0 {
         return;
     }
-    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    let reach = max_offset(offsets, 0xFFFF) as usize;
     assert!((4 * quads - 1) * plane + reach < src.len() && 64 * quads <= dst.len());
     // SAFETY: quad `q` reads `src[(4 q + j) plane + offsets[l]]` and writes
     // `dst[64 q .. 64 q + 64]`, inside the slices (checked above).

@@ -49,6 +49,38 @@ pub fn sum(w: &[u8]) -> i32 {
     w.iter().map(|&b| b as i8 as i32).sum()
 }
 
+/// The largest of `offsets` whose bit is set in `lanes`, 0 for none
+/// (`VMAXV.U8` predicated by the lanes): what [`gather`] reads past a
+/// step's start.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::max_offset;
+/// let offsets: [u8; 16] = core::array::from_fn(|l| 10 * l as u8);
+/// assert_eq!(max_offset(&offsets, 0x00F0), 70);
+/// assert_eq!(max_offset(&offsets, 0), 0);
+/// ```
+#[inline]
+pub fn max_offset(offsets: &[u8; 16], lanes: u16) -> u32 {
+    let set = offsets
+        .iter()
+        .enumerate()
+        .filter(|&(l, _)| lanes >> l & 1 == 1);
+    set.map(|(_, &o)| u32::from(o)).max().unwrap_or(0)
+}
+
+/// The largest of `offsets` (two `VMAXV.U16`): what [`gather_wide`] reads
+/// past a step's start.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::max_wide_offset;
+/// let offsets: [u16; 16] = core::array::from_fn(|l| 1000 - l as u16);
+/// assert_eq!(max_wide_offset(&offsets), 1000);
+/// ```
+#[inline]
+pub fn max_wide_offset(offsets: &[u16; 16]) -> u32 {
+    offsets.iter().map(|&o| u32::from(o)).max().unwrap_or(0)
+}
+
 /// The gather of a patch or a weight layout (`VLDRB.U8` with byte offsets,
 /// predicated by `lanes`, then `VSTRB.8`): for `k < count`, the 16 bytes at
 /// `dst[k STEP ..]` are `src[k step + offsets[l]]` where bit `l` of `lanes`
