@@ -58,10 +58,10 @@
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 7.0 M
-//! instructions, 2.28 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 convolutions 0.38 instructions per MAC and the 4 x 4
-//! transposed ones 0.35, of which the first and last layers alone about 1.9
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.8 M
+//! instructions, 2.36 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.36 instructions per MAC and the 4 x 4
+//! transposed ones 0.34, of which the first and last layers alone about 1.9
 //! and 1.3; the normalisation 0.81 M); `cargo test -p tests --test
 //! cortex_m55 -- --nocapture` prints the counts by layer type.
 //! About a third of it is the register block's loop; most of the rest is
