@@ -184,16 +184,21 @@ pub fn check() -> Result<usize, &'static str> {
         }
         count += 1;
     }
-    for case in 0..100 {
+    for case in 0..200 {
         let (channels, width) = (case % 9, 16 + case % 41);
         let plane = 2 * width + case % 5;
-        let bias = rng.next_u64() as i32;
-        let (a, b) = (
-            mve::pixel_block(src, plane, width, &w0, channels, bias),
-            portable::pixel_block(src, plane, width, &w0, channels, bias),
-        );
-        if a != b {
-            return Err("VLDRB.S32, VMLA pixel block");
+        let bias = rng.next_u64() as i32 >> rng.range_i64(0, 16);
+        let s = rng.range_i64(33, 62) as i32;
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let requant = [m, 32 - s, rng.range_i64(-128, 127) as i32];
+        let n = 1 + case % 16;
+        let first = rng.range_i64(0, 64 - 2 * n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let w = (plane, width);
+        let x = mve::pixel_store(src, w, &w0, channels, bias, &requant, &mut a, (first, n));
+        let y = portable::pixel_store(src, w, &w0, channels, bias, &requant, &mut b, (first, n));
+        if x != y || a != b {
+            return Err("VLDRB.S32, VMLA pixel block and its requantization");
         }
         count += 1;
     }

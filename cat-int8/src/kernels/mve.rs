@@ -42,10 +42,10 @@
 //!   lanes counted in a vector); other shifts are requantized by
 //!   [`Requantizer`].
 //! * A transposed convolution with one output channel (the last layer's)
-//!   puts 16 pixels of a row in the lanes instead ([`pixel_block`]: per tap
+//!   puts 16 pixels of a row in the lanes instead ([`pixel_store`]: per tap
 //!   four `VLDRB.S32` of four pixels' input bytes, each multiplied by the
-//!   weight into its sums by `VMLA`), so that no half of a pair goes to
-//!   waste.
+//!   weight into its sums by `VMLA`, then requantized and stored in the
+//!   same assembly block), so that no half of a pair goes to waste.
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
 //! channel's moments and bounds found 16 values an instruction
@@ -97,12 +97,12 @@ mod asm;
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_block, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_block, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -537,9 +537,10 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
 
 /// The class `(py, px)` (a grid of `ny` x `nx` pixels) of a transposed
 /// convolution with one output channel, shift 33 to 62 and its whole input
-/// in `band` (with room for every block's reads), 16 pixels of a row at a time in the lanes ([`pixel_block`],
-/// from the folded bias `bias` and the class's laid-out `weights`), each
-/// four requantized by [`requantize4`]. Returns the clipped count.
+/// in `band` (with room for every block's reads), 16 pixels of a row at a
+/// time in the lanes and requantized there ([`pixel_store`], from the
+/// folded bias `bias` and the class's laid-out `weights`). Returns the
+/// clipped count.
 fn one_channel_up(
     layer: &ConvLayer<'_>,
     (input, output): (&[u8], &mut [u8]),
@@ -550,36 +551,19 @@ fn one_channel_up(
 ) -> u64 {
     let s = &layer.shape;
     let (m, shift) = layer.requant(0);
-    let (round, shift) = (1 << (shift - 33), (shift - 32) as u32);
-    let zp = layer.output_zero_point;
-    let plane = band.plane();
+    let requant = [m, 32 - shift, layer.output_zero_point];
+    let (plane, band_width) = (band.plane(), band.width);
     let mut clipped = 0;
     for y in 0..ny {
         let base = band.hold(layer, input, (y + py) as isize - 1);
         let row = (2 * y + py) * s.out_width + px;
         for x0 in (0..nx).step_by(16) {
-            let at = base + x0 + px;
-            let acc = pixel_block(
-                &band.bytes[at..],
-                plane,
-                band.width,
-                weights,
-                s.in_channels,
-                bias,
-            );
-            for (g, sums) in acc.chunks_exact(PIXELS).enumerate() {
-                let x = x0 + PIXELS * g;
-                if x >= nx {
-                    break;
-                }
-                let n = PIXELS.min(nx - x);
-                let mut offsets = [0u32; PIXELS];
-                for (i, o) in offsets.iter_mut().enumerate() {
-                    *o = (row + 2 * (x + i.min(n - 1))) as u32;
-                }
-                let sums = [sums[0], sums[1], sums[2], sums[3]];
-                clipped += u64::from(requantize4(sums, m, round, shift, zp, output, &offsets, n));
-            }
+            let band = &band.bytes[base + x0 + px..];
+            let pixels = (row + 2 * x0, 16.min(nx - x0));
+            let (c, w) = (s.in_channels, (plane, band_width));
+            clipped += u64::from(pixel_store(
+                band, w, weights, c, bias, &requant, output, pixels,
+            ));
         }
     }
     clipped

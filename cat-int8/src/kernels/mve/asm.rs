@@ -295,97 +295,170 @@ pub fn gather_wide<const STEP: usize>(
     }
 }
 
-/// [`super::portable::pixel_block`]: per channel and tap one `LDRSB` of
+/// One accumulator's requantization and store in [`pixel_store`]: the
+/// product's high word with `q5` (less one where the product is negative
+/// with a zero low word), the rounding shift by r4 (`VRSHL`), the zero
+/// point r5, the clamp (`VQSHL`, `VSHR`), four offsets two bytes apart from
+/// r2 (`VIDUP`, which steps r2 on by 8), the scatter of the lanes below r12
+/// into r1 and the clipped ones counted into lr.
+macro_rules! requantize_store {
+    ($q:literal) => {
+        concat!(
+            "vmulh.s32 q6, ",
+            $q,
+            ", q5\n",
+            "vmul.i32 q7, ",
+            $q,
+            ", q5\n",
+            "vshr.s32 q4, q6, #31\n",
+            "vpt.i32 eq, q7, zr\n",
+            "vaddt.i32 q6, q6, q4\n",
+            "vrshl.s32 q6, r4\n",
+            "vadd.i32 q6, q6, r5\n",
+            "vqshl.s32 q7, q6, #24\n",
+            "vshr.s32 q7, q7, #24\n",
+            "vidup.u32 q4, r2, #2\n",
+            "vctp.32 r12\n",
+            "vpstt\n",
+            "vstrbt.32 q7, [r1, q4]\n",
+            "vcmpt.i32 ne, q7, q6\n",
+            "vmov.i32 q4, #1\n",
+            "vpst\n",
+            "vaddvat.u32 lr, q4\n",
+        )
+    };
+}
+
+/// [`super::portable::pixel_store`]: per channel and tap one `LDRSB` of
 /// the weight and four `VLDRB.S32` of four pixels' bytes each, multiplied
-/// by it into the four accumulators (`VMLA.I32` by a scalar).
+/// by it into the four accumulators (`VMLA.I32` by a scalar); then each
+/// accumulator's requantization ([`patch_store`]'s steps), its pixels'
+/// offsets by `VIDUP` and a `VSTRB.32` scatter of the first `n` (`VCTP.32`),
+/// the clipped lanes counted by a predicated `VADDVA`.
 ///
 /// # Panics
-/// As [`super::portable::pixel_block`].
+/// As [`super::portable::pixel_store`].
 #[inline]
-pub fn pixel_block(
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store(
     band: &[u8],
-    plane: usize,
-    width: usize,
+    (plane, width): (usize, usize),
     weights: &[u8],
     channels: usize,
     bias: i32,
-) -> [i32; 16] {
-    let mut acc = [bias; 16];
-    if channels == 0 {
-        return acc;
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=16).contains(&n) && (-30..=-1).contains(&requant[1]));
+    assert!(first + 2 * (n - 1) < output.len());
+    let acc = [bias; 16];
+    if channels > 0 {
+        assert!(weights.len() >= 4 * channels);
+        assert!((channels - 1) * plane + width + 17 <= band.len());
     }
-    assert!(weights.len() >= 4 * channels && (channels - 1) * plane + width + 17 <= band.len());
+    let clipped: u32;
     // SAFETY: channel `c` reads `band[c plane + at ..][..16]` for `at` in
     // `0, 1, width, width + 1` and `weights[4 c .. 4 c + 4]`, inside the
-    // slices (checked above), and writes the 64 bytes of `acc`.
+    // slices (checked above; none for no channels), reads the 64 bytes of
+    // `acc` and the 12 of `requant`, and writes `output[first + 2 i]` for
+    // the pixels `i < n` only (`VCTP.32`), inside `output` (checked above).
     unsafe {
         asm!(
-            "vldrw.u32 q0, [{acc}]",
-            "vldrw.u32 q1, [{acc}, #16]",
-            "vldrw.u32 q2, [{acc}, #32]",
-            "vldrw.u32 q3, [{acc}, #48]",
+            "vldrw.u32 q0, [r3]",
+            "vldrw.u32 q1, [r3, #16]",
+            "vldrw.u32 q2, [r3, #32]",
+            "vldrw.u32 q3, [r3, #48]",
+            "mov r3, r9",
+            "cmp r4, #0",
+            "beq.w 8f",
             "1:",
-            "add r1, r0, {width}",
-            "ldrsb {x}, [{w}], #1",
+            "add r1, r0, r8",
+            "ldrsb r2, [r3], #1",
             "vldrb.s32 q4, [r0]",
-            "vmla.i32 q0, q4, {x}",
+            "vmla.i32 q0, q4, r2",
             "vldrb.s32 q4, [r0, #4]",
-            "vmla.i32 q1, q4, {x}",
+            "vmla.i32 q1, q4, r2",
             "vldrb.s32 q4, [r0, #8]",
-            "vmla.i32 q2, q4, {x}",
+            "vmla.i32 q2, q4, r2",
             "vldrb.s32 q4, [r0, #12]",
-            "vmla.i32 q3, q4, {x}",
-            "ldrsb {x}, [{w}], #1",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
             "vldrb.s32 q4, [r0, #1]",
-            "vmla.i32 q0, q4, {x}",
+            "vmla.i32 q0, q4, r2",
             "vldrb.s32 q4, [r0, #5]",
-            "vmla.i32 q1, q4, {x}",
+            "vmla.i32 q1, q4, r2",
             "vldrb.s32 q4, [r0, #9]",
-            "vmla.i32 q2, q4, {x}",
+            "vmla.i32 q2, q4, r2",
             "vldrb.s32 q4, [r0, #13]",
-            "vmla.i32 q3, q4, {x}",
-            "ldrsb {x}, [{w}], #1",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
             "vldrb.s32 q4, [r1]",
-            "vmla.i32 q0, q4, {x}",
+            "vmla.i32 q0, q4, r2",
             "vldrb.s32 q4, [r1, #4]",
-            "vmla.i32 q1, q4, {x}",
+            "vmla.i32 q1, q4, r2",
             "vldrb.s32 q4, [r1, #8]",
-            "vmla.i32 q2, q4, {x}",
+            "vmla.i32 q2, q4, r2",
             "vldrb.s32 q4, [r1, #12]",
-            "vmla.i32 q3, q4, {x}",
-            "ldrsb {x}, [{w}], #1",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
             "vldrb.s32 q4, [r1, #1]",
-            "vmla.i32 q0, q4, {x}",
+            "vmla.i32 q0, q4, r2",
             "vldrb.s32 q4, [r1, #5]",
-            "vmla.i32 q1, q4, {x}",
+            "vmla.i32 q1, q4, r2",
             "vldrb.s32 q4, [r1, #9]",
-            "vmla.i32 q2, q4, {x}",
+            "vmla.i32 q2, q4, r2",
             "vldrb.s32 q4, [r1, #13]",
-            "vmla.i32 q3, q4, {x}",
-            "add r0, r0, {plane}",
-            "subs {n}, {n}, #1",
+            "vmla.i32 q3, q4, r2",
+            "add r0, r0, r5",
+            "subs r4, r4, #1",
             "bne 1b",
-            "vstrw.32 q0, [{acc}]",
-            "vstrw.32 q1, [{acc}, #16]",
-            "vstrw.32 q2, [{acc}, #32]",
-            "vstrw.32 q3, [{acc}, #48]",
-            acc = in(reg) acc.as_mut_ptr(),
+            "8:",
+            // The requantization: q5 the multiplier, r4 the negated
+            // shift, r5 the zero point; the pixels' offsets from r2 (the
+            // first from lr), the pixels left in r12, the clipped count in
+            // lr.
+            "ldr r1, [r11]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #4]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q1"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q2"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q3"),
+            "9:",
             inout("r0") band.as_ptr() => _,
-            w = inout(reg) weights.as_ptr() => _,
-            n = inout(reg) channels => _,
-            plane = in(reg) plane,
-            width = in(reg) width,
+            inout("r3") acc.as_ptr() => _,
+            inout("r9") weights.as_ptr() => _,
+            inout("r4") channels => _,
+            inout("r5") plane => _,
+            in("r8") width,
+            in("r10") output.as_mut_ptr(),
+            inout("r11") requant.as_ptr() => _,
+            inout("lr") first => clipped,
+            inout("r12") n => _,
             out("r1") _,
-            x = out(reg) _,
+            out("r2") _,
             out("s0") _, out("s1") _, out("s2") _, out("s3") _,
             out("s4") _, out("s5") _, out("s6") _, out("s7") _,
             out("s8") _, out("s9") _, out("s10") _, out("s11") _,
             out("s12") _, out("s13") _, out("s14") _, out("s15") _,
             out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
             options(nostack),
         );
     }
-    acc
+    clipped
 }
 
 /// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`

@@ -153,9 +153,9 @@ pub fn gather_wide<const STEP: usize>(
     }
 }
 
-/// Sixteen consecutive output pixels of one output channel of a transposed
-/// convolution's class, in the lanes (`VLDRB.S32` of four pixels' bytes,
-/// `VMLA.I32` by each weight): for pixel `i < 16`, `acc[i] = bias + sum over
+/// The sums of [`pixel_store`]: sixteen consecutive output pixels of one
+/// output channel of a transposed convolution's class, in the lanes
+/// (`VLDRB.S32` of four pixels' bytes, `VMLA.I32` by each weight): for pixel `i < 16`, `acc[i] = bias + sum over
 /// channels c < channels, taps t < 4 of w[4 c + t] * band[c plane + at[t] +
 /// i]` (int8 bytes, sums modulo `2^32`), `at = [0, 1, width, width + 1]`.
 ///
@@ -188,6 +188,53 @@ pub fn pixel_block(
         }
     }
     acc
+}
+
+/// [`pixel_block`] and the requantization of its sums: the first `n` (1 to
+/// 16) by [`requantize4`] four at a time with `requant = [multiplier, 32 -
+/// shift, zero point]` (shift 33 to 62), pixel `i` into `output[first + 2
+/// i]`. Returns the clipped count.
+///
+/// # Panics
+/// As [`pixel_block`], or if `n` or the shift is out of range or a pixel's
+/// output falls outside `output`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=16).contains(&n) && (-30..=-1).contains(&requant[1]));
+    let acc = pixel_block(band, plane, width, weights, channels, bias);
+    let shift = (-requant[1]) as u32;
+    let mut clipped = 0;
+    for (g, sums) in acc
+        .chunks_exact(PIXELS)
+        .enumerate()
+        .take(n.div_ceil(PIXELS))
+    {
+        let offsets: [u32; PIXELS] =
+            core::array::from_fn(|i| (first + 2 * (PIXELS * g + i)) as u32);
+        let sums = [sums[0], sums[1], sums[2], sums[3]];
+        let k = (n - PIXELS * g).min(PIXELS);
+        clipped += requantize4(
+            sums,
+            requant[0],
+            1 << (shift - 1),
+            shift,
+            requant[2],
+            output,
+            &offsets,
+            k,
+        );
+    }
+    clipped
 }
 
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
