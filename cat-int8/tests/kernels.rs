@@ -190,17 +190,21 @@ fn mve_band_windows_match_exact_reference() {
     }
 }
 
-/// Transposed convolutions with one output channel, which the Helium backend
-/// runs with 16 pixels in the lanes: rows that end inside a block of 16, and
-/// one too small for the blocks' reads (run the other way).
+/// The layers the Helium backend runs with pixels in the lanes: transposed
+/// convolutions with one output channel (16 pixels) and convolutions with
+/// one input channel (8 pixels): rows that end inside a block, and layers
+/// too small for the blocks' reads (run the other way).
 #[test]
-fn mve_one_channel_transposed_matches_exact_reference() {
+fn mve_pixel_lanes_match_exact_reference() {
     use cat_int8::conformance::square;
     let mut rng = SplitMix64::new(15);
     for shape in [
         square(StageKind::Up, 16, (6, 10), 1, (12, 20)),
         square(StageKind::Up, 5, (3, 37), 1, (6, 74)),
         square(StageKind::Up, 2, (1, 1), 1, (2, 2)),
+        square(StageKind::Down, 1, (10, 38), 3, (5, 19)),
+        square(StageKind::Down, 1, (12, 16), 8, (6, 8)),
+        square(StageKind::Down, 1, (2, 2), 2, (1, 1)),
     ] {
         for _ in 0..4 {
             let c = RandomConv::with_shape(&mut rng, shape);
@@ -208,7 +212,10 @@ fn mve_one_channel_transposed_matches_exact_reference() {
             let layer = c.layer(&bias, &multiplier);
             let (expected, saturated) = c.expected();
             let mut out = vec![0u8; shape.output_len()];
-            let got = Mve.conv_transposed(&layer, &c.input, &mut out);
+            let got = match shape.kind {
+                StageKind::Down => Mve.conv(&layer, &c.input, &mut out),
+                StageKind::Up => Mve.conv_transposed(&layer, &c.input, &mut out),
+            };
             assert_eq!(out, expected, "{shape:?}");
             assert_eq!(got, saturated, "{shape:?} saturation count");
         }

@@ -11,8 +11,9 @@
 //! random sums, multipliers, shifts, offsets and lane counts; the patch
 //! through one to three pairs of channels with their requantization; a
 //! normalisation's table entries for random lines, both activations, on
-//! random runs of raw values; sixteen pixels of one channel in the lanes on
-//! random planes and depths.
+//! random runs of raw values; sixteen pixels of one channel in the lanes
+//! (eight with stride 2) on random planes and depths, with their
+//! requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -199,6 +200,25 @@ pub fn check() -> Result<usize, &'static str> {
         let y = portable::pixel_store(src, w, &w0, channels, bias, &requant, &mut b, (first, n));
         if x != y || a != b {
             return Err("VLDRB.S32, VMLA pixel block and its requantization");
+        }
+        count += 1;
+    }
+    for case in 0..200 {
+        let (channels, width) = (case % 5, 16 + case % 41);
+        let plane = 4 * width + case % 5;
+        let bias = rng.next_u64() as i32 >> rng.range_i64(0, 16);
+        let s = rng.range_i64(33, 62) as i32;
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let requant = [m, 32 - s, rng.range_i64(-128, 127) as i32];
+        let n = 1 + case % 8;
+        let first = rng.range_i64(0, 64 - n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let w = (plane, width);
+        let x = mve::pixel_store_down(src, w, &w0, channels, bias, &requant, &mut a, (first, n));
+        let y =
+            portable::pixel_store_down(src, w, &w0, channels, bias, &requant, &mut b, (first, n));
+        if x != y || a != b {
+            return Err("VLDRB.S32 gathers, VMLA stride-2 pixel block and its requantization");
         }
         count += 1;
     }

@@ -97,12 +97,12 @@ mod asm;
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_store, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_store, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -478,6 +478,14 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let last = (ny - 1 + py) * band.width + (nx - 1) / 16 * 16 + px;
         let reach = (s.in_channels - 1) * band.plane() + band.width + 17 + last;
         let fits = band.whole && reach <= band.bytes.len();
+        if paired && s.kind == StageKind::Down && s.kernel == (4, 4) && s.in_channels == 1 {
+            // The last block's reads (see `pixel_store_down`) inside the band.
+            let last = 2 * (ny - 1) * band.width + 2 * ((nx - 1) / 8 * 8);
+            if band.whole && last + 3 * band.width + 18 <= band.bytes.len() {
+                clipped += first_layer(layer, (input, output), &mut band, weights, &bias);
+                continue;
+            }
+        }
         if paired && s.kind == StageKind::Up && s.out_channels == 1 && fits {
             let class = (py, px, ny, nx);
             clipped += one_channel_up(layer, (input, output), &mut band, weights, bias[0], class);
@@ -564,6 +572,42 @@ fn one_channel_up(
             clipped += u64::from(pixel_store(
                 band, w, weights, c, bias, &requant, output, pixels,
             ));
+        }
+    }
+    clipped
+}
+
+/// A 4 x 4 convolution with stride 2, one input channel (the first layer's)
+/// and shifts 33 to 62, its whole input in `band` (with room for every
+/// block's reads): for each output channel, eight pixels of a row at a time
+/// in the lanes, requantized there ([`pixel_store_down`], from the folded
+/// biases `bias` and the channels' `weights` in place). Returns the clipped
+/// count.
+fn first_layer(
+    layer: &ConvLayer<'_>,
+    (input, output): (&[u8], &mut [u8]),
+    band: &mut Band<'_>,
+    weights: &[u8],
+    bias: &[i32],
+) -> u64 {
+    let s = &layer.shape;
+    let (oh, ow) = (s.out_height, s.out_width);
+    let dims = (band.plane(), band.width);
+    let mut clipped = 0;
+    for o in 0..s.out_channels {
+        let (m, shift) = layer.requant(o);
+        let requant = [m, 32 - shift, layer.output_zero_point];
+        let w = &weights[16 * o..][..16];
+        for y in 0..oh {
+            let base = band.hold(layer, input, 2 * y as isize - 1);
+            let row = &band.bytes[base..];
+            for x0 in (0..ow).step_by(8) {
+                let pixels = (o * oh * ow + y * ow + x0, 8.min(ow - x0));
+                let (band, b) = (&row[2 * x0..], bias[o]);
+                clipped += u64::from(pixel_store_down(
+                    band, dims, w, 1, b, &requant, output, pixels,
+                ));
+            }
         }
     }
     clipped

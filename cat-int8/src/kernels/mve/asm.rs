@@ -298,11 +298,11 @@ pub fn gather_wide<const STEP: usize>(
 /// One accumulator's requantization and store in [`pixel_store`]: the
 /// product's high word with `q5` (less one where the product is negative
 /// with a zero low word), the rounding shift by r4 (`VRSHL`), the zero
-/// point r5, the clamp (`VQSHL`, `VSHR`), four offsets two bytes apart from
-/// r2 (`VIDUP`, which steps r2 on by 8), the scatter of the lanes below r12
+/// point r5, the clamp (`VQSHL`, `VSHR`), four offsets `$step` bytes apart
+/// from r2 (`VIDUP`, which steps r2 on by four of them), the scatter of the lanes below r12
 /// into r1 and the clipped ones counted into lr.
 macro_rules! requantize_store {
-    ($q:literal) => {
+    ($q:literal, $step:literal) => {
         concat!(
             "vmulh.s32 q6, ",
             $q,
@@ -317,7 +317,9 @@ macro_rules! requantize_store {
             "vadd.i32 q6, q6, r5\n",
             "vqshl.s32 q7, q6, #24\n",
             "vshr.s32 q7, q7, #24\n",
-            "vidup.u32 q4, r2, #2\n",
+            "vidup.u32 q4, r2, #",
+            $step,
+            "\n",
             "vctp.32 r12\n",
             "vpstt\n",
             "vstrbt.32 q7, [r1, q4]\n",
@@ -424,19 +426,144 @@ pub fn pixel_store(
             "mov r2, lr",
             "mov r1, r10",
             "mov lr, #0",
-            requantize_store!("q0"),
+            requantize_store!("q0", "2"),
             "subs r12, r12, #4",
             "ble 9f",
-            requantize_store!("q1"),
+            requantize_store!("q1", "2"),
             "subs r12, r12, #4",
             "ble 9f",
-            requantize_store!("q2"),
+            requantize_store!("q2", "2"),
             "subs r12, r12, #4",
             "ble 9f",
-            requantize_store!("q3"),
+            requantize_store!("q3", "2"),
             "9:",
             inout("r0") band.as_ptr() => _,
             inout("r3") acc.as_ptr() => _,
+            inout("r9") weights.as_ptr() => _,
+            inout("r4") channels => _,
+            inout("r5") plane => _,
+            in("r8") width,
+            in("r10") output.as_mut_ptr(),
+            inout("r11") requant.as_ptr() => _,
+            inout("lr") first => clipped,
+            inout("r12") n => _,
+            out("r1") _,
+            out("r2") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
+/// One tap of [`pixel_store_down`]: the weight (`LDRSB`, stepping r3), the
+/// eight pixels' input bytes from r1 by two `VLDRB.S32` gathers (offsets
+/// q4 and q5), multiplied by it into q0 and q1.
+macro_rules! down_tap {
+    () => {
+        concat!(
+            "ldrsb r2, [r3], #1\n",
+            "vldrb.s32 q6, [r1, q4]\n",
+            "vmla.i32 q0, q6, r2\n",
+            "vldrb.s32 q6, [r1, q5]\n",
+            "vmla.i32 q1, q6, r2\n",
+        )
+    };
+}
+
+/// One kernel row of [`pixel_store_down`] from r1: its four taps a byte
+/// apart.
+macro_rules! down_row {
+    () => {
+        concat!(
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+        )
+    };
+}
+
+/// [`super::portable::pixel_store_down`]: per channel and tap one `LDRSB`
+/// of the weight and two `VLDRB.S32` gathers of four pixels' bytes each
+/// (offsets two bytes apart), multiplied by it into the two accumulators
+/// (`VMLA.I32` by a scalar); then [`pixel_store`]'s requantization and
+/// store, the pixels one byte apart.
+///
+/// # Panics
+/// As [`super::portable::pixel_store_down`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store_down(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&requant[1]));
+    assert!(first + n <= output.len());
+    if channels > 0 {
+        assert!(weights.len() >= 16 * channels);
+        assert!((channels - 1) * plane + 3 * width + 18 <= band.len());
+    }
+    let init = [bias, bias, bias, bias, 0, 2, 4, 6];
+    let clipped: u32;
+    // SAFETY: channel `c` reads `band[c plane + ky width + kx + 2 i]` for
+    // `ky, kx < 4`, `i < 8` and `weights[16 c .. 16 c + 16]`, inside the
+    // slices (checked above; none for no channels), reads the 32 bytes of
+    // `init` and the 12 of `requant`, and writes `output[first + i]` for the
+    // pixels `i < n` only (`VCTP.32`), inside `output` (checked above).
+    unsafe {
+        asm!(
+            "vldrw.u32 q0, [r3]",
+            "vmov q1, q0",
+            "vldrw.u32 q4, [r3, #16]",
+            "vmov.i32 q5, #8",
+            "vadd.i32 q5, q4, q5",
+            "mov r3, r9",
+            "add r9, r8, r8, lsl #1",
+            "cmp r4, #0",
+            "beq.w 8f",
+            "1:",
+            "mov r1, r0",
+            down_row!(),
+            "add r1, r0, r8",
+            down_row!(),
+            "add r1, r0, r8, lsl #1",
+            down_row!(),
+            "add r1, r0, r9",
+            down_row!(),
+            "add r0, r0, r5",
+            "subs r4, r4, #1",
+            "bne.w 1b",
+            "8:",
+            "ldr r1, [r11]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #4]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0", "1"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q1", "1"),
+            "9:",
+            inout("r0") band.as_ptr() => _,
+            inout("r3") init.as_ptr() => _,
             inout("r9") weights.as_ptr() => _,
             inout("r4") channels => _,
             inout("r5") plane => _,

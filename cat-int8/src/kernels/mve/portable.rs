@@ -237,6 +237,65 @@ pub fn pixel_store(
     clipped
 }
 
+/// Eight consecutive output pixels of one output channel of a 4 x 4
+/// convolution with stride 2, in the lanes, and their requantization
+/// (`LDRSB` of each weight, two `VLDRB.S32` gathers of four pixels' bytes,
+/// `VMLA.I32`; then as [`pixel_store`]): for pixel `i < 8`, `acc[i] = bias +
+/// sum over channels c < channels, ky, kx < 4 of w[16 c + 4 ky + kx] *
+/// band[c plane + ky width + kx + 2 i]` (int8 bytes, sums modulo `2^32`),
+/// the first `n` (1 to 8) requantized by [`requantize4`] with `requant`
+/// (as [`pixel_store`]'s), pixel `i` into `output[first + i]`. Returns the
+/// clipped count.
+///
+/// # Panics
+/// If a read falls outside `band` or `weights`, `n` or the shift is out of
+/// range, or a pixel's output falls outside `output`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store_down(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&requant[1]));
+    let mut acc = [bias; 8];
+    for (c, w) in weights[..16 * channels].chunks_exact(16).enumerate() {
+        for (k, &w) in w.iter().enumerate() {
+            let at = c * plane + (k / 4) * width + k % 4;
+            for (i, a) in acc.iter_mut().enumerate() {
+                *a = a.wrapping_add(i32::from(band[at + 2 * i] as i8) * i32::from(w as i8));
+            }
+        }
+    }
+    let shift = (-requant[1]) as u32;
+    let mut clipped = 0;
+    for (g, sums) in acc
+        .chunks_exact(PIXELS)
+        .enumerate()
+        .take(n.div_ceil(PIXELS))
+    {
+        let offsets: [u32; PIXELS] = core::array::from_fn(|i| (first + PIXELS * g + i) as u32);
+        let sums = [sums[0], sums[1], sums[2], sums[3]];
+        let k = (n - PIXELS * g).min(PIXELS);
+        clipped += requantize4(
+            sums,
+            requant[0],
+            1 << (shift - 1),
+            shift,
+            requant[2],
+            output,
+            &offsets,
+            k,
+        );
+    }
+    clipped
+}
+
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
 /// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
 /// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
