@@ -12,8 +12,8 @@
 //! through one to three pairs of channels with their requantization; a
 //! normalisation's table entries for random lines, both activations, on
 //! random runs of raw values; sixteen pixels of one channel in the lanes
-//! (eight with stride 2) on random planes and depths, with their
-//! requantization.
+//! (eight with stride 2, for one or two output channels) on random planes
+//! and depths, with their requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -220,7 +220,25 @@ pub fn check() -> Result<usize, &'static str> {
         if x != y || a != b {
             return Err("VLDRB.S32 gathers, VMLA stride-2 pixel block and its requantization");
         }
-        count += 1;
+        let mut params = [0i32; 8];
+        for j in 0..2 {
+            let s = rng.range_i64(33, 62) as i32;
+            params[4 * j..][..4].copy_from_slice(&[
+                rng.next_u64() as i32 >> rng.range_i64(0, 16),
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+                32 - s,
+                rng.range_i64(-128, 127) as i32,
+            ]);
+        }
+        let second = rng.range_i64(0, 64 - n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let at = (first, second, n);
+        let x = mve::pixel_store_down2(src, width, &w0, &params, &mut a, at);
+        let y = portable::pixel_store_down2(src, width, &w0, &params, &mut b, at);
+        if x != y || a != b {
+            return Err("stride-2 pixel block of two channels");
+        }
+        count += 2;
     }
     let mut rows = [0u8; 6 * 256];
     // Wide parameters reach the clipping edges; narrow ones (small biases, shifts that

@@ -101,12 +101,14 @@ mod asm;
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, pixel_store_down2,
+    requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
     block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
-    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, requantize4, sum, Buffer,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, pixel_store_down2,
+    requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -583,10 +585,10 @@ fn one_channel_up(
 
 /// A 4 x 4 convolution with stride 2, one input channel (the first layer's)
 /// and shifts 33 to 62, its whole input in `band` (with room for every
-/// block's reads): for each output channel, eight pixels of a row at a time
-/// in the lanes, requantized there ([`pixel_store_down`], from the folded
-/// biases `bias` and the channels' `weights` in place). Returns the clipped
-/// count.
+/// block's reads): for each pair of output channels, eight pixels of a row
+/// at a time in the lanes, requantized there ([`pixel_store_down2`]; a last
+/// lone channel by [`pixel_store_down`]), from the folded biases `bias` and
+/// the channels' `weights` in place. Returns the clipped count.
 fn first_layer(
     layer: &ConvLayer<'_>,
     (input, output): (&[u8], &mut [u8]),
@@ -598,19 +600,28 @@ fn first_layer(
     let (oh, ow) = (s.out_height, s.out_width);
     let dims = (band.plane(), band.width);
     let mut clipped = 0;
-    for o in 0..s.out_channels {
+    for o in (0..s.out_channels).step_by(2) {
         let (m, shift) = layer.requant(o);
         let requant = [m, 32 - shift, layer.output_zero_point];
-        let w = &weights[16 * o..][..16];
+        let two = o + 1 < s.out_channels;
+        let mut params = [bias[o], m, 32 - shift, layer.output_zero_point, 0, 0, -1, 0];
+        if two {
+            let (m, shift) = layer.requant(o + 1);
+            params[4..].copy_from_slice(&[bias[o + 1], m, 32 - shift, layer.output_zero_point]);
+        }
         for y in 0..oh {
             let base = band.hold(layer, input, 2 * y as isize - 1);
             let row = &band.bytes[base..];
             for x0 in (0..ow).step_by(8) {
-                let pixels = (o * oh * ow + y * ow + x0, 8.min(ow - x0));
-                let (band, b) = (&row[2 * x0..], bias[o]);
-                clipped += u64::from(pixel_store_down(
-                    band, dims, w, 1, b, &requant, output, pixels,
-                ));
+                let (at, n) = (o * oh * ow + y * ow + x0, 8.min(ow - x0));
+                let band = &row[2 * x0..];
+                clipped += u64::from(if two {
+                    let w = &weights[16 * o..][..32];
+                    pixel_store_down2(band, dims.1, w, &params, output, (at, at + oh * ow, n))
+                } else {
+                    let w = &weights[16 * o..][..16];
+                    pixel_store_down(band, dims, w, 1, bias[o], &requant, output, (at, n))
+                });
             }
         }
     }

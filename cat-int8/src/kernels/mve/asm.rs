@@ -588,6 +588,139 @@ pub fn pixel_store_down(
     clipped
 }
 
+/// One tap of [`pixel_store_down2`]: both channels' weights (`LDRSB`, the
+/// second 16 bytes on; stepping r3), the eight pixels' input bytes from r1
+/// by two `VLDRB.S32` gathers (offsets q4 and q5), multiplied into q0, q1
+/// (first channel) and q2, q3 (second).
+macro_rules! down_tap2 {
+    () => {
+        concat!(
+            "ldrsb r2, [r3], #1\n",
+            "ldrsb r4, [r3, #15]\n",
+            "vldrb.s32 q6, [r1, q4]\n",
+            "vmla.i32 q0, q6, r2\n",
+            "vmla.i32 q2, q6, r4\n",
+            "vldrb.s32 q6, [r1, q5]\n",
+            "vmla.i32 q1, q6, r2\n",
+            "vmla.i32 q3, q6, r4\n",
+        )
+    };
+}
+
+/// One kernel row of [`pixel_store_down2`] from r1: its four taps a byte
+/// apart.
+macro_rules! down_row2 {
+    () => {
+        concat!(
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+        )
+    };
+}
+
+/// [`super::portable::pixel_store_down2`]: [`pixel_store_down`] of one
+/// input channel for two output channels at once, each gather feeding both
+/// (`VMLA.I32` by either weight).
+///
+/// # Panics
+/// As [`super::portable::pixel_store_down2`].
+#[inline]
+pub fn pixel_store_down2(
+    band: &[u8],
+    width: usize,
+    weights: &[u8],
+    params: &[i32; 8],
+    output: &mut [u8],
+    (first, second, n): (usize, usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&params[2]));
+    assert!((-30..=-1).contains(&params[6]));
+    assert!(first + n <= output.len() && second + n <= output.len());
+    assert!(weights.len() >= 32 && 3 * width + 18 <= band.len());
+    let clipped: u32;
+    // SAFETY: reads `band[ky width + kx + 2 i]` for `ky, kx < 4`, `i < 8`,
+    // the first 32 bytes of `weights` and the 32 of `params`, inside the
+    // slices (checked above), and writes `output[first + i]` and
+    // `output[second + i]` for the pixels `i < n` only (`VCTP.32`), inside
+    // `output` (checked above).
+    unsafe {
+        asm!(
+            "ldr r1, [r11]",
+            "vdup.32 q0, r1",
+            "vmov q1, q0",
+            "ldr r1, [r11, #16]",
+            "vdup.32 q2, r1",
+            "vmov q3, q2",
+            "mov r2, #0",
+            "vidup.u32 q4, r2, #2",
+            "vidup.u32 q5, r2, #2",
+            "mov r3, r4",
+            "mov r1, r0",
+            down_row2!(),
+            "add r1, r0, r8",
+            down_row2!(),
+            "add r1, r0, r8, lsl #1",
+            down_row2!(),
+            "add r1, r0, r8, lsl #1",
+            "add r1, r1, r8",
+            down_row2!(),
+            // The first channel's requantization and store, then the
+            // second's (its pixels' offsets from r9, their count kept in
+            // r8).
+            "mov r8, r12",
+            "ldr r1, [r11, #4]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #8]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0", "1"),
+            "subs r12, r12, #4",
+            "ble 5f",
+            requantize_store!("q1", "1"),
+            "5:",
+            "ldr r1, [r11, #20]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #24]",
+            "mov r2, r9",
+            "mov r12, r8",
+            "mov r1, r10",
+            requantize_store!("q2", "1"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q3", "1"),
+            "9:",
+            inout("r0") band.as_ptr() => _,
+            inout("r4") weights.as_ptr() => _,
+            inout("r8") width => _,
+            in("r10") output.as_mut_ptr(),
+            in("r11") params.as_ptr(),
+            inout("lr") first => clipped,
+            inout("r9") second => _,
+            inout("r12") n => _,
+            out("r1") _,
+            out("r2") _,
+            out("r3") _,
+            out("r5") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
 /// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
 /// gathers and the `VST40.32` to `VST43.32` that interleave them.
 ///

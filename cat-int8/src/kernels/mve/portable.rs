@@ -296,6 +296,32 @@ pub fn pixel_store_down(
     clipped
 }
 
+/// [`pixel_store_down`] of one input channel for two output channels:
+/// `weights` their 16 bytes each one after the other, `params = [bias,
+/// multiplier, 32 - shift, zero point]` of the first then the second,
+/// pixel `i` of the first into `output[first + i]` and of the second into
+/// `output[second + i]`. Returns the clipped count.
+///
+/// # Panics
+/// As [`pixel_store_down`] for either.
+#[inline]
+pub fn pixel_store_down2(
+    band: &[u8],
+    width: usize,
+    weights: &[u8],
+    params: &[i32; 8],
+    output: &mut [u8],
+    (first, second, n): (usize, usize, usize),
+) -> u32 {
+    let mut clipped = 0;
+    for (j, at) in [first, second].into_iter().enumerate() {
+        let p = &params[4 * j..][..4];
+        let (w, requant) = (&weights[16 * j..][..16], [p[1], p[2], p[3]]);
+        clipped += pixel_store_down(band, (0, width), w, 1, p[0], &requant, output, (at, n));
+    }
+    clipped
+}
+
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
 /// byte offsets, then `VST40.32` to `VST43.32`): for `q < quads` and
 /// channels `j = 0 .. 4` of the quad, `v_j[l] = src[(4 q + j) plane +
