@@ -49,7 +49,8 @@
 //!   convolution with one input channel (the first layer's, 16 taps: one
 //!   chunk a pixel, with a pair's whole overhead) puts 8 pixels of each
 //!   output channel in the lanes the same way, its bytes two apart read by
-//!   `VLDRB.S32` gathers ([`pixel_store_down`]).
+//!   `VLDRB.S32` gathers, each feeding two output channels
+//!   ([`pixel_store_down2`], [`pixel_store_down`]).
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
 //! channel's moments and bounds found 16 values an instruction
@@ -62,10 +63,10 @@
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.4 M
-//! instructions, 2.51 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 convolutions 0.35 instructions per MAC and the 4 x 4
-//! transposed ones 0.31, of which the first and last layers alone about 1.7
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.2 M
+//! instructions, 2.58 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.32 instructions per MAC and the 4 x 4
+//! transposed ones 0.31, of which the first and last layers alone about 1.2
 //! and 0.85; the normalisation 0.81 M); `cargo test -p tests --test
 //! cortex_m55 -- --nocapture` prints the counts by layer type.
 //! About a third of it is the register block's loop; most of the rest is
