@@ -3,10 +3,17 @@
 //! tests check): the register block on random patches and weights with
 //! extreme bytes, on every reduction length from 4 to 200 taps in steps of 4
 //! (whole chunks of 16 and every tail) and some long ones; the byte sum on
-//! every length from 0 to 100; both gathers on random offsets, steps and
-//! counts; the copy on every length from 0 to 100; the moments and the table
-//! lookup on every length from 0 to 100 and a long one; the requantization of four sums on random sums, multipliers,
-//! shifts, offsets and lane counts; the block with its requantization.
+//! every length from 0 to 100; the gathers (byte and halfword offsets, and
+//! the interleaving one) and their reaches on random offsets, steps and
+//! counts; the copy of one to three rows and the filling of a buffer's start
+//! on every length from 0 to 100; the moments and the table lookup on every
+//! length from 0 to 100 and a long one; the requantization of four sums on
+//! random sums, multipliers, shifts, offsets and lane counts; the patch
+//! through one to three pairs of channels with their requantization; a
+//! normalisation's table entries for random lines, both activations, on
+//! random runs of raw values; sixteen pixels of one channel in the lanes
+//! (eight with stride 2, for one or two output channels) on random planes
+//! and depths, with their requantization.
 
 use cat_int8::kernels::mve::{self, portable, PIXELS};
 use cat_int8::rng::SplitMix64;
@@ -74,6 +81,19 @@ pub fn check() -> Result<usize, &'static str> {
         if a != b {
             return Err("VLDRB gather");
         }
+        if mve::max_offset(&offsets, lanes) != portable::max_offset(&offsets, lanes) {
+            return Err("VMAXV.U8 predicated reach");
+        }
+        let wide: [u16; 16] = core::array::from_fn(|_| rng.range_i64(0, 700) as u16);
+        if mve::max_wide_offset(&wide) != portable::max_wide_offset(&wide) {
+            return Err("VMAXV.U16 reach");
+        }
+        let (mut a, mut b) = ([0u8; 8 * 64], [0u8; 8 * 64]);
+        mve::gather_wide::<64>(src, step, &wide, &mut a, n);
+        portable::gather_wide::<64>(src, step, &wide, &mut b, n);
+        if a != b {
+            return Err("VLDRB.U16 gather");
+        }
         let quads = rng.range_i64(0, 2) as usize;
         let (mut a, mut b) = ([0u8; 2 * 64], [0u8; 2 * 64]);
         mve::gather_interleave(src, step, &offsets, &mut a, quads);
@@ -81,14 +101,60 @@ pub fn check() -> Result<usize, &'static str> {
         if a != b {
             return Err("VLDRB gather, VST4 interleave");
         }
-        count += 2;
+        count += 3;
     }
     for len in 0..=100 {
-        let (mut a, mut b) = ([0x5Au8; 100], [0x5Au8; 100]);
-        mve::copy(&w0[..len], &mut a[..len]);
-        portable::copy(&w0[..len], &mut b[..len]);
+        let (mut a, mut b) = ([0x5Au8; 400], [0x5Au8; 400]);
+        let (rows, stride) = (1 + len % 3, len + len % 7);
+        mve::copy_rows(&w0[..rows * len], len, &mut a, stride, rows);
+        portable::copy_rows(&w0[..rows * len], len, &mut b, stride, rows);
         if a != b {
-            return Err("tail-predicated copy");
+            return Err("tail-predicated copy of rows");
+        }
+        count += 1;
+    }
+    let (mut a, mut b) = (mve::Buffer::<128>::new(), portable::Buffer::<128>::new());
+    for len in (0..=100).chain([128]) {
+        let fill = w0[len];
+        a.filled(128, 0).copy_from_slice(&w0[..128]);
+        b.filled(128, 0).copy_from_slice(&w0[..128]);
+        if a.filled(len, fill) != b.filled(len, fill) || a.filled(128, 0) != b.filled(128, 0) {
+            return Err("tail-predicated fill");
+        }
+        count += 1;
+    }
+    // Random lines, and (every other case, over every raw value) the two
+    // families of `dsp::norm`'s host test whose roundings meet ties.
+    for case in 0..400 {
+        let mut shift = rng.range_i64(1, 30) as u32;
+        let mut slope = if case % 2 == 0 { 3_435_973_837 } else { 0 };
+        let mut nsm = [
+            rng.range_i64(1, 1 << 16) as i32,
+            rng.range_i64(-(1 << 24), 1 << 24) as i32,
+            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+        ];
+        let mut beta = rng.next_u64() as i32 >> rng.range_i64(0, 31);
+        if case % 4 == 1 {
+            (nsm[1], slope) = (0, 3_435_973_837);
+            beta = -(2 * rng.range_i64(0, 100) as i32 + 1) * 163_840;
+        }
+        if case % 4 == 3 {
+            shift = rng.range_i64(1, 7) as u32;
+            (nsm, beta) = ([1 << (shift + 1), 0, 1 << 30], 1 << 15);
+        }
+        let line =
+            mve::LineWords::from_parts(nsm, shift, beta, slope, rng.range_i64(0, 255) as i32);
+        let len = if case % 2 == 1 {
+            256
+        } else {
+            rng.range_i64(0, 256) as usize
+        };
+        let first = rng.range_i64(-128, 128 - len as i64) as i32;
+        let (mut a, mut b) = ([0x5A5Au16; 256], [0x5A5Au16; 256]);
+        mve::line_entries(&line, first, &mut a[..len]);
+        portable::line_entries(&line, first, &mut b[..len]);
+        if a != b {
+            return Err("VMULH, VRSHL, VQSHLU normalisation entries");
         }
         count += 1;
     }
@@ -119,14 +185,71 @@ pub fn check() -> Result<usize, &'static str> {
         }
         count += 1;
     }
+    for case in 0..200 {
+        let (channels, width) = (case % 9, 16 + case % 41);
+        let plane = 2 * width + case % 5;
+        let bias = rng.next_u64() as i32 >> rng.range_i64(0, 16);
+        let s = rng.range_i64(33, 62) as i32;
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let requant = [m, 32 - s, rng.range_i64(-128, 127) as i32];
+        let n = 1 + case % 16;
+        let first = rng.range_i64(0, 64 - 2 * n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let w = (plane, width);
+        let x = mve::pixel_store(src, w, &w0, channels, bias, &requant, &mut a, (first, n));
+        let y = portable::pixel_store(src, w, &w0, channels, bias, &requant, &mut b, (first, n));
+        if x != y || a != b {
+            return Err("VLDRB.S32, VMLA pixel block and its requantization");
+        }
+        count += 1;
+    }
+    for case in 0..200 {
+        let (channels, width) = (case % 5, 16 + case % 41);
+        let plane = 4 * width + case % 5;
+        let bias = rng.next_u64() as i32 >> rng.range_i64(0, 16);
+        let s = rng.range_i64(33, 62) as i32;
+        let m = rng.range_i64(1 << 30, (1 << 31) - 1) as i32;
+        let requant = [m, 32 - s, rng.range_i64(-128, 127) as i32];
+        let n = 1 + case % 8;
+        let first = rng.range_i64(0, 64 - n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let w = (plane, width);
+        let x = mve::pixel_store_down(src, w, &w0, channels, bias, &requant, &mut a, (first, n));
+        let y =
+            portable::pixel_store_down(src, w, &w0, channels, bias, &requant, &mut b, (first, n));
+        if x != y || a != b {
+            return Err("VLDRB.S32 gathers, VMLA stride-2 pixel block and its requantization");
+        }
+        let mut params = [0i32; 8];
+        for j in 0..2 {
+            let s = rng.range_i64(33, 62) as i32;
+            params[4 * j..][..4].copy_from_slice(&[
+                rng.next_u64() as i32 >> rng.range_i64(0, 16),
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+                32 - s,
+                rng.range_i64(-128, 127) as i32,
+            ]);
+        }
+        let second = rng.range_i64(0, 64 - n as i64) as usize;
+        let (mut a, mut b) = ([0x5Au8; 64], [0x5Au8; 64]);
+        let at = (first, second, n);
+        let x = mve::pixel_store_down2(src, width, &w0, &params, &mut a, at);
+        let y = portable::pixel_store_down2(src, width, &w0, &params, &mut b, at);
+        if x != y || a != b {
+            return Err("stride-2 pixel block of two channels");
+        }
+        count += 2;
+    }
+    let mut rows = [0u8; 6 * 256];
     // Wide parameters reach the clipping edges; narrow ones (small biases, shifts that
     // keep the sums in range) make most outputs depend on every weight, so that a wrong
-    // weight row or pixel shows.
-    for (taps, narrow) in [4usize, 16, 20, 64, 100, 256]
+    // weight row or pixel shows. One to three pairs, the last one alone or not.
+    for (case, (taps, narrow)) in [4usize, 16, 20, 64, 100, 256]
         .into_iter()
         .flat_map(|t| [(t, false), (t, true)])
+        .enumerate()
     {
-        for b in patch.iter_mut().chain(&mut w0).chain(&mut w1) {
+        for b in patch.iter_mut().chain(&mut rows) {
             *b = byte(&mut rng);
         }
         let (shifts, bias_shift) = if narrow {
@@ -134,25 +257,35 @@ pub fn check() -> Result<usize, &'static str> {
         } else {
             ((33, 62), 8)
         };
-        let mut shift = || rng.range_i64(shifts.0, shifts.1) as i32;
-        let s = [shift(), shift()];
-        let bias = [
-            rng.next_u64() as i32 >> bias_shift,
-            rng.next_u64() as i32 >> bias_shift,
-        ];
-        let m = [
-            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
-            rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
-        ];
-        let pair = mve::Pair::from_parts(bias, m, s, -5, [0, 32], 32, taps % 8 != 4);
+        let npairs = 1 + case % 3;
+        let lone = case % 4 < 2;
+        let channels = 2 * npairs - usize::from(lone);
+        let mut list = [mve::Pair::default(); 3];
+        for (k, pair) in list.iter_mut().enumerate().take(npairs) {
+            let mut shift = || rng.range_i64(shifts.0, shifts.1) as i32;
+            let s = [shift(), shift()];
+            let bias = [
+                rng.next_u64() as i32 >> bias_shift,
+                rng.next_u64() as i32 >> bias_shift,
+            ];
+            let m = [
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+                rng.range_i64(1 << 30, (1 << 31) - 1) as i32,
+            ];
+            let two = !(lone && k + 1 == npairs);
+            let planes = [64 * k as u32, 64 * k as u32 + 32];
+            *pair = mve::Pair::from_parts(bias, m, s, -5, planes, 32, two);
+        }
+        let pairs = mve::Pairs::from_pairs(&list[..npairs]);
         let offsets: [u32; 4] = core::array::from_fn(|_| rng.range_i64(0, 31) as u32);
         let pixels = mve::Pixels::new(offsets, (taps % 5).min(4));
-        let (mut a, mut b) = ([0u8; 64], [0u8; 64]);
+        let (mut a, mut b) = ([0x5Au8; 192], [0x5Au8; 192]);
         let p = &patch[..PIXELS * taps.next_multiple_of(16)];
-        let x = mve::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut a);
-        let y = portable::block_store(p, &w0[..taps], &w1[..taps], &pair, &pixels, &mut b);
+        let w = &rows[..channels * taps];
+        let x = mve::patch_store(p, w, taps, &pairs, &pixels, &mut a);
+        let y = portable::patch_store(p, w, taps, &pairs, &pixels, &mut b);
         if x != y || a != b {
-            return Err("block and requantization");
+            return Err("patch through the pairs and requantization");
         }
         count += 1;
     }

@@ -10,14 +10,19 @@
 //!
 //! * The layer's input is copied once into a *band* with a border of the
 //!   zero point (or, where the whole padded input passes [`BAND`] bytes, a
-//!   window of its rows at a time), so that every tap reads inside it.
+//!   window of its rows at a time), so that every tap reads inside it: the
+//!   band starts filled with the zero point ([`Buffer::filled`]) and each
+//!   channel's input rows go in by one [`copy_rows`].
 //! * The input bytes of four output pixels are gathered from the band into a
 //!   *patch*, `[chunk][pixel][16]`: 16 consecutive bytes of each pixel's
 //!   reduction (its groups of four taps in order), the four pixels one after
-//!   the other, zeros past the reduction's end. A convolution with a 4 x 4
-//!   kernel gathers each channel of a pixel by one `VLDRB.U8` with byte
-//!   offsets; a transposed convolution four channels of four pixels by four
-//!   gathers and a `VST4` interleave.
+//!   the other (the bytes past the reduction's end, which meet zero weights,
+//!   left as they are). A convolution with a 4 x 4 kernel gathers each
+//!   channel of a pixel by one `VLDRB.U8` with byte offsets ([`gather`]), or
+//!   where the rows are too wide for those (the first layer's) by two
+//!   `VLDRB.U16` with halfword offsets ([`gather_wide`]); a transposed
+//!   convolution four channels of four pixels by four gathers and a `VST4`
+//!   interleave ([`gather_interleave`]).
 //! * A convolution with 4-column kernels reads its weights in place (an
 //!   output channel's weights `[in][rows][4]` are its groups in order); any
 //!   other convolution has each class's weights laid out in that order in a
@@ -29,43 +34,64 @@
 //!   loop's.
 //! * The sums are requantized four at a time ([`requantize4`]: `VMULH` and
 //!   `VMUL` for the exact product's high word, the rounding and the shift
-//!   of [`Requantizer`]'s high-word form, a scatter store), in the same
-//!   assembly block as the register block ([`block_store`]) for shifts 33 to
-//!   62, by [`Requantizer`] otherwise.
+//!   of [`Requantizer`]'s high-word form, a scatter store). For shifts 33 to
+//!   62 (what quantizers write) one assembly block takes the patch through
+//!   every pair of output channels ([`patch_store`]): the register block
+//!   and the requantization of each pair with no call between them (the
+//!   rounding shift by one `VRSHL`, the clamp by `VQSHL`, the clipped
+//!   lanes counted in a vector); other shifts are requantized by
+//!   [`Requantizer`].
+//! * A transposed convolution with one output channel (the last layer's)
+//!   puts 16 pixels of a row in the lanes instead ([`pixel_store`]: per tap
+//!   four `VLDRB.S32` of four pixels' input bytes, each multiplied by the
+//!   weight into its sums by `VMLA`, then requantized and stored in the
+//!   same assembly block), so that no half of a pair goes to waste; a 4 x 4
+//!   convolution with one input channel (the first layer's, 16 taps: one
+//!   chunk a pixel, with a pair's whole overhead) puts 8 pixels of each
+//!   output channel in the lanes the same way, its bytes two apart read by
+//!   `VLDRB.S32` gathers, each feeding two output channels
+//!   ([`pixel_store_down2`], [`pixel_store_down`]).
 //!
 //! Instance normalisation is the DSP backend's ([`super::dsp`]) with each
 //! channel's moments and bounds found 16 values an instruction
-//! (`VADDVA`, `VMLADAVA`, `VMINV`, `VMAXV`: [`moments`]), so that its table
-//! is built over the values' range only, and the table applied eight values
-//! at a time by a halfword gather ([`lookup`]).
+//! (`VADDVA`, `VMLADAVA`, `VMINV`, `VMAXV`: [`moments`]), its table built
+//! over the values' range only, four entries at a time ([`line_entries`]:
+//! the DSP backend's per-value steps in 32-bit lanes, the LeakyReLU slope
+//! by `VMULH.U32` of the magnitude), and applied eight values at a time by
+//! a halfword gather ([`lookup`]); a channel with fewer than a sixth as
+//! many values as its range is normalised value by value.
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 10.3 M
-//! instructions, 1.57 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 layers about 0.5 instructions per MAC, the
-//! normalisation 1.6 M, most of it each channel's parameters); `cargo test
-//! -p tests --test cortex_m55 -- --nocapture` prints the counts by layer
-//! type.
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.2 M
+//! instructions, 2.58 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.32 instructions per MAC and the 4 x 4
+//! transposed ones 0.31, of which the first and last layers alone about 1.2
+//! and 0.85; the normalisation 0.81 M); `cargo test -p tests --test
+//! cortex_m55 -- --nocapture` prints the counts by layer type.
+//! About a third of it is the register block's loop; most of the rest is
+//! per patch and per pair of channels (the band, gathers, requantization).
 //!
 //! On Armv8.1-M with MVE (`thumbv8m.main` built with `-C
 //! target-cpu=cortex-m55` or `cortex-m85`; `build.rs` sets
-//! `cfg(cat_int8_mve_asm)`) [`block`] is inline assembly (`mve/asm.rs`);
-//! everywhere else it is its portable definition ([`portable::block`]), so
-//! the host tests check the backend's arithmetic and the `cat-int8/m55`
-//! program checks the assembly against the definition on a Cortex-M55 in
-//! QEMU.
+//! `cfg(cat_int8_mve_asm)`) [`block`] and the other kernels above are
+//! inline assembly (`mve/asm.rs`); everywhere else they are their portable
+//! definitions ([`portable`]), so the host tests check the backend's
+//! arithmetic and the `cat-int8/m55` program checks the assembly against
+//! the definitions on a Cortex-M55 in QEMU.
 //!
 //! # Memory
 //!
 //! No heap and no caller scratch: the band ([`BAND`] bytes), the patch
 //! ([`MAX_TAPS`] bytes for each of four pixels, 8 KiB), the laid-out weights
 //! ([`UP_WEIGHTS`] bytes), and the channels' folded biases and pairs
-//! (16 KiB) live on the stack: the micro CAT's inference peaks at about
-//! 124 KiB of stack on the Cortex-M55. A layer with more taps per output,
-//! more than [`MAX_CHANNELS`] output channels, a band of one window that
-//! does not fit, or class weights that do not fit, runs the optimised
-//! backend [`Fast`].
+//! (15 KiB) live on the stack, in buffers written only as far as the layer
+//! uses them (the assembly build's [`Buffer`] is uninitialised until then):
+//! the micro CAT's inference peaks at about 121 KiB of stack on the
+//! Cortex-M55. A layer with more taps per output, more than
+//! [`MAX_CHANNELS`] output channels, a band of one window that does not
+//! fit, or class weights that do not fit, runs the optimised backend
+//! [`Fast`].
 
 pub mod portable;
 
@@ -75,11 +101,15 @@ mod asm;
 
 #[cfg(cat_int8_mve_asm)]
 pub use asm::{
-    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, pixel_store_down2,
+    requantize4, sum, Buffer,
 };
 #[cfg(not(cat_int8_mve_asm))]
 pub use portable::{
-    block, block_store, copy, gather, gather_interleave, lookup, moments, requantize4, sum,
+    block, copy_rows, gather, gather_interleave, gather_wide, line_entries, lookup, max_offset,
+    max_wide_offset, moments, patch_store, pixel_store, pixel_store_down, pixel_store_down2,
+    requantize4, sum, Buffer,
 };
 
 use super::dsp;
@@ -116,7 +146,81 @@ impl Kernels for Mve {
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-        dsp::norm_act_with(layer, data, channel_moments, lookup)
+        // A table entry costs about a sixth of a value normalised directly.
+        dsp::norm_act_with(layer, data, channel_moments, lookup, (entries, 6))
+    }
+}
+
+/// One channel's normalisation of a raw int8 value as [`line_entries`]
+/// takes it (the DSP backend's line, the shift as its negation, the slope
+/// of negative values: `LEAKY_SLOPE_Q34` for LeakyReLU, 0 for ReLU). (The
+/// assembly reads the fields at their `repr(C)` offsets.)
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LineWords {
+    n: i32,
+    sum: i32,
+    multiplier: i32,
+    neg_shift: i32,
+    beta: i32,
+    slope: u32,
+    offset: i32,
+}
+
+impl LineWords {
+    /// `[n, sum, multiplier]`, the shift `shift` (1 to 30), `beta`, the
+    /// negative values' `slope` (Q34) and the `offset` (output zero point
+    /// plus 128).
+    ///
+    /// # Panics
+    /// If the shift is outside 1 to 30.
+    pub fn from_parts(nsm: [i32; 3], shift: u32, beta: i32, slope: u32, offset: i32) -> LineWords {
+        assert!((1..=30).contains(&shift));
+        let [n, sum, multiplier] = nsm;
+        LineWords {
+            n,
+            sum,
+            multiplier,
+            neg_shift: -(shift as i32),
+            beta,
+            slope,
+            offset,
+        }
+    }
+
+    /// The words of the DSP backend's `line`.
+    pub(in crate::kernels) fn new(line: &dsp::Line) -> LineWords {
+        let slope = if line.leaky {
+            crate::fixed::LEAKY_SLOPE_Q34 as u32
+        } else {
+            0
+        };
+        LineWords::from_parts(
+            [line.n, line.sum, line.multiplier],
+            line.shift,
+            line.beta,
+            slope,
+            line.offset,
+        )
+    }
+}
+
+/// The table entries of raw values `lo ..= hi` of `line` by
+/// [`line_entries`]: the negative values' at the table's end, then the
+/// others' at its start.
+fn entries(line: &dsp::Line, lo: i32, hi: i32, table: &mut [u16; 256]) {
+    let words = LineWords::new(line);
+    if lo < 0 {
+        let end = hi.min(-1);
+        line_entries(
+            &words,
+            lo,
+            &mut table[(lo + 256) as usize..(end + 257) as usize],
+        );
+    }
+    if hi >= 0 {
+        let start = lo.max(0);
+        line_entries(&words, start, &mut table[start as usize..hi as usize + 1]);
     }
 }
 
@@ -139,7 +243,7 @@ fn channel_moments(values: &[u8]) -> Moments {
     m
 }
 
-/// A pair of output channels as [`block_store`] takes it: folded biases,
+/// A pair of output channels as [`patch_store`] takes it: folded biases,
 /// requantizations in the high-word form (shifts 33 to 62), the output
 /// zero point and where the channels' planes start in the output. (The
 /// assembly reads the fields at their `repr(C)` offsets.)
@@ -185,7 +289,7 @@ impl Pair {
 
     /// Channels `o` and `o + 1` with biases `[b0, b1]`, multipliers
     /// `[m0, m1]`, shifts `[s0, s1]` (33 to 62), output zero point `zp`, and
-    /// planes of `len` bytes at `[p0, p1]` (for tests of [`block_store`]).
+    /// planes of `len` bytes at `[p0, p1]` (for tests of [`patch_store`]).
     ///
     /// # Panics
     /// If a shift is outside 33 to 62.
@@ -218,7 +322,89 @@ impl Pair {
     }
 }
 
-/// The pixels of a patch as [`block_store`] takes them: their byte offsets
+/// The pairs of a layer's output channels as [`patch_store`] takes them
+/// (channels `2 k` and `2 k + 1` in pair `k`, the last alone when the count
+/// is odd), with the largest output byte their planes reach and their
+/// planes' bytes.
+#[derive(Clone, Debug)]
+pub struct Pairs {
+    pairs: [Pair; MAX_CHANNELS / 2],
+    count: usize,
+    /// Output channels: weight rows the pairs read.
+    channels: usize,
+    end: usize,
+    plane_len: u32,
+}
+
+impl Pairs {
+    /// No pairs.
+    pub fn empty() -> Pairs {
+        Pairs {
+            pairs: [Pair::default(); MAX_CHANNELS / 2],
+            count: 0,
+            channels: 0,
+            end: 0,
+            plane_len: 0,
+        }
+    }
+
+    /// Sets the pairs to the channels of `layer` with folded biases `bias`
+    /// (one per output channel, at most [`MAX_CHANNELS`]); false (and no
+    /// pairs) where [`Pair::new`] gives none for a pair.
+    ///
+    /// # Panics
+    /// If there are more than [`MAX_CHANNELS`] biases.
+    pub fn set(&mut self, layer: &ConvLayer<'_>, bias: &[i32]) -> bool {
+        let c = bias.len();
+        let count = c.div_ceil(2);
+        for (k, pair) in self.pairs[..count].iter_mut().enumerate() {
+            let (o, two) = (2 * k, 2 * k + 1 < c);
+            match Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]) {
+                Some(p) => *pair = p,
+                None => {
+                    self.set_count(0);
+                    return false;
+                }
+            }
+        }
+        self.set_count(count);
+        true
+    }
+
+    /// The first `pairs.len()` pairs `pairs` (for tests of [`patch_store`]).
+    ///
+    /// # Panics
+    /// If there are more than [`MAX_CHANNELS`] / 2, or one but the last
+    /// stores one channel only.
+    pub fn from_pairs(pairs: &[Pair]) -> Pairs {
+        let mut all = Pairs::empty();
+        all.pairs[..pairs.len()].copy_from_slice(pairs);
+        all.set_count(pairs.len());
+        all
+    }
+
+    /// Uses the first `count` pairs, and finds their reach.
+    fn set_count(&mut self, count: usize) {
+        let used = &self.pairs[..count];
+        assert!(used.iter().rev().skip(1).all(|p| p.two == 1));
+        self.end = used.iter().map(Pair::end).max().unwrap_or(0);
+        self.plane_len = used.iter().map(|p| p.plane_len).min().unwrap_or(0);
+        self.count = count;
+        self.channels = used.last().map_or(0, |p| 2 * count - 1 + p.two as usize);
+    }
+
+    /// The pairs.
+    pub fn pairs(&self) -> &[Pair] {
+        &self.pairs[..self.count]
+    }
+
+    /// Output channels: weight rows the pairs read.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+}
+
+/// The pixels of a patch as [`patch_store`] takes them: their byte offsets
 /// in a channel's plane and how many there are.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -245,9 +431,6 @@ impl Pixels {
     }
 }
 
-/// A patch: `[chunk][pixel][16]` bytes.
-type Patch = [u8; PIXELS * MAX_TAPS];
-
 /// Either convolution (the layer's kind) of `layer`; `None` (nothing
 /// written) when it does not fit the buffers or has a kernel past 4 x 4 or
 /// an input zero point outside int8.
@@ -270,12 +453,17 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         StageKind::Down => 4,
         StageKind::Up => 2,
     };
-    let mut band = Band::new(layer, window)?;
+    // The buffers are written only as far as this layer uses them.
+    let mut band_bytes = Buffer::<BAND>::new();
+    let mut band = Band::new(layer, window, &mut band_bytes)?;
     let at = gather_offsets(s.kind, band.width);
-    let mut patch: Patch = [0; PIXELS * MAX_TAPS];
-    let mut laid = [0u8; UP_WEIGHTS];
+    let wide = wide_offsets(s.kind, band.width);
+    let mut patch_bytes = Buffer::<{ PIXELS * MAX_TAPS }>::new();
+    let patch = patch_bytes.filled(PIXELS * taps.next_multiple_of(16), 0);
+    let mut laid_bytes = Buffer::<UP_WEIGHTS>::new();
+    let laid = laid_bytes.filled(if in_place { 0 } else { s.out_channels * taps }, 0);
     let mut bias = [0i32; MAX_CHANNELS];
-    let mut pairs = [None; MAX_CHANNELS / 2];
+    let mut pairs = Pairs::empty();
     let mut clipped = 0u64;
     let (grids, count) = classes(layer);
     for &(py, px, ny, nx) in &grids[..count] {
@@ -283,8 +471,8 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let weights: &[u8] = if in_place {
             layer.weights
         } else {
-            lay_out(layer, class, taps, &mut laid);
-            &laid[..s.out_channels * taps]
+            lay_out(layer, class, taps, laid);
+            laid
         };
         for (o, b) in bias.iter_mut().enumerate().take(s.out_channels) {
             let w = sum(&weights[o * taps..][..taps]);
@@ -292,13 +480,23 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 .bias(o)
                 .wrapping_sub(layer.input_zero_point.wrapping_mul(w));
         }
-        for (k, pair) in pairs
-            .iter_mut()
-            .enumerate()
-            .take(s.out_channels.div_ceil(2))
-        {
-            let (o, two) = (2 * k, 2 * k + 1 < s.out_channels);
-            *pair = Pair::new(layer, o, two, [bias[o], bias[o + usize::from(two)]]);
+        let paired = pairs.set(layer, &bias[..s.out_channels]);
+        // The last pixel block's reads (see `pixel_block`) inside the band.
+        let last = (ny - 1 + py) * band.width + (nx - 1) / 16 * 16 + px;
+        let reach = (s.in_channels - 1) * band.plane() + band.width + 17 + last;
+        let fits = band.whole && reach <= band.bytes.len();
+        if paired && s.kind == StageKind::Down && s.kernel == (4, 4) && s.in_channels == 1 {
+            // The last block's reads (see `pixel_store_down`) inside the band.
+            let last = 2 * (ny - 1) * band.width + 2 * ((nx - 1) / 8 * 8);
+            if band.whole && last + 3 * band.width + 18 <= band.bytes.len() {
+                clipped += first_layer(layer, (input, output), &mut band, weights, &bias);
+                continue;
+            }
+        }
+        if paired && s.kind == StageKind::Up && s.out_channels == 1 && fits {
+            let class = (py, px, ny, nx);
+            clipped += one_channel_up(layer, (input, output), &mut band, weights, bias[0], class);
+            continue;
         }
         let pixels = ny * nx;
         for p0 in (0..pixels).step_by(PIXELS) {
@@ -307,34 +505,38 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 layer,
                 input,
                 &mut band,
-                &at,
+                (&at, &wide),
                 class,
                 (p0, n, nx),
-                taps,
-                &mut patch,
+                patch,
             );
-            let patch = &patch[..PIXELS * taps.next_multiple_of(16)];
-            // Where the pixels' outputs go in a channel's plane.
-            // (A loop, not `array::from_fn`: its closure is not always
-            // inlined, and then costs a call a pixel.)
+            // Where the pixels' outputs go in a channel's plane (the last
+            // one's again past `n`). (A loop, not `array::from_fn`: its
+            // closure is not always inlined, and then costs a call a pixel.)
             let mut offsets = [0u32; PIXELS];
+            let (mut y, mut x, mut last) = (p0 / nx, p0 % nx, 0);
             for (i, offset) in offsets.iter_mut().enumerate() {
-                let p = (p0 + i).min(pixels - 1);
-                let (y, x) = (p / nx, p % nx);
-                *offset = (match s.kind {
-                    StageKind::Down => y * s.out_width + x,
-                    StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                }) as u32;
+                if i < n {
+                    last = match s.kind {
+                        StageKind::Down => y * s.out_width + x,
+                        StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+                    };
+                    x += 1;
+                    if x == nx {
+                        (y, x) = (y + 1, 0);
+                    }
+                }
+                *offset = last as u32;
             }
-            let group = Pixels::new(offsets, n);
-            let rows = weights[..s.out_channels * taps].chunks(2 * taps);
-            for (k, (pair, w)) in pairs.iter().zip(rows).enumerate() {
+            let weights = &weights[..s.out_channels * taps];
+            if paired {
+                let group = Pixels::new(offsets, n);
+                clipped += u64::from(patch_store(patch, weights, taps, &pairs, &group, output));
+                continue;
+            }
+            for (k, w) in weights.chunks(2 * taps).enumerate() {
                 // The pair's rows (the last channel twice when it is alone).
                 let (w0, w1) = (&w[..taps], &w[w.len() - taps..]);
-                if let Some(pair) = pair {
-                    clipped += u64::from(block_store(patch, w0, w1, pair, &group, output));
-                    continue;
-                }
                 let o = 2 * k;
                 let second = (o + 1).min(s.out_channels - 1);
                 let (b0, b1) = (bias[o], bias[second]);
@@ -346,6 +548,85 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         }
     }
     Some(clipped)
+}
+
+/// The class `(py, px)` (a grid of `ny` x `nx` pixels) of a transposed
+/// convolution with one output channel, shift 33 to 62 and its whole input
+/// in `band` (with room for every block's reads), 16 pixels of a row at a
+/// time in the lanes and requantized there ([`pixel_store`], from the
+/// folded bias `bias` and the class's laid-out `weights`). Returns the
+/// clipped count.
+fn one_channel_up(
+    layer: &ConvLayer<'_>,
+    (input, output): (&[u8], &mut [u8]),
+    band: &mut Band<'_>,
+    weights: &[u8],
+    bias: i32,
+    (py, px, ny, nx): (usize, usize, usize, usize),
+) -> u64 {
+    let s = &layer.shape;
+    let (m, shift) = layer.requant(0);
+    let requant = [m, 32 - shift, layer.output_zero_point];
+    let (plane, band_width) = (band.plane(), band.width);
+    let mut clipped = 0;
+    for y in 0..ny {
+        let base = band.hold(layer, input, (y + py) as isize - 1);
+        let row = (2 * y + py) * s.out_width + px;
+        for x0 in (0..nx).step_by(16) {
+            let band = &band.bytes[base + x0 + px..];
+            let pixels = (row + 2 * x0, 16.min(nx - x0));
+            let (c, w) = (s.in_channels, (plane, band_width));
+            clipped += u64::from(pixel_store(
+                band, w, weights, c, bias, &requant, output, pixels,
+            ));
+        }
+    }
+    clipped
+}
+
+/// A 4 x 4 convolution with stride 2, one input channel (the first layer's)
+/// and shifts 33 to 62, its whole input in `band` (with room for every
+/// block's reads): for each pair of output channels, eight pixels of a row
+/// at a time in the lanes, requantized there ([`pixel_store_down2`]; a last
+/// lone channel by [`pixel_store_down`]), from the folded biases `bias` and
+/// the channels' `weights` in place. Returns the clipped count.
+fn first_layer(
+    layer: &ConvLayer<'_>,
+    (input, output): (&[u8], &mut [u8]),
+    band: &mut Band<'_>,
+    weights: &[u8],
+    bias: &[i32],
+) -> u64 {
+    let s = &layer.shape;
+    let (oh, ow) = (s.out_height, s.out_width);
+    let dims = (band.plane(), band.width);
+    let mut clipped = 0;
+    for o in (0..s.out_channels).step_by(2) {
+        let (m, shift) = layer.requant(o);
+        let requant = [m, 32 - shift, layer.output_zero_point];
+        let two = o + 1 < s.out_channels;
+        let mut params = [bias[o], m, 32 - shift, layer.output_zero_point, 0, 0, -1, 0];
+        if two {
+            let (m, shift) = layer.requant(o + 1);
+            params[4..].copy_from_slice(&[bias[o + 1], m, 32 - shift, layer.output_zero_point]);
+        }
+        for y in 0..oh {
+            let base = band.hold(layer, input, 2 * y as isize - 1);
+            let row = &band.bytes[base..];
+            for x0 in (0..ow).step_by(8) {
+                let (at, n) = (o * oh * ow + y * ow + x0, 8.min(ow - x0));
+                let band = &row[2 * x0..];
+                clipped += u64::from(if two {
+                    let w = &weights[16 * o..][..32];
+                    pixel_store_down2(band, dims.1, w, &params, output, (at, at + oh * ow, n))
+                } else {
+                    let w = &weights[16 * o..][..16];
+                    pixel_store_down(band, dims, w, 1, bias[o], &requant, output, (at, n))
+                });
+            }
+        }
+    }
+    clipped
 }
 
 /// Lays out every output channel's weights of class `class` in group order
@@ -410,8 +691,8 @@ fn lay_out(layer: &ConvLayer<'_>, (py, px): (usize, usize), taps: usize, dst: &m
 /// around the rows and in the rows outside the input. It holds the whole
 /// input (one padding row above, three below) where that fits [`BAND`]
 /// bytes, else a window of `rows` rows moved as the outputs go down.
-struct Band {
-    bytes: [u8; BAND],
+struct Band<'b> {
+    bytes: &'b mut [u8],
     /// The first input row held (`None`: none yet).
     first: Option<isize>,
     rows: usize,
@@ -420,18 +701,19 @@ struct Band {
     whole: bool,
 }
 
-impl Band {
+impl<'b> Band<'b> {
     /// A band for `layer` holding `window` rows at a time, or the whole
-    /// input; `None` when not even the window fits.
-    fn new(layer: &ConvLayer<'_>, window: usize) -> Option<Band> {
+    /// input, in `buffer`; `None` when not even the window fits.
+    fn new(layer: &ConvLayer<'_>, window: usize, buffer: &'b mut Buffer<BAND>) -> Option<Band<'b>> {
         let s = &layer.shape;
         // One column of padding on the left, three on the right (a kernel
         // narrower than 4 reads past its last tap, with weight 0).
         let width = s.in_width + 4;
         let whole = s.in_channels * (s.in_height + 4) * width <= BAND;
         let rows = if whole { s.in_height + 4 } else { window };
-        (s.in_channels * rows * width <= BAND).then_some(Band {
-            bytes: [0; BAND],
+        let len = s.in_channels * rows * width;
+        (len <= BAND).then(|| Band {
+            bytes: buffer.filled(len, layer.input_zero_point as u8),
             first: None,
             rows,
             width,
@@ -452,27 +734,30 @@ impl Band {
         (first - start) as usize * self.width
     }
 
-    /// Copies input rows `start .. start + rows` of every channel in.
+    /// Copies input rows `start .. start + rows` of every channel in (the
+    /// band starts filled with the zero point: only the rows outside the
+    /// input of a moving window need it again).
     #[inline(never)]
     fn fill(&mut self, layer: &ConvLayer<'_>, input: &[u8], start: isize) {
         let s = &layer.shape;
         let (ih, iw) = (s.in_height, s.in_width);
         let zp = layer.input_zero_point as u8;
-        let plane = self.plane();
-        for (c, rows) in self.bytes[..s.in_channels * plane]
-            .chunks_exact_mut(self.width)
-            .enumerate()
-        {
-            let (c, r) = (c / self.rows, c % self.rows);
-            let iy = start + r as isize;
-            if iy < 0 || iy as usize >= ih {
-                rows.fill(zp);
-                continue;
+        // The rows of the window inside the input.
+        let (top, end) = (start.max(0), (start + self.rows as isize).min(ih as isize));
+        let (rows, width) = (self.rows, self.width);
+        for (c, plane) in self.bytes.chunks_exact_mut(rows * width).enumerate() {
+            if top < end {
+                let src = &input[(c * ih + top as usize) * iw..];
+                let at = (top - start) as usize * width + 1;
+                copy_rows(src, iw, &mut plane[at..], width, (end - top) as usize);
             }
-            let src = &input[(c * ih + iy as usize) * iw..][..iw];
-            rows[0] = zp;
-            copy(src, &mut rows[1..=iw]);
-            rows[iw + 1..].fill(zp);
+            if !self.whole {
+                for (r, row) in plane.chunks_exact_mut(width).enumerate() {
+                    if !(top..end).contains(&(start + r as isize)) {
+                        row.fill(zp);
+                    }
+                }
+            }
         }
     }
 
@@ -488,17 +773,24 @@ impl Band {
 /// convolution's pixel `l / 4` (one column further each) at row and column
 /// `(0, 0), (0, 1), (1, 0), (1, 1)` for `l % 4`.
 fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
+    wide_offsets(kind, width).map(|o| o as u8)
+}
+
+/// [`gather_offsets`] as halfwords (for [`gather_wide`], where the rows are
+/// too wide for bytes).
+fn wide_offsets(kind: StageKind, width: usize) -> [u16; 16] {
     core::array::from_fn(|l| {
         (match kind {
             StageKind::Down => (l / 4) * width + l % 4,
             StageKind::Up => [0, 1, width, width + 1][l % 4] + l / 4,
-        }) as u8
+        }) as u16
     })
 }
 
 /// Copies the input bytes of pixels `p0 .. p0 + n` of the class grid (`nx`
-/// columns) into `patch` through `band`, zeros after each pixel's `taps`
-/// bytes (to the chunk's end). A convolution's pixel with a 4 x 4 kernel
+/// columns) into `patch` through `band` (not the bytes past a pixel's
+/// `taps` to the chunk's end: the register block multiplies them by zero
+/// weights). A convolution's pixel with a 4 x 4 kernel
 /// gathers each channel's 16 bytes at once (rows of up to 82 columns), and
 /// so does a transposed convolution with four pixels of one row each quad
 /// of channels (rows of up to 247 columns); the others are copied word by
@@ -507,12 +799,11 @@ fn gather_offsets(kind: StageKind, width: usize) -> [u8; 16] {
 fn build(
     layer: &ConvLayer<'_>,
     input: &[u8],
-    band: &mut Band,
-    at: &[u8; 16],
+    band: &mut Band<'_>,
+    (at, wide): (&[u8; 16], &[u16; 16]),
     (py, px): (usize, usize),
     (p0, n, nx): (usize, usize, usize),
-    taps: usize,
-    patch: &mut Patch,
+    patch: &mut [u8],
 ) {
     let s = &layer.shape;
     let c = s.in_channels;
@@ -534,6 +825,10 @@ fn build(
                         &mut patch[16 * i..],
                         c,
                     );
+                    continue;
+                }
+                if s.kernel == (4, 4) && w < 21_845 {
+                    gather_wide::<64>(&band.bytes[base..], plane, wide, &mut patch[16 * i..], c);
                     continue;
                 }
                 for g in 0..c * kh {
@@ -562,11 +857,6 @@ fn build(
                     patch[k..k + 4].copy_from_slice(&[b[at], b[at + 1], b[at + w], b[at + w + 1]]);
                 }
             }
-        }
-    }
-    for i in 0..n {
-        for k in taps..taps.next_multiple_of(16) {
-            patch[word(k, i)] = 0;
         }
     }
 }

@@ -1,6 +1,9 @@
-//! The Helium backend's register block, byte sum and gathers as inline
-//! assembly (Armv8.1-M with MVE; `build.rs` sets `cat_int8_mve_asm` for it),
-//! the only `unsafe` code of the backend.
+//! The Helium backend's register block, its loop over a patch's pairs of
+//! channels with their requantization, the pixel block, the byte sum, the
+//! gathers, the row copy, the buffer fill, the normalisation's moments,
+//! table entries and lookup as inline assembly (Armv8.1-M with MVE;
+//! `build.rs` sets `cat_int8_mve_asm` for it), the only `unsafe` code of the
+//! backend.
 //!
 //! Per chunk of 16 taps: four `VLDRB.8` of the patch's pixels and two of the
 //! channels' weights (each pointer post-incremented by 16), then eight
@@ -16,13 +19,14 @@
 //!
 //! Each function computes exactly its portable twin in [`super::portable`]
 //! (the `cat-int8/m55` program checks them against their definitions on a
-//! Cortex-M55 in QEMU). The byte sum and the gathers check their bounds
-//! before the loop, as the block does.
+//! Cortex-M55 in QEMU). Those that reach memory at computed offsets check
+//! their bounds before the loop, as the block does.
 
 use super::PIXELS;
 use core::arch::asm;
+use core::mem::MaybeUninit;
 
-/// The register block's loop, shared by [`block`] and [`block_store`]: r9
+/// The register block's loop, shared by [`block`] and [`patch_store`]: r9
 /// counts the taps left less 16 (the loop runs while 16 more are left;
 /// afterwards r9 + 16 is the tail, done with predicated weight loads); the
 /// patch pointer in r1, the weight rows' in r3 and r5, the sums in r0, r2,
@@ -154,6 +158,48 @@ pub fn sum(w: &[u8]) -> i32 {
     acc
 }
 
+/// [`super::portable::max_offset`]: one `VMAXV.U8` predicated by `lanes`.
+#[inline]
+pub fn max_offset(offsets: &[u8; 16], lanes: u16) -> u32 {
+    let mut max = 0u32;
+    // SAFETY: reads the 16 bytes of `offsets`; writes no memory.
+    unsafe {
+        asm!(
+            "vldrb.u8 q0, [{o}]",
+            "vmsr p0, {lanes}",
+            "vpst",
+            "vmaxvt.u8 {m}, q0",
+            o = in(reg) offsets.as_ptr(),
+            lanes = in(reg) u32::from(lanes),
+            m = inout(reg) max,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            options(nostack, readonly),
+        );
+    }
+    max
+}
+
+/// [`super::portable::max_wide_offset`]: two `VMAXV.U16`.
+#[inline]
+pub fn max_wide_offset(offsets: &[u16; 16]) -> u32 {
+    let mut max = 0u32;
+    // SAFETY: reads the 32 bytes of `offsets`; writes no memory.
+    unsafe {
+        asm!(
+            "vldrh.u16 q0, [{o}]",
+            "vldrh.u16 q1, [{o}, #16]",
+            "vmaxv.u16 {m}, q0",
+            "vmaxv.u16 {m}, q1",
+            o = in(reg) offsets.as_ptr(),
+            m = inout(reg) max,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            options(nostack, readonly),
+        );
+    }
+    max
+}
+
 /// [`super::portable::gather`]: per step one `VLDRB.U8` gather predicated
 /// by `lanes` (`VMSR P0`, `VPST`) and one `VSTRB.8`.
 ///
@@ -171,13 +217,7 @@ pub fn gather<const STEP: usize>(
     if count == 0 {
         return;
     }
-    let reach = offsets
-        .iter()
-        .enumerate()
-        .filter(|&(l, _)| lanes >> l & 1 == 1)
-        .map(|(_, &o)| o as usize)
-        .max()
-        .unwrap_or(0);
+    let reach = max_offset(offsets, lanes) as usize;
     assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
     // SAFETY: step `k` reads `src[k step + offsets[l]]` for the set lanes
     // `l` (the others predicated off: not read) and writes `dst[k STEP ..
@@ -207,6 +247,480 @@ pub fn gather<const STEP: usize>(
     }
 }
 
+/// [`super::portable::gather_wide`]: per step two `VLDRB.U16` gathers of
+/// eight lanes with halfword offsets and the `VSTRB.16`s of their low bytes.
+///
+/// # Panics
+/// If a read or a write would fall outside its slice.
+#[inline]
+pub fn gather_wide<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u16; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    if count == 0 {
+        return;
+    }
+    let reach = max_wide_offset(offsets) as usize;
+    assert!((count - 1) * step + reach < src.len() && (count - 1) * STEP + 16 <= dst.len());
+    // SAFETY: step `k` reads `src[k step + offsets[l]]` and writes `dst[k
+    // STEP .. k STEP + 16]`, inside the slices (checked above).
+    unsafe {
+        asm!(
+            "vldrh.u16 q2, [{o}]",
+            "vldrh.u16 q3, [{o}, #16]",
+            "1:",
+            "vldrb.u16 q0, [{s}, q2]",
+            "vldrb.u16 q1, [{s}, q3]",
+            "vstrb.16 q0, [{d}]",
+            "vstrb.16 q1, [{d}, #8]",
+            "add {d}, {d}, #{dstep}",
+            "add {s}, {s}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            o = in(reg) offsets.as_ptr(),
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            step = in(reg) step,
+            n = inout(reg) count => _,
+            dstep = const STEP,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            options(nostack),
+        );
+    }
+}
+
+/// One accumulator's requantization and store in [`pixel_store`]: the
+/// product's high word with `q5` (less one where the product is negative
+/// with a zero low word), the rounding shift by r4 (`VRSHL`), the zero
+/// point r5, the clamp (`VQSHL`, `VSHR`), four offsets `$step` bytes apart
+/// from r2 (`VIDUP`, which steps r2 on by four of them), the scatter of the lanes below r12
+/// into r1 and the clipped ones counted into lr.
+macro_rules! requantize_store {
+    ($q:literal, $step:literal) => {
+        concat!(
+            "vmulh.s32 q6, ",
+            $q,
+            ", q5\n",
+            "vmul.i32 q7, ",
+            $q,
+            ", q5\n",
+            "vshr.s32 q4, q6, #31\n",
+            "vpt.i32 eq, q7, zr\n",
+            "vaddt.i32 q6, q6, q4\n",
+            "vrshl.s32 q6, r4\n",
+            "vadd.i32 q6, q6, r5\n",
+            "vqshl.s32 q7, q6, #24\n",
+            "vshr.s32 q7, q7, #24\n",
+            "vidup.u32 q4, r2, #",
+            $step,
+            "\n",
+            "vctp.32 r12\n",
+            "vpstt\n",
+            "vstrbt.32 q7, [r1, q4]\n",
+            "vcmpt.i32 ne, q7, q6\n",
+            "vmov.i32 q4, #1\n",
+            "vpst\n",
+            "vaddvat.u32 lr, q4\n",
+        )
+    };
+}
+
+/// [`super::portable::pixel_store`]: per channel and tap one `LDRSB` of
+/// the weight and four `VLDRB.S32` of four pixels' bytes each, multiplied
+/// by it into the four accumulators (`VMLA.I32` by a scalar); then each
+/// accumulator's requantization ([`patch_store`]'s steps), its pixels'
+/// offsets by `VIDUP` and a `VSTRB.32` scatter of the first `n` (`VCTP.32`),
+/// the clipped lanes counted by a predicated `VADDVA`.
+///
+/// # Panics
+/// As [`super::portable::pixel_store`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=16).contains(&n) && (-30..=-1).contains(&requant[1]));
+    assert!(first + 2 * (n - 1) < output.len());
+    let acc = [bias; 16];
+    if channels > 0 {
+        assert!(weights.len() >= 4 * channels);
+        assert!((channels - 1) * plane + width + 17 <= band.len());
+    }
+    let clipped: u32;
+    // SAFETY: channel `c` reads `band[c plane + at ..][..16]` for `at` in
+    // `0, 1, width, width + 1` and `weights[4 c .. 4 c + 4]`, inside the
+    // slices (checked above; none for no channels), reads the 64 bytes of
+    // `acc` and the 12 of `requant`, and writes `output[first + 2 i]` for
+    // the pixels `i < n` only (`VCTP.32`), inside `output` (checked above).
+    unsafe {
+        asm!(
+            "vldrw.u32 q0, [r3]",
+            "vldrw.u32 q1, [r3, #16]",
+            "vldrw.u32 q2, [r3, #32]",
+            "vldrw.u32 q3, [r3, #48]",
+            "mov r3, r9",
+            "cmp r4, #0",
+            "beq.w 8f",
+            "1:",
+            "add r1, r0, r8",
+            "ldrsb r2, [r3], #1",
+            "vldrb.s32 q4, [r0]",
+            "vmla.i32 q0, q4, r2",
+            "vldrb.s32 q4, [r0, #4]",
+            "vmla.i32 q1, q4, r2",
+            "vldrb.s32 q4, [r0, #8]",
+            "vmla.i32 q2, q4, r2",
+            "vldrb.s32 q4, [r0, #12]",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
+            "vldrb.s32 q4, [r0, #1]",
+            "vmla.i32 q0, q4, r2",
+            "vldrb.s32 q4, [r0, #5]",
+            "vmla.i32 q1, q4, r2",
+            "vldrb.s32 q4, [r0, #9]",
+            "vmla.i32 q2, q4, r2",
+            "vldrb.s32 q4, [r0, #13]",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
+            "vldrb.s32 q4, [r1]",
+            "vmla.i32 q0, q4, r2",
+            "vldrb.s32 q4, [r1, #4]",
+            "vmla.i32 q1, q4, r2",
+            "vldrb.s32 q4, [r1, #8]",
+            "vmla.i32 q2, q4, r2",
+            "vldrb.s32 q4, [r1, #12]",
+            "vmla.i32 q3, q4, r2",
+            "ldrsb r2, [r3], #1",
+            "vldrb.s32 q4, [r1, #1]",
+            "vmla.i32 q0, q4, r2",
+            "vldrb.s32 q4, [r1, #5]",
+            "vmla.i32 q1, q4, r2",
+            "vldrb.s32 q4, [r1, #9]",
+            "vmla.i32 q2, q4, r2",
+            "vldrb.s32 q4, [r1, #13]",
+            "vmla.i32 q3, q4, r2",
+            "add r0, r0, r5",
+            "subs r4, r4, #1",
+            "bne 1b",
+            "8:",
+            // The requantization: q5 the multiplier, r4 the negated
+            // shift, r5 the zero point; the pixels' offsets from r2 (the
+            // first from lr), the pixels left in r12, the clipped count in
+            // lr.
+            "ldr r1, [r11]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #4]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0", "2"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q1", "2"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q2", "2"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q3", "2"),
+            "9:",
+            inout("r0") band.as_ptr() => _,
+            inout("r3") acc.as_ptr() => _,
+            inout("r9") weights.as_ptr() => _,
+            inout("r4") channels => _,
+            inout("r5") plane => _,
+            in("r8") width,
+            in("r10") output.as_mut_ptr(),
+            inout("r11") requant.as_ptr() => _,
+            inout("lr") first => clipped,
+            inout("r12") n => _,
+            out("r1") _,
+            out("r2") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
+/// One tap of [`pixel_store_down`]: the weight (`LDRSB`, stepping r3), the
+/// eight pixels' input bytes from r1 by two `VLDRB.S32` gathers (offsets
+/// q4 and q5), multiplied by it into q0 and q1.
+macro_rules! down_tap {
+    () => {
+        concat!(
+            "ldrsb r2, [r3], #1\n",
+            "vldrb.s32 q6, [r1, q4]\n",
+            "vmla.i32 q0, q6, r2\n",
+            "vldrb.s32 q6, [r1, q5]\n",
+            "vmla.i32 q1, q6, r2\n",
+        )
+    };
+}
+
+/// One kernel row of [`pixel_store_down`] from r1: its four taps a byte
+/// apart.
+macro_rules! down_row {
+    () => {
+        concat!(
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+            "adds r1, r1, #1\n",
+            down_tap!(),
+        )
+    };
+}
+
+/// [`super::portable::pixel_store_down`]: per channel and tap one `LDRSB`
+/// of the weight and two `VLDRB.S32` gathers of four pixels' bytes each
+/// (offsets two bytes apart), multiplied by it into the two accumulators
+/// (`VMLA.I32` by a scalar); then [`pixel_store`]'s requantization and
+/// store, the pixels one byte apart.
+///
+/// # Panics
+/// As [`super::portable::pixel_store_down`].
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store_down(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&requant[1]));
+    assert!(first + n <= output.len());
+    if channels > 0 {
+        assert!(weights.len() >= 16 * channels);
+        assert!((channels - 1) * plane + 3 * width + 18 <= band.len());
+    }
+    let init = [bias, bias, bias, bias, 0, 2, 4, 6];
+    let clipped: u32;
+    // SAFETY: channel `c` reads `band[c plane + ky width + kx + 2 i]` for
+    // `ky, kx < 4`, `i < 8` and `weights[16 c .. 16 c + 16]`, inside the
+    // slices (checked above; none for no channels), reads the 32 bytes of
+    // `init` and the 12 of `requant`, and writes `output[first + i]` for the
+    // pixels `i < n` only (`VCTP.32`), inside `output` (checked above).
+    unsafe {
+        asm!(
+            "vldrw.u32 q0, [r3]",
+            "vmov q1, q0",
+            "vldrw.u32 q4, [r3, #16]",
+            "vmov.i32 q5, #8",
+            "vadd.i32 q5, q4, q5",
+            "mov r3, r9",
+            "add r9, r8, r8, lsl #1",
+            "cmp r4, #0",
+            "beq.w 8f",
+            "1:",
+            "mov r1, r0",
+            down_row!(),
+            "add r1, r0, r8",
+            down_row!(),
+            "add r1, r0, r8, lsl #1",
+            down_row!(),
+            "add r1, r0, r9",
+            down_row!(),
+            "add r0, r0, r5",
+            "subs r4, r4, #1",
+            "bne.w 1b",
+            "8:",
+            "ldr r1, [r11]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #4]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0", "1"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q1", "1"),
+            "9:",
+            inout("r0") band.as_ptr() => _,
+            inout("r3") init.as_ptr() => _,
+            inout("r9") weights.as_ptr() => _,
+            inout("r4") channels => _,
+            inout("r5") plane => _,
+            in("r8") width,
+            in("r10") output.as_mut_ptr(),
+            inout("r11") requant.as_ptr() => _,
+            inout("lr") first => clipped,
+            inout("r12") n => _,
+            out("r1") _,
+            out("r2") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
+/// One tap of [`pixel_store_down2`]: both channels' weights (`LDRSB`, the
+/// second 16 bytes on; stepping r3), the eight pixels' input bytes from r1
+/// by two `VLDRB.S32` gathers (offsets q4 and q5), multiplied into q0, q1
+/// (first channel) and q2, q3 (second).
+macro_rules! down_tap2 {
+    () => {
+        concat!(
+            "ldrsb r2, [r3], #1\n",
+            "ldrsb r4, [r3, #15]\n",
+            "vldrb.s32 q6, [r1, q4]\n",
+            "vmla.i32 q0, q6, r2\n",
+            "vmla.i32 q2, q6, r4\n",
+            "vldrb.s32 q6, [r1, q5]\n",
+            "vmla.i32 q1, q6, r2\n",
+            "vmla.i32 q3, q6, r4\n",
+        )
+    };
+}
+
+/// One kernel row of [`pixel_store_down2`] from r1: its four taps a byte
+/// apart.
+macro_rules! down_row2 {
+    () => {
+        concat!(
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+            "adds r1, r1, #1\n",
+            down_tap2!(),
+        )
+    };
+}
+
+/// [`super::portable::pixel_store_down2`]: [`pixel_store_down`] of one
+/// input channel for two output channels at once, each gather feeding both
+/// (`VMLA.I32` by either weight).
+///
+/// # Panics
+/// As [`super::portable::pixel_store_down2`].
+#[inline]
+pub fn pixel_store_down2(
+    band: &[u8],
+    width: usize,
+    weights: &[u8],
+    params: &[i32; 8],
+    output: &mut [u8],
+    (first, second, n): (usize, usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&params[2]));
+    assert!((-30..=-1).contains(&params[6]));
+    assert!(first + n <= output.len() && second + n <= output.len());
+    assert!(weights.len() >= 32 && 3 * width + 18 <= band.len());
+    let clipped: u32;
+    // SAFETY: reads `band[ky width + kx + 2 i]` for `ky, kx < 4`, `i < 8`,
+    // the first 32 bytes of `weights` and the 32 of `params`, inside the
+    // slices (checked above), and writes `output[first + i]` and
+    // `output[second + i]` for the pixels `i < n` only (`VCTP.32`), inside
+    // `output` (checked above).
+    unsafe {
+        asm!(
+            "ldr r1, [r11]",
+            "vdup.32 q0, r1",
+            "vmov q1, q0",
+            "ldr r1, [r11, #16]",
+            "vdup.32 q2, r1",
+            "vmov q3, q2",
+            "mov r2, #0",
+            "vidup.u32 q4, r2, #2",
+            "vidup.u32 q5, r2, #2",
+            "mov r3, r4",
+            "mov r1, r0",
+            down_row2!(),
+            "add r1, r0, r8",
+            down_row2!(),
+            "add r1, r0, r8, lsl #1",
+            down_row2!(),
+            "add r1, r0, r8, lsl #1",
+            "add r1, r1, r8",
+            down_row2!(),
+            // The first channel's requantization and store, then the
+            // second's (its pixels' offsets from r9, their count kept in
+            // r8).
+            "mov r8, r12",
+            "ldr r1, [r11, #4]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #8]",
+            "mov r2, lr",
+            "mov r1, r10",
+            "mov lr, #0",
+            requantize_store!("q0", "1"),
+            "subs r12, r12, #4",
+            "ble 5f",
+            requantize_store!("q1", "1"),
+            "5:",
+            "ldr r1, [r11, #20]",
+            "vdup.32 q5, r1",
+            "ldrd r4, r5, [r11, #24]",
+            "mov r2, r9",
+            "mov r12, r8",
+            "mov r1, r10",
+            requantize_store!("q2", "1"),
+            "subs r12, r12, #4",
+            "ble 9f",
+            requantize_store!("q3", "1"),
+            "9:",
+            inout("r0") band.as_ptr() => _,
+            inout("r4") weights.as_ptr() => _,
+            inout("r8") width => _,
+            in("r10") output.as_mut_ptr(),
+            in("r11") params.as_ptr(),
+            inout("lr") first => clipped,
+            inout("r9") second => _,
+            inout("r12") n => _,
+            out("r1") _,
+            out("r2") _,
+            out("r3") _,
+            out("r5") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
+    clipped
+}
+
 /// [`super::portable::gather_interleave`]: per quad four `VLDRB.U8`
 /// gathers and the `VST40.32` to `VST43.32` that interleave them.
 ///
@@ -223,7 +737,7 @@ pub fn gather_interleave(
     if quads == 0 {
         return;
     }
-    let reach = offsets.iter().copied().max().unwrap_or(0) as usize;
+    let reach = max_offset(offsets, 0xFFFF) as usize;
     assert!((4 * quads - 1) * plane + reach < src.len() && 64 * quads <= dst.len());
     // SAFETY: quad `q` reads `src[(4 q + j) plane + offsets[l]]` and writes
     // `dst[64 q .. 64 q + 64]`, inside the slices (checked above).
@@ -342,27 +856,42 @@ pub fn requantize4(
     clipped
 }
 
-/// [`super::portable::copy`]: a low-overhead tail-predicated loop
-/// (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
+/// [`super::portable::copy_rows`]: per row a low-overhead tail-predicated
+/// loop (`WLSTP.8`, `LETP`) of 16-byte loads and stores.
 ///
 /// # Panics
-/// If the lengths differ.
+/// If a row would fall outside its slice.
 #[inline]
-pub fn copy(src: &[u8], dst: &mut [u8]) {
-    assert_eq!(src.len(), dst.len());
-    // SAFETY: reads `src` and writes `dst`, byte for byte (the last
-    // iteration's lanes past the end predicated off: not accessed).
+pub fn copy_rows(src: &[u8], width: usize, dst: &mut [u8], stride: usize, rows: usize) {
+    if rows == 0 {
+        return;
+    }
+    assert!(rows * width <= src.len() && (rows - 1) * stride + width <= dst.len());
+    // SAFETY: row `r` reads `src[r width ..][..width]` and writes `dst[r
+    // stride ..][..width]` (the last iteration's lanes past the row
+    // predicated off: not accessed), inside the slices (checked above).
     unsafe {
         asm!(
-            "wlstp.8 lr, {n}, 2f",
             "1:",
+            "mov {s}, {sr}",
+            "mov {d}, {dr}",
+            "wlstp.8 lr, {w}, 3f",
+            "2:",
             "vldrb.u8 q0, [{s}], #16",
             "vstrb.8 q0, [{d}], #16",
-            "letp lr, 1b",
-            "2:",
-            s = inout(reg) src.as_ptr() => _,
-            d = inout(reg) dst.as_mut_ptr() => _,
-            n = in(reg) src.len(),
+            "letp lr, 2b",
+            "3:",
+            "add {sr}, {sr}, {w}",
+            "add {dr}, {dr}, {stride}",
+            "subs {n}, {n}, #1",
+            "bne 1b",
+            sr = inout(reg) src.as_ptr() => _,
+            dr = inout(reg) dst.as_mut_ptr() => _,
+            s = out(reg) _,
+            d = out(reg) _,
+            w = in(reg) width,
+            stride = in(reg) stride,
+            n = inout(reg) rows => _,
             out("lr") _,
             out("s0") _, out("s1") _, out("s2") _, out("s3") _,
             options(nostack),
@@ -370,43 +899,90 @@ pub fn copy(src: &[u8], dst: &mut [u8]) {
     }
 }
 
-/// [`super::portable::block_store`] in one block of Helium instructions:
-/// [`block`]'s loop (the sums start at the pair's biases), then for each
-/// channel [`requantize4`]'s steps with the pair's parameters read from
-/// memory, the scatter store into its plane and the clipped count.
+/// What [`patch_store`]'s loop over the pairs reads and advances (the
+/// assembly reads the fields at their `repr(C)` offsets).
+#[repr(C)]
+struct Job {
+    /// The patch (offset 0).
+    patch: *const u8,
+    /// The next pair's first weight row (4).
+    weights: *const u8,
+    /// Taps of a row (8).
+    taps: usize,
+    /// The next pair (12).
+    pair: *const super::Pair,
+    /// Pairs left (16).
+    left: usize,
+    /// Pixels stored (20).
+    n: u32,
+    /// The output (24).
+    output: *mut u8,
+}
+
+/// [`super::portable::patch_store`] in one block of Helium instructions:
+/// per pair [`block`]'s loop from the pair's biases, the eight sums moved
+/// into two vectors, then for each of its channels [`requantize4`]'s steps
+/// with fewer instructions (the rounding add and the shift by one `VRSHL`,
+/// the clamp by a saturating `VQSHL` by 24 and an arithmetic shift back,
+/// the clipped lanes counted in a vector) and the scatter store into the
+/// channel's plane.
 ///
 /// Every operand is in an explicit register (r6 must not be one, see the
-/// module documentation); the pixels' and the output's addresses (r0, r2)
-/// and the pair's (r11) are kept on the stack while the loop needs every
-/// register, with r6.
+/// module documentation); r11 holds the `Job`, which the loop advances
+/// in memory while the register block needs every other register.
 ///
 /// # Panics
-/// As [`block`], or if the pair's planes do not lie inside `output` (the
-/// pixels' offsets lie inside a plane by construction of `Pair` and
-/// `Pixels`).
+/// As [`super::portable::patch_store`].
 #[inline]
-pub fn block_store(
+pub fn patch_store(
     p: &[u8],
-    w0: &[u8],
-    w1: &[u8],
-    pair: &super::Pair,
+    weights: &[u8],
+    taps: usize,
+    pairs: &super::Pairs,
     pixels: &super::Pixels,
     output: &mut [u8],
 ) -> u32 {
-    let taps = w0.len();
-    assert!(w1.len() == taps && p.len() >= PIXELS * taps.next_multiple_of(16));
-    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
+    assert!(p.len() >= PIXELS * taps.next_multiple_of(16));
+    assert!(weights.len() >= pairs.channels * taps);
+    assert!(pairs.end <= output.len() && pixels.reach <= pairs.plane_len);
+    let list = pairs.pairs();
+    if list.is_empty() {
+        return 0;
+    }
+    let mut job = Job {
+        patch: p.as_ptr(),
+        weights: weights.as_ptr(),
+        taps,
+        pair: list.as_ptr(),
+        left: list.len(),
+        n: pixels.n,
+        output: output.as_mut_ptr(),
+    };
     let clipped: u32;
-    // SAFETY: the loop reads what `block` reads (checked above); the
-    // stores write `output[plane_j + offsets[i]]` for the channels the pair
-    // stores and the pixels `i < n` only (`VCTP.32`), inside `output`
-    // (checked above: each offset is below `reach <= plane_len`). It saves
-    // r6 and three operands on the stack and restores them; every other
-    // register it changes is declared.
+    // SAFETY: pair `k` reads what `block` reads of the patch (checked
+    // above) and weight rows `2 k` and `2 k + two` (`two` is 0 or 1, 1 for
+    // every pair but the last: `Pairs`), inside `weights` (which holds
+    // `channels` rows of `taps`: checked above). The stores write
+    // `output[plane_j + offsets[i]]` for the pair's channels and the pixels
+    // `i < n` only (`VCTP.32`), inside `output` (checked above: every plane
+    // ends by `end` and every offset is below `reach <= plane_len`). It
+    // writes `job` (its own local) and saves r6 on the stack and restores
+    // it; every other register it changes is declared.
     unsafe {
         asm!(
-            "push {{r0, r2, r6, r11}}",
-            "ldrd r0, r10, [r11]",
+            "push {{r6}}",
+            "mov r11, r0",
+            "vldrw.u32 q7, [r1]",
+            "vmov.i32 q6, #0",
+            "4:",
+            // The patch, the weights, the taps and the pair.
+            "ldm r11, {{r1, r3, r9, r10}}",
+            // The second row: `two` rows on; the next pair's: two on.
+            "ldr r0, [r10, #44]",
+            "mla r5, r0, r9, r3",
+            "add r0, r3, r9, lsl #1",
+            "str r0, [r11, #4]",
+            "ldrd r0, r10, [r10]",
             "mov r2, r0",
             "mov r4, r0",
             "mov r8, r0",
@@ -419,59 +995,60 @@ pub fn block_store(
             "vmov q0[3], q0[1], r2, r8",
             "vmov q1[2], q1[0], r10, lr",
             "vmov q1[3], q1[1], r12, r6",
-            "pop {{r0, r2, r6, r11}}",
-            "vldrw.u32 q7, [r0]",
-            "ldr r5, [r0, #16]",
-            "movs r4, #0",
-            "vmov.i32 q6, #0",
-            // Channel 0, then channel 1 if the pair stores two.
-            "movs r12, #0",
-            "4:",
-            "add r10, r11, r12, lsl #2",
+            "ldr r10, [r11, #12]",
+            "ldrd r5, r2, [r11, #20]",
+            "ldr r3, [r10, #32]",
+            "ldr r12, [r10, #44]",
+            "movs r1, #1",
+            // Channel 0, then channel 1 if the pair stores two (r10 four
+            // bytes on: its fields).
+            "5:",
             "ldr r0, [r10, #8]",
             "vdup.32 q2, r0",
             "vmulh.s32 q3, q0, q2",
             "vmul.i32 q4, q0, q2",
+            // high -= 1 where high < 0 and low == 0.
             "vshr.s32 q5, q3, #31",
-            "vcmp.i32 eq, q4, zr",
-            "vpsel q5, q5, q6",
-            "vadd.i32 q3, q3, q5",
-            "ldr r0, [r10, #16]",
-            "vadd.i32 q3, q3, r0",
+            "vpt.i32 eq, q4, zr",
+            "vaddt.i32 q3, q3, q5",
+            // (high + 2^(s - 33)) >> (s - 32), the zero point.
             "ldr r0, [r10, #24]",
-            "vshl.s32 q3, r0",
-            "ldr r0, [r11, #32]",
-            "vadd.i32 q3, q3, r0",
-            "vmov.i32 q4, #0x7f",
-            "vmin.s32 q4, q3, q4",
-            "vmvn.i32 q5, #0x7f",
-            "vmax.s32 q4, q4, q5",
+            "vrshl.s32 q3, r0",
+            "vadd.i32 q3, q3, r3",
+            // The clamp to int8.
+            "vqshl.s32 q4, q3, #24",
+            "vshr.s32 q4, q4, #24",
             "ldr r0, [r10, #36]",
             "add r0, r0, r2",
             "vctp.32 r5",
-            "vpst",
+            "vpstt",
             "vstrbt.32 q4, [r0, q7]",
-            "vctp.32 r5",
-            "vpst",
             "vcmpt.i32 ne, q4, q3",
-            "vmov.i32 q5, #1",
-            "vpsel q5, q5, q6",
-            "vaddva.u32 r4, q5",
+            "vpst",
+            "vaddt.i32 q6, q6, r1",
             "vmov q0, q1",
-            "ldr r0, [r11, #44]",
-            "adds r12, r12, #1",
-            "cmp r12, r0",
-            "bls 4b",
-            inout("r0") pixels as *const super::Pixels => _,
-            inout("r1") p.as_ptr() => _,
-            inout("r2") output.as_mut_ptr() => _,
-            inout("r3") w0.as_ptr() => _,
-            inout("r5") w1.as_ptr() => _,
-            inout("r9") taps => _,
-            in("r11") pair as *const super::Pair,
-            out("r4") clipped,
+            "adds r10, r10, #4",
+            "subs r12, r12, #1",
+            "bpl 5b",
+            // The next pair, one fewer left.
+            "ldrd r0, r1, [r11, #12]",
+            "adds r0, r0, #{size}",
+            "subs r1, r1, #1",
+            "strd r0, r1, [r11, #12]",
+            "bne 4b",
+            "vaddv.u32 r0, q6",
+            "pop {{r6}}",
+            size = const core::mem::size_of::<super::Pair>(),
+            inout("r0") &mut job as *mut Job => clipped,
+            inout("r1") pixels as *const super::Pixels => _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
             out("r8") _,
+            out("r9") _,
             out("r10") _,
+            out("r11") _,
             out("r12") _,
             out("lr") _,
             out("s0") _, out("s1") _, out("s2") _, out("s3") _,
@@ -485,6 +1062,82 @@ pub fn block_store(
         );
     }
     clipped
+}
+
+/// [`super::portable::line_entries`]: a low-overhead tail-predicated loop
+/// (`WLSTP.32`, `LETP`) over four raw values at a time (`VIDUP`): the
+/// product's high word (`VMULH`, `VMUL`, the high word one less where the
+/// product is negative with a zero low word), the rounding shift (`VRSHL`),
+/// `beta` added saturating (`VQADD`), the negative values' slope (`VMULH.U32`
+/// of the magnitude, a rounding shift by 2, negated, `VPSEL`), the rounding
+/// shift by 16 ties away from zero (`VQADD` of the sign, `VRSHR`), the
+/// offset, the clip flag (`VCMP.U32 HI`), the clamp to a byte (`VQSHLU`,
+/// `VSHR`), its top bit flipped and the entries stored (`VSTRH.32`).
+#[inline]
+pub fn line_entries(line: &super::LineWords, first: i32, dst: &mut [u16]) {
+    // SAFETY: writes the `dst.len()` halfwords of `dst` (the last
+    // iteration's lanes past them predicated off: not written) and reads the
+    // 28 bytes of `line`; saves nothing on the stack and declares every
+    // register it changes.
+    unsafe {
+        asm!(
+            "ldr r3, [r11, #8]",
+            "vdup.32 q7, r3",
+            "ldr r3, [r11, #20]",
+            "vdup.32 q5, r3",
+            "ldrd r9, r2, [r11]",
+            "ldrd r3, r4, [r11, #12]",
+            "ldr r5, [r11, #24]",
+            "mov.w r8, #255",
+            "vmov.i32 q6, #0x80",
+            "wlstp.32 lr, r10, 2f",
+            "1:",
+            "vidup.u32 q0, r0, #1",
+            "vmul.i32 q1, q0, r9",
+            "vsub.i32 q1, q1, r2",
+            "vmulh.s32 q2, q1, q7",
+            "vmul.i32 q3, q1, q7",
+            "vshr.s32 q4, q2, #31",
+            "vpt.i32 eq, q3, zr",
+            "vaddt.i32 q2, q2, q4",
+            "vrshl.s32 q2, r3",
+            "vqadd.s32 q2, q2, r4",
+            "vabs.s32 q3, q2",
+            "vmulh.u32 q3, q3, q5",
+            "vrshr.u32 q3, q3, #2",
+            "vneg.s32 q3, q3",
+            "vcmp.s32 lt, q2, zr",
+            "vpsel q2, q3, q2",
+            "vshr.s32 q3, q2, #31",
+            "vqadd.s32 q2, q2, q3",
+            "vrshr.s32 q2, q2, #16",
+            "vadd.i32 q2, q2, r5",
+            "vcmp.u32 hi, q2, r8",
+            "vqshlu.s32 q2, q2, #24",
+            "vshr.u32 q2, q2, #24",
+            "veor q2, q2, q6",
+            "vpst",
+            "vorrt.i32 q2, #0x100",
+            "vstrh.32 q2, [r1], #8",
+            "letp lr, 1b",
+            "2:",
+            in("r11") line as *const super::LineWords,
+            inout("r0") first => _,
+            inout("r1") dst.as_mut_ptr() => _,
+            in("r10") dst.len(),
+            out("r9") _, out("r2") _, out("r3") _, out("r4") _, out("r5") _,
+            out("r8") _, out("lr") _,
+            out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+            out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+            out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+            out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+            out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+            out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+            out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+            out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+            options(nostack),
+        );
+    }
 }
 
 /// [`super::portable::moments`]: a low-overhead tail-predicated loop
@@ -559,4 +1212,54 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
         );
     }
     count
+}
+
+/// [`super::portable::Buffer`] left uninitialised until
+/// [`Buffer::filled`] fills the bytes it hands out, 16 a store.
+pub struct Buffer<const N: usize>([MaybeUninit<u8>; N]);
+
+impl<const N: usize> Buffer<N> {
+    /// A buffer of `N` bytes, none of them written.
+    #[inline]
+    pub fn new() -> Self {
+        Buffer([MaybeUninit::uninit(); N])
+    }
+
+    /// The first `len` bytes, each set to `byte` (a low-overhead
+    /// tail-predicated loop of `VSTRB.8`).
+    ///
+    /// # Panics
+    /// If `len > N`.
+    #[inline]
+    pub fn filled(&mut self, len: usize, byte: u8) -> &mut [u8] {
+        assert!(len <= N);
+        let at = self.0.as_mut_ptr().cast::<u8>();
+        // SAFETY: writes the first `len` bytes of the buffer (the last
+        // iteration's lanes past them predicated off: not written), then
+        // hands out exactly those bytes, all initialised, for as long as the
+        // buffer is borrowed.
+        unsafe {
+            asm!(
+                "vdup.8 q0, {b}",
+                "wlstp.8 lr, {n}, 2f",
+                "1:",
+                "vstrb.8 q0, [{d}], #16",
+                "letp lr, 1b",
+                "2:",
+                d = inout(reg) at => _,
+                n = in(reg) len,
+                b = in(reg) u32::from(byte),
+                out("lr") _,
+                out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+                options(nostack),
+            );
+            core::slice::from_raw_parts_mut(at, len)
+        }
+    }
+}
+
+impl<const N: usize> Default for Buffer<N> {
+    fn default() -> Self {
+        Self::new()
+    }
 }

@@ -1,6 +1,6 @@
-//! The Helium backend's register block defined in portable Rust: what the
-//! inline assembly (`mve/asm.rs`) computes, run on every other target so
-//! that the host tests check the backend's arithmetic.
+//! The Helium backend's kernels defined in portable Rust: what the inline
+//! assembly (`mve/asm.rs`) computes, run on every other target so that the
+//! host tests check the backend's arithmetic.
 
 use super::PIXELS;
 
@@ -49,6 +49,38 @@ pub fn sum(w: &[u8]) -> i32 {
     w.iter().map(|&b| b as i8 as i32).sum()
 }
 
+/// The largest of `offsets` whose bit is set in `lanes`, 0 for none
+/// (`VMAXV.U8` predicated by the lanes): what [`gather`] reads past a
+/// step's start.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::max_offset;
+/// let offsets: [u8; 16] = core::array::from_fn(|l| 10 * l as u8);
+/// assert_eq!(max_offset(&offsets, 0x00F0), 70);
+/// assert_eq!(max_offset(&offsets, 0), 0);
+/// ```
+#[inline]
+pub fn max_offset(offsets: &[u8; 16], lanes: u16) -> u32 {
+    let set = offsets
+        .iter()
+        .enumerate()
+        .filter(|&(l, _)| lanes >> l & 1 == 1);
+    set.map(|(_, &o)| u32::from(o)).max().unwrap_or(0)
+}
+
+/// The largest of `offsets` (two `VMAXV.U16`): what [`gather_wide`] reads
+/// past a step's start.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::max_wide_offset;
+/// let offsets: [u16; 16] = core::array::from_fn(|l| 1000 - l as u16);
+/// assert_eq!(max_wide_offset(&offsets), 1000);
+/// ```
+#[inline]
+pub fn max_wide_offset(offsets: &[u16; 16]) -> u32 {
+    offsets.iter().map(|&o| u32::from(o)).max().unwrap_or(0)
+}
+
 /// The gather of a patch or a weight layout (`VLDRB.U8` with byte offsets,
 /// predicated by `lanes`, then `VSTRB.8`): for `k < count`, the 16 bytes at
 /// `dst[k STEP ..]` are `src[k step + offsets[l]]` where bit `l` of `lanes`
@@ -87,6 +119,207 @@ pub fn gather<const STEP: usize>(
             };
         }
     }
+}
+
+/// [`gather`] with halfword offsets and every lane set (two `VLDRB.U16`
+/// gathers of eight lanes, each stored by a `VSTRB.16`): for `k < count`,
+/// the 16 bytes at `dst[k STEP ..]` are `src[k step + offsets[l]]`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::gather_wide;
+/// let src: Vec<u8> = (0..=255).cycle().take(700).collect();
+/// let offsets: [u16; 16] = core::array::from_fn(|l| 40 * l as u16);
+/// let mut dst = [0u8; 32];
+/// gather_wide::<16>(&src, 1, &offsets, &mut dst, 2);
+/// assert_eq!(dst[..3], [0, 40, 80]);
+/// assert_eq!(dst[16 + 15], (600 + 1) as u8);
+/// ```
+///
+/// # Panics
+/// If a read or a write falls outside its slice.
+#[inline]
+pub fn gather_wide<const STEP: usize>(
+    src: &[u8],
+    step: usize,
+    offsets: &[u16; 16],
+    dst: &mut [u8],
+    count: usize,
+) {
+    for k in 0..count {
+        let (s, d) = (&src[k * step..], &mut dst[k * STEP..][..16]);
+        for (d, &o) in d.iter_mut().zip(offsets) {
+            *d = s[o as usize];
+        }
+    }
+}
+
+/// The sums of [`pixel_store`]: sixteen consecutive output pixels of one
+/// output channel of a transposed convolution's class, in the lanes
+/// (`VLDRB.S32` of four pixels' bytes, `VMLA.I32` by each weight): for pixel `i < 16`, `acc[i] = bias + sum over
+/// channels c < channels, taps t < 4 of w[4 c + t] * band[c plane + at[t] +
+/// i]` (int8 bytes, sums modulo `2^32`), `at = [0, 1, width, width + 1]`.
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::pixel_block;
+/// let band: Vec<u8> = (0..80).collect();
+/// let acc = pixel_block(&band, 32, 20, &[1, 0, 0, 2, 0, 0, 0, 0], 2, 5);
+/// assert_eq!(acc[3], 5 + 3 + 2 * (21 + 3));
+/// ```
+///
+/// # Panics
+/// If a read falls outside `band` or `weights` holds fewer than `4
+/// channels` bytes.
+#[inline]
+pub fn pixel_block(
+    band: &[u8],
+    plane: usize,
+    width: usize,
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+) -> [i32; 16] {
+    let mut acc = [bias; 16];
+    for (c, w) in weights[..4 * channels].chunks_exact(4).enumerate() {
+        for (&w, at) in w.iter().zip([0, 1, width, width + 1]) {
+            let row = &band[c * plane + at..][..16];
+            for (a, &x) in acc.iter_mut().zip(row) {
+                *a = a.wrapping_add(i32::from(x as i8) * i32::from(w as i8));
+            }
+        }
+    }
+    acc
+}
+
+/// [`pixel_block`] and the requantization of its sums: the first `n` (1 to
+/// 16) by [`requantize4`] four at a time with `requant = [multiplier, 32 -
+/// shift, zero point]` (shift 33 to 62), pixel `i` into `output[first + 2
+/// i]`. Returns the clipped count.
+///
+/// # Panics
+/// As [`pixel_block`], or if `n` or the shift is out of range or a pixel's
+/// output falls outside `output`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=16).contains(&n) && (-30..=-1).contains(&requant[1]));
+    let acc = pixel_block(band, plane, width, weights, channels, bias);
+    let shift = (-requant[1]) as u32;
+    let mut clipped = 0;
+    for (g, sums) in acc
+        .chunks_exact(PIXELS)
+        .enumerate()
+        .take(n.div_ceil(PIXELS))
+    {
+        let offsets: [u32; PIXELS] =
+            core::array::from_fn(|i| (first + 2 * (PIXELS * g + i)) as u32);
+        let sums = [sums[0], sums[1], sums[2], sums[3]];
+        let k = (n - PIXELS * g).min(PIXELS);
+        clipped += requantize4(
+            sums,
+            requant[0],
+            1 << (shift - 1),
+            shift,
+            requant[2],
+            output,
+            &offsets,
+            k,
+        );
+    }
+    clipped
+}
+
+/// Eight consecutive output pixels of one output channel of a 4 x 4
+/// convolution with stride 2, in the lanes, and their requantization
+/// (`LDRSB` of each weight, two `VLDRB.S32` gathers of four pixels' bytes,
+/// `VMLA.I32`; then as [`pixel_store`]): for pixel `i < 8`, `acc[i] = bias +
+/// sum over channels c < channels, ky, kx < 4 of w[16 c + 4 ky + kx] *
+/// band[c plane + ky width + kx + 2 i]` (int8 bytes, sums modulo `2^32`),
+/// the first `n` (1 to 8) requantized by [`requantize4`] with `requant`
+/// (as [`pixel_store`]'s), pixel `i` into `output[first + i]`. Returns the
+/// clipped count.
+///
+/// # Panics
+/// If a read falls outside `band` or `weights`, `n` or the shift is out of
+/// range, or a pixel's output falls outside `output`.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn pixel_store_down(
+    band: &[u8],
+    (plane, width): (usize, usize),
+    weights: &[u8],
+    channels: usize,
+    bias: i32,
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, n): (usize, usize),
+) -> u32 {
+    assert!((1..=8).contains(&n) && (-30..=-1).contains(&requant[1]));
+    let mut acc = [bias; 8];
+    for (c, w) in weights[..16 * channels].chunks_exact(16).enumerate() {
+        for (k, &w) in w.iter().enumerate() {
+            let at = c * plane + (k / 4) * width + k % 4;
+            for (i, a) in acc.iter_mut().enumerate() {
+                *a = a.wrapping_add(i32::from(band[at + 2 * i] as i8) * i32::from(w as i8));
+            }
+        }
+    }
+    let shift = (-requant[1]) as u32;
+    let mut clipped = 0;
+    for (g, sums) in acc
+        .chunks_exact(PIXELS)
+        .enumerate()
+        .take(n.div_ceil(PIXELS))
+    {
+        let offsets: [u32; PIXELS] = core::array::from_fn(|i| (first + PIXELS * g + i) as u32);
+        let sums = [sums[0], sums[1], sums[2], sums[3]];
+        let k = (n - PIXELS * g).min(PIXELS);
+        clipped += requantize4(
+            sums,
+            requant[0],
+            1 << (shift - 1),
+            shift,
+            requant[2],
+            output,
+            &offsets,
+            k,
+        );
+    }
+    clipped
+}
+
+/// [`pixel_store_down`] of one input channel for two output channels:
+/// `weights` their 16 bytes each one after the other, `params = [bias,
+/// multiplier, 32 - shift, zero point]` of the first then the second,
+/// pixel `i` of the first into `output[first + i]` and of the second into
+/// `output[second + i]`. Returns the clipped count.
+///
+/// # Panics
+/// As [`pixel_store_down`] for either.
+#[inline]
+pub fn pixel_store_down2(
+    band: &[u8],
+    width: usize,
+    weights: &[u8],
+    params: &[i32; 8],
+    output: &mut [u8],
+    (first, second, n): (usize, usize, usize),
+) -> u32 {
+    let mut clipped = 0;
+    for (j, at) in [first, second].into_iter().enumerate() {
+        let p = &params[4 * j..][..4];
+        let (w, requant) = (&weights[16 * j..][..16], [p[1], p[2], p[3]]);
+        clipped += pixel_store_down(band, (0, width), w, 1, p[0], &requant, output, (at, n));
+    }
+    clipped
 }
 
 /// The gather of a transposed convolution's patch (four `VLDRB.U8` with
@@ -176,49 +409,108 @@ pub fn requantize4(
     clipped
 }
 
-/// `dst.copy_from_slice(src)` (a tail-predicated loop of `VLDRB.U8` and
-/// `VSTRB.8`).
+/// `rows` rows of `width` bytes of `src` (one after the other) copied into
+/// `dst`, `stride` bytes apart (per row a tail-predicated loop of
+/// `VLDRB.U8` and `VSTRB.8`).
+///
+/// ```
+/// use cat_int8::kernels::mve::portable::copy_rows;
+/// let mut dst = [0u8; 7];
+/// copy_rows(&[1, 2, 3, 4], 2, &mut dst, 5, 2);
+/// assert_eq!(dst, [1, 2, 0, 0, 0, 3, 4]);
+/// ```
 ///
 /// # Panics
-/// If the lengths differ.
+/// If a row falls outside its slice.
 #[inline]
-pub fn copy(src: &[u8], dst: &mut [u8]) {
-    dst.copy_from_slice(src);
+pub fn copy_rows(src: &[u8], width: usize, dst: &mut [u8], stride: usize, rows: usize) {
+    for r in 0..rows {
+        dst[r * stride..][..width].copy_from_slice(&src[r * width..][..width]);
+    }
 }
 
-/// [`block`] then [`requantize4`] of both channels' sums: the folded
-/// biases, requantizations and output planes of `pair`, the pixels of
-/// `pixels`, into `output`. Returns the clipped count.
+/// The patch `p` through every pair of output channels of `pairs`: for
+/// pair `k`, [`block`] of weight rows `2 k` and `2 k + 1` of `weights`
+/// (`taps` bytes each; the last row alone for a lone channel) from the pair's folded biases, then
+/// [`requantize4`] of each of its channels' sums with its requantization
+/// into its plane at the pixels of `pixels`. Returns the clipped count.
 ///
 /// # Panics
-/// As [`block`], or if a pixel's output falls outside `output`.
+/// If `weights` holds fewer than `taps` bytes for each channel (see
+/// [`block`] for the patch), or a pixel's output falls outside `output`.
 #[inline]
-pub fn block_store(
+pub fn patch_store(
     p: &[u8],
-    w0: &[u8],
-    w1: &[u8],
-    pair: &super::Pair,
+    weights: &[u8],
+    taps: usize,
+    pairs: &super::Pairs,
     pixels: &super::Pixels,
     output: &mut [u8],
 ) -> u32 {
-    assert!(pair.end() <= output.len() && pixels.reach <= pair.plane_len);
-    let [b0, b1] = pair.bias;
-    let acc = block(p, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
     let mut clipped = 0;
-    for j in 0..1 + pair.two as usize {
-        let sums = [acc[4 * j], acc[4 * j + 1], acc[4 * j + 2], acc[4 * j + 3]];
-        clipped += requantize4(
-            sums,
-            pair.multiplier[j],
-            pair.round[j],
-            (-pair.neg_shift[j]) as u32,
-            pair.zero_point,
-            &mut output[pair.plane[j] as usize..],
-            &pixels.offsets,
-            pixels.n as usize,
-        );
+    for (k, pair) in pairs.pairs().iter().enumerate() {
+        let w0 = &weights[2 * k * taps..][..taps];
+        let w1 = &weights[(2 * k + pair.two as usize) * taps..][..taps];
+        let [b0, b1] = pair.bias;
+        let acc = block(p, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
+        for j in 0..1 + pair.two as usize {
+            let sums = [acc[4 * j], acc[4 * j + 1], acc[4 * j + 2], acc[4 * j + 3]];
+            clipped += requantize4(
+                sums,
+                pair.multiplier[j],
+                pair.round[j],
+                (-pair.neg_shift[j]) as u32,
+                pair.zero_point,
+                &mut output[pair.plane[j] as usize..],
+                &pixels.offsets,
+                pixels.n as usize,
+            );
+        }
     }
     clipped
+}
+
+/// The table entries of raw values `first ..` (one per entry of `dst`) of
+/// a channel's normalisation `line` (the DSP backend's `Line::apply` in
+/// the steps of the assembly): `x = n q - sum`, the high word of `x m`
+/// (less one where the product is negative with a zero low word), shifted
+/// right by `-neg_shift` rounding half up, `beta` added saturating; a
+/// negative `v` becomes `-round(|v| slope / 2^34)` (0 for a slope of 0:
+/// ReLU); then `t = round(v / 2^16)` ties away from zero plus `offset`, and
+/// the entry is `clamp(t, 0, 255) ^ 0x80`, with bit 8 set where `t` was
+/// outside `0 ..= 255`.
+///
+/// ```
+/// use cat_int8::kernels::mve::{portable::line_entries, LineWords};
+/// // v = 2^16 q 2^30 / 2^32 / 2 = 2^13 q, ReLU, t = round(q / 8) + 128.
+/// let line = LineWords::from_parts([1 << 16, 0, 1 << 30], 1, 0, 0, 128);
+/// let mut e = [0u16; 1];
+/// line_entries(&line, 8, &mut e);
+/// assert_eq!(e, [129 ^ 0x80]);
+/// line_entries(&line, -8, &mut e);
+/// assert_eq!(e, [128 ^ 0x80]);
+/// line_entries(&line, 127 * 8 + 4, &mut e); // t = 256: clipped to 255
+/// assert_eq!(e, [0x100 | (255 ^ 0x80)]);
+/// ```
+#[inline]
+pub fn line_entries(line: &super::LineWords, first: i32, dst: &mut [u16]) {
+    let shift = (-line.neg_shift) as u32;
+    for (i, e) in dst.iter_mut().enumerate() {
+        let q = first.wrapping_add(i as i32);
+        let x = line.n.wrapping_mul(q).wrapping_sub(line.sum);
+        let p = x as i64 * line.multiplier as i64;
+        let high = (p + (p >> 63)) >> 32;
+        let r = ((high + (1 << shift >> 1)) >> shift) as i32;
+        let mut v = r.saturating_add(line.beta);
+        if v < 0 {
+            let hi = (u64::from(v.unsigned_abs()) * u64::from(line.slope)) >> 32;
+            v = -(((hi + 2) >> 2) as i32);
+        }
+        let v = v.saturating_add(v >> 31) as i64;
+        let t = ((v + (1 << 15)) >> 16) as i32 + line.offset;
+        let clipped = u16::from(t as u32 > 255);
+        *e = (t.clamp(0, 255) as u16 ^ 0x80) | clipped << 8;
+    }
 }
 
 /// The moments of at most `2^16` raw int8 values (`VADDVA.S8`,
@@ -267,4 +559,41 @@ pub fn lookup(values: &mut [u8], table: &[u16; 256]) -> u32 {
         *b = e as u8;
     }
     count
+}
+
+/// A stack buffer of `N` bytes that hands out filled prefixes: here zeroed
+/// whole when made; the assembly's twin leaves it unwritten and writes only
+/// what [`Buffer::filled`] hands out.
+pub struct Buffer<const N: usize>([u8; N]);
+
+impl<const N: usize> Buffer<N> {
+    /// A buffer of `N` bytes.
+    #[inline]
+    pub fn new() -> Self {
+        Buffer([0; N])
+    }
+
+    /// The first `len` bytes, each set to `byte`.
+    ///
+    /// ```
+    /// use cat_int8::kernels::mve::portable::Buffer;
+    /// let mut b = Buffer::<32>::new();
+    /// b.filled(8, 7)[0] = 1;
+    /// assert_eq!(b.filled(10, 0), [0; 10]);
+    /// ```
+    ///
+    /// # Panics
+    /// If `len > N`.
+    #[inline]
+    pub fn filled(&mut self, len: usize, byte: u8) -> &mut [u8] {
+        let bytes = &mut self.0[..len];
+        bytes.fill(byte);
+        bytes
+    }
+}
+
+impl<const N: usize> Default for Buffer<N> {
+    fn default() -> Self {
+        Self::new()
+    }
 }
