@@ -15,8 +15,17 @@ usage: elf-sections.py [--board qemu-mps2-an500|stm32h743|qemu-mps3-an547] ELF
 - qemu-mps3-an547 (Cortex-M55 in QEMU): the same for the regions of
   firmware/boards/qemu-mps3-an547/memory.x (ITCM, the 2 MiB SRAM of the model and map, the
   4 MiB SRAM of the data and the stack).
+
+On every board it also checks that no function's stack frame is larger than the MPU guard
+below the stack (the image's `STACK_GUARD_BYTES`, firmware/src/fault.rs), so that no frame
+can step over the guard: the frames are read from the disassembly (`llvm-objdump`), the
+largest immediate by which a function lowers `sp`; a function that lowers it by a register
+(a frame of run-time size) fails the check.
 """
+import re
+import shutil
 import struct
+import subprocess
 import sys
 
 KIB = 1024
@@ -45,18 +54,85 @@ SHT_NOBITS = 8
 SHF_ALLOC = 2
 
 
-def sections(path):
+SHT_SYMTAB = 2
+
+
+def elf(path):
+    """The file's bytes and its section headers (name, type, flags, addr, offset, size,
+    link, info, addralign, entsize)."""
     data = open(path, "rb").read()
     if data[:4] != b"\x7fELF" or data[4] != 1:
         sys.exit(f"{path}: not a 32-bit ELF file")
     (shoff,) = struct.unpack_from("<I", data, 0x20)
-    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x2E)
-    headers = [struct.unpack_from("<IIIIII", data, shoff + i * shentsize) for i in range(shnum)]
+    shentsize, shnum, _ = struct.unpack_from("<HHH", data, 0x2E)
+    return data, [struct.unpack_from("<10I", data, shoff + i * shentsize) for i in range(shnum)]
+
+
+def c_string(data, start):
+    return data[start:data.index(b"\0", start)].decode()
+
+
+def sections(path):
+    data, headers = elf(path)
+    (shstrndx,) = struct.unpack_from("<H", data, 0x32)
     strtab = headers[shstrndx][4]
-    for name, typ, flags, addr, _, size in headers:
+    for name, typ, flags, addr, _, size, *_ in headers:
         if flags & SHF_ALLOC and size:
-            start = strtab + name
-            yield data[start:data.index(b"\0", start)].decode(), typ, addr, size
+            yield c_string(data, strtab + name), typ, addr, size
+
+
+def symbol_u32(path, wanted):
+    """The 32-bit value stored at symbol `wanted` (from its section's bytes in the file),
+    or None when the image has no such symbol."""
+    data, headers = elf(path)
+    for typ, offset, size, link in ((h[1], h[4], h[5], h[6]) for h in headers):
+        if typ != SHT_SYMTAB:
+            continue
+        names = headers[link][4]
+        for k in range(0, size, 16):
+            name, value, _, _, _, shndx = struct.unpack_from("<IIIBBH", data, offset + k)
+            if c_string(data, names + name) == wanted and shndx < len(headers):
+                sec = headers[shndx]
+                return struct.unpack_from("<I", data, sec[4] + value - sec[3])[0]
+    return None
+
+
+def objdump():
+    """llvm-objdump: on the PATH, or rustup's llvm-tools component."""
+    tool = shutil.which("llvm-objdump")
+    if tool is None:
+        sysroot = subprocess.run(["rustc", "--print", "sysroot"], capture_output=True, text=True)
+        host = re.search(r"host: (\S+)", subprocess.run(["rustc", "-vV"], capture_output=True,
+                                                        text=True).stdout)
+        cand = f"{sysroot.stdout.strip()}/lib/rustlib/{host.group(1) if host else ''}/bin/llvm-objdump"
+        tool = cand if shutil.which(cand) else None
+    if tool is None:
+        sys.exit("elf-sections.py: llvm-objdump not found (Debian package llvm, or "
+                 "`rustup component add llvm-tools`)")
+    return tool
+
+
+FUNCTION = re.compile(r"^[0-9a-f]+ <(.+)>:$")
+SP_BY_IMMEDIATE = re.compile(r"\bsub[a-z.]*\s+sp,\s*(?:sp,\s*)?#(0x[0-9a-f]+|\d+)")
+SP_BY_REGISTER = re.compile(r"\bsub[a-z.]*\s+sp,\s*(?:sp,\s*)?(r\d+|lr|ip)\b")
+
+
+def stack_frames(path):
+    """(largest frame in bytes, its function, functions with run-time frames)."""
+    out = subprocess.run([objdump(), "-d", "--no-show-raw-insn", path], capture_output=True,
+                         text=True, check=True).stdout
+    best, where, dynamic, function = 0, "?", [], "?"
+    for line in out.splitlines():
+        m = FUNCTION.match(line)
+        if m:
+            function = m.group(1)
+            continue
+        m = SP_BY_IMMEDIATE.search(line)
+        if m and int(m.group(1), 0) > best:
+            best, where = int(m.group(1), 0), function
+        if SP_BY_REGISTER.search(line):
+            dynamic.append(function)
+    return best, where, dynamic
 
 
 def region_of(regions, addr, size):
@@ -111,6 +187,17 @@ def main(argv):
         )
         if flash > FLASH_BUDGET or ram > RAM_BLOCK_BUDGET or stack > DTCM_BUDGET:
             failures.append("the firmware does not fit the STM32H743 budget")
+    guard = symbol_u32(path, "STACK_GUARD_BYTES")
+    frame, function, dynamic = stack_frames(path)
+    print(f"largest stack frame {frame} B ({frame / KIB:.1f} KiB, in {function}); "
+          f"MPU guard below the stack {guard} B")
+    if guard is None:
+        failures.append("no STACK_GUARD_BYTES symbol in the image")
+    elif frame > guard:
+        failures.append(f"a stack frame of {frame} B ({function}) could step over the "
+                        f"{guard} B stack guard")
+    if dynamic:
+        failures.append(f"stack frames of run-time size in {', '.join(sorted(set(dynamic)))}")
     if failures:
         sys.exit("FAILED: " + "; ".join(failures))
 

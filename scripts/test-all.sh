@@ -20,6 +20,8 @@ need=()
 command -v qemu-system-arm >/dev/null || need+=(qemu-system-arm)
 command -v qemu-aarch64 >/dev/null || need+=(qemu-user)
 command -v aarch64-linux-gnu-gcc >/dev/null || need+=(gcc-aarch64-linux-gnu libc6-dev-arm64-cross)
+# llvm-objdump: scripts/elf-sections.py reads the firmware's stack frames from its code.
+command -v llvm-objdump >/dev/null || need+=(llvm)
 if [ ${#need[@]} -gt 0 ]; then
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
   $SUDO apt-get update -qq
@@ -66,7 +68,7 @@ cargo clippy -p cat-int8 --no-default-features --target thumbv7em-none-eabihf --
 # ... and the Helium assembly only for Armv8.1-M with MVE (the Cortex-M55).
 RUSTFLAGS="-C target-cpu=cortex-m55" cargo clippy -p cat-int8 --no-default-features --target thumbv8m.main-none-eabihf -- -D warnings
 
-step "firmware: release builds of the boards and memory use by section (the QEMU runs are in tests/tests/firmware.rs)"
+step "firmware: release builds of the boards, memory use by section and the largest stack frame against the stack guard (the QEMU runs are in tests/tests/firmware.rs)"
 (cd firmware && cargo build --release)
 python3 scripts/elf-sections.py --board qemu-mps2-an500 target/thumbv7em-none-eabihf/release/firmware
 (cd firmware && cargo build --release --no-default-features --features qemu-mps3-an547 --target thumbv8m.main-none-eabihf)

@@ -6,10 +6,12 @@
 //! the RAM instead of into `.bss`. [`guard_stack`] makes the [`GUARD_BYTES`] below the
 //! stack's bottom (addresses that hold no RAM on any of the boards) an MPU region that
 //! faults on a write: no access on the Cortex-M7 (PMSAv7), read-only on the Cortex-M55
-//! (PMSAv8, which has no no-access encoding). The guard is larger than the largest stack
-//! frame of the image (about 30 KiB, in the CAT's kernels), so a frame cannot step over
-//! it; the rest of the address map keeps the default attributes (`PRIVDEFENA`), so
-//! nothing else changes. MemManage is left disabled: the fault escalates to HardFault,
+//! (PMSAv8, which has no no-access encoding). The guard is at least the largest stack
+//! frame of the image (42.5 KiB on the Cortex-M7 and 119.5 KiB on the Cortex-M55, in the
+//! CAT's convolutions; `scripts/elf-sections.py` checks every image of the test command
+//! against the [`STACK_GUARD_BYTES`] it holds), so a frame cannot step over it; the rest
+//! of the address map keeps the default attributes (`PRIVDEFENA`), so nothing else
+//! changes. MemManage is left disabled: the fault escalates to HardFault,
 //! during which the MPU is off (`HFNMIENA` clear).
 //!
 //! # HardFault
@@ -29,9 +31,20 @@ use core::sync::atomic::Ordering;
 use cortex_m::peripheral::{MPU, SCB};
 use cortex_m_rt::ExceptionFrame;
 
-/// Bytes of the MPU guard region below the stack (a power of two, at least the largest
-/// stack frame of the image).
-pub const GUARD_BYTES: u32 = 32 * 1024;
+/// Bytes of the MPU guard region below the stack: a power of two (PMSAv7's region sizes),
+/// at least the largest stack frame of the image.
+#[cfg(not(feature = "qemu-mps3-an547"))]
+pub const GUARD_BYTES: u32 = 64 * 1024;
+/// Bytes of the MPU guard region below the stack: at least the largest stack frame of the
+/// image (the Helium convolutions keep their bands and patches on the stack).
+#[cfg(feature = "qemu-mps3-an547")]
+pub const GUARD_BYTES: u32 = 128 * 1024;
+
+/// [`GUARD_BYTES`] as a symbol of the image, for `scripts/elf-sections.py`, which checks
+/// that no function's stack frame is larger.
+#[used]
+#[unsafe(no_mangle)]
+pub static STACK_GUARD_BYTES: u32 = GUARD_BYTES;
 
 extern "C" {
     /// The stack's bottom (lowest address), from `memory.x`.
