@@ -63,6 +63,47 @@ macro_rules! mac_loop {
     };
 }
 
+/// One channel's requantization in [`patch_store`]: its four sums (`$q`) by
+/// the multiplier `$m` and the negated shift `$s` (high word, rounding
+/// shift, zero point r12, clamp to int8), stored through the offsets q7 at
+/// the plane `$plane` for the first r5 pixels, the clipped lanes counted
+/// into q6 (r6 holds 1). Uses q2 to q5.
+macro_rules! requant_store {
+    ($q:literal, $m:literal, $s:literal, $plane:literal) => {
+        concat!(
+            "vdup.32 q2, ",
+            $m,
+            "\n",
+            "vmulh.s32 q3, ",
+            $q,
+            ", q2\n",
+            "vmul.i32 q4, ",
+            $q,
+            ", q2\n",
+            // high -= 1 where high < 0 and low == 0.
+            "vshr.s32 q5, q3, #31\n",
+            "vpt.i32 eq, q4, zr\n",
+            "vaddt.i32 q3, q3, q5\n",
+            // (high + 2^(s - 33)) >> (s - 32), the zero point.
+            "vrshl.s32 q3, ",
+            $s,
+            "\n",
+            "vadd.i32 q3, q3, r12\n",
+            // The clamp to int8.
+            "vqshl.s32 q4, q3, #24\n",
+            "vshr.s32 q4, q4, #24\n",
+            "vctp.32 r5\n",
+            "vpstt\n",
+            "vstrbt.32 q4, [",
+            $plane,
+            ", q7]\n",
+            "vcmpt.i32 ne, q4, q3\n",
+            "vpst\n",
+            "vaddt.i32 q6, q6, r6\n",
+        )
+    };
+}
+
 /// The eight `VMLADAVA.S8` of a chunk: pixels q0 to q3 times weights q4 and q5.
 macro_rules! mac_8 {
     () => {
@@ -995,41 +1036,23 @@ pub fn patch_store(
             "vmov q0[3], q0[1], r2, r8",
             "vmov q1[2], q1[0], r10, lr",
             "vmov q1[3], q1[1], r12, r6",
+            // The pair's multipliers (r0, r1), shifts (r3, r4), zero point
+            // (r12) and planes (r8, r9, the output added); the pixels (r5).
             "ldr r10, [r11, #12]",
             "ldrd r5, r2, [r11, #20]",
-            "ldr r3, [r10, #32]",
-            "ldr r12, [r10, #44]",
-            "movs r1, #1",
-            // Channel 0, then channel 1 if the pair stores two (r10 four
-            // bytes on: its fields).
-            "5:",
-            "ldr r0, [r10, #8]",
-            "vdup.32 q2, r0",
-            "vmulh.s32 q3, q0, q2",
-            "vmul.i32 q4, q0, q2",
-            // high -= 1 where high < 0 and low == 0.
-            "vshr.s32 q5, q3, #31",
-            "vpt.i32 eq, q4, zr",
-            "vaddt.i32 q3, q3, q5",
-            // (high + 2^(s - 33)) >> (s - 32), the zero point.
-            "ldr r0, [r10, #24]",
-            "vrshl.s32 q3, r0",
-            "vadd.i32 q3, q3, r3",
-            // The clamp to int8.
-            "vqshl.s32 q4, q3, #24",
-            "vshr.s32 q4, q4, #24",
-            "ldr r0, [r10, #36]",
-            "add r0, r0, r2",
-            "vctp.32 r5",
-            "vpstt",
-            "vstrbt.32 q4, [r0, q7]",
-            "vcmpt.i32 ne, q4, q3",
-            "vpst",
-            "vaddt.i32 q6, q6, r1",
-            "vmov q0, q1",
-            "adds r10, r10, #4",
-            "subs r12, r12, #1",
-            "bpl 5b",
+            "ldrd r0, r1, [r10, #8]",
+            "ldrd r3, r4, [r10, #24]",
+            "ldrd r8, r9, [r10, #36]",
+            "ldr r12, [r10, #32]",
+            "add r8, r8, r2",
+            "add r9, r9, r2",
+            "movs r6, #1",
+            requant_store!("q0", "r0", "r3", "r8"),
+            // Channel 1 if the pair stores two.
+            "ldr r0, [r10, #44]",
+            "cbz r0, 6f",
+            requant_store!("q1", "r1", "r4", "r9"),
+            "6:",
             // The next pair, one fewer left.
             "ldrd r0, r1, [r11, #12]",
             "adds r0, r0, #{size}",
