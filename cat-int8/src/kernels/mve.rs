@@ -513,24 +513,31 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
             // Where the pixels' outputs go in a channel's plane (the last
             // one's again past `n`). (A loop, not `array::from_fn`: its
             // closure is not always inlined, and then costs a call a pixel.)
+            // The largest of the first `n` plus one found on the way (not
+            // by `Pixels::new`'s loop over them).
             let mut offsets = [0u32; PIXELS];
-            let (mut y, mut x, mut last) = (p0 / nx, p0 % nx, 0);
+            let (mut y, mut x, mut last, mut reach) = (p0 / nx, p0 % nx, 0, 0);
             for (i, offset) in offsets.iter_mut().enumerate() {
                 if i < n {
                     last = match s.kind {
                         StageKind::Down => y * s.out_width + x,
                         StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                    };
+                    } as u32;
+                    reach = reach.max(last + 1);
                     x += 1;
                     if x == nx {
                         (y, x) = (y + 1, 0);
                     }
                 }
-                *offset = last as u32;
+                *offset = last;
             }
             let weights = &weights[..s.out_channels * taps];
             if paired {
-                let group = Pixels::new(offsets, n);
+                let group = Pixels {
+                    offsets,
+                    n: n as u32,
+                    reach,
+                };
                 clipped += u64::from(patch_store(patch, weights, taps, &pairs, &group, output));
                 continue;
             }
