@@ -510,34 +510,9 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 (p0, n, nx),
                 patch,
             );
-            // Where the pixels' outputs go in a channel's plane (the last
-            // one's again past `n`). (A loop, not `array::from_fn`: its
-            // closure is not always inlined, and then costs a call a pixel.)
-            // The largest of the first `n` plus one found on the way (not
-            // by `Pixels::new`'s loop over them).
-            let mut offsets = [0u32; PIXELS];
-            let (mut y, mut x, mut last, mut reach) = (p0 / nx, p0 % nx, 0, 0);
-            for (i, offset) in offsets.iter_mut().enumerate() {
-                if i < n {
-                    last = match s.kind {
-                        StageKind::Down => y * s.out_width + x,
-                        StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                    } as u32;
-                    reach = reach.max(last + 1);
-                    x += 1;
-                    if x == nx {
-                        (y, x) = (y + 1, 0);
-                    }
-                }
-                *offset = last;
-            }
+            let group = patch_pixels(s, class, (p0, n, nx));
             let weights = &weights[..s.out_channels * taps];
             if paired {
-                let group = Pixels {
-                    offsets,
-                    n: n as u32,
-                    reach,
-                };
                 clipped += u64::from(patch_store(patch, weights, taps, &pairs, &group, output));
                 continue;
             }
@@ -549,12 +524,61 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 let (b0, b1) = (bias[o], bias[second]);
                 let acc = block(patch, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
                 for (j, sums) in acc.chunks_exact(PIXELS).enumerate().take(1 + second - o) {
-                    clipped += store(layer, o + j, sums, &offsets, n, output);
+                    clipped += store(layer, o + j, sums, &group.offsets, n, output);
                 }
             }
         }
     }
     Some(clipped)
+}
+
+/// Where pixels `p0 .. p0 + n` of class `(py, px)` (a grid of `nx` columns)
+/// go in a channel's plane of an output of shape `s` (the last one's again
+/// past `n`), with their reach (the largest plus one). Pixels in one row of
+/// the grid are a step apart (1, or 2 for a transposed convolution), the
+/// last the largest; others are found pixel by pixel.
+#[inline]
+fn patch_pixels(
+    s: &crate::config::StageShape,
+    (py, px): (usize, usize),
+    (p0, n, nx): (usize, usize, usize),
+) -> Pixels {
+    let (y, x) = (p0 / nx, p0 % nx);
+    let at = |y: usize, x: usize| {
+        (match s.kind {
+            StageKind::Down => y * s.out_width + x,
+            StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+        }) as u32
+    };
+    let mut offsets = [0u32; PIXELS];
+    // (Loops, not `array::from_fn`: its closure is not always inlined, and
+    // then costs a call a pixel.)
+    let reach = if x + n <= nx {
+        let (first, step) = (at(y, x), 1 + u32::from(s.kind == StageKind::Up));
+        for (i, offset) in offsets.iter_mut().enumerate() {
+            *offset = first + step * i.min(n.saturating_sub(1)) as u32;
+        }
+        offsets[PIXELS - 1] + u32::from(n > 0)
+    } else {
+        let (mut y, mut x, mut last, mut reach) = (y, x, 0, 0);
+        for (i, offset) in offsets.iter_mut().enumerate() {
+            if i < n {
+                last = at(y, x);
+                reach = reach.max(last + 1);
+                x += 1;
+                if x == nx {
+                    (y, x) = (y + 1, 0);
+                }
+            }
+            *offset = last;
+        }
+        reach
+    };
+    Pixels {
+        offsets,
+        n: n as u32,
+        reach,
+    }
 }
 
 /// The class `(py, px)` (a grid of `ny` x `nx` pixels) of a transposed
