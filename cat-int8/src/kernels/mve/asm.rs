@@ -104,18 +104,65 @@ macro_rules! requant_store {
     };
 }
 
-/// The eight `VMLADAVA.S8` of a chunk: pixels q0 to q3 times weights q4 and q5.
+/// The eight `VMLADAVA.S8` of a chunk (or with `"vmladav"` the eight
+/// `VMLADAV.S8`, which set the sums instead of adding to them): pixels q0
+/// to q3 times weights q4 and q5.
 macro_rules! mac_8 {
     () => {
+        mac_8!("vmladava")
+    };
+    ($op:literal) => {
         concat!(
-            "vmladava.s8 r0, q0, q4\n",
-            "vmladava.s8 r2, q1, q4\n",
-            "vmladava.s8 r4, q2, q4\n",
-            "vmladava.s8 r8, q3, q4\n",
-            "vmladava.s8 r10, q0, q5\n",
-            "vmladava.s8 r12, q1, q5\n",
-            "vmladava.s8 lr, q2, q5\n",
-            "vmladava.s8 r6, q3, q5\n",
+            $op,
+            ".s8 r0, q0, q4\n",
+            $op,
+            ".s8 r2, q1, q4\n",
+            $op,
+            ".s8 r4, q2, q4\n",
+            $op,
+            ".s8 r8, q3, q4\n",
+            $op,
+            ".s8 r10, q0, q5\n",
+            $op,
+            ".s8 r12, q1, q5\n",
+            $op,
+            ".s8 lr, q2, q5\n",
+            $op,
+            ".s8 r6, q3, q5\n",
+        )
+    };
+}
+
+/// [`mac_loop`] with the sums starting from zero instead of r0 to r6's
+/// values (used by [`patch_store`], which adds the biases afterwards): the
+/// first chunk, whole or the predicated tail, by `VMLADAV`. r9 holds the
+/// taps (at least 1), as for [`mac_loop`].
+macro_rules! mac_loop_from_zero {
+    () => {
+        concat!(
+            "subs r9, r9, #16\n",
+            "bhs 7f\n",
+            "adds r9, r9, #16\n",
+            "vctp.8 r9\n",
+            "vpstt\n",
+            "vldrbt.8 q4, [r3]\n",
+            "vldrbt.8 q5, [r5]\n",
+            "vldrb.8 q0, [r1]\n",
+            "vldrb.8 q1, [r1, #16]\n",
+            "vldrb.8 q2, [r1, #32]\n",
+            "vldrb.8 q3, [r1, #48]\n",
+            mac_8!("vmladav"),
+            "b 9f\n",
+            "7:\n",
+            "vldrb.8 q0, [r1], #16\n",
+            "vldrb.8 q1, [r1], #16\n",
+            "vldrb.8 q2, [r1], #16\n",
+            "vldrb.8 q3, [r1], #16\n",
+            "vldrb.8 q4, [r3], #16\n",
+            "vldrb.8 q5, [r5], #16\n",
+            mac_8!("vmladav"),
+            mac_loop!(),
+            "9:\n",
         )
     };
 }
@@ -961,8 +1008,8 @@ struct Job {
 }
 
 /// [`super::portable::patch_store`] in one block of Helium instructions:
-/// per pair [`block`]'s loop from the pair's biases, the eight sums moved
-/// into two vectors, then for each of its channels [`requantize4`]'s steps
+/// per pair [`block`]'s loop from zero (its first chunk by `VMLADAV`), the
+/// eight sums moved into two vectors and the pair's biases added, then for each of its channels [`requantize4`]'s steps
 /// with fewer instructions (the rounding add and the shift by one `VRSHL`,
 /// the clamp by a saturating `VQSHL` by 24 and an arithmetic shift back,
 /// the clipped lanes counted in a vector) and the scatter store into the
@@ -1023,22 +1070,19 @@ pub fn patch_store(
             "mla r5, r0, r9, r3",
             "add r0, r3, r9, lsl #1",
             "str r0, [r11, #4]",
-            "ldrd r0, r10, [r10]",
-            "mov r2, r0",
-            "mov r4, r0",
-            "mov r8, r0",
-            "mov r12, r10",
-            "mov lr, r10",
-            "mov r6, r10",
-            mac_loop!(),
-            // The sums as vectors: q0 the first channel's, q1 the second's.
+            mac_loop_from_zero!(),
+            // The sums as vectors: q0 the first channel's, q1 the second's,
+            // and the pair's biases added.
             "vmov q0[2], q0[0], r0, r4",
             "vmov q0[3], q0[1], r2, r8",
             "vmov q1[2], q1[0], r10, lr",
             "vmov q1[3], q1[1], r12, r6",
+            "ldr r10, [r11, #12]",
+            "ldrd r0, r1, [r10]",
+            "vadd.i32 q0, q0, r0",
+            "vadd.i32 q1, q1, r1",
             // The pair's multipliers (r0, r1), shifts (r3, r4), zero point
             // (r12) and planes (r8, r9, the output added); the pixels (r5).
-            "ldr r10, [r11, #12]",
             "ldrd r5, r2, [r11, #20]",
             "ldrd r0, r1, [r10, #8]",
             "ldrd r3, r4, [r10, #24]",
