@@ -37,10 +37,11 @@
 //!   of [`Requantizer`]'s high-word form, a scatter store). For shifts 33 to
 //!   62 (what quantizers write) one assembly block takes the patch through
 //!   every pair of output channels ([`patch_store`]): the register block
-//!   and the requantization of each pair with no call between them (the
-//!   rounding shift by one `VRSHL`, the clamp by `VQSHL`, the clipped
-//!   lanes counted in a vector); other shifts are requantized by
-//!   [`Requantizer`].
+//!   (from zero, the pair's biases added to its sum vectors) and the
+//!   requantization of the pair's two channels in one straight pass with
+//!   no call between them (the rounding shift by one `VRSHL`, the clamp by
+//!   `VQSHL`, the clipped lanes counted in a vector); other shifts are
+//!   requantized by [`Requantizer`].
 //! * A transposed convolution with one output channel (the last layer's)
 //!   puts 16 pixels of a row in the lanes instead ([`pixel_store`]: per tap
 //!   four `VLDRB.S32` of four pixels' input bytes, each multiplied by the
@@ -63,10 +64,10 @@
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.2 M
-//! instructions, 2.58 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 convolutions 0.32 instructions per MAC and the 4 x 4
-//! transposed ones 0.31, of which the first and last layers alone about 1.2
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 5.98 M
+//! instructions, 2.69 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.31 instructions per MAC and the 4 x 4
+//! transposed ones 0.29, of which the first and last layers alone about 1.2
 //! and 0.85; the normalisation 0.81 M); `cargo test -p tests --test
 //! cortex_m55 -- --nocapture` prints the counts by layer type.
 //! About a third of it is the register block's loop; most of the rest is
