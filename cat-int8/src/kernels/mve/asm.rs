@@ -26,6 +26,38 @@ use super::PIXELS;
 use core::arch::asm;
 use core::mem::MaybeUninit;
 
+/// A whole chunk's loads for [`mac_loop`]: the patch's four vectors into q0
+/// to q3 and the two weight rows' into q4 and q5, each pointer stepped on.
+macro_rules! chunk_loads {
+    () => {
+        concat!(
+            "vldrb.8 q0, [r1], #16\n",
+            "vldrb.8 q1, [r1], #16\n",
+            "vldrb.8 q2, [r1], #16\n",
+            "vldrb.8 q3, [r1], #16\n",
+            "vldrb.8 q4, [r3], #16\n",
+            "vldrb.8 q5, [r5], #16\n",
+        )
+    };
+}
+
+/// The tail's loads for [`mac_loop`] (r9 taps, 1 to 15): the weight rows'
+/// lanes past the tail predicated off, the patch's four vectors whole.
+macro_rules! tail_loads {
+    () => {
+        concat!(
+            "vctp.8 r9\n",
+            "vpstt\n",
+            "vldrbt.8 q4, [r3]\n",
+            "vldrbt.8 q5, [r5]\n",
+            "vldrb.8 q0, [r1]\n",
+            "vldrb.8 q1, [r1, #16]\n",
+            "vldrb.8 q2, [r1, #32]\n",
+            "vldrb.8 q3, [r1, #48]\n",
+        )
+    };
+}
+
 /// The register block's loop, shared by [`block`] and [`patch_store`]: r9
 /// counts the taps left less 16 (the loop runs while 16 more are left;
 /// afterwards r9 + 16 is the tail, done with predicated weight loads); the
@@ -37,26 +69,14 @@ macro_rules! mac_loop {
             "subs r9, r9, #16\n",
             "blo 2f\n",
             "1:\n",
-            "vldrb.8 q0, [r1], #16\n",
-            "vldrb.8 q1, [r1], #16\n",
-            "vldrb.8 q2, [r1], #16\n",
-            "vldrb.8 q3, [r1], #16\n",
-            "vldrb.8 q4, [r3], #16\n",
-            "vldrb.8 q5, [r5], #16\n",
+            chunk_loads!(),
             mac_8!(),
             "subs r9, r9, #16\n",
             "bhs 1b\n",
             "2:\n",
             "adds r9, r9, #16\n",
             "beq 3f\n",
-            "vctp.8 r9\n",
-            "vpstt\n",
-            "vldrbt.8 q4, [r3]\n",
-            "vldrbt.8 q5, [r5]\n",
-            "vldrb.8 q0, [r1]\n",
-            "vldrb.8 q1, [r1, #16]\n",
-            "vldrb.8 q2, [r1, #32]\n",
-            "vldrb.8 q3, [r1, #48]\n",
+            tail_loads!(),
             mac_8!(),
             "3:\n",
         )
@@ -143,23 +163,11 @@ macro_rules! mac_loop_from_zero {
             "subs r9, r9, #16\n",
             "bhs 7f\n",
             "adds r9, r9, #16\n",
-            "vctp.8 r9\n",
-            "vpstt\n",
-            "vldrbt.8 q4, [r3]\n",
-            "vldrbt.8 q5, [r5]\n",
-            "vldrb.8 q0, [r1]\n",
-            "vldrb.8 q1, [r1, #16]\n",
-            "vldrb.8 q2, [r1, #32]\n",
-            "vldrb.8 q3, [r1, #48]\n",
+            tail_loads!(),
             mac_8!("vmladav"),
             "b 9f\n",
             "7:\n",
-            "vldrb.8 q0, [r1], #16\n",
-            "vldrb.8 q1, [r1], #16\n",
-            "vldrb.8 q2, [r1], #16\n",
-            "vldrb.8 q3, [r1], #16\n",
-            "vldrb.8 q4, [r3], #16\n",
-            "vldrb.8 q5, [r5], #16\n",
+            chunk_loads!(),
             mac_8!("vmladav"),
             mac_loop!(),
             "9:\n",
