@@ -37,10 +37,11 @@
 //!   of [`Requantizer`]'s high-word form, a scatter store). For shifts 33 to
 //!   62 (what quantizers write) one assembly block takes the patch through
 //!   every pair of output channels ([`patch_store`]): the register block
-//!   and the requantization of each pair with no call between them (the
-//!   rounding shift by one `VRSHL`, the clamp by `VQSHL`, the clipped
-//!   lanes counted in a vector); other shifts are requantized by
-//!   [`Requantizer`].
+//!   (from zero, the pair's biases added to its sum vectors) and the
+//!   requantization of the pair's two channels in one straight pass with
+//!   no call between them (the rounding shift by one `VRSHL`, the clamp by
+//!   `VQSHL`, the clipped lanes counted in a vector); other shifts are
+//!   requantized by [`Requantizer`].
 //! * A transposed convolution with one output channel (the last layer's)
 //!   puts 16 pixels of a row in the lanes instead ([`pixel_store`]: per tap
 //!   four `VLDRB.S32` of four pixels' input bytes, each multiplied by the
@@ -63,10 +64,10 @@
 //!
 //! # Cost
 //!
-//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 6.2 M
-//! instructions, 2.58 multiply-accumulates an instruction over the whole
-//! network (the 4 x 4 convolutions 0.32 instructions per MAC and the 4 x 4
-//! transposed ones 0.31, of which the first and last layers alone about 1.2
+//! On a Cortex-M55 (QEMU `mps3-an547`, `-icount`) the micro CAT takes 5.98 M
+//! instructions, 2.69 multiply-accumulates an instruction over the whole
+//! network (the 4 x 4 convolutions 0.31 instructions per MAC and the 4 x 4
+//! transposed ones 0.29, of which the first and last layers alone about 1.2
 //! and 0.85; the normalisation 0.81 M); `cargo test -p tests --test
 //! cortex_m55 -- --nocapture` prints the counts by layer type.
 //! About a third of it is the register block's loop; most of the rest is
@@ -510,27 +511,9 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 (p0, n, nx),
                 patch,
             );
-            // Where the pixels' outputs go in a channel's plane (the last
-            // one's again past `n`). (A loop, not `array::from_fn`: its
-            // closure is not always inlined, and then costs a call a pixel.)
-            let mut offsets = [0u32; PIXELS];
-            let (mut y, mut x, mut last) = (p0 / nx, p0 % nx, 0);
-            for (i, offset) in offsets.iter_mut().enumerate() {
-                if i < n {
-                    last = match s.kind {
-                        StageKind::Down => y * s.out_width + x,
-                        StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
-                    };
-                    x += 1;
-                    if x == nx {
-                        (y, x) = (y + 1, 0);
-                    }
-                }
-                *offset = last as u32;
-            }
+            let group = patch_pixels(s, class, (p0, n, nx));
             let weights = &weights[..s.out_channels * taps];
             if paired {
-                let group = Pixels::new(offsets, n);
                 clipped += u64::from(patch_store(patch, weights, taps, &pairs, &group, output));
                 continue;
             }
@@ -542,12 +525,61 @@ fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
                 let (b0, b1) = (bias[o], bias[second]);
                 let acc = block(patch, w0, w1, [b0, b0, b0, b0, b1, b1, b1, b1]);
                 for (j, sums) in acc.chunks_exact(PIXELS).enumerate().take(1 + second - o) {
-                    clipped += store(layer, o + j, sums, &offsets, n, output);
+                    clipped += store(layer, o + j, sums, &group.offsets, n, output);
                 }
             }
         }
     }
     Some(clipped)
+}
+
+/// Where pixels `p0 .. p0 + n` of class `(py, px)` (a grid of `nx` columns)
+/// go in a channel's plane of an output of shape `s` (the last one's again
+/// past `n`), with their reach (the largest plus one). Pixels in one row of
+/// the grid are a step apart (1, or 2 for a transposed convolution), the
+/// last the largest; others are found pixel by pixel.
+#[inline]
+fn patch_pixels(
+    s: &crate::config::StageShape,
+    (py, px): (usize, usize),
+    (p0, n, nx): (usize, usize, usize),
+) -> Pixels {
+    let (y, x) = (p0 / nx, p0 % nx);
+    let at = |y: usize, x: usize| {
+        (match s.kind {
+            StageKind::Down => y * s.out_width + x,
+            StageKind::Up => (2 * y + py) * s.out_width + 2 * x + px,
+        }) as u32
+    };
+    let mut offsets = [0u32; PIXELS];
+    // (Loops, not `array::from_fn`: its closure is not always inlined, and
+    // then costs a call a pixel.)
+    let reach = if x + n <= nx {
+        let (first, step) = (at(y, x), 1 + u32::from(s.kind == StageKind::Up));
+        for (i, offset) in offsets.iter_mut().enumerate() {
+            *offset = first + step * i.min(n.saturating_sub(1)) as u32;
+        }
+        offsets[PIXELS - 1] + u32::from(n > 0)
+    } else {
+        let (mut y, mut x, mut last, mut reach) = (y, x, 0, 0);
+        for (i, offset) in offsets.iter_mut().enumerate() {
+            if i < n {
+                last = at(y, x);
+                reach = reach.max(last + 1);
+                x += 1;
+                if x == nx {
+                    (y, x) = (y + 1, 0);
+                }
+            }
+            *offset = last;
+        }
+        reach
+    };
+    Pixels {
+        offsets,
+        n: n as u32,
+        reach,
+    }
 }
 
 /// The class `(py, px)` (a grid of `ny` x `nx` pixels) of a transposed

@@ -26,6 +26,38 @@ use super::PIXELS;
 use core::arch::asm;
 use core::mem::MaybeUninit;
 
+/// A whole chunk's loads for [`mac_loop`]: the patch's four vectors into q0
+/// to q3 and the two weight rows' into q4 and q5, each pointer stepped on.
+macro_rules! chunk_loads {
+    () => {
+        concat!(
+            "vldrb.8 q0, [r1], #16\n",
+            "vldrb.8 q1, [r1], #16\n",
+            "vldrb.8 q2, [r1], #16\n",
+            "vldrb.8 q3, [r1], #16\n",
+            "vldrb.8 q4, [r3], #16\n",
+            "vldrb.8 q5, [r5], #16\n",
+        )
+    };
+}
+
+/// The tail's loads for [`mac_loop`] (r9 taps, 1 to 15): the weight rows'
+/// lanes past the tail predicated off, the patch's four vectors whole.
+macro_rules! tail_loads {
+    () => {
+        concat!(
+            "vctp.8 r9\n",
+            "vpstt\n",
+            "vldrbt.8 q4, [r3]\n",
+            "vldrbt.8 q5, [r5]\n",
+            "vldrb.8 q0, [r1]\n",
+            "vldrb.8 q1, [r1, #16]\n",
+            "vldrb.8 q2, [r1, #32]\n",
+            "vldrb.8 q3, [r1, #48]\n",
+        )
+    };
+}
+
 /// The register block's loop, shared by [`block`] and [`patch_store`]: r9
 /// counts the taps left less 16 (the loop runs while 16 more are left;
 /// afterwards r9 + 16 is the tail, done with predicated weight loads); the
@@ -37,44 +69,108 @@ macro_rules! mac_loop {
             "subs r9, r9, #16\n",
             "blo 2f\n",
             "1:\n",
-            "vldrb.8 q0, [r1], #16\n",
-            "vldrb.8 q1, [r1], #16\n",
-            "vldrb.8 q2, [r1], #16\n",
-            "vldrb.8 q3, [r1], #16\n",
-            "vldrb.8 q4, [r3], #16\n",
-            "vldrb.8 q5, [r5], #16\n",
+            chunk_loads!(),
             mac_8!(),
             "subs r9, r9, #16\n",
             "bhs 1b\n",
             "2:\n",
             "adds r9, r9, #16\n",
             "beq 3f\n",
-            "vctp.8 r9\n",
-            "vpstt\n",
-            "vldrbt.8 q4, [r3]\n",
-            "vldrbt.8 q5, [r5]\n",
-            "vldrb.8 q0, [r1]\n",
-            "vldrb.8 q1, [r1, #16]\n",
-            "vldrb.8 q2, [r1, #32]\n",
-            "vldrb.8 q3, [r1, #48]\n",
+            tail_loads!(),
             mac_8!(),
             "3:\n",
         )
     };
 }
 
-/// The eight `VMLADAVA.S8` of a chunk: pixels q0 to q3 times weights q4 and q5.
+/// One channel's requantization in [`patch_store`]: its four sums (`$q`) by
+/// the multiplier `$m` and the negated shift `$s` (high word, rounding
+/// shift, zero point r12, clamp to int8), stored through the offsets q7 at
+/// the plane `$plane` for the first r5 pixels, the clipped lanes counted
+/// into q6 (r6 holds 1). Uses q2 to q5.
+macro_rules! requant_store {
+    ($q:literal, $m:literal, $s:literal, $plane:literal) => {
+        concat!(
+            "vdup.32 q2, ",
+            $m,
+            "\n",
+            "vmulh.s32 q3, ",
+            $q,
+            ", q2\n",
+            "vmul.i32 q4, ",
+            $q,
+            ", q2\n",
+            // high -= 1 where high < 0 and low == 0.
+            "vshr.s32 q5, q3, #31\n",
+            "vpt.i32 eq, q4, zr\n",
+            "vaddt.i32 q3, q3, q5\n",
+            // (high + 2^(s - 33)) >> (s - 32), the zero point.
+            "vrshl.s32 q3, ",
+            $s,
+            "\n",
+            "vadd.i32 q3, q3, r12\n",
+            // The clamp to int8.
+            "vqshl.s32 q4, q3, #24\n",
+            "vshr.s32 q4, q4, #24\n",
+            "vctp.32 r5\n",
+            "vpstt\n",
+            "vstrbt.32 q4, [",
+            $plane,
+            ", q7]\n",
+            "vcmpt.i32 ne, q4, q3\n",
+            "vpst\n",
+            "vaddt.i32 q6, q6, r6\n",
+        )
+    };
+}
+
+/// The eight `VMLADAVA.S8` of a chunk (or with `"vmladav"` the eight
+/// `VMLADAV.S8`, which set the sums instead of adding to them): pixels q0
+/// to q3 times weights q4 and q5.
 macro_rules! mac_8 {
     () => {
+        mac_8!("vmladava")
+    };
+    ($op:literal) => {
         concat!(
-            "vmladava.s8 r0, q0, q4\n",
-            "vmladava.s8 r2, q1, q4\n",
-            "vmladava.s8 r4, q2, q4\n",
-            "vmladava.s8 r8, q3, q4\n",
-            "vmladava.s8 r10, q0, q5\n",
-            "vmladava.s8 r12, q1, q5\n",
-            "vmladava.s8 lr, q2, q5\n",
-            "vmladava.s8 r6, q3, q5\n",
+            $op,
+            ".s8 r0, q0, q4\n",
+            $op,
+            ".s8 r2, q1, q4\n",
+            $op,
+            ".s8 r4, q2, q4\n",
+            $op,
+            ".s8 r8, q3, q4\n",
+            $op,
+            ".s8 r10, q0, q5\n",
+            $op,
+            ".s8 r12, q1, q5\n",
+            $op,
+            ".s8 lr, q2, q5\n",
+            $op,
+            ".s8 r6, q3, q5\n",
+        )
+    };
+}
+
+/// [`mac_loop`] with the sums starting from zero instead of r0 to r6's
+/// values (used by [`patch_store`], which adds the biases afterwards): the
+/// first chunk, whole or the predicated tail, by `VMLADAV`. r9 holds the
+/// taps (at least 1), as for [`mac_loop`].
+macro_rules! mac_loop_from_zero {
+    () => {
+        concat!(
+            "subs r9, r9, #16\n",
+            "bhs 7f\n",
+            "adds r9, r9, #16\n",
+            tail_loads!(),
+            mac_8!("vmladav"),
+            "b 9f\n",
+            "7:\n",
+            chunk_loads!(),
+            mac_8!("vmladav"),
+            mac_loop!(),
+            "9:\n",
         )
     };
 }
@@ -920,8 +1016,8 @@ struct Job {
 }
 
 /// [`super::portable::patch_store`] in one block of Helium instructions:
-/// per pair [`block`]'s loop from the pair's biases, the eight sums moved
-/// into two vectors, then for each of its channels [`requantize4`]'s steps
+/// per pair [`block`]'s loop from zero (its first chunk by `VMLADAV`), the
+/// eight sums moved into two vectors and the pair's biases added, then for each of its channels [`requantize4`]'s steps
 /// with fewer instructions (the rounding add and the shift by one `VRSHL`,
 /// the clamp by a saturating `VQSHL` by 24 and an arithmetic shift back,
 /// the clipped lanes counted in a vector) and the scatter store into the
@@ -982,54 +1078,33 @@ pub fn patch_store(
             "mla r5, r0, r9, r3",
             "add r0, r3, r9, lsl #1",
             "str r0, [r11, #4]",
-            "ldrd r0, r10, [r10]",
-            "mov r2, r0",
-            "mov r4, r0",
-            "mov r8, r0",
-            "mov r12, r10",
-            "mov lr, r10",
-            "mov r6, r10",
-            mac_loop!(),
-            // The sums as vectors: q0 the first channel's, q1 the second's.
+            mac_loop_from_zero!(),
+            // The sums as vectors: q0 the first channel's, q1 the second's,
+            // and the pair's biases added.
             "vmov q0[2], q0[0], r0, r4",
             "vmov q0[3], q0[1], r2, r8",
             "vmov q1[2], q1[0], r10, lr",
             "vmov q1[3], q1[1], r12, r6",
             "ldr r10, [r11, #12]",
+            "ldrd r0, r1, [r10]",
+            "vadd.i32 q0, q0, r0",
+            "vadd.i32 q1, q1, r1",
+            // The pair's multipliers (r0, r1), shifts (r3, r4), zero point
+            // (r12) and planes (r8, r9, the output added); the pixels (r5).
             "ldrd r5, r2, [r11, #20]",
-            "ldr r3, [r10, #32]",
-            "ldr r12, [r10, #44]",
-            "movs r1, #1",
-            // Channel 0, then channel 1 if the pair stores two (r10 four
-            // bytes on: its fields).
-            "5:",
-            "ldr r0, [r10, #8]",
-            "vdup.32 q2, r0",
-            "vmulh.s32 q3, q0, q2",
-            "vmul.i32 q4, q0, q2",
-            // high -= 1 where high < 0 and low == 0.
-            "vshr.s32 q5, q3, #31",
-            "vpt.i32 eq, q4, zr",
-            "vaddt.i32 q3, q3, q5",
-            // (high + 2^(s - 33)) >> (s - 32), the zero point.
-            "ldr r0, [r10, #24]",
-            "vrshl.s32 q3, r0",
-            "vadd.i32 q3, q3, r3",
-            // The clamp to int8.
-            "vqshl.s32 q4, q3, #24",
-            "vshr.s32 q4, q4, #24",
-            "ldr r0, [r10, #36]",
-            "add r0, r0, r2",
-            "vctp.32 r5",
-            "vpstt",
-            "vstrbt.32 q4, [r0, q7]",
-            "vcmpt.i32 ne, q4, q3",
-            "vpst",
-            "vaddt.i32 q6, q6, r1",
-            "vmov q0, q1",
-            "adds r10, r10, #4",
-            "subs r12, r12, #1",
-            "bpl 5b",
+            "ldrd r0, r1, [r10, #8]",
+            "ldrd r3, r4, [r10, #24]",
+            "ldrd r8, r9, [r10, #36]",
+            "ldr r12, [r10, #32]",
+            "add r8, r8, r2",
+            "add r9, r9, r2",
+            "movs r6, #1",
+            requant_store!("q0", "r0", "r3", "r8"),
+            // Channel 1 if the pair stores two.
+            "ldr r0, [r10, #44]",
+            "cbz r0, 6f",
+            requant_store!("q1", "r1", "r4", "r9"),
+            "6:",
             // The next pair, one fewer left.
             "ldrd r0, r1, [r11, #12]",
             "adds r0, r0, #{size}",
