@@ -176,18 +176,22 @@ fn mve_band_windows_match_exact_reference() {
     ] {
         let padded = shape.in_channels * (shape.in_height + 4) * (shape.in_width + 4);
         assert!(padded > BAND, "{shape:?} fits the band whole");
-        let c = RandomConv::with_shape(&mut rng, shape);
-        let (bias, multiplier) = c.bytes();
-        let layer = c.layer(&bias, &multiplier);
-        let (expected, saturated) = c.expected();
-        let mut out = vec![0u8; shape.output_len()];
-        let got = match shape.kind {
-            StageKind::Down => Mve.conv(&layer, &c.input, &mut out),
-            StageKind::Up => Mve.conv_transposed(&layer, &c.input, &mut out),
-        };
-        assert_eq!(out, expected, "{shape:?}");
-        assert_eq!(got, saturated, "{shape:?} saturation count");
+        check_mve(&RandomConv::with_shape(&mut rng, shape));
     }
+}
+
+/// The Helium backend's output and saturation count on `c` equal the exact reference's.
+fn check_mve(c: &RandomConv) {
+    let (bias, multiplier) = c.bytes();
+    let layer = c.layer(&bias, &multiplier);
+    let (expected, saturated) = c.expected();
+    let mut out = vec![0u8; c.shape.output_len()];
+    let got = match c.shape.kind {
+        StageKind::Down => Mve.conv(&layer, &c.input, &mut out),
+        StageKind::Up => Mve.conv_transposed(&layer, &c.input, &mut out),
+    };
+    assert_eq!(out, expected, "{:?}", c.shape);
+    assert_eq!(got, saturated, "{:?} saturation count", c.shape);
 }
 
 /// The layers the Helium backend runs with pixels in the lanes: transposed
@@ -207,17 +211,7 @@ fn mve_pixel_lanes_match_exact_reference() {
         square(StageKind::Down, 1, (2, 2), 2, (1, 1)),
     ] {
         for _ in 0..4 {
-            let c = RandomConv::with_shape(&mut rng, shape);
-            let (bias, multiplier) = c.bytes();
-            let layer = c.layer(&bias, &multiplier);
-            let (expected, saturated) = c.expected();
-            let mut out = vec![0u8; shape.output_len()];
-            let got = match shape.kind {
-                StageKind::Down => Mve.conv(&layer, &c.input, &mut out),
-                StageKind::Up => Mve.conv_transposed(&layer, &c.input, &mut out),
-            };
-            assert_eq!(out, expected, "{shape:?}");
-            assert_eq!(got, saturated, "{shape:?} saturation count");
+            check_mve(&RandomConv::with_shape(&mut rng, shape));
         }
     }
 }

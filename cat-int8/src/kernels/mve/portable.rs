@@ -212,29 +212,7 @@ pub fn pixel_store(
 ) -> u32 {
     assert!((1..=16).contains(&n) && (-30..=-1).contains(&requant[1]));
     let acc = pixel_block(band, plane, width, weights, channels, bias);
-    let shift = (-requant[1]) as u32;
-    let mut clipped = 0;
-    for (g, sums) in acc
-        .chunks_exact(PIXELS)
-        .enumerate()
-        .take(n.div_ceil(PIXELS))
-    {
-        let offsets: [u32; PIXELS] =
-            core::array::from_fn(|i| (first + 2 * (PIXELS * g + i)) as u32);
-        let sums = [sums[0], sums[1], sums[2], sums[3]];
-        let k = (n - PIXELS * g).min(PIXELS);
-        clipped += requantize4(
-            sums,
-            requant[0],
-            1 << (shift - 1),
-            shift,
-            requant[2],
-            output,
-            &offsets,
-            k,
-        );
-    }
-    clipped
+    requantize_lanes(&acc, requant, output, (first, 2), n)
 }
 
 /// Eight consecutive output pixels of one output channel of a 4 x 4
@@ -272,6 +250,19 @@ pub fn pixel_store_down(
             }
         }
     }
+    requantize_lanes(&acc, requant, output, (first, 1), n)
+}
+
+/// The first `n` of `acc` requantized four at a time by [`requantize4`] with `requant =
+/// [multiplier, -shift, zero point]`, lane `i` into `output[first + step i]`. Returns the
+/// clipped count.
+fn requantize_lanes(
+    acc: &[i32],
+    requant: &[i32; 3],
+    output: &mut [u8],
+    (first, step): (usize, usize),
+    n: usize,
+) -> u32 {
     let shift = (-requant[1]) as u32;
     let mut clipped = 0;
     for (g, sums) in acc
@@ -279,7 +270,8 @@ pub fn pixel_store_down(
         .enumerate()
         .take(n.div_ceil(PIXELS))
     {
-        let offsets: [u32; PIXELS] = core::array::from_fn(|i| (first + PIXELS * g + i) as u32);
+        let offsets: [u32; PIXELS] =
+            core::array::from_fn(|i| (first + step * (PIXELS * g + i)) as u32);
         let sums = [sums[0], sums[1], sums[2], sums[3]];
         let k = (n - PIXELS * g).min(PIXELS);
         clipped += requantize4(
