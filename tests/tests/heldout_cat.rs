@@ -11,7 +11,11 @@
 //! `CAT_HELDOUT_SEEDS` (default `2,3,4,5,6`) picks the seeds and `CAT_HELDOUT_DATA` the
 //! folder the renders are cached in (default `target/heldout`; seed `S` in `seedS/`, the
 //! layout `host-sim demo --seed S --scene 0 --data DIR` writes, so its renders can be
-//! reused); `CAT_HELDOUT_MODEL` a model folder other than the shipped `models/micro`.
+//! reused); `CAT_HELDOUT_MODEL` a model folder other than the shipped `models/micro`;
+//! `CAT_HELDOUT_SIZE` (for example `256x192`) a working size that is a whole multiple of
+//! the model's (the CAT's output carried up to it by the guided filter,
+//! `host_sim::pipeline::guided`, and tracked with the dataset's preset) in place of the
+//! model's own.
 
 use host_sim::data::synth::ensure_rendered;
 use host_sim::data::{load_dataset, DatasetSpec, LoadOptions, LoadedSequence};
@@ -51,7 +55,10 @@ fn int8_cat_relocalizes_every_held_out_scene() {
         .unwrap_or_else(|_| workspace().join("models/micro"));
     let (mut cats, _) = load_cats(&model).unwrap();
     cats.retain(|c| c.precision() == Precision::Int8);
-    let size = cats.first().expect("the shipped int8 CAT").size();
+    let size = match std::env::var("CAT_HELDOUT_SIZE") {
+        Ok(s) => host_sim::convert::parse_size(&s).expect("CAT_HELDOUT_SIZE: WxH"),
+        Err(_) => cats.first().expect("the shipped int8 CAT").size(),
+    };
     // tracked[condition][affine] per seed.
     let mut tracked = vec![[Vec::new(), Vec::new()]; CONDITIONS.len()];
     println!(

@@ -166,7 +166,7 @@ fn plans(args: &DemoArgs, steps: &mut Steps) -> Result<(Vec<SequencePlan>, bool,
 }
 
 /// The report's first paragraph and segment lengths.
-fn context(args: &DemoArgs, eval: &Evaluation, steps: &Steps) -> ReportContext {
+fn context(args: &DemoArgs, eval: &Evaluation, steps: &Steps, board: bool) -> ReportContext {
     let source = match (&args.dataset_root, args.kind) {
         (Some(root), Some(kind)) => format!(
             "Every sequence and condition found under `{}` ({}), with the model in `{}`. \
@@ -208,6 +208,7 @@ fn context(args: &DemoArgs, eval: &Evaluation, steps: &Steps) -> ReportContext {
         source,
         segments,
         steps: steps.line(),
+        board,
     }
 }
 
@@ -262,7 +263,11 @@ pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
         },
     )?;
     let report = Instant::now();
-    write_report(&args.out, &eval, &context(args, &eval, &steps))?;
+    write_report(
+        &args.out,
+        &eval,
+        &context(args, &eval, &steps, columns.int8_at_model_size()),
+    )?;
     steps.add("report", report.elapsed().as_secs_f64());
     if !quiet {
         println!("step durations: {}", steps.line());

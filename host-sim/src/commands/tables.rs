@@ -179,6 +179,18 @@ impl Columns {
         })
     }
 
+    /// Whether the int8 CAT's column runs at the model's input size, as the board does
+    /// (not at a whole multiple of it, [`crate::pipeline::guided`]); true without one.
+    pub fn int8_at_model_size(&self) -> bool {
+        self.variants.iter().zip(&self.sizes).all(|(v, s)| {
+            v.precision() != Some(crate::pipeline::Precision::Int8)
+                || self
+                    .cats
+                    .iter()
+                    .all(|c| c.precision() != crate::pipeline::Precision::Int8 || c.size() == *s)
+        })
+    }
+
     /// The outputs of `command` reading `data` and the model of these columns' `cat`.
     pub fn output(command: &str, force: ForceArg, data: &Path, cat: Option<&Path>) -> Output {
         let out = Output::new(command, force.force).reading(data);

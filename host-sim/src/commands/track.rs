@@ -268,22 +268,27 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
     })
 }
 
-/// The working size: the model's input size when there is a model (a different `--size`
-/// is an error), else `size` or the paper's.
+/// The working size: `size` when given (with a model, its input size or a whole multiple
+/// of it on both axes: the CAT's output is then carried up to it, [`crate::pipeline::guided`]),
+/// else the model's input size when there is a model, else the paper's.
 ///
 /// # Errors
 /// [`crate::Error::Usage`] for a `--size` the model does not take.
 pub fn working_size(size: Option<(usize, usize)>, cat: Option<&Cat>) -> Result<(usize, usize)> {
     match (size, cat) {
-        (Some(s), Some(c)) if s != c.size() => Err(crate::Error::Usage(format!(
-            "--size {}x{}: the CAT takes {}x{} (leave --size out to use it)",
-            s.0,
-            s.1,
-            c.size().0,
-            c.size().1
-        ))),
-        (_, Some(c)) => Ok(c.size()),
-        (Some(s), None) => Ok(s),
+        (Some(s), Some(c)) if crate::pipeline::guided::scale(s, c.size()).is_none() => {
+            let (w, h) = c.size();
+            Err(crate::Error::Usage(format!(
+                "--size {}x{}: the CAT takes {w}x{h} or a whole multiple of it ({}x{}, ...; \
+                 leave --size out to use {w}x{h})",
+                s.0,
+                s.1,
+                2 * w,
+                2 * h
+            )))
+        }
+        (Some(s), _) => Ok(s),
+        (None, Some(c)) => Ok(c.size()),
         (None, None) => Ok(PAPER_SIZE),
     }
 }

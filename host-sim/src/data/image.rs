@@ -63,6 +63,43 @@ impl RgbImage {
     }
 }
 
+/// Separable box filter of half width `r`, clamped at the borders (running sums).
+pub(crate) fn box_blur(src: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
+    let line = |get: &dyn Fn(usize) -> f32, len: usize, out: &mut dyn FnMut(usize, f32)| {
+        let mut prefix = Vec::with_capacity(len + 1);
+        prefix.push(0.0f64);
+        for k in 0..len {
+            let last = prefix[k];
+            prefix.push(last + f64::from(get(k)));
+        }
+        for k in 0..len {
+            let (a, b) = (k.saturating_sub(r), (k + r + 1).min(len));
+            out(k, ((prefix[b] - prefix[a]) / (b - a) as f64) as f32);
+        }
+    };
+    let mut tmp = vec![0.0f32; src.len()];
+    for y in 0..h {
+        line(&|x| src[y * w + x], w, &mut |x, v| tmp[y * w + x] = v);
+    }
+    let mut out = vec![0.0f32; src.len()];
+    for x in 0..w {
+        line(&|y| tmp[y * w + x], h, &mut |y, v| out[y * w + x] = v);
+    }
+    out
+}
+
+/// Bilinear sample of `img` (`w x h`) at `(x, y)`, clamped to the image.
+pub(crate) fn bilinear(img: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
+    let x = x.clamp(0.0, (w - 1) as f32);
+    let y = y.clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (x as usize, y as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let p = |xx: usize, yy: usize| img[yy * w + xx];
+    (1.0 - fy) * ((1.0 - fx) * p(x0, y0) + fx * p(x1, y0))
+        + fy * ((1.0 - fx) * p(x0, y1) + fx * p(x1, y1))
+}
+
 /// What a PNG file held.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Decoded {

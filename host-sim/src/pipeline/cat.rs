@@ -318,9 +318,12 @@ impl CatEngine<'_> {
         Ok(&self.output)
     }
 
-    /// Transforms one frame (its colour image, of the network's size) into the canonical
-    /// gray appearance the tracker takes: a gray model's output as it is, an RGB model's
-    /// (the paper's, 3 to 3 channels) turned to gray as frames are ([`luma`]).
+    /// Transforms one frame (its colour image, of the network's size or a whole multiple
+    /// of it) into the canonical gray appearance the tracker takes, of the frame's size: a
+    /// gray model's output as it is, an RGB model's (the paper's, 3 to 3 channels) turned
+    /// to gray as frames are ([`luma`]). A larger frame is averaged down to the network's
+    /// size and the output carried up to the frame's by a guided filter
+    /// ([`super::guided`]).
     ///
     /// # Errors
     /// [`Error::Invalid`] when the image size or channels do not fit the network, or the
@@ -328,9 +331,18 @@ impl CatEngine<'_> {
     pub fn apply(&mut self, rgb: &RgbImage) -> Result<GrayImage> {
         let c = self.cat.config;
         let (w, h) = self.cat.size();
+        if let Some(k) = super::guided::scale((rgb.width, rgb.height), (w, h)).filter(|&k| k > 1) {
+            let small = super::guided::downsample(rgb, k);
+            let out = self.apply(&small)?;
+            return Ok(super::guided::upsample(
+                &rgb.to_gray(),
+                &small.to_gray(),
+                &out,
+            ));
+        }
         if (rgb.width, rgb.height) != (w, h) {
             return Err(Error::Invalid(format!(
-                "{}: CAT input is {}x{}, the model takes {}x{}",
+                "{}: CAT input is {}x{}, the model takes {}x{} or a whole multiple of it",
                 self.cat.source.display(),
                 rgb.width,
                 rgb.height,

@@ -6,7 +6,8 @@
 //! or without the affine estimation on it: what a CAT leaves of a light change). A
 //! [`Pipeline`] is a variant with its model and tracker configuration; it turns a sequence
 //! into the tracker's input ([`Pipeline::input`]: the CAT runs here, over all frames, with
-//! one engine per worker) and runs visual odometry ([`Pipeline::vo`]), mapping
+//! one engine per worker; at a working size that is a whole multiple of the model's, its
+//! output carried up to that size by [`guided`]) and runs visual odometry ([`Pipeline::vo`]), mapping
 //! ([`Pipeline::map`], VO that keeps its keyframes as a map file) or relocalization
 //! against a map ([`Pipeline::reloc`]). Each gives a [`Track`]: per frame a
 //! [`FrameRecord`] with the tracker's pose (its `f32` bits as the core gave them), status
@@ -19,6 +20,7 @@
 //! indoor RGB-D data): the int8 column is the board's pipeline.
 
 pub mod cat;
+pub mod guided;
 
 pub use cat::{load_cat, load_cats, Cat, CatEngine, Precision};
 
@@ -153,8 +155,14 @@ impl Variant {
     /// CAT: the board's, where the board runs such data), with affine brightness
     /// estimation exactly for the variants that have it ([`Variant::affine`]).
     pub fn config(self, seq: &LoadedSequence) -> Config {
+        self.config_on(seq, true)
+    }
+
+    /// [`Variant::config`], the board's preset only when `board` (the int8 CAT at a
+    /// working size larger than the model's is not the board's pipeline).
+    fn config_on(self, seq: &LoadedSequence, board: bool) -> Config {
         let board = match self.precision() {
-            Some(Precision::Int8) => seq.kind.board_preset(),
+            Some(Precision::Int8) if board => seq.kind.board_preset(),
             _ => None,
         };
         let mut cfg = board.unwrap_or_else(|| seq.preset());
@@ -373,12 +381,18 @@ pub struct Pipeline<'c> {
 
 impl<'c> Pipeline<'c> {
     /// The pipeline of `variant` on `seq` with the tracker configuration
-    /// [`Variant::config`]; `cats` must hold the model of a CAT variant.
+    /// [`Variant::config`]; `cats` must hold the model of a CAT variant. At a working size
+    /// larger than the model's (its output carried up, [`guided`]) the int8 CAT tracks
+    /// with the dataset's preset, as the other variants: the board runs the model's size.
     ///
     /// # Errors
     /// [`Error::Usage`] when a CAT variant has no model of its precision in `cats`.
     pub fn for_sequence(variant: Variant, cats: &'c [Cat], seq: &LoadedSequence) -> Result<Self> {
-        Pipeline::with_config(variant, cats, variant.config(seq))
+        let mut p = Pipeline::with_config(variant, cats, variant.config(seq))?;
+        if p.cat.is_some_and(|c| c.size() != (seq.width, seq.height)) {
+            p.config = variant.config_on(seq, false);
+        }
+        Ok(p)
     }
 
     /// The pipeline of `variant` with the tracker configuration `config` as it is (no
@@ -674,6 +688,14 @@ mod tests {
         assert!(e.to_string().contains("model.catf"), "{e}");
         let p = Pipeline::for_sequence(Variant::Int8Cat, &int8, &tum).unwrap();
         assert_eq!(p.config, Config::embedded());
+        // At twice the model's size it is not the board's pipeline: the dataset's preset.
+        let big = LoadedSequence {
+            width: 256,
+            height: 192,
+            ..sequence(DatasetKind::Tum, Vec::new())
+        };
+        let p = Pipeline::for_sequence(Variant::Int8CatAffine, &int8, &big).unwrap();
+        assert_eq!(p.config, ethl_affine);
     }
 
     /// One engine per worker, its arena reused frame after frame, gives what a fresh
@@ -711,6 +733,50 @@ mod tests {
             e.to_string().contains("64x48") && e.to_string().contains("128x96"),
             "{e}"
         );
+    }
+
+    /// A frame twice the network's size: the CAT runs on it averaged down, and its output
+    /// is carried up to the frame's size ([`guided`]); the working size takes the model's
+    /// size or a whole multiple of it.
+    #[test]
+    fn a_larger_frame_gets_the_cats_output_at_its_own_size() {
+        use crate::commands::track::working_size;
+        let cat = shipped(Precision::Int8);
+        let f = &frames(1)[0].rgb;
+        let mut big = RgbImage::new(2 * f.width, 2 * f.height);
+        for (i, px) in big.data.chunks_exact_mut(3).enumerate() {
+            let (x, y) = (i % big.width, i / big.width);
+            // Each pixel of the frame, with a ramp inside each 2x2 block (detail the
+            // network's size cannot hold).
+            let v = f.pixel(x / 2, y / 2);
+            let d = (x % 2 + 2 * (y % 2)) as u8;
+            px.copy_from_slice(&[
+                v[0].saturating_add(d),
+                v[1].saturating_add(d),
+                v[2].saturating_add(d),
+            ]);
+        }
+        let mut engine = cat.engine().unwrap();
+        let out = engine.apply(&big).unwrap();
+        assert_eq!((out.width, out.height), (big.width, big.height));
+        let small = guided::downsample(&big, 2);
+        let want = guided::upsample(
+            &big.to_gray(),
+            &small.to_gray(),
+            &engine.apply(&small).unwrap(),
+        );
+        assert_eq!(out, want);
+        assert_eq!(
+            working_size(Some((256, 192)), Some(&cat)).unwrap(),
+            (256, 192)
+        );
+        assert_eq!(working_size(None, Some(&cat)).unwrap(), (128, 96));
+        for size in [(200, 150), (256, 96), (64, 48)] {
+            let e = working_size(Some(size), Some(&cat))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("whole multiple") && e.contains("256x192"), "{e}");
+        }
     }
 
     /// The paper's RGB CAT (3 to 3 channels), float and int8: the tracker gets the luma of

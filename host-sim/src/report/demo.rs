@@ -27,10 +27,18 @@ pub struct ReportContext {
     pub segments: Vec<f64>,
     /// The duration of each step before the report (`name 1.2 s, ...`).
     pub steps: String,
+    /// Whether the int8 CAT ran at the model's input size with the firmware's preset (the
+    /// board's pipeline), not at a whole multiple of it.
+    pub board: bool,
 }
 
-/// What a column of the tables is, for the report.
-fn column_text(v: Variant) -> String {
+/// The int8 CAT at a working size larger than the model's, for the report.
+const SCALED_INT8: &str = "the int8 model run by the firmware's engine on the frame averaged \
+     down to its input size, its output carried up to the working size by a guided filter \
+     and tracked with the dataset's preset (the board runs the model's size and its own preset)";
+
+/// What a column of the tables is, for the report (`board`: [`ReportContext::board`]).
+fn column_text(v: Variant, board: bool) -> String {
     match v {
         Variant::Plain => "without CAT: the frames as they are".into(),
         Variant::Affine => {
@@ -40,6 +48,11 @@ fn column_text(v: Variant) -> String {
         Variant::FloatCat => {
             "float CAT: the float model's output (cat-int8's f32 reference)".into()
         }
+        Variant::Int8Cat if !board => format!("int8 CAT: {SCALED_INT8}"),
+        Variant::Int8CatAffine if !board => format!(
+            "int8 CAT + affine: {SCALED_INT8}, with the tracker estimating a brightness gain \
+             and bias per frame on the CAT's output"
+        ),
         Variant::Int8Cat => {
             let caps = Config::embedded().select.max_points;
             let levels = Config::embedded().levels;
@@ -393,7 +406,7 @@ pub fn write_report(out: &Path, eval: &Evaluation, ctx: &ReportContext) -> Resul
     }
     md += "Variants:\n\n";
     for v in &eval.variants {
-        let _ = writeln!(md, "- {}.", column_text(*v));
+        let _ = writeln!(md, "- {}.", column_text(*v, ctx.board));
     }
     let _ = writeln!(
         md,

@@ -3,6 +3,7 @@
 //! equations).
 
 use crate::data::camera::Camera;
+use crate::data::image::bilinear;
 use crate::data::preprocess::distort;
 
 /// Iterations of the fixed-point undistortion of a pixel's normalised coordinates.
@@ -268,18 +269,6 @@ fn relax(img: &mut [f32], w: usize, h: usize, free: impl Fn(usize) -> bool) {
             }
         }
     }
-}
-
-/// Bilinear sample of `img` (`w x h`) at `(x, y)`, clamped to the image.
-pub(crate) fn bilinear(img: &[f32], w: usize, h: usize, x: f32, y: f32) -> f32 {
-    let x = x.clamp(0.0, (w - 1) as f32);
-    let y = y.clamp(0.0, (h - 1) as f32);
-    let (x0, y0) = (x as usize, y as usize);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let p = |xx: usize, yy: usize| img[yy * w + xx];
-    (1.0 - fy) * ((1.0 - fx) * p(x0, y0) + fx * p(x1, y0))
-        + fy * ((1.0 - fx) * p(x0, y1) + fx * p(x1, y1))
 }
 
 /// Edge-aware separable box filter: each pixel becomes the mean of the samples within

@@ -1,8 +1,8 @@
 //! Shading: linearisation of the 8-bit image, the albedo estimate, and the irradiance
 //! of point and spot lights with cast shadows marched through the depth map.
 
-use super::geometry::{bilinear, dot, normalize, Geometry, Rays};
-use crate::data::image::RgbImage;
+use super::geometry::{dot, normalize, Geometry, Rays};
+use crate::data::image::{bilinear, box_blur, RgbImage};
 
 /// Gamma assumed to encode the 8-bit input images: `I_lin = (v / 255)^GAMMA`.
 pub const INPUT_GAMMA: f32 = 2.2;
@@ -102,31 +102,6 @@ impl Linear {
 /// BT.601 luma weights on a linear RGB triple.
 pub fn luminance(p: &[f32]) -> f32 {
     0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]
-}
-
-/// Separable box filter of half width `r`, clamped at the borders (running sums).
-fn box_blur(src: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
-    let line = |get: &dyn Fn(usize) -> f32, len: usize, out: &mut dyn FnMut(usize, f32)| {
-        let mut prefix = Vec::with_capacity(len + 1);
-        prefix.push(0.0f64);
-        for k in 0..len {
-            let last = prefix[k];
-            prefix.push(last + f64::from(get(k)));
-        }
-        for k in 0..len {
-            let (a, b) = (k.saturating_sub(r), (k + r + 1).min(len));
-            out(k, ((prefix[b] - prefix[a]) / (b - a) as f64) as f32);
-        }
-    };
-    let mut tmp = vec![0.0f32; src.len()];
-    for y in 0..h {
-        line(&|x| src[y * w + x], w, &mut |x, v| tmp[y * w + x] = v);
-    }
-    let mut out = vec![0.0f32; src.len()];
-    for x in 0..w {
-        line(&|y| tmp[y * w + x], h, &mut |y, v| out[y * w + x] = v);
-    }
-    out
 }
 
 /// A light in the camera frame.
