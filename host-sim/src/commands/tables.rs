@@ -35,7 +35,7 @@ use super::track::{working_size, SegmentArgs};
 use crate::convert::parse_size;
 use crate::data::{discover, DatasetKind, Selection, SequencePlan};
 use crate::eval::dataset::{evaluate_plans, Evaluation, RunOptions};
-use crate::pipeline::{load_cats, Cat, Variant};
+use crate::pipeline::{load_cats, Cat, Precision, Variant};
 use crate::report::tables::{format_tables, write_tables};
 use crate::runs::output::{ForceArg, Output};
 use crate::Result;
@@ -182,13 +182,13 @@ impl Columns {
     /// Whether the int8 CAT's column runs at the model's input size, as the board does
     /// (not at a whole multiple of it, [`crate::pipeline::guided`]); true without one.
     pub fn int8_at_model_size(&self) -> bool {
-        self.variants.iter().zip(&self.sizes).all(|(v, s)| {
-            v.precision() != Some(crate::pipeline::Precision::Int8)
-                || self
-                    .cats
-                    .iter()
-                    .all(|c| c.precision() != crate::pipeline::Precision::Int8 || c.size() == *s)
-        })
+        let int8 = Some(Precision::Int8);
+        let model = self.cats.iter().find(|c| Some(c.precision()) == int8);
+        self.variants
+            .iter()
+            .zip(&self.sizes)
+            .filter(|(v, _)| v.precision() == int8)
+            .all(|(_, s)| model.is_none_or(|c| c.size() == *s))
     }
 
     /// The outputs of `command` reading `data` and the model of these columns' `cat`.
