@@ -133,3 +133,45 @@ fn short_demo_writes_a_parseable_report() {
     }
     std::fs::remove_dir_all(&tmp).unwrap();
 }
+
+/// `--size 256x192` with the 128x96 model: every column runs at 256x192 (the CAT's output
+/// carried up by the guided filter), the report says so, and the canonical condition
+/// tracks through the CAT.
+#[test]
+fn a_demo_at_twice_the_models_size_carries_the_cat_up() {
+    let tmp = std::env::temp_dir().join(format!("cat-demo-2x-{}", std::process::id()));
+    let args = DemoArgs {
+        data: tmp.join("data"),
+        out: tmp.join("out"),
+        cat: workspace().join("models/micro"),
+        scenes: vec![5],
+        seed: 1,
+        frames: 12,
+        render_size: (256, 192),
+        size: Some((256, 192)),
+        dataset_root: None,
+        kind: None,
+        root: Default::default(),
+        force: Default::default(),
+        quiet: true,
+    };
+    run_demo(&args).unwrap();
+    let run = args.out.join("runs/cat-int8/static/vo");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(json["size"], serde_json::json!([256, 192]), "{json}");
+    assert_eq!(
+        json["metrics"]["frames_tracked"], json["metrics"]["frames_total"],
+        "{json}"
+    );
+    let report = std::fs::read_to_string(args.out.join("report.md")).unwrap();
+    assert!(
+        report.contains("carried up to the working size by a guided filter"),
+        "{report}"
+    );
+    assert!(
+        !report.contains("int8 CAT: the board's pipeline"),
+        "{report}"
+    );
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
