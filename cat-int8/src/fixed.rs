@@ -402,12 +402,22 @@ pub const fn norm_scaled(denominator: u128) -> (u64, i32) {
     (dn, k)
 }
 
-/// `floor(g 2^32 / r)` for `g <= 2^31` and a non-zero `r`; for the `r` of
-/// [`norm_from_root`] (`[2^30, 2^31)`) by two 16-bit digits of 32-bit
-/// divisions (the schoolbook method with each digit estimated from the
-/// divisor's top half and corrected, at most twice, by its low half), which
-/// a 32-bit core without a 64-bit divide does in a few instructions.
+/// `floor(g 2^32 / r)` for `g <= 2^31` and a non-zero `r`: the 64-bit
+/// division on a 64-bit target (one instruction), else [`digit_quotient`].
 const fn shifted_quotient(g: u64, r: u64) -> u64 {
+    if cfg!(target_pointer_width = "64") {
+        (g << 32) / r
+    } else {
+        digit_quotient(g, r)
+    }
+}
+
+/// [`shifted_quotient`] for the `r` of [`norm_from_root`] (`[2^30, 2^31)`)
+/// by two 16-bit digits of 32-bit divisions (the schoolbook method with each
+/// digit estimated from the divisor's top half and corrected, at most
+/// twice, by its low half), which a 32-bit core without a 64-bit divide
+/// does in a few instructions; the 64-bit division for any other `r`.
+const fn digit_quotient(g: u64, r: u64) -> u64 {
     if g > 1 << 31 || r < 1 << 30 || r >= 1 << 31 {
         return (g << 32) / r;
     }
@@ -514,15 +524,15 @@ pub fn split_q31(real: f64) -> (i32, i32) {
 
 #[cfg(test)]
 mod tests {
-    use super::shifted_quotient;
+    use super::digit_quotient;
     use crate::rng::SplitMix64;
 
     /// The two-digit quotient equals the 64-bit division over the root's
     /// range (its ends, `g` at 0, 1 and `2^31`, random values) and outside.
     #[test]
-    fn shifted_quotient_is_the_division() {
+    fn digit_quotient_is_the_division() {
         let mut rng = SplitMix64::new(31);
-        let check = |g: u64, r: u64| assert_eq!(shifted_quotient(g, r), (g << 32) / r, "{g} / {r}");
+        let check = |g: u64, r: u64| assert_eq!(digit_quotient(g, r), (g << 32) / r, "{g} / {r}");
         let rs = [1 << 30, (1 << 30) + 1, (1 << 31) - 1, 3 << 29];
         let gs = [0, 1, (1 << 30) - 1, 1 << 30, (1 << 31) - 1, 1 << 31];
         for r in rs {
