@@ -188,6 +188,36 @@ fn norm_layers_match_reference() {
     assert!(tables > 50 && direct > 10 && clipped > 0);
 }
 
+/// Layers of up to 80 channels, most not a multiple of 16: the VNNI
+/// build finds the moments of up to 16 channels before normalising them.
+#[test]
+fn norm_layers_of_many_channels_match_reference() {
+    let mut rng = SplitMix64::new(35);
+    let mut uneven = 0;
+    for case in 0..40u32 {
+        let r = RandomNorm::with_parts(&mut rng, 400, 40);
+        uneven += usize::from(r.channels > 16 && !r.channels.is_multiple_of(16));
+        let params = r.params();
+        let layer = r.layer(&params);
+        let mut expected = r.data.clone();
+        let saturated = Reference.norm_act(&layer, &mut expected);
+        for (name, k) in backends() {
+            let mut data = r.data.clone();
+            let got = k.norm_act(&layer, &mut data);
+            assert_eq!(
+                data, expected,
+                "{name}, case {case}: {} channels",
+                r.channels
+            );
+            assert_eq!(got, saturated, "{name}, case {case}: saturation count");
+        }
+    }
+    assert!(
+        uneven > 20,
+        "{uneven} layers past 16 channels, not a multiple"
+    );
+}
+
 /// The normalisation layers of a quantized model (the gains and epsilons a
 /// quantizer writes, which the random layers above rarely draw) on random
 /// data: every backend against the reference.

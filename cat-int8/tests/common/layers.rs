@@ -114,12 +114,18 @@ pub struct RandomNorm {
 }
 
 impl RandomNorm {
-    /// A layer of 2 to `max_pixels` pixels per channel.
+    /// A layer of 2 to `max_pixels` pixels per channel, 1 to 5 channels a
+    /// part.
     pub fn new(rng: &mut SplitMix64, max_pixels: i64) -> Self {
-        let split = rng.range_i64(1, 5) as usize;
+        Self::with_parts(rng, max_pixels, 5)
+    }
+
+    /// [`RandomNorm::new`] with 1 to `max_part` channels a part.
+    pub fn with_parts(rng: &mut SplitMix64, max_pixels: i64, max_part: i64) -> Self {
+        let split = rng.range_i64(1, max_part) as usize;
         let parts = rng.range_i64(1, 2) as usize;
         let channels = if parts == 2 {
-            split + rng.range_i64(1, 5) as usize
+            split + rng.range_i64(1, max_part) as usize
         } else {
             split
         };

@@ -5,6 +5,10 @@
 //! * Moments of 64 values at a time: `VPSADBW` sums the bytes (as
 //!   `q + 128`), `VPMADDWD` of the sign-extended values with themselves
 //!   sums squares in pairs, byte minimum and maximum.
+//! * Channels in batches of 16: the moments and multipliers of a batch
+//!   first, then its values. The scalar steps of one channel are a long
+//!   dependent chain; found one after the other, those of several channels
+//!   overlap (about a fifth off the normalisation of the micro model).
 //! * The channel's multiplier: [`NormChannel`] with the integer square root
 //!   found from the `f64` square root and corrected to the exact
 //!   `floor(sqrt(n))` ([`root`]), the same number [`crate::fixed::isqrt`]
@@ -56,25 +60,60 @@ struct Table([u8; 256]);
 fn norm_act_512(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0u64;
-    let (mut out, mut clip) = (Table([0; 256]), Table([0; 256]));
-    let mut scalar = [0u16; 256];
-    for c in 0..layer.channels {
-        let values = &mut data[c * n..(c + 1) * n];
-        let m = moments(values);
-        let channel = NormChannel::with_root(layer, c, m.sum, m.squares, root);
-        let Some(eval) = Eval::new(&channel) else {
-            saturated += u64::from(normalise(&channel, m, values, &mut scalar));
-            continue;
-        };
-        let (lo, hi) = (m.lo as i32, m.hi as i32);
-        if values.len() <= (hi - lo) as usize {
-            saturated += eval.direct(values);
-        } else {
-            eval.table(lo, hi, &mut out, &mut clip);
-            saturated += lookup(&out, &clip, values);
+    let mut tables = Tables {
+        out: Table([0; 256]),
+        clip: Table([0; 256]),
+        scalar: [0; 256],
+    };
+    let mut found = [None; BATCH];
+    for c0 in (0..layer.channels).step_by(BATCH) {
+        let count = BATCH.min(layer.channels - c0);
+        // The moments and the scalar steps of a batch of channels first:
+        // short independent chains, which the core overlaps.
+        for (k, f) in found.iter_mut().enumerate().take(count) {
+            let c = c0 + k;
+            let m = moments(&data[c * n..(c + 1) * n]);
+            *f = Some((m, NormChannel::with_root(layer, c, m.sum, m.squares, root)));
+        }
+        for (k, f) in found.iter().enumerate().take(count) {
+            if let Some((m, channel)) = f {
+                let c = c0 + k;
+                let values = &mut data[c * n..(c + 1) * n];
+                saturated += normalise_512(channel, *m, values, &mut tables);
+            }
         }
     }
     saturated
+}
+
+/// Channels whose moments and multipliers [`norm_act_512`] finds before it
+/// normalises them.
+const BATCH: usize = 16;
+
+/// Scratch tables of one channel.
+struct Tables {
+    /// Output bytes, indexed by `q + 128`.
+    out: Table,
+    /// Clipped flags (`0x80`), indexed by `q + 128`.
+    clip: Table,
+    /// The portable path's table ([`normalise`]).
+    scalar: [u16; 256],
+}
+
+/// Normalises one channel's `values` (moments `m`) in place; returns the
+/// clipped count.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,popcnt")]
+fn normalise_512(channel: &NormChannel, m: Moments, values: &mut [u8], t: &mut Tables) -> u64 {
+    let Some(eval) = Eval::new(channel) else {
+        return u64::from(normalise(channel, m, values, &mut t.scalar));
+    };
+    let (lo, hi) = (m.lo as i32, m.hi as i32);
+    if values.len() <= (hi - lo) as usize {
+        eval.direct(values)
+    } else {
+        eval.table(lo, hi, &mut t.out, &mut t.clip);
+        lookup(&t.out, &t.clip, values)
+    }
 }
 
 /// The [`Moments`] of `values`, 64 at a time.
