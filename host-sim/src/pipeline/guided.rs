@@ -11,7 +11,7 @@
 //! smoothly the CAT's correction is carried over and the frame keeps its own detail,
 //! which the network's small input loses: tracking the CAT's output at 256x192 instead of
 //! its 128x96 (the README's "Results" give the figures). A change of light that is one
-//! affine map of the intensities over a window comes through exactly (tested).
+//! affine map of the intensities comes through to within rounding (tested: 2 of 255).
 
 use crate::data::image::{bilinear, box_blur, GrayImage, RgbImage};
 
