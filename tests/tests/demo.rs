@@ -6,26 +6,39 @@
 use host_sim::commands::demo::{run_demo, DemoArgs};
 use host_sim::data::synth::DEMO_CONDITIONS as CONDITIONS;
 use host_sim::report::tables::METRICS;
+use std::path::Path;
 use tests::workspace;
 
-#[test]
-fn short_demo_writes_a_parseable_report() {
-    let tmp = std::env::temp_dir().join(format!("cat-demo-{}", std::process::id()));
-    let args = DemoArgs {
+/// A quiet demo of the shipped model on `scenes` of seed 1, rendered and written under
+/// `tmp`.
+fn demo_args(
+    tmp: &Path,
+    scenes: Vec<usize>,
+    frames: usize,
+    render_size: (usize, usize),
+    size: Option<(usize, usize)>,
+) -> DemoArgs {
+    DemoArgs {
         data: tmp.join("data"),
         out: tmp.join("out"),
         cat: workspace().join("models/micro"),
-        scenes: vec![5, 11],
+        scenes,
         seed: 1,
-        frames: 20,
-        render_size: (160, 120),
-        size: None,
+        frames,
+        render_size,
+        size,
         dataset_root: None,
         kind: None,
         root: Default::default(),
         force: Default::default(),
         quiet: true,
-    };
+    }
+}
+
+#[test]
+fn short_demo_writes_a_parseable_report() {
+    let tmp = std::env::temp_dir().join(format!("cat-demo-{}", std::process::id()));
+    let args = demo_args(&tmp, vec![5, 11], 20, (160, 120), None);
     let result = run_demo(&args).unwrap();
     for f in [
         "report.md",
@@ -140,21 +153,7 @@ fn short_demo_writes_a_parseable_report() {
 #[test]
 fn a_demo_at_twice_the_models_size_carries_the_cat_up() {
     let tmp = std::env::temp_dir().join(format!("cat-demo-2x-{}", std::process::id()));
-    let args = DemoArgs {
-        data: tmp.join("data"),
-        out: tmp.join("out"),
-        cat: workspace().join("models/micro"),
-        scenes: vec![5],
-        seed: 1,
-        frames: 12,
-        render_size: (256, 192),
-        size: Some((256, 192)),
-        dataset_root: None,
-        kind: None,
-        root: Default::default(),
-        force: Default::default(),
-        quiet: true,
-    };
+    let args = demo_args(&tmp, vec![5], 12, (256, 192), Some((256, 192)));
     run_demo(&args).unwrap();
     let run = args.out.join("runs/cat-int8/static/vo");
     let json: serde_json::Value =
