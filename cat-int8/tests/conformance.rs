@@ -13,7 +13,7 @@ use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
 use cat_int8::kernels::mve::Mve;
 use cat_int8::kernels::panel::{LANES, MR};
 use cat_int8::kernels::prepared::Prepared;
-use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels};
+use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels, NormLayer};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
 use cat_int8::{run_with, Model, UNetConfig};
@@ -56,6 +56,20 @@ fn check_conv(c: &RandomConv, what: &str) -> u64 {
         let got = apply(k.as_ref(), &mut out);
         assert_eq!(out, expected, "{name}, {what}: {:?}", c.shape);
         assert_eq!(got, saturated, "{name}, {what}: saturation count");
+    }
+    saturated
+}
+
+/// Normalises `data` by `layer` with every backend: outputs and saturation counts must
+/// equal the reference's, which the call returns.
+fn check_norm(layer: &NormLayer<'_>, data: &[u8], what: &str) -> u64 {
+    let mut expected = data.to_vec();
+    let saturated = Reference.norm_act(layer, &mut expected);
+    for (name, k) in backends() {
+        let mut got = data.to_vec();
+        let count = k.norm_act(layer, &mut got);
+        assert_eq!(got, expected, "{name}, {what}");
+        assert_eq!(count, saturated, "{name}, {what}: saturation count");
     }
     saturated
 }
@@ -170,19 +184,15 @@ fn norm_layers_match_reference() {
         let params = r.params();
         let layer = r.layer(&params);
         assert!(layer.is_consistent());
-        let mut expected = r.data.clone();
-        let saturated = Reference.norm_act(&layer, &mut expected);
-        clipped += saturated;
+        clipped += check_norm(
+            &layer,
+            &r.data,
+            &format!("case {case}: {} pixels", r.pixels),
+        );
         if r.pixels > 256 {
             tables += 1;
         } else {
             direct += 1;
-        }
-        for (name, k) in backends() {
-            let mut data = r.data.clone();
-            let got = k.norm_act(&layer, &mut data);
-            assert_eq!(data, expected, "{name}, case {case}: {} pixels", r.pixels);
-            assert_eq!(got, saturated, "{name}, case {case}: saturation count");
         }
     }
     assert!(tables > 50 && direct > 10 && clipped > 0);
@@ -199,18 +209,11 @@ fn norm_layers_of_many_channels_match_reference() {
         uneven += usize::from(r.channels > 16 && !r.channels.is_multiple_of(16));
         let params = r.params();
         let layer = r.layer(&params);
-        let mut expected = r.data.clone();
-        let saturated = Reference.norm_act(&layer, &mut expected);
-        for (name, k) in backends() {
-            let mut data = r.data.clone();
-            let got = k.norm_act(&layer, &mut data);
-            assert_eq!(
-                data, expected,
-                "{name}, case {case}: {} channels",
-                r.channels
-            );
-            assert_eq!(got, saturated, "{name}, case {case}: saturation count");
-        }
+        check_norm(
+            &layer,
+            &r.data,
+            &format!("case {case}: {} channels", r.channels),
+        );
     }
     assert!(
         uneven > 20,
@@ -237,13 +240,7 @@ fn norm_layers_of_a_quantized_model_match_reference() {
             let data: Vec<u8> = (0..layer.channels * layer.pixels)
                 .map(|_| (rng.next_u64() % spread) as u8 ^ 0x80)
                 .collect();
-            let mut expected = data.clone();
-            let saturated = Reference.norm_act(&layer, &mut expected);
-            for (name, k) in backends() {
-                let mut got = data.clone();
-                assert_eq!(k.norm_act(&layer, &mut got), saturated, "{name}, stage {s}");
-                assert_eq!(got, expected, "{name}, stage {s}, spread {spread}");
-            }
+            check_norm(&layer, &data, &format!("stage {s}, spread {spread}"));
             checked += 1;
         }
     }
