@@ -27,6 +27,7 @@ fn demo_args(
         frames,
         render_size,
         size,
+        no_refine: false,
         dataset_root: None,
         kind: None,
         root: Default::default(),

@@ -58,6 +58,8 @@ pub mod test_util;
 #[cfg(test)]
 mod recovery_tests;
 #[cfg(test)]
+mod refine_tests;
+#[cfg(test)]
 mod reloc_tests;
 #[cfg(test)]
 mod tests;

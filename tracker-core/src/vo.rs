@@ -83,6 +83,32 @@
 //! With [`Config::mask_saturated`] (on in every preset) a clipped pixel (0 or 255) is
 //! marked and left out of point selection, alignment and brightness estimation (see
 //! [`crate::align`]).
+//!
+//! # Refinement on the raw image
+//! A CAT's output makes the tracking image independent of the light, but it is not the
+//! same picture of the scene from one view to the next (the network sees each frame's
+//! window, not the scene), so its finest level carries a small view-dependent error into
+//! every pose and, through the keyframes, into the drift. With [`Config::refine`] each
+//! tracked pose is refined on the camera's own image, given with the tracking image to
+//! [`Tracker::track_refined`]:
+//! - every keyframe also selects its points on the raw image's finest level (the same
+//!   rule and cap as the tracking image's level 0);
+//! - a tracked frame's pose (the tracked/lost decision is made on the tracking image, as
+//!   without) starts one alignment of the raw image's finest level against them, with
+//!   the affine brightness model as [`AlignConfig::affine`] says (its gain and bias carried
+//!   from frame to frame like the tracking image's), within a trust region of
+//!   [`REFINE_REGION`] times the jump limits around the tracked pose;
+//! - the refined pose replaces the tracked one when at least `min_points` points are
+//!   visible, at least [`REFINE_INLIER_RATIO`] of them are inliers (the raw image follows
+//!   the keyframe's: the light did not change in a way the brightness model misses, such
+//!   as a moving local light), the gain is within the decision's limits and the pose is
+//!   finite; it is reported with [`TrackStats::refined`] and counted in
+//!   [`VoStats::refined`]. Otherwise the tracking image's pose stands.
+//!
+//! The frame's statistics stay those of the tracking image. The refinement costs one
+//! finest-level alignment a tracked frame (its work is in [`TrackStats::evaluations`]),
+//! one more finest-level image of `f32` ([`Buffers::f32_len_for`]) and one more level-0
+//! point cap ([`Buffers::points_len`]).
 
 use crate::align::{align, align_levels, Affine, AlignConfig, Alignment, LevelImage, LevelStats};
 use crate::camera::{DepthSource, PinholeCamera};
@@ -132,6 +158,14 @@ pub const MAX_JUMP_WIDENING: u32 = 5;
 /// The solver's trust region as a multiple of the jump limits (see
 /// [`QualityConfig::trust_region`]).
 pub const TRUST_REGION: f32 = 1.5;
+
+/// The refinement on the raw image ([`Config::refine`]) moves the pose at most this
+/// fraction of the (unwidened) jump limits.
+pub const REFINE_REGION: f32 = 0.1;
+
+/// The refinement on the raw image ([`Config::refine`]) is accepted only with at least
+/// this inlier ratio on the raw image.
+pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
 impl QualityConfig {
     /// The defaults, usable in `const` contexts.
@@ -207,6 +241,11 @@ pub struct Config {
     /// consecutive lost frames whose recovery failed; 0: never (the tracker then stays
     /// lost until the keyframe's view returns or [`Tracker::reset`] is called).
     pub restart_after_lost: u32,
+    /// Refine every tracked pose on the camera's own image at the finest level (see the
+    /// module docs, "Refinement on the raw image"): for a tracker that sees a CAT's
+    /// output, given the raw image by [`Tracker::track_refined`]. Off in every preset;
+    /// on, the tracker needs [`Buffers::f32_len_for`] and [`Buffers::points_len`].
+    pub refine: bool,
 }
 
 impl Default for Config {
@@ -239,6 +278,7 @@ impl Config {
             quality: QualityConfig::DEFAULT,
             mask_saturated: true,
             restart_after_lost: 1,
+            refine: false,
         }
     }
 
@@ -396,6 +436,8 @@ pub struct TrackStats {
     /// Point residual evaluations over all alignments of this frame (the work of the
     /// frame, for the recovery budget).
     pub evaluations: u32,
+    /// The pose is the refinement on the raw image ([`Config::refine`]).
+    pub refined: bool,
 }
 
 impl TrackStats {
@@ -423,6 +465,7 @@ impl TrackStats {
         dip: false,
         recovery: false,
         evaluations: 0,
+        refined: false,
     };
 }
 
@@ -474,6 +517,8 @@ pub struct VoStats {
     pub restarts: usize,
     /// Dips, recovery searches and frames to recover.
     pub recovery: RecoveryStats,
+    /// Tracked frames whose pose is the refinement on the raw image ([`Config::refine`]).
+    pub refined: usize,
 }
 
 /// Residual evaluations of an alignment: points times evaluations, over its levels.
@@ -596,9 +641,27 @@ impl<F, K> Buffers<F, K> {
             .saturating_add(scratch_len(width, height))
     }
 
-    /// Keyframe points needed for `config`.
+    /// `f32` samples needed for `config` at `width x height`: [`Buffers::f32_len`], and
+    /// with [`Config::refine`] one more level-0 image (the raw one). Saturates as
+    /// [`Buffers::f32_len`].
+    pub const fn f32_len_for(config: &Config, width: usize, height: usize) -> usize {
+        let base = Self::f32_len(width, height, config.levels);
+        if config.refine {
+            base.saturating_add(width.saturating_mul(height))
+        } else {
+            base
+        }
+    }
+
+    /// Keyframe points needed for `config`: [`Config::points_capacity`], and with
+    /// [`Config::refine`] one more finest level (the raw image's points).
     pub const fn points_len(config: &Config) -> usize {
-        config.points_capacity()
+        let base = config.points_capacity();
+        if config.refine {
+            base.saturating_add(config.select.max_points[0])
+        } else {
+            base
+        }
     }
 }
 
@@ -672,6 +735,10 @@ pub struct Tracker<F, K> {
     frames_lost: u32,
     /// The previous frame was a dip.
     prev_dip: bool,
+    /// Points of the keyframe's raw image ([`Config::refine`]; 0 without one).
+    raw_count: usize,
+    /// Brightness of the live raw image against the keyframe's.
+    raw_affine: Affine,
     stats: VoStats,
 }
 
@@ -699,7 +766,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         if !camera.is_valid() {
             return Err(TrackError::InvalidCamera);
         }
-        let needed = Buffers::<F, K>::f32_len(width, height, cfg.levels);
+        let needed = Buffers::<F, K>::f32_len_for(&cfg, width, height);
         if buf.floats.as_ref().len() < needed {
             return Err(TrackError::BufferTooSmall {
                 what: "f32",
@@ -707,7 +774,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
                 given: buf.floats.as_ref().len(),
             });
         }
-        let needed = cfg.points_capacity();
+        let needed = Buffers::<F, K>::points_len(&cfg);
         if buf.points.as_ref().len() < needed {
             return Err(TrackError::BufferTooSmall {
                 what: "keyframe point",
@@ -736,6 +803,8 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             affine: Affine::IDENTITY,
             frames_lost: 0,
             prev_dip: false,
+            raw_count: 0,
+            raw_affine: Affine::IDENTITY,
             stats: VoStats::default(),
         })
     }
@@ -782,13 +851,20 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         })
     }
 
-    fn check_frame(&self, frame: &Frame<'_>) -> Result<(), TrackError> {
+    fn check_frame(&self, frame: &Frame<'_>, raw: Option<Gray<'_>>) -> Result<(), TrackError> {
         let expected = self.width * self.height;
         if frame.gray.len() != expected {
             return Err(TrackError::FrameSize {
                 what: "gray",
                 expected,
                 found: frame.gray.len(),
+            });
+        }
+        if let Some(raw) = raw.filter(|r| r.len() != expected) {
+            return Err(TrackError::FrameSize {
+                what: "raw gray",
+                expected,
+                found: raw.len(),
             });
         }
         if frame.depth.len() != expected {
@@ -801,33 +877,65 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         Ok(())
     }
 
-    /// Builds the frame's intensity pyramid into the working buffer.
-    fn load(&mut self, frame: &Frame<'_>) {
+    /// Builds the frame's intensity pyramid into the working buffer, and the raw image's
+    /// finest level after it ([`Config::refine`]).
+    fn load(&mut self, frame: &Frame<'_>, raw: Option<Gray<'_>>) {
         let (w, h, l) = (self.width, self.height, self.cfg.levels);
         let p = pyramid_len(w, h, l);
+        let mask = self.cfg.mask_saturated;
         let floats = self.buf.floats.as_mut();
         let (pyr, rest) = floats.split_at_mut(p);
-        let tmp = &mut rest[p..p + scratch_len(w, h)];
-        build_intensity(frame.gray, w, h, l, self.cfg.mask_saturated, tmp, pyr);
+        let (tmp, raw_level) = rest[p..].split_at_mut(scratch_len(w, h));
+        build_intensity(frame.gray, w, h, l, mask, tmp, pyr);
+        if let Some(raw) = raw {
+            build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
+        }
     }
 
-    /// Makes the loaded frame the active keyframe at `camera_to_world`.
-    fn make_keyframe(&mut self, frame: &Frame<'_>, camera_to_world: Se3) {
+    /// The loaded raw image's finest level ([`Config::refine`] only).
+    fn raw_level(&self) -> LevelImage<'_> {
+        let (w, h) = (self.width, self.height);
+        let start = 2 * pyramid_len(w, h, self.cfg.levels) + scratch_len(w, h);
+        LevelImage {
+            image: ImageView::new_trusted(&self.buf.floats.as_ref()[start..start + w * h], w, h),
+            camera: self.cameras[0],
+        }
+    }
+
+    /// The keyframe's raw-image points (empty without [`Config::refine`]).
+    fn raw_points(&self) -> &[KeyPoint] {
+        let start = self.cfg.points_capacity();
+        &self.buf.points.as_ref()[start..start + self.raw_count]
+    }
+
+    /// Makes the loaded frame the active keyframe at `camera_to_world`; with `raw` (the
+    /// frame's raw image was loaded) it also selects the raw image's finest-level points.
+    fn make_keyframe(&mut self, frame: &Frame<'_>, camera_to_world: Se3, raw: bool) {
         let (w, h, l) = (self.width, self.height, self.cfg.levels);
         let p = pyramid_len(w, h, l);
         let floats = self.buf.floats.as_mut();
         let (pyr, rest) = floats.split_at_mut(p);
-        let dpyr = &mut rest[..p];
+        let (dpyr, rest) = rest.split_at_mut(p);
         build_depth(frame.depth, w, h, l, dpyr);
-        self.counts = build_keyframe_points(
-            &self.cfg,
-            &self.cameras,
-            pyr,
-            dpyr,
-            w,
-            h,
-            self.buf.points.as_mut(),
-        );
+        let points = self.buf.points.as_mut();
+        let (level_points, raw_points) = points.split_at_mut(self.cfg.points_capacity());
+        self.counts =
+            build_keyframe_points(&self.cfg, &self.cameras, pyr, dpyr, w, h, level_points);
+        self.raw_count = if raw {
+            let input = LevelInput {
+                image: &rest[scratch_len(w, h)..][..w * h],
+                depth: level_slice(dpyr, w, h, 0),
+                width: w,
+                height: h,
+                camera: self.cameras[0],
+                source: self.cfg.depth,
+            };
+            let cap = self.cfg.select.max_points[0];
+            select_level(&input, &self.cfg.select, cap, raw_points)
+        } else {
+            0
+        };
+        self.raw_affine = Affine::IDENTITY;
         self.keyframe_to_world = camera_to_world;
         self.has_keyframe = true;
         self.last_ref_to_track = Se3::IDENTITY;
@@ -891,6 +999,34 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         (status, stats, a, work)
     }
 
+    /// The refinement on the loaded raw image from `start`, a tracked pose whose finest
+    /// level had `inlier_ratio` (see the module docs): the alignment when it is accepted,
+    /// and the work done.
+    fn refine(&self, start: Se3) -> (Option<Alignment>, u32) {
+        if self.raw_count == 0 {
+            return (None, 0);
+        }
+        let q = &self.cfg.quality;
+        let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
+        kf[0] = self.raw_points();
+        let cfg = AlignConfig {
+            affine: self.cfg.align.affine,
+            max_translation: REFINE_REGION * q.max_jump_translation,
+            max_rotation: REFINE_REGION * q.max_jump_rotation,
+            ..self.cfg.align
+        };
+        let a = align(&[self.raw_level()], &kf, 1, start, self.raw_affine, &cfg);
+        let l = &a.levels[0];
+        let ratio = l.inliers as f32 / l.visible.max(1) as f32;
+        let accepted = l.used
+            && l.visible as usize >= q.min_points
+            && ratio >= REFINE_INLIER_RATIO
+            && a.ref_to_track.is_finite()
+            && a.affine.gain >= q.min_gain
+            && a.affine.gain <= q.max_gain;
+        (accepted.then_some(a), evaluations(&a))
+    }
+
     /// Tracks one frame against the active keyframe, updates the keyframe when the motion
     /// exceeds the thresholds (or on a second dip in a row), and returns the pose and
     /// status.
@@ -902,11 +1038,33 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     /// # Errors
     /// [`TrackError::FrameSize`] when a buffer of `frame` has the wrong length.
     pub fn track(&mut self, frame: &Frame<'_>) -> Result<TrackResult, TrackError> {
-        self.check_frame(frame)?;
-        self.load(frame);
+        self.track_with(frame, None)
+    }
+
+    /// [`Tracker::track`] for a frame whose `gray` is a CAT's output, with `raw`, the
+    /// camera's own image of the frame (same size): with [`Config::refine`] every tracked
+    /// pose is refined on it (see the module docs); without, `raw` is not used.
+    ///
+    /// # Errors
+    /// [`TrackError::FrameSize`] when a buffer of `frame` or `raw` has the wrong length.
+    pub fn track_refined(
+        &mut self,
+        frame: &Frame<'_>,
+        raw: Gray<'_>,
+    ) -> Result<TrackResult, TrackError> {
+        self.track_with(frame, Some(raw).filter(|_| self.cfg.refine))
+    }
+
+    fn track_with(
+        &mut self,
+        frame: &Frame<'_>,
+        raw: Option<Gray<'_>>,
+    ) -> Result<TrackResult, TrackError> {
+        self.check_frame(frame, raw)?;
+        self.load(frame, raw);
         if !self.has_keyframe {
             let pose = self.initial_pose;
-            self.make_keyframe(frame, pose);
+            self.make_keyframe(frame, pose, raw.is_some());
             let r = self.first_result(pose);
             self.count(&r);
             return Ok(r);
@@ -944,11 +1102,20 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             }
         }
         let tracked = status == Status::Tracked;
-        let ref_to_track = if tracked {
+        let mut ref_to_track = if tracked {
             result.ref_to_track
         } else {
             predicted
         };
+        if tracked && raw.is_some() {
+            let (refined, w) = self.refine(ref_to_track);
+            work = work.saturating_add(w);
+            if let Some(a) = refined {
+                ref_to_track = a.ref_to_track;
+                self.raw_affine = a.affine;
+                stats.refined = true;
+            }
+        }
         let mut camera_to_world = (self.keyframe_to_world * ref_to_track.inverse()).normalized();
         if !camera_to_world.is_finite() {
             // Only a keyframe pose near the limits of f32 gets here.
@@ -999,7 +1166,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             self.stats.restarts = self.stats.restarts.saturating_add(1);
         }
         if new_keyframe {
-            self.make_keyframe(frame, camera_to_world);
+            self.make_keyframe(frame, camera_to_world, raw.is_some());
         }
         Ok(r)
     }
@@ -1011,6 +1178,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         s.frames = s.frames.saturating_add(1);
         s.tracked = s.tracked.saturating_add(tracked as usize);
         s.lost = s.lost.saturating_add(!tracked as usize);
+        s.refined = s.refined.saturating_add(r.stats.refined as usize);
         s.recoveries = s
             .recoveries
             .saturating_add(s.recovery.record(tracked, &r.stats) as usize);

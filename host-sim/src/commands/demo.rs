@@ -55,6 +55,10 @@ pub struct DemoArgs {
     /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(usize, usize)>,
+    /// The CAT columns' own poses: no refinement on the frames' images
+    /// (`tracker_core::Config::refine`; the board's int8 column never refines).
+    #[arg(long)]
+    pub no_refine: bool,
     /// Evaluate the sequences of this dataset root instead of the rendered scenes.
     #[arg(long, requires = "kind")]
     pub dataset_root: Option<PathBuf>,
@@ -224,7 +228,7 @@ pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
     let data = args.dataset_root.as_deref().unwrap_or(&args.data);
     let output = Columns::output("demo", args.force, data, Some(&args.cat));
     output.check_dir(&args.out)?;
-    let columns = Columns::new(Some(&args.cat), true, args.size)?;
+    let columns = Columns::new(Some(&args.cat), true, args.size, !args.no_refine)?;
     let (plans, labelled, held_out_notes) = plans(args, &mut steps)?;
     output.claim_dir(&args.out)?;
     let opts = columns.options(&args.root.segments, &args.out, false);

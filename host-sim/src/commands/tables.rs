@@ -63,6 +63,10 @@ pub struct TablesArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+    /// The CAT columns' own poses: no refinement on the frames' images
+    /// (`tracker_core::Config::refine`; the board's int8 column never refines).
+    #[arg(long)]
+    pub no_refine: bool,
     /// Working size WxH of every column (default: each column its own: 256x192 without CAT
     /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
@@ -131,6 +135,8 @@ pub struct Columns {
     pub sizes: Vec<(usize, usize)>,
     /// Models that were left out, and the working sizes.
     pub notes: Vec<String>,
+    /// A CAT's poses refined on the frames' own images ([`RunOptions::refine`]).
+    pub refine: bool,
 }
 
 impl Columns {
@@ -138,9 +144,17 @@ impl Columns {
     /// working size ([`working_size`]: `size` for all when given, else the paper's 256x192
     /// without a CAT and the model's input size with one).
     ///
+    /// The CAT columns off the board refine their poses on the frames' own images unless
+    /// `refine` is false (`--no-refine`).
+    ///
     /// # Errors
     /// As [`load_cats`]; a `size` a CAT does not take.
-    pub fn new(cat: Option<&Path>, affine: bool, size: Option<(usize, usize)>) -> Result<Columns> {
+    pub fn new(
+        cat: Option<&Path>,
+        affine: bool,
+        size: Option<(usize, usize)>,
+        refine: bool,
+    ) -> Result<Columns> {
         let (cats, mut notes) = match cat {
             Some(m) => load_cats(m)?,
             None => (Vec::new(), Vec::new()),
@@ -176,6 +190,7 @@ impl Columns {
             variants,
             sizes,
             notes,
+            refine,
         })
     }
 
@@ -214,6 +229,7 @@ impl Columns {
             segments: segments.segments.as_deref(),
             runs: out.join("runs"),
             bars,
+            refine: self.refine,
         }
     }
 }
@@ -232,7 +248,7 @@ pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
         args.cat.as_deref(),
     );
     output.check_dir(&args.out)?;
-    let columns = Columns::new(args.cat.as_deref(), args.affine, args.size)?;
+    let columns = Columns::new(args.cat.as_deref(), args.affine, args.size, !args.no_refine)?;
     let plans = args.root.discover(&args.dataset_root, args.kind)?;
     output.claim_dir(&args.out)?;
     let opts = columns.options(&args.root.segments, &args.out, !args.quiet);

@@ -49,6 +49,10 @@ pub struct VariantArgs {
     /// CAT; with `--cat`, on the CAT's output (what the CAT leaves of a light change).
     #[arg(long)]
     pub affine: bool,
+    /// With `--cat`: the CAT's own poses, not refined on the frames' images
+    /// (`tracker_core::Config::refine`; the board's preset never refines).
+    #[arg(long)]
+    pub no_refine: bool,
 }
 
 impl VariantArgs {
@@ -168,19 +172,23 @@ pub struct Loaded {
     pub variant: Variant,
     /// The preset of `--preset`.
     pub preset: Option<Preset>,
+    /// Not `--no-refine`.
+    pub refine: bool,
 }
 
 impl Loaded {
     /// The pipeline of the options on the sequence: the variant's tracker configuration on
-    /// it ([`Variant::config`]) or the one of `--preset` ([`Variant::config_with`]).
+    /// it ([`Variant::config`]) or the one of `--preset` ([`Variant::config_with`]),
+    /// without the refinement on the raw image under `--no-refine`.
     ///
     /// # Errors
     /// As [`Pipeline::for_sequence`].
     pub fn pipeline(&self) -> Result<Pipeline<'_>> {
-        match self.preset {
+        let p = match self.preset {
             Some(p) => Pipeline::with_config(self.variant, &self.cats, self.variant.config_with(p)),
             None => Pipeline::for_sequence(self.variant, &self.cats, &self.seq),
-        }
+        };
+        Ok(p?.refining(self.refine))
     }
 
     /// The segment lengths: `--segments` or the dataset's.
@@ -236,6 +244,13 @@ impl Loaded {
             "{} dips tracked, {} recovery searches, {} recoveries (frames to recover: {} in all, at most {}), {} restarts",
             r.dips, r.searches, r.recoveries, r.frames_to_recover, r.longest_recovery, r.restarts
         );
+        if report.refined_frames > 0 {
+            println!(
+                "{} of {} tracked frames refined on the frames' own images",
+                report.refined_frames,
+                track.tracked().count()
+            );
+        }
         println!("{}", report.metrics);
         println!("wrote {}", out.display());
         Ok(report)
@@ -264,6 +279,7 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
         seq: load_dataset(&spec, &opts)?,
         variant: Variant::of_options(cat.as_ref(), variant.affine),
         preset: args.preset,
+        refine: !variant.no_refine,
         cats: cat.into_iter().collect(),
     })
 }

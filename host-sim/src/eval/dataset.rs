@@ -139,6 +139,16 @@ pub struct RunOptions<'a> {
     pub runs: PathBuf,
     /// Progress bars for loading and for the runs.
     pub bars: bool,
+    /// A CAT's poses refined on the frames' own images where the pipeline does so
+    /// ([`Pipeline::refining`]).
+    pub refine: bool,
+}
+
+impl RunOptions<'_> {
+    /// The pipeline of `variant` on `seq` with these options.
+    fn pipeline(&self, variant: Variant, seq: &LoadedSequence) -> Result<Pipeline<'_>> {
+        Ok(Pipeline::for_sequence(variant, self.cats, seq)?.refining(self.refine))
+    }
 }
 
 /// A condition loaded at each working size of the variants.
@@ -200,7 +210,7 @@ fn canonical_maps<'s>(
         .zip(opts.sizes)
         .map(|(&v, &size)| {
             let canonical = canonical.at(size);
-            let p = Pipeline::for_sequence(v, opts.cats, canonical)?;
+            let p = opts.pipeline(v, canonical)?;
             let input = p.input(canonical)?;
             let (bytes, track) = p.map(&input, true)?;
             let map = MapFile {
@@ -240,7 +250,7 @@ fn run_condition(
         .map(|(k, &v)| {
             let seq = loaded.at(opts.sizes[k]);
             let segments = opts.segments.unwrap_or(seq.kind.segments());
-            let p = Pipeline::for_sequence(v, opts.cats, seq)?;
+            let p = opts.pipeline(v, seq)?;
             let made = maps.get(k).filter(|_| is_canonical);
             let own;
             let input = match made {

@@ -215,6 +215,9 @@ pub struct RunReport {
     pub lost_frames: Vec<LostFrame>,
     /// Dips, recovery searches, recoveries and restarts.
     pub recovery: RecoveryCounts,
+    /// Tracked frames whose pose is the refinement on the raw image (a CAT's run with
+    /// `tracker_core::Config::refine`; 0 otherwise).
+    pub refined_frames: usize,
 }
 
 /// A table value as shown: `v * scale` with two decimals, `n/a` for none.
@@ -397,6 +400,7 @@ impl RunReport {
             lost_reasons: LostCounts::of(&track.records),
             lost_frames: LostFrame::of(&track.records),
             recovery: RecoveryCounts::of(&track.records),
+            refined_frames: track.records.iter().filter(|r| r.stats.refined).count(),
         })
     }
 

@@ -153,7 +153,9 @@ impl Variant {
 
     /// The tracker configuration of this variant on `seq`: the dataset's preset (the int8
     /// CAT: the board's, where the board runs such data), with affine brightness
-    /// estimation exactly for the variants that have it ([`Variant::affine`]).
+    /// estimation exactly for the variants that have it ([`Variant::affine`]), and for a
+    /// CAT off the board the refinement of every tracked pose on the frame's own image
+    /// ([`Config::refine`]; the board does not refine).
     pub fn config(self, seq: &LoadedSequence) -> Config {
         self.config_on(seq, true)
     }
@@ -165,17 +167,21 @@ impl Variant {
             Some(Precision::Int8) if board => seq.kind.board_preset(),
             _ => None,
         };
+        let refine = self.precision().is_some() && board.is_none();
         let mut cfg = board.unwrap_or_else(|| seq.preset());
         cfg.align.affine = self.affine();
+        cfg.refine = refine;
         cfg
     }
 
     /// The tracker configuration of this variant with `preset` chosen by the user in place
     /// of the dataset's: the preset as it is, with affine brightness estimation switched on
-    /// for the variants that have it (never off: [`Preset::Handheld`] has it on).
+    /// for the variants that have it (never off: [`Preset::Handheld`] has it on), and the
+    /// refinement on the raw image for a CAT but with the board's preset.
     pub fn config_with(self, preset: Preset) -> Config {
         let mut cfg = preset.config();
         cfg.align.affine |= self.affine();
+        cfg.refine = self.precision().is_some() && preset != Preset::Embedded;
         cfg
     }
 }
@@ -395,6 +401,13 @@ impl<'c> Pipeline<'c> {
         Ok(p)
     }
 
+    /// The same pipeline with the refinement on the raw image off when `refine` is false
+    /// (`--no-refine`: the CAT's own poses).
+    pub fn refining(mut self, refine: bool) -> Self {
+        self.config.refine &= refine;
+        self
+    }
+
     /// The pipeline of `variant` with the tracker configuration `config` as it is (no
     /// preset chosen here; for the board's host check, which runs the board's preset).
     ///
@@ -444,7 +457,7 @@ impl<'c> Pipeline<'c> {
         let seq = input.seq;
         let cfg = self.config;
         let buf = Buffers {
-            floats: vec![0.0f32; Buffers::<(), ()>::f32_len(seq.width, seq.height, cfg.levels)],
+            floats: vec![0.0f32; Buffers::<(), ()>::f32_len_for(&cfg, seq.width, seq.height)],
             points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
         };
         let mut tracker: Tracker<Vec<f32>, Vec<KeyPoint>> =
@@ -452,10 +465,12 @@ impl<'c> Pipeline<'c> {
                 .map_err(|e| Error::Invalid(format!("{}: {e}", seq.root.display())))?;
         tracker.reset(crate::convert::to_se3(&seq.initial_pose()));
         let records = track_frames(input, "tracking", quiet, |i, gray| {
-            let r = tracker.track(&tracker_core::Frame {
+            let frame = tracker_core::Frame {
                 gray,
                 depth: &seq.frames[i].depth,
-            })?;
+            };
+            // The frame's own image, for the refinement of a CAT's pose (unused without).
+            let r = tracker.track_refined(&frame, Gray::U8(&seq.frames[i].gray.data))?;
             if r.new_keyframe {
                 if let Some(kf) = tracker.keyframe() {
                     keep(&kf);
@@ -643,15 +658,22 @@ mod tests {
             .collect()
     }
 
+    /// `cfg` with the refinement on the raw image on (a CAT's pipeline off the board).
+    fn refining(mut cfg: Config) -> Config {
+        cfg.refine = true;
+        cfg
+    }
+
     #[test]
     fn variants_pick_their_tracker_preset() {
         let tum = sequence(DatasetKind::Tum, Vec::new());
         let vkitti = sequence(DatasetKind::Vkitti, Vec::new());
         assert_eq!(Variant::Plain.config(&tum), Config::ethl());
-        assert_eq!(Variant::FloatCat.config(&tum), Config::ethl());
-        // The int8 CAT is the board's pipeline where the board runs such data.
+        assert_eq!(Variant::FloatCat.config(&tum), refining(Config::ethl()));
+        // The int8 CAT is the board's pipeline where the board runs such data (which does
+        // not refine).
         assert_eq!(Variant::Int8Cat.config(&tum), Config::embedded());
-        assert_eq!(Variant::Int8Cat.config(&vkitti), Config::vkitti());
+        assert_eq!(Variant::Int8Cat.config(&vkitti), refining(Config::vkitti()));
         let affine = Variant::Affine.config(&tum);
         assert!(affine.align.affine && !Variant::Plain.config(&tum).align.affine);
         // The CAT with the affine estimation: the same preset, the brightness model on.
@@ -660,7 +682,7 @@ mod tests {
         assert_eq!(Variant::Int8CatAffine.config(&tum), board_affine);
         let mut ethl_affine = Config::ethl();
         ethl_affine.align.affine = true;
-        assert_eq!(Variant::FloatCatAffine.config(&tum), ethl_affine);
+        assert_eq!(Variant::FloatCatAffine.config(&tum), refining(ethl_affine));
         let cats = [shipped(Precision::Float), shipped(Precision::Int8)];
         assert_eq!(
             Variant::columns(true, &cats),
@@ -695,7 +717,9 @@ mod tests {
             ..sequence(DatasetKind::Tum, Vec::new())
         };
         let p = Pipeline::for_sequence(Variant::Int8CatAffine, &int8, &big).unwrap();
-        assert_eq!(p.config, ethl_affine);
+        assert_eq!(p.config, refining(ethl_affine));
+        assert_eq!(p.refining(false).config, ethl_affine);
+        assert_eq!(p.refining(true).config, refining(ethl_affine));
     }
 
     /// One engine per worker, its arena reused frame after frame, gives what a fresh
@@ -825,11 +849,19 @@ mod tests {
     }
 
     /// `--preset` replaces the dataset's preset; the affine variant switches the brightness
-    /// model on, and no variant switches off the one `handheld` has on.
+    /// model on, and no variant switches off the one `handheld` has on; a CAT refines but
+    /// with the board's preset.
     #[test]
     fn a_chosen_preset_replaces_the_datasets() {
         assert_eq!(Variant::Plain.config_with(Preset::Vkitti), Config::vkitti());
-        assert_eq!(Variant::Int8Cat.config_with(Preset::Ethl), Config::ethl());
+        assert_eq!(
+            Variant::Int8Cat.config_with(Preset::Ethl),
+            refining(Config::ethl())
+        );
+        assert_eq!(
+            Variant::Int8Cat.config_with(Preset::Embedded),
+            Config::embedded()
+        );
         let mut affine = Config::embedded();
         affine.align.affine = true;
         assert_eq!(Variant::Affine.config_with(Preset::Embedded), affine);

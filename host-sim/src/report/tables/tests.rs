@@ -79,6 +79,7 @@ fn report(est: &[Stamped]) -> RunReport {
         lost_reasons: LostCounts::default(),
         lost_frames: Vec::new(),
         recovery: RecoveryCounts::default(),
+        refined_frames: 0,
     }
 }
 

@@ -1,0 +1,186 @@
+//! The refinement on the raw image ([`Config::refine`]) on rendered frames of the test
+//! room: the tracking image stands in for a CAT's output with a view-dependent error, the
+//! raw image is the render itself.
+
+use crate::pyramid::Gray;
+use crate::reloc_tests::{camera, pose_error, render, H, W};
+use crate::test_util::room_path;
+use crate::vo::{Buffers, Config, Frame, TrackError, TrackResult, Tracker};
+use crate::KeyPoint;
+use std::vec;
+use std::vec::Vec;
+
+fn tracker(cfg: Config) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len_for(&cfg, W, H)],
+        points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
+    };
+    let mut t = Tracker::new(cfg, camera(), W, H, buf).unwrap();
+    t.reset(room_path(0));
+    t
+}
+
+fn refining() -> Config {
+    let mut c = Config::ethl();
+    c.refine = true;
+    c
+}
+
+/// The raw render and the tracking image of frame `i`: the raw image times a gain that
+/// rises from 0.9 at the left edge to 1.1 at the right one, fixed in the image (not
+/// in the scene, as a CAT's error is a function of the view), so it breaks brightness
+/// constancy as the camera moves.
+fn frame(i: usize) -> (Vec<u8>, Vec<u8>, Vec<f32>) {
+    let (raw, depth) = render(&room_path(i));
+    let seen = raw
+        .iter()
+        .enumerate()
+        .map(|(k, &v)| {
+            let gain = 0.9 + 0.2 * (k % W) as f32 / (W - 1) as f32;
+            (v as f32 * gain).round().min(254.0) as u8
+        })
+        .collect();
+    (raw, seen, depth)
+}
+
+/// Tracks frames `0..n` on their tracking images, refined on the raw ones when
+/// `with_raw` (a raw image changed by `alter` first).
+fn run(
+    cfg: Config,
+    n: usize,
+    with_raw: bool,
+    alter: impl Fn(usize, &mut [u8]),
+) -> Vec<TrackResult> {
+    let mut t = tracker(cfg);
+    (0..n)
+        .map(|i| {
+            let (mut raw, seen, depth) = frame(i);
+            alter(i, &mut raw);
+            let f = Frame {
+                gray: Gray::U8(&seen),
+                depth: &depth,
+            };
+            if with_raw {
+                t.track_refined(&f, Gray::U8(&raw)).unwrap()
+            } else {
+                t.track(&f).unwrap()
+            }
+        })
+        .collect()
+}
+
+fn final_error(results: &[TrackResult]) -> f32 {
+    let last = results.len() - 1;
+    pose_error(&results[last].camera_to_world, &room_path(last)).0
+}
+
+#[test]
+fn refinement_on_the_raw_image_removes_a_view_dependent_error() {
+    let n = 60;
+    let biased = run(refining(), n, false, |_, _| {});
+    let refined = run(refining(), n, true, |_, _| {});
+    // The raw images tracked as they are: what the refinement can at best reach.
+    let mut t = tracker(Config::ethl());
+    let raw: Vec<TrackResult> = (0..n)
+        .map(|i| {
+            let (raw, _, depth) = frame(i);
+            t.track(&Frame {
+                gray: Gray::U8(&raw),
+                depth: &depth,
+            })
+            .unwrap()
+        })
+        .collect();
+    let (e_biased, e_refined, e_raw) = (
+        final_error(&biased),
+        final_error(&refined),
+        final_error(&raw),
+    );
+    let count = refined.iter().filter(|r| r.stats.refined).count();
+    std::println!(
+        "after {n} frames: {e_biased:.4} m on the tracking image, {e_refined:.4} m refined ({count} refined), {e_raw:.4} m on the raw images"
+    );
+    assert!(biased.iter().all(|r| !r.stats.refined));
+    assert!(count >= n - 2, "{count} of {n} frames refined");
+    assert!(
+        e_refined < 0.2 * e_biased && e_refined < 2.0 * e_raw + 1e-3,
+        "refined {e_refined} m, tracking image alone {e_biased} m, raw images {e_raw} m"
+    );
+}
+
+#[test]
+fn a_raw_image_the_affine_model_cannot_explain_is_not_refined_on() {
+    // A bright patch over a fifth of the raw image from frame 1 on (a lamp the CAT's
+    // output does not show): the raw image's inlier ratio falls below the bar, so every
+    // pose is the tracking image's, bit for bit.
+    let patch = |i: usize, raw: &mut [u8]| {
+        if i > 0 {
+            for y in 20..80 {
+                for v in &mut raw[y * W + 40..y * W + 100] {
+                    *v = v.saturating_add(90);
+                }
+            }
+        }
+    };
+    let n = 12;
+    let refined = run(refining(), n, true, patch);
+    let plain = run(refining(), n, false, |_, _| {});
+    assert!(refined.iter().all(|r| !r.stats.refined));
+    for (a, b) in refined.iter().zip(&plain) {
+        assert_eq!(a.camera_to_world, b.camera_to_world);
+        assert_eq!(a.status, b.status);
+    }
+}
+
+#[test]
+fn without_refine_the_raw_image_is_not_used() {
+    let n = 8;
+    let with_raw = run(Config::ethl(), n, true, |_, _| {});
+    let without = run(Config::ethl(), n, false, |_, _| {});
+    assert_eq!(with_raw, without);
+}
+
+#[test]
+fn refinement_storage_and_raw_size_are_checked() {
+    let cfg = refining();
+    let base = Buffers::<(), ()>::f32_len(W, H, cfg.levels);
+    assert_eq!(Buffers::<(), ()>::f32_len_for(&cfg, W, H), base + W * H);
+    assert_eq!(
+        Buffers::<(), ()>::points_len(&cfg),
+        cfg.points_capacity() + cfg.select.max_points[0]
+    );
+    let short = Buffers {
+        floats: vec![0.0f32; base],
+        points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
+    };
+    assert!(matches!(
+        Tracker::new(cfg, camera(), W, H, short),
+        Err(TrackError::BufferTooSmall { what: "f32", .. })
+    ));
+    let few = Buffers {
+        floats: vec![0.0f32; base + W * H],
+        points: vec![KeyPoint::default(); cfg.points_capacity()],
+    };
+    assert!(matches!(
+        Tracker::new(cfg, camera(), W, H, few),
+        Err(TrackError::BufferTooSmall {
+            what: "keyframe point",
+            ..
+        })
+    ));
+    let mut t = tracker(cfg);
+    let (raw, seen, depth) = frame(0);
+    let f = Frame {
+        gray: Gray::U8(&seen),
+        depth: &depth,
+    };
+    assert!(matches!(
+        t.track_refined(&f, Gray::U8(&raw[..W])),
+        Err(TrackError::FrameSize {
+            what: "raw gray",
+            ..
+        })
+    ));
+    let r = t.track_refined(&f, Gray::U8(&raw)).unwrap();
+    assert_eq!(r.camera_to_world, room_path(0));
+}
