@@ -99,10 +99,13 @@
 //!   from frame to frame like the tracking image's), within a trust region of
 //!   [`REFINE_REGION`] times the jump limits around the tracked pose;
 //! - the refined pose replaces the tracked one when at least `min_points` points are
-//!   visible, at least [`REFINE_INLIER_RATIO`] of them are inliers (the raw image follows
-//!   the keyframe's: the light did not change in a way the brightness model misses, such
-//!   as a moving local light), the gain is within the decision's limits and the pose is
-//!   finite; it is reported with [`TrackStats::refined`] and counted in
+//!   visible, their inlier ratio is at least the tracking image's finest level's or at
+//!   least [`REFINE_INLIER_RATIO`] (the raw image follows the keyframe's as well as the
+//!   CAT's output does, or nearly everywhere: the light did not change in a way the
+//!   brightness model misses, such as a moving local light; the real TUM fixture's frames
+//!   have 0.62-0.96 against their keyframes, rendered ones 0.95 and more, so the bar is
+//!   relative),
+//!   the gain is within the decision's limits and the pose is finite; it is reported with [`TrackStats::refined`] and counted in
 //!   [`VoStats::refined`]. Otherwise the tracking image's pose stands.
 //!
 //! The frame's statistics stay those of the tracking image. The refinement costs one
@@ -163,8 +166,8 @@ pub const TRUST_REGION: f32 = 1.5;
 /// fraction of the (unwidened) jump limits.
 pub const REFINE_REGION: f32 = 0.1;
 
-/// The refinement on the raw image ([`Config::refine`]) is accepted only with at least
-/// this inlier ratio on the raw image.
+/// The refinement on the raw image ([`Config::refine`]) is accepted with an inlier ratio
+/// on the raw image of at least the tracking image's, or at least this.
 pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
 impl QualityConfig {
@@ -1002,7 +1005,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     /// The refinement on the loaded raw image from `start`, a tracked pose whose finest
     /// level had `inlier_ratio` (see the module docs): the alignment when it is accepted,
     /// and the work done.
-    fn refine(&self, start: Se3) -> (Option<Alignment>, u32) {
+    fn refine(&self, start: Se3, inlier_ratio: f32) -> (Option<Alignment>, u32) {
         if self.raw_count == 0 {
             return (None, 0);
         }
@@ -1020,7 +1023,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         let ratio = l.inliers as f32 / l.visible.max(1) as f32;
         let accepted = l.used
             && l.visible as usize >= q.min_points
-            && ratio >= REFINE_INLIER_RATIO
+            && ratio >= inlier_ratio.min(REFINE_INLIER_RATIO)
             && a.ref_to_track.is_finite()
             && a.affine.gain >= q.min_gain
             && a.affine.gain <= q.max_gain;
@@ -1108,7 +1111,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             predicted
         };
         if tracked && raw.is_some() {
-            let (refined, w) = self.refine(ref_to_track);
+            let (refined, w) = self.refine(ref_to_track, stats.inlier_ratio);
             work = work.saturating_add(w);
             if let Some(a) = refined {
                 ref_to_track = a.ref_to_track;
