@@ -32,8 +32,14 @@ use tracker_core::{
     Buffers, Config, Frame, Gray, KeyPoint, Se3, Status, TrackError, TrackResult, Tracker,
 };
 
-/// The tracker preset the board runs; every buffer size below follows from it.
-const PRESET: Config = Config::embedded();
+/// The tracker preset the board runs, with the storage for the refinement of the CAT's
+/// poses on the camera's own frames (`tracker_core::vo`, "Refinement on the raw image":
+/// on in visual odometry with the CAT); every buffer size below follows from it.
+const PRESET: Config = {
+    let mut c = Config::embedded();
+    c.refine = true;
+    c
+};
 const FLOATS: usize = Buffers::<(), ()>::f32_len(WIDTH, HEIGHT, PRESET.levels);
 const POINTS: usize = Buffers::<(), ()>::points_len(&PRESET);
 const CAT_CONFIG: UNetConfig = UNetConfig::micro();
@@ -261,6 +267,8 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
     } = source.session().map_err(Failure::Source)?;
     let mut cfg = PRESET;
     cfg.align.affine = mode.affine;
+    // Without the CAT the tracked image is the frame itself: nothing to refine on.
+    cfg.refine = mode.cat;
     let buffers = Buffers { floats, points };
     let meta = MapMeta {
         camera,
@@ -302,6 +310,7 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
         };
         in_a_row = 0;
         let t0 = clock.now();
+        let raw = frame.gray;
         let image: &[u8] = if mode.cat {
             cat_int8::run_with(&CatKernels, &model, frame.gray, cat_out, arena)
                 .map_err(|e| Failure::Cat(i, e))?;
@@ -318,11 +327,12 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
                     gray: Gray::U8(image),
                     depth: frame.depth.ok_or(Failure::NoDepth)?,
                 };
-                (
-                    t.track(&frame).map_err(|e| Failure::Track(i, e))?,
-                    reference,
-                    None,
-                )
+                // The camera's own frame, for the refinement of the CAT's pose (not used
+                // without the CAT, `cfg.refine` off).
+                let r = t
+                    .track_refined(&frame, Gray::U8(raw))
+                    .map_err(|e| Failure::Track(i, e))?;
+                (r, reference, None)
             }
             Localizer::Reloc(r) => {
                 let res = r.track(Gray::U8(image)).map_err(|e| Failure::Track(i, e))?;

@@ -389,13 +389,15 @@ pub mod scene {
     }
 
     /// The host's int8 CAT pipeline on `seq`: the board's, with the firmware's tracker
-    /// preset (checked here).
+    /// preset and its refinement of the CAT's poses on the frames (checked here).
     ///
     /// # Panics
     /// When `cats` has no int8 model, or the preset is not the firmware's.
     pub fn board<'c>(cats: &'c [Cat], seq: &LoadedSequence) -> Pipeline<'c> {
         let p = Pipeline::for_sequence(Variant::Int8Cat, cats, seq).unwrap();
-        assert_eq!(p.config, Config::embedded(), "the host's int8 pipeline");
+        let mut board = Config::embedded();
+        board.refine = true;
+        assert_eq!(p.config, board, "the host's int8 pipeline");
         p
     }
 

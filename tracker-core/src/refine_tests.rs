@@ -12,7 +12,7 @@ use std::vec::Vec;
 
 fn tracker(cfg: Config) -> Tracker<Vec<f32>, Vec<KeyPoint>> {
     let buf = Buffers {
-        floats: vec![0.0; Buffers::<(), ()>::f32_len_for(&cfg, W, H)],
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
         points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
     };
     let mut t = Tracker::new(cfg, camera(), W, H, buf).unwrap();
@@ -143,22 +143,12 @@ fn without_refine_the_raw_image_is_not_used() {
 #[test]
 fn refinement_storage_and_raw_size_are_checked() {
     let cfg = refining();
-    let base = Buffers::<(), ()>::f32_len(W, H, cfg.levels);
-    assert_eq!(Buffers::<(), ()>::f32_len_for(&cfg, W, H), base + W * H);
     assert_eq!(
         Buffers::<(), ()>::points_len(&cfg),
         cfg.points_capacity() + cfg.select.max_points[0]
     );
-    let short = Buffers {
-        floats: vec![0.0f32; base],
-        points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
-    };
-    assert!(matches!(
-        Tracker::new(cfg, camera(), W, H, short),
-        Err(TrackError::BufferTooSmall { what: "f32", .. })
-    ));
     let few = Buffers {
-        floats: vec![0.0f32; base + W * H],
+        floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
         points: vec![KeyPoint::default(); cfg.points_capacity()],
     };
     assert!(matches!(

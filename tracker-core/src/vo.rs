@@ -109,9 +109,10 @@
 //!   [`VoStats::refined`]. Otherwise the tracking image's pose stands.
 //!
 //! The frame's statistics stay those of the tracking image. The refinement costs one
-//! finest-level alignment a tracked frame (its work is in [`TrackStats::evaluations`]),
-//! one more finest-level image of `f32` ([`Buffers::f32_len_for`]) and one more level-0
-//! point cap ([`Buffers::points_len`]).
+//! finest-level alignment a tracked frame (its work is in [`TrackStats::evaluations`])
+//! and one more level-0 point cap of storage ([`Buffers::points_len`]); the raw image's
+//! finest level lives where the depth pyramid is built when a keyframe is made, so it
+//! takes no more `f32` storage.
 
 use crate::align::{align, align_levels, Affine, AlignConfig, Alignment, LevelImage, LevelStats};
 use crate::camera::{DepthSource, PinholeCamera};
@@ -247,7 +248,7 @@ pub struct Config {
     /// Refine every tracked pose on the camera's own image at the finest level (see the
     /// module docs, "Refinement on the raw image"): for a tracker that sees a CAT's
     /// output, given the raw image by [`Tracker::track_refined`]. Off in every preset;
-    /// on, the tracker needs [`Buffers::f32_len_for`] and [`Buffers::points_len`].
+    /// on, the tracker needs [`Buffers::points_len`] keyframe points.
     pub refine: bool,
 }
 
@@ -644,18 +645,6 @@ impl<F, K> Buffers<F, K> {
             .saturating_add(scratch_len(width, height))
     }
 
-    /// `f32` samples needed for `config` at `width x height`: [`Buffers::f32_len`], and
-    /// with [`Config::refine`] one more level-0 image (the raw one). Saturates as
-    /// [`Buffers::f32_len`].
-    pub const fn f32_len_for(config: &Config, width: usize, height: usize) -> usize {
-        let base = Self::f32_len(width, height, config.levels);
-        if config.refine {
-            base.saturating_add(width.saturating_mul(height))
-        } else {
-            base
-        }
-    }
-
     /// Keyframe points needed for `config`: [`Config::points_capacity`], and with
     /// [`Config::refine`] one more finest level (the raw image's points).
     pub const fn points_len(config: &Config) -> usize {
@@ -769,7 +758,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         if !camera.is_valid() {
             return Err(TrackError::InvalidCamera);
         }
-        let needed = Buffers::<F, K>::f32_len_for(&cfg, width, height);
+        let needed = Buffers::<F, K>::f32_len(width, height, cfg.levels);
         if buf.floats.as_ref().len() < needed {
             return Err(TrackError::BufferTooSmall {
                 what: "f32",
@@ -881,24 +870,27 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     }
 
     /// Builds the frame's intensity pyramid into the working buffer, and the raw image's
-    /// finest level after it ([`Config::refine`]).
+    /// finest level ([`Config::refine`]) where the depth pyramid goes: the depth pyramid
+    /// is only built, and used, when a keyframe is made, after the raw image's last use.
     fn load(&mut self, frame: &Frame<'_>, raw: Option<Gray<'_>>) {
         let (w, h, l) = (self.width, self.height, self.cfg.levels);
         let p = pyramid_len(w, h, l);
         let mask = self.cfg.mask_saturated;
         let floats = self.buf.floats.as_mut();
         let (pyr, rest) = floats.split_at_mut(p);
-        let (tmp, raw_level) = rest[p..].split_at_mut(scratch_len(w, h));
+        let (raw_level, tmp) = rest.split_at_mut(p);
+        let tmp = &mut tmp[..scratch_len(w, h)];
         build_intensity(frame.gray, w, h, l, mask, tmp, pyr);
         if let Some(raw) = raw {
             build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
         }
     }
 
-    /// The loaded raw image's finest level ([`Config::refine`] only).
+    /// The loaded raw image's finest level ([`Config::refine`] only; until a keyframe is
+    /// made, see [`Tracker::load`]).
     fn raw_level(&self) -> LevelImage<'_> {
         let (w, h) = (self.width, self.height);
-        let start = 2 * pyramid_len(w, h, self.cfg.levels) + scratch_len(w, h);
+        let start = pyramid_len(w, h, self.cfg.levels);
         LevelImage {
             image: ImageView::new_trusted(&self.buf.floats.as_ref()[start..start + w * h], w, h),
             camera: self.cameras[0],
@@ -912,22 +904,21 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     }
 
     /// Makes the loaded frame the active keyframe at `camera_to_world`; with `raw` (the
-    /// frame's raw image was loaded) it also selects the raw image's finest-level points.
+    /// frame's raw image was loaded) it also selects the raw image's finest-level points
+    /// (first: the depth pyramid is built over the raw image, see [`Tracker::load`]).
     fn make_keyframe(&mut self, frame: &Frame<'_>, camera_to_world: Se3, raw: bool) {
         let (w, h, l) = (self.width, self.height, self.cfg.levels);
         let p = pyramid_len(w, h, l);
         let floats = self.buf.floats.as_mut();
         let (pyr, rest) = floats.split_at_mut(p);
-        let (dpyr, rest) = rest.split_at_mut(p);
-        build_depth(frame.depth, w, h, l, dpyr);
+        let dpyr = &mut rest[..p];
         let points = self.buf.points.as_mut();
         let (level_points, raw_points) = points.split_at_mut(self.cfg.points_capacity());
-        self.counts =
-            build_keyframe_points(&self.cfg, &self.cameras, pyr, dpyr, w, h, level_points);
         self.raw_count = if raw {
+            // The depth pyramid's finest level is the frame's depth as it is.
             let input = LevelInput {
-                image: &rest[scratch_len(w, h)..][..w * h],
-                depth: level_slice(dpyr, w, h, 0),
+                image: &dpyr[..w * h],
+                depth: &frame.depth[..w * h],
                 width: w,
                 height: h,
                 camera: self.cameras[0],
@@ -938,6 +929,9 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         } else {
             0
         };
+        build_depth(frame.depth, w, h, l, dpyr);
+        self.counts =
+            build_keyframe_points(&self.cfg, &self.cameras, pyr, dpyr, w, h, level_points);
         self.raw_affine = Affine::IDENTITY;
         self.keyframe_to_world = camera_to_world;
         self.has_keyframe = true;

@@ -56,7 +56,7 @@ pub struct DemoArgs {
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(usize, usize)>,
     /// The CAT columns' own poses: no refinement on the frames' images
-    /// (`tracker_core::Config::refine`; the board's int8 column never refines).
+    /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
     /// Evaluate the sequences of this dataset root instead of the rendered scenes.

@@ -64,7 +64,7 @@ pub struct TablesArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// The CAT columns' own poses: no refinement on the frames' images
-    /// (`tracker_core::Config::refine`; the board's int8 column never refines).
+    /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
     /// Working size WxH of every column (default: each column its own: 256x192 without CAT

@@ -50,7 +50,7 @@ pub struct VariantArgs {
     #[arg(long)]
     pub affine: bool,
     /// With `--cat`: the CAT's own poses, not refined on the frames' images
-    /// (`tracker_core::Config::refine`; the board's preset never refines).
+    /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
 }

@@ -154,8 +154,8 @@ impl Variant {
     /// The tracker configuration of this variant on `seq`: the dataset's preset (the int8
     /// CAT: the board's, where the board runs such data), with affine brightness
     /// estimation exactly for the variants that have it ([`Variant::affine`]), and for a
-    /// CAT off the board the refinement of every tracked pose on the frame's own image
-    /// ([`Config::refine`]; the board does not refine).
+    /// CAT the refinement of every tracked pose on the frame's own image
+    /// ([`Config::refine`]; the board does it too).
     pub fn config(self, seq: &LoadedSequence) -> Config {
         self.config_on(seq, true)
     }
@@ -167,21 +167,20 @@ impl Variant {
             Some(Precision::Int8) if board => seq.kind.board_preset(),
             _ => None,
         };
-        let refine = self.precision().is_some() && board.is_none();
         let mut cfg = board.unwrap_or_else(|| seq.preset());
         cfg.align.affine = self.affine();
-        cfg.refine = refine;
+        cfg.refine = self.precision().is_some();
         cfg
     }
 
     /// The tracker configuration of this variant with `preset` chosen by the user in place
     /// of the dataset's: the preset as it is, with affine brightness estimation switched on
     /// for the variants that have it (never off: [`Preset::Handheld`] has it on), and the
-    /// refinement on the raw image for a CAT but with the board's preset.
+    /// refinement on the raw image for a CAT.
     pub fn config_with(self, preset: Preset) -> Config {
         let mut cfg = preset.config();
         cfg.align.affine |= self.affine();
-        cfg.refine = self.precision().is_some() && preset != Preset::Embedded;
+        cfg.refine = self.precision().is_some();
         cfg
     }
 }
@@ -457,7 +456,7 @@ impl<'c> Pipeline<'c> {
         let seq = input.seq;
         let cfg = self.config;
         let buf = Buffers {
-            floats: vec![0.0f32; Buffers::<(), ()>::f32_len_for(&cfg, seq.width, seq.height)],
+            floats: vec![0.0f32; Buffers::<(), ()>::f32_len(seq.width, seq.height, cfg.levels)],
             points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
         };
         let mut tracker: Tracker<Vec<f32>, Vec<KeyPoint>> =
@@ -670,16 +669,15 @@ mod tests {
         let vkitti = sequence(DatasetKind::Vkitti, Vec::new());
         assert_eq!(Variant::Plain.config(&tum), Config::ethl());
         assert_eq!(Variant::FloatCat.config(&tum), refining(Config::ethl()));
-        // The int8 CAT is the board's pipeline where the board runs such data (which does
-        // not refine).
-        assert_eq!(Variant::Int8Cat.config(&tum), Config::embedded());
+        // The int8 CAT is the board's pipeline where the board runs such data.
+        assert_eq!(Variant::Int8Cat.config(&tum), refining(Config::embedded()));
         assert_eq!(Variant::Int8Cat.config(&vkitti), refining(Config::vkitti()));
         let affine = Variant::Affine.config(&tum);
         assert!(affine.align.affine && !Variant::Plain.config(&tum).align.affine);
         // The CAT with the affine estimation: the same preset, the brightness model on.
         let mut board_affine = Config::embedded();
         board_affine.align.affine = true;
-        assert_eq!(Variant::Int8CatAffine.config(&tum), board_affine);
+        assert_eq!(Variant::Int8CatAffine.config(&tum), refining(board_affine));
         let mut ethl_affine = Config::ethl();
         ethl_affine.align.affine = true;
         assert_eq!(Variant::FloatCatAffine.config(&tum), refining(ethl_affine));
@@ -709,7 +707,7 @@ mod tests {
         let e = Pipeline::for_sequence(Variant::FloatCat, &int8, &tum).unwrap_err();
         assert!(e.to_string().contains("model.catf"), "{e}");
         let p = Pipeline::for_sequence(Variant::Int8Cat, &int8, &tum).unwrap();
-        assert_eq!(p.config, Config::embedded());
+        assert_eq!(p.config, refining(Config::embedded()));
         // At twice the model's size it is not the board's pipeline: the dataset's preset.
         let big = LoadedSequence {
             width: 256,
@@ -849,8 +847,7 @@ mod tests {
     }
 
     /// `--preset` replaces the dataset's preset; the affine variant switches the brightness
-    /// model on, and no variant switches off the one `handheld` has on; a CAT refines but
-    /// with the board's preset.
+    /// model on, and no variant switches off the one `handheld` has on; a CAT refines.
     #[test]
     fn a_chosen_preset_replaces_the_datasets() {
         assert_eq!(Variant::Plain.config_with(Preset::Vkitti), Config::vkitti());
@@ -860,7 +857,7 @@ mod tests {
         );
         assert_eq!(
             Variant::Int8Cat.config_with(Preset::Embedded),
-            Config::embedded()
+            refining(Config::embedded())
         );
         let mut affine = Config::embedded();
         affine.align.affine = true;
