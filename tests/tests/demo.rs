@@ -116,23 +116,46 @@ fn short_demo_writes_a_parseable_report() {
         assert_eq!(json["size"], serde_json::json!(size), "{variant}");
         assert!(dir.join("keyframes.txt").is_file());
     }
-    // The int8 CAT's column with the affine estimation estimates a gain; the one without
-    // keeps it at 1.
-    let gains = |variant: &str| -> Vec<f64> {
-        let csv = std::fs::read_to_string(runs.join(variant).join("global/vo/frames.csv")).unwrap();
+    // Column `name` of a VO run's `frames.csv`.
+    let column = |variant: &str, cond: &str, name: &str| -> Vec<f64> {
+        let csv =
+            std::fs::read_to_string(runs.join(variant).join(cond).join("vo/frames.csv")).unwrap();
         let mut lines = csv.lines();
         let k = lines
             .next()
             .unwrap()
             .split(',')
-            .position(|c| c == "gain")
+            .position(|c| c == name)
             .unwrap();
         lines
             .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
             .collect()
     };
-    assert!(gains("cat-int8").iter().all(|&g| g == 1.0));
-    assert!(gains("cat-int8-affine").iter().any(|&g| g != 1.0));
+    // The int8 CAT's column with the affine estimation estimates a gain; the one without
+    // keeps it at 1.
+    assert!(column("cat-int8", "global", "gain")
+        .iter()
+        .all(|&g| g == 1.0));
+    assert!(column("cat-int8-affine", "global", "gain")
+        .iter()
+        .any(|&g| g != 1.0));
+    // A CAT's poses are refined on the frames in the canonical light, the frames' own
+    // never (they are the tracked image), and metrics.json counts the refined frames.
+    assert!(column("plain", "static", "refined")
+        .iter()
+        .all(|&r| r == 0.0));
+    let refined = column("cat-int8", "static", "refined");
+    let count = refined.iter().filter(|&&r| r == 1.0).count();
+    assert!(
+        2 * count > refined.len(),
+        "{count} of {} refined",
+        refined.len()
+    );
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(runs.join("cat-int8/static/vo/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(json["refined_frames"], serde_json::json!(count));
     let report = std::fs::read_to_string(args.out.join("report.md")).unwrap();
     for want in [
         "## Verdicts",
