@@ -104,9 +104,9 @@
 //!   CAT's output does, or nearly everywhere: the light did not change in a way the
 //!   brightness model misses, such as a moving local light; the real TUM fixture's frames
 //!   have 0.62-0.96 against their keyframes, rendered ones 0.95 and more, so the bar is
-//!   relative),
-//!   the gain is within the decision's limits and the pose is finite; it is reported with [`TrackStats::refined`] and counted in
-//!   [`VoStats::refined`]. Otherwise the tracking image's pose stands.
+//!   relative), the gain is within the decision's limits and the pose is finite; it is
+//!   reported with [`TrackStats::refined`] and counted in [`VoStats::refined`].
+//!   Otherwise the tracking image's pose stands.
 //!
 //! The frame's statistics stay those of the tracking image. The refinement costs one
 //! finest-level alignment a tracked frame (its work is in [`TrackStats::evaluations`])
@@ -1007,7 +1007,6 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
         kf[0] = self.raw_points();
         let cfg = AlignConfig {
-            affine: self.cfg.align.affine,
             max_translation: REFINE_REGION * q.max_jump_translation,
             max_rotation: REFINE_REGION * q.max_jump_rotation,
             ..self.cfg.align

@@ -144,7 +144,7 @@ impl Columns {
     /// working size ([`working_size`]: `size` for all when given, else the paper's 256x192
     /// without a CAT and the model's input size with one).
     ///
-    /// The CAT columns off the board refine their poses on the frames' own images unless
+    /// The CAT columns' odometry refines their poses on the frames' own images unless
     /// `refine` is false (`--no-refine`).
     ///
     /// # Errors

@@ -17,7 +17,10 @@
 //! dataset's preset ([`crate::data::DatasetKind::preset`]), except that the int8 CAT, the
 //! firmware's engine, runs the firmware's preset where the board runs such data
 //! ([`crate::data::DatasetKind::board_preset`], [`tracker_core::Config::embedded`] on
-//! indoor RGB-D data): the int8 column is the board's pipeline.
+//! indoor RGB-D data): the int8 column is the board's pipeline. A CAT variant's odometry
+//! (and mapping) refines every tracked pose on the frame's own gray image
+//! ([`tracker_core::Config::refine`], as the board does; [`Pipeline::refining`] turns it
+//! off); relocalization tracks the CAT's output alone.
 
 pub mod cat;
 pub mod guided;
