@@ -185,6 +185,13 @@ impl Columns {
                 None => " (the paper's 256x192 without a CAT, the model's input size with one)",
             }
         ));
+        if !cats.is_empty() {
+            notes.push(if refine {
+                "the CAT columns' odometry and mapping refine each tracked pose on the frame's own image (`tracker_core::Config::refine`; `--no-refine`: the CAT's own poses); relocalization tracks the CAT's output alone".into()
+            } else {
+                "the CAT columns' own poses (`--no-refine`: no refinement on the frames' images)".into()
+            });
+        }
         Ok(Columns {
             cats,
             variants,
