@@ -169,6 +169,46 @@ fn layers_on_the_uncommon_paths_match_reference() {
     }
 }
 
+/// Transposed convolutions to one output channel (the U-Net's last layer,
+/// which the VNNI build computes with the four parity classes at once):
+/// input channels not a multiple of four, one and more than one group of
+/// strips a row, odd output sides, every kernel size, and the edges of the
+/// requantization's forms.
+#[test]
+fn transposed_convs_to_one_channel_match_reference() {
+    use cat_int8::conformance::output_side;
+    let mut rng = SplitMix64::new(37);
+    let mut checked = 0;
+    for (c, (ih, iw)) in [
+        (16, (48, 64)),
+        (1, (1, 1)),
+        (3, (5, 7)),
+        (5, (9, 70)),
+        (17, (6, 130)),
+        (8, (3, 16)),
+        (70, (2, 3)),
+    ] {
+        for kernel in [(4, 4), (3, 4), (4, 3), (2, 1), (1, 2), (3, 3)] {
+            let (Some(oh), Some(ow)) = (
+                output_side(StageKind::Up, ih, kernel.0),
+                output_side(StageKind::Up, iw, kernel.1),
+            ) else {
+                continue;
+            };
+            let mut s = cat_int8::conformance::square(StageKind::Up, c, (ih, iw), 1, (oh, ow));
+            s.kernel = kernel;
+            let mut conv = RandomConv::with_shape(&mut rng, s);
+            check_conv(&conv, &format!("one channel {checked}"));
+            for shift in [0, 32, 33, 62, 63] {
+                conv.shift[0] = shift;
+                check_conv(&conv, &format!("one channel {checked}, shift {shift}"));
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 30, "{checked}");
+}
+
 #[test]
 fn norm_layers_match_reference() {
     let mut rng = SplitMix64::new(34);

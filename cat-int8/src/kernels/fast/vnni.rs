@@ -45,6 +45,7 @@
 
 pub(crate) mod layout;
 pub(crate) mod norm;
+mod single;
 
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
@@ -104,6 +105,12 @@ pub(crate) fn conv(
 ) -> Option<u64> {
     if !detected() {
         return None;
+    }
+    if single::takes(layer) {
+        assert!(input.len() >= layer.shape.input_len() && output.len() >= layer.shape.output_len());
+        // SAFETY: the CPU runs every feature `single::conv` enables
+        // (`detected`).
+        return Some(unsafe { single::conv(layer, input, output) });
     }
     let problem = Problem::new(layer)?;
     match laid {

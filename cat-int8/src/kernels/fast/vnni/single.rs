@@ -1,0 +1,270 @@
+//! The VNNI build's transposed convolution to one output channel (the
+//! U-Net's last layer): the four parity classes at once, input channels in
+//! the dot products.
+//!
+//! With one output channel the general products ([`super::layout`]) leave
+//! a strip's four bytes a lane to one input channel's four taps, built by a
+//! byte permutation of two row loads for every `VPDPBUSD`, once per parity
+//! class. Here the input is first interleaved four channels a pixel (the
+//! word of channels `4q .. 4q + 3`, as `u = q + 128` bytes) into a stack
+//! buffer with a border of the zero point around each channel quad, so
+//! that the group vector of 16 consecutive class columns for one tap is one
+//! plain load of 16 words; the tap of class `(py, px)` and tap `(r, h)`
+//! (as in [`crate::kernels::groups`]) of grid output `(Y, X)` reads padded
+//! input `(Y + py + r, X + px + h)`, so the nine loads at row and column
+//! offsets 0 to 2 feed all 16 class-tap products of the quad (the centre
+//! one four of them). Four strips of 16 grid columns of one grid row are
+//! computed at a time (16 accumulators: 4 classes x 4 strips); the weights
+//! are each class-tap's four channels' bytes, broadcast from memory, and
+//! the zero point is folded into each class's bias as in [`super::layout`].
+//! Both column classes of an output row are requantized and interleaved
+//! into one 32-byte store.
+
+use super::layout::LANES;
+use super::{bits, Rq};
+use crate::config::StageKind;
+use crate::kernels::groups::weight_word;
+use crate::kernels::ConvLayer;
+use core::arch::x86_64::*;
+use core::mem::MaybeUninit;
+
+/// Words (four input bytes) of the interleaved input buffer (64 KiB).
+const WORDS: usize = 16 * 1024;
+/// Strips of 16 grid columns computed together.
+const NS: usize = 4;
+/// Most quads of input channels (256 channels).
+const MAX_QUADS: usize = 64;
+
+/// Words from one padded row of the buffer to the next: room for the left
+/// border, the row, and reads of `NS` strips past its end.
+fn stride(in_width: usize) -> usize {
+    in_width.next_multiple_of(NS * LANES) + 2
+}
+
+/// Whether this kernel takes `layer`: a transposed convolution to one
+/// channel whose interleaved input fits the buffer, with a kernel of at most
+/// 4 x 4, an int8 input zero point and a shift the vector requantization
+/// holds.
+pub(super) fn takes(layer: &ConvLayer<'_>) -> bool {
+    let s = &layer.shape;
+    let quads = s.in_channels.div_ceil(4);
+    s.kind == StageKind::Up
+        && s.out_channels == 1
+        && (1..=MAX_QUADS).contains(&quads)
+        && (1..=4).contains(&s.kernel.0)
+        && (1..=4).contains(&s.kernel.1)
+        && s.out_height <= 2 * s.in_height
+        && s.out_width <= 2 * s.in_width
+        && s.out_height > 0
+        && s.out_width > 0
+        && quads * (s.in_height + 2) * stride(s.in_width) <= WORDS
+        && (-128..=127).contains(&layer.input_zero_point)
+        && layer.requant(0).1 <= 62
+}
+
+/// A 64-byte aligned word buffer.
+#[repr(C, align(64))]
+struct Buffer([MaybeUninit<u32>; WORDS]);
+
+/// The transposed convolution of `layer` (which [`takes`] accepts; `input`
+/// and `output` at least the shape's lengths); returns the clipped count.
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+    let s = &layer.shape;
+    let (ih, iw, oh, ow) = (s.in_height, s.in_width, s.out_height, s.out_width);
+    let quads = s.in_channels.div_ceil(4);
+    let stride = stride(iw);
+    let plane = (ih + 2) * stride;
+    let mut buffer = Buffer([MaybeUninit::uninit(); WORDS]);
+    let words = interleave(layer, input, &mut buffer, stride);
+    assert_eq!(words.len(), quads * plane);
+
+    // Each class-tap's four channels' weights, [quad][class][tap], and the
+    // classes' folded biases.
+    let mut weights = [[0i32; 16]; MAX_QUADS];
+    let mut sums = [0i32; 4];
+    for (class, sum) in sums.iter_mut().enumerate() {
+        for c in 0..s.in_channels {
+            let w = weight_word(layer, StageKind::Up, (class / 2, class % 2), c, 0);
+            for (t, &b) in w.iter().enumerate() {
+                let at = &mut weights[c / 4][4 * class + t];
+                *at |= i32::from(b) << (8 * (c % 4));
+                *sum += b as i8 as i32;
+            }
+        }
+    }
+    let offset = layer.input_zero_point + 128;
+    let bias = sums.map(|sum| layer.bias(0).wrapping_sub(offset.wrapping_mul(sum)));
+    let (m, sh) = layer.requant(0);
+    let rq = Rq::uniform(m, sh, layer.output_zero_point);
+
+    let (ny, nx) = (oh.div_ceil(2), ow.div_ceil(2));
+    let mut clipped = 0u64;
+    for y in 0..ny {
+        for x0 in (0..nx).step_by(NS * LANES) {
+            let mut acc = [[_mm512_setzero_si512(); NS]; 4];
+            for (a, &b) in acc.iter_mut().zip(&bias) {
+                *a = [_mm512_set1_epi32(b); NS];
+            }
+            // The last word any load reads lies inside the buffer.
+            let first = y * stride + x0;
+            assert!((quads - 1) * plane + first + 2 * stride + 2 + NS * LANES <= words.len());
+            for (q, wq) in weights.iter().enumerate().take(quads) {
+                let at = words[q * plane + first..].as_ptr();
+                quad(&mut acc, at, stride, wq);
+            }
+            clipped += store(&acc, &rq, (y, x0), (oh, ow), output);
+        }
+    }
+    clipped
+}
+
+/// Adds one channel quad's products to the accumulators `acc[class][strip]`:
+/// `at` is the quad's padded word of grid output `(Y, x0)`, `w` its
+/// class-taps' weights.
+#[target_feature(enable = "avx512f,avx512vnni")]
+#[inline]
+fn quad(acc: &mut [[__m512i; NS]; 4], at: *const u32, stride: usize, w: &[i32; 16]) {
+    let mut a = *acc;
+    for dr in 0..3 {
+        for dc in 0..3 {
+            for s in 0..NS {
+                // SAFETY: the caller checked that `2 stride + 2 + NS LANES`
+                // words from `at` lie inside the buffer.
+                let x = unsafe { _mm512_loadu_si512(at.add(dr * stride + dc + LANES * s).cast()) };
+                for py in 0..2 {
+                    let r = dr.wrapping_sub(py);
+                    for px in 0..2 {
+                        let h = dc.wrapping_sub(px);
+                        if r < 2 && h < 2 {
+                            let class = 2 * py + px;
+                            let wv = _mm512_set1_epi32(w[4 * class + 2 * r + h]);
+                            a[class][s] = _mm512_dpbusd_epi32(a[class][s], x, wv);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    *acc = a;
+}
+
+/// Interleaves `layer`'s input into `buffer`: quad `q`'s padded row `Y`
+/// word `X` (`stride` words a row, `in_height + 2` rows) holds input pixel
+/// `(Y - 1, X - 1)` of channels `4q .. 4q + 3` as `u` bytes, the zero point
+/// outside the input and for channels past the last; returns the words
+/// written.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+fn interleave<'b>(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    buffer: &'b mut Buffer,
+    stride: usize,
+) -> &'b [u32] {
+    let s = &layer.shape;
+    let (ih, iw) = (s.in_height, s.in_width);
+    let quads = s.in_channels.div_ceil(4);
+    let n = quads * (ih + 2) * stride;
+    let words = &mut buffer.0[..n];
+    let zp = layer.input_zero_point as i8;
+    let pad = u32::from_ne_bytes([(zp as u8) ^ 0x80; 4]);
+    let zpv = _mm_set1_epi8(zp);
+    let flip = _mm512_set1_epi8(-128);
+    // Byte `4i + k` of a word vector is byte `i` of channel `k`'s 16.
+    // SAFETY: 64 bytes of a 64-byte table.
+    let idx = unsafe { _mm512_loadu_si512(SPREAD.0.as_ptr().cast()) };
+    let in_plane = ih * iw;
+    for (q, quad) in words.chunks_exact_mut((ih + 2) * stride).enumerate() {
+        for (py, row) in quad.chunks_exact_mut(stride).enumerate() {
+            if py == 0 || py == ih + 1 {
+                row.fill(MaybeUninit::new(pad));
+                continue;
+            }
+            row[0].write(pad);
+            row[iw + 1..].fill(MaybeUninit::new(pad));
+            let iy = py - 1;
+            for x in (0..iw).step_by(LANES) {
+                let len = LANES.min(iw - x);
+                let mut v = [zpv; 4];
+                for (k, v) in v.iter_mut().enumerate() {
+                    let c = 4 * q + k;
+                    if c < s.in_channels {
+                        let src = &input[c * in_plane + iy * iw + x..][..len];
+                        // SAFETY: the mask keeps the `len` bytes of `src`.
+                        *v = unsafe {
+                            _mm_mask_loadu_epi8(zpv, bits(0, len) as u16, src.as_ptr().cast())
+                        };
+                    }
+                }
+                let all = _mm512_inserti64x4::<1>(
+                    _mm512_castsi256_si512(_mm256_set_m128i(v[1], v[0])),
+                    _mm256_set_m128i(v[3], v[2]),
+                );
+                let w = _mm512_xor_si512(_mm512_permutexvar_epi8(idx, all), flip);
+                let dst = &mut row[1 + x..][..len];
+                // SAFETY: the mask keeps the `len` words of `dst`.
+                unsafe {
+                    _mm512_mask_storeu_epi32(dst.as_mut_ptr().cast(), bits(0, len) as u16, w)
+                };
+            }
+        }
+    }
+    // SAFETY: every word of `words` was written above (each row: its
+    // border words and its `iw` input words), and `MaybeUninit<u32>` has
+    // `u32`'s layout.
+    unsafe { &*(core::ptr::from_ref(&buffer.0[..n]) as *const [u32]) }
+}
+
+/// Requantizes the accumulators of grid row `y`, strips from grid column
+/// `x0`, into the output (`oh x ow`); returns the clipped count.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,popcnt")]
+fn store(
+    acc: &[[__m512i; NS]; 4],
+    rq: &Rq,
+    (y, x0): (usize, usize),
+    (oh, ow): (usize, usize),
+    output: &mut [u8],
+) -> u64 {
+    let mut clipped = 0u64;
+    for py in 0..2 {
+        let oy = 2 * y + py;
+        if oy >= oh {
+            break;
+        }
+        for s in 0..NS {
+            let x = x0 + LANES * s;
+            if 2 * x >= ow {
+                break;
+            }
+            let (even, ce) = rq.apply(acc[2 * py][s]);
+            let (odd, co) = rq.apply(acc[2 * py + 1][s]);
+            // Valid lanes of each column class: grid column `X < (ow + 1 -
+            // px) / 2`.
+            let valid = |px: usize| ((ow + 1 - px) / 2).saturating_sub(x).min(LANES);
+            clipped += u64::from((ce & bits(0, valid(0)) as u16).count_ones())
+                + u64::from((co & bits(0, valid(1)) as u16).count_ones());
+            let bytes =
+                _mm256_set_m128i(_mm_unpackhi_epi8(even, odd), _mm_unpacklo_epi8(even, odd));
+            let len = (ow - 2 * x).min(2 * LANES);
+            let dst = &mut output[oy * ow + 2 * x..][..len];
+            // SAFETY: the mask keeps the `len` bytes of `dst`.
+            unsafe { _mm256_mask_storeu_epi8(dst.as_mut_ptr().cast(), bits(0, len) as u32, bytes) };
+        }
+    }
+    clipped
+}
+
+/// A byte permutation table.
+#[repr(C, align(64))]
+struct Table([u8; 64]);
+
+/// Word `i`'s byte `k` takes byte `i` of the `k`-th 16-byte quarter.
+static SPREAD: Table = Table({
+    let mut t = [0u8; 64];
+    let mut b = 0;
+    while b < 64 {
+        t[b] = (16 * (b % 4) + b / 4) as u8;
+        b += 1;
+    }
+    t
+});
