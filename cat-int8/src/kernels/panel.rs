@@ -258,7 +258,16 @@ pub(crate) fn segments(
     width: usize,
 ) -> impl Iterator<Item = (usize, usize, usize, usize)> {
     // One division: the runs after the first start their rows.
-    let (mut y, mut x) = (p0 / width, p0 % width);
+    segments_from((p0 / width, p0 % width), n, width)
+}
+
+/// [`segments`] of the strip that starts at row `y`, column `x`.
+#[inline(always)]
+pub(crate) fn segments_from(
+    (mut y, mut x): (usize, usize),
+    n: usize,
+    width: usize,
+) -> impl Iterator<Item = (usize, usize, usize, usize)> {
     let mut i = 0;
     core::iter::from_fn(move || {
         if i >= n {

@@ -49,7 +49,7 @@ mod single;
 
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
-use crate::kernels::panel::segments;
+use crate::kernels::panel::{segments, segments_from};
 use crate::kernels::ConvLayer;
 use core::arch::x86_64::*;
 use core::mem::MaybeUninit;
@@ -395,14 +395,22 @@ impl Run<'_> {
         let strips = p.pixels().div_ceil(LANES);
         let x = zeroed(x, chunk * NV);
         let mut clipped = 0u64;
+        // One block's requantizations, made once.
+        let single_rq = (count == 1).then(|| self.uniform::<MR>(first));
         for s0 in (0..strips).step_by(NV) {
             let ns = NV.min(strips - s0);
+            let starts: [Start; NV] = core::array::from_fn(|v| self.start(s0 + v));
             // Vectors used by one block of one channel, or of a short
             // reduction, are made where they are used (a round trip through
             // the strip buffer costs more there than it saves).
             let fuse = count == 1 && (MR == 1 || groups <= 8);
-            if fuse && single && ns == NV && (0..NV).all(|v| self.whole(s0 + v)) {
-                clipped += self.fused::<MR, NV>(s0, first, count, bias, blocks, output);
+            if fuse
+                && single
+                && ns == NV
+                && starts.iter().all(|s| s.n == LANES && s.x + LANES <= p.nx)
+            {
+                let rq = single_rq.as_ref().expect("one block");
+                clipped += self.fused::<MR, NV>(&starts, first, rq, bias, blocks, output);
                 continue;
             }
             if single {
@@ -422,15 +430,21 @@ impl Run<'_> {
                     }
                     pixel_block::<MR, NV>(&x[..n * NV], &w[4 * MR * g0..][..4 * MR * n], &mut acc);
                 }
-                for (j, a) in acc.iter().enumerate() {
+                let made;
+                let rq = match &single_rq {
+                    Some(rq) => rq,
+                    None => {
+                        made = self.uniform::<MR>(first + b);
+                        &made
+                    }
+                };
+                for (j, (a, rq)) in acc.iter().zip(rq).enumerate() {
                     let o = (first + b) * MR + j;
                     if o >= p.channels {
                         break;
                     }
-                    let (m, s) = self.layer.requant(o);
-                    let rq = Rq::uniform(m, s, self.layer.output_zero_point);
-                    for (v, &acc) in a.iter().enumerate().take(ns) {
-                        clipped += self.store_strip(o, s0 + v, acc, &rq, output);
+                    for (&acc, start) in a.iter().zip(&starts).take(ns) {
+                        clipped += self.store_strip(o, start, acc, rq, output);
                     }
                 }
             }
@@ -438,22 +452,14 @@ impl Run<'_> {
         clipped
     }
 
-    /// Whether strip `s` is 16 pixels of one row.
-    #[inline(always)]
-    fn whole(&self, s: usize) -> bool {
-        let p = self.product;
-        let p0 = LANES * s;
-        p0 + LANES <= p.pixels() && p0 % p.nx + LANES <= p.nx
-    }
-
     /// [`Run::pixels`] for `NV` strips of 16 pixels of one row each: each
     /// group vector made and used at once, in registers.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
     fn fused<const MR: usize, const NV: usize>(
         &self,
-        s0: usize,
+        starts: &[Start; NV],
         first: usize,
-        count: usize,
+        rq: &[Rq; MR],
         bias: &[u8],
         blocks: &[u8],
         output: &mut [u8],
@@ -461,65 +467,58 @@ impl Run<'_> {
         let p = self.product;
         let kh = self.layer.shape.kernel.0;
         let channels = self.layer.shape.in_channels;
-        let source = |v: usize| {
-            let p0 = LANES * (s0 + v);
-            self.source((p0 / p.nx, p0 % p.nx, 0, LANES), 0, channels)
-        };
+        let source = |v: usize| self.source((starts[v].y, starts[v].x, 0, LANES), 0, channels);
         let mut sources = [source(0); NV];
         for (v, src) in sources.iter_mut().enumerate().skip(1) {
             *src = source(v);
         }
         let mut clipped = 0u64;
-        for b in 0..count {
-            let w = &blocks[b * p.block_bytes()..][..p.block_bytes()];
-            let mut acc = start::<MR, NV>(bias, b);
-            // Each group vector meets the block's `MR` weight words at once.
-            let flip = _mm512_set1_epi8(-128);
-            let idx = sources[0].idx;
-            let narrow = sources[0].narrow;
-            let mut ws = w.chunks_exact(4 * MR);
-            let mac = |acc: &mut [[__m512i; NV]; MR], v: usize, x: __m512i, ws: &[[u8; 4]]| {
-                for (aj, wj) in acc.iter_mut().zip(ws) {
-                    aj[v] = _mm512_dpbusd_epi32(
-                        aj[v],
-                        _mm512_xor_si512(x, flip),
-                        _mm512_set1_epi32(i32::from_le_bytes(*wj)),
-                    );
-                }
-            };
-            match self.kind {
-                StageKind::Down => {
-                    for c in 0..channels {
-                        for ky in 0..kh {
-                            let (wg, _) = ws.next().unwrap_or_default().as_chunks::<4>();
-                            for (v, src) in sources.iter().enumerate() {
-                                let x = self.read(&src.rows[ky], c, false);
-                                mac(&mut acc, v, _mm512_permutexvar_epi8(idx, x), wg);
-                            }
-                        }
-                    }
-                }
-                StageKind::Up => {
-                    for c in 0..channels {
+        let w = &blocks[..p.block_bytes()];
+        let mut acc = start::<MR, NV>(bias, 0);
+        // Each group vector meets the block's `MR` weight words at once.
+        let flip = _mm512_set1_epi8(-128);
+        let idx = sources[0].idx;
+        let narrow = sources[0].narrow;
+        let mut ws = w.chunks_exact(4 * MR);
+        let mac = |acc: &mut [[__m512i; NV]; MR], v: usize, x: __m512i, ws: &[[u8; 4]]| {
+            for (aj, wj) in acc.iter_mut().zip(ws) {
+                aj[v] = _mm512_dpbusd_epi32(
+                    aj[v],
+                    _mm512_xor_si512(x, flip),
+                    _mm512_set1_epi32(i32::from_le_bytes(*wj)),
+                );
+            }
+        };
+        match self.kind {
+            StageKind::Down => {
+                for c in 0..channels {
+                    for ky in 0..kh {
                         let (wg, _) = ws.next().unwrap_or_default().as_chunks::<4>();
                         for (v, src) in sources.iter().enumerate() {
-                            let a = self.read(&src.rows[0], c, narrow);
-                            let b = self.read(&src.rows[1], c, narrow);
-                            mac(&mut acc, v, _mm512_permutex2var_epi8(a, idx, b), wg);
+                            let x = self.read(&src.rows[ky], c, false);
+                            mac(&mut acc, v, _mm512_permutexvar_epi8(idx, x), wg);
                         }
                     }
                 }
             }
-            for (j, a) in acc.iter().enumerate() {
-                let o = (first + b) * MR + j;
-                if o >= p.channels {
-                    break;
+            StageKind::Up => {
+                for c in 0..channels {
+                    let (wg, _) = ws.next().unwrap_or_default().as_chunks::<4>();
+                    for (v, src) in sources.iter().enumerate() {
+                        let a = self.read(&src.rows[0], c, narrow);
+                        let b = self.read(&src.rows[1], c, narrow);
+                        mac(&mut acc, v, _mm512_permutex2var_epi8(a, idx, b), wg);
+                    }
                 }
-                let (m, s) = self.layer.requant(o);
-                let rq = Rq::uniform(m, s, self.layer.output_zero_point);
-                for (v, &acc) in a.iter().enumerate() {
-                    clipped += self.store_strip(o, s0 + v, acc, &rq, output);
-                }
+            }
+        }
+        for (j, (a, rq)) in acc.iter().zip(rq).enumerate() {
+            let o = first * MR + j;
+            if o >= p.channels {
+                break;
+            }
+            for (&acc, start) in a.iter().zip(starts) {
+                clipped += self.store_strip(o, start, acc, rq, output);
             }
         }
         clipped
@@ -588,6 +587,30 @@ impl Run<'_> {
         clipped
     }
 
+    /// Where strip `s` of the product starts, and its pixels.
+    #[inline(always)]
+    fn start(&self, s: usize) -> Start {
+        let p = self.product;
+        let p0 = LANES * s;
+        Start {
+            y: p0 / p.nx,
+            x: p0 % p.nx,
+            n: LANES.min(p.pixels() - p0),
+        }
+    }
+
+    /// The requantizations of block `b`'s `MR` channels (the last channel's
+    /// for those past it).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn uniform<const MR: usize>(&self, b: usize) -> [Rq; MR] {
+        core::array::from_fn(|j| {
+            let o = (b * MR + j).min(self.product.channels - 1);
+            let (m, s) = self.layer.requant(o);
+            Rq::uniform(m, s, self.layer.output_zero_point)
+        })
+    }
+
     /// Output byte index of pixel `(y, x)` of the product's grid in channel `o`.
     #[inline(always)]
     fn at(&self, o: usize, y: usize, x: usize) -> usize {
@@ -600,17 +623,49 @@ impl Run<'_> {
         }
     }
 
-    /// Requantizes strip `s` of channel `o` (16 pixels in `acc`) into the
-    /// output; returns the clipped count.
+    /// Requantizes the strip that starts at `s` of channel `o` (16 pixels
+    /// in `acc`) into the output; returns the clipped count.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
     #[inline]
-    fn store_strip(&self, o: usize, s: usize, acc: __m512i, rq: &Rq, output: &mut [u8]) -> u64 {
+    fn store_strip(&self, o: usize, s: &Start, acc: __m512i, rq: &Rq, output: &mut [u8]) -> u64 {
+        if self.vector && s.x + LANES <= self.product.nx {
+            // A whole strip within one row (so 16 pixels): one store.
+            let (bytes, clipped) = rq.apply(acc);
+            let at = self.at(o, s.y, s.x);
+            match self.kind {
+                StageKind::Down => {
+                    let dst = &mut output[at..][..LANES];
+                    // SAFETY: 16 bytes into a 16-byte slice.
+                    unsafe { _mm_storeu_si128(dst.as_mut_ptr().cast(), bytes) };
+                }
+                StageKind::Up => {
+                    // Byte `t` to `2t`, every other column of the row.
+                    let dst = &mut output[at..][..2 * LANES - 1];
+                    // SAFETY: the mask keeps bytes 0, 2, .., 30, all in
+                    // `dst`; the others are not written.
+                    unsafe {
+                        _mm256_mask_storeu_epi8(
+                            dst.as_mut_ptr().cast(),
+                            0x5555_5555,
+                            _mm256_cvtepu8_epi16(bytes),
+                        )
+                    };
+                }
+            }
+            return u64::from(clipped.count_ones());
+        }
+        self.store_pieces(o, s, acc, rq, output)
+    }
+
+    /// [`Run::store_strip`] row piece by row piece.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    #[inline(never)]
+    fn store_pieces(&self, o: usize, s: &Start, acc: __m512i, rq: &Rq, output: &mut [u8]) -> u64 {
         let p = self.product;
-        let p0 = LANES * s;
-        let n = LANES.min(p.pixels() - p0);
+        let n = s.n;
         let (bytes, clipped) = self.requantize(acc, rq, n, |_| o);
         let up = self.kind == StageKind::Up;
-        for (y, x, lane, run) in segments(p0, n, p.nx) {
+        for (y, x, lane, run) in segments_from((s.y, s.x), n, p.nx) {
             let start = self.at(o, y, x);
             let step = if up { 2 } else { 1 };
             let dst = &mut output[start..][..step * (run - 1) + 1];
@@ -697,6 +752,14 @@ impl Run<'_> {
         // SAFETY: 16 bytes from a 16-byte array.
         (unsafe { _mm_loadu_si128(out.as_ptr().cast()) }, clipped)
     }
+}
+
+/// Where a strip starts on its product's grid (row `y`, column `x`), and
+/// its pixels `n` (16 but for the last).
+struct Start {
+    y: usize,
+    x: usize,
+    n: usize,
 }
 
 /// One input row of a piece: its first channel's bytes, the bytes from one
