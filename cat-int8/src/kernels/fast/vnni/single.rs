@@ -168,11 +168,8 @@ fn interleave<'b>(
     let words = &mut buffer.0[..n];
     let zp = layer.input_zero_point as i8;
     let pad = u32::from_ne_bytes([(zp as u8) ^ 0x80; 4]);
-    let zpv = _mm_set1_epi8(zp);
+    let zpv = _mm512_set1_epi8(zp);
     let flip = _mm512_set1_epi8(-128);
-    // Byte `4i + k` of a word vector is byte `i` of channel `k`'s 16.
-    // SAFETY: 64 bytes of a 64-byte table.
-    let idx = unsafe { _mm512_loadu_si512(SPREAD.0.as_ptr().cast()) };
     let in_plane = ih * iw;
     for (q, quad) in words.chunks_exact_mut((ih + 2) * stride).enumerate() {
         for (py, row) in quad.chunks_exact_mut(stride).enumerate() {
@@ -183,8 +180,8 @@ fn interleave<'b>(
             row[0].write(pad);
             row[iw + 1..].fill(MaybeUninit::new(pad));
             let iy = py - 1;
-            for x in (0..iw).step_by(LANES) {
-                let len = LANES.min(iw - x);
+            for x in (0..iw).step_by(4 * LANES) {
+                let len = (4 * LANES).min(iw - x);
                 let mut v = [zpv; 4];
                 for (k, v) in v.iter_mut().enumerate() {
                     let c = 4 * q + k;
@@ -192,20 +189,23 @@ fn interleave<'b>(
                         let src = &input[c * in_plane + iy * iw + x..][..len];
                         // SAFETY: the mask keeps the `len` bytes of `src`.
                         *v = unsafe {
-                            _mm_mask_loadu_epi8(zpv, bits(0, len) as u16, src.as_ptr().cast())
+                            _mm512_mask_loadu_epi8(zpv, bits(0, len), src.as_ptr().cast())
                         };
                     }
+                    *v = _mm512_xor_si512(*v, flip);
                 }
-                let all = _mm512_inserti64x4::<1>(
-                    _mm512_castsi256_si512(_mm256_set_m128i(v[1], v[0])),
-                    _mm256_set_m128i(v[3], v[2]),
-                );
-                let w = _mm512_xor_si512(_mm512_permutexvar_epi8(idx, all), flip);
-                let dst = &mut row[1 + x..][..len];
-                // SAFETY: the mask keeps the `len` words of `dst`.
-                unsafe {
-                    _mm512_mask_storeu_epi32(dst.as_mut_ptr().cast(), bits(0, len) as u16, w)
-                };
+                for (k, w) in words_of(v).into_iter().enumerate() {
+                    let first = LANES * k;
+                    if first >= len {
+                        break;
+                    }
+                    let n = LANES.min(len - first);
+                    let dst = &mut row[1 + x + first..][..n];
+                    // SAFETY: the mask keeps the `n` words of `dst`.
+                    unsafe {
+                        _mm512_mask_storeu_epi32(dst.as_mut_ptr().cast(), bits(0, n) as u16, w)
+                    };
+                }
             }
         }
     }
@@ -254,17 +254,39 @@ fn store(
     clipped
 }
 
-/// A byte permutation table.
-#[repr(C, align(64))]
-struct Table([u8; 64]);
-
-/// Word `i`'s byte `k` takes byte `i` of the `k`-th 16-byte quarter.
-static SPREAD: Table = Table({
-    let mut t = [0u8; 64];
-    let mut b = 0;
-    while b < 64 {
-        t[b] = (16 * (b % 4) + b / 4) as u8;
-        b += 1;
-    }
-    t
-});
+/// The words of 64 pixels of four channels (`v[k]`: channel `k`'s bytes),
+/// 16 pixels a vector: byte `k` of word `i` of vector `j` is byte `16 j + i`
+/// of `v[k]`.
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+fn words_of(v: [__m512i; 4]) -> [__m512i; 4] {
+    // Within each 128-bit lane `l`: pixels `16 l + 4 r .. 16 l + 4 r + 3`
+    // in `r[r]`.
+    let (ab_lo, ab_hi) = (
+        _mm512_unpacklo_epi8(v[0], v[1]),
+        _mm512_unpackhi_epi8(v[0], v[1]),
+    );
+    let (cd_lo, cd_hi) = (
+        _mm512_unpacklo_epi8(v[2], v[3]),
+        _mm512_unpackhi_epi8(v[2], v[3]),
+    );
+    let r = [
+        _mm512_unpacklo_epi16(ab_lo, cd_lo),
+        _mm512_unpackhi_epi16(ab_lo, cd_lo),
+        _mm512_unpacklo_epi16(ab_hi, cd_hi),
+        _mm512_unpackhi_epi16(ab_hi, cd_hi),
+    ];
+    // The 4 x 4 transpose of the 128-bit lanes.
+    let t = [
+        _mm512_shuffle_i64x2::<0x44>(r[0], r[1]),
+        _mm512_shuffle_i64x2::<0xEE>(r[0], r[1]),
+        _mm512_shuffle_i64x2::<0x44>(r[2], r[3]),
+        _mm512_shuffle_i64x2::<0xEE>(r[2], r[3]),
+    ];
+    [
+        _mm512_shuffle_i64x2::<0x88>(t[0], t[2]),
+        _mm512_shuffle_i64x2::<0xDD>(t[0], t[2]),
+        _mm512_shuffle_i64x2::<0x88>(t[1], t[3]),
+        _mm512_shuffle_i64x2::<0xDD>(t[1], t[3]),
+    ]
+}
