@@ -169,13 +169,13 @@ fn layers_on_the_uncommon_paths_match_reference() {
     }
 }
 
-/// Transposed convolutions to one output channel (the U-Net's last layer,
-/// which the VNNI build computes with the four parity classes at once):
-/// input channels not a multiple of four, one and more than one group of
-/// strips a row, odd output sides, every kernel size, and the edges of the
-/// requantization's forms.
+/// Transposed convolutions to one to eight output channels (the U-Net's
+/// last two layers, which the VNNI build computes with the four parity
+/// classes at once): input channels not a multiple of four, one and more
+/// than one group of strips a row, odd output sides, every kernel size, and
+/// the edges of the requantization's forms.
 #[test]
-fn transposed_convs_to_one_channel_match_reference() {
+fn transposed_convs_to_few_channels_match_reference() {
     use cat_int8::conformance::output_side;
     let mut rng = SplitMix64::new(37);
     let mut checked = 0;
@@ -188,20 +188,28 @@ fn transposed_convs_to_one_channel_match_reference() {
         (8, (3, 16)),
         (70, (2, 3)),
     ] {
-        for kernel in [(4, 4), (3, 4), (4, 3), (2, 1), (1, 2), (3, 3)] {
+        for (kernel, o) in [
+            ((4, 4), 1),
+            ((3, 4), 1),
+            ((4, 3), 2),
+            ((2, 1), 3),
+            ((1, 2), 1),
+            ((3, 3), 8),
+            ((4, 4), 5),
+        ] {
             let (Some(oh), Some(ow)) = (
                 output_side(StageKind::Up, ih, kernel.0),
                 output_side(StageKind::Up, iw, kernel.1),
             ) else {
                 continue;
             };
-            let mut s = cat_int8::conformance::square(StageKind::Up, c, (ih, iw), 1, (oh, ow));
+            let mut s = cat_int8::conformance::square(StageKind::Up, c, (ih, iw), o, (oh, ow));
             s.kernel = kernel;
             let mut conv = RandomConv::with_shape(&mut rng, s);
-            check_conv(&conv, &format!("one channel {checked}"));
+            check_conv(&conv, &format!("few channels {checked}"));
             for shift in [0, 32, 33, 62, 63] {
-                conv.shift[0] = shift;
-                check_conv(&conv, &format!("one channel {checked}, shift {shift}"));
+                conv.shift[o - 1] = shift;
+                check_conv(&conv, &format!("few channels {checked}, shift {shift}"));
             }
             checked += 1;
         }

@@ -17,7 +17,9 @@
 //!   convolutions as int8 dot products by `VPDPBUSD` (64 multiply-
 //!   accumulates an instruction) on raw input bytes, the zero point folded
 //!   into the biases, output pixels or, for the deep layers with small
-//!   outputs, output channels in the vector lanes; the requantization and
+//!   outputs, output channels in the vector lanes (a transposed convolution
+//!   to at most eight channels, the last two layers, with its four parity
+//!   classes at once and four input channels a lane); the requantization and
 //!   the normalisation in AVX-512 vectors too. Its weights are laid out per
 //!   call, or once per model by [`super::prepared::Prepared`].
 //! * Each build runs when the CPU reports its features

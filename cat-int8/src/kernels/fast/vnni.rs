@@ -22,6 +22,11 @@
 //! * **Channels in the lanes** ([`layout::Tiling::Channels`]): `mv` vectors
 //!   of 16 channels' weights per group are loaded once and meet each
 //!   pixel's group broadcast from the strip (`16 / mv` pixels at a time).
+//! * **Few output channels** (a transposed convolution to at most eight
+//!   channels, the U-Net's last two layers: [`single`]): the four parity
+//!   classes at once, the input interleaved four channels a pixel so that a
+//!   group is four input channels of one tap and each group vector one
+//!   plain load.
 //! * **Requantization** of 16 accumulators at once: two `VPMULDQ` (even
 //!   and odd lanes, exact 64-bit products), rounding half away from zero as
 //!   `(p + (p >> 63) + 2^(s-1)) >> s` (arithmetic 64-bit shifts by each
@@ -29,7 +34,9 @@
 //!   the zero point and the int8 clamp in 64 bits, the clipped lanes counted
 //!   from the compare masks, and `VPMOVDB` to bytes. A layer with a shift
 //!   past 62 (none a quantizer writes) is requantized by the scalar
-//!   [`Requantizer`] instead.
+//!   [`Requantizer`] instead. Each block's requantizations are made once
+//!   per call and each strip's place once for all its channels; a strip of
+//!   16 pixels within one output row is stored by one instruction.
 //!
 //! The weights are laid out per call into a 64 KiB stack buffer (as many
 //! channel blocks at a time as fit), or read from a layout made once per

@@ -1,24 +1,27 @@
-//! The VNNI build's transposed convolution to one output channel (the
-//! U-Net's last layer): the four parity classes at once, input channels in
-//! the dot products.
+//! The VNNI build's transposed convolution to at most eight output
+//! channels (the U-Net's last two layers): the four parity classes at once,
+//! input channels in the dot products.
 //!
-//! With one output channel the general products ([`super::layout`]) leave
+//! With few output channels the general products ([`super::layout`]) leave
 //! a strip's four bytes a lane to one input channel's four taps, built by a
-//! byte permutation of two row loads for every `VPDPBUSD`, once per parity
+//! byte permutation of two row loads for every group, once per parity
 //! class. Here the input is first interleaved four channels a pixel (the
-//! word of channels `4q .. 4q + 3`, as `u = q + 128` bytes) into a stack
-//! buffer with a border of the zero point around each channel quad, so
-//! that the group vector of 16 consecutive class columns for one tap is one
-//! plain load of 16 words; the tap of class `(py, px)` and tap `(r, h)`
-//! (as in [`crate::kernels::groups`]) of grid output `(Y, X)` reads padded
-//! input `(Y + py + r, X + px + h)`, so the nine loads at row and column
-//! offsets 0 to 2 feed all 16 class-tap products of the quad (the centre
-//! one four of them). Four strips of 16 grid columns of one grid row are
-//! computed at a time (16 accumulators: 4 classes x 4 strips); the weights
-//! are each class-tap's four channels' bytes, broadcast from memory, and
-//! the zero point is folded into each class's bias as in [`super::layout`].
-//! Both column classes of an output row are requantized and interleaved
-//! into one 32-byte store.
+//! word of channels `4q .. 4q + 3`, as `u = q + 128` bytes; 64 pixels at a
+//! time by in-lane byte and word unpacks and a transpose of the 128-bit
+//! lanes) into a stack buffer with a border of the zero point around each
+//! channel quad, so that the group vector of 16 consecutive class columns
+//! for one tap is one plain load of 16 words. Tap `(r, h)` (as in
+//! [`crate::kernels::groups`]) of class `(py, px)` at grid output `(Y, X)`
+//! reads padded input `(Y + py + r, X + px + h)`, so the nine loads at row
+//! and column offsets 0 to 2 feed all 16 class-tap products of a quad (the
+//! centre one four of them). 16 accumulators (4 classes x `MB` channels x
+//! `NS` strips of 16 grid columns of one grid row: 1 x 4, 2 x 2 or 4 x 1)
+//! stay in registers over the quads; the weights are each class-tap's four
+//! input channels' bytes, broadcast from memory, and the zero point is
+//! folded into each class's bias as in [`super::layout`]. Both column
+//! classes of an output row are requantized and interleaved into one
+//! 32-byte store. The weights are gathered per call (a few hundred ns; the
+//! model's prepared layout is not used).
 
 use super::layout::LANES;
 use super::{bits, Rq};
@@ -30,26 +33,26 @@ use core::mem::MaybeUninit;
 
 /// Words (four input bytes) of the interleaved input buffer (64 KiB).
 const WORDS: usize = 16 * 1024;
-/// Strips of 16 grid columns computed together.
-const NS: usize = 4;
+/// Most output channels.
+const MAX_OUT: usize = 8;
 /// Most quads of input channels (256 channels).
 const MAX_QUADS: usize = 64;
 
 /// Words from one padded row of the buffer to the next: room for the left
-/// border, the row, and reads of `NS` strips past its end.
+/// border, the row, and reads of up to 4 strips past its end.
 fn stride(in_width: usize) -> usize {
-    in_width.next_multiple_of(NS * LANES) + 2
+    in_width.next_multiple_of(4 * LANES) + 2
 }
 
-/// Whether this kernel takes `layer`: a transposed convolution to one
-/// channel whose interleaved input fits the buffer, with a kernel of at most
+/// Whether this kernel takes `layer`: a transposed convolution to at most
+/// [`MAX_OUT`] channels whose interleaved input fits the buffer, with a kernel of at most
 /// 4 x 4, an int8 input zero point and a shift the vector requantization
 /// holds.
 pub(super) fn takes(layer: &ConvLayer<'_>) -> bool {
     let s = &layer.shape;
     let quads = s.in_channels.div_ceil(4);
     s.kind == StageKind::Up
-        && s.out_channels == 1
+        && (1..=MAX_OUT).contains(&s.out_channels)
         && (1..=MAX_QUADS).contains(&quads)
         && (1..=4).contains(&s.kernel.0)
         && (1..=4).contains(&s.kernel.1)
@@ -59,7 +62,7 @@ pub(super) fn takes(layer: &ConvLayer<'_>) -> bool {
         && s.out_width > 0
         && quads * (s.in_height + 2) * stride(s.in_width) <= WORDS
         && (-128..=127).contains(&layer.input_zero_point)
-        && layer.requant(0).1 <= 62
+        && (0..s.out_channels).all(|o| layer.requant(o).1 <= 62)
 }
 
 /// A 64-byte aligned word buffer.
@@ -71,60 +74,116 @@ struct Buffer([MaybeUninit<u32>; WORDS]);
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
 pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
     let s = &layer.shape;
-    let (ih, iw, oh, ow) = (s.in_height, s.in_width, s.out_height, s.out_width);
+    let m = s.out_channels;
     let quads = s.in_channels.div_ceil(4);
-    let stride = stride(iw);
-    let plane = (ih + 2) * stride;
+    let stride = stride(s.in_width);
     let mut buffer = Buffer([MaybeUninit::uninit(); WORDS]);
     let words = interleave(layer, input, &mut buffer, stride);
-    assert_eq!(words.len(), quads * plane);
+    assert_eq!(words.len(), quads * (s.in_height + 2) * stride);
 
-    // Each class-tap's four channels' weights, [quad][class][tap], and the
-    // classes' folded biases.
-    let mut weights = [[0i32; 16]; MAX_QUADS];
-    let mut sums = [0i32; 4];
-    for (class, sum) in sums.iter_mut().enumerate() {
-        for c in 0..s.in_channels {
-            let w = weight_word(layer, StageKind::Up, (class / 2, class % 2), c, 0);
-            for (t, &b) in w.iter().enumerate() {
-                let at = &mut weights[c / 4][4 * class + t];
-                *at |= i32::from(b) << (8 * (c % 4));
-                *sum += b as i8 as i32;
-            }
-        }
-    }
+    // Each channel's class-taps' four input channels' weights,
+    // [quad][channel][class][tap], and its classes' folded biases.
+    let mut weights = [[[0i32; 16]; MAX_OUT]; MAX_QUADS];
+    let mut bias = [[0i32; 4]; MAX_OUT];
     let offset = layer.input_zero_point + 128;
-    let bias = sums.map(|sum| layer.bias(0).wrapping_sub(offset.wrapping_mul(sum)));
-    let (m, sh) = layer.requant(0);
-    let rq = Rq::uniform(m, sh, layer.output_zero_point);
-
-    let (ny, nx) = (oh.div_ceil(2), ow.div_ceil(2));
-    let mut clipped = 0u64;
-    for y in 0..ny {
-        for x0 in (0..nx).step_by(NS * LANES) {
-            let mut acc = [[_mm512_setzero_si512(); NS]; 4];
-            for (a, &b) in acc.iter_mut().zip(&bias) {
-                *a = [_mm512_set1_epi32(b); NS];
+    for (o, bias) in bias.iter_mut().enumerate().take(m) {
+        for (class, bias) in bias.iter_mut().enumerate() {
+            let mut sum = 0i32;
+            for c in 0..s.in_channels {
+                let w = weight_word(layer, StageKind::Up, (class / 2, class % 2), c, o);
+                for (t, &b) in w.iter().enumerate() {
+                    weights[c / 4][o][4 * class + t] |= i32::from(b) << (8 * (c % 4));
+                    sum += b as i8 as i32;
+                }
             }
-            // The last word any load reads lies inside the buffer.
-            let first = y * stride + x0;
-            assert!((quads - 1) * plane + first + 2 * stride + 2 + NS * LANES <= words.len());
-            for (q, wq) in weights.iter().enumerate().take(quads) {
-                let at = words[q * plane + first..].as_ptr();
-                quad(&mut acc, at, stride, wq);
-            }
-            clipped += store(&acc, &rq, (y, x0), (oh, ow), output);
+            *bias = layer.bias(o).wrapping_sub(offset.wrapping_mul(sum));
         }
     }
-    clipped
+    let rq: [Rq; MAX_OUT] = core::array::from_fn(|o| {
+        let (mul, sh) = layer.requant(o.min(m - 1));
+        Rq::uniform(mul, sh, layer.output_zero_point)
+    });
+    let k = Kernel {
+        words,
+        stride,
+        weights: &weights[..quads],
+        bias: &bias,
+        rq: &rq,
+        shape: (m, s.out_height, s.out_width),
+    };
+    match m {
+        1 => k.run::<1, 4>(output),
+        2 => k.run::<2, 2>(output),
+        _ => k.run::<4, 1>(output),
+    }
 }
 
-/// Adds one channel quad's products to the accumulators `acc[class][strip]`:
-/// `at` is the quad's padded word of grid output `(Y, x0)`, `w` its
-/// class-taps' weights.
+/// A layer being computed from its interleaved input.
+struct Kernel<'a> {
+    words: &'a [u32],
+    stride: usize,
+    weights: &'a [[[i32; 16]; MAX_OUT]],
+    bias: &'a [[i32; 4]; MAX_OUT],
+    rq: &'a [Rq; MAX_OUT],
+    /// Output channels, rows, columns.
+    shape: (usize, usize, usize),
+}
+
+impl Kernel<'_> {
+    /// Every output, `MB` channels and `NS` strips of 16 grid columns of one
+    /// grid row at a time; returns the clipped count.
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx512vbmi,popcnt")]
+    fn run<const MB: usize, const NS: usize>(&self, output: &mut [u8]) -> u64 {
+        let (m, oh, ow) = self.shape;
+        let (ny, nx) = (oh.div_ceil(2), ow.div_ceil(2));
+        let stride = self.stride;
+        let plane = self.words.len() / self.weights.len();
+        let mut clipped = 0u64;
+        for y in 0..ny {
+            for x0 in (0..nx).step_by(NS * LANES) {
+                // The last word any load reads lies inside the buffer.
+                let first = y * stride + x0;
+                assert!(
+                    (self.weights.len() - 1) * plane + first + 2 * stride + 2 + NS * LANES
+                        <= self.words.len()
+                );
+                for o0 in (0..m).step_by(MB) {
+                    let mut acc = [[[_mm512_setzero_si512(); NS]; 4]; MB];
+                    for (j, a) in acc.iter_mut().enumerate() {
+                        for (a, &b) in a.iter_mut().zip(&self.bias[(o0 + j).min(MAX_OUT - 1)]) {
+                            *a = [_mm512_set1_epi32(b); NS];
+                        }
+                    }
+                    for (q, wq) in self.weights.iter().enumerate() {
+                        let at = self.words[q * plane + first..].as_ptr();
+                        quad::<MB, NS>(&mut acc, at, stride, wq, o0);
+                    }
+                    for (j, a) in acc.iter().enumerate() {
+                        let o = o0 + j;
+                        if o < m {
+                            let out = &mut output[o * oh * ow..][..oh * ow];
+                            clipped += store(a, &self.rq[o], (y, x0), (oh, ow), out);
+                        }
+                    }
+                }
+            }
+        }
+        clipped
+    }
+}
+
+/// Adds one channel quad's products to the accumulators
+/// `acc[channel][class][strip]` of channels `o0 ..`: `at` is the quad's
+/// padded word of grid output `(Y, x0)`, `w` its class-taps' weights.
 #[target_feature(enable = "avx512f,avx512vnni")]
 #[inline]
-fn quad(acc: &mut [[__m512i; NS]; 4], at: *const u32, stride: usize, w: &[i32; 16]) {
+fn quad<const MB: usize, const NS: usize>(
+    acc: &mut [[[__m512i; NS]; 4]; MB],
+    at: *const u32,
+    stride: usize,
+    w: &[[i32; 16]; MAX_OUT],
+    o0: usize,
+) {
     let mut a = *acc;
     for dr in 0..3 {
         for dc in 0..3 {
@@ -138,8 +197,11 @@ fn quad(acc: &mut [[__m512i; NS]; 4], at: *const u32, stride: usize, w: &[i32; 1
                         let h = dc.wrapping_sub(px);
                         if r < 2 && h < 2 {
                             let class = 2 * py + px;
-                            let wv = _mm512_set1_epi32(w[4 * class + 2 * r + h]);
-                            a[class][s] = _mm512_dpbusd_epi32(a[class][s], x, wv);
+                            for (j, a) in a.iter_mut().enumerate() {
+                                let wj = &w[(o0 + j).min(MAX_OUT - 1)];
+                                let wv = _mm512_set1_epi32(wj[4 * class + 2 * r + h]);
+                                a[class][s] = _mm512_dpbusd_epi32(a[class][s], x, wv);
+                            }
                         }
                     }
                 }
@@ -218,7 +280,7 @@ fn interleave<'b>(
 /// Requantizes the accumulators of grid row `y`, strips from grid column
 /// `x0`, into the output (`oh x ow`); returns the clipped count.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,popcnt")]
-fn store(
+fn store<const NS: usize>(
     acc: &[[__m512i; NS]; 4],
     rq: &Rq,
     (y, x0): (usize, usize),
