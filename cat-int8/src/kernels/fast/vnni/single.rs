@@ -20,8 +20,10 @@
 //! input channels' bytes, broadcast from memory, and the zero point is
 //! folded into each class's bias as in [`super::layout`]. Both column
 //! classes of an output row are requantized and interleaved into one
-//! 32-byte store. The weights are gathered per call (a few hundred ns; the
-//! model's prepared layout is not used).
+//! 32-byte store. The weights are gathered per call (under a microsecond
+//! for the micro U-Net's layers); a model's prepared layout
+//! ([`crate::kernels::prepared`]) still holds these layers' products but
+//! this kernel does not read it.
 
 use super::layout::LANES;
 use super::{bits, Rq};
@@ -45,9 +47,9 @@ fn stride(in_width: usize) -> usize {
 }
 
 /// Whether this kernel takes `layer`: a transposed convolution to at most
-/// [`MAX_OUT`] channels whose interleaved input fits the buffer, with a kernel of at most
-/// 4 x 4, an int8 input zero point and a shift the vector requantization
-/// holds.
+/// [`MAX_OUT`] channels whose interleaved input fits the buffer, with a
+/// kernel of at most 4 x 4, an int8 input zero point and shifts the vector
+/// requantization holds.
 pub(super) fn takes(layer: &ConvLayer<'_>) -> bool {
     let s = &layer.shape;
     let quads = s.in_channels.div_ceil(4);
@@ -293,13 +295,13 @@ fn store<const NS: usize>(
         if oy >= oh {
             break;
         }
-        for s in 0..NS {
+        for (s, (&even, &odd)) in acc[2 * py].iter().zip(&acc[2 * py + 1]).enumerate() {
             let x = x0 + LANES * s;
             if 2 * x >= ow {
                 break;
             }
-            let (even, ce) = rq.apply(acc[2 * py][s]);
-            let (odd, co) = rq.apply(acc[2 * py + 1][s]);
+            let (even, ce) = rq.apply(even);
+            let (odd, co) = rq.apply(odd);
             // Valid lanes of each column class: grid column `X < (ow + 1 -
             // px) / 2`.
             let valid = |px: usize| ((ow + 1 - px) / 2).saturating_sub(x).min(LANES);
