@@ -594,7 +594,8 @@ impl Run<'_> {
         clipped
     }
 
-    /// Where strip `s` of the product starts, and its pixels.
+    /// Where strip `s` of the product starts, and its pixels (none past the
+    /// last strip).
     #[inline(always)]
     fn start(&self, s: usize) -> Start {
         let p = self.product;
@@ -602,7 +603,7 @@ impl Run<'_> {
         Start {
             y: p0 / p.nx,
             x: p0 % p.nx,
-            n: LANES.min(p.pixels() - p0),
+            n: LANES.min(p.pixels().saturating_sub(p0)),
         }
     }
 
