@@ -335,7 +335,10 @@ pub fn run<S: FrameSource, C: Clock, L: OutputPin, K: Link>(
                 (r, reference, None)
             }
             Localizer::Reloc(r) => {
-                let res = r.track(Gray::U8(image)).map_err(|e| Failure::Track(i, e))?;
+                // Refined on the map's raw-image points where it has them.
+                let res = r
+                    .track_refined(Gray::U8(image), Gray::U8(raw))
+                    .map_err(|e| Failure::Track(i, e))?;
                 let reference = res.keyframe.and_then(|k| r.map().keyframe(k));
                 (
                     res.track,

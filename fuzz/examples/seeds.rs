@@ -6,7 +6,8 @@
 //! file:
 //! * maps: keyframes of the core's rendered test room, selected by the VO tracker at
 //!   64 x 48 with a few points per level and collected by `MapBuilder`: three levels with
-//!   metric depth, one level with stereo disparity, and an empty map;
+//!   metric depth (with the raw image's points of a refining tracker, and without as a
+//!   version 1 file), one level with stereo disparity, and an empty map;
 //! * models: `.cat8` blobs quantized from seeded random float models of two tiny
 //!   configurations (gray 8 x 8 with 2 levels; RGB to gray 12 x 16 with 3 levels and the
 //!   paper's 3 x 4 innermost kernel, per-tensor 6-bit weights) and the gray one with a
@@ -18,7 +19,7 @@ use cat_int8::float::FloatModel;
 use cat_int8::quant::{quantize, QuantOptions, WeightGranularity};
 use cat_int8::UNetConfig;
 use std::path::Path;
-use tracker_core::map::{MapBuilder, MapMeta};
+use tracker_core::map::{to_version_1, MapBuilder, MapMeta};
 use tracker_core::test_util::{render_room, room_path, to_u8};
 use tracker_core::{Buffers, Config, DepthSource, Frame, Gray, KeyPoint, PinholeCamera, Tracker};
 
@@ -109,23 +110,32 @@ fn map_seeds() -> Vec<(&'static str, Vec<u8>)> {
         fx_baseline: 12.0,
         sigma_px: 0.5,
     };
+    let v2 = map(3, DepthSource::RGBD, &[0, 45], false);
+    let mut v1 = vec![0u8; v2.len()];
+    let n = to_version_1(&v2, &mut v1).expect("a map without raw points");
+    v1.truncate(n);
     vec![
-        ("map-3levels-metric", map(3, DepthSource::RGBD, &[0, 45])),
-        ("map-1level-disparity", map(1, disparity, &[10])),
-        ("map-empty", map(2, DepthSource::RGBD, &[])),
+        ("map-3levels-metric", v2),
+        ("map-3levels-metric-raw", map(3, DepthSource::RGBD, &[0, 45], true)),
+        ("map-3levels-metric-v1", v1),
+        ("map-1level-disparity", map(1, disparity, &[10], false)),
+        ("map-empty", map(2, DepthSource::RGBD, &[], false)),
     ]
 }
 
-/// A map of the keyframes the tracker makes at each of `frames` of the room path.
-fn map(levels: usize, depth: DepthSource, frames: &[usize]) -> Vec<u8> {
+/// A map of the keyframes the tracker makes at each of `frames` of the room path, with
+/// the raw image's points (`Config::refine`, the frame itself as the raw image) when
+/// `refine`.
+fn map(levels: usize, depth: DepthSource, frames: &[usize], refine: bool) -> Vec<u8> {
     let cam = PinholeCamera::new(52.0, 52.0, 31.5, 23.5);
     let mut cfg = Config::ethl();
     cfg.levels = levels;
     cfg.depth = depth;
     cfg.select.max_points = [24, 12, 6, 0, 0, 0];
+    cfg.refine = refine;
     let buf = Buffers {
         floats: vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, levels)],
-        points: vec![KeyPoint::default(); cfg.points_capacity()],
+        points: vec![KeyPoint::default(); Buffers::<(), ()>::points_len(&cfg)],
     };
     let mut tracker = Tracker::new(cfg, cam, W, H, buf).expect("seed tracker");
     let meta = MapMeta {
@@ -135,7 +145,8 @@ fn map(levels: usize, depth: DepthSource, frames: &[usize]) -> Vec<u8> {
         levels,
         depth,
     };
-    let mut storage = vec![KeyPoint::default(); frames.len() * cfg.points_capacity()];
+    let mut storage =
+        vec![KeyPoint::default(); frames.len() * Buffers::<(), ()>::points_len(&cfg)];
     let mut builder = MapBuilder::<4>::new(meta, &mut storage).expect("seed map");
     let (mut gray, mut metres) = (vec![0.0f32; W * H], vec![0.0f32; W * H]);
     for &i in frames {
@@ -148,11 +159,12 @@ fn map(levels: usize, depth: DepthSource, frames: &[usize]) -> Vec<u8> {
         };
         let g8: Vec<u8> = to_u8(&gray).collect();
         tracker.reset(room_path(i));
+        let frame = Frame {
+            gray: Gray::U8(&g8),
+            depth: &values,
+        };
         tracker
-            .track(&Frame {
-                gray: Gray::U8(&g8),
-                depth: &values,
-            })
+            .track_refined(&frame, Gray::U8(&g8))
             .expect("seed frame");
         let kf = tracker
             .keyframe()

@@ -88,16 +88,18 @@ fn walk(view: &MapView<'_>) {
         for l in 0..MAX_LEVELS {
             assert_eq!(kf.levels[l].len(), e.counts[l]);
         }
-        for p in kf.levels.iter().flat_map(|l| l.iter()) {
+        assert_eq!(kf.raw.len(), e.raw);
+        for p in kf.levels.iter().chain([&kf.raw]).flat_map(|l| l.iter()) {
             assert!(p.to_floats().iter().all(|v| v.is_finite()));
             assert!(p.p[2] > 0.0 && p.depth_sigma >= 0.0);
         }
         let again = KeyframeMap::load_keyframe(view, i, &mut scratch).expect("same keyframe");
         assert_eq!(again.point_count(), n);
-        // Point by point and level by level, the same points.
+        // Point by point and level by level, the same points (the raw image's last).
         let all: Vec<[u32; KeyPoint::FLOATS]> = again
             .levels
             .iter()
+            .chain([&again.raw])
             .flat_map(|l| l.iter())
             .map(|p| p.to_floats().map(f32::to_bits))
             .collect();
@@ -112,13 +114,16 @@ fn walk(view: &MapView<'_>) {
                 .load_levels(i, first, &mut coarse)
                 .expect("scratch of max_keyframe_points holds every level range");
             let skip: usize = e.counts[..first].iter().sum();
+            // The raw image's points come with level 0 only.
+            let end = if first == 0 { n } else { n - e.raw };
             let got: Vec<_> = kf
                 .levels
                 .iter()
+                .chain([&kf.raw])
                 .flat_map(|l| l.iter())
                 .map(|p| p.to_floats().map(f32::to_bits))
                 .collect();
-            assert_eq!(got, all[skip..], "levels from {first}");
+            assert_eq!(got, all[skip..end], "levels from {first}");
         }
     }
     assert_eq!(total, view.point_count());
@@ -148,5 +153,15 @@ fn copy_back(view: &MapView<'_>) {
     }
     let mut out = vec![0u8; map.serialized_len()];
     assert_eq!(map.serialize(&mut out), Ok(out.len()));
-    assert_eq!(out, view.bytes(), "round trip through MapBuilder");
+    if view.version() == tracker_core::map::FORMAT_VERSION {
+        assert_eq!(out, view.bytes(), "round trip through MapBuilder");
+    } else {
+        // A version 1 file comes back as version 2: the same keyframes, a raw count more
+        // a record.
+        let again = MapView::parse(&out, view.meta()).expect("the builder's own file");
+        assert_eq!(out.len(), view.bytes().len() + 4 * view.len());
+        for i in 0..view.len() {
+            assert_eq!(again.keyframe(i), view.keyframe(i));
+        }
+    }
 }

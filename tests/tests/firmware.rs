@@ -203,7 +203,18 @@ fn firmware_matches_the_host_bit_for_bit() {
     );
 
     let map = build_map(&board, &canonical, &tmp);
-    let expected = pose_lines(&board.reloc(&global_in, &map, true).unwrap());
+    let host_reloc = board.reloc(&global_in, &map, true).unwrap();
+    // The map keeps the frames' own points, and the board refines on them.
+    let refined = host_reloc
+        .records
+        .iter()
+        .filter(|r| r.stats.refined)
+        .count();
+    assert!(
+        refined > 0,
+        "no relocalized pose refined on the map's raw points"
+    );
+    let expected = pose_lines(&host_reloc);
     let elf = build_firmware(None, Some(&map.path), false);
     write(
         &tmp.join("frames.bin"),
@@ -219,7 +230,7 @@ fn firmware_matches_the_host_bit_for_bit() {
     );
     let tracked = got.iter().filter(|l| l.contains(" tracked ")).count();
     println!(
-        "firmware CAT + relocalization: {tracked}/{} frames tracked, poses bit-identical to the host",
+        "firmware CAT + relocalization: {tracked}/{} frames tracked ({refined} refined), poses bit-identical to the host",
         got.len()
     );
     // The same with the affine estimation on the CAT's output (mode bit 2): the host's

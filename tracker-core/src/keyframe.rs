@@ -101,12 +101,15 @@ pub struct KeyframeView<'a> {
     pub camera_to_world: Se3,
     /// Points of each level (level 0 first); unused levels are empty.
     pub levels: [&'a [KeyPoint]; MAX_LEVELS],
+    /// Points of the camera's own image at the finest level, for the refinement of a
+    /// CAT's pose ([`crate::vo::Config::refine`]); empty without one.
+    pub raw: &'a [KeyPoint],
 }
 
 impl KeyframeView<'_> {
-    /// Total points over all levels.
+    /// Total points over all levels and the raw image's.
     pub fn point_count(&self) -> usize {
-        self.levels.iter().map(|l| l.len()).sum()
+        self.levels.iter().map(|l| l.len()).sum::<usize>() + self.raw.len()
     }
 }
 

@@ -15,7 +15,7 @@
 //! - [`read_meta`] checks only the header and returns the sensor a file was built for.
 //! - [`KeyframeMap`] is what the relocalizer reads; both types implement it.
 //!
-//! # File format, version 1
+//! # File format, version 2
 //! Every integer is a `u32` and every real an IEEE-754 `f32`, both little-endian, with no
 //! padding. Offsets are in bytes. `K` is the keyframe count and `N` the point count.
 //!
@@ -24,7 +24,7 @@
 //! | offset | size | field |
 //! |-------:|-----:|-------|
 //! | 0  | 8 | magic: the ASCII bytes `CATMAP` then two zero bytes |
-//! | 8  | 4 | format version, `1` |
+//! | 8  | 4 | format version, `2` (version `1` is read too, see below) |
 //! | 12 | 4 | image width (level-0 pixels) |
 //! | 16 | 4 | image height |
 //! | 20 | 4 | pyramid levels, `1..=6` |
@@ -39,8 +39,8 @@
 //! | 56 | 4 | `N`, point count |
 //! | 60 | 4 | CRC-32 ([`crate::crc32()`]) of bytes 0 .. 60 |
 //!
-//! Keyframe table, at offset 64, `76 K` bytes, then the CRC-32 of those `76 K` bytes
-//! (4 bytes). Record `i` (at `64 + 76 i`):
+//! Keyframe table, at offset 64, `80 K` bytes, then the CRC-32 of those `80 K` bytes
+//! (4 bytes). Record `i` (at `64 + 80 i`):
 //!
 //! | offset | size | field |
 //! |-------:|-----:|-------|
@@ -48,22 +48,28 @@
 //! | 36 | 12 | translation of keyframe camera to world, 3 f32 (metres) |
 //! | 48 | 4  | index of the keyframe's first point in the points section |
 //! | 52 | 24 | point count of each pyramid level `0..6` (level 0 first; zero from `levels` on) |
+//! | 76 | 4  | point count of the raw image ([`KeyframeView::raw`]; zero without one) |
 //!
-//! A keyframe's points are contiguous, level 0 first, and keyframe `i + 1` starts where
-//! keyframe `i` ends (the first index of keyframe 0 is 0).
+//! A keyframe's points are contiguous: its levels, level 0 first, then its raw-image
+//! points; keyframe `i + 1` starts where keyframe `i` ends (the first index of keyframe 0
+//! is 0).
 //!
-//! Points, at offset `68 + 76 K`, `52 N` bytes, then the CRC-32 of those `52 N` bytes
-//! (4 bytes). Point `j` (at `68 + 76 K + 52 j`) is the 13 f32 of
+//! Points, at offset `68 + 80 K`, `52 N` bytes, then the CRC-32 of those `52 N` bytes
+//! (4 bytes). Point `j` (at `68 + 80 K + 52 j`) is the 13 f32 of
 //! [`KeyPoint::to_floats`]: `p.x p.y p.z` (m, keyframe camera frame), `intensity`,
 //! `grad.u grad.v`, `depth_sigma` (m), then the 6 `jacobian` entries.
 //!
-//! The file ends right after the points CRC: its length is exactly `72 + 76 K + 52 N`.
+//! The file ends right after the points CRC: its length is exactly `72 + 80 K + 52 N`.
+//!
+//! Version 1 is version 2 without the raw point count: records of [`RECORD_LEN_V1`] (76)
+//! bytes, no raw-image points. [`MapView::parse`] reads both; [`MapBuilder`] writes
+//! version 2.
 //!
 //! # Checks
 //! [`MapView::parse`] rejects, with the first failure found in this order:
 //! 1. a prefix that differs from the magic ([`MapError::BadMagic`]);
 //! 2. fewer bytes than the header or the sizes it declares ([`MapError::Truncated`]);
-//! 3. a version other than [`FORMAT_VERSION`] ([`MapError::UnsupportedVersion`], checked
+//! 3. a version other than 1 or [`FORMAT_VERSION`] ([`MapError::UnsupportedVersion`], checked
 //!    before the header CRC because another version may lay the header out differently);
 //! 4. a CRC that does not match its section ([`MapError::CrcMismatch`]; the header first,
 //!    before any of its fields is trusted);
@@ -91,14 +97,17 @@ use crate::pyramid::{supports, MAX_LEVELS};
 /// The first 8 bytes of every map file.
 pub const MAGIC: [u8; 8] = *b"CATMAP\0\0";
 
-/// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes (it reads this one and version 1).
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Bytes of the header, its CRC included.
 pub const HEADER_LEN: usize = 64;
 
 /// Bytes of one keyframe table record.
-pub const RECORD_LEN: usize = 76;
+pub const RECORD_LEN: usize = 80;
+
+/// Bytes of one keyframe table record in version 1 files (no raw point count).
+pub const RECORD_LEN_V1: usize = 76;
 
 /// Bytes of one point.
 pub const POINT_LEN: usize = 4 * KeyPoint::FLOATS;
@@ -186,7 +195,7 @@ impl core::fmt::Display for MapError {
             MapError::BadMagic => f.write_str("not a map file (bad magic bytes)"),
             MapError::UnsupportedVersion { found } => write!(
                 f,
-                "unsupported map format version {found} (this build reads version {FORMAT_VERSION})"
+                "unsupported map format version {found} (this build reads versions 1 to {FORMAT_VERSION})"
             ),
             MapError::CrcMismatch { section } => {
                 write!(f, "map {section} section fails its CRC-32 check")
@@ -274,13 +283,15 @@ pub struct KeyframeEntry {
     pub camera_to_world: Se3,
     /// Points of each level (level 0 first).
     pub counts: [usize; MAX_LEVELS],
+    /// Points of the raw image ([`KeyframeView::raw`]), stored after the levels' points.
+    pub raw: usize,
 }
 
 impl KeyframeEntry {
-    /// Total points over all levels (saturating at `usize::MAX`: the counts are public
-    /// fields and may come from any [`KeyframeMap`]).
+    /// Total points over all levels and the raw image's (saturating at `usize::MAX`: the
+    /// counts are public fields and may come from any [`KeyframeMap`]).
     pub fn point_count(&self) -> usize {
-        saturating_sum(&self.counts)
+        saturating_sum(&self.counts).saturating_add(self.raw)
     }
 }
 
@@ -301,19 +312,22 @@ pub trait KeyframeMap {
     /// The most points any one keyframe has: the scratch length
     /// [`KeyframeMap::load_keyframe`] needs for every keyframe.
     fn max_keyframe_points(&self) -> usize;
-    /// Point `j` of keyframe `i`, counting over its levels, level 0 first (as
-    /// [`KeyframeMap::load_keyframe`] writes them); `None` when either is out of range.
+    /// Point `j` of keyframe `i`, counting over its levels, level 0 first, then its raw
+    /// image's (as [`KeyframeMap::load_keyframe`] writes them); `None` when either is out
+    /// of range.
     fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint>;
 
-    /// Writes the points of keyframe `i` to the front of `out` (level 0 first) and returns
-    /// the keyframe over them; `None` when `i` is out of range or `out` is too short.
+    /// Writes the points of keyframe `i` to the front of `out` (level 0 first, the raw
+    /// image's last) and returns the keyframe over them; `None` when `i` is out of range or
+    /// `out` is too short.
     fn load_keyframe<'s>(&self, i: usize, out: &'s mut [KeyPoint]) -> Option<KeyframeView<'s>> {
         self.load_levels(i, 0, out)
     }
 
     /// Like [`KeyframeMap::load_keyframe`] for the levels from `first_level` on only (the
-    /// finer levels of the view are empty): the coarse levels a search aligns, at a
-    /// fraction of the decoding work.
+    /// finer levels of the view are empty, and so are the raw image's points unless
+    /// `first_level` is 0): the coarse levels a search aligns, at a fraction of the
+    /// decoding work.
     fn load_levels<'s>(
         &self,
         i: usize,
@@ -326,7 +340,8 @@ pub trait KeyframeMap {
 }
 
 /// [`KeyframeMap::load_levels`] of `entry` with `point(j)` giving its point `j` (level 0
-/// first): the points from level `first_level` on go to the front of `out`.
+/// first, the raw image's last): the points from level `first_level` on (with the raw
+/// image's when that is 0) go to the front of `out`.
 fn load_with<'s>(
     entry: &KeyframeEntry,
     first_level: usize,
@@ -339,14 +354,17 @@ fn load_with<'s>(
     let (skip, rest) = counts.split_at(first_level);
     let checked_sum = |c: &[usize]| c.iter().try_fold(0usize, |a, &n| a.checked_add(n));
     let (skip, n) = (checked_sum(skip)?, checked_sum(rest)?);
+    let raw = if first_level == 0 { entry.raw } else { 0 };
     counts[..first_level].fill(0);
-    let out = out.get_mut(..n)?;
+    let out = out.get_mut(..n.checked_add(raw)?)?;
     for (j, o) in out.iter_mut().enumerate() {
         *o = point(skip + j)?;
     }
+    let (levels, raw) = out.split_at(n);
     Some(KeyframeView {
         camera_to_world: entry.camera_to_world,
-        levels: split_levels(out, &counts),
+        levels: split_levels(levels, &counts),
+        raw,
     })
 }
 
@@ -408,12 +426,21 @@ struct Slot {
     pose: Se3,
     first: usize,
     counts: [usize; MAX_LEVELS],
+    raw: usize,
+}
+
+impl Slot {
+    /// Points of the keyframe, its levels' and its raw image's.
+    fn len(&self) -> usize {
+        self.counts.iter().sum::<usize>() + self.raw
+    }
 }
 
 const EMPTY_SLOT: Slot = Slot {
     pose: Se3::IDENTITY,
     first: 0,
     counts: [0; MAX_LEVELS],
+    raw: 0,
 };
 
 /// Collects posed keyframes into fixed storage: points in a caller-provided slice, at most
@@ -436,10 +463,11 @@ const EMPTY_SLOT: Slot = Slot {
 /// let points = [point; 3];
 /// let mut levels: [&[KeyPoint]; 6] = [&[]; 6];
 /// levels[0] = &points;
-/// map.push(&KeyframeView { camera_to_world: Se3::IDENTITY, levels }).unwrap();
-/// assert!(map.push(&KeyframeView { camera_to_world: Se3::IDENTITY, levels }).is_ok());
+/// let view = KeyframeView { camera_to_world: Se3::IDENTITY, levels, raw: &[] };
+/// map.push(&view).unwrap();
+/// assert!(map.push(&view).is_ok());
 /// // A third keyframe of 3 points does not fit 8 points of storage.
-/// assert!(map.push(&KeyframeView { camera_to_world: Se3::IDENTITY, levels }).is_err());
+/// assert!(map.push(&view).is_err());
 /// let mut file = vec![0u8; map.serialized_len()];
 /// assert_eq!(map.serialize(&mut file), Ok(file.len()));
 /// ```
@@ -501,14 +529,15 @@ impl<'a, const MAX_KEYFRAMES: usize> MapBuilder<'a, MAX_KEYFRAMES> {
     /// Keyframe `i`, borrowing the stored points; `None` when out of range.
     pub fn get(&self, i: usize) -> Option<KeyframeView<'_>> {
         let s = self.table[..self.len].get(i)?;
-        let n: usize = s.counts.iter().sum();
+        let (levels, raw) = self.points[s.first..s.first + s.len()].split_at(s.len() - s.raw);
         Some(KeyframeView {
             camera_to_world: s.pose,
-            levels: split_levels(&self.points[s.first..s.first + n], &s.counts),
+            levels: split_levels(levels, &s.counts),
+            raw,
         })
     }
 
-    /// Appends a copy of `view` (its pose and the points of every level).
+    /// Appends a copy of `view` (its pose, the points of every level and the raw image's).
     ///
     /// On error the map is unchanged.
     ///
@@ -544,20 +573,20 @@ impl<'a, const MAX_KEYFRAMES: usize> MapBuilder<'a, MAX_KEYFRAMES> {
                 needed,
             });
         }
-        for kp in view.levels.iter().flat_map(|l| l.iter()) {
+        let parts = || view.levels.iter().chain([&view.raw]);
+        for kp in parts().flat_map(|l| l.iter()) {
             check_point(kp)?;
         }
-        let mut counts = [0; MAX_LEVELS];
         let mut at = self.used;
-        for (c, level) in counts.iter_mut().zip(view.levels.iter()) {
-            *c = level.len();
-            self.points[at..at + level.len()].copy_from_slice(level);
-            at += level.len();
+        for part in parts() {
+            self.points[at..at + part.len()].copy_from_slice(part);
+            at += part.len();
         }
         self.table[self.len] = Slot {
             pose: view.camera_to_world,
             first: self.used,
-            counts,
+            counts: view.levels.map(<[KeyPoint]>::len),
+            raw: view.raw.len(),
         };
         self.len += 1;
         self.used = needed;
@@ -618,6 +647,7 @@ impl<'a, const MAX_KEYFRAMES: usize> MapBuilder<'a, MAX_KEYFRAMES> {
             for &c in &s.counts {
                 w.u32(c as u32);
             }
+            w.u32(s.raw as u32);
         }
         w.crc_from(table);
         let points = w.at;
@@ -645,21 +675,21 @@ impl<const MAX_KEYFRAMES: usize> KeyframeMap for MapBuilder<'_, MAX_KEYFRAMES> {
         self.table[..self.len].get(i).map(|s| KeyframeEntry {
             camera_to_world: s.pose,
             counts: s.counts,
+            raw: s.raw,
         })
     }
 
     fn max_keyframe_points(&self) -> usize {
         self.table[..self.len]
             .iter()
-            .map(|s| s.counts.iter().sum())
+            .map(Slot::len)
             .max()
             .unwrap_or(0)
     }
 
     fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
         let s = self.table[..self.len].get(i)?;
-        let n: usize = s.counts.iter().sum();
-        (j < n).then(|| self.points[s.first + j])
+        (j < s.len()).then(|| self.points[s.first + j])
     }
 }
 
@@ -723,7 +753,7 @@ pub fn read_meta(bytes: &[u8]) -> Result<MapMeta, MapError> {
         return Err(truncated);
     }
     let version = read_u32(bytes, 8);
-    if version != FORMAT_VERSION {
+    if record_len(version).is_none() {
         return Err(MapError::UnsupportedVersion { found: version });
     }
     if len < HEADER_LEN {
@@ -765,6 +795,16 @@ pub fn read_meta(bytes: &[u8]) -> Result<MapMeta, MapError> {
     Ok(meta)
 }
 
+/// Bytes of a keyframe record in files of format `version`; `None` for a version this
+/// build cannot read.
+fn record_len(version: u32) -> Option<usize> {
+    match version {
+        1 => Some(RECORD_LEN_V1),
+        FORMAT_VERSION => Some(RECORD_LEN),
+        _ => None,
+    }
+}
+
 /// Recomputes the three CRC-32s of a map file from the counts in its header, so that
 /// tests and fuzzing can edit a file and still reach the checks after the CRCs.
 /// Returns `false`, changing nothing, when `bytes` is shorter than the header or than
@@ -774,9 +814,10 @@ pub fn reseal(bytes: &mut [u8]) -> bool {
     if bytes.len() < HEADER_LEN {
         return false;
     }
+    let record = record_len(read_u32(bytes, 8)).unwrap_or(RECORD_LEN);
     let keyframes = read_u32(bytes, 52) as u64;
     let points = read_u32(bytes, 56) as u64;
-    let table_end = HEADER_LEN as u64 + keyframes * RECORD_LEN as u64;
+    let table_end = HEADER_LEN as u64 + keyframes * record as u64;
     let points_end = table_end + CRC_LEN as u64 + points * POINT_LEN as u64;
     if points_end + CRC_LEN as u64 > bytes.len() as u64 {
         return false;
@@ -793,11 +834,43 @@ pub fn reseal(bytes: &mut [u8]) -> bool {
     true
 }
 
+/// Writes `bytes`, a version 2 map file whose keyframes have no raw-image points, as the
+/// version 1 file of the same map to the front of `out` and returns its length; `None`,
+/// when `bytes` is not such a file (or is truncated) or `out` is too short. For the tests
+/// and fuzzing of the version 1 reader.
+#[cfg(any(test, feature = "test-util"))]
+pub fn to_version_1(bytes: &[u8], out: &mut [u8]) -> Option<usize> {
+    if bytes.len() < HEADER_LEN || read_u32(bytes, 8) != FORMAT_VERSION {
+        return None;
+    }
+    let k = read_u32(bytes, 52) as usize;
+    let table_end = k.checked_mul(RECORD_LEN)?.checked_add(HEADER_LEN)?;
+    if bytes.len() < table_end + CRC_LEN {
+        return None;
+    }
+    let records = bytes[HEADER_LEN..table_end].chunks_exact(RECORD_LEN);
+    if records.clone().any(|r| read_u32(r, RECORD_LEN_V1) != 0) {
+        return None;
+    }
+    let n = bytes.len() - k * (RECORD_LEN - RECORD_LEN_V1);
+    let out = out.get_mut(..n)?;
+    out[..HEADER_LEN].copy_from_slice(&bytes[..HEADER_LEN]);
+    out[8..12].copy_from_slice(&1u32.to_le_bytes());
+    for (i, r) in records.enumerate() {
+        let at = HEADER_LEN + i * RECORD_LEN_V1;
+        out[at..at + RECORD_LEN_V1].copy_from_slice(&r[..RECORD_LEN_V1]);
+    }
+    out[HEADER_LEN + k * RECORD_LEN_V1..].copy_from_slice(&bytes[table_end..]);
+    reseal(out).then_some(n)
+}
+
 /// A checked, zero-copy view of a map file (see the module docs for the format and checks).
 #[derive(Clone, Copy, Debug)]
 pub struct MapView<'a> {
     bytes: &'a [u8],
     meta: MapMeta,
+    /// Bytes of a keyframe record ([`RECORD_LEN`], or [`RECORD_LEN_V1`] in version 1).
+    record: usize,
     keyframes: usize,
     points: usize,
     max_points: usize,
@@ -816,11 +889,13 @@ impl<'a> MapView<'a> {
         if let Some(what) = meta.mismatch(expected) {
             return Err(MapError::CameraMismatch { what });
         }
+        // read_meta checked the version.
+        let record = record_len(read_u32(bytes, 8)).unwrap_or(RECORD_LEN);
         let keyframes = read_u32(bytes, 52) as u64;
         let points = read_u32(bytes, 56) as u64;
-        // At most 72 + 128 * 2^32 bytes: no overflow in u64.
+        // At most 72 + 132 * 2^32 bytes: no overflow in u64.
         let total = (HEADER_LEN + 2 * CRC_LEN) as u64
-            + keyframes * RECORD_LEN as u64
+            + keyframes * record as u64
             + points * POINT_LEN as u64;
         if (len as u64) < total {
             return Err(truncated(usize::try_from(total).unwrap_or(usize::MAX)));
@@ -831,7 +906,7 @@ impl<'a> MapView<'a> {
         // The whole file is addressable now, so the counts fit usize.
         let (keyframes, points) = (keyframes as usize, points as usize);
         let table = HEADER_LEN;
-        let table_end = table + keyframes * RECORD_LEN;
+        let table_end = table + keyframes * record;
         if crc32(&bytes[table..table_end]) != read_u32(bytes, table_end) {
             return Err(MapError::CrcMismatch {
                 section: MapSection::Table,
@@ -847,29 +922,31 @@ impl<'a> MapView<'a> {
         let view = MapView {
             bytes,
             meta,
+            record,
             keyframes,
             points,
             max_points: 0,
         };
-        // Sums in u64: six u32 counts can overflow a 32-bit usize.
+        // Sums in u64: seven u32 counts can overflow a 32-bit usize.
         let mut next = 0u64;
         let mut max_points = 0;
         for i in 0..keyframes {
             check_pose(&view.pose_at(i))?;
-            let rec = table + i * RECORD_LEN;
-            if read_u32(bytes, rec + 48) as u64 != next {
+            if read_u32(bytes, view.record_at(i) + 48) as u64 != next {
                 return Err(inconsistent(
                     "keyframe point ranges are not contiguous in file order",
                 ));
             }
-            let mut n = 0u64;
-            for l in 0..MAX_LEVELS {
-                let c = read_u32(bytes, rec + 52 + 4 * l) as u64;
-                if l >= meta.levels && c != 0 {
-                    return Err(inconsistent("keyframe has points on levels past the map's"));
-                }
-                n += c;
+            let e = view.entry_at(i);
+            if e.counts[meta.levels..].iter().any(|&c| c != 0) {
+                return Err(inconsistent("keyframe has points on levels past the map's"));
             }
+            let n = e
+                .counts
+                .iter()
+                .chain([&e.raw])
+                .map(|&c| c as u64)
+                .sum::<u64>();
             next += n;
             if next > points as u64 {
                 return Err(inconsistent(
@@ -921,13 +998,32 @@ impl<'a> MapView<'a> {
 
     /// Pose and point counts of keyframe `i`, `None` when out of range.
     pub fn keyframe(&self, i: usize) -> Option<KeyframeEntry> {
-        (i < self.keyframes).then(|| {
-            let rec = HEADER_LEN + i * RECORD_LEN;
-            KeyframeEntry {
-                camera_to_world: self.pose_at(i),
-                counts: core::array::from_fn(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize),
-            }
-        })
+        (i < self.keyframes).then(|| self.entry_at(i))
+    }
+
+    /// The format version of the file (1 or [`FORMAT_VERSION`]).
+    pub fn version(&self) -> u32 {
+        read_u32(self.bytes, 8)
+    }
+
+    /// Offset of record `i` (`i < keyframes`).
+    fn record_at(&self, i: usize) -> usize {
+        HEADER_LEN + i * self.record
+    }
+
+    /// Decodes the pose and counts of record `i` (`i < keyframes`, the table length
+    /// checked).
+    fn entry_at(&self, i: usize) -> KeyframeEntry {
+        let rec = self.record_at(i);
+        KeyframeEntry {
+            camera_to_world: self.pose_at(i),
+            counts: core::array::from_fn(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize),
+            raw: if self.record > RECORD_LEN_V1 {
+                read_u32(self.bytes, rec + RECORD_LEN_V1) as usize
+            } else {
+                0
+            },
+        }
     }
 
     /// Decodes the points of keyframe `i` into the front of `out` (level 0 first) and returns
@@ -939,7 +1035,7 @@ impl<'a> MapView<'a> {
 
     /// Decodes the pose of record `i` (`i < keyframes`, the table length checked).
     fn pose_at(&self, i: usize) -> Se3 {
-        let rec = HEADER_LEN + i * RECORD_LEN;
+        let rec = self.record_at(i);
         let f = |k: usize| read_f32(self.bytes, rec + 4 * k);
         Se3::new(
             So3 {
@@ -951,7 +1047,7 @@ impl<'a> MapView<'a> {
 
     /// Decodes point `j` (`j < points`, the section length checked).
     fn point_at(&self, j: usize) -> KeyPoint {
-        let at = HEADER_LEN + self.keyframes * RECORD_LEN + CRC_LEN + j * POINT_LEN;
+        let at = self.record_at(self.keyframes) + CRC_LEN + j * POINT_LEN;
         let f: [f32; KeyPoint::FLOATS] = core::array::from_fn(|k| read_f32(self.bytes, at + 4 * k));
         KeyPoint::from_floats(&f)
     }
@@ -975,15 +1071,10 @@ impl KeyframeMap for MapView<'_> {
     }
 
     fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
-        if i >= self.keyframes {
-            return None;
-        }
-        let rec = HEADER_LEN + i * RECORD_LEN;
+        let entry = self.keyframe(i)?;
         // Checked at parse: the counts sum to at most the point count.
-        let n: usize = (0..MAX_LEVELS)
-            .map(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize)
-            .sum();
-        (j < n).then(|| self.point_at(read_u32(self.bytes, rec + 48) as usize + j))
+        let first = read_u32(self.bytes, self.record_at(i) + 48) as usize;
+        (j < entry.point_count()).then(|| self.point_at(first + j))
     }
 
     fn load_levels<'s>(
@@ -993,7 +1084,7 @@ impl KeyframeMap for MapView<'_> {
         out: &'s mut [KeyPoint],
     ) -> Option<KeyframeView<'s>> {
         let entry = self.keyframe(i)?;
-        let first = read_u32(self.bytes, HEADER_LEN + i * RECORD_LEN + 48) as usize;
+        let first = read_u32(self.bytes, self.record_at(i) + 48) as usize;
         // Decoded straight from the section: `keyframe_point` would read the record again
         // for every point.
         load_with(&entry, first_level, out, |j| Some(self.point_at(first + j)))
@@ -1037,18 +1128,42 @@ mod tests {
     const COUNTS: [[usize; MAX_LEVELS]; 3] =
         [[7, 4, 2, 1, 0, 0], [5, 0, 3, 0, 0, 0], [9, 5, 2, 2, 0, 0]];
 
+    /// Raw-image points of every keyframe of [`small_map`], after its levels'.
+    const RAW: [usize; 3] = [3, 0, 6];
+
+    /// Points of keyframe `i` of [`small_map`], its levels' and its raw image's.
+    fn keyframe_len(i: usize) -> usize {
+        COUNTS[i].iter().sum::<usize>() + RAW[i]
+    }
+
     /// Keyframes with random poses and points, as views into `points`.
     fn random_keyframes(seed: u64, points: &mut Vec<KeyPoint>) -> Vec<(Se3, [usize; MAX_LEVELS])> {
         let mut rng = Rng::new(seed);
         points.clear();
         let mut out = Vec::new();
-        for counts in COUNTS {
+        for (i, counts) in COUNTS.into_iter().enumerate() {
             out.push((random_pose(&mut rng), counts));
-            for _ in 0..counts.iter().sum::<usize>() {
+            for _ in 0..keyframe_len(i) {
                 points.push(random_point(&mut rng));
             }
         }
         out
+    }
+
+    /// Keyframe `i` of [`random_keyframes`] over `points`.
+    fn view_of<'p>(
+        i: usize,
+        kfs: &[(Se3, [usize; MAX_LEVELS])],
+        points: &'p [KeyPoint],
+    ) -> KeyframeView<'p> {
+        let start: usize = (0..i).map(keyframe_len).sum();
+        let n: usize = COUNTS[i].iter().sum();
+        let (levels, rest) = points[start..].split_at(n);
+        KeyframeView {
+            camera_to_world: kfs[i].0,
+            levels: split_levels(levels, &COUNTS[i]),
+            raw: &rest[..RAW[i]],
+        }
     }
 
     fn push_all<const N: usize>(
@@ -1056,15 +1171,8 @@ mod tests {
         kfs: &[(Se3, [usize; MAX_LEVELS])],
         points: &[KeyPoint],
     ) {
-        let mut at = 0;
-        for (pose, counts) in kfs {
-            let n: usize = counts.iter().sum();
-            let view = KeyframeView {
-                camera_to_world: *pose,
-                levels: split_levels(&points[at..at + n], counts),
-            };
-            map.push(&view).unwrap();
-            at += n;
+        for i in 0..kfs.len() {
+            map.push(&view_of(i, kfs, points)).unwrap();
         }
     }
 
@@ -1103,36 +1211,40 @@ mod tests {
         push_all(&mut map, &kfs, &points);
         let mut bytes = vec![0u8; map.serialized_len()];
         let n = map.serialize(&mut bytes).unwrap();
-        let total: usize = COUNTS.iter().flatten().sum();
-        assert_eq!(n, 72 + 3 * 76 + 52 * total);
+        let total: usize = (0..3).map(keyframe_len).sum();
+        assert_eq!(n, 72 + 3 * 80 + 52 * total);
         assert_eq!(&bytes[..8], b"CATMAP\0\0");
         let view = parse(&bytes).unwrap();
         assert_eq!((view.len(), view.point_count()), (3, total));
-        assert_eq!(view.meta(), &meta());
-        assert_eq!(view.max_keyframe_points(), 18);
-        assert_eq!(map.max_keyframe_points(), 18);
-        let mut scratch = vec![KeyPoint::default(); 18];
+        assert_eq!((view.meta(), view.version()), (&meta(), 2));
+        assert_eq!(view.max_keyframe_points(), 24);
+        assert_eq!(map.max_keyframe_points(), 24);
+        let mut scratch = vec![KeyPoint::default(); 24];
         let mut at = 0;
+        // Levels, level 0 first, then the raw image's points.
+        let all = |kf: &KeyframeView<'_>| -> Vec<_> {
+            kf.levels
+                .iter()
+                .chain([&kf.raw])
+                .flat_map(|l| l.iter())
+                .map(bits)
+                .collect()
+        };
         for (i, (pose, counts)) in kfs.iter().enumerate() {
             let e = view.keyframe(i).unwrap();
             assert_eq!(pose_bits(&e.camera_to_world), pose_bits(pose));
-            assert_eq!(&e.counts, counts);
+            assert_eq!((&e.counts, e.raw), (counts, RAW[i]));
+            assert_eq!(e.point_count(), keyframe_len(i));
             assert_eq!(map.keyframe_entry(i), Some(e));
             let kf = view.load_keyframe(i, &mut scratch).unwrap();
             let from_builder = map.get(i).unwrap();
-            let decoded: Vec<_> = kf.levels.iter().flat_map(|l| l.iter()).map(bits).collect();
             let original: Vec<_> = points[at..at + e.point_count()].iter().map(bits).collect();
-            let stored: Vec<_> = from_builder
-                .levels
-                .iter()
-                .flat_map(|l| l.iter())
-                .map(bits)
-                .collect();
-            assert_eq!(decoded, original, "keyframe {i}");
-            assert_eq!(stored, original, "keyframe {i}");
+            assert_eq!(all(&kf), original, "keyframe {i}");
+            assert_eq!(all(&from_builder), original, "keyframe {i}");
             for l in 0..MAX_LEVELS {
                 assert_eq!(kf.levels[l].len(), counts[l]);
             }
+            assert_eq!(kf.raw.len(), RAW[i]);
             // Points one by one, and the coarse levels alone, from the file and the builder.
             for j in 0..e.point_count() {
                 let p = view.keyframe_point(i, j).map(|p| bits(&p));
@@ -1142,10 +1254,13 @@ mod tests {
             assert!(view.keyframe_point(i, e.point_count()).is_none());
             assert!(map.keyframe_point(i, e.point_count()).is_none());
             for first in 0..=MAX_LEVELS + 1 {
-                let mut a = vec![KeyPoint::default(); 18];
-                let mut b = vec![KeyPoint::default(); 18];
+                let mut a = vec![KeyPoint::default(); 24];
+                let mut b = vec![KeyPoint::default(); 24];
                 let va = view.load_levels(i, first, &mut a).unwrap();
                 let vb = map.load_levels(i, first, &mut b).unwrap();
+                // The raw image's points come with level 0 only.
+                let raw = if first == 0 { RAW[i] } else { 0 };
+                assert_eq!((va.raw.len(), vb.raw.len()), (raw, raw), "keyframe {i}");
                 for l in 0..MAX_LEVELS {
                     let want: Vec<_> = if l < first {
                         Vec::new()
@@ -1166,7 +1281,7 @@ mod tests {
         assert!(view.load_levels(2, 1, &mut scratch[..coarse - 1]).is_none());
         assert!(view.keyframe(3).is_none());
         assert!(view.load_keyframe(3, &mut scratch).is_none());
-        assert!(view.load_keyframe(2, &mut scratch[..17]).is_none());
+        assert!(view.load_keyframe(2, &mut scratch[..23]).is_none());
         // Through a second builder fed from the view: the same bytes.
         let mut storage2 = vec![KeyPoint::default(); 64];
         let mut again = MapBuilder::<3>::new(meta(), &mut storage2).unwrap();
@@ -1178,6 +1293,67 @@ mod tests {
         let mut bytes2 = vec![0u8; again.serialized_len()];
         again.serialize(&mut bytes2).unwrap();
         assert_eq!(bytes2, bytes);
+    }
+
+    #[test]
+    fn version_1_files_are_read_without_raw_points() {
+        let mut points = Vec::new();
+        let kfs = random_keyframes(13, &mut points);
+        let mut storage = vec![KeyPoint::default(); 64];
+        let mut map = MapBuilder::<4>::new(meta(), &mut storage).unwrap();
+        for i in 0..kfs.len() {
+            let kf = KeyframeView {
+                raw: &[],
+                ..view_of(i, &kfs, &points)
+            };
+            map.push(&kf).unwrap();
+        }
+        let mut bytes = vec![0u8; map.serialized_len()];
+        map.serialize(&mut bytes).unwrap();
+        let mut v1 = vec![0u8; bytes.len()];
+        let n = to_version_1(&bytes, &mut v1).unwrap();
+        v1.truncate(n);
+        assert_eq!(n, bytes.len() - 3 * (RECORD_LEN - RECORD_LEN_V1));
+        // Not for a file with raw-image points, nor into a short buffer.
+        let with_raw = small_map_bytes(13);
+        assert_eq!(
+            to_version_1(&with_raw, &mut vec![0u8; with_raw.len()]),
+            None
+        );
+        assert_eq!(to_version_1(&bytes, &mut v1.clone()[..n - 1]), None);
+        let (old, new) = (parse(&v1).unwrap(), parse(&bytes).unwrap());
+        assert_eq!((old.version(), new.version()), (1, 2));
+        assert_eq!(old.max_keyframe_points(), new.max_keyframe_points());
+        let mut a = vec![KeyPoint::default(); 24];
+        let mut b = vec![KeyPoint::default(); 24];
+        for i in 0..3 {
+            let (eo, en) = (old.keyframe(i).unwrap(), new.keyframe(i).unwrap());
+            assert_eq!(eo, en);
+            assert_eq!(eo.raw, 0);
+            let (ko, kn) = (
+                old.load_keyframe(i, &mut a).unwrap(),
+                new.load_keyframe(i, &mut b).unwrap(),
+            );
+            for l in 0..MAX_LEVELS {
+                let o: Vec<_> = ko.levels[l].iter().map(bits).collect();
+                let n: Vec<_> = kn.levels[l].iter().map(bits).collect();
+                assert_eq!(o, n, "keyframe {i} level {l}");
+            }
+            assert!(ko.raw.is_empty());
+        }
+        // A version 1 file's table is 76 bytes a record: one more keyframe's worth of
+        // bytes is not a version 2 table.
+        let mut wrong = v1.clone();
+        put_u32(&mut wrong, 8, 2);
+        let c = crc32(&wrong[..60]);
+        put_u32(&mut wrong, 60, c);
+        assert!(matches!(parse(&wrong), Err(MapError::Truncated { .. })));
+        let mut future = v1;
+        put_u32(&mut future, 8, 3);
+        assert_eq!(
+            parse(&future).unwrap_err(),
+            MapError::UnsupportedVersion { found: 3 }
+        );
     }
 
     #[test]
@@ -1288,13 +1464,15 @@ mod tests {
     #[test]
     fn wrong_version_magic_and_camera_are_rejected() {
         let bytes = small_map_bytes(7);
-        let mut b = bytes.clone();
-        b[8..12].copy_from_slice(&2u32.to_le_bytes());
-        assert!(reseal(&mut b));
-        assert_eq!(
-            parse(&b).unwrap_err(),
-            MapError::UnsupportedVersion { found: 2 }
-        );
+        for version in [0, 3, u32::MAX] {
+            let mut b = bytes.clone();
+            b[8..12].copy_from_slice(&version.to_le_bytes());
+            assert!(reseal(&mut b));
+            assert_eq!(
+                parse(&b).unwrap_err(),
+                MapError::UnsupportedVersion { found: version }
+            );
+        }
         assert_eq!(
             parse(b"P6\n160 120\n255\n").unwrap_err(),
             MapError::BadMagic
@@ -1344,7 +1522,7 @@ mod tests {
         let rec = HEADER_LEN + RECORD_LEN;
         type Edit = fn(&mut [u8], usize, usize);
         // (case, a word of the expected message, edit)
-        let cases: [(&str, &str, Edit); 13] = [
+        let cases: [(&str, &str, Edit); 15] = [
             ("NaN point", "finite", |b, _, p| put_f32(b, p + 8, f32::NAN)),
             ("point behind the camera", "in front", |b, _, p| {
                 put_f32(b, p + 52 + 8, -1.0)
@@ -1376,6 +1554,13 @@ mod tests {
             }),
             ("counts exceed the points", "exceed", |b, r, _| {
                 put_u32(b, r + 56, 1000)
+            }),
+            ("raw count exceeds the points", "exceed", |b, r, _| {
+                put_u32(b, r + 76, 1000)
+            }),
+            ("raw count one too many", "contiguous", |b, r, _| {
+                // Keyframe 1 ends one point later than keyframe 2 starts.
+                put_u32(b, r + 76, read_u32(b, r + 76) + 1)
             }),
             ("unused points", "no keyframe uses", |b, r, _| {
                 // Keyframe 1 loses a point and keyframe 2 starts one earlier: one left over.
@@ -1486,14 +1671,7 @@ mod tests {
     fn builder_capacity_is_an_error_not_a_panic() {
         let mut points = Vec::new();
         let kfs = random_keyframes(12, &mut points);
-        let view_of = |i: usize| {
-            let start: usize = COUNTS[..i].iter().flatten().sum();
-            let n: usize = COUNTS[i].iter().sum();
-            KeyframeView {
-                camera_to_world: kfs[i].0,
-                levels: split_levels(&points[start..start + n], &COUNTS[i]),
-            }
-        };
+        let view_of = |i: usize| view_of(i, &kfs, &points);
         // Keyframe table.
         let mut storage = vec![KeyPoint::default(); 64];
         let mut map = MapBuilder::<2>::new(meta(), &mut storage).unwrap();
@@ -1507,9 +1685,9 @@ mod tests {
                 needed: 3
             })
         );
-        assert_eq!((map.len(), map.point_count()), (2, 22));
-        // Point storage: 14 + 8 fit 25, 18 more do not; the map is unchanged.
-        let mut storage = vec![KeyPoint::default(); 25];
+        assert_eq!((map.len(), map.point_count()), (2, 25));
+        // Point storage: 17 + 8 fit 26, 24 more do not; the map is unchanged.
+        let mut storage = vec![KeyPoint::default(); 26];
         let mut map = MapBuilder::<8>::new(meta(), &mut storage).unwrap();
         map.push(&view_of(0)).unwrap();
         map.push(&view_of(1)).unwrap();
@@ -1518,13 +1696,13 @@ mod tests {
             map.push(&view_of(2)),
             Err(MapError::Full {
                 what: "map point storage",
-                capacity: 25,
-                needed: 40
+                capacity: 26,
+                needed: 49
             })
         );
         assert_eq!(
             (map.len(), map.point_count(), map.serialized_len()),
-            (2, 22, before)
+            (2, 25, before)
         );
         // Output buffer.
         let mut out = vec![0u8; before - 1];
@@ -1541,8 +1719,8 @@ mod tests {
         let mut levels = view_of(1).levels;
         levels[4] = levels[0];
         let bad_level = KeyframeView {
-            camera_to_world: kfs[1].0,
             levels,
+            ..view_of(1)
         };
         assert!(matches!(
             map.push(&bad_level),
@@ -1563,14 +1741,23 @@ mod tests {
         let mut levels: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
         levels[0] = &nan;
         let bad_point = KeyframeView {
-            camera_to_world: kfs[1].0,
             levels,
+            ..view_of(1)
         };
         assert!(matches!(
             map.push(&bad_point),
             Err(MapError::Inconsistent { .. })
         ));
-        assert_eq!((map.len(), map.point_count()), (2, 22));
+        let bad_raw = KeyframeView {
+            levels: [&[]; MAX_LEVELS],
+            raw: &nan,
+            ..view_of(1)
+        };
+        assert!(matches!(
+            map.push(&bad_raw),
+            Err(MapError::Inconsistent { .. })
+        ));
+        assert_eq!((map.len(), map.point_count()), (2, 25));
         map.clear();
         assert!(map.is_empty());
         // A meta no camera can have.

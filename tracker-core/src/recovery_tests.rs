@@ -350,6 +350,7 @@ fn broken_poses_never_panic_nor_give_nan() {
         let far = KeyframeView {
             camera_to_world: Se3::new(kf.camera_to_world.rotation, Vec3::new(3e38, -3e38, 3e38)),
             levels: kf.levels,
+            raw: kf.raw,
         };
         if i == 0 {
             map.push(&far).unwrap();
@@ -359,6 +360,7 @@ fn broken_poses_never_panic_nor_give_nan() {
     let nan_kf = KeyframeView {
         camera_to_world: bad_poses()[1],
         levels: [&[]; 6],
+        raw: &[],
     };
     assert!(map.push(&nan_kf).is_err());
     // Relocalization started at a broken guess: never NaN, and a finite guess or an

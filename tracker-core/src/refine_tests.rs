@@ -2,10 +2,12 @@
 //! room: the tracking image stands in for a CAT's output with a view-dependent error, the
 //! raw image is the render itself.
 
+use crate::map::{MapBuilder, MapView};
 use crate::pyramid::Gray;
-use crate::reloc_tests::{camera, pose_error, render, H, W};
+use crate::reloc::{RelocResult, Relocalizer};
+use crate::reloc_tests::{camera, meta, pose_error, render, H, W};
 use crate::test_util::room_path;
-use crate::vo::{Buffers, Config, Frame, TrackError, TrackResult, Tracker};
+use crate::vo::{Buffers, Config, Frame, Status, TrackError, TrackResult, Tracker};
 use crate::KeyPoint;
 use std::vec;
 use std::vec::Vec;
@@ -173,4 +175,150 @@ fn refinement_storage_and_raw_size_are_checked() {
     ));
     let r = t.track_refined(&f, Gray::U8(&raw)).unwrap();
     assert_eq!(r.camera_to_world, room_path(0));
+}
+
+/// The map file of a teach pass over frames `0..n` of the path on the tracking images,
+/// refined on the raw ones under `cfg.refine` (so that the keyframes keep raw-image
+/// points). The keyframes are stored at their true poses (a surveyed map), so that the
+/// repeat pass's error is its own.
+fn teach(cfg: Config, n: usize) -> std::vec::Vec<u8> {
+    let mut t = tracker(cfg);
+    let mut storage = vec![KeyPoint::default(); 32 * Buffers::<(), ()>::points_len(&cfg)];
+    let mut map = MapBuilder::<32>::new(meta(&cfg), &mut storage).unwrap();
+    for i in 0..n {
+        let (raw, seen, depth) = frame(i);
+        let f = Frame {
+            gray: Gray::U8(&seen),
+            depth: &depth,
+        };
+        let r = t.track_refined(&f, Gray::U8(&raw)).unwrap();
+        assert_eq!(r.status, Status::Tracked, "teach frame {i}");
+        if r.new_keyframe || i == 0 {
+            // The keyframe is frame i.
+            map.push(&crate::KeyframeView {
+                camera_to_world: room_path(i),
+                ..t.keyframe().unwrap()
+            })
+            .unwrap();
+        }
+    }
+    let mut bytes = vec![0u8; map.serialized_len()];
+    map.serialize(&mut bytes).unwrap();
+    bytes
+}
+
+/// Relocalizes frames `0..n` of the path against `map` on their tracking images, refined
+/// on the raw ones when `with_raw` (each raw value `v` seen as `light(v)`).
+fn repeat_lit(
+    map: &[u8],
+    cfg: Config,
+    n: usize,
+    with_raw: bool,
+    light: impl Fn(u8) -> u8,
+) -> Vec<RelocResult> {
+    let view = MapView::parse(map, &meta(&cfg)).unwrap();
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+        points: vec![KeyPoint::default(); view.max_keyframe_points()],
+    };
+    let mut r = Relocalizer::new(&view, cfg, buf, room_path(0)).unwrap();
+    (0..n)
+        .map(|i| {
+            let (raw, seen, _) = frame(i);
+            let raw: Vec<u8> = raw.into_iter().map(&light).collect();
+            if with_raw {
+                r.track_refined(Gray::U8(&seen), Gray::U8(&raw)).unwrap()
+            } else {
+                r.track(Gray::U8(&seen)).unwrap()
+            }
+        })
+        .collect()
+}
+
+/// [`repeat_lit`] in the map's light.
+fn repeat(map: &[u8], cfg: Config, n: usize, with_raw: bool) -> Vec<RelocResult> {
+    repeat_lit(map, cfg, n, with_raw, |v| v)
+}
+
+/// Mean translation error (m) of the poses against the path.
+fn mean_error(results: &[RelocResult]) -> f32 {
+    let sum: f32 = results
+        .iter()
+        .enumerate()
+        .map(|(i, r)| pose_error(&r.track.camera_to_world, &room_path(i)).0)
+        .sum();
+    sum / results.len() as f32
+}
+
+#[test]
+fn relocalization_refines_on_the_maps_raw_points() {
+    let n = 40;
+    let map = teach(refining(), n);
+    assert!(MapView::parse(&map, &meta(&refining()))
+        .unwrap()
+        .keyframe(0)
+        .is_some_and(|e| e.raw > 0));
+    let biased = repeat(&map, refining(), n, false);
+    let refined = repeat(&map, refining(), n, true);
+    let (e_biased, e_refined) = (mean_error(&biased), mean_error(&refined));
+
+    let count = refined.iter().filter(|r| r.track.stats.refined).count();
+    std::println!(
+        "relocalization over {n} frames: mean error {e_biased:.4} m on the tracking image, {e_refined:.4} m refined ({count} refined)"
+    );
+    assert!(biased.iter().all(|r| r.track.status == Status::Tracked));
+    assert!(refined.iter().all(|r| r.track.status == Status::Tracked));
+    assert!(biased.iter().all(|r| !r.track.stats.refined));
+    assert!(count >= n - 2, "{count} of {n} frames refined");
+    assert!(
+        e_refined < 0.3 * e_biased,
+        "refined {e_refined} m, tracking image alone {e_biased} m"
+    );
+    // The repeat run's camera darker than the teach run's (gain 0.6, bias 10 levels):
+    // the refinement fits the change though the preset tracks without the affine model.
+    assert!(!refining().align.affine);
+    let dark = repeat_lit(&map, refining(), n, true, |v| (0.6 * v as f32 + 10.0) as u8);
+    let e_dark = mean_error(&dark);
+    let count = dark.iter().filter(|r| r.track.stats.refined).count();
+    std::println!("the same, darker: mean error {e_dark:.4} m ({count} refined)");
+    assert!(count >= n - 2, "{count} of {n} darker frames refined");
+    assert!(e_dark < 0.3 * e_biased, "darker: {e_dark} m");
+}
+
+#[test]
+fn a_map_without_raw_points_is_not_refined_on() {
+    // Taught without refinement: the keyframes have no raw-image points, so a
+    // refining relocalizer gives the unrefined poses bit for bit.
+    let n = 12;
+    let map = teach(Config::ethl(), n);
+    let refined = repeat(&map, refining(), n, true);
+    let plain = repeat(&map, refining(), n, false);
+    assert_eq!(refined, plain);
+    // And a relocalizer without `refine` ignores the raw image against a map with them.
+    let map = teach(refining(), n);
+    assert_eq!(
+        repeat(&map, Config::ethl(), n, true),
+        repeat(&map, Config::ethl(), n, false)
+    );
+}
+
+#[test]
+fn relocalization_checks_the_raw_size() {
+    let cfg = refining();
+    let map = teach(cfg, 2);
+    let view = MapView::parse(&map, &meta(&cfg)).unwrap();
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, cfg.levels)],
+        points: vec![KeyPoint::default(); view.max_keyframe_points()],
+    };
+    let mut r = Relocalizer::new(&view, cfg, buf, room_path(0)).unwrap();
+    let (raw, seen, _) = frame(0);
+    assert!(matches!(
+        r.track_refined(Gray::U8(&seen), Gray::U8(&raw[1..])),
+        Err(TrackError::FrameSize {
+            what: "raw gray",
+            ..
+        })
+    ));
+    assert_eq!(r.stats().frames, 0);
 }

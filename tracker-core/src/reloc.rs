@@ -70,6 +70,23 @@
 //! the next; a recovery start begins from its own estimate. Clipped pixels are masked as
 //! in odometry ([`crate::vo::Config::mask_saturated`]).
 //!
+//! # Refinement on the raw image
+//! As in odometry ([`crate::vo`], "Refinement on the raw image"), a relocalizer with
+//! [`Config::refine`] that sees a CAT's output refines each tracked pose on the camera's
+//! own image, given to [`Relocalizer::track_refined`]: one finest-level alignment of the
+//! raw image against the tracked keyframe's raw-image points
+//! ([`crate::KeyframeView::raw`], kept in the map by a teach pass that refined), with the
+//! same trust region and acceptance rule. Unlike odometry, whose raw images meet
+//! keyframes of the same run, the map was taught under other light, so this alignment
+//! always estimates the affine brightness change (whatever [`AlignConfig::affine`] says
+//! for the tracking image); its gain and bias carry from frame to frame. Where the light
+//! differs from the map's in a way the affine model cannot follow (a moving local light,
+//! a flashlight), the raw image's inlier ratio falls and the CAT's pose stands; a map
+//! without raw-image points (version 1, or a teach pass without the CAT) is never refined
+//! on. Refined frames are counted in [`RelocStats::refined`].
+//!
+//! [`AlignConfig::affine`]: crate::align::AlignConfig::affine
+//!
 //! # Storage
 //! Like [`crate::vo::Tracker`], the relocalizer owns no memory of its own size: it is handed
 //! a [`Buffers`] whose `floats` hold [`Buffers::f32_len`] samples (the frame pyramid and its
@@ -175,6 +192,8 @@ pub struct RelocStats {
     pub keyframe_switches: usize,
     /// Keyframes decoded into the point buffer.
     pub keyframe_loads: usize,
+    /// Tracked frames whose pose is the refinement on the raw image ([`Config::refine`]).
+    pub refined: usize,
     /// Alignments run (full and coarse).
     pub alignments: usize,
     /// Dips, recovery searches and frames to recover.
@@ -228,6 +247,9 @@ struct Attempt {
     keyframe: usize,
     status: Status,
     stats: TrackStats,
+    /// Keyframe to live.
+    ref_to_track: Se3,
+    /// Camera to world.
     pose: Se3,
     affine: Affine,
 }
@@ -254,6 +276,8 @@ pub struct Relocalizer<'m, M, F, K> {
     /// Motion of the previous frame in the frame before it: `T_prevprev^-1 * T_prev`.
     motion: Se3,
     affine: Affine,
+    /// Brightness of the live raw image against the map's ([`Config::refine`]).
+    raw_affine: Affine,
     /// The previous frame was tracked (so `motion` can be measured from it).
     prev_tracked: bool,
     /// Frames lost since the last tracked one.
@@ -339,6 +363,7 @@ where
             last_good: Se3::IDENTITY,
             motion: Se3::IDENTITY,
             affine: Affine::IDENTITY,
+            raw_affine: Affine::IDENTITY,
             prev_tracked: false,
             frames_lost: 0,
             last_tracked_keyframe: None,
@@ -387,6 +412,7 @@ where
         self.last_good = self.pose;
         self.motion = Se3::IDENTITY;
         self.affine = Affine::IDENTITY;
+        self.raw_affine = Affine::IDENTITY;
         self.prev_tracked = false;
         self.frames_lost = 0;
         self.last_tracked_keyframe = None;
@@ -556,11 +582,61 @@ where
                 keyframe: c,
                 status,
                 stats,
+                ref_to_track: a.ref_to_track,
                 pose,
                 affine: a.affine,
             },
             evaluations(&a),
         ))
+    }
+
+    /// The refinement of tracked attempt `a` on the loaded raw image (see the module docs):
+    /// replaces its pose when accepted; returns the work done.
+    fn refine(&mut self, a: &mut Attempt) -> u32 {
+        let Some((kf_pose, counts)) = self.load(a.keyframe, 0) else {
+            return 0;
+        };
+        let Some(entry) = self.map.keyframe_entry(a.keyframe) else {
+            return 0;
+        };
+        let (w, h) = (self.width, self.height);
+        let start = pyramid_len(w, h, self.cfg.levels);
+        let raw = LevelImage {
+            image: ImageView::new_trusted(&self.buf.floats.as_ref()[start..start + w * h], w, h),
+            camera: self.cameras[0],
+        };
+        // The raw points follow the levels' (a map whose counts lie gets none).
+        let first = crate::map::saturating_sum(&counts);
+        let points = self
+            .buf
+            .points
+            .as_ref()
+            .get(first..first.saturating_add(entry.raw))
+            .unwrap_or(&[]);
+        // The map was taught under other light: the raw image meets it through a
+        // brightness model whatever the preset says.
+        let cfg = Config {
+            align: crate::align::AlignConfig {
+                affine: true,
+                ..self.cfg.align
+            },
+            ..self.cfg
+        };
+        let (refined, work) = crate::vo::refine(
+            &cfg,
+            raw,
+            points,
+            a.ref_to_track,
+            self.raw_affine,
+            a.stats.inlier_ratio,
+        );
+        if let Some(r) = refined {
+            a.ref_to_track = r.ref_to_track;
+            a.pose = (kf_pose * r.ref_to_track.inverse()).normalized();
+            a.stats.refined = true;
+            self.raw_affine = r.affine;
+        }
+        work
     }
 
     /// The recovery search (see the module docs). Returns the best attempt (tracked if
@@ -672,19 +748,52 @@ where
     /// # Errors
     /// [`TrackError::FrameSize`] when `gray` has the wrong length.
     pub fn track(&mut self, gray: Gray<'_>) -> Result<RelocResult, TrackError> {
+        self.track_with(gray, None)
+    }
+
+    /// [`Relocalizer::track`] for a frame whose `gray` is a CAT's output, with `raw`, the
+    /// camera's own image of the frame (same size): with [`Config::refine`] every tracked
+    /// pose is refined on it against the keyframe's raw-image points, where the map has
+    /// them (see the module docs); without, `raw` is not used.
+    ///
+    /// # Errors
+    /// [`TrackError::FrameSize`] when `gray` or `raw` has the wrong length.
+    pub fn track_refined(
+        &mut self,
+        gray: Gray<'_>,
+        raw: Gray<'_>,
+    ) -> Result<RelocResult, TrackError> {
+        self.track_with(gray, Some(raw).filter(|_| self.cfg.refine))
+    }
+
+    fn track_with(
+        &mut self,
+        gray: Gray<'_>,
+        raw: Option<Gray<'_>>,
+    ) -> Result<RelocResult, TrackError> {
         let (w, h, levels) = (self.width, self.height, self.cfg.levels);
-        if gray.len() != w * h {
-            return Err(TrackError::FrameSize {
-                what: "gray",
-                expected: w * h,
-                found: gray.len(),
-            });
+        for (what, found) in [
+            ("gray", Some(gray.len())),
+            ("raw gray", raw.map(|r| r.len())),
+        ] {
+            if let Some(found) = found.filter(|&n| n != w * h) {
+                return Err(TrackError::FrameSize {
+                    what,
+                    expected: w * h,
+                    found,
+                });
+            }
         }
         let p = pyramid_len(w, h, levels);
         {
+            let mask = self.cfg.mask_saturated;
             let (pyr, rest) = self.buf.floats.as_mut().split_at_mut(p);
-            let tmp = &mut rest[..scratch_len(w, h)];
-            build_intensity(gray, w, h, levels, self.cfg.mask_saturated, tmp, pyr);
+            let (raw_level, tmp) = rest.split_at_mut(p);
+            let tmp = &mut tmp[..scratch_len(w, h)];
+            build_intensity(gray, w, h, levels, mask, tmp, pyr);
+            if let Some(raw) = raw {
+                build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
+            }
         }
         let predicted = if self.cfg.constant_velocity {
             self.pose * self.motion
@@ -736,9 +845,15 @@ where
         } else {
             self.pose
         };
+        if let Some(a) = outcome.as_mut().filter(|a| a.status == Status::Tracked) {
+            if raw.is_some() {
+                work = work.saturating_add(self.refine(a));
+            }
+        }
         let (keyframe, status, mut stats, camera_to_world) = match outcome {
             Some(a) if a.status == Status::Tracked && a.pose.is_finite() => {
                 self.stats.tracked = self.stats.tracked.saturating_add(1);
+                self.stats.refined = self.stats.refined.saturating_add(a.stats.refined as usize);
                 if self.last_tracked_keyframe.is_some_and(|k| k != a.keyframe) {
                     self.stats.keyframe_switches = self.stats.keyframe_switches.saturating_add(1);
                 }

@@ -352,6 +352,7 @@ fn keyframes_at<'a>(storage: &'a mut [KeyPoint], at: &[Se3], points: bool) -> Ma
         map.push(&KeyframeView {
             camera_to_world: *pose,
             levels,
+            raw: &[],
         })
         .unwrap();
     }
@@ -452,6 +453,7 @@ fn construction_and_frame_errors() {
     map.push(&KeyframeView {
         camera_to_world: Se3::IDENTITY,
         levels,
+        raw: &[],
     })
     .unwrap();
     let floats = || vec![0.0f32; Buffers::<(), ()>::f32_len(W, H, 4)];

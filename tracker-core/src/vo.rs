@@ -171,6 +171,42 @@ pub const REFINE_REGION: f32 = 0.1;
 /// on the raw image of at least the tracking image's, or at least this.
 pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
+/// The refinement on a raw image's finest level `raw` against a keyframe's raw-image
+/// `points` from `start` (keyframe to live), a tracked pose whose finest level had
+/// `inlier_ratio`, with the raw image's brightness `affine` (see the module docs): the
+/// alignment when it is accepted, and the work done. Shared by odometry and
+/// relocalization.
+pub(crate) fn refine(
+    cfg: &Config,
+    raw: LevelImage<'_>,
+    points: &[KeyPoint],
+    start: Se3,
+    affine: Affine,
+    inlier_ratio: f32,
+) -> (Option<Alignment>, u32) {
+    if points.is_empty() {
+        return (None, 0);
+    }
+    let q = &cfg.quality;
+    let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
+    kf[0] = points;
+    let align_cfg = AlignConfig {
+        max_translation: REFINE_REGION * q.max_jump_translation,
+        max_rotation: REFINE_REGION * q.max_jump_rotation,
+        ..cfg.align
+    };
+    let a = align(&[raw], &kf, 1, start, affine, &align_cfg);
+    let l = &a.levels[0];
+    let ratio = l.inliers as f32 / l.visible.max(1) as f32;
+    let accepted = l.used
+        && l.visible as usize >= q.min_points
+        && ratio >= inlier_ratio.min(REFINE_INLIER_RATIO)
+        && a.ref_to_track.is_finite()
+        && a.affine.gain >= q.min_gain
+        && a.affine.gain <= q.max_gain;
+    (accepted.then_some(a), evaluations(&a))
+}
+
 impl QualityConfig {
     /// The defaults, usable in `const` contexts.
     pub const DEFAULT: QualityConfig = QualityConfig {
@@ -835,11 +871,13 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         self.prev_dip = false;
     }
 
-    /// The active keyframe, if any.
+    /// The active keyframe, if any (with its raw image's points under [`Config::refine`]:
+    /// what a map keeps for the refinement in relocalization).
     pub fn keyframe(&self) -> Option<KeyframeView<'_>> {
         self.has_keyframe.then(|| KeyframeView {
             camera_to_world: self.keyframe_to_world,
             levels: level_points(&self.cfg, self.buf.points.as_ref(), &self.counts),
+            raw: self.raw_points(),
         })
     }
 
@@ -996,33 +1034,6 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         (status, stats, a, work)
     }
 
-    /// The refinement on the loaded raw image from `start`, a tracked pose whose finest
-    /// level had `inlier_ratio` (see the module docs): the alignment when it is accepted,
-    /// and the work done.
-    fn refine(&self, start: Se3, inlier_ratio: f32) -> (Option<Alignment>, u32) {
-        if self.raw_count == 0 {
-            return (None, 0);
-        }
-        let q = &self.cfg.quality;
-        let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
-        kf[0] = self.raw_points();
-        let cfg = AlignConfig {
-            max_translation: REFINE_REGION * q.max_jump_translation,
-            max_rotation: REFINE_REGION * q.max_jump_rotation,
-            ..self.cfg.align
-        };
-        let a = align(&[self.raw_level()], &kf, 1, start, self.raw_affine, &cfg);
-        let l = &a.levels[0];
-        let ratio = l.inliers as f32 / l.visible.max(1) as f32;
-        let accepted = l.used
-            && l.visible as usize >= q.min_points
-            && ratio >= inlier_ratio.min(REFINE_INLIER_RATIO)
-            && a.ref_to_track.is_finite()
-            && a.affine.gain >= q.min_gain
-            && a.affine.gain <= q.max_gain;
-        (accepted.then_some(a), evaluations(&a))
-    }
-
     /// Tracks one frame against the active keyframe, updates the keyframe when the motion
     /// exceeds the thresholds (or on a second dip in a row), and returns the pose and
     /// status.
@@ -1104,7 +1115,14 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             predicted
         };
         if tracked && raw.is_some() {
-            let (refined, w) = self.refine(ref_to_track, stats.inlier_ratio);
+            let (refined, w) = refine(
+                &self.cfg,
+                self.raw_level(),
+                self.raw_points(),
+                ref_to_track,
+                self.raw_affine,
+                stats.inlier_ratio,
+            );
             work = work.saturating_add(w);
             if let Some(a) = refined {
                 ref_to_track = a.ref_to_track;

@@ -495,26 +495,29 @@ impl<'c> Pipeline<'c> {
     /// As [`Pipeline::vo`], and a map that exceeds [`HOST_MAX_KEYFRAMES`].
     pub fn map(&self, input: &TrackerInput<'_>, quiet: bool) -> Result<(Vec<u8>, Track)> {
         let seq = input.seq;
-        // Keyframes are copied out as they come, then packed into exactly sized storage.
-        let mut keyframes: Vec<(Se3, Vec<Vec<KeyPoint>>)> = Vec::new();
+        // Keyframes are copied out as they come (levels, then the raw image's points),
+        // then packed into exactly sized storage.
+        let mut keyframes: Vec<(Se3, Vec<Vec<KeyPoint>>, Vec<KeyPoint>)> = Vec::new();
         let track = self.vo_keeping(input, quiet, |kf| {
             keyframes.push((
                 kf.camera_to_world,
                 kf.levels.iter().map(|l| l.to_vec()).collect(),
+                kf.raw.to_vec(),
             ))
         })?;
         let total = keyframes
             .iter()
-            .map(|(_, l)| l.iter().map(Vec::len).sum::<usize>())
+            .map(|(_, l, raw)| l.iter().map(Vec::len).sum::<usize>() + raw.len())
             .sum();
         let mut storage = vec![KeyPoint::default(); total];
         let map_err = |e: MapError| Error::Invalid(format!("{}: map: {e}", seq.root.display()));
         let mut builder = MapBuilder::<HOST_MAX_KEYFRAMES>::new(self.map_meta(seq), &mut storage)
             .map_err(map_err)?;
-        for (pose, levels) in &keyframes {
+        for (pose, levels, raw) in &keyframes {
             let mut view = KeyframeView {
                 camera_to_world: *pose,
                 levels: [&[]; tracker_core::pyramid::MAX_LEVELS],
+                raw,
             };
             for (slot, pts) in view.levels.iter_mut().zip(levels) {
                 *slot = pts;
@@ -549,8 +552,12 @@ impl<'c> Pipeline<'c> {
             .collect();
         let mut reloc = Relocalizer::new(&view, cfg, buf, start)
             .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
-        let records = track_frames(input, "relocalizing", quiet, |_, gray| {
-            reloc.track(gray).map(|r| (r.track, r.keyframe))
+        let records = track_frames(input, "relocalizing", quiet, |i, gray| {
+            // The frame's own image, for the refinement of a CAT's pose on the map's raw
+            // points (unused without).
+            reloc
+                .track_refined(gray, Gray::U8(&seq.frames[i].gray.data))
+                .map(|r| (r.track, r.keyframe))
         })?;
         Ok(Track {
             records,
