@@ -116,10 +116,11 @@ fn short_demo_writes_a_parseable_report() {
         assert_eq!(json["size"], serde_json::json!(size), "{variant}");
         assert!(dir.join("keyframes.txt").is_file());
     }
-    // Column `name` of a VO run's `frames.csv`.
-    let column = |variant: &str, cond: &str, name: &str| -> Vec<f64> {
+    // Column `name` of a run's `frames.csv` (`run`: "vo" or "reloc").
+    let run_column = |variant: &str, cond: &str, run: &str, name: &str| -> Vec<f64> {
         let csv =
-            std::fs::read_to_string(runs.join(variant).join(cond).join("vo/frames.csv")).unwrap();
+            std::fs::read_to_string(runs.join(variant).join(cond).join(run).join("frames.csv"))
+                .unwrap();
         let mut lines = csv.lines();
         let k = lines
             .next()
@@ -131,6 +132,7 @@ fn short_demo_writes_a_parseable_report() {
             .map(|l| l.split(',').nth(k).unwrap().parse().unwrap())
             .collect()
     };
+    let column = |variant: &str, cond: &str, name: &str| run_column(variant, cond, "vo", name);
     // The int8 CAT's column with the affine estimation estimates a gain; the one without
     // keeps it at 1.
     assert!(column("cat-int8", "global", "gain")
@@ -156,6 +158,17 @@ fn short_demo_writes_a_parseable_report() {
     )
     .unwrap();
     assert_eq!(json["refined_frames"], serde_json::json!(count));
+    // Relocalization too, against the raw-image points the map kept.
+    let refined = run_column("cat-int8", "static", "reloc", "refined");
+    let count = refined.iter().filter(|&&r| r == 1.0).count();
+    assert!(
+        2 * count > refined.len(),
+        "relocalization: {count} of {} refined",
+        refined.len()
+    );
+    assert!(run_column("plain", "static", "reloc", "refined")
+        .iter()
+        .all(|&r| r == 0.0));
     let report = std::fs::read_to_string(args.out.join("report.md")).unwrap();
     for want in [
         "## Verdicts",

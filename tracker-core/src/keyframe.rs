@@ -1,7 +1,7 @@
 //! Keyframes: the selected reference points of each pyramid level, with everything the
 //! inverse compositional solver needs precomputed once per keyframe.
 //!
-//! Selection (per level): a pixel is a candidate when it is at least 2 pixels from the
+//! Selection (per level): a pixel is a candidate when it is at least 4 pixels from the
 //! border, has a valid depth, and its intensity gradient magnitude (central differences,
 //! intensity units per pixel) is at least [`SelectConfig::min_gradient`]. When there are
 //! more candidates than the level's cap, the image is cut into square cells (as few as

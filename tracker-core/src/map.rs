@@ -1341,8 +1341,8 @@ mod tests {
             }
             assert!(ko.raw.is_empty());
         }
-        // A version 1 file's table is 76 bytes a record: one more keyframe's worth of
-        // bytes is not a version 2 table.
+        // A version 1 file relabelled as version 2 (header CRC fixed): its 76-byte records
+        // are read as 80-byte ones, so the file is short of its declared sections.
         let mut wrong = v1.clone();
         put_u32(&mut wrong, 8, 2);
         let c = crc32(&wrong[..60]);

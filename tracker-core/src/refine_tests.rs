@@ -286,6 +286,40 @@ fn relocalization_refines_on_the_maps_raw_points() {
 }
 
 #[test]
+fn relocalization_is_not_refined_on_a_raw_image_unlike_the_map() {
+    // A lamp over a fifth of the repeat run's raw images, which the tracking images do
+    // not show: the raw image meets the map's points too poorly, so no pose is refined
+    // and every pose is the tracking image's, bit for bit.
+    let n = 12;
+    let map = teach(refining(), n);
+    let view = MapView::parse(&map, &meta(&refining())).unwrap();
+    let buf = Buffers {
+        floats: vec![0.0; Buffers::<(), ()>::f32_len(W, H, refining().levels)],
+        points: vec![KeyPoint::default(); view.max_keyframe_points()],
+    };
+    let mut r = Relocalizer::new(&view, refining(), buf, room_path(0)).unwrap();
+    let lit: Vec<RelocResult> = (0..n)
+        .map(|i| {
+            let (mut raw, seen, _) = frame(i);
+            for y in 20..80 {
+                for v in &mut raw[y * W + 40..y * W + 100] {
+                    *v = v.saturating_add(90);
+                }
+            }
+            r.track_refined(Gray::U8(&seen), Gray::U8(&raw)).unwrap()
+        })
+        .collect();
+    assert!(lit.iter().all(|r| !r.track.stats.refined));
+    // (The work differs: the refusals' alignments are counted.)
+    for (a, b) in lit.iter().zip(&repeat(&map, refining(), n, false)) {
+        assert_eq!(
+            (a.track.camera_to_world, a.track.status, a.keyframe),
+            (b.track.camera_to_world, b.track.status, b.keyframe)
+        );
+    }
+}
+
+#[test]
 fn a_map_without_raw_points_is_not_refined_on() {
     // Taught without refinement: the keyframes have no raw-image points, so a
     // refining relocalizer gives the unrefined poses bit for bit.

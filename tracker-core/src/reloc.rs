@@ -75,15 +75,24 @@
 //! [`Config::refine`] that sees a CAT's output refines each tracked pose on the camera's
 //! own image, given to [`Relocalizer::track_refined`]: one finest-level alignment of the
 //! raw image against the tracked keyframe's raw-image points
-//! ([`crate::KeyframeView::raw`], kept in the map by a teach pass that refined), with the
-//! same trust region and acceptance rule. Unlike odometry, whose raw images meet
-//! keyframes of the same run, the map was taught under other light, so this alignment
-//! always estimates the affine brightness change (whatever [`AlignConfig::affine`] says
-//! for the tracking image); its gain and bias carry from frame to frame. Where the light
-//! differs from the map's in a way the affine model cannot follow (a moving local light,
-//! a flashlight), the raw image's inlier ratio falls and the CAT's pose stands; a map
-//! without raw-image points (version 1, or a teach pass without the CAT) is never refined
-//! on. Refined frames are counted in [`RelocStats::refined`].
+//! ([`crate::KeyframeView::raw`], kept in the map by a teach pass that refined), within
+//! the same trust region. Unlike odometry, whose raw images meet keyframes of the same
+//! run, the map was taught under other light, and two things follow:
+//! - the alignment always estimates the affine brightness change (whatever
+//!   [`AlignConfig::affine`] says for the tracking image); its gain and bias carry from
+//!   frame to frame;
+//! - the refined pose is accepted only where the raw image meets the map nearly
+//!   everywhere: an inlier ratio of at least [`REFINE_INLIER_RATIO`], with no allowance
+//!   for the CAT's own ratio (besides the gain limits and a finite pose). Under a moving
+//!   local light the CAT's output meets the map at 0.6-0.7, and a raw image that agrees
+//!   as poorly, accepted, pulls the pose toward the light's pattern until the jump test
+//!   fails (rendered scene 12 of the demo under `local_global`: lost at frame 228 of 300
+//!   with the relative bar of odometry).
+//!
+//! Where the light differs from the map's in a way the affine model cannot follow (a
+//! moving local light, a flashlight), the CAT's pose stands; a map without raw-image
+//! points (version 1, or a teach pass without the CAT) is never refined on. Refined
+//! frames are counted in [`RelocStats::refined`].
 //!
 //! [`AlignConfig::affine`]: crate::align::AlignConfig::affine
 //!
@@ -139,7 +148,7 @@ use crate::pyramid::{build_intensity, pyramid_len, scratch_len, supports, Gray, 
 pub use crate::vo::MAX_JUMP_WIDENING;
 use crate::vo::{
     assess, evaluations, search_level, search_score, Buffers, Config, LostReason, RecoveryStats,
-    Status, TrackError, TrackResult, TrackStats,
+    Status, TrackError, TrackResult, TrackStats, REFINE_INLIER_RATIO,
 };
 
 /// The most keyframes one frame may be aligned against.
@@ -628,7 +637,7 @@ where
             points,
             a.ref_to_track,
             self.raw_affine,
-            a.stats.inlier_ratio,
+            REFINE_INLIER_RATIO,
         );
         if let Some(r) = refined {
             a.ref_to_track = r.ref_to_track;
@@ -647,7 +656,7 @@ where
         quality: &crate::vo::QualityConfig,
     ) -> (Option<Attempt>, usize, u32) {
         // Capped so that the sweep's index sums below cannot overflow (no real map comes
-        // near: a keyframe takes 76 bytes of a map file).
+        // near: a keyframe takes 80 bytes of a map file).
         let count = self.map.keyframe_count().min(MAX_SWEPT_KEYFRAMES);
         if count == 0 {
             return (None, 0, 0);

@@ -172,9 +172,9 @@ pub const REFINE_REGION: f32 = 0.1;
 pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
 /// The refinement on a raw image's finest level `raw` against a keyframe's raw-image
-/// `points` from `start` (keyframe to live), a tracked pose whose finest level had
-/// `inlier_ratio`, with the raw image's brightness `affine` (see the module docs): the
-/// alignment when it is accepted, and the work done. Shared by odometry and
+/// `points` from `start` (keyframe to live, a tracked pose), with the raw image's
+/// brightness `affine` (see the module docs): the alignment when it is accepted (its
+/// inlier ratio at least `min_ratio`), and the work done. Shared by odometry and
 /// relocalization.
 pub(crate) fn refine(
     cfg: &Config,
@@ -182,7 +182,7 @@ pub(crate) fn refine(
     points: &[KeyPoint],
     start: Se3,
     affine: Affine,
-    inlier_ratio: f32,
+    min_ratio: f32,
 ) -> (Option<Alignment>, u32) {
     if points.is_empty() {
         return (None, 0);
@@ -200,7 +200,7 @@ pub(crate) fn refine(
     let ratio = l.inliers as f32 / l.visible.max(1) as f32;
     let accepted = l.used
         && l.visible as usize >= q.min_points
-        && ratio >= inlier_ratio.min(REFINE_INLIER_RATIO)
+        && ratio >= min_ratio
         && a.ref_to_track.is_finite()
         && a.affine.gain >= q.min_gain
         && a.affine.gain <= q.max_gain;
@@ -1121,7 +1121,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
                 self.raw_points(),
                 ref_to_track,
                 self.raw_affine,
-                stats.inlier_ratio,
+                stats.inlier_ratio.min(REFINE_INLIER_RATIO),
             );
             work = work.saturating_add(w);
             if let Some(a) = refined {

@@ -336,14 +336,28 @@ pub fn run_map(args: &MapArgs) -> Result<()> {
     let (bytes, track) = p.map(&p.input(&l.seq)?, args.track.seq.quiet)?;
     output.claim_file(&args.out, is_map)?;
     write_atomically(&args.out, &bytes)?;
+    // The file was just written by the builder: it parses.
+    let raw_points = tracker_core::map::read_meta(&bytes)
+        .and_then(|meta| tracker_core::map::MapView::parse(&bytes, &meta))
+        .map_or(0, |v| {
+            (0..v.len())
+                .filter_map(|i| v.keyframe(i))
+                .map(|e| e.raw)
+                .sum::<usize>()
+        });
     println!(
-        "map {} ({}): {} keyframes, {} bytes, from {} frames ({} tracked)",
+        "map {} ({}): {} keyframes, {} bytes, from {} frames ({} tracked); {}",
         args.out.display(),
         l.variant.name(),
         track.keyframes(),
         bytes.len(),
         track.records.len(),
-        track.tracked().count()
+        track.tracked().count(),
+        if raw_points > 0 {
+            format!("{raw_points} points of the frames' own images, for the refinement of a CAT's poses in relocalization")
+        } else {
+            "no points of the frames' own images (no refinement in relocalization)".to_string()
+        }
     );
     Ok(())
 }
