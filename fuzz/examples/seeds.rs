@@ -116,7 +116,10 @@ fn map_seeds() -> Vec<(&'static str, Vec<u8>)> {
     v1.truncate(n);
     vec![
         ("map-3levels-metric", v2),
-        ("map-3levels-metric-raw", map(3, DepthSource::RGBD, &[0, 45], true)),
+        (
+            "map-3levels-metric-raw",
+            map(3, DepthSource::RGBD, &[0, 45], true),
+        ),
         ("map-3levels-metric-v1", v1),
         ("map-1level-disparity", map(1, disparity, &[10], false)),
         ("map-empty", map(2, DepthSource::RGBD, &[], false)),
@@ -145,8 +148,7 @@ fn map(levels: usize, depth: DepthSource, frames: &[usize], refine: bool) -> Vec
         levels,
         depth,
     };
-    let mut storage =
-        vec![KeyPoint::default(); frames.len() * Buffers::<(), ()>::points_len(&cfg)];
+    let mut storage = vec![KeyPoint::default(); frames.len() * Buffers::<(), ()>::points_len(&cfg)];
     let mut builder = MapBuilder::<4>::new(meta, &mut storage).expect("seed map");
     let (mut gray, mut metres) = (vec![0.0f32; W * H], vec![0.0f32; W * H]);
     for &i in frames {
