@@ -462,7 +462,23 @@ pub const fn norm_from_root(
         return (0, 0);
     }
     let g = gamma_multiplier.unsigned_abs() as u64;
-    let mut m = shifted_quotient(g, r);
+    norm_from_quotient(shifted_quotient(g, r), k, gamma_multiplier, gamma_exponent)
+}
+
+/// Step 4 of [`norm_multiplier`] from step 3's quotient
+/// `m = floor(|gamma_multiplier| * 2^32 / r)` (a backend may find it another
+/// way, as long as it is exactly this number) and the `k` of
+/// [`norm_scaled`].
+pub const fn norm_from_quotient(
+    m: u64,
+    k: i32,
+    gamma_multiplier: i32,
+    gamma_exponent: i32,
+) -> (i32, i32) {
+    if gamma_multiplier == 0 {
+        return (0, 0);
+    }
+    let mut m = m;
     let mbits = 64 - m.leading_zeros();
     let mut x = 0u32;
     if mbits > 31 {

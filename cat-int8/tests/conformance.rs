@@ -269,6 +269,57 @@ fn norm_layers_of_many_channels_match_reference() {
     );
 }
 
+/// Layers of 1 to 64 pixels a channel, which the VNNI build normalises
+/// with the channels in the vector lanes (16 channels a batch): every
+/// channel size, channel counts from 1 to 80 (most not a multiple of 16),
+/// and extreme channels: constant, all -128 or 127, alternating ends (the
+/// largest spread), one outlier; gains of zero, tiny and huge.
+#[test]
+fn norm_layers_of_small_channels_match_reference() {
+    let mut rng = SplitMix64::new(38);
+    let (mut uneven, mut clipped) = (0, 0);
+    for pixels in 1..=64usize {
+        for round in 0..3 {
+            let mut r = RandomNorm::with_parts(&mut rng, 2, 40);
+            uneven += usize::from(!r.channels.is_multiple_of(16));
+            r.pixels = pixels;
+            let mut data = Vec::with_capacity(r.channels * pixels);
+            for c in 0..r.channels {
+                let kind = rng.next_u64() % 8;
+                let base = rng.next_u64() as u8;
+                data.extend((0..pixels).map(|p| match kind {
+                    0 => base,
+                    1 => 0x80,
+                    2 => 0x7F,
+                    3 => [0x80, 0x7F][(p + c) % 2],
+                    4 if p == c % pixels => base ^ 0x80,
+                    4 => base,
+                    _ => (rng.next_u64() % (1 + (rng.next_u64() % 256))) as u8 ^ base,
+                }));
+                match (round, rng.next_u64() % 8) {
+                    (_, 0) => r.gamma[c] = 0.0,
+                    (1, 1) => r.gamma[c] *= 1e4,
+                    (2, 1) => r.gamma[c] *= 1e-4,
+                    _ => {}
+                }
+            }
+            r.data = data;
+            let params = r.params();
+            let layer = r.layer(&params);
+            assert!(layer.is_consistent());
+            clipped += check_norm(
+                &layer,
+                &r.data,
+                &format!("{pixels} pixels, round {round}: {} channels", r.channels),
+            );
+        }
+    }
+    assert!(
+        uneven > 150 && clipped > 0,
+        "{uneven} uneven, {clipped} clipped"
+    );
+}
+
 /// The normalisation layers of a quantized model (the gains and epsilons a
 /// quantizer writes, which the random layers above rarely draw) on random
 /// data: every backend against the reference.

@@ -214,20 +214,37 @@ impl NormChannel {
         squares: i64,
         root: impl Fn(u64) -> u64,
     ) -> Self {
-        let n = layer.pixels;
+        let (scaled, k) = Self::scaled(layer, c, sum, squares);
+        let (gamma_multiplier, gamma_exponent, _) = layer.channel(c);
+        let requant = norm_from_root(root(scaled), k, gamma_multiplier, gamma_exponent);
+        Self::with_requant(layer, c, sum, requant)
+    }
+
+    /// The scaled denominator `(Dn, k)` ([`norm_scaled`]) of channel `c`
+    /// with moments `(sum, squares)`, whose root gives its multiplier.
+    #[inline]
+    pub(crate) fn scaled(layer: &NormLayer<'_>, c: usize, sum: i64, squares: i64) -> (u64, i32) {
         // N^2 times the variance, exact and non-negative (Cauchy-Schwarz).
-        let spread = n as i64 * squares - sum * sum;
-        let denominator = norm_denominator(spread as u64, layer.eps_of(c));
-        let (gamma_multiplier, gamma_exponent, beta) = layer.channel(c);
-        let (scaled, k) = norm_scaled(denominator);
-        let (multiplier, shift) = norm_from_root(root(scaled), k, gamma_multiplier, gamma_exponent);
+        let spread = layer.pixels as i64 * squares - sum * sum;
+        norm_scaled(norm_denominator(spread as u64, layer.eps_of(c)))
+    }
+
+    /// Channel `c` with sum `sum` and its normalisation's requantization
+    /// `(multiplier, shift)` ([`crate::fixed::norm_multiplier`]).
+    #[inline]
+    pub(crate) fn with_requant(
+        layer: &NormLayer<'_>,
+        c: usize,
+        sum: i64,
+        (multiplier, shift): (i32, i32),
+    ) -> Self {
         // |N q - S| <= 255 (N - 1) < 2^30 for N <= 2^22.
         NormChannel {
-            n: n as i32,
+            n: layer.pixels as i32,
             sum: sum as i32,
             multiplier,
             shift,
-            beta,
+            beta: layer.channel(c).2,
             activation: layer.activation,
             zero_point: layer.output_zero_point as i64,
         }
