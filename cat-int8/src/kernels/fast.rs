@@ -20,7 +20,9 @@
 //!   outputs, output channels in the vector lanes (a transposed convolution
 //!   to at most eight channels, the last two layers, with its four parity
 //!   classes at once and four input channels a lane); the requantization and
-//!   the normalisation in AVX-512 vectors too. Its weights are laid out per
+//!   the normalisation in AVX-512 vectors too (for small channels with the
+//!   channels in the vector lanes, and the multipliers' roots and quotients
+//!   8 channels at a time). Its weights are laid out per
 //!   call, or once per model by [`super::prepared::Prepared`].
 //! * Each build runs when the CPU reports its features
 //!   (`is_x86_feature_detected!`, checked once and cached by `std`), the

@@ -1,18 +1,31 @@
 //! The VNNI build's instance normalisation and activation: the optimised
 //! backend's algorithm ([`crate::kernels::fast`]: moments, then a table of
-//! the channel's byte range or each value directly) in AVX-512 vectors.
+//! the channel's byte range or each value directly) in AVX-512 vectors,
+//! channels of at most 64 pixels (which take each value directly) with the
+//! channels in the vector lanes.
 //!
-//! * Moments of 64 values at a time: `VPSADBW` sums the bytes (as
-//!   `q + 128`), `VPMADDWD` of the sign-extended values with themselves
-//!   sums squares in pairs, byte minimum and maximum.
 //! * Channels in batches of 16: the moments and multipliers of a batch
 //!   first, then its values. The scalar steps of one channel are a long
 //!   dependent chain; found one after the other, those of several channels
 //!   overlap (about a fifth off the normalisation of the micro model).
-//! * The channel's multiplier: [`NormChannel`] with the integer square root
-//!   found from the `f64` square root and corrected to the exact
-//!   `floor(sqrt(n))` ([`root`]), the same number [`crate::fixed::isqrt`]
-//!   gives.
+//! * Channels of at most 64 pixels (the U-Net's inner levels, where one
+//!   channel fills a fraction of a vector and the fixed cost per channel
+//!   dominated) have the channels in the vector lanes ([`lanes`]): a batch's
+//!   moments by `VPDPBUSD` dot products of each channel's bytes (one vector)
+//!   with 1 and with themselves, the 16 channels' vectors summed across at
+//!   once ([`across`]); then 16 consecutive values at a time whatever their
+//!   channels, each lane's constants picked from the batch's by its channel
+//!   `value / N` (`VPERMD`, `VPERMT2Q`). Larger channels have their moments
+//!   64 values at a time, one channel after the other: `VPSADBW` sums the
+//!   bytes (as `q + 128`), `VPMADDWD` of the sign-extended values with
+//!   themselves sums squares in pairs, byte minimum and maximum.
+//! * The channels' multipliers ([`channels`]): [`NormChannel`] with the
+//!   integer square root and the quotient of step 3 of
+//!   [`crate::fixed::norm_multiplier`] 8 channels at a time in `f64` lanes
+//!   (`VSQRTPD`, `VDIVPD`), each corrected to the exact integer
+//!   ([`quotients`]): the numbers [`crate::fixed::isqrt`] and the integer
+//!   division give; the steps before and after it per channel, by the
+//!   reference's functions.
 //! * The normalisation of 16 values at once ([`Eval`]): `N q - S` in 32-bit
 //!   lanes, then as even and odd 64-bit lanes the requantization
 //!   (`(p + (p >> 63) + 2^(s-1)) >> s`, see [`crate::fixed::Requantizer`]),
