@@ -451,17 +451,15 @@ const fn digit(x: u32, top: u32, low: u32) -> u32 {
 
 /// Steps 3 and 4 of [`norm_multiplier`] from `r = isqrt(Dn)` and the `k` of
 /// [`norm_scaled`] (a backend may find `r` another way, as long as it is
-/// exactly [`isqrt`]'s).
+/// exactly [`isqrt`]'s; a zero `r`, which no `Dn` has, counts as 1).
 pub const fn norm_from_root(
     r: u64,
     k: i32,
     gamma_multiplier: i32,
     gamma_exponent: i32,
 ) -> (i32, i32) {
-    if gamma_multiplier == 0 {
-        return (0, 0);
-    }
     let g = gamma_multiplier.unsigned_abs() as u64;
+    let r = if r == 0 { 1 } else { r };
     norm_from_quotient(shifted_quotient(g, r), k, gamma_multiplier, gamma_exponent)
 }
 

@@ -217,6 +217,14 @@ fn transposed_convs_to_few_channels_match_reference() {
     assert!(checked > 30, "{checked}");
 }
 
+/// [`check_norm`] of a random layer on its data.
+fn check_random_norm(r: &RandomNorm, what: &str) -> u64 {
+    let params = r.params();
+    let layer = r.layer(&params);
+    assert!(layer.is_consistent());
+    check_norm(&layer, &r.data, what)
+}
+
 #[test]
 fn norm_layers_match_reference() {
     let mut rng = SplitMix64::new(34);
@@ -229,14 +237,7 @@ fn norm_layers_match_reference() {
             r.data[..r.pixels].fill(q);
             r.gamma[0] *= 1e4;
         }
-        let params = r.params();
-        let layer = r.layer(&params);
-        assert!(layer.is_consistent());
-        clipped += check_norm(
-            &layer,
-            &r.data,
-            &format!("case {case}: {} pixels", r.pixels),
-        );
+        clipped += check_random_norm(&r, &format!("case {case}: {} pixels", r.pixels));
         if r.pixels > 256 {
             tables += 1;
         } else {
@@ -304,14 +305,8 @@ fn norm_layers_of_small_channels_match_reference() {
                 }
             }
             r.data = data;
-            let params = r.params();
-            let layer = r.layer(&params);
-            assert!(layer.is_consistent());
-            clipped += check_norm(
-                &layer,
-                &r.data,
-                &format!("{pixels} pixels, round {round}: {} channels", r.channels),
-            );
+            let what = format!("{pixels} pixels, round {round}: {} channels", r.channels);
+            clipped += check_random_norm(&r, &what);
         }
     }
     assert!(
