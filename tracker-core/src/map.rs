@@ -937,16 +937,11 @@ impl<'a> MapView<'a> {
                     "keyframe point ranges are not contiguous in file order",
                 ));
             }
-            let e = view.entry_at(i);
-            if e.counts[meta.levels..].iter().any(|&c| c != 0) {
+            let (counts, raw) = view.counts_at(i);
+            if counts[meta.levels..].iter().any(|&c| c != 0) {
                 return Err(inconsistent("keyframe has points on levels past the map's"));
             }
-            let n = e
-                .counts
-                .iter()
-                .chain([&e.raw])
-                .map(|&c| c as u64)
-                .sum::<u64>();
+            let n = counts.iter().chain([&raw]).map(|&c| c as u64).sum::<u64>();
             next += n;
             if next > points as u64 {
                 return Err(inconsistent(
@@ -1014,16 +1009,25 @@ impl<'a> MapView<'a> {
     /// Decodes the pose and counts of record `i` (`i < keyframes`, the table length
     /// checked).
     fn entry_at(&self, i: usize) -> KeyframeEntry {
-        let rec = self.record_at(i);
+        let (counts, raw) = self.counts_at(i);
         KeyframeEntry {
             camera_to_world: self.pose_at(i),
-            counts: core::array::from_fn(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize),
-            raw: if self.record > RECORD_LEN_V1 {
-                read_u32(self.bytes, rec + RECORD_LEN_V1) as usize
-            } else {
-                0
-            },
+            counts,
+            raw,
         }
+    }
+
+    /// The level and raw-image point counts of record `i` (`i < keyframes`), without
+    /// its pose.
+    fn counts_at(&self, i: usize) -> ([usize; MAX_LEVELS], usize) {
+        let rec = self.record_at(i);
+        let counts = core::array::from_fn(|l| read_u32(self.bytes, rec + 52 + 4 * l) as usize);
+        let raw = if self.record > RECORD_LEN_V1 {
+            read_u32(self.bytes, rec + RECORD_LEN_V1) as usize
+        } else {
+            0
+        };
+        (counts, raw)
     }
 
     /// Decodes the points of keyframe `i` into the front of `out` (level 0 first) and returns
@@ -1071,10 +1075,15 @@ impl KeyframeMap for MapView<'_> {
     }
 
     fn keyframe_point(&self, i: usize, j: usize) -> Option<KeyPoint> {
-        let entry = self.keyframe(i)?;
-        // Checked at parse: the counts sum to at most the point count.
+        if i >= self.keyframes {
+            return None;
+        }
+        // Checked at parse: the counts sum to at most the point count. (No pose decoded:
+        // the shared view samples points one by one.)
+        let (counts, raw) = self.counts_at(i);
+        let n = counts.iter().sum::<usize>() + raw;
         let first = read_u32(self.bytes, self.record_at(i) + 48) as usize;
-        (j < entry.point_count()).then(|| self.point_at(first + j))
+        (j < n).then(|| self.point_at(first + j))
     }
 
     fn load_levels<'s>(
