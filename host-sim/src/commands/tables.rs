@@ -144,8 +144,8 @@ impl Columns {
     /// working size ([`working_size`]: `size` for all when given, else the paper's 256x192
     /// without a CAT and the model's input size with one).
     ///
-    /// The CAT columns' odometry refines their poses on the frames' own images unless
-    /// `refine` is false (`--no-refine`).
+    /// The CAT columns' odometry and relocalization refine their poses on the frames' own
+    /// images unless `refine` is false (`--no-refine`).
     ///
     /// # Errors
     /// As [`load_cats`]; a `size` a CAT does not take.
@@ -187,7 +187,7 @@ impl Columns {
         ));
         if !cats.is_empty() {
             notes.push(if refine {
-                "the CAT columns' odometry and mapping refine each tracked pose on the frame's own image (`tracker_core::Config::refine`; `--no-refine`: the CAT's own poses); relocalization tracks the CAT's output alone".into()
+                "the CAT columns' odometry and mapping refine each tracked pose on the frame's own image (`tracker_core::Config::refine`; `--no-refine`: the CAT's own poses), and relocalization refines on the frames' points the map keeps".into()
             } else {
                 "the CAT columns' own poses (`--no-refine`: no refinement on the frames' images)".into()
             });

@@ -20,7 +20,8 @@
 //! indoor RGB-D data): the int8 column is the board's pipeline. A CAT variant's odometry
 //! (and mapping) refines every tracked pose on the frame's own gray image
 //! ([`tracker_core::Config::refine`], as the board does; [`Pipeline::refining`] turns it
-//! off); relocalization tracks the CAT's output alone.
+//! off), its maps keep the points of those images, and its relocalization refines on
+//! them.
 
 pub mod cat;
 pub mod guided;
