@@ -144,11 +144,11 @@ use crate::keyframe::{level_slice, KeyPoint};
 use crate::lie::Se3;
 use crate::map::{KeyframeEntry, KeyframeMap};
 use crate::math::Vec3;
-use crate::pyramid::{build_intensity, pyramid_len, scratch_len, supports, Gray, MAX_LEVELS};
+use crate::pyramid::{supports, Gray, MAX_LEVELS};
 pub use crate::vo::MAX_JUMP_WIDENING;
 use crate::vo::{
-    assess, evaluations, search_level, search_score, Buffers, Config, LostReason, RecoveryStats,
-    Status, TrackError, TrackResult, TrackStats, REFINE_INLIER_RATIO,
+    assess, evaluations, load_images, raw_level, search_level, search_score, Buffers, Config,
+    LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats, REFINE_INLIER_RATIO,
 };
 
 /// The most keyframes one frame may be aligned against.
@@ -520,9 +520,9 @@ where
     }
 
     /// Makes the point buffer hold keyframe `i` from level `first_level` on; returns its
-    /// pose and the counts of the levels held (finer ones zero). `None` only when the map
-    /// cannot give it (out of range).
-    fn load(&mut self, i: usize, first_level: usize) -> Option<(Se3, [usize; MAX_LEVELS])> {
+    /// entry with the counts of what is held (finer levels zero, the raw image's points
+    /// only from level 0). `None` only when the map cannot give it (out of range).
+    fn load(&mut self, i: usize, first_level: usize) -> Option<KeyframeEntry> {
         let entry = self.map.keyframe_entry(i)?;
         let have = self
             .loaded
@@ -538,9 +538,12 @@ where
             self.stats.keyframe_loads = self.stats.keyframe_loads.saturating_add(1);
         }
         let from = self.loaded.map_or(first_level, |l| l.first_level);
-        let mut counts = entry.counts;
-        counts[..from].fill(0);
-        Some((entry.camera_to_world, counts))
+        let mut held = entry;
+        held.counts[..from].fill(0);
+        if from > 0 {
+            held.raw = 0;
+        }
+        Some(held)
     }
 
     /// The loaded keyframe's levels for the counts [`Relocalizer::load`] returned.
@@ -572,7 +575,8 @@ where
         after_tracked: bool,
         quality: &crate::vo::QualityConfig,
     ) -> Option<(Attempt, u32)> {
-        let (kf_pose, counts) = self.load(c, 0)?;
+        let held = self.load(c, 0)?;
+        let (kf_pose, counts) = (held.camera_to_world, held.counts);
         let levels = self.loaded_levels(&counts);
         let points0 = counts[0];
         let images = self.images();
@@ -602,25 +606,18 @@ where
     /// The refinement of tracked attempt `a` on the loaded raw image (see the module docs):
     /// replaces its pose when accepted; returns the work done.
     fn refine(&mut self, a: &mut Attempt) -> u32 {
-        let Some((kf_pose, counts)) = self.load(a.keyframe, 0) else {
+        let Some(held) = self.load(a.keyframe, 0) else {
             return 0;
         };
-        let Some(entry) = self.map.keyframe_entry(a.keyframe) else {
-            return 0;
-        };
-        let (w, h) = (self.width, self.height);
-        let start = pyramid_len(w, h, self.cfg.levels);
-        let raw = LevelImage {
-            image: ImageView::new_trusted(&self.buf.floats.as_ref()[start..start + w * h], w, h),
-            camera: self.cameras[0],
-        };
+        let floats = self.buf.floats.as_ref();
+        let raw = raw_level(floats, self.width, self.height, &self.cfg, self.cameras[0]);
         // The raw points follow the levels' (a map whose counts lie gets none).
-        let first = crate::map::saturating_sum(&counts);
+        let first = crate::map::saturating_sum(&held.counts);
         let points = self
             .buf
             .points
             .as_ref()
-            .get(first..first.saturating_add(entry.raw))
+            .get(first..first.saturating_add(held.raw))
             .unwrap_or(&[]);
         // The map was taught under other light: the raw image meets it through a
         // brightness model whatever the preset says.
@@ -641,7 +638,7 @@ where
         );
         if let Some(r) = refined {
             a.ref_to_track = r.ref_to_track;
-            a.pose = (kf_pose * r.ref_to_track.inverse()).normalized();
+            a.pose = (held.camera_to_world * r.ref_to_track.inverse()).normalized();
             a.stats.refined = true;
             self.raw_affine = r.affine;
         }
@@ -699,9 +696,10 @@ where
         let mut work = 0u32;
         let mut runs = 0;
         for &(c, from) in &starts[..n] {
-            let Some((kf_pose, counts)) = self.load(c, coarse) else {
+            let Some(held) = self.load(c, coarse) else {
                 continue;
             };
+            let (kf_pose, counts) = (held.camera_to_world, held.counts);
             let levels = self.loaded_levels(&counts);
             let init = from.inverse() * kf_pose;
             let images = self.images();
@@ -780,7 +778,7 @@ where
         gray: Gray<'_>,
         raw: Option<Gray<'_>>,
     ) -> Result<RelocResult, TrackError> {
-        let (w, h, levels) = (self.width, self.height, self.cfg.levels);
+        let (w, h) = (self.width, self.height);
         for (what, found) in [
             ("gray", Some(gray.len())),
             ("raw gray", raw.map(|r| r.len())),
@@ -793,17 +791,7 @@ where
                 });
             }
         }
-        let p = pyramid_len(w, h, levels);
-        {
-            let mask = self.cfg.mask_saturated;
-            let (pyr, rest) = self.buf.floats.as_mut().split_at_mut(p);
-            let (raw_level, tmp) = rest.split_at_mut(p);
-            let tmp = &mut tmp[..scratch_len(w, h)];
-            build_intensity(gray, w, h, levels, mask, tmp, pyr);
-            if let Some(raw) = raw {
-                build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
-            }
-        }
+        load_images(self.buf.floats.as_mut(), gray, raw, w, h, &self.cfg);
         let predicted = if self.cfg.constant_velocity {
             self.pose * self.motion
         } else {

@@ -171,6 +171,46 @@ pub const REFINE_REGION: f32 = 0.1;
 /// on the raw image of at least the tracking image's, or at least this.
 pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
+/// Builds `gray`'s intensity pyramid (`cfg.levels`, `w` x `h`) at the front of `floats`
+/// and, with `raw`, the raw image's finest level right after it, in the place of the
+/// depth pyramid (odometry builds that only when it makes a keyframe, after the raw
+/// image's last use); the scratch comes after both. `floats` holds
+/// [`Buffers::f32_len`] values (the caller checked). Shared by odometry and
+/// relocalization.
+pub(crate) fn load_images(
+    floats: &mut [f32],
+    gray: Gray<'_>,
+    raw: Option<Gray<'_>>,
+    w: usize,
+    h: usize,
+    cfg: &Config,
+) {
+    let p = pyramid_len(w, h, cfg.levels);
+    let mask = cfg.mask_saturated;
+    let (pyr, rest) = floats.split_at_mut(p);
+    let (raw_level, tmp) = rest.split_at_mut(p);
+    let tmp = &mut tmp[..scratch_len(w, h)];
+    build_intensity(gray, w, h, cfg.levels, mask, tmp, pyr);
+    if let Some(raw) = raw {
+        build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
+    }
+}
+
+/// The raw image's finest level as [`load_images`] left it in `floats`, seen by `camera`.
+pub(crate) fn raw_level<'a>(
+    floats: &'a [f32],
+    w: usize,
+    h: usize,
+    cfg: &Config,
+    camera: PinholeCamera,
+) -> LevelImage<'a> {
+    let start = pyramid_len(w, h, cfg.levels);
+    LevelImage {
+        image: ImageView::new_trusted(&floats[start..start + w * h], w, h),
+        camera,
+    }
+}
+
 /// The refinement on a raw image's finest level `raw` against a keyframe's raw-image
 /// `points` from `start` (keyframe to live, a tracked pose), with the raw image's
 /// brightness `affine` (see the module docs): the alignment when it is accepted (its
@@ -911,28 +951,16 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     /// finest level ([`Config::refine`]) where the depth pyramid goes: the depth pyramid
     /// is only built, and used, when a keyframe is made, after the raw image's last use.
     fn load(&mut self, frame: &Frame<'_>, raw: Option<Gray<'_>>) {
-        let (w, h, l) = (self.width, self.height, self.cfg.levels);
-        let p = pyramid_len(w, h, l);
-        let mask = self.cfg.mask_saturated;
+        let (w, h) = (self.width, self.height);
         let floats = self.buf.floats.as_mut();
-        let (pyr, rest) = floats.split_at_mut(p);
-        let (raw_level, tmp) = rest.split_at_mut(p);
-        let tmp = &mut tmp[..scratch_len(w, h)];
-        build_intensity(frame.gray, w, h, l, mask, tmp, pyr);
-        if let Some(raw) = raw {
-            build_intensity(raw, w, h, 1, mask, tmp, &mut raw_level[..w * h]);
-        }
+        load_images(floats, frame.gray, raw, w, h, &self.cfg);
     }
 
     /// The loaded raw image's finest level ([`Config::refine`] only; until a keyframe is
     /// made, see [`Tracker::load`]).
     fn raw_level(&self) -> LevelImage<'_> {
         let (w, h) = (self.width, self.height);
-        let start = pyramid_len(w, h, self.cfg.levels);
-        LevelImage {
-            image: ImageView::new_trusted(&self.buf.floats.as_ref()[start..start + w * h], w, h),
-            camera: self.cameras[0],
-        }
+        raw_level(self.buf.floats.as_ref(), w, h, &self.cfg, self.cameras[0])
     }
 
     /// The keyframe's raw-image points (empty without [`Config::refine`]).
