@@ -37,12 +37,12 @@
 //! [`estimate_affine`] gives a starting one from the mean and spread of the reference and
 //! live intensities.
 
-use crate::camera::PinholeCamera;
+use crate::camera::{DepthSource, PinholeCamera};
 use crate::image::ImageView;
 use crate::keyframe::KeyPoint;
 use crate::lie::Se3;
 use crate::math::{solve_spd_leading, Vec3};
-use crate::pyramid::MAX_LEVELS;
+use crate::pyramid::{DEPTH_EDGE_RATIO, MAX_LEVELS};
 
 /// Settings of the solver.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -161,6 +161,47 @@ pub struct LevelImage<'a> {
     pub image: ImageView<'a, f32>,
     /// Intrinsics of the level.
     pub camera: PinholeCamera,
+    /// The tracking frame's own depth at this level, for the depth residual (see the
+    /// module docs, "Depth"); `None`: photometric residuals only.
+    pub depth: Option<DepthLevel<'a>>,
+}
+
+/// A tracking frame's depth image at one level (the level's size), as the frame gives it.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthLevel<'a> {
+    /// Raw depth values, read through `source` (invalid ones are left out).
+    pub values: ImageView<'a, f32>,
+    /// What the values mean and their noise.
+    pub source: DepthSource,
+    /// Depths (metres) outside `min_depth ..= max_depth` are left out, as in the
+    /// keyframes' point selection ([`crate::keyframe::SelectConfig`]).
+    pub min_depth: f32,
+    /// See `min_depth`.
+    pub max_depth: f32,
+}
+
+/// The live depth at `(u, v)` and its derivatives `(d/du, d/dv)`, bilinear in the 2x2
+/// neighbourhood; `None` unless all four depths are valid, in range and agree to within
+/// [`DEPTH_EDGE_RATIO`] (a neighbourhood across a depth edge has no usable depth).
+#[inline(always)]
+fn sample_depth(d: &DepthLevel<'_>, u: f32, v: f32) -> Option<(f32, f32, f32)> {
+    let (raw, fx, fy) = d.values.neighbourhood(u, v)?;
+    let mut z = [0.0f32; 4];
+    let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
+    for (z, &r) in z.iter_mut().zip(&raw) {
+        *z = d
+            .source
+            .depth(r)
+            .filter(|z| (d.min_depth..=d.max_depth).contains(z))?;
+        (lo, hi) = (lo.min(*z), hi.max(*z));
+    }
+    if hi - lo > DEPTH_EDGE_RATIO * lo {
+        return None;
+    }
+    let [a, b, c, e] = z;
+    let (top, bottom) = (a + fx * (b - a), c + fx * (e - c));
+    let du = (b - a) + fy * ((e - c) - (b - a));
+    Some((top + fy * (bottom - top), du, bottom - top))
 }
 
 const P: usize = 8;
@@ -248,11 +289,10 @@ fn evaluate(
         }
         a[6] = -kp.intensity;
         a[7] = -1.0;
-        for i in 0..n {
-            let wa = w * a[i];
-            acc.b[i] += wa * e;
-            for j in i..n {
-                acc.h[i][j] += wa * a[j];
+        accumulate(&mut acc, &a, w, e, n);
+        if let Some(d) = &level.depth {
+            if let Some((z, dzu, dzv)) = sample_depth(d, u, v) {
+                depth_residual(&mut acc, d.source, kp, p, q, (z, dzu, dzv), (r, cam, k));
             }
         }
     }
@@ -262,6 +302,58 @@ fn evaluate(
         }
     }
     acc
+}
+
+/// Adds `w a a^T` and `w a e` to the normal equations of the first `n` parameters.
+#[inline(always)]
+fn accumulate(acc: &mut Accum, a: &[f32; P], w: f32, e: f32, n: usize) {
+    for i in 0..n {
+        let wa = w * a[i];
+        acc.b[i] += wa * e;
+        for j in i..n {
+            acc.h[i][j] += wa * a[j];
+        }
+    }
+}
+
+/// Adds the depth residual of keyframe point `kp` (`p` in the keyframe, `q = R p + t` in
+/// the tracking camera) where the live depth at its projection is `z` with derivatives
+/// `dz`: `e = z - q_z`, whitened by the noise of both depths and Huber-weighted; its
+/// Jacobian is that of the tracking-side warp under the solver's update
+/// `T <- T exp(delta)^-1`, `dq/d(rho, phi) = (-R, R [p]x)`.
+#[inline(always)]
+fn depth_residual(
+    acc: &mut Accum,
+    source: DepthSource,
+    kp: &KeyPoint,
+    p: Vec3,
+    q: Vec3,
+    (z, dzu, dzv): (f32, f32, f32),
+    (r, cam, k): (&crate::math::Mat3, &PinholeCamera, f32),
+) {
+    let e = z - q.z;
+    let iz = 1.0 / q.z;
+    // d e / d q: the live depth's image gradient through the projection, minus q_z.
+    let g = Vec3::new(
+        dzu * cam.fx * iz,
+        dzv * cam.fy * iz,
+        -(dzu * cam.fx * q.x + dzv * cam.fy * q.y) * iz * iz - 1.0,
+    );
+    let m = r.transpose() * g;
+    let rot = m.cross(p);
+    let mut a = [0.0f32; P];
+    a[..6].copy_from_slice(&[-m.x, -m.y, -m.z, rot.x, rot.y, rot.z]);
+    let (s_live, s_key) = (source.depth_sigma(z), kp.depth_sigma);
+    let inv_var = 1.0 / (s_live * s_live + s_key * s_key);
+    let ew2 = e * e * inv_var;
+    let ew = libm::sqrtf(ew2);
+    let (hw, rho) = if ew <= k {
+        (1.0, 0.5 * ew2)
+    } else {
+        (k / ew, k * (ew - 0.5 * k))
+    };
+    acc.cost += rho;
+    accumulate(acc, &a, inv_var * hw, e, 6);
 }
 
 /// Solves the damped normal equations for the active parameters and scatters the step

@@ -112,6 +112,17 @@ impl ImageView<'_, f32> {
     // Always inlined: it is the inner loop of the solver.
     #[inline(always)]
     pub fn sample(&self, u: f32, v: f32) -> Option<f32> {
+        let ([a, b, c, d], fx, fy) = self.neighbourhood(u, v)?;
+        let top = a + fx * (b - a);
+        let bottom = c + fx * (d - c);
+        Some(top + fy * (bottom - top))
+    }
+
+    /// The 2x2 neighbourhood of `(u, v)`: with `x0, y0` the integer parts of `u, v`, the
+    /// samples at `(x0, y0)`, `(x0 + 1, y0)`, `(x0, y0 + 1)` and `(x0 + 1, y0 + 1)`, and
+    /// `(u - x0, v - y0)`; `None` unless it lies inside the image.
+    #[inline(always)]
+    pub fn neighbourhood(&self, u: f32, v: f32) -> Option<([f32; 4], f32, f32)> {
         if !(u >= 0.0 && v >= 0.0) {
             return None;
         }
@@ -121,13 +132,13 @@ impl ImageView<'_, f32> {
         if x0 >= self.width - 1 || y0 >= self.height - 1 {
             return None;
         }
-        let (fx, fy) = (u - x0 as f32, v - y0 as f32);
         let i = y0 * self.width + x0;
-        let (a, b) = (self.data[i], self.data[i + 1]);
-        let (c, d) = (self.data[i + self.width], self.data[i + self.width + 1]);
-        let top = a + fx * (b - a);
-        let bottom = c + fx * (d - c);
-        Some(top + fy * (bottom - top))
+        let d = self.data;
+        Some((
+            [d[i], d[i + 1], d[i + self.width], d[i + self.width + 1]],
+            u - x0 as f32,
+            v - y0 as f32,
+        ))
     }
 }
 

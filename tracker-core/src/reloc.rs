@@ -148,7 +148,8 @@ use crate::pyramid::{supports, Gray, MAX_LEVELS};
 pub use crate::vo::MAX_JUMP_WIDENING;
 use crate::vo::{
     assess, evaluations, load_images, raw_level, search_level, search_score, Buffers, Config,
-    LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats, REFINE_INLIER_RATIO,
+    Frame, LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats,
+    REFINE_INLIER_RATIO,
 };
 
 /// The most keyframes one frame may be aligned against.
@@ -551,15 +552,20 @@ where
         crate::map::split_levels(self.buf.points.as_ref(), counts)
     }
 
-    /// The frame pyramid as solver input.
-    fn images(&self) -> [LevelImage<'_>; MAX_LEVELS] {
+    /// The frame pyramid as solver input, with the frame's `depth` at the finest level
+    /// where [`Config::depth_residual`] is on.
+    fn images<'a>(&'a self, depth: Option<&'a [f32]>) -> [LevelImage<'a>; MAX_LEVELS] {
         let (w, h, levels) = (self.width, self.height, self.cfg.levels);
         let floats = self.buf.floats.as_ref();
+        let depth = depth.filter(|_| self.cfg.depth_residual);
         core::array::from_fn(|l| {
             let l = l.min(levels - 1);
             LevelImage {
                 image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
                 camera: self.cameras[l],
+                depth: depth
+                    .filter(|_| l == 0)
+                    .map(|d| crate::vo::depth_level(d, w, h, &self.cfg)),
             }
         })
     }
@@ -574,12 +580,13 @@ where
         from: Se3,
         after_tracked: bool,
         quality: &crate::vo::QualityConfig,
+        depth: Option<&[f32]>,
     ) -> Option<(Attempt, u32)> {
         let held = self.load(c, 0)?;
         let (kf_pose, counts) = (held.camera_to_world, held.counts);
         let levels = self.loaded_levels(&counts);
         let points0 = counts[0];
-        let images = self.images();
+        let images = self.images(depth);
         let a = align(
             &images,
             &levels,
@@ -651,6 +658,7 @@ where
         &mut self,
         predicted: &Se3,
         quality: &crate::vo::QualityConfig,
+        depth: Option<&[f32]>,
     ) -> (Option<Attempt>, usize, u32) {
         // Capped so that the sweep's index sums below cannot overflow (no real map comes
         // near: a keyframe takes 80 bytes of a map file).
@@ -702,7 +710,8 @@ where
             let (kf_pose, counts) = (held.camera_to_world, held.counts);
             let levels = self.loaded_levels(&counts);
             let init = from.inverse() * kf_pose;
-            let images = self.images();
+            // Coarse levels only: no depth.
+            let images = self.images(None);
             let affine = if self.cfg.align.affine {
                 let l = self.cfg.levels - 1;
                 estimate_affine(&images[l], levels[l], &init, self.cfg.align.min_points)
@@ -736,7 +745,7 @@ where
         let mut first: Option<Attempt> = None;
         for (_, c, init, a) in top.into_iter().flatten() {
             let Some((attempt, w)) =
-                self.attempt(c, a.ref_to_track, a.affine, init, false, quality)
+                self.attempt(c, a.ref_to_track, a.affine, init, false, quality, depth)
             else {
                 continue;
             };
@@ -755,7 +764,7 @@ where
     /// # Errors
     /// [`TrackError::FrameSize`] when `gray` has the wrong length.
     pub fn track(&mut self, gray: Gray<'_>) -> Result<RelocResult, TrackError> {
-        self.track_with(gray, None)
+        self.track_with(gray, None, None)
     }
 
     /// [`Relocalizer::track`] for a frame whose `gray` is a CAT's output, with `raw`, the
@@ -770,18 +779,36 @@ where
         gray: Gray<'_>,
         raw: Gray<'_>,
     ) -> Result<RelocResult, TrackError> {
-        self.track_with(gray, Some(raw).filter(|_| self.cfg.refine))
+        self.track_with(gray, Some(raw).filter(|_| self.cfg.refine), None)
+    }
+
+    /// Relocalizes an RGB-D frame: [`Relocalizer::track`], or with `raw`
+    /// [`Relocalizer::track_refined`], and with [`Config::depth_residual`] the finest
+    /// level aligned on the frame's depth too, as odometry does (the tracked keyframe's
+    /// points against the frame's depth at their projections; see [`crate::align`]).
+    ///
+    /// # Errors
+    /// [`TrackError::FrameSize`] when a buffer of `frame` or `raw` has the wrong length.
+    pub fn track_rgbd(
+        &mut self,
+        frame: &Frame<'_>,
+        raw: Option<Gray<'_>>,
+    ) -> Result<RelocResult, TrackError> {
+        let raw = raw.filter(|_| self.cfg.refine);
+        self.track_with(frame.gray, raw, Some(frame.depth))
     }
 
     fn track_with(
         &mut self,
         gray: Gray<'_>,
         raw: Option<Gray<'_>>,
+        depth: Option<&[f32]>,
     ) -> Result<RelocResult, TrackError> {
         let (w, h) = (self.width, self.height);
         for (what, found) in [
             ("gray", Some(gray.len())),
             ("raw gray", raw.map(|r| r.len())),
+            ("depth", depth.map(|d| d.len())),
         ] {
             if let Some(found) = found.filter(|&n| n != w * h) {
                 return Err(TrackError::FrameSize {
@@ -813,9 +840,15 @@ where
                 continue;
             };
             let init = predicted.inverse() * e.camera_to_world;
-            let Some((a, wk)) =
-                self.attempt(c, init, self.affine, init, self.prev_tracked, &quality)
-            else {
+            let Some((a, wk)) = self.attempt(
+                c,
+                init,
+                self.affine,
+                init,
+                self.prev_tracked,
+                &quality,
+                depth,
+            ) else {
                 continue;
             };
             attempts += 1;
@@ -830,7 +863,7 @@ where
         }
         if n == 0 {
             searched = true;
-            let (found, runs, wk) = self.search(&predicted, &quality);
+            let (found, runs, wk) = self.search(&predicted, &quality, depth);
             outcome = found;
             attempts += runs;
             work = work.saturating_add(wk);

@@ -383,6 +383,7 @@ fn solver_limits_past_its_counters_end_without_overflow() {
     let levels = [LevelImage {
         image: crate::image::ImageView::new(&g, 64, 48).unwrap(),
         camera: cam,
+        depth: None,
     }];
     let mut kf: [&[KeyPoint]; MAX_LEVELS] = [&[]; MAX_LEVELS];
     kf[0] = &pts;

@@ -114,7 +114,9 @@
 //! finest level lives where the depth pyramid is built when a keyframe is made, so it
 //! takes no more `f32` storage.
 
-use crate::align::{align, align_levels, Affine, AlignConfig, Alignment, LevelImage, LevelStats};
+use crate::align::{
+    align, align_levels, Affine, AlignConfig, Alignment, DepthLevel, LevelImage, LevelStats,
+};
 use crate::camera::{DepthSource, PinholeCamera};
 use crate::image::ImageView;
 use crate::keyframe::{
@@ -208,6 +210,23 @@ pub(crate) fn raw_level<'a>(
     LevelImage {
         image: ImageView::new_trusted(&floats[start..start + w * h], w, h),
         camera,
+        depth: None,
+    }
+}
+
+/// A frame's `depth` (checked to be `w * h` long) as the finest level's depth for the
+/// solver ([`Config::depth_residual`]), read with the configured depth model and range.
+pub(crate) fn depth_level<'a>(
+    depth: &'a [f32],
+    w: usize,
+    h: usize,
+    cfg: &Config,
+) -> DepthLevel<'a> {
+    DepthLevel {
+        values: ImageView::new_trusted(&depth[..w * h], w, h),
+        source: cfg.depth,
+        min_depth: cfg.select.min_depth,
+        max_depth: cfg.select.max_depth,
     }
 }
 
@@ -326,6 +345,11 @@ pub struct Config {
     /// output, given the raw image by [`Tracker::track_refined`]. Off in every preset;
     /// on, the tracker needs [`Buffers::points_len`] keyframe points.
     pub refine: bool,
+    /// Align the finest level on the frame's depth too (see [`crate::align`], "Depth"):
+    /// each point's depth in the tracking camera against the frame's depth at its
+    /// projection. On in [`Config::handheld`]; it needs metric or disparity depth in
+    /// every frame (a frame without depth at a point leaves that point photometric).
+    pub depth_residual: bool,
 }
 
 impl Default for Config {
@@ -359,6 +383,7 @@ impl Config {
             mask_saturated: true,
             restart_after_lost: 1,
             refine: false,
+            depth_residual: false,
         }
     }
 
@@ -407,6 +432,7 @@ impl Config {
         c.align.affine = true;
         c.keyframe_rotation = 10f32.to_radians();
         c.restart_after_lost = 3;
+        c.depth_residual = true;
         c
     }
 
@@ -1008,18 +1034,18 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
     }
 
     /// The loaded pyramid as solver input (levels past the configured count repeat the
-    /// coarsest one; `align` never reads them).
-    fn level_images(&self) -> [LevelImage<'_>; MAX_LEVELS] {
+    /// coarsest one; `align` never reads them), with the frame's `depth` at the finest
+    /// level when [`Config::depth_residual`] is on.
+    fn level_images<'a>(&'a self, depth: &'a [f32]) -> [LevelImage<'a>; MAX_LEVELS] {
         let floats = self.buf.floats.as_ref();
+        let (w, h) = (self.width, self.height);
         core::array::from_fn(|l| {
             let l = l.min(self.cfg.levels - 1);
             LevelImage {
-                image: ImageView::new_trusted(
-                    level_slice(floats, self.width, self.height, l),
-                    self.width >> l,
-                    self.height >> l,
-                ),
+                image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
                 camera: self.cameras[l],
+                depth: (l == 0 && self.cfg.depth_residual)
+                    .then(|| depth_level(depth, w, h, &self.cfg)),
             }
         })
     }
@@ -1034,9 +1060,13 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
 
     /// The recovery search against the active keyframe (see the module docs): returns the
     /// refined alignment, the start it was measured from, and the work done.
-    fn search(&self, quality: &QualityConfig) -> (Status, TrackStats, Alignment, u32) {
+    fn search(
+        &self,
+        quality: &QualityConfig,
+        depth: &[f32],
+    ) -> (Status, TrackStats, Alignment, u32) {
         let kf = level_points(&self.cfg, self.buf.points.as_ref(), &self.counts);
-        let images = self.level_images();
+        let images = self.level_images(depth);
         let (levels, align_cfg) = (self.cfg.levels, &quality.trust_region(&self.cfg.align));
         let coarse = search_level(levels);
         let run =
@@ -1111,7 +1141,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         };
         let quality = self.cfg.quality.widened(self.frames_lost);
         let kf = level_points(&self.cfg, self.buf.points.as_ref(), &self.counts);
-        let images = self.level_images();
+        let images = self.level_images(frame.depth);
         let mut result = align(
             &images,
             &kf,
@@ -1130,7 +1160,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         );
         let searched = status != Status::Tracked && self.counts[0] > 0;
         if searched {
-            let (s, st, a, w) = self.search(&quality);
+            let (s, st, a, w) = self.search(&quality, frame.depth);
             work = work.saturating_add(w);
             if s == Status::Tracked {
                 (status, stats, result) = (s, st, a);

@@ -555,9 +555,13 @@ impl<'c> Pipeline<'c> {
             .map_err(|e| Error::Invalid(format!("{}: {e}", map.path.display())))?;
         let records = track_frames(input, "relocalizing", quiet, |i, gray| {
             // The frame's own image, for the refinement of a CAT's pose on the map's raw
-            // points (unused without).
+            // points, and its depth (each unused where the preset does not ask for it).
+            let frame = tracker_core::Frame {
+                gray,
+                depth: &seq.frames[i].depth,
+            };
             reloc
-                .track_refined(gray, Gray::U8(&seq.frames[i].gray.data))
+                .track_rgbd(&frame, Some(Gray::U8(&seq.frames[i].gray.data)))
                 .map(|r| (r.track, r.keyframe))
         })?;
         Ok(Track {
