@@ -56,6 +56,8 @@ pub mod vo;
 pub mod test_util;
 
 #[cfg(test)]
+mod depth_tests;
+#[cfg(test)]
 mod recovery_tests;
 #[cfg(test)]
 mod refine_tests;

@@ -329,7 +329,16 @@ fn bad_poses() -> Vec<Se3> {
 
 #[test]
 fn broken_poses_never_panic_nor_give_nan() {
-    let cfg = Config::ethl();
+    let mut with_depth = Config::ethl();
+    with_depth.depth_residual = true;
+    for cfg in [Config::ethl(), with_depth] {
+        broken_poses_with(cfg);
+    }
+}
+
+/// [`broken_poses_never_panic_nor_give_nan`] with `cfg` (relocalization given the frames'
+/// depth).
+fn broken_poses_with(cfg: Config) {
     let frames = room_frames(30, 0..0);
     // Odometry started at a broken pose.
     for (k, start) in bad_poses().into_iter().enumerate() {
@@ -368,8 +377,12 @@ fn broken_poses_never_panic_nor_give_nan() {
     for (k, start) in bad_poses().into_iter().enumerate() {
         let mut reloc = relocalizer(&map, cfg, start);
         let mut tracked = 0;
-        for (i, (g, _)) in frames.iter().enumerate() {
-            let r = reloc.track(Gray::U8(g)).unwrap();
+        for (i, (g, d)) in frames.iter().enumerate() {
+            let frame = Frame {
+                gray: Gray::U8(g),
+                depth: d,
+            };
+            let r = reloc.track_rgbd(&frame, None).unwrap();
             assert!(r.track.camera_to_world.is_finite(), "start {k}, frame {i}");
             if r.track.status == Status::Tracked {
                 tracked += 1;
