@@ -36,6 +36,22 @@
 //! hand (the first frame against a map made in other light, a recovery),
 //! [`estimate_affine`] gives a starting one from the mean and spread of the reference and
 //! live intensities.
+//!
+//! # Depth
+//! A level given the tracking frame's own depth ([`LevelImage::depth`]; the trackers give
+//! it to the finest level with [`crate::vo::Config::depth_residual`]) adds, per visible
+//! point, a second residual: the live depth at the point's projection (bilinear, from a
+//! 2x2 neighbourhood of valid, in-range depths that agree to within
+//! [`DEPTH_EDGE_RATIO`]; elsewhere none) minus the point's depth in the tracking camera,
+//! `e_z = D_t(pi(T p)) - (T p)_z`. It is whitened by the noise of both depths
+//! (`sigma^2 = sigma_D(D_t)^2 + sigma_D(z_ref)^2`, the depth model's) and Huber-weighted
+//! like the photometric one; its Jacobian is the tracking side's (the live depth's image
+//! gradient through the projection), computed at each evaluation. It weighs the geometry
+//! the photometric term sees poorly: on the real TUM fixture at 640x480 the RPE falls
+//! from 6.1 mm / 0.491 deg to 4.2 mm / 0.441 deg a frame (OpenCV's photometric
+//! odometry on the same frames: 6.4 mm / 0.467 deg). Only the photometric residuals
+//! count in [`LevelStats`] and the tracked/lost decision; the gain and bias, held at the
+//! finest level, are untouched by it.
 
 use crate::camera::{DepthSource, PinholeCamera};
 use crate::image::ImageView;

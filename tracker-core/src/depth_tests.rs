@@ -88,7 +88,10 @@ fn depth_holds_the_pose_where_the_image_is_noisy() {
         let mut sum = (0.0, 0.0);
         for ((pose, status), truth) in out.iter().zip(&poses).skip(1) {
             // The photometric run may lose frames (their poses the predictions).
-            assert!(!depth || *status == Status::Tracked, "frame lost with depth");
+            assert!(
+                !depth || *status == Status::Tracked,
+                "frame lost with depth"
+            );
             let (et, er) = error(pose, truth);
             sum = (sum.0 + et, sum.1 + er);
         }

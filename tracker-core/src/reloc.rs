@@ -570,13 +570,12 @@ where
         })
     }
 
-    /// A full alignment of the frame against keyframe `c` from `init` (keyframe to live),
-    /// judged with the jump test measured from `from`.
+    /// A full alignment of the frame against keyframe `c` from `(init, affine)` (keyframe
+    /// to live, brightness), judged with the jump test measured from `from`.
     fn attempt(
         &mut self,
         c: usize,
-        init: Se3,
-        affine: Affine,
+        (init, affine): (Se3, Affine),
         from: Se3,
         after_tracked: bool,
         quality: &crate::vo::QualityConfig,
@@ -745,7 +744,7 @@ where
         let mut first: Option<Attempt> = None;
         for (_, c, init, a) in top.into_iter().flatten() {
             let Some((attempt, w)) =
-                self.attempt(c, a.ref_to_track, a.affine, init, false, quality, depth)
+                self.attempt(c, (a.ref_to_track, a.affine), init, false, quality, depth)
             else {
                 continue;
             };
@@ -842,8 +841,7 @@ where
             let init = predicted.inverse() * e.camera_to_world;
             let Some((a, wk)) = self.attempt(
                 c,
-                init,
-                self.affine,
+                (init, self.affine),
                 init,
                 self.prev_tracked,
                 &quality,

@@ -414,7 +414,11 @@ impl Config {
     /// - `restart_after_lost` 3: a hand-held camera loses single frames to motion blur and
     ///   brief occlusions, after which the view returns, and the exposure changes are
     ///   followed by the affine model; so the keyframe is kept (and searched against)
-    ///   for two lost frames before odometry starts over.
+    ///   for two lost frames before odometry starts over;
+    /// - `depth_residual` on: every frame of such a camera has its depth, and aligning
+    ///   the finest level on it too (see [`crate::align`], "Depth") lowers the RPE of
+    ///   the TUM fixture from 6.1 mm / 0.491 deg to 4.2 mm / 0.441 deg a frame; on the
+    ///   coarser levels as well it gave no more (0.443 deg) at twice the cost.
     ///
     /// The rest is ETHL's: the point caps of the first four levels, sigma_I 0.1, the Huber threshold,
     /// keyframes every 0.2 m or when the inlier ratio falls below 0.6, the quality
