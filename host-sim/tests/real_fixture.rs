@@ -81,6 +81,13 @@ fn teach_and_repeat_on_the_real_fixture() {
     );
     assert_eq!(tracked(vo), 40);
     assert_eq!(near_gt, 40);
+    // OpenCV 5.1's photometric odometry on these undistorted frames, frame to frame: 6.44 mm
+    // / 0.467 deg (README); without the depth residual this tracker had 6.09 mm / 0.491 deg.
+    let (rpe_t, rpe_r) = (m.rpe_trans_rmse_m.unwrap(), m.rpe_rot_rmse_deg.unwrap());
+    assert!(
+        rpe_t < 6.44e-3 && rpe_r < 0.467,
+        "RPE {rpe_t} m / {rpe_r} deg"
+    );
 
     // Repeat: the same frames, as they are and under the paper's affine conditions.
     for condition in ["same", "dark", "light"] {

@@ -147,8 +147,8 @@ use crate::math::Vec3;
 use crate::pyramid::{supports, Gray, MAX_LEVELS};
 pub use crate::vo::MAX_JUMP_WIDENING;
 use crate::vo::{
-    assess, evaluations, load_images, raw_level, search_level, search_score, Buffers, Config,
-    Frame, LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats,
+    assess, depth_level, evaluations, load_images, raw_level, search_level, search_score, Buffers,
+    Config, Frame, LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats,
     REFINE_INLIER_RATIO,
 };
 
@@ -557,15 +557,12 @@ where
     fn images<'a>(&'a self, depth: Option<&'a [f32]>) -> [LevelImage<'a>; MAX_LEVELS] {
         let (w, h, levels) = (self.width, self.height, self.cfg.levels);
         let floats = self.buf.floats.as_ref();
-        let depth = depth.filter(|_| self.cfg.depth_residual);
         core::array::from_fn(|l| {
             let l = l.min(levels - 1);
             LevelImage {
                 image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
                 camera: self.cameras[l],
-                depth: depth
-                    .filter(|_| l == 0)
-                    .map(|d| crate::vo::depth_level(d, w, h, &self.cfg)),
+                depth: depth_level(depth.filter(|_| l == 0), w, h, &self.cfg),
             }
         })
     }
@@ -611,12 +608,13 @@ where
 
     /// The refinement of tracked attempt `a` on the loaded raw image (see the module docs):
     /// replaces its pose when accepted; returns the work done.
-    fn refine(&mut self, a: &mut Attempt) -> u32 {
+    fn refine(&mut self, a: &mut Attempt, depth: Option<&[f32]>) -> u32 {
         let Some(held) = self.load(a.keyframe, 0) else {
             return 0;
         };
         let floats = self.buf.floats.as_ref();
-        let raw = raw_level(floats, self.width, self.height, &self.cfg, self.cameras[0]);
+        let (w, h) = (self.width, self.height);
+        let raw = raw_level(floats, w, h, &self.cfg, self.cameras[0], depth);
         // The raw points follow the levels' (a map whose counts lie gets none).
         let first = crate::map::saturating_sum(&held.counts);
         let points = self
@@ -875,7 +873,7 @@ where
         };
         if let Some(a) = outcome.as_mut().filter(|a| a.status == Status::Tracked) {
             if raw.is_some() {
-                work = work.saturating_add(self.refine(a));
+                work = work.saturating_add(self.refine(a, depth));
             }
         }
         let (keyframe, status, mut stats, camera_to_world) = match outcome {

@@ -198,36 +198,40 @@ pub(crate) fn load_images(
     }
 }
 
-/// The raw image's finest level as [`load_images`] left it in `floats`, seen by `camera`.
+/// The raw image's finest level as [`load_images`] left it in `floats`, seen by `camera`,
+/// with the frame's `depth` where [`Config::depth_residual`] is on.
 pub(crate) fn raw_level<'a>(
     floats: &'a [f32],
     w: usize,
     h: usize,
     cfg: &Config,
     camera: PinholeCamera,
+    depth: Option<&'a [f32]>,
 ) -> LevelImage<'a> {
     let start = pyramid_len(w, h, cfg.levels);
     LevelImage {
         image: ImageView::new_trusted(&floats[start..start + w * h], w, h),
         camera,
-        depth: None,
+        depth: depth_level(depth, w, h, cfg),
     }
 }
 
 /// A frame's `depth` (checked to be `w * h` long) as the finest level's depth for the
-/// solver ([`Config::depth_residual`]), read with the configured depth model and range.
+/// solver, read with the configured depth model and range; `None` without a depth or
+/// without [`Config::depth_residual`].
 pub(crate) fn depth_level<'a>(
-    depth: &'a [f32],
+    depth: Option<&'a [f32]>,
     w: usize,
     h: usize,
     cfg: &Config,
-) -> DepthLevel<'a> {
-    DepthLevel {
+) -> Option<DepthLevel<'a>> {
+    let depth = depth.filter(|_| cfg.depth_residual)?;
+    Some(DepthLevel {
         values: ImageView::new_trusted(&depth[..w * h], w, h),
         source: cfg.depth,
         min_depth: cfg.select.min_depth,
         max_depth: cfg.select.max_depth,
-    }
+    })
 }
 
 /// The refinement on a raw image's finest level `raw` against a keyframe's raw-image
@@ -988,9 +992,10 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
 
     /// The loaded raw image's finest level ([`Config::refine`] only; until a keyframe is
     /// made, see [`Tracker::load`]).
-    fn raw_level(&self) -> LevelImage<'_> {
+    fn raw_level<'a>(&'a self, depth: &'a [f32]) -> LevelImage<'a> {
         let (w, h) = (self.width, self.height);
-        raw_level(self.buf.floats.as_ref(), w, h, &self.cfg, self.cameras[0])
+        let floats = self.buf.floats.as_ref();
+        raw_level(floats, w, h, &self.cfg, self.cameras[0], Some(depth))
     }
 
     /// The keyframe's raw-image points (empty without [`Config::refine`]).
@@ -1048,8 +1053,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
             LevelImage {
                 image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
                 camera: self.cameras[l],
-                depth: (l == 0 && self.cfg.depth_residual)
-                    .then(|| depth_level(depth, w, h, &self.cfg)),
+                depth: depth_level(Some(depth).filter(|_| l == 0), w, h, &self.cfg),
             }
         })
     }
@@ -1179,7 +1183,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         if tracked && raw.is_some() {
             let (refined, w) = refine(
                 &self.cfg,
-                self.raw_level(),
+                self.raw_level(frame.depth),
                 self.raw_points(),
                 ref_to_track,
                 self.raw_affine,
