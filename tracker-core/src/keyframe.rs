@@ -188,10 +188,14 @@ pub fn select_level(
     if cap == 0 || w < 5 || h < 5 || !fits {
         return 0;
     }
+    // Whether every candidate fits: counted until the count passes the cap.
     let mut total = 0usize;
-    for y in 4..h - 4 {
+    'count: for y in 4..h - 4 {
         for x in 4..w - 4 {
             total += candidate(input, cfg, x, y).is_some() as usize;
+            if total > cap {
+                break 'count;
+            }
         }
     }
     let mut n = 0;

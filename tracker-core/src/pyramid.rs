@@ -103,13 +103,18 @@ fn halve(src: &[f32], w: usize, h: usize, masked: bool, tmp: &mut [f32], dst: &m
             row[mirror(c + 2, w)],
         ]
     };
+    let blur = |[a, b, d, e]: [f32; 4]| (a + e + 3.0 * (b + d)) * 0.125;
     for y in 0..h {
         let row = &src[y * w..(y + 1) * w];
         let out = &mut tmp[y * w2..(y + 1) * w2];
-        for (x, o) in out.iter_mut().enumerate() {
-            let [a, b, d, e] = row_taps(row, x);
-            *o = (a + e + 3.0 * (b + d)) * 0.125;
+        // Only the first and last outputs reach past the row (mirrored); output `x` between
+        // takes the pairs `(2x - 1, 2x)` and `(2x + 1, 2x + 2)`, the pairs of `row[1..]`.
+        let pairs = row[1..].chunks_exact(2);
+        for ((o, p), q) in out[1..].iter_mut().zip(pairs.clone()).zip(pairs.skip(1)) {
+            *o = blur([p[0], p[1], q[0], q[1]]);
         }
+        out[0] = blur(row_taps(row, 0));
+        out[w2 - 1] = blur(row_taps(row, w2 - 1));
         if masked {
             for (x, o) in out.iter_mut().enumerate() {
                 if o.is_nan() {
@@ -126,7 +131,7 @@ fn halve(src: &[f32], w: usize, h: usize, masked: bool, tmp: &mut [f32], dst: &m
         let (rd, re) = (row(c as usize + 1), row(mirror(c + 2, h)));
         let out = &mut dst[y * w2..(y + 1) * w2];
         for ((((o, &a), &b), &d), &e) in out.iter_mut().zip(ra).zip(rb).zip(rd).zip(re) {
-            *o = (a + e + 3.0 * (b + d)) * 0.125;
+            *o = blur([a, b, d, e]);
         }
         if masked {
             for (x, o) in out.iter_mut().enumerate() {
