@@ -202,19 +202,25 @@ pub struct DepthLevel<'a> {
 #[inline(always)]
 fn sample_depth(d: &DepthLevel<'_>, u: f32, v: f32) -> Option<(f32, f32, f32)> {
     let (raw, fx, fy) = d.values.neighbourhood(u, v)?;
-    let mut z = [0.0f32; 4];
-    let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
-    for (z, &r) in z.iter_mut().zip(&raw) {
-        *z = d
-            .source
-            .depth(r)
-            .filter(|z| (d.min_depth..=d.max_depth).contains(z))?;
-        (lo, hi) = (lo.min(*z), hi.max(*z));
+    let [a, b, c, e] = raw.map(|r| match d.source {
+        DepthSource::Metric { .. } => r,
+        DepthSource::Disparity { fx_baseline, .. } => fx_baseline / r,
+    });
+    // One test for all four (NaN compares false; a raw value <= 0 or infinite gives a
+    // depth <= 0, infinite or NaN, all out of range), the branches of a per-value check
+    // being the cost here.
+    let (near, far) = (
+        d.min_depth.max(f32::MIN_POSITIVE),
+        d.max_depth.min(f32::MAX),
+    );
+    let ok = |z: f32| (z >= near) & (z <= far);
+    if !(ok(a) & ok(b) & ok(c) & ok(e)) {
+        return None;
     }
+    let (lo, hi) = (a.min(b).min(c.min(e)), a.max(b).max(c.max(e)));
     if hi - lo > DEPTH_EDGE_RATIO * lo {
         return None;
     }
-    let [a, b, c, e] = z;
     let (top, bottom) = (a + fx * (b - a), c + fx * (e - c));
     let du = (b - a) + fy * ((e - c) - (b - a));
     Some((top + fy * (bottom - top), du, bottom - top))
@@ -308,7 +314,14 @@ fn evaluate(
         accumulate(&mut acc, &a, w, e, n);
         if let Some(d) = &level.depth {
             if let Some((z, dzu, dzv)) = sample_depth(d, u, v) {
-                depth_residual(&mut acc, d.source, kp, p, q, (z, dzu, dzv), (r, cam, k));
+                depth_residual(
+                    &mut acc,
+                    d.source,
+                    kp,
+                    (p, q, iz),
+                    (z, dzu, dzv),
+                    (r, cam, k),
+                );
             }
         }
     }
@@ -333,7 +346,7 @@ fn accumulate(acc: &mut Accum, a: &[f32; P], w: f32, e: f32, n: usize) {
 }
 
 /// Adds the depth residual of keyframe point `kp` (`p` in the keyframe, `q = R p + t` in
-/// the tracking camera) where the live depth at its projection is `z` with derivatives
+/// the tracking camera, `iz = 1 / q_z`) where the live depth at its projection is `z` with derivatives
 /// `dz`: `e = z - q_z`, whitened by the noise of both depths and Huber-weighted; its
 /// Jacobian is that of the tracking-side warp under the solver's update
 /// `T <- T exp(delta)^-1`, `dq/d(rho, phi) = (-R, R [p]x)`.
@@ -342,13 +355,11 @@ fn depth_residual(
     acc: &mut Accum,
     source: DepthSource,
     kp: &KeyPoint,
-    p: Vec3,
-    q: Vec3,
+    (p, q, iz): (Vec3, Vec3, f32),
     (z, dzu, dzv): (f32, f32, f32),
     (r, cam, k): (&crate::math::Mat3, &PinholeCamera, f32),
 ) {
     let e = z - q.z;
-    let iz = 1.0 / q.z;
     // d e / d q: the live depth's image gradient through the projection, minus q_z.
     let g = Vec3::new(
         dzu * cam.fx * iz,
