@@ -257,6 +257,24 @@ fn evaluate(
     cfg: &AlignConfig,
     n: usize,
 ) -> Accum {
+    // One loop per parameter count, so that each accumulates with its count known (the
+    // same sums in the same order).
+    if n == 8 {
+        evaluate_n::<8>(level, pts, t, aff, cfg)
+    } else {
+        evaluate_n::<6>(level, pts, t, aff, cfg)
+    }
+}
+
+/// [`evaluate`] of the first `N` parameters.
+fn evaluate_n<const N: usize>(
+    level: &LevelImage<'_>,
+    pts: &[KeyPoint],
+    t: &Se3,
+    aff: Affine,
+    cfg: &AlignConfig,
+) -> Accum {
+    let n = N;
     let mut acc = Accum {
         h: [[0.0; P]; P],
         b: [0.0; P],
