@@ -312,13 +312,8 @@ fn evaluate_n<const N: usize>(
         let gd = aff.gain * (kp.grad[0] * du + kp.grad[1] * dv) * kp.depth_sigma;
         let inv_var = 1.0 / (var_i + gd * gd);
         let ew2 = e * e * inv_var;
-        let ew = libm::sqrtf(ew2);
-        let (hw, rho) = if ew <= k {
-            acc.inliers += 1;
-            (1.0, 0.5 * ew2)
-        } else {
-            (k / ew, k * (ew - 0.5 * k))
-        };
+        let (hw, rho, inlier) = huber(ew2, k);
+        acc.inliers += inlier as u32;
         acc.visible += 1;
         acc.cost += rho;
         acc.sq += ew2;
@@ -364,10 +359,10 @@ fn accumulate(acc: &mut Accum, a: &[f32; P], w: f32, e: f32, n: usize) {
 }
 
 /// Adds the depth residual of keyframe point `kp` (`p` in the keyframe, `q = R p + t` in
-/// the tracking camera, `iz = 1 / q_z`) where the live depth at its projection is `z` with derivatives
-/// `dz`: `e = z - q_z`, whitened by the noise of both depths and Huber-weighted; its
-/// Jacobian is that of the tracking-side warp under the solver's update
-/// `T <- T exp(delta)^-1`, `dq/d(rho, phi) = (-R, R [p]x)`.
+/// the tracking camera, `iz = 1 / q_z`) where the live depth at its projection is `z`
+/// with image derivatives `(dzu, dzv)`: `e = z - q_z`, whitened by the noise of both
+/// depths and Huber-weighted; its Jacobian is that of the tracking-side warp under the
+/// solver's update `T <- T exp(delta)^-1`, `dq/d(rho, phi) = (-R, R [p]x)`.
 #[inline(always)]
 fn depth_residual(
     acc: &mut Accum,
@@ -390,15 +385,21 @@ fn depth_residual(
     a[..6].copy_from_slice(&[-m.x, -m.y, -m.z, rot.x, rot.y, rot.z]);
     let (s_live, s_key) = (source.depth_sigma(z), kp.depth_sigma);
     let inv_var = 1.0 / (s_live * s_live + s_key * s_key);
-    let ew2 = e * e * inv_var;
-    let ew = libm::sqrtf(ew2);
-    let (hw, rho) = if ew <= k {
-        (1.0, 0.5 * ew2)
-    } else {
-        (k / ew, k * (ew - 0.5 * k))
-    };
+    let (hw, rho, _) = huber(e * e * inv_var, k);
     acc.cost += rho;
     accumulate(acc, &a, inv_var * hw, e, 6);
+}
+
+/// The Huber IRLS weight and cost of a squared whitened residual `ew2` at threshold `k`,
+/// and whether it is an inlier (within `k`).
+#[inline(always)]
+fn huber(ew2: f32, k: f32) -> (f32, f32, bool) {
+    let ew = libm::sqrtf(ew2);
+    if ew <= k {
+        (1.0, 0.5 * ew2, true)
+    } else {
+        (k / ew, k * (ew - 0.5 * k), false)
+    }
 }
 
 /// Solves the damped normal equations for the active parameters and scatters the step
