@@ -398,6 +398,16 @@ fn broken_poses_with(cfg: Config) {
             "start {k}: {tracked} of 30 tracked, {:?}",
             reloc.stats()
         );
+        // A depth of the wrong size is the caller's error, named.
+        let (g, d) = &frames[0];
+        let short = Frame {
+            gray: Gray::U8(g),
+            depth: &d[1..],
+        };
+        assert!(matches!(
+            reloc.track_rgbd(&short, None),
+            Err(crate::vo::TrackError::FrameSize { what: "depth", .. })
+        ));
     }
 }
 
