@@ -28,6 +28,7 @@ fn demo_args(
         render_size,
         size,
         no_refine: false,
+        depth: false,
         dataset_root: None,
         kind: None,
         root: Default::default(),

@@ -50,6 +50,7 @@ fn args(root: &Path, kind: DatasetKind, out: &Path) -> TablesArgs {
         out: out.to_path_buf(),
         size: Some((128, 96)),
         no_refine: false,
+        depth: false,
         root: RootOptions {
             // The fixtures are ~0.2 m long: segments that fit.
             segments: SegmentArgs {
@@ -378,6 +379,7 @@ fn demo_on_a_dataset_root() {
         render_size: (160, 120),
         size: None,
         no_refine: false,
+        depth: false,
         dataset_root: Some(root),
         kind: Some(DatasetKind::Vkitti),
         root: RootOptions {

@@ -59,6 +59,10 @@ pub struct DemoArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
+    /// Align the finest level on the frames' depth in every column too (`tracker_core::Config::depth_residual`,
+    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    #[arg(long)]
+    pub depth: bool,
     /// Evaluate the sequences of this dataset root instead of the rendered scenes.
     #[arg(long, requires = "kind")]
     pub dataset_root: Option<PathBuf>,
@@ -228,7 +232,13 @@ pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
     let data = args.dataset_root.as_deref().unwrap_or(&args.data);
     let output = Columns::output("demo", args.force, data, Some(&args.cat));
     output.check_dir(&args.out)?;
-    let columns = Columns::new(Some(&args.cat), true, args.size, !args.no_refine)?;
+    let columns = Columns::new(
+        Some(&args.cat),
+        true,
+        args.size,
+        !args.no_refine,
+        args.depth,
+    )?;
     let (plans, labelled, held_out_notes) = plans(args, &mut steps)?;
     output.claim_dir(&args.out)?;
     let opts = columns.options(&args.root.segments, &args.out, false);

@@ -67,6 +67,10 @@ pub struct TablesArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
+    /// Align the finest level on the frames' depth in every column too (`tracker_core::Config::depth_residual`,
+    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    #[arg(long)]
+    pub depth: bool,
     /// Working size WxH of every column (default: each column its own: 256x192 without CAT
     /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
@@ -137,6 +141,8 @@ pub struct Columns {
     pub notes: Vec<String>,
     /// A CAT's poses refined on the frames' own images ([`RunOptions::refine`]).
     pub refine: bool,
+    /// The depth residual in every column ([`RunOptions::depth`]).
+    pub depth: bool,
 }
 
 impl Columns {
@@ -145,7 +151,8 @@ impl Columns {
     /// without a CAT and the model's input size with one).
     ///
     /// The CAT columns' odometry and relocalization refine their poses on the frames' own
-    /// images unless `refine` is false (`--no-refine`).
+    /// images unless `refine` is false (`--no-refine`); every column aligns on the frames'
+    /// depth too when `depth` (`--depth`).
     ///
     /// # Errors
     /// As [`load_cats`]; a `size` a CAT does not take.
@@ -154,6 +161,7 @@ impl Columns {
         affine: bool,
         size: Option<(usize, usize)>,
         refine: bool,
+        depth: bool,
     ) -> Result<Columns> {
         let (cats, mut notes) = match cat {
             Some(m) => load_cats(m)?,
@@ -192,12 +200,16 @@ impl Columns {
                 "the CAT columns' own poses (`--no-refine`: no refinement on the frames' images)".into()
             });
         }
+        if depth {
+            notes.push("every column aligns its finest level on the frames' depth too (`--depth`, `tracker_core::Config::depth_residual`): not the paper's photometric tracker".into());
+        }
         Ok(Columns {
             cats,
             variants,
             sizes,
             notes,
             refine,
+            depth,
         })
     }
 
@@ -237,6 +249,7 @@ impl Columns {
             runs: out.join("runs"),
             bars,
             refine: self.refine,
+            depth: self.depth,
         }
     }
 }
@@ -255,7 +268,13 @@ pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
         args.cat.as_deref(),
     );
     output.check_dir(&args.out)?;
-    let columns = Columns::new(args.cat.as_deref(), args.affine, args.size, !args.no_refine)?;
+    let columns = Columns::new(
+        args.cat.as_deref(),
+        args.affine,
+        args.size,
+        !args.no_refine,
+        args.depth,
+    )?;
     let plans = args.root.discover(&args.dataset_root, args.kind)?;
     output.claim_dir(&args.out)?;
     let opts = columns.options(&args.root.segments, &args.out, !args.quiet);

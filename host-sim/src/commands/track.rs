@@ -53,6 +53,10 @@ pub struct VariantArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
+    /// Align the finest level on the frames' depth too (`tracker_core::Config::depth_residual`,
+    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    #[arg(long)]
+    pub depth: bool,
 }
 
 impl VariantArgs {
@@ -174,12 +178,15 @@ pub struct Loaded {
     pub preset: Option<Preset>,
     /// Not `--no-refine`.
     pub refine: bool,
+    /// `--depth`.
+    pub depth: bool,
 }
 
 impl Loaded {
     /// The pipeline of the options on the sequence: the variant's tracker configuration on
     /// it ([`Variant::config`]) or the one of `--preset` ([`Variant::config_with`]),
-    /// without the refinement on the raw image under `--no-refine`.
+    /// without the refinement on the raw image under `--no-refine`, with the depth residual
+    /// under `--depth`.
     ///
     /// # Errors
     /// As [`Pipeline::for_sequence`].
@@ -188,7 +195,7 @@ impl Loaded {
             Some(p) => Pipeline::with_config(self.variant, &self.cats, self.variant.config_with(p)),
             None => Pipeline::for_sequence(self.variant, &self.cats, &self.seq),
         };
-        Ok(p?.refining(self.refine))
+        Ok(p?.refining(self.refine).with_depth(self.depth))
     }
 
     /// The segment lengths: `--segments` or the dataset's.
@@ -280,6 +287,7 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
         variant: Variant::of_options(cat.as_ref(), variant.affine),
         preset: args.preset,
         refine: !variant.no_refine,
+        depth: variant.depth,
         cats: cat.into_iter().collect(),
     })
 }

@@ -142,12 +142,15 @@ pub struct RunOptions<'a> {
     /// A CAT's poses refined on the frames' own images where the pipeline does so
     /// ([`Pipeline::refining`]).
     pub refine: bool,
+    /// The depth residual in every column ([`Pipeline::with_depth`]).
+    pub depth: bool,
 }
 
 impl RunOptions<'_> {
     /// The pipeline of `variant` on `seq` with these options.
     fn pipeline(&self, variant: Variant, seq: &LoadedSequence) -> Result<Pipeline<'_>> {
-        Ok(Pipeline::for_sequence(variant, self.cats, seq)?.refining(self.refine))
+        let p = Pipeline::for_sequence(variant, self.cats, seq)?;
+        Ok(p.refining(self.refine).with_depth(self.depth))
     }
 }
 

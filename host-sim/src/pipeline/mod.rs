@@ -411,6 +411,13 @@ impl<'c> Pipeline<'c> {
         self
     }
 
+    /// The same pipeline with the depth residual on when `depth` (`--depth`; never off:
+    /// `handheld` has it on), see [`tracker_core::Config::depth_residual`].
+    pub fn with_depth(mut self, depth: bool) -> Self {
+        self.config.depth_residual |= depth;
+        self
+    }
+
     /// The pipeline of `variant` with the tracker configuration `config` as it is (no
     /// preset chosen here; for the board's host check, which runs the board's preset).
     ///
@@ -882,5 +889,22 @@ mod tests {
             Variant::Plain.config_with(Preset::Handheld),
             Config::handheld()
         );
+    }
+
+    /// `--depth` switches the depth residual on for any preset and variant, and its absence
+    /// does not switch off the one `handheld` has on.
+    #[test]
+    fn depth_option_switches_the_depth_residual_on() {
+        let none: [Cat; 0] = [];
+        for (preset, on) in [(Preset::Ethl, false), (Preset::Handheld, true)] {
+            for variant in [Variant::Plain, Variant::Affine] {
+                let p = || Pipeline::with_config(variant, &none, variant.config_with(preset));
+                assert_eq!(p().unwrap().with_depth(false).config.depth_residual, on);
+                let depth = p().unwrap().with_depth(true).config;
+                let mut want = variant.config_with(preset);
+                want.depth_residual = true;
+                assert_eq!(depth, want, "{preset:?} {variant:?}");
+            }
+        }
     }
 }
