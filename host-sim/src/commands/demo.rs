@@ -59,8 +59,9 @@ pub struct DemoArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
-    /// Align the finest level on the frames' depth in every column too (`tracker_core::Config::depth_residual`,
-    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    /// Align the finest level on the frames' depth in every column too
+    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
+    /// tracker is photometric only.
     #[arg(long)]
     pub depth: bool,
     /// Evaluate the sequences of this dataset root instead of the rendered scenes.

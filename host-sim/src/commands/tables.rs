@@ -67,8 +67,9 @@ pub struct TablesArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
-    /// Align the finest level on the frames' depth in every column too (`tracker_core::Config::depth_residual`,
-    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    /// Align the finest level on the frames' depth in every column too
+    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
+    /// tracker is photometric only.
     #[arg(long)]
     pub depth: bool,
     /// Working size WxH of every column (default: each column its own: 256x192 without CAT

@@ -53,8 +53,9 @@ pub struct VariantArgs {
     /// (`tracker_core::Config::refine`).
     #[arg(long)]
     pub no_refine: bool,
-    /// Align the finest level on the frames' depth too (`tracker_core::Config::depth_residual`,
-    /// on in the `handheld` preset): the paper's tracker is photometric only.
+    /// Align the finest level on the frames' depth too
+    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
+    /// tracker is photometric only.
     #[arg(long)]
     pub depth: bool,
 }
