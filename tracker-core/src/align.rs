@@ -313,7 +313,9 @@ fn evaluate_n<const N: usize>(
         let inv_var = 1.0 / (var_i + gd * gd);
         let ew2 = e * e * inv_var;
         let (hw, rho, inlier) = huber(ew2, k);
-        acc.inliers += inlier as u32;
+        if inlier {
+            acc.inliers += 1;
+        }
         acc.visible += 1;
         acc.cost += rho;
         acc.sq += ew2;
