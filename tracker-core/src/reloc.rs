@@ -139,15 +139,14 @@
 
 use crate::align::{align, align_levels, estimate_affine, Affine, Alignment, LevelImage};
 use crate::camera::PinholeCamera;
-use crate::image::ImageView;
-use crate::keyframe::{level_slice, KeyPoint};
+use crate::keyframe::KeyPoint;
 use crate::lie::Se3;
 use crate::map::{KeyframeEntry, KeyframeMap};
 use crate::math::Vec3;
 use crate::pyramid::{supports, Gray, MAX_LEVELS};
 pub use crate::vo::MAX_JUMP_WIDENING;
 use crate::vo::{
-    assess, depth_level, evaluations, load_images, raw_level, search_level, search_score, Buffers,
+    assess, evaluations, level_images, load_images, raw_level, search_level, search_score, Buffers,
     Config, Frame, LostReason, RecoveryStats, Status, TrackError, TrackResult, TrackStats,
     REFINE_INLIER_RATIO,
 };
@@ -552,19 +551,17 @@ where
         crate::map::split_levels(self.buf.points.as_ref(), counts)
     }
 
-    /// The frame pyramid as solver input, with the frame's `depth` at the finest level
-    /// where [`Config::depth_residual`] is on.
+    /// The frame pyramid as solver input, with the frame's `depth` ([`level_images`]).
     fn images<'a>(&'a self, depth: Option<&'a [f32]>) -> [LevelImage<'a>; MAX_LEVELS] {
-        let (w, h, levels) = (self.width, self.height, self.cfg.levels);
         let floats = self.buf.floats.as_ref();
-        core::array::from_fn(|l| {
-            let l = l.min(levels - 1);
-            LevelImage {
-                image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
-                camera: self.cameras[l],
-                depth: depth_level(depth.filter(|_| l == 0), w, h, &self.cfg),
-            }
-        })
+        level_images(
+            floats,
+            self.width,
+            self.height,
+            &self.cfg,
+            &self.cameras,
+            depth,
+        )
     }
 
     /// A full alignment of the frame against keyframe `c` from `(init, affine)` (keyframe

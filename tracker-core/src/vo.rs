@@ -198,6 +198,28 @@ pub(crate) fn load_images(
     }
 }
 
+/// The pyramid [`load_images`] left in `floats` as solver input, level `l` seen by
+/// `cameras[l]` (levels past the configured count repeat the coarsest one; `align` never
+/// reads them), with the frame's `depth` at the finest level where
+/// [`Config::depth_residual`] is on.
+pub(crate) fn level_images<'a>(
+    floats: &'a [f32],
+    w: usize,
+    h: usize,
+    cfg: &Config,
+    cameras: &[PinholeCamera; MAX_LEVELS],
+    depth: Option<&'a [f32]>,
+) -> [LevelImage<'a>; MAX_LEVELS] {
+    core::array::from_fn(|l| {
+        let l = l.min(cfg.levels - 1);
+        LevelImage {
+            image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
+            camera: cameras[l],
+            depth: depth_level(depth.filter(|_| l == 0), w, h, cfg),
+        }
+    })
+}
+
 /// The raw image's finest level as [`load_images`] left it in `floats`, seen by `camera`,
 /// with the frame's `depth` where [`Config::depth_residual`] is on.
 pub(crate) fn raw_level<'a>(
@@ -1042,20 +1064,11 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         self.stats.keyframes = self.stats.keyframes.saturating_add(1);
     }
 
-    /// The loaded pyramid as solver input (levels past the configured count repeat the
-    /// coarsest one; `align` never reads them), with the frame's `depth` at the finest
-    /// level when [`Config::depth_residual`] is on.
+    /// The loaded pyramid as solver input, with the frame's `depth` ([`level_images`]).
     fn level_images<'a>(&'a self, depth: &'a [f32]) -> [LevelImage<'a>; MAX_LEVELS] {
         let floats = self.buf.floats.as_ref();
         let (w, h) = (self.width, self.height);
-        core::array::from_fn(|l| {
-            let l = l.min(self.cfg.levels - 1);
-            LevelImage {
-                image: ImageView::new_trusted(level_slice(floats, w, h, l), w >> l, h >> l),
-                camera: self.cameras[l],
-                depth: depth_level(Some(depth).filter(|_| l == 0), w, h, &self.cfg),
-            }
-        })
+        level_images(floats, w, h, &self.cfg, &self.cameras, Some(depth))
     }
 
     /// True when at least half of the loaded frame's coarsest level is usable (not
