@@ -376,7 +376,7 @@ fn smlad_matches_the_instruction_definition() {
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
         band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-        ssub16, sxtb16, unpack_columns, unpack_rows,
+        quad_block, ssub16, sxtb16, unpack_columns, unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -463,11 +463,24 @@ fn dsp_instructions_match_their_definitions() {
             }
         }
     }
+    // The 4 x 2 block: rows 4 (a convolution's weights) and 9 words apart.
+    for rows in 0..20 {
+        let b: Vec<u32> = (0..2 * rows).map(|_| rng.next_u64() as u32).collect();
+        let acc = [5, -5, i32::MAX, i32::MIN, 0, 1, -1 << 30, 1 << 30];
+        let check = |got: [i32; 8], stride: usize| {
+            for (j, i) in (0..2).flat_map(|j| (0..4).map(move |i| (j, i))) {
+                let terms = &mut (0..rows).map(|k| (pairs[stride * k + i], b[2 * k + j]));
+                assert_eq!(got[4 * j + i], dot(acc[4 * j + i], terms), "{rows} {j} {i}");
+            }
+        };
+        check(quad_block::<4>(&pairs, &b, acc), 4);
+        check(quad_block::<9>(&pairs, &b, acc), 9);
+    }
     // The weights' unpacking: bytes taken apart by hand.
     let bytes: Vec<u8> = (0..96).map(|_| rng.next_u64() as u8).collect();
     let pair = |f: &[u8], i: usize, j: usize| pack(f[i] as i8 as i16, f[j] as i8 as i16);
     let mut dst = [0u32; 48];
-    unpack_rows(&bytes[..48], &bytes[48..], &mut dst);
+    unpack_rows::<4>(&bytes[..48], &bytes[48..], &mut dst);
     for r in 0..12 {
         let (f0, f1) = (&bytes[4 * r..], &bytes[48 + 4 * r..]);
         let want = [
@@ -477,6 +490,24 @@ fn dsp_instructions_match_their_definitions() {
             pair(f1, 1, 3),
         ];
         assert_eq!(dst[4 * r..][..4], want, "{r}");
+    }
+    // ... and rows 8 words apart, from word 2 on: six rows, the words
+    // between untouched.
+    let mut dst = [u32::MAX; 48];
+    unpack_rows::<8>(&bytes[..48], &bytes[48..], &mut dst[2..]);
+    for r in 0..6 {
+        let (f0, f1) = (&bytes[4 * r..], &bytes[48 + 4 * r..]);
+        let want = [
+            u32::MAX,
+            u32::MAX,
+            pair(f0, 0, 2),
+            pair(f1, 0, 2),
+            u32::MAX,
+            u32::MAX,
+            pair(f0, 1, 3),
+            pair(f1, 1, 3),
+        ];
+        assert_eq!(dst[8 * r..][..8], want, "{r}");
     }
     let (mut d0, mut d1) = ([0u32; 10], [0u32; 10]);
     unpack_columns(&bytes[3..], &bytes[50..], 9, &mut d0, &mut d1);

@@ -111,6 +111,17 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want || got34 != want34 {
             return Err("pair_block4");
         }
+        // quad_block: 0 to 15 rows 4 words apart, 0 to 4 rows 34 apart, any start.
+        let acc8 = [0; 8].map(|_: i32| operand(&mut rng) as i32);
+        let (rows, start) = (round % 16, (rng.next_u64() % 90) as usize);
+        let (a, b) = (&pairs[start..], &x[..2 * rows]);
+        if dsp::quad_block::<4>(a, b, acc8) != portable::quad_block::<4>(a, b, acc8) {
+            return Err("quad_block");
+        }
+        let (a, b) = (&pairs[start34..], &x[..2 * (round % 5)]);
+        if dsp::quad_block::<34>(a, b, acc8) != portable::quad_block::<34>(a, b, acc8) {
+            return Err("quad_block 34");
+        }
         // requantize_row: 1 to 24 random sums, any multiplier, shifts 33 to 62
         // (some rows clip, some do not).
         let len = 1 + round % 24;
@@ -133,10 +144,17 @@ pub fn check() -> Result<usize, &'static str> {
         let (rows, at) = (round % 16, (rng.next_u64() % 64) as usize);
         let (f0, f1) = (&bytes[at..][..4 * rows], &bytes[at + 64..][..4 * rows]);
         let (mut got, mut want) = ([0u32; 64], [0u32; 64]);
-        dsp::unpack_rows(f0, f1, &mut got);
-        portable::unpack_rows(f0, f1, &mut want);
+        dsp::unpack_rows::<4>(f0, f1, &mut got);
+        portable::unpack_rows::<4>(f0, f1, &mut want);
         if got != want {
             return Err("unpack_rows");
+        }
+        // ... rows 8 words apart, from any word of the first two.
+        let odd = round % 2;
+        dsp::unpack_rows::<8>(f0, f1, &mut got[odd..]);
+        portable::unpack_rows::<8>(f0, f1, &mut want[odd..]);
+        if got != want {
+            return Err("unpack_rows 8");
         }
         let (channels, stride) = (1 + round % 15, 12 + 4 * (round % 2));
         let (f0, f1) = (
@@ -180,7 +198,7 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want {
             return Err("gather_rows");
         }
-        count += 10;
+        count += 13;
     }
     Ok(count)
 }

@@ -10,13 +10,17 @@
 //! * the input side is centred (`x - zp`, 0 where a tap falls in the
 //!   padding: a centred 0 adds nothing, exactly as the reference's skipped
 //!   taps) and packed as `i16` pairs, one word per pair of taps;
-//! * the weights of two output channels are unpacked into the matching pair
+//! * the weights of four (or two) output channels are unpacked into the matching pair
 //!   layout, once per chunk of pixels (a window of input rows), straight
 //!   from the blob's int8 words;
-//! * a 2 x 2 register block (two pixels, two output channels) runs over the
-//!   whole reduction with its four accumulators in registers: per pair of
-//!   taps it loads two pixel words and two weight words and does four
-//!   `SMLAD`s (eight multiply-accumulates), each loaded word used twice;
+//! * a 4 x 2 register block runs over the whole reduction with its eight
+//!   accumulators in registers ([`quad_block`]): four output channels of two
+//!   pixels in a convolution, four pixels of two channels in a transposed
+//!   one. Per pair of taps it loads four words of one side and two of the
+//!   other (three `LDRD`s) and does eight `SMLAD`s (sixteen
+//!   multiply-accumulates). Channels and pixels left over take a 2 x 2 block
+//!   (two pixels, two channels: two `LDRD`s, four `SMLAD`s) or, for a
+//!   single channel, four pixels of it;
 //! * each output row of accumulators is requantized with
 //!   [`crate::fixed::Requantizer`] (its common shifts by [`requantize_row`]:
 //!   `SMLAL`, `SSAT`, the clipping seen by the `Q` flag and only then
@@ -104,12 +108,12 @@ mod asm;
 #[cfg(cat_int8_dsp_asm)]
 pub use asm::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_block, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_block, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 
 #[cfg(all(cat_int8_dsp_asm, target_abi = "eabihf"))]

@@ -23,6 +23,12 @@
 //!   pixel words are two unaligned `LDR`s from a strided band), plus 2 a pass
 //!   of four steps. They only read memory (`readonly, nostack`), within the
 //!   slices they are given (checked before the loop).
+//! * [`quad_block`], the 4 x 2 block that most of the work runs in, needs
+//!   fourteen registers (eight accumulators, four operands, two pointers):
+//!   it takes the one `asm!` does not hand out, `r7`, saved on the stack
+//!   around the loop, and keeps its end pointer there too (compared once a
+//!   pass of eight steps). 11 instructions per step of sixteen
+//!   multiply-accumulates (three `LDRD`s, eight `SMLAD`s), plus 3 a pass.
 //! * [`gather_columns`], [`gather_rows`], [`unpack_rows`], [`unpack_columns`],
 //!   [`moments_words`] and [`requantize_row`] are the loops around them that
 //!   the compiler spilled or bounds-checked at about twice the instructions:
@@ -395,6 +401,115 @@ pub fn pair_block<const S: usize>(
     );
 }
 
+/// One step of [`quad_block`]: the two `b` words (the second into `r7`), `a`'s words 2 and 3,
+/// their four `SMLAD`s, then words 0 and 1 and the next row (`{st}` bytes on), theirs.
+macro_rules! quad_step {
+    () => {
+        concat!(
+            "ldrd {b0}, r7, [{pb}], #8\n",
+            "ldrd {a0}, {a1}, [{pa}, #8]\n",
+            "smlad {s2}, {a0}, {b0}, {s2}\n",
+            "smlad {s3}, {a1}, {b0}, {s3}\n",
+            "smlad {s6}, {a0}, r7, {s6}\n",
+            "smlad {s7}, {a1}, r7, {s7}\n",
+            "ldrd {a0}, {a1}, [{pa}], #{st}\n",
+            "smlad {s0}, {a0}, {b0}, {s0}\n",
+            "smlad {s1}, {a1}, {b0}, {s1}\n",
+            "smlad {s4}, {a0}, r7, {s4}\n",
+            "smlad {s5}, {a1}, r7, {s5}\n",
+        )
+    };
+}
+
+/// The 4 x 2 block: [`super::portable::quad_block`]. Eight accumulators, four operands and
+/// two pointers take fourteen registers, one more than `asm!` hands out: the loop saves
+/// `r7` on the stack and uses it for the second `b` word, and keeps its end (the address
+/// past the last `b` word) there, compared once a pass of eight steps. 11 instructions a
+/// step of sixteen multiply-accumulates, plus 3 a pass.
+///
+/// # Panics
+/// If `b.len()` is odd or a read would fall outside `a`.
+#[inline(always)]
+pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 8] {
+    const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
+    let rows = b.len() / 2;
+    assert!(b.len().is_multiple_of(2));
+    if rows == 0 {
+        return acc;
+    }
+    assert!((rows - 1)
+        .checked_mul(S)
+        .is_some_and(|v| v.checked_add(4).is_some_and(|end| end <= a.len())));
+    let [mut s0, mut s1, mut s2, mut s3, mut s4, mut s5, mut s6, mut s7] = acc;
+    // SAFETY: the steps run `rows` times in all (`rows % 2`, then `rows & 2`, then
+    // `rows & 4` steps, then eight a pass until the `b` pointer reaches its end); step `k`
+    // reads words `k S .. k S + 4` of `a` (inside: checked above) and words `2 k` and
+    // `2 k + 1` of `b`, all word-aligned as `LDRD` needs. `r7`, which `asm!` cannot hand
+    // out (the frame pointer), is saved on the stack first and restored last, and the
+    // stack pointer with it; between, the stack holds the end pointer. `SMLAD` and `LDRD`
+    // leave the N and C flags that pick the first steps alone. It writes no memory but its
+    // own stack and declares every register it changes.
+    unsafe {
+        asm!(
+            "push {{r7}}",
+            "add {a1}, {pb}, {a0}, lsl #3",
+            "push {{{a1}}}",
+            // N: bit 0 of the count, C: bit 1.
+            "lsls {a0}, {a0}, #31",
+            "bpl 2f",
+            quad_step!(),
+            "2:",
+            "bcc 3f",
+            quad_step!(),
+            quad_step!(),
+            "3:",
+            "ldr {a0}, [sp]",
+            "subs {a0}, {a0}, {pb}",
+            "beq 5f",
+            "tst {a0}, #32",
+            "beq 4f",
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            "ldr {a0}, [sp]",
+            "cmp {a0}, {pb}",
+            "beq 5f",
+            "4:",
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            quad_step!(),
+            "ldr {a0}, [sp]",
+            "cmp {a0}, {pb}",
+            "bne 4b",
+            "5:",
+            "add sp, sp, #4",
+            "pop {{r7}}",
+            pa = inout(reg) a.as_ptr() => _,
+            pb = inout(reg) b.as_ptr() => _,
+            st = const 4 * S,
+            a0 = inout(reg) rows => _,
+            a1 = out(reg) _,
+            b0 = out(reg) _,
+            s0 = inout(reg) s0,
+            s1 = inout(reg) s1,
+            s2 = inout(reg) s2,
+            s3 = inout(reg) s3,
+            s4 = inout(reg) s4,
+            s5 = inout(reg) s5,
+            s6 = inout(reg) s6,
+            s7 = inout(reg) s7,
+            options(readonly),
+        );
+    }
+    [s0, s1, s2, s3, s4, s5, s6, s7]
+}
+
 /// One channel's blocks of four pixels over a band of pair words:
 /// [`super::portable::pair_block4`]. The bounds are checked once for all
 /// the blocks.
@@ -532,19 +647,23 @@ pub fn requantize_row(
     apsr & (1 << 27) != 0
 }
 
-/// The weight pairs of kernel rows of four bytes:
+/// The weight pairs of kernel rows of four bytes, rows `STEP` words apart:
 /// [`super::portable::unpack_rows`], 10 instructions a row.
 #[inline(always)]
-pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
-    let rows = (f0.len() / 4).min(f1.len() / 4).min(dst.len() / 4);
+pub fn unpack_rows<const STEP: usize>(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    const { assert!(STEP == 4 || STEP == 8, "rows 4 or 8 words apart") };
+    // Row r writes up to word STEP r + STEP / 2 + 1.
+    let rows = (f0.len() / 4)
+        .min(f1.len() / 4)
+        .min((dst.len() + STEP / 2 - 2) / STEP);
     if rows == 0 {
         return;
     }
     // SAFETY: `rows` iterations; iteration `r` reads bytes `4 r .. 4 r + 4`
     // of `f0` and `f1` (unaligned `LDR`s, which Armv7-M performs) and writes
-    // words `4 r .. 4 r + 4` of `dst` (word-aligned for `STRD`), all inside
-    // (`rows` is the least the three hold). It declares every register it
-    // changes and uses no stack.
+    // words `STEP r`, `STEP r + 1`, `STEP r + STEP / 2` and the next of `dst`
+    // (word-aligned for `STRD`), all inside (`rows` is the least the three
+    // hold). It declares every register it changes and uses no stack.
     unsafe {
         asm!(
             "2:",
@@ -554,14 +673,16 @@ pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
             "sxtb16 {e1}, {b}",
             "sxtb16 {a}, {a}, ror #8",
             "sxtb16 {b}, {b}, ror #8",
-            "strd {a}, {b}, [{d}, #8]",
-            "strd {e0}, {e1}, [{d}], #16",
+            "strd {a}, {b}, [{d}, #{half}]",
+            "strd {e0}, {e1}, [{d}], #{full}",
             "subs {n}, {n}, #1",
             "bne 2b",
             p0 = inout(reg) f0.as_ptr() => _,
             p1 = inout(reg) f1.as_ptr() => _,
             d = inout(reg) dst.as_mut_ptr() => _,
             n = inout(reg) rows => _,
+            half = const 2 * STEP,
+            full = const 4 * STEP,
             a = out(reg) _,
             b = out(reg) _,
             e0 = out(reg) _,

@@ -1,26 +1,28 @@
 //! Both convolutions as products of packed pairs (see the parent module for
 //! the pairs and the reasons).
 //!
-//! Both run the 2 x 2 register block: two output pixels times two output
-//! channels, the weights of the two channels unpacked once into `i16` pairs
-//! interleaved by channel (`w[k][j]` at `2 k + j`), the block's four
-//! accumulators in registers over the whole reduction.
+//! Both run register blocks whose accumulators stay in registers over the
+//! whole reduction: the 4 x 2 [`quad_block`] where four channels (or
+//! pixels) are left, else the 2 x 2 block (two pixels, two channels), the
+//! weights unpacked once into `i16` pairs interleaved by channel (`w[k][j]`
+//! at `4 k + j` for four channels, `2 k + j` for two).
 //!
 //! * Down: the centred input pairs of a chunk of output pixels are gathered
 //!   into the scratch, interleaved by pixel (`x[q][k][i]` at
-//!   `(q depth + k) 2 + i` for pixel pair `q`), then every channel pair runs
-//!   over them ([`block`]).
+//!   `(q depth + k) 2 + i` for pixel pair `q`), then every four channels run
+//!   over them ([`quad_block`], the weights its `a`), the channels left
+//!   two at a time ([`block`]).
 //! * Up: a window of input rows is centred into a band in (row, channel)
 //!   order; an output pixel's reduction is then `2 C` consecutive band rows
 //!   at one column, which the block reads in place: a band of pair words
-//!   ([`Pairs`], [`pair_block`]; a single output channel's blocks take four
-//!   pixels, [`pair_block4`]) where a row fits one of [`PAIR_STRIDES`] and
-//!   two rows of every channel fit, else one of `i16` rows ([`Halves`],
-//!   [`band_block`]).
+//!   ([`Pairs`]; four pixels of two channels a block, [`quad_block`], or of a
+//!   single channel, [`pair_block4`], then two pixels, [`pair_block`]) where
+//!   a row fits one of [`PAIR_STRIDES`] and two rows of every channel fit,
+//!   else one of `i16` rows ([`Halves`], [`band_block`]).
 
 use super::{
-    band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, requantize_row,
-    ssub16, sxtb16, unpack_columns, unpack_rows,
+    band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, quad_block,
+    requantize_row, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 use crate::config::StageKind;
 use crate::fixed::Requantizer;
@@ -79,21 +81,24 @@ impl Channels {
     }
 }
 
-/// Accumulators of two channels for up to [`ROW`] pixels (and two spare:
+/// Accumulators of `C` channels for up to [`ROW`] pixels (and two spare:
 /// a pair's second pixel past the end lands there).
-struct Sums([[i32; ROW + 2]; 2]);
+struct Sums<const C: usize>([[i32; ROW + 2]; C]);
 
-impl Sums {
+impl<const C: usize> Sums<C> {
+    fn new() -> Self {
+        Sums([[0; ROW + 2]; C])
+    }
+
     /// Keeps block `[p0 c0, p1 c0, p0 c1, p1 c1]` as pixels `i` and
-    /// `i + step`.
+    /// `i + step` of channels 0 and 1.
     #[inline(always)]
     fn put(&mut self, i: usize, step: usize, acc: [i32; 4]) {
         let [a, b, c, d] = acc;
-        let [s0, s1] = &mut self.0;
-        s0[i] = a;
-        s0[i + step] = b;
-        s1[i] = c;
-        s1[i + step] = d;
+        self.0[0][i] = a;
+        self.0[0][i + step] = b;
+        self.0[1][i] = c;
+        self.0[1][i + step] = d;
     }
 
     /// Keeps a single channel's block of four pixels as pixels `i`, `i + 2`,
@@ -105,12 +110,29 @@ impl Sums {
         }
     }
 
-    /// Requantizes the sums of channel `j` into `out` (as many as it has
-    /// bytes); returns the clipped count. (Not inlined: in a loop of its own
-    /// it keeps its operands in registers.)
+    /// Keeps a [`quad_block`] of four pixels and two channels as pixels
+    /// `i`, `i + 2`, `i + 4` and `i + 6` of channels 0 and 1.
+    #[inline(always)]
+    fn put_quad_pixels(&mut self, i: usize, acc: [i32; 8]) {
+        for (k, v) in acc.into_iter().enumerate() {
+            self.0[k / 4][i + 2 * (k % 4)] = v;
+        }
+    }
+
+    /// Keeps a [`quad_block`] of four channels and two pixels as pixels `i`
+    /// and `i + 1` of channels 0 to 3.
+    #[inline(always)]
+    fn put_quad_channels(&mut self, i: usize, acc: [i32; 8]) {
+        for (k, v) in acc.into_iter().enumerate() {
+            self.0[k % 4][i + k / 4] = v;
+        }
+    }
+
+    /// Requantizes the sums of channel `j` by `r` into `out` (as many as it
+    /// has bytes); returns the clipped count. (Not inlined: in a loop of its
+    /// own it keeps its operands in registers.)
     #[inline(never)]
-    fn store(&self, j: usize, ch: &Channels, zp: i32, out: &mut [u8]) -> u32 {
-        let r = ch.requant[j];
+    fn store(&self, j: usize, r: Requantizer, zp: i32, out: &mut [u8]) -> u32 {
         // The common shifts in one pass; the clipped ones counted by the
         // second (the same bytes again).
         if let Some(form) = r.high_word() {
@@ -179,10 +201,11 @@ pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Op
     }
     let pixels = s.out_height * s.out_width;
     let mut scratch = [0u32; SCRATCH];
-    let (w, x) = scratch.split_at_mut(2 * depth);
+    // Room for four channels' weight pairs.
+    let (w, x) = scratch.split_at_mut(4 * depth);
     let pairs_per_chunk = (x.len() / (2 * depth)).min(ROW / 2);
     let zp = layer.output_zero_point;
-    let mut sums = Sums([[0; ROW + 2]; 2]);
+    let mut sums = Sums::<4>::new();
     let mut clipped = 0u32;
     for p0 in (0..pixels).step_by(2 * pairs_per_chunk) {
         let n = (pixels - p0).min(2 * pairs_per_chunk);
@@ -193,16 +216,35 @@ pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Op
         {
             down.gather(p0 + 2 * q, dst);
         }
-        for o in (0..s.out_channels).step_by(2) {
-            let ch = Channels::new(layer, o);
-            down.weights(o, ch.two, w);
-            for (q, xs) in x.chunks_exact(2 * depth).take(n.div_ceil(2)).enumerate() {
-                sums.put(2 * q, 1, block(xs, w, ch.start()));
+        let pairs = || x.chunks_exact(2 * depth).take(n.div_ceil(2)).enumerate();
+        let mut o = 0;
+        while o < s.out_channels {
+            // Four channels a block while four are left, then two, then one.
+            let four = o + 4 <= s.out_channels;
+            let chs = [
+                Channels::new(layer, o),
+                Channels::new(layer, o + 2 * usize::from(four)),
+            ];
+            if four {
+                down.weights4(o, w);
+                let [[b0, b1], [b2, b3]] = chs.each_ref().map(|c| c.bias);
+                let start = [b0, b1, b2, b3, b0, b1, b2, b3];
+                for (q, xs) in pairs() {
+                    sums.put_quad_channels(2 * q, quad_block::<4>(w, xs, start));
+                }
+            } else {
+                let w = &mut w[..2 * depth];
+                down.weights(o, chs[0].two, w);
+                for (q, xs) in pairs() {
+                    sums.put(2 * q, 1, block(xs, w, chs[0].start()));
+                }
             }
-            for j in 0..1 + usize::from(ch.two) {
+            let count = if four { 4 } else { 1 + usize::from(chs[0].two) };
+            for j in 0..count {
                 let out = &mut output[(o + j) * pixels + p0..][..n];
-                clipped += sums.store(j, &ch, zp, out);
+                clipped += sums.store(j, chs[j / 2].requant[j % 2], zp, out);
             }
+            o += count;
         }
     }
     Some(u64::from(clipped))
@@ -350,6 +392,28 @@ impl Down<'_> {
         }
     }
 
+    /// Writes the weight pairs of output channels `o` to `o + 3` (all
+    /// present) to `dst[4 k + j]`, [`quad_block`]'s `a` for them.
+    #[inline]
+    fn weights4(&self, o: usize, dst: &mut [u32]) {
+        let s = &self.layer.shape;
+        let (kh, kw) = s.kernel;
+        let len = s.in_channels * kh * kw;
+        let f = |j: usize| &self.layer.weights[(o + j) * len..][..len];
+        if kw == 4 {
+            unpack_rows::<8>(f(0), f(1), dst);
+            unpack_rows::<8>(f(2), f(3), &mut dst[2..]);
+            return;
+        }
+        for j in 0..4 {
+            for (r, row) in f(j).chunks_exact(kw).enumerate() {
+                let a = short_word(row);
+                dst[8 * r + j] = sxtb16::<0>(a);
+                dst[8 * r + 4 + j] = sxtb16::<8>(a);
+            }
+        }
+    }
+
     /// Writes the weight pairs of output channels `o` and `o + 1` (zeros
     /// unless `two`) to `dst[2 k + j]`.
     #[inline]
@@ -364,7 +428,7 @@ impl Down<'_> {
             (f0, 0)
         };
         if kw == 4 && two {
-            unpack_rows(f0, f1, dst);
+            unpack_rows::<4>(f0, f1, dst);
             return;
         }
         let rows = f0.chunks_exact(kw).zip(f1.chunks_exact(kw));
@@ -472,7 +536,7 @@ trait Band {
         ch: &Channels,
         px: usize,
         n: usize,
-        sums: &mut Sums,
+        sums: &mut Sums<2>,
     );
 }
 
@@ -527,7 +591,7 @@ impl Band for Halves {
         ch: &Channels,
         px: usize,
         n: usize,
-        sums: &mut Sums,
+        sums: &mut Sums<2>,
     ) {
         let start = top * self.pw + col;
         for (j, x) in (px..n).step_by(4).enumerate() {
@@ -595,7 +659,7 @@ impl Band for Pairs {
         ch: &Channels,
         px: usize,
         n: usize,
-        sums: &mut Sums,
+        sums: &mut Sums<2>,
     ) {
         pair_row_with(
             self.stride,
@@ -626,7 +690,7 @@ macro_rules! pair_strides {
             w: &[u32],
             ch: &Channels,
             pixels: (usize, usize),
-            sums: &mut Sums,
+            sums: &mut Sums<2>,
         ) {
             match stride {
                 $($s => pair_row::<$s>(x, start, w, ch, pixels, sums),)*
@@ -639,9 +703,9 @@ macro_rules! pair_strides {
 pair_strides!(4 6 8 10 12 16 18 24 34 48 66 96 130 192 255);
 
 /// [`Band::row`] on a pair band of stride `S`, its first block at word
-/// `start`, for output columns `pixels = (px, n)`: a single channel's
-/// blocks of four pixels while four fit, then blocks of two, each kind in
-/// one call.
+/// `start`, for output columns `pixels = (px, n)`: blocks of four pixels
+/// while four fit (of both channels, [`quad_block`], or of a single one,
+/// [`pair_block4`]), then blocks of two.
 #[inline(never)]
 fn pair_row<const S: usize>(
     x: &[u32],
@@ -649,17 +713,22 @@ fn pair_row<const S: usize>(
     w: &[u32],
     ch: &Channels,
     (px, n): (usize, usize),
-    sums: &mut Sums,
+    sums: &mut Sums<2>,
 ) {
     // Four-pixel blocks at columns px + 8 j with px + 8 j + 6 < n.
-    let fours = if ch.two || n <= px + 6 {
-        0
+    let fours = if n <= px + 6 { 0 } else { (n - px - 7) / 8 + 1 };
+    if ch.two {
+        let [b0, b1] = ch.bias;
+        let acc = [b0, b0, b0, b0, b1, b1, b1, b1];
+        for j in 0..fours {
+            let block = quad_block::<S>(&x[start + 4 * j..], w, acc);
+            sums.put_quad_pixels(px + 8 * j, block);
+        }
     } else {
-        (n - px - 7) / 8 + 1
-    };
-    pair_block4::<S>(x, start, 4, w, ch.start(), fours, |j, acc| {
-        sums.put4(px + 8 * j, acc)
-    });
+        pair_block4::<S>(x, start, 4, w, ch.start(), fours, |j, acc| {
+            sums.put4(px + 8 * j, acc)
+        });
+    }
     // Then two-pixel blocks at columns i, i + 4, ... below n.
     let i = px + 8 * fours;
     let twos = n.saturating_sub(i).div_ceil(4);
@@ -680,7 +749,7 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
     let out_zp = layer.output_zero_point;
     let per_channel = kh * kw;
     let mut w = [0u32; UP_WEIGHTS];
-    let mut sums = Sums([[0; ROW + 2]; 2]);
+    let mut sums = Sums::<2>::new();
     let mut clipped = 0u32;
     // Per class row parity py: its kernel rows (upper, lower) if inside the
     // kernel, and the pair words per pixel.
@@ -765,7 +834,7 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
                         for j in 0..1 + usize::from(ch.two) {
                             let row = (o + j) * oh + 2 * y + py;
                             let out = &mut output[row * ow + x0..][..n];
-                            clipped += sums.store(j, &ch, out_zp, out);
+                            clipped += sums.store(j, ch.requant[j], out_zp, out);
                         }
                     }
                 }

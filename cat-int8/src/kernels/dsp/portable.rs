@@ -167,6 +167,39 @@ pub fn pair_block<const S: usize>(
     }
 }
 
+/// The 4 x 2 block: four words of `a` a row, rows `S` words apart, times the two words of
+/// `b` a row: for `k < b.len() / 2`, `i < 4` and `j < 2`,
+/// `acc[4 j + i] += sum over k of SMLAD(a[k S + i], b[2 k + j])`. A convolution's four
+/// output channels' weight pairs (`a`, `S = 4`) times two pixels' pairs (`b`), or four
+/// pixels of a pair band (`a`) times two channels' weight pairs (`b`).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::quad_block};
+/// let a = [pack(1, 2), pack(2, 3), pack(3, 4), pack(4, 5), pack(1, 1), 0, 0, 0, pack(0, 1)];
+/// let b = [pack(10, 100), pack(1, 0), pack(1, 1), pack(0, 0)];
+/// assert_eq!(
+///     quad_block::<5>(&a, &b, [0, 0, 0, 0, 0, 0, 0, 7]),
+///     [210, 320, 430, 541, 1, 2, 3, 11]
+/// );
+/// ```
+///
+/// # Panics
+/// If `b.len()` is odd or a read falls outside `a`.
+#[inline(always)]
+pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 8] {
+    assert!(b.len().is_multiple_of(2));
+    let mut acc = acc;
+    for (k, b) in b.chunks_exact(2).enumerate() {
+        let row = &a[k * S..][..4];
+        for (j, &b) in b.iter().enumerate() {
+            for (i, &a) in row.iter().enumerate() {
+                acc[4 * j + i] = smlad(a, b, acc[4 * j + i]);
+            }
+        }
+    }
+    acc
+}
+
 /// One channel, four pixels a block over a band of pair words, rows `S`
 /// words apart, for `blocks` blocks `step` words apart: for
 /// `k < w.len() / 2` and `i < 4`, `put(b, sums)` gets `sums[i] = acc[i] +
@@ -244,29 +277,35 @@ pub fn requantize_row(
     clipped
 }
 
-/// The weight pairs of two output channels' kernel rows of four bytes:
-/// for row `r` (words `r` of `f0` and `f1` as little-endian bytes `a`,
-/// `b`), `dst[4 r..4 r + 4] = [SXTB16(a), SXTB16(b), SXTB16(a, ROR 8),
-/// SXTB16(b, ROR 8)]`, as many rows as all three hold.
+/// The weight pairs of two output channels' kernel rows of four bytes,
+/// rows `STEP` words apart (4: two channels' pairs interleaved, [`block`]'s
+/// `w`; 8: two of four channels', [`quad_block`]'s `a`): for row `r` (words
+/// `r` of `f0` and `f1` as little-endian bytes `a`, `b`),
+/// `dst[STEP r..][..2] = [SXTB16(a), SXTB16(b)]` and
+/// `dst[STEP r + STEP / 2..][..2] = [SXTB16(a, ROR 8), SXTB16(b, ROR 8)]`, as
+/// many rows as all three hold.
 ///
 /// ```
 /// use cat_int8::kernels::dsp::{pack, portable::unpack_rows};
 /// let mut dst = [0u32; 4];
-/// unpack_rows(&[1, 2, 3, 0xFF], &[5, 6, 7, 8], &mut dst);
+/// unpack_rows::<4>(&[1, 2, 3, 0xFF], &[5, 6, 7, 8], &mut dst);
 /// assert_eq!(dst, [pack(1, 3), pack(5, 7), pack(2, -1), pack(6, 8)]);
+/// let mut dst = [0u32; 6];
+/// unpack_rows::<8>(&[1, 2, 3, 0xFF], &[5, 6, 7, 8], &mut dst);
+/// assert_eq!(dst, [pack(1, 3), pack(5, 7), 0, 0, pack(2, -1), pack(6, 8)]);
 /// ```
 #[inline(always)]
-pub fn unpack_rows(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+pub fn unpack_rows<const STEP: usize>(f0: &[u8], f1: &[u8], dst: &mut [u32]) {
+    const { assert!(STEP == 4 || STEP == 8, "rows 4 or 8 words apart") };
     let rows = f0.chunks_exact(4).zip(f1.chunks_exact(4));
-    for ((a, b), d) in rows.zip(dst.chunks_exact_mut(4)) {
+    for (r, (a, b)) in rows.enumerate() {
+        let Some(d) = dst.get_mut(STEP * r..STEP * r + STEP / 2 + 2) else {
+            break;
+        };
         let a = u32::from_le_bytes([a[0], a[1], a[2], a[3]]);
         let b = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        d.copy_from_slice(&[
-            sxtb16::<0>(a),
-            sxtb16::<0>(b),
-            sxtb16::<8>(a),
-            sxtb16::<8>(b),
-        ]);
+        d[..2].copy_from_slice(&[sxtb16::<0>(a), sxtb16::<0>(b)]);
+        d[STEP / 2..].copy_from_slice(&[sxtb16::<8>(a), sxtb16::<8>(b)]);
     }
 }
 
