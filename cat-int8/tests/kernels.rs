@@ -376,7 +376,7 @@ fn smlad_matches_the_instruction_definition() {
 fn dsp_instructions_match_their_definitions() {
     use cat_int8::kernels::dsp::portable::{
         band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-        quad_block, ssub16, sxtb16, unpack_columns, unpack_rows,
+        quad_block, quad_blocks, ssub16, sxtb16, unpack_columns, unpack_rows,
     };
     use cat_int8::kernels::dsp::{pack, smlad};
     // Bytes and halves taken apart by hand, the arithmetic in i64.
@@ -475,6 +475,37 @@ fn dsp_instructions_match_their_definitions() {
         };
         check(quad_block::<4>(&pairs, &b, acc), 4);
         check(quad_block::<9>(&pairs, &b, acc), 9);
+    }
+    // Blocks of them: three blocks, a 5 words on, b 2 on, rows of sums 32 words apart; the
+    // sums of both layouts where they belong, nothing else written.
+    let rows = 6;
+    let b: Vec<u32> = (0..2 * rows + 4).map(|_| rng.next_u64() as u32).collect();
+    let init = [9, -9, 1, 2, 3, 4, 5, 6];
+    for pixels in [true, false] {
+        let mut out = [i32::MIN; 128];
+        if pixels {
+            quad_blocks::<4, 32, true>(&pairs, 5, &b, 2, rows, 3, &init, &mut out);
+        } else {
+            quad_blocks::<4, 32, false>(&pairs, 5, &b, 2, rows, 3, &init, &mut out);
+        }
+        let mut written = 0;
+        for (n, j, i) in
+            (0..3).flat_map(|n| (0..2).flat_map(move |j| (0..4).map(move |i| (n, j, i))))
+        {
+            let terms = &mut (0..rows).map(|k| (pairs[5 * n + 4 * k + i], b[2 * n + 2 * k + j]));
+            let at = if pixels {
+                8 * n + 32 * j + 2 * i
+            } else {
+                2 * n + 32 * i + j
+            };
+            assert_eq!(out[at], dot(init[4 * j + i], terms), "{pixels} {n} {j} {i}");
+            written += 1;
+        }
+        assert_eq!(
+            out.iter().filter(|&&v| v != i32::MIN).count(),
+            written,
+            "{pixels}"
+        );
     }
     // The weights' unpacking: bytes taken apart by hand.
     let bytes: Vec<u8> = (0..96).map(|_| rng.next_u64() as u8).collect();

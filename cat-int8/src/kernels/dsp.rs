@@ -108,12 +108,12 @@ mod asm;
 #[cfg(cat_int8_dsp_asm)]
 pub use asm::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    quad_block, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_block, quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    quad_block, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_block, quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 
 #[cfg(all(cat_int8_dsp_asm, target_abi = "eabihf"))]

@@ -401,22 +401,131 @@ pub fn pair_block<const S: usize>(
     );
 }
 
-/// One step of [`quad_block`]: the two `b` words (the second into `r7`), `a`'s words 2 and 3,
-/// their four `SMLAD`s, then words 0 and 1 and the next row (`{st}` bytes on), theirs.
+/// One step of [`quad_block`] and [`quad_blocks`] on the registers named: the two `b` words,
+/// `a`'s words 2 and 3, their four `SMLAD`s, then words 0 and 1 and the next row (`{st}`
+/// bytes on), theirs; accumulator `4 j + i` gains `a` word `i` times `b` word `j`.
 macro_rules! quad_step {
-    () => {
+    ($pa:literal, $pb:literal, $a0:literal, $a1:literal, $b0:literal, $b1:literal,
+     [$s0:literal, $s1:literal, $s2:literal, $s3:literal,
+      $s4:literal, $s5:literal, $s6:literal, $s7:literal]) => {
         concat!(
-            "ldrd {b0}, r7, [{pb}], #8\n",
-            "ldrd {a0}, {a1}, [{pa}, #8]\n",
-            "smlad {s2}, {a0}, {b0}, {s2}\n",
-            "smlad {s3}, {a1}, {b0}, {s3}\n",
-            "smlad {s6}, {a0}, r7, {s6}\n",
-            "smlad {s7}, {a1}, r7, {s7}\n",
-            "ldrd {a0}, {a1}, [{pa}], #{st}\n",
-            "smlad {s0}, {a0}, {b0}, {s0}\n",
-            "smlad {s1}, {a1}, {b0}, {s1}\n",
-            "smlad {s4}, {a0}, r7, {s4}\n",
-            "smlad {s5}, {a1}, r7, {s5}\n",
+            "ldrd ",
+            $b0,
+            ", ",
+            $b1,
+            ", [",
+            $pb,
+            "], #8\n",
+            "ldrd ",
+            $a0,
+            ", ",
+            $a1,
+            ", [",
+            $pa,
+            ", #8]\n",
+            "smlad ",
+            $s2,
+            ", ",
+            $a0,
+            ", ",
+            $b0,
+            ", ",
+            $s2,
+            "\n",
+            "smlad ",
+            $s3,
+            ", ",
+            $a1,
+            ", ",
+            $b0,
+            ", ",
+            $s3,
+            "\n",
+            "smlad ",
+            $s6,
+            ", ",
+            $a0,
+            ", ",
+            $b1,
+            ", ",
+            $s6,
+            "\n",
+            "smlad ",
+            $s7,
+            ", ",
+            $a1,
+            ", ",
+            $b1,
+            ", ",
+            $s7,
+            "\n",
+            "ldrd ",
+            $a0,
+            ", ",
+            $a1,
+            ", [",
+            $pa,
+            "], #{st}\n",
+            "smlad ",
+            $s0,
+            ", ",
+            $a0,
+            ", ",
+            $b0,
+            ", ",
+            $s0,
+            "\n",
+            "smlad ",
+            $s1,
+            ", ",
+            $a1,
+            ", ",
+            $b0,
+            ", ",
+            $s1,
+            "\n",
+            "smlad ",
+            $s4,
+            ", ",
+            $a0,
+            ", ",
+            $b1,
+            ", ",
+            $s4,
+            "\n",
+            "smlad ",
+            $s5,
+            ", ",
+            $a1,
+            ", ",
+            $b1,
+            ", ",
+            $s5,
+            "\n",
+        )
+    };
+    // The operands of [`quad_block`].
+    (operands) => {
+        quad_step!(
+            "{pa}",
+            "{pb}",
+            "{a0}",
+            "{a1}",
+            "{b0}",
+            "r7",
+            ["{s0}", "{s1}", "{s2}", "{s3}", "{s4}", "{s5}", "{s6}", "{s7}"]
+        )
+    };
+    // The fixed registers of [`quad_blocks`].
+    (fixed) => {
+        quad_step!(
+            "r10",
+            "r11",
+            "r12",
+            "lr",
+            "r6",
+            "r7",
+            ["r0", "r1", "r2", "r3", "r4", "r5", "r8", "r9"]
         )
     };
 }
@@ -457,33 +566,33 @@ pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 
             // N: bit 0 of the count, C: bit 1.
             "lsls {a0}, {a0}, #31",
             "bpl 2f",
-            quad_step!(),
+            quad_step!(operands),
             "2:",
             "bcc 3f",
-            quad_step!(),
-            quad_step!(),
+            quad_step!(operands),
+            quad_step!(operands),
             "3:",
             "ldr {a0}, [sp]",
             "subs {a0}, {a0}, {pb}",
             "beq 5f",
             "tst {a0}, #32",
             "beq 4f",
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
             "ldr {a0}, [sp]",
             "cmp {a0}, {pb}",
             "beq 5f",
             "4:",
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
-            quad_step!(),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
+            quad_step!(operands),
             "ldr {a0}, [sp]",
             "cmp {a0}, {pb}",
             "bne 4b",
@@ -508,6 +617,156 @@ pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 
         );
     }
     [s0, s1, s2, s3, s4, s5, s6, s7]
+}
+
+/// [`quad_blocks`]' stores of a block's sums at `{o0}` to `{o7}` bytes from `r12`.
+macro_rules! quad_stores {
+    () => {
+        concat!(
+            "str r0, [r12, #{o0}]\n",
+            "str r1, [r12, #{o1}]\n",
+            "str r2, [r12, #{o2}]\n",
+            "str r3, [r12, #{o3}]\n",
+            "str r4, [r12, #{o4}]\n",
+            "str r5, [r12, #{o5}]\n",
+            "str r8, [r12, #{o6}]\n",
+            "str r9, [r12, #{o7}]\n",
+        )
+    };
+}
+
+/// Blocks of [`quad_block`] in one loop: [`super::portable::quad_blocks`]. Where the rows
+/// are a non-zero multiple of eight (every layer of the shipped models), the block loop is
+/// assembly too, on fixed registers (the accumulators `r0`-`r5`, `r8`, `r9`, loaded from
+/// `init` by one `LDM`; `r6` and `r7`, which `asm!` cannot hand out, saved on the stack),
+/// with the loop's own values (the end of a block's `b`, the output, the count, both
+/// pointers and their steps) on the stack: about 30 instructions a block besides its
+/// steps, against about 60 to 110 for a [`quad_block`] call among the compiler's
+/// registers. Other row counts take [`quad_block`] block by block.
+///
+/// # Panics
+/// If a read or write would fall outside `a`, `b` or `out`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn quad_blocks<const S: usize, const R: usize, const PIXELS: bool>(
+    a: &[u32],
+    da: usize,
+    b: &[u32],
+    db: usize,
+    rows: usize,
+    blocks: usize,
+    init: &[i32; 8],
+    out: &mut [i32],
+) {
+    use super::portable::{quad_offset, quad_out_step};
+    const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
+    const {
+        assert!(
+            4 * quad_offset::<R, PIXELS>(7) < 4096,
+            "STR offsets below 4096 bytes"
+        )
+    };
+    if blocks == 0 {
+        return;
+    }
+    if rows == 0 || !rows.is_multiple_of(8) {
+        for n in 0..blocks {
+            let sums = quad_block::<S>(&a[n * da..], &b[n * db..][..2 * rows], *init);
+            let out = &mut out[n * quad_out_step::<PIXELS>()..];
+            for (k, v) in sums.into_iter().enumerate() {
+                out[quad_offset::<R, PIXELS>(k)] = v;
+            }
+        }
+        return;
+    }
+    let last = blocks - 1;
+    let fits = |len: usize, step: usize, extent: Option<usize>| {
+        last.checked_mul(step)
+            .zip(extent)
+            .and_then(|(v, e)| v.checked_add(e))
+            .is_some_and(|end| end <= len)
+    };
+    assert!(fits(
+        a.len(),
+        da,
+        (rows - 1).checked_mul(S).and_then(|v| v.checked_add(4))
+    ));
+    assert!(fits(b.len(), db, rows.checked_mul(2)));
+    let widest = [0, 1, 2, 3, 4, 5, 6, 7].map(quad_offset::<R, PIXELS>);
+    let widest = widest.iter().max().map(|&w| w + 1);
+    assert!(fits(out.len(), quad_out_step::<PIXELS>(), widest));
+    // SAFETY: `blocks` blocks; block `n` reads words `n da + k S .. n da + k S + 4` of `a`
+    // and `n db + 2 k`, `n db + 2 k + 1` of `b` for `k < rows` and writes word
+    // `n quad_out_step + quad_offset(j)` of `out` for `j < 8`, all inside (checked above),
+    // all word-aligned (`LDRD`, `STR`, `LDM`); `init` is eight words. The loop runs
+    // `rows / 8` passes of eight steps a block (`rows` a non-zero multiple of eight). `r6`
+    // and `r7`, which `asm!` cannot hand out, are saved on the stack first and restored
+    // last with the stack pointer; between, the stack holds the loop's eight values. It
+    // declares every other register it changes.
+    unsafe {
+        asm!(
+            "push {{r6, r7}}",
+            // [sp]: end of the block's b, out, blocks left, a, b, init, a step, b step.
+            "push {{r0-r5, r8, r9}}",
+            "2:",
+            "ldr lr, [sp, #20]",
+            "ldm lr, {{r0-r5, r8, r9}}",
+            "ldr r10, [sp, #12]",
+            "ldr r11, [sp, #16]",
+            "3:",
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            quad_step!(fixed),
+            "ldr r12, [sp]",
+            "cmp r11, r12",
+            "bne 3b",
+            "ldr r12, [sp, #4]",
+            quad_stores!(),
+            "add r12, r12, #{ostep}",
+            "str r12, [sp, #4]",
+            "ldrd r10, r11, [sp, #12]",
+            "ldrd r12, lr, [sp, #24]",
+            "add r10, r10, r12",
+            "add r11, r11, lr",
+            "strd r10, r11, [sp, #12]",
+            "ldr r12, [sp]",
+            "add r12, r12, lr",
+            "str r12, [sp]",
+            "ldr r12, [sp, #8]",
+            "subs r12, r12, #1",
+            "str r12, [sp, #8]",
+            "bne 2b",
+            "add sp, sp, #32",
+            "pop {{r6, r7}}",
+            st = const 4 * S,
+            ostep = const 4 * quad_out_step::<PIXELS>(),
+            o0 = const 4 * quad_offset::<R, PIXELS>(0),
+            o1 = const 4 * quad_offset::<R, PIXELS>(1),
+            o2 = const 4 * quad_offset::<R, PIXELS>(2),
+            o3 = const 4 * quad_offset::<R, PIXELS>(3),
+            o4 = const 4 * quad_offset::<R, PIXELS>(4),
+            o5 = const 4 * quad_offset::<R, PIXELS>(5),
+            o6 = const 4 * quad_offset::<R, PIXELS>(6),
+            o7 = const 4 * quad_offset::<R, PIXELS>(7),
+            inout("r0") b.as_ptr().wrapping_add(2 * rows) => _,
+            inout("r1") out.as_mut_ptr() => _,
+            inout("r2") blocks => _,
+            inout("r3") a.as_ptr() => _,
+            inout("r4") b.as_ptr() => _,
+            inout("r5") init.as_ptr() => _,
+            inout("r8") 4 * da => _,
+            inout("r9") 4 * db => _,
+            out("r10") _,
+            out("r11") _,
+            out("r12") _,
+            out("lr") _,
+        );
+    }
 }
 
 /// One channel's blocks of four pixels over a band of pair words:

@@ -21,7 +21,7 @@
 //!   else one of `i16` rows ([`Halves`], [`band_block`]).
 
 use super::{
-    band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, quad_block,
+    band_block, block, gather_columns, gather_rows, pack, pair_block, pair_block4, quad_blocks,
     requantize_row, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 use crate::config::StageKind;
@@ -107,24 +107,6 @@ impl<const C: usize> Sums<C> {
     fn put4(&mut self, i: usize, acc: [i32; 4]) {
         for (k, v) in acc.into_iter().enumerate() {
             self.0[0][i + 2 * k] = v;
-        }
-    }
-
-    /// Keeps a [`quad_block`] of four pixels and two channels as pixels
-    /// `i`, `i + 2`, `i + 4` and `i + 6` of channels 0 and 1.
-    #[inline(always)]
-    fn put_quad_pixels(&mut self, i: usize, acc: [i32; 8]) {
-        for (k, v) in acc.into_iter().enumerate() {
-            self.0[k / 4][i + 2 * (k % 4)] = v;
-        }
-    }
-
-    /// Keeps a [`quad_block`] of four channels and two pixels as pixels `i`
-    /// and `i + 1` of channels 0 to 3.
-    #[inline(always)]
-    fn put_quad_channels(&mut self, i: usize, acc: [i32; 8]) {
-        for (k, v) in acc.into_iter().enumerate() {
-            self.0[k % 4][i + k / 4] = v;
         }
     }
 
@@ -229,9 +211,17 @@ pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Op
                 down.weights4(o, w);
                 let [[b0, b1], [b2, b3]] = chs.each_ref().map(|c| c.bias);
                 let start = [b0, b1, b2, b3, b0, b1, b2, b3];
-                for (q, xs) in pairs() {
-                    sums.put_quad_channels(2 * q, quad_block::<4>(w, xs, start));
-                }
+                let out = sums.0.as_flattened_mut();
+                quad_blocks::<4, { ROW + 2 }, false>(
+                    w,
+                    0,
+                    x,
+                    2 * depth,
+                    depth,
+                    n.div_ceil(2),
+                    &start,
+                    out,
+                );
             } else {
                 let w = &mut w[..2 * depth];
                 down.weights(o, chs[0].two, w);
@@ -720,10 +710,8 @@ fn pair_row<const S: usize>(
     if ch.two {
         let [b0, b1] = ch.bias;
         let acc = [b0, b0, b0, b0, b1, b1, b1, b1];
-        for j in 0..fours {
-            let block = quad_block::<S>(&x[start + 4 * j..], w, acc);
-            sums.put_quad_pixels(px + 8 * j, block);
-        }
+        let out = &mut sums.0.as_flattened_mut()[px..];
+        quad_blocks::<S, { ROW + 2 }, true>(&x[start..], 4, w, 0, w.len() / 2, fours, &acc, out);
     } else {
         pair_block4::<S>(x, start, 4, w, ch.start(), fours, |j, acc| {
             sums.put4(px + 8 * j, acc)

@@ -200,6 +200,69 @@ pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 
     acc
 }
 
+/// Where [`quad_blocks`] keeps sum `k` of a block, in words from the block's
+/// first output: four pixels two words apart in each of two rows `R` words
+/// apart (`PIXELS`: sum `4 j + i` is pixel `i` of channel `j`), or two
+/// pixels one word apart in each of four rows (sum `4 j + i` is pixel `j`
+/// of channel `i`).
+pub const fn quad_offset<const R: usize, const PIXELS: bool>(k: usize) -> usize {
+    if PIXELS {
+        R * (k / 4) + 2 * (k % 4)
+    } else {
+        R * (k % 4) + k / 4
+    }
+}
+
+/// The output words a [`quad_blocks`] block spans: blocks are this many
+/// words apart (8 pixels or 2).
+pub const fn quad_out_step<const PIXELS: bool>() -> usize {
+    if PIXELS {
+        8
+    } else {
+        2
+    }
+}
+
+/// `blocks` [`quad_block`]s of `rows` rows each from the same starting sums
+/// `init`: block `n` multiplies `a[n da..]` by `b[n db..][..2 rows]` and
+/// keeps its sum `k` at `out[n quad_out_step + quad_offset(k)]`
+/// ([`quad_offset`]: four pixels of two channels, or two pixels of four,
+/// rows `R` words apart).
+///
+/// ```
+/// use cat_int8::kernels::dsp::{pack, portable::quad_blocks};
+/// let a = [pack(1, 0), pack(2, 0), pack(3, 0), pack(4, 0), pack(5, 0), pack(6, 0)];
+/// let b = [pack(10, 0), pack(100, 0)];
+/// let mut out = [0; 32];
+/// quad_blocks::<4, 16, true>(&a, 2, &b, 0, 1, 2, &[0, 0, 0, 0, 0, 0, 0, 1], &mut out);
+/// assert_eq!(out[..8], [10, 0, 20, 0, 30, 0, 40, 0]);
+/// assert_eq!(out[8..16], [30, 0, 40, 0, 50, 0, 60, 0]);
+/// assert_eq!(out[16..24], [100, 0, 200, 0, 300, 0, 401, 0]);
+/// ```
+///
+/// # Panics
+/// If a read or write falls outside `a`, `b` or `out`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn quad_blocks<const S: usize, const R: usize, const PIXELS: bool>(
+    a: &[u32],
+    da: usize,
+    b: &[u32],
+    db: usize,
+    rows: usize,
+    blocks: usize,
+    init: &[i32; 8],
+    out: &mut [i32],
+) {
+    for n in 0..blocks {
+        let sums = quad_block::<S>(&a[n * da..], &b[n * db..][..2 * rows], *init);
+        let out = &mut out[n * quad_out_step::<PIXELS>()..];
+        for (k, v) in sums.into_iter().enumerate() {
+            out[quad_offset::<R, PIXELS>(k)] = v;
+        }
+    }
+}
+
 /// One channel, four pixels a block over a band of pair words, rows `S`
 /// words apart, for `blocks` blocks `step` words apart: for
 /// `k < w.len() / 2` and `i < 4`, `put(b, sums)` gets `sums[i] = acc[i] +
