@@ -111,17 +111,7 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want || got34 != want34 {
             return Err("pair_block4");
         }
-        // quad_block: 0 to 15 rows 4 words apart, 0 to 4 rows 34 apart, any start.
         let acc8 = [0; 8].map(|_: i32| operand(&mut rng) as i32);
-        let (rows, start) = (round % 16, (rng.next_u64() % 90) as usize);
-        let (a, b) = (&pairs[start..], &x[..2 * rows]);
-        if dsp::quad_block::<4>(a, b, acc8) != portable::quad_block::<4>(a, b, acc8) {
-            return Err("quad_block");
-        }
-        let (a, b) = (&pairs[start34..], &x[..2 * (round % 5)]);
-        if dsp::quad_block::<34>(a, b, acc8) != portable::quad_block::<34>(a, b, acc8) {
-            return Err("quad_block 34");
-        }
         // quad_blocks: 1 to 3 blocks of 8 or 16 rows (the assembly loop) or of 0 to 15 (block
         // by block), both layouts, steps of 0 to 5 words.
         let rows = [8, 16, round % 16][round % 3];
@@ -217,7 +207,7 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want {
             return Err("gather_rows");
         }
-        count += 13;
+        count += 11;
     }
     Ok(count)
 }

@@ -14,7 +14,7 @@
 //!   layout, once per chunk of pixels (a window of input rows), straight
 //!   from the blob's int8 words;
 //! * a 4 x 2 register block runs over the whole reduction with its eight
-//!   accumulators in registers ([`quad_block`]): four output channels of two
+//!   accumulators in registers ([`quad_blocks`]): four output channels of two
 //!   pixels in a convolution, four pixels of two channels in a transposed
 //!   one. Per pair of taps it loads four words of one side and two of the
 //!   other (three `LDRD`s) and does eight `SMLAD`s (sixteen
@@ -64,12 +64,15 @@
 //!
 //! # Cost
 //!
-//! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT's
-//! 4 x 4 convolutions take about 1.33 instructions per multiply-accumulate
-//! and its 4 x 4 transposed convolutions about 1.16, gathering, unpacking and
-//! requantization included (the block loops themselves 0.75), against about
-//! 6 for the optimised portable backend and 25 for the scalar reference, and
-//! the normalisations 2.2 M instructions a frame;
+//! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT
+//! takes 20.25 M instructions a frame (1.26 per multiply-accumulate): its
+//! 4 x 4 convolutions about 1.19 instructions per multiply-accumulate and its
+//! 4 x 4 transposed convolutions about 1.04, gathering, unpacking and
+//! requantization included (the 4 x 2 block loop itself 0.71 per product it
+//! computes, the taps in the padding among them), against about 6 for the
+//! optimised portable backend and 25 for the scalar reference, and the
+//! normalisations 2.2 M instructions a frame (with 2 x 2 blocks throughout
+//! the CAT took 22.3 M, 1.39 per multiply-accumulate);
 //! `cargo test -p tests --test cortex_m7 -- --nocapture` prints the counts
 //! by layer type.
 //!
@@ -108,12 +111,12 @@ mod asm;
 #[cfg(cat_int8_dsp_asm)]
 pub use asm::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    quad_block, quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 #[cfg(not(cat_int8_dsp_asm))]
 pub use portable::{
     band_block, block, gather_columns, gather_rows, moments_words, pair_block, pair_block4,
-    quad_block, quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
+    quad_blocks, requantize_row, smlad, ssub16, sxtb16, unpack_columns, unpack_rows,
 };
 
 #[cfg(all(cat_int8_dsp_asm, target_abi = "eabihf"))]

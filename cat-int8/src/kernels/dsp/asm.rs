@@ -23,12 +23,14 @@
 //!   pixel words are two unaligned `LDR`s from a strided band), plus 2 a pass
 //!   of four steps. They only read memory (`readonly, nostack`), within the
 //!   slices they are given (checked before the loop).
-//! * [`quad_block`], the 4 x 2 block that most of the work runs in, needs
-//!   fourteen registers (eight accumulators, four operands, two pointers):
-//!   it takes the one `asm!` does not hand out, `r7`, saved on the stack
-//!   around the loop, and keeps its end pointer there too (compared once a
-//!   pass of eight steps). 11 instructions per step of sixteen
-//!   multiply-accumulates (three `LDRD`s, eight `SMLAD`s), plus 3 a pass.
+//! * [`quad_blocks`], the 4 x 2 blocks that most of the work runs in, needs
+//!   fourteen registers (eight accumulators, four operands, two pointers),
+//!   two more than `asm!` hands out: it runs on fixed registers, `r6` and
+//!   `r7` saved on the stack around it, its own loop's values (pointers,
+//!   steps, count, the output) kept on the stack. 11 instructions per step
+//!   of sixteen multiply-accumulates (three `LDRD`s, eight `SMLAD`s), plus 3
+//!   a pass of eight steps and about 30 a block (the sums loaded by one
+//!   `LDM`, stored by eight `STR`s). It writes only the sums and its stack.
 //! * [`gather_columns`], [`gather_rows`], [`unpack_rows`], [`unpack_columns`],
 //!   [`moments_words`] and [`requantize_row`] are the loops around them that
 //!   the compiler spilled or bounds-checked at about twice the instructions:
@@ -401,7 +403,7 @@ pub fn pair_block<const S: usize>(
     );
 }
 
-/// One step of [`quad_block`] and [`quad_blocks`] on the registers named: the two `b` words,
+/// One step of [`quad_blocks`] on the registers named: the two `b` words,
 /// `a`'s words 2 and 3, their four `SMLAD`s, then words 0 and 1 and the next row (`{st}`
 /// bytes on), theirs; accumulator `4 j + i` gains `a` word `i` times `b` word `j`.
 macro_rules! quad_step {
@@ -504,18 +506,6 @@ macro_rules! quad_step {
             "\n",
         )
     };
-    // The operands of [`quad_block`].
-    (operands) => {
-        quad_step!(
-            "{pa}",
-            "{pb}",
-            "{a0}",
-            "{a1}",
-            "{b0}",
-            "r7",
-            ["{s0}", "{s1}", "{s2}", "{s3}", "{s4}", "{s5}", "{s6}", "{s7}"]
-        )
-    };
     // The fixed registers of [`quad_blocks`].
     (fixed) => {
         quad_step!(
@@ -528,95 +518,6 @@ macro_rules! quad_step {
             ["r0", "r1", "r2", "r3", "r4", "r5", "r8", "r9"]
         )
     };
-}
-
-/// The 4 x 2 block: [`super::portable::quad_block`]. Eight accumulators, four operands and
-/// two pointers take fourteen registers, one more than `asm!` hands out: the loop saves
-/// `r7` on the stack and uses it for the second `b` word, and keeps its end (the address
-/// past the last `b` word) there, compared once a pass of eight steps. 11 instructions a
-/// step of sixteen multiply-accumulates, plus 3 a pass.
-///
-/// # Panics
-/// If `b.len()` is odd or a read would fall outside `a`.
-#[inline(always)]
-pub fn quad_block<const S: usize>(a: &[u32], b: &[u32], acc: [i32; 8]) -> [i32; 8] {
-    const { assert!(S >= 4 && S <= 255, "LDRD steps at most 1020 bytes") };
-    let rows = b.len() / 2;
-    assert!(b.len().is_multiple_of(2));
-    if rows == 0 {
-        return acc;
-    }
-    assert!((rows - 1)
-        .checked_mul(S)
-        .is_some_and(|v| v.checked_add(4).is_some_and(|end| end <= a.len())));
-    let [mut s0, mut s1, mut s2, mut s3, mut s4, mut s5, mut s6, mut s7] = acc;
-    // SAFETY: the steps run `rows` times in all (`rows % 2`, then `rows & 2`, then
-    // `rows & 4` steps, then eight a pass until the `b` pointer reaches its end); step `k`
-    // reads words `k S .. k S + 4` of `a` (inside: checked above) and words `2 k` and
-    // `2 k + 1` of `b`, all word-aligned as `LDRD` needs. `r7`, which `asm!` cannot hand
-    // out (the frame pointer), is saved on the stack first and restored last, and the
-    // stack pointer with it; between, the stack holds the end pointer. `SMLAD` and `LDRD`
-    // leave the N and C flags that pick the first steps alone. It writes no memory but its
-    // own stack and declares every register it changes.
-    unsafe {
-        asm!(
-            "push {{r7}}",
-            "add {a1}, {pb}, {a0}, lsl #3",
-            "push {{{a1}}}",
-            // N: bit 0 of the count, C: bit 1.
-            "lsls {a0}, {a0}, #31",
-            "bpl 2f",
-            quad_step!(operands),
-            "2:",
-            "bcc 3f",
-            quad_step!(operands),
-            quad_step!(operands),
-            "3:",
-            "ldr {a0}, [sp]",
-            "subs {a0}, {a0}, {pb}",
-            "beq 5f",
-            "tst {a0}, #32",
-            "beq 4f",
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            "ldr {a0}, [sp]",
-            "cmp {a0}, {pb}",
-            "beq 5f",
-            "4:",
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            quad_step!(operands),
-            "ldr {a0}, [sp]",
-            "cmp {a0}, {pb}",
-            "bne 4b",
-            "5:",
-            "add sp, sp, #4",
-            "pop {{r7}}",
-            pa = inout(reg) a.as_ptr() => _,
-            pb = inout(reg) b.as_ptr() => _,
-            st = const 4 * S,
-            a0 = inout(reg) rows => _,
-            a1 = out(reg) _,
-            b0 = out(reg) _,
-            s0 = inout(reg) s0,
-            s1 = inout(reg) s1,
-            s2 = inout(reg) s2,
-            s3 = inout(reg) s3,
-            s4 = inout(reg) s4,
-            s5 = inout(reg) s5,
-            s6 = inout(reg) s6,
-            s7 = inout(reg) s7,
-            options(readonly),
-        );
-    }
-    [s0, s1, s2, s3, s4, s5, s6, s7]
 }
 
 /// [`quad_blocks`]' stores of a block's sums at `{o0}` to `{o7}` bytes from `r12`.
@@ -635,14 +536,16 @@ macro_rules! quad_stores {
     };
 }
 
-/// Blocks of [`quad_block`] in one loop: [`super::portable::quad_blocks`]. Where the rows
-/// are a non-zero multiple of eight (every layer of the shipped models), the block loop is
-/// assembly too, on fixed registers (the accumulators `r0`-`r5`, `r8`, `r9`, loaded from
+/// Blocks of [`super::portable::quad_block`] in one assembly loop:
+/// [`super::portable::quad_blocks`] where the rows are a non-zero multiple of eight (every
+/// layer of the shipped models; other counts run the portable code). Eight accumulators,
+/// four operands and two pointers take fourteen registers, two more than `asm!` hands out;
+/// the loop runs on fixed registers (the accumulators `r0`-`r5`, `r8`, `r9`, loaded from
 /// `init` by one `LDM`; `r6` and `r7`, which `asm!` cannot hand out, saved on the stack),
 /// with the loop's own values (the end of a block's `b`, the output, the count, both
-/// pointers and their steps) on the stack: about 30 instructions a block besides its
-/// steps, against about 60 to 110 for a [`quad_block`] call among the compiler's
-/// registers. Other row counts take [`quad_block`] block by block.
+/// pointers and their steps) on the stack. 11 instructions per step of sixteen
+/// multiply-accumulates (three `LDRD`s, eight `SMLAD`s), 3 a pass of eight steps and
+/// about 30 a block (against 60 to 110 for a block among the compiler's registers).
 ///
 /// # Panics
 /// If a read or write would fall outside `a`, `b` or `out`.
@@ -670,13 +573,8 @@ pub fn quad_blocks<const S: usize, const R: usize, const PIXELS: bool>(
         return;
     }
     if rows == 0 || !rows.is_multiple_of(8) {
-        for n in 0..blocks {
-            let sums = quad_block::<S>(&a[n * da..], &b[n * db..][..2 * rows], *init);
-            let out = &mut out[n * quad_out_step::<PIXELS>()..];
-            for (k, v) in sums.into_iter().enumerate() {
-                out[quad_offset::<R, PIXELS>(k)] = v;
-            }
-        }
+        // Plain Rust (no layer of the shipped models comes here).
+        super::portable::quad_blocks::<S, R, PIXELS>(a, da, b, db, rows, blocks, init, out);
         return;
     }
     let last = blocks - 1;

@@ -2,7 +2,7 @@
 //! the pairs and the reasons).
 //!
 //! Both run register blocks whose accumulators stay in registers over the
-//! whole reduction: the 4 x 2 [`quad_block`] where four channels (or
+//! whole reduction: the 4 x 2 [`quad_blocks`] where four channels (or
 //! pixels) are left, else the 2 x 2 block (two pixels, two channels), the
 //! weights unpacked once into `i16` pairs interleaved by channel (`w[k][j]`
 //! at `4 k + j` for four channels, `2 k + j` for two).
@@ -10,12 +10,12 @@
 //! * Down: the centred input pairs of a chunk of output pixels are gathered
 //!   into the scratch, interleaved by pixel (`x[q][k][i]` at
 //!   `(q depth + k) 2 + i` for pixel pair `q`), then every four channels run
-//!   over them ([`quad_block`], the weights its `a`), the channels left
+//!   over them ([`quad_blocks`], the weights its `a`), the channels left
 //!   two at a time ([`block`]).
 //! * Up: a window of input rows is centred into a band in (row, channel)
 //!   order; an output pixel's reduction is then `2 C` consecutive band rows
 //!   at one column, which the block reads in place: a band of pair words
-//!   ([`Pairs`]; four pixels of two channels a block, [`quad_block`], or of a
+//!   ([`Pairs`]; four pixels of two channels a block, [`quad_blocks`], or of a
 //!   single channel, [`pair_block4`], then two pixels, [`pair_block`]) where
 //!   a row fits one of [`PAIR_STRIDES`] and two rows of every channel fit,
 //!   else one of `i16` rows ([`Halves`], [`band_block`]).
@@ -50,6 +50,13 @@ pub const UP_WEIGHTS: usize = 2048;
 /// Most output pixels whose accumulators one pass keeps (2 KiB for two
 /// channels) before requantizing them.
 const ROW: usize = 256;
+
+/// Whether a reduction of `rows` pair rows runs in [`quad_blocks`]'
+/// assembly loop (a non-zero multiple of eight; everywhere else the 2 x 2
+/// blocks are the faster).
+fn quad_rows(rows: usize) -> bool {
+    rows > 0 && rows.is_multiple_of(8)
+}
 
 /// A pair of output channels: biases and requantizations (the second a copy
 /// of the first, unused, when `o` is the last channel).
@@ -201,8 +208,9 @@ pub(super) fn conv(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Op
         let pairs = || x.chunks_exact(2 * depth).take(n.div_ceil(2)).enumerate();
         let mut o = 0;
         while o < s.out_channels {
-            // Four channels a block while four are left, then two, then one.
-            let four = o + 4 <= s.out_channels;
+            // Four channels a block while four are left (and the reduction
+            // suits quad_blocks' loop), then two, then one.
+            let four = o + 4 <= s.out_channels && quad_rows(depth);
             let chs = [
                 Channels::new(layer, o),
                 Channels::new(layer, o + 2 * usize::from(four)),
@@ -383,7 +391,7 @@ impl Down<'_> {
     }
 
     /// Writes the weight pairs of output channels `o` to `o + 3` (all
-    /// present) to `dst[4 k + j]`, [`quad_block`]'s `a` for them.
+    /// present) to `dst[4 k + j]`, [`quad_blocks`]' `a` for them.
     #[inline]
     fn weights4(&self, o: usize, dst: &mut [u32]) {
         let s = &self.layer.shape;
@@ -694,7 +702,7 @@ pair_strides!(4 6 8 10 12 16 18 24 34 48 66 96 130 192 255);
 
 /// [`Band::row`] on a pair band of stride `S`, its first block at word
 /// `start`, for output columns `pixels = (px, n)`: blocks of four pixels
-/// while four fit (of both channels, [`quad_block`], or of a single one,
+/// while four fit (of both channels, [`quad_blocks`], or of a single one,
 /// [`pair_block4`]), then blocks of two.
 #[inline(never)]
 fn pair_row<const S: usize>(
@@ -705,9 +713,15 @@ fn pair_row<const S: usize>(
     (px, n): (usize, usize),
     sums: &mut Sums<2>,
 ) {
-    // Four-pixel blocks at columns px + 8 j with px + 8 j + 6 < n.
-    let fours = if n <= px + 6 { 0 } else { (n - px - 7) / 8 + 1 };
-    if ch.two {
+    // Four-pixel blocks at columns px + 8 j with px + 8 j + 6 < n (of two
+    // channels where the reduction suits quad_blocks' loop).
+    let quad = ch.two && quad_rows(w.len() / 2);
+    let fours = if n <= px + 6 || (ch.two && !quad) {
+        0
+    } else {
+        (n - px - 7) / 8 + 1
+    };
+    if quad {
         let [b0, b1] = ch.bias;
         let acc = [b0, b0, b0, b0, b1, b1, b1, b1];
         let out = &mut sums.0.as_flattened_mut()[px..];

@@ -342,7 +342,7 @@ pub fn requantize_row(
 
 /// The weight pairs of two output channels' kernel rows of four bytes,
 /// rows `STEP` words apart (4: two channels' pairs interleaved, [`block`]'s
-/// `w`; 8: two of four channels', [`quad_block`]'s `a`): for row `r` (words
+/// `w`; 8: two of four channels', [`quad_blocks`]' `a`): for row `r` (words
 /// `r` of `f0` and `f1` as little-endian bytes `a`, `b`),
 /// `dst[STEP r..][..2] = [SXTB16(a), SXTB16(b)]` and
 /// `dst[STEP r + STEP / 2..][..2] = [SXTB16(a, ROR 8), SXTB16(b, ROR 8)]`, as
