@@ -288,6 +288,7 @@ fn evaluate_n<const N: usize>(
     let r = &t.rotation.matrix;
     let var_i = cfg.sigma_intensity * cfg.sigma_intensity;
     let k = cfg.huber_k;
+    let limit = huber_limit(k);
     for kp in pts {
         let p = Vec3::from_array(kp.p);
         let q = *r * p + t.translation;
@@ -312,7 +313,7 @@ fn evaluate_n<const N: usize>(
         let gd = aff.gain * (kp.grad[0] * du + kp.grad[1] * dv) * kp.depth_sigma;
         let inv_var = 1.0 / (var_i + gd * gd);
         let ew2 = e * e * inv_var;
-        let (hw, rho, inlier) = huber(ew2, k);
+        let (hw, rho, inlier) = huber(ew2, k, limit);
         if inlier {
             acc.inliers += 1;
         }
@@ -335,7 +336,7 @@ fn evaluate_n<const N: usize>(
                     kp,
                     (p, q, iz),
                     (z, dzu, dzv),
-                    (r, cam, k),
+                    (r, cam, k, limit),
                 );
             }
         }
@@ -372,7 +373,7 @@ fn depth_residual(
     kp: &KeyPoint,
     (p, q, iz): (Vec3, Vec3, f32),
     (z, dzu, dzv): (f32, f32, f32),
-    (r, cam, k): (&crate::math::Mat3, &PinholeCamera, f32),
+    (r, cam, k, limit): (&crate::math::Mat3, &PinholeCamera, f32, f32),
 ) {
     let e = z - q.z;
     // d e / d q: the live depth's image gradient through the projection, minus q_z.
@@ -387,19 +388,44 @@ fn depth_residual(
     a[..6].copy_from_slice(&[-m.x, -m.y, -m.z, rot.x, rot.y, rot.z]);
     let (s_live, s_key) = (source.depth_sigma(z), kp.depth_sigma);
     let inv_var = 1.0 / (s_live * s_live + s_key * s_key);
-    let (hw, rho, _) = huber(e * e * inv_var, k);
+    let (hw, rho, _) = huber(e * e * inv_var, k, limit);
     acc.cost += rho;
     accumulate(acc, &a, inv_var * hw, e, 6);
 }
 
+/// The Huber threshold `k` on the squared whitened residual: the greatest `t` with
+/// `sqrtf(t) <= k` (`-1` where no residual is within a negative or NaN `k`). `sqrtf` is
+/// correctly rounded and so never decreasing: for every squared residual `x` (zero,
+/// positive, infinite or NaN), `x <= t` exactly when `sqrtf(x) <= k`, and an inlier
+/// needs no root. `k * k` is within a few steps of it.
+pub(crate) fn huber_limit(k: f32) -> f32 {
+    if !(k >= 0.0) {
+        return -1.0;
+    }
+    if k == f32::INFINITY {
+        return k;
+    }
+    let step =
+        |t: f32, up: bool| f32::from_bits(if up { t.to_bits() + 1 } else { t.to_bits() - 1 });
+    let mut t = (k * k).min(f32::MAX);
+    while t > 0.0 && libm::sqrtf(t) > k {
+        t = step(t, false);
+    }
+    while t < f32::MAX && libm::sqrtf(step(t, true)) <= k {
+        t = step(t, true);
+    }
+    t
+}
+
 /// The Huber IRLS weight and cost of a squared whitened residual `ew2` at threshold `k`,
-/// and whether it is an inlier (within `k`).
+/// and whether it is an inlier (within `k`); `limit` is [`huber_limit`]`(k)`, which
+/// spares an inlier the square root (the result is the same bit for bit).
 #[inline(always)]
-fn huber(ew2: f32, k: f32) -> (f32, f32, bool) {
-    let ew = libm::sqrtf(ew2);
-    if ew <= k {
+fn huber(ew2: f32, k: f32, limit: f32) -> (f32, f32, bool) {
+    if ew2 <= limit {
         (1.0, 0.5 * ew2, true)
     } else {
+        let ew = libm::sqrtf(ew2);
         (k / ew, k * (ew - 0.5 * k), false)
     }
 }
@@ -634,4 +660,51 @@ pub fn estimate_affine(
     let gain = libm::sqrtf(var_l / var_r).clamp(MIN_GAIN, MAX_GAIN);
     let bias = ml - gain * mr;
     (gain.is_finite() && bias.is_finite()).then_some(Affine { gain, bias })
+}
+
+#[cfg(test)]
+mod huber_tests {
+    use super::huber_limit;
+    use crate::test_util::Rng;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// `x <= huber_limit(k)` is `sqrtf(x) <= k` at the limit, a few steps either side of
+    /// it and of `k * k`, on random residuals and on zeros, infinities and NaN, for
+    /// thresholds from zero and subnormals to past `sqrt(f32::MAX)`.
+    #[test]
+    fn limit_decides_as_the_root_does() {
+        let mut rng = Rng::new(5);
+        let mut ks = vec![0.0, f32::from_bits(1), 1e-20, 0.5, 1.0, 1.345, 2.0, 3.0];
+        ks.extend([
+            1.8e19,
+            1.9e19,
+            3e19,
+            f32::MAX,
+            f32::INFINITY,
+            -1.0,
+            -0.0,
+            f32::NAN,
+        ]);
+        ks.extend((0..20_000).map(|_| f32::from_bits((rng.next_u64() >> 33) as u32)));
+        let around =
+            |t: f32| (-8i64..=8).map(move |d| f32::from_bits((t.to_bits() as i64 + d) as u32));
+        for &k in &ks {
+            let limit = huber_limit(k);
+            let mut xs: Vec<f32> = vec![0.0, -0.0, f32::INFINITY, f32::NAN, f32::MAX];
+            for t in [limit, k * k] {
+                if t.is_finite() && t > 0.0 {
+                    xs.extend(around(t).filter(|x| *x >= 0.0));
+                }
+            }
+            xs.extend((0..8).map(|_| f32::from_bits((rng.next_u64() >> 33) as u32)));
+            for x in xs {
+                assert_eq!(
+                    x <= limit,
+                    libm::sqrtf(x) <= k,
+                    "k {k:e} x {x:e} limit {limit:e}"
+                );
+            }
+        }
+    }
 }
