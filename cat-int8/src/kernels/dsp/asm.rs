@@ -24,9 +24,9 @@
 //!   of four steps. They only read memory (`readonly, nostack`), within the
 //!   slices they are given (checked before the loop).
 //! * [`quad_blocks`], the 4 x 2 blocks that most of the work runs in, needs
-//!   fourteen registers (eight accumulators, four operands, two pointers),
-//!   two more than `asm!` hands out: it runs on fixed registers, `r6` and
-//!   `r7` saved on the stack around it, its own loop's values (pointers,
+//!   fourteen registers (eight accumulators, four operands, two pointers):
+//!   it runs on fixed registers, among them `r6` and `r7`, which `asm!`
+//!   cannot name as operands, saved on the stack around it, its own loop's values (pointers,
 //!   steps, count, the output) kept on the stack. 11 instructions per step
 //!   of sixteen multiply-accumulates (three `LDRD`s, eight `SMLAD`s), plus 3
 //!   a pass of eight steps and about 30 a block (the sums loaded by one
@@ -444,9 +444,9 @@ macro_rules! quad_stores {
 /// Blocks of [`super::portable::quad_block`] in one assembly loop:
 /// [`super::portable::quad_blocks`] where the rows are a non-zero multiple of eight (every
 /// layer of the shipped models; other counts run the portable code). Eight accumulators,
-/// four operands and two pointers take fourteen registers, two more than `asm!` hands out;
-/// the loop runs on fixed registers (the accumulators `r0`-`r5`, `r8`, `r9`, loaded from
-/// `init` by one `LDM`; `r6` and `r7`, which `asm!` cannot hand out, saved on the stack),
+/// four operands and two pointers take fourteen registers, all but `sp` and `pc`; the loop
+/// runs on fixed registers (the accumulators `r0`-`r5`, `r8`, `r9`, loaded from
+/// `init` by one `LDM`; `r6` and `r7`, which `asm!` cannot name, saved on the stack),
 /// with the loop's own values (the end of a block's `b`, the output, the count, both
 /// pointers and their steps) on the stack. 11 instructions per step of sixteen
 /// multiply-accumulates (three `LDRD`s, eight `SMLAD`s), 3 a pass of eight steps and
@@ -503,7 +503,7 @@ pub fn quad_blocks<const S: usize, const R: usize, const PIXELS: bool>(
     // `n quad_out_step + quad_offset(j)` of `out` for `j < 8`, all inside (checked above),
     // all word-aligned (`LDRD`, `STR`, `LDM`); `init` is eight words. The loop runs
     // `rows / 8` passes of eight steps a block (`rows` a non-zero multiple of eight). `r6`
-    // and `r7`, which `asm!` cannot hand out, are saved on the stack first and restored
+    // and `r7`, which `asm!` cannot name as operands, are saved on the stack first and restored
     // last with the stack pointer; between, the stack holds the loop's eight values. It
     // declares every other register it changes.
     unsafe {
