@@ -82,7 +82,7 @@
 //! pairs in a [`SCRATCH`]-word stack array (32 KiB), a transposed
 //! convolution its band in [`PAIR_BAND`] words (32 KiB) or [`BAND`]
 //! halfwords (16 KiB) and its weight pairs in [`UP_WEIGHTS`] words (8 KiB);
-//! both keep 2 KiB of accumulators (the micro CAT's inference peaks at
+//! they keep 4 KiB and 2 KiB of accumulators (the micro CAT's inference peaks at
 //! about 44 KiB of stack). A layer too deep for them (over [`MAX_DEPTH`]
 //! pair words per pixel: more than 256 input channels with a 4-row kernel;
 //! a transposed convolution with more than 128 input channels or whose band
