@@ -34,7 +34,7 @@ use crate::kernels::ConvLayer;
 /// unpacked.
 pub const SCRATCH: usize = 8192;
 /// Most pair words per output pixel of a convolution (its weight pairs for
-/// two channels take an eighth of the scratch): 256 input channels with a
+/// four channels take a quarter of the scratch): 256 input channels with a
 /// 4-row kernel.
 pub const MAX_DEPTH: usize = SCRATCH / 16;
 /// Halfwords of a transposed convolution's band of centred input rows
