@@ -342,27 +342,44 @@ impl Down<'_> {
                 pairs.for_each(|d| d.fill(0));
                 continue;
             }
-            let put = |d: &mut [u32], a: u32, b: u32| {
-                d.copy_from_slice(&[
-                    ssub16(sxtb16::<0>(a), self.zp),
-                    ssub16(sxtb16::<0>(b), self.zp),
-                    ssub16(sxtb16::<8>(a), self.zp),
-                    ssub16(sxtb16::<8>(b), self.zp),
-                ]);
-            };
-            if let (Columns::Inside(i), Columns::Inside(_)) = (first, second) {
-                // Both inside (the common case): two word loads a channel.
-                let at = iy as usize * iw + i;
-                gather_columns(self.input, at, plane, self.zp, &mut dst[4 * ky..], 4 * kh);
-                continue;
-            }
-            let rows = self.input[iy as usize * iw..].chunks(plane);
-            {
-                for (row, d) in rows.zip(pairs) {
-                    let row = &row[..iw];
-                    put(d, first.fetch(row, zp8), second.fetch(row, zp8));
+            let rows = self.input[iy as usize * iw..].chunks(plane).zip(pairs);
+            let zp = zp8 as u32;
+            // A loop per case of the columns, each with its words' loads known.
+            match (first, second) {
+                (Columns::Inside(i), Columns::Inside(_)) => {
+                    // Both inside (the common case): two word loads a channel.
+                    let at = iy as usize * iw + i;
+                    gather_columns(self.input, at, plane, self.zp, &mut dst[4 * ky..], 4 * kh);
                 }
+                (Columns::Left, Columns::Inside(j)) if iw >= 4 => {
+                    self.put_rows(rows, iw, |r| ((word(r, 0) << 8) | zp, word(r, j)));
+                }
+                (Columns::Inside(i), Columns::Right) => {
+                    let right = |r: &[u8]| (word(r, iw - 4) >> 8) | zp << 24;
+                    self.put_rows(rows, iw, |r| (word(r, i), right(r)));
+                }
+                _ => self.put_rows(rows, iw, |r| (first.fetch(r, zp8), second.fetch(r, zp8))),
             }
+        }
+    }
+
+    /// For each channel's input row (`iw` bytes at the start of each) and its
+    /// four pair words: the pairs of the two pixels' words `words(row)`.
+    #[inline(always)]
+    fn put_rows<'r>(
+        &self,
+        rows: impl Iterator<Item = (&'r [u8], &'r mut [u32])>,
+        iw: usize,
+        words: impl Fn(&[u8]) -> (u32, u32),
+    ) {
+        for (row, d) in rows {
+            let (a, b) = words(&row[..iw]);
+            d.copy_from_slice(&[
+                ssub16(sxtb16::<0>(a), self.zp),
+                ssub16(sxtb16::<0>(b), self.zp),
+                ssub16(sxtb16::<8>(a), self.zp),
+                ssub16(sxtb16::<8>(b), self.zp),
+            ]);
         }
     }
 
