@@ -111,25 +111,22 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want || got34 != want34 {
             return Err("pair_block4");
         }
+        // quad_blocks: 1 to 3 blocks of 8 or 16 rows (the assembly loop) or of 0 to 15 (the
+        // portable code below eight), both layouts, steps of 0 to 5 words (all inside).
         let acc8 = [0; 8].map(|_: i32| operand(&mut rng) as i32);
-        // quad_blocks: 1 to 3 blocks of 8 or 16 rows (the assembly loop) or of 0 to 15 (block
-        // by block), both layouts, steps of 0 to 5 words.
         let rows = [8, 16, round % 16][round % 3];
         let (blocks, da, db) = (1 + round % 3, round % 6, (round / 6) % 6);
         let (a, b) = (&pairs[..], &w[..]);
-        if rows * 4 + 2 * da < a.len() && 2 * rows + 2 * db <= b.len() {
-            let (mut got, mut want) = ([0i32; 80], [0i32; 80]);
-            dsp::quad_blocks::<4, 32, true>(a, da, b, db, rows, blocks, &acc8, &mut got);
-            portable::quad_blocks::<4, 32, true>(a, da, b, db, rows, blocks, &acc8, &mut want);
-            if got != want {
-                return Err("quad_blocks pixels");
-            }
-            dsp::quad_blocks::<4, 24, false>(a, da, b, db, rows, blocks, &acc8, &mut got);
-            portable::quad_blocks::<4, 24, false>(a, da, b, db, rows, blocks, &acc8, &mut want);
-            if got != want {
-                return Err("quad_blocks channels");
-            }
-            count += 2;
+        let (mut got, mut want) = ([0i32; 80], [0i32; 80]);
+        dsp::quad_blocks::<4, 32, true>(a, da, b, db, rows, blocks, &acc8, &mut got);
+        portable::quad_blocks::<4, 32, true>(a, da, b, db, rows, blocks, &acc8, &mut want);
+        if got != want {
+            return Err("quad_blocks pixels");
+        }
+        dsp::quad_blocks::<4, 24, false>(a, da, b, db, rows, blocks, &acc8, &mut got);
+        portable::quad_blocks::<4, 24, false>(a, da, b, db, rows, blocks, &acc8, &mut want);
+        if got != want {
+            return Err("quad_blocks channels");
         }
         // requantize_row: 1 to 24 random sums, any multiplier, shifts 33 to 62
         // (some rows clip, some do not).
@@ -207,7 +204,7 @@ pub fn check() -> Result<usize, &'static str> {
         if got != want {
             return Err("gather_rows");
         }
-        count += 11;
+        count += 13;
     }
     Ok(count)
 }
