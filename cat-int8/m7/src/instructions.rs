@@ -2,7 +2,8 @@
 //! Cortex-M7, and its FPU square root) against their portable definitions (`dsp::portable`, the ones
 //! the host tests check): random and extreme operands, and the two block
 //! loops on every length class (odd and even pair counts, every remainder of
-//! four) with random words, the pair-band loops at two strides, the
+//! four) with random words, the pair-band loops at two strides, rows of
+//! 4 x 2 blocks in both layouts, the
 //! requantization of a row of sums, the weights' unpacking, the gathering of
 //! pixel pairs and the moments and bounds of a channel.
 
