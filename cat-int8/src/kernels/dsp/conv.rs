@@ -838,16 +838,24 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
                 // Class rows whose input rows Y + py - 1 and Y + py are here.
                 let first = (a + 1 - py as isize).max(0) as usize;
                 let end = (a + rows as isize - py as isize).clamp(0, ny as isize) as usize;
-                let skip = usize::from(taps(py)[0].is_none());
+                let [upper, lower] = taps(py).map(|t| t.is_some());
+                let tap = 2 * channels;
                 for y in first..end {
-                    let top = ((y + py) as isize - 1 - a) as usize + skip;
+                    // Input rows Y + py - 1 (the upper tap) and Y + py (the
+                    // lower): a tap past the kernel or on a padding row (all
+                    // zeros, adding nothing) is left out.
+                    let upper_in = upper && y + py >= 1;
+                    let lower_in = lower && y + py < ih;
+                    let top = ((y + py) as isize - 1 - a) as usize + usize::from(!upper_in);
+                    let from = if upper && !upper_in { tap } else { 0 };
+                    let len = tap * (usize::from(upper_in) + usize::from(lower_in));
                     // Output row 2y + py, both column parities, ROW columns
                     // (an even number) at a time: column 2M + px of the
                     // segment reads band column M + px.
                     for x0 in (0..ow).step_by(ROW) {
                         let n = (ow - x0).min(ROW);
                         for px in 0..2 {
-                            let w = &w[(2 * py + px) * class_words..][..depth(py)];
+                            let w = &w[(2 * py + px) * class_words + from..][..len];
                             band.row(top * channels, x0 / 2 + px, w, &ch, px, n, &mut sums);
                         }
                         for j in 0..1 + usize::from(ch.two) {
