@@ -65,11 +65,12 @@
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT
-//! takes 20.25 M instructions a frame (1.26 per multiply-accumulate): its
-//! 4 x 4 convolutions about 1.19 instructions per multiply-accumulate and its
-//! 4 x 4 transposed convolutions about 1.04, gathering, unpacking and
+//! takes 19.66 M instructions a frame (1.22 per multiply-accumulate): its
+//! 4 x 4 convolutions about 1.17 instructions per multiply-accumulate and its
+//! 4 x 4 transposed convolutions about 0.99, gathering, unpacking and
 //! requantization included (the 4 x 2 block loop itself 0.71 per product it
-//! computes, the taps in the padding among them), against about 6 for the
+//! computes; a convolution's taps in the padding among them, a transposed
+//! convolution's on padding rows left out), against about 6 for the
 //! optimised portable backend and 25 for the scalar reference, and the
 //! normalisations 2.2 M instructions a frame (with 2 x 2 blocks throughout
 //! the CAT took 22.3 M, 1.39 per multiply-accumulate);
