@@ -535,8 +535,8 @@ trait Band {
     fn fit(&self, channels: usize) -> usize;
 
     /// Writes band row `r`: `src` centred (the zero point `zp` in both halves
-    /// of a word) between its zero columns, or zeros.
-    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32);
+    /// of a word) between its zero columns.
+    fn put(&mut self, r: usize, src: &[u8], zp: u32);
 
     /// Runs the blocks of one segment of a class row: output columns `px`,
     /// `px + 4`, ... below `n` of the segment (pixels `i` and `i + 2` a
@@ -555,12 +555,8 @@ trait Band {
     );
 }
 
-/// Input row `src` (or zeros) centred into `dst`, between zero columns.
-fn centre(src: Option<&[u8]>, zp: u32, dst: &mut [u16]) {
-    let Some(src) = src else {
-        dst.fill(0);
-        return;
-    };
+/// Input row `src` centred into `dst`, between zero columns.
+fn centre(src: &[u8], zp: u32, dst: &mut [u16]) {
     let iw = src.len();
     dst[0] = 0;
     dst[iw + 1] = 0;
@@ -594,7 +590,7 @@ impl Band for Halves {
         (BAND - 1) / (channels * self.pw)
     }
 
-    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32) {
+    fn put(&mut self, r: usize, src: &[u8], zp: u32) {
         centre(src, zp, &mut self.data[r * self.pw..][..self.pw]);
     }
 
@@ -636,12 +632,8 @@ impl Band for Pairs {
     /// Word `m` of the row is the pair of centred columns `(m - 1, m)` of
     /// `src` (0 outside it): made from four bytes at a time, their even and
     /// odd pairs repacked (`PKHBT`, `PKHTB`).
-    fn put(&mut self, r: usize, src: Option<&[u8]>, zp: u32) {
+    fn put(&mut self, r: usize, src: &[u8], zp: u32) {
         let row = &mut self.data[r * self.stride..][..self.pw];
-        let Some(src) = src else {
-            row.fill(0);
-            return;
-        };
         let iw = src.len();
         let (body, tail) = row[..iw].split_at_mut(iw / 4 * 4);
         // The last column so far in the low half.
@@ -779,19 +771,54 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
         ]
     };
     let depth = |py: usize| 2 * channels * taps(py).iter().flatten().count();
-    // The window holds input rows a .. a + rows, from the padding row -1 to
-    // the padding row ih.
-    let mut a = -1isize;
+    // Of class row y of parity py, which reads input rows Y + py - 1 (the
+    // upper tap) and Y + py (the lower), leaving out a tap past the kernel or
+    // on a padding row: the first and last input rows read and where its taps' weight pairs start and how many they are in its
+    // class's.
+    let tap = 2 * channels;
+    let reads = |py: usize, y: usize| {
+        let [upper, lower] = taps(py).map(|t| t.is_some());
+        let upper_in = upper && y + py >= 1;
+        let lower_in = lower && y + py < ih;
+        let (first, last) = match (upper_in, lower_in) {
+            (true, true) => (y + py - 1, y + py),
+            (true, false) => (y + py - 1, y + py - 1),
+            (false, true) => (y + py, y + py),
+            // None: where the rows around it are (every class row's last row
+            // is then Y + py - 1 or Y + py, within the input: never falling
+            // as Y grows).
+            (false, false) => {
+                let r = (y + py).saturating_sub(1).min(ih - 1);
+                (r, r)
+            }
+        };
+        let from = if upper && !upper_in { tap } else { 0 };
+        (
+            first,
+            last,
+            from,
+            tap * (usize::from(upper_in) + usize::from(lower_in)),
+        )
+    };
+    // The window holds input rows a .. a + rows (the padding rows above and
+    // below the input, all zeros, add nothing and are left out); consecutive
+    // windows share a row.
+    let mut a = 0;
     loop {
-        let rows = fit.min((ih as isize - a + 1) as usize);
+        let rows = fit.min(ih - a);
         for i in 0..rows {
-            let iy = a + i as isize;
-            let inside = iy >= 0 && (iy as usize) < ih;
             for c in 0..channels {
-                let src = inside.then(|| &input[(c * ih + iy as usize) * iw..][..iw]);
-                band.put(i * channels + c, src, zp);
+                band.put(i * channels + c, &input[(c * ih + a + i) * iw..][..iw], zp);
             }
         }
+        // The window's own rows: a class row is computed in the window of the
+        // last input row it reads (a contiguous run of each parity's rows).
+        let own = if a == 0 { 0 } else { a + 1 }..a + rows;
+        let class_rows = [0, 1].map(|py| {
+            let mut ys = (0..(oh + 1 - py) / 2).filter(|&y| own.contains(&reads(py, y).1));
+            let first = ys.next();
+            first.map_or(0..0, |f| f..ys.last().unwrap_or(f) + 1)
+        });
         for o in (0..s.out_channels).step_by(2) {
             let ch = Channels::new(layer, o);
             // Weight pairs of class (py, px) at (2 py + px) class_words: both
@@ -834,21 +861,9 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
                 }
             }
             for py in 0..2 {
-                let ny = (oh + 1 - py) / 2;
-                // Class rows whose input rows Y + py - 1 and Y + py are here.
-                let first = (a + 1 - py as isize).max(0) as usize;
-                let end = (a + rows as isize - py as isize).clamp(0, ny as isize) as usize;
-                let [upper, lower] = taps(py).map(|t| t.is_some());
-                let tap = 2 * channels;
-                for y in first..end {
-                    // Input rows Y + py - 1 (the upper tap) and Y + py (the
-                    // lower): a tap past the kernel or on a padding row (all
-                    // zeros, adding nothing) is left out.
-                    let upper_in = upper && y + py >= 1;
-                    let lower_in = lower && y + py < ih;
-                    let top = ((y + py) as isize - 1 - a) as usize + usize::from(!upper_in);
-                    let from = if upper && !upper_in { tap } else { 0 };
-                    let len = tap * (usize::from(upper_in) + usize::from(lower_in));
+                for y in class_rows[py].clone() {
+                    let (first, _, from, len) = reads(py, y);
+                    let top = first - a;
                     // Output row 2y + py, both column parities, ROW columns
                     // (an even number) at a time: column 2M + px of the
                     // segment reads band column M + px.
@@ -867,9 +882,9 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
                 }
             }
         }
-        if a + rows as isize > ih as isize {
+        if a + rows >= ih {
             return u64::from(clipped);
         }
-        a += rows as isize - 1;
+        a += rows - 1;
     }
 }
