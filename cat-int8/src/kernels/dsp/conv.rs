@@ -817,7 +817,7 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
         let class_rows = [0, 1].map(|py| {
             let mut ys = (0..(oh + 1 - py) / 2).filter(|&y| own.contains(&reads(py, y).1));
             let first = ys.next();
-            first.map_or(0..0, |f| f..ys.last().unwrap_or(f) + 1)
+            first.map_or(0..0, |f| f..ys.next_back().unwrap_or(f) + 1)
         });
         for o in (0..s.out_channels).step_by(2) {
             let ch = Channels::new(layer, o);
