@@ -467,18 +467,21 @@ impl Down<'_> {
 /// band cannot hold two input rows or the weight pairs do not fit.
 ///
 /// The input rows are centred into a band of rows in (row, channel) order,
-/// each padded with a zero column on either side; the padding rows above
-/// and below the input are zero rows. Output `(2Y + py, 2M + px)` (parity
-/// class `(py, px)`, see `kernels/panel.rs`) takes, per input channel, the
+/// each padded with a zero column on either side. Output
+/// `(2Y + py, 2M + px)` (parity class `(py, px)`, see `kernels/panel.rs`)
+/// takes, per input channel, the
 /// columns `M + px - 1` and `M + px` of input row `Y + py - 1` with the
 /// weights of kernel row `3 - py`, columns `3 - px` and `1 - px`, and the
 /// same columns of input row `Y + py` with kernel row `1 - py`: the `2 C`
 /// consecutive band rows from row `(Y + py - 1, 0)`, one stride apart, at
-/// one column, one `i16` pair each. (A kernel row past a short kernel is
-/// left out.) The band holds a window of input rows; consecutive windows
-/// share a row, and each class row is computed in the window that holds both
-/// of its input rows. Per window and pair of output channels, the weight
-/// pairs of all four classes are unpacked in one pass over the filters.
+/// one column, one `i16` pair each. (A kernel row past a short kernel, and
+/// one on the padding rows above and below the input, which are zeros and
+/// add nothing, are left out.) The band holds a window of input rows;
+/// consecutive windows share a row, and each class row is computed in the
+/// window whose own rows hold the last row it reads (the first window's are
+/// all of its rows, a later one's all but the shared first). Per window and
+/// pair of output channels, the weight pairs of all four classes are
+/// unpacked in one pass over the filters.
 ///
 /// The band is one of pair words ([`Pairs`]: each column's pair already
 /// made, rows a fixed stride apart) where a row fits one of
@@ -773,8 +776,8 @@ fn transposed(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], band: &mut
     let depth = |py: usize| 2 * channels * taps(py).iter().flatten().count();
     // Of class row y of parity py, which reads input rows Y + py - 1 (the
     // upper tap) and Y + py (the lower), leaving out a tap past the kernel or
-    // on a padding row: the first and last input rows read and where its taps' weight pairs start and how many they are in its
-    // class's.
+    // on a padding row: the first and last input rows read, and where its
+    // taps' weight pairs start among its class's and how many they are.
     let tap = 2 * channels;
     let reads = |py: usize, y: usize| {
         let [upper, lower] = taps(py).map(|t| t.is_some());
