@@ -658,9 +658,9 @@ macro_rules! requantize_one {
 /// For a positive multiplier (a negative one or 0 runs the portable code)
 /// each value is 7 instructions and half a load and of the loop's two:
 /// `SMLAL` from the sign-corrected rounding constant, the shift, the zero
-/// point, `SSAT` and the store; for a shift of at most 22 (every layer of
-/// the shipped models) the zero point goes into the rounding constant and a
-/// value is 6 instructions ([`requantize_folded`]). Whether any value was clipped is the sticky
+/// point, `SSAT` and the store; for a shift of at most 22 the zero point
+/// goes into the rounding constant and a value is 6 instructions
+/// ([`requantize_folded`]). Whether any value was clipped is the sticky
 /// `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
 /// end).
 ///
