@@ -660,7 +660,7 @@ macro_rules! requantize_one {
 /// `SMLAL` from the sign-corrected rounding constant, the shift, the zero
 /// point, `SSAT` and the store; for a shift of at most 22 the zero point
 /// goes into the rounding constant and a value is 6 instructions
-/// ([`requantize_folded`]). Whether any value was clipped is the sticky
+/// (`requantize_folded`). Whether any value was clipped is the sticky
 /// `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
 /// end).
 ///
