@@ -65,9 +65,9 @@
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT
-//! takes 19.49 M instructions a frame (1.21 per multiply-accumulate): its
-//! 4 x 4 convolutions about 1.17 instructions per multiply-accumulate and its
-//! 4 x 4 transposed convolutions about 0.98, gathering, unpacking and
+//! takes 19.35 M instructions a frame (1.21 per multiply-accumulate): its
+//! 4 x 4 convolutions about 1.16 instructions per multiply-accumulate and its
+//! 4 x 4 transposed convolutions about 0.97, gathering, unpacking and
 //! requantization included (the 4 x 2 block loop itself 0.71 per product it
 //! computes; a convolution's taps in the padding among them, a transposed
 //! convolution's on padding rows left out), against about 6 for the
