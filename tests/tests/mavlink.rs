@@ -42,8 +42,10 @@ const DARK: std::ops::Range<usize> = 20..23;
 /// The QEMU board's clock: a 480 MHz core at one instruction per cycle, SysTick counting
 /// once per 40 instructions.
 const HZ: u64 = 12_000_000;
-/// The stall test's window (ms of board time) in which the UART takes no bytes.
-const STALL_MS: (u64, u64) = (1000, 1500);
+/// The stall test's window in which the UART takes no bytes: from this fraction of the
+/// normal run's board time, for this fraction of it (so that the queue drains before the
+/// run ends, however fast the frames).
+const STALL: (f64, f64) = (0.3, 0.4);
 
 /// A byte stream split into MAVLink 2 frames.
 #[derive(Default)]
@@ -487,10 +489,12 @@ fn mavlink_over_the_uart_matches_the_host() {
         100.0 * overhead
     );
 
-    // 2. A UART that takes no bytes for a second (no VISION_POSITION_ESTIMATE).
+    // 2. A UART that takes no bytes for a while (no VISION_POSITION_ESTIMATE).
+    let run_ms = last_capture as f64 / 1e3;
+    let stall_ms = ((STALL.0 * run_ms) as u64, (STALL.1 * run_ms) as u64);
     let stalled = Build {
         map: Some(&map.path),
-        uart_stall: Some(STALL_MS),
+        uart_stall: Some(stall_ms),
         ..Build::default()
     }
     .run();
@@ -544,7 +548,7 @@ fn mavlink_over_the_uart_matches_the_host() {
     println!(
         "mavlink, UART taking no bytes for {} ms: {} of {} ODOMETRY and {beats_dropped} HEARTBEAT dropped whole and counted, \
          0 CRC errors, 0 truncated frames, poses unchanged; message path at most {:.1} k instructions; latest ODOMETRY out {late:.0} ms after capture",
-        STALL_MS.1,
+        stall_ms.1,
         dropped.len(),
         tracked.len(),
         worst_mav / 1e3
