@@ -653,16 +653,76 @@ macro_rules! requantize_one {
     };
 }
 
+/// The assembly of [`requantize_row`]: values of `{v}` form (`requantize_one!`), one if
+/// the count is odd, two if it has bit 1 set, then four a pass; whether any was clipped is
+/// the sticky `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
+/// end).
+macro_rules! requantize_pass {
+    ($acc:ident, $out:ident, ($m:expr, $rnd:expr, $sh:expr, $zp:expr) $(, $form:ident)?) => {{
+        let apsr: u32;
+        // SAFETY: `out.len()` values (`acc` holds as many: checked by the caller), value
+        // `i` reads word `i` of `acc` and writes byte `i` of `out` (`LDRD` of the
+        // word-aligned sums). It declares every register it changes; it sets the flags
+        // (and `Q`, which nothing else reads) and uses no stack.
+        unsafe {
+            asm!(
+                "msr APSR_nzcvq, {a}",
+                "lsrs {n}, {n}, #1",
+                "bcc 3f",
+                "ldr {a}, [{ap}], #4",
+                requantize_one!("a" $(, $form)?),
+                "3:",
+                "lsrs {n}, {n}, #1",
+                "bcc 5f",
+                "ldrd {a}, {b}, [{ap}], #8",
+                requantize_one!("a" $(, $form)?),
+                requantize_one!("b" $(, $form)?),
+                "5:",
+                "cmp {n}, #0",
+                "beq 4f",
+                "2:",
+                "ldrd {a}, {b}, [{ap}], #8",
+                "ldrd {c}, {d}, [{ap}], #8",
+                requantize_one!("a" $(, $form)?),
+                requantize_one!("b" $(, $form)?),
+                requantize_one!("c" $(, $form)?),
+                requantize_one!("d" $(, $form)?),
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                "4:",
+                "mrs {a}, apsr",
+                // (The zero point's register, unread in the folded form.)
+                "@ {zp}",
+                ap = inout(reg) $acc.as_ptr() => _,
+                op = inout(reg) $out.as_mut_ptr() => _,
+                n = inout(reg) $out.len() => _,
+                m = in(reg) $m,
+                rnd = in(reg) $rnd,
+                sh = in(reg) $sh,
+                zp = in(reg) $zp,
+                a = inout(reg) 0u32 => apsr,
+                b = out(reg) _,
+                c = out(reg) _,
+                d = out(reg) _,
+                lo = out(reg) _,
+                hi = out(reg) _,
+                options(nostack),
+            );
+        }
+        apsr & (1 << 27) != 0
+    }};
+}
+
 /// The requantization of a row of sums: [`super::portable::requantize_row`].
 ///
 /// For a positive multiplier (a negative one or 0 runs the portable code)
-/// each value is 7 instructions and half a load and of the loop's two:
-/// `SMLAL` from the sign-corrected rounding constant, the shift, the zero
-/// point, `SSAT` and the store; for a shift of at most 22 the zero point
-/// goes into the rounding constant and a value is 6 instructions
-/// (`requantize_folded`). Whether any value was clipped is the sticky
-/// `Q` flag, which `SSAT` sets when it saturates (cleared first, read at the
-/// end).
+/// each value is 7 instructions, half a load and a quarter of the loop's
+/// four: `SMLAL` from the sign-corrected rounding constant, the shift, the
+/// zero point, `SSAT` and the store. For a shift of at most 22 and an int8
+/// zero point it is one fewer: `(high + round) >> shift` plus `zp` is
+/// `(high + round + zp 2^shift) >> shift` exactly, and that sum stays within
+/// `i32` (`|high| < 2^30`), so the zero point goes into the rounding
+/// constant.
 ///
 /// # Panics
 /// If `acc` is shorter than `out`.
@@ -678,108 +738,11 @@ pub fn requantize_row(
         return super::portable::requantize_row(acc, out, (multiplier, round, shift), zp);
     }
     if shift <= 22 && (-128..=127).contains(&zp) {
-        return requantize_folded(acc, out, (multiplier, round + (zp << shift), shift));
+        let folded = round + (zp << shift);
+        requantize_pass!(acc, out, (multiplier, folded, shift, 0), folded)
+    } else {
+        requantize_pass!(acc, out, (multiplier, round, shift, zp))
     }
-    let apsr: u32;
-    // SAFETY: `out.len()` values, value `i` reads word `i` of `acc` and
-    // writes byte `i` of `out`, both inside their slices (checked above;
-    // `LDRD` of the word-aligned sums). It declares every register it
-    // changes; it sets the flags (and `Q`, which nothing else reads) and uses
-    // no stack.
-    unsafe {
-        asm!(
-            "msr APSR_nzcvq, {a}",
-            "lsrs {n}, {n}, #1",
-            "bcc 3f",
-            "ldr {a}, [{ap}], #4",
-            requantize_one!("a"),
-            "3:",
-            "cmp {n}, #0",
-            "beq 4f",
-            "2:",
-            "ldrd {a}, {b}, [{ap}], #8",
-            requantize_one!("a"),
-            requantize_one!("b"),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "4:",
-            "mrs {a}, apsr",
-            ap = inout(reg) acc.as_ptr() => _,
-            op = inout(reg) out.as_mut_ptr() => _,
-            n = inout(reg) out.len() => _,
-            m = in(reg) multiplier,
-            rnd = in(reg) round,
-            sh = in(reg) shift,
-            zp = in(reg) zp,
-            a = inout(reg) 0u32 => apsr,
-            b = out(reg) _,
-            lo = out(reg) _,
-            hi = out(reg) _,
-            options(nostack),
-        );
-    }
-    apsr & (1 << 27) != 0
-}
-
-/// [`requantize_row`] with the zero point in the rounding constant, `round + zp 2^shift`:
-/// `(high + round) >> shift` plus `zp` is `(high + round + zp 2^shift) >> shift` exactly,
-/// and for a shift of at most 22 and an int8 `zp` that sum stays within `i32` (`|high| <
-/// 2^30`). 6 instructions a value and a quarter of the loop's four: four values a pass.
-#[inline(always)]
-fn requantize_folded(
-    acc: &[i32],
-    out: &mut [u8],
-    (multiplier, round, shift): (i32, i32, u32),
-) -> bool {
-    let apsr: u32;
-    // SAFETY: `out.len()` values (`acc` holds as many: checked by the caller), value `i`
-    // reads word `i` of `acc` and writes byte `i` of `out` (`LDRD` of the word-aligned
-    // sums): one value if the count is odd, two if it has bit 1 set, then four a pass. It
-    // declares every register it changes; it sets the flags (and `Q`, which nothing else
-    // reads) and uses no stack.
-    unsafe {
-        asm!(
-            "msr APSR_nzcvq, {a}",
-            "lsrs {n}, {n}, #1",
-            "bcc 3f",
-            "ldr {a}, [{ap}], #4",
-            requantize_one!("a", folded),
-            "3:",
-            "lsrs {n}, {n}, #1",
-            "bcc 5f",
-            "ldrd {a}, {b}, [{ap}], #8",
-            requantize_one!("a", folded),
-            requantize_one!("b", folded),
-            "5:",
-            "cmp {n}, #0",
-            "beq 4f",
-            "2:",
-            "ldrd {a}, {b}, [{ap}], #8",
-            "ldrd {c}, {d}, [{ap}], #8",
-            requantize_one!("a", folded),
-            requantize_one!("b", folded),
-            requantize_one!("c", folded),
-            requantize_one!("d", folded),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "4:",
-            "mrs {a}, apsr",
-            ap = inout(reg) acc.as_ptr() => _,
-            op = inout(reg) out.as_mut_ptr() => _,
-            n = inout(reg) out.len() => _,
-            m = in(reg) multiplier,
-            rnd = in(reg) round,
-            sh = in(reg) shift,
-            a = inout(reg) 0u32 => apsr,
-            b = out(reg) _,
-            c = out(reg) _,
-            d = out(reg) _,
-            lo = out(reg) _,
-            hi = out(reg) _,
-            options(nostack),
-        );
-    }
-    apsr & (1 << 27) != 0
 }
 
 /// The weight pairs of kernel rows of four bytes, rows `STEP` words apart:
