@@ -398,7 +398,7 @@ fn depth_residual(
 /// correctly rounded and so never decreasing: for every squared residual `x` (zero,
 /// positive, infinite or NaN), `x <= t` exactly when `sqrtf(x) <= k`, and an inlier
 /// needs no root. `k * k` is within a few steps of it.
-pub(crate) fn huber_limit(k: f32) -> f32 {
+fn huber_limit(k: f32) -> f32 {
     if !(k >= 0.0) {
         return -1.0;
     }
