@@ -11,13 +11,15 @@
 //!   bottleneck sizes it meets, down and back up;
 //! * [`past_the_buffers`]: layers too deep or too wide for the stack buffers
 //!   of the DSP and optimised backends (the ones they hand on), and those the
-//!   DSP backend runs on its halfword band.
+//!   DSP backend runs on its halfword band;
+//! * [`direct_bands`]: layers whose input takes the direct driver several
+//!   bands ([`crate::kernels::direct`]), odd kernels and sizes among them.
 //!
 //! The parameters and inputs are the caller's to draw (the host suites keep
 //! them in vectors, the Cortex-M7 program in static buffers).
 
 use crate::config::{StageKind, StageShape};
-use crate::kernels::{dsp, panel};
+use crate::kernels::{direct, dsp, panel};
 use crate::rng::SplitMix64;
 
 /// Size limits of a random convolution layer.
@@ -197,5 +199,32 @@ pub fn past_the_buffers() -> [StageShape; 6] {
     debug_assert!(2 * shapes[4].in_channels * 48 > dsp::PAIR_BAND);
     debug_assert!(2 * shapes[4].in_channels * (shapes[4].in_width + 2) < dsp::BAND);
     debug_assert!(shapes[5].in_width + 2 > 255);
+    shapes
+}
+
+/// Layers that the direct driver ([`direct`]) takes in more than one band:
+/// convolutions of 4 x 4 and 3 x 4 kernels, transposed convolutions of
+/// 4 x 4 and 3 x 3, even and odd sizes, 3 to 5 output channels (not a
+/// multiple of a channel group).
+pub fn direct_bands() -> [StageShape; 4] {
+    let with = |mut s: StageShape, kernel| {
+        s.kernel = kernel;
+        s
+    };
+    let shapes = [
+        square(StageKind::Down, 16, (64, 130), 5, (32, 65)),
+        with(square(StageKind::Down, 20, (61, 99), 3, (31, 49)), (3, 4)),
+        square(StageKind::Up, 16, (40, 64), 3, (80, 128)),
+        with(square(StageKind::Up, 24, (45, 37), 4, (89, 73)), (3, 3)),
+    ];
+    for s in &shapes {
+        // Every padded input row of every channel does not fit one band.
+        let stride = match s.kind {
+            StageKind::Down => s.out_width + 1,
+            StageKind::Up => s.out_width.div_ceil(2) + 1,
+        };
+        debug_assert!(s.in_channels * stride * (s.in_height + 2) > direct::BAND);
+        debug_assert!(s.out_width >= 2 * direct::MIN_WIDTH);
+    }
     shapes
 }

@@ -13,7 +13,7 @@ use cat_int8::kernels::fast::{Baseline, Fast, InstructionSet, Limited};
 use cat_int8::kernels::mve::Mve;
 use cat_int8::kernels::panel::{LANES, MR};
 use cat_int8::kernels::prepared::Prepared;
-use cat_int8::kernels::{dsp::Dsp, generic::Reference, Kernels, NormLayer};
+use cat_int8::kernels::{direct, dsp::Dsp, generic::Reference, ConvLayer, Kernels, NormLayer};
 use cat_int8::quant::{quantize, QuantOptions};
 use cat_int8::rng::SplitMix64;
 use cat_int8::{run_with, Model, UNetConfig};
@@ -21,11 +21,47 @@ use common::layers::{Limits, RandomConv, RandomNorm};
 use common::{frames, random_model, small_config, to_u8};
 use std::path::Path;
 
+/// The direct driver with its portable register block and requantization
+/// (the reference for a layer it does not take), so that its bands,
+/// offsets and stores are checked on every host, not only on AVX2 ones.
+struct DirectPortable;
+
+impl Kernels for DirectPortable {
+    fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        direct::conv(
+            layer,
+            input,
+            output,
+            direct::micro,
+            direct::requantize,
+            None,
+        )
+        .unwrap_or_else(|| Reference.conv(layer, input, output))
+    }
+
+    fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
+        direct::conv_transposed(
+            layer,
+            input,
+            output,
+            direct::micro,
+            direct::requantize,
+            None,
+        )
+        .unwrap_or_else(|| Reference.conv_transposed(layer, input, output))
+    }
+
+    fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
+        Reference.norm_act(layer, data)
+    }
+}
+
 /// Every backend but the reference (and [`Prepared`], which needs a
 /// model: [`check_model`] adds it).
 fn backends() -> Vec<(&'static str, Box<dyn Kernels>)> {
     vec![
         ("fast", Box::new(Fast)),
+        ("direct portable", Box::new(DirectPortable)),
         ("fast avx2", Box::new(Limited(InstructionSet::Avx2))),
         ("fast baseline", Box::new(Baseline)),
         ("dsp", Box::new(Dsp)),
@@ -134,6 +170,39 @@ fn layers_past_the_stack_buffers_match_reference() {
             &RandomConv::with_shape(&mut rng, s),
             "past the stack buffers",
         );
+    }
+}
+
+#[test]
+fn layers_in_several_direct_bands_match_reference() {
+    let mut rng = SplitMix64::new(37);
+    for s in cat_int8::conformance::direct_bands() {
+        let c = RandomConv::with_shape(&mut rng, s);
+        // The driver takes the layer (else the test would check the
+        // reference against itself).
+        let (bias, multiplier) = c.bytes();
+        let layer = c.layer(&bias, &multiplier);
+        let mut out = vec![0u8; s.output_len()];
+        let taken = match s.kind {
+            StageKind::Down => direct::conv(
+                &layer,
+                &c.input,
+                &mut out,
+                direct::micro,
+                direct::requantize,
+                None,
+            ),
+            StageKind::Up => direct::conv_transposed(
+                &layer,
+                &c.input,
+                &mut out,
+                direct::micro,
+                direct::requantize,
+                None,
+            ),
+        };
+        assert!(taken.is_some(), "{s:?}");
+        check_conv(&c, "several direct bands");
     }
 }
 
@@ -353,7 +422,7 @@ fn check_model(blob: &[u8], inputs: &[Vec<u8>], what: &str) -> usize {
         // The prepared layout in storage filled with garbage first.
         let mut storage = vec![0x5Au8; Prepared::bytes(&model)];
         let prepared = Prepared::new(&model, &mut storage).unwrap();
-        if Fast::widest() == InstructionSet::Avx512Vnni {
+        if Fast::widest() >= InstructionSet::Avx2 {
             assert_eq!(prepared.laid_out(), model.stage_count(), "{what}");
         }
         let mut all = backends();

@@ -41,14 +41,14 @@
 //! exact integer sums, the same requantization.
 
 use super::generic::{self, NormChannel};
-use super::panel::{self, Micro};
+use super::panel::{self, Group, Micro};
 use super::{ConvLayer, Kernels, NormLayer};
 use crate::config::Activation;
 use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
 
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(unsafe_code)]
-mod avx2;
+pub(crate) mod avx2;
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[allow(unsafe_code)]
 pub(crate) mod vnni;
@@ -145,7 +145,7 @@ impl Kernels for Limited {
                 }
             }
             if self.0 >= InstructionSet::Avx2 {
-                if let Some(clipped) = avx2::conv(layer, input, output) {
+                if let Some(clipped) = avx2::conv(layer, input, output, None) {
                     return clipped;
                 }
             }
@@ -162,7 +162,7 @@ impl Kernels for Limited {
                 }
             }
             if self.0 >= InstructionSet::Avx2 {
-                if let Some(clipped) = avx2::conv_transposed(layer, input, output) {
+                if let Some(clipped) = avx2::conv_transposed(layer, input, output, None) {
                     return clipped;
                 }
             }
@@ -190,11 +190,11 @@ impl Kernels for Limited {
 
 impl Kernels for Baseline {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        conv_with(layer, input, output, panel::micro)
+        conv_with(layer, input, output, panel::micro, None)
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        conv_transposed_with(layer, input, output, panel::micro)
+        conv_transposed_with(layer, input, output, panel::micro, None)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -202,11 +202,19 @@ impl Kernels for Baseline {
     }
 }
 
-/// The panel driver's convolution with the register block `micro`, the
+/// The panel driver's convolution with the register block `micro` (and the
+/// layer's weights as [`panel::lay_out`] laid them out, where given), the
 /// reference's for a layer too deep for it.
 #[inline(always)]
-fn conv_with(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8], micro: impl Micro) -> u64 {
-    panel::conv(layer, input, output, micro).unwrap_or_else(|| generic::conv(layer, input, output))
+fn conv_with(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl Micro,
+    layout: Option<&[Group]>,
+) -> u64 {
+    panel::conv(layer, input, output, micro, layout)
+        .unwrap_or_else(|| generic::conv(layer, input, output))
 }
 
 /// [`conv_with`] for the transposed convolution.
@@ -216,8 +224,9 @@ fn conv_transposed_with(
     input: &[u8],
     output: &mut [u8],
     micro: impl Micro,
+    layout: Option<&[Group]>,
 ) -> u64 {
-    panel::conv_transposed(layer, input, output, micro)
+    panel::conv_transposed(layer, input, output, micro, layout)
         .unwrap_or_else(|| generic::conv_transposed(layer, input, output))
 }
 

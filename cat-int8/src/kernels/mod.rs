@@ -79,6 +79,7 @@
 //! the final `[-128, 127]` saturation was outside that range; the runner sums
 //! them into [`crate::run::Stats`]. Backends must count identically.
 
+pub mod direct;
 pub mod dsp;
 pub mod fast;
 pub mod generic;

@@ -58,7 +58,7 @@
 //! [`conv_transposed`] then return `None`.
 
 use super::ConvLayer;
-use crate::config::StageShape;
+use crate::config::{StageKind, StageShape};
 use crate::fixed::Requantizer;
 
 /// Output pixels of a strip: the lanes of [`micro`].
@@ -281,36 +281,142 @@ pub(crate) fn segments_from(
     })
 }
 
-/// A block of output channels: their unpacked weights, biases and
-/// requantizations, and the accumulators of one strip.
-struct Block {
+/// A block of output channels: their unpacked weights (or those of a
+/// layout made once, [`lay_out`]), biases and requantizations, and the
+/// accumulators of one strip.
+pub(crate) struct Block<'w> {
     first: usize,
     count: usize,
     depth: usize,
+    /// `[group][pair word]`: group `g`'s words from `g * depth`.
     weights: [Group; WEIGHTS / MR],
+    /// The layer's laid-out weights, all of them, and those not yet taken.
+    layout: Option<&'w [Group]>,
+    rest: Option<&'w [Group]>,
+    /// The block's weights in the layout, where it has them.
+    laid: Option<&'w [Group]>,
     bias: [i32; MAX_BLOCK],
     requant: [Requantizer; MAX_BLOCK],
     acc: [Acc; MAX_BLOCK / MR],
 }
 
-impl Block {
+/// The parity classes `(py, px)` of a transposed convolution's outputs, in
+/// the order the drivers run them.
+pub(crate) const CLASSES: [(usize, usize); 4] = [(0, 0), (0, 1), (1, 0), (1, 1)];
+
+/// Pair words per output pixel of a layer: two a kernel row of each input
+/// channel for a convolution, two an input channel for each parity class
+/// of a transposed convolution.
+pub(crate) fn pair_words(shape: &StageShape) -> usize {
+    match shape.kind {
+        StageKind::Down => 2 * shape.kernel.0 * shape.in_channels,
+        StageKind::Up => 2 * shape.in_channels,
+    }
+}
+
+/// Pair-word groups of `shape`'s weights laid out as the drivers take them
+/// ([`lay_out`]); `None` for a layer they leave to the reference.
+pub fn layout_groups(shape: &StageShape) -> Option<usize> {
+    let depth = pair_words(shape);
+    let size = Block::size(shape, depth)?;
+    let out = shape.out_channels;
+    let groups: usize = (0..out)
+        .step_by(size)
+        .map(|first| size.min(out - first).div_ceil(MR))
+        .sum();
+    let classes = match shape.kind {
+        StageKind::Down => 1,
+        StageKind::Up => CLASSES.len(),
+    };
+    Some(groups * depth * classes)
+}
+
+/// Lays out `layer`'s weights once, as the drivers unpack them for each
+/// block of channels (and each parity class): [`layout_groups`] groups,
+/// given to [`conv`] or [`conv_transposed`] of the same layer for it to
+/// unpack nothing. Writes nothing unless `dst` has exactly that many.
+pub fn lay_out(layer: &ConvLayer<'_>, dst: &mut [Group]) {
+    let sh = &layer.shape;
+    let depth = pair_words(sh);
+    let (Some(size), Some(n)) = (Block::size(sh, depth), layout_groups(sh)) else {
+        return;
+    };
+    if dst.len() != n {
+        return;
+    }
+    let mut block = Block::new(depth, None);
+    let mut rest = dst;
+    for first in (0..sh.out_channels).step_by(size) {
+        let count = size.min(sh.out_channels - first);
+        let n = count.div_ceil(MR) * depth;
+        let mut put = |block: &Block<'_>| {
+            let (d, tail) = core::mem::take(&mut rest).split_at_mut(n);
+            d.copy_from_slice(&block.weights[..n]);
+            rest = tail;
+        };
+        match sh.kind {
+            StageKind::Down => {
+                block.load(layer, first, count, down_taps);
+                put(&block);
+            }
+            StageKind::Up => {
+                for (py, px) in CLASSES {
+                    block.load(layer, first, count, |r| up_taps(py, px, r));
+                    put(&block);
+                }
+            }
+        }
+    }
+}
+
+/// The two `(ky, kx)` taps of pair word `k` of an input channel of a
+/// convolution: kernel row `k / 2`, columns `2 (k % 2)` and the next.
+#[inline(always)]
+pub(crate) fn down_taps(k: usize) -> [(usize, usize); 2] {
+    let (ky, h) = (k / 2, k % 2);
+    [(ky, 2 * h), (ky, 2 * h + 1)]
+}
+
+/// The kernel rows of a transposed convolution's parity class `(py, px)`
+/// with the input row offset each reads (see the module documentation):
+/// word `r` of a channel reads input row `Y + rows[r].1`.
+#[inline(always)]
+pub(crate) fn up_rows(py: usize) -> [(usize, isize); 2] {
+    [(1 - py, py as isize), (3 - py, py as isize - 1)]
+}
+
+/// The two `(ky, kx)` taps of pair word `r` of an input channel in parity
+/// class `(py, px)`: kernel row `up_rows(py)[r].0`, columns `3 - px` (input
+/// column `M + px - 1`) and `1 - px` (`M + px`).
+#[inline(always)]
+pub(crate) fn up_taps(py: usize, px: usize, r: usize) -> [(usize, usize); 2] {
+    let ky = up_rows(py)[r].0;
+    [(ky, 3 - px), (ky, 1 - px)]
+}
+
+impl<'w> Block<'w> {
     /// Channels per block of a layer with `depth` pair words per pixel,
     /// `None` when not even one group's weights fit, or for a kernel past
     /// 4 x 4 or a layer without input channels (outside the contract of
     /// [`crate::kernels`]: left to the reference).
-    fn size(shape: &StageShape, depth: usize) -> Option<usize> {
+    pub(crate) fn size(shape: &StageShape, depth: usize) -> Option<usize> {
         let groups = (WEIGHTS / MR / depth.max(1)).min(MAX_BLOCK / MR);
         let (kh, kw) = shape.kernel;
         (groups > 0 && depth > 0 && kh <= 4 && kw <= 4)
             .then(|| (groups * MR).min(shape.out_channels.next_multiple_of(MR)))
     }
 
-    fn new(depth: usize) -> Self {
+    /// A block of `depth` pair words per pixel, its weights taken from
+    /// `layout` (the layer's [`lay_out`]) where given.
+    pub(crate) fn new(depth: usize, layout: Option<&'w [Group]>) -> Self {
         Block {
             first: 0,
             count: 0,
             depth,
             weights: [[[0; 2]; MR]; WEIGHTS / MR],
+            layout,
+            rest: layout,
+            laid: None,
             bias: [0; MAX_BLOCK],
             requant: [Requantizer::new(0, 0); MAX_BLOCK],
             acc: [[[0; LANES]; MR]; MAX_BLOCK / MR],
@@ -322,7 +428,7 @@ impl Block {
     /// channel (of the `depth / in_channels` words it has; a tap past the
     /// kernel gets weight 0).
     #[inline(always)]
-    fn load(
+    pub(crate) fn load(
         &mut self,
         layer: &ConvLayer<'_>,
         first: usize,
@@ -351,6 +457,12 @@ impl Block {
             self.bias[j] = layer.bias(first + j);
             let (m, s) = layer.requant(first + j);
             self.requant[j] = Requantizer::new(m, s);
+        }
+        let n = count.div_ceil(MR) * self.depth;
+        self.laid = None;
+        if let Some((laid, rest)) = self.rest.and_then(|r| r.split_at_checked(n)) {
+            (self.laid, self.rest) = (Some(laid), Some(rest));
+            return;
         }
         let filter = layer.shape.in_channels * per_channel;
         for (g, dst) in self.weights[..count.div_ceil(MR) * self.depth]
@@ -385,7 +497,7 @@ impl Block {
 
     /// Accumulators at the biases.
     #[inline(always)]
-    fn start(&mut self) {
+    pub(crate) fn start(&mut self) {
         for (g, acc) in self
             .acc
             .iter_mut()
@@ -398,23 +510,44 @@ impl Block {
         }
     }
 
+    /// Takes the layout's weights from its start again (for the next band
+    /// of a driver that runs the blocks once per band).
+    pub(crate) fn rewind(&mut self) {
+        self.rest = self.layout;
+    }
+
+    /// Each group of the block: its accumulators, its weights (every pair
+    /// word) and how many of its channels are the layer's.
+    #[inline(always)]
+    pub(crate) fn groups(&mut self) -> impl Iterator<Item = (&mut Acc, &[Group], usize)> {
+        let (count, depth) = (self.count, self.depth);
+        let weights = self.laid.unwrap_or(&self.weights);
+        self.acc
+            .iter_mut()
+            .zip(weights.chunks_exact(depth))
+            .take(count.div_ceil(MR))
+            .enumerate()
+            .map(move |(g, (acc, w))| (acc, w, (count - g * MR).min(MR)))
+    }
+
     /// Adds the chunk `x` of pair words `k0 .. k0 + x.len()` by `micro`.
     #[inline(always)]
     fn add(&mut self, k0: usize, x: &[Strip], micro: impl Micro) {
-        for (g, acc) in self
-            .acc
-            .iter_mut()
-            .enumerate()
-            .take(self.count.div_ceil(MR))
-        {
-            let channels = (self.count - g * MR).min(MR);
-            micro(
-                x,
-                &self.weights[g * self.depth + k0..][..x.len()],
-                acc,
-                channels,
-            );
+        for (acc, w, channels) in self.groups() {
+            micro(x, &w[k0..][..x.len()], acc, channels);
         }
+    }
+
+    /// The requantization of channel `j` of the block.
+    #[inline(always)]
+    pub(crate) fn requant(&self, j: usize) -> &Requantizer {
+        &self.requant[j]
+    }
+
+    /// The accumulators of channel `j` of the block.
+    #[inline(always)]
+    pub(crate) fn lanes(&self, j: usize) -> &[i32; LANES] {
+        &self.acc[j / MR][j % MR]
     }
 
     /// Requantizes the accumulators of lanes `lane .. lane + out.len()` of
@@ -426,14 +559,22 @@ impl Block {
         let acc = &self.acc[j / MR][j % MR][lane..];
         let mut clipped = 0;
         for (o, &a) in out.iter_mut().step_by(step).zip(acc) {
-            // Saturating the sum changes no comparison with [-128, 127].
-            let v = r.apply(a).saturating_add(zp);
-            let q = v.clamp(-128, 127);
-            clipped += u32::from(q != v);
-            *o = q as i8 as u8;
+            let (b, clip) = output_byte(&r, a, zp);
+            clipped += u32::from(clip);
+            *o = b;
         }
         clipped
     }
+}
+
+/// The output byte of accumulator `a`, `saturate_i8(r.apply(a) + zp)`, and
+/// whether it was clipped.
+#[inline(always)]
+pub(crate) fn output_byte(r: &Requantizer, a: i32, zp: i32) -> (u8, bool) {
+    // Saturating the sum changes no comparison with [-128, 127].
+    let v = r.apply(a).saturating_add(zp);
+    let q = v.clamp(-128, 127);
+    (q as i8 as u8, q != v)
 }
 
 /// Stride-2 pad-1 convolution (contract of [`crate::kernels`]) with the
@@ -445,27 +586,25 @@ pub fn conv(
     input: &[u8],
     output: &mut [u8],
     micro: impl Micro,
+    layout: Option<&[Group]>,
 ) -> Option<u64> {
     let sh = &layer.shape;
     let (kh, _) = sh.kernel;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
     let pixels = oh * ow;
-    let depth = 2 * kh * sh.in_channels;
+    let depth = pair_words(sh);
     let size = Block::size(sh, depth)?;
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
     // Whole channels per chunk.
     let per_chunk = (CHUNK / (2 * kh)).max(1);
-    let mut block = Block::new(depth);
+    let mut block = Block::new(depth, layout);
     let mut x = [[[0i16; 2]; LANES]; CHUNK];
     let mut row = [0i16; 2 * LANES + 2];
     let mut clipped = 0u32;
     for first in (0..sh.out_channels).step_by(size) {
         let count = size.min(sh.out_channels - first);
-        block.load(layer, first, count, |k| {
-            let (ky, h) = (k / 2, k % 2);
-            [(ky, 2 * h), (ky, 2 * h + 1)]
-        });
+        block.load(layer, first, count, down_taps);
         for p0 in (0..pixels).step_by(LANES) {
             let n = LANES.min(pixels - p0);
             block.start();
@@ -513,27 +652,26 @@ pub fn conv_transposed(
     input: &[u8],
     output: &mut [u8],
     micro: impl Micro,
+    layout: Option<&[Group]>,
 ) -> Option<u64> {
     let sh = &layer.shape;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
-    let depth = 2 * sh.in_channels;
+    let depth = pair_words(sh);
     let size = Block::size(sh, depth)?;
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
     let per_chunk = CHUNK / 2;
-    let mut block = Block::new(depth);
+    let mut block = Block::new(depth, layout);
     let mut x = [[[0i16; 2]; LANES]; CHUNK];
     let mut row = [0i16; LANES + 1];
     let mut clipped = 0u32;
     for first in (0..sh.out_channels).step_by(size) {
         let count = size.min(sh.out_channels - first);
-        for (py, px) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+        for (py, px) in CLASSES {
             // Word r: kernel row 1 - py (input row Y + py) or 3 - py (Y + py
             // - 1); kernel columns 3 - px (input column M + px - 1), 1 - px.
-            let rows = [(1 - py, py as isize), (3 - py, py as isize - 1)];
-            block.load(layer, first, count, |r| {
-                [(rows[r].0, 3 - px), (rows[r].0, 1 - px)]
-            });
+            let rows = up_rows(py);
+            block.load(layer, first, count, |r| up_taps(py, px, r));
             // Class grid: outputs (2Y + py, 2M + px) inside the output.
             let (ny, nx) = ((oh + 1 - py) / 2, (ow + 1 - px) / 2);
             let pixels = ny * nx;

@@ -38,6 +38,8 @@
 
 use super::fast::Fast;
 use super::{ConvLayer, Kernels, NormLayer};
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+use crate::config::StageKind;
 use crate::config::MAX_STAGES;
 use crate::format::Model;
 
@@ -95,11 +97,14 @@ pub struct Prepared<'a> {
 /// where none is made).
 fn layer_bytes(model: &Model<'_>, s: usize) -> usize {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if super::fast::vnni::detected() {
-        if let Some(layer) = model.conv_layer(s) {
+    if let Some(layer) = model.conv_layer(s) {
+        if super::fast::vnni::detected() {
             if let Some(p) = super::fast::vnni::layout::Problem::new(&layer) {
                 return p.bytes();
             }
+        } else if super::fast::avx2::detected() {
+            return super::panel::layout_groups(&layer.shape)
+                .map_or(0, |n| n * core::mem::size_of::<super::panel::Group>());
         }
     }
     let _ = (model, s);
@@ -174,7 +179,15 @@ impl<'a> Prepared<'a> {
         let laid = self.find(layer)?;
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         {
-            super::fast::vnni::conv(layer, input, output, Some(laid.data))
+            use super::fast::avx2;
+            if super::fast::vnni::detected() {
+                return super::fast::vnni::conv(layer, input, output, Some(laid.data));
+            }
+            let layout = avx2::groups(laid.data);
+            match layer.shape.kind {
+                StageKind::Down => avx2::conv(layer, input, output, layout),
+                StageKind::Up => avx2::conv_transposed(layer, input, output, layout),
+            }
         }
         #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
         {
@@ -188,6 +201,12 @@ impl<'a> Prepared<'a> {
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 fn lay_out(layer: &ConvLayer<'_>, data: &mut [u8]) {
     use super::fast::vnni::layout;
+    if !super::fast::vnni::detected() {
+        if let Some(groups) = super::fast::avx2::groups_mut(data) {
+            super::panel::lay_out(layer, groups);
+        }
+        return;
+    }
     if let Some(problem) = layout::Problem::new(layer) {
         let mut rest = data;
         for p in problem.products() {

@@ -1,0 +1,395 @@
+//! The direct driver of the optimised backend: the panel driver's matrix
+//! products ([`super::panel`]: the same pair words, the same unpacked
+//! weights, the same requantization) with the inputs' pair words read in
+//! place instead of gathered for every strip.
+//!
+//! A *band* of input rows is laid out once, centred and zero-padded, as
+//! rows of pair words in which every word a strip reads is in place:
+//!
+//! * Down (stride-2 convolution): word `j` of a row holds input columns
+//!   `2j - 1` and `2j`, so output `x`'s word `h` of a kernel row (taps
+//!   `kx = 2h`, `2h + 1`, input columns `2x - 1 + kx`) is word `x + h`;
+//! * Up (stride-2 transposed convolution): word `j` holds input columns
+//!   `j - 1` and `j`, so class `(py, px)`'s word of class column `M`
+//!   (input columns `M + px - 1`, `M + px`) is word `M + px`.
+//!
+//! The words of a strip of consecutive output pixels of one row are then
+//! consecutive words of the band, and each pair word `k` of the reduction
+//! is one offset from the strip's first: the register block
+//! ([`DirectMicro`]) loads [`LANES`] words at each offset. A strip does not
+//! cross rows, so the driver takes only layers whose rows (the class rows
+//! of a transposed convolution) are at least [`MIN_WIDTH`] wide; a short
+//! strip's spare lanes read the words after its row (the band keeps
+//! [`LANES`] spare words at its end), and their sums are never stored.
+//!
+//! The band holds every input channel's rows: as many rows as fit in
+//! [`BAND`] words (a convolution needs its kernel's rows at least, a
+//! transposed one two); a layer for which not even those fit, or with more
+//! than [`super::panel::MAX_DEPTH`] pair words per pixel, is left to the
+//! caller (`None`, nothing written).
+//!
+//! # Memory
+//!
+//! No heap and no caller scratch: the band (128 KiB), the offsets of the
+//! reduction ([`MAX_DEPTH`] words) and the panel driver's block of weights
+//! and accumulators live on the stack, about 230 KiB on 64-bit targets.
+//! Only the x86-64 AVX2 build runs this driver.
+
+use super::panel::{
+    down_taps, output_byte, pair_words, up_rows, up_taps, Acc, Block, Group, CLASSES, LANES,
+    MAX_DEPTH,
+};
+use super::ConvLayer;
+use crate::fixed::Requantizer;
+
+/// Pair words of the band: 128 KiB.
+pub const BAND: usize = 32768;
+/// Narrowest output row (class row of a transposed convolution) the driver
+/// takes: half a strip.
+pub const MIN_WIDTH: usize = LANES / 2;
+
+/// A pair word: two centred inputs.
+pub type Word = [i16; 2];
+
+/// The offsets of a strip's pair words from its first word, with their
+/// largest (so that a register block checks its reads once).
+#[derive(Clone, Copy, Debug)]
+pub struct Offsets<'a> {
+    offsets: &'a [usize],
+    max: usize,
+}
+
+impl<'a> Offsets<'a> {
+    /// The offsets `offsets`.
+    pub fn new(offsets: &'a [usize]) -> Self {
+        Offsets {
+            offsets,
+            max: offsets.iter().copied().max().unwrap_or(0),
+        }
+    }
+
+    /// The offsets.
+    pub fn get(&self) -> &'a [usize] {
+        self.offsets
+    }
+
+    /// Whether `LANES` words from every offset are inside `words` words.
+    pub fn fit(&self, words: usize) -> bool {
+        self.offsets.is_empty() || self.max + LANES <= words
+    }
+}
+
+/// The direct register block: `acc[j][i] += q[o_k + i][0] w[k][j][0] +
+/// q[o_k + i][1] w[k][j][1]` summed over the offsets `o_k` (as many as
+/// `w` has words) for the first `channels` channels `j` of the group (the
+/// others may be computed) and at least the first `lanes` lanes `i` (8 or
+/// [`LANES`]; the others may be computed, from the words that follow).
+/// `q` has room for `LANES` words from every offset ([`Offsets::fit`]; a
+/// block panics where it has not).
+pub trait DirectMicro: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize) + Copy {}
+
+impl<F: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize) + Copy> DirectMicro for F {}
+
+/// The requantization of a strip: the output bytes of the accumulators
+/// `acc` of one channel by `r` and the output zero point `zp`
+/// (`saturate_i8(r.apply(a) + zp)`, as [`super::panel`] stores them), and
+/// the clipped lanes (bit `i` for lane `i`).
+pub trait Requantize: Fn(&Requantizer, i32, &[i32; LANES]) -> ([u8; LANES], u32) + Copy {}
+
+impl<F: Fn(&Requantizer, i32, &[i32; LANES]) -> ([u8; LANES], u32) + Copy> Requantize for F {}
+
+/// The portable definition of [`Requantize`].
+///
+/// ```
+/// use cat_int8::fixed::Requantizer;
+/// use cat_int8::kernels::direct::requantize;
+/// let mut acc = [0i32; 16];
+/// (acc[0], acc[1], acc[2]) = (1000, -1000, 1 << 20);
+/// // acc / 32, rounded, plus 3
+/// let (bytes, clipped) = requantize(&Requantizer::new(1 << 30, 35), 3, &acc);
+/// let bytes = bytes.map(|b| b as i8);
+/// assert_eq!(bytes[..4], [34, -28, 127, 3]);
+/// assert_eq!(clipped, 0b100);
+/// ```
+pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32) {
+    let mut bytes = [0u8; LANES];
+    let mut clipped = 0;
+    for (i, (b, &a)) in bytes.iter_mut().zip(acc).enumerate() {
+        let clip;
+        (*b, clip) = output_byte(r, a, zp);
+        clipped |= u32::from(clip) << i;
+    }
+    (bytes, clipped)
+}
+
+/// The portable definition of the direct register block (every lane, every
+/// channel of the group).
+///
+/// ```
+/// use cat_int8::kernels::direct::{micro, Offsets};
+/// use cat_int8::kernels::panel::{Acc, Group, LANES, MR};
+/// let mut q = [[0i16; 2]; 40];
+/// q[5 + 3] = [2, -5];
+/// let mut w: Group = [[0; 2]; MR];
+/// w[1] = [7, 1];
+/// let mut acc: Acc = [[0; LANES]; MR];
+/// micro(&q, Offsets::new(&[5]), &[w], &mut acc, MR, LANES);
+/// assert_eq!(acc[1][3], 14 - 5);
+/// ```
+pub fn micro(
+    q: &[Word],
+    offsets: Offsets<'_>,
+    w: &[Group],
+    acc: &mut Acc,
+    _channels: usize,
+    _lanes: usize,
+) {
+    assert!(offsets.fit(q.len()), "a strip's words inside the band");
+    for (&o, ws) in offsets.get().iter().zip(w) {
+        let xs = &q[o..o + LANES];
+        for (aj, &[w0, w1]) in acc.iter_mut().zip(ws) {
+            for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
+                *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
+            }
+        }
+    }
+}
+
+/// The band: `[input channel][row][word]`, `rows` rows of `stride` words a
+/// channel, [`LANES`] spare words after the last.
+struct Band {
+    words: [Word; BAND],
+    stride: usize,
+    rows: usize,
+}
+
+impl Band {
+    /// A band of as many rows of `stride` words of `channels` channels as
+    /// fit, at most `most`; `None` when fewer than `least` fit.
+    fn new(channels: usize, stride: usize, least: usize, most: usize) -> Option<Self> {
+        let rows = ((BAND - LANES) / (channels * stride).max(1)).min(most);
+        if rows < least {
+            return None;
+        }
+        Some(Band {
+            words: [[0; 2]; BAND],
+            stride,
+            rows,
+        })
+    }
+
+    /// Words per channel.
+    fn plane(&self) -> usize {
+        self.rows * self.stride
+    }
+
+    /// Lays out input rows `first - 1 ..` (padded row `first` onwards) of
+    /// every channel of `input` (`channels` planes of `height` rows of
+    /// `width` bytes), centred by `zp` and 0 outside the input: word `j` of
+    /// a row holds the input columns `step j - 1` and `step j` (`step` 2:
+    /// Down's words; 1: Up's).
+    fn fill(
+        &mut self,
+        input: &[u8],
+        (height, width): (usize, usize),
+        first: usize,
+        zp: i16,
+        step: usize,
+    ) {
+        let (stride, plane) = (self.stride, self.plane());
+        for (c, dst) in self.words[..input.len() / (height * width).max(1) * plane]
+            .chunks_exact_mut(plane)
+            .enumerate()
+        {
+            let channel = &input[c * height * width..][..height * width];
+            for (r, row) in dst.chunks_exact_mut(stride).enumerate() {
+                let y = (first + r).wrapping_sub(1);
+                if y >= height {
+                    row.fill([0; 2]);
+                    continue;
+                }
+                let src = &channel[y * width..][..width];
+                if step == 2 {
+                    // The row's centred bytes in order, from column -1.
+                    let flat = row.as_flattened_mut();
+                    flat.fill(0);
+                    let n = width.min(flat.len() - 1);
+                    for (v, &b) in flat[1..1 + n].iter_mut().zip(src) {
+                        *v = b as i8 as i16 - zp;
+                    }
+                } else {
+                    // Word j: columns j - 1 and j.
+                    row.fill([0; 2]);
+                    let n = width.min(row.len());
+                    for (w, &b) in row[..n].iter_mut().zip(src) {
+                        w[1] = b as i8 as i16 - zp;
+                    }
+                    for j in (1..row.len()).rev() {
+                        row[j][0] = row[j - 1][1];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Stride-2 pad-1 convolution (contract of [`crate::kernels`]) with the
+/// direct register block `micro`; `None` (nothing written) for a layer the
+/// driver does not take (see the module documentation).
+#[inline(always)]
+pub fn conv(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl DirectMicro,
+    requantize: impl Requantize,
+    layout: Option<&[Group]>,
+) -> Option<u64> {
+    let sh = &layer.shape;
+    let (kh, _) = sh.kernel;
+    let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
+    let depth = pair_words(sh);
+    if ow < MIN_WIDTH {
+        return None;
+    }
+    let size = Block::size(sh, depth)?;
+    // Words 0 ..= ow of a row: output x reads words x and x + 1.
+    let stride = ow + 1;
+    let mut band = Band::new(sh.in_channels, stride, kh, ih + 2)?;
+    let mut offsets = [0usize; MAX_DEPTH];
+    let (plane, rs) = (band.plane(), band.stride);
+    for (k, o) in offsets[..depth].iter_mut().enumerate() {
+        let (c, word) = (k / (2 * kh), k % (2 * kh));
+        let [(ky, kx), _] = down_taps(word);
+        *o = c * plane + ky * rs + kx / 2;
+    }
+    let offsets = Offsets::new(&offsets[..depth]);
+    let zp = layer.input_zero_point as i16;
+    let zp_out = layer.output_zero_point;
+    let lanes = if ow >= LANES { LANES } else { MIN_WIDTH };
+    let mut block = Block::new(depth, layout);
+    let mut clipped = 0u32;
+    let mut y0 = 0;
+    while y0 < oh {
+        // Output rows y0 .. y1 read padded rows 2 y0 .. 2 y1 + kh - 2.
+        let y1 = (y0 + (band.rows - kh) / 2 + 1).min(oh);
+        band.fill(input, (ih, iw), 2 * y0, zp, 2);
+        block.rewind();
+        for first in (0..sh.out_channels).step_by(size) {
+            let count = size.min(sh.out_channels - first);
+            block.load(layer, first, count, down_taps);
+            for y in y0..y1 {
+                for x0 in (0..ow).step_by(lanes) {
+                    let n = lanes.min(ow - x0);
+                    let q = &band.words[2 * (y - y0) * rs + x0..];
+                    block.start();
+                    multiply(&mut block, q, offsets, lanes, micro);
+                    for j in 0..count {
+                        let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
+                        output[(first + j) * oh * ow + y * ow + x0..][..n]
+                            .copy_from_slice(&bytes[..n]);
+                        clipped += (clip & low_bits(n)).count_ones();
+                    }
+                }
+            }
+        }
+        y0 = y1;
+    }
+    Some(u64::from(clipped))
+}
+
+/// Stride-2 pad-1 transposed convolution (contract of [`crate::kernels`]),
+/// one parity class at a time, with the direct register block `micro`;
+/// `None` (nothing written) for a layer the driver does not take.
+#[inline(always)]
+pub fn conv_transposed(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl DirectMicro,
+    requantize: impl Requantize,
+    layout: Option<&[Group]>,
+) -> Option<u64> {
+    let sh = &layer.shape;
+    let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
+    let depth = pair_words(sh);
+    // Class widths: (ow + 1 - px) / 2.
+    if ow / 2 < MIN_WIDTH {
+        return None;
+    }
+    let size = Block::size(sh, depth)?;
+    // Words 0 ..= (ow + 1) / 2: class column M reads word M + px.
+    let stride = ow.div_ceil(2) + 1;
+    let mut band = Band::new(sh.in_channels, stride, 2, ih + 2)?;
+    let (plane, rs) = (band.plane(), band.stride);
+    // Word r of a channel: padded input row Y + py + 1 (r = 0) or Y + py.
+    let mut offsets = [0usize; MAX_DEPTH];
+    for (k, o) in offsets[..depth].iter_mut().enumerate() {
+        *o = k / 2 * plane + (1 - k % 2) * rs;
+    }
+    let offsets = Offsets::new(&offsets[..depth]);
+    let zp = layer.input_zero_point as i16;
+    let zp_out = layer.output_zero_point;
+    let lanes = if ow / 2 >= LANES { LANES } else { MIN_WIDTH };
+    let mut block = Block::new(depth, layout);
+    let mut clipped = 0u32;
+    // Output row o (class row Y = (o - py) / 2) reads padded rows s(o) and
+    // s(o) + 1, s(o) = Y + py = (o + 1) / 2.
+    let s = |o: usize| o.div_ceil(2);
+    let mut o0 = 0;
+    while o0 < oh {
+        let b0 = s(o0);
+        let o1 = (o0..oh).find(|&o| s(o) + 2 > b0 + band.rows).unwrap_or(oh);
+        band.fill(input, (ih, iw), b0, zp, 1);
+        block.rewind();
+        for first in (0..sh.out_channels).step_by(size) {
+            let count = size.min(sh.out_channels - first);
+            for (py, px) in CLASSES {
+                debug_assert_eq!(up_rows(py)[0].1 - up_rows(py)[1].1, 1);
+                block.load(layer, first, count, |r| up_taps(py, px, r));
+                let nx = (ow + 1 - px) / 2;
+                for o in (o0..o1).filter(|o| o % 2 == py) {
+                    let plane_row = (s(o) - b0) * rs;
+                    for m0 in (0..nx).step_by(lanes) {
+                        let n = lanes.min(nx - m0);
+                        let q = &band.words[plane_row + m0 + px..];
+                        block.start();
+                        multiply(&mut block, q, offsets, lanes, micro);
+                        for j in 0..count {
+                            let (bytes, clip) =
+                                requantize(block.requant(j), zp_out, block.lanes(j));
+                            let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
+                            let out = &mut plane[o * ow + 2 * m0 + px..][..2 * n - 1];
+                            for (o, &b) in out.iter_mut().step_by(2).zip(&bytes) {
+                                *o = b;
+                            }
+                            clipped += (clip & low_bits(n)).count_ones();
+                        }
+                    }
+                }
+            }
+        }
+        o0 = o1;
+    }
+    Some(u64::from(clipped))
+}
+
+/// Adds the products of every group of `block` for the strip whose first
+/// word is `q[0]`.
+#[inline(always)]
+fn multiply(
+    block: &mut Block<'_>,
+    q: &[Word],
+    offsets: Offsets<'_>,
+    lanes: usize,
+    micro: impl DirectMicro,
+) {
+    for (acc, w, channels) in block.groups() {
+        micro(q, offsets, w, acc, channels, lanes);
+    }
+}
+
+/// The lowest `n` bits set (`n` at most 32).
+fn low_bits(n: usize) -> u32 {
+    u32::MAX.checked_shr(32 - n as u32).unwrap_or(0)
+}
