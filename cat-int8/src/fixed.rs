@@ -201,6 +201,11 @@ impl Requantizer {
         }
     }
 
+    /// The `(multiplier, shift)` it was made from.
+    pub const fn parts(&self) -> (i32, i32) {
+        (self.multiplier, self.shift)
+    }
+
     /// `requantize(acc, multiplier, shift)`.
     #[inline(always)]
     pub const fn apply(&self, acc: i32) -> i32 {

@@ -219,13 +219,16 @@ impl Band {
                     }
                 } else {
                     // Word j: columns j - 1 and j.
+                    let c = |b: u8| b as i8 as i16 - zp;
                     row.fill([0; 2]);
-                    let n = width.min(row.len());
-                    for (w, &b) in row[..n].iter_mut().zip(src) {
-                        w[1] = b as i8 as i16 - zp;
+                    if let (Some(first), Some(&b)) = (row.first_mut(), src.first()) {
+                        first[1] = c(b);
                     }
-                    for j in (1..row.len()).rev() {
-                        row[j][0] = row[j - 1][1];
+                    for ((w, &a), &b) in row.iter_mut().skip(1).zip(src).zip(&src[1..]) {
+                        *w = [c(a), c(b)];
+                    }
+                    if let (Some(w), Some(&a)) = (row.get_mut(width), src.last()) {
+                        w[0] = c(a);
                     }
                 }
             }

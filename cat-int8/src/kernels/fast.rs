@@ -236,7 +236,7 @@ fn conv_transposed_with(
 /// # Panics
 /// If the slices do not match the layer (`channels * pixels` bytes of data).
 pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    norm_act_with(layer, data, moments)
+    norm_act_with(layer, data, moments, Channel::fill)
 }
 
 /// The moments of one channel's raw int8 values `q`: `sum q`, `sum q^2`,
@@ -281,12 +281,14 @@ pub(crate) fn moments(values: &[u8]) -> Moments {
     m
 }
 
-/// [`norm_act`] with the channel [`Moments`] computed by `moments`.
+/// [`norm_act`] with the channel [`Moments`] computed by `moments` and the
+/// tables filled by `fill` (what [`Channel::fill`] does).
 #[inline(always)]
 pub(crate) fn norm_act_with(
     layer: &NormLayer<'_>,
     data: &mut [u8],
     moments: impl Fn(&[u8]) -> Moments,
+    fill: impl Fn(&Channel, i32, i32, &mut [u16; 256]),
 ) -> u64 {
     let n = layer.pixels;
     let mut saturated = 0;
@@ -295,7 +297,7 @@ pub(crate) fn norm_act_with(
         let values = &mut data[c * n..(c + 1) * n];
         let m = moments(values);
         let channel = NormChannel::new(layer, c, m.sum, m.squares);
-        saturated += u64::from(normalise(&channel, m, values, &mut table));
+        saturated += u64::from(normalise(&channel, m, values, &mut table, &fill));
     }
     saturated
 }
@@ -309,6 +311,7 @@ pub(crate) fn normalise(
     m: Moments,
     values: &mut [u8],
     table: &mut [u16; 256],
+    fill: impl Fn(&Channel, i32, i32, &mut [u16; 256]),
 ) -> u32 {
     let channel = Channel::new(channel);
     let mut count = 0u32;
@@ -319,12 +322,7 @@ pub(crate) fn normalise(
             *b = out;
         }
     } else {
-        // Output byte in bits 0 to 7, 1 in bit 8 when clipped; indexed by
-        // the input byte.
-        for q in m.lo as i32..m.hi as i32 + 1 {
-            let (out, clip) = channel.apply(q as u8);
-            table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
-        }
+        fill(&channel, m.lo as i32, m.hi as i32, table);
         for b in values.iter_mut() {
             let t = table[*b as usize];
             count += u32::from(t >> 8);
@@ -336,7 +334,7 @@ pub(crate) fn normalise(
 
 /// [`NormChannel::apply`] with the requantization by [`Requantizer`] (the
 /// same function, fewer instructions).
-struct Channel {
+pub(crate) struct Channel {
     n: i32,
     sum: i32,
     requant: Requantizer,
@@ -354,6 +352,16 @@ impl Channel {
             beta: c.beta,
             activation: c.activation,
             zero_point: c.zero_point as i32,
+        }
+    }
+
+    /// The table entries of the raw values `lo..=hi`: indexed by the input
+    /// byte, the output byte in bits 0 to 7, 1 in bit 8 when clipped.
+    #[inline(always)]
+    pub(crate) fn fill(&self, lo: i32, hi: i32, table: &mut [u16; 256]) {
+        for q in lo..hi + 1 {
+            let (out, clip) = self.apply(q as u8);
+            table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
         }
     }
 

@@ -16,7 +16,7 @@
 use super::{moments, vsqrt, Moments};
 use crate::config::Activation;
 use crate::fixed::{isqrt, isqrt_from, leaky_relu, NORM_FRACTION_BITS};
-use crate::kernels::fast::normalise;
+use crate::kernels::fast::{normalise, Channel};
 use crate::kernels::generic::NormChannel;
 use crate::kernels::NormLayer;
 
@@ -68,7 +68,7 @@ pub(in crate::kernels) fn norm_act_with(
         let m: Moments = moments(values);
         let channel = NormChannel::with_root(layer, c, m.sum, m.squares, root);
         let Some(line) = Line::new(&channel) else {
-            saturated += u64::from(normalise(&channel, m, values, &mut table));
+            saturated += u64::from(normalise(&channel, m, values, &mut table, Channel::fill));
             continue;
         };
         let mut count = 0u32;

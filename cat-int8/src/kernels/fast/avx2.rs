@@ -17,8 +17,10 @@
 //! by `std` after the first call).
 
 use super::panel::{Acc, Group, Strip, LANES, MR};
-use super::{conv_transposed_with, conv_with, moments, norm_act_with};
+use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel};
+use crate::config::Activation;
 use crate::fixed::Requantizer;
+use crate::fixed::{LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
 use crate::kernels::direct::{self, Offsets, Word};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::*;
@@ -79,7 +81,179 @@ pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> Option<u64> {
 
 #[target_feature(enable = "avx2")]
 fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    norm_act_with(layer, data, moments)
+    norm_act_with(layer, data, moments, |c, lo, hi, t| fill(c, lo, hi, t))
+}
+
+/// [`Channel::fill`] eight values at a time where [`Requant8`] takes the
+/// requantization (and the range has at least eight values); the scalar
+/// steps otherwise.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
+    let Some(requant) = Requant8::new(&c.requant).filter(|_| hi - lo >= 7) else {
+        return c.fill(lo, hi, table);
+    };
+    let (n, sum, beta) = (
+        _mm256_set1_epi32(c.n),
+        _mm256_set1_epi32(c.sum),
+        _mm256_set1_epi32(c.beta),
+    );
+    let zp = _mm256_set1_epi32(c.zero_point);
+    let (lo8, hi8) = (_mm256_set1_epi32(-128), _mm256_set1_epi32(127));
+    let zero = _mm256_setzero_si256();
+    let steps = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // Chunks from lo; the last one ends at hi (it may overlap the one
+    // before: the same entries again).
+    let starts = (lo..hi - 6).step_by(8).chain(core::iter::once(hi - 7));
+    for q0 in starts {
+        let q = _mm256_add_epi32(_mm256_set1_epi32(q0), steps);
+        let centred = _mm256_sub_epi32(_mm256_mullo_epi32(n, q), sum);
+        // saturate_i32(requantize(centred) + beta).
+        let r = requant.apply(centred);
+        let s = _mm256_add_epi32(r, beta);
+        let overflow = _mm256_srai_epi32::<31>(_mm256_and_si256(
+            _mm256_xor_si256(r, s),
+            _mm256_xor_si256(beta, s),
+        ));
+        let limit = _mm256_xor_si256(_mm256_srai_epi32::<31>(r), _mm256_set1_epi32(i32::MAX));
+        let v = _mm256_blendv_epi8(s, limit, overflow);
+        let v = match c.activation {
+            Activation::Relu => _mm256_max_epi32(v, zero),
+            Activation::LeakyRelu => {
+                // -((|v| LEAKY_SLOPE_Q34 + 2^33) >> 34) where v < 0.
+                let a = _mm256_abs_epi32(v);
+                let slope = _mm256_set1_epi32(LEAKY_SLOPE_Q34 as i32);
+                let half = _mm256_set1_epi64x(1 << 33);
+                let [even, odd] = [a, _mm256_srli_epi64::<32>(a)].map(|x| {
+                    _mm256_srli_epi64::<34>(_mm256_add_epi64(_mm256_mul_epu32(x, slope), half))
+                });
+                let scaled = _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64::<32>(odd));
+                let negative = _mm256_cmpgt_epi32(zero, v);
+                _mm256_blendv_epi8(v, _mm256_sub_epi32(zero, scaled), negative)
+            }
+        };
+        // rounding_shift_right(v, 16) (|v| + 2^15 < 2^32 unsigned), the
+        // zero point, the int8 range.
+        let half = _mm256_set1_epi32(1 << (NORM_FRACTION_BITS - 1));
+        let r = _mm256_srli_epi32::<16>(_mm256_add_epi32(_mm256_abs_epi32(v), half));
+        let out = _mm256_add_epi32(_mm256_sign_epi32(r, v), zp);
+        let clamped = _mm256_min_epi32(_mm256_max_epi32(out, lo8), hi8);
+        let clip = _mm256_andnot_si256(_mm256_cmpeq_epi32(out, clamped), _mm256_set1_epi32(0x100));
+        let entries = _mm256_or_si256(_mm256_and_si256(clamped, _mm256_set1_epi32(0xFF)), clip);
+        let packed =
+            _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(entries, entries));
+        let mut e = [0u16; 8];
+        // SAFETY: 16 bytes into an 8-entry `u16` array.
+        unsafe {
+            _mm_storeu_si128(
+                e.as_mut_ptr().cast::<__m128i>(),
+                _mm256_castsi256_si128(packed),
+            )
+        };
+        for (i, &e) in e.iter().enumerate() {
+            table[(q0 + i as i32) as u8 as usize] = e;
+        }
+    }
+}
+
+/// [`Requantizer::apply`] on eight lanes for shifts 1 to 62.
+#[derive(Clone, Copy)]
+enum Requant8 {
+    /// Shifts 33 to 62.
+    High(HighWord),
+    /// Shifts 1 to 31: the 64-bit products rounded, shifted and saturated.
+    Low {
+        multiplier: __m256i,
+        half: __m256i,
+        shift: __m128i,
+        /// `64 - shift`.
+        rest: __m128i,
+    },
+}
+
+impl Requant8 {
+    /// `None` for shifts 0, 32 and 63.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn new(r: &Requantizer) -> Option<Self> {
+        if let Some((multiplier, round, shift)) = r.high_word() {
+            return Some(Requant8::High(HighWord::new(multiplier, round, shift)));
+        }
+        let (multiplier, shift) = r.parts();
+        (1..=31).contains(&shift).then(|| Requant8::Low {
+            multiplier: _mm256_set1_epi32(multiplier),
+            half: _mm256_set1_epi64x(1 << (shift - 1)),
+            shift: _mm_cvtsi32_si128(shift),
+            rest: _mm_cvtsi32_si128(64 - shift),
+        })
+    }
+
+    /// `requantize(a, multiplier, shift)` of each lane.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn apply(&self, a: __m256i) -> __m256i {
+        let Requant8::Low {
+            multiplier,
+            half,
+            shift,
+            rest,
+        } = *self
+        else {
+            let Requant8::High(high) = self else {
+                unreachable!()
+            };
+            return high.apply(a);
+        };
+        let zero = _mm256_setzero_si256();
+        // Per 64-bit lane (the even lanes, then the odd ones): t = p +
+        // (p >> 63) + 2^(s-1), t >> s (arithmetic), saturated to i32 in
+        // the lane's low word.
+        let [even, odd] = [a, _mm256_srli_epi64::<32>(a)].map(|x| {
+            let p = _mm256_mul_epi32(x, multiplier);
+            let t = _mm256_add_epi64(_mm256_add_epi64(p, _mm256_cmpgt_epi64(zero, p)), half);
+            let negative = _mm256_cmpgt_epi64(zero, t);
+            let r = _mm256_or_si256(_mm256_srl_epi64(t, shift), _mm256_sll_epi64(negative, rest));
+            // It fits when its high word is its low word's sign.
+            let fits = _mm256_cmpeq_epi32(_mm256_srli_epi64::<32>(r), _mm256_srai_epi32::<31>(r));
+            let limit = _mm256_xor_si256(negative, _mm256_set1_epi32(i32::MAX));
+            _mm256_blendv_epi8(limit, r, fits)
+        });
+        _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64::<32>(odd))
+    }
+}
+
+/// The high-word form of [`Requantizer::apply`] on eight lanes.
+#[derive(Clone, Copy)]
+struct HighWord {
+    multiplier: __m256i,
+    round: __m256i,
+    shift: __m128i,
+}
+
+impl HighWord {
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn new(multiplier: i32, round: i32, shift: u32) -> Self {
+        HighWord {
+            multiplier: _mm256_set1_epi32(multiplier),
+            round: _mm256_set1_epi32(round),
+            shift: _mm_cvtsi32_si128(shift as i32),
+        }
+    }
+
+    /// `(floor(P / 2^32) + round) >> shift`, `P = p + (p >> 63)`, `p = a m`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn apply(&self, a: __m256i) -> __m256i {
+        let zero = _mm256_setzero_si256();
+        // P of the even and of the odd lanes' products.
+        let p = [a, _mm256_srli_epi64::<32>(a)].map(|x| {
+            let p = _mm256_mul_epi32(x, self.multiplier);
+            _mm256_add_epi64(p, _mm256_cmpgt_epi64(zero, p))
+        });
+        let high = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(p[0]), p[1]);
+        _mm256_sra_epi32(_mm256_add_epi32(high, self.round), self.shift)
+    }
 }
 
 #[target_feature(enable = "avx2")]
@@ -178,22 +352,14 @@ fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32
     let Some((multiplier, round, shift)) = r.high_word() else {
         return direct::requantize(r, zp, acc);
     };
-    let (m, round) = (_mm256_set1_epi32(multiplier), _mm256_set1_epi32(round));
-    let (shift, zp) = (_mm_cvtsi32_si128(shift as i32), _mm256_set1_epi32(zp));
+    let high = HighWord::new(multiplier, round, shift);
+    let zp = _mm256_set1_epi32(zp);
     let (lo, hi) = (_mm256_set1_epi32(-128), _mm256_set1_epi32(127));
-    let zero = _mm256_setzero_si256();
     let mut clipped = 0;
     let halves: [__m256i; HALVES] = core::array::from_fn(|h| {
         // SAFETY: lanes 8 h .. 8 h + 8 of `acc`, 32 bytes.
         let a = unsafe { _mm256_loadu_si256(acc.as_ptr().add(8 * h).cast::<__m256i>()) };
-        // P = p + (p >> 63) of the even and of the odd lanes' products.
-        let p = [a, _mm256_srli_epi64::<32>(a)].map(|x| {
-            let p = _mm256_mul_epi32(x, m);
-            _mm256_add_epi64(p, _mm256_cmpgt_epi64(zero, p))
-        });
-        // floor(P / 2^32) of each lane, then the high-word form's steps.
-        let high = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(p[0]), p[1]);
-        let v = _mm256_add_epi32(_mm256_sra_epi32(_mm256_add_epi32(high, round), shift), zp);
+        let v = _mm256_add_epi32(high.apply(a), zp);
         let c = _mm256_min_epi32(_mm256_max_epi32(v, lo), hi);
         let kept = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(v, c))) as u32;
         clipped |= (!kept & 0xFF) << (8 * h);

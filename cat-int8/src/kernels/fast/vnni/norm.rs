@@ -42,7 +42,7 @@
 use super::bits;
 use crate::config::Activation;
 use crate::fixed::{norm_from_quotient, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
-use crate::kernels::fast::{normalise, Moments};
+use crate::kernels::fast::{normalise, Channel, Moments};
 use crate::kernels::generic::NormChannel;
 use crate::kernels::NormLayer;
 use core::arch::x86_64::*;
@@ -118,7 +118,7 @@ struct Tables {
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,popcnt")]
 fn normalise_512(channel: &NormChannel, m: Moments, values: &mut [u8], t: &mut Tables) -> u64 {
     let Some(eval) = Eval::new(channel) else {
-        return u64::from(normalise(channel, m, values, &mut t.scalar));
+        return u64::from(normalise(channel, m, values, &mut t.scalar, Channel::fill));
     };
     let (lo, hi) = (m.lo as i32, m.hi as i32);
     if values.len() <= (hi - lo) as usize {
