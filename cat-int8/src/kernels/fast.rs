@@ -11,8 +11,12 @@
 //!   layer too deep for its stack buffers (see
 //!   [`super::panel::MAX_DEPTH`]) runs the reference kernels instead.
 //! * On x86-64 with the `std` feature there is a second build for AVX2
-//!   (`fast/avx2.rs`): the register block in AVX2 instructions, the driver
-//!   and the normalisation the same source compiled with AVX2 enabled.
+//!   (`fast/avx2.rs`): the register block in AVX2 instructions over the
+//!   direct driver ([`super::direct`]: inputs laid out once per band and
+//!   read in place) where it takes the layer, the panel driver elsewhere;
+//!   the requantization of a strip and the normalisation's tables eight
+//!   values at a time in AVX2; the rest the same source compiled with AVX2
+//!   enabled.
 //! * And a third for AVX-512 with VNNI and VBMI (`fast/vnni.rs`): both
 //!   convolutions as int8 dot products by `VPDPBUSD` (64 multiply-
 //!   accumulates an instruction) on raw input bytes, the zero point folded

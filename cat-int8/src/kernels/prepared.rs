@@ -27,8 +27,11 @@
 //! with the AVX-512 VNNI build (x86-64 hosts with `std`), every
 //! convolution's int8 weights in `VPDPBUSD` order and its biases with the
 //! input zero point folded in (`fast/vnni/layout.rs`), about the size of
-//! the blob's weights; every other build has no prepared layout yet (0
-//! bytes: [`Prepared`] then runs exactly as [`Fast`]).
+//! the blob's weights; with the AVX2 build, the `i16` pair words the panel
+//! and direct drivers unpack for each block of channels and parity class
+//! ([`super::panel::lay_out`]), about twice that; every other build has no
+//! prepared layout yet (0 bytes: [`Prepared`] then runs exactly as
+//! [`Fast`]).
 //!
 //! A layer is found by identity: the prepared layout is used for a layer
 //! whose weight and bias slices are the very ones of the model it was made
