@@ -1,15 +1,21 @@
 //! The optimised backend's convolutions with an AVX2 register block, and
 //! the run-time check that picks them (x86-64 hosts with `std`).
 //!
-//! [`micro`] is [`panel::micro`](crate::kernels::panel::micro) in AVX2
+//! [`direct_micro`] and [`micro`] are the register blocks of the direct
+//! driver ([`direct`](crate::kernels::direct), which reads the strip's pair
+//! words in place) and of the panel driver
+//! ([`panel`](crate::kernels::panel), which gathers them) in AVX2
 //! instructions: per pair word, the two 256-bit loads of a strip's 16 lanes
 //! and, per channel, a broadcast of the channel's weight pair and two
 //! `VPMADDWD` (8 lanes each: `x0 w0 + x1 w1`, exact in 32 bits) added to the
-//! channel's accumulators, all eight in registers over the chunk. The driver
-//! around it is the panel driver's source
-//! ([`panel`](crate::kernels::panel)) compiled with AVX2 enabled, and so is
-//! the instance normalisation ([`super::norm_act`]: its moments loop
-//! vectorises with AVX2's byte minimum and maximum).
+//! channel's accumulators, all eight in registers. The direct driver takes
+//! the layers whose output rows are at least half a strip wide, the panel
+//! driver the others; both compiled with AVX2 enabled, both with the
+//! weights of [`Prepared`](crate::kernels::prepared::Prepared) where given.
+//! [`requantize`] turns a strip's accumulators into bytes eight lanes at a
+//! time, and the instance normalisation ([`super::norm_act`]) fills its
+//! tables eight values at a time ([`fill`]; its moments loop vectorises
+//! with AVX2's byte minimum and maximum).
 //!
 //! Calling a function built for a feature the CPU lacks would be undefined
 //! behaviour, which is why the calls are `unsafe`; each one is made only
