@@ -2,7 +2,7 @@
 //! the run-time check that picks them (x86-64 hosts with `std`).
 //!
 //! [`direct_micro`] and [`micro`] are the register blocks of the direct
-//! driver ([`direct`](crate::kernels::direct), which reads the strip's pair
+//! driver ([`direct`], which reads the strip's pair
 //! words in place) and of the panel driver
 //! ([`panel`](crate::kernels::panel), which gathers them) in AVX2
 //! instructions: per pair word, the two 256-bit loads of a strip's 16 lanes
