@@ -48,7 +48,7 @@ pub(crate) fn conv(
 ) -> Option<u64> {
     // SAFETY: called only once the CPU said it runs AVX2, the only feature
     // `conv_avx2` enables.
-    detected().then(|| unsafe { conv_avx2(layer, input, output, layout) })
+    detected().then(|| unsafe { conv_avx2(layer, input, output, layout, false) })
 }
 
 /// The AVX2 build of the transposed convolution, as [`conv`].
@@ -58,8 +58,8 @@ pub(crate) fn conv_transposed(
     output: &mut [u8],
     layout: Option<&[Group]>,
 ) -> Option<u64> {
-    // SAFETY: as in `conv`, for `conv_transposed_avx2`.
-    detected().then(|| unsafe { conv_transposed_avx2(layer, input, output, layout) })
+    // SAFETY: as in `conv`.
+    detected().then(|| unsafe { conv_avx2(layer, input, output, layout, true) })
 }
 
 /// `bytes` as pair-word groups: `None` unless aligned for them and a whole
@@ -262,38 +262,28 @@ impl HighWord {
     }
 }
 
+/// Both convolutions (the transposed one where `transposed`): the direct
+/// driver where it takes the layer, else the panel driver.
 #[target_feature(enable = "avx2")]
 fn conv_avx2(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
     layout: Option<&[Group]>,
+    transposed: bool,
 ) -> u64 {
-    let micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l| {
+    let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l| {
         direct_micro(q, o, w, acc, c, l)
     };
     let requant = |r: &Requantizer, zp, a: &[i32; LANES]| requantize(r, zp, a);
-    direct::conv(layer, input, output, micro, requant, layout).unwrap_or_else(|| {
-        let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
-        conv_with(layer, input, output, micro, layout)
-    })
-}
-
-#[target_feature(enable = "avx2")]
-fn conv_transposed_avx2(
-    layer: &ConvLayer<'_>,
-    input: &[u8],
-    output: &mut [u8],
-    layout: Option<&[Group]>,
-) -> u64 {
-    let micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l| {
-        direct_micro(q, o, w, acc, c, l)
-    };
-    let requant = |r: &Requantizer, zp, a: &[i32; LANES]| requantize(r, zp, a);
-    direct::conv_transposed(layer, input, output, micro, requant, layout).unwrap_or_else(|| {
-        let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
-        conv_transposed_with(layer, input, output, micro, layout)
-    })
+    let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
+    if transposed {
+        direct::conv_transposed(layer, input, output, direct_micro, requant, layout)
+            .unwrap_or_else(|| conv_transposed_with(layer, input, output, micro, layout))
+    } else {
+        direct::conv(layer, input, output, direct_micro, requant, layout)
+            .unwrap_or_else(|| conv_with(layer, input, output, micro, layout))
+    }
 }
 
 /// The 256-bit vectors of a strip: lanes 0 to 7, then 8 to 15.
