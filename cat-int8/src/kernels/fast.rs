@@ -240,7 +240,12 @@ fn conv_transposed_with(
 /// # Panics
 /// If the slices do not match the layer (`channels * pixels` bytes of data).
 pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    norm_act_with(layer, data, moments, Channel::fill)
+    let steps = NormSteps {
+        moments,
+        root: crate::fixed::isqrt,
+        fill: Channel::fill,
+    };
+    norm_act_with(layer, data, steps)
 }
 
 /// The moments of one channel's raw int8 values `q`: `sum q`, `sum q^2`,
@@ -285,22 +290,40 @@ pub(crate) fn moments(values: &[u8]) -> Moments {
     m
 }
 
-/// [`norm_act`] with the channel [`Moments`] computed by `moments` and the
-/// tables filled by `fill` (what [`Channel::fill`] does).
+/// The steps of [`norm_act_with`] that a build may do its own way, each
+/// with the same result as the portable one.
+pub(crate) struct NormSteps<M, R, F> {
+    /// The channel's [`Moments`] ([`moments`]).
+    pub(crate) moments: M,
+    /// The integer square root ([`crate::fixed::isqrt`]).
+    pub(crate) root: R,
+    /// The table of the values `lo..=hi` ([`Channel::fill`]).
+    pub(crate) fill: F,
+}
+
+/// [`norm_act`] by the steps `steps`.
 #[inline(always)]
 pub(crate) fn norm_act_with(
     layer: &NormLayer<'_>,
     data: &mut [u8],
-    moments: impl Fn(&[u8]) -> Moments,
-    fill: impl Fn(&Channel, i32, i32, &mut [u16; 256]),
+    steps: NormSteps<
+        impl Fn(&[u8]) -> Moments,
+        impl Fn(u64) -> u64,
+        impl Fn(&Channel, i32, i32, &mut [u16; 256]),
+    >,
 ) -> u64 {
+    let NormSteps {
+        moments,
+        root,
+        fill,
+    } = steps;
     let n = layer.pixels;
     let mut saturated = 0;
     let mut table = [0u16; 256];
     for c in 0..layer.channels {
         let values = &mut data[c * n..(c + 1) * n];
         let m = moments(values);
-        let channel = NormChannel::new(layer, c, m.sum, m.squares);
+        let channel = NormChannel::with_root(layer, c, m.sum, m.squares, &root);
         saturated += u64::from(normalise(&channel, m, values, &mut table, &fill));
     }
     saturated

@@ -288,8 +288,10 @@ pub(crate) struct Block<'w> {
     first: usize,
     count: usize,
     depth: usize,
-    /// `[group][pair word]`: group `g`'s words from `g * depth`.
-    weights: [Group; WEIGHTS / MR],
+    /// `[group][pair word]`: group `g`'s words from `g * depth` (made the
+    /// first time they are unpacked: a block whose weights all come from a
+    /// layout never clears them).
+    weights: Option<[Group; WEIGHTS / MR]>,
     /// The layer's laid-out weights, all of them, and those not yet taken.
     layout: Option<&'w [Group]>,
     rest: Option<&'w [Group]>,
@@ -298,6 +300,18 @@ pub(crate) struct Block<'w> {
     bias: [i32; MAX_BLOCK],
     requant: [Requantizer; MAX_BLOCK],
     acc: [Acc; MAX_BLOCK / MR],
+}
+
+/// A block's weights: those of its layout `laid`, else those it unpacked.
+fn weights_of<'a>(
+    laid: Option<&'a [Group]>,
+    own: &'a Option<[Group; WEIGHTS / MR]>,
+) -> &'a [Group] {
+    match (laid, own) {
+        (Some(laid), _) => laid,
+        (None, Some(own)) => own,
+        (None, None) => &[],
+    }
 }
 
 /// The parity classes `(py, px)` of a transposed convolution's outputs, in
@@ -351,7 +365,7 @@ pub fn lay_out(layer: &ConvLayer<'_>, dst: &mut [Group]) {
         let n = count.div_ceil(MR) * depth;
         let mut put = |block: &Block<'_>| {
             let (d, tail) = core::mem::take(&mut rest).split_at_mut(n);
-            d.copy_from_slice(&block.weights[..n]);
+            d.copy_from_slice(&block.weights()[..n]);
             rest = tail;
         };
         match sh.kind {
@@ -413,7 +427,7 @@ impl<'w> Block<'w> {
             first: 0,
             count: 0,
             depth,
-            weights: [[[0; 2]; MR]; WEIGHTS / MR],
+            weights: None,
             layout,
             rest: layout,
             laid: None,
@@ -465,7 +479,8 @@ impl<'w> Block<'w> {
             return;
         }
         let filter = layer.shape.in_channels * per_channel;
-        for (g, dst) in self.weights[..count.div_ceil(MR) * self.depth]
+        let weights = self.weights.get_or_insert([[[0; 2]; MR]; WEIGHTS / MR]);
+        for (g, dst) in weights[..count.div_ceil(MR) * self.depth]
             .chunks_exact_mut(self.depth)
             .enumerate()
         {
@@ -510,6 +525,12 @@ impl<'w> Block<'w> {
         }
     }
 
+    /// The block's weights, `[group][pair word]` (from its layout or
+    /// unpacked).
+    fn weights(&self) -> &[Group] {
+        weights_of(self.laid, &self.weights)
+    }
+
     /// Takes the layout's weights from its start again (for the next band
     /// of a driver that runs the blocks once per band).
     pub(crate) fn rewind(&mut self) {
@@ -521,7 +542,7 @@ impl<'w> Block<'w> {
     #[inline(always)]
     pub(crate) fn groups(&mut self) -> impl Iterator<Item = (&mut Acc, &[Group], usize)> {
         let (count, depth) = (self.count, self.depth);
-        let weights = self.laid.unwrap_or(&self.weights);
+        let weights = weights_of(self.laid, &self.weights);
         self.acc
             .iter_mut()
             .zip(weights.chunks_exact(depth))

@@ -23,10 +23,10 @@
 //! by `std` after the first call).
 
 use super::panel::{Acc, Group, Strip, LANES, MR};
-use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel};
+use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel, NormSteps};
 use crate::config::Activation;
 use crate::fixed::Requantizer;
-use crate::fixed::{LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
+use crate::fixed::{isqrt_from, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
 use crate::kernels::direct::{self, Offsets, Word};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::*;
@@ -87,7 +87,14 @@ pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> Option<u64> {
 
 #[target_feature(enable = "avx2")]
 fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
-    norm_act_with(layer, data, moments, |c, lo, hi, t| fill(c, lo, hi, t))
+    let steps = NormSteps {
+        moments,
+        // A double's root is within one of the integer one; the steps of
+        // `isqrt_from` make it exact.
+        root: |n| isqrt_from(n, (n as f64).sqrt() as u64),
+        fill: |c: &Channel, lo, hi, t: &mut [u16; 256]| fill(c, lo, hi, t),
+    };
+    norm_act_with(layer, data, steps)
 }
 
 /// [`Channel::fill`] eight values at a time where [`Requant8`] takes the
