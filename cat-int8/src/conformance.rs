@@ -224,7 +224,6 @@ pub fn direct_bands() -> [StageShape; 4] {
             StageKind::Up => s.out_width.div_ceil(2) + 1,
         };
         debug_assert!(s.in_channels * stride * (s.in_height + 2) > direct::BAND);
-        debug_assert!(s.out_width >= 2 * direct::MIN_WIDTH);
     }
     shapes
 }

@@ -13,14 +13,18 @@
 //!   `j - 1` and `j`, so class `(py, px)`'s word of class column `M`
 //!   (input columns `M + px - 1`, `M + px`) is word `M + px`.
 //!
-//! The words of a strip of consecutive output pixels of one row are then
-//! consecutive words of the band, and each pair word `k` of the reduction
-//! is one offset from the strip's first: the register block
-//! ([`DirectMicro`]) loads [`LANES`] words at each offset. A strip does not
-//! cross rows, so the driver takes only layers whose rows (the class rows
-//! of a transposed convolution) are at least [`MIN_WIDTH`] wide; a short
-//! strip's spare lanes read the words after its row (the band keeps
-//! [`LANES`] spare words at its end), and their sums are never stored.
+//! The words of consecutive output pixels of one row are then consecutive
+//! words of the band, and each pair word `k` of the reduction is one
+//! offset from a strip's first word: the register block ([`DirectMicro`])
+//! loads [`LANES`] (or 8) words at each offset. A convolution's strips stay
+//! in one output row (its rows are two band rows apart), so it takes rows of
+//! at least [`MIN_WIDTH`] outputs, 8 lanes a strip below 16. A transposed
+//! convolution's class rows are consecutive band rows, so its strips run
+//! on across them: the words between a row's last class column and the
+//! next row's first are lanes like the others, whose sums are not stored
+//! (one word a row), and the narrow innermost layers fill the lanes too. A
+//! strip's spare lanes past the band's last row read its [`LANES`] spare
+//! words.
 //!
 //! The band holds every input channel's rows: as many rows as fit in
 //! [`BAND`] words (a convolution needs its kernel's rows at least, a
@@ -44,9 +48,9 @@ use crate::fixed::Requantizer;
 
 /// Pair words of the band: 128 KiB.
 pub const BAND: usize = 32768;
-/// Narrowest output row (class row of a transposed convolution) the driver
-/// takes: half a strip.
-pub const MIN_WIDTH: usize = LANES / 2;
+/// Narrowest output row of a convolution the driver takes (a strip of 8
+/// lanes, the others not stored).
+pub const MIN_WIDTH: usize = 2;
 
 /// A pair word: two centred inputs.
 pub type Word = [i16; 2];
@@ -269,7 +273,7 @@ pub fn conv(
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
-    let lanes = if ow >= LANES { LANES } else { MIN_WIDTH };
+    let lanes = if ow >= LANES { LANES } else { LANES / 2 };
     let mut block = Block::new(depth, layout);
     let mut clipped = 0u32;
     let mut y0 = 0;
@@ -316,10 +320,6 @@ pub fn conv_transposed(
     let sh = &layer.shape;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
     let depth = pair_words(sh);
-    // Class widths: (ow + 1 - px) / 2.
-    if ow / 2 < MIN_WIDTH {
-        return None;
-    }
     let size = Block::size(sh, depth)?;
     // Words 0 ..= (ow + 1) / 2: class column M reads word M + px.
     let stride = ow.div_ceil(2) + 1;
@@ -333,7 +333,7 @@ pub fn conv_transposed(
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
-    let lanes = if ow / 2 >= LANES { LANES } else { MIN_WIDTH };
+    let lanes = if ow / 2 >= LANES { LANES } else { LANES / 2 };
     let mut block = Block::new(depth, layout);
     let mut clipped = 0u32;
     // Output row o (class row Y = (o - py) / 2) reads padded rows s(o) and
@@ -351,22 +351,62 @@ pub fn conv_transposed(
                 debug_assert_eq!(up_rows(py)[0].1 - up_rows(py)[1].1, 1);
                 block.load(layer, first, count, |r| up_taps(py, px, r));
                 let nx = (ow + 1 - px) / 2;
-                for o in (o0..o1).filter(|o| o % 2 == py) {
-                    let plane_row = (s(o) - b0) * rs;
-                    for m0 in (0..nx).step_by(lanes) {
-                        let n = lanes.min(nx - m0);
-                        let q = &band.words[plane_row + m0 + px..];
+                // The band rows of this class's rows in the band (one
+                // class row a band row); class column M of band row r is
+                // word r rs + M + px. Rows narrower than 8 lanes are taken
+                // as one run of words across them: the words past a row's
+                // last class column (and before its first, for px = 1) are
+                // lanes whose sums are not stored.
+                let rows = (o0..o1).filter(|o| o % 2 == py).map(|o| s(o) - b0);
+                let (Some(ra), Some(rb)) = (rows.clone().next(), rows.last()) else {
+                    continue;
+                };
+                let across = nx < LANES / 2;
+                let runs = (ra..=rb).filter(|&r| !across || r == ra).map(|r| {
+                    let last = if across { rb } else { r };
+                    (r * rs + px, last * rs + px + nx)
+                });
+                for (start, end) in runs {
+                    for f0 in (start..end).step_by(lanes) {
+                        let n = lanes.min(end - f0);
                         block.start();
-                        multiply(&mut block, q, offsets, lanes, micro);
+                        multiply(&mut block, &band.words[f0..], offsets, lanes, micro);
+                        // Each lane's output (row o, column 2M + px).
+                        let (r, m) = ((f0 - px) / rs, (f0 - px) % rs);
+                        let at = |r: usize, m: usize| (2 * (r + b0 - py) + py) * ow + 2 * m + px;
+                        let mut put = [0usize; LANES];
+                        let mut stored = low_bits(n);
+                        if m + n > nx {
+                            (stored, put) = (0, [0; LANES]);
+                            let (mut r, mut m) = (r, m);
+                            for (i, put) in put.iter_mut().enumerate().take(n) {
+                                if m < nx {
+                                    *put = at(r, m);
+                                    stored |= 1 << i;
+                                }
+                                m += 1;
+                                if m == rs {
+                                    (r, m) = (r + 1, 0);
+                                }
+                            }
+                        }
                         for j in 0..count {
                             let (bytes, clip) =
                                 requantize(block.requant(j), zp_out, block.lanes(j));
                             let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
-                            let out = &mut plane[o * ow + 2 * m0 + px..][..2 * n - 1];
-                            for (o, &b) in out.iter_mut().step_by(2).zip(&bytes) {
-                                *o = b;
+                            if m + n <= nx {
+                                let out = &mut plane[at(r, m)..][..2 * n - 1];
+                                for (o, &b) in out.iter_mut().step_by(2).zip(&bytes) {
+                                    *o = b;
+                                }
+                            } else {
+                                for (i, (&at, &b)) in put.iter().zip(&bytes).enumerate() {
+                                    if stored >> i & 1 != 0 {
+                                        plane[at] = b;
+                                    }
+                                }
                             }
-                            clipped += (clip & low_bits(n)).count_ones();
+                            clipped += (clip & stored).count_ones();
                         }
                     }
                 }
