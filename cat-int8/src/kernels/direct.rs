@@ -357,8 +357,8 @@ pub fn conv_transposed(
                 // as one run of words across them: the words past a row's
                 // last class column (and before its first, for px = 1) are
                 // lanes whose sums are not stored.
-                let rows = (o0..o1).filter(|o| o % 2 == py).map(|o| s(o) - b0);
-                let (Some(ra), Some(rb)) = (rows.clone().next(), rows.last()) else {
+                let mut rows = (o0..o1).filter(|o| o % 2 == py).map(|o| s(o) - b0);
+                let (Some(ra), Some(rb)) = (rows.clone().next(), rows.next_back()) else {
                     continue;
                 };
                 let across = nx < LANES / 2;
