@@ -16,13 +16,13 @@
 //! The words of consecutive output pixels of one row are then consecutive
 //! words of the band, and each pair word `k` of the reduction is one
 //! offset from a strip's first word: the register block ([`DirectMicro`])
-//! loads [`LANES`] (or 8) words at each offset. A convolution's strips stay
-//! in one output row (its rows are two band rows apart), so it takes rows of
-//! at least [`MIN_WIDTH`] outputs, 8 lanes a strip below 16. A transposed
-//! convolution's class rows are consecutive band rows, so its strips run
-//! on across them: the words between a row's last class column and the
-//! next row's first are lanes like the others, whose sums are not stored
-//! (one word a row), and the narrow innermost layers fill the lanes too. A
+//! loads [`LANES`] (or 8) words at each offset. Rows of at least 8 outputs
+//! are taken a strip at a time; narrower rows (the innermost layers) as one
+//! run of words across the rows, whose words between one row's last output
+//! and the next row's first are lanes like the others, their sums not
+//! stored: a transposed convolution's class rows are consecutive band rows,
+//! and a convolution's band holds its even padded rows, then its odd ones,
+//! so that consecutive output rows read consecutive rows there too. A
 //! strip's spare lanes past the band's last row read its [`LANES`] spare
 //! words.
 //!
@@ -48,9 +48,6 @@ use crate::fixed::Requantizer;
 
 /// Pair words of the band: 128 KiB.
 pub const BAND: usize = 32768;
-/// Narrowest output row of a convolution the driver takes (a strip of 8
-/// lanes, the others not stored).
-pub const MIN_WIDTH: usize = 2;
 
 /// A pair word: two centred inputs.
 pub type Word = [i16; 2];
@@ -206,7 +203,15 @@ impl Band {
             .enumerate()
         {
             let channel = &input[c * height * width..][..height * width];
-            for (r, row) in dst.chunks_exact_mut(stride).enumerate() {
+            let half = self.rows / 2;
+            for (i, row) in dst.chunks_exact_mut(stride).enumerate() {
+                // Down's rows by parity: the even padded rows, then the odd
+                // ones (a band of Down has an even number of rows).
+                let r = if step == 2 {
+                    i % half * 2 + i / half
+                } else {
+                    i
+                };
                 let y = (first + r).wrapping_sub(1);
                 if y >= height {
                     row.fill([0; 2]);
@@ -256,19 +261,26 @@ pub fn conv(
     let (kh, _) = sh.kernel;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
     let depth = pair_words(sh);
-    if ow < MIN_WIDTH {
-        return None;
-    }
     let size = Block::size(sh, depth)?;
-    // Words 0 ..= ow of a row: output x reads words x and x + 1.
+    // Words 0 ..= ow of a row: output x reads words x and x + 1. The band's
+    // rows by parity (`Band::fill`), so that kernel row ky of output row y0
+    // + t is row t + ky / 2 of its parity's half, and consecutive output
+    // rows are consecutive rows there.
     let stride = ow + 1;
-    let mut band = Band::new(sh.in_channels, stride, kh, ih + 2)?;
+    let mut band = Band::new(
+        sh.in_channels,
+        stride,
+        kh.max(2).next_multiple_of(2),
+        ih + 3,
+    )?;
+    band.rows -= band.rows % 2;
+    let half = band.rows / 2;
     let mut offsets = [0usize; MAX_DEPTH];
     let (plane, rs) = (band.plane(), band.stride);
     for (k, o) in offsets[..depth].iter_mut().enumerate() {
         let (c, word) = (k / (2 * kh), k % (2 * kh));
         let [(ky, kx), _] = down_taps(word);
-        *o = c * plane + ky * rs + kx / 2;
+        *o = c * plane + (ky % 2 * half + ky / 2) * rs + kx / 2;
     }
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
@@ -278,25 +290,23 @@ pub fn conv(
     let mut clipped = 0u32;
     let mut y0 = 0;
     while y0 < oh {
-        // Output rows y0 .. y1 read padded rows 2 y0 .. 2 y1 + kh - 2.
-        let y1 = (y0 + (band.rows - kh) / 2 + 1).min(oh);
+        // Output rows y0 .. y1: row t = y - y0 reads rows t .. t + (kh - 1)
+        // / 2 of the halves.
+        let y1 = (y0 + half - (kh - 1) / 2).min(oh);
         band.fill(input, (ih, iw), 2 * y0, zp, 2);
         block.rewind();
         for first in (0..sh.out_channels).step_by(size) {
             let count = size.min(sh.out_channels - first);
             block.load(layer, first, count, down_taps);
-            for y in y0..y1 {
-                for x0 in (0..ow).step_by(lanes) {
-                    let n = lanes.min(ow - x0);
-                    let q = &band.words[2 * (y - y0) * rs + x0..];
-                    block.start();
-                    multiply(&mut block, q, offsets, lanes, micro);
-                    for j in 0..count {
-                        let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
-                        output[(first + j) * oh * ow + y * ow + x0..][..n]
-                            .copy_from_slice(&bytes[..n]);
-                        clipped += (clip & low_bits(n)).count_ones();
-                    }
+            let at = |t: usize, x: usize| (y0 + t) * ow + x;
+            for f0 in strips(y1 - y0, rs, 0, ow, lanes) {
+                block.start();
+                multiply(&mut block, &band.words[f0.f..], offsets, lanes, micro);
+                let place = Place::new(f0, rs, ow, 1, at);
+                for j in 0..count {
+                    let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
+                    let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
+                    clipped += place.put(plane, &bytes, clip);
                 }
             }
         }
@@ -353,61 +363,21 @@ pub fn conv_transposed(
                 let nx = (ow + 1 - px) / 2;
                 // The band rows of this class's rows in the band (one
                 // class row a band row); class column M of band row r is
-                // word r rs + M + px. Rows narrower than 8 lanes are taken
-                // as one run of words across them: the words past a row's
-                // last class column (and before its first, for px = 1) are
-                // lanes whose sums are not stored.
+                // word r rs + M + px.
                 let mut rows = (o0..o1).filter(|o| o % 2 == py).map(|o| s(o) - b0);
                 let (Some(ra), Some(rb)) = (rows.clone().next(), rows.next_back()) else {
                     continue;
                 };
-                let across = nx < LANES / 2;
-                let runs = (ra..=rb).filter(|&r| !across || r == ra).map(|r| {
-                    let last = if across { rb } else { r };
-                    (r * rs + px, last * rs + px + nx)
-                });
-                for (start, end) in runs {
-                    for f0 in (start..end).step_by(lanes) {
-                        let n = lanes.min(end - f0);
-                        block.start();
-                        multiply(&mut block, &band.words[f0..], offsets, lanes, micro);
-                        // Each lane's output (row o, column 2M + px).
-                        let (r, m) = ((f0 - px) / rs, (f0 - px) % rs);
-                        let at = |r: usize, m: usize| (2 * (r + b0 - py) + py) * ow + 2 * m + px;
-                        let mut put = [0usize; LANES];
-                        let mut stored = low_bits(n);
-                        if m + n > nx {
-                            (stored, put) = (0, [0; LANES]);
-                            let (mut r, mut m) = (r, m);
-                            for (i, put) in put.iter_mut().enumerate().take(n) {
-                                if m < nx {
-                                    *put = at(r, m);
-                                    stored |= 1 << i;
-                                }
-                                m += 1;
-                                if m == rs {
-                                    (r, m) = (r + 1, 0);
-                                }
-                            }
-                        }
-                        for j in 0..count {
-                            let (bytes, clip) =
-                                requantize(block.requant(j), zp_out, block.lanes(j));
-                            let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
-                            if m + n <= nx {
-                                let out = &mut plane[at(r, m)..][..2 * n - 1];
-                                for (o, &b) in out.iter_mut().step_by(2).zip(&bytes) {
-                                    *o = b;
-                                }
-                            } else {
-                                for (i, (&at, &b)) in put.iter().zip(&bytes).enumerate() {
-                                    if stored >> i & 1 != 0 {
-                                        plane[at] = b;
-                                    }
-                                }
-                            }
-                            clipped += (clip & stored).count_ones();
-                        }
+                let at = |r: usize, m: usize| (2 * (ra + r + b0 - py) + py) * ow + 2 * m + px;
+                let words = &band.words[ra * rs..];
+                for f0 in strips(rb + 1 - ra, rs, px, nx, lanes) {
+                    block.start();
+                    multiply(&mut block, &words[f0.f..], offsets, lanes, micro);
+                    let place = Place::new(f0, rs, nx, 2, at);
+                    for j in 0..count {
+                        let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
+                        let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
+                        clipped += place.put(plane, &bytes, clip);
                     }
                 }
             }
@@ -429,6 +399,119 @@ fn multiply(
 ) {
     for (acc, w, channels) in block.groups() {
         micro(q, offsets, w, acc, channels, lanes);
+    }
+}
+
+/// A strip of [`strips`]: its first word `f`, its lanes `n`, and the row
+/// `r` and column `m` of its first lane (in the strips' grid; a strip of a
+/// run across rows may start past a row's last output).
+#[derive(Clone, Copy, Debug)]
+struct StripAt {
+    f: usize,
+    n: usize,
+    r: usize,
+    m: usize,
+}
+
+/// The strips of `rows` rows of `width` outputs whose words start at word
+/// `skip` of each row (`stride` words a row): the strips of each row apart
+/// where a row is at least 8 wide, else one run of words across the rows
+/// (the words between the rows' outputs are lanes whose sums are not
+/// stored).
+fn strips(
+    rows: usize,
+    stride: usize,
+    skip: usize,
+    width: usize,
+    lanes: usize,
+) -> impl Iterator<Item = StripAt> {
+    let across = width < LANES / 2;
+    let runs = (0..rows).filter(move |&r| !across || r == 0).map(move |r| {
+        let last = if across { rows - 1 } else { r };
+        (r, r * stride + skip, last * stride + skip + width)
+    });
+    runs.flat_map(move |(r, start, end)| {
+        (start..end).step_by(lanes).map(move |f| {
+            let n = lanes.min(end - f);
+            let (r, m) = if across {
+                ((f - skip) / stride, (f - skip) % stride)
+            } else {
+                (r, f - start)
+            };
+            StripAt { f, n, r, m }
+        })
+    })
+}
+
+/// Where a strip's lanes go: a run of one row, or each lane on its own.
+enum Place {
+    /// `n` outputs from `at`, `step` bytes apart.
+    Row { at: usize, n: usize, step: usize },
+    /// Lane `i` to `at[i]` where bit `i` of `stored` is set.
+    Lanes { at: [usize; LANES], stored: u32 },
+}
+
+impl Place {
+    /// The place of strip `s` of [`strips`] (same `stride` and `width`);
+    /// output `(r, m)` (row, column of the strips' grid) at `at(r, m)`,
+    /// consecutive columns `step` bytes apart.
+    #[inline(always)]
+    fn new(
+        s: StripAt,
+        stride: usize,
+        width: usize,
+        step: usize,
+        at: impl Fn(usize, usize) -> usize,
+    ) -> Place {
+        let StripAt {
+            n, mut r, mut m, ..
+        } = s;
+        if m + n <= width {
+            return Place::Row {
+                at: at(r, m),
+                n,
+                step,
+            };
+        }
+        let (mut put, mut stored) = ([0usize; LANES], 0u32);
+        for (i, put) in put.iter_mut().enumerate().take(n) {
+            if m < width {
+                *put = at(r, m);
+                stored |= 1 << i;
+            }
+            m += 1;
+            if m == stride {
+                (r, m) = (r + 1, 0);
+            }
+        }
+        Place::Lanes { at: put, stored }
+    }
+
+    /// Stores the strip's `bytes` of one channel's `plane`; returns the
+    /// clipped count of the stored lanes (`clip`: bit `i` for lane `i`).
+    #[inline(always)]
+    fn put(&self, plane: &mut [u8], bytes: &[u8; LANES], clip: u32) -> u32 {
+        match *self {
+            Place::Row { at, n, step: 1 } => {
+                plane[at..][..n].copy_from_slice(&bytes[..n]);
+                (clip & low_bits(n)).count_ones()
+            }
+            Place::Row { at, n, step } => {
+                let out = &mut plane[at..][..step * (n - 1) + 1];
+                for (o, &b) in out.iter_mut().step_by(step).zip(&bytes[..n]) {
+                    *o = b;
+                }
+                (clip & low_bits(n)).count_ones()
+            }
+            Place::Lanes { at, stored } => {
+                for (i, (&at, &b)) in at.iter().zip(bytes).enumerate() {
+                    if stored >> i & 1 != 0 {
+                        plane[at] = b;
+                    }
+                }
+                (clip & stored).count_ones()
+            }
+        }
     }
 }
 
