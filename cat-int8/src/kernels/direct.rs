@@ -56,21 +56,24 @@ pub type Word = [i16; 2];
 /// largest (so that a register block checks its reads once).
 #[derive(Clone, Copy, Debug)]
 pub struct Offsets<'a> {
-    offsets: &'a [usize],
+    offsets: &'a [u16],
     max: usize,
 }
 
+// Every offset is inside a band, so it fits a `u16`.
+const _: () = assert!(BAND <= 1 << 16);
+
 impl<'a> Offsets<'a> {
     /// The offsets `offsets`.
-    pub fn new(offsets: &'a [usize]) -> Self {
+    pub fn new(offsets: &'a [u16]) -> Self {
         Offsets {
             offsets,
-            max: offsets.iter().copied().max().unwrap_or(0),
+            max: offsets.iter().copied().max().map_or(0, usize::from),
         }
     }
 
     /// The offsets.
-    pub fn get(&self) -> &'a [usize] {
+    pub fn get(&self) -> &'a [u16] {
         self.offsets
     }
 
@@ -147,7 +150,7 @@ pub fn micro(
 ) {
     assert!(offsets.fit(q.len()), "a strip's words inside the band");
     for (&o, ws) in offsets.get().iter().zip(w) {
-        let xs = &q[o..o + LANES];
+        let xs = &q[usize::from(o)..][..LANES];
         for (aj, &[w0, w1]) in acc.iter_mut().zip(ws) {
             for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
                 *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
@@ -158,27 +161,62 @@ pub fn micro(
 
 /// The band: `[input channel][row][word]`, `rows` rows of `stride` words a
 /// channel, [`LANES`] spare words after the last.
-struct Band {
-    words: [Word; BAND],
+struct Band<'b> {
+    words: &'b mut [Word],
     stride: usize,
     rows: usize,
 }
 
-impl Band {
+/// Storage for a band, of three sizes, each cleared only when taken: a
+/// layer takes the smallest that holds all its rows (clearing the largest
+/// for every layer was a twentieth of the micro CAT's time).
+struct Storage {
+    small: Option<[Word; BAND / 8]>,
+    middle: Option<[Word; BAND / 2]>,
+    large: Option<[Word; BAND]>,
+}
+
+impl Storage {
+    fn new() -> Self {
+        Storage {
+            small: None,
+            middle: None,
+            large: None,
+        }
+    }
+
     /// A band of as many rows of `stride` words of `channels` channels as
-    /// fit, at most `most`; `None` when fewer than `least` fit.
-    fn new(channels: usize, stride: usize, least: usize, most: usize) -> Option<Self> {
-        let rows = ((BAND - LANES) / (channels * stride).max(1)).min(most);
+    /// fit in [`BAND`] words, at most `most`; `None` when fewer than
+    /// `least` fit.
+    fn band(
+        &mut self,
+        channels: usize,
+        stride: usize,
+        least: usize,
+        most: usize,
+    ) -> Option<Band<'_>> {
+        let row = (channels * stride).max(1);
+        let rows = ((BAND - LANES) / row).min(most);
         if rows < least {
             return None;
         }
+        let need = rows * row + LANES;
+        let words: &mut [Word] = if need <= BAND / 8 {
+            self.small.insert([[0; 2]; BAND / 8])
+        } else if need <= BAND / 2 {
+            self.middle.insert([[0; 2]; BAND / 2])
+        } else {
+            self.large.insert([[0; 2]; BAND])
+        };
         Some(Band {
-            words: [[0; 2]; BAND],
+            words,
             stride,
             rows,
         })
     }
+}
 
+impl Band<'_> {
     /// Words per channel.
     fn plane(&self) -> usize {
         self.rows * self.stride
@@ -233,7 +271,11 @@ impl Band {
                     if let (Some(first), Some(&b)) = (row.first_mut(), src.first()) {
                         first[1] = c(b);
                     }
-                    for ((w, &a), &b) in row.iter_mut().skip(1).zip(src).zip(&src[1..]) {
+                    // Words 1 .. width: slices of one length, which the
+                    // compiler vectorises.
+                    let n = width.min(row.len()).saturating_sub(1);
+                    let (a, b) = (&src[..n], &src[1..][..n]);
+                    for ((w, &a), &b) in row[1..][..n].iter_mut().zip(a).zip(b) {
                         *w = [c(a), c(b)];
                     }
                     if let (Some(w), Some(&a)) = (row.get_mut(width), src.last()) {
@@ -267,7 +309,8 @@ pub fn conv(
     // + t is row t + ky / 2 of its parity's half, and consecutive output
     // rows are consecutive rows there.
     let stride = ow + 1;
-    let mut band = Band::new(
+    let mut storage = Storage::new();
+    let mut band = storage.band(
         sh.in_channels,
         stride,
         kh.max(2).next_multiple_of(2),
@@ -275,12 +318,12 @@ pub fn conv(
     )?;
     band.rows -= band.rows % 2;
     let half = band.rows / 2;
-    let mut offsets = [0usize; MAX_DEPTH];
+    let mut offsets = [0u16; MAX_DEPTH];
     let (plane, rs) = (band.plane(), band.stride);
     for (k, o) in offsets[..depth].iter_mut().enumerate() {
         let (c, word) = (k / (2 * kh), k % (2 * kh));
         let [(ky, kx), _] = down_taps(word);
-        *o = c * plane + (ky % 2 * half + ky / 2) * rs + kx / 2;
+        *o = (c * plane + (ky % 2 * half + ky / 2) * rs + kx / 2) as u16;
     }
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
@@ -333,12 +376,13 @@ pub fn conv_transposed(
     let size = Block::size(sh, depth)?;
     // Words 0 ..= (ow + 1) / 2: class column M reads word M + px.
     let stride = ow.div_ceil(2) + 1;
-    let mut band = Band::new(sh.in_channels, stride, 2, ih + 2)?;
+    let mut storage = Storage::new();
+    let mut band = storage.band(sh.in_channels, stride, 2, ih + 2)?;
     let (plane, rs) = (band.plane(), band.stride);
     // Word r of a channel: padded input row Y + py + 1 (r = 0) or Y + py.
-    let mut offsets = [0usize; MAX_DEPTH];
+    let mut offsets = [0u16; MAX_DEPTH];
     for (k, o) in offsets[..depth].iter_mut().enumerate() {
-        *o = k / 2 * plane + (1 - k % 2) * rs;
+        *o = (k / 2 * plane + (1 - k % 2) * rs) as u16;
     }
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;

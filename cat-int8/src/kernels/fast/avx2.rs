@@ -336,8 +336,9 @@ fn direct_micro(
     let q = q.as_ptr();
     // SAFETY (every load below): `LANES` words, `HALVES` times 32 bytes,
     // from `q[o[k]]` are inside `q` (the assertion).
-    let load =
-        |k: usize, h: usize| unsafe { _mm256_loadu_si256(q.add(o[k]).cast::<__m256i>().add(h)) };
+    let load = |k: usize, h: usize| unsafe {
+        _mm256_loadu_si256(q.add(usize::from(o[k])).cast::<__m256i>().add(h))
+    };
     match (channels == 1, lanes > 8) {
         (true, false) => products::<1, 1>(w, acc, |k| [load(k, 0)]),
         (true, true) => products::<1, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
