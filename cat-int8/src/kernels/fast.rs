@@ -244,6 +244,7 @@ pub fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         moments,
         root: crate::fixed::isqrt,
         fill: Channel::fill,
+        apply: Channel::apply_all,
     };
     norm_act_with(layer, data, steps)
 }
@@ -292,13 +293,16 @@ pub(crate) fn moments(values: &[u8]) -> Moments {
 
 /// The steps of [`norm_act_with`] that a build may do its own way, each
 /// with the same result as the portable one.
-pub(crate) struct NormSteps<M, R, F> {
+pub(crate) struct NormSteps<M, R, F, A> {
     /// The channel's [`Moments`] ([`moments`]).
     pub(crate) moments: M,
     /// The integer square root ([`crate::fixed::isqrt`]).
     pub(crate) root: R,
     /// The table of the values `lo..=hi` ([`Channel::fill`]).
     pub(crate) fill: F,
+    /// Every value of a channel of fewer values than its range, and the
+    /// clipped count ([`Channel::apply_all`]).
+    pub(crate) apply: A,
 }
 
 /// [`norm_act`] by the steps `steps`.
@@ -310,12 +314,14 @@ pub(crate) fn norm_act_with(
         impl Fn(&[u8]) -> Moments,
         impl Fn(u64) -> u64,
         impl Fn(&Channel, i32, i32, &mut [u16; 256]),
+        impl Fn(&Channel, &mut [u8]) -> u32,
     >,
 ) -> u64 {
     let NormSteps {
         moments,
         root,
         fill,
+        apply,
     } = steps;
     let n = layer.pixels;
     let mut saturated = 0;
@@ -324,7 +330,7 @@ pub(crate) fn norm_act_with(
         let values = &mut data[c * n..(c + 1) * n];
         let m = moments(values);
         let channel = NormChannel::with_root(layer, c, m.sum, m.squares, &root);
-        saturated += u64::from(normalise(&channel, m, values, &mut table, &fill));
+        saturated += u64::from(normalise(&channel, m, values, &mut table, (&fill, &apply)));
     }
     saturated
 }
@@ -338,16 +344,15 @@ pub(crate) fn normalise(
     m: Moments,
     values: &mut [u8],
     table: &mut [u16; 256],
-    fill: impl Fn(&Channel, i32, i32, &mut [u16; 256]),
+    (fill, apply): (
+        impl Fn(&Channel, i32, i32, &mut [u16; 256]),
+        impl Fn(&Channel, &mut [u8]) -> u32,
+    ),
 ) -> u32 {
     let channel = Channel::new(channel);
     let mut count = 0u32;
     if values.len() <= (m.hi as i32 - m.lo as i32) as usize {
-        for b in values.iter_mut() {
-            let (out, clip) = channel.apply(*b);
-            count += u32::from(clip);
-            *b = out;
-        }
+        count = apply(&channel, values);
     } else {
         fill(&channel, m.lo as i32, m.hi as i32, table);
         for b in values.iter_mut() {
@@ -390,6 +395,19 @@ impl Channel {
             let (out, clip) = self.apply(q as u8);
             table[q as u8 as usize] = u16::from(out) | u16::from(clip) << 8;
         }
+    }
+
+    /// Normalises every value of `values` in place; returns the clipped
+    /// count.
+    #[inline(always)]
+    pub(crate) fn apply_all(&self, values: &mut [u8]) -> u32 {
+        let mut count = 0;
+        for b in values.iter_mut() {
+            let (out, clip) = self.apply(*b);
+            count += u32::from(clip);
+            *b = out;
+        }
+        count
     }
 
     /// The output byte for the raw input byte `b`, and whether it was clipped.

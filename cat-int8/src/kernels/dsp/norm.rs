@@ -68,7 +68,13 @@ pub(in crate::kernels) fn norm_act_with(
         let m: Moments = moments(values);
         let channel = NormChannel::with_root(layer, c, m.sum, m.squares, root);
         let Some(line) = Line::new(&channel) else {
-            saturated += u64::from(normalise(&channel, m, values, &mut table, Channel::fill));
+            saturated += u64::from(normalise(
+                &channel,
+                m,
+                values,
+                &mut table,
+                (Channel::fill, Channel::apply_all),
+            ));
             continue;
         };
         let mut count = 0u32;

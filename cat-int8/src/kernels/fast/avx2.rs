@@ -93,44 +93,111 @@ fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
         // `isqrt_from` make it exact.
         root: |n| isqrt_from(n, (n as f64).sqrt() as u64),
         fill: |c: &Channel, lo, hi, t: &mut [u16; 256]| fill(c, lo, hi, t),
+        apply: |c: &Channel, values: &mut [u8]| apply(c, values),
     };
     norm_act_with(layer, data, steps)
 }
 
-/// [`Channel::fill`] eight values at a time where [`Requant8`] takes the
-/// requantization (and the range has at least eight values); the scalar
-/// steps otherwise.
+/// [`Channel::fill`] eight values at a time where [`Norm8`] takes the
+/// channel (and the range has at least eight values); the scalar steps
+/// otherwise.
 #[target_feature(enable = "avx2")]
 #[inline]
 fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
-    let Some(requant) = Requant8::new(&c.requant).filter(|_| hi - lo >= 7) else {
+    let Some(norm) = Norm8::new(c).filter(|_| hi - lo >= 7) else {
         return c.fill(lo, hi, table);
     };
-    let (n, sum, beta) = (
-        _mm256_set1_epi32(c.n),
-        _mm256_set1_epi32(c.sum),
-        _mm256_set1_epi32(c.beta),
-    );
-    let zp = _mm256_set1_epi32(c.zero_point);
-    let (lo8, hi8) = (_mm256_set1_epi32(-128), _mm256_set1_epi32(127));
-    let zero = _mm256_setzero_si256();
     let steps = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     // Chunks from lo; the last one ends at hi (it may overlap the one
     // before: the same entries again).
     let starts = (lo..hi - 6).step_by(8).chain(core::iter::once(hi - 7));
     for q0 in starts {
-        let q = _mm256_add_epi32(_mm256_set1_epi32(q0), steps);
-        let centred = _mm256_sub_epi32(_mm256_mullo_epi32(n, q), sum);
+        let (out, clip) = norm.apply(_mm256_add_epi32(_mm256_set1_epi32(q0), steps));
+        let entries = _mm256_or_si256(
+            _mm256_and_si256(out, _mm256_set1_epi32(0xFF)),
+            _mm256_and_si256(clip, _mm256_set1_epi32(0x100)),
+        );
+        let packed =
+            _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(entries, entries));
+        let mut e = [0u16; 8];
+        // SAFETY: 16 bytes into an 8-entry `u16` array.
+        unsafe {
+            _mm_storeu_si128(
+                e.as_mut_ptr().cast::<__m128i>(),
+                _mm256_castsi256_si128(packed),
+            )
+        };
+        for (i, &e) in e.iter().enumerate() {
+            table[(q0 + i as i32) as u8 as usize] = e;
+        }
+    }
+}
+
+/// [`Channel::apply`] of every value, eight at a time where [`Norm8`] takes
+/// the channel; returns the clipped count.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn apply(c: &Channel, values: &mut [u8]) -> u32 {
+    let Some(norm) = Norm8::new(c) else {
+        return c.apply_all(values);
+    };
+    let mut count = 0;
+    let mut chunks = values.chunks_exact_mut(8);
+    for chunk in &mut chunks {
+        let bytes: &mut [u8; 8] = chunk.try_into().expect("8 values");
+        let q = _mm256_cvtepi8_epi32(_mm_set_epi64x(0, i64::from_le_bytes(*bytes)));
+        let (out, clip) = norm.apply(q);
+        let words = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(out, out));
+        let packed = _mm_packs_epi16(_mm256_castsi256_si128(words), _mm256_castsi256_si128(words));
+        *bytes = (_mm_cvtsi128_si64(packed) as u64).to_le_bytes();
+        count += (_mm256_movemask_ps(_mm256_castsi256_ps(clip)) as u32).count_ones();
+    }
+    count + c.apply_all(chunks.into_remainder())
+}
+
+/// A channel's normalisation ([`Channel::apply`]) on eight lanes: where the
+/// requantization has a form [`Requant8`] takes.
+#[derive(Clone, Copy)]
+struct Norm8 {
+    requant: Requant8,
+    n: __m256i,
+    sum: __m256i,
+    beta: __m256i,
+    zero_point: __m256i,
+    activation: Activation,
+}
+
+impl Norm8 {
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn new(c: &Channel) -> Option<Self> {
+        Some(Norm8 {
+            requant: Requant8::new(&c.requant)?,
+            n: _mm256_set1_epi32(c.n),
+            sum: _mm256_set1_epi32(c.sum),
+            beta: _mm256_set1_epi32(c.beta),
+            zero_point: _mm256_set1_epi32(c.zero_point),
+            activation: c.activation,
+        })
+    }
+
+    /// The output values (in `[-128, 127]`) of the raw values `q`, and the
+    /// clipped lanes (all ones).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn apply(&self, q: __m256i) -> (__m256i, __m256i) {
+        let zero = _mm256_setzero_si256();
+        let centred = _mm256_sub_epi32(_mm256_mullo_epi32(self.n, q), self.sum);
         // saturate_i32(requantize(centred) + beta).
-        let r = requant.apply(centred);
-        let s = _mm256_add_epi32(r, beta);
+        let r = self.requant.apply(centred);
+        let s = _mm256_add_epi32(r, self.beta);
         let overflow = _mm256_srai_epi32::<31>(_mm256_and_si256(
             _mm256_xor_si256(r, s),
-            _mm256_xor_si256(beta, s),
+            _mm256_xor_si256(self.beta, s),
         ));
         let limit = _mm256_xor_si256(_mm256_srai_epi32::<31>(r), _mm256_set1_epi32(i32::MAX));
         let v = _mm256_blendv_epi8(s, limit, overflow);
-        let v = match c.activation {
+        let v = match self.activation {
             Activation::Relu => _mm256_max_epi32(v, zero),
             Activation::LeakyRelu => {
                 // -((|v| LEAKY_SLOPE_Q34 + 2^33) >> 34) where v < 0.
@@ -149,23 +216,13 @@ fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
         // zero point, the int8 range.
         let half = _mm256_set1_epi32(1 << (NORM_FRACTION_BITS - 1));
         let r = _mm256_srli_epi32::<16>(_mm256_add_epi32(_mm256_abs_epi32(v), half));
-        let out = _mm256_add_epi32(_mm256_sign_epi32(r, v), zp);
-        let clamped = _mm256_min_epi32(_mm256_max_epi32(out, lo8), hi8);
-        let clip = _mm256_andnot_si256(_mm256_cmpeq_epi32(out, clamped), _mm256_set1_epi32(0x100));
-        let entries = _mm256_or_si256(_mm256_and_si256(clamped, _mm256_set1_epi32(0xFF)), clip);
-        let packed =
-            _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(entries, entries));
-        let mut e = [0u16; 8];
-        // SAFETY: 16 bytes into an 8-entry `u16` array.
-        unsafe {
-            _mm_storeu_si128(
-                e.as_mut_ptr().cast::<__m128i>(),
-                _mm256_castsi256_si128(packed),
-            )
-        };
-        for (i, &e) in e.iter().enumerate() {
-            table[(q0 + i as i32) as u8 as usize] = e;
-        }
+        let out = _mm256_add_epi32(_mm256_sign_epi32(r, v), self.zero_point);
+        let clamped = _mm256_min_epi32(
+            _mm256_max_epi32(out, _mm256_set1_epi32(-128)),
+            _mm256_set1_epi32(127),
+        );
+        let clip = _mm256_xor_si256(_mm256_cmpeq_epi32(out, clamped), _mm256_set1_epi32(-1));
+        (clamped, clip)
     }
 }
 

@@ -118,7 +118,13 @@ struct Tables {
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,popcnt")]
 fn normalise_512(channel: &NormChannel, m: Moments, values: &mut [u8], t: &mut Tables) -> u64 {
     let Some(eval) = Eval::new(channel) else {
-        return u64::from(normalise(channel, m, values, &mut t.scalar, Channel::fill));
+        return u64::from(normalise(
+            channel,
+            m,
+            values,
+            &mut t.scalar,
+            (Channel::fill, Channel::apply_all),
+        ));
     };
     let (lo, hi) = (m.lo as i32, m.hi as i32);
     if values.len() <= (hi - lo) as usize {
