@@ -328,7 +328,6 @@ pub fn conv(
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
-    let lanes = if ow >= LANES { LANES } else { LANES / 2 };
     let mut block = Block::new(depth, layout);
     let mut clipped = 0u32;
     let mut y0 = 0;
@@ -342,9 +341,9 @@ pub fn conv(
             let count = size.min(sh.out_channels - first);
             block.load(layer, first, count, down_taps);
             let at = |t: usize, x: usize| (y0 + t) * ow + x;
-            for f0 in strips(y1 - y0, rs, 0, ow, lanes) {
+            for f0 in strips(y1 - y0, rs, 0, ow) {
                 block.start();
-                multiply(&mut block, &band.words[f0.f..], offsets, lanes, micro);
+                multiply(&mut block, &band.words[f0.f..], offsets, f0.lanes, micro);
                 let place = Place::new(f0, rs, ow, 1, at);
                 for j in 0..count {
                     let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
@@ -387,7 +386,6 @@ pub fn conv_transposed(
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
     let zp_out = layer.output_zero_point;
-    let lanes = if ow / 2 >= LANES { LANES } else { LANES / 2 };
     let mut block = Block::new(depth, layout);
     let mut clipped = 0u32;
     // Output row o (class row Y = (o - py) / 2) reads padded rows s(o) and
@@ -414,9 +412,9 @@ pub fn conv_transposed(
                 };
                 let at = |r: usize, m: usize| (2 * (ra + r + b0 - py) + py) * ow + 2 * m + px;
                 let words = &band.words[ra * rs..];
-                for f0 in strips(rb + 1 - ra, rs, px, nx, lanes) {
+                for f0 in strips(rb + 1 - ra, rs, px, nx) {
                     block.start();
-                    multiply(&mut block, &words[f0.f..], offsets, lanes, micro);
+                    multiply(&mut block, &words[f0.f..], offsets, f0.lanes, micro);
                     let place = Place::new(f0, rs, nx, 2, at);
                     for j in 0..count {
                         let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
@@ -446,30 +444,33 @@ fn multiply(
     }
 }
 
-/// A strip of [`strips`]: its first word `f`, its lanes `n`, and the row
+/// A strip of [`strips`]: its first word `f`, the lanes its register block
+/// computes (8 or [`LANES`]) and `n` of them stored at most, and the row
 /// `r` and column `m` of its first lane (in the strips' grid; a strip of a
 /// run across rows may start past a row's last output).
 #[derive(Clone, Copy, Debug)]
 struct StripAt {
     f: usize,
+    lanes: usize,
     n: usize,
     r: usize,
     m: usize,
 }
 
 /// The strips of `rows` rows of `width` outputs whose words start at word
-/// `skip` of each row (`stride` words a row): the strips of each row apart
-/// where a row is at least 8 wide, else one run of words across the rows
-/// (the words between the rows' outputs are lanes whose sums are not
-/// stored).
-fn strips(
-    rows: usize,
-    stride: usize,
-    skip: usize,
-    width: usize,
-    lanes: usize,
-) -> impl Iterator<Item = StripAt> {
+/// `skip` of each row (`stride` words a row): those of each row apart
+/// where a row has at least 8 outputs (16 lanes a strip from 16 outputs,
+/// else 8), else one run of words across the rows (the words between the
+/// rows' outputs are lanes whose sums are not stored; 16 lanes a strip
+/// unless the run has at most 8 words).
+fn strips(rows: usize, stride: usize, skip: usize, width: usize) -> impl Iterator<Item = StripAt> {
     let across = width < LANES / 2;
+    let run = (rows - 1) * stride + width;
+    let lanes = if width >= LANES || (across && run > LANES / 2) {
+        LANES
+    } else {
+        LANES / 2
+    };
     let runs = (0..rows).filter(move |&r| !across || r == 0).map(move |r| {
         let last = if across { rows - 1 } else { r };
         (r, r * stride + skip, last * stride + skip + width)
@@ -482,7 +483,7 @@ fn strips(
             } else {
                 (r, f - start)
             };
-            StripAt { f, n, r, m }
+            StripAt { f, lanes, n, r, m }
         })
     })
 }
