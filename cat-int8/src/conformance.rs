@@ -205,8 +205,9 @@ pub fn past_the_buffers() -> [StageShape; 6] {
 /// Layers that the direct driver ([`direct`]) takes in more than one band:
 /// convolutions of 4 x 4 and 3 x 4 kernels, transposed convolutions of
 /// 4 x 4 and 3 x 3, even and odd sizes, 3 to 5 output channels (not a
-/// multiple of a channel group).
-pub fn direct_bands() -> [StageShape; 4] {
+/// multiple of a channel group), and one output channel in rows that take
+/// the wide register block ([`direct::WIDE`] lanes).
+pub fn direct_bands() -> [StageShape; 5] {
     let with = |mut s: StageShape, kernel| {
         s.kernel = kernel;
         s
@@ -216,6 +217,7 @@ pub fn direct_bands() -> [StageShape; 4] {
         with(square(StageKind::Down, 20, (61, 99), 3, (31, 49)), (3, 4)),
         square(StageKind::Up, 16, (40, 64), 3, (80, 128)),
         with(square(StageKind::Up, 24, (45, 37), 4, (89, 73)), (3, 3)),
+        square(StageKind::Up, 16, (40, 70), 1, (80, 140)),
     ];
     for s in &shapes {
         // Every padded input row of every channel does not fit one band.

@@ -23,8 +23,9 @@
 //! stored: a transposed convolution's class rows are consecutive band rows,
 //! and a convolution's band holds its even padded rows, then its odd ones,
 //! so that consecutive output rows read consecutive rows there too. A
-//! strip's spare lanes past the band's last row read its [`LANES`] spare
-//! words.
+//! strip's spare lanes past the band's last row read its [`WIDE`] spare
+//! words. A layer of one output channel (the last) computes [`WIDE`]
+//! lanes of it a strip where its rows are that wide.
 //!
 //! The band holds every input channel's rows: as many rows as fit in
 //! [`BAND`] words (a convolution needs its kernel's rows at least, a
@@ -41,13 +42,16 @@
 
 use super::panel::{
     down_taps, output_byte, pair_words, up_rows, up_taps, Acc, Block, Group, CLASSES, LANES,
-    MAX_DEPTH,
+    MAX_DEPTH, MR,
 };
 use super::ConvLayer;
 use crate::fixed::Requantizer;
 
 /// Pair words of the band: 128 KiB.
 pub const BAND: usize = 32768;
+/// Lanes of the wide register block: one output channel's accumulators,
+/// all four rows of an [`Acc`] (a layer of one output channel).
+pub const WIDE: usize = MR * LANES;
 
 /// A pair word: two centred inputs.
 pub type Word = [i16; 2];
@@ -77,9 +81,9 @@ impl<'a> Offsets<'a> {
         self.offsets
     }
 
-    /// Whether `LANES` words from every offset are inside `words` words.
-    pub fn fit(&self, words: usize) -> bool {
-        self.offsets.is_empty() || self.max + LANES <= words
+    /// Whether `lanes` words from every offset are inside `words` words.
+    pub fn fit(&self, words: usize, lanes: usize) -> bool {
+        self.offsets.is_empty() || self.max + lanes <= words
     }
 }
 
@@ -87,8 +91,10 @@ impl<'a> Offsets<'a> {
 /// q[o_k + i][1] w[k][j][1]` summed over the offsets `o_k` (as many as
 /// `w` has words) for the first `channels` channels `j` of the group (the
 /// others may be computed) and at least the first `lanes` lanes `i` (8 or
-/// [`LANES`]; the others may be computed, from the words that follow).
-/// `q` has room for `LANES` words from every offset ([`Offsets::fit`]; a
+/// [`LANES`]; the others may be computed, from the words that follow). With
+/// one channel and [`WIDE`] lanes, the accumulators are that channel's
+/// [`WIDE`] lanes in order (`acc` flattened). `q` has room for `lanes`
+/// words (at least [`LANES`]) from every offset ([`Offsets::fit`]; a
 /// block panics where it has not).
 pub trait DirectMicro: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize) + Copy {}
 
@@ -145,14 +151,23 @@ pub fn micro(
     offsets: Offsets<'_>,
     w: &[Group],
     acc: &mut Acc,
-    _channels: usize,
-    _lanes: usize,
+    channels: usize,
+    lanes: usize,
 ) {
-    assert!(offsets.fit(q.len()), "a strip's words inside the band");
+    let wide = channels == 1 && lanes == WIDE;
+    let lanes = if wide { WIDE } else { LANES };
+    assert!(
+        offsets.fit(q.len(), lanes),
+        "a strip's words inside the band"
+    );
+    // Channel j's lanes from j * LANES of the flattened accumulators (one
+    // channel of WIDE lanes when wide).
+    let acc = acc.as_flattened_mut();
+    let rows = if wide { 1 } else { MR };
     for (&o, ws) in offsets.get().iter().zip(w) {
-        let xs = &q[usize::from(o)..][..LANES];
-        for (aj, &[w0, w1]) in acc.iter_mut().zip(ws) {
-            for (v, &[x0, x1]) in aj.iter_mut().zip(xs) {
+        let xs = &q[usize::from(o)..][..lanes];
+        for (j, &[w0, w1]) in ws.iter().enumerate().take(rows) {
+            for (v, &[x0, x1]) in acc[j * LANES..][..lanes].iter_mut().zip(xs) {
                 *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
             }
         }
@@ -160,7 +175,7 @@ pub fn micro(
 }
 
 /// The band: `[input channel][row][word]`, `rows` rows of `stride` words a
-/// channel, [`LANES`] spare words after the last.
+/// channel, [`WIDE`] spare words after the last.
 struct Band<'b> {
     words: &'b mut [Word],
     stride: usize,
@@ -196,11 +211,11 @@ impl Storage {
         most: usize,
     ) -> Option<Band<'_>> {
         let row = (channels * stride).max(1);
-        let rows = ((BAND - LANES) / row).min(most);
+        let rows = ((BAND - WIDE) / row).min(most);
         if rows < least {
             return None;
         }
-        let need = rows * row + LANES;
+        let need = rows * row + WIDE;
         let words: &mut [Word] = if need <= BAND / 8 {
             self.small.insert([[0; 2]; BAND / 8])
         } else if need <= BAND / 2 {
@@ -341,15 +356,11 @@ pub fn conv(
             let count = size.min(sh.out_channels - first);
             block.load(layer, first, count, down_taps);
             let at = |t: usize, x: usize| (y0 + t) * ow + x;
-            for f0 in strips(y1 - y0, rs, 0, ow) {
+            for f0 in strips(y1 - y0, rs, 0, ow, count == 1) {
                 block.start();
                 multiply(&mut block, &band.words[f0.f..], offsets, f0.lanes, micro);
-                let place = Place::new(f0, rs, ow, 1, at);
-                for j in 0..count {
-                    let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
-                    let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
-                    clipped += place.put(plane, &bytes, clip);
-                }
+                let out = (&mut *output, oh * ow);
+                clipped += store(&block, f0, (rs, ow, 1), at, requantize, zp_out, out);
             }
         }
         y0 = y1;
@@ -412,15 +423,11 @@ pub fn conv_transposed(
                 };
                 let at = |r: usize, m: usize| (2 * (ra + r + b0 - py) + py) * ow + 2 * m + px;
                 let words = &band.words[ra * rs..];
-                for f0 in strips(rb + 1 - ra, rs, px, nx) {
+                for f0 in strips(rb + 1 - ra, rs, px, nx, count == 1) {
                     block.start();
                     multiply(&mut block, &words[f0.f..], offsets, f0.lanes, micro);
-                    let place = Place::new(f0, rs, nx, 2, at);
-                    for j in 0..count {
-                        let (bytes, clip) = requantize(block.requant(j), zp_out, block.lanes(j));
-                        let plane = &mut output[(first + j) * oh * ow..][..oh * ow];
-                        clipped += place.put(plane, &bytes, clip);
-                    }
+                    let out = (&mut *output, oh * ow);
+                    clipped += store(&block, f0, (rs, nx, 2), at, requantize, zp_out, out);
                 }
             }
         }
@@ -445,7 +452,7 @@ fn multiply(
 }
 
 /// A strip of [`strips`]: its first word `f`, the lanes its register block
-/// computes (8 or [`LANES`]) and `n` of them stored at most, and the row
+/// computes (8, [`LANES`] or [`WIDE`]) and `n` of them stored at most, and the row
 /// `r` and column `m` of its first lane (in the strips' grid; a strip of a
 /// run across rows may start past a row's last output).
 #[derive(Clone, Copy, Debug)]
@@ -460,13 +467,22 @@ struct StripAt {
 /// The strips of `rows` rows of `width` outputs whose words start at word
 /// `skip` of each row (`stride` words a row): those of each row apart
 /// where a row has at least 8 outputs (16 lanes a strip from 16 outputs,
-/// else 8), else one run of words across the rows (the words between the
-/// rows' outputs are lanes whose sums are not stored; 16 lanes a strip
-/// unless the run has at most 8 words).
-fn strips(rows: usize, stride: usize, skip: usize, width: usize) -> impl Iterator<Item = StripAt> {
+/// else 8; [`WIDE`] from [`WIDE`] outputs where `wide`), else one run of
+/// words across the rows (the words between the rows' outputs are lanes
+/// whose sums are not stored; 16 lanes a strip unless the run has at most 8
+/// words).
+fn strips(
+    rows: usize,
+    stride: usize,
+    skip: usize,
+    width: usize,
+    wide: bool,
+) -> impl Iterator<Item = StripAt> {
     let across = width < LANES / 2;
     let run = (rows - 1) * stride + width;
-    let lanes = if width >= LANES || (across && run > LANES / 2) {
+    let lanes = if wide && width >= WIDE {
+        WIDE
+    } else if width >= LANES || (across && run > LANES / 2) {
         LANES
     } else {
         LANES / 2
@@ -486,6 +502,44 @@ fn strips(rows: usize, stride: usize, skip: usize, width: usize) -> impl Iterato
             StripAt { f, lanes, n, r, m }
         })
     })
+}
+
+/// Requantizes and stores strip `s` of `block`'s channels (in `output`,
+/// planes of `plane` bytes):
+/// `(stride, width, step)` of [`Place::new`], output `(r, m)` of the grid
+/// at `at(r, m)` of its plane; returns the clipped count. A [`WIDE`] strip
+/// (one channel) is its accumulators' four rows of [`LANES`] lanes.
+#[inline(always)]
+fn store(
+    block: &Block<'_>,
+    s: StripAt,
+    (stride, width, step): (usize, usize, usize),
+    at: impl Fn(usize, usize) -> usize + Copy,
+    requantize: impl Requantize,
+    zp: i32,
+    (output, plane): (&mut [u8], usize),
+) -> u32 {
+    let (first, count) = block.channels();
+    let mut clipped = 0;
+    for part in 0..s.lanes.div_ceil(LANES) {
+        let n = s.n.saturating_sub(part * LANES).min(LANES);
+        if n == 0 {
+            break;
+        }
+        let sub = StripAt {
+            f: s.f + part * LANES,
+            lanes: LANES,
+            n,
+            r: s.r,
+            m: s.m + part * LANES,
+        };
+        let place = Place::new(sub, stride, width, step, at);
+        for j in 0..count {
+            let (bytes, clip) = requantize(block.requant(j), zp, block.lanes(j + part));
+            clipped += place.put(&mut output[(first + j) * plane..][..plane], &bytes, clip);
+        }
+    }
+    clipped
 }
 
 /// Where a strip's lanes go: a run of one row, or each lane on its own.

@@ -510,7 +510,8 @@ impl<'w> Block<'w> {
         }
     }
 
-    /// Accumulators at the biases.
+    /// Accumulators at the biases (every row of a block of one channel at
+    /// its bias: the direct driver's wide strips use them all).
     #[inline(always)]
     pub(crate) fn start(&mut self) {
         for (g, acc) in self
@@ -520,7 +521,8 @@ impl<'w> Block<'w> {
             .take(self.count.div_ceil(MR))
         {
             for (j, a) in acc.iter_mut().enumerate() {
-                a.fill(self.bias.get(g * MR + j).copied().unwrap_or(0));
+                let c = if self.count == 1 { 0 } else { g * MR + j };
+                a.fill(self.bias.get(c).copied().unwrap_or(0));
             }
         }
     }
@@ -557,6 +559,12 @@ impl<'w> Block<'w> {
         for (acc, w, channels) in self.groups() {
             micro(x, &w[k0..][..x.len()], acc, channels);
         }
+    }
+
+    /// The block's first channel and its channel count.
+    #[inline(always)]
+    pub(crate) fn channels(&self) -> (usize, usize) {
+        (self.first, self.count)
     }
 
     /// The requantization of channel `j` of the block.

@@ -27,7 +27,7 @@ use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel, No
 use crate::config::Activation;
 use crate::fixed::Requantizer;
 use crate::fixed::{isqrt_from, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
-use crate::kernels::direct::{self, Offsets, Word};
+use crate::kernels::direct::{self, Offsets, Word, WIDE};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::*;
 
@@ -369,7 +369,7 @@ fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
 #[target_feature(enable = "avx2")]
 #[inline]
 fn block<const C: usize>(x: &[Strip], w: &[Group], acc: &mut Acc) {
-    products::<C, HALVES>(w, acc, |k| {
+    products::<C, HALVES>(w, acc.as_flattened_mut(), |k| {
         // SAFETY: `x[k]` is `LANES` pairs of `i16`: `HALVES` times 32 bytes.
         let p = x[k].as_ptr().cast::<__m256i>();
         core::array::from_fn(|h| unsafe { _mm256_loadu_si256(p.add(h)) })
@@ -388,19 +388,25 @@ fn direct_micro(
     channels: usize,
     lanes: usize,
 ) {
-    assert!(offsets.fit(q.len()), "a strip's words inside the band");
+    let wide = channels == 1 && lanes == WIDE;
+    assert!(
+        offsets.fit(q.len(), if wide { WIDE } else { LANES }),
+        "a strip's words inside the band"
+    );
     let o = &offsets.get()[..w.len()];
     let q = q.as_ptr();
-    // SAFETY (every load below): `LANES` words, `HALVES` times 32 bytes,
-    // from `q[o[k]]` are inside `q` (the assertion).
+    // SAFETY (every load below): `LANES` (`WIDE` when wide) words, `h`
+    // times 32 bytes, from `q[o[k]]` are inside `q` (the assertion).
     let load = |k: usize, h: usize| unsafe {
         _mm256_loadu_si256(q.add(usize::from(o[k])).cast::<__m256i>().add(h))
     };
-    match (channels == 1, lanes > 8) {
-        (true, false) => products::<1, 1>(w, acc, |k| [load(k, 0)]),
-        (true, true) => products::<1, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
-        (false, false) => products::<MR, 1>(w, acc, |k| [load(k, 0)]),
-        (false, true) => products::<MR, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
+    let acc = acc.as_flattened_mut();
+    match (channels == 1, lanes) {
+        (true, WIDE) => products::<1, 8>(w, acc, |k| core::array::from_fn(|h| load(k, h))),
+        (true, 8) => products::<1, 1>(w, acc, |k| [load(k, 0)]),
+        (true, _) => products::<1, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
+        (false, 8) => products::<MR, 1>(w, acc, |k| [load(k, 0)]),
+        (false, _) => products::<MR, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
     }
 }
 
@@ -440,20 +446,26 @@ fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32
 }
 
 /// The register block of `C` channels by `H` vectors of 8 lanes:
-/// `acc[j][lanes of h] += madd(x(k)[h], w[k][j])` over the words `k` of
-/// `w`, in registers.
+/// `acc[j LANES + lanes of h] += madd(x(k)[h], w[k][j])` over the words
+/// `k` of `w`, in registers (`acc`: an [`Acc`] flattened, channel `j`'s
+/// lanes from `j LANES`; one channel may have all of them).
 #[target_feature(enable = "avx2")]
 #[inline]
 fn products<const C: usize, const H: usize>(
     w: &[Group],
-    acc: &mut Acc,
+    acc: &mut [i32],
     x: impl Fn(usize) -> [__m256i; H],
 ) {
+    assert!(
+        (C - 1) * LANES + 8 * H <= acc.len(),
+        "the block's accumulators"
+    );
     let mut a = [[_mm256_set1_epi32(0); H]; C];
-    for (aj, accj) in a.iter_mut().zip(acc.iter()) {
-        for (v, lanes) in aj.iter_mut().zip(accj.chunks_exact(8)) {
-            // SAFETY: `lanes` is 8 `i32`s, 32 bytes: one unaligned load.
-            *v = unsafe { _mm256_loadu_si256(lanes.as_ptr().cast::<__m256i>()) };
+    for (j, aj) in a.iter_mut().enumerate() {
+        for (h, v) in aj.iter_mut().enumerate() {
+            // SAFETY: 8 `i32`s from `j LANES + 8 h`, inside `acc` (the
+            // assertion): one unaligned load.
+            *v = unsafe { _mm256_loadu_si256(acc.as_ptr().add(j * LANES + 8 * h).cast()) };
         }
     }
     for (k, ws) in w.iter().enumerate() {
@@ -467,10 +479,10 @@ fn products<const C: usize, const H: usize>(
             }
         }
     }
-    for (aj, accj) in a.iter().zip(acc.iter_mut()) {
-        for (&v, lanes) in aj.iter().zip(accj.chunks_exact_mut(8)) {
-            // SAFETY: `lanes` is 8 `i32`s, 32 bytes: one unaligned store.
-            unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), v) };
+    for (j, aj) in a.iter().enumerate() {
+        for (h, &v) in aj.iter().enumerate() {
+            // SAFETY: as the loads.
+            unsafe { _mm256_storeu_si256(acc.as_mut_ptr().add(j * LANES + 8 * h).cast(), v) };
         }
     }
 }
