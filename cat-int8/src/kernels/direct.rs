@@ -35,10 +35,11 @@
 //!
 //! # Memory
 //!
-//! No heap and no caller scratch: the band (128 KiB), the offsets of the
-//! reduction ([`MAX_DEPTH`] words) and the panel driver's block of weights
-//! and accumulators live on the stack, about 230 KiB on 64-bit targets.
-//! Only the x86-64 AVX2 build runs this driver.
+//! No heap and no caller scratch: the band's storage (three sizes up to
+//! [`BAND`] words, 208 KiB reserved, only the one a layer takes cleared),
+//! the offsets of the reduction ([`MAX_DEPTH`] `u16`s) and the panel
+//! driver's block of weights and accumulators live on the stack, about
+//! 290 KiB on 64-bit targets. Only the x86-64 AVX2 build runs this driver.
 
 use super::panel::{
     down_taps, output_byte, pair_words, up_rows, up_taps, Acc, Block, Group, CLASSES, LANES,
