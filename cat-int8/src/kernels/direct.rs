@@ -390,10 +390,13 @@ pub fn conv_transposed(
     let mut storage = Storage::new();
     let mut band = storage.band(sh.in_channels, stride, 2, ih + 2)?;
     let (plane, rs) = (band.plane(), band.stride);
-    // Word r of a channel: padded input row Y + py + 1 (r = 0) or Y + py.
+    // Word r of a channel reads input row Y + up_rows(py)[r].1, padded row
+    // s + up_rows(py)[r].1 + 1 - py from a strip's row s = Y + py: s + 1
+    // (r = 0) or s (r = 1), whatever the class.
     let mut offsets = [0u16; MAX_DEPTH];
     for (k, o) in offsets[..depth].iter_mut().enumerate() {
-        *o = (k / 2 * plane + (1 - k % 2) * rs) as u16;
+        let row = (up_rows(0)[k % 2].1 + 1) as usize;
+        *o = (k / 2 * plane + row * rs) as u16;
     }
     let offsets = Offsets::new(&offsets[..depth]);
     let zp = layer.input_zero_point as i16;
@@ -412,7 +415,6 @@ pub fn conv_transposed(
         for first in (0..sh.out_channels).step_by(size) {
             let count = size.min(sh.out_channels - first);
             for (py, px) in CLASSES {
-                debug_assert_eq!(up_rows(py)[0].1 - up_rows(py)[1].1, 1);
                 block.load(layer, first, count, |r| up_taps(py, px, r));
                 let nx = (ow + 1 - px) / 2;
                 // The band rows of this class's rows in the band (one
