@@ -23,32 +23,42 @@ use std::path::Path;
 
 /// The direct driver with its portable register block and requantization
 /// (the reference for a layer it does not take), so that its bands,
-/// offsets and stores are checked on every host, not only on AVX2 ones.
+/// offsets and stores are checked on every host, not only on AVX2 ones; its
+/// band storage holds arbitrary values on entry (the driver must not
+/// depend on them).
 struct DirectPortable;
+
+/// Band storage of arbitrary contents for [`DirectPortable`].
+fn dirty_band() -> Vec<direct::Word> {
+    let mut rng = SplitMix64::new(0xBAD);
+    (0..direct::BAND)
+        .map(|_| [rng.next_u64() as i16, rng.next_u64() as i16])
+        .collect()
+}
+
+impl DirectPortable {
+    /// The driver's output for `layer` of either kind, `None` (nothing
+    /// written) where it does not take the layer.
+    fn direct(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
+        let (micro, requantize) = (direct::micro, direct::requantize);
+        let band = &mut dirty_band();
+        match layer.shape.kind {
+            StageKind::Down => direct::conv(layer, input, output, micro, requantize, None, band),
+            StageKind::Up => {
+                direct::conv_transposed(layer, input, output, micro, requantize, None, band)
+            }
+        }
+    }
+}
 
 impl Kernels for DirectPortable {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        direct::conv(
-            layer,
-            input,
-            output,
-            direct::micro,
-            direct::requantize,
-            None,
-        )
-        .unwrap_or_else(|| Reference.conv(layer, input, output))
+        Self::direct(layer, input, output).unwrap_or_else(|| Reference.conv(layer, input, output))
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        direct::conv_transposed(
-            layer,
-            input,
-            output,
-            direct::micro,
-            direct::requantize,
-            None,
-        )
-        .unwrap_or_else(|| Reference.conv_transposed(layer, input, output))
+        Self::direct(layer, input, output)
+            .unwrap_or_else(|| Reference.conv_transposed(layer, input, output))
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -183,24 +193,7 @@ fn layers_in_several_direct_bands_match_reference() {
         let (bias, multiplier) = c.bytes();
         let layer = c.layer(&bias, &multiplier);
         let mut out = vec![0u8; s.output_len()];
-        let taken = match s.kind {
-            StageKind::Down => direct::conv(
-                &layer,
-                &c.input,
-                &mut out,
-                direct::micro,
-                direct::requantize,
-                None,
-            ),
-            StageKind::Up => direct::conv_transposed(
-                &layer,
-                &c.input,
-                &mut out,
-                direct::micro,
-                direct::requantize,
-                None,
-            ),
-        };
+        let taken = DirectPortable::direct(&layer, &c.input, &mut out);
         assert!(taken.is_some(), "{s:?}");
         check_conv(&c, "several direct bands");
     }

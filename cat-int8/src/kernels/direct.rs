@@ -35,11 +35,14 @@
 //!
 //! # Memory
 //!
-//! No heap and no caller scratch: the band's storage (three sizes up to
-//! [`BAND`] words, 208 KiB reserved, only the one a layer takes cleared),
-//! the offsets of the reduction ([`MAX_DEPTH`] `u16`s) and the panel
-//! driver's block of weights and accumulators live on the stack, about
-//! 290 KiB on 64-bit targets. Only the x86-64 AVX2 build runs this driver.
+//! No heap: the band lives in storage the caller passes (up to [`BAND`]
+//! words of it are used; its contents on entry do not matter, since a band
+//! writes every word of its rows before reading them and the spare words'
+//! lanes are never stored, so storage kept from call to call is never
+//! cleared); the offsets of the reduction ([`MAX_DEPTH`] `u16`s) and the
+//! panel driver's block of weights and accumulators live on the stack,
+//! about 80 KiB on 64-bit targets. Only the x86-64 AVX2 build runs this
+//! driver (with one band storage per thread).
 
 use super::panel::{
     down_taps, output_byte, pair_words, up_rows, up_taps, Acc, Block, Group, CLASSES, LANES,
@@ -176,56 +179,30 @@ pub fn micro(
 }
 
 /// The band: `[input channel][row][word]`, `rows` rows of `stride` words a
-/// channel, [`WIDE`] spare words after the last.
+/// channel, [`WIDE`] spare words after the last (whatever the storage
+/// held: the lanes that read them are not stored).
 struct Band<'b> {
     words: &'b mut [Word],
     stride: usize,
     rows: usize,
 }
 
-/// Storage for a band, of three sizes, each cleared only when taken: a
-/// layer takes the smallest that holds all its rows (clearing the largest
-/// for every layer was a twentieth of the micro CAT's time).
-struct Storage {
-    small: Option<[Word; BAND / 8]>,
-    middle: Option<[Word; BAND / 2]>,
-    large: Option<[Word; BAND]>,
-}
-
-impl Storage {
-    fn new() -> Self {
-        Storage {
-            small: None,
-            middle: None,
-            large: None,
-        }
-    }
-
-    /// A band of as many rows of `stride` words of `channels` channels as
-    /// fit in [`BAND`] words, at most `most`; `None` when fewer than
-    /// `least` fit.
-    fn band(
-        &mut self,
+impl<'b> Band<'b> {
+    /// A band in `storage` (at most [`BAND`] words of it) of as many rows
+    /// of `stride` words of `channels` channels as fit, at most `most`;
+    /// `None` when fewer than `least` fit.
+    fn new(
+        storage: &'b mut [Word],
         channels: usize,
         stride: usize,
         least: usize,
         most: usize,
-    ) -> Option<Band<'_>> {
+    ) -> Option<Self> {
         let row = (channels * stride).max(1);
-        let rows = ((BAND - WIDE) / row).min(most);
-        if rows < least {
-            return None;
-        }
-        let need = rows * row + WIDE;
-        let words: &mut [Word] = if need <= BAND / 8 {
-            self.small.insert([[0; 2]; BAND / 8])
-        } else if need <= BAND / 2 {
-            self.middle.insert([[0; 2]; BAND / 2])
-        } else {
-            self.large.insert([[0; 2]; BAND])
-        };
-        Some(Band {
-            words,
+        let words = storage.len().min(BAND);
+        let rows = (words.checked_sub(WIDE)? / row).min(most);
+        (rows >= least).then_some(Band {
+            words: &mut storage[..words],
             stride,
             rows,
         })
@@ -272,21 +249,20 @@ impl Band<'_> {
                     continue;
                 }
                 let src = &channel[y * width..][..width];
+                let c = |b: u8| b as i8 as i16 - zp;
+                // Every word of the row written once.
                 if step == 2 {
                     // The row's centred bytes in order, from column -1.
                     let flat = row.as_flattened_mut();
-                    flat.fill(0);
                     let n = width.min(flat.len() - 1);
+                    flat[0] = 0;
                     for (v, &b) in flat[1..1 + n].iter_mut().zip(src) {
-                        *v = b as i8 as i16 - zp;
+                        *v = c(b);
                     }
+                    flat[1 + n..].fill(0);
                 } else {
                     // Word j: columns j - 1 and j.
-                    let c = |b: u8| b as i8 as i16 - zp;
-                    row.fill([0; 2]);
-                    if let (Some(first), Some(&b)) = (row.first_mut(), src.first()) {
-                        first[1] = c(b);
-                    }
+                    row[0] = [0, src.first().map_or(0, |&b| c(b))];
                     // Words 1 .. width: slices of one length, which the
                     // compiler vectorises.
                     let n = width.min(row.len()).saturating_sub(1);
@@ -294,6 +270,7 @@ impl Band<'_> {
                     for ((w, &a), &b) in row[1..][..n].iter_mut().zip(a).zip(b) {
                         *w = [c(a), c(b)];
                     }
+                    row[1 + n..].fill([0; 2]);
                     if let (Some(w), Some(&a)) = (row.get_mut(width), src.last()) {
                         w[0] = c(a);
                     }
@@ -304,8 +281,9 @@ impl Band<'_> {
 }
 
 /// Stride-2 pad-1 convolution (contract of [`crate::kernels`]) with the
-/// direct register block `micro`; `None` (nothing written) for a layer the
-/// driver does not take (see the module documentation).
+/// direct register block `micro`, its band in `storage`; `None` (nothing
+/// written) for a layer the driver does not take (see the module
+/// documentation).
 #[inline(always)]
 pub fn conv(
     layer: &ConvLayer<'_>,
@@ -314,6 +292,7 @@ pub fn conv(
     micro: impl DirectMicro,
     requantize: impl Requantize,
     layout: Option<&[Group]>,
+    storage: &mut [Word],
 ) -> Option<u64> {
     let sh = &layer.shape;
     let (kh, _) = sh.kernel;
@@ -325,8 +304,8 @@ pub fn conv(
     // + t is row t + ky / 2 of its parity's half, and consecutive output
     // rows are consecutive rows there.
     let stride = ow + 1;
-    let mut storage = Storage::new();
-    let mut band = storage.band(
+    let mut band = Band::new(
+        storage,
         sh.in_channels,
         stride,
         kh.max(2).next_multiple_of(2),
@@ -370,8 +349,9 @@ pub fn conv(
 }
 
 /// Stride-2 pad-1 transposed convolution (contract of [`crate::kernels`]),
-/// one parity class at a time, with the direct register block `micro`;
-/// `None` (nothing written) for a layer the driver does not take.
+/// one parity class at a time, with the direct register block `micro`, its
+/// band in `storage`; `None` (nothing written) for a layer the driver does
+/// not take.
 #[inline(always)]
 pub fn conv_transposed(
     layer: &ConvLayer<'_>,
@@ -380,6 +360,7 @@ pub fn conv_transposed(
     micro: impl DirectMicro,
     requantize: impl Requantize,
     layout: Option<&[Group]>,
+    storage: &mut [Word],
 ) -> Option<u64> {
     let sh = &layer.shape;
     let (ih, iw, oh, ow) = (sh.in_height, sh.in_width, sh.out_height, sh.out_width);
@@ -387,8 +368,7 @@ pub fn conv_transposed(
     let size = Block::size(sh, depth)?;
     // Words 0 ..= (ow + 1) / 2: class column M reads word M + px.
     let stride = ow.div_ceil(2) + 1;
-    let mut storage = Storage::new();
-    let mut band = storage.band(sh.in_channels, stride, 2, ih + 2)?;
+    let mut band = Band::new(storage, sh.in_channels, stride, 2, ih + 2)?;
     let (plane, rs) = (band.plane(), band.stride);
     // Word r of a channel reads input row Y + up_rows(py)[r].1, padded row
     // s + up_rows(py)[r].1 + 1 - py from a strip's row s = Y + py: s + 1

@@ -341,13 +341,45 @@ fn conv_avx2(
     };
     let requant = |r: &Requantizer, zp, a: &[i32; LANES]| requantize(r, zp, a);
     let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
-    if transposed {
-        direct::conv_transposed(layer, input, output, direct_micro, requant, layout)
-            .unwrap_or_else(|| conv_transposed_with(layer, input, output, micro, layout))
-    } else {
-        direct::conv(layer, input, output, direct_micro, requant, layout)
-            .unwrap_or_else(|| conv_with(layer, input, output, micro, layout))
-    }
+    let direct = BAND_STORAGE.with(|cell| {
+        let mut storage = cell.try_borrow_mut().ok()?;
+        if transposed {
+            direct::conv_transposed(
+                layer,
+                input,
+                output,
+                direct_micro,
+                requant,
+                layout,
+                &mut *storage,
+            )
+        } else {
+            direct::conv(
+                layer,
+                input,
+                output,
+                direct_micro,
+                requant,
+                layout,
+                &mut *storage,
+            )
+        }
+    });
+    direct.unwrap_or_else(|| {
+        if transposed {
+            conv_transposed_with(layer, input, output, micro, layout)
+        } else {
+            conv_with(layer, input, output, micro, layout)
+        }
+    })
+}
+
+std::thread_local! {
+    /// The direct driver's band storage, one per thread (128 KiB of
+    /// thread-local storage, no heap), never cleared: a band writes every
+    /// word it reads ([`direct`]'s memory section).
+    static BAND_STORAGE: core::cell::RefCell<[Word; direct::BAND]> =
+        const { core::cell::RefCell::new([[0; 2]; direct::BAND]) };
 }
 
 /// The 256-bit vectors of a strip: lanes 0 to 7, then 8 to 15.
