@@ -219,7 +219,9 @@ impl Band<'_> {
     /// every channel of `input` (`channels` planes of `height` rows of
     /// `width` bytes), centred by `zp` and 0 outside the input: word `j` of
     /// a row holds the input columns `step j - 1` and `step j` (`step` 2:
-    /// Down's words; 1: Up's).
+    /// Down's words; 1: Up's). Inlined, so that the build's instructions
+    /// (AVX2) copy the rows.
+    #[inline(always)]
     fn fill(
         &mut self,
         input: &[u8],
