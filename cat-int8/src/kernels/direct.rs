@@ -91,18 +91,26 @@ impl<'a> Offsets<'a> {
     }
 }
 
-/// The direct register block: `acc[j][i] += q[o_k + i][0] w[k][j][0] +
-/// q[o_k + i][1] w[k][j][1]` summed over the offsets `o_k` (as many as
+/// The direct register block: `acc[j][i] += q[o_k + p_i][0] w[k][j][0] +
+/// q[o_k + p_i][1] w[k][j][1]` summed over the offsets `o_k` (as many as
 /// `w` has words) for the first `channels` channels `j` of the group (the
 /// others may be computed) and at least the first `lanes` lanes `i` (8 or
-/// [`LANES`]; the others may be computed, from the words that follow). With
-/// one channel and [`WIDE`] lanes, the accumulators are that channel's
-/// [`WIDE`] lanes in order (`acc` flattened). `q` has room for `lanes`
-/// words (at least [`LANES`]) from every offset ([`Offsets::fit`]; a
-/// block panics where it has not).
-pub trait DirectMicro: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize) + Copy {}
+/// [`LANES`]; the others may be computed), lane `i` reading word `p_i = i`
+/// for the first 8 lanes and `p_i = half + i - 8` for the next 8 (`half`
+/// 8 for a run of 16 words, a row's stride for 8 lanes of each of two
+/// rows). With one channel and [`WIDE`] lanes, the accumulators are that
+/// channel's [`WIDE`] lanes in order (`acc` flattened; `half` unused). `q`
+/// has room for `half + 8` words ([`WIDE`] when wide) from every offset
+/// ([`Offsets::fit`]; a block panics where it has not).
+pub trait DirectMicro:
+    Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize, usize) + Copy
+{
+}
 
-impl<F: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize) + Copy> DirectMicro for F {}
+impl<F: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize, usize) + Copy> DirectMicro
+    for F
+{
+}
 
 /// The requantization of a strip: the output bytes of the accumulators
 /// `acc` of one channel by `r` and the output zero point `zp`
@@ -147,8 +155,13 @@ pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES],
 /// let mut w: Group = [[0; 2]; MR];
 /// w[1] = [7, 1];
 /// let mut acc: Acc = [[0; LANES]; MR];
-/// micro(&q, Offsets::new(&[5]), &[w], &mut acc, MR, LANES);
+/// micro(&q, Offsets::new(&[5]), &[w], &mut acc, MR, LANES, 8);
 /// assert_eq!(acc[1][3], 14 - 5);
+/// // Lanes 8.. from word 20 on: lane 8 reads q[5 + 20].
+/// q[5 + 20] = [1, 1];
+/// let mut acc: Acc = [[0; LANES]; MR];
+/// micro(&q, Offsets::new(&[5]), &[w], &mut acc, MR, LANES, 20);
+/// assert_eq!((acc[1][3], acc[1][8]), (9, 8));
 /// ```
 pub fn micro(
     q: &[Word],
@@ -157,21 +170,28 @@ pub fn micro(
     acc: &mut Acc,
     channels: usize,
     lanes: usize,
+    half: usize,
 ) {
     let wide = channels == 1 && lanes == WIDE;
-    let lanes = if wide { WIDE } else { LANES };
+    let (lanes, half) = if wide {
+        (WIDE, WIDE / 2)
+    } else {
+        (LANES, half)
+    };
     assert!(
-        offsets.fit(q.len(), lanes),
+        offsets.fit(q.len(), half + lanes / 2),
         "a strip's words inside the band"
     );
     // Channel j's lanes from j * LANES of the flattened accumulators (one
-    // channel of WIDE lanes when wide).
+    // channel of WIDE lanes when wide); the second half of the lanes from
+    // word `half`.
     let acc = acc.as_flattened_mut();
     let rows = if wide { 1 } else { MR };
     for (&o, ws) in offsets.get().iter().zip(w) {
-        let xs = &q[usize::from(o)..][..lanes];
+        let q = &q[usize::from(o)..];
+        let xs = q[..lanes / 2].iter().chain(&q[half..][..lanes / 2]);
         for (j, &[w0, w1]) in ws.iter().enumerate().take(rows) {
-            for (v, &[x0, x1]) in acc[j * LANES..][..lanes].iter_mut().zip(xs) {
+            for (v, &[x0, x1]) in acc[j * LANES..][..lanes].iter_mut().zip(xs.clone()) {
                 *v = v.wrapping_add(x0 as i32 * w0 as i32 + x1 as i32 * w1 as i32);
             }
         }
@@ -338,9 +358,9 @@ pub fn conv(
             let count = size.min(sh.out_channels - first);
             block.load(layer, first, count, down_taps);
             let at = |t: usize, x: usize| (y0 + t) * ow + x;
-            for f0 in strips(y1 - y0, rs, 0, ow, count == 1) {
+            for f0 in Strips::new(y1 - y0, rs, 0, ow, count == 1) {
                 block.start();
-                multiply(&mut block, &band.words[f0.f..], offsets, f0.lanes, micro);
+                multiply(&mut block, &band.words[f0.f..], offsets, f0, micro);
                 let out = (&mut *output, oh * ow);
                 clipped += store(&block, f0, (rs, ow, 1), at, requantize, zp_out, out);
             }
@@ -408,9 +428,9 @@ pub fn conv_transposed(
                 };
                 let at = |r: usize, m: usize| (2 * (ra + r + b0 - py) + py) * ow + 2 * m + px;
                 let words = &band.words[ra * rs..];
-                for f0 in strips(rb + 1 - ra, rs, px, nx, count == 1) {
+                for f0 in Strips::new(rb + 1 - ra, rs, px, nx, count == 1) {
                     block.start();
-                    multiply(&mut block, &words[f0.f..], offsets, f0.lanes, micro);
+                    multiply(&mut block, &words[f0.f..], offsets, f0, micro);
                     let out = (&mut *output, oh * ow);
                     clipped += store(&block, f0, (rs, nx, 2), at, requantize, zp_out, out);
                 }
@@ -421,25 +441,27 @@ pub fn conv_transposed(
     Some(u64::from(clipped))
 }
 
-/// Adds the products of every group of `block` for the strip whose first
+/// Adds the products of every group of `block` for strip `s`, whose first
 /// word is `q[0]`.
 #[inline(always)]
 fn multiply(
     block: &mut Block<'_>,
     q: &[Word],
     offsets: Offsets<'_>,
-    lanes: usize,
+    s: StripAt,
     micro: impl DirectMicro,
 ) {
     for (acc, w, channels) in block.groups() {
-        micro(q, offsets, w, acc, channels, lanes);
+        micro(q, offsets, w, acc, channels, s.lanes, s.half);
     }
 }
 
-/// A strip of [`strips`]: its first word `f`, the lanes its register block
-/// computes (8, [`LANES`] or [`WIDE`]) and `n` of them stored at most, and the row
-/// `r` and column `m` of its first lane (in the strips' grid; a strip of a
-/// run across rows may start past a row's last output).
+/// A strip of [`Strips`]: its first word `f`, the lanes its register block
+/// computes (8, [`LANES`] or [`WIDE`]) and `n` of them stored at most, the
+/// row `r` and column `m` of its first lane (in the strips' grid; a strip
+/// of a run across rows may start past a row's last output), and the word
+/// `half` of lane 8 from lane 0's: 8, or the row stride where `pair` (lanes
+/// 8.. are the next row's outputs of the same columns, `n` of each row).
 #[derive(Clone, Copy, Debug)]
 struct StripAt {
     f: usize,
@@ -447,46 +469,115 @@ struct StripAt {
     n: usize,
     r: usize,
     m: usize,
+    half: usize,
+    pair: bool,
 }
 
 /// The strips of `rows` rows of `width` outputs whose words start at word
 /// `skip` of each row (`stride` words a row): those of each row apart
-/// where a row has at least 8 outputs (16 lanes a strip from 16 outputs,
-/// else 8; [`WIDE`] from [`WIDE`] outputs where `wide`), else one run of
-/// words across the rows (the words between the rows' outputs are lanes
-/// whose sums are not stored; 16 lanes a strip unless the run has at most 8
-/// words).
-fn strips(
+/// where a row has at least 16 outputs (16 lanes a strip; [`WIDE`] from
+/// [`WIDE`] outputs where `wide`), of two rows at a time where it has 8 to
+/// 15 (8 lanes of each: the register block's second half reads the next
+/// row; a last row alone takes 8 lanes), else one run of words across the
+/// rows (the words between the rows' outputs are lanes whose sums are not
+/// stored; 16 lanes a strip unless the run has at most 8 words).
+struct Strips {
     rows: usize,
     stride: usize,
     skip: usize,
     width: usize,
-    wide: bool,
-) -> impl Iterator<Item = StripAt> {
-    let across = width < LANES / 2;
-    let run = (rows - 1) * stride + width;
-    let lanes = if wide && width >= WIDE {
-        WIDE
-    } else if width >= LANES || (across && run > LANES / 2) {
-        LANES
-    } else {
-        LANES / 2
-    };
-    let runs = (0..rows).filter(move |&r| !across || r == 0).map(move |r| {
-        let last = if across { rows - 1 } else { r };
-        (r, r * stride + skip, last * stride + skip + width)
-    });
-    runs.flat_map(move |(r, start, end)| {
-        (start..end).step_by(lanes).map(move |f| {
-            let n = lanes.min(end - f);
-            let (r, m) = if across {
-                ((f - skip) / stride, (f - skip) % stride)
-            } else {
-                (r, f - start)
-            };
-            StripAt { f, lanes, n, r, m }
+    across: bool,
+    paired: bool,
+    lanes: usize,
+    /// The outputs of a row a strip takes.
+    cols: usize,
+    /// The current row (the first of a pair), its run's first word, the
+    /// next strip's and the run's end.
+    r: usize,
+    start: usize,
+    f: usize,
+    end: usize,
+}
+
+impl Strips {
+    #[inline(always)]
+    fn new(rows: usize, stride: usize, skip: usize, width: usize, wide: bool) -> Self {
+        const HALF: usize = LANES / 2;
+        let across = width < HALF;
+        let paired = !across && width < LANES;
+        let run = rows.saturating_sub(1) * stride + width;
+        let lanes = if wide && width >= WIDE {
+            WIDE
+        } else if width >= LANES || (across && run > HALF) {
+            LANES
+        } else {
+            HALF
+        };
+        let mut strips = Strips {
+            rows,
+            stride,
+            skip,
+            width,
+            across,
+            paired,
+            lanes,
+            cols: if paired { HALF } else { lanes },
+            r: 0,
+            start: 0,
+            f: 0,
+            end: 0,
+        };
+        if rows > 0 {
+            strips.begin();
+        }
+        strips
+    }
+
+    /// Starts the run of row `r` (of all rows when across).
+    #[inline(always)]
+    fn begin(&mut self) {
+        let last = if self.across { self.rows - 1 } else { self.r };
+        self.start = self.r * self.stride + self.skip;
+        self.end = last * self.stride + self.skip + self.width;
+        self.f = self.start;
+    }
+}
+
+impl Iterator for Strips {
+    type Item = StripAt;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<StripAt> {
+        if self.f >= self.end {
+            self.r += if self.paired { 2 } else { 1 };
+            if self.across || self.r >= self.rows {
+                return None;
+            }
+            self.begin();
+        }
+        let f = self.f;
+        self.f += self.cols;
+        let (r, m) = if self.across {
+            ((f - self.skip) / self.stride, (f - self.skip) % self.stride)
+        } else {
+            (self.r, f - self.start)
+        };
+        let pair = self.paired && r + 1 < self.rows;
+        let (lanes, half) = if pair {
+            (LANES, self.stride)
+        } else {
+            (self.lanes, LANES / 2)
+        };
+        Some(StripAt {
+            f,
+            lanes,
+            n: self.cols.min(self.end - f),
+            r,
+            m,
+            half,
+            pair,
         })
-    })
+    }
 }
 
 /// Requantizes and stores strip `s` of `block`'s channels (in `output`,
@@ -515,8 +606,8 @@ fn store(
             f: s.f + part * LANES,
             lanes: LANES,
             n,
-            r: s.r,
             m: s.m + part * LANES,
+            ..s
         };
         let place = Place::new(sub, stride, width, step, at);
         for j in 0..count {
@@ -527,7 +618,8 @@ fn store(
     clipped
 }
 
-/// Where a strip's lanes go: a run of one row, or each lane on its own.
+/// Where a strip's lanes go: a run of one row, or each lane on its own (a
+/// run across rows, a strip of two rows).
 enum Place {
     /// `n` outputs from `at`, `step` bytes apart.
     Row { at: usize, n: usize, step: usize },
@@ -536,7 +628,7 @@ enum Place {
 }
 
 impl Place {
-    /// The place of strip `s` of [`strips`] (same `stride` and `width`);
+    /// The place of strip `s` of [`Strips`] (same `stride` and `width`);
     /// output `(r, m)` (row, column of the strips' grid) at `at(r, m)`,
     /// consecutive columns `step` bytes apart.
     #[inline(always)]
@@ -550,6 +642,18 @@ impl Place {
         let StripAt {
             n, mut r, mut m, ..
         } = s;
+        if s.pair {
+            // Lanes 0..n of row r, 8..8 + n of row r + 1.
+            let (mut put, mut stored) = ([0usize; LANES], 0u32);
+            for (h, row) in put.chunks_exact_mut(LANES / 2).enumerate() {
+                let first = at(r + h, m);
+                for (i, put) in row.iter_mut().enumerate().take(n) {
+                    *put = first + i * step;
+                }
+                stored |= low_bits(n) << (h * LANES / 2);
+            }
+            return Place::Lanes { at: put, stored };
+        }
         if m + n <= width {
             return Place::Row {
                 at: at(r, m),

@@ -336,8 +336,8 @@ fn conv_avx2(
     layout: Option<&[Group]>,
     transposed: bool,
 ) -> u64 {
-    let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l| {
-        direct_micro(q, o, w, acc, c, l)
+    let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l, h| {
+        direct_micro(q, o, w, acc, c, l, h)
     };
     let requant = |r: &Requantizer, zp, a: &[i32; LANES]| requantize(r, zp, a);
     let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
@@ -419,26 +419,30 @@ fn direct_micro(
     acc: &mut Acc,
     channels: usize,
     lanes: usize,
+    half: usize,
 ) {
     let wide = channels == 1 && lanes == WIDE;
+    let half = if wide { 8 } else { half };
     assert!(
-        offsets.fit(q.len(), if wide { WIDE } else { LANES }),
+        offsets.fit(q.len(), if wide { WIDE } else { half + 8 }),
         "a strip's words inside the band"
     );
     let o = &offsets.get()[..w.len()];
-    let q = q.as_ptr();
-    // SAFETY (every load below): `LANES` (`WIDE` when wide) words, `h`
-    // times 32 bytes, from `q[o[k]]` are inside `q` (the assertion).
-    let load = |k: usize, h: usize| unsafe {
+    // The first lanes' words from `q0`, the second 8 lanes' from `q1`.
+    let (q0, q1) = (q.as_ptr(), q[half..].as_ptr());
+    // SAFETY (every load below): 8 words from word `8 h` of `q0[o[k]]` (`h`
+    // below 8 when wide, else 0) and from `q1[o[k]]` are inside `q` (the
+    // assertion).
+    let load = |q: *const Word, k: usize, h: usize| unsafe {
         _mm256_loadu_si256(q.add(usize::from(o[k])).cast::<__m256i>().add(h))
     };
     let acc = acc.as_flattened_mut();
     match (channels == 1, lanes) {
-        (true, WIDE) => products::<1, 8>(w, acc, |k| core::array::from_fn(|h| load(k, h))),
-        (true, 8) => products::<1, 1>(w, acc, |k| [load(k, 0)]),
-        (true, _) => products::<1, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
-        (false, 8) => products::<MR, 1>(w, acc, |k| [load(k, 0)]),
-        (false, _) => products::<MR, 2>(w, acc, |k| [load(k, 0), load(k, 1)]),
+        (true, WIDE) => products::<1, 8>(w, acc, |k| core::array::from_fn(|h| load(q0, k, h))),
+        (true, 8) => products::<1, 1>(w, acc, |k| [load(q0, k, 0)]),
+        (true, _) => products::<1, 2>(w, acc, |k| [load(q0, k, 0), load(q1, k, 0)]),
+        (false, 8) => products::<MR, 1>(w, acc, |k| [load(q0, k, 0)]),
+        (false, _) => products::<MR, 2>(w, acc, |k| [load(q0, k, 0), load(q1, k, 0)]),
     }
 }
 
