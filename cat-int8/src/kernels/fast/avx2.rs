@@ -134,7 +134,8 @@ fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
 }
 
 /// [`Channel::apply`] of every value, eight at a time where [`Norm8`] takes
-/// the channel; returns the clipped count.
+/// the channel (the last few as eight with spare lanes); returns the
+/// clipped count.
 #[target_feature(enable = "avx2")]
 #[inline]
 fn apply(c: &Channel, values: &mut [u8]) -> u32 {
@@ -145,14 +146,17 @@ fn apply(c: &Channel, values: &mut [u8]) -> u32 {
     let mut chunks = values.chunks_exact_mut(8);
     for chunk in &mut chunks {
         let bytes: &mut [u8; 8] = chunk.try_into().expect("8 values");
-        let q = _mm256_cvtepi8_epi32(_mm_set_epi64x(0, i64::from_le_bytes(*bytes)));
-        let (out, clip) = norm.apply(q);
-        let words = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(out, out));
-        let packed = _mm_packs_epi16(_mm256_castsi256_si128(words), _mm256_castsi256_si128(words));
-        *bytes = (_mm_cvtsi128_si64(packed) as u64).to_le_bytes();
-        count += (_mm256_movemask_ps(_mm256_castsi256_ps(clip)) as u32).count_ones();
+        count += norm.bytes(bytes).count_ones();
     }
-    count + c.apply_all(chunks.into_remainder())
+    let rest = chunks.into_remainder();
+    if !rest.is_empty() {
+        let mut bytes = [0u8; 8];
+        bytes[..rest.len()].copy_from_slice(rest);
+        let clipped = norm.bytes(&mut bytes) & ((1 << rest.len()) - 1);
+        rest.copy_from_slice(&bytes[..rest.len()]);
+        count += clipped.count_ones();
+    }
+    count
 }
 
 /// A channel's normalisation ([`Channel::apply`]) on eight lanes: where the
@@ -179,6 +183,19 @@ impl Norm8 {
             zero_point: _mm256_set1_epi32(c.zero_point),
             activation: c.activation,
         })
+    }
+
+    /// The output bytes of the raw bytes `bytes`, in place, and the clipped
+    /// ones (bit `i` for byte `i`).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn bytes(&self, bytes: &mut [u8; 8]) -> u32 {
+        let q = _mm256_cvtepi8_epi32(_mm_set_epi64x(0, i64::from_le_bytes(*bytes)));
+        let (out, clip) = self.apply(q);
+        let words = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi32(out, out));
+        let packed = _mm_packs_epi16(_mm256_castsi256_si128(words), _mm256_castsi256_si128(words));
+        *bytes = (_mm_cvtsi128_si64(packed) as u64).to_le_bytes();
+        _mm256_movemask_ps(_mm256_castsi256_ps(clip)) as u32
     }
 
     /// The output values (in `[-128, 127]`) of the raw values `q`, and the
