@@ -16,15 +16,16 @@
 //! The words of consecutive output pixels of one row are then consecutive
 //! words of the band, and each pair word `k` of the reduction is one
 //! offset from a strip's first word: the register block ([`DirectMicro`])
-//! loads [`LANES`] (or 8) words at each offset. Rows of at least 8 outputs
-//! are taken a strip at a time; narrower rows (the innermost layers) as one
-//! run of words across the rows, whose words between one row's last output
-//! and the next row's first are lanes like the others, their sums not
-//! stored: a transposed convolution's class rows are consecutive band rows,
-//! and a convolution's band holds its even padded rows, then its odd ones,
-//! so that consecutive output rows read consecutive rows there too. A
-//! strip's spare lanes past the band's last row read its [`WIDE`] spare
-//! words. A layer of one output channel (the last) computes [`WIDE`]
+//! loads [`LANES`] (or 8) words at each offset. Rows of at least 16
+//! outputs are taken a strip at a time; rows of 8 to 15 two rows a strip
+//! (8 lanes of each: the block's second 8 lanes read one row stride on);
+//! narrower rows (the innermost layers) as one run of words across the
+//! rows, whose words between one row's last output and the next row's
+//! first are lanes like the others, their sums not stored: a transposed
+//! convolution's class rows are consecutive band rows, and a convolution's
+//! band holds its even padded rows, then its odd ones, so that consecutive
+//! output rows read consecutive rows there too. A strip's spare lanes past
+//! the band's last row read its [`WIDE`] spare words. A layer of one output channel (the last) computes [`WIDE`]
 //! lanes of it a strip where its rows are that wide.
 //!
 //! The band holds every input channel's rows: as many rows as fit in
