@@ -539,3 +539,64 @@ fn products<const C: usize, const H: usize>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::generic::NormChannel;
+    use crate::rng::SplitMix64;
+
+    /// [`Norm8`] against the reference's normalisation of one value, for
+    /// every int8 input of random channels of both requantization forms,
+    /// both activations and betas of every size: the rounding of LeakyReLU
+    /// and the saturation of the 64-bit form change an output byte only for
+    /// rare values, so many channels are drawn (the conformance suite's
+    /// layers reach neither).
+    #[test]
+    fn norm8_matches_the_reference_value_by_value() {
+        if !detected() {
+            std::eprintln!("skipped: this CPU has no AVX2");
+            return;
+        }
+        let mut rng = SplitMix64::new(8);
+        let (mut taken, mut clipped_seen, mut kept_seen) = (0, 0, 0);
+        for i in 0..20_000 {
+            let n = rng.range_i64(1, 1 << 16) as i32;
+            let magnitude = rng.range_i64(1 << 30, (1 << 31) - 1);
+            let nc = NormChannel {
+                n,
+                sum: rng.range_i64(-128 * n as i64, 127 * n as i64) as i32,
+                multiplier: if i % 3 == 0 { -magnitude } else { magnitude } as i32,
+                shift: rng.range_i64(0, 63) as i32,
+                beta: (rng.next_u64() as i32) >> rng.range_i64(0, 31),
+                activation: if i % 2 == 0 {
+                    Activation::Relu
+                } else {
+                    Activation::LeakyRelu
+                },
+                zero_point: rng.range_i64(-128, 127),
+            };
+            let c = Channel::new(&nc);
+            // SAFETY: the CPU has AVX2 (checked above).
+            let Some(norm) = (unsafe { Norm8::new(&c) }) else {
+                continue;
+            };
+            taken += 1;
+            for q0 in (-128..128).step_by(8) {
+                let mut bytes: [u8; 8] = core::array::from_fn(|i| (q0 + i as i32) as i8 as u8);
+                let expected = bytes.map(|b| nc.apply(b));
+                // SAFETY: as above.
+                let clipped = unsafe { norm.bytes(&mut bytes) };
+                for (i, &(out, clip)) in expected.iter().enumerate() {
+                    let got = (bytes[i], clipped >> i & 1 == 1);
+                    assert_eq!(got, (out, clip), "{nc:?}, input {}", q0 + i as i32);
+                    (clipped_seen, kept_seen) =
+                        (clipped_seen + clip as u32, kept_seen + !clip as u32);
+                }
+            }
+        }
+        // Most shifts have a vector form; both clipped and kept outputs seen.
+        assert!(taken > 15_000, "{taken} channels in 8 lanes");
+        assert!(clipped_seen > 0 && kept_seen > 0);
+    }
+}
