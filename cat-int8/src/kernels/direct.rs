@@ -115,11 +115,12 @@ impl<F: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize, usize) + Copy
 
 /// The requantization of a strip: the output bytes of the accumulators
 /// `acc` of one channel by `r` and the output zero point `zp`
-/// (`saturate_i8(r.apply(a) + zp)`, as [`super::panel`] stores them), and
-/// the clipped lanes (bit `i` for lane `i`).
-pub trait Requantize: Fn(&Requantizer, i32, &[i32; LANES]) -> ([u8; LANES], u32) + Copy {}
+/// (`saturate_i8(r.apply(a) + zp)`, as [`super::panel`] stores them),
+/// written to `out` (the output itself where a whole strip goes to one
+/// run), and the clipped lanes (bit `i` for lane `i`).
+pub trait Requantize: Fn(&Requantizer, i32, &[i32; LANES], &mut [u8; LANES]) -> u32 + Copy {}
 
-impl<F: Fn(&Requantizer, i32, &[i32; LANES]) -> ([u8; LANES], u32) + Copy> Requantize for F {}
+impl<F: Fn(&Requantizer, i32, &[i32; LANES], &mut [u8; LANES]) -> u32 + Copy> Requantize for F {}
 
 /// The portable definition of [`Requantize`].
 ///
@@ -129,20 +130,20 @@ impl<F: Fn(&Requantizer, i32, &[i32; LANES]) -> ([u8; LANES], u32) + Copy> Requa
 /// let mut acc = [0i32; 16];
 /// (acc[0], acc[1], acc[2]) = (1000, -1000, 1 << 20);
 /// // acc / 32, rounded, plus 3
-/// let (bytes, clipped) = requantize(&Requantizer::new(1 << 30, 35), 3, &acc);
+/// let mut bytes = [0u8; 16];
+/// let clipped = requantize(&Requantizer::new(1 << 30, 35), 3, &acc, &mut bytes);
 /// let bytes = bytes.map(|b| b as i8);
 /// assert_eq!(bytes[..4], [34, -28, 127, 3]);
 /// assert_eq!(clipped, 0b100);
 /// ```
-pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32) {
-    let mut bytes = [0u8; LANES];
+pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: &mut [u8; LANES]) -> u32 {
     let mut clipped = 0;
-    for (i, (b, &a)) in bytes.iter_mut().zip(acc).enumerate() {
+    for (i, (b, &a)) in out.iter_mut().zip(acc).enumerate() {
         let clip;
         (*b, clip) = output_byte(r, a, zp);
         clipped |= u32::from(clip) << i;
     }
-    (bytes, clipped)
+    clipped
 }
 
 /// The portable definition of the direct register block (every lane, every
@@ -612,8 +613,24 @@ fn store(
         };
         let place = Place::new(sub, stride, width, step, at);
         for j in 0..count {
-            let (bytes, clip) = requantize(block.requant(j), zp, block.lanes(j + part));
-            clipped += place.put(&mut output[(first + j) * plane..][..plane], &bytes, clip);
+            let (r, acc) = (block.requant(j), block.lanes(j + part));
+            let out = &mut output[(first + j) * plane..][..plane];
+            clipped += match place {
+                // A whole strip of one row: straight into the output.
+                Place::Row {
+                    at,
+                    n: LANES,
+                    step: 1,
+                } => {
+                    let run = <&mut [u8; LANES]>::try_from(&mut out[at..][..LANES]);
+                    requantize(r, zp, acc, run.expect("16 bytes")).count_ones()
+                }
+                _ => {
+                    let mut bytes = [0u8; LANES];
+                    let clip = requantize(r, zp, acc, &mut bytes);
+                    place.put(out, &bytes, clip)
+                }
+            };
         }
     }
     clipped

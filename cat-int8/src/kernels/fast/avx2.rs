@@ -31,10 +31,11 @@ use crate::kernels::direct::{self, Offsets, Word, WIDE};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::*;
 
-/// Whether this CPU runs AVX2.
+/// Whether this CPU runs AVX2 (and POPCNT, which every AVX2 CPU has: the
+/// build counts clipped lanes with it).
 #[inline]
 pub(crate) fn detected() -> bool {
-    std::is_x86_feature_detected!("avx2")
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt")
 }
 
 /// The AVX2 build of [`Fast`](super::Fast)'s convolution (with the weights
@@ -85,7 +86,7 @@ pub(super) fn norm_act(layer: &NormLayer<'_>, data: &mut [u8]) -> Option<u64> {
     detected().then(|| unsafe { norm_act_avx2(layer, data) })
 }
 
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
     let steps = NormSteps {
         moments,
@@ -101,7 +102,7 @@ fn norm_act_avx2(layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
 /// [`Channel::fill`] eight values at a time where [`Norm8`] takes the
 /// channel (and the range has at least eight values); the scalar steps
 /// otherwise.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
     let Some(norm) = Norm8::new(c).filter(|_| hi - lo >= 7) else {
@@ -136,7 +137,7 @@ fn fill(c: &Channel, lo: i32, hi: i32, table: &mut [u16; 256]) {
 /// [`Channel::apply`] of every value, eight at a time where [`Norm8`] takes
 /// the channel (the last few as eight with spare lanes); returns the
 /// clipped count.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn apply(c: &Channel, values: &mut [u8]) -> u32 {
     let Some(norm) = Norm8::new(c) else {
@@ -172,7 +173,7 @@ struct Norm8 {
 }
 
 impl Norm8 {
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn new(c: &Channel) -> Option<Self> {
         Some(Norm8 {
@@ -187,7 +188,7 @@ impl Norm8 {
 
     /// The output bytes of the raw bytes `bytes`, in place, and the clipped
     /// ones (bit `i` for byte `i`).
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn bytes(&self, bytes: &mut [u8; 8]) -> u32 {
         let q = _mm256_cvtepi8_epi32(_mm_set_epi64x(0, i64::from_le_bytes(*bytes)));
@@ -200,7 +201,7 @@ impl Norm8 {
 
     /// The output values (in `[-128, 127]`) of the raw values `q`, and the
     /// clipped lanes (all ones).
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn apply(&self, q: __m256i) -> (__m256i, __m256i) {
         let zero = _mm256_setzero_si256();
@@ -260,7 +261,7 @@ enum Requant8 {
 
 impl Requant8 {
     /// `None` for shifts 0, 32 and 63.
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn new(r: &Requantizer) -> Option<Self> {
         if let Some((multiplier, round, shift)) = r.high_word() {
@@ -276,7 +277,7 @@ impl Requant8 {
     }
 
     /// `requantize(a, multiplier, shift)` of each lane.
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn apply(&self, a: __m256i) -> __m256i {
         let Requant8::Low {
@@ -318,7 +319,7 @@ struct HighWord {
 }
 
 impl HighWord {
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn new(multiplier: i32, round: i32, shift: u32) -> Self {
         HighWord {
@@ -329,7 +330,7 @@ impl HighWord {
     }
 
     /// `(floor(P / 2^32) + round) >> shift`, `P = p + (p >> 63)`, `p = a m`.
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     #[inline]
     fn apply(&self, a: __m256i) -> __m256i {
         let zero = _mm256_setzero_si256();
@@ -345,7 +346,7 @@ impl HighWord {
 
 /// Both convolutions (the transposed one where `transposed`): the direct
 /// driver where it takes the layer, else the panel driver.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 fn conv_avx2(
     layer: &ConvLayer<'_>,
     input: &[u8],
@@ -356,7 +357,7 @@ fn conv_avx2(
     let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l, h| {
         direct_micro(q, o, w, acc, c, l, h)
     };
-    let requant = |r: &Requantizer, zp, a: &[i32; LANES]| requantize(r, zp, a);
+    let requant = |r: &Requantizer, zp, a: &[i32; LANES], out: &mut _| requantize(r, zp, a, out);
     let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
     let direct = BAND_STORAGE.with(|cell| {
         let mut storage = cell.try_borrow_mut().ok()?;
@@ -404,7 +405,7 @@ const HALVES: usize = LANES / 8;
 
 /// [`panel::micro`](crate::kernels::panel::micro) in AVX2 instructions: all
 /// [`MR`] channels, or the first alone when it is the only one.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
     if channels == 1 {
@@ -415,7 +416,7 @@ fn micro(x: &[Strip], w: &[Group], acc: &mut Acc, channels: usize) {
 }
 
 /// The first `C` channels of [`micro`].
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn block<const C: usize>(x: &[Strip], w: &[Group], acc: &mut Acc) {
     products::<C, HALVES>(w, acc.as_flattened_mut(), |k| {
@@ -427,7 +428,7 @@ fn block<const C: usize>(x: &[Strip], w: &[Group], acc: &mut Acc) {
 
 /// [`direct::micro`] in AVX2 instructions: the first channel alone when it
 /// is the only one, 8 lanes when 8 are asked for.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn direct_micro(
     q: &[Word],
@@ -466,11 +467,11 @@ fn direct_micro(
 /// [`direct::requantize`] in AVX2 instructions where the requantization has
 /// the high-word form ([`Requantizer::high_word`]); the portable one
 /// otherwise.
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
-fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32) {
+fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: &mut [u8; LANES]) -> u32 {
     let Some((multiplier, round, shift)) = r.high_word() else {
-        return direct::requantize(r, zp, acc);
+        return direct::requantize(r, zp, acc, out);
     };
     let high = HighWord::new(multiplier, round, shift);
     let zp = _mm256_set1_epi32(zp);
@@ -492,17 +493,16 @@ fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES]) -> ([u8; LANES], u32
         _mm256_castsi256_si128(words),
         _mm256_extracti128_si256::<1>(words),
     );
-    let mut out = [0u8; LANES];
     // SAFETY: 16 bytes into a 16-byte array.
     unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), bytes) };
-    (out, clipped)
+    clipped
 }
 
 /// The register block of `C` channels by `H` vectors of 8 lanes:
 /// `acc[j LANES + lanes of h] += madd(x(k)[h], w[k][j])` over the words
 /// `k` of `w`, in registers (`acc`: an [`Acc`] flattened, channel `j`'s
 /// lanes from `j LANES`; one channel may have all of them).
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 fn products<const C: usize, const H: usize>(
     w: &[Group],
