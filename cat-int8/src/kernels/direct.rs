@@ -113,32 +113,50 @@ impl<F: Fn(&[Word], Offsets<'_>, &[Group], &mut Acc, usize, usize, usize) + Copy
 {
 }
 
+/// Where [`Requantize`] writes a strip's bytes.
+pub enum Out<'o> {
+    /// 16 consecutive bytes, lane `i` at byte `i`.
+    Run(&'o mut [u8; LANES]),
+    /// Lane `i` at byte `2 i` of 32, the odd bytes kept (a transposed
+    /// convolution's output row, whose other column class is in them).
+    Spaced(&'o mut [u8; 2 * LANES]),
+}
+
 /// The requantization of a strip: the output bytes of the accumulators
 /// `acc` of one channel by `r` and the output zero point `zp`
 /// (`saturate_i8(r.apply(a) + zp)`, as [`super::panel`] stores them),
 /// written to `out` (the output itself where a whole strip goes to one
-/// run), and the clipped lanes (bit `i` for lane `i`).
-pub trait Requantize: Fn(&Requantizer, i32, &[i32; LANES], &mut [u8; LANES]) -> u32 + Copy {}
+/// run of a row), and the clipped lanes (bit `i` for lane `i`).
+pub trait Requantize: Fn(&Requantizer, i32, &[i32; LANES], Out<'_>) -> u32 + Copy {}
 
-impl<F: Fn(&Requantizer, i32, &[i32; LANES], &mut [u8; LANES]) -> u32 + Copy> Requantize for F {}
+impl<F: Fn(&Requantizer, i32, &[i32; LANES], Out<'_>) -> u32 + Copy> Requantize for F {}
 
 /// The portable definition of [`Requantize`].
 ///
 /// ```
 /// use cat_int8::fixed::Requantizer;
-/// use cat_int8::kernels::direct::requantize;
+/// use cat_int8::kernels::direct::{requantize, Out};
 /// let mut acc = [0i32; 16];
 /// (acc[0], acc[1], acc[2]) = (1000, -1000, 1 << 20);
+/// let r = Requantizer::new(1 << 30, 35);
 /// // acc / 32, rounded, plus 3
 /// let mut bytes = [0u8; 16];
-/// let clipped = requantize(&Requantizer::new(1 << 30, 35), 3, &acc, &mut bytes);
+/// let clipped = requantize(&r, 3, &acc, Out::Run(&mut bytes));
 /// let bytes = bytes.map(|b| b as i8);
 /// assert_eq!(bytes[..4], [34, -28, 127, 3]);
 /// assert_eq!(clipped, 0b100);
+/// // Every other byte.
+/// let mut row = [9u8; 32];
+/// requantize(&r, 3, &acc, Out::Spaced(&mut row));
+/// assert_eq!(row[..5], [34, 9, (-28i8) as u8, 9, 127]);
 /// ```
-pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: &mut [u8; LANES]) -> u32 {
+pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: Out<'_>) -> u32 {
+    let (out, step) = match out {
+        Out::Run(o) => (&mut o[..], 1),
+        Out::Spaced(o) => (&mut o[..], 2),
+    };
     let mut clipped = 0;
-    for (i, (b, &a)) in out.iter_mut().zip(acc).enumerate() {
+    for (i, (b, &a)) in out.iter_mut().step_by(step).zip(acc).enumerate() {
         let clip;
         (*b, clip) = output_byte(r, a, zp);
         clipped |= u32::from(clip) << i;
@@ -623,11 +641,19 @@ fn store(
                     step: 1,
                 } => {
                     let run = <&mut [u8; LANES]>::try_from(&mut out[at..][..LANES]);
-                    requantize(r, zp, acc, run.expect("16 bytes")).count_ones()
+                    requantize(r, zp, acc, Out::Run(run.expect("16 bytes"))).count_ones()
+                }
+                Place::Row {
+                    at,
+                    n: LANES,
+                    step: 2,
+                } if at + 2 * LANES <= out.len() => {
+                    let row = <&mut [u8; 2 * LANES]>::try_from(&mut out[at..][..2 * LANES]);
+                    requantize(r, zp, acc, Out::Spaced(row.expect("32 bytes"))).count_ones()
                 }
                 _ => {
                     let mut bytes = [0u8; LANES];
-                    let clip = requantize(r, zp, acc, &mut bytes);
+                    let clip = requantize(r, zp, acc, Out::Run(&mut bytes));
                     place.put(out, &bytes, clip)
                 }
             };

@@ -27,7 +27,7 @@ use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel, No
 use crate::config::Activation;
 use crate::fixed::Requantizer;
 use crate::fixed::{isqrt_from, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
-use crate::kernels::direct::{self, Offsets, Word, WIDE};
+use crate::kernels::direct::{self, Offsets, Out, Word, WIDE};
 use crate::kernels::{ConvLayer, NormLayer};
 use core::arch::x86_64::*;
 
@@ -357,7 +357,7 @@ fn conv_avx2(
     let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l, h| {
         direct_micro(q, o, w, acc, c, l, h)
     };
-    let requant = |r: &Requantizer, zp, a: &[i32; LANES], out: &mut _| requantize(r, zp, a, out);
+    let requant = |r: &Requantizer, zp, a: &[i32; LANES], out: Out<'_>| requantize(r, zp, a, out);
     let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
     let direct = BAND_STORAGE.with(|cell| {
         let mut storage = cell.try_borrow_mut().ok()?;
@@ -469,7 +469,7 @@ fn direct_micro(
 /// otherwise.
 #[target_feature(enable = "avx2,popcnt")]
 #[inline]
-fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: &mut [u8; LANES]) -> u32 {
+fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: Out<'_>) -> u32 {
     let Some((multiplier, round, shift)) = r.high_word() else {
         return direct::requantize(r, zp, acc, out);
     };
@@ -493,8 +493,25 @@ fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: &mut [u8; LANES
         _mm256_castsi256_si128(words),
         _mm256_extracti128_si256::<1>(words),
     );
-    // SAFETY: 16 bytes into a 16-byte array.
-    unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), bytes) };
+    match out {
+        // SAFETY: 16 bytes into a 16-byte array.
+        Out::Run(o) => unsafe { _mm_storeu_si128(o.as_mut_ptr().cast::<__m128i>(), bytes) },
+        Out::Spaced(o) => {
+            // The bytes in the even bytes of 32, the odd ones as they were.
+            let zero = _mm_setzero_si128();
+            let spread = _mm256_set_m128i(
+                _mm_unpackhi_epi8(bytes, zero),
+                _mm_unpacklo_epi8(bytes, zero),
+            );
+            let p = o.as_mut_ptr().cast::<__m256i>();
+            // SAFETY: 32 bytes of a 32-byte array, read and written.
+            unsafe {
+                let kept = _mm256_loadu_si256(p);
+                let even = _mm256_set1_epi16(0x00FF);
+                _mm256_storeu_si256(p, _mm256_blendv_epi8(kept, spread, even));
+            }
+        }
+    }
     clipped
 }
 
