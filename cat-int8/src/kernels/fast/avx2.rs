@@ -448,11 +448,13 @@ fn direct_micro(
     let o = &offsets.get()[..w.len()];
     // The first lanes' words from `q0`, the second 8 lanes' from `q1`.
     let (q0, q1) = (q.as_ptr(), q[half..].as_ptr());
-    // SAFETY (every load below): 8 words from word `8 h` of `q0[o[k]]` (`h`
-    // below 8 when wide, else 0) and from `q1[o[k]]` are inside `q` (the
+    // SAFETY (every load below): `products` asks for `k < w.len()`, the
+    // length of `o`; 8 words from word `8 h` of `q0[o[k]]` (`h` below 8
+    // when wide, else 0) and from `q1[o[k]]` are inside `q` (the
     // assertion).
     let load = |q: *const Word, k: usize, h: usize| unsafe {
-        _mm256_loadu_si256(q.add(usize::from(o[k])).cast::<__m256i>().add(h))
+        let o = usize::from(*o.get_unchecked(k));
+        _mm256_loadu_si256(q.add(o).cast::<__m256i>().add(h))
     };
     let acc = acc.as_flattened_mut();
     match (channels == 1, lanes) {
@@ -517,7 +519,7 @@ fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: Out<'_>) -> u32
 
 /// The register block of `C` channels by `H` vectors of 8 lanes:
 /// `acc[j LANES + lanes of h] += madd(x(k)[h], w[k][j])` over the words
-/// `k` of `w`, in registers (`acc`: an [`Acc`] flattened, channel `j`'s
+/// `k` of `w` (`x` is called for `k < w.len()` only), in registers (`acc`: an [`Acc`] flattened, channel `j`'s
 /// lanes from `j LANES`; one channel may have all of them).
 #[target_feature(enable = "avx2,popcnt")]
 #[inline]
