@@ -49,8 +49,7 @@ fn args(root: &Path, kind: DatasetKind, out: &Path) -> TablesArgs {
         affine: false,
         out: out.to_path_buf(),
         size: Some((128, 96)),
-        no_refine: false,
-        depth: false,
+        tracker: Default::default(),
         root: RootOptions {
             // The fixtures are ~0.2 m long: segments that fit.
             segments: SegmentArgs {
@@ -378,8 +377,7 @@ fn demo_on_a_dataset_root() {
         frames: 12,
         render_size: (160, 120),
         size: None,
-        no_refine: false,
-        depth: false,
+        tracker: Default::default(),
         dataset_root: Some(root),
         kind: Some(DatasetKind::Vkitti),
         root: RootOptions {

@@ -15,6 +15,7 @@
 //! sequence column and the plots are named `SEQ_...`.
 
 use super::tables::{print_tables, Columns, RootOptions};
+use super::TrackerArgs;
 use crate::convert::parse_size;
 use crate::data::synth::{ensure_rendered, DEMO_CONDITIONS};
 use crate::data::{DatasetKind, DatasetSpec, SequencePlan};
@@ -55,15 +56,9 @@ pub struct DemoArgs {
     /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(usize, usize)>,
-    /// The CAT columns' own poses: no refinement on the frames' images
-    /// (`tracker_core::Config::refine`).
-    #[arg(long)]
-    pub no_refine: bool,
-    /// Align the finest level on the frames' depth in every column too
-    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
-    /// tracker is photometric only.
-    #[arg(long)]
-    pub depth: bool,
+    /// `--no-refine`, `--depth`.
+    #[command(flatten)]
+    pub tracker: TrackerArgs,
     /// Evaluate the sequences of this dataset root instead of the rendered scenes.
     #[arg(long, requires = "kind")]
     pub dataset_root: Option<PathBuf>,
@@ -237,8 +232,8 @@ pub fn run_demo(args: &DemoArgs) -> Result<Evaluation> {
         Some(&args.cat),
         true,
         args.size,
-        !args.no_refine,
-        args.depth,
+        !args.tracker.no_refine,
+        args.tracker.depth,
     )?;
     let (plans, labelled, held_out_notes) = plans(args, &mut steps)?;
     output.claim_dir(&args.out)?;

@@ -25,6 +25,21 @@ pub mod train;
 use crate::Result;
 use clap::{Parser, Subcommand};
 
+/// The tracker's switches of every command that tracks (`track`, `tables`, `demo`),
+/// flattened into each one's options.
+#[derive(clap::Args, Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackerArgs {
+    /// The CAT's own poses: no refinement on the frames' images
+    /// (`tracker_core::Config::refine`; a run without a CAT has none to skip).
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Align the finest level on the frames' depth too (in every column of `tables` and
+    /// `demo`; `tracker_core::Config::depth_residual`, on in the `handheld` preset): the
+    /// paper's tracker is photometric only.
+    #[arg(long)]
+    pub depth: bool,
+}
+
 /// The `host-sim` command line.
 #[derive(Parser, Debug)]
 #[command(

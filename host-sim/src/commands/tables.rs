@@ -32,6 +32,7 @@
 //! and per run `OUT/runs/SEQ/VARIANT/COND/{vo,reloc}/` (see [`crate::runs`]).
 
 use super::track::{working_size, SegmentArgs};
+use super::TrackerArgs;
 use crate::convert::parse_size;
 use crate::data::{discover, DatasetKind, Selection, SequencePlan};
 use crate::eval::dataset::{evaluate_plans, Evaluation, RunOptions};
@@ -63,15 +64,9 @@ pub struct TablesArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// The CAT columns' own poses: no refinement on the frames' images
-    /// (`tracker_core::Config::refine`).
-    #[arg(long)]
-    pub no_refine: bool,
-    /// Align the finest level on the frames' depth in every column too
-    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
-    /// tracker is photometric only.
-    #[arg(long)]
-    pub depth: bool,
+    /// `--no-refine`, `--depth`.
+    #[command(flatten)]
+    pub tracker: TrackerArgs,
     /// Working size WxH of every column (default: each column its own: 256x192 without CAT
     /// and affine, the model's input size for a CAT).
     #[arg(long, value_parser = parse_size)]
@@ -273,8 +268,8 @@ pub fn run_tables(args: &TablesArgs) -> Result<Evaluation> {
         args.cat.as_deref(),
         args.affine,
         args.size,
-        !args.no_refine,
-        args.depth,
+        !args.tracker.no_refine,
+        args.tracker.depth,
     )?;
     let plans = args.root.discover(&args.dataset_root, args.kind)?;
     output.claim_dir(&args.out)?;

@@ -1,6 +1,7 @@
 //! `host-sim vo`, `host-sim map` and `host-sim reloc`: one sequence through the pipeline
 //! ([`crate::pipeline`]) with or without a CAT, written as a run ([`crate::runs`]).
 
+use super::TrackerArgs;
 use crate::convert::parse_size;
 use crate::data::camera::Camera;
 use crate::data::stereo::StereoParams;
@@ -49,15 +50,9 @@ pub struct VariantArgs {
     /// CAT; with `--cat`, on the CAT's output (what the CAT leaves of a light change).
     #[arg(long)]
     pub affine: bool,
-    /// With `--cat`: the CAT's own poses, not refined on the frames' images
-    /// (`tracker_core::Config::refine`).
-    #[arg(long)]
-    pub no_refine: bool,
-    /// Align the finest level on the frames' depth too
-    /// (`tracker_core::Config::depth_residual`, on in the `handheld` preset): the paper's
-    /// tracker is photometric only.
-    #[arg(long)]
-    pub depth: bool,
+    /// `--no-refine`, `--depth`.
+    #[command(flatten)]
+    pub tracker: TrackerArgs,
 }
 
 impl VariantArgs {
@@ -287,8 +282,8 @@ pub fn load(args: &TrackArgs) -> Result<Loaded> {
         seq: load_dataset(&spec, &opts)?,
         variant: Variant::of_options(cat.as_ref(), variant.affine),
         preset: args.preset,
-        refine: !variant.no_refine,
-        depth: variant.depth,
+        refine: !variant.tracker.no_refine,
+        depth: variant.tracker.depth,
         cats: cat.into_iter().collect(),
     })
 }
