@@ -41,13 +41,15 @@ impl DirectPortable {
     /// written) where it does not take the layer.
     fn direct(layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> Option<u64> {
         let (micro, requantize) = (direct::micro, direct::requantize);
-        let band = &mut dirty_band();
-        match layer.shape.kind {
-            StageKind::Down => direct::conv(layer, input, output, micro, requantize, None, band),
-            StageKind::Up => {
-                direct::conv_transposed(layer, input, output, micro, requantize, None, band)
-            }
-        }
+        direct::run(
+            layer,
+            input,
+            output,
+            micro,
+            requantize,
+            None,
+            &mut dirty_band(),
+        )
     }
 }
 

@@ -50,6 +50,7 @@ use super::panel::{
     MAX_DEPTH, MR,
 };
 use super::ConvLayer;
+use crate::config::StageKind;
 use crate::fixed::Requantizer;
 
 /// Pair words of the band: 128 KiB.
@@ -322,12 +323,31 @@ impl Band<'_> {
     }
 }
 
-/// Stride-2 pad-1 convolution (contract of [`crate::kernels`]) with the
-/// direct register block `micro`, its band in `storage`; `None` (nothing
-/// written) for a layer the driver does not take (see the module
-/// documentation).
+/// Either convolution of `layer` (its kind's: [`StageKind::Down`] or
+/// [`StageKind::Up`]; contract of [`crate::kernels`]) with the direct
+/// register block `micro` and the requantization `requantize`, the weights
+/// as [`super::panel::lay_out`] laid them out where `layout` is given, its
+/// band in `storage`; `None` (nothing written) for a layer the driver does
+/// not take (see the module documentation).
 #[inline(always)]
-pub fn conv(
+pub fn run(
+    layer: &ConvLayer<'_>,
+    input: &[u8],
+    output: &mut [u8],
+    micro: impl DirectMicro,
+    requantize: impl Requantize,
+    layout: Option<&[Group]>,
+    storage: &mut [Word],
+) -> Option<u64> {
+    match layer.shape.kind {
+        StageKind::Down => conv(layer, input, output, micro, requantize, layout, storage),
+        StageKind::Up => conv_transposed(layer, input, output, micro, requantize, layout, storage),
+    }
+}
+
+/// Stride-2 pad-1 convolution of [`run`].
+#[inline(always)]
+fn conv(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
@@ -390,12 +410,10 @@ pub fn conv(
     Some(u64::from(clipped))
 }
 
-/// Stride-2 pad-1 transposed convolution (contract of [`crate::kernels`]),
-/// one parity class at a time, with the direct register block `micro`, its
-/// band in `storage`; `None` (nothing written) for a layer the driver does
-/// not take.
+/// Stride-2 pad-1 transposed convolution of [`run`], one parity class at a
+/// time.
 #[inline(always)]
-pub fn conv_transposed(
+fn conv_transposed(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],

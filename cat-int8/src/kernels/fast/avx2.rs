@@ -361,27 +361,15 @@ fn conv_avx2(
     let micro = |x: &[Strip], w: &[Group], acc: &mut Acc, c| self::micro(x, w, acc, c);
     let direct = BAND_STORAGE.with(|cell| {
         let mut storage = cell.try_borrow_mut().ok()?;
-        if transposed {
-            direct::conv_transposed(
-                layer,
-                input,
-                output,
-                direct_micro,
-                requant,
-                layout,
-                &mut *storage,
-            )
-        } else {
-            direct::conv(
-                layer,
-                input,
-                output,
-                direct_micro,
-                requant,
-                layout,
-                &mut *storage,
-            )
-        }
+        direct::run(
+            layer,
+            input,
+            output,
+            direct_micro,
+            requant,
+            layout,
+            &mut *storage,
+        )
     });
     direct.unwrap_or_else(|| {
         if transposed {
