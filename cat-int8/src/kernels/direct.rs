@@ -25,8 +25,9 @@
 //! convolution's class rows are consecutive band rows, and a convolution's
 //! band holds its even padded rows, then its odd ones, so that consecutive
 //! output rows read consecutive rows there too. A strip's spare lanes past
-//! the band's last row read its [`WIDE`] spare words. A layer of one output channel (the last) computes [`WIDE`]
-//! lanes of it a strip where its rows are that wide.
+//! the band's last row read its [`WIDE`] spare words. A layer of one output
+//! channel (the last) computes [`WIDE`] lanes of it a strip where its rows
+//! are that wide.
 //!
 //! The band holds every input channel's rows: as many rows as fit in
 //! [`BAND`] words (a convolution needs its kernel's rows at least, a
