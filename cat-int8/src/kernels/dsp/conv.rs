@@ -122,12 +122,22 @@ impl<const C: usize> Sums<C> {
     /// own it keeps its operands in registers.)
     #[inline(never)]
     fn store(&self, j: usize, r: Requantizer, zp: i32, out: &mut [u8]) -> u32 {
-        // The common shifts in one pass; the clipped ones counted by the
-        // second (the same bytes again).
+        // The common shifts in one pass; where it clipped, a clipped value
+        // is one whose byte is an end of the int8 range, so only those
+        // values are requantized again to count them.
         if let Some(form) = r.high_word() {
             if !requantize_row(&self.0[j], out, form, zp) {
                 return 0;
             }
+            let ends = out
+                .iter()
+                .zip(&self.0[j])
+                .filter(|(&o, _)| o == 0x7F || o == 0x80);
+            return ends
+                .map(|(_, &acc)| {
+                    u32::from(!(-128..=127).contains(&r.apply(acc).saturating_add(zp)))
+                })
+                .sum();
         }
         let mut clipped = 0;
         for (o, &acc) in out.iter_mut().zip(&self.0[j]) {
