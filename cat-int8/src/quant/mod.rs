@@ -45,7 +45,7 @@
 //! margin for what it still misses, [`QuantOptions::headroom`] widens every
 //! chosen range by a factor ([`DEFAULT_HEADROOM`], 1.25: it costs
 //! `20 log10 1.25 = 1.9` dB of SQNR per tensor and keeps values up to 1.25
-//! times the calibration's reach). [`check`] measures, per stage, how much
+//! times the calibration's reach). [`check()`] measures, per stage, how much
 //! of a frame set a model clips and what SQNR it keeps.
 
 mod check;

@@ -2,25 +2,27 @@
 //! the run-time check that picks them (x86-64 hosts with `std`).
 //!
 //! [`direct_micro`] and [`micro`] are the register blocks of the direct
-//! driver ([`direct`], which reads the strip's pair
-//! words in place) and of the panel driver
-//! ([`panel`](crate::kernels::panel), which gathers them) in AVX2
-//! instructions: per pair word, the two 256-bit loads of a strip's 16 lanes
-//! and, per channel, a broadcast of the channel's weight pair and two
-//! `VPMADDWD` (8 lanes each: `x0 w0 + x1 w1`, exact in 32 bits) added to the
-//! channel's accumulators, all eight in registers. The direct driver takes
-//! the layers whose output rows are at least half a strip wide, the panel
-//! driver the others; both compiled with AVX2 enabled, both with the
-//! weights of [`Prepared`](crate::kernels::prepared::Prepared) where given.
+//! driver ([`direct`], which reads the strip's pair words in place) and of
+//! the panel driver ([`panel`](crate::kernels::panel), which gathers them)
+//! in AVX2 instructions: per pair word, the two 256-bit loads of a strip's
+//! 16 lanes and, per channel, a broadcast of the channel's weight pair and
+//! two `VPMADDWD` (8 lanes each: `x0 w0 + x1 w1`, exact in 32 bits) added
+//! to the channel's accumulators, all eight in registers. The direct driver
+//! takes every layer whose band holds its kernel's rows (its band in this
+//! thread's storage, [`BAND_STORAGE`]), the panel driver the others; both
+//! compiled with AVX2 enabled, both with the weights of
+//! [`Prepared`](crate::kernels::prepared::Prepared) where given.
 //! [`requantize`] turns a strip's accumulators into bytes eight lanes at a
-//! time, and the instance normalisation ([`super::norm_act`]) fills its
-//! tables eight values at a time ([`fill`]; its moments loop vectorises
-//! with AVX2's byte minimum and maximum).
+//! time, straight into the output where the strip is a whole run of a row
+//! (or every other byte of one), and the instance normalisation
+//! ([`super::norm_act`]) fills its tables, and normalises channels of fewer
+//! values than their range, eight values at a time ([`fill`], [`apply`];
+//! its moments loop vectorises with AVX2's byte minimum and maximum).
 //!
 //! Calling a function built for a feature the CPU lacks would be undefined
 //! behaviour, which is why the calls are `unsafe`; each one is made only
-//! after `is_x86_feature_detected!("avx2")` said yes (the answer is cached
-//! by `std` after the first call).
+//! after `is_x86_feature_detected!` said yes for AVX2 and POPCNT (the
+//! answer is cached by `std` after the first call).
 
 use super::panel::{Acc, Group, Strip, LANES, MR};
 use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel, NormSteps};
