@@ -65,7 +65,7 @@
 //! # Cost
 //!
 //! On a Cortex-M7 (QEMU `-icount`, counting instructions) the micro CAT
-//! takes 19.35 M instructions a frame (1.21 per multiply-accumulate): its
+//! takes 19.32 M instructions a frame (1.20 per multiply-accumulate): its
 //! 4 x 4 convolutions about 1.16 instructions per multiply-accumulate and its
 //! 4 x 4 transposed convolutions about 0.97, gathering, unpacking and
 //! requantization included (the 4 x 2 block loop itself 0.71 per product it
