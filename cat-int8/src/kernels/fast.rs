@@ -47,7 +47,7 @@
 use super::generic::{self, NormChannel};
 use super::panel::{self, Group, Micro};
 use super::{ConvLayer, Kernels, NormLayer};
-use crate::config::Activation;
+use crate::config::{Activation, StageKind};
 use crate::fixed::{leaky_relu, Requantizer, NORM_FRACTION_BITS};
 
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
@@ -158,20 +158,8 @@ impl Kernels for Limited {
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        {
-            if self.0 >= InstructionSet::Avx512Vnni {
-                if let Some(clipped) = vnni::conv(layer, input, output, None) {
-                    return clipped;
-                }
-            }
-            if self.0 >= InstructionSet::Avx2 {
-                if let Some(clipped) = avx2::conv_transposed(layer, input, output, None) {
-                    return clipped;
-                }
-            }
-        }
-        Baseline.conv_transposed(layer, input, output)
+        // Every build takes either kind by the layer's.
+        self.conv(layer, input, output)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -194,11 +182,11 @@ impl Kernels for Limited {
 
 impl Kernels for Baseline {
     fn conv(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        conv_with(layer, input, output, panel::micro, None)
+        panel_with(layer, input, output, panel::micro, None)
     }
 
     fn conv_transposed(&self, layer: &ConvLayer<'_>, input: &[u8], output: &mut [u8]) -> u64 {
-        conv_transposed_with(layer, input, output, panel::micro, None)
+        panel_with(layer, input, output, panel::micro, None)
     }
 
     fn norm_act(&self, layer: &NormLayer<'_>, data: &mut [u8]) -> u64 {
@@ -206,32 +194,24 @@ impl Kernels for Baseline {
     }
 }
 
-/// The panel driver's convolution with the register block `micro` (and the
-/// layer's weights as [`panel::lay_out`] laid them out, where given), the
-/// reference's for a layer too deep for it.
+/// The panel driver's convolution of either kind (the layer's) with the
+/// register block `micro` (and the layer's weights as [`panel::lay_out`]
+/// laid them out, where given), the reference's for a layer too deep for
+/// it.
 #[inline(always)]
-fn conv_with(
+fn panel_with(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
     micro: impl Micro,
     layout: Option<&[Group]>,
 ) -> u64 {
-    panel::conv(layer, input, output, micro, layout)
-        .unwrap_or_else(|| generic::conv(layer, input, output))
-}
-
-/// [`conv_with`] for the transposed convolution.
-#[inline(always)]
-fn conv_transposed_with(
-    layer: &ConvLayer<'_>,
-    input: &[u8],
-    output: &mut [u8],
-    micro: impl Micro,
-    layout: Option<&[Group]>,
-) -> u64 {
-    panel::conv_transposed(layer, input, output, micro, layout)
-        .unwrap_or_else(|| generic::conv_transposed(layer, input, output))
+    match layer.shape.kind {
+        StageKind::Down => panel::conv(layer, input, output, micro, layout)
+            .unwrap_or_else(|| generic::conv(layer, input, output)),
+        StageKind::Up => panel::conv_transposed(layer, input, output, micro, layout)
+            .unwrap_or_else(|| generic::conv_transposed(layer, input, output)),
+    }
 }
 
 /// Instance normalisation + activation through a per-channel table (see the

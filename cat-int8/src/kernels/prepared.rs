@@ -41,8 +41,6 @@
 
 use super::fast::Fast;
 use super::{ConvLayer, Kernels, NormLayer};
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-use crate::config::StageKind;
 use crate::config::MAX_STAGES;
 use crate::format::Model;
 
@@ -186,11 +184,7 @@ impl<'a> Prepared<'a> {
             if super::fast::vnni::detected() {
                 return super::fast::vnni::conv(layer, input, output, Some(laid.data));
             }
-            let layout = avx2::groups(laid.data);
-            match layer.shape.kind {
-                StageKind::Down => avx2::conv(layer, input, output, layout),
-                StageKind::Up => avx2::conv_transposed(layer, input, output, layout),
-            }
+            avx2::conv(layer, input, output, avx2::groups(laid.data))
         }
         #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
         {

@@ -25,7 +25,7 @@
 //! answer is cached by `std` after the first call).
 
 use super::panel::{Acc, Group, Strip, LANES, MR};
-use super::{conv_transposed_with, conv_with, moments, norm_act_with, Channel, NormSteps};
+use super::{moments, norm_act_with, panel_with, Channel, NormSteps};
 use crate::config::Activation;
 use crate::fixed::Requantizer;
 use crate::fixed::{isqrt_from, LEAKY_SLOPE_Q34, NORM_FRACTION_BITS};
@@ -40,29 +40,19 @@ pub(crate) fn detected() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt")
 }
 
-/// The AVX2 build of [`Fast`](super::Fast)'s convolution (with the weights
-/// `layout` made by [`lay_out`](crate::kernels::panel::lay_out) for the layer, where given), `None`
-/// (nothing written) where the CPU lacks AVX2.
+/// The AVX2 build of [`Fast`](super::Fast)'s convolutions (either kind, the
+/// layer's; with the weights `layout` made by
+/// [`lay_out`](crate::kernels::panel::lay_out) for the layer, where given),
+/// `None` (nothing written) where the CPU lacks AVX2.
 pub(crate) fn conv(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
     layout: Option<&[Group]>,
 ) -> Option<u64> {
-    // SAFETY: called only once the CPU said it runs AVX2, the only feature
-    // `conv_avx2` enables.
-    detected().then(|| unsafe { conv_avx2(layer, input, output, layout, false) })
-}
-
-/// The AVX2 build of the transposed convolution, as [`conv`].
-pub(crate) fn conv_transposed(
-    layer: &ConvLayer<'_>,
-    input: &[u8],
-    output: &mut [u8],
-    layout: Option<&[Group]>,
-) -> Option<u64> {
-    // SAFETY: as in `conv`.
-    detected().then(|| unsafe { conv_avx2(layer, input, output, layout, true) })
+    // SAFETY: called only once the CPU said it runs AVX2 and POPCNT, the
+    // features `conv_avx2` enables.
+    detected().then(|| unsafe { conv_avx2(layer, input, output, layout) })
 }
 
 /// `bytes` as pair-word groups: `None` unless aligned for them and a whole
@@ -346,15 +336,14 @@ impl HighWord {
     }
 }
 
-/// Both convolutions (the transposed one where `transposed`): the direct
-/// driver where it takes the layer, else the panel driver.
+/// Either convolution (the layer's kind): the direct driver where it takes
+/// the layer, else the panel driver.
 #[target_feature(enable = "avx2,popcnt")]
 fn conv_avx2(
     layer: &ConvLayer<'_>,
     input: &[u8],
     output: &mut [u8],
     layout: Option<&[Group]>,
-    transposed: bool,
 ) -> u64 {
     let direct_micro = |q: &[Word], o: Offsets<'_>, w: &[Group], acc: &mut Acc, c, l, h| {
         direct_micro(q, o, w, acc, c, l, h)
@@ -373,13 +362,7 @@ fn conv_avx2(
             &mut *storage,
         )
     });
-    direct.unwrap_or_else(|| {
-        if transposed {
-            conv_transposed_with(layer, input, output, micro, layout)
-        } else {
-            conv_with(layer, input, output, micro, layout)
-        }
-    })
+    direct.unwrap_or_else(|| panel_with(layer, input, output, micro, layout))
 }
 
 std::thread_local! {
