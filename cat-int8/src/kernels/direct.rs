@@ -166,6 +166,30 @@ pub fn requantize(r: &Requantizer, zp: i32, acc: &[i32; LANES], out: Out<'_>) ->
     clipped
 }
 
+/// Whether a [`DirectMicro`] call of `channels` channels and `lanes` lanes
+/// is the wide one ([`WIDE`] lanes of one channel), once it is checked that
+/// `q` holds the words it reads from every offset (`half + 8`, [`WIDE`]
+/// when wide).
+///
+/// # Panics
+/// Where `q` does not hold them.
+#[inline(always)]
+pub fn checked_wide(
+    q: &[Word],
+    offsets: Offsets<'_>,
+    channels: usize,
+    lanes: usize,
+    half: usize,
+) -> bool {
+    let wide = channels == 1 && lanes == WIDE;
+    let words = if wide { WIDE } else { half + LANES / 2 };
+    assert!(
+        offsets.fit(q.len(), words),
+        "a strip's words inside the band"
+    );
+    wide
+}
+
 /// The portable definition of the direct register block (every lane, every
 /// channel of the group).
 ///
@@ -194,16 +218,12 @@ pub fn micro(
     lanes: usize,
     half: usize,
 ) {
-    let wide = channels == 1 && lanes == WIDE;
+    let wide = checked_wide(q, offsets, channels, lanes, half);
     let (lanes, half) = if wide {
         (WIDE, WIDE / 2)
     } else {
         (LANES, half)
     };
-    assert!(
-        offsets.fit(q.len(), half + lanes / 2),
-        "a strip's words inside the band"
-    );
     // Channel j's lanes from j * LANES of the flattened accumulators (one
     // channel of WIDE lanes when wide); the second half of the lanes from
     // word `half`.
@@ -400,7 +420,6 @@ fn conv(
             block.load(layer, first, count, down_taps);
             let at = |t: usize, x: usize| (y0 + t) * ow + x;
             for f0 in Strips::new(y1 - y0, rs, 0, ow, count == 1) {
-                block.start();
                 multiply(&mut block, &band.words[f0.f..], offsets, f0, micro);
                 let out = (&mut *output, oh * ow);
                 clipped += store(&block, f0, (rs, ow, 1), at, requantize, zp_out, out);
@@ -468,7 +487,6 @@ fn conv_transposed(
                 let at = |r: usize, m: usize| (2 * (ra + r + b0 - py) + py) * ow + 2 * m + px;
                 let words = &band.words[ra * rs..];
                 for f0 in Strips::new(rb + 1 - ra, rs, px, nx, count == 1) {
-                    block.start();
                     multiply(&mut block, &words[f0.f..], offsets, f0, micro);
                     let out = (&mut *output, oh * ow);
                     clipped += store(&block, f0, (rs, nx, 2), at, requantize, zp_out, out);
@@ -480,8 +498,8 @@ fn conv_transposed(
     Some(u64::from(clipped))
 }
 
-/// Adds the products of every group of `block` for strip `s`, whose first
-/// word is `q[0]`.
+/// Starts `block`'s accumulators at the biases and adds the products of
+/// every group for strip `s`, whose first word is `q[0]`.
 #[inline(always)]
 fn multiply(
     block: &mut Block<'_>,
@@ -490,6 +508,7 @@ fn multiply(
     s: StripAt,
     micro: impl DirectMicro,
 ) {
+    block.start();
     for (acc, w, channels) in block.groups() {
         micro(q, offsets, w, acc, channels, s.lanes, s.half);
     }

@@ -412,12 +412,11 @@ fn direct_micro(
     lanes: usize,
     half: usize,
 ) {
-    let wide = channels == 1 && lanes == WIDE;
-    let half = if wide { 8 } else { half };
-    assert!(
-        offsets.fit(q.len(), if wide { WIDE } else { half + 8 }),
-        "a strip's words inside the band"
-    );
+    let half = if direct::checked_wide(q, offsets, channels, lanes, half) {
+        8
+    } else {
+        half
+    };
     let o = &offsets.get()[..w.len()];
     // The first lanes' words from `q0`, the second 8 lanes' from `q1`.
     let (q0, q1) = (q.as_ptr(), q[half..].as_ptr());
