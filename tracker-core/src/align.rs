@@ -147,6 +147,12 @@ pub struct LevelStats {
     /// Points that projected inside the image onto a saturated (masked) pixel: not visible,
     /// not used.
     pub clipped: u32,
+    /// Visible points with a depth residual (the level had the frame's depth and the live
+    /// depth at the point's projection was usable); 0 without a depth residual.
+    pub depth_visible: u32,
+    /// Points of `depth_visible` whose whitened depth residual is within the Huber
+    /// threshold.
+    pub depth_inliers: u32,
     /// Final mean robust cost per visible point.
     pub cost: f32,
     /// True when the update norm fell below the threshold.
@@ -245,6 +251,8 @@ struct Accum {
     visible: u32,
     inliers: u32,
     clipped: u32,
+    depth_visible: u32,
+    depth_inliers: u32,
 }
 
 /// Evaluates all points of a level at `t`, `aff`, accumulating the normal equations of
@@ -283,6 +291,8 @@ fn evaluate_n<const N: usize>(
         visible: 0,
         inliers: 0,
         clipped: 0,
+        depth_visible: 0,
+        depth_inliers: 0,
     };
     let cam = &level.camera;
     let r = &t.rotation.matrix;
@@ -388,7 +398,9 @@ fn depth_residual(
     a[..6].copy_from_slice(&[-m.x, -m.y, -m.z, rot.x, rot.y, rot.z]);
     let (s_live, s_key) = (source.depth_sigma(z), kp.depth_sigma);
     let inv_var = 1.0 / (s_live * s_live + s_key * s_key);
-    let (hw, rho, _) = huber(e * e * inv_var, k, limit);
+    let (hw, rho, inlier) = huber(e * e * inv_var, k, limit);
+    acc.depth_visible += 1;
+    acc.depth_inliers += u32::from(inlier);
     acc.cost += rho;
     accumulate(acc, &a, inv_var * hw, e, 6);
 }
@@ -529,6 +541,8 @@ pub fn align_levels(
         if (acc.visible as usize) < cfg.min_points {
             st.visible = acc.visible;
             st.clipped = acc.clipped;
+            st.depth_visible = acc.depth_visible;
+            st.depth_inliers = acc.depth_inliers;
             continue;
         }
         st.used = true;
@@ -591,6 +605,8 @@ pub fn align_levels(
         st.visible = acc.visible;
         st.inliers = acc.inliers;
         st.clipped = acc.clipped;
+        st.depth_visible = acc.depth_visible;
+        st.depth_inliers = acc.depth_inliers;
         st.cost = acc.cost / acc.visible.max(1) as f32;
         if l == finest {
             for i in 0..6 {

@@ -455,3 +455,78 @@ fn assess_and_recovery_counts_take_any_values() {
         }
     );
 }
+
+#[test]
+fn depth_confirms_a_frame_the_light_hides_only_where_the_depth_agrees() {
+    use crate::align::{Affine, Alignment, LevelStats};
+    use crate::pyramid::MAX_LEVELS;
+    use crate::vo::{assess, QualityConfig};
+    let mut hessian = [[0.0; 6]; 6];
+    for (i, row) in hessian.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    let mut a = Alignment {
+        ref_to_track: Se3::IDENTITY,
+        affine: Affine::IDENTITY,
+        levels: [LevelStats::default(); MAX_LEVELS],
+        hessian,
+        residual_rms: 1.0,
+    };
+    // A photometric inlier ratio of 0.3 (below 0.5, at least 0.25), not after a tracked
+    // frame: lost, unless the frame's depth agrees.
+    a.levels[0] = LevelStats {
+        points: 1000,
+        visible: 1000,
+        inliers: 300,
+        used: true,
+        ..LevelStats::default()
+    };
+    let q = QualityConfig::DEFAULT;
+    let decide = |a: &Alignment, q: &QualityConfig| assess(q, a, Se3::IDENTITY, 1000, false);
+    let lost = Status::Lost(LostReason::LowInlierRatio);
+    assert_eq!(decide(&a, &q).0, lost, "no depth residual");
+    a.levels[0].depth_visible = 900;
+    a.levels[0].depth_inliers = 850;
+    let (status, stats) = decide(&a, &q);
+    assert_eq!(status, Status::Tracked);
+    assert!(stats.depth_confirmed && !stats.dip, "{stats:?}");
+    assert!((stats.depth_inlier_ratio - 850.0 / 900.0).abs() < 1e-6);
+    // The rule off.
+    let off = QualityConfig {
+        min_depth_inlier_ratio: 1.5,
+        ..q
+    };
+    assert_eq!(decide(&a, &off).0, lost, "rule off");
+    // Depth inliers below 0.9 of the depth residuals.
+    a.levels[0].depth_inliers = 800;
+    assert_eq!(decide(&a, &q).0, lost, "depth ratio 0.89");
+    // Depth residuals at fewer than half the visible points.
+    a.levels[0].depth_visible = 499;
+    a.levels[0].depth_inliers = 499;
+    assert_eq!(decide(&a, &q).0, lost, "depth at 499 of 1000 points");
+    a.levels[0].depth_visible = 500;
+    a.levels[0].depth_inliers = 500;
+    assert_eq!(
+        decide(&a, &q).0,
+        Status::Tracked,
+        "depth at 500 of 1000 points"
+    );
+    // Below 0.25 photometric inliers the depth does not confirm (a pose slid along a
+    // wall keeps its depth).
+    a.levels[0].inliers = 249;
+    assert_eq!(decide(&a, &q).0, lost, "photometric ratio 0.249");
+    a.levels[0].inliers = 250;
+    assert_eq!(decide(&a, &q).0, Status::Tracked, "photometric ratio 0.25");
+    // Only within a third of the jump limits (0.15 m), as a dip.
+    a.ref_to_track = Se3::new(So3::IDENTITY, Vec3::new(0.06, 0.0, 0.0));
+    assert_eq!(decide(&a, &q).0, lost, "6 cm from the prediction");
+    a.ref_to_track = Se3::new(So3::IDENTITY, Vec3::new(0.04, 0.0, 0.0));
+    assert_eq!(
+        decide(&a, &q).0,
+        Status::Tracked,
+        "4 cm from the prediction"
+    );
+    // The other tests still apply: a residual past the limit is lost.
+    a.residual_rms = 4.0;
+    assert_eq!(decide(&a, &q).0, Status::Lost(LostReason::HighResidual));
+}

@@ -15,7 +15,8 @@
 //!    at least `min_visible_ratio` of the keyframe's finest-level points project inside
 //!    the image (clipped pixels included: that is the view overlap);
 //! 2. the inlier ratio (visible points whose whitened residual is within the Huber
-//!    threshold) is at least `min_inlier_ratio`, or the frame is a *momentary dip* (below);
+//!    threshold) is at least `min_inlier_ratio`, or the frame is a *momentary dip* or
+//!    *depth-confirmed* (below);
 //! 3. the RMS whitened residual is at most `max_residual_rms`;
 //! 4. the pose Hessian is well conditioned: smallest over largest eigenvalue at least
 //!    `min_condition` (a degenerate, texture-poor view fails here);
@@ -36,6 +37,22 @@
 //! [`TrackStats::dip`]. One dip is taken for a bad frame (blur, noise) and changes
 //! nothing else; in odometry the second dip in a row is taken for a keyframe that no
 //! longer explains the view, and becomes the new keyframe (at its estimated pose).
+//!
+//! A *depth-confirmed* frame: with [`Config::depth_residual`] the frame's own depth
+//! checks the pose whatever the light does. A frame whose inlier ratio is below
+//! `min_inlier_ratio` but at least `min_confirmed_inlier_ratio` is still tracked when at
+//! least half its visible points have a depth residual, at least `min_depth_inlier_ratio`
+//! of those are depth inliers (within the Huber threshold), the estimate stays within
+//! `dip_jump_scale` times the jump limits (of the prediction, or of a search's start) and
+//! every other test passes; after a tracked frame or not. It is reported with
+//! [`TrackStats::depth_confirmed`]. It is for light the brightness model does not follow:
+//! on the rendered held-out scenes with a depth residual (the demo's `--depth`), the first
+//! frames of scene 11 under a camera-mounted flashlight meet the map at 0.33-0.45 with
+//! every depth residual an inlier, and were lost, after which every search went wrong;
+//! with the rule the affine model relocalizes every frame of every scene and condition.
+//! The photometric floor is there because depth alone does not fix a pose: sliding along
+//! a wall keeps the depth (there, without a brightness model, a pose 18 cm off met the
+//! map at 0.11 photometric and 0.90 depth inliers).
 //!
 //! # Lost frames and recovery
 //! A lost frame reports the constant-velocity prediction as its pose, and changes
@@ -144,6 +161,12 @@ pub struct QualityConfig {
     pub min_dip_inlier_ratio: f32,
     /// A dip is tracked only within this fraction of the jump limits.
     pub dip_jump_scale: f32,
+    /// Fewest photometric inliers as a fraction of the visible points for a
+    /// *depth-confirmed* frame (see the module docs).
+    pub min_confirmed_inlier_ratio: f32,
+    /// Fewest depth inliers as a fraction of the points with a depth residual for a
+    /// depth-confirmed frame. Above 1 the rule is off.
+    pub min_depth_inlier_ratio: f32,
     /// Largest RMS whitened residual.
     pub max_residual_rms: f32,
     /// Smallest ratio of the pose Hessian's extreme eigenvalues.
@@ -300,6 +323,8 @@ impl QualityConfig {
         min_inlier_ratio: 0.5,
         min_dip_inlier_ratio: 0.1,
         dip_jump_scale: 1.0 / 3.0,
+        min_confirmed_inlier_ratio: 0.25,
+        min_depth_inlier_ratio: 0.9,
         max_residual_rms: 3.0,
         min_condition: 1e-9,
         min_gain: 0.25,
@@ -567,6 +592,11 @@ pub struct TrackStats {
     pub frames_lost: u32,
     /// Tracked by the momentary-dip rule (see the module docs).
     pub dip: bool,
+    /// Depth inliers over the finest level's points with a depth residual (0 without
+    /// one).
+    pub depth_inlier_ratio: f32,
+    /// Tracked by the depth-confirmed rule (see the module docs).
+    pub depth_confirmed: bool,
     /// The recovery search ran on this frame.
     pub recovery: bool,
     /// Point residual evaluations over all alignments of this frame (the work of the
@@ -585,6 +615,8 @@ impl TrackStats {
             visible: 0,
             inliers: 0,
             clipped: 0,
+            depth_visible: 0,
+            depth_inliers: 0,
             cost: 0.0,
             converged: false,
             used: false,
@@ -599,6 +631,8 @@ impl TrackStats {
         hessian: [[0.0; 6]; 6],
         frames_lost: 0,
         dip: false,
+        depth_inlier_ratio: 0.0,
+        depth_confirmed: false,
         recovery: false,
         evaluations: 0,
         refined: false,
@@ -1348,6 +1382,18 @@ pub fn assess(
         && inlier_ratio < q.min_inlier_ratio
         && inlier_ratio >= q.min_dip_inlier_ratio
         && within(q.dip_jump_scale);
+    let depth_inlier_ratio = if fin.depth_visible > 0 {
+        fin.depth_inliers as f32 / fin.depth_visible as f32
+    } else {
+        0.0
+    };
+    stats.depth_inlier_ratio = depth_inlier_ratio;
+    let confirmed = !dip
+        && inlier_ratio < q.min_inlier_ratio
+        && inlier_ratio >= q.min_confirmed_inlier_ratio
+        && 2 * u64::from(fin.depth_visible) >= u64::from(fin.visible)
+        && depth_inlier_ratio >= q.min_depth_inlier_ratio
+        && within(q.dip_jump_scale);
     let reason = if keyframe_points == 0 {
         Some(LostReason::EmptyKeyframe)
     } else if !fin.used
@@ -1355,7 +1401,7 @@ pub fn assess(
         || visible_ratio < q.min_visible_ratio
     {
         Some(LostReason::TooFewPoints)
-    } else if !(inlier_ratio >= q.min_inlier_ratio || dip) {
+    } else if !(inlier_ratio >= q.min_inlier_ratio || dip || confirmed) {
         Some(LostReason::LowInlierRatio)
     } else if !(a.residual_rms <= q.max_residual_rms) {
         Some(LostReason::HighResidual)
@@ -1369,6 +1415,7 @@ pub fn assess(
         None
     };
     stats.dip = dip && reason.is_none();
+    stats.depth_confirmed = confirmed && reason.is_none();
     let status = match reason {
         Some(r) => Status::Lost(r),
         None => Status::Tracked,

@@ -7,7 +7,7 @@
 //! |---|---|
 //! | `trajectory.txt` | tracked frames only, camera to world, TUM format (readable by `evo`) |
 //! | `groundtruth.txt` | the ground truth at the frame times, TUM format |
-//! | `frames.csv` | per frame: status (`tracked` or `lost:REASON`), keyframe flag, the finest level's visible points and inliers, inlier ratio, RMS whitened residual, Hessian condition, solver iterations per level (`it0`, `it1`, ... for the levels the tracker ran), affine gain and bias, `refined` (1: the pose is the refinement on the raw image, `tracker_core::vo` "Refinement on the raw image"), tracking time |
+//! | `frames.csv` | per frame: status (`tracked` or `lost:REASON`), keyframe flag, the finest level's visible points and inliers, inlier ratio, RMS whitened residual, Hessian condition, solver iterations per level (`it0`, `it1`, ... for the levels the tracker ran), affine gain and bias, `refined` (1: the pose is the refinement on the raw image, `tracker_core::vo` "Refinement on the raw image"), tracking time, the finest level's points with a depth residual and their depth inliers (0 without `--depth`), `depth_confirmed` (1: tracked by the depth-confirmed rule, `tracker_core::vo` "Tracking-quality decision") |
 //! | `keyframes.txt` | the keyframes the run made (visual odometry, at their frame's time) or the map's it relocalized against (at their index as the time), camera to world, TUM format |
 //! | `metrics.json` | what the run reports ([`crate::eval::run::RunReport`]), with every lost frame |
 //!
@@ -120,7 +120,7 @@ pub fn frames_csv(track: &Track) -> String {
     for l in 0..track.levels {
         let _ = write!(csv, "it{l},");
     }
-    csv += "gain,bias,refined,track_ms\n";
+    csv += "gain,bias,refined,track_ms,depth_visible,depth_inliers,depth_confirmed\n";
     for r in &track.records {
         let s = &r.stats;
         let _ = write!(
@@ -140,8 +140,14 @@ pub fn frames_csv(track: &Track) -> String {
         }
         let _ = writeln!(
             csv,
-            "{:.4},{:.4},{},{:.3}",
-            s.affine.gain, s.affine.bias, s.refined as u8, r.track_ms
+            "{:.4},{:.4},{},{:.3},{},{},{}",
+            s.affine.gain,
+            s.affine.bias,
+            s.refined as u8,
+            r.track_ms,
+            s.levels[0].depth_visible,
+            s.levels[0].depth_inliers,
+            s.depth_confirmed as u8
         );
     }
     csv
