@@ -141,3 +141,59 @@ fn unusable_live_depth_leaves_the_photometric_alignment() {
         }
     }
 }
+
+/// A light the brightness model does not follow (a camera-mounted lamp: the image
+/// brightened by `1 + STRENGTH (1 - r^2)` about its centre, `r` the distance from it over
+/// the half-diagonal, then clipped) lowers the photometric inlier ratio of a frame at
+/// the right pose below `min_inlier_ratio`. After a lost frame (a blackout: no dip rule)
+/// its depth confirms it (every depth residual an inlier): tracked,
+/// as a depth-confirmed frame, within 1 cm / 0.5 deg. Without the rule (or without the
+/// depth residual) it is lost.
+#[test]
+fn depth_confirms_a_frame_under_a_lamp_the_affine_model_misses() {
+    const STRENGTH: f32 = 1.5;
+    let poses: Vec<Se3> = (0..3).map(|i| room_path(2 * i)).collect();
+    let mut frames: Vec<_> = poses.iter().map(render).collect();
+    frames[1].0.fill(0.0);
+    let (cx, cy) = (W as f32 / 2.0, H as f32 / 2.0);
+    let r2max = cx * cx + cy * cy;
+    for (i, v) in frames[2].0.iter_mut().enumerate() {
+        let (x, y) = ((i % W) as f32 - cx, (i / W) as f32 - cy);
+        let lamp = 1.0 + STRENGTH * (1.0 - (x * x + y * y) / r2max);
+        *v = (*v * lamp).min(0.999);
+    }
+    let last = |cfg: Config| {
+        let mut t = tracker(cfg);
+        t.reset(poses[0]);
+        let mut out = None;
+        for (g, d) in &frames {
+            out = Some(
+                t.track(&Frame {
+                    gray: Gray::F32(g),
+                    depth: d,
+                })
+                .unwrap(),
+            );
+        }
+        out.unwrap()
+    };
+    let r = last(config(true));
+    let (et, er) = error(&r.camera_to_world, &poses[2]);
+    std::println!(
+        "lamp: {:?}, inlier ratio {:.3}, depth inlier ratio {:.3}, error {et:.4} m / {er:.3} deg",
+        r.status,
+        r.stats.inlier_ratio,
+        r.stats.depth_inlier_ratio
+    );
+    assert_eq!(r.stats.frames_lost, 1, "{:?}", r.stats);
+    assert!(r.stats.inlier_ratio < Config::handheld().quality.min_inlier_ratio);
+    assert_eq!(r.status, Status::Tracked);
+    assert!(r.stats.depth_confirmed && r.stats.depth_inlier_ratio >= 0.9);
+    assert!(et < 0.01 && er < 0.5, "{et} m, {er} deg");
+    let mut off = config(true);
+    off.quality.min_depth_inlier_ratio = 2.0;
+    assert!(matches!(last(off).status, Status::Lost(_)), "rule off");
+    let photometric = last(config(false));
+    assert!(matches!(photometric.status, Status::Lost(_)), "no depth");
+    assert_eq!(photometric.stats.depth_inlier_ratio, 0.0);
+}
