@@ -49,7 +49,9 @@
 //! on the rendered held-out scenes with a depth residual (the demo's `--depth`), the first
 //! frames of scene 11 under a camera-mounted flashlight meet the map at 0.33-0.45 with
 //! every depth residual an inlier, and were lost, after which every search went wrong;
-//! with the rule the affine model relocalizes every frame of every scene and condition.
+//! with the rule the affine model relocalizes every frame of every one of eight scenes
+//! under the flashlight (six before), and of seven under the moving local lights (five
+//! and six before).
 //! The photometric floor is there because depth alone does not fix a pose: sliding along
 //! a wall keeps the depth (there, without a brightness model, a pose 18 cm off met the
 //! map at 0.11 photometric and 0.90 depth inliers).
