@@ -34,8 +34,9 @@ pub struct TrackerArgs {
     #[arg(long)]
     pub no_refine: bool,
     /// Align the finest level on the frames' depth too (in every column of `tables` and
-    /// `demo`; `tracker_core::Config::depth_residual`, on in the `handheld` preset): the
-    /// paper's tracker is photometric only.
+    /// `demo`; `tracker_core::Config::depth_residual`, on in the `handheld` preset), and
+    /// track a frame whose depth agrees at a lower photometric inlier ratio (a
+    /// depth-confirmed frame, `tracker_core::vo`): the paper's tracker is photometric only.
     #[arg(long)]
     pub depth: bool,
 }

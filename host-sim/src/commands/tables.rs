@@ -197,7 +197,7 @@ impl Columns {
             });
         }
         if depth {
-            notes.push("every column aligns its finest level on the frames' depth too (`--depth`, `tracker_core::Config::depth_residual`): not the paper's photometric tracker".into());
+            notes.push("every column aligns its finest level on the frames' depth too (`--depth`, `tracker_core::Config::depth_residual`), and a frame whose depth agrees is tracked at a photometric inlier ratio down to 0.25 (depth-confirmed, `tracker_core::vo`): not the paper's photometric tracker".into());
         }
         Ok(Columns {
             cats,
