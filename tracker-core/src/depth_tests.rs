@@ -146,9 +146,9 @@ fn unusable_live_depth_leaves_the_photometric_alignment() {
 /// brightened by `1 + STRENGTH (1 - r^2)` about its centre, `r` the distance from it over
 /// the half-diagonal, then clipped) lowers the photometric inlier ratio of a frame at
 /// the right pose below `min_inlier_ratio`. After a lost frame (a blackout: no dip rule)
-/// its depth confirms it (every depth residual an inlier): tracked,
-/// as a depth-confirmed frame, within 1 cm / 0.5 deg. Without the rule (or without the
-/// depth residual) it is lost.
+/// its depth confirms it (every depth residual an inlier): tracked, as a depth-confirmed
+/// frame, within 1 cm / 0.5 deg. Without the rule (or without the depth residual) it is
+/// lost.
 #[test]
 fn depth_confirms_a_frame_under_a_lamp_the_affine_model_misses() {
     const STRENGTH: f32 = 1.5;
