@@ -444,11 +444,17 @@ fn a_momentary_dip_is_tracked_and_changes_nothing() {
         let (et, er) = pose_error(&r.camera_to_world, &room_path(i));
         assert!(et < 0.01 && er < 0.3, "frame {i}: {et} m {er} deg");
     }
-    // Without the dip rule the same frame is lost. With the real-camera preset that
-    // changes nothing either: the keyframe stays (for up to `restart_after_lost - 1`
-    // lost frames), and the next frame is tracked against it.
+    // The real-camera preset aligns on the frames' depth too, which agrees at the
+    // noisy frame: without the dip rule its depth confirms it.
     let mut strict = handheld();
     strict.quality.min_dip_inlier_ratio = strict.quality.min_inlier_ratio;
+    let (results, _) = run(strict);
+    assert_eq!(results[45].status, Status::Tracked);
+    assert!(results[45].stats.depth_confirmed && !results[45].stats.dip);
+    // Without both rules the same frame is lost. With the real-camera preset that
+    // changes nothing either: the keyframe stays (for up to `restart_after_lost - 1`
+    // lost frames), and the next frame is tracked against it.
+    strict.quality.min_depth_inlier_ratio = 2.0;
     let (results, stats) = run(strict);
     assert!(matches!(results[45].status, Status::Lost(_)));
     assert!(!results[45].new_keyframe);
