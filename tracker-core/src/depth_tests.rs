@@ -3,7 +3,7 @@
 use crate::lie::Se3;
 use crate::pyramid::Gray;
 use crate::test_util::{render_room, room_path, Rng};
-use crate::vo::{Buffers, Config, Frame, Status, Tracker};
+use crate::vo::{Buffers, Config, Frame, Status, TrackResult, Tracker};
 use crate::{KeyPoint, PinholeCamera};
 use std::vec;
 use std::vec::Vec;
@@ -38,21 +38,27 @@ fn config(depth_residual: bool) -> Config {
     c
 }
 
-/// Tracks `frames` (gray, depth) from `start`; returns each frame's pose.
-fn run(cfg: Config, start: Se3, frames: &[(Vec<f32>, Vec<f32>)]) -> Vec<(Se3, Status)> {
+/// Tracks `frames` (gray, depth) from `start`; returns each frame's result.
+fn results(cfg: Config, start: Se3, frames: &[(Vec<f32>, Vec<f32>)]) -> Vec<TrackResult> {
     let mut t = tracker(cfg);
     t.reset(start);
     frames
         .iter()
         .map(|(g, d)| {
-            let r = t
-                .track(&Frame {
-                    gray: Gray::F32(g),
-                    depth: d,
-                })
-                .unwrap();
-            (r.camera_to_world, r.status)
+            t.track(&Frame {
+                gray: Gray::F32(g),
+                depth: d,
+            })
+            .unwrap()
         })
+        .collect()
+}
+
+/// [`results`]' poses and statuses.
+fn run(cfg: Config, start: Se3, frames: &[(Vec<f32>, Vec<f32>)]) -> Vec<(Se3, Status)> {
+    results(cfg, start, frames)
+        .iter()
+        .map(|r| (r.camera_to_world, r.status))
         .collect()
 }
 
@@ -162,21 +168,7 @@ fn depth_confirms_a_frame_under_a_lamp_the_affine_model_misses() {
         let lamp = 1.0 + STRENGTH * (1.0 - (x * x + y * y) / r2max);
         *v = (*v * lamp).min(0.999);
     }
-    let last = |cfg: Config| {
-        let mut t = tracker(cfg);
-        t.reset(poses[0]);
-        let mut out = None;
-        for (g, d) in &frames {
-            out = Some(
-                t.track(&Frame {
-                    gray: Gray::F32(g),
-                    depth: d,
-                })
-                .unwrap(),
-            );
-        }
-        out.unwrap()
-    };
+    let last = |cfg: Config| results(cfg, poses[0], &frames).pop().unwrap();
     let r = last(config(true));
     let (et, er) = error(&r.camera_to_world, &poses[2]);
     std::println!(

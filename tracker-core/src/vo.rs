@@ -1380,10 +1380,9 @@ pub fn assess(
         stats.jump_translation <= scale * q.max_jump_translation
             && stats.jump_rotation <= scale * q.max_jump_rotation
     };
-    let dip = after_tracked
-        && inlier_ratio < q.min_inlier_ratio
-        && inlier_ratio >= q.min_dip_inlier_ratio
-        && within(q.dip_jump_scale);
+    // Below the bar but near the prediction: a dip, or a depth-confirmed frame.
+    let near = inlier_ratio < q.min_inlier_ratio && within(q.dip_jump_scale);
+    let dip = after_tracked && near && inlier_ratio >= q.min_dip_inlier_ratio;
     let depth_inlier_ratio = if fin.depth_visible > 0 {
         fin.depth_inliers as f32 / fin.depth_visible as f32
     } else {
@@ -1391,11 +1390,10 @@ pub fn assess(
     };
     stats.depth_inlier_ratio = depth_inlier_ratio;
     let confirmed = !dip
-        && inlier_ratio < q.min_inlier_ratio
+        && near
         && inlier_ratio >= q.min_confirmed_inlier_ratio
         && 2 * u64::from(fin.depth_visible) >= u64::from(fin.visible)
-        && depth_inlier_ratio >= q.min_depth_inlier_ratio
-        && within(q.dip_jump_scale);
+        && depth_inlier_ratio >= q.min_depth_inlier_ratio;
     let reason = if keyframe_points == 0 {
         Some(LostReason::EmptyKeyframe)
     } else if !fin.used
