@@ -161,6 +161,17 @@ pub struct LevelStats {
     pub used: bool,
 }
 
+impl LevelStats {
+    /// Inliers over visible points (0 with none visible).
+    pub fn inlier_ratio(&self) -> f32 {
+        if self.visible > 0 {
+            self.inliers as f32 / self.visible as f32
+        } else {
+            0.0
+        }
+    }
+}
+
 /// The result of [`align`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Alignment {

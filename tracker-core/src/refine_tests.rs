@@ -356,3 +356,107 @@ fn relocalization_checks_the_raw_size() {
     ));
     assert_eq!(r.stats().frames, 0);
 }
+
+/// A tracking image made from a frame's index and its raw render.
+type MakeTracking<'a> = &'a dyn Fn(usize, &[u8]) -> Vec<u8>;
+
+/// Frames `0..n` tracked on the raw renders alone (`tracking` None) or on tracking images
+/// made by `tracking` from the raw one and the frame index, refined on the raw ones under
+/// `cfg.refine`; every frame must be tracked.
+fn track_all(
+    cfg: Config,
+    n: usize,
+    tracking: Option<MakeTracking<'_>>,
+) -> Vec<TrackResult> {
+    let mut t = tracker(cfg);
+    (0..n)
+        .map(|i| {
+            let (raw, _, depth) = frame(i);
+            let r = match tracking {
+                None => t.track(&Frame {
+                    gray: Gray::U8(&raw),
+                    depth: &depth,
+                }),
+                Some(make) => {
+                    let seen = make(i, &raw);
+                    let f = Frame {
+                        gray: Gray::U8(&seen),
+                        depth: &depth,
+                    };
+                    t.track_refined(&f, Gray::U8(&raw))
+                }
+            }
+            .unwrap();
+            assert_eq!(r.status, Status::Tracked, "frame {i}");
+            r
+        })
+        .collect()
+}
+
+/// The keyframes of `results`, their lowest inlier ratio after the first frame and the
+/// last pose's error.
+fn keyframes(results: &[TrackResult]) -> (Vec<usize>, f32, f32) {
+    let kf = (0..results.len())
+        .filter(|&i| results[i].new_keyframe)
+        .collect();
+    let low = results[1..]
+        .iter()
+        .map(|r| r.stats.inlier_ratio)
+        .fold(1.0, f32::min);
+    (kf, low, final_error(results))
+}
+
+/// Tracking images made from the raw ones with noise of their own in every frame (+-`amp`
+/// levels): a CAT's output that is not the same picture of the scene from one view to
+/// the next.
+fn noisy(amp: f32) -> impl Fn(usize, &[u8]) -> Vec<u8> {
+    move |i, raw| {
+        raw.iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                let h = ((k + 7919 * i) as u32).wrapping_mul(2_654_435_761) >> 16;
+                let noise = (h & 0xff) as f32 / 255.0 * 2.0 - 1.0;
+                (v as f32 + amp * noise).round().clamp(1.0, 254.0) as u8
+            })
+            .collect()
+    }
+}
+
+#[test]
+fn keyframes_follow_the_raw_image_where_it_meets_the_keyframe() {
+    // With +-22 levels of noise the tracking images' inlier ratio against the keyframe
+    // falls to 0.57-0.58, under the keyframe bar (0.6) but above the margin (0.55,
+    // halfway to the tracking bar), while the raw images meet the keyframe nearly
+    // everywhere: the refined poses' keyframes are made where the raw images' own
+    // tracker makes them (the motion tests), not on the tracking images' ratio.
+    let n = 90;
+    let (on_raw, _, e_raw) = keyframes(&track_all(Config::ethl(), n, None));
+    let (alone, low, e_alone) = keyframes(&track_all(Config::ethl(), n, Some(&noisy(22.0))));
+    let (refined, low_refined, e_refined) =
+        keyframes(&track_all(refining(), n, Some(&noisy(22.0))));
+    std::println!(
+        "keyframes on the raw images {on_raw:?} ({e_raw:.4} m), on the tracking images {alone:?} ({e_alone:.4} m, lowest inlier ratio {low:.3}), refined {refined:?} ({e_refined:.4} m, {low_refined:.3})"
+    );
+    assert!(
+        low < 0.6 && (0.55..0.6).contains(&low_refined),
+        "{low} {low_refined}"
+    );
+    assert!(
+        alone.len() >= on_raw.len() + 2,
+        "{alone:?} against {on_raw:?}"
+    );
+    assert_eq!(refined, on_raw);
+    assert!(
+        e_refined < 0.6 * e_alone,
+        "refined {e_refined} m, alone {e_alone} m"
+    );
+    // With +-28 levels the ratio falls below the margin on some frames: each of them
+    // refreshes the keyframe for the tracking image's sake, refined or not.
+    let results = track_all(refining(), n, Some(&noisy(28.0)));
+    let below: Vec<&TrackResult> = results[1..]
+        .iter()
+        .filter(|r| !r.stats.dip && r.stats.inlier_ratio < 0.55)
+        .collect();
+    assert!(below.len() >= 3, "{} frames below the margin", below.len());
+    assert!(below.iter().all(|r| r.stats.refined && r.new_keyframe));
+}

@@ -88,7 +88,15 @@
 //! keyframe exceeds [`Config::keyframe_translation`] or [`Config::keyframe_rotation`],
 //! when its inlier ratio falls below [`Config::keyframe_inlier_ratio`] (the keyframe no
 //! longer explains the image, say in changing light: it is refreshed from a frame whose
-//! pose is still trusted, before frames are lost), or on a second dip in a row.
+//! pose is still trusted, before frames are lost), or on a second dip in a row. A pose
+//! refined on the raw image ([`Config::refine`]) whose inlier ratio there is at least
+//! [`REFINE_INLIER_RATIO`] is judged by that ratio instead of the tracking image's, as
+//! long as the tracking image's is at least halfway from `min_inlier_ratio` to the
+//! keyframe bar (0.55 with the defaults): the raw image still meets the keyframe (the
+//! light did not change), so the keyframes fall where a tracker of the raw images alone
+//! makes them, not where a CAT's view-dependent error lowers its output's ratio; below
+//! the margin the keyframe is refreshed for the tracking image's sake, which the next
+//! frames are tracked on.
 //!
 //! # Trust region
 //! Every alignment runs with [`AlignConfig::max_translation`] and
@@ -127,7 +135,8 @@
 //!   reported with [`TrackStats::refined`] and counted in [`VoStats::refined`].
 //!   Otherwise the tracking image's pose stands.
 //!
-//! The frame's statistics stay those of the tracking image. The refinement costs one
+//! The frame's statistics stay those of the tracking image (the keyframe decision may
+//! read the raw image's ratio, see "Keyframes"). The refinement costs one
 //! finest-level alignment a tracked frame (its work is in [`TrackStats::evaluations`])
 //! and one more level-0 point cap of storage ([`Buffers::points_len`]); the raw image's
 //! finest level lives where the depth pyramid is built when a keyframe is made, so it
@@ -195,7 +204,8 @@ pub const TRUST_REGION: f32 = 1.5;
 pub const REFINE_REGION: f32 = 0.1;
 
 /// The refinement on the raw image ([`Config::refine`]) is accepted with an inlier ratio
-/// on the raw image of at least the tracking image's, or at least this.
+/// on the raw image of at least the tracking image's, or at least this; at this ratio or
+/// above the raw image's ratio can make the keyframe decision (module docs, "Keyframes").
 pub const REFINE_INLIER_RATIO: f32 = 0.9;
 
 /// Builds `gray`'s intensity pyramid (`cfg.levels`, `w` x `h`) at the front of `floats`
@@ -307,7 +317,7 @@ pub(crate) fn refine(
     };
     let a = align(&[raw], &kf, 1, start, affine, &align_cfg);
     let l = &a.levels[0];
-    let ratio = l.inliers as f32 / l.visible.max(1) as f32;
+    let ratio = l.inlier_ratio();
     let accepted = l.used
         && l.visible as usize >= q.min_points
         && ratio >= min_ratio
@@ -1229,6 +1239,8 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         } else {
             predicted
         };
+        // The inlier ratio the keyframe decision reads (see the module docs).
+        let mut keyframe_ratio = stats.inlier_ratio;
         if tracked && raw.is_some() {
             let (refined, w) = refine(
                 &self.cfg,
@@ -1243,6 +1255,13 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
                 ref_to_track = a.ref_to_track;
                 self.raw_affine = a.affine;
                 stats.refined = true;
+                let raw_ratio = a.levels[0].inlier_ratio();
+                let margin = 0.5 * (quality.min_inlier_ratio + self.cfg.keyframe_inlier_ratio);
+                // The raw image postpones a keyframe only while the tracking image keeps
+                // a margin above the tracking bar for the frames until then.
+                if raw_ratio >= REFINE_INLIER_RATIO && stats.inlier_ratio >= margin {
+                    keyframe_ratio = raw_ratio;
+                }
             }
         }
         let mut camera_to_world = (self.keyframe_to_world * ref_to_track.inverse()).normalized();
@@ -1275,7 +1294,7 @@ impl<F: AsRef<[f32]> + AsMut<[f32]>, K: AsRef<[KeyPoint]> + AsMut<[KeyPoint]>> T
         let new_keyframe = restart
             || (tracked
                 && ((stats.dip && self.prev_dip)
-                    || (!stats.dip && stats.inlier_ratio < self.cfg.keyframe_inlier_ratio)
+                    || (!stats.dip && keyframe_ratio < self.cfg.keyframe_inlier_ratio)
                     || moved > self.cfg.keyframe_translation
                     || ref_to_track.rotation_angle() > self.cfg.keyframe_rotation));
         let r = TrackResult {
@@ -1346,12 +1365,7 @@ pub fn assess(
     after_tracked: bool,
 ) -> (Status, TrackStats) {
     let fin = &a.levels[0];
-    let visible = fin.visible as f32;
-    let inlier_ratio = if fin.visible > 0 {
-        fin.inliers as f32 / visible
-    } else {
-        0.0
-    };
+    let inlier_ratio = fin.inlier_ratio();
     let visible_ratio = if keyframe_points > 0 {
         (u64::from(fin.visible) + u64::from(fin.clipped)) as f32 / keyframe_points as f32
     } else {
