@@ -363,11 +363,7 @@ type MakeTracking<'a> = &'a dyn Fn(usize, &[u8]) -> Vec<u8>;
 /// Frames `0..n` tracked on the raw renders alone (`tracking` None) or on tracking images
 /// made by `tracking` from the raw one and the frame index, refined on the raw ones under
 /// `cfg.refine`; every frame must be tracked.
-fn track_all(
-    cfg: Config,
-    n: usize,
-    tracking: Option<MakeTracking<'_>>,
-) -> Vec<TrackResult> {
+fn track_all(cfg: Config, n: usize, tracking: Option<MakeTracking<'_>>) -> Vec<TrackResult> {
     let mut t = tracker(cfg);
     (0..n)
         .map(|i| {
