@@ -164,11 +164,21 @@ pub struct LevelStats {
 impl LevelStats {
     /// Inliers over visible points (0 with none visible).
     pub fn inlier_ratio(&self) -> f32 {
-        if self.visible > 0 {
-            self.inliers as f32 / self.visible as f32
-        } else {
-            0.0
-        }
+        ratio(self.inliers, self.visible)
+    }
+
+    /// Depth inliers over the points with a depth residual (0 with none).
+    pub fn depth_inlier_ratio(&self) -> f32 {
+        ratio(self.depth_inliers, self.depth_visible)
+    }
+}
+
+/// `part / whole`, 0 for an empty `whole`.
+fn ratio(part: u32, whole: u32) -> f32 {
+    if whole > 0 {
+        part as f32 / whole as f32
+    } else {
+        0.0
     }
 }
 

@@ -82,17 +82,7 @@ fn refinement_on_the_raw_image_removes_a_view_dependent_error() {
     let biased = run(refining(), n, false, |_, _| {});
     let refined = run(refining(), n, true, |_, _| {});
     // The raw images tracked as they are: what the refinement can at best reach.
-    let mut t = tracker(Config::ethl());
-    let raw: Vec<TrackResult> = (0..n)
-        .map(|i| {
-            let (raw, _, depth) = frame(i);
-            t.track(&Frame {
-                gray: Gray::U8(&raw),
-                depth: &depth,
-            })
-            .unwrap()
-        })
-        .collect();
+    let raw = track_all(Config::ethl(), n, None);
     let (e_biased, e_refined, e_raw) = (
         final_error(&biased),
         final_error(&refined),

@@ -1397,11 +1397,7 @@ pub fn assess(
     // Below the bar but near the prediction: a dip, or a depth-confirmed frame.
     let near = inlier_ratio < q.min_inlier_ratio && within(q.dip_jump_scale);
     let dip = after_tracked && near && inlier_ratio >= q.min_dip_inlier_ratio;
-    let depth_inlier_ratio = if fin.depth_visible > 0 {
-        fin.depth_inliers as f32 / fin.depth_visible as f32
-    } else {
-        0.0
-    };
+    let depth_inlier_ratio = fin.depth_inlier_ratio();
     stats.depth_inlier_ratio = depth_inlier_ratio;
     let confirmed = !dip
         && near
