@@ -9,9 +9,9 @@
 //! time), so it is not part of the test command:
 //! `cargo test --release -p tests --test heldout_cat -- --ignored --nocapture`.
 //! `CAT_HELDOUT_SEEDS` (default `2,3,4,5,6`) picks the seeds and `CAT_HELDOUT_DATA` the
-//! folder the renders are cached in (default `target/heldout`; seed `S` in `seedS/`, the
-//! layout `host-sim demo --seed S --scene 0 --data DIR` writes, so its renders can be
-//! reused); `CAT_HELDOUT_MODEL` a model folder other than the shipped `models/micro`;
+//! folder the renders are cached in (default `target/heldout`; seed `S` in `seed_S/`, the
+//! layout `host-sim demo --seed S --scenes 0 --data DIR` writes, so the two share their
+//! renders); `CAT_HELDOUT_MODEL` a model folder other than the shipped `models/micro`;
 //! `CAT_HELDOUT_SIZE` (for example `256x192`) a working size that is a whole multiple of
 //! the model's (the CAT's output carried up to it by the guided filter,
 //! `host_sim::pipeline::guided`, and tracked with the dataset's preset) in place of the
@@ -68,7 +68,7 @@ fn int8_cat_relocalizes_every_held_out_scene() {
     println!("|---|---|---|---|---|---|");
     for &seed in &seeds {
         let scene = ensure_rendered(
-            &data.join(format!("seed{seed}")),
+            &data.join(format!("seed_{seed}")),
             0,
             seed,
             300,
