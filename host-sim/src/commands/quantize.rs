@@ -32,7 +32,7 @@
 //!
 //! ```text
 //! host-sim synth --out data/calib --scenes 3 --frames 600 --seed 1
-//! host-sim quantize --cat models/micro/model.catf --calib data/calib --frames 210 --out models/micro/model.cat8
+//! host-sim quantize --cat models/micro/model.catf --calib data/calib --frames 210 --method percentile --out models/micro/model.cat8
 //! ```
 //!
 //! `--check DIR` (same layouts) runs the blob and the float model on
